@@ -1,0 +1,82 @@
+//! Forward kinematics of a DH chain: the frame of every joint and the tool pose.
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+
+use super::model::{DhJoint, Joints, RobotModel};
+
+/// The link transform `Rz(theta) Tz(d) Tx(a) Rx(alpha)` (eq. 1 of the paper), in mm.
+pub fn dh_transform(j: &DhJoint, theta_rad: f64) -> Isometry3<f64> {
+    let (s, c) = theta_rad.sin_cos();
+    let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), theta_rad)
+        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), j.alpha_deg.to_radians());
+    Isometry3::from_parts(Translation3::new(j.a_mm * c, j.a_mm * s, j.d_mm), rot)
+}
+
+/// Every frame of the chain for one configuration, in the world frame (base frame applied).
+#[derive(Debug, Clone, Copy)]
+pub struct ChainFrames {
+    /// `joint[0]` is the DH base frame, `joint[i]` the frame after joint i (`joint[6]` = flange).
+    pub joint: [Isometry3<f64>; 7],
+    /// The tool point: flange times the model's tool frame.
+    pub tool: Isometry3<f64>,
+}
+
+impl ChainFrames {
+    /// Axis of joint `i` (0-based) in the world frame: z of the frame before it.
+    pub fn axis(&self, i: usize) -> Vector3<f64> {
+        self.joint[i].rotation * Vector3::z()
+    }
+
+    /// A point on the axis of joint `i` (0-based): origin of the frame before it.
+    pub fn axis_origin(&self, i: usize) -> Point3<f64> {
+        Point3::from(self.joint[i].translation.vector)
+    }
+}
+
+impl RobotModel {
+    /// DH thetas in radians for joint angles `q` (degrees, model convention).
+    pub fn theta_rad(&self, q: &Joints) -> [f64; 6] {
+        std::array::from_fn(|i| (q[i] + self.joints[i].offset_deg).to_radians())
+    }
+
+    /// All frames of the chain at `q`.
+    pub fn frames(&self, q: &Joints) -> ChainFrames {
+        let theta = self.theta_rad(q);
+        let mut joint = [self.base_frame(); 7];
+        for i in 0..6 {
+            joint[i + 1] = joint[i] * dh_transform(&self.joints[i], theta[i]);
+        }
+        ChainFrames { joint, tool: joint[6] * self.tool_frame() }
+    }
+
+    /// Pose of the tool point in the world frame at `q` (mm).
+    pub fn fk(&self, q: &Joints) -> Isometry3<f64> {
+        self.frames(q).tool
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kin::rotation::EulerPaper;
+
+    #[test]
+    fn ur10_zero_pose_is_the_stretched_arm() {
+        // All thetas zero: the arm lies along -x; y = -(d4 + d6), z = d1 - d5.
+        let p = RobotModel::ur10().fk(&[0.0; 6]);
+        let t = p.translation.vector;
+        assert!((t.x - (-612.0 - 572.3)).abs() < 1e-9);
+        assert!((t.y - -(163.941 + 92.2)).abs() < 1e-9);
+        assert!((t.z - (127.3 - 115.7)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn paper_start_point_matches_table_ii() {
+        let p = RobotModel::ur10_paper().fk(&[0.0, -90.0, 90.0, 0.0, 0.0, 0.0]);
+        let t = p.translation.vector;
+        assert!((t - Vector3::new(612.0, -256.1, 815.3)).norm() < 1e-9, "{t}");
+        let e = EulerPaper::from_rotation(&p.rotation.to_rotation_matrix());
+        assert!((e.roll_deg.abs() - 180.0).abs() < 1e-9 && e.pitch_deg.abs() < 1e-9);
+        assert!((e.yaw_deg - 90.0).abs() < 1e-9, "{e:?}");
+    }
+}

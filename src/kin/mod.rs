@@ -1,0 +1,13 @@
+//! Kinematics of the arm: the DH model as data, forward and inverse kinematics, the geometric
+//! Jacobian, and the rotation conventions they are reported in.
+
+pub mod fk;
+pub mod ik;
+pub mod jacobian;
+pub mod model;
+pub mod rotation;
+
+pub use fk::ChainFrames;
+pub use ik::{IkError, IkSolutions};
+pub use model::{DhJoint, FrameSpec, Joints, ModelError, RobotModel};
+pub use rotation::EulerPaper;

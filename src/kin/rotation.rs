@@ -1,0 +1,156 @@
+//! Rotation conventions: the paper's Euler angles, UR's rotation vector, quaternions, the
+//! rotation log map, and angle wrapping.
+//!
+//! The paper's Table II orientation is `R = Rx(yaw) * Ry(pitch) * Rz(roll)`: the column called
+//! roll is the rotation about z, applied first. Euler angles wrap at +-180 deg, so arithmetic on
+//! orientations goes through [`rotation_log_deg`], never through Euler differences.
+
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+
+/// Wraps an angle in degrees into (-180, 180].
+pub fn wrap_deg(a: f64) -> f64 {
+    let mut w = a % 360.0;
+    if w <= -180.0 {
+        w += 360.0;
+    } else if w > 180.0 {
+        w -= 360.0;
+    }
+    w
+}
+
+/// Wraps an angle in radians into (-pi, pi].
+pub fn wrap_rad(a: f64) -> f64 {
+    wrap_deg(a.to_degrees()).to_radians()
+}
+
+/// Paper Euler angles in degrees, in the order the paper prints them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EulerPaper {
+    /// Rotation about z, applied first (the paper's "Roll" column).
+    pub roll_deg: f64,
+    /// Rotation about y.
+    pub pitch_deg: f64,
+    /// Rotation about x, applied last (the paper's "Yaw" column).
+    pub yaw_deg: f64,
+}
+
+impl EulerPaper {
+    /// The three angles as `[roll, pitch, yaw]` in degrees.
+    pub fn as_array(&self) -> [f64; 3] {
+        [self.roll_deg, self.pitch_deg, self.yaw_deg]
+    }
+
+    /// Builds the rotation `Rx(yaw) * Ry(pitch) * Rz(roll)`.
+    pub fn to_rotation(&self) -> Rotation3<f64> {
+        let rx = Rotation3::from_axis_angle(&Vector3::x_axis(), self.yaw_deg.to_radians());
+        let ry = Rotation3::from_axis_angle(&Vector3::y_axis(), self.pitch_deg.to_radians());
+        let rz = Rotation3::from_axis_angle(&Vector3::z_axis(), self.roll_deg.to_radians());
+        rx * ry * rz
+    }
+
+    /// Extracts the paper's angles from a rotation. Pitch is in [-90, 90]; roll and yaw in
+    /// (-180, 180]. At pitch = +-90 (gimbal lock) roll is set to 0.
+    pub fn from_rotation(r: &Rotation3<f64>) -> Self {
+        let m = r.matrix();
+        // R = Rx(c) Ry(b) Rz(a): R02 = sin b, R00 = cos b cos a, R01 = -cos b sin a,
+        // R12 = -sin c cos b, R22 = cos c cos b.
+        let sb = m[(0, 2)].clamp(-1.0, 1.0);
+        let pitch = sb.asin();
+        let cb = (m[(0, 0)].powi(2) + m[(0, 1)].powi(2)).sqrt();
+        let (roll, yaw) = if cb > 1e-12 {
+            ((-m[(0, 1)]).atan2(m[(0, 0)]), (-m[(1, 2)]).atan2(m[(2, 2)]))
+        } else {
+            // Gimbal lock: only roll +- yaw is defined; put it all in yaw.
+            (0.0, m[(2, 1)].atan2(m[(1, 1)]))
+        };
+        EulerPaper {
+            roll_deg: wrap_deg(clean_zero(roll.to_degrees())),
+            pitch_deg: clean_zero(pitch.to_degrees()),
+            yaw_deg: wrap_deg(clean_zero(yaw.to_degrees())),
+        }
+    }
+}
+
+/// Turns -0.0 into 0.0 so that printed tables do not show "-0".
+fn clean_zero(v: f64) -> f64 {
+    if v == 0.0 { 0.0 } else { v }
+}
+
+/// UR's rotation vector (axis times angle, radians) of a rotation.
+pub fn rotation_vector(r: &Rotation3<f64>) -> Vector3<f64> {
+    r.scaled_axis()
+}
+
+/// Rotation from a UR rotation vector (radians).
+pub fn from_rotation_vector(v: &Vector3<f64>) -> Rotation3<f64> {
+    Rotation3::from_scaled_axis(*v)
+}
+
+/// Unit quaternion of a rotation, `[w, x, y, z]`, with w >= 0.
+pub fn quaternion_wxyz(r: &Rotation3<f64>) -> [f64; 4] {
+    let q = UnitQuaternion::from_rotation_matrix(r);
+    let s = if q.w < 0.0 { -1.0 } else { 1.0 };
+    [s * q.w, s * q.i, s * q.j, s * q.k]
+}
+
+/// The rotation taking `model` to `measured`, as a rotation vector in degrees expressed in the
+/// base frame: `log(R_measured * R_model^T)`. This is the angular part of a pose residual.
+pub fn rotation_log_deg(measured: &Rotation3<f64>, model: &Rotation3<f64>) -> Vector3<f64> {
+    (measured * model.inverse()).scaled_axis() * (180.0 / std::f64::consts::PI)
+}
+
+/// Projects a nearly orthonormal 3x3 matrix onto the nearest rotation. Returns `None` when the
+/// matrix is further than `tol` (Frobenius norm of `M^T M - I`) from orthonormal or is a
+/// reflection.
+pub fn orthonormalize(m: &Matrix3<f64>, tol: f64) -> Option<Rotation3<f64>> {
+    if !m.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let err = (m.transpose() * m - Matrix3::identity()).norm();
+    if err > tol || m.determinant() <= 0.0 {
+        return None;
+    }
+    Some(Rotation3::from_matrix_eps(m, 1e-15, 100, Rotation3::identity()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wrap_covers_the_edges() {
+        assert_eq!(wrap_deg(180.0), 180.0);
+        assert_eq!(wrap_deg(-180.0), 180.0);
+        assert_eq!(wrap_deg(540.0), 180.0);
+        assert!((wrap_deg(-190.0) - 170.0).abs() < 1e-12);
+        assert!((wrap_deg(359.0) + 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn euler_round_trip() {
+        for &(r, p, y) in &[(10.0, 20.0, 30.0), (-170.0, -80.0, 179.0), (165.557, 64.975, 121.313)]
+        {
+            let e = EulerPaper { roll_deg: r, pitch_deg: p, yaw_deg: y };
+            let back = EulerPaper::from_rotation(&e.to_rotation());
+            assert!((back.roll_deg - r).abs() < 1e-9, "{back:?}");
+            assert!((back.pitch_deg - p).abs() < 1e-9, "{back:?}");
+            assert!((back.yaw_deg - y).abs() < 1e-9, "{back:?}");
+        }
+    }
+
+    #[test]
+    fn log_of_a_small_rotation_is_its_angle() {
+        let a = Rotation3::from_axis_angle(&Vector3::z_axis(), 0.3);
+        let b = Rotation3::from_axis_angle(&Vector3::z_axis(), 0.1);
+        let l = rotation_log_deg(&a, &b);
+        assert!((l.z - 0.2f64.to_degrees()).abs() < 1e-9);
+        assert!(l.x.abs() < 1e-12 && l.y.abs() < 1e-12);
+    }
+
+    #[test]
+    fn orthonormalize_rejects_junk() {
+        assert!(orthonormalize(&Matrix3::identity(), 1e-3).is_some());
+        assert!(orthonormalize(&(Matrix3::identity() * 2.0), 1e-3).is_none());
+        assert!(orthonormalize(&(-Matrix3::identity()), 1e-3).is_none());
+    }
+}

@@ -5,4 +5,13 @@
 //! recorded-feed format, the paper's fault database, the networks and their trainers, the
 //! metrics and the paper's studies.
 
+pub mod dataset;
+pub mod features;
+pub mod feed;
+pub mod fit;
 pub mod kin;
+pub mod metrics;
+pub mod model_file;
+pub mod nn;
+pub mod table;
+pub mod traj;

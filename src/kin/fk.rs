@@ -46,7 +46,10 @@ impl RobotModel {
         for i in 0..6 {
             joint[i + 1] = joint[i] * dh_transform(&self.joints[i], theta[i]);
         }
-        ChainFrames { joint, tool: joint[6] * self.tool_frame() }
+        ChainFrames {
+            joint,
+            tool: joint[6] * self.tool_frame(),
+        }
     }
 
     /// Pose of the tool point in the world frame at `q` (mm).
@@ -74,7 +77,10 @@ mod tests {
     fn paper_start_point_matches_table_ii() {
         let p = RobotModel::ur10_paper().fk(&[0.0, -90.0, 90.0, 0.0, 0.0, 0.0]);
         let t = p.translation.vector;
-        assert!((t - Vector3::new(612.0, -256.1, 815.3)).norm() < 1e-9, "{t}");
+        assert!(
+            (t - Vector3::new(612.0, -256.1, 815.3)).norm() < 1e-9,
+            "{t}"
+        );
         let e = EulerPaper::from_rotation(&p.rotation.to_rotation_matrix());
         assert!((e.roll_deg.abs() - 180.0).abs() < 1e-9 && e.pitch_deg.abs() < 1e-9);
         assert!((e.yaw_deg - 90.0).abs() < 1e-9, "{e:?}");

@@ -38,9 +38,10 @@ impl IkSolutions {
     }
 
     fn push_unique(&mut self, q: Joints) {
-        let dup = self.as_slice().iter().any(|s| {
-            s.iter().zip(&q).all(|(a, b)| wrap_deg(a - b).abs() < 1e-7)
-        });
+        let dup = self
+            .as_slice()
+            .iter()
+            .any(|s| s.iter().zip(&q).all(|(a, b)| wrap_deg(a - b).abs() < 1e-7));
         if !dup && self.len < 8 {
             self.sols[self.len] = q;
             self.len += 1;
@@ -52,7 +53,9 @@ impl IkSolutions {
 #[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum IkError {
     /// The DH table is too far from a UR-type arm for the closed form (and its refinement).
-    #[error("model '{model}' is not a UR-type arm ({field} = {value}, expected about {expected}); analytic IK needs a1=a4=a5=a6=0, d2=d3=0, alpha=(90,0,0,90,-90,0)")]
+    #[error(
+        "model '{model}' is not a UR-type arm ({field} = {value}, expected about {expected}); analytic IK needs a1=a4=a5=a6=0, d2=d3=0, alpha=(90,0,0,90,-90,0)"
+    )]
     NotUrStructure {
         /// Model name.
         model: String,
@@ -130,11 +133,19 @@ impl RobotModel {
         q6_hint: Option<f64>,
     ) -> Result<IkSolutions, IkError> {
         let exact = self.ur_structure()?;
-        let solver = if exact { self.clone() } else { self.ideal_twin() };
+        let solver = if exact {
+            self.clone()
+        } else {
+            self.ideal_twin()
+        };
         let raw = solver.ik_closed_form(pose, q6_hint.unwrap_or(0.0));
         let mut out = IkSolutions::default();
         for q in raw.as_slice() {
-            let q = if exact { Some(*q) } else { self.refine(pose, q) };
+            let q = if exact {
+                Some(*q)
+            } else {
+                self.refine(pose, q)
+            };
             if let Some(q) = q {
                 let q = q.map(wrap_deg);
                 if self.within_limits(&q) {
@@ -147,9 +158,18 @@ impl RobotModel {
 
     /// The solution nearest `q_ref` (sum of squared wrapped joint differences), expressed as
     /// the angles closest to `q_ref` that lie within the joint limits. `None` when unreachable.
-    pub fn ik_nearest(&self, pose: &Isometry3<f64>, q_ref: &Joints) -> Result<Option<Joints>, IkError> {
+    pub fn ik_nearest(
+        &self,
+        pose: &Isometry3<f64>,
+        q_ref: &Joints,
+    ) -> Result<Option<Joints>, IkError> {
         let sols = self.ik_with_hint(pose, Some(q_ref[5]))?;
-        let dist = |s: &Joints| s.iter().zip(q_ref).map(|(a, b)| wrap_deg(a - b).powi(2)).sum::<f64>();
+        let dist = |s: &Joints| {
+            s.iter()
+                .zip(q_ref)
+                .map(|(a, b)| wrap_deg(a - b).powi(2))
+                .sum::<f64>()
+        };
         let best = sols
             .as_slice()
             .iter()
@@ -158,7 +178,11 @@ impl RobotModel {
             std::array::from_fn(|i| {
                 let near = q_ref[i] + wrap_deg(s[i] - q_ref[i]);
                 let j = &self.joints[i];
-                if near < j.min_deg || near > j.max_deg { s[i] } else { near }
+                if near < j.min_deg || near > j.max_deg {
+                    s[i]
+                } else {
+                    near
+                }
             })
         }))
     }
@@ -210,7 +234,9 @@ impl RobotModel {
                     let t2 = p14.y.atan2(p14.x) - (a3 * t3.sin()).atan2(a2 + a3 * t3.cos());
                     let t4 = t234 - t2 - t3;
                     let theta = [t1, t2, t3, t4, t5, t6];
-                    out.push_unique(std::array::from_fn(|i| theta[i].to_degrees() - j[i].offset_deg));
+                    out.push_unique(std::array::from_fn(|i| {
+                        theta[i].to_degrees() - j[i].offset_deg
+                    }));
                 }
             }
         }
@@ -224,7 +250,8 @@ impl RobotModel {
         for _ in 0..50 {
             let f = self.frames(&q);
             let dp = pose.translation.vector - f.tool.translation.vector;
-            let dr = rotation_log_deg(&target_r, &f.tool.rotation.to_rotation_matrix()).map(f64::to_radians);
+            let dr = rotation_log_deg(&target_r, &f.tool.rotation.to_rotation_matrix())
+                .map(f64::to_radians);
             let err = Vector6::new(dp.x, dp.y, dp.z, dr.x, dr.y, dr.z);
             if dp.norm() < 1e-9 && dr.norm() < 1e-12 {
                 return Some(q);
@@ -249,9 +276,16 @@ mod tests {
         let q = [20.0, -70.0, 80.0, -30.0, 50.0, 60.0];
         let sols = m.ik(&m.fk(&q)).unwrap();
         assert_eq!(sols.len(), 8);
-        assert!(sols.as_slice().iter().any(|s| s.iter().zip(&q).all(|(a, b)| (a - b).abs() < 1e-7)));
+        assert!(
+            sols.as_slice()
+                .iter()
+                .any(|s| s.iter().zip(&q).all(|(a, b)| (a - b).abs() < 1e-7))
+        );
         let near = m.ik_nearest(&m.fk(&q), &q).unwrap().unwrap();
-        assert!(near.iter().zip(&q).all(|(a, b)| (a - b).abs() < 1e-7), "{near:?}");
+        assert!(
+            near.iter().zip(&q).all(|(a, b)| (a - b).abs() < 1e-7),
+            "{near:?}"
+        );
     }
 
     #[test]
@@ -276,7 +310,11 @@ mod tests {
         m.joints[3].a_mm = 0.3;
         let q = [10.0, -60.0, 70.0, -40.0, 30.0, 20.0];
         let sols = m.ik(&m.fk(&q)).unwrap();
-        assert!(sols.as_slice().iter().any(|s| s.iter().zip(&q).all(|(a, b)| (a - b).abs() < 1e-6)));
+        assert!(
+            sols.as_slice()
+                .iter()
+                .any(|s| s.iter().zip(&q).all(|(a, b)| (a - b).abs() < 1e-6))
+        );
         for s in sols.as_slice() {
             let d = (m.fk(s).translation.vector - m.fk(&q).translation.vector).norm();
             assert!(d < 1e-6, "{d}");

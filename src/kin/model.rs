@@ -87,7 +87,9 @@ pub struct RobotModel {
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
     /// Neither a built-in name nor an existing file.
-    #[error("unknown kinematic model '{0}': use one of {BUILTIN_MODELS:?} or the path of a .toml/.json model file")]
+    #[error(
+        "unknown kinematic model '{0}': use one of {BUILTIN_MODELS:?} or the path of a .toml/.json model file"
+    )]
     Unknown(String),
     /// The file could not be read.
     #[error("cannot read model file {path}: {source}")]
@@ -118,7 +120,14 @@ pub enum ModelError {
 }
 
 fn dh(a_mm: f64, alpha_deg: f64, d_mm: f64, offset_deg: f64) -> DhJoint {
-    DhJoint { a_mm, alpha_deg, d_mm, offset_deg, min_deg: -360.0, max_deg: 360.0 }
+    DhJoint {
+        a_mm,
+        alpha_deg,
+        d_mm,
+        offset_deg,
+        min_deg: -360.0,
+        max_deg: 360.0,
+    }
 }
 
 impl RobotModel {
@@ -127,7 +136,8 @@ impl RobotModel {
     pub fn ur10() -> Self {
         RobotModel {
             name: "ur10".into(),
-            description: "UR10 nominal DH parameters (manufacturer), UR controller joint convention".into(),
+            description:
+                "UR10 nominal DH parameters (manufacturer), UR controller joint convention".into(),
             joints: [
                 dh(0.0, 90.0, 127.3, 0.0),
                 dh(-612.0, 0.0, 0.0, 0.0),
@@ -146,7 +156,9 @@ impl RobotModel {
     pub fn ur10_paper() -> Self {
         RobotModel {
             name: "ur10-paper".into(),
-            description: "UR10 as in the paper's Table I, paper joint convention (reproduces Table II)".into(),
+            description:
+                "UR10 as in the paper's Table I, paper joint convention (reproduces Table II)"
+                    .into(),
             joints: [
                 dh(0.0, 90.0, 127.3, 0.0),
                 dh(-612.0, 0.0, 0.0, -90.0),
@@ -183,9 +195,14 @@ impl RobotModel {
 
     /// Loads and validates a model file; JSON when the name ends in `.json`, TOML otherwise.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| ModelError::Io { path: path.to_path_buf(), source })?;
-        let parse_err = |message: String| ModelError::Parse { path: path.to_path_buf(), message };
+        let text = std::fs::read_to_string(path).map_err(|source| ModelError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let parse_err = |message: String| ModelError::Parse {
+            path: path.to_path_buf(),
+            message,
+        };
         let model: RobotModel = if path.extension().is_some_and(|e| e == "json") {
             serde_json::from_str(&text).map_err(|e| parse_err(e.to_string()))?
         } else {
@@ -224,7 +241,11 @@ impl RobotModel {
         }
         for (f, frame) in [("base", &self.base), ("tool", &self.tool)] {
             if let Some(fr) = frame
-                && !fr.xyz_mm.iter().chain(fr.rotvec_deg.iter()).all(|v| v.is_finite())
+                && !fr
+                    .xyz_mm
+                    .iter()
+                    .chain(fr.rotvec_deg.iter())
+                    .all(|v| v.is_finite())
             {
                 return Err(bad(f.into(), "must hold finite numbers"));
             }
@@ -244,7 +265,10 @@ impl RobotModel {
 
     /// Whether `q` lies within every joint's limits.
     pub fn within_limits(&self, q: &Joints) -> bool {
-        self.joints.iter().zip(q).all(|(j, &v)| v >= j.min_deg - 1e-9 && v <= j.max_deg + 1e-9)
+        self.joints
+            .iter()
+            .zip(q)
+            .all(|(j, &v)| v >= j.min_deg - 1e-9 && v <= j.max_deg + 1e-9)
     }
 
     /// The model as TOML, the format a user edits.

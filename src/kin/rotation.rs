@@ -78,7 +78,7 @@ fn clean_zero(v: f64) -> f64 {
 
 /// UR's rotation vector (axis times angle, radians) of a rotation.
 pub fn rotation_vector(r: &Rotation3<f64>) -> Vector3<f64> {
-    r.scaled_axis()
+    rotation_log(r)
 }
 
 /// Rotation from a UR rotation vector (radians).
@@ -96,7 +96,30 @@ pub fn quaternion_wxyz(r: &Rotation3<f64>) -> [f64; 4] {
 /// The rotation taking `model` to `measured`, as a rotation vector in degrees expressed in the
 /// base frame: `log(R_measured * R_model^T)`. This is the angular part of a pose residual.
 pub fn rotation_log_deg(measured: &Rotation3<f64>, model: &Rotation3<f64>) -> Vector3<f64> {
-    (measured * model.inverse()).scaled_axis() * (180.0 / std::f64::consts::PI)
+    rotation_log(&(measured * model.inverse())) * (180.0 / std::f64::consts::PI)
+}
+
+/// The rotation vector (radians) of `r`, accurate for small angles: the axis comes from the
+/// skew-symmetric part and the angle from `atan2(sin, cos)`, not from `acos` of the trace,
+/// which loses half the digits near the identity.
+pub fn rotation_log(r: &Rotation3<f64>) -> Vector3<f64> {
+    let m = r.matrix();
+    let v = Vector3::new(
+        m[(2, 1)] - m[(1, 2)],
+        m[(0, 2)] - m[(2, 0)],
+        m[(1, 0)] - m[(0, 1)],
+    ) * 0.5;
+    let s = v.norm();
+    let c = (m.trace() - 1.0) * 0.5;
+    if c > -0.99 {
+        let angle = s.atan2(c);
+        // angle / sin(angle) -> 1 as angle -> 0.
+        let k = if s > 1e-300 { angle / s } else { 1.0 };
+        v * k
+    } else {
+        // Near 180 deg the skew part vanishes; nalgebra's eigen-based path is exact there.
+        r.scaled_axis()
+    }
 }
 
 /// Projects a nearly orthonormal 3x3 matrix onto the nearest rotation. Returns `None` when the
@@ -110,7 +133,12 @@ pub fn orthonormalize(m: &Matrix3<f64>, tol: f64) -> Option<Rotation3<f64>> {
     if err > tol || m.determinant() <= 0.0 {
         return None;
     }
-    Some(Rotation3::from_matrix_eps(m, 1e-15, 100, Rotation3::identity()))
+    Some(Rotation3::from_matrix_eps(
+        m,
+        1e-15,
+        100,
+        Rotation3::identity(),
+    ))
 }
 
 #[cfg(test)]
@@ -128,9 +156,16 @@ mod tests {
 
     #[test]
     fn euler_round_trip() {
-        for &(r, p, y) in &[(10.0, 20.0, 30.0), (-170.0, -80.0, 179.0), (165.557, 64.975, 121.313)]
-        {
-            let e = EulerPaper { roll_deg: r, pitch_deg: p, yaw_deg: y };
+        for &(r, p, y) in &[
+            (10.0, 20.0, 30.0),
+            (-170.0, -80.0, 179.0),
+            (165.557, 64.975, 121.313),
+        ] {
+            let e = EulerPaper {
+                roll_deg: r,
+                pitch_deg: p,
+                yaw_deg: y,
+            };
             let back = EulerPaper::from_rotation(&e.to_rotation());
             assert!((back.roll_deg - r).abs() < 1e-9, "{back:?}");
             assert!((back.pitch_deg - p).abs() < 1e-9, "{back:?}");
@@ -145,6 +180,17 @@ mod tests {
         let l = rotation_log_deg(&a, &b);
         assert!((l.z - 0.2f64.to_degrees()).abs() < 1e-9);
         assert!(l.x.abs() < 1e-12 && l.y.abs() < 1e-12);
+    }
+
+    #[test]
+    fn log_is_accurate_near_identity_and_near_half_turn() {
+        for angle in [1e-9, 1e-6, 1e-3, 1.0, 3.0, std::f64::consts::PI - 1e-6] {
+            let axis = nalgebra::Unit::new_normalize(Vector3::new(0.3, -0.5, 0.8));
+            let r = Rotation3::from_axis_angle(&axis, angle);
+            let l = rotation_log(&r);
+            let rel = (l - axis.into_inner() * angle).norm() / angle;
+            assert!(rel < 1e-9, "angle {angle}: relative error {rel}");
+        }
     }
 
     #[test]

@@ -1,0 +1,111 @@
+//! `jointwatch train`: trains the paper's network on a labelled feed and writes a model file.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Result, bail};
+use clap::Args;
+use jointwatch::fit::{FitConfig, fit_pose_model};
+use jointwatch::nn::{TrainOptions, TrainerKind};
+
+use super::{Progress, load_feed};
+
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Labelled feed CSV (e.g. from `jointwatch dataset`).
+    #[arg(long)]
+    data: PathBuf,
+    /// Optimiser: lm (Levenberg-Marquardt), scg (scaled conjugate gradient), gd (the paper's
+    /// plain per-sample back-propagation).
+    #[arg(long, value_enum, default_value_t = TrainerKind::Lm)]
+    trainer: TrainerKind,
+    /// Hidden units.
+    #[arg(long, default_value_t = 13)]
+    hidden: usize,
+    /// Epoch limit (default: lm 1000, scg 5000, gd 2000).
+    #[arg(long)]
+    max_epochs: Option<usize>,
+    /// Validation rises in a row that stop training.
+    #[arg(long, default_value_t = 6)]
+    max_fail: usize,
+    /// Learning rate of the gd trainer.
+    #[arg(long, default_value_t = 0.5)]
+    learning_rate: f64,
+    /// Seed of the initial weights; also of the split unless --split-seed is given.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Seed of the 70/15/15 split.
+    #[arg(long)]
+    split_seed: Option<u64>,
+    /// Model name (default: the output file's stem).
+    #[arg(long)]
+    name: Option<String>,
+    /// Stop at the first bad row of the data instead of skipping it.
+    #[arg(long)]
+    strict: bool,
+    /// No per-epoch progress.
+    #[arg(long, short)]
+    quiet: bool,
+    /// Where to write the model JSON.
+    #[arg(short, long)]
+    output: PathBuf,
+}
+
+pub fn run(a: TrainArgs) -> Result<ExitCode> {
+    if a.hidden == 0 || a.hidden > 1024 {
+        bail!("--hidden must be between 1 and 1024, got {}", a.hidden);
+    }
+    if !(a.learning_rate.is_finite() && a.learning_rate > 0.0) {
+        bail!("--learning-rate must be a positive number");
+    }
+    let loaded = load_feed(&a.data, a.strict)?;
+    let mut options = TrainOptions::new(a.trainer);
+    if let Some(m) = a.max_epochs {
+        options.max_epochs = m;
+    }
+    options.max_fail = a.max_fail;
+    options.gd_learning_rate = a.learning_rate;
+    let name = a.name.clone().unwrap_or_else(|| {
+        a.output
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "model".into())
+    });
+    let cfg = FitConfig {
+        name,
+        hidden: a.hidden,
+        options,
+        seed: a.seed,
+        split_seed: a.split_seed.unwrap_or(a.seed),
+    };
+    let kin_model = loaded.feed.meta.model().unwrap_or("ur10").to_string();
+    eprintln!(
+        "training 6-{}-6 with {} on {} rows of {} (seed {}, split seed {})",
+        a.hidden,
+        a.trainer.name(),
+        loaded.feed.rows.len(),
+        a.data.display(),
+        cfg.seed,
+        cfg.split_seed
+    );
+    let mut progress = Progress::new(a.trainer.name(), a.quiet);
+    let fitted = fit_pose_model(
+        &loaded.feed.rows,
+        &a.data.display().to_string(),
+        &loaded.sha256,
+        &kin_model,
+        &cfg,
+        &mut |e| progress.epoch(e),
+    )?;
+    fitted.model.save(&a.output)?;
+    let o = &fitted.outcome;
+    eprintln!(
+        "stopped after {} epochs ({:?}); kept epoch {}; {:.1} s; train mse {:.3e}, val mse {:.3e}",
+        o.epochs, o.stop, o.best_epoch, o.seconds, o.train_mse, o.val_mse
+    );
+    let test = &fitted.model.metrics["test"];
+    eprintln!("test split ({} rows):", test.samples);
+    eprint!("{}", test.to_text());
+    eprintln!("wrote {}", a.output.display());
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,400 @@
+//! The recorded pose feed, CSV format v1 (shared/spec/feed-format.md): its rows, its reader
+//! (bad rows skipped and counted, or a strict stop) and its writer.
+
+mod write;
+
+use std::io::BufRead;
+use std::path::Path;
+
+pub use write::FeedWriter;
+
+use crate::kin::Joints;
+use crate::table::{LineError, TableError, TableReader};
+
+/// First line of every feed.
+pub const MAGIC: &str = "jointwatch feed v1";
+/// The pose columns, in order: position mm, paper Euler angles deg.
+pub const POSE_COLUMNS: [&str; 6] = ["x_mm", "y_mm", "z_mm", "roll_deg", "pitch_deg", "yaw_deg"];
+/// The reported joint-angle columns.
+pub const JOINT_COLUMNS: [&str; 6] = ["q1_deg", "q2_deg", "q3_deg", "q4_deg", "q5_deg", "q6_deg"];
+
+/// One sample of a feed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FeedRow {
+    /// Sample time in seconds.
+    pub t_s: f64,
+    /// Measured pose: x, y, z (mm), roll, pitch, yaw (deg, paper convention), base frame.
+    pub pose: [f64; 6],
+    /// Joint angles the controller reported (model convention, deg), when the feed has them.
+    pub q: Option<Joints>,
+    /// Ground truth: 0 healthy, 1..6 the faulty joint.
+    pub label: Option<u8>,
+    /// Ground truth: signed size of the offset in degrees.
+    pub fault_deg: Option<f64>,
+}
+
+/// The `# key: value` comment lines of a feed, in order.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FeedMeta {
+    /// Every `key: value` pair (the `model` key included).
+    pub pairs: Vec<(String, String)>,
+}
+
+impl FeedMeta {
+    /// The value of a key, if present.
+    pub fn get(&self, key: &str) -> Option<&str> {
+        self.pairs
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v.as_str())
+    }
+
+    /// The kinematic model the feed names.
+    pub fn model(&self) -> Option<&str> {
+        self.get("model")
+    }
+
+    /// Appends a pair.
+    pub fn push(&mut self, key: &str, value: impl ToString) {
+        self.pairs.push((key.to_string(), value.to_string()));
+    }
+}
+
+/// What to do with a bad row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BadRows {
+    /// Skip and count it, and go on (the default).
+    #[default]
+    Skip,
+    /// Stop at the first one.
+    Strict,
+}
+
+/// Errors that stop reading a feed.
+#[derive(Debug, thiserror::Error)]
+pub enum FeedError {
+    /// I/O, header or (in strict mode) row error.
+    #[error(transparent)]
+    Table(#[from] TableError),
+    /// The file could not be opened.
+    #[error("cannot open feed {path}: {source}")]
+    Open {
+        /// The path.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+}
+
+struct Columns {
+    t: usize,
+    pose: [usize; 6],
+    q: Option<[usize; 6]>,
+    label: Option<usize>,
+    fault: Option<usize>,
+}
+
+/// Reads a feed row by row.
+pub struct FeedReader<R> {
+    table: TableReader<R>,
+    cols: Columns,
+    meta: FeedMeta,
+    last_t: Option<f64>,
+    bad_rows: usize,
+}
+
+impl FeedReader<std::io::BufReader<std::fs::File>> {
+    /// Opens a feed file.
+    pub fn open(path: &Path) -> Result<Self, FeedError> {
+        let f = std::fs::File::open(path).map_err(|source| FeedError::Open {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::new(std::io::BufReader::new(f), &path.display().to_string())
+    }
+}
+
+impl<R: BufRead> FeedReader<R> {
+    /// Reads the comment lines and header of a feed.
+    pub fn new(input: R, source_name: &str) -> Result<Self, FeedError> {
+        let table = TableReader::new(input, source_name)?;
+        let header_err = |line, message: String| {
+            FeedError::Table(TableError::Header(LineError {
+                source_name: source_name.to_string(),
+                line,
+                column: None,
+                message,
+            }))
+        };
+        let comments = table.leading_comments();
+        match comments.first() {
+            Some((1, c)) if c == MAGIC => {}
+            _ => return Err(header_err(1, format!("the first line must be '# {MAGIC}'"))),
+        }
+        let mut meta = FeedMeta::default();
+        for (_, c) in &comments[1..] {
+            if let Some((k, v)) = c.split_once(':') {
+                meta.push(k.trim(), v.trim());
+            }
+        }
+        let pose = {
+            let mut p = [0; 6];
+            for (i, name) in POSE_COLUMNS.iter().enumerate() {
+                p[i] = table.require(name)?;
+            }
+            p
+        };
+        let q_found: Vec<Option<usize>> = JOINT_COLUMNS.iter().map(|c| table.column(c)).collect();
+        let q = if q_found.iter().all(Option::is_some) {
+            Some(std::array::from_fn(|i| q_found[i].unwrap()))
+        } else if q_found.iter().any(Option::is_some) {
+            let missing: Vec<&str> = JOINT_COLUMNS
+                .iter()
+                .zip(&q_found)
+                .filter(|(_, f)| f.is_none())
+                .map(|(c, _)| *c)
+                .collect();
+            return Err(FeedError::Table(table.require(missing[0]).err().unwrap()));
+        } else {
+            None
+        };
+        let cols = Columns {
+            t: table.require("t_s")?,
+            pose,
+            q,
+            label: table.column("label"),
+            fault: table.column("fault_deg"),
+        };
+        Ok(FeedReader {
+            table,
+            cols,
+            meta,
+            last_t: None,
+            bad_rows: 0,
+        })
+    }
+
+    /// The `# key: value` lines.
+    pub fn meta(&self) -> &FeedMeta {
+        &self.meta
+    }
+
+    /// Whether rows carry reported joint angles.
+    pub fn has_joints(&self) -> bool {
+        self.cols.q.is_some()
+    }
+
+    /// Whether rows carry ground-truth labels.
+    pub fn has_labels(&self) -> bool {
+        self.cols.label.is_some()
+    }
+
+    /// Name of the source in messages.
+    pub fn source_name(&self) -> &str {
+        self.table.source_name()
+    }
+
+    /// Bad rows met so far.
+    pub fn bad_rows(&self) -> usize {
+        self.bad_rows
+    }
+
+    /// The next row: `Some(Ok)` a good row, `Some(Err(TableError::Row))` a bad one (counted;
+    /// the caller decides whether to go on), `Some(Err(other))` a fatal error, `None` the end.
+    pub fn next_row(&mut self) -> Option<Result<FeedRow, TableError>> {
+        let rec = match self.table.next_record()? {
+            Ok(r) => r,
+            Err(TableError::Row(e)) => {
+                self.bad_rows += 1;
+                return Some(Err(TableError::Row(e)));
+            }
+            Err(e) => return Some(Err(e)),
+        };
+        match self.parse(&rec) {
+            Ok(row) => {
+                self.last_t = Some(row.t_s);
+                Some(Ok(row))
+            }
+            Err(e) => {
+                self.bad_rows += 1;
+                Some(Err(TableError::Row(e)))
+            }
+        }
+    }
+
+    fn parse(&self, rec: &crate::table::Record) -> Result<FeedRow, LineError> {
+        let t = &self.table;
+        let t_s = t.number(rec, self.cols.t)?;
+        if let Some(last) = self.last_t
+            && t_s <= last
+        {
+            return Err(t.error(
+                rec.line,
+                Some("t_s"),
+                format!("time {t_s} does not increase (previous {last})"),
+            ));
+        }
+        let mut pose = [0.0; 6];
+        for (i, &c) in self.cols.pose.iter().enumerate() {
+            pose[i] = t.number(rec, c)?;
+        }
+        let q = match &self.cols.q {
+            Some(cols) => {
+                let mut q = [0.0; 6];
+                for (i, &c) in cols.iter().enumerate() {
+                    q[i] = t.number(rec, c)?;
+                }
+                Some(q)
+            }
+            None => None,
+        };
+        let label = match self.cols.label {
+            Some(c) => {
+                let v = t.number(rec, c)?;
+                if v.fract() != 0.0 || !(0.0..=6.0).contains(&v) {
+                    return Err(t.error(
+                        rec.line,
+                        Some("label"),
+                        format!("'{v}' is not a class 0..6"),
+                    ));
+                }
+                Some(v as u8)
+            }
+            None => None,
+        };
+        let fault_deg = self.cols.fault.map(|c| t.number(rec, c)).transpose()?;
+        Ok(FeedRow {
+            t_s,
+            pose,
+            q,
+            label,
+            fault_deg,
+        })
+    }
+}
+
+/// A whole feed in memory.
+#[derive(Debug, Clone)]
+pub struct Feed {
+    /// The `# key: value` lines.
+    pub meta: FeedMeta,
+    /// The good rows in order.
+    pub rows: Vec<FeedRow>,
+    /// Whether rows carry joint angles.
+    pub has_joints: bool,
+    /// Whether rows carry labels.
+    pub has_labels: bool,
+    /// Rows skipped as bad.
+    pub bad_rows: usize,
+    /// The first few bad-row messages (at most 10).
+    pub bad_row_examples: Vec<String>,
+}
+
+impl Feed {
+    /// Reads a whole feed file.
+    pub fn read(path: &Path, policy: BadRows) -> Result<Feed, FeedError> {
+        Self::from_reader(FeedReader::open(path)?, policy)
+    }
+
+    /// Reads the rest of a feed from a reader.
+    pub fn from_reader<R: BufRead>(
+        mut r: FeedReader<R>,
+        policy: BadRows,
+    ) -> Result<Feed, FeedError> {
+        let mut rows = Vec::new();
+        let mut examples = Vec::new();
+        while let Some(next) = r.next_row() {
+            match next {
+                Ok(row) => rows.push(row),
+                Err(TableError::Row(e)) if policy == BadRows::Skip => {
+                    if examples.len() < 10 {
+                        examples.push(e.to_string());
+                    }
+                }
+                Err(e) => return Err(e.into()),
+            }
+        }
+        Ok(Feed {
+            meta: r.meta().clone(),
+            has_joints: r.has_joints(),
+            has_labels: r.has_labels(),
+            bad_rows: r.bad_rows(),
+            bad_row_examples: examples,
+            rows,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = "# jointwatch feed v1\n# model: ur10\n# seed: 7\n\
+        t_s,x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg,q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg,label,fault_deg,extra\n\
+        0.0,1,2,3,4,5,6,0,-90,90,0,0,0,0,0.0,x\n\
+        0.1,1,2,3,4,5,6,0,-90,90,0,0,0,2,0.5,y\n";
+
+    #[test]
+    fn reads_a_good_feed_and_ignores_unknown_columns() {
+        let f = Feed::from_reader(
+            FeedReader::new(GOOD.as_bytes(), "mem").unwrap(),
+            BadRows::Strict,
+        )
+        .unwrap();
+        assert_eq!(f.meta.model(), Some("ur10"));
+        assert_eq!(f.meta.get("seed"), Some("7"));
+        assert_eq!(f.rows.len(), 2);
+        assert_eq!(f.rows[1].label, Some(2));
+        assert_eq!(f.rows[1].q.unwrap()[1], -90.0);
+    }
+
+    #[test]
+    fn bad_rows_are_counted_or_stop_in_strict_mode() {
+        let text = format!(
+            "{GOOD}0.05,1,2,3,4,5,6,0,0,0,0,0,0,0,0,z\n0.2,1,2,nan,4,5,6,0,0,0,0,0,0,0,0,z\n0.3,1,2\n0.4,1,2,3,4,5,6,0,0,0,0,0,0,9,0,z\n0.5,1,2,3,4,5,6,0,0,0,0,0,0,0,0,z\n"
+        );
+        let f = Feed::from_reader(
+            FeedReader::new(text.as_bytes(), "mem").unwrap(),
+            BadRows::Skip,
+        )
+        .unwrap();
+        assert_eq!((f.rows.len(), f.bad_rows), (3, 4));
+        assert!(
+            f.bad_row_examples[0].contains("line 7, column t_s"),
+            "{:?}",
+            f.bad_row_examples
+        );
+        assert!(f.bad_row_examples[1].contains("line 8, column z_mm"));
+        assert!(f.bad_row_examples[3].contains("column label"));
+        let e = Feed::from_reader(
+            FeedReader::new(text.as_bytes(), "mem").unwrap(),
+            BadRows::Strict,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("line 7"), "{e}");
+    }
+
+    #[test]
+    fn header_problems_are_errors_before_any_row() {
+        let no_magic = GOOD.replacen("# jointwatch feed v1\n", "", 1);
+        assert!(
+            FeedReader::new(no_magic.as_bytes(), "mem")
+                .err()
+                .unwrap()
+                .to_string()
+                .contains("first line")
+        );
+        let no_z = GOOD.replace("z_mm", "zz");
+        let e = FeedReader::new(no_z.as_bytes(), "mem")
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("column z_mm") && e.contains("missing"), "{e}");
+        let half_q = GOOD.replace("q3_deg", "q3");
+        let e = FeedReader::new(half_q.as_bytes(), "mem")
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("q3_deg"), "{e}");
+    }
+}

@@ -1,0 +1,127 @@
+//! From labelled feed rows to a trained model file: fit the features and scaling on the
+//! training part of a seeded 70/15/15 split, train, score every part.
+
+use crate::features::{FeatureSpec, target};
+use crate::feed::FeedRow;
+use crate::metrics::{Evaluation, Scorer};
+use crate::model_file::{ModelFile, Training};
+use crate::nn::train::{EpochInfo, TrainOptions, TrainOutcome, train};
+use crate::nn::{Dims, MinMax, Samples, Split};
+
+/// What to train.
+#[derive(Debug, Clone)]
+pub struct FitConfig {
+    /// Model name.
+    pub name: String,
+    /// Hidden units (13 in the paper).
+    pub hidden: usize,
+    /// Trainer settings.
+    pub options: TrainOptions,
+    /// Seed of the initial weights.
+    pub seed: u64,
+    /// Seed of the split.
+    pub split_seed: u64,
+}
+
+/// Why fitting cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum FitError {
+    /// Rows without labels cannot be trained on.
+    #[error(
+        "training data has no 'label' column (row {0}); train needs labelled data, e.g. from `jointwatch dataset`"
+    )]
+    Unlabelled(usize),
+    /// Too few rows for a 70/15/15 split.
+    #[error("training data has {0} rows; at least 20 are needed")]
+    TooFew(usize),
+}
+
+/// A trained model with the split it was trained on.
+#[derive(Debug, Clone)]
+pub struct Fitted {
+    /// The model file, metrics filled in.
+    pub model: ModelFile,
+    /// The row split.
+    pub split: Split,
+    /// The training loop's result.
+    pub outcome: TrainOutcome,
+}
+
+/// Scores a model on rows (which must carry labels).
+pub fn evaluate<'a>(model: &ModelFile, rows: impl IntoIterator<Item = &'a FeedRow>) -> Evaluation {
+    let net = model.mlp();
+    let mut scorer = Scorer::default();
+    let mut x = vec![0.0; model.dims.inputs];
+    let mut h = vec![0.0; model.dims.hidden];
+    let mut y = vec![0.0; model.dims.outputs];
+    for r in rows {
+        model.inputs(r, &mut x);
+        net.forward_into(&x, &mut h, &mut y);
+        scorer.add(&y, r.label.unwrap_or(0));
+    }
+    scorer.finish()
+}
+
+/// Trains the paper's pose network on `rows`.
+pub fn fit_pose_model(
+    rows: &[FeedRow],
+    data_source: &str,
+    data_sha256: &str,
+    kin_model: &str,
+    cfg: &FitConfig,
+    progress: &mut dyn FnMut(&EpochInfo),
+) -> Result<Fitted, FitError> {
+    if let Some(i) = rows.iter().position(|r| r.label.is_none()) {
+        return Err(FitError::Unlabelled(i + 1));
+    }
+    if rows.len() < 20 {
+        return Err(FitError::TooFew(rows.len()));
+    }
+    let split = Split::random(rows.len(), cfg.split_seed);
+    let features = FeatureSpec::fit_pose_euler(split.train.iter().map(|&i| &rows[i]));
+    let dim = features.dim();
+    let mut raw = Samples::new(dim, 6);
+    let mut x = vec![0.0; dim];
+    for r in rows {
+        features.compute(r, &mut x);
+        raw.push(&x, &target(r.label.unwrap_or(0)));
+    }
+    let scaling = MinMax::fit(dim, split.train.iter().map(|&i| raw.x(i)));
+    let (gain, offset) = scaling.gain_offset();
+    for row in raw.x.chunks_mut(dim) {
+        for c in 0..dim {
+            row[c] = row[c] * gain[c] + offset[c];
+        }
+    }
+    let (tr, va) = (raw.subset(&split.train), raw.subset(&split.val));
+    let dims = Dims {
+        inputs: dim,
+        hidden: cfg.hidden,
+        outputs: 6,
+    };
+    let outcome = train(dims, &tr, &va, &cfg.options, cfg.seed, progress);
+    let net = outcome.net.clone().expect("training returns a network");
+    let training = Training {
+        options: cfg.options.clone(),
+        seed: cfg.seed,
+        split_seed: cfg.split_seed,
+        data_source: data_source.into(),
+        data_sha256: data_sha256.into(),
+        data_rows: rows.len(),
+        outcome: (&outcome).into(),
+    };
+    let mut model = ModelFile::new(&cfg.name, &net, scaling, features, kin_model, training);
+    for (part, idx) in [
+        ("train", &split.train),
+        ("val", &split.val),
+        ("test", &split.test),
+    ] {
+        let e = evaluate(&model, idx.iter().map(|&i| &rows[i]));
+        model.metrics.insert(part.into(), e);
+    }
+    Ok(Fitted {
+        model,
+        split,
+        outcome,
+    })
+}

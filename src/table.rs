@@ -1,0 +1,255 @@
+//! Numeric CSV tables as jointwatch reads them: `#` comment lines, one header line, columns
+//! found by name in any order, and errors that name the source, line and column.
+
+use std::io::BufRead;
+
+/// A problem with one line of a table.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{source_name}: line {line}{}: {message}", column.as_ref().map(|c| format!(", column {c}")).unwrap_or_default())]
+pub struct LineError {
+    /// File name or `stdin`.
+    pub source_name: String,
+    /// 1-based line number in the source.
+    pub line: usize,
+    /// The column concerned, where there is one.
+    pub column: Option<String>,
+    /// What is wrong.
+    pub message: String,
+}
+
+/// Errors before any row is read, or I/O errors while reading.
+#[derive(Debug, thiserror::Error)]
+pub enum TableError {
+    /// Reading failed.
+    #[error("{source_name}: {source}")]
+    Io {
+        /// File name or `stdin`.
+        source_name: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The header is missing or malformed, or a required column is absent.
+    #[error(transparent)]
+    Header(LineError),
+    /// A data line is malformed (the rest of the table may still be readable).
+    #[error(transparent)]
+    Row(LineError),
+}
+
+/// One data line, split into trimmed fields.
+#[derive(Debug, Clone)]
+pub struct Record {
+    /// 1-based line number.
+    pub line: usize,
+    /// The fields.
+    pub fields: Vec<String>,
+}
+
+/// Reads a table line by line.
+pub struct TableReader<R> {
+    input: R,
+    source_name: String,
+    line: usize,
+    header: Vec<String>,
+    header_line: usize,
+    comments: Vec<(usize, String)>,
+    buf: String,
+}
+
+impl<R: BufRead> TableReader<R> {
+    /// Reads the leading comment lines and the header.
+    pub fn new(mut input: R, source_name: &str) -> Result<Self, TableError> {
+        let mut line = 0;
+        let mut comments = Vec::new();
+        let mut buf = String::new();
+        let io = |source| TableError::Io {
+            source_name: source_name.to_string(),
+            source,
+        };
+        loop {
+            buf.clear();
+            if input.read_line(&mut buf).map_err(io)? == 0 {
+                return Err(TableError::Header(LineError {
+                    source_name: source_name.to_string(),
+                    line: line + 1,
+                    column: None,
+                    message: "no header line (the file is empty or holds only comments)".into(),
+                }));
+            }
+            line += 1;
+            let text = buf.trim_end_matches(['\n', '\r']);
+            if let Some(c) = text.strip_prefix('#') {
+                comments.push((line, c.trim().to_string()));
+            } else if !text.trim().is_empty() {
+                break;
+            }
+        }
+        let header: Vec<String> = split(&buf).collect();
+        let mut seen = std::collections::HashSet::new();
+        for h in &header {
+            if h.is_empty() || !seen.insert(h.clone()) {
+                return Err(TableError::Header(LineError {
+                    source_name: source_name.to_string(),
+                    line,
+                    column: Some(h.clone()),
+                    message: "header has an empty or repeated column name".into(),
+                }));
+            }
+        }
+        Ok(TableReader {
+            input,
+            source_name: source_name.to_string(),
+            line,
+            header,
+            header_line: line,
+            comments,
+            buf,
+        })
+    }
+
+    /// Name of the source, as used in errors.
+    pub fn source_name(&self) -> &str {
+        &self.source_name
+    }
+
+    /// The header's column names.
+    pub fn header(&self) -> &[String] {
+        &self.header
+    }
+
+    /// Comment lines before the header (without the `#`), with their line numbers.
+    pub fn leading_comments(&self) -> &[(usize, String)] {
+        &self.comments
+    }
+
+    /// Index of a column by name.
+    pub fn column(&self, name: &str) -> Option<usize> {
+        self.header.iter().position(|h| h == name)
+    }
+
+    /// Index of a column that must be there.
+    pub fn require(&self, name: &str) -> Result<usize, TableError> {
+        self.column(name).ok_or_else(|| {
+            TableError::Header(LineError {
+                source_name: self.source_name.clone(),
+                line: self.header_line,
+                column: Some(name.to_string()),
+                message: format!(
+                    "required column is missing (header has: {})",
+                    self.header.join(",")
+                ),
+            })
+        })
+    }
+
+    /// An error about a line and column of this table.
+    pub fn error(
+        &self,
+        line: usize,
+        column: Option<&str>,
+        message: impl Into<String>,
+    ) -> LineError {
+        LineError {
+            source_name: self.source_name.clone(),
+            line,
+            column: column.map(str::to_string),
+            message: message.into(),
+        }
+    }
+
+    /// The next data line; comment and blank lines are skipped. A line with the wrong number of
+    /// fields is returned as an error.
+    pub fn next_record(&mut self) -> Option<Result<Record, TableError>> {
+        loop {
+            self.buf.clear();
+            match self.input.read_line(&mut self.buf) {
+                Ok(0) => return None,
+                Ok(_) => {}
+                Err(source) => {
+                    return Some(Err(TableError::Io {
+                        source_name: self.source_name.clone(),
+                        source,
+                    }));
+                }
+            }
+            self.line += 1;
+            let text = self.buf.trim_end_matches(['\n', '\r']);
+            if text.starts_with('#') || text.trim().is_empty() {
+                continue;
+            }
+            let fields: Vec<String> = split(text).collect();
+            if fields.len() != self.header.len() {
+                let e = self.error(
+                    self.line,
+                    None,
+                    format!(
+                        "has {} fields, the header has {}",
+                        fields.len(),
+                        self.header.len()
+                    ),
+                );
+                return Some(Err(TableError::Row(e)));
+            }
+            return Some(Ok(Record {
+                line: self.line,
+                fields,
+            }));
+        }
+    }
+
+    /// Parses field `col` of `rec` as a finite number.
+    pub fn number(&self, rec: &Record, col: usize) -> Result<f64, LineError> {
+        let text = &rec.fields[col];
+        let name = &self.header[col];
+        match text.parse::<f64>() {
+            Ok(v) if v.is_finite() => Ok(v),
+            Ok(_) => Err(self.error(
+                rec.line,
+                Some(name),
+                format!("'{text}' is not a finite number"),
+            )),
+            Err(_) => Err(self.error(
+                rec.line,
+                Some(name),
+                format!("cannot parse '{text}' as a number"),
+            )),
+        }
+    }
+}
+
+fn split(line: &str) -> impl Iterator<Item = String> + '_ {
+    line.trim_end_matches(['\n', '\r'])
+        .split(',')
+        .map(|f| f.trim().to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_comments_header_rows_and_names_bad_fields() {
+        let text = "# a: b\n\nx,y\n1,2\n# mid\n3,oops\n4\n";
+        let mut t = TableReader::new(text.as_bytes(), "mem").unwrap();
+        assert_eq!(t.leading_comments(), &[(1, "a: b".to_string())]);
+        assert_eq!(t.column("y"), Some(1));
+        let r = t.next_record().unwrap().unwrap();
+        assert_eq!((r.line, t.number(&r, 1).unwrap()), (4, 2.0));
+        let r = t.next_record().unwrap().unwrap();
+        let e = t.number(&r, 1).unwrap_err().to_string();
+        assert_eq!(e, "mem: line 6, column y: cannot parse 'oops' as a number");
+        let e = t.next_record().unwrap().unwrap_err().to_string();
+        assert!(e.contains("line 7") && e.contains("1 fields"), "{e}");
+        assert!(t.next_record().is_none());
+        let e = t.require("z").err().unwrap().to_string();
+        assert!(e.contains("column z"), "{e}");
+    }
+
+    #[test]
+    fn empty_input_and_nan_are_errors() {
+        assert!(TableReader::new("# only\n".as_bytes(), "mem").is_err());
+        let mut t = TableReader::new("x\nNaN\n".as_bytes(), "mem").unwrap();
+        let r = t.next_record().unwrap().unwrap();
+        assert!(t.number(&r, 0).unwrap_err().message.contains("finite"));
+    }
+}

@@ -21,6 +21,11 @@ pub struct FitConfig {
     pub seed: u64,
     /// Seed of the split.
     pub split_seed: u64,
+    /// Initialisations to try (seeds `seed`, `seed + 1`, ...); the one with the lowest
+    /// validation error is kept. At least 1.
+    pub restarts: usize,
+    /// Stop trying further initialisations once the validation MSE is at or below this.
+    pub good_enough_val_mse: f64,
 }
 
 /// Why fitting cannot start.
@@ -43,8 +48,10 @@ pub struct Fitted {
     pub model: ModelFile,
     /// The row split.
     pub split: Split,
-    /// The training loop's result.
+    /// The training loop's result (kept initialisation).
     pub outcome: TrainOutcome,
+    /// Wall time of all initialisations, s.
+    pub seconds: f64,
 }
 
 /// Scores a model on rows (which must carry labels).
@@ -99,11 +106,30 @@ pub fn fit_pose_model(
         hidden: cfg.hidden,
         outputs: 6,
     };
-    let outcome = train(dims, &tr, &va, &cfg.options, cfg.seed, progress);
+    let started = std::time::Instant::now();
+    let mut tried = Vec::new();
+    let mut best: Option<(u64, TrainOutcome)> = None;
+    for r in 0..cfg.restarts.max(1) {
+        let seed = cfg.seed.wrapping_add(r as u64);
+        let outcome = train(dims, &tr, &va, &cfg.options, seed, progress);
+        tried.push((seed, outcome.val_mse));
+        let better = best
+            .as_ref()
+            .is_none_or(|(_, b)| outcome.val_mse < b.val_mse);
+        let done = outcome.val_mse <= cfg.good_enough_val_mse;
+        if better {
+            best = Some((seed, outcome));
+        }
+        if done {
+            break;
+        }
+    }
+    let (seed, outcome) = best.expect("at least one initialisation");
     let net = outcome.net.clone().expect("training returns a network");
     let training = Training {
         options: cfg.options.clone(),
-        seed: cfg.seed,
+        seed,
+        initialisations: tried,
         split_seed: cfg.split_seed,
         data_source: data_source.into(),
         data_sha256: data_sha256.into(),
@@ -123,5 +149,6 @@ pub fn fit_pose_model(
         model,
         split,
         outcome,
+        seconds: started.elapsed().as_secs_f64(),
     })
 }

@@ -5,6 +5,9 @@
 //! recorded-feed format, the paper's fault database, the networks and their trainers, the
 //! metrics and the paper's studies.
 
+// Numerical kernels (matrix blocks, joint loops) read more plainly with explicit indices.
+#![allow(clippy::needless_range_loop)]
+
 pub mod dataset;
 pub mod features;
 pub mod feed;
@@ -13,5 +16,7 @@ pub mod kin;
 pub mod metrics;
 pub mod model_file;
 pub mod nn;
+pub mod paper;
+pub mod plot;
 pub mod table;
 pub mod traj;

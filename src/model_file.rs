@@ -32,8 +32,10 @@ pub struct Weights {
 pub struct Training {
     /// Trainer settings.
     pub options: TrainOptions,
-    /// Seed of the initial weights (and of the per-sample order for `gd`).
+    /// Seed of the kept initial weights (and of the per-sample order for `gd`).
     pub seed: u64,
+    /// Every initialisation tried: (seed, best validation MSE); the lowest was kept.
+    pub initialisations: Vec<(u64, f64)>,
     /// Seed of the 70/15/15 split.
     pub split_seed: u64,
     /// Where the training data came from.

@@ -37,6 +37,12 @@ pub struct TrainArgs {
     /// Seed of the 70/15/15 split.
     #[arg(long)]
     split_seed: Option<u64>,
+    /// Initialisations to try (seeds S, S+1, ...); the lowest validation error is kept.
+    #[arg(long, default_value_t = 1)]
+    restarts: usize,
+    /// With --restarts: stop once the validation MSE is at or below this.
+    #[arg(long, default_value_t = 0.0)]
+    good_enough_val_mse: f64,
     /// Model name (default: the output file's stem).
     #[arg(long)]
     name: Option<String>,
@@ -77,6 +83,8 @@ pub fn run(a: TrainArgs) -> Result<ExitCode> {
         options,
         seed: a.seed,
         split_seed: a.split_seed.unwrap_or(a.seed),
+        restarts: a.restarts.max(1),
+        good_enough_val_mse: a.good_enough_val_mse,
     };
     let kin_model = loaded.feed.meta.model().unwrap_or("ur10").to_string();
     eprintln!(

@@ -57,12 +57,11 @@ impl<'a> Lm<'a> {
         self.jtj.iter_mut().for_each(|v| *v = 0.0);
         self.jte.iter_mut().for_each(|v| *v = 0.0);
         let mut m_a = DMatrix::<f64>::zeros(n_uu, nx * nx);
-        let mut m_b = DMatrix::<f64>::zeros(no * nh * nhh, nx);
+        let mut m_b: Vec<DMatrix<f64>> = (0..no).map(|_| DMatrix::zeros(nh * nx, nhh)).collect();
         let mut m_c: Vec<DMatrix<f64>> = (0..no).map(|_| DMatrix::zeros(nhh, nhh)).collect();
         let mut ua = DMatrix::<f64>::zeros(n_uu, CHUNK);
         let mut xa = DMatrix::<f64>::zeros(nx * nx, CHUNK);
-        let mut bv = DMatrix::<f64>::zeros(no * nh * nhh, CHUNK);
-        let mut xt_m = DMatrix::<f64>::zeros(nx, CHUNK);
+        let mut qv: Vec<DMatrix<f64>> = (0..no).map(|_| DMatrix::zeros(nh * nx, CHUNK)).collect();
         let mut cv: Vec<DMatrix<f64>> = (0..no).map(|_| DMatrix::zeros(nhh, CHUNK)).collect();
         let mut h = vec![0.0; nh];
         let mut y = vec![0.0; no];
@@ -79,8 +78,7 @@ impl<'a> Lm<'a> {
             if len < CHUNK {
                 ua.fill(0.0);
                 xa.fill(0.0);
-                bv.fill(0.0);
-                xt_m.fill(0.0);
+                qv.iter_mut().for_each(|q| q.fill(0.0));
                 cv.iter_mut().for_each(|c| c.fill(0.0));
             }
             for c in 0..len {
@@ -130,22 +128,22 @@ impl<'a> Lm<'a> {
                         col[i * nx + i2] = xt[i] * xt[i2];
                     }
                 }
-                xt_m.column_mut(c).copy_from_slice(&xt);
-                let mut col = bv.column_mut(c);
+                // q_o = u_o (x) x~, so that B_o = sum_s q_o (g_o h~)^T.
                 for o in 0..no {
+                    let mut col = qv[o].column_mut(c);
                     for k in 0..nh {
-                        let gu = g[o] * u[o * nh + k];
-                        let base = (o * nh + k) * nhh;
-                        for m in 0..nhh {
-                            col[base + m] = gu * ht[m];
+                        let uo = u[o * nh + k];
+                        for i in 0..nx {
+                            col[k * nx + i] = uo * xt[i];
                         }
                     }
                 }
             }
             m_a.gemm(1.0, &ua, &xa.transpose(), 1.0);
-            m_b.gemm(1.0, &bv, &xt_m.transpose(), 1.0);
             for o in 0..no {
-                m_c[o].gemm(1.0, &cv[o], &cv[o].transpose(), 1.0);
+                let cvt = cv[o].transpose();
+                m_b[o].gemm(1.0, &qv[o], &cvt, 1.0);
+                m_c[o].gemm(1.0, &cv[o], &cvt, 1.0);
             }
             start += len;
         }
@@ -168,7 +166,7 @@ impl<'a> Lm<'a> {
                 for i in 0..nx {
                     let row = (k * nx + i) * p_all + off;
                     for m in 0..nhh {
-                        self.jtj[row + m] = m_b[((o * nh + k) * nhh + m, i)];
+                        self.jtj[row + m] = m_b[o][(k * nx + i, m)];
                     }
                 }
             }

@@ -13,6 +13,7 @@ pub mod features;
 pub mod feed;
 pub mod fit;
 pub mod kin;
+pub mod kpca;
 pub mod metrics;
 pub mod model_file;
 pub mod nn;

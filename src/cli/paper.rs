@@ -6,12 +6,28 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use jointwatch::nn::TrainerKind;
-use jointwatch::paper::{table4, table4_report};
+use jointwatch::paper::{
+    ik_compare, ik_compare_report, kpca_report, kpca_study, table4, table4_report,
+};
 
 #[derive(Debug, Subcommand)]
 pub enum PaperCommand {
     /// Table IV: the nine cells, trained with LM and with the paper's plain gradient descent.
     Table4(Table4Args),
+    /// Section 4.2: the inverse-kinematics method against the network, with measurement errors.
+    IkCompare(StudyArgs),
+    /// Fig. 7: kernel PCA fitted on healthy poses, per-joint contributions, beside the network.
+    Kpca(StudyArgs),
+}
+
+/// Arguments of the studies that train the paper's 250 Hz network once.
+#[derive(Debug, Args)]
+pub struct StudyArgs {
+    #[command(flatten)]
+    report: ReportArgs,
+    /// Seed of the measurement noise, the weights and the split.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
 }
 
 /// Where the report goes.
@@ -58,6 +74,8 @@ pub struct Table4Args {
 pub fn run(c: PaperCommand) -> Result<ExitCode> {
     match c {
         PaperCommand::Table4(a) => run_table4(a),
+        PaperCommand::IkCompare(a) => run_ik_compare(a),
+        PaperCommand::Kpca(a) => run_kpca(a),
     }
 }
 
@@ -124,6 +142,75 @@ fn run_table4(a: Table4Args) -> Result<ExitCode> {
     if let Some(j) = &a.report.json {
         let cells: Vec<&table4::Table4Cell> = run.cells.iter().map(|(c, _)| c).collect();
         write_json(j, &cells)?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_ik_compare(a: StudyArgs) -> Result<ExitCode> {
+    let o = table4::Table4Options {
+        seed: a.seed,
+        ..Default::default()
+    };
+    eprintln!(
+        "section 4.2: training the 250 Hz / 0.5 deg network, then IK and network on three measurement-error cases"
+    );
+    let r = ik_compare::run(&o);
+    println!(
+        "{:<8} {:>10} {:>12} {:>10} {:>10}",
+        "case", "ik_right", "ik_sample%", "net_psi%", "net_top1%"
+    );
+    for c in &r.cases {
+        println!(
+            "{:<8} {:>8}/6 {:>12.1} {:>10.2} {:>10.2}",
+            c.name,
+            c.ik_correct_joints,
+            100.0 * c.ik_sample_top1,
+            100.0 * c.network.psi,
+            100.0 * c.network.top1
+        );
+    }
+    eprintln!("done in {:.0} s", r.seconds);
+    if let Some(dir) = &a.report.out {
+        ik_compare_report::write(dir, &r, &command_line())?;
+        eprintln!("report: {}", dir.join("report.md").display());
+    }
+    if let Some(j) = &a.report.json {
+        write_json(j, &r)?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_kpca(a: StudyArgs) -> Result<ExitCode> {
+    let o = table4::Table4Options {
+        seed: a.seed,
+        ..Default::default()
+    };
+    eprintln!(
+        "Fig. 7: training the 250 Hz / 1 deg network, fitting KPCA on its healthy training rows"
+    );
+    let r = kpca_study::run(&o);
+    println!("faulty_joint  kpca_names  own_contribution%  spe_detect%");
+    for j in 0..6 {
+        println!(
+            "{:>12}  {:>10}  {:>17.1}  {:>11.1}",
+            j + 1,
+            r.kpca_decision[j],
+            100.0 * r.contribution[j][j],
+            100.0 * r.spe_detection[j + 1]
+        );
+    }
+    println!(
+        "kpca per-sample top-1 (faulty rows) {:.1}%, network {:.1}%",
+        100.0 * r.kpca_top1_faulty,
+        100.0 * r.network_top1_faulty
+    );
+    eprintln!("done in {:.0} s", r.seconds);
+    if let Some(dir) = &a.report.out {
+        kpca_report::write(dir, &r, &command_line())?;
+        eprintln!("report: {}", dir.join("report.md").display());
+    }
+    if let Some(j) = &a.report.json {
+        write_json(j, &r)?;
     }
     Ok(ExitCode::SUCCESS)
 }

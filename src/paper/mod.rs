@@ -1,6 +1,10 @@
 //! The paper's studies re-run: Table IV, the inverse-kinematics comparison with measurement
 //! errors (section 4.2), and the KPCA comparison (Fig. 7), each with a Markdown report.
 
+pub mod ik_compare;
+pub mod ik_compare_report;
+pub mod kpca_report;
+pub mod kpca_study;
 pub mod table4;
 pub mod table4_report;
 

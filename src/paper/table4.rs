@@ -136,13 +136,14 @@ fn outputs_of(f: &Fitted, rows: &[crate::feed::FeedRow]) -> TestOutputs {
     TestOutputs { by_class }
 }
 
-fn run_cell(
+/// Generates the paper's database for one cell and trains the paper's network on it, as
+/// Table IV does (the other studies reuse it).
+pub fn fit_cell(
     freq: f64,
     fault: f64,
-    paper_psi: f64,
     trainer: TrainerKind,
     o: &Table4Options,
-) -> (Table4Cell, TestOutputs) {
+) -> (Fitted, Vec<crate::feed::FeedRow>) {
     let spec = DatasetSpec::paper(freq, fault, o.seed);
     let bytes = spec.to_feed_bytes().expect("the paper's spec is valid");
     let rows = spec.generate().expect("the paper's spec is valid");
@@ -178,6 +179,17 @@ fn run_cell(
         &mut |_| {},
     )
     .expect("generated rows are labelled");
+    (fitted, rows)
+}
+
+fn run_cell(
+    freq: f64,
+    fault: f64,
+    paper_psi: f64,
+    trainer: TrainerKind,
+    o: &Table4Options,
+) -> (Table4Cell, TestOutputs) {
+    let (fitted, rows) = fit_cell(freq, fault, trainer, o);
     let test = fitted.model.metrics["test"].clone();
     let mut zero = Scorer::default();
     for &i in &fitted.split.test {

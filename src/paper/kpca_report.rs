@@ -90,22 +90,28 @@ pub fn write(dir: &Path, r: &KpcaStudy, command: &str) -> anyhow::Result<()> {
         100.0 * r.network.psi,
         100.0 * r.network.top1
     );
-    let max_share = r
-        .contribution
+    let own: Vec<f64> = (0..6).map(|j| 100.0 * r.contribution[j][j]).collect();
+    let (lo, hi) = own
         .iter()
-        .enumerate()
-        .map(|(j, c)| c[j])
-        .fold(0.0f64, f64::max);
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
     let _ = writeln!(
         s,
-        "- The paper says KPCA's contributions differ little between joints and its accuracy is not very high, and that the \
-         network does clearly better. Here the faulty joint's own mean contribution is at most {:.0}%; {}.",
-        100.0 * max_share,
-        if r.network_top1_faulty > r.kpca_top1_faulty {
-            "the network does better on the same rows, as the paper says"
+        "- The paper says KPCA's contributions differ little between joints. That agrees: the faulty joint's own mean share is \
+         {lo:.0}-{hi:.0}%, against 100/6 = 17% for an even spread. The paper also says KPCA's accuracy is not very high; in our \
+         reading the largest contribution still names the faulty joint in {:.1}% of faulty rows, so {}. The network is {} on the \
+         same rows ({:+.1} points).",
+        100.0 * r.kpca_top1_faulty,
+        if r.kpca_top1_faulty >= 0.95 {
+            "that part does not agree"
         } else {
-            "the network does not do better on the same rows, unlike what the paper says"
-        }
+            "that part agrees"
+        },
+        if r.network_top1_faulty > r.kpca_top1_faulty {
+            "better"
+        } else {
+            "not better"
+        },
+        100.0 * (r.network_top1_faulty - r.kpca_top1_faulty)
     );
     let _ = writeln!(s, "\nFigure: `kpca_contribution.svg`.");
     std::fs::write(dir.join("report.md"), s)?;

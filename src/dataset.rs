@@ -5,7 +5,7 @@
 //! The classes are laid end to end in time (class c occupies [c*T, (c+1)*T)) so that the
 //! database is a valid feed with strictly increasing `t_s`.
 
-use nalgebra::{Isometry3, Rotation3, Vector3};
+use nalgebra::{Rotation3, Vector3};
 use rand::SeedableRng;
 use rand::rngs::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -39,9 +39,9 @@ impl MeasurementErrors {
     }
 
     /// The pose as the sensor reports it: `[x, y, z, roll, pitch, yaw]` (mm, deg).
-    pub fn measure(&self, truth: &Isometry3<f64>, rng: &mut ChaCha8Rng) -> [f64; 6] {
+    pub fn measure(&self, truth: &crate::kin::Pose, rng: &mut ChaCha8Rng) -> [f64; 6] {
         let mut p = truth.translation.vector;
-        let mut r = truth.rotation.to_rotation_matrix();
+        let mut r = truth.rotation;
         if self.pos_noise_mm > 0.0 {
             let n = Normal::new(0.0, self.pos_noise_mm).expect("finite sd");
             p += Vector3::new(n.sample(rng), n.sample(rng), n.sample(rng));

@@ -44,7 +44,7 @@ pub struct Training {
     pub data_sha256: String,
     /// Rows of the training data file.
     pub data_rows: usize,
-    /// Epochs, stop reason, time.
+    /// Epochs and stop reason (no wall time: the same seed gives the same file).
     pub outcome: TrainOutcomeRecord,
 }
 
@@ -61,8 +61,6 @@ pub struct TrainOutcomeRecord {
     pub train_mse: f64,
     /// Validation MSE of the kept weights.
     pub val_mse: f64,
-    /// Seconds spent training.
-    pub seconds: f64,
 }
 
 impl From<&TrainOutcome> for TrainOutcomeRecord {
@@ -73,7 +71,6 @@ impl From<&TrainOutcome> for TrainOutcomeRecord {
             stop: o.stop,
             train_mse: o.train_mse,
             val_mse: o.val_mse,
-            seconds: o.seconds,
         }
     }
 }
@@ -309,5 +306,71 @@ impl ModelFile {
         let mut x = vec![0.0; self.dims.inputs];
         self.inputs(row, &mut x);
         net.forward(&x)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fit::{FitConfig, fit_pose_model};
+    use crate::nn::{TrainOptions, TrainerKind};
+
+    fn small_model() -> ModelFile {
+        let rows = crate::dataset::DatasetSpec::paper(50.0, 1.0, 1)
+            .generate()
+            .unwrap();
+        let mut options = TrainOptions::new(TrainerKind::Lm);
+        options.max_epochs = 5;
+        let cfg = FitConfig {
+            name: "t".into(),
+            hidden: 4,
+            options,
+            seed: 3,
+            split_seed: 3,
+            restarts: 1,
+            good_enough_val_mse: 0.0,
+        };
+        fit_pose_model(&rows, "mem", "00", "ur10-paper", &cfg, &mut |_| {})
+            .unwrap()
+            .model
+    }
+
+    #[test]
+    fn weights_round_trip_bit_for_bit() {
+        let m = small_model();
+        let json = m.to_json();
+        let back = ModelFile::from_json(&json, "mem").unwrap();
+        let bits = |m: &ModelFile| {
+            m.mlp()
+                .params
+                .iter()
+                .map(|v| v.to_bits())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(bits(&m), bits(&back));
+        assert_eq!(back.to_json(), json);
+    }
+
+    #[test]
+    fn inconsistent_files_are_refused_with_the_reason() {
+        let m = small_model();
+        let mut wrong = m.clone();
+        wrong.dims.hidden = 13;
+        let e = ModelFile::from_json(&wrong.to_json(), "x.json")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("x.json") && e.contains("weights.hidden"), "{e}");
+        let mut v = m.clone();
+        v.version = 99;
+        assert!(
+            ModelFile::from_json(&v.to_json(), "x")
+                .unwrap_err()
+                .to_string()
+                .contains("version 99")
+        );
+        let e = ModelFile::from_json("{\"format\": 1}", "x")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 1"), "{e}");
     }
 }

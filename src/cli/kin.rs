@@ -6,10 +6,11 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
+use jointwatch::kin::Pose;
 use jointwatch::kin::rotation::orthonormalize;
 use jointwatch::kin::{EulerPaper, RobotModel};
 use jointwatch::table::{TableError, TableReader};
-use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion};
+use nalgebra::{Matrix3, Translation3};
 
 #[derive(Debug, Subcommand)]
 pub enum KinCommand {
@@ -62,7 +63,7 @@ fn fk(model: &RobotModel, input: impl BufRead, mut out: impl Write) -> Result<Ex
         }
         let pose = model.fk(&q);
         let p = pose.translation.vector;
-        let r = pose.rotation.to_rotation_matrix();
+        let r = pose.rotation;
         let e = EulerPaper::from_rotation(&r);
         write!(
             out,
@@ -130,10 +131,7 @@ fn ik(model: &RobotModel, input: impl BufRead, mut out: impl Write) -> Result<Ex
             };
             e.to_rotation()
         };
-        let pose = Isometry3::from_parts(
-            Translation3::new(p[0], p[1], p[2]),
-            UnitQuaternion::from_rotation_matrix(&rot),
-        );
+        let pose = Pose::from_parts(Translation3::new(p[0], p[1], p[2]), rot);
         let sols = model.ik(&pose)?;
         if sols.is_empty() {
             unreachable += 1;

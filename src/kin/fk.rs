@@ -1,24 +1,39 @@
 //! Forward kinematics of a DH chain: the frame of every joint and the tool pose.
 
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Point3, Rotation3, Translation3, Vector3};
 
+use super::Pose;
 use super::model::{DhJoint, Joints, RobotModel};
 
-/// The link transform `Rz(theta) Tz(d) Tx(a) Rx(alpha)` (eq. 1 of the paper), in mm.
-pub fn dh_transform(j: &DhJoint, theta_rad: f64) -> Isometry3<f64> {
-    let (s, c) = theta_rad.sin_cos();
-    let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), theta_rad)
-        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), j.alpha_deg.to_radians());
-    Isometry3::from_parts(Translation3::new(j.a_mm * c, j.a_mm * s, j.d_mm), rot)
+/// The link transform `Rz(theta) Tz(d) Tx(a) Rx(alpha)` (eq. 1 of the paper), in mm, built
+/// directly as the matrix of eq. 1.
+pub fn dh_transform(j: &DhJoint, theta_rad: f64) -> Pose {
+    let (st, ct) = theta_rad.sin_cos();
+    let (sa, ca) = j.alpha_deg.to_radians().sin_cos();
+    dh_matrix(st, ct, sa, ca, j.a_mm, j.d_mm)
+}
+
+#[inline]
+fn dh_matrix(st: f64, ct: f64, sa: f64, ca: f64, a: f64, d: f64) -> Pose {
+    #[rustfmt::skip]
+    let r = Matrix3::new(
+        ct, -st * ca, st * sa,
+        st, ct * ca, -ct * sa,
+        0.0, sa, ca,
+    );
+    Pose::from_parts(
+        Translation3::new(a * ct, a * st, d),
+        Rotation3::from_matrix_unchecked(r),
+    )
 }
 
 /// Every frame of the chain for one configuration, in the world frame (base frame applied).
 #[derive(Debug, Clone, Copy)]
 pub struct ChainFrames {
     /// `joint[0]` is the DH base frame, `joint[i]` the frame after joint i (`joint[6]` = flange).
-    pub joint: [Isometry3<f64>; 7],
+    pub joint: [Pose; 7],
     /// The tool point: flange times the model's tool frame.
-    pub tool: Isometry3<f64>,
+    pub tool: Pose,
 }
 
 impl ChainFrames {
@@ -53,7 +68,7 @@ impl RobotModel {
     }
 
     /// Pose of the tool point in the world frame at `q` (mm).
-    pub fn fk(&self, q: &Joints) -> Isometry3<f64> {
+    pub fn fk(&self, q: &Joints) -> Pose {
         self.frames(q).tool
     }
 }
@@ -81,7 +96,7 @@ mod tests {
             (t - Vector3::new(612.0, -256.1, 815.3)).norm() < 1e-9,
             "{t}"
         );
-        let e = EulerPaper::from_rotation(&p.rotation.to_rotation_matrix());
+        let e = EulerPaper::from_rotation(&p.rotation);
         assert!((e.roll_deg.abs() - 180.0).abs() < 1e-9 && e.pitch_deg.abs() < 1e-9);
         assert!((e.yaw_deg - 90.0).abs() < 1e-9, "{e:?}");
     }

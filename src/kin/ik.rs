@@ -8,7 +8,9 @@
 //! from the ideal UR structure is solved analytically on its ideal twin and then refined by
 //! Newton steps on the real model.
 
-use nalgebra::{Isometry3, Vector6};
+use nalgebra::Vector6;
+
+use super::Pose;
 
 use super::fk::dh_transform;
 use super::model::{Joints, RobotModel};
@@ -123,15 +125,11 @@ impl RobotModel {
 
     /// Every IK solution of a tool pose (world frame, mm). Wrist-singular poses (theta5 = 0 or
     /// 180 deg) have a free theta6; it is set to `q6_hint` deg (0 when `None`).
-    pub fn ik(&self, pose: &Isometry3<f64>) -> Result<IkSolutions, IkError> {
+    pub fn ik(&self, pose: &Pose) -> Result<IkSolutions, IkError> {
         self.ik_with_hint(pose, None)
     }
 
-    fn ik_with_hint(
-        &self,
-        pose: &Isometry3<f64>,
-        q6_hint: Option<f64>,
-    ) -> Result<IkSolutions, IkError> {
+    fn ik_with_hint(&self, pose: &Pose, q6_hint: Option<f64>) -> Result<IkSolutions, IkError> {
         let exact = self.ur_structure()?;
         let solver = if exact {
             self.clone()
@@ -158,11 +156,7 @@ impl RobotModel {
 
     /// The solution nearest `q_ref` (sum of squared wrapped joint differences), expressed as
     /// the angles closest to `q_ref` that lie within the joint limits. `None` when unreachable.
-    pub fn ik_nearest(
-        &self,
-        pose: &Isometry3<f64>,
-        q_ref: &Joints,
-    ) -> Result<Option<Joints>, IkError> {
+    pub fn ik_nearest(&self, pose: &Pose, q_ref: &Joints) -> Result<Option<Joints>, IkError> {
         let sols = self.ik_with_hint(pose, Some(q_ref[5]))?;
         let dist = |s: &Joints| {
             s.iter()
@@ -189,7 +183,7 @@ impl RobotModel {
 
     /// The closed form on an exactly UR-structured table; angles in the model convention, not
     /// yet wrapped or limit-checked.
-    fn ik_closed_form(&self, pose: &Isometry3<f64>, q6_free: f64) -> IkSolutions {
+    fn ik_closed_form(&self, pose: &Pose, q6_free: f64) -> IkSolutions {
         let j = &self.joints;
         let (a2, a3, d4, d6) = (j[1].a_mm, j[2].a_mm, j[3].d_mm, j[5].d_mm);
         let t06 = self.base_frame().inverse() * pose * self.tool_frame().inverse();
@@ -211,8 +205,7 @@ impl RobotModel {
                 continue;
             }
             let t16 = dh_transform(&j[0], t1).inverse() * t06;
-            let r16 = t16.rotation.to_rotation_matrix();
-            let r16 = r16.matrix();
+            let r16 = t16.rotation.matrix();
             let base5 = c5.clamp(-1.0, 1.0).acos();
             for t5 in [base5, -base5] {
                 let s5 = t5.sin();
@@ -223,7 +216,7 @@ impl RobotModel {
                 };
                 let t14 = t16 * (dh_transform(&j[4], t5) * dh_transform(&j[5], t6)).inverse();
                 let p14 = t14.translation.vector;
-                let r14 = t14.rotation.to_rotation_matrix();
+                let r14 = t14.rotation.matrix();
                 let t234 = r14[(1, 0)].atan2(r14[(0, 0)]);
                 let c3 = (p14.x * p14.x + p14.y * p14.y - a2 * a2 - a3 * a3) / (2.0 * a2 * a3);
                 if c3.abs() > 1.0 + 1e-9 {
@@ -244,14 +237,13 @@ impl RobotModel {
     }
 
     /// Newton (Gauss-Newton with the geometric Jacobian) refinement of a seed on this model.
-    fn refine(&self, pose: &Isometry3<f64>, seed: &Joints) -> Option<Joints> {
-        let target_r = pose.rotation.to_rotation_matrix();
+    fn refine(&self, pose: &Pose, seed: &Joints) -> Option<Joints> {
+        let target_r = pose.rotation;
         let mut q = *seed;
         for _ in 0..50 {
             let f = self.frames(&q);
             let dp = pose.translation.vector - f.tool.translation.vector;
-            let dr = rotation_log_deg(&target_r, &f.tool.rotation.to_rotation_matrix())
-                .map(f64::to_radians);
+            let dr = rotation_log_deg(&target_r, &f.tool.rotation).map(f64::to_radians);
             let err = Vector6::new(dp.x, dp.y, dp.z, dr.x, dr.y, dr.z);
             if dp.norm() < 1e-9 && dr.norm() < 1e-12 {
                 return Some(q);
@@ -291,7 +283,7 @@ mod tests {
     #[test]
     fn unreachable_pose_has_no_solution() {
         let m = RobotModel::ur10();
-        let far = Isometry3::translation(5000.0, 0.0, 0.0);
+        let far = Pose::translation(5000.0, 0.0, 0.0);
         assert!(m.ik(&far).unwrap().is_empty());
     }
 
@@ -299,7 +291,7 @@ mod tests {
     fn non_ur_model_is_refused_by_name() {
         let mut m = RobotModel::ur10();
         m.joints[1].alpha_deg = 45.0;
-        let e = m.ik(&Isometry3::identity()).unwrap_err().to_string();
+        let e = m.ik(&Pose::identity()).unwrap_err().to_string();
         assert!(e.contains("joints[1].alpha_deg"), "{e}");
     }
 

@@ -7,6 +7,9 @@ pub mod jacobian;
 pub mod model;
 pub mod rotation;
 
+/// A rigid transform in mm with its rotation as a matrix: what FK returns and IK takes.
+pub type Pose = nalgebra::IsometryMatrix3<f64>;
+
 pub use fk::ChainFrames;
 pub use ik::{IkError, IkSolutions};
 pub use model::{DhJoint, FrameSpec, Joints, ModelError, RobotModel};

@@ -4,7 +4,9 @@
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Rotation3, Translation3, Vector3};
+
+use super::Pose;
 use serde::{Deserialize, Serialize};
 
 /// Joint angles of a six-axis arm in degrees, in a model's own joint convention.
@@ -55,11 +57,11 @@ pub struct FrameSpec {
 
 impl FrameSpec {
     /// The frame as an isometry (mm).
-    pub fn isometry(&self) -> Isometry3<f64> {
+    pub fn isometry(&self) -> Pose {
         let r = Vector3::from(self.rotvec_deg) * (std::f64::consts::PI / 180.0);
-        Isometry3::from_parts(
+        Pose::from_parts(
             Translation3::from(Vector3::from(self.xyz_mm)),
-            UnitQuaternion::from_scaled_axis(r),
+            Rotation3::from_scaled_axis(r),
         )
     }
 }
@@ -254,13 +256,13 @@ impl RobotModel {
     }
 
     /// The base frame (identity when the model has none).
-    pub fn base_frame(&self) -> Isometry3<f64> {
-        self.base.map_or_else(Isometry3::identity, |f| f.isometry())
+    pub fn base_frame(&self) -> Pose {
+        self.base.map_or_else(Pose::identity, |f| f.isometry())
     }
 
     /// The tool frame (identity when the model has none).
-    pub fn tool_frame(&self) -> Isometry3<f64> {
-        self.tool.map_or_else(Isometry3::identity, |f| f.isometry())
+    pub fn tool_frame(&self) -> Pose {
+        self.tool.map_or_else(Pose::identity, |f| f.isometry())
     }
 
     /// Whether `q` lies within every joint's limits.

@@ -63,7 +63,7 @@ pub struct IkCompare {
     pub seconds: f64,
 }
 
-fn pose_of(row: &FeedRow) -> nalgebra::Isometry3<f64> {
+fn pose_of(row: &FeedRow) -> crate::kin::Pose {
     let p = row.pose;
     let r = EulerPaper {
         roll_deg: p[3],
@@ -71,10 +71,7 @@ fn pose_of(row: &FeedRow) -> nalgebra::Isometry3<f64> {
         yaw_deg: p[5],
     }
     .to_rotation();
-    nalgebra::Isometry3::from_parts(
-        nalgebra::Translation3::new(p[0], p[1], p[2]),
-        nalgebra::UnitQuaternion::from_rotation_matrix(&r),
-    )
+    crate::kin::Pose::from_parts(nalgebra::Translation3::new(p[0], p[1], p[2]), r)
 }
 
 fn run_case(

@@ -50,11 +50,11 @@ pub struct KpcaStudy {
 
 fn features(
     spec: &FeatureSpec,
-    pose: &nalgebra::Isometry3<f64>,
+    pose: &crate::kin::Pose,
     mean: &[f64; 6],
     sd: &[f64; 6],
 ) -> Vec<f64> {
-    let e = EulerPaper::from_rotation(&pose.rotation.to_rotation_matrix());
+    let e = EulerPaper::from_rotation(&pose.rotation);
     let t = pose.translation.vector;
     let row = FeedRow {
         t_s: 0.0,

@@ -27,7 +27,7 @@ fn table_ii_is_reproduced_to_a_micrometre() {
                 row[k]
             );
         }
-        let e = EulerPaper::from_rotation(&pose.rotation.to_rotation_matrix());
+        let e = EulerPaper::from_rotation(&pose.rotation);
         for (k, v) in [
             ("roll_deg", e.roll_deg),
             ("pitch_deg", e.pitch_deg),
@@ -110,7 +110,7 @@ proptest! {
             prop_assert!(s.iter().all(|a| *a > -180.0 && *a <= 180.0));
             let back = m.fk(s);
             let dp = (back.translation.vector - pose.translation.vector).norm();
-            let dr = back.rotation.angle_to(&pose.rotation);
+            let dr = jointwatch::kin::rotation::rotation_log(&(back.rotation * pose.rotation.inverse())).norm();
             prop_assert!(dp < 1e-6, "position off by {} mm for {:?}", dp, s);
             prop_assert!(dr < 1e-8, "rotation off by {} rad for {:?}", dr, s);
         }
@@ -130,11 +130,30 @@ proptest! {
             let (p1, p0) = (m.fk(&qp), m.fk(&qm));
             let dp: Vector3<f64> = (p1.translation.vector - p0.translation.vector) / (2.0 * h);
             let dr = jointwatch::kin::rotation::rotation_log_deg(
-                &p1.rotation.to_rotation_matrix(), &p0.rotation.to_rotation_matrix()) / (2.0 * h);
+                &p1.rotation, &p0.rotation) / (2.0 * h);
             for r in 0..3 {
                 prop_assert!((j[(r, c)] - dp[r]).abs() < 1e-5, "lin J{}{}: {} vs {}", r, c, j[(r, c)], dp[r]);
                 prop_assert!((j[(r + 3, c)] - dr[r]).abs() < 1e-7, "ang J{}{}: {} vs {}", r + 3, c, j[(r + 3, c)], dr[r]);
             }
         }
+    }
+}
+
+#[test]
+fn embedded_table_iv_matches_the_shared_csv() {
+    let rows = read_csv("../shared/data/paper_table4.csv");
+    assert_eq!(rows.len(), 9);
+    for (row, &(f, d, psi)) in rows
+        .iter()
+        .zip(jointwatch::paper::table4::PAPER_TABLE4.iter())
+    {
+        assert_eq!(
+            (
+                num(row, "f_hz"),
+                num(row, "fault_deg"),
+                num(row, "psi_percent")
+            ),
+            (f, d, psi)
+        );
     }
 }

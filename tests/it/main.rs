@@ -1,4 +1,5 @@
 //! The one integration-test binary: each module covers one capability, end to end.
 
+mod cli;
 mod kin_reference;
 mod support;

@@ -1,0 +1,43 @@
+//! Criterion benches of the offline core: FK, IK, Jacobian, and the f64 MLP forward pass of the
+//! paper's 6-13-6 network. `cargo bench --bench kinematics`.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use jointwatch::kin::RobotModel;
+use jointwatch::nn::{Dims, Mlp};
+use rand::SeedableRng;
+use std::hint::black_box;
+
+fn kinematics(c: &mut Criterion) {
+    let m = RobotModel::ur10();
+    let q = [20.0, -70.0, 80.0, -30.0, 50.0, 60.0];
+    let pose = m.fk(&q);
+    c.bench_function("fk ur10", |b| b.iter(|| m.fk(black_box(&q))));
+    c.bench_function("jacobian ur10", |b| b.iter(|| m.jacobian(black_box(&q))));
+    c.bench_function("ik ur10 (all 8)", |b| {
+        b.iter(|| m.ik(black_box(&pose)).unwrap())
+    });
+    c.bench_function("ik ur10 nearest", |b| {
+        b.iter(|| m.ik_nearest(black_box(&pose), &q).unwrap())
+    });
+}
+
+fn mlp(c: &mut Criterion) {
+    let d = Dims {
+        inputs: 6,
+        hidden: 13,
+        outputs: 6,
+    };
+    let net = Mlp::init(d, &mut rand::rngs::ChaCha8Rng::seed_from_u64(1));
+    let x = [0.1, -0.2, 0.3, 0.4, -0.5, 0.6];
+    let mut h = [0.0; 13];
+    let mut y = [0.0; 6];
+    c.bench_function("mlp 6-13-6 forward (f64, training form)", |b| {
+        b.iter(|| {
+            net.forward_into(black_box(&x), &mut h, &mut y);
+            y[0]
+        })
+    });
+}
+
+criterion_group!(benches, kinematics, mlp);
+criterion_main!(benches);

@@ -1,0 +1,286 @@
+//! The `jointwatch` binary as a user runs it: kinematics filters, dataset, train, eval; their
+//! error messages and exit codes; byte-for-byte determinism.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+/// Runs the binary with `args`, feeding `stdin`.
+pub fn jw(args: &[&str], stdin: &str) -> Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_jointwatch"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the binary runs");
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(stdin.as_bytes())
+        .unwrap();
+    child.wait_with_output().unwrap()
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// A fresh temporary directory for one test, removed on drop.
+pub struct TempDir(pub PathBuf);
+
+impl TempDir {
+    pub fn new(name: &str) -> Self {
+        let p = std::env::temp_dir().join(format!("jw-it-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::create_dir_all(&p).unwrap();
+        TempDir(p)
+    }
+    pub fn file(&self, name: &str) -> String {
+        self.0.join(name).display().to_string()
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+#[test]
+fn fk_then_ik_round_trips_through_csv() {
+    let out = jw(
+        &["kin", "fk", "--model", "ur10-paper"],
+        "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n30,-120,130,-30,40,30\n0,-90,90,0,0,0\n",
+    );
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let fk = text(&out.stdout);
+    let lines: Vec<&str> = fk.lines().collect();
+    assert_eq!(lines.len(), 3);
+    assert!(lines[0].starts_with("x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg,r00"));
+    let x: f64 = lines[1].split(',').next().unwrap().parse().unwrap();
+    assert!((x - 572.7).abs() < 1e-3, "{}", lines[1]);
+    // Feed FK's output (it has both r.. and Euler columns) back to IK.
+    let out = jw(&["kin", "ik", "--model", "ur10-paper"], &fk);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let ik = text(&out.stdout);
+    assert!(ik.starts_with("case,q1_deg"));
+    let case0: Vec<&str> = ik.lines().skip(1).filter(|l| l.starts_with("0,")).collect();
+    assert!(case0.len() >= 2 && case0.len() <= 8);
+    assert!(
+        case0
+            .iter()
+            .any(|l| l
+                .starts_with("0,30.000000,-120.000000,130.000000,-30.000000,40.000000,30.000000")),
+        "{ik}"
+    );
+    // Euler-only input works too.
+    let out = jw(
+        &["kin", "ik", "--model", "ur10-paper"],
+        "x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg\n572.7,59.837,473.358,165.557,64.975,121.313\n",
+    );
+    assert!(out.status.success());
+    assert!(text(&out.stdout).lines().count() > 1);
+}
+
+#[test]
+fn malformed_rows_name_the_line_and_column() {
+    let out = jw(
+        &["kin", "fk"],
+        "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n0,0,0,0,0,0\n0,abc,0,0,0,0\n",
+    );
+    assert_eq!(out.status.code(), Some(2));
+    let e = text(&out.stderr);
+    assert!(
+        e.contains("stdin: line 3, column q2_deg: cannot parse 'abc'"),
+        "{e}"
+    );
+    let out = jw(&["kin", "fk"], "q1_deg,q2_deg\n0,0\n");
+    assert!(text(&out.stderr).contains("column q3_deg: required column is missing"));
+    let out = jw(
+        &["kin", "ik"],
+        "x_mm,y_mm,z_mm,r00,r01,r02,r10,r11,r12,r20,r21,r22\n500,0,500,2,0,0,0,1,0,0,0,1\n",
+    );
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("line 2, column r00: r00..r22 is not a rotation matrix"));
+    let out = jw(&["kin", "fk", "--model", "nosuch"], "");
+    assert!(text(&out.stderr).contains("unknown kinematic model 'nosuch'"));
+}
+
+#[test]
+fn a_calibrated_model_file_is_accepted() {
+    let dir = TempDir::new("model");
+    let out = jw(&["kin", "model", "--model", "ur10"], "");
+    let toml = text(&out.stdout).replace("163.941", "164.0");
+    let path = dir.file("cell7.toml");
+    std::fs::write(&path, toml).unwrap();
+    let out = jw(
+        &["kin", "fk", "--model", &path],
+        "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n0,0,0,0,0,0\n",
+    );
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stdout)
+            .lines()
+            .nth(1)
+            .unwrap()
+            .contains(",-256.200000,"),
+        "{}",
+        text(&out.stdout)
+    );
+}
+
+fn dataset(dir: &TempDir, name: &str, extra: &[&str]) -> String {
+    let f = dir.file(name);
+    let mut args = vec!["dataset", "--freq", "50", "--fault-deg", "1", "-o", &f];
+    args.extend_from_slice(extra);
+    let out = jw(&args, "");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    f
+}
+
+#[test]
+fn datasets_and_models_are_deterministic_and_eval_scores_them() {
+    let dir = TempDir::new("train");
+    let noisy = [
+        "--pos-noise-mm",
+        "0.2",
+        "--rot-noise-deg",
+        "0.05",
+        "--seed",
+        "9",
+    ];
+    let a = dataset(&dir, "a.csv", &noisy);
+    let b = dataset(&dir, "b.csv", &noisy);
+    assert!(
+        std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(),
+        "same seed, same dataset bytes"
+    );
+    let c = dataset(
+        &dir,
+        "c.csv",
+        &[
+            "--pos-noise-mm",
+            "0.2",
+            "--rot-noise-deg",
+            "0.05",
+            "--seed",
+            "10",
+        ],
+    );
+    assert!(
+        std::fs::read(&a).unwrap() != std::fs::read(&c).unwrap(),
+        "another seed, other bytes"
+    );
+    let head = std::fs::read_to_string(&a).unwrap();
+    assert!(head.starts_with("# jointwatch feed v1\n# model: ur10-paper\n"));
+    assert!(head.contains("# seed: 9\n") && head.contains("# pos_noise_mm: 0.2\n"));
+    assert_eq!(
+        head.lines().filter(|l| !l.starts_with('#')).count(),
+        1 + 1400
+    );
+
+    let clean = dataset(&dir, "clean.csv", &[]);
+    let m1 = dir.file("m1.json");
+    let m2 = dir.file("m2.json");
+    for m in [&m1, &m2] {
+        let out = jw(
+            &[
+                "train",
+                "--data",
+                &clean,
+                "--seed",
+                "4",
+                "--max-epochs",
+                "40",
+                "--name",
+                "m",
+                "-q",
+                "-o",
+                m,
+            ],
+            "",
+        );
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        assert!(text(&out.stderr).contains("psi (eq. 12)"));
+    }
+    let (b1, b2) = (
+        std::fs::read_to_string(&m1).unwrap(),
+        std::fs::read_to_string(&m2).unwrap(),
+    );
+    assert!(b1 == b2, "same seed, same model bytes");
+    let out = jw(
+        &[
+            "eval", "--model", &m1, "--data", &clean, "--split", "test", "--json",
+        ],
+        "",
+    );
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let e: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(e["samples"], 210);
+    let psi = e["psi"].as_f64().unwrap();
+    assert!(
+        psi > 11.0 / 12.0,
+        "a trained network beats the all-zero output: psi {psi}"
+    );
+    // The model's split is tied to its data file.
+    let out = jw(
+        &["eval", "--model", &m1, "--data", &a, "--split", "test"],
+        "",
+    );
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("needs the file the model was trained on"));
+}
+
+#[test]
+fn bad_feeds_are_reported_and_counted() {
+    let dir = TempDir::new("badfeed");
+    let clean = dataset(&dir, "clean.csv", &[]);
+    let mut text_in = std::fs::read_to_string(&clean).unwrap();
+    text_in = text_in.replacen("\n0.020000,", "\n0.020000x,", 1);
+    let bad = dir.file("bad.csv");
+    std::fs::write(&bad, &text_in).unwrap();
+    let m = dir.file("m.json");
+    let out = jw(
+        &["train", "--data", &bad, "--max-epochs", "2", "-q", "-o", &m],
+        "",
+    );
+    assert!(out.status.success());
+    assert!(
+        text(&out.stderr).contains("skipped 1 bad rows"),
+        "{}",
+        text(&out.stderr)
+    );
+    let out = jw(
+        &[
+            "train",
+            "--data",
+            &bad,
+            "--strict",
+            "--max-epochs",
+            "2",
+            "-q",
+            "-o",
+            &m,
+        ],
+        "",
+    );
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("line 19, column t_s"),
+        "{}",
+        text(&out.stderr)
+    );
+    let out = jw(
+        &[
+            "eval",
+            "--model",
+            Path::new(&dir.file("none.json")).to_str().unwrap(),
+            "--data",
+            &clean,
+        ],
+        "",
+    );
+    assert!(text(&out.stderr).contains("none.json"));
+}

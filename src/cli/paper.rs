@@ -83,7 +83,7 @@ fn command_line() -> String {
     std::env::args().collect::<Vec<_>>().join(" ")
 }
 
-fn write_json(path: &PathBuf, value: &impl serde::Serialize) -> Result<()> {
+fn write_json<T: serde::Serialize + ?Sized>(path: &PathBuf, value: &T) -> Result<()> {
     let text = serde_json::to_string_pretty(value)? + "\n";
     if path.as_os_str() == "-" {
         print!("{text}");
@@ -91,6 +91,24 @@ fn write_json(path: &PathBuf, value: &impl serde::Serialize) -> Result<()> {
         std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(())
+}
+
+/// Writes the Markdown report (if `--out`) and the JSON (if `--json`) of a finished study.
+fn emit<T: serde::Serialize + ?Sized>(
+    report: &ReportArgs,
+    seconds: f64,
+    json: &T,
+    write_md: impl FnOnce(&std::path::Path, &str) -> Result<()>,
+) -> Result<ExitCode> {
+    eprintln!("done in {seconds:.0} s");
+    if let Some(dir) = &report.out {
+        write_md(dir, &command_line())?;
+        eprintln!("report: {}", dir.join("report.md").display());
+    }
+    if let Some(j) = &report.json {
+        write_json(j, json)?;
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn run_table4(a: Table4Args) -> Result<ExitCode> {
@@ -134,16 +152,10 @@ fn run_table4(a: Table4Args) -> Result<ExitCode> {
             c.freq_hz, c.fault_deg, c.trainer, c.paper_psi, c.psi, c.top1, c.zero_baseline_psi
         );
     }
-    eprintln!("done in {:.0} s", run.seconds);
-    if let Some(dir) = &a.report.out {
-        table4_report::write(dir, &run, &command_line())?;
-        eprintln!("report: {}", dir.join("report.md").display());
-    }
-    if let Some(j) = &a.report.json {
-        let cells: Vec<&table4::Table4Cell> = run.cells.iter().map(|(c, _)| c).collect();
-        write_json(j, &cells)?;
-    }
-    Ok(ExitCode::SUCCESS)
+    let cells: Vec<&table4::Table4Cell> = run.cells.iter().map(|(c, _)| c).collect();
+    emit(&a.report, run.seconds, &cells, |dir, cmd| {
+        table4_report::write(dir, &run, cmd)
+    })
 }
 
 fn run_ik_compare(a: StudyArgs) -> Result<ExitCode> {
@@ -169,15 +181,9 @@ fn run_ik_compare(a: StudyArgs) -> Result<ExitCode> {
             100.0 * c.network.top1
         );
     }
-    eprintln!("done in {:.0} s", r.seconds);
-    if let Some(dir) = &a.report.out {
-        ik_compare_report::write(dir, &r, &command_line())?;
-        eprintln!("report: {}", dir.join("report.md").display());
-    }
-    if let Some(j) = &a.report.json {
-        write_json(j, &r)?;
-    }
-    Ok(ExitCode::SUCCESS)
+    emit(&a.report, r.seconds, &r, |dir, cmd| {
+        ik_compare_report::write(dir, &r, cmd)
+    })
 }
 
 fn run_kpca(a: StudyArgs) -> Result<ExitCode> {
@@ -204,13 +210,7 @@ fn run_kpca(a: StudyArgs) -> Result<ExitCode> {
         100.0 * r.kpca_top1_faulty,
         100.0 * r.network_top1_faulty
     );
-    eprintln!("done in {:.0} s", r.seconds);
-    if let Some(dir) = &a.report.out {
-        kpca_report::write(dir, &r, &command_line())?;
-        eprintln!("report: {}", dir.join("report.md").display());
-    }
-    if let Some(j) = &a.report.json {
-        write_json(j, &r)?;
-    }
-    Ok(ExitCode::SUCCESS)
+    emit(&a.report, r.seconds, &r, |dir, cmd| {
+        kpca_report::write(dir, &r, cmd)
+    })
 }

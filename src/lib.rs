@@ -9,6 +9,8 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod dataset;
+pub mod emulator;
+pub mod engine;
 pub mod features;
 pub mod feed;
 pub mod fit;
@@ -19,5 +21,6 @@ pub mod model_file;
 pub mod nn;
 pub mod paper;
 pub mod plot;
+pub mod sensors;
 pub mod table;
 pub mod traj;

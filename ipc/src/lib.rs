@@ -1,7 +1,18 @@
-//! Wire types and service names shared by the jointwatch producer, daemon and line controllers.
+//! Wire types, service names and QoS shared by the jointwatch producer, daemon and line
+//! controllers, over iceoryx2 shared memory.
 //!
-//! This crate is deliberately small: it holds only what crosses a process boundary, so that an
-//! integrator's line controller can depend on it (and iceoryx2) and nothing else.
+//! This crate holds only what crosses a process boundary, so that an integrator's line
+//! controller depends on it and iceoryx2 and nothing else (see `examples/line_controller.rs`).
+//! Every process of a cell must be built against the same iceoryx2 version (`=0.10.0`) and
+//! open services through [`services`], which fixes their names and QoS.
+
+pub mod domain;
+pub mod services;
+pub mod time;
+pub mod wire;
+
+pub use domain::{DomainConfig, IpcError, RobotName};
+pub use wire::{EventKind, FaultEvent, PoseSample, Status, flags};
 
 /// Number of joints of the arms jointwatch diagnoses.
 pub const JOINTS: usize = 6;

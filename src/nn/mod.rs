@@ -1,5 +1,6 @@
 //! The paper's network: a one-hidden-layer sigmoid MLP, its input scaling, and its trainers.
 
+pub mod fixed;
 pub mod mlp;
 pub mod scaling;
 pub mod train;

@@ -1,0 +1,188 @@
+//! Which iceoryx2 domain a process joins (the config every node of a cell must share), robot
+//! names, and the errors of this crate.
+
+use iceoryx2::config::Config;
+use iceoryx2::prelude::*;
+
+/// Errors of the IPC layer, with the name of what failed.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// A name (domain, robot, service, path) is not acceptable.
+    #[error("invalid {what} '{value}': {why}")]
+    InvalidName {
+        /// What kind of name.
+        what: &'static str,
+        /// The name.
+        value: String,
+        /// The rule it breaks.
+        why: String,
+    },
+    /// iceoryx2 refused to create or open something.
+    #[error("iceoryx2: cannot {action} {name}: {detail}")]
+    Iceoryx {
+        /// What was attempted ("create node", "open service", ...).
+        action: &'static str,
+        /// Of what.
+        name: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+}
+
+impl IpcError {
+    pub(crate) fn iceoryx(action: &'static str, name: &str, e: impl core::fmt::Debug) -> Self {
+        IpcError::Iceoryx {
+            action,
+            name: name.to_string(),
+            detail: format!("{e:?}"),
+        }
+    }
+}
+
+fn check_name(what: &'static str, value: &str, max: usize) -> Result<(), IpcError> {
+    let bad = |why: &str| IpcError::InvalidName {
+        what,
+        value: value.to_string(),
+        why: why.to_string(),
+    };
+    if value.is_empty() || value.len() > max {
+        return Err(bad(&format!("must be 1 to {max} characters")));
+    }
+    if !value
+        .bytes()
+        .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
+    {
+        return Err(bad("may hold only letters, digits, '-' and '_'"));
+    }
+    Ok(())
+}
+
+/// A robot's name: 1 to 32 of `[A-Za-z0-9_-]`. It names the robot's services.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct RobotName(String);
+
+impl RobotName {
+    /// Validates a robot name.
+    pub fn new(name: &str) -> Result<Self, IpcError> {
+        check_name("robot name", name, 32)?;
+        Ok(RobotName(name.to_string()))
+    }
+
+    /// The name.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    /// The numeric id carried in every payload: FNV-1a (32 bit) of the name, so that producer,
+    /// daemon and controllers agree without sharing a table.
+    pub fn id(&self) -> u32 {
+        let mut h: u32 = 0x811c_9dc5;
+        for b in self.0.bytes() {
+            h ^= u32::from(b);
+            h = h.wrapping_mul(0x0100_0193);
+        }
+        h
+    }
+}
+
+impl core::fmt::Display for RobotName {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// The iceoryx2 domain of a cell: a prefix for every shared-memory name, and the directory of
+/// iceoryx2's other files. Every producer, daemon and controller of a cell uses the same one.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DomainConfig {
+    /// Domain name (`jointwatch` by default); becomes the prefix `<domain>_`.
+    pub domain: String,
+    /// iceoryx2 root path (default `/tmp/iceoryx2/`; under systemd `/run/jointwatch/iceoryx2/`).
+    pub root_path: Option<String>,
+}
+
+impl Default for DomainConfig {
+    fn default() -> Self {
+        DomainConfig {
+            domain: "jointwatch".into(),
+            root_path: None,
+        }
+    }
+}
+
+impl DomainConfig {
+    /// A domain with the default root path.
+    pub fn new(domain: &str) -> Self {
+        DomainConfig {
+            domain: domain.into(),
+            root_path: None,
+        }
+    }
+
+    /// The iceoryx2 configuration, built in code (no config-file lookup, so that a process
+    /// under systemd cannot land in another domain by accident).
+    pub fn iceoryx_config(&self) -> Result<Config, IpcError> {
+        check_name("domain", &self.domain, 48)?;
+        let mut config = Config::default();
+        let prefix = format!("{}_", self.domain);
+        config.global.prefix =
+            FileName::new(prefix.as_bytes()).map_err(|e| IpcError::InvalidName {
+                what: "domain",
+                value: self.domain.clone(),
+                why: format!("{e:?}"),
+            })?;
+        if let Some(root) = &self.root_path {
+            let mut root = root.clone();
+            if !root.ends_with('/') {
+                root.push('/');
+            }
+            let path = Path::new(root.as_bytes()).map_err(|e| IpcError::InvalidName {
+                what: "iceoryx2 root path",
+                value: root.clone(),
+                why: format!("{e:?}"),
+            })?;
+            config.global.set_root_path(&path);
+        }
+        Ok(config)
+    }
+
+    /// A node in this domain, named `name` (visible in `iox2 node list`).
+    pub fn node<S: iceoryx2::service::Service>(&self, name: &str) -> Result<Node<S>, IpcError> {
+        let config = self.iceoryx_config()?;
+        let node_name = NodeName::new(name).map_err(|e| IpcError::iceoryx("name node", name, e))?;
+        NodeBuilder::new()
+            .config(&config)
+            .name(&node_name)
+            .create::<S>()
+            .map_err(|e| IpcError::iceoryx("create node", name, e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_are_checked_and_ids_are_stable() {
+        assert!(RobotName::new("cell7-ur10_a").is_ok());
+        let e = RobotName::new("a/b").unwrap_err().to_string();
+        assert!(e.contains("robot name 'a/b'"), "{e}");
+        assert!(RobotName::new("").is_err());
+        assert_eq!(
+            RobotName::new("r1").unwrap().id(),
+            RobotName::new("r1").unwrap().id()
+        );
+        assert_ne!(
+            RobotName::new("r1").unwrap().id(),
+            RobotName::new("r2").unwrap().id()
+        );
+        let c = DomainConfig {
+            domain: "jwtest".into(),
+            root_path: Some("/tmp/jw-root".into()),
+        }
+        .iceoryx_config()
+        .unwrap();
+        assert_eq!(c.global.prefix.as_str(), "jwtest_");
+        assert!(DomainConfig::new("bad domain").iceoryx_config().is_err());
+    }
+}

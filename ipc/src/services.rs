@@ -1,0 +1,198 @@
+//! The per-robot services, their names and QoS: one place, used by producer, daemon and
+//! controllers alike (opening a service with other settings than it was created with fails).
+//!
+//! For robot `R`:
+//! - `jointwatch/R/pose`: [`PoseSample`]s, producer to daemon (publish-subscribe), plus an event
+//!   service of the same name the producer notifies after each send;
+//! - `jointwatch/R/fault`: [`FaultEvent`]s, daemon to controllers, plus its event service;
+//! - `jointwatch/R/status`: [`Status`] heartbeats, daemon to controllers, plus its event service.
+//!
+//! Publishers never block: safe overflow is on (a full subscriber buffer loses its oldest
+//! sample), so sequence numbers are how a consumer counts losses.
+
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+
+use crate::domain::{IpcError, RobotName};
+use crate::wire::{FaultEvent, PoseSample, Status};
+
+/// Buffer sizes and limits.
+pub mod qos {
+    /// Pose samples a subscriber can hold: one second at 250 Hz.
+    pub const POSE_BUFFER: usize = 256;
+    /// Pose subscribers (daemon, recorder, benches).
+    pub const POSE_MAX_SUBSCRIBERS: usize = 8;
+    /// Pose publishers (a restarted producer may overlap its dead predecessor until cleanup).
+    pub const POSE_MAX_PUBLISHERS: usize = 2;
+    /// Fault events a subscriber can hold.
+    pub const FAULT_BUFFER: usize = 64;
+    /// Fault-event subscribers (line controllers, watchers, benches).
+    pub const FAULT_MAX_SUBSCRIBERS: usize = 16;
+    /// Status heartbeats a subscriber can hold; the newest is also kept as history for late
+    /// joiners.
+    pub const STATUS_BUFFER: usize = 8;
+    /// Status subscribers.
+    pub const STATUS_MAX_SUBSCRIBERS: usize = 16;
+    /// Listeners per event service.
+    pub const EVENT_MAX_LISTENERS: usize = 16;
+    /// Notifiers per event service.
+    pub const EVENT_MAX_NOTIFIERS: usize = 4;
+    /// Nodes that may open one service.
+    pub const MAX_NODES: usize = 24;
+}
+
+/// Name of the pose service (and of its event service).
+pub fn pose_name(robot: &RobotName) -> String {
+    format!("jointwatch/{robot}/pose")
+}
+
+/// Name of the fault-event service (and of its event service).
+pub fn fault_name(robot: &RobotName) -> String {
+    format!("jointwatch/{robot}/fault")
+}
+
+/// Name of the status service (and of its event service).
+pub fn status_name(robot: &RobotName) -> String {
+    format!("jointwatch/{robot}/status")
+}
+
+fn service_name(name: &str) -> Result<ServiceName, IpcError> {
+    ServiceName::new(name).map_err(|e| IpcError::iceoryx("name service", name, e))
+}
+
+/// A publish-subscribe service and the event service that wakes its subscribers.
+pub struct Channel<S: iceoryx2::service::Service, T: core::fmt::Debug + ZeroCopySend + 'static> {
+    /// The data service.
+    pub data: publish_subscribe::PortFactory<S, T, ()>,
+    /// The wake-up service of the same name.
+    pub wakeup: event::PortFactory<S>,
+    name: String,
+}
+
+impl<S: iceoryx2::service::Service, T: core::fmt::Debug + ZeroCopySend + 'static> Channel<S, T> {
+    /// The service name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// A publisher that never blocks on a full subscriber.
+    pub fn publisher(&self) -> Result<Publisher<S, T, ()>, IpcError> {
+        self.data
+            .publisher_builder()
+            .backpressure_strategy(
+                iceoryx2::port::backpressure_strategy::BackpressureStrategy::DiscardData,
+            )
+            .create()
+            .map_err(|e| IpcError::iceoryx("create publisher on", &self.name, e))
+    }
+
+    /// A subscriber.
+    pub fn subscriber(&self) -> Result<iceoryx2::port::subscriber::Subscriber<S, T, ()>, IpcError> {
+        self.data
+            .subscriber_builder()
+            .create()
+            .map_err(|e| IpcError::iceoryx("create subscriber on", &self.name, e))
+    }
+
+    /// A notifier for the wake-up service.
+    pub fn notifier(&self) -> Result<iceoryx2::port::notifier::Notifier<S>, IpcError> {
+        self.wakeup
+            .notifier_builder()
+            .create()
+            .map_err(|e| IpcError::iceoryx("create notifier on", &self.name, e))
+    }
+
+    /// A listener for the wake-up service (attach it to a WaitSet).
+    pub fn listener(&self) -> Result<iceoryx2::port::listener::Listener<S>, IpcError> {
+        self.wakeup
+            .listener_builder()
+            .create()
+            .map_err(|e| IpcError::iceoryx("create listener on", &self.name, e))
+    }
+}
+
+fn wakeup<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    name: &str,
+) -> Result<event::PortFactory<S>, IpcError> {
+    node.service_builder(&service_name(name)?)
+        .event()
+        .max_listeners(qos::EVENT_MAX_LISTENERS)
+        .max_notifiers(qos::EVENT_MAX_NOTIFIERS)
+        .max_nodes(qos::MAX_NODES)
+        .open_or_create()
+        .map_err(|e| IpcError::iceoryx("open event service", name, e))
+}
+
+/// Opens (or creates) the pose channel of a robot.
+pub fn pose<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    robot: &RobotName,
+) -> Result<Channel<S, PoseSample>, IpcError> {
+    let name = pose_name(robot);
+    let data = node
+        .service_builder(&service_name(&name)?)
+        .publish_subscribe::<PoseSample>()
+        .enable_safe_overflow(true)
+        .subscriber_max_buffer_size(qos::POSE_BUFFER)
+        .history_size(0)
+        .max_subscribers(qos::POSE_MAX_SUBSCRIBERS)
+        .max_publishers(qos::POSE_MAX_PUBLISHERS)
+        .max_nodes(qos::MAX_NODES)
+        .open_or_create()
+        .map_err(|e| IpcError::iceoryx("open service", &name, e))?;
+    Ok(Channel {
+        data,
+        wakeup: wakeup(node, &name)?,
+        name,
+    })
+}
+
+/// Opens (or creates) the fault-event channel of a robot.
+pub fn fault<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    robot: &RobotName,
+) -> Result<Channel<S, FaultEvent>, IpcError> {
+    let name = fault_name(robot);
+    let data = node
+        .service_builder(&service_name(&name)?)
+        .publish_subscribe::<FaultEvent>()
+        .enable_safe_overflow(true)
+        .subscriber_max_buffer_size(qos::FAULT_BUFFER)
+        .history_size(0)
+        .max_subscribers(qos::FAULT_MAX_SUBSCRIBERS)
+        .max_publishers(1)
+        .max_nodes(qos::MAX_NODES)
+        .open_or_create()
+        .map_err(|e| IpcError::iceoryx("open service", &name, e))?;
+    Ok(Channel {
+        data,
+        wakeup: wakeup(node, &name)?,
+        name,
+    })
+}
+
+/// Opens (or creates) the status channel of a robot.
+pub fn status<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    robot: &RobotName,
+) -> Result<Channel<S, Status>, IpcError> {
+    let name = status_name(robot);
+    let data = node
+        .service_builder(&service_name(&name)?)
+        .publish_subscribe::<Status>()
+        .enable_safe_overflow(true)
+        .subscriber_max_buffer_size(qos::STATUS_BUFFER)
+        .history_size(1)
+        .max_subscribers(qos::STATUS_MAX_SUBSCRIBERS)
+        .max_publishers(1)
+        .max_nodes(qos::MAX_NODES)
+        .open_or_create()
+        .map_err(|e| IpcError::iceoryx("open service", &name, e))?;
+    Ok(Channel {
+        data,
+        wakeup: wakeup(node, &name)?,
+        name,
+    })
+}

@@ -1,0 +1,220 @@
+//! The payloads: plain `#[repr(C)]` data with versioned type names. Enumerations travel as
+//! integers (any bit pattern is a valid payload); use the accessors to decode them.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Bits of [`PoseSample::flags`].
+pub mod flags {
+    /// `joints_deg` holds the controller's reported joint angles.
+    pub const JOINTS_VALID: u32 = 1 << 0;
+    /// The orientation comes from the optical rigid body.
+    pub const ORIENTATION_OPTICAL: u32 = 1 << 1;
+    /// The orientation comes from the attitude sensor (IMU).
+    pub const ORIENTATION_IMU: u32 = 1 << 2;
+    /// The sample was replayed from a recorded feed.
+    pub const REPLAYED: u32 = 1 << 3;
+}
+
+/// One measured end pose of one robot, in the robot base frame.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("jointwatch::PoseSample@v1")]
+pub struct PoseSample {
+    /// [`crate::RobotName::id`] of the robot.
+    pub robot_id: u32,
+    /// [`flags`] bits.
+    pub flags: u32,
+    /// Per-producer sequence number, from 0, +1 per sample: gaps are losses.
+    pub seq: u64,
+    /// When the sensor measured the pose (CLOCK_MONOTONIC ns).
+    pub sensor_time_ns: u64,
+    /// When the producer published the sample (CLOCK_MONOTONIC ns).
+    pub publish_time_ns: u64,
+    /// Tool position in mm.
+    pub position_mm: [f64; 3],
+    /// Tool orientation as a unit quaternion (w, x, y, z).
+    pub orientation_wxyz: [f64; 4],
+    /// Joint angles the controller reported at `sensor_time_ns` (deg, the model's convention).
+    pub joints_deg: [f64; 6],
+}
+
+/// What a [`FaultEvent`] announces.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum EventKind {
+    /// A joint fault was raised.
+    Raised = 1,
+    /// The raised fault cleared.
+    Cleared = 2,
+    /// No sample arrived within the deadline.
+    SensorStale = 3,
+    /// Samples arrive again after a stale period.
+    SensorBack = 4,
+    /// The daemon started serving this robot.
+    DaemonStarted = 5,
+    /// Benchmark tick: emitted for every k-th sample when the daemon runs with a bench setting.
+    BenchTick = 6,
+}
+
+impl EventKind {
+    /// Decodes a wire value.
+    pub fn from_u32(v: u32) -> Option<Self> {
+        Some(match v {
+            1 => EventKind::Raised,
+            2 => EventKind::Cleared,
+            3 => EventKind::SensorStale,
+            4 => EventKind::SensorBack,
+            5 => EventKind::DaemonStarted,
+            6 => EventKind::BenchTick,
+            _ => return None,
+        })
+    }
+
+    /// Lower-case name, as printed by `jointwatch watch`.
+    pub fn name(self) -> &'static str {
+        match self {
+            EventKind::Raised => "raised",
+            EventKind::Cleared => "cleared",
+            EventKind::SensorStale => "sensor_stale",
+            EventKind::SensorBack => "sensor_back",
+            EventKind::DaemonStarted => "daemon_started",
+            EventKind::BenchTick => "bench_tick",
+        }
+    }
+}
+
+/// A change of a robot's diagnosis, raised by the daemon.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("jointwatch::FaultEvent@v1")]
+pub struct FaultEvent {
+    /// [`crate::RobotName::id`] of the robot.
+    pub robot_id: u32,
+    /// [`EventKind`] as an integer.
+    pub kind: u32,
+    /// Per-daemon event sequence number for this robot, from 0.
+    pub event_seq: u64,
+    /// Faulty joint 1..6 for `Raised` (and the joint that cleared for `Cleared`), else 0.
+    pub joint: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Estimated offset in degrees where the model gives one, else NaN.
+    pub offset_deg: f64,
+    /// Class scores: healthy, then joints 1..6 (the model's outputs).
+    pub scores: [f64; 7],
+    /// Sequence number of the sample that triggered the event.
+    pub trigger_seq: u64,
+    /// Its sensor time (CLOCK_MONOTONIC ns).
+    pub trigger_sensor_time_ns: u64,
+    /// Its publish time (CLOCK_MONOTONIC ns).
+    pub trigger_publish_time_ns: u64,
+    /// When the daemon decided (CLOCK_MONOTONIC ns).
+    pub decision_time_ns: u64,
+}
+
+impl FaultEvent {
+    /// The event kind, if the wire value is a known one.
+    pub fn kind(&self) -> Option<EventKind> {
+        EventKind::from_u32(self.kind)
+    }
+}
+
+/// What the daemon thinks of a robot, in [`Status::state`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum RobotState {
+    /// No sample yet.
+    Waiting = 0,
+    /// Samples arrive and no fault is raised.
+    Healthy = 1,
+    /// A fault is raised.
+    Faulty = 2,
+    /// The producer has gone silent.
+    Stale = 3,
+}
+
+impl RobotState {
+    /// Decodes a wire value.
+    pub fn from_u32(v: u32) -> Option<Self> {
+        Some(match v {
+            0 => RobotState::Waiting,
+            1 => RobotState::Healthy,
+            2 => RobotState::Faulty,
+            3 => RobotState::Stale,
+            _ => return None,
+        })
+    }
+
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            RobotState::Waiting => "waiting",
+            RobotState::Healthy => "healthy",
+            RobotState::Faulty => "faulty",
+            RobotState::Stale => "stale",
+        }
+    }
+}
+
+/// The daemon's periodic heartbeat for one robot.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("jointwatch::Status@v1")]
+pub struct Status {
+    /// [`crate::RobotName::id`] of the robot.
+    pub robot_id: u32,
+    /// [`RobotState`] as an integer.
+    pub state: u32,
+    /// Heartbeat sequence number.
+    pub seq: u64,
+    /// When the heartbeat was made (CLOCK_MONOTONIC ns).
+    pub time_ns: u64,
+    /// Samples received.
+    pub samples_in: u64,
+    /// Samples rejected as invalid.
+    pub rejected: u64,
+    /// Samples lost: gaps in the producer's sequence numbers.
+    pub lost: u64,
+    /// Fault events published.
+    pub events_out: u64,
+    /// Faulty joint while a fault is raised, else 0.
+    pub joint: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Per-sample processing time percentiles in ns: p50, p90, p99, max (since start).
+    pub processing_ns: [u64; 4],
+    /// Model name, UTF-8, NUL padded.
+    pub model_name: [u8; 32],
+    /// SHA-256 of the model file.
+    pub model_sha256: [u8; 32],
+}
+
+impl Status {
+    /// The state, if the wire value is a known one.
+    pub fn state(&self) -> Option<RobotState> {
+        RobotState::from_u32(self.state)
+    }
+
+    /// The model name as text.
+    pub fn model_name(&self) -> &str {
+        let end = self.model_name.iter().position(|&b| b == 0).unwrap_or(32);
+        std::str::from_utf8(&self.model_name[..end]).unwrap_or("?")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_are_stable_and_enums_round_trip() {
+        assert_eq!(std::mem::size_of::<PoseSample>(), 136);
+        assert_eq!(std::mem::size_of::<FaultEvent>(), 128);
+        assert_eq!(std::mem::size_of::<Status>(), 160);
+        for k in 1..=6 {
+            assert_eq!(EventKind::from_u32(k).unwrap() as u32, k);
+        }
+        assert_eq!(EventKind::from_u32(99), None);
+        assert_eq!(RobotState::from_u32(2), Some(RobotState::Faulty));
+    }
+}

@@ -1,0 +1,235 @@
+//! The per-robot processing the daemon runs on every sample, and `diagnose` runs on a recorded
+//! feed: check, count losses, window, features, network, decision, event. Nothing here
+//! allocates after construction.
+
+pub mod decision;
+pub mod model;
+pub mod sample;
+pub mod window;
+
+use std::sync::Arc;
+
+use jointwatch_ipc::wire::RobotState;
+use jointwatch_ipc::{EventKind, FaultEvent, PoseSample};
+use serde::Serialize;
+
+pub use decision::{Decider, DecisionConfig, Transition};
+pub use model::{Inference, InferenceModel, ModelLoadError};
+pub use sample::{Measurement, Reject};
+pub use window::PoseWindow;
+
+/// Measurements kept per robot.
+pub const WINDOW: usize = 128;
+
+/// Counters of one robot since start.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct Counters {
+    /// Samples received.
+    pub samples_in: u64,
+    /// Samples rejected, all reasons.
+    pub rejected: u64,
+    /// Rejections by [`Reject`] kind, in [`Reject::ALL`] order.
+    pub rejected_by: [u64; 5],
+    /// Samples lost (gaps in sequence numbers).
+    pub lost: u64,
+    /// Times the producer restarted (sequence numbers went back).
+    pub restarts: u64,
+    /// Inferences run.
+    pub inferences: u64,
+    /// Fault events made.
+    pub events_out: u64,
+}
+
+/// What one sample led to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Step {
+    /// Refused, and why.
+    Rejected(Reject),
+    /// Accepted; an event when the decision changed (or a bench tick).
+    Accepted(Option<FaultEvent>),
+}
+
+/// One robot's state in the engine.
+pub struct RobotEngine {
+    robot_id: u32,
+    model: Arc<InferenceModel>,
+    window: PoseWindow<WINDOW>,
+    decider: Decider,
+    expected_seq: Option<u64>,
+    last_sensor_ns: Option<u64>,
+    counters: Counters,
+    event_seq: u64,
+    bench_every: u64,
+    stale: bool,
+    last_inference: Option<Inference>,
+}
+
+impl RobotEngine {
+    /// An engine for robot `robot_id` with a model and decision settings. `bench_every` > 0
+    /// makes every k-th accepted sample produce a `BenchTick` event (latency benchmarks).
+    pub fn new(
+        robot_id: u32,
+        model: Arc<InferenceModel>,
+        decision: DecisionConfig,
+        bench_every: u64,
+    ) -> Self {
+        RobotEngine {
+            robot_id,
+            model,
+            window: PoseWindow::default(),
+            decider: Decider::new(decision),
+            expected_seq: None,
+            last_sensor_ns: None,
+            counters: Counters::default(),
+            event_seq: 0,
+            bench_every,
+            stale: false,
+            last_inference: None,
+        }
+    }
+
+    /// Counters so far.
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// The model.
+    pub fn model(&self) -> &InferenceModel {
+        &self.model
+    }
+
+    /// The robot's state as the status heartbeat reports it.
+    pub fn state(&self) -> RobotState {
+        if self.stale {
+            RobotState::Stale
+        } else if self.counters.samples_in == 0 {
+            RobotState::Waiting
+        } else if self.decider.raised() != 0 {
+            RobotState::Faulty
+        } else {
+            RobotState::Healthy
+        }
+    }
+
+    /// The joint currently raised (0 = none).
+    pub fn raised_joint(&self) -> u8 {
+        self.decider.raised()
+    }
+
+    /// Processes one received sample at time `now_ns`.
+    #[inline]
+    pub fn process(&mut self, s: &PoseSample, now_ns: u64) -> Step {
+        self.counters.samples_in += 1;
+        if s.robot_id == self.robot_id {
+            self.track_sequence(s.seq);
+        }
+        let m = match sample::check(s, self.robot_id, self.last_sensor_ns) {
+            Ok(m) => m,
+            Err(r) => {
+                self.counters.rejected += 1;
+                self.counters.rejected_by[r.index()] += 1;
+                return Step::Rejected(r);
+            }
+        };
+        self.last_sensor_ns = Some(m.sensor_time_ns);
+        self.window.push(m);
+        let Some(inf) = self.model.infer(&self.window) else {
+            return Step::Accepted(None);
+        };
+        self.counters.inferences += 1;
+        self.last_inference = Some(inf);
+        let class = crate::metrics::decide(&inf.outputs);
+        let event = match self.decider.step(class) {
+            Some(Transition::Raised(j)) => Some(self.event(EventKind::Raised, j, Some(&m), now_ns)),
+            Some(Transition::Cleared(j)) => {
+                Some(self.event(EventKind::Cleared, j, Some(&m), now_ns))
+            }
+            None if self.bench_every > 0 && self.counters.inferences % self.bench_every == 0 => {
+                Some(self.event(
+                    EventKind::BenchTick,
+                    self.decider.raised(),
+                    Some(&m),
+                    now_ns,
+                ))
+            }
+            None => None,
+        };
+        Step::Accepted(event)
+    }
+
+    fn track_sequence(&mut self, seq: u64) {
+        match self.expected_seq {
+            Some(e) if seq > e => self.counters.lost += seq - e,
+            Some(e) if seq < e => {
+                // Sequence numbers went back: a new producer. Its first samples must not be
+                // compared with the old one's.
+                self.counters.restarts += 1;
+                self.window.clear();
+                self.last_sensor_ns = None;
+            }
+            _ => {}
+        }
+        self.expected_seq = Some(seq + 1);
+    }
+
+    /// Marks the producer silent; returns the `SensorStale` event the first time.
+    pub fn mark_stale(&mut self, now_ns: u64) -> Option<FaultEvent> {
+        if self.stale || self.counters.samples_in == 0 {
+            return None;
+        }
+        self.stale = true;
+        Some(self.event(EventKind::SensorStale, self.decider.raised(), None, now_ns))
+    }
+
+    /// Marks samples as flowing again; returns the `SensorBack` event after a stale period.
+    pub fn mark_alive(&mut self, now_ns: u64) -> Option<FaultEvent> {
+        if !self.stale {
+            return None;
+        }
+        self.stale = false;
+        Some(self.event(
+            EventKind::SensorBack,
+            self.decider.raised(),
+            self.window.latest().copied().as_ref(),
+            now_ns,
+        ))
+    }
+
+    /// The `DaemonStarted` event.
+    pub fn started_event(&mut self, now_ns: u64) -> FaultEvent {
+        self.event(EventKind::DaemonStarted, 0, None, now_ns)
+    }
+
+    fn event(
+        &mut self,
+        kind: EventKind,
+        joint: u8,
+        trigger: Option<&Measurement>,
+        now_ns: u64,
+    ) -> FaultEvent {
+        let mut scores = [f64::NAN; 7];
+        let mut offset_deg = f64::NAN;
+        if let Some(inf) = &self.last_inference {
+            let max = inf.outputs.iter().copied().fold(0.0, f64::max);
+            scores[0] = 1.0 - max;
+            scores[1..].copy_from_slice(&inf.outputs);
+            offset_deg = inf.offset_deg;
+        }
+        let e = FaultEvent {
+            robot_id: self.robot_id,
+            kind: kind as u32,
+            event_seq: self.event_seq,
+            joint: u32::from(joint),
+            reserved: 0,
+            offset_deg,
+            scores,
+            trigger_seq: trigger.map_or(0, |m| m.seq),
+            trigger_sensor_time_ns: trigger.map_or(0, |m| m.sensor_time_ns),
+            trigger_publish_time_ns: trigger.map_or(0, |m| m.publish_time_ns),
+            decision_time_ns: now_ns,
+        };
+        self.event_seq += 1;
+        self.counters.events_out += 1;
+        e
+    }
+}

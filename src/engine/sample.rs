@@ -1,0 +1,182 @@
+//! Checking a received pose sample and turning it into the measurement the window holds.
+//! Rejections are a small `Copy` enum: the hot path counts them, it does not format them.
+
+use jointwatch_ipc::{PoseSample, flags};
+use nalgebra::{Quaternion, Rotation3, UnitQuaternion, Vector3};
+
+use crate::kin::EulerPaper;
+
+/// Why a sample was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reject {
+    /// A NaN or infinite number.
+    NonFinite,
+    /// The orientation is not a unit quaternion (norm off by more than 1e-3).
+    BadQuaternion,
+    /// Position or joint angles outside the physical range.
+    OutOfRange,
+    /// Sensor time earlier than the previous sample's.
+    TimeBackwards,
+    /// The payload names another robot.
+    WrongRobot,
+}
+
+impl Reject {
+    /// All kinds, in counter order.
+    pub const ALL: [Reject; 5] = [
+        Reject::NonFinite,
+        Reject::BadQuaternion,
+        Reject::OutOfRange,
+        Reject::TimeBackwards,
+        Reject::WrongRobot,
+    ];
+
+    /// Index into per-kind counters.
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// Name for logs and summaries.
+    pub fn name(self) -> &'static str {
+        match self {
+            Reject::NonFinite => "non_finite",
+            Reject::BadQuaternion => "bad_quaternion",
+            Reject::OutOfRange => "out_of_range",
+            Reject::TimeBackwards => "time_backwards",
+            Reject::WrongRobot => "wrong_robot",
+        }
+    }
+}
+
+/// Farthest plausible tool position from the base, mm (a UR10 reaches 1.3 m).
+pub const MAX_REACH_MM: f64 = 5000.0;
+/// Largest plausible joint angle magnitude, deg (UR joints turn +-360 deg).
+pub const MAX_JOINT_DEG: f64 = 720.0;
+
+/// A checked sample: what the window holds and features read.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measurement {
+    /// Producer sequence number.
+    pub seq: u64,
+    /// Sensor time, ns (CLOCK_MONOTONIC).
+    pub sensor_time_ns: u64,
+    /// Publish time, ns.
+    pub publish_time_ns: u64,
+    /// Tool position, mm.
+    pub position: Vector3<f64>,
+    /// Tool orientation.
+    pub rotation: Rotation3<f64>,
+    /// The pose as the paper writes it: x, y, z mm, roll, pitch, yaw deg.
+    pub pose6: [f64; 6],
+    /// Reported joint angles, when the sample has them.
+    pub joints: Option<[f64; 6]>,
+}
+
+impl Measurement {
+    /// An all-zero measurement (fills a fresh window).
+    pub const ZERO: Measurement = Measurement {
+        seq: 0,
+        sensor_time_ns: 0,
+        publish_time_ns: 0,
+        position: Vector3::new(0.0, 0.0, 0.0),
+        rotation: Rotation3::from_matrix_unchecked(nalgebra::Matrix3::new(
+            1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0,
+        )),
+        pose6: [0.0; 6],
+        joints: None,
+    };
+}
+
+/// Checks one sample. `last_sensor_ns` is the previous accepted sample's sensor time.
+pub fn check(
+    s: &PoseSample,
+    robot_id: u32,
+    last_sensor_ns: Option<u64>,
+) -> Result<Measurement, Reject> {
+    if s.robot_id != robot_id {
+        return Err(Reject::WrongRobot);
+    }
+    let finite = s
+        .position_mm
+        .iter()
+        .chain(&s.orientation_wxyz)
+        .all(|v| v.is_finite());
+    let has_joints = s.flags & flags::JOINTS_VALID != 0;
+    if !finite || (has_joints && !s.joints_deg.iter().all(|v| v.is_finite())) {
+        return Err(Reject::NonFinite);
+    }
+    let [w, x, y, z] = s.orientation_wxyz;
+    let norm = (w * w + x * x + y * y + z * z).sqrt();
+    if (norm - 1.0).abs() > 1e-3 {
+        return Err(Reject::BadQuaternion);
+    }
+    let position = Vector3::from(s.position_mm);
+    if position.norm() > MAX_REACH_MM
+        || (has_joints && s.joints_deg.iter().any(|v| v.abs() > MAX_JOINT_DEG))
+    {
+        return Err(Reject::OutOfRange);
+    }
+    if last_sensor_ns.is_some_and(|t| s.sensor_time_ns < t) {
+        return Err(Reject::TimeBackwards);
+    }
+    let rotation =
+        UnitQuaternion::new_unchecked(Quaternion::new(w, x, y, z) / norm).to_rotation_matrix();
+    let e = EulerPaper::from_rotation(&rotation);
+    Ok(Measurement {
+        seq: s.seq,
+        sensor_time_ns: s.sensor_time_ns,
+        publish_time_ns: s.publish_time_ns,
+        position,
+        rotation,
+        pose6: [
+            position.x,
+            position.y,
+            position.z,
+            e.roll_deg,
+            e.pitch_deg,
+            e.yaw_deg,
+        ],
+        joints: has_joints.then_some(s.joints_deg),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) fn sample() -> PoseSample {
+        PoseSample {
+            robot_id: 7,
+            flags: flags::JOINTS_VALID,
+            seq: 1,
+            sensor_time_ns: 100,
+            publish_time_ns: 110,
+            position_mm: [612.0, -256.1, 815.3],
+            orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+            joints_deg: [0.0, -90.0, 90.0, 0.0, 0.0, 0.0],
+        }
+    }
+
+    #[test]
+    fn good_and_bad_samples() {
+        let m = check(&sample(), 7, Some(50)).unwrap();
+        assert_eq!(m.pose6[0], 612.0);
+        assert!(m.joints.is_some());
+        let mut s = sample();
+        s.position_mm[1] = f64::NAN;
+        assert_eq!(check(&s, 7, None), Err(Reject::NonFinite));
+        let mut s = sample();
+        s.orientation_wxyz = [0.9, 0.0, 0.0, 0.0];
+        assert_eq!(check(&s, 7, None), Err(Reject::BadQuaternion));
+        let mut s = sample();
+        s.position_mm[0] = 1e6;
+        assert_eq!(check(&s, 7, None), Err(Reject::OutOfRange));
+        assert_eq!(check(&sample(), 7, Some(200)), Err(Reject::TimeBackwards));
+        assert_eq!(check(&sample(), 8, None), Err(Reject::WrongRobot));
+        // Joint columns are ignored when the flag says they are not valid.
+        let mut s = sample();
+        s.flags = 0;
+        s.joints_deg[0] = f64::NAN;
+        assert!(check(&s, 7, None).unwrap().joints.is_none());
+    }
+}

@@ -8,7 +8,12 @@
 // Numerical kernels (matrix blocks, joint loops) read more plainly with explicit indices.
 #![allow(clippy::needless_range_loop)]
 
+pub mod child;
+pub mod convert;
+pub mod daemon;
 pub mod dataset;
+pub mod diagnose;
+pub mod emulated_dataset;
 pub mod emulator;
 pub mod engine;
 pub mod features;
@@ -21,6 +26,7 @@ pub mod model_file;
 pub mod nn;
 pub mod paper;
 pub mod plot;
+pub mod producer;
 pub mod sensors;
 pub mod table;
 pub mod traj;

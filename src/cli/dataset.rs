@@ -1,34 +1,47 @@
-//! `jointwatch dataset`: writes the paper's fault database as a feed CSV.
+//! `jointwatch dataset`: writes a labelled fault database as a feed CSV: the paper's noise-free
+//! simulation (Table III) by default, or, with `--program`, a recording of the emulated rig.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+
+use super::parse_pair;
 use jointwatch::dataset::{DatasetSpec, MeasurementErrors};
+use jointwatch::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
+use jointwatch::emulator::OrientationSource;
+use jointwatch::sensors::imu::ImuNoise;
+use jointwatch::sensors::optitrack::OpticalNoise;
 use jointwatch::traj::Interp;
 
 #[derive(Debug, Args)]
 pub struct DatasetArgs {
-    /// Sampling frequency f in Hz (the paper: 50, 250, 1250).
+    /// Sampling frequency f in Hz (the paper: 50, 250, 1250; the emulated camera: 120 or 250).
     #[arg(long)]
     freq: f64,
     /// Size of the injected joint offset in degrees (the paper: 0.1, 0.5, 1).
     #[arg(long)]
     fault_deg: f64,
-    /// Motion time T in seconds.
-    #[arg(long, default_value_t = 4.0)]
-    duration: f64,
-    /// Time scaling of the joint-space move.
+    /// Length of each class in seconds (default: 4, the paper's T; 8 with --program).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Record the emulated rig running this program instead of the paper's simulation:
+    /// `paper` (back and forth), `random` (point-to-point, own program per class) or a
+    /// waypoint CSV (q1_deg..q6_deg,duration_s).
+    #[arg(long, value_name = "paper|random|FILE")]
+    program: Option<String>,
+    /// Time scaling of the paper's move (paper simulation only).
     #[arg(long, value_enum, default_value_t = Interp::Quintic)]
     interp: Interp,
-    /// Kinematic model (joint convention of the trajectory and the q columns).
-    #[arg(long, default_value = "ur10-paper")]
-    model: String,
-    /// Zero-mean Gaussian noise on each position axis, mm (1 sigma).
+    /// Kinematic model (joint convention of the q columns). Default: ur10-paper for the paper's
+    /// simulation, ur10 with --program.
+    #[arg(long)]
+    model: Option<String>,
+    /// Zero-mean Gaussian noise on each position axis, mm (paper simulation).
     #[arg(long, default_value_t = 0.0)]
     pos_noise_mm: f64,
-    /// Zero-mean Gaussian noise on each orientation axis, deg (1 sigma).
+    /// Zero-mean Gaussian noise on each orientation axis, deg (paper simulation).
     #[arg(long, default_value_t = 0.0)]
     rot_noise_deg: f64,
     /// Constant error on the third attitude angle (the paper's gamma, yaw_deg column), deg.
@@ -37,6 +50,15 @@ pub struct DatasetArgs {
     /// Random error N(MEAN, SD) on all six pose numbers (mm, deg), e.g. 0.5,0.1.
     #[arg(long, value_name = "MEAN,SD")]
     random_error: Option<String>,
+    /// Optical position noise along,across the line of sight, mm (emulated rig; default 0.5,0.12).
+    #[arg(long, value_name = "ALONG,ACROSS")]
+    optical_noise_mm: Option<String>,
+    /// Optical orientation noise, deg (emulated rig; default 0.05).
+    #[arg(long)]
+    optical_rot_deg: Option<f64>,
+    /// Orientation source of the emulated rig.
+    #[arg(long, value_enum, default_value_t = OrientationSource::Optical)]
+    orientation: OrientationSource,
     /// Seed of the noise generator; recorded in the file.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -45,34 +67,78 @@ pub struct DatasetArgs {
     output: PathBuf,
 }
 
-fn parse_pair(s: &str) -> Result<(f64, f64)> {
-    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
-    if parts.len() != 2 {
-        bail!("--random-error takes MEAN,SD (two numbers), got '{s}'");
-    }
-    let num = |p: &str| {
-        p.parse::<f64>()
-            .with_context(|| format!("--random-error: '{p}' is not a number"))
-    };
-    Ok((num(parts[0])?, num(parts[1])?))
-}
-
 pub fn run(a: DatasetArgs) -> Result<ExitCode> {
-    let spec = DatasetSpec {
-        freq_hz: a.freq,
-        fault_deg: a.fault_deg,
-        duration_s: a.duration,
-        interp: a.interp,
-        model: a.model,
-        errors: MeasurementErrors {
-            pos_noise_mm: a.pos_noise_mm,
-            rot_noise_deg: a.rot_noise_deg,
-            gamma_error_deg: a.gamma_error_deg,
-            random_error: a.random_error.as_deref().map(parse_pair).transpose()?,
-        },
-        seed: a.seed,
+    let (bytes, rows, what) = match &a.program {
+        None => {
+            if a.optical_noise_mm.is_some() || a.optical_rot_deg.is_some() {
+                bail!(
+                    "--optical-noise-mm and --optical-rot-deg describe the emulated rig: use them with --program"
+                );
+            }
+            let spec = DatasetSpec {
+                freq_hz: a.freq,
+                fault_deg: a.fault_deg,
+                duration_s: a.duration.unwrap_or(4.0),
+                interp: a.interp,
+                model: a.model.clone().unwrap_or_else(|| "ur10-paper".into()),
+                errors: MeasurementErrors {
+                    pos_noise_mm: a.pos_noise_mm,
+                    rot_noise_deg: a.rot_noise_deg,
+                    gamma_error_deg: a.gamma_error_deg,
+                    random_error: a
+                        .random_error
+                        .as_deref()
+                        .map(|s| parse_pair(s, "--random-error"))
+                        .transpose()?,
+                },
+                seed: a.seed,
+            };
+            let n = 7 * spec.samples_per_class();
+            (
+                spec.to_feed_bytes()?,
+                n,
+                "the paper's simulation".to_string(),
+            )
+        }
+        Some(p) => {
+            if a.pos_noise_mm != 0.0
+                || a.rot_noise_deg != 0.0
+                || a.gamma_error_deg != 0.0
+                || a.random_error.is_some()
+            {
+                bail!(
+                    "--pos-noise-mm, --rot-noise-deg, --gamma-error-deg and --random-error belong to the paper's simulation; the emulated rig has --optical-noise-mm and --optical-rot-deg"
+                );
+            }
+            let mut optical = OpticalNoise::default();
+            if let Some(s) = &a.optical_noise_mm {
+                (optical.along_mm, optical.across_mm) = parse_pair(s, "--optical-noise-mm")?;
+            }
+            if let Some(r) = a.optical_rot_deg {
+                optical.rot_deg = r;
+            }
+            if [optical.along_mm, optical.across_mm, optical.rot_deg]
+                .iter()
+                .any(|v| !(v.is_finite() && *v >= 0.0))
+            {
+                bail!("optical noise must be finite and >= 0");
+            }
+            let spec = EmulatedDatasetSpec {
+                program: ProgramSpec::parse(p),
+                model: a.model.clone().unwrap_or_else(|| "ur10".into()),
+                rate_hz: a.freq,
+                duration_s: a.duration.unwrap_or(8.0),
+                fault_deg: a.fault_deg,
+                optical,
+                imu: ImuNoise::default(),
+                orientation: a.orientation,
+                seed: a.seed,
+            };
+            let bytes = spec.to_feed_bytes()?;
+            let n = bytes.iter().filter(|&&b| b == b'\n').count();
+            (bytes, n, format!("the emulated rig running program '{p}'"))
+        }
     };
-    let bytes = spec.to_feed_bytes()?;
     if a.output.as_os_str() == "-" {
         use std::io::Write;
         std::io::stdout().lock().write_all(&bytes)?;
@@ -80,13 +146,11 @@ pub fn run(a: DatasetArgs) -> Result<ExitCode> {
         std::fs::write(&a.output, &bytes)
             .with_context(|| format!("cannot write {}", a.output.display()))?;
         eprintln!(
-            "wrote {} ({} rows: 7 classes x {} samples at {} Hz, fault {} deg, seed {})",
+            "wrote {} (about {rows} rows, 7 classes, from {what}, {} Hz, fault {} deg, seed {})",
             a.output.display(),
-            7 * spec.samples_per_class(),
-            spec.samples_per_class(),
-            spec.freq_hz,
-            spec.fault_deg,
-            spec.seed
+            a.freq,
+            a.fault_deg,
+            a.seed
         );
     }
     Ok(ExitCode::SUCCESS)

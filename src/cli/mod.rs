@@ -1,10 +1,15 @@
 //! Command-line interface: argument definitions and dispatch to one module per subcommand.
 
+mod daemon;
 mod dataset;
+mod demo;
+mod diagnose;
 mod eval;
 mod kin;
 mod paper;
+mod produce;
 mod train;
+mod watch;
 
 use std::process::ExitCode;
 
@@ -20,6 +25,9 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// The whole pipeline on embedded defaults: emulator, daemon and watcher, a fault injected
+    /// and cleared; ends by itself in about 20 s.
+    Demo(demo::DemoArgs),
     /// Kinematics on CSV: forward (fk) and inverse (ik) kinematics, model files.
     #[command(subcommand)]
     Kin(kin::KinCommand),
@@ -32,6 +40,16 @@ enum Command {
     /// Reproduce the paper's tables and comparisons.
     #[command(subcommand)]
     Paper(paper::PaperCommand),
+    /// Publish pose samples of one robot: from the emulated rig or a recorded feed.
+    #[command(subcommand)]
+    Produce(produce::ProduceCommand),
+    /// Run the inference daemon: pose samples in, fault events and status heartbeats out.
+    Daemon(daemon::DaemonArgs),
+    /// Print a robot's fault events and status as they arrive.
+    Watch(watch::WatchArgs),
+    /// Run the daemon's pipeline over a recorded feed: the events it would raise, and latency
+    /// and accuracy when the feed has labels.
+    Diagnose(diagnose::DiagnoseArgs),
 }
 
 /// Parses the command line, runs the subcommand, and turns an error into a message and a
@@ -40,11 +58,16 @@ pub fn run() -> ExitCode {
     let cli = Cli::parse();
     init_logging();
     let result = match cli.command {
+        Command::Demo(a) => demo::run(a),
         Command::Kin(c) => kin::run(c),
         Command::Dataset(a) => dataset::run(a),
         Command::Train(a) => train::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Paper(c) => paper::run(c),
+        Command::Produce(c) => produce::run(c),
+        Command::Daemon(a) => daemon::run(a),
+        Command::Watch(a) => watch::run(a),
+        Command::Diagnose(a) => diagnose::run(a),
     };
     match result {
         Ok(code) => code,
@@ -64,6 +87,7 @@ fn init_logging() {
         .with_env_filter(tracing_subscriber::EnvFilter::new(filter))
         .with_writer(std::io::stderr)
         .with_target(false)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .try_init();
 }
 
@@ -125,4 +149,38 @@ pub(crate) fn load_feed(path: &std::path::Path, strict: bool) -> anyhow::Result<
         );
     }
     Ok(LoadedFeed { feed, sha256 })
+}
+
+/// Which iceoryx2 domain to join.
+#[derive(Debug, Clone, clap::Args)]
+pub(crate) struct IpcArgs {
+    /// iceoryx2 domain: every process of a cell must use the same one.
+    #[arg(long, env = "JOINTWATCH_DOMAIN", default_value = "jointwatch")]
+    pub domain: String,
+    /// iceoryx2 root directory (default /tmp/iceoryx2/).
+    #[arg(long, env = "JOINTWATCH_ICEORYX_ROOT")]
+    pub iceoryx_root: Option<String>,
+}
+
+impl IpcArgs {
+    pub(crate) fn domain(&self) -> jointwatch_ipc::DomainConfig {
+        jointwatch_ipc::DomainConfig {
+            domain: self.domain.clone(),
+            root_path: self.iceoryx_root.clone(),
+        }
+    }
+}
+
+/// Parses `A,B` into two numbers, naming the flag in errors.
+pub(crate) fn parse_pair(s: &str, flag: &str) -> anyhow::Result<(f64, f64)> {
+    use anyhow::Context;
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 2 {
+        anyhow::bail!("{flag} takes two numbers A,B, got '{s}'");
+    }
+    let num = |p: &str| {
+        p.parse::<f64>()
+            .with_context(|| format!("{flag}: '{p}' is not a number"))
+    };
+    Ok((num(parts[0])?, num(parts[1])?))
 }

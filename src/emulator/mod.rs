@@ -64,7 +64,7 @@ impl std::str::FromStr for FaultSpec {
             ));
         }
         let at_s = at.unwrap_or(0.0);
-        if !at_s.is_finite() || at_s < 0.0 || until.is_some_and(|u: f64| !(u > at_s)) {
+        if !at_s.is_finite() || at_s < 0.0 || until.is_some_and(|u: f64| u.is_nan() || u <= at_s) {
             return Err("need 0 <= at < until".into());
         }
         Ok(FaultSpec {

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 /// Debounce and hysteresis settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct DecisionConfig {
     /// Consecutive decisions for one joint that raise a fault.
     pub raise_after: u32,

@@ -62,6 +62,7 @@ pub struct RobotEngine {
     bench_every: u64,
     stale: bool,
     last_inference: Option<Inference>,
+    last_class: u8,
 }
 
 impl RobotEngine {
@@ -85,6 +86,7 @@ impl RobotEngine {
             bench_every,
             stale: false,
             last_inference: None,
+            last_class: 0,
         }
     }
 
@@ -109,6 +111,11 @@ impl RobotEngine {
         } else {
             RobotState::Healthy
         }
+    }
+
+    /// The per-sample decision of the last inference (0 healthy, 1..6 a joint).
+    pub fn last_decision(&self) -> u8 {
+        self.last_class
     }
 
     /// The joint currently raised (0 = none).
@@ -139,6 +146,7 @@ impl RobotEngine {
         self.counters.inferences += 1;
         self.last_inference = Some(inf);
         let class = crate::metrics::decide(&inf.outputs);
+        self.last_class = class;
         let event = match self.decider.step(class) {
             Some(Transition::Raised(j)) => Some(self.event(EventKind::Raised, j, Some(&m), now_ns)),
             Some(Transition::Cleared(j)) => {

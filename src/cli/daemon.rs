@@ -1,0 +1,140 @@
+//! `jointwatch daemon`: the inference daemon.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Result, bail};
+use clap::Args;
+use jointwatch::daemon::watchdog::Watchdog;
+use jointwatch::daemon::{Daemon, DaemonConfig, RobotConfig, RunLimits, WaitMode};
+
+#[derive(Debug, Args)]
+pub struct DaemonArgs {
+    /// Configuration file (TOML); the flags below override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// A robot to serve, NAME or NAME=MODEL.json (default model: builtin:paper). Repeatable;
+    /// replaces the file's robots.
+    #[arg(long = "robot", value_name = "NAME[=MODEL]")]
+    robots: Vec<String>,
+    /// Wait mode: event (sleep on a WaitSet) or spin (busy-poll a dedicated core).
+    #[arg(long, value_enum)]
+    mode: Option<WaitMode>,
+    /// iceoryx2 domain.
+    #[arg(long, env = "JOINTWATCH_DOMAIN")]
+    domain: Option<String>,
+    /// iceoryx2 root directory.
+    #[arg(long, env = "JOINTWATCH_ICEORYX_ROOT")]
+    iceoryx_root: Option<String>,
+    /// Report a robot stale after this long without samples, ms.
+    #[arg(long)]
+    stale_after_ms: Option<u64>,
+    /// Status heartbeat period, ms.
+    #[arg(long)]
+    status_interval_ms: Option<u64>,
+    /// Consecutive decisions for one joint that raise a fault.
+    #[arg(long)]
+    raise_after: Option<u32>,
+    /// Consecutive healthy decisions that clear it.
+    #[arg(long)]
+    clear_after: Option<u32>,
+    /// End cleanly after this many samples (tests, benchmarks).
+    #[arg(long)]
+    exit_after_samples: Option<u64>,
+    /// Benchmarks: every k-th sample produces a bench_tick event.
+    #[arg(long, default_value_t = 0)]
+    bench_event_every: u64,
+    /// Print the end-of-run summary as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+/// The effective configuration: file, then flags.
+pub fn effective_config(a: &DaemonArgs) -> Result<DaemonConfig> {
+    let mut c = match &a.config {
+        Some(p) => DaemonConfig::load(p)?,
+        None => DaemonConfig::default(),
+    };
+    if !a.robots.is_empty() {
+        c.robots = a
+            .robots
+            .iter()
+            .map(|r| match r.split_once('=') {
+                Some((name, model)) => RobotConfig {
+                    name: name.into(),
+                    model: model.into(),
+                },
+                None => RobotConfig {
+                    name: r.clone(),
+                    model: "builtin:paper".into(),
+                },
+            })
+            .collect();
+    }
+    if let Some(m) = a.mode {
+        c.mode = m;
+    }
+    if let Some(d) = &a.domain {
+        c.domain = d.clone();
+    }
+    if let Some(r) = &a.iceoryx_root {
+        c.iceoryx_root = Some(r.clone());
+    }
+    if let Some(v) = a.stale_after_ms {
+        c.stale_after_ms = v;
+    }
+    if let Some(v) = a.status_interval_ms {
+        c.status_interval_ms = v;
+    }
+    if let Some(v) = a.raise_after {
+        c.decision.raise_after = v;
+    }
+    if let Some(v) = a.clear_after {
+        c.decision.clear_after = v;
+    }
+    if c.robots.is_empty() {
+        bail!("no robot to serve: give --robot NAME or a --config file with [[robot]] entries");
+    }
+    c.validate("command line")?;
+    Ok(c)
+}
+
+pub fn run(a: DaemonArgs) -> Result<ExitCode> {
+    let cfg = effective_config(&a)?;
+    let limits = RunLimits {
+        exit_after_samples: a.exit_after_samples,
+        bench_event_every: a.bench_event_every,
+    };
+    let names: Vec<&str> = cfg.robots.iter().map(|r| r.name.as_str()).collect();
+    tracing::info!(domain = %cfg.domain, mode = ?cfg.mode, robots = ?names, "starting");
+    let daemon = Daemon::new(cfg, limits)?;
+    let mut watchdog = Watchdog::from_env();
+    let summary = daemon.run(&mut watchdog)?;
+    watchdog.stopping();
+    if a.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        for r in &summary.robots {
+            let c = &r.counters;
+            eprintln!(
+                "{}: {} samples, {} rejected, {} lost, {} restarts, {} events; state {} (joint {}); processing p50 {} ns, p99 {} ns, max {} ns",
+                r.robot,
+                c.samples_in,
+                c.rejected,
+                c.lost,
+                c.restarts,
+                c.events_out,
+                r.state,
+                r.raised_joint,
+                r.processing_ns[0],
+                r.processing_ns[2],
+                r.processing_ns[4]
+            );
+        }
+        eprintln!(
+            "daemon ended by {} after {:.1} s",
+            summary.ended_by, summary.seconds
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,245 @@
+//! `jointwatch demo`: the whole pipeline on its embedded defaults. It starts the emulated rig,
+//! the daemon and a watcher as three processes in a private iceoryx2 domain, injects a joint
+//! offset after a few seconds, shows it raised and how fast, removes it, shows it cleared, and
+//! ends by itself.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use jointwatch::child::ChildGuard;
+
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Keep running (a fault on each joint in turn, every 20 s) until Ctrl-C.
+    #[arg(long)]
+    forever: bool,
+    /// Joint that gets the offset.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u8).range(1..=6))]
+    joint: u8,
+    /// Size of the offset, deg.
+    #[arg(long, default_value_t = 0.5)]
+    deg: f64,
+    /// Camera rate, Hz.
+    #[arg(long, default_value_t = 250.0)]
+    rate: f64,
+}
+
+const ONSET_S: f64 = 5.0;
+const REMOVE_S: f64 = 13.0;
+const RUN_S: f64 = 18.0;
+
+pub fn run(a: DemoArgs) -> Result<ExitCode> {
+    let exe = std::env::current_exe().context("cannot find the jointwatch executable")?;
+    let domain = format!("jwdemo_{}", std::process::id());
+    let robot = "demo-ur10";
+    let mut producer_args: Vec<String> = vec![
+        "produce".into(),
+        "emulate".into(),
+        "--robot".into(),
+        robot.into(),
+        "--program".into(),
+        "paper".into(),
+    ];
+    producer_args.extend([
+        "--rate".into(),
+        a.rate.to_string(),
+        "--seed".into(),
+        "1".into(),
+        "--json".into(),
+    ]);
+    if a.forever {
+        for k in 0..5000u32 {
+            let j = (k % 6) + 1;
+            let at = 20.0 * f64::from(k) + ONSET_S;
+            producer_args.extend([
+                "--fault".into(),
+                format!(
+                    "joint={j},deg={},at={at},until={}",
+                    a.deg,
+                    at + (REMOVE_S - ONSET_S)
+                ),
+            ]);
+        }
+    } else {
+        producer_args.extend([
+            "--fault".into(),
+            format!(
+                "joint={},deg={},at={ONSET_S},until={REMOVE_S}",
+                a.joint, a.deg
+            ),
+        ]);
+        producer_args.extend(["--duration".into(), RUN_S.to_string()]);
+    }
+    println!("jointwatch demo");
+    println!(
+        "  an emulated UR10 runs the paper's trajectory back and forth, seen by an emulated OptiTrack V120:Trio"
+    );
+    println!(
+        "  (0.5 mm along / 0.12 mm across the line of sight, 0.05 deg) at {} Hz, with a WT61CL on the tool;",
+        a.rate
+    );
+    println!(
+        "  the daemon runs the shipped model (builtin:paper) on every sample; iceoryx2 domain {domain}"
+    );
+    let quiet = |c: &mut Command| {
+        c.env("JOINTWATCH_DOMAIN", &domain)
+            .env("JOINTWATCH_LOG", "error")
+            .stdin(Stdio::null());
+    };
+    let mut daemon_cmd = Command::new(&exe);
+    daemon_cmd
+        .args(["daemon", "--robot", robot, "--json"])
+        .stdout(Stdio::piped());
+    quiet(&mut daemon_cmd);
+    let mut daemon = ChildGuard::spawn("daemon", &mut daemon_cmd)?;
+    let mut watch_cmd = Command::new(&exe);
+    watch_cmd
+        .args(["watch", "--robot", robot, "--json", "--no-status"])
+        .stdout(Stdio::piped());
+    quiet(&mut watch_cmd);
+    let mut watcher = ChildGuard::spawn("watch", &mut watch_cmd)?;
+    std::thread::sleep(Duration::from_millis(400));
+    if let Some(s) = daemon.try_status() {
+        bail!("the daemon exited at start ({s})");
+    }
+    let (tx, rx) = crossbeam::channel::unbounded::<String>();
+    let out = watcher
+        .child_mut()
+        .stdout
+        .take()
+        .context("watcher stdout")?;
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let mut prod_cmd = Command::new(&exe);
+    prod_cmd.args(&producer_args).stdout(Stdio::piped());
+    quiet(&mut prod_cmd);
+    let mut producer = ChildGuard::spawn("producer", &mut prod_cmd)?;
+    let started = Instant::now();
+    println!(
+        "  [ 0.0 s] producer, daemon and watcher started (pids {}, {}, {})",
+        producer.pid(),
+        daemon.pid(),
+        watcher.pid()
+    );
+    if !a.forever {
+        println!(
+            "  the emulator will add {:+} deg to joint {} at t = {ONSET_S} s and remove it at t = {REMOVE_S} s",
+            a.deg, a.joint
+        );
+    }
+    let mut raised_ok = false;
+    let mut cleared = false;
+    loop {
+        if let Ok(line) = rx.recv_timeout(Duration::from_millis(100)) {
+            show_event(
+                &line,
+                a.rate,
+                a.joint,
+                &mut raised_ok,
+                &mut cleared,
+                a.forever,
+            );
+        }
+        if producer.try_status().is_some() {
+            break;
+        }
+    }
+    // Drain what the daemon still sends, then stop it and the watcher.
+    let end = Instant::now() + Duration::from_millis(400);
+    while let Ok(line) = rx.recv_deadline(end) {
+        show_event(
+            &line,
+            a.rate,
+            a.joint,
+            &mut raised_ok,
+            &mut cleared,
+            a.forever,
+        );
+    }
+    daemon.stop(Duration::from_secs(3));
+    watcher.stop(Duration::from_secs(1));
+    let prod_out = producer.into_child().wait_with_output()?;
+    let daemon_out = daemon.into_child().wait_with_output()?;
+    let p: serde_json::Value = serde_json::from_slice(&prod_out.stdout).unwrap_or_default();
+    let d: serde_json::Value = serde_json::from_slice(&daemon_out.stdout).unwrap_or_default();
+    let r = &d["robots"][0];
+    println!(
+        "  [{:4.1} s] done: the producer sent {} samples; the daemon took in {}, lost {}, rejected {}; processing per sample p50 {} ns, p99 {} ns",
+        started.elapsed().as_secs_f64(),
+        p["samples"],
+        r["counters"]["samples_in"],
+        r["counters"]["lost"],
+        r["counters"]["rejected"],
+        r["processing_ns"][0],
+        r["processing_ns"][2]
+    );
+    if a.forever || (raised_ok && cleared) {
+        println!("demo finished: the offset was raised on the right joint and cleared.");
+        Ok(ExitCode::SUCCESS)
+    } else {
+        println!(
+            "demo finished, but the offset was {}",
+            if raised_ok {
+                "not cleared"
+            } else {
+                "not raised on the right joint"
+            }
+        );
+        Ok(ExitCode::from(1))
+    }
+}
+
+fn show_event(
+    line: &str,
+    rate: f64,
+    joint: u8,
+    raised_ok: &mut bool,
+    cleared: &mut bool,
+    forever: bool,
+) {
+    let Ok(e) = serde_json::from_str::<serde_json::Value>(line) else {
+        return;
+    };
+    let kind = e["kind"].as_str().unwrap_or("?");
+    let seq = e["trigger_seq"].as_u64().unwrap_or(0);
+    let t = seq as f64 / rate;
+    let e2e = e["end_to_end_us"].as_f64().unwrap_or(f64::NAN);
+    let j = e["joint"].as_u64().unwrap_or(0);
+    match kind {
+        "raised" => {
+            let onset = if forever {
+                (t / 20.0).floor() * 20.0 + ONSET_S
+            } else {
+                ONSET_S
+            };
+            println!(
+                "  [{t:4.1} s] FAULT RAISED on joint {j}: {:.0} ms after the offset appeared; the event reached the watcher {:.0} us after the triggering sample was published",
+                1e3 * (t - onset),
+                e2e
+            );
+            *raised_ok |= j == u64::from(joint) || forever;
+        }
+        "cleared" => {
+            let removed = if forever {
+                (t / 20.0).floor() * 20.0 + REMOVE_S
+            } else {
+                REMOVE_S
+            };
+            println!(
+                "  [{t:4.1} s] fault on joint {j} cleared, {:.0} ms after the offset was removed",
+                1e3 * (t - removed)
+            );
+            *cleared = true;
+        }
+        "sensor_stale" => println!("  [  end ] the producer stopped: sensor stale"),
+        _ => {}
+    }
+}

@@ -1,0 +1,106 @@
+//! `jointwatch diagnose`: the daemon's windowing, features, network and decision over a
+//! recorded feed; the events it would raise, and (with labels) latency and accuracy.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+
+use anyhow::Result;
+use clap::Args;
+use jointwatch::daemon::load_model;
+use jointwatch::diagnose::diagnose;
+use jointwatch::engine::DecisionConfig;
+use jointwatch::feed::FeedReader;
+
+#[derive(Debug, Args)]
+pub struct DiagnoseArgs {
+    /// The recorded feed.
+    file: PathBuf,
+    /// Model JSON, or builtin:paper.
+    #[arg(long, default_value = "builtin:paper")]
+    model: String,
+    /// Consecutive decisions for one joint that raise a fault (as the daemon).
+    #[arg(long, default_value_t = DecisionConfig::default().raise_after)]
+    raise_after: u32,
+    /// Consecutive healthy decisions that clear it (as the daemon).
+    #[arg(long, default_value_t = DecisionConfig::default().clear_after)]
+    clear_after: u32,
+    /// One JSON object per line: each event, then a summary.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(a: DiagnoseArgs) -> Result<ExitCode> {
+    let model = Arc::new(load_model(&a.model)?);
+    let mut feed = FeedReader::open(&a.file)?;
+    let decision = DecisionConfig {
+        raise_after: a.raise_after.max(1),
+        clear_after: a.clear_after.max(1),
+    };
+    let d = diagnose(&mut feed, model, decision)?;
+    if a.json {
+        for e in &d.events {
+            println!("{}", serde_json::to_string(e)?);
+        }
+        println!(
+            "{}",
+            serde_json::json!({"type": "summary", "counters": d.counters, "bad_rows": d.bad_rows, "scores": d.scores})
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
+    for e in &d.events {
+        let deg = e
+            .deg
+            .map(|v| format!(", offset {v:+.3} deg"))
+            .unwrap_or_default();
+        println!(
+            "t={:>10.3} s  {:<7} joint {}{deg}  (sample {})",
+            e.t_s, e.kind, e.joint, e.trigger_seq
+        );
+    }
+    let c = &d.counters;
+    println!(
+        "{} samples, {} rejected, {} bad rows skipped, {} events",
+        c.samples_in,
+        c.rejected,
+        d.bad_rows,
+        d.events.len()
+    );
+    if let Some(s) = &d.scores {
+        println!(
+            "fault episodes: {}; raised with the right joint: {}",
+            s.episodes.len(),
+            s.detected
+        );
+        for ep in &s.episodes {
+            let lat = ep.latency_s.map_or("not raised".to_string(), |l| {
+                format!("raised after {:.0} ms", 1e3 * l)
+            });
+            println!(
+                "  joint {} from t={:.3} s to {:.3} s: {lat}{}",
+                ep.joint,
+                ep.onset_s,
+                ep.end_s,
+                if ep.wrong_raises > 0 {
+                    format!(", {} wrong raises", ep.wrong_raises)
+                } else {
+                    String::new()
+                }
+            );
+        }
+        if let (Some(m), Some(x)) = (s.median_latency_s, s.max_latency_s) {
+            println!(
+                "detection latency: median {:.0} ms, max {:.0} ms",
+                1e3 * m,
+                1e3 * x
+            );
+        }
+        println!(
+            "false raises while healthy: {} in {:.1} s; per-sample decisions right: {:.2}%",
+            s.false_raises,
+            s.healthy_s,
+            100.0 * s.sample_top1
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

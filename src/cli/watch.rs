@@ -1,0 +1,194 @@
+//! `jointwatch watch`: prints a robot's fault events and status heartbeats as they arrive,
+//! sleeping on a WaitSet.
+
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{Result, anyhow};
+use clap::Args;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use jointwatch_ipc::time::monotonic_ns;
+use jointwatch_ipc::wire::RobotState;
+use jointwatch_ipc::{EventKind, FaultEvent, RobotName, Status, services};
+use serde_json::json;
+
+use super::IpcArgs;
+
+/// Exit code base with --exit-on-fault: the process exits with 10 + the faulty joint.
+pub const EXIT_FAULT_BASE: u8 = 10;
+
+#[derive(Debug, Args)]
+pub struct WatchArgs {
+    /// Robot name.
+    #[arg(long)]
+    robot: String,
+    /// One JSON object per line instead of text.
+    #[arg(long)]
+    json: bool,
+    /// Exit at the first raised fault, with exit code 10 + joint (11..16).
+    #[arg(long)]
+    exit_on_fault: bool,
+    /// Give up after this many seconds (exit code 0; 3 with --exit-on-fault and no fault).
+    #[arg(long)]
+    timeout: Option<f64>,
+    /// Do not print status heartbeats.
+    #[arg(long)]
+    no_status: bool,
+    #[command(flatten)]
+    ipc: IpcArgs,
+}
+
+fn event_line(robot: &str, e: &FaultEvent, json_out: bool) -> String {
+    let now = monotonic_ns();
+    let kind = e.kind().map_or("unknown", EventKind::name);
+    let e2e_us = now.saturating_sub(e.trigger_publish_time_ns) as f64 / 1e3;
+    let decide_us = e.decision_time_ns.saturating_sub(e.trigger_publish_time_ns) as f64 / 1e3;
+    if json_out {
+        json!({
+            "type": "event", "robot": robot, "kind": kind, "joint": e.joint,
+            "deg": if e.offset_deg.is_finite() { Some(e.offset_deg) } else { None },
+            "event_seq": e.event_seq, "trigger_seq": e.trigger_seq,
+            "trigger_sensor_time_ns": e.trigger_sensor_time_ns, "decision_time_ns": e.decision_time_ns,
+            "decision_latency_us": decide_us, "end_to_end_us": e2e_us,
+            "scores": e.scores.iter().map(|v| if v.is_finite() { Some(*v) } else { None }).collect::<Vec<_>>(),
+        })
+        .to_string()
+    } else {
+        let what = match e.kind() {
+            Some(EventKind::Raised) => format!("FAULT RAISED on joint {}", e.joint),
+            Some(EventKind::Cleared) => format!("fault on joint {} cleared", e.joint),
+            Some(k) => k.name().replace('_', " "),
+            None => format!("unknown event kind {}", e.kind),
+        };
+        let deg = if e.offset_deg.is_finite() {
+            format!(", offset {:+.3} deg", e.offset_deg)
+        } else {
+            String::new()
+        };
+        let lat = if e.trigger_publish_time_ns > 0 {
+            format!(
+                " (sample {}; decided {decide_us:.0} us after it was published, received {e2e_us:.0} us after)",
+                e.trigger_seq
+            )
+        } else {
+            String::new()
+        };
+        format!("{robot}: #{} {what}{deg}{lat}", e.event_seq)
+    }
+}
+
+fn status_line(robot: &str, s: &Status, json_out: bool) -> String {
+    let state = s.state().map_or("unknown", RobotState::name);
+    if json_out {
+        json!({
+            "type": "status", "robot": robot, "state": state, "joint": s.joint, "seq": s.seq,
+            "samples_in": s.samples_in, "rejected": s.rejected, "lost": s.lost, "events_out": s.events_out,
+            "processing_ns": {"p50": s.processing_ns[0], "p90": s.processing_ns[1], "p99": s.processing_ns[2], "max": s.processing_ns[3]},
+            "model": s.model_name(),
+        })
+        .to_string()
+    } else {
+        format!(
+            "{robot}: status {state}{}; {} samples, {} rejected, {} lost, {} events; processing p50 {} ns p99 {} ns; model {}",
+            if s.joint > 0 {
+                format!(" (joint {})", s.joint)
+            } else {
+                String::new()
+            },
+            s.samples_in,
+            s.rejected,
+            s.lost,
+            s.events_out,
+            s.processing_ns[0],
+            s.processing_ns[2],
+            s.model_name()
+        )
+    }
+}
+
+pub fn run(a: WatchArgs) -> Result<ExitCode> {
+    let robot = RobotName::new(&a.robot)?;
+    let node = a
+        .ipc
+        .domain()
+        .node::<ipc::Service>(&format!("jointwatch-watch-{robot}"))?;
+    let faults = services::fault(&node, &robot)?;
+    let status = services::status(&node, &robot)?;
+    let (fsub, flis) = (faults.subscriber()?, faults.listener()?);
+    let (ssub, slis) = (status.subscriber()?, status.listener()?);
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow!("waitset: {e:?}"))?;
+    let fg = waitset
+        .attach_notification(&flis)
+        .map_err(|e| anyhow!("waitset: {e:?}"))?;
+    let sg = waitset
+        .attach_notification(&slis)
+        .map_err(|e| anyhow!("waitset: {e:?}"))?;
+    let deadline = a
+        .timeout
+        .map(|t| monotonic_ns() + (t.max(0.0) * 1e9) as u64);
+    let tg = match a.timeout {
+        Some(_) => Some(
+            waitset
+                .attach_interval(Duration::from_millis(50))
+                .map_err(|e| anyhow!("waitset: {e:?}"))?,
+        ),
+        None => None,
+    };
+    if !a.json {
+        eprintln!(
+            "watching robot {robot} ({}, {}); Ctrl-C to stop",
+            faults.name(),
+            status.name()
+        );
+    }
+    let mut exit: Option<u8> = None;
+    let mut out = std::io::stdout().lock();
+    loop {
+        let r = waitset
+            .wait_and_process_once(|id| {
+                use std::io::Write;
+                if id.has_event_from(&fg) {
+                    let _ = flis.try_wait(|_| {});
+                    while let Ok(Some(s)) = fsub.receive() {
+                        let e = *s;
+                        let _ = writeln!(out, "{}", event_line(robot.as_str(), &e, a.json));
+                        if a.exit_on_fault && e.kind() == Some(EventKind::Raised) && exit.is_none()
+                        {
+                            exit = Some(EXIT_FAULT_BASE + e.joint.min(6) as u8);
+                        }
+                    }
+                }
+                if id.has_event_from(&sg) {
+                    let _ = slis.try_wait(|_| {});
+                    while let Ok(Some(s)) = ssub.receive() {
+                        if !a.no_status {
+                            let _ = writeln!(out, "{}", status_line(robot.as_str(), &s, a.json));
+                        }
+                    }
+                }
+                let _ = out.flush();
+                let timed_out = tg.as_ref().is_some_and(|g| id.has_event_from(g))
+                    && deadline.is_some_and(|d| monotonic_ns() >= d);
+                if exit.is_some() || timed_out {
+                    if timed_out && exit.is_none() {
+                        exit = Some(if a.exit_on_fault { 3 } else { 0 });
+                    }
+                    return CallbackProgression::Stop;
+                }
+                CallbackProgression::Continue
+            })
+            .map_err(|e| anyhow!("waitset: {e:?}"))?;
+        if let Some(code) = exit {
+            return Ok(ExitCode::from(code));
+        }
+        if matches!(
+            r,
+            WaitSetRunResult::Interrupt | WaitSetRunResult::TerminationRequest
+        ) {
+            return Ok(ExitCode::SUCCESS);
+        }
+    }
+}

@@ -1,0 +1,217 @@
+//! The daemon's configuration file (TOML; unknown keys are errors that name the key and line)
+//! and its defaults.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::engine::DecisionConfig;
+
+/// How the daemon waits for samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum WaitMode {
+    /// Sleep on an iceoryx2 WaitSet until the producer notifies (the default).
+    #[default]
+    Event,
+    /// Busy-poll on a dedicated core: lowest latency, one core at 100%.
+    Spin,
+}
+
+/// One robot the daemon serves.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    /// Robot name: names its services (`jointwatch/<name>/...`).
+    pub name: String,
+    /// Model file (JSON from `jointwatch train`), or `builtin:paper` for the shipped model.
+    #[serde(default = "default_model")]
+    pub model: String,
+}
+
+fn default_model() -> String {
+    "builtin:paper".into()
+}
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DaemonConfig {
+    /// iceoryx2 domain (prefix of every shared-memory name).
+    #[serde(default = "default_domain")]
+    pub domain: String,
+    /// iceoryx2 root path (default /tmp/iceoryx2; /run/jointwatch/iceoryx2 under systemd).
+    #[serde(default)]
+    pub iceoryx_root: Option<String>,
+    /// How to wait for samples.
+    #[serde(default)]
+    pub mode: WaitMode,
+    /// A robot whose producer sends nothing for this long is reported stale, ms.
+    #[serde(default = "default_stale")]
+    pub stale_after_ms: u64,
+    /// Status heartbeat period, ms.
+    #[serde(default = "default_status")]
+    pub status_interval_ms: u64,
+    /// Debounce and hysteresis.
+    #[serde(default)]
+    pub decision: DecisionConfig,
+    /// The robots.
+    #[serde(default, rename = "robot")]
+    pub robots: Vec<RobotConfig>,
+}
+
+fn default_domain() -> String {
+    "jointwatch".into()
+}
+fn default_stale() -> u64 {
+    250
+}
+fn default_status() -> u64 {
+    1000
+}
+
+impl Default for DaemonConfig {
+    fn default() -> Self {
+        DaemonConfig {
+            domain: default_domain(),
+            iceoryx_root: None,
+            mode: WaitMode::Event,
+            stale_after_ms: default_stale(),
+            status_interval_ms: default_status(),
+            decision: DecisionConfig::default(),
+            robots: Vec::new(),
+        }
+    }
+}
+
+/// A configuration that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// Unreadable file.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// Not valid TOML for this configuration (the message names the key and line).
+    #[error("{path}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The TOML parser's message.
+        message: String,
+    },
+    /// Valid TOML with a value out of range.
+    #[error("{path}: {key}: {why}")]
+    Invalid {
+        /// The file (or `command line`).
+        path: String,
+        /// The key.
+        key: String,
+        /// What is wrong.
+        why: String,
+    },
+}
+
+impl DaemonConfig {
+    /// Reads and checks a configuration file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.into(),
+            source,
+        })?;
+        let c: DaemonConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse {
+            path: path.into(),
+            message: e.to_string(),
+        })?;
+        c.validate(&path.display().to_string())?;
+        Ok(c)
+    }
+
+    /// Checks ranges and names; `origin` names the source in errors.
+    pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
+        let bad = |key: &str, why: String| ConfigError::Invalid {
+            path: origin.into(),
+            key: key.into(),
+            why,
+        };
+        jointwatch_ipc::DomainConfig::new(&self.domain)
+            .iceoryx_config()
+            .map_err(|e| bad("domain", e.to_string()))?;
+        if !(1..=3_600_000).contains(&self.stale_after_ms) {
+            return Err(bad(
+                "stale_after_ms",
+                format!("{} must be 1..3600000", self.stale_after_ms),
+            ));
+        }
+        if !(10..=3_600_000).contains(&self.status_interval_ms) {
+            return Err(bad(
+                "status_interval_ms",
+                format!("{} must be 10..3600000", self.status_interval_ms),
+            ));
+        }
+        if self.decision.raise_after == 0 || self.decision.clear_after == 0 {
+            return Err(bad(
+                "decision",
+                "raise_after and clear_after must be at least 1".into(),
+            ));
+        }
+        if self.robots.is_empty() {
+            return Err(bad("robot", "at least one [[robot]] is needed".into()));
+        }
+        let mut seen = std::collections::HashSet::new();
+        for (i, r) in self.robots.iter().enumerate() {
+            jointwatch_ipc::RobotName::new(&r.name)
+                .map_err(|e| bad(&format!("robot[{i}].name"), e.to_string()))?;
+            if !seen.insert(&r.name) {
+                return Err(bad(
+                    &format!("robot[{i}].name"),
+                    format!("'{}' is listed twice", r.name),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The domain to join.
+    pub fn domain_config(&self) -> jointwatch_ipc::DomainConfig {
+        jointwatch_ipc::DomainConfig {
+            domain: self.domain.clone(),
+            root_path: self.iceoryx_root.clone(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_defaults_and_rejects_unknown_keys_by_line() {
+        let c: DaemonConfig = toml::from_str("[[robot]]\nname = \"r1\"\n").unwrap();
+        c.validate("x").unwrap();
+        assert_eq!(c.mode, WaitMode::Event);
+        assert_eq!(c.robots[0].model, "builtin:paper");
+        let e = toml::from_str::<DaemonConfig>("mode = \"event\"\nstale_ms = 3\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("stale_ms") && e.contains("line 2"), "{e}");
+        let c: DaemonConfig =
+            toml::from_str("stale_after_ms = 0\n[[robot]]\nname = \"r1\"\n").unwrap();
+        assert!(
+            c.validate("f.toml")
+                .unwrap_err()
+                .to_string()
+                .contains("f.toml: stale_after_ms")
+        );
+        let c: DaemonConfig = toml::from_str("[[robot]]\nname = \"a b\"\n").unwrap();
+        assert!(
+            c.validate("f")
+                .unwrap_err()
+                .to_string()
+                .contains("robot[0].name")
+        );
+    }
+}

@@ -1,0 +1,200 @@
+//! One robot inside the daemon: its ports, its engine, its processing-time histogram, and the
+//! hot path (drain the subscriber, process, publish events).
+
+use std::sync::Arc;
+
+use hdrhistogram::Histogram;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use jointwatch_ipc::wire::Status;
+use jointwatch_ipc::{FaultEvent, IpcError, PoseSample, RobotName, services};
+
+use super::{DaemonConfig, RobotSummary};
+use crate::engine::{InferenceModel, Reject, RobotEngine, Step};
+
+/// Log at most one rejection line per robot per this many ns.
+const REJECT_LOG_EVERY_NS: u64 = 1_000_000_000;
+
+pub(super) struct RobotPorts {
+    name: RobotName,
+    subscriber: Subscriber<ipc::Service, PoseSample, ()>,
+    fault_pub: Publisher<ipc::Service, FaultEvent, ()>,
+    fault_notify: Notifier<ipc::Service>,
+    status_pub: Publisher<ipc::Service, Status, ()>,
+    status_notify: Notifier<ipc::Service>,
+    pub(super) engine: RobotEngine,
+    hist: Histogram<u64>,
+    last_sample_ns: u64,
+    status_seq: u64,
+    last_reject_log_ns: u64,
+    unlogged_rejects: u64,
+    receive_errors: u64,
+    model_name: [u8; 32],
+}
+
+impl RobotPorts {
+    pub(super) fn open(
+        node: &Node<ipc::Service>,
+        name: &RobotName,
+        model: Arc<InferenceModel>,
+        cfg: &DaemonConfig,
+        bench_every: u64,
+    ) -> Result<(Self, iceoryx2::port::listener::Listener<ipc::Service>), IpcError> {
+        let pose = services::pose(node, name)?;
+        let fault = services::fault(node, name)?;
+        let status = services::status(node, name)?;
+        let mut model_name = [0u8; 32];
+        let n = model.name.len().min(32);
+        model_name[..n].copy_from_slice(&model.name.as_bytes()[..n]);
+        let ports = RobotPorts {
+            subscriber: pose.subscriber()?,
+            fault_pub: fault.publisher()?,
+            fault_notify: fault.notifier()?,
+            status_pub: status.publisher()?,
+            status_notify: status.notifier()?,
+            engine: RobotEngine::new(name.id(), model, cfg.decision, bench_every),
+            hist: Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds"),
+            last_sample_ns: 0,
+            status_seq: 0,
+            last_reject_log_ns: 0,
+            unlogged_rejects: 0,
+            receive_errors: 0,
+            model_name,
+            name: name.clone(),
+        };
+        Ok((ports, pose.listener()?))
+    }
+
+    pub(super) fn announce_start(&mut self, now: u64) {
+        let e = self.engine.started_event(now);
+        self.publish(&e);
+        tracing::info!(robot = %self.name, model = %self.engine.model().name, "serving");
+    }
+
+    /// The hot path: every queued sample through the engine; events out. No allocation.
+    #[inline]
+    pub(super) fn drain(&mut self, clock: fn() -> u64) {
+        loop {
+            let received = match self.subscriber.receive() {
+                Ok(Some(s)) => *s,
+                Ok(None) => return,
+                Err(e) => {
+                    self.receive_errors += 1;
+                    if self.receive_errors.is_power_of_two() {
+                        tracing::warn!(robot = %self.name, "receive failed ({} times): {e:?}", self.receive_errors);
+                    }
+                    return;
+                }
+            };
+            let t0 = clock();
+            if let Some(back) = self.engine.mark_alive(t0) {
+                tracing::info!(robot = %self.name, "samples are back");
+                self.publish(&back);
+            }
+            self.last_sample_ns = t0;
+            match self.engine.process(&received, t0) {
+                Step::Accepted(Some(event)) => {
+                    self.publish(&event);
+                    if event.kind != jointwatch_ipc::EventKind::BenchTick as u32 {
+                        log_event(&self.name, &event);
+                    }
+                }
+                Step::Accepted(None) => {}
+                Step::Rejected(r) => self.note_reject(r, t0),
+            }
+            let _ = self.hist.record(clock().saturating_sub(t0).max(1));
+        }
+    }
+
+    fn note_reject(&mut self, r: Reject, now: u64) {
+        self.unlogged_rejects += 1;
+        if now.saturating_sub(self.last_reject_log_ns) >= REJECT_LOG_EVERY_NS {
+            tracing::warn!(robot = %self.name, reason = r.name(), "rejected {} sample(s) since the last report", self.unlogged_rejects);
+            self.unlogged_rejects = 0;
+            self.last_reject_log_ns = now;
+        }
+    }
+
+    pub(super) fn check_stale(&mut self, now: u64, stale_ns: u64) {
+        if now.saturating_sub(self.last_sample_ns) >= stale_ns
+            && let Some(e) = self.engine.mark_stale(now)
+        {
+            tracing::warn!(robot = %self.name, "no sample for {} ms: sensor stale", stale_ns / 1_000_000);
+            self.publish(&e);
+        }
+    }
+
+    fn publish(&mut self, e: &FaultEvent) {
+        match self.fault_pub.loan_uninit() {
+            Ok(s) => {
+                if s.write_payload(*e).send().is_err() {
+                    tracing::warn!(robot = %self.name, "fault event could not be sent");
+                }
+                let _ = self.fault_notify.notify();
+            }
+            Err(err) => {
+                tracing::warn!(robot = %self.name, "fault event could not be loaned: {err:?}")
+            }
+        }
+    }
+
+    pub(super) fn publish_status(&mut self, now: u64) {
+        let c = *self.engine.counters();
+        let h = &self.hist;
+        let status = Status {
+            robot_id: self.name.id(),
+            state: self.engine.state() as u32,
+            seq: self.status_seq,
+            time_ns: now,
+            samples_in: c.samples_in,
+            rejected: c.rejected,
+            lost: c.lost,
+            events_out: c.events_out,
+            joint: u32::from(self.engine.raised_joint()),
+            reserved: 0,
+            processing_ns: [
+                h.value_at_quantile(0.5),
+                h.value_at_quantile(0.9),
+                h.value_at_quantile(0.99),
+                h.max(),
+            ],
+            model_name: self.model_name,
+            model_sha256: self.engine.model().sha256,
+        };
+        self.status_seq += 1;
+        if let Ok(s) = self.status_pub.loan_uninit() {
+            let _ = s.write_payload(status).send();
+            let _ = self.status_notify.notify();
+        }
+    }
+
+    pub(super) fn summary(&self) -> RobotSummary {
+        let c = *self.engine.counters();
+        let h = &self.hist;
+        RobotSummary {
+            robot: self.name.to_string(),
+            model: self.engine.model().name.clone(),
+            counters: c,
+            rejected_by: Reject::ALL
+                .iter()
+                .map(|r| (r.name().to_string(), c.rejected_by[r.index()]))
+                .collect(),
+            raised_joint: self.engine.raised_joint(),
+            state: self.engine.state().name().into(),
+            processing_ns: [
+                h.value_at_quantile(0.5),
+                h.value_at_quantile(0.9),
+                h.value_at_quantile(0.99),
+                h.value_at_quantile(0.999),
+                h.max(),
+            ],
+        }
+    }
+}
+
+fn log_event(robot: &RobotName, e: &FaultEvent) {
+    let kind = e.kind().map_or("unknown", |k| k.name());
+    tracing::info!(robot = %robot, kind, joint = e.joint, trigger_seq = e.trigger_seq, "fault event");
+}

@@ -1,0 +1,238 @@
+//! Fault databases recorded from the emulated rig instead of the paper's noise-free simulation:
+//! seven classes (healthy, a constant offset on joint 1..6), each a run of a motion program
+//! seen through the emulated optical tracker and attitude sensor. Same seed, same bytes.
+
+use serde::{Deserialize, Serialize};
+
+use crate::convert::row_from_frame;
+use crate::emulator::{
+    Emulator, EmulatorConfig, FaultSpec, OrientationSource, Program, ProgramError,
+};
+use crate::feed::{FeedMeta, FeedRow, FeedWriter};
+use crate::kin::{ModelError, RobotModel};
+use crate::sensors::imu::ImuNoise;
+use crate::sensors::optitrack::OpticalNoise;
+
+/// Which motion program each class runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum ProgramSpec {
+    /// The paper's trajectory, back and forth.
+    Paper,
+    /// Random point-to-point moves; each class (and each run) draws its own program from the seed.
+    Random {
+        /// Peak joint speed, deg/s.
+        speed_deg_s: f64,
+    },
+    /// Waypoints from a CSV file.
+    File(String),
+}
+
+impl ProgramSpec {
+    /// Parses `paper`, `random` or a file path.
+    pub fn parse(s: &str) -> Self {
+        match s {
+            "paper" => ProgramSpec::Paper,
+            "random" => ProgramSpec::Random { speed_deg_s: 60.0 },
+            path => ProgramSpec::File(path.into()),
+        }
+    }
+
+    /// Builds the program for a run; `seed` distinguishes random programs.
+    pub fn build(&self, model: &RobotModel, seed: u64) -> Result<Program, ProgramError> {
+        Ok(match self {
+            ProgramSpec::Paper => Program::paper(model),
+            ProgramSpec::Random { speed_deg_s } => Program::random(model, seed, *speed_deg_s),
+            ProgramSpec::File(p) => Program::from_file(std::path::Path::new(p))?,
+        })
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            ProgramSpec::Paper => "paper (Table II start to end and back)".into(),
+            ProgramSpec::Random { speed_deg_s } => {
+                format!("random point-to-point, {speed_deg_s} deg/s peak, own seed per class")
+            }
+            ProgramSpec::File(p) => format!("waypoints from {p}"),
+        }
+    }
+}
+
+/// Everything that determines an emulated database.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EmulatedDatasetSpec {
+    /// Motion program.
+    pub program: ProgramSpec,
+    /// Kinematic model (joint convention).
+    pub model: String,
+    /// Camera frame rate, Hz.
+    pub rate_hz: f64,
+    /// Length of each class's run, s.
+    pub duration_s: f64,
+    /// Offset size, deg.
+    pub fault_deg: f64,
+    /// Optical noise.
+    pub optical: OpticalNoise,
+    /// IMU noise.
+    pub imu: ImuNoise,
+    /// Orientation source.
+    pub orientation: OrientationSource,
+    /// Seed.
+    pub seed: u64,
+}
+
+/// Why an emulated database cannot be made.
+#[derive(Debug, thiserror::Error)]
+pub enum EmulatedDatasetError {
+    /// Unknown kinematic model.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// Bad program.
+    #[error(transparent)]
+    Program(#[from] ProgramError),
+    /// A parameter is out of range.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+impl EmulatedDatasetSpec {
+    fn check(&self) -> Result<(), EmulatedDatasetError> {
+        let bad = |m: String| Err(EmulatedDatasetError::Invalid(m));
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 10_000.0) {
+            return bad(format!("rate {} Hz must be in (0, 10000]", self.rate_hz));
+        }
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
+            return bad(format!("duration {} s must be positive", self.duration_s));
+        }
+        if !self.fault_deg.is_finite() || self.fault_deg.abs() > 45.0 {
+            return bad(format!("fault {} deg must be within +-45", self.fault_deg));
+        }
+        Ok(())
+    }
+
+    /// Generates the rows, class 0 first; class c's rows have `t_s` in `[c T, (c + 1) T)`.
+    pub fn generate(&self) -> Result<Vec<FeedRow>, EmulatedDatasetError> {
+        self.check()?;
+        let model = RobotModel::resolve(&self.model)?;
+        let mut rows = Vec::new();
+        for class in 0..=6u8 {
+            let run_seed = self.seed.wrapping_mul(1000).wrapping_add(u64::from(class));
+            let faults = if class > 0 {
+                vec![FaultSpec {
+                    joint: class,
+                    deg: self.fault_deg,
+                    at_s: 0.0,
+                    until_s: None,
+                }]
+            } else {
+                Vec::new()
+            };
+            let cfg = EmulatorConfig {
+                model: model.clone(),
+                rate_hz: self.rate_hz,
+                optical: self.optical,
+                imu: self.imu,
+                orientation: self.orientation,
+                faults,
+                seed: run_seed,
+            };
+            let mut e = Emulator::new(cfg, self.program.build(&model, run_seed)?);
+            loop {
+                let f = e.next_frame();
+                if f.t_s >= self.duration_s {
+                    break;
+                }
+                let mut row = row_from_frame(&f);
+                row.t_s += f64::from(class) * self.duration_s;
+                rows.push(row);
+            }
+        }
+        Ok(rows)
+    }
+
+    /// The comment lines that record every parameter.
+    pub fn meta(&self) -> FeedMeta {
+        let mut m = FeedMeta::default();
+        m.push("model", &self.model);
+        m.push(
+            "generator",
+            concat!(
+                "jointwatch dataset (emulated rig) ",
+                env!("CARGO_PKG_VERSION")
+            ),
+        );
+        m.push("program", self.program.describe());
+        m.push("rate_hz", self.rate_hz);
+        m.push("duration_s_per_class", self.duration_s);
+        m.push("fault_deg", self.fault_deg);
+        m.push(
+            "optical_noise_mm_along_across",
+            format!("{} {}", self.optical.along_mm, self.optical.across_mm),
+        );
+        m.push("optical_noise_rot_deg", self.optical.rot_deg);
+        m.push(
+            "imu_noise_deg_static_dynamic",
+            format!("{} {}", self.imu.static_deg, self.imu.dynamic_deg),
+        );
+        m.push("imu_yaw_drift_deg_per_min", self.imu.yaw_drift_deg_per_min);
+        m.push(
+            "orientation",
+            format!("{:?}", self.orientation).to_lowercase(),
+        );
+        m.push("seed", self.seed);
+        m.push("rng", "ChaCha8");
+        m.push(
+            "layout",
+            "7 classes end to end in time: class c at t in [c*T, (c+1)*T)",
+        );
+        m
+    }
+
+    /// The database as feed CSV bytes.
+    pub fn to_feed_bytes(&self) -> Result<Vec<u8>, EmulatedDatasetError> {
+        let rows = self.generate()?;
+        let mut w = FeedWriter::new(
+            Vec::with_capacity(rows.len() * 160),
+            &self.meta(),
+            true,
+            true,
+        )
+        .expect("memory");
+        for r in &rows {
+            w.write_row(r).expect("memory");
+        }
+        Ok(w.finish().expect("memory"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> EmulatedDatasetSpec {
+        EmulatedDatasetSpec {
+            program: ProgramSpec::Random { speed_deg_s: 60.0 },
+            model: "ur10".into(),
+            rate_hz: 120.0,
+            duration_s: 2.0,
+            fault_deg: 0.5,
+            optical: OpticalNoise::default(),
+            imu: ImuNoise::default(),
+            orientation: OrientationSource::Optical,
+            seed: 5,
+        }
+    }
+
+    #[test]
+    fn seven_labelled_classes_deterministic_bytes() {
+        let s = spec();
+        let rows = s.generate().unwrap();
+        assert_eq!(rows.len(), 7 * 240);
+        assert!(rows.windows(2).all(|w| w[1].t_s > w[0].t_s));
+        assert_eq!(rows[240 * 3 + 10].label, Some(3));
+        let a = s.to_feed_bytes().unwrap();
+        assert!(a == s.to_feed_bytes().unwrap());
+        let mut other = s.clone();
+        other.seed = 6;
+        assert!(a != other.to_feed_bytes().unwrap());
+    }
+}

@@ -1,0 +1,256 @@
+//! The producer side of the pipeline: numbering, time-stamping, publishing and notifying pose
+//! samples, paced in real time (or faster), from the emulator or from a recorded feed.
+
+use std::io::BufRead;
+use std::time::Duration;
+
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::prelude::*;
+use jointwatch_ipc::time::monotonic_ns;
+use jointwatch_ipc::{DomainConfig, IpcError, PoseSample, RobotName, flags, services};
+use serde::Serialize;
+
+use crate::convert::{row_from_frame, sample_from_frame, sample_from_row};
+use crate::emulator::{Emulator, OrientationSource};
+use crate::feed::{FeedReader, FeedWriter};
+use crate::table::TableError;
+
+/// How fast to publish.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pacing {
+    /// At the samples' own times divided by this factor (1.0 = real time).
+    Speed(f64),
+    /// As fast as possible.
+    MaxRate,
+}
+
+/// Errors of a producer run.
+#[derive(Debug, thiserror::Error)]
+pub enum ProducerError {
+    /// IPC set-up failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// Publishing failed.
+    #[error("publishing on {service}: {detail}")]
+    Send {
+        /// The service.
+        service: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// The feed could not be read.
+    #[error(transparent)]
+    Feed(#[from] TableError),
+    /// Recording failed.
+    #[error("recording: {0}")]
+    Record(#[from] std::io::Error),
+}
+
+/// What a run sent, printed when it ends.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ProducerSummary {
+    /// Robot name.
+    pub robot: String,
+    /// Samples published.
+    pub samples: u64,
+    /// Feed rows skipped as bad (replay).
+    pub bad_rows: u64,
+    /// Wall time, s.
+    pub seconds: f64,
+    /// Mean publish rate, Hz.
+    pub rate_hz: f64,
+    /// Sensor time span covered, s.
+    pub sensor_span_s: f64,
+    /// Why it ended: `done`, `duration`, `signal`.
+    pub ended_by: String,
+}
+
+/// A robot's pose publisher with its wake-up notifier.
+pub struct PosePublisher {
+    node: Node<ipc::Service>,
+    publisher: Publisher<ipc::Service, PoseSample, ()>,
+    notifier: Notifier<ipc::Service>,
+    service: String,
+    robot_id: u32,
+    seq: u64,
+}
+
+impl PosePublisher {
+    /// Opens robot `robot`'s pose channel in `domain`.
+    pub fn new(domain: &DomainConfig, robot: &RobotName) -> Result<Self, IpcError> {
+        let node = domain.node::<ipc::Service>(&format!("jointwatch-producer-{robot}"))?;
+        let ch = services::pose(&node, robot)?;
+        let publisher = ch.publisher()?;
+        let notifier = ch.notifier()?;
+        Ok(PosePublisher {
+            service: ch.name().to_string(),
+            node,
+            publisher,
+            notifier,
+            robot_id: robot.id(),
+            seq: 0,
+        })
+    }
+
+    /// The robot's numeric id.
+    pub fn robot_id(&self) -> u32 {
+        self.robot_id
+    }
+
+    /// The node (for signal-aware waiting).
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+
+    /// Publishes one sample built by `make(seq, publish_time_ns)`, then notifies.
+    pub fn send(&mut self, make: impl FnOnce(u64, u64) -> PoseSample) -> Result<(), ProducerError> {
+        let err = |e: &dyn core::fmt::Debug| ProducerError::Send {
+            service: self.service.clone(),
+            detail: format!("{e:?}"),
+        };
+        let sample = make(self.seq, monotonic_ns());
+        let loaned = self.publisher.loan_uninit().map_err(|e| err(&e))?;
+        loaned.write_payload(sample).send().map_err(|e| err(&e))?;
+        self.notifier.notify().map_err(|e| err(&e))?;
+        self.seq += 1;
+        Ok(())
+    }
+
+    /// Samples published so far.
+    pub fn sent(&self) -> u64 {
+        self.seq
+    }
+
+    /// Sleeps until `deadline_ns` (CLOCK_MONOTONIC); false when a termination signal arrived.
+    pub fn wait_until(&self, deadline_ns: u64) -> bool {
+        let now = monotonic_ns();
+        let d = if deadline_ns > now {
+            Duration::from_nanos(deadline_ns - now)
+        } else {
+            Duration::ZERO
+        };
+        self.node.wait(d).is_ok()
+    }
+}
+
+/// Runs the emulator for `duration_s` (forever when `None`), publishing each frame; with
+/// `record`, also writes every frame (with ground truth) as a feed.
+pub fn run_emulation<W: std::io::Write>(
+    emulator: &mut Emulator,
+    out: &mut PosePublisher,
+    pacing: Pacing,
+    duration_s: Option<f64>,
+    mut record: Option<&mut FeedWriter<W>>,
+) -> Result<ProducerSummary, ProducerError> {
+    let start = monotonic_ns();
+    let robot_id = out.robot_id();
+    let orientation = match emulator.config().orientation {
+        OrientationSource::Optical => flags::ORIENTATION_OPTICAL,
+        OrientationSource::Imu => flags::ORIENTATION_IMU,
+    };
+    let mut ended_by = "duration";
+    let mut last_t = 0.0;
+    loop {
+        let f = emulator.next_frame();
+        if duration_s.is_some_and(|d| f.t_s >= d) {
+            break;
+        }
+        let sensor_ns = match pacing {
+            Pacing::Speed(x) => {
+                let due = start + (f.t_s / x * 1e9) as u64;
+                if !out.wait_until(due) {
+                    ended_by = "signal";
+                    break;
+                }
+                due
+            }
+            Pacing::MaxRate => {
+                if out.sent() % 4096 == 0 && !out.wait_until(0) {
+                    ended_by = "signal";
+                    break;
+                }
+                monotonic_ns()
+            }
+        };
+        out.send(|seq, now| sample_from_frame(&f, robot_id, seq, sensor_ns, now, orientation))?;
+        if let Some(w) = record.as_deref_mut() {
+            w.write_row(&row_from_frame(&f))?;
+        }
+        last_t = f.t_s;
+    }
+    Ok(summary(out, start, 0, last_t, ended_by))
+}
+
+/// Replays a feed; rows are paced by their `t_s` (relative to the first row).
+pub fn run_replay<R: BufRead>(
+    feed: &mut FeedReader<R>,
+    out: &mut PosePublisher,
+    pacing: Pacing,
+) -> Result<ProducerSummary, ProducerError> {
+    let start = monotonic_ns();
+    let robot_id = out.robot_id();
+    let mut t0: Option<f64> = None;
+    let mut last_t = 0.0;
+    let mut ended_by = "done";
+    while let Some(next) = feed.next_row() {
+        let row = match next {
+            Ok(r) => r,
+            Err(TableError::Row(e)) => {
+                tracing::warn!("skipping bad row: {e}");
+                continue;
+            }
+            Err(e) => return Err(e.into()),
+        };
+        let rel = row.t_s - *t0.get_or_insert(row.t_s);
+        let sensor_ns = match pacing {
+            Pacing::Speed(x) => {
+                let due = start + (rel / x * 1e9) as u64;
+                if !out.wait_until(due) {
+                    ended_by = "signal";
+                    break;
+                }
+                due
+            }
+            Pacing::MaxRate => {
+                if out.sent() % 4096 == 0 && !out.wait_until(0) {
+                    ended_by = "signal";
+                    break;
+                }
+                start + (rel * 1e9) as u64
+            }
+        };
+        out.send(|seq, now| sample_from_row(&row, robot_id, seq, sensor_ns, now))?;
+        last_t = rel;
+    }
+    Ok(summary(
+        out,
+        start,
+        feed.bad_rows() as u64,
+        last_t,
+        ended_by,
+    ))
+}
+
+fn summary(
+    out: &PosePublisher,
+    start: u64,
+    bad_rows: u64,
+    span: f64,
+    ended_by: &str,
+) -> ProducerSummary {
+    let seconds = (monotonic_ns() - start) as f64 / 1e9;
+    ProducerSummary {
+        robot: String::new(),
+        samples: out.sent(),
+        bad_rows,
+        seconds,
+        rate_hz: if seconds > 0.0 {
+            out.sent() as f64 / seconds
+        } else {
+            0.0
+        },
+        sensor_span_s: span,
+        ended_by: ended_by.into(),
+    }
+}

@@ -146,6 +146,38 @@ impl DomainConfig {
         Ok(config)
     }
 
+    /// Removes the files a domain leaves behind once every process of it has ended (iceoryx2
+    /// keeps a small management segment per domain in /dev/shm). Never call it while any node
+    /// of the domain lives. Returns how many files were removed.
+    pub fn remove_leftovers(&self) -> usize {
+        let prefix = format!("{}_", self.domain);
+        let root = self
+            .root_path
+            .clone()
+            .unwrap_or_else(|| "/tmp/iceoryx2".into());
+        let mut removed = 0;
+        let mut dirs = vec![std::path::PathBuf::from("/dev/shm")];
+        dirs.push(std::path::Path::new(&root).join("services"));
+        dirs.push(std::path::Path::new(&root).join("nodes"));
+        for dir in dirs {
+            let Ok(entries) = std::fs::read_dir(&dir) else {
+                continue;
+            };
+            for e in entries.flatten() {
+                if e.file_name().to_string_lossy().starts_with(&prefix) {
+                    let p = e.path();
+                    let ok = if p.is_dir() {
+                        std::fs::remove_dir_all(&p)
+                    } else {
+                        std::fs::remove_file(&p)
+                    };
+                    removed += usize::from(ok.is_ok());
+                }
+            }
+        }
+        removed
+    }
+
     /// A node in this domain, named `name` (visible in `iox2 node list`).
     pub fn node<S: iceoryx2::service::Service>(&self, name: &str) -> Result<Node<S>, IpcError> {
         let config = self.iceoryx_config()?;

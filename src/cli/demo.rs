@@ -170,6 +170,7 @@ pub fn run(a: DemoArgs) -> Result<ExitCode> {
     let daemon_out = daemon.into_child().wait_with_output()?;
     let p: serde_json::Value = serde_json::from_slice(&prod_out.stdout).unwrap_or_default();
     let d: serde_json::Value = serde_json::from_slice(&daemon_out.stdout).unwrap_or_default();
+    jointwatch_ipc::DomainConfig::new(&domain).remove_leftovers();
     let r = &d["robots"][0];
     println!(
         "  [{:4.1} s] done: the producer sent {} samples; the daemon took in {}, lost {}, rejected {}; processing per sample p50 {} ns, p99 {} ns",

@@ -2,10 +2,11 @@
 //! every sample, publishes fault events on state changes and status heartbeats, notices silent
 //! producers, and never waits on a consumer (publishers overwrite the oldest queued sample).
 //!
-//! The loop either sleeps on an iceoryx2 WaitSet (a deadline per robot's wake-up listener, an
-//! interval for heartbeats) or spins on a dedicated core.
+//! The loop either sleeps on the robots' wake-up listeners (epoll, see `reactor`; deadlines for
+//! stale producers and heartbeats come from its timeout) or spins on a dedicated core.
 
 pub mod config;
+mod reactor;
 mod robot;
 pub mod watchdog;
 
@@ -14,12 +15,12 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use jointwatch_ipc::time::monotonic_ns;
 use jointwatch_ipc::{IpcError, RobotName};
 use serde::Serialize;
 
 pub use config::{ConfigError, DaemonConfig, RobotConfig, WaitMode};
+use reactor::{Reactor, Woken};
 use robot::RobotPorts;
 use watchdog::Watchdog;
 
@@ -46,8 +47,8 @@ pub enum DaemonError {
     /// IPC set-up failed.
     #[error(transparent)]
     Ipc(#[from] IpcError),
-    /// The WaitSet failed.
-    #[error("waitset: {0}")]
+    /// Waiting for wake-ups failed.
+    #[error("waiting for samples: {0}")]
     WaitSet(String),
 }
 
@@ -179,71 +180,62 @@ impl Daemon {
     }
 
     fn run_event(&mut self, watchdog: &mut Watchdog) -> Result<&'static str, DaemonError> {
-        let ws_err = |e: &dyn core::fmt::Debug| DaemonError::WaitSet(format!("{e:?}"));
-        let waitset = WaitSetBuilder::new()
-            .create::<ipc::Service>()
-            .map_err(|e| ws_err(&e))?;
-        let stale = Duration::from_millis(self.cfg.stale_after_ms);
-        let mut guards = Vec::with_capacity(self.listeners.len());
-        for l in &self.listeners {
-            guards.push(waitset.attach_deadline(l, stale).map_err(|e| ws_err(&e))?);
+        let io_err = |e: std::io::Error| DaemonError::WaitSet(e.to_string());
+        let mut reactor = Reactor::new().map_err(io_err)?;
+        for (i, l) in self.listeners.iter().enumerate() {
+            // SAFETY: the listener outlives the reactor's use of its descriptor (both live for
+            // this call).
+            let fd = unsafe { l.file_descriptor().native_handle() };
+            reactor.add(fd, i as u64).map_err(io_err)?;
         }
-        let tick = waitset
-            .attach_interval(Duration::from_millis(self.cfg.status_interval_ms))
-            .map_err(|e| ws_err(&e))?;
-        let mut done = false;
-        let node = &self.node;
-        let robots = &mut self.robots;
-        let listeners = &self.listeners;
-        let limits = self.limits;
+        let stale_ns = self.cfg.stale_after_ms * 1_000_000;
+        let status_ns = self.cfg.status_interval_ms * 1_000_000;
+        let mut next_status = monotonic_ns() + status_ns;
+        let mut wakeups: u64 = 0;
         loop {
-            let mut progressed = false;
-            let result = waitset
-                .wait_and_process_once(|id| {
-                    for (i, g) in guards.iter().enumerate() {
-                        if id.has_event_from(g) {
-                            // Consume the wake-up, then drain everything queued.
-                            let _ = listeners[i].try_wait(|_| {});
-                            robots[i].drain(monotonic_ns);
-                            progressed = true;
-                        } else if id.has_missed_deadline(g) {
-                            // Dead or late? Cleanup tells: it removes a dead producer's ports.
-                            let _ = node.try_cleanup_dead_nodes();
-                            robots[i].drain(monotonic_ns);
-                            robots[i].check_stale(monotonic_ns(), stale.as_nanos() as u64);
-                            progressed = true;
-                        }
-                    }
-                    if id.has_event_from(&tick) {
-                        let now = monotonic_ns();
-                        for r in robots.iter_mut() {
-                            r.check_stale(now, stale.as_nanos() as u64);
-                            r.publish_status(now);
-                        }
-                        progressed = true;
-                    }
-                    if limits.exit_after_samples.is_some_and(|n| {
-                        robots
-                            .iter()
-                            .map(|r| r.engine.counters().samples_in)
-                            .sum::<u64>()
-                            >= n
-                    }) {
-                        done = true;
-                        return CallbackProgression::Stop;
-                    }
-                    CallbackProgression::Continue
-                })
-                .map_err(|e| ws_err(&e))?;
-            if progressed {
-                watchdog.progress();
-            }
-            match result {
-                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => {
-                    return Ok("signal");
+            let now = monotonic_ns();
+            // Sleep until the next heartbeat, the next possible stale deadline, or 100 ms (so
+            // that a signal caught between two waits is seen soon).
+            let mut until = next_status.min(now + 100_000_000);
+            for r in &self.robots {
+                if let Some(d) = r.stale_deadline(stale_ns) {
+                    until = until.min(d);
                 }
-                _ if done => return Ok("samples"),
-                _ => {}
+            }
+            let timeout_ms = (until.saturating_sub(now) / 1_000_000 + 1).min(100) as i32;
+            let check_signal = match reactor.wait(timeout_ms).map_err(io_err)? {
+                Woken::Ready(ready) => {
+                    for ev in ready {
+                        let i = ev.u64 as usize;
+                        // Consume the wake-up, then drain everything queued.
+                        let _ = self.listeners[i].try_wait(|_| {});
+                        self.robots[i].drain(monotonic_ns);
+                    }
+                    wakeups = wakeups.wrapping_add(1);
+                    wakeups % 1024 == 0
+                }
+                Woken::Timeout | Woken::Interrupted => true,
+            };
+            let now = monotonic_ns();
+            for r in &mut self.robots {
+                if r.check_stale(now, stale_ns) {
+                    // Dead or late? Cleanup tells: it removes a dead producer's ports, so that
+                    // a restarted one can connect.
+                    let _ = self.node.try_cleanup_dead_nodes();
+                }
+            }
+            if now >= next_status {
+                for r in &mut self.robots {
+                    r.publish_status(now);
+                }
+                next_status = now + status_ns;
+            }
+            watchdog.progress();
+            if check_signal && self.node.wait(Duration::ZERO).is_err() {
+                return Ok("signal");
+            }
+            if self.samples_done() {
+                return Ok("samples");
             }
         }
     }
@@ -261,14 +253,15 @@ impl Daemon {
             if spins % 1024 == 0 {
                 let now = monotonic_ns();
                 for r in &mut self.robots {
-                    r.check_stale(now, stale_ns);
+                    if r.check_stale(now, stale_ns) {
+                        let _ = self.node.try_cleanup_dead_nodes();
+                    }
                 }
                 if now >= next_status {
                     for r in &mut self.robots {
                         r.publish_status(now);
                     }
                     next_status = now + status_ns;
-                    let _ = self.node.try_cleanup_dead_nodes();
                 }
                 watchdog.progress();
                 if self.node.wait(Duration::ZERO).is_err() {

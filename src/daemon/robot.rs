@@ -117,13 +117,24 @@ impl RobotPorts {
         }
     }
 
-    pub(super) fn check_stale(&mut self, now: u64, stale_ns: u64) {
+    /// Marks the robot stale when its producer has been silent for `stale_ns`; true when it
+    /// just became stale.
+    pub(super) fn check_stale(&mut self, now: u64, stale_ns: u64) -> bool {
         if now.saturating_sub(self.last_sample_ns) >= stale_ns
             && let Some(e) = self.engine.mark_stale(now)
         {
             tracing::warn!(robot = %self.name, "no sample for {} ms: sensor stale", stale_ns / 1_000_000);
             self.publish(&e);
+            return true;
         }
+        false
+    }
+
+    /// When the robot would turn stale if nothing arrives (None when it already is, or has
+    /// never sent anything).
+    pub(super) fn stale_deadline(&self, stale_ns: u64) -> Option<u64> {
+        (self.engine.state() != jointwatch_ipc::wire::RobotState::Stale && self.last_sample_ns > 0)
+            .then_some(self.last_sample_ns + stale_ns)
     }
 
     fn publish(&mut self, e: &FaultEvent) {

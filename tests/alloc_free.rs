@@ -1,0 +1,168 @@
+//! Zero heap allocations per sample in the daemon's steady state, counted by a global
+//! allocator. Its own test binary: the counting allocator must not see other tests.
+//!
+//! The daemon runs its real loop (event mode: epoll wake-up, drain, engine, decision; spin
+//! mode: the same without wake-ups) on a thread whose allocations are counted; the producer
+//! publishes from the main thread, uncounted.
+//!
+//! Publishing a fault event is not allocation-free: iceoryx2 0.10 allocates one small `Rc` per
+//! loaned sample. Events are state changes, not per-sample work; the second test pins that cost
+//! at exactly one allocation per event, so that any other allocation shows up.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use jointwatch::daemon::watchdog::Watchdog;
+use jointwatch::daemon::{Daemon, DaemonConfig, RobotConfig, RunLimits, WaitMode};
+use jointwatch::emulator::{Emulator, EmulatorConfig, OrientationSource, Program};
+use jointwatch::kin::RobotModel;
+use jointwatch::producer::PosePublisher;
+use jointwatch::sensors::imu::ImuNoise;
+use jointwatch::sensors::optitrack::OpticalNoise;
+use jointwatch_ipc::{DomainConfig, RobotName, flags};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+thread_local! {
+    static COUNT_HERE: Cell<bool> = const { Cell::new(false) };
+}
+
+fn note() {
+    if COUNT_HERE.with(Cell::get) {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+// SAFETY: forwards to the system allocator; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn run_mode(mode: WaitMode, tag: &str, bench_every: u64) -> (u64, u64) {
+    let domain = DomainConfig::new(&format!("jwt_alloc_{tag}_{}", std::process::id()));
+    let robot = RobotName::new("alloc-r1").unwrap();
+    let warmup = 1000u64;
+    let measured = 5000u64;
+    let cfg = DaemonConfig {
+        domain: domain.domain.clone(),
+        mode,
+        status_interval_ms: 3_600_000,
+        stale_after_ms: 3_600_000,
+        robots: vec![RobotConfig {
+            name: robot.to_string(),
+            model: "builtin:paper".into(),
+        }],
+        ..Default::default()
+    };
+    let limits = RunLimits {
+        exit_after_samples: Some(warmup + measured + 1),
+        bench_event_every: bench_every,
+    };
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    // iceoryx2 ports are not Send: the daemon is built on its own thread.
+    let handle = std::thread::spawn(move || {
+        let daemon = Daemon::new(cfg, limits).expect("daemon starts");
+        ready_tx.send(()).unwrap();
+        COUNT_HERE.with(|c| c.set(true));
+        let summary = daemon.run(&mut Watchdog::disabled()).expect("daemon runs");
+        COUNT_HERE.with(|c| c.set(false));
+        summary
+    });
+    ready_rx.recv().unwrap();
+    let mut out = PosePublisher::new(&domain, &robot).unwrap();
+    let model = RobotModel::ur10();
+    let emu_cfg = EmulatorConfig {
+        model: model.clone(),
+        rate_hz: 250.0,
+        optical: OpticalNoise::default(),
+        imu: ImuNoise::default(),
+        orientation: OrientationSource::Optical,
+        faults: vec![],
+        seed: 3,
+    };
+    let mut emu = Emulator::new(emu_cfg, Program::paper(&model));
+    let id = robot.id();
+    let mut publish = |n: u64| {
+        for _ in 0..n {
+            let f = emu.next_frame();
+            out.send(|seq, now| {
+                jointwatch::convert::sample_from_frame(
+                    &f,
+                    id,
+                    seq,
+                    now,
+                    now,
+                    flags::ORIENTATION_OPTICAL,
+                )
+            })
+            .unwrap();
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    };
+    std::thread::sleep(Duration::from_millis(200));
+    publish(warmup);
+    std::thread::sleep(Duration::from_millis(300));
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    publish(measured);
+    std::thread::sleep(Duration::from_millis(300));
+    let after = ALLOCATIONS.load(Ordering::Relaxed);
+    // One more sample ends the run.
+    publish(1);
+    let summary = handle.join().expect("daemon thread");
+    drop(out);
+    domain.remove_leftovers();
+    assert_eq!(summary.robots[0].counters.samples_in, warmup + measured + 1);
+    assert_eq!(summary.robots[0].counters.lost, 0);
+    if bench_every > 0 {
+        assert!(
+            summary.robots[0].counters.events_out > measured / bench_every,
+            "the bench setting produced events"
+        );
+    }
+    (after - before, measured)
+}
+
+#[test]
+fn steady_state_allocates_nothing_per_sample() {
+    for (mode, tag) in [(WaitMode::Spin, "spin"), (WaitMode::Event, "event")] {
+        let (allocs, samples) = run_mode(mode, tag, 0);
+        println!("{tag}: {allocs} heap allocations while processing {samples} samples");
+        assert_eq!(
+            allocs, 0,
+            "{tag} mode: {allocs} allocations for {samples} samples"
+        );
+    }
+}
+
+#[test]
+fn a_published_event_costs_exactly_iceoryx2s_one_allocation() {
+    let (allocs, samples) = run_mode(WaitMode::Spin, "events", 1);
+    println!(
+        "spin, an event per sample: {allocs} heap allocations for {samples} samples and events"
+    );
+    assert_eq!(
+        allocs, samples,
+        "one allocation per loaned event sample, nothing else"
+    );
+}

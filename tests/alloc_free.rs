@@ -134,9 +134,9 @@ fn run_mode(mode: WaitMode, tag: &str, bench_every: u64) -> (u64, u64) {
     domain.remove_leftovers();
     assert_eq!(summary.robots[0].counters.samples_in, warmup + measured + 1);
     assert_eq!(summary.robots[0].counters.lost, 0);
-    if bench_every > 0 {
+    if let Some(expected) = measured.checked_div(bench_every) {
         assert!(
-            summary.robots[0].counters.events_out > measured / bench_every,
+            summary.robots[0].counters.events_out > expected,
             "the bench setting produced events"
         );
     }

@@ -6,8 +6,8 @@
 //! publishes from the main thread, uncounted.
 //!
 //! Publishing a fault event is not allocation-free: iceoryx2 0.10 allocates one small `Rc` per
-//! loaned sample. Events are state changes, not per-sample work; the second test pins that cost
-//! at exactly one allocation per event, so that any other allocation shows up.
+//! loaned sample. Events are state changes, not per-sample work; the last run pins that cost at
+//! exactly one allocation per event, so that any other allocation shows up.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -60,6 +60,7 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 fn run_mode(mode: WaitMode, tag: &str, bench_every: u64) -> (u64, u64) {
+    DomainConfig::remove_leftovers_of_dead(&format!("jwt_alloc_{tag}"), None);
     let domain = DomainConfig::new(&format!("jwt_alloc_{tag}_{}", std::process::id()));
     let robot = RobotName::new("alloc-r1").unwrap();
     let warmup = 1000u64;
@@ -143,8 +144,9 @@ fn run_mode(mode: WaitMode, tag: &str, bench_every: u64) -> (u64, u64) {
     (after - before, measured)
 }
 
+/// One test function: the counter is global, so the runs must not overlap.
 #[test]
-fn steady_state_allocates_nothing_per_sample() {
+fn steady_state_allocates_nothing_per_sample_and_an_event_costs_one() {
     for (mode, tag) in [(WaitMode::Spin, "spin"), (WaitMode::Event, "event")] {
         let (allocs, samples) = run_mode(mode, tag, 0);
         println!("{tag}: {allocs} heap allocations while processing {samples} samples");
@@ -153,10 +155,6 @@ fn steady_state_allocates_nothing_per_sample() {
             "{tag} mode: {allocs} allocations for {samples} samples"
         );
     }
-}
-
-#[test]
-fn a_published_event_costs_exactly_iceoryx2s_one_allocation() {
     let (allocs, samples) = run_mode(WaitMode::Spin, "events", 1);
     println!(
         "spin, an event per sample: {allocs} heap allocations for {samples} samples and events"

@@ -178,6 +178,44 @@ impl DomainConfig {
         removed
     }
 
+    /// For domains named `<base>_<pid>` (tests, demos): removes the leftovers of every such
+    /// domain whose process no longer runs, e.g. after a crash. Returns the files removed.
+    pub fn remove_leftovers_of_dead(base: &str, root_path: Option<&str>) -> usize {
+        let start = format!("{base}_");
+        let mut domains = std::collections::BTreeSet::new();
+        for dir in [
+            "/dev/shm".to_string(),
+            format!("{}/services", root_path.unwrap_or("/tmp/iceoryx2")),
+        ] {
+            let Ok(entries) = std::fs::read_dir(&dir) else {
+                continue;
+            };
+            for e in entries.flatten() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                let Some(rest) = name.strip_prefix(&start) else {
+                    continue;
+                };
+                let pid: String = rest.chars().take_while(char::is_ascii_digit).collect();
+                if !pid.is_empty()
+                    && rest[pid.len()..].starts_with('_')
+                    && !std::path::Path::new(&format!("/proc/{pid}")).exists()
+                {
+                    domains.insert(format!("{start}{pid}"));
+                }
+            }
+        }
+        domains
+            .iter()
+            .map(|d| {
+                DomainConfig {
+                    domain: d.clone(),
+                    root_path: root_path.map(str::to_string),
+                }
+                .remove_leftovers()
+            })
+            .sum()
+    }
+
     /// A node in this domain, named `name` (visible in `iox2 node list`).
     pub fn node<S: iceoryx2::service::Service>(&self, name: &str) -> Result<Node<S>, IpcError> {
         let config = self.iceoryx_config()?;

@@ -33,6 +33,7 @@ const RUN_S: f64 = 18.0;
 
 pub fn run(a: DemoArgs) -> Result<ExitCode> {
     let exe = std::env::current_exe().context("cannot find the jointwatch executable")?;
+    jointwatch_ipc::DomainConfig::remove_leftovers_of_dead("jwdemo", None);
     let domain = format!("jwdemo_{}", std::process::id());
     let robot = "demo-ur10";
     let mut producer_args: Vec<String> = vec![

@@ -2,4 +2,6 @@
 
 mod cli;
 mod kin_reference;
+mod pipeline;
+mod shipped_model;
 mod support;

@@ -1,0 +1,489 @@
+//! Producer, daemon and watcher as separate processes, each test in its own iceoryx2 domain:
+//! faults raised on the right joint, healthy running quiet, a killed producer reported stale
+//! and a new one picked up, slow and dead consumers cost the daemon nothing, bad samples are
+//! counted, and replay + daemon + watch raise what `diagnose` raises.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use crossbeam::channel::{Receiver, unbounded};
+use jointwatch::child::ChildGuard;
+use jointwatch_ipc::{DomainConfig, PoseSample, RobotName, flags};
+use serde_json::Value;
+
+use crate::cli::TempDir;
+
+/// One test's private domain; removes its leftovers when dropped (after its processes).
+struct Cell {
+    domain: String,
+}
+
+impl Cell {
+    fn new(test: &str) -> Self {
+        // What a crashed earlier run of this test left behind.
+        DomainConfig::remove_leftovers_of_dead(&format!("jwt_{test}"), None);
+        Cell {
+            domain: format!("jwt_{test}_{}", std::process::id()),
+        }
+    }
+
+    fn cmd(&self, args: &[&str]) -> Command {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_jointwatch"));
+        c.args(args)
+            .env("JOINTWATCH_DOMAIN", &self.domain)
+            .env("JOINTWATCH_LOG", "warn")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null());
+        c
+    }
+
+    fn spawn(&self, name: &str, args: &[&str]) -> ChildGuard {
+        ChildGuard::spawn(name, &mut self.cmd(args)).expect("the binary starts")
+    }
+
+    /// Spawns a process whose stdout lines arrive on a channel.
+    fn spawn_lines(&self, name: &str, args: &[&str]) -> (ChildGuard, Receiver<String>) {
+        let mut g = self.spawn(name, args);
+        let out = g.child_mut().stdout.take().unwrap();
+        let (tx, rx) = unbounded();
+        std::thread::spawn(move || {
+            for l in BufReader::new(out).lines().map_while(Result::ok) {
+                if tx.send(l).is_err() {
+                    break;
+                }
+            }
+        });
+        (g, rx)
+    }
+
+    fn ipc(&self) -> DomainConfig {
+        DomainConfig::new(&self.domain)
+    }
+
+    fn daemon(&self, robot: &str, extra: &[&str]) -> ChildGuard {
+        let mut args = vec!["daemon", "--robot", robot, "--json"];
+        args.extend_from_slice(extra);
+        let d = self.spawn("daemon", &args);
+        wait_for_service(&self.ipc(), robot);
+        d
+    }
+}
+
+impl Drop for Cell {
+    fn drop(&mut self) {
+        self.ipc().remove_leftovers();
+    }
+}
+
+/// Waits until the daemon has created the robot's fault service (its ports are up).
+fn wait_for_service(domain: &DomainConfig, robot: &str) {
+    use iceoryx2::prelude::*;
+    let end = Instant::now() + Duration::from_secs(10);
+    let name = ServiceName::new(&jointwatch_ipc::services::status_name(
+        &RobotName::new(robot).unwrap(),
+    ))
+    .unwrap();
+    let config = domain.iceoryx_config().unwrap();
+    while Instant::now() < end {
+        let found = <ipc::Service as iceoryx2::service::Service>::does_exist(
+            &name,
+            &config,
+            MessagingPattern::PublishSubscribe,
+        )
+        .unwrap_or(false);
+        if found {
+            std::thread::sleep(Duration::from_millis(100));
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    panic!("the daemon did not come up within 10 s");
+}
+
+fn json_lines(rx: &Receiver<String>, until: Duration) -> Vec<Value> {
+    let end = Instant::now() + until;
+    let mut out = Vec::new();
+    while let Ok(l) = rx.recv_deadline(end) {
+        if let Ok(v) = serde_json::from_str::<Value>(&l) {
+            out.push(v);
+        }
+    }
+    out
+}
+
+/// Reads lines until one satisfies `pred` (returns it) or the time is up.
+fn wait_line(
+    rx: &Receiver<String>,
+    until: Duration,
+    pred: impl Fn(&Value) -> bool,
+) -> Option<Value> {
+    let end = Instant::now() + until;
+    while let Ok(l) = rx.recv_deadline(end) {
+        if let Ok(v) = serde_json::from_str::<Value>(&l)
+            && pred(&v)
+        {
+            return Some(v);
+        }
+    }
+    None
+}
+
+fn kinds(events: &[Value], kind: &str) -> Vec<u64> {
+    events
+        .iter()
+        .filter(|e| e["kind"] == kind)
+        .map(|e| e["joint"].as_u64().unwrap())
+        .collect()
+}
+
+fn finish(mut daemon: ChildGuard) -> Value {
+    daemon.stop(Duration::from_secs(5));
+    let out = daemon.into_child().wait_with_output().unwrap();
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "daemon summary: {e}: {}",
+            String::from_utf8_lossy(&out.stdout)
+        )
+    })
+}
+
+#[test]
+fn a_fault_on_each_joint_is_raised_on_that_joint() {
+    let cell = Cell::new("each_joint");
+    let daemon = cell.daemon("r1", &[]);
+    let (mut watch, rx) = cell.spawn_lines(
+        "watch",
+        &["watch", "--robot", "r1", "--json", "--no-status"],
+    );
+    let mut args = vec![
+        "produce",
+        "emulate",
+        "--robot",
+        "r1",
+        "--speed",
+        "5",
+        "--duration",
+        "25",
+    ];
+    let faults: Vec<String> = (1..=6)
+        .map(|j| format!("joint={j},deg=0.5,at={},until={}", 4 * j - 2, 4 * j))
+        .collect();
+    for f in &faults {
+        args.extend(["--fault", f.as_str()]);
+    }
+    let mut producer = cell.spawn("producer", &args);
+    assert!(
+        producer
+            .wait_timeout(Duration::from_secs(30))
+            .is_some_and(|s| s.success()),
+        "producer ran"
+    );
+    let events = json_lines(&rx, Duration::from_millis(500));
+    watch.stop(Duration::from_secs(1));
+    assert_eq!(
+        kinds(&events, "raised"),
+        vec![1, 2, 3, 4, 5, 6],
+        "{events:?}"
+    );
+    assert_eq!(kinds(&events, "cleared"), vec![1, 2, 3, 4, 5, 6]);
+    let s = finish(daemon);
+    assert_eq!(s["robots"][0]["counters"]["lost"], 0);
+}
+
+#[test]
+fn healthy_running_raises_nothing() {
+    let cell = Cell::new("healthy");
+    let daemon = cell.daemon("r2", &[]);
+    let (mut watch, rx) = cell.spawn_lines(
+        "watch",
+        &["watch", "--robot", "r2", "--json", "--no-status"],
+    );
+    let mut producer = cell.spawn(
+        "producer",
+        &[
+            "produce",
+            "emulate",
+            "--robot",
+            "r2",
+            "--program",
+            "paper",
+            "--speed",
+            "10",
+            "--duration",
+            "60",
+        ],
+    );
+    assert!(
+        producer
+            .wait_timeout(Duration::from_secs(30))
+            .is_some_and(|s| s.success())
+    );
+    let events = json_lines(&rx, Duration::from_millis(500));
+    watch.stop(Duration::from_secs(1));
+    assert!(kinds(&events, "raised").is_empty(), "{events:?}");
+    let s = finish(daemon);
+    assert_eq!(s["robots"][0]["counters"]["samples_in"], 15000, "{s}");
+}
+
+#[test]
+fn a_killed_producer_is_reported_stale_and_a_new_one_resumes() {
+    let cell = Cell::new("stale");
+    let daemon = cell.daemon(
+        "r3",
+        &["--stale-after-ms", "200", "--status-interval-ms", "100"],
+    );
+    let (mut watch, rx) = cell.spawn_lines("watch", &["watch", "--robot", "r3", "--json"]);
+    let mut first = cell.spawn("producer-1", &["produce", "emulate", "--robot", "r3"]);
+    let up = wait_line(&rx, Duration::from_secs(10), |v| {
+        v["type"] == "status" && v["samples_in"].as_u64().unwrap_or(0) > 100
+    });
+    assert!(up.is_some(), "samples flow");
+    first.signal(libc::SIGKILL);
+    first.wait_timeout(Duration::from_secs(2));
+    assert!(
+        wait_line(&rx, Duration::from_secs(5), |v| v["kind"] == "sensor_stale").is_some(),
+        "stale reported"
+    );
+    let before = wait_line(&rx, Duration::from_secs(2), |v| {
+        v["type"] == "status" && v["state"] == "stale"
+    })
+    .expect("status says stale");
+    let n0 = before["samples_in"].as_u64().unwrap();
+    let mut second = cell.spawn(
+        "producer-2",
+        &["produce", "emulate", "--robot", "r3", "--seed", "2"],
+    );
+    assert!(
+        wait_line(&rx, Duration::from_secs(10), |v| v["kind"] == "sensor_back").is_some(),
+        "samples back"
+    );
+    let later = wait_line(&rx, Duration::from_secs(5), |v| {
+        v["type"] == "status"
+            && v["state"] == "healthy"
+            && v["samples_in"].as_u64().unwrap() > n0 + 100
+    });
+    assert!(
+        later.is_some(),
+        "the daemon serves the new producer without a restart"
+    );
+    second.stop(Duration::from_secs(2));
+    watch.stop(Duration::from_secs(1));
+    let s = finish(daemon);
+    assert!(
+        s["robots"][0]["counters"]["restarts"].as_u64().unwrap() >= 1,
+        "{s}"
+    );
+}
+
+#[test]
+fn slow_and_dead_subscribers_do_not_slow_the_daemon() {
+    use iceoryx2::prelude::*;
+    let cell = Cell::new("slow_sub");
+    let n = 20_000u64;
+    let n_s = n.to_string();
+    let daemon = cell.daemon(
+        "r4",
+        &["--bench-event-every", "1", "--exit-after-samples", &n_s],
+    );
+    // A subscriber that never reads, in this process.
+    let node = cell.ipc().node::<ipc::Service>("never-reads").unwrap();
+    let faults = jointwatch_ipc::services::fault(&node, &RobotName::new("r4").unwrap()).unwrap();
+    let _never = faults.subscriber().unwrap();
+    // A watcher that is killed: its buffer stays behind until cleanup.
+    let mut dead = cell.spawn("dead-watch", &["watch", "--robot", "r4", "--json"]);
+    std::thread::sleep(Duration::from_millis(300));
+    dead.signal(libc::SIGKILL);
+    dead.wait_timeout(Duration::from_secs(2));
+    let (mut live, rx) = cell.spawn_lines(
+        "watch",
+        &["watch", "--robot", "r4", "--json", "--no-status"],
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let started = Instant::now();
+    let mut producer = cell.spawn(
+        "producer",
+        &[
+            "produce",
+            "emulate",
+            "--robot",
+            "r4",
+            "--speed",
+            "20",
+            "--duration",
+            "100",
+        ],
+    );
+    let mut daemon = daemon;
+    let ended = daemon.wait_timeout(Duration::from_secs(30));
+    let elapsed = started.elapsed();
+    producer.stop(Duration::from_secs(2));
+    assert!(ended.is_some(), "the daemon finished its {n} samples");
+    let out = daemon.into_child().wait_with_output().unwrap();
+    let s: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let c = &s["robots"][0]["counters"];
+    assert_eq!(c["samples_in"], n);
+    assert_eq!(c["lost"], 0, "{s}");
+    assert!(c["events_out"].as_u64().unwrap() >= n, "{s}");
+    // 20,000 samples at 5,000 per second: about 4 s if nothing holds the daemon back.
+    assert!(elapsed < Duration::from_secs(12), "took {elapsed:?}");
+    let ticks = json_lines(&rx, Duration::from_millis(500));
+    live.stop(Duration::from_secs(1));
+    assert!(
+        ticks.iter().filter(|v| v["kind"] == "bench_tick").count() > (n / 2) as usize,
+        "the live watcher kept receiving"
+    );
+    drop(_never);
+    drop(faults);
+    drop(node);
+}
+
+#[test]
+fn bad_samples_are_counted_and_do_not_stop_the_daemon() {
+    let cell = Cell::new("bad");
+    let daemon = cell.daemon("r5", &["--exit-after-samples", "106"]);
+    let robot = RobotName::new("r5").unwrap();
+    let mut out = jointwatch::producer::PosePublisher::new(&cell.ipc(), &robot).unwrap();
+    let id = robot.id();
+    let good = |seq: u64, t: u64| PoseSample {
+        robot_id: id,
+        flags: flags::JOINTS_VALID,
+        seq,
+        sensor_time_ns: t,
+        publish_time_ns: t,
+        position_mm: [612.0, -256.1, 815.3],
+        orientation_wxyz: [0.0, 0.0, 0.7071067811865476, 0.7071067811865476],
+        joints_deg: [0.0, -180.0, 90.0, -90.0, 0.0, 0.0],
+    };
+    let mut t = 1_000_000_000u64;
+    for _ in 0..50 {
+        t += 4_000_000;
+        out.send(|seq, _| good(seq, t)).unwrap();
+    }
+    let bad: [fn(&mut PoseSample); 6] = [
+        |s| s.position_mm[0] = f64::NAN,
+        |s| s.joints_deg[2] = f64::INFINITY,
+        |s| s.orientation_wxyz = [2.0, 0.0, 0.0, 0.0],
+        |s| s.position_mm = [1e9, 0.0, 0.0],
+        |s| s.sensor_time_ns = 5,
+        |s| s.robot_id ^= 1,
+    ];
+    for f in bad {
+        t += 4_000_000;
+        out.send(|seq, _| {
+            let mut s = good(seq, t);
+            f(&mut s);
+            s
+        })
+        .unwrap();
+    }
+    for _ in 0..50 {
+        t += 4_000_000;
+        out.send(|seq, _| good(seq, t)).unwrap();
+    }
+    let mut d = daemon;
+    assert!(
+        d.wait_timeout(Duration::from_secs(10)).is_some(),
+        "the daemon went on and finished"
+    );
+    let o = d.into_child().wait_with_output().unwrap();
+    let s: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let r = &s["robots"][0];
+    assert_eq!(r["counters"]["samples_in"], 106);
+    assert_eq!(r["counters"]["rejected"], 6, "{s}");
+    for kind in [
+        "non_finite",
+        "bad_quaternion",
+        "out_of_range",
+        "time_backwards",
+        "wrong_robot",
+    ] {
+        assert!(r["rejected_by"][kind].as_u64().unwrap() >= 1, "{kind}: {s}");
+    }
+    assert_eq!(r["counters"]["inferences"], 100);
+    drop(out);
+}
+
+#[test]
+fn replay_through_the_daemon_raises_what_diagnose_raises() {
+    let cell = Cell::new("replay");
+    let dir = TempDir::new("replay");
+    let feed = dir.file("rec.csv");
+    let rec = cell
+        .cmd(&[
+            "produce",
+            "emulate",
+            "--robot",
+            "recorder",
+            "--max-rate",
+            "--duration",
+            "16",
+            "--fault",
+            "joint=4,deg=0.5,at=3,until=7",
+            "--fault",
+            "joint=1,deg=0.5,at=10,until=13",
+            "--record",
+            &feed,
+        ])
+        .status()
+        .unwrap();
+    assert!(rec.success());
+    // A bad row in the middle: both paths must skip it the same way.
+    let text = std::fs::read_to_string(&feed).unwrap();
+    let mut lines: Vec<&str> = text.lines().collect();
+    lines.insert(1500, "oops,1,2");
+    std::fs::write(&feed, lines.join("\n") + "\n").unwrap();
+    let out = cell.cmd(&["diagnose", &feed, "--json"]).output().unwrap();
+    assert!(out.status.success());
+    let offline: Vec<(String, u64, u64)> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
+        .filter(|v| v["kind"] == "raised" || v["kind"] == "cleared")
+        .map(|v| {
+            (
+                v["kind"].as_str().unwrap().to_string(),
+                v["joint"].as_u64().unwrap(),
+                v["trigger_seq"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        offline
+            .iter()
+            .filter(|e| e.0 == "raised")
+            .map(|e| e.1)
+            .collect::<Vec<_>>(),
+        vec![4, 1],
+        "{offline:?}"
+    );
+    let daemon = cell.daemon("r6", &[]);
+    let (mut watch, rx) = cell.spawn_lines(
+        "watch",
+        &["watch", "--robot", "r6", "--json", "--no-status"],
+    );
+    std::thread::sleep(Duration::from_millis(200));
+    let mut replay = cell.spawn(
+        "replay",
+        &["produce", "replay", &feed, "--robot", "r6", "--speed", "4"],
+    );
+    assert!(
+        replay
+            .wait_timeout(Duration::from_secs(20))
+            .is_some_and(|s| s.success())
+    );
+    let live: Vec<(String, u64, u64)> = json_lines(&rx, Duration::from_millis(500))
+        .into_iter()
+        .filter(|v| v["kind"] == "raised" || v["kind"] == "cleared")
+        .map(|v| {
+            (
+                v["kind"].as_str().unwrap().to_string(),
+                v["joint"].as_u64().unwrap(),
+                v["trigger_seq"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    watch.stop(Duration::from_secs(1));
+    finish(daemon);
+    assert_eq!(live, offline);
+}

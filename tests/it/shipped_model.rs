@@ -1,0 +1,74 @@
+//! The model embedded in the binary is what models/README.md says it is, and the engine
+//! survives any input.
+
+use jointwatch::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
+use jointwatch::emulator::OrientationSource;
+use jointwatch::model_file::{ModelFile, sha256_hex};
+use jointwatch::sensors::imu::ImuNoise;
+use jointwatch::sensors::optitrack::OpticalNoise;
+
+#[test]
+fn the_builtin_model_was_trained_on_the_documented_database() {
+    let m = ModelFile::from_json(jointwatch::daemon::BUILTIN_PAPER_MODEL, "builtin").unwrap();
+    assert_eq!((m.dims.inputs, m.dims.hidden, m.dims.outputs), (6, 13, 6));
+    let spec = EmulatedDatasetSpec {
+        program: ProgramSpec::Paper,
+        model: "ur10".into(),
+        rate_hz: 250.0,
+        duration_s: 16.0,
+        fault_deg: 0.5,
+        optical: OpticalNoise::default(),
+        imu: ImuNoise::default(),
+        orientation: OrientationSource::Optical,
+        seed: 1,
+    };
+    let bytes = spec.to_feed_bytes().unwrap();
+    assert_eq!(
+        m.training.data_sha256,
+        sha256_hex(&bytes),
+        "regenerated database differs from the one the model was trained on"
+    );
+    assert_eq!(m.training.seed, 1);
+    assert!(m.metrics["test"].top1 > 0.99);
+}
+
+mod engine_fuzz {
+    use std::sync::Arc;
+
+    use jointwatch::engine::{DecisionConfig, RobotEngine};
+    use jointwatch_ipc::PoseSample;
+    use proptest::prelude::*;
+
+    fn any_f64() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            any::<f64>(),
+            -1e4f64..1e4,
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(0.0)
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+        #[test]
+        fn no_sample_can_crash_the_engine(
+            seqs in prop::collection::vec(any::<u64>(), 1..20),
+            flags in any::<u32>(),
+            t in any::<u64>(),
+            pos in prop::array::uniform3(any_f64()),
+            quat in prop::array::uniform4(any_f64()),
+            joints in prop::array::uniform6(any_f64()),
+        ) {
+            let model = Arc::new(jointwatch::daemon::load_model("builtin:paper").unwrap());
+            let mut e = RobotEngine::new(1, model, DecisionConfig::default(), 3);
+            for (i, &seq) in seqs.iter().enumerate() {
+                let s = PoseSample { robot_id: if i % 7 == 6 { 2 } else { 1 }, flags, seq, sensor_time_ns: t.wrapping_add(i as u64), publish_time_ns: t, position_mm: pos, orientation_wxyz: quat, joints_deg: joints };
+                let _ = e.process(&s, t);
+            }
+            let c = e.counters();
+            prop_assert_eq!(c.samples_in, seqs.len() as u64);
+            prop_assert!(c.rejected + c.inferences <= c.samples_in);
+        }
+    }
+}

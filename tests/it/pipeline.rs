@@ -353,7 +353,7 @@ fn bad_samples_are_counted_and_do_not_stop_the_daemon() {
         sensor_time_ns: t,
         publish_time_ns: t,
         position_mm: [612.0, -256.1, 815.3],
-        orientation_wxyz: [0.0, 0.0, 0.7071067811865476, 0.7071067811865476],
+        orientation_wxyz: [0.0, 0.0, std::f64::consts::FRAC_1_SQRT_2, std::f64::consts::FRAC_1_SQRT_2],
         joints_deg: [0.0, -180.0, 90.0, -90.0, 0.0, 0.0],
     };
     let mut t = 1_000_000_000u64;

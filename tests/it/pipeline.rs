@@ -353,7 +353,12 @@ fn bad_samples_are_counted_and_do_not_stop_the_daemon() {
         sensor_time_ns: t,
         publish_time_ns: t,
         position_mm: [612.0, -256.1, 815.3],
-        orientation_wxyz: [0.0, 0.0, std::f64::consts::FRAC_1_SQRT_2, std::f64::consts::FRAC_1_SQRT_2],
+        orientation_wxyz: [
+            0.0,
+            0.0,
+            std::f64::consts::FRAC_1_SQRT_2,
+            std::f64::consts::FRAC_1_SQRT_2,
+        ],
         joints_deg: [0.0, -180.0, 90.0, -90.0, 0.0, 0.0],
     };
     let mut t = 1_000_000_000u64;

@@ -23,6 +23,8 @@ pub fn target(label: u8) -> [f64; 6] {
 /// A feature definition.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case")]
+// Loaded once per model; the size difference does not matter.
+#[allow(clippy::large_enum_variant)]
 pub enum FeatureSpec {
     /// The paper's input: the measured end pose x, y, z (mm), roll, pitch, yaw (deg). Each
     /// angle is unwrapped to within 180 deg of a centre (the circular mean of the training
@@ -30,6 +32,22 @@ pub enum FeatureSpec {
     PoseEuler {
         /// Centre of each angle's unwrapping, deg.
         wrap_center_deg: [f64; 3],
+    },
+    /// The residual window: per joint j the signed GLRT score `z_j = sum J_j^T W r / sqrt(sum
+    /// J_j^T W J_j)` over the last `window` samples (pose residual against the kinematic model
+    /// at the reported joints), divided by `sqrt(threshold)` and clipped to `+-clip`. Independent
+    /// of the configuration: the same fault gives the same features anywhere in the workspace.
+    ResidualWindow {
+        /// Samples per window.
+        window: usize,
+        /// Kinematic model of the residuals.
+        kin_model: String,
+        /// Noise assumed when the cell has no commissioned baseline.
+        noise: crate::residual::NoiseModel,
+        /// GLRT threshold (chi-square(1) quantile) the scores are scaled by.
+        threshold: f64,
+        /// Clip of the scaled scores.
+        clip: f64,
     },
 }
 
@@ -53,17 +71,18 @@ impl FeatureSpec {
     /// Number of features.
     pub fn dim(&self) -> usize {
         match self {
-            FeatureSpec::PoseEuler { .. } => 6,
+            FeatureSpec::PoseEuler { .. } | FeatureSpec::ResidualWindow { .. } => 6,
         }
     }
 
     /// Whether the feature needs the reported joint angles.
     pub fn needs_joints(&self) -> bool {
-        false
+        matches!(self, FeatureSpec::ResidualWindow { .. })
     }
 
-    /// Computes the features of one row into `out` (length [`dim`](Self::dim)).
-    pub fn compute(&self, row: &FeedRow, out: &mut [f64]) {
+    /// Computes the per-row features into `out` (length [`dim`](Self::dim)). Window features
+    /// are not per row: for them this leaves `out` alone and returns false.
+    pub fn compute(&self, row: &FeedRow, out: &mut [f64]) -> bool {
         match self {
             FeatureSpec::PoseEuler { wrap_center_deg } => {
                 out[..3].copy_from_slice(&row.pose[..3]);
@@ -71,7 +90,9 @@ impl FeatureSpec {
                     let c = wrap_center_deg[a];
                     out[3 + a] = c + wrap_deg(row.pose[3 + a] - c);
                 }
+                true
             }
+            FeatureSpec::ResidualWindow { .. } => false,
         }
     }
 
@@ -81,6 +102,14 @@ impl FeatureSpec {
             FeatureSpec::PoseEuler { wrap_center_deg: c } => format!(
                 "end pose (x, y, z, roll, pitch, yaw), angles unwrapped around ({:.1}, {:.1}, {:.1}) deg",
                 c[0], c[1], c[2]
+            ),
+            FeatureSpec::ResidualWindow {
+                window,
+                threshold,
+                kin_model,
+                ..
+            } => format!(
+                "residual window: GLRT scores of the six joints over {window} samples against {kin_model}, scaled by sqrt({threshold:.1})"
             ),
         }
     }

@@ -8,6 +8,7 @@
 // Numerical kernels (matrix blocks, joint loops) read more plainly with explicit indices.
 #![allow(clippy::needless_range_loop)]
 
+pub mod baseline;
 pub mod child;
 pub mod convert;
 pub mod daemon;
@@ -27,6 +28,7 @@ pub mod nn;
 pub mod paper;
 pub mod plot;
 pub mod producer;
+pub mod residual;
 pub mod sensors;
 pub mod table;
 pub mod traj;

@@ -96,8 +96,9 @@ pub struct FaultEvent {
     pub event_seq: u64,
     /// Faulty joint 1..6 for `Raised` (and the joint that cleared for `Cleared`), else 0.
     pub joint: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// What the model-based reference detector (windowed GLRT) names at the decision time:
+    /// joint 1..6, 0 for healthy, [`NO_SECOND_OPINION`] when the model has none.
+    pub second_opinion_joint: u32,
     /// Estimated offset in degrees where the model gives one, else NaN.
     pub offset_deg: f64,
     /// Class scores: healthy, then joints 1..6 (the model's outputs).
@@ -111,6 +112,9 @@ pub struct FaultEvent {
     /// When the daemon decided (CLOCK_MONOTONIC ns).
     pub decision_time_ns: u64,
 }
+
+/// [`FaultEvent::second_opinion_joint`] when there is no reference detector.
+pub const NO_SECOND_OPINION: u32 = u32::MAX;
 
 impl FaultEvent {
     /// The event kind, if the wire value is a known one.
@@ -209,7 +213,7 @@ mod tests {
     #[test]
     fn sizes_are_stable_and_enums_round_trip() {
         assert_eq!(std::mem::size_of::<PoseSample>(), 136);
-        assert_eq!(std::mem::size_of::<FaultEvent>(), 128);
+        assert_eq!(std::mem::size_of::<FaultEvent>(), 120);
         assert_eq!(std::mem::size_of::<Status>(), 160);
         for k in 1..=6 {
             assert_eq!(EventKind::from_u32(k).unwrap() as u32, k);

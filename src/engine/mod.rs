@@ -4,6 +4,7 @@
 
 pub mod decision;
 pub mod model;
+pub mod residual_state;
 pub mod sample;
 pub mod window;
 
@@ -15,11 +16,33 @@ use serde::Serialize;
 
 pub use decision::{Decider, DecisionConfig, Transition};
 pub use model::{Inference, InferenceModel, ModelLoadError};
+pub use residual_state::{ResidualSetupError, ResidualState};
 pub use sample::{Measurement, Reject};
 pub use window::PoseWindow;
 
 /// Measurements kept per robot.
 pub const WINDOW: usize = 128;
+
+/// Which detector decides.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum Detector {
+    /// The model's network (the default).
+    #[default]
+    Network,
+    /// The model-based reference: a windowed GLRT on the residuals (residual models only).
+    Glrt,
+}
 
 /// Counters of one robot since start.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
@@ -29,7 +52,7 @@ pub struct Counters {
     /// Samples rejected, all reasons.
     pub rejected: u64,
     /// Rejections by [`Reject`] kind, in [`Reject::ALL`] order.
-    pub rejected_by: [u64; 5],
+    pub rejected_by: [u64; 6],
     /// Samples lost (gaps in sequence numbers).
     pub lost: u64,
     /// Times the producer restarted (sequence numbers went back).
@@ -38,6 +61,20 @@ pub struct Counters {
     pub inferences: u64,
     /// Fault events made.
     pub events_out: u64,
+}
+
+/// Why an engine cannot be built.
+#[derive(Debug, thiserror::Error)]
+pub enum EngineSetupError {
+    /// The residual state could not be set up.
+    #[error(transparent)]
+    Residual(#[from] ResidualSetupError),
+    /// The GLRT needs residual features.
+    #[error("model '{0}' has no residual features, so it has no GLRT reference detector")]
+    NoReference(String),
+    /// A baseline only makes sense for residual features.
+    #[error("model '{0}' works on raw poses; a commissioned baseline does not apply to it")]
+    BaselineUnused(String),
 }
 
 /// What one sample led to.
@@ -63,6 +100,8 @@ pub struct RobotEngine {
     stale: bool,
     last_inference: Option<Inference>,
     last_class: u8,
+    state: Option<ResidualState>,
+    detector: Detector,
 }
 
 impl RobotEngine {
@@ -74,7 +113,35 @@ impl RobotEngine {
         decision: DecisionConfig,
         bench_every: u64,
     ) -> Self {
-        RobotEngine {
+        Self::with_baseline(
+            robot_id,
+            model,
+            decision,
+            bench_every,
+            None,
+            Detector::Network,
+        )
+        .expect("no baseline, network detector")
+    }
+
+    /// An engine whose residual features (if the model has them) use a commissioned baseline,
+    /// deciding with `detector`.
+    pub fn with_baseline(
+        robot_id: u32,
+        model: Arc<InferenceModel>,
+        decision: DecisionConfig,
+        bench_every: u64,
+        baseline: Option<&crate::baseline::Baseline>,
+        detector: Detector,
+    ) -> Result<Self, EngineSetupError> {
+        let state = model.new_state(baseline)?;
+        if detector == Detector::Glrt && state.is_none() {
+            return Err(EngineSetupError::NoReference(model.name.clone()));
+        }
+        if baseline.is_some() && state.is_none() {
+            return Err(EngineSetupError::BaselineUnused(model.name.clone()));
+        }
+        Ok(RobotEngine {
             robot_id,
             model,
             window: PoseWindow::default(),
@@ -87,7 +154,9 @@ impl RobotEngine {
             stale: false,
             last_inference: None,
             last_class: 0,
-        }
+            state,
+            detector,
+        })
     }
 
     /// Counters so far.
@@ -138,14 +207,22 @@ impl RobotEngine {
                 return Step::Rejected(r);
             }
         };
+        if self.state.is_some() && m.joints.is_none() {
+            self.counters.rejected += 1;
+            self.counters.rejected_by[Reject::NoJoints.index()] += 1;
+            return Step::Rejected(Reject::NoJoints);
+        }
         self.last_sensor_ns = Some(m.sensor_time_ns);
         self.window.push(m);
-        let Some(inf) = self.model.infer(&self.window) else {
+        let Some(inf) = self.model.infer(&self.window, self.state.as_mut()) else {
             return Step::Accepted(None);
         };
         self.counters.inferences += 1;
         self.last_inference = Some(inf);
-        let class = crate::metrics::decide(&inf.outputs);
+        let class = match self.detector {
+            Detector::Network => crate::metrics::decide(&inf.outputs),
+            Detector::Glrt => inf.reference.unwrap_or(0),
+        };
         self.last_class = class;
         let event = match self.decider.step(class) {
             Some(Transition::Raised(j)) => Some(self.event(EventKind::Raised, j, Some(&m), now_ns)),
@@ -173,6 +250,9 @@ impl RobotEngine {
                 // compared with the old one's.
                 self.counters.restarts += 1;
                 self.window.clear();
+                if let Some(st) = self.state.as_mut() {
+                    st.clear();
+                }
                 self.last_sensor_ns = None;
             }
             _ => {}
@@ -217,18 +297,24 @@ impl RobotEngine {
     ) -> FaultEvent {
         let mut scores = [f64::NAN; 7];
         let mut offset_deg = f64::NAN;
+        let mut second_opinion = jointwatch_ipc::wire::NO_SECOND_OPINION;
         if let Some(inf) = &self.last_inference {
             let max = inf.outputs.iter().copied().fold(0.0, f64::max);
             scores[0] = 1.0 - max;
             scores[1..].copy_from_slice(&inf.outputs);
-            offset_deg = inf.offset_deg;
+            if (1..=6).contains(&joint) {
+                offset_deg = inf.offsets_deg[joint as usize - 1];
+            }
+            if let Some(r) = inf.reference {
+                second_opinion = u32::from(r);
+            }
         }
         let e = FaultEvent {
             robot_id: self.robot_id,
             kind: kind as u32,
             event_seq: self.event_seq,
             joint: u32::from(joint),
-            reserved: 0,
+            second_opinion_joint: second_opinion,
             offset_deg,
             scores,
             trigger_seq: trigger.map_or(0, |m| m.seq),

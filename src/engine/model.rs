@@ -9,13 +9,14 @@ use crate::model_file::{ModelFile, ModelFileError};
 use crate::nn::Dims;
 use crate::nn::fixed::FixedMlp;
 
+use super::residual_state::{ResidualSetupError, ResidualState};
 use super::window::PoseWindow;
 
 /// Most features any supported network takes.
 pub const MAX_FEATURES: usize = 64;
 
 /// The network dimensions the daemon is built for.
-pub const SUPPORTED: &str = "6-13-6 (the paper's pose network)";
+pub const SUPPORTED: &str = "6-13-6 (the paper's pose network, or the residual-window network)";
 
 /// Why a model cannot serve the daemon.
 #[derive(Debug, thiserror::Error)]
@@ -42,8 +43,10 @@ enum Network {
 pub struct Inference {
     /// The six outputs (joint 1..6 fault scores).
     pub outputs: [f64; 6],
-    /// Estimated offset (deg) where the model gives one, else NaN.
-    pub offset_deg: f64,
+    /// Estimated offset (deg) of each joint where the model gives one, else NaN.
+    pub offsets_deg: [f64; 6],
+    /// The reference GLRT's decision (0 healthy, 1..6), `None` for models without one.
+    pub reference: Option<u8>,
 }
 
 /// A loaded model.
@@ -103,30 +106,73 @@ impl InferenceModel {
         &self.features
     }
 
-    /// Runs the model on the window; `None` until the window holds what the features need.
-    #[inline]
-    pub fn infer<const N: usize>(&self, w: &PoseWindow<N>) -> Option<Inference> {
-        let m = w.latest()?;
-        let row = FeedRow {
-            t_s: 0.0,
-            pose: m.pose6,
-            q: m.joints,
-            label: None,
-            fault_deg: None,
-        };
-        match &self.net {
-            Network::Paper(net) => {
-                let mut x = [0.0; 6];
-                self.features.compute(&row, &mut x);
-                for i in 0..6 {
-                    x[i] = x[i] * self.gain[i] + self.offset[i];
-                }
-                Some(Inference {
-                    outputs: net.forward(&x),
-                    offset_deg: f64::NAN,
-                })
-            }
+    /// Per-robot state the features need (the residual window), built against a baseline.
+    pub fn new_state(
+        &self,
+        baseline: Option<&crate::baseline::Baseline>,
+    ) -> Result<Option<ResidualState>, ResidualSetupError> {
+        match &self.features {
+            FeatureSpec::ResidualWindow {
+                window,
+                kin_model,
+                noise,
+                ..
+            } => Ok(Some(ResidualState::new(
+                kin_model, *window, noise, baseline,
+            )?)),
+            FeatureSpec::PoseEuler { .. } => Ok(None),
         }
+    }
+
+    /// Runs the model on the newest measurement; `None` until the window holds what the
+    /// features need.
+    #[inline]
+    pub fn infer<const N: usize>(
+        &self,
+        w: &PoseWindow<N>,
+        state: Option<&mut ResidualState>,
+    ) -> Option<Inference> {
+        let m = w.latest()?;
+        let Network::Paper(net) = &self.net;
+        let mut x = [0.0; 6];
+        let (offsets_deg, reference) = match (&self.features, state) {
+            (
+                FeatureSpec::ResidualWindow {
+                    threshold, clip, ..
+                },
+                Some(st),
+            ) => {
+                let (sum, _) = st.push(m)?;
+                let z = sum.z();
+                let k = 1.0 / threshold.sqrt();
+                for j in 0..6 {
+                    x[j] = (z[j] * k).clamp(-clip, *clip);
+                }
+                let (best, t) = sum.best();
+                let reference = if t > *threshold { best as u8 + 1 } else { 0 };
+                (sum.offsets(), Some(reference))
+            }
+            (FeatureSpec::ResidualWindow { .. }, None) => return None,
+            (spec, _) => {
+                let row = FeedRow {
+                    t_s: 0.0,
+                    pose: m.pose6,
+                    q: m.joints,
+                    label: None,
+                    fault_deg: None,
+                };
+                spec.compute(&row, &mut x);
+                ([f64::NAN; 6], None)
+            }
+        };
+        for i in 0..6 {
+            x[i] = x[i] * self.gain[i] + self.offset[i];
+        }
+        Some(Inference {
+            outputs: net.forward(&x),
+            offsets_deg,
+            reference,
+        })
     }
 }
 

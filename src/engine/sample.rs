@@ -19,6 +19,8 @@ pub enum Reject {
     TimeBackwards,
     /// The payload names another robot.
     WrongRobot,
+    /// The model needs the reported joint angles and the sample has none.
+    NoJoints,
 }
 
 impl Reject {
@@ -44,6 +46,7 @@ impl Reject {
             Reject::OutOfRange => "out_of_range",
             Reject::TimeBackwards => "time_backwards",
             Reject::WrongRobot => "wrong_robot",
+            Reject::NoJoints => "no_joints",
         }
     }
 }

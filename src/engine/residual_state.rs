@@ -1,0 +1,129 @@
+//! Per-robot state of the residual-window model: the kinematic model (with the cell's
+//! baseline corrections), the information matrix, and a ring of per-sample projections with
+//! their running sum over the window. Fixed size; the sum is recomputed from the ring every
+//! window to keep rounding from drifting.
+
+use nalgebra::Matrix6;
+
+use crate::baseline::Baseline;
+use crate::kin::{ModelError, RobotModel};
+use crate::residual::{NoiseModel, Projection, project};
+
+use super::sample::Measurement;
+
+/// Largest window the ring holds.
+pub const MAX_WINDOW: usize = 256;
+
+/// The state.
+#[derive(Debug, Clone)]
+pub struct ResidualState {
+    model: RobotModel,
+    w: Matrix6<f64>,
+    window: usize,
+    ring: [Projection; MAX_WINDOW],
+    head: usize,
+    len: usize,
+    sum: Projection,
+    since_recompute: usize,
+}
+
+/// Why the state cannot be built.
+#[derive(Debug, thiserror::Error)]
+pub enum ResidualSetupError {
+    /// Unknown kinematic model.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// The window does not fit.
+    #[error("window {0} must be 1..={MAX_WINDOW}")]
+    Window(usize),
+    /// Singular covariance.
+    #[error("the noise covariance is singular")]
+    Singular,
+    /// The baseline was made for another model.
+    #[error("baseline is for kinematic model '{baseline}', the model file uses '{model}'")]
+    ModelMismatch {
+        /// The baseline's model.
+        baseline: String,
+        /// The model file's.
+        model: String,
+    },
+}
+
+impl ResidualState {
+    /// State for `kin_model`, using the baseline's corrections and noise when given, else
+    /// `default_noise`.
+    pub fn new(
+        kin_model: &str,
+        window: usize,
+        default_noise: &NoiseModel,
+        baseline: Option<&Baseline>,
+    ) -> Result<Self, ResidualSetupError> {
+        if window == 0 || window > MAX_WINDOW {
+            return Err(ResidualSetupError::Window(window));
+        }
+        let base = RobotModel::resolve(kin_model)?;
+        let (model, noise) = match baseline {
+            Some(b) => {
+                if b.kin_model != base.name {
+                    return Err(ResidualSetupError::ModelMismatch {
+                        baseline: b.kin_model.clone(),
+                        model: base.name.clone(),
+                    });
+                }
+                (b.apply(&base), b.noise)
+            }
+            None => (base, *default_noise),
+        };
+        let w = noise.information().ok_or(ResidualSetupError::Singular)?;
+        Ok(ResidualState {
+            model,
+            w,
+            window,
+            ring: [Projection::default(); MAX_WINDOW],
+            head: 0,
+            len: 0,
+            sum: Projection::default(),
+            since_recompute: 0,
+        })
+    }
+
+    /// Forgets the window (a restarted producer).
+    pub fn clear(&mut self) {
+        self.len = 0;
+        self.head = 0;
+        self.sum = Projection::default();
+        self.since_recompute = 0;
+    }
+
+    /// The window length.
+    pub fn window(&self) -> usize {
+        self.window
+    }
+
+    /// Adds a measurement (which must have joints); returns the window's summed projection
+    /// once the window is full.
+    #[inline]
+    pub fn push(&mut self, m: &Measurement) -> Option<(Projection, Projection)> {
+        let q = m.joints?;
+        let p = project(&self.model, &self.w, &q, &m.position, &m.rotation);
+        if self.len == self.window {
+            let oldest = (self.head + MAX_WINDOW - self.window) % MAX_WINDOW;
+            self.sum.sub(&self.ring[oldest]);
+        } else {
+            self.len += 1;
+        }
+        self.ring[self.head] = p;
+        self.head = (self.head + 1) % MAX_WINDOW;
+        self.sum.add(&p);
+        self.since_recompute += 1;
+        if self.since_recompute >= self.window {
+            self.since_recompute = 0;
+            let mut s = Projection::default();
+            for k in 0..self.len {
+                s.add(&self.ring[(self.head + MAX_WINDOW - 1 - k) % MAX_WINDOW]);
+            }
+            self.sum = s;
+        }
+        (self.len == self.window).then_some((self.sum, p))
+    }
+}

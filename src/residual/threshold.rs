@@ -1,0 +1,77 @@
+//! Detection thresholds from false-alarm targets: the chi-square(1) quantile of the GLRT
+//! statistic, with a Bonferroni share for the six joints.
+
+/// Complementary error function: Numerical Recipes' `erfcc` (a Chebyshev fit with relative
+/// error below 1.2e-7 everywhere, so tail probabilities keep their digits).
+pub fn erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let ans = t
+        * (-z * z - 1.265_512_23
+            + t * (1.000_023_68
+                + t * (0.374_091_96
+                    + t * (0.096_784_18
+                        + t * (-0.186_288_06
+                            + t * (0.278_868_07
+                                + t * (-1.135_203_98
+                                    + t * (1.488_515_87
+                                        + t * (-0.822_152_23 + t * 0.170_872_77)))))))))
+            .exp();
+    if x >= 0.0 { ans } else { 2.0 - ans }
+}
+
+/// P(chi-square(1) > x).
+pub fn chi2_1_survival(x: f64) -> f64 {
+    if x <= 0.0 {
+        1.0
+    } else {
+        erfc((x / 2.0).sqrt())
+    }
+}
+
+/// The x with P(chi-square(1) > x) = p (bisection on the survival function).
+pub fn chi2_1_quantile_upper(p: f64) -> f64 {
+    let p = p.clamp(1e-300, 1.0);
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    while chi2_1_survival(hi) > p {
+        hi *= 2.0;
+    }
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if chi2_1_survival(mid) > p {
+            lo = mid
+        } else {
+            hi = mid
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// The GLRT threshold for a target of `events_per_hour` false decisions at `rate_hz` decisions
+/// per second, over six joints (Bonferroni). Sliding windows are correlated, so this is
+/// conservative for independent decisions.
+pub fn threshold_for(events_per_hour: f64, rate_hz: f64) -> f64 {
+    let per_decision = events_per_hour / (3600.0 * rate_hz);
+    chi2_1_quantile_upper(per_decision / 6.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn known_quantiles() {
+        // chi2(1): P(X > 3.841) = 0.05, P(X > 6.635) = 0.01, P(X > 10.828) = 0.001.
+        for (x, p) in [
+            (3.841_458_8, 0.05),
+            (6.634_896_6, 0.01),
+            (10.827_566, 0.001),
+        ] {
+            assert!((chi2_1_survival(x) - p).abs() < 1e-6, "{x}");
+            assert!((chi2_1_quantile_upper(p) - x).abs() < 1e-3, "{p}");
+        }
+        // One false event per 8 h at 250 Hz over six joints.
+        let eta = threshold_for(1.0 / 8.0, 250.0);
+        assert!(eta > 30.0 && eta < 40.0, "{eta}");
+    }
+}

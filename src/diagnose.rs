@@ -9,9 +9,22 @@ use jointwatch_ipc::EventKind;
 use serde::Serialize;
 
 use crate::convert::sample_from_row;
-use crate::engine::{DecisionConfig, InferenceModel, RobotEngine, Step};
+use crate::engine::{
+    DecisionConfig, Detector, EngineSetupError, InferenceModel, RobotEngine, Step,
+};
 use crate::feed::FeedReader;
 use crate::table::TableError;
+
+/// Why a diagnosis could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum DiagnoseError {
+    /// The feed is unreadable.
+    #[error(transparent)]
+    Feed(#[from] TableError),
+    /// Model, baseline and detector do not fit together.
+    #[error(transparent)]
+    Setup(#[from] EngineSetupError),
+}
 
 /// One event the daemon would raise.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -81,10 +94,12 @@ pub fn diagnose<R: BufRead>(
     feed: &mut FeedReader<R>,
     model: Arc<InferenceModel>,
     decision: DecisionConfig,
-) -> Result<Diagnosis, TableError> {
+    baseline: Option<&crate::baseline::Baseline>,
+    detector: Detector,
+) -> Result<Diagnosis, DiagnoseError> {
     const T0_NS: u64 = 1_000_000_000;
     let robot_id = 1;
-    let mut engine = RobotEngine::new(robot_id, model, decision, 0);
+    let mut engine = RobotEngine::with_baseline(robot_id, model, decision, 0, baseline, detector)?;
     let mut events = Vec::new();
     let mut rows: Vec<(f64, u8)> = Vec::new();
     let mut hits = 0usize;
@@ -95,7 +110,7 @@ pub fn diagnose<R: BufRead>(
         let row = match next {
             Ok(r) => r,
             Err(TableError::Row(_)) => continue,
-            Err(e) => return Err(e),
+            Err(e) => return Err(e.into()),
         };
         let rel = row.t_s - *t_first.get_or_insert(row.t_s);
         let t_ns = T0_NS + (rel * 1e9) as u64;

@@ -69,7 +69,11 @@ pub struct EmulatedDatasetSpec {
     /// Length of each class's run, s.
     pub duration_s: f64,
     /// Offset size, deg.
-    pub fault_deg: f64,
+    /// Offset sizes, deg: each class gets one run per size, the sign alternating (+, -, +, ...).
+    pub fault_deg: Vec<f64>,
+    /// When set, each faulty run starts healthy and the offset appears at a time drawn
+    /// uniformly from `[min, max]` s (labels follow); otherwise it is there from the start.
+    pub onset_s: Option<(f64, f64)>,
     /// Optical noise.
     pub optical: OpticalNoise,
     /// IMU noise.
@@ -103,8 +107,21 @@ impl EmulatedDatasetSpec {
         if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
             return bad(format!("duration {} s must be positive", self.duration_s));
         }
-        if !self.fault_deg.is_finite() || self.fault_deg.abs() > 45.0 {
-            return bad(format!("fault {} deg must be within +-45", self.fault_deg));
+        if self.fault_deg.is_empty() {
+            return bad("at least one fault size is needed".into());
+        }
+        for &d in &self.fault_deg {
+            if !d.is_finite() || d.abs() > 45.0 {
+                return bad(format!("fault {d} deg must be within +-45"));
+            }
+        }
+        if let Some((a, b)) = self.onset_s
+            && !(a.is_finite() && b.is_finite() && 0.0 <= a && a <= b && b < self.duration_s)
+        {
+            return bad(format!(
+                "onset range {a}..{b} s must lie within the run of {} s",
+                self.duration_s
+            ));
         }
         Ok(())
     }
@@ -114,36 +131,49 @@ impl EmulatedDatasetSpec {
         self.check()?;
         let model = RobotModel::resolve(&self.model)?;
         let mut rows = Vec::new();
+        let sizes = self.fault_deg.len();
         for class in 0..=6u8 {
-            let run_seed = self.seed.wrapping_mul(1000).wrapping_add(u64::from(class));
-            let faults = if class > 0 {
-                vec![FaultSpec {
-                    joint: class,
-                    deg: self.fault_deg,
-                    at_s: 0.0,
-                    until_s: None,
-                }]
-            } else {
-                Vec::new()
-            };
-            let cfg = EmulatorConfig {
-                model: model.clone(),
-                rate_hz: self.rate_hz,
-                optical: self.optical,
-                imu: self.imu,
-                orientation: self.orientation,
-                faults,
-                seed: run_seed,
-            };
-            let mut e = Emulator::new(cfg, self.program.build(&model, run_seed)?);
-            loop {
-                let f = e.next_frame();
-                if f.t_s >= self.duration_s {
-                    break;
+            for (r, &size) in self.fault_deg.iter().enumerate() {
+                let run = usize::from(class) * sizes + r;
+                let run_seed = self.seed.wrapping_mul(1000).wrapping_add(run as u64);
+                let deg = if r % 2 == 1 { -size } else { size };
+                let at_s = match self.onset_s {
+                    Some((a, b)) => {
+                        use rand::{RngExt, SeedableRng};
+                        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(run_seed ^ 0x0a5e_7000);
+                        if b > a { rng.random_range(a..b) } else { a }
+                    }
+                    None => 0.0,
+                };
+                let faults = if class > 0 {
+                    vec![FaultSpec {
+                        joint: class,
+                        deg,
+                        at_s,
+                        until_s: None,
+                    }]
+                } else {
+                    Vec::new()
+                };
+                let cfg = EmulatorConfig {
+                    model: model.clone(),
+                    rate_hz: self.rate_hz,
+                    optical: self.optical,
+                    imu: self.imu,
+                    orientation: self.orientation,
+                    faults,
+                    seed: run_seed,
+                };
+                let mut e = Emulator::new(cfg, self.program.build(&model, run_seed)?);
+                loop {
+                    let f = e.next_frame();
+                    if f.t_s >= self.duration_s {
+                        break;
+                    }
+                    let mut row = row_from_frame(&f);
+                    row.t_s += run as f64 * self.duration_s;
+                    rows.push(row);
                 }
-                let mut row = row_from_frame(&f);
-                row.t_s += f64::from(class) * self.duration_s;
-                rows.push(row);
             }
         }
         Ok(rows)
@@ -163,7 +193,18 @@ impl EmulatedDatasetSpec {
         m.push("program", self.program.describe());
         m.push("rate_hz", self.rate_hz);
         m.push("duration_s_per_class", self.duration_s);
-        m.push("fault_deg", self.fault_deg);
+        m.push(
+            "fault_deg",
+            self.fault_deg
+                .iter()
+                .map(f64::to_string)
+                .collect::<Vec<_>>()
+                .join(","),
+        );
+        if let Some((a, b)) = self.onset_s {
+            m.push("onset_s", format!("uniform in [{a}, {b}] per faulty run"));
+            m.push("sign", "alternating +, - over the sizes of each class");
+        }
         m.push(
             "optical_noise_mm_along_across",
             format!("{} {}", self.optical.along_mm, self.optical.across_mm),
@@ -214,7 +255,8 @@ mod tests {
             model: "ur10".into(),
             rate_hz: 120.0,
             duration_s: 2.0,
-            fault_deg: 0.5,
+            fault_deg: vec![0.5],
+            onset_s: None,
             optical: OpticalNoise::default(),
             imu: ImuNoise::default(),
             orientation: OrientationSource::Optical,

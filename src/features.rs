@@ -35,7 +35,7 @@ pub enum FeatureSpec {
     },
     /// The residual window: per joint j the signed GLRT score `z_j = sum J_j^T W r / sqrt(sum
     /// J_j^T W J_j)` over the last `window` samples (pose residual against the kinematic model
-    /// at the reported joints), divided by `sqrt(threshold)` and clipped to `+-clip`. Independent
+    /// at the reported joints), in units of `sqrt(threshold)`, log-compressed. Independent
     /// of the configuration: the same fault gives the same features anywhere in the workspace.
     ResidualWindow {
         /// Samples per window.
@@ -46,8 +46,6 @@ pub enum FeatureSpec {
         noise: crate::residual::NoiseModel,
         /// GLRT threshold (chi-square(1) quantile) the scores are scaled by.
         threshold: f64,
-        /// Clip of the scaled scores.
-        clip: f64,
     },
 }
 
@@ -71,7 +69,8 @@ impl FeatureSpec {
     /// Number of features.
     pub fn dim(&self) -> usize {
         match self {
-            FeatureSpec::PoseEuler { .. } | FeatureSpec::ResidualWindow { .. } => 6,
+            FeatureSpec::PoseEuler { .. } => 6,
+            FeatureSpec::ResidualWindow { .. } => 7,
         }
     }
 

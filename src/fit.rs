@@ -39,6 +39,9 @@ pub enum FitError {
     /// Too few rows for a 70/15/15 split.
     #[error("training data has {0} rows; at least 20 are needed")]
     TooFew(usize),
+    /// The features cannot be computed from this data.
+    #[error("features: {0}")]
+    Features(String),
 }
 
 /// A trained model with the split it was trained on.
@@ -55,7 +58,23 @@ pub struct Fitted {
 }
 
 /// Scores a model on rows (which must carry labels).
+///
+/// Pose models score every row. Residual-window models score every window of consecutive rows
+/// (labelled as in training; windows in which a fault has just ended are left out).
 pub fn evaluate<'a>(model: &ModelFile, rows: impl IntoIterator<Item = &'a FeedRow>) -> Evaluation {
+    if let FeatureSpec::ResidualWindow { .. } = &model.features {
+        let rows: Vec<FeedRow> = rows.into_iter().copied().collect();
+        let mut scorer = Scorer::default();
+        let net = model.mlp();
+        let (g, o) = model.input_scaling.gain_offset();
+        if let Ok(ex) = crate::fit_residual::extract(&rows, &model.features, 1) {
+            for (x, &l) in ex.x.iter().zip(&ex.labels) {
+                let xs: Vec<f64> = (0..7).map(|i| x[i] * g[i] + o[i]).collect();
+                scorer.add(&net.forward(&xs), l);
+            }
+        }
+        return scorer.finish();
+    }
     let net = model.mlp();
     let mut scorer = Scorer::default();
     let mut x = vec![0.0; model.dims.inputs];

@@ -20,6 +20,7 @@ pub mod engine;
 pub mod features;
 pub mod feed;
 pub mod fit;
+pub mod fit_residual;
 pub mod kin;
 pub mod kpca;
 pub mod metrics;

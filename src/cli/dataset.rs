@@ -20,9 +20,14 @@ pub struct DatasetArgs {
     /// Sampling frequency f in Hz (the paper: 50, 250, 1250; the emulated camera: 120 or 250).
     #[arg(long)]
     freq: f64,
-    /// Size of the injected joint offset in degrees (the paper: 0.1, 0.5, 1).
-    #[arg(long)]
-    fault_deg: f64,
+    /// Size of the injected joint offset in degrees (the paper: 0.1, 0.5, 1). With --program a
+    /// list is allowed (0.1,0.5,1): one run per size and class, signs alternating.
+    #[arg(long, value_delimiter = ',', required = true)]
+    fault_deg: Vec<f64>,
+    /// With --program: the offset appears at a random time in MIN,MAX s of each faulty run
+    /// (default: from the start).
+    #[arg(long, value_name = "MIN,MAX")]
+    onset: Option<String>,
     /// Length of each class in seconds (default: 4, the paper's T; 8 with --program).
     #[arg(long)]
     duration: Option<f64>,
@@ -70,6 +75,11 @@ pub struct DatasetArgs {
 pub fn run(a: DatasetArgs) -> Result<ExitCode> {
     let (bytes, rows, what) = match &a.program {
         None => {
+            if a.fault_deg.len() != 1 || a.onset.is_some() {
+                bail!(
+                    "the paper's simulation takes one --fault-deg and no --onset; lists and onsets are for --program"
+                );
+            }
             if a.optical_noise_mm.is_some() || a.optical_rot_deg.is_some() {
                 bail!(
                     "--optical-noise-mm and --optical-rot-deg describe the emulated rig: use them with --program"
@@ -77,7 +87,7 @@ pub fn run(a: DatasetArgs) -> Result<ExitCode> {
             }
             let spec = DatasetSpec {
                 freq_hz: a.freq,
-                fault_deg: a.fault_deg,
+                fault_deg: a.fault_deg[0],
                 duration_s: a.duration.unwrap_or(4.0),
                 interp: a.interp,
                 model: a.model.clone().unwrap_or_else(|| "ur10-paper".into()),
@@ -128,7 +138,12 @@ pub fn run(a: DatasetArgs) -> Result<ExitCode> {
                 model: a.model.clone().unwrap_or_else(|| "ur10".into()),
                 rate_hz: a.freq,
                 duration_s: a.duration.unwrap_or(8.0),
-                fault_deg: a.fault_deg,
+                fault_deg: a.fault_deg.clone(),
+                onset_s: a
+                    .onset
+                    .as_deref()
+                    .map(|s| parse_pair(s, "--onset"))
+                    .transpose()?,
                 optical,
                 imu: ImuNoise::default(),
                 orientation: a.orientation,
@@ -149,7 +164,11 @@ pub fn run(a: DatasetArgs) -> Result<ExitCode> {
             "wrote {} (about {rows} rows, 7 classes, from {what}, {} Hz, fault {} deg, seed {})",
             a.output.display(),
             a.freq,
-            a.fault_deg,
+            a.fault_deg
+                .iter()
+                .map(f64::to_string)
+                .collect::<Vec<_>>()
+                .join(","),
             a.seed
         );
     }

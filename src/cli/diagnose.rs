@@ -7,9 +7,10 @@ use std::sync::Arc;
 
 use anyhow::Result;
 use clap::Args;
+use jointwatch::baseline::Baseline;
 use jointwatch::daemon::load_model;
 use jointwatch::diagnose::diagnose;
-use jointwatch::engine::DecisionConfig;
+use jointwatch::engine::{DecisionConfig, Detector};
 use jointwatch::feed::FeedReader;
 
 #[derive(Debug, Args)]
@@ -25,6 +26,12 @@ pub struct DiagnoseArgs {
     /// Consecutive healthy decisions that clear it (as the daemon).
     #[arg(long, default_value_t = DecisionConfig::default().clear_after)]
     clear_after: u32,
+    /// Which detector decides: the model's network, or the reference GLRT (residual models).
+    #[arg(long, value_enum, default_value_t = Detector::Network)]
+    detector: Detector,
+    /// A commissioned baseline (from `jointwatch commission`) for residual models.
+    #[arg(long)]
+    baseline: Option<PathBuf>,
     /// One JSON object per line: each event, then a summary.
     #[arg(long)]
     json: bool,
@@ -37,7 +44,8 @@ pub fn run(a: DiagnoseArgs) -> Result<ExitCode> {
         raise_after: a.raise_after.max(1),
         clear_after: a.clear_after.max(1),
     };
-    let d = diagnose(&mut feed, model, decision)?;
+    let baseline = a.baseline.as_deref().map(Baseline::load).transpose()?;
+    let d = diagnose(&mut feed, model, decision, baseline.as_ref(), a.detector)?;
     if a.json {
         for e in &d.events {
             println!("{}", serde_json::to_string(e)?);

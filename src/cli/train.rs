@@ -6,9 +6,19 @@ use std::process::ExitCode;
 use anyhow::{Result, bail};
 use clap::Args;
 use jointwatch::fit::{FitConfig, fit_pose_model};
+use jointwatch::fit_residual::{ResidualSettings, fit_residual_model};
 use jointwatch::nn::{TrainOptions, TrainerKind};
 
 use super::{Progress, load_feed};
+
+/// Feature families.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FeatureKind {
+    /// The measured end pose.
+    Pose,
+    /// The residual window.
+    Residual,
+}
 
 #[derive(Debug, Args)]
 pub struct TrainArgs {
@@ -19,6 +29,20 @@ pub struct TrainArgs {
     /// plain per-sample back-propagation).
     #[arg(long, value_enum, default_value_t = TrainerKind::Lm)]
     trainer: TrainerKind,
+    /// What the network sees: `pose` (the paper's raw end pose, one trajectory only) or
+    /// `residual` (GLRT scores of a residual window against the kinematic model: any
+    /// trajectory; needs the q columns).
+    #[arg(long, value_enum, default_value_t = FeatureKind::Pose)]
+    features: FeatureKind,
+    /// Residual features: samples per window.
+    #[arg(long, default_value_t = 50)]
+    window: usize,
+    /// Residual features: use every k-th window.
+    #[arg(long, default_value_t = 5)]
+    stride: usize,
+    /// Residual features: false-alarm target the detection threshold is set for, per hour.
+    #[arg(long, default_value_t = 0.125)]
+    false_alarms_per_hour: f64,
     /// Hidden units.
     #[arg(long, default_value_t = 13)]
     hidden: usize,
@@ -97,14 +121,35 @@ pub fn run(a: TrainArgs) -> Result<ExitCode> {
         cfg.split_seed
     );
     let mut progress = Progress::new(a.trainer.name(), a.quiet);
-    let fitted = fit_pose_model(
-        &loaded.feed.rows,
-        &a.data.display().to_string(),
-        &loaded.sha256,
-        &kin_model,
-        &cfg,
-        &mut |e| progress.epoch(e),
-    )?;
+    let fitted = match a.features {
+        FeatureKind::Pose => fit_pose_model(
+            &loaded.feed.rows,
+            &a.data.display().to_string(),
+            &loaded.sha256,
+            &kin_model,
+            &cfg,
+            &mut |e| progress.epoch(e),
+        )?,
+        FeatureKind::Residual => {
+            if !(a.false_alarms_per_hour.is_finite() && a.false_alarms_per_hour > 0.0) {
+                bail!("--false-alarms-per-hour must be a positive number");
+            }
+            let s = ResidualSettings {
+                window: a.window,
+                stride: a.stride.max(1),
+                false_alarms_per_hour: a.false_alarms_per_hour,
+            };
+            fit_residual_model(
+                &loaded.feed.rows,
+                &a.data.display().to_string(),
+                &loaded.sha256,
+                &kin_model,
+                &cfg,
+                &s,
+                &mut |e| progress.epoch(e),
+            )?
+        }
+    };
     fitted.model.save(&a.output)?;
     let o = &fitted.outcome;
     eprintln!(

@@ -16,7 +16,8 @@ use super::window::PoseWindow;
 pub const MAX_FEATURES: usize = 64;
 
 /// The network dimensions the daemon is built for.
-pub const SUPPORTED: &str = "6-13-6 (the paper's pose network, or the residual-window network)";
+pub const SUPPORTED: &str =
+    "6-13-6 on pose features (the paper's network) and 7-13-6 on residual-window features";
 
 /// Why a model cannot serve the daemon.
 #[derive(Debug, thiserror::Error)]
@@ -35,7 +36,10 @@ pub enum ModelLoadError {
 }
 
 enum Network {
-    Paper(FixedMlp<6, 13, 6>),
+    /// The paper's pose network.
+    Pose(FixedMlp<6, 13, 6>),
+    /// The residual-window network.
+    Residual(FixedMlp<7, 13, 6>),
 }
 
 /// One inference.
@@ -80,9 +84,18 @@ impl InferenceModel {
             path: origin.into(),
             dims: file.dims,
         };
-        let net = match (file.dims.inputs, file.dims.hidden, file.dims.outputs) {
-            (6, 13, 6) => {
-                Network::Paper(FixedMlp::from_mlp(&file.mlp()).map_err(|_| unsupported())?)
+        let mlp = file.mlp();
+        let net = match (
+            &file.features,
+            file.dims.inputs,
+            file.dims.hidden,
+            file.dims.outputs,
+        ) {
+            (FeatureSpec::PoseEuler { .. }, 6, 13, 6) => {
+                Network::Pose(FixedMlp::from_mlp(&mlp).map_err(|_| unsupported())?)
+            }
+            (FeatureSpec::ResidualWindow { .. }, 7, 13, 6) => {
+                Network::Residual(FixedMlp::from_mlp(&mlp).map_err(|_| unsupported())?)
             }
             _ => return Err(unsupported()),
         };
@@ -133,27 +146,22 @@ impl InferenceModel {
         state: Option<&mut ResidualState>,
     ) -> Option<Inference> {
         let m = w.latest()?;
-        let Network::Paper(net) = &self.net;
-        let mut x = [0.0; 6];
-        let (offsets_deg, reference) = match (&self.features, state) {
-            (
-                FeatureSpec::ResidualWindow {
-                    threshold, clip, ..
-                },
-                Some(st),
-            ) => {
-                let (sum, _) = st.push(m)?;
-                let z = sum.z();
-                let k = 1.0 / threshold.sqrt();
-                for j in 0..6 {
-                    x[j] = (z[j] * k).clamp(-clip, *clip);
+        match (&self.net, &self.features, state) {
+            (Network::Residual(net), FeatureSpec::ResidualWindow { threshold, .. }, Some(st)) => {
+                let sum = st.push(m)?.1?;
+                let mut x = residual_features(&sum, *threshold);
+                for i in 0..7 {
+                    x[i] = x[i] * self.gain[i] + self.offset[i];
                 }
                 let (best, t) = sum.best();
                 let reference = if t > *threshold { best as u8 + 1 } else { 0 };
-                (sum.offsets(), Some(reference))
+                Some(Inference {
+                    outputs: net.forward(&x),
+                    offsets_deg: sum.offsets(),
+                    reference: Some(reference),
+                })
             }
-            (FeatureSpec::ResidualWindow { .. }, None) => return None,
-            (spec, _) => {
+            (Network::Pose(net), spec, _) => {
                 let row = FeedRow {
                     t_s: 0.0,
                     pose: m.pose6,
@@ -161,19 +169,39 @@ impl InferenceModel {
                     label: None,
                     fault_deg: None,
                 };
+                let mut x = [0.0; 6];
                 spec.compute(&row, &mut x);
-                ([f64::NAN; 6], None)
+                for i in 0..6 {
+                    x[i] = x[i] * self.gain[i] + self.offset[i];
+                }
+                Some(Inference {
+                    outputs: net.forward(&x),
+                    offsets_deg: [f64::NAN; 6],
+                    reference: None,
+                })
             }
-        };
-        for i in 0..6 {
-            x[i] = x[i] * self.gain[i] + self.offset[i];
+            _ => None,
         }
-        Some(Inference {
-            outputs: net.forward(&x),
-            offsets_deg,
-            reference,
-        })
     }
+}
+
+/// The residual-window features of a window's summed projection. With `a_j = ln(1 + |z_j| /
+/// sqrt(threshold))` (the GLRT score of joint j, log-compressed so that large faults do not
+/// saturate) and `m = max_j a_j`: the six `a_j - m` (zero for the strongest joint) and `m` (above
+/// ln 2 exactly when the GLRT would detect). Which joint, and whether at all, are then each a
+/// simple boundary for the network. Training uses this same function.
+#[inline]
+pub fn residual_features(sum: &crate::residual::Projection, threshold: f64) -> [f64; 7] {
+    let z = sum.z();
+    let k = 1.0 / threshold.sqrt();
+    let a: [f64; 6] = std::array::from_fn(|j| (z[j].abs() * k).ln_1p());
+    let m = a.iter().copied().fold(0.0, f64::max);
+    let mut x = [0.0; 7];
+    for j in 0..6 {
+        x[j] = a[j] - m;
+    }
+    x[6] = m;
+    x
 }
 
 /// SHA-256 of some bytes.

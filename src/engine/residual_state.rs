@@ -100,10 +100,10 @@ impl ResidualState {
         self.window
     }
 
-    /// Adds a measurement (which must have joints); returns the window's summed projection
-    /// once the window is full.
+    /// Adds a measurement; `None` when it has no joints. Returns this sample's projection and,
+    /// once the window is full, the window's sum.
     #[inline]
-    pub fn push(&mut self, m: &Measurement) -> Option<(Projection, Projection)> {
+    pub fn push(&mut self, m: &Measurement) -> Option<(Projection, Option<Projection>)> {
         let q = m.joints?;
         let p = project(&self.model, &self.w, &q, &m.position, &m.rotation);
         if self.len == self.window {
@@ -124,6 +124,6 @@ impl ResidualState {
             }
             self.sum = s;
         }
-        (self.len == self.window).then_some((self.sum, p))
+        Some((p, (self.len == self.window).then_some(self.sum)))
     }
 }

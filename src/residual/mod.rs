@@ -146,6 +146,43 @@ pub fn project(
     p
 }
 
+/// The residual noise of healthy rows (with joints) against `model`: their sample covariance.
+/// `None` with fewer than 50 such rows.
+pub fn noise_from_rows<'a>(
+    model: &RobotModel,
+    rows: impl IntoIterator<Item = &'a crate::feed::FeedRow>,
+) -> Option<NoiseModel> {
+    let mut rs: Vec<Vector6<f64>> = Vec::new();
+    for row in rows {
+        let (Some(q), Some(0)) = (row.q, row.label.or(Some(0))) else {
+            continue;
+        };
+        let rot = crate::kin::EulerPaper {
+            roll_deg: row.pose[3],
+            pitch_deg: row.pose[4],
+            yaw_deg: row.pose[5],
+        }
+        .to_rotation();
+        let pos = Vector3::new(row.pose[0], row.pose[1], row.pose[2]);
+        rs.push(residual(&pos, &rot, &model.fk(&q)));
+    }
+    if rs.len() < 50 {
+        return None;
+    }
+    let n = rs.len() as f64;
+    let mean = rs.iter().fold(Vector6::zeros(), |a, r| a + r) / n;
+    let mut c = [[0.0; 6]; 6];
+    for r in &rs {
+        let d = r - mean;
+        for a in 0..6 {
+            for b in 0..6 {
+                c[a][b] += d[a] * d[b] / (n - 1.0);
+            }
+        }
+    }
+    Some(NoiseModel { covariance: c })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -121,6 +121,7 @@ pub fn diagnose<R: BufRead>(
             let kind = match e.kind() {
                 Some(EventKind::Raised) => "raised",
                 Some(EventKind::Cleared) => "cleared",
+                Some(EventKind::Estimate) => "estimate",
                 _ => "other",
             };
             events.push(DiagnosedEvent {

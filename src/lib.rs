@@ -31,5 +31,6 @@ pub mod plot;
 pub mod producer;
 pub mod residual;
 pub mod sensors;
+pub mod study;
 pub mod table;
 pub mod traj;

@@ -59,7 +59,7 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-fn run_mode(mode: WaitMode, tag: &str, bench_every: u64) -> (u64, u64) {
+fn run_mode(mode: WaitMode, tag: &str, bench_every: u64, model: &str) -> (u64, u64) {
     DomainConfig::remove_leftovers_of_dead(&format!("jwt_alloc_{tag}"), None);
     let domain = DomainConfig::new(&format!("jwt_alloc_{tag}_{}", std::process::id()));
     let robot = RobotName::new("alloc-r1").unwrap();
@@ -72,7 +72,7 @@ fn run_mode(mode: WaitMode, tag: &str, bench_every: u64) -> (u64, u64) {
         stale_after_ms: 3_600_000,
         robots: vec![RobotConfig {
             name: robot.to_string(),
-            model: "builtin:paper".into(),
+            model: model.into(),
         }],
         ..Default::default()
     };
@@ -147,15 +147,19 @@ fn run_mode(mode: WaitMode, tag: &str, bench_every: u64) -> (u64, u64) {
 /// One test function: the counter is global, so the runs must not overlap.
 #[test]
 fn steady_state_allocates_nothing_per_sample_and_an_event_costs_one() {
-    for (mode, tag) in [(WaitMode::Spin, "spin"), (WaitMode::Event, "event")] {
-        let (allocs, samples) = run_mode(mode, tag, 0);
-        println!("{tag}: {allocs} heap allocations while processing {samples} samples");
+    for (mode, tag, model) in [
+        (WaitMode::Spin, "spin", "builtin:residual"),
+        (WaitMode::Event, "event", "builtin:residual"),
+        (WaitMode::Spin, "paper", "builtin:paper"),
+    ] {
+        let (allocs, samples) = run_mode(mode, tag, 0, model);
+        println!("{tag} ({model}): {allocs} heap allocations while processing {samples} samples");
         assert_eq!(
             allocs, 0,
-            "{tag} mode: {allocs} allocations for {samples} samples"
+            "{tag} mode, {model}: {allocs} allocations for {samples} samples"
         );
     }
-    let (allocs, samples) = run_mode(WaitMode::Spin, "events", 1);
+    let (allocs, samples) = run_mode(WaitMode::Spin, "events", 1, "builtin:residual");
     println!(
         "spin, an event per sample: {allocs} heap allocations for {samples} samples and events"
     );

@@ -54,6 +54,9 @@ pub enum EventKind {
     DaemonStarted = 5,
     /// Benchmark tick: emitted for every k-th sample when the daemon runs with a bench setting.
     BenchTick = 6,
+    /// A refined offset estimate of the raised fault, from a full second of samples since its
+    /// onset (`offset_deg`).
+    Estimate = 7,
 }
 
 impl EventKind {
@@ -66,6 +69,7 @@ impl EventKind {
             4 => EventKind::SensorBack,
             5 => EventKind::DaemonStarted,
             6 => EventKind::BenchTick,
+            7 => EventKind::Estimate,
             _ => return None,
         })
     }
@@ -79,6 +83,7 @@ impl EventKind {
             EventKind::SensorBack => "sensor_back",
             EventKind::DaemonStarted => "daemon_started",
             EventKind::BenchTick => "bench_tick",
+            EventKind::Estimate => "estimate",
         }
     }
 }
@@ -215,7 +220,7 @@ mod tests {
         assert_eq!(std::mem::size_of::<PoseSample>(), 136);
         assert_eq!(std::mem::size_of::<FaultEvent>(), 120);
         assert_eq!(std::mem::size_of::<Status>(), 160);
-        for k in 1..=6 {
+        for k in 1..=7 {
             assert_eq!(EventKind::from_u32(k).unwrap() as u32, k);
         }
         assert_eq!(EventKind::from_u32(99), None);

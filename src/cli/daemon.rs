@@ -13,7 +13,7 @@ pub struct DaemonArgs {
     /// Configuration file (TOML); the flags below override it.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// A robot to serve, NAME or NAME=MODEL.json (default model: builtin:paper). Repeatable;
+    /// A robot to serve, NAME or NAME=MODEL.json (default model: builtin:residual). Repeatable;
     /// replaces the file's robots.
     #[arg(long = "robot", value_name = "NAME[=MODEL]")]
     robots: Vec<String>,
@@ -66,7 +66,7 @@ pub fn effective_config(a: &DaemonArgs) -> Result<DaemonConfig> {
                 },
                 None => RobotConfig {
                     name: r.clone(),
-                    model: "builtin:paper".into(),
+                    model: jointwatch::daemon::DEFAULT_MODEL.into(),
                 },
             })
             .collect();

@@ -25,6 +25,13 @@ pub struct DemoArgs {
     /// Camera rate, Hz.
     #[arg(long, default_value_t = 250.0)]
     rate: f64,
+    /// Motion program: random (point-to-point moves) or paper (the paper's trajectory).
+    #[arg(long, default_value = "random")]
+    program: String,
+    /// The daemon's model: builtin:residual (any trajectory) or builtin:paper (the paper's
+    /// network, paper trajectory only), or a model file.
+    #[arg(long, default_value = jointwatch::daemon::DEFAULT_MODEL)]
+    model: String,
 }
 
 const ONSET_S: f64 = 5.0;
@@ -42,7 +49,7 @@ pub fn run(a: DemoArgs) -> Result<ExitCode> {
         "--robot".into(),
         robot.into(),
         "--program".into(),
-        "paper".into(),
+        a.program.clone(),
     ];
     producer_args.extend([
         "--rate".into(),
@@ -76,14 +83,16 @@ pub fn run(a: DemoArgs) -> Result<ExitCode> {
     }
     println!("jointwatch demo");
     println!(
-        "  an emulated UR10 runs the paper's trajectory back and forth, seen by an emulated OptiTrack V120:Trio"
+        "  an emulated UR10 runs program '{}', seen by an emulated OptiTrack V120:Trio",
+        a.program
     );
     println!(
         "  (0.5 mm along / 0.12 mm across the line of sight, 0.05 deg) at {} Hz, with a WT61CL on the tool;",
         a.rate
     );
     println!(
-        "  the daemon runs the shipped model (builtin:paper) on every sample; iceoryx2 domain {domain}"
+        "  the daemon runs model {} on every sample; iceoryx2 domain {domain}",
+        a.model
     );
     let quiet = |c: &mut Command| {
         c.env("JOINTWATCH_DOMAIN", &domain)
@@ -222,8 +231,12 @@ fn show_event(
             } else {
                 ONSET_S
             };
+            let deg = e["deg"]
+                .as_f64()
+                .map(|d| format!(", offset {d:+.3} deg"))
+                .unwrap_or_default();
             println!(
-                "  [{t:4.1} s] FAULT RAISED on joint {j}: {:.0} ms after the offset appeared; the event reached the watcher {:.0} us after the triggering sample was published",
+                "  [{t:4.1} s] FAULT RAISED on joint {j}{deg}: {:.0} ms after the offset appeared; the event reached the watcher {:.0} us after the triggering sample was published",
                 1e3 * (t - onset),
                 e2e
             );
@@ -240,6 +253,12 @@ fn show_event(
                 1e3 * (t - removed)
             );
             *cleared = true;
+        }
+        "estimate" => {
+            let deg = e["deg"].as_f64().unwrap_or(f64::NAN);
+            println!(
+                "  [{t:4.1} s] refined estimate of the offset on joint {j}: {deg:+.3} deg (a second of samples since onset)"
+            );
         }
         "sensor_stale" => println!("  [  end ] the producer stopped: sensor stale"),
         _ => {}

@@ -17,8 +17,8 @@ use jointwatch::feed::FeedReader;
 pub struct DiagnoseArgs {
     /// The recorded feed.
     file: PathBuf,
-    /// Model JSON, or builtin:paper.
-    #[arg(long, default_value = "builtin:paper")]
+    /// Model JSON, or builtin:residual / builtin:paper.
+    #[arg(long, default_value = jointwatch::daemon::DEFAULT_MODEL)]
     model: String,
     /// Consecutive decisions for one joint that raise a fault (as the daemon).
     #[arg(long, default_value_t = DecisionConfig::default().raise_after)]

@@ -24,13 +24,14 @@ pub enum WaitMode {
 pub struct RobotConfig {
     /// Robot name: names its services (`jointwatch/<name>/...`).
     pub name: String,
-    /// Model file (JSON from `jointwatch train`), or `builtin:paper` for the shipped model.
+    /// Model file (JSON from `jointwatch train`), or `builtin:residual` (the default: any
+    /// trajectory) or `builtin:paper` (the paper's network: the paper's trajectory only).
     #[serde(default = "default_model")]
     pub model: String,
 }
 
 fn default_model() -> String {
-    "builtin:paper".into()
+    super::DEFAULT_MODEL.into()
 }
 
 /// The whole configuration.
@@ -193,7 +194,7 @@ mod tests {
         let c: DaemonConfig = toml::from_str("[[robot]]\nname = \"r1\"\n").unwrap();
         c.validate("x").unwrap();
         assert_eq!(c.mode, WaitMode::Event);
-        assert_eq!(c.robots[0].model, "builtin:paper");
+        assert_eq!(c.robots[0].model, "builtin:residual");
         let e = toml::from_str::<DaemonConfig>("mode = \"event\"\nstale_ms = 3\n")
             .unwrap_err()
             .to_string();

@@ -26,9 +26,17 @@ use watchdog::Watchdog;
 
 use crate::engine::{InferenceModel, ModelLoadError};
 
-/// The model shipped inside the binary (`builtin:paper`), trained by `jointwatch train`; see
-/// `models/README.md` for the command.
+/// The paper's pose network shipped inside the binary (`builtin:paper`), trained by
+/// `jointwatch train`; see `models/README.md` for the commands. It knows the paper's trajectory
+/// only.
 pub const BUILTIN_PAPER_MODEL: &str = include_str!("../../models/paper-emulated-250hz.json");
+
+/// The residual-window network shipped inside the binary (`builtin:residual`, the default): any
+/// trajectory; see `models/README.md`.
+pub const BUILTIN_RESIDUAL_MODEL: &str = include_str!("../../models/residual-w50.json");
+
+/// The model a robot gets when none is named.
+pub const DEFAULT_MODEL: &str = "builtin:residual";
 
 /// Why the daemon cannot start or stopped with an error.
 #[derive(Debug, thiserror::Error)]
@@ -93,15 +101,16 @@ pub struct DaemonSummary {
     pub robots: Vec<RobotSummary>,
 }
 
-/// Loads a robot's model: a path, or `builtin:paper`.
+/// Loads a robot's model: a path, `builtin:residual` or `builtin:paper`.
 pub fn load_model(spec: &str) -> Result<InferenceModel, ModelLoadError> {
-    if spec == "builtin:paper" {
-        let file = crate::model_file::ModelFile::from_json(BUILTIN_PAPER_MODEL, "builtin:paper")?;
-        return InferenceModel::new(
-            &file,
-            crate::engine::model::sha256(BUILTIN_PAPER_MODEL.as_bytes()),
-            "builtin:paper",
-        );
+    let builtin = match spec {
+        "builtin:paper" => Some(BUILTIN_PAPER_MODEL),
+        "builtin:residual" => Some(BUILTIN_RESIDUAL_MODEL),
+        _ => None,
+    };
+    if let Some(text) = builtin {
+        let file = crate::model_file::ModelFile::from_json(text, spec)?;
+        return InferenceModel::new(&file, crate::engine::model::sha256(text.as_bytes()), spec);
     }
     InferenceModel::load(Path::new(spec))
 }

@@ -18,16 +18,17 @@ pub fn from_paper_convention(q_paper: &Joints, model: &RobotModel) -> Joints {
     std::array::from_fn(|i| q_paper[i] + paper.joints[i].offset_deg - model.joints[i].offset_deg)
 }
 
-/// Joint ranges (deg, UR controller convention) from which random targets are drawn: a
-/// working box in front of the robot, away from the wrist singularity (q5 near 0 or 180) and
-/// from a straight elbow (q3 near 0).
+/// Joint ranges (deg, UR controller convention) from which random targets are drawn: a wide
+/// working box in front of the robot, elbow up, that stays 8 deg away from the wrist
+/// singularity (q5 = 0 or 180, where joints 4 and 6 cannot be told apart) and from a straight
+/// elbow (q3 = 0).
 const RANDOM_BOX: [(f64, f64); 6] = [
-    (-60.0, 60.0),
-    (-140.0, -40.0),
-    (40.0, 140.0),
+    (-90.0, 90.0),
     (-150.0, -30.0),
     (30.0, 150.0),
-    (-90.0, 90.0),
+    (-180.0, 0.0),
+    (8.0, 172.0),
+    (-180.0, 180.0),
 ];
 
 /// A motion program: a sequence of timed joint-space moves, repeated forever.

@@ -23,6 +23,19 @@ pub use window::PoseWindow;
 /// Measurements kept per robot.
 pub const WINDOW: usize = 128;
 
+/// Sensor time after a raise when the refined offset estimate is published, ns.
+pub const ESTIMATE_AFTER_NS: u64 = 1_000_000_000;
+
+/// The offset of a raised fault, accumulated from its estimated onset on.
+#[derive(Debug, Clone, Copy)]
+struct Refine {
+    joint: u8,
+    s: f64,
+    i: f64,
+    since_ns: u64,
+    emitted: bool,
+}
+
 /// Which detector decides.
 #[derive(
     Debug,
@@ -99,6 +112,7 @@ pub struct RobotEngine {
     bench_every: u64,
     stale: bool,
     last_inference: Option<Inference>,
+    refine: Option<Refine>,
     last_class: u8,
     state: Option<ResidualState>,
     detector: Detector,
@@ -153,6 +167,7 @@ impl RobotEngine {
             bench_every,
             stale: false,
             last_inference: None,
+            refine: None,
             last_class: 0,
             state,
             detector,
@@ -196,9 +211,9 @@ impl RobotEngine {
     #[inline]
     pub fn process(&mut self, s: &PoseSample, now_ns: u64) -> Step {
         self.counters.samples_in += 1;
-        if s.robot_id == self.robot_id {
-            self.track_sequence(s.seq);
-        }
+        // Every sample on this robot's service takes a sequence number, even one that is
+        // rejected (a foreign robot id included): otherwise it would count as lost.
+        self.track_sequence(s.seq);
         let m = match sample::check(s, self.robot_id, self.last_sensor_ns) {
             Ok(m) => m,
             Err(r) => {
@@ -225,21 +240,66 @@ impl RobotEngine {
         };
         self.last_class = class;
         let event = match self.decider.step(class) {
-            Some(Transition::Raised(j)) => Some(self.event(EventKind::Raised, j, Some(&m), now_ns)),
+            Some(Transition::Raised(j)) => {
+                let mut offset = None;
+                self.refine = None;
+                if let Some(st) = &self.state {
+                    let (s, i, _) = st.onset_estimate(j as usize - 1);
+                    if i > 0.0 {
+                        offset = Some(s / i);
+                        self.refine = Some(Refine {
+                            joint: j,
+                            s,
+                            i,
+                            since_ns: m.sensor_time_ns,
+                            emitted: false,
+                        });
+                    }
+                }
+                Some(self.event(EventKind::Raised, j, Some(&m), now_ns, offset))
+            }
             Some(Transition::Cleared(j)) => {
-                Some(self.event(EventKind::Cleared, j, Some(&m), now_ns))
+                self.refine = None;
+                Some(self.event(EventKind::Cleared, j, Some(&m), now_ns, None))
             }
-            None if self.bench_every > 0 && self.counters.inferences % self.bench_every == 0 => {
-                Some(self.event(
-                    EventKind::BenchTick,
-                    self.decider.raised(),
-                    Some(&m),
-                    now_ns,
-                ))
-            }
-            None => None,
+            None => self.refined_estimate(&inf, &m, now_ns).or_else(|| {
+                (self.bench_every > 0 && self.counters.inferences % self.bench_every == 0).then(
+                    || {
+                        self.event(
+                            EventKind::BenchTick,
+                            self.decider.raised(),
+                            Some(&m),
+                            now_ns,
+                            None,
+                        )
+                    },
+                )
+            }),
         };
         Step::Accepted(event)
+    }
+
+    /// Accumulates the raised joint's evidence; once a second of it is in, the `Estimate`
+    /// event with the refined offset.
+    fn refined_estimate(
+        &mut self,
+        inf: &Inference,
+        m: &Measurement,
+        now_ns: u64,
+    ) -> Option<FaultEvent> {
+        let r = self.refine.as_mut()?;
+        let j = r.joint as usize - 1;
+        r.s += inf.sample.s[j];
+        r.i += inf.sample.i[j];
+        if r.emitted
+            || m.sensor_time_ns.saturating_sub(r.since_ns) < ESTIMATE_AFTER_NS
+            || r.i <= 0.0
+        {
+            return None;
+        }
+        r.emitted = true;
+        let (joint, offset) = (r.joint, r.s / r.i);
+        Some(self.event(EventKind::Estimate, joint, Some(m), now_ns, Some(offset)))
     }
 
     fn track_sequence(&mut self, seq: u64) {
@@ -266,7 +326,13 @@ impl RobotEngine {
             return None;
         }
         self.stale = true;
-        Some(self.event(EventKind::SensorStale, self.decider.raised(), None, now_ns))
+        Some(self.event(
+            EventKind::SensorStale,
+            self.decider.raised(),
+            None,
+            now_ns,
+            None,
+        ))
     }
 
     /// Marks samples as flowing again; returns the `SensorBack` event after a stale period.
@@ -280,12 +346,13 @@ impl RobotEngine {
             self.decider.raised(),
             self.window.latest().copied().as_ref(),
             now_ns,
+            None,
         ))
     }
 
     /// The `DaemonStarted` event.
     pub fn started_event(&mut self, now_ns: u64) -> FaultEvent {
-        self.event(EventKind::DaemonStarted, 0, None, now_ns)
+        self.event(EventKind::DaemonStarted, 0, None, now_ns, None)
     }
 
     fn event(
@@ -294,6 +361,7 @@ impl RobotEngine {
         joint: u8,
         trigger: Option<&Measurement>,
         now_ns: u64,
+        offset_override: Option<f64>,
     ) -> FaultEvent {
         let mut scores = [f64::NAN; 7];
         let mut offset_deg = f64::NAN;
@@ -308,6 +376,9 @@ impl RobotEngine {
             if let Some(r) = inf.reference {
                 second_opinion = u32::from(r);
             }
+        }
+        if let Some(o) = offset_override {
+            offset_deg = o;
         }
         let e = FaultEvent {
             robot_id: self.robot_id,

@@ -51,6 +51,8 @@ pub struct Inference {
     pub offsets_deg: [f64; 6],
     /// The reference GLRT's decision (0 healthy, 1..6), `None` for models without one.
     pub reference: Option<u8>,
+    /// This sample's own projections (residual models; zero otherwise).
+    pub sample: crate::residual::Projection,
 }
 
 /// A loaded model.
@@ -148,7 +150,8 @@ impl InferenceModel {
         let m = w.latest()?;
         match (&self.net, &self.features, state) {
             (Network::Residual(net), FeatureSpec::ResidualWindow { threshold, .. }, Some(st)) => {
-                let sum = st.push(m)?.1?;
+                let (sample, window) = st.push(m)?;
+                let sum = window?;
                 let mut x = residual_features(&sum, *threshold);
                 for i in 0..7 {
                     x[i] = x[i] * self.gain[i] + self.offset[i];
@@ -159,6 +162,7 @@ impl InferenceModel {
                     outputs: net.forward(&x),
                     offsets_deg: sum.offsets(),
                     reference: Some(reference),
+                    sample,
                 })
             }
             (Network::Pose(net), spec, _) => {
@@ -178,6 +182,7 @@ impl InferenceModel {
                     outputs: net.forward(&x),
                     offsets_deg: [f64::NAN; 6],
                     reference: None,
+                    sample: crate::residual::Projection::default(),
                 })
             }
             _ => None,

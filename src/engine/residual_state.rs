@@ -100,6 +100,24 @@ impl ResidualState {
         self.window
     }
 
+    /// The offset of joint `j` (0-based) estimated from the window's samples since the most
+    /// likely onset: over every suffix of the window, the one with the largest GLRT statistic
+    /// `S^2 / I`. Returns `(S, I, samples)`; the estimate is `S / I`. Unlike the whole-window
+    /// estimate it is not diluted by the healthy samples before a recent onset.
+    pub fn onset_estimate(&self, j: usize) -> (f64, f64, usize) {
+        let (mut s, mut i) = (0.0, 0.0);
+        let mut best = (0.0, 0.0, 0usize, 0.0f64);
+        for k in 0..self.len {
+            let p = &self.ring[(self.head + MAX_WINDOW - 1 - k) % MAX_WINDOW];
+            s += p.s[j];
+            i += p.i[j];
+            if i > 0.0 && s * s / i > best.3 {
+                best = (s, i, k + 1, s * s / i);
+            }
+        }
+        (best.0, best.1, best.2)
+    }
+
     /// Adds a measurement; `None` when it has no joints. Returns this sample's projection and,
     /// once the window is full, the window's sum.
     #[inline]

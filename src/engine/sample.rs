@@ -25,12 +25,13 @@ pub enum Reject {
 
 impl Reject {
     /// All kinds, in counter order.
-    pub const ALL: [Reject; 5] = [
+    pub const ALL: [Reject; 6] = [
         Reject::NonFinite,
         Reject::BadQuaternion,
         Reject::OutOfRange,
         Reject::TimeBackwards,
         Reject::WrongRobot,
+        Reject::NoJoints,
     ];
 
     /// Index into per-kind counters.

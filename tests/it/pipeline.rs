@@ -167,8 +167,17 @@ fn a_fault_on_each_joint_is_raised_on_that_joint() {
         "--duration",
         "25",
     ];
+    // Each offset sits in the middle of one of the paper program's 4 s moves: its ends are the
+    // wrist singularity (q5 = 0), where joints 4 and 6 turn about the same axis and cannot be
+    // told apart.
     let faults: Vec<String> = (1..=6)
-        .map(|j| format!("joint={j},deg=0.5,at={},until={}", 4 * j - 2, 4 * j))
+        .map(|j| {
+            format!(
+                "joint={j},deg=0.5,at={}.25,until={}.25",
+                4 * j - 3,
+                4 * j - 2
+            )
+        })
         .collect();
     for f in &faults {
         args.extend(["--fault", f.as_str()]);
@@ -325,7 +334,12 @@ fn slow_and_dead_subscribers_do_not_slow_the_daemon() {
     let c = &s["robots"][0]["counters"];
     assert_eq!(c["samples_in"], n);
     assert_eq!(c["lost"], 0, "{s}");
-    assert!(c["events_out"].as_u64().unwrap() >= n, "{s}");
+    // Every inference (all but the residual window's first 49 samples) sent a bench tick.
+    let inferences = c["inferences"].as_u64().unwrap();
+    assert!(
+        inferences > n - 64 && c["events_out"].as_u64().unwrap() > inferences,
+        "{s}"
+    );
     // 20,000 samples at 5,000 per second: about 4 s if nothing holds the daemon back.
     assert!(elapsed < Duration::from_secs(12), "took {elapsed:?}");
     let ticks = json_lines(&rx, Duration::from_millis(500));
@@ -342,7 +356,7 @@ fn slow_and_dead_subscribers_do_not_slow_the_daemon() {
 #[test]
 fn bad_samples_are_counted_and_do_not_stop_the_daemon() {
     let cell = Cell::new("bad");
-    let daemon = cell.daemon("r5", &["--exit-after-samples", "106"]);
+    let daemon = cell.daemon("r5", &["--exit-after-samples", "107"]);
     let robot = RobotName::new("r5").unwrap();
     let mut out = jointwatch::producer::PosePublisher::new(&cell.ipc(), &robot).unwrap();
     let id = robot.id();
@@ -366,7 +380,8 @@ fn bad_samples_are_counted_and_do_not_stop_the_daemon() {
         t += 4_000_000;
         out.send(|seq, _| good(seq, t)).unwrap();
     }
-    let bad: [fn(&mut PoseSample); 6] = [
+    let bad: [fn(&mut PoseSample); 7] = [
+        |s| s.flags = 0,
         |s| s.position_mm[0] = f64::NAN,
         |s| s.joints_deg[2] = f64::INFINITY,
         |s| s.orientation_wxyz = [2.0, 0.0, 0.0, 0.0],
@@ -395,18 +410,23 @@ fn bad_samples_are_counted_and_do_not_stop_the_daemon() {
     let o = d.into_child().wait_with_output().unwrap();
     let s: Value = serde_json::from_slice(&o.stdout).unwrap();
     let r = &s["robots"][0];
-    assert_eq!(r["counters"]["samples_in"], 106);
-    assert_eq!(r["counters"]["rejected"], 6, "{s}");
+    assert_eq!(r["counters"]["samples_in"], 107);
+    assert_eq!(r["counters"]["rejected"], 7, "{s}");
     for kind in [
+        "no_joints",
         "non_finite",
         "bad_quaternion",
         "out_of_range",
         "time_backwards",
         "wrong_robot",
     ] {
-        assert!(r["rejected_by"][kind].as_u64().unwrap() >= 1, "{kind}: {s}");
+        assert!(
+            r["rejected_by"][kind].as_u64().is_some_and(|n| n >= 1),
+            "{kind}: {s}"
+        );
     }
-    assert_eq!(r["counters"]["inferences"], 100);
+    // The residual window needs 50 samples before its first inference.
+    assert_eq!(r["counters"]["inferences"], 100 - 49);
     drop(out);
 }
 

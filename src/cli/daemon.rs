@@ -38,6 +38,9 @@ pub struct DaemonArgs {
     /// Consecutive healthy decisions that clear it.
     #[arg(long)]
     clear_after: Option<u32>,
+    /// Consecutive decisions for another joint that move a raised fault.
+    #[arg(long)]
+    switch_after: Option<u32>,
     /// End cleanly after this many samples (tests, benchmarks).
     #[arg(long)]
     exit_after_samples: Option<u64>,
@@ -91,6 +94,9 @@ pub fn effective_config(a: &DaemonArgs) -> Result<DaemonConfig> {
     }
     if let Some(v) = a.clear_after {
         c.decision.clear_after = v;
+    }
+    if let Some(v) = a.switch_after {
+        c.decision.switch_after = v;
     }
     if c.robots.is_empty() {
         bail!("no robot to serve: give --robot NAME or a --config file with [[robot]] entries");

@@ -32,6 +32,9 @@ pub struct DiagnoseArgs {
     /// A commissioned baseline (from `jointwatch commission`) for residual models.
     #[arg(long)]
     baseline: Option<PathBuf>,
+    /// Consecutive decisions for another joint that move a raised fault (as the daemon).
+    #[arg(long, default_value_t = DecisionConfig::default().switch_after)]
+    switch_after: u32,
     /// One JSON object per line: each event, then a summary.
     #[arg(long)]
     json: bool,
@@ -43,6 +46,7 @@ pub fn run(a: DiagnoseArgs) -> Result<ExitCode> {
     let decision = DecisionConfig {
         raise_after: a.raise_after.max(1),
         clear_after: a.clear_after.max(1),
+        switch_after: a.switch_after.max(1),
     };
     let baseline = a.baseline.as_deref().map(Baseline::load).transpose()?;
     let d = diagnose(&mut feed, model, decision, baseline.as_ref(), a.detector)?;

@@ -8,6 +8,7 @@ mod eval;
 mod kin;
 mod paper;
 mod produce;
+mod study;
 mod train;
 mod watch;
 
@@ -50,6 +51,9 @@ enum Command {
     /// Run the daemon's pipeline over a recorded feed: the events it would raise, and latency
     /// and accuracy when the feed has labels.
     Diagnose(diagnose::DiagnoseArgs),
+    /// Online detection studies on unseen trajectories: the network beside the reference GLRT.
+    #[command(subcommand)]
+    Study(study::StudyCommand),
 }
 
 /// Parses the command line, runs the subcommand, and turns an error into a message and a
@@ -68,6 +72,7 @@ pub fn run() -> ExitCode {
         Command::Daemon(a) => daemon::run(a),
         Command::Watch(a) => watch::run(a),
         Command::Diagnose(a) => diagnose::run(a),
+        Command::Study(c) => study::run(c),
     };
     match result {
         Ok(code) => code,

@@ -153,10 +153,13 @@ impl DaemonConfig {
                 format!("{} must be 10..3600000", self.status_interval_ms),
             ));
         }
-        if self.decision.raise_after == 0 || self.decision.clear_after == 0 {
+        if self.decision.raise_after == 0
+            || self.decision.clear_after == 0
+            || self.decision.switch_after == 0
+        {
             return Err(bad(
                 "decision",
-                "raise_after and clear_after must be at least 1".into(),
+                "raise_after, clear_after and switch_after must be at least 1".into(),
             ));
         }
         if self.robots.is_empty() {

@@ -1,5 +1,6 @@
 //! From per-sample class decisions to fault events: a fault is raised after `raise_after`
-//! consecutive decisions for the same joint (debounce) and cleared after `clear_after`
+//! consecutive decisions for the same joint (debounce), moved to another joint only after
+//! `switch_after` consecutive decisions for that one, and cleared after `clear_after`
 //! consecutive healthy decisions (hysteresis).
 
 use serde::{Deserialize, Serialize};
@@ -12,6 +13,8 @@ pub struct DecisionConfig {
     pub raise_after: u32,
     /// Consecutive healthy decisions that clear it.
     pub clear_after: u32,
+    /// Consecutive decisions for another joint that move a raised fault to it.
+    pub switch_after: u32,
 }
 
 impl Default for DecisionConfig {
@@ -19,6 +22,7 @@ impl Default for DecisionConfig {
         DecisionConfig {
             raise_after: 5,
             clear_after: 25,
+            switch_after: 25,
         }
     }
 }
@@ -75,7 +79,14 @@ impl Decider {
                 self.raised = 0;
                 return Some(Transition::Cleared(j));
             }
-        } else if self.run >= self.cfg.raise_after.max(1) {
+        } else if self.run
+            >= if self.raised == 0 {
+                self.cfg.raise_after
+            } else {
+                self.cfg.switch_after
+            }
+            .max(1)
+        {
             self.raised = class;
             return Some(Transition::Raised(class));
         }
@@ -92,6 +103,7 @@ mod tests {
         let mut d = Decider::new(DecisionConfig {
             raise_after: 3,
             clear_after: 2,
+            switch_after: 3,
         });
         let seq = [0, 2, 2, 0, 2, 2, 2, 2, 0, 2, 0, 0, 0];
         let out: Vec<Option<Transition>> = seq.iter().map(|&c| d.step(c)).collect();
@@ -102,6 +114,7 @@ mod tests {
         let mut d = Decider::new(DecisionConfig {
             raise_after: 2,
             clear_after: 5,
+            switch_after: 2,
         });
         let out: Vec<_> = [1, 1, 4, 4].iter().map(|&c| d.step(c)).collect();
         assert_eq!(

@@ -50,9 +50,14 @@ struct Refine {
 )]
 #[serde(rename_all = "lowercase")]
 pub enum Detector {
-    /// The model's network (the default).
+    /// The model's network (the default). With residual models its fault decision is gated by
+    /// the GLRT's chi-square threshold: the network says which joint, the threshold (set for the
+    /// false-alarm target) says whether; a classifier trained on finite data cannot promise a
+    /// false-alarm rate of one per eight hours by itself.
     #[default]
     Network,
+    /// The network alone, ungated (for studies: what the network does without the threshold).
+    NetworkUngated,
     /// The model-based reference: a windowed GLRT on the residuals (residual models only).
     Glrt,
 }
@@ -235,7 +240,11 @@ impl RobotEngine {
         self.counters.inferences += 1;
         self.last_inference = Some(inf);
         let class = match self.detector {
-            Detector::Network => crate::metrics::decide(&inf.outputs),
+            Detector::Network => match inf.reference {
+                Some(0) => 0,
+                _ => crate::metrics::decide(&inf.outputs),
+            },
+            Detector::NetworkUngated => crate::metrics::decide(&inf.outputs),
             Detector::Glrt => inf.reference.unwrap_or(0),
         };
         self.last_class = class;

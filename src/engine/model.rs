@@ -190,11 +190,17 @@ impl InferenceModel {
     }
 }
 
+/// How sharply [`residual_features`] separates a joint from the strongest one: a joint whose
+/// score is 5% below the strongest gets `exp(-1)`.
+pub const SHARPNESS: f64 = 20.0;
+
 /// The residual-window features of a window's summed projection. With `a_j = ln(1 + |z_j| /
 /// sqrt(threshold))` (the GLRT score of joint j, log-compressed so that large faults do not
-/// saturate) and `m = max_j a_j`: the six `a_j - m` (zero for the strongest joint) and `m` (above
-/// ln 2 exactly when the GLRT would detect). Which joint, and whether at all, are then each a
-/// simple boundary for the network. Training uses this same function.
+/// saturate) and `m = max_j a_j`: six `exp(SHARPNESS (a_j - m))` (1 for the strongest joint,
+/// near 0 for joints well below it, in between for close contenders: joints 2, 3 and 4 turn
+/// about parallel axes and differ only in their lever arms) and `m` (above ln 2 exactly when
+/// the GLRT would detect). Which joint, and whether at all, are then each a simple boundary for
+/// the network. Training uses this same function.
 #[inline]
 pub fn residual_features(sum: &crate::residual::Projection, threshold: f64) -> [f64; 7] {
     let z = sum.z();
@@ -203,7 +209,7 @@ pub fn residual_features(sum: &crate::residual::Projection, threshold: f64) -> [
     let m = a.iter().copied().fold(0.0, f64::max);
     let mut x = [0.0; 7];
     for j in 0..6 {
-        x[j] = a[j] - m;
+        x[j] = (SHARPNESS * (a[j] - m)).exp();
     }
     x[6] = m;
     x

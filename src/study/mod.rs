@@ -49,6 +49,8 @@ pub struct DetectorRun {
     pub refined_estimate_deg: Option<f64>,
     /// Raises of another joint after the onset.
     pub wrong_raises: u32,
+    /// The first such other joint.
+    pub first_wrong_joint: Option<u8>,
     /// Raises before the onset (false alarms).
     pub early_raises: u32,
 }
@@ -141,7 +143,10 @@ pub fn fault_run(
                 }
                 // The right joint again (after a switch away and back).
                 Some(EventKind::Raised) if ev.joint == u32::from(joint) => {}
-                Some(EventKind::Raised) => r.wrong_raises += 1,
+                Some(EventKind::Raised) => {
+                    r.wrong_raises += 1;
+                    r.first_wrong_joint.get_or_insert(ev.joint as u8);
+                }
                 Some(EventKind::Estimate)
                     if ev.joint == u32::from(joint) && r.refined_estimate_deg.is_none() =>
                 {
@@ -177,7 +182,7 @@ pub fn fault_runs(setup: &Setup, sizes: &[f64], runs: usize, seed: u64) -> Vec<F
     }
     parallel(setup.threads, jobs.len(), |i| {
         let (s, j, d, o) = jobs[i];
-        fault_run(setup, s, j, d, o, 1.5)
+        fault_run(setup, s, j, d, o, 2.5)
     })
 }
 
@@ -189,10 +194,12 @@ pub struct HealthyResult {
     pub hours: f64,
     /// Samples processed.
     pub samples: u64,
-    /// Raises by the network.
+    /// Raises by the network (gated by the threshold, as the daemon runs it).
     pub network_false: u64,
     /// Raises by the reference.
     pub glrt_false: u64,
+    /// Raises the network would make without the threshold gate.
+    pub ungated_false: u64,
 }
 
 /// Runs healthy emulation for `hours`.
@@ -205,8 +212,18 @@ pub fn healthy(setup: &Setup, hours: f64, seed: u64) -> HealthyResult {
             STUDY_SEED_BASE + 50_000_000 + seed * 10_000 + i as u64,
             vec![],
         );
-        let mut eng = engines(setup);
-        let mut counts = (0u64, 0u64, 0u64);
+        let [net, glrt] = engines(setup);
+        let ungated = RobotEngine::with_baseline(
+            1,
+            setup.model.clone(),
+            setup.decision,
+            0,
+            setup.baseline.as_ref(),
+            Detector::NetworkUngated,
+        )
+        .expect("studies need a residual model");
+        let mut eng = [net, glrt, ungated];
+        let mut counts = [0u64; 4];
         let mut seq = 0;
         loop {
             let f = emu.next_frame();
@@ -216,25 +233,24 @@ pub fn healthy(setup: &Setup, hours: f64, seed: u64) -> HealthyResult {
             let t_ns = 1_000_000_000 + (f.t_s * 1e9) as u64;
             let s = sample_from_frame(&f, 1, seq, t_ns, t_ns, 0);
             seq += 1;
-            counts.0 += 1;
+            counts[0] += 1;
             for (k, e) in eng.iter_mut().enumerate() {
                 if let Step::Accepted(Some(ev)) = e.process(&s, t_ns)
                     && ev.kind() == Some(EventKind::Raised)
                 {
-                    if k == 0 { counts.1 += 1 } else { counts.2 += 1 }
+                    counts[k + 1] += 1;
                 }
             }
         }
         counts
     });
-    let (samples, net, glrt) = results
-        .iter()
-        .fold((0, 0, 0), |a, c| (a.0 + c.0, a.1 + c.1, a.2 + c.2));
+    let sum = |k: usize| results.iter().map(|c| c[k]).sum::<u64>();
     HealthyResult {
         hours: n as f64 * run_s / 3600.0,
-        samples,
-        network_false: net,
-        glrt_false: glrt,
+        samples: sum(0),
+        network_false: sum(1),
+        glrt_false: sum(2),
+        ungated_false: sum(3),
     }
 }
 

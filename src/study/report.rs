@@ -21,6 +21,8 @@ pub struct StudyRow {
     pub glrt: Stats,
     /// Healthy running at this setting, if measured.
     pub healthy: Option<HealthyResult>,
+    /// Every run.
+    pub runs: Vec<super::FaultRun>,
 }
 
 /// A target and whether it is met.
@@ -188,6 +190,20 @@ pub fn write(dir: &Path, r: &StudyResult, command: &str) -> anyhow::Result<()> {
                 if t.met { "yes" } else { "**no**" }
             );
         }
+    }
+    for row in r.rows.iter().filter(|row| row.healthy.is_some()) {
+        let h = row.healthy.expect("filtered");
+        let _ = writeln!(
+            s,
+            "\nHealthy running at {}: {:.1} h, {} samples. The network (as the daemon runs it: its fault decisions gated by the GLRT threshold) raised {} false events, the GLRT {}; the network alone, without the gate, would have raised {} ({:.1} per 8 h).",
+            row.label,
+            h.hours,
+            h.samples,
+            h.network_false,
+            h.glrt_false,
+            h.ungated_false,
+            per_8h(h.ungated_false, h.hours)
+        );
     }
     let _ = writeln!(s, "\n## Network against the reference\n");
     for row in &r.rows {

@@ -1,0 +1,393 @@
+//! `jointwatch study magnitude|noise|window`: detection on trajectories never used in training,
+//! the network beside the reference GLRT, against offset size, noise level and window length.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Subcommand};
+use jointwatch::daemon::load_model;
+use jointwatch::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
+use jointwatch::emulator::OrientationSource;
+use jointwatch::engine::{DecisionConfig, InferenceModel};
+use jointwatch::fit::FitConfig;
+use jointwatch::fit_residual::{ResidualSettings, fit_residual_model};
+use jointwatch::nn::{TrainOptions, TrainerKind};
+use jointwatch::sensors::imu::ImuNoise;
+use jointwatch::sensors::optitrack::OpticalNoise;
+use jointwatch::study::report::{StudyResult, StudyRow, TargetCheck, per_8h};
+use jointwatch::study::{Setup, commission, fault_runs, healthy, stats};
+
+#[derive(Debug, Subcommand)]
+pub enum StudyCommand {
+    /// Against the offset size (0.1, 0.2, 0.5, 1 deg) at the emulator's default noise, with the
+    /// issue's targets checked and long healthy running.
+    Magnitude(StudyArgs),
+    /// Against the noise level (0.5, 1, 2, 4 x the default optical noise); the cell is
+    /// commissioned at each level.
+    Noise(StudyArgs),
+    /// Against the window length (10, 25, 50, 100 samples); a network is trained for each.
+    Window(StudyArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct StudyArgs {
+    /// Model for the magnitude and noise studies (a residual-window model).
+    #[arg(long, default_value = jointwatch::daemon::DEFAULT_MODEL)]
+    model: String,
+    /// Runs per joint and setting (default: 100 for magnitude, 20 otherwise).
+    #[arg(long)]
+    runs: Option<usize>,
+    /// Hours of healthy running per setting (default: 8 for magnitude, 0.5 otherwise).
+    #[arg(long)]
+    healthy_hours: Option<f64>,
+    /// Worker threads.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Seed of the study's runs (programs, onsets, noise).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Directory for the Markdown report and SVG figures.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Write the figures as JSON to this file (`-` for stdout).
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+pub fn run(c: StudyCommand) -> Result<ExitCode> {
+    let started = Instant::now();
+    let (mut result, a) = match c {
+        StudyCommand::Magnitude(a) => (magnitude(&a)?, a),
+        StudyCommand::Noise(a) => (noise(&a)?, a),
+        StudyCommand::Window(a) => (window(&a)?, a),
+    };
+    result.seconds = started.elapsed().as_secs_f64();
+    println!(
+        "{:<10} {:<8} {:>6} {:>8} {:>10} {:>10} {:>8} {:>14}",
+        result.x_name.split(' ').next().unwrap_or("x"),
+        "detector",
+        "runs",
+        "right%",
+        "median_ms",
+        "p90_ms",
+        "wrong%",
+        "false/8h"
+    );
+    for row in &result.rows {
+        for (name, s, fa) in [
+            (
+                "network",
+                &row.network,
+                row.healthy.map(|h| per_8h(h.network_false, h.hours)),
+            ),
+            (
+                "glrt",
+                &row.glrt,
+                row.healthy.map(|h| per_8h(h.glrt_false, h.hours)),
+            ),
+        ] {
+            println!(
+                "{:<10} {:<8} {:>6} {:>8.2} {:>10.0} {:>10.0} {:>8.2} {:>14}",
+                row.label,
+                name,
+                s.runs,
+                100.0 * s.right,
+                1e3 * s.median_latency_s,
+                1e3 * s.p90_latency_s,
+                100.0 * s.wrong_raise_runs,
+                fa.map_or("-".into(), |v| format!("{v:.2}"))
+            );
+        }
+    }
+    for t in &result.targets {
+        println!(
+            "target {}: network {}, glrt {} -> {}",
+            t.target,
+            t.network,
+            t.glrt,
+            if t.met { "met" } else { "NOT MET" }
+        );
+    }
+    eprintln!("done in {:.0} s", result.seconds);
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    if let Some(dir) = &a.out {
+        jointwatch::study::report::write(dir, &result, &command)?;
+        eprintln!("report: {}", dir.join("report.md").display());
+    }
+    if let Some(j) = &a.json {
+        let text = serde_json::to_string_pretty(&result)? + "\n";
+        if j.as_os_str() == "-" {
+            print!("{text}");
+        } else {
+            std::fs::write(j, text).with_context(|| format!("cannot write {}", j.display()))?;
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn setup(model: Arc<InferenceModel>, scale: f64, threads: usize) -> Setup {
+    let d = OpticalNoise::default();
+    Setup {
+        model,
+        decision: DecisionConfig::default(),
+        optical: OpticalNoise {
+            along_mm: d.along_mm * scale,
+            across_mm: d.across_mm * scale,
+            rot_deg: d.rot_deg * scale,
+        },
+        rate_hz: 250.0,
+        baseline: None,
+        threads,
+    }
+}
+
+fn residual_model(spec: &str) -> Result<Arc<InferenceModel>> {
+    let m = load_model(spec)?;
+    if !m.features().needs_joints() {
+        bail!(
+            "studies compare the network with the GLRT on residuals: {spec} is not a residual-window model"
+        );
+    }
+    Ok(Arc::new(m))
+}
+
+fn row(
+    label: String,
+    x: f64,
+    setup: &Setup,
+    sizes: &[f64],
+    runs: usize,
+    hours: f64,
+    seed: u64,
+) -> StudyRow {
+    eprintln!(
+        "  {label}: {} fault runs, {hours} h healthy",
+        sizes.len() * 6 * runs
+    );
+    let r = fault_runs(setup, sizes, runs, seed);
+    let h = (hours > 0.0).then(|| healthy(setup, hours, seed));
+    StudyRow {
+        label,
+        x,
+        network: stats(&r, true, 1.0),
+        glrt: stats(&r, false, 1.0),
+        healthy: h,
+        runs: r,
+    }
+}
+
+fn magnitude(a: &StudyArgs) -> Result<StudyResult> {
+    let runs = a.runs.unwrap_or(100);
+    let hours = a.healthy_hours.unwrap_or(8.0);
+    let mut s = setup(residual_model(&a.model)?, 1.0, a.threads);
+    s.baseline = Some(commission(&s, 60.0, a.seed));
+    let mut rows = Vec::new();
+    for (i, deg) in [0.1, 0.2, 0.5, 1.0].into_iter().enumerate() {
+        // Healthy running does not depend on the offset size: measured once, with the first row.
+        let h = if i == 0 { hours } else { 0.0 };
+        rows.push(row(
+            format!("{deg} deg"),
+            deg,
+            &s,
+            &[deg],
+            runs,
+            h,
+            a.seed + i as u64,
+        ));
+    }
+    let healthy = rows[0].healthy.expect("measured with the first row");
+    let mut targets = Vec::new();
+    for r in rows.iter().filter(|r| r.x >= 0.5) {
+        targets.push(TargetCheck {
+            target: format!("{}: right joint raised in >= 99.5% of runs", r.label),
+            network: format!("{:.2}%", 100.0 * r.network.right),
+            glrt: format!("{:.2}%", 100.0 * r.glrt.right),
+            met: r.network.right >= 0.995,
+        });
+        targets.push(TargetCheck {
+            target: format!("{}: median latency after onset <= 100 ms", r.label),
+            network: format!("{:.0} ms", 1e3 * r.network.median_latency_s),
+            glrt: format!("{:.0} ms", 1e3 * r.glrt.median_latency_s),
+            met: r.network.median_latency_s <= 0.1,
+        });
+    }
+    if let Some(r) = rows.iter().find(|r| r.x == 0.1) {
+        targets.push(TargetCheck {
+            target: "0.1 deg: right joint raised within 1 s in >= 99% of runs".into(),
+            network: format!("{:.2}%", 100.0 * r.network.right),
+            glrt: format!("{:.2}%", 100.0 * r.glrt.right),
+            met: r.network.right >= 0.99,
+        });
+        targets.push(TargetCheck {
+            target: "0.1 deg: offset estimated within 0.02 deg (refined estimate, share of runs)"
+                .into(),
+            network: format!(
+                "{:.2}% (largest error {:.4} deg)",
+                100.0 * r.network.refined_within_002,
+                r.network.max_refined_error_deg
+            ),
+            glrt: format!(
+                "{:.2}% (largest error {:.4} deg)",
+                100.0 * r.glrt.refined_within_002,
+                r.glrt.max_refined_error_deg
+            ),
+            met: r.network.refined_within_002 >= 0.99,
+        });
+    }
+    targets.push(TargetCheck {
+        target: format!(
+            "healthy: at most 1 false event per 8 h (measured over {:.1} h)",
+            healthy.hours
+        ),
+        network: format!(
+            "{:.2} per 8 h ({} events)",
+            per_8h(healthy.network_false, healthy.hours),
+            healthy.network_false
+        ),
+        glrt: format!(
+            "{:.2} per 8 h ({} events)",
+            per_8h(healthy.glrt_false, healthy.hours),
+            healthy.glrt_false
+        ),
+        met: per_8h(healthy.network_false, healthy.hours) <= 1.0 && healthy.hours >= 2.0,
+    });
+    for r in &rows {
+        let lat = r.network.median_latency_s / r.glrt.median_latency_s - 1.0;
+        let acc = r.glrt.right - r.network.right;
+        targets.push(TargetCheck {
+            target: format!(
+                "{}: network within 10% of the reference (accuracy and median latency)",
+                r.label
+            ),
+            network: format!(
+                "{:.2}% / {:.0} ms",
+                100.0 * r.network.right,
+                1e3 * r.network.median_latency_s
+            ),
+            glrt: format!(
+                "{:.2}% / {:.0} ms",
+                100.0 * r.glrt.right,
+                1e3 * r.glrt.median_latency_s
+            ),
+            met: lat <= 0.10 && acc <= 0.10 * r.glrt.right,
+        });
+    }
+    Ok(StudyResult {
+        kind: "magnitude".into(),
+        description: format!(
+            "Each run: the emulated rig (default noise: optical 0.5 mm along / 0.12 mm across the line of sight, 0.05 deg; 250 Hz) runs a random point-to-point program whose seed no training set uses; the offset appears at a random time 1-2 s into the run (signs alternate) and the run goes on 1.5 s. The cell was commissioned on 60 s of healthy running first. Both detectors see the same samples through the daemon's engine, with the same debounce (raise after {} decisions, clear after {}). Model: {}. {runs} runs per joint and size; healthy running: {hours} h of ten-minute runs.",
+            DecisionConfig::default().raise_after,
+            DecisionConfig::default().clear_after,
+            a.model
+        ),
+        x_name: "offset (deg)".into(),
+        rows,
+        targets,
+        seconds: 0.0,
+    })
+}
+
+fn noise(a: &StudyArgs) -> Result<StudyResult> {
+    let runs = a.runs.unwrap_or(20);
+    let hours = a.healthy_hours.unwrap_or(0.5);
+    let model = residual_model(&a.model)?;
+    let mut rows = Vec::new();
+    for (i, scale) in [0.5, 1.0, 2.0, 4.0].into_iter().enumerate() {
+        let mut s = setup(model.clone(), scale, a.threads);
+        s.baseline = Some(commission(&s, 60.0, a.seed + i as u64));
+        rows.push(row(
+            format!("x{scale}"),
+            scale,
+            &s,
+            &[0.1, 0.5],
+            runs,
+            hours,
+            a.seed + i as u64,
+        ));
+    }
+    Ok(StudyResult {
+        kind: "noise".into(),
+        description: format!(
+            "The optical noise scaled by 0.5, 1, 2 and 4 (x1 = 0.5 mm along / 0.12 mm across the line of sight, 0.05 deg); at each level the cell is commissioned on 60 s of healthy running, so both detectors know the noise. Offsets of 0.1 and 0.5 deg (pooled), {runs} runs per joint and size, random programs never used in training, onset 1-2 s into the run. Model: {}; it was trained at x1 only.",
+            a.model
+        ),
+        x_name: "noise scale".into(),
+        rows,
+        targets: Vec::new(),
+        seconds: 0.0,
+    })
+}
+
+fn window(a: &StudyArgs) -> Result<StudyResult> {
+    let runs = a.runs.unwrap_or(20);
+    let hours = a.healthy_hours.unwrap_or(0.5);
+    let sizes: Vec<f64> = [0.1, 0.2, 0.5, 1.0].repeat(9);
+    let spec = EmulatedDatasetSpec {
+        program: ProgramSpec::Random { speed_deg_s: 60.0 },
+        model: "ur10".into(),
+        rate_hz: 250.0,
+        duration_s: 6.0,
+        fault_deg: sizes,
+        onset_s: Some((1.0, 3.0)),
+        optical: OpticalNoise::default(),
+        imu: ImuNoise::default(),
+        orientation: OrientationSource::Optical,
+        seed: 11,
+    };
+    eprintln!("  generating the training database (as for the shipped model)");
+    let rows_train = spec.generate()?;
+    let mut rows = Vec::new();
+    for w in [10usize, 25, 50, 100] {
+        eprintln!("  training the {w}-sample network");
+        let mut options = TrainOptions::new(TrainerKind::Lm);
+        options.max_fail = 30;
+        let cfg = FitConfig {
+            name: format!("residual-w{w}"),
+            hidden: 13,
+            options,
+            seed: 1,
+            split_seed: 1,
+            restarts: 1,
+            good_enough_val_mse: 0.0,
+        };
+        let settings = ResidualSettings {
+            window: w,
+            ..Default::default()
+        };
+        let fitted = fit_residual_model(
+            &rows_train,
+            "study training database",
+            "-",
+            "ur10",
+            &cfg,
+            &settings,
+            &mut |_| {},
+        )?;
+        let file = fitted.model;
+        let model = Arc::new(InferenceModel::new(&file, [0; 32], &file.name)?);
+        let mut s = setup(model, 1.0, a.threads);
+        s.baseline = Some(commission(&s, 60.0, a.seed));
+        rows.push(row(
+            format!("{w} samples"),
+            w as f64,
+            &s,
+            &[0.1, 0.5],
+            runs,
+            hours,
+            a.seed,
+        ));
+    }
+    Ok(StudyResult {
+        kind: "window".into(),
+        description: format!(
+            "For each window length a residual network is trained on the shipped model's training database (random programs, seed 11); the detectors are then run at the default noise on unseen random programs, offsets of 0.1 and 0.5 deg pooled, {runs} runs per joint and size, after commissioning. Shorter windows react sooner but see less evidence per decision."
+        ),
+        x_name: "window (samples)".into(),
+        rows,
+        targets: Vec::new(),
+        seconds: 0.0,
+    })
+}

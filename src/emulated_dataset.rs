@@ -163,6 +163,7 @@ impl EmulatedDatasetSpec {
                     orientation: self.orientation,
                     faults,
                     seed: run_seed,
+                    base_yaw_error_deg: 0.0,
                 };
                 let mut e = Emulator::new(cfg, self.program.build(&model, run_seed)?);
                 loop {

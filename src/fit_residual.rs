@@ -50,7 +50,8 @@ pub struct Examples {
     pub labels: Vec<u8>,
     /// Windows left out because a fault had just ended inside them.
     pub skipped_mixed: usize,
-    /// Continuous segments found (a joint jump over 5 deg or a time gap over 1 s starts one).
+    /// Continuous segments found (a joint jump over 5 deg, a time gap over 1 s, or a fault label
+    /// changing from one joint to another starts one).
     pub segments: usize,
 }
 
@@ -80,7 +81,11 @@ pub fn extract(rows: &[FeedRow], spec: &FeatureSpec, stride: usize) -> Result<Ex
         let new_segment = match last {
             None => true,
             Some(p) => {
+                // A fault cannot move to another joint from one sample to the next: that is the
+                // boundary between two recordings (classes of a database) laid end to end.
+                let relabelled = matches!((p.label, row.label), (Some(a), Some(b)) if a != 0 && b != 0 && a != b);
                 row.t_s - p.t_s > 1.0
+                    || relabelled
                     || p.q
                         .is_none_or(|pq| pq.iter().zip(&q).any(|(a, b)| (a - b).abs() > 5.0))
             }

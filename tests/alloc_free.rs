@@ -73,6 +73,7 @@ fn run_mode(mode: WaitMode, tag: &str, bench_every: u64, model: &str) -> (u64, u
         robots: vec![RobotConfig {
             name: robot.to_string(),
             model: model.into(),
+            baseline: None,
         }],
         ..Default::default()
     };
@@ -101,6 +102,7 @@ fn run_mode(mode: WaitMode, tag: &str, bench_every: u64, model: &str) -> (u64, u
         orientation: OrientationSource::Optical,
         faults: vec![],
         seed: 3,
+        base_yaw_error_deg: 0.0,
     };
     let mut emu = Emulator::new(emu_cfg, Program::paper(&model));
     let id = robot.id();

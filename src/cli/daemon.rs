@@ -17,6 +17,13 @@ pub struct DaemonArgs {
     /// replaces the file's robots.
     #[arg(long = "robot", value_name = "NAME[=MODEL]")]
     robots: Vec<String>,
+    /// The cell's commissioned baseline (`jointwatch commission`) for the robots given with
+    /// --robot.
+    #[arg(long)]
+    baseline: Option<String>,
+    /// Which detector decides: the network (default) or the reference GLRT.
+    #[arg(long, value_enum)]
+    detector: Option<jointwatch::engine::Detector>,
     /// Wait mode: event (sleep on a WaitSet) or spin (busy-poll a dedicated core).
     #[arg(long, value_enum)]
     mode: Option<WaitMode>,
@@ -66,16 +73,21 @@ pub fn effective_config(a: &DaemonArgs) -> Result<DaemonConfig> {
                 Some((name, model)) => RobotConfig {
                     name: name.into(),
                     model: model.into(),
+                    baseline: a.baseline.clone(),
                 },
                 None => RobotConfig {
                     name: r.clone(),
                     model: jointwatch::daemon::DEFAULT_MODEL.into(),
+                    baseline: a.baseline.clone(),
                 },
             })
             .collect();
     }
     if let Some(m) = a.mode {
         c.mode = m;
+    }
+    if let Some(d) = a.detector {
+        c.detector = d;
     }
     if let Some(d) = &a.domain {
         c.domain = d.clone();

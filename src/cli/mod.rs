@@ -1,5 +1,6 @@
 //! Command-line interface: argument definitions and dispatch to one module per subcommand.
 
+mod commission;
 mod daemon;
 mod dataset;
 mod demo;
@@ -51,6 +52,8 @@ enum Command {
     /// Run the daemon's pipeline over a recorded feed: the events it would raise, and latency
     /// and accuracy when the feed has labels.
     Diagnose(diagnose::DiagnoseArgs),
+    /// Learn a cell's healthy baseline (residual registration, noise) from a healthy recording.
+    Commission(commission::CommissionArgs),
     /// Online detection studies on unseen trajectories: the network beside the reference GLRT.
     #[command(subcommand)]
     Study(study::StudyCommand),
@@ -73,6 +76,7 @@ pub fn run() -> ExitCode {
         Command::Watch(a) => watch::run(a),
         Command::Diagnose(a) => diagnose::run(a),
         Command::Study(c) => study::run(c),
+        Command::Commission(a) => commission::run(a),
     };
     match result {
         Ok(code) => code,

@@ -18,6 +18,9 @@ pub enum PaperCommand {
     IkCompare(StudyArgs),
     /// Fig. 7: kernel PCA fitted on healthy poses, per-joint contributions, beside the network.
     Kpca(StudyArgs),
+    /// Section 5: the paper's network (trained on simulation) on measurements of the emulated
+    /// rig, with the residual model beside it.
+    Experiment(StudyArgs),
 }
 
 /// Arguments of the studies that train the paper's 250 Hz network once.
@@ -76,6 +79,7 @@ pub fn run(c: PaperCommand) -> Result<ExitCode> {
         PaperCommand::Table4(a) => run_table4(a),
         PaperCommand::IkCompare(a) => run_ik_compare(a),
         PaperCommand::Kpca(a) => run_kpca(a),
+        PaperCommand::Experiment(a) => run_experiment(a),
     }
 }
 
@@ -212,5 +216,43 @@ fn run_kpca(a: StudyArgs) -> Result<ExitCode> {
     );
     emit(&a.report, r.seconds, &r, |dir, cmd| {
         kpca_report::write(dir, &r, cmd)
+    })
+}
+
+fn run_experiment(a: StudyArgs) -> Result<ExitCode> {
+    let o = table4::Table4Options {
+        seed: a.seed,
+        ..Default::default()
+    };
+    eprintln!(
+        "section 5: training the paper's network on the 250 Hz / 0.5 deg simulation, testing on the emulated rig"
+    );
+    let residual = jointwatch::model_file::ModelFile::from_json(
+        jointwatch::daemon::BUILTIN_RESIDUAL_MODEL,
+        "builtin:residual",
+    )?;
+    let r = jointwatch::paper::experiment::run(&o, &residual, "builtin:residual");
+    println!(
+        "{:<48} {:<8} {:>8} {:>8}",
+        "model", "attitude", "psi%", "top1%"
+    );
+    println!(
+        "{:<48} {:<8} {:>8.2} {:>8}",
+        "the paper (experiment)",
+        "imu",
+        jointwatch::paper::experiment::PAPER_EXPERIMENT_PSI,
+        "-"
+    );
+    for c in &r.cases {
+        println!(
+            "{:<48} {:<8} {:>8.2} {:>8.2}",
+            c.model,
+            c.orientation,
+            100.0 * c.eval.psi,
+            100.0 * c.eval.top1
+        );
+    }
+    emit(&a.report, r.seconds, &r, |dir, cmd| {
+        jointwatch::paper::experiment::write(dir, &r, cmd)
     })
 }

@@ -76,6 +76,11 @@ pub struct EmulateArgs {
     /// Optical orientation noise, deg.
     #[arg(long, default_value_t = 0.05)]
     optical_rot_deg: f64,
+    /// Camera-to-base misregistration: the real camera is turned by this much about the base's
+    /// vertical axis against eq. 14 (deg). Looks exactly like a joint-1 offset until the cell is
+    /// commissioned with it.
+    #[arg(long, default_value_t = 0.0)]
+    camera_yaw_error_deg: f64,
     /// Stop after this many seconds of emulated time (default: run until Ctrl-C).
     #[arg(long)]
     duration: Option<f64>,
@@ -157,6 +162,7 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
         orientation: a.orientation,
         faults: a.faults.clone(),
         seed: a.seed,
+        base_yaw_error_deg: a.camera_yaw_error_deg,
     };
     let mut emulator = Emulator::new(cfg, program);
     let mut out = PosePublisher::new(&a.ipc.domain(), &robot)?;

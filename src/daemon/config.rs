@@ -28,6 +28,9 @@ pub struct RobotConfig {
     /// trajectory) or `builtin:paper` (the paper's network: the paper's trajectory only).
     #[serde(default = "default_model")]
     pub model: String,
+    /// The cell's commissioned baseline (`jointwatch commission`), for residual models.
+    #[serde(default)]
+    pub baseline: Option<String>,
 }
 
 fn default_model() -> String {
@@ -56,6 +59,9 @@ pub struct DaemonConfig {
     /// Debounce and hysteresis.
     #[serde(default)]
     pub decision: DecisionConfig,
+    /// Which detector decides: `network` (the default) or `glrt` (residual models).
+    #[serde(default)]
+    pub detector: crate::engine::Detector,
     /// The robots.
     #[serde(default, rename = "robot")]
     pub robots: Vec<RobotConfig>,
@@ -80,6 +86,7 @@ impl Default for DaemonConfig {
             stale_after_ms: default_stale(),
             status_interval_ms: default_status(),
             decision: DecisionConfig::default(),
+            detector: crate::engine::Detector::Network,
             robots: Vec::new(),
         }
     }

@@ -55,6 +55,14 @@ pub enum DaemonError {
     /// IPC set-up failed.
     #[error(transparent)]
     Ipc(#[from] IpcError),
+    /// A robot's baseline or detector does not fit its model.
+    #[error("robot {robot}: {message}")]
+    Setup {
+        /// The robot.
+        robot: String,
+        /// What does not fit.
+        message: String,
+    },
     /// Waiting for wake-ups failed.
     #[error("waiting for samples: {0}")]
     WaitSet(String),
@@ -139,13 +147,28 @@ impl Daemon {
                 robot: rc.name.clone(),
                 source,
             })?;
-            let (ports, listener) = RobotPorts::open(
-                &node,
-                &name,
+            let baseline = rc
+                .baseline
+                .as_deref()
+                .map(|p| crate::baseline::Baseline::load(Path::new(p)))
+                .transpose()
+                .map_err(|e| DaemonError::Setup {
+                    robot: rc.name.clone(),
+                    message: e.to_string(),
+                })?;
+            let engine = crate::engine::RobotEngine::with_baseline(
+                name.id(),
                 Arc::new(model),
-                &cfg,
+                cfg.decision,
                 limits.bench_event_every,
-            )?;
+                baseline.as_ref(),
+                cfg.detector,
+            )
+            .map_err(|e| DaemonError::Setup {
+                robot: rc.name.clone(),
+                message: e.to_string(),
+            })?;
+            let (ports, listener) = RobotPorts::open(&node, &name, engine)?;
             robots.push(ports);
             listeners.push(listener);
         }

@@ -1,8 +1,6 @@
 //! One robot inside the daemon: its ports, its engine, its processing-time histogram, and the
 //! hot path (drain the subscriber, process, publish events).
 
-use std::sync::Arc;
-
 use hdrhistogram::Histogram;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -11,8 +9,8 @@ use iceoryx2::prelude::*;
 use jointwatch_ipc::wire::Status;
 use jointwatch_ipc::{FaultEvent, IpcError, PoseSample, RobotName, services};
 
-use super::{DaemonConfig, RobotSummary};
-use crate::engine::{InferenceModel, Reject, RobotEngine, Step};
+use super::RobotSummary;
+use crate::engine::{Reject, RobotEngine, Step};
 
 /// Log at most one rejection line per robot per this many ns.
 const REJECT_LOG_EVERY_NS: u64 = 1_000_000_000;
@@ -38,10 +36,9 @@ impl RobotPorts {
     pub(super) fn open(
         node: &Node<ipc::Service>,
         name: &RobotName,
-        model: Arc<InferenceModel>,
-        cfg: &DaemonConfig,
-        bench_every: u64,
+        engine: RobotEngine,
     ) -> Result<(Self, iceoryx2::port::listener::Listener<ipc::Service>), IpcError> {
+        let model = engine.model();
         let pose = services::pose(node, name)?;
         let fault = services::fault(node, name)?;
         let status = services::status(node, name)?;
@@ -54,7 +51,7 @@ impl RobotPorts {
             fault_notify: fault.notifier()?,
             status_pub: status.publisher()?,
             status_notify: status.notifier()?,
-            engine: RobotEngine::new(name.id(), model, cfg.decision, bench_every),
+            engine,
             hist: Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds"),
             last_sample_ns: 0,
             status_seq: 0,

@@ -104,6 +104,9 @@ pub struct EmulatorConfig {
     pub faults: Vec<FaultSpec>,
     /// Seed of every noise source.
     pub seed: u64,
+    /// Camera-to-base misregistration: the real camera is turned by this much about the base's
+    /// vertical axis against where the producer believes it (deg; 0 for an exact registration).
+    pub base_yaw_error_deg: f64,
 }
 
 /// One camera frame's worth of output, in the robot base frame.
@@ -142,7 +145,8 @@ impl Emulator {
     pub fn new(cfg: EmulatorConfig, program: Program) -> Self {
         let rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         Emulator {
-            tracker: OpticalTracker::paper_rig(cfg.optical),
+            tracker: OpticalTracker::paper_rig(cfg.optical)
+                .with_base_yaw_error(cfg.base_yaw_error_deg),
             imu: Wt61Emulator::new(cfg.imu, 37.0),
             decoder: Decoder::default(),
             aligner: ImuAligner::default(),
@@ -246,6 +250,7 @@ mod tests {
             orientation: OrientationSource::Optical,
             faults,
             seed: 1,
+            base_yaw_error_deg: 0.0,
         }
     }
 

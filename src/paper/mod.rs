@@ -1,6 +1,7 @@
 //! The paper's studies re-run: Table IV, the inverse-kinematics comparison with measurement
 //! errors (section 4.2), and the KPCA comparison (Fig. 7), each with a Markdown report.
 
+pub mod experiment;
 pub mod ik_compare;
 pub mod ik_compare_report;
 pub mod kpca_report;

@@ -91,8 +91,11 @@ pub fn camera_from_base() -> DAffine3 {
 /// An emulated optical tracker.
 #[derive(Debug, Clone)]
 pub struct OpticalTracker {
-    /// Base to camera.
+    /// Base to camera, as the producer believes it (eq. 14).
     pub camera_from_base: DAffine3,
+    /// Base to camera as it really is: the believed one after a misregistration (identity when
+    /// the registration is exact).
+    pub true_camera_from_base: DAffine3,
     /// Flange to marker rigid body.
     pub flange_to_body: DAffine3,
     /// Noise levels.
@@ -102,17 +105,29 @@ pub struct OpticalTracker {
 impl OpticalTracker {
     /// The paper's rig: eq. 14 extrinsics, a marker body 60 mm out along the tool axis.
     pub fn paper_rig(noise: OpticalNoise) -> Self {
+        let c = camera_from_base();
         OpticalTracker {
-            camera_from_base: camera_from_base(),
+            camera_from_base: c,
+            true_camera_from_base: c,
             flange_to_body: DAffine3::from_translation(DVec3::new(0.0, 0.0, 60.0)),
             noise,
         }
     }
 
+    /// The same rig whose real camera-to-base registration differs from the believed one by a
+    /// rotation of `yaw_deg` about the base's vertical axis: every measured base-frame pose comes
+    /// out turned by that much about the base z axis, which is exactly what a joint-1 offset
+    /// does.
+    pub fn with_base_yaw_error(mut self, yaw_deg: f64) -> Self {
+        self.true_camera_from_base =
+            self.camera_from_base * DAffine3::from_rotation_z(yaw_deg.to_radians());
+        self
+    }
+
     /// The rigid body's pose in the camera frame as the tracker reports it, for a true flange
     /// pose in the base frame.
     pub fn measure(&self, flange_in_base: &Pose, rng: &mut ChaCha8Rng) -> DAffine3 {
-        let truth = self.camera_from_base * to_glam(flange_in_base) * self.flange_to_body;
+        let truth = self.true_camera_from_base * to_glam(flange_in_base) * self.flange_to_body;
         let n = |sd: f64, rng: &mut ChaCha8Rng| {
             if sd > 0.0 {
                 Normal::new(0.0, sd).expect("finite sd").sample(rng)

@@ -80,6 +80,7 @@ fn emulator(setup: &Setup, seed: u64, faults: Vec<FaultSpec>) -> Emulator {
         orientation: OrientationSource::Optical,
         faults,
         seed,
+        base_yaw_error_deg: 0.0,
     };
     Emulator::new(cfg, Program::random(&model, seed, 60.0))
 }

@@ -3,5 +3,6 @@
 mod cli;
 mod kin_reference;
 mod pipeline;
+mod residual;
 mod shipped_model;
 mod support;

@@ -1,0 +1,145 @@
+//! The residual-window model on trajectories it never saw: each joint's offset raised on that
+//! joint by the network and the GLRT, the refined offset estimate, and commissioning: a camera
+//! misregistration looks like a joint-1 fault until the cell is commissioned.
+
+use std::sync::Arc;
+
+use jointwatch::baseline::Baseline;
+use jointwatch::convert::row_from_frame;
+use jointwatch::diagnose::{Diagnosis, diagnose};
+use jointwatch::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
+use jointwatch::emulator::{Emulator, EmulatorConfig, FaultSpec, OrientationSource, Program};
+use jointwatch::engine::{DecisionConfig, Detector};
+use jointwatch::feed::{FeedMeta, FeedReader, FeedRow, FeedWriter};
+use jointwatch::kin::RobotModel;
+use jointwatch::model_file::{ModelFile, sha256_hex};
+use jointwatch::sensors::imu::ImuNoise;
+use jointwatch::sensors::optitrack::OpticalNoise;
+
+fn record(seed: u64, seconds: f64, faults: Vec<FaultSpec>, yaw_error_deg: f64) -> Vec<FeedRow> {
+    let model = RobotModel::ur10();
+    let cfg = EmulatorConfig {
+        model: model.clone(),
+        rate_hz: 250.0,
+        optical: OpticalNoise::default(),
+        imu: ImuNoise::default(),
+        orientation: OrientationSource::Optical,
+        faults,
+        seed,
+        base_yaw_error_deg: yaw_error_deg,
+    };
+    let mut e = Emulator::new(cfg, Program::random(&model, seed, 60.0));
+    let mut rows = Vec::new();
+    loop {
+        let f = e.next_frame();
+        if f.t_s >= seconds {
+            return rows;
+        }
+        rows.push(row_from_frame(&f));
+    }
+}
+
+fn run(rows: &[FeedRow], baseline: Option<&Baseline>, detector: Detector) -> Diagnosis {
+    let mut meta = FeedMeta::default();
+    meta.push("model", "ur10");
+    let mut w = FeedWriter::new(Vec::new(), &meta, true, true).unwrap();
+    for r in rows {
+        w.write_row(r).unwrap();
+    }
+    let bytes = w.finish().unwrap();
+    let mut feed = FeedReader::new(bytes.as_slice(), "mem").unwrap();
+    let model = Arc::new(jointwatch::daemon::load_model("builtin:residual").unwrap());
+    diagnose(
+        &mut feed,
+        model,
+        DecisionConfig::default(),
+        baseline,
+        detector,
+    )
+    .unwrap()
+}
+
+#[test]
+fn every_joint_is_raised_on_an_unseen_trajectory_by_network_and_glrt() {
+    // Seed 4242: no training set uses it. Offsets of 0.2 deg in turn, 2 s each, 2 s apart.
+    let faults: Vec<FaultSpec> = (1..=6)
+        .map(|j| FaultSpec {
+            joint: j,
+            deg: if j % 2 == 0 { -0.2 } else { 0.2 },
+            at_s: 4.0 * j as f64 - 2.0,
+            until_s: Some(4.0 * j as f64),
+        })
+        .collect();
+    let rows = record(4242, 25.0, faults, 0.0);
+    for detector in [Detector::Network, Detector::Glrt] {
+        let d = run(&rows, None, detector);
+        let s = d.scores.expect("labelled");
+        assert_eq!(s.detected, 6, "{detector:?}: {:?}", s.episodes);
+        assert_eq!(s.false_raises, 0, "{detector:?}");
+        assert!(
+            s.max_latency_s.unwrap() < 0.3,
+            "{detector:?}: {:?}",
+            s.max_latency_s
+        );
+        for e in d.events.iter().filter(|e| e.kind == "estimate") {
+            let truth = if e.joint % 2 == 0 { -0.2 } else { 0.2 };
+            assert!((e.deg.unwrap() - truth).abs() < 0.02, "{detector:?}: {e:?}");
+        }
+    }
+}
+
+#[test]
+fn commissioning_removes_a_camera_misregistration() {
+    let healthy = record(5151, 40.0, vec![], 0.2);
+    let baseline = Baseline::commission(&healthy, &RobotModel::ur10(), "mem", "-").unwrap();
+    let with_fault = record(
+        5252,
+        12.0,
+        vec![FaultSpec {
+            joint: 5,
+            deg: 0.1,
+            at_s: 8.0,
+            until_s: None,
+        }],
+        0.2,
+    );
+    let before = run(&with_fault, None, Detector::Network);
+    let first = &before.events[0];
+    assert_eq!(
+        (first.kind.as_str(), first.joint),
+        ("raised", 1),
+        "the misregistration looks like joint 1: {:?}",
+        before.events
+    );
+    assert!((first.deg.unwrap() - 0.2).abs() < 0.03, "{first:?}");
+    let after = run(&with_fault, Some(&baseline), Detector::Network);
+    let s = after.scores.unwrap();
+    assert_eq!(s.false_raises, 0, "{:?}", after.events);
+    assert_eq!(
+        s.detected, 1,
+        "the real joint-5 offset is still seen: {:?}",
+        after.events
+    );
+}
+
+#[test]
+fn the_builtin_residual_model_was_trained_on_the_documented_database() {
+    let m = ModelFile::from_json(jointwatch::daemon::BUILTIN_RESIDUAL_MODEL, "builtin").unwrap();
+    assert_eq!((m.dims.inputs, m.dims.hidden, m.dims.outputs), (7, 13, 6));
+    let spec = EmulatedDatasetSpec {
+        program: ProgramSpec::Random { speed_deg_s: 60.0 },
+        model: "ur10".into(),
+        rate_hz: 250.0,
+        duration_s: 6.0,
+        fault_deg: [0.1, 0.2, 0.5, 1.0].repeat(9),
+        onset_s: Some((1.0, 3.0)),
+        optical: OpticalNoise::default(),
+        imu: ImuNoise::default(),
+        orientation: OrientationSource::Optical,
+        seed: 11,
+    };
+    assert_eq!(
+        m.training.data_sha256,
+        sha256_hex(&spec.to_feed_bytes().unwrap())
+    );
+}

@@ -80,6 +80,7 @@ fn run_mode(mode: WaitMode, tag: &str, bench_every: u64, model: &str) -> (u64, u
     let limits = RunLimits {
         exit_after_samples: Some(warmup + measured + 1),
         bench_event_every: bench_every,
+        stall_after_samples: None,
     };
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     // iceoryx2 ports are not Send: the daemon is built on its own thread.

@@ -48,6 +48,12 @@ pub struct DaemonArgs {
     /// Consecutive decisions for another joint that move a raised fault.
     #[arg(long)]
     switch_after: Option<u32>,
+    /// Serve Prometheus metrics on this loopback address:port.
+    #[arg(long)]
+    metrics_listen: Option<String>,
+    /// Test hook: after this many samples the processing loop stalls (watchdog tests).
+    #[arg(long, hide = true)]
+    test_stall_after_samples: Option<u64>,
     /// End cleanly after this many samples (tests, benchmarks).
     #[arg(long)]
     exit_after_samples: Option<u64>,
@@ -89,6 +95,9 @@ pub fn effective_config(a: &DaemonArgs) -> Result<DaemonConfig> {
     if let Some(d) = a.detector {
         c.detector = d;
     }
+    if let Some(m) = &a.metrics_listen {
+        c.metrics_listen = Some(m.clone());
+    }
     if let Some(d) = &a.domain {
         c.domain = d.clone();
     }
@@ -122,6 +131,7 @@ pub fn run(a: DaemonArgs) -> Result<ExitCode> {
     let limits = RunLimits {
         exit_after_samples: a.exit_after_samples,
         bench_event_every: a.bench_event_every,
+        stall_after_samples: a.test_stall_after_samples,
     };
     let names: Vec<&str> = cfg.robots.iter().map(|r| r.name.as_str()).collect();
     tracing::info!(domain = %cfg.domain, mode = ?cfg.mode, robots = ?names, "starting");

@@ -1,6 +1,7 @@
 //! Command-line interface: argument definitions and dispatch to one module per subcommand.
 
 mod commission;
+mod config;
 mod daemon;
 mod dataset;
 mod demo;
@@ -52,6 +53,9 @@ enum Command {
     /// Run the daemon's pipeline over a recorded feed: the events it would raise, and latency
     /// and accuracy when the feed has labels.
     Diagnose(diagnose::DiagnoseArgs),
+    /// Check a daemon configuration file, or print the default one.
+    #[command(subcommand)]
+    Config(config::ConfigCommand),
     /// Learn a cell's healthy baseline (residual registration, noise) from a healthy recording.
     Commission(commission::CommissionArgs),
     /// Online detection studies on unseen trajectories: the network beside the reference GLRT.
@@ -77,6 +81,7 @@ pub fn run() -> ExitCode {
         Command::Diagnose(a) => diagnose::run(a),
         Command::Study(c) => study::run(c),
         Command::Commission(a) => commission::run(a),
+        Command::Config(c) => config::run(c),
     };
     match result {
         Ok(code) => code,
@@ -87,13 +92,26 @@ pub fn run() -> ExitCode {
     }
 }
 
-/// Logs go to stderr through tracing; `JOINTWATCH_LOG` (or `RUST_LOG`) sets the filter.
+/// Logs go through tracing: to the systemd journal (with fields) when the process runs under
+/// systemd with its output in the journal (`$JOURNAL_STREAM`), to stderr otherwise.
+/// `JOINTWATCH_LOG` (or `RUST_LOG`) sets the filter.
 fn init_logging() {
+    use tracing_subscriber::prelude::*;
     let filter = std::env::var("JOINTWATCH_LOG")
         .or_else(|_| std::env::var("RUST_LOG"))
         .unwrap_or_else(|_| "info".into());
+    let filter = tracing_subscriber::EnvFilter::new(filter);
+    if std::env::var_os("JOURNAL_STREAM").is_some()
+        && let Ok(journald) = tracing_journald::layer()
+    {
+        let _ = tracing_subscriber::registry()
+            .with(filter)
+            .with(journald.with_syslog_identifier("jointwatch".into()))
+            .try_init();
+        return;
+    }
     let _ = tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::new(filter))
+        .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .with_target(false)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))

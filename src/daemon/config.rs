@@ -62,6 +62,9 @@ pub struct DaemonConfig {
     /// Which detector decides: `network` (the default) or `glrt` (residual models).
     #[serde(default)]
     pub detector: crate::engine::Detector,
+    /// Serve Prometheus metrics on this loopback `address:port` (off when absent).
+    #[serde(default)]
+    pub metrics_listen: Option<String>,
     /// The robots.
     #[serde(default, rename = "robot")]
     pub robots: Vec<RobotConfig>,
@@ -87,6 +90,7 @@ impl Default for DaemonConfig {
             status_interval_ms: default_status(),
             decision: DecisionConfig::default(),
             detector: crate::engine::Detector::Network,
+            metrics_listen: None,
             robots: Vec::new(),
         }
     }
@@ -112,15 +116,61 @@ pub enum ConfigError {
         message: String,
     },
     /// Valid TOML with a value out of range.
-    #[error("{path}: {key}: {why}")]
+    #[error("{path}{}: {key}: {why}", line.map(|l| format!(", line {l}")).unwrap_or_default())]
     Invalid {
         /// The file (or `command line`).
         path: String,
+        /// The line of the key in the file, where it is there.
+        line: Option<usize>,
         /// The key.
         key: String,
         /// What is wrong.
         why: String,
     },
+}
+
+/// The line (1-based) where `key` is set in TOML `text`: `robot[2].name` is the `name` line of
+/// the third `[[robot]]` table, `decision.raise_after` the one in `[decision]`.
+pub fn line_of(text: &str, key: &str) -> Option<usize> {
+    let (table, index, field) = match key.split_once('.') {
+        Some((t, f)) => match t.split_once('[') {
+            Some((name, rest)) => (
+                Some(name),
+                rest.trim_end_matches(']').parse::<usize>().ok(),
+                f,
+            ),
+            None => (Some(t), None, f),
+        },
+        None => (None, None, key),
+    };
+    let mut current: Option<&str> = None;
+    let mut seen = 0usize;
+    let mut in_target = table.is_none();
+    for (i, raw) in text.lines().enumerate() {
+        let l = raw.trim();
+        if let Some(h) = l.strip_prefix("[[").and_then(|x| x.strip_suffix("]]")) {
+            current = Some(h.trim());
+            if table == current {
+                in_target = index.is_none_or(|k| k == seen);
+                seen += 1;
+            } else {
+                in_target = false;
+            }
+            continue;
+        }
+        if let Some(h) = l.strip_prefix('[').and_then(|x| x.strip_suffix(']')) {
+            current = Some(h.trim());
+            in_target = table == current;
+            continue;
+        }
+        let top_level = current.is_none();
+        if (in_target && (table.is_some() || top_level))
+            && l.split_once('=').is_some_and(|(k, _)| k.trim() == field)
+        {
+            return Some(i + 1);
+        }
+    }
+    None
 }
 
 impl DaemonConfig {
@@ -134,7 +184,16 @@ impl DaemonConfig {
             path: path.into(),
             message: e.to_string(),
         })?;
-        c.validate(&path.display().to_string())?;
+        c.validate(&path.display().to_string())
+            .map_err(|e| match e {
+                ConfigError::Invalid { path, key, why, .. } => ConfigError::Invalid {
+                    line: line_of(&text, &key),
+                    path,
+                    key,
+                    why,
+                },
+                other => other,
+            })?;
         Ok(c)
     }
 
@@ -142,6 +201,7 @@ impl DaemonConfig {
     pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
         let bad = |key: &str, why: String| ConfigError::Invalid {
             path: origin.into(),
+            line: None,
             key: key.into(),
             why,
         };
@@ -160,14 +220,18 @@ impl DaemonConfig {
                 format!("{} must be 10..3600000", self.status_interval_ms),
             ));
         }
-        if self.decision.raise_after == 0
-            || self.decision.clear_after == 0
-            || self.decision.switch_after == 0
-        {
-            return Err(bad(
-                "decision",
-                "raise_after, clear_after and switch_after must be at least 1".into(),
-            ));
+        if let Some(m) = &self.metrics_listen {
+            super::metrics::parse_loopback(m).map_err(|why| bad("metrics_listen", why))?;
+        }
+        let d = &self.decision;
+        for (key, v) in [
+            ("decision.raise_after", d.raise_after),
+            ("decision.clear_after", d.clear_after),
+            ("decision.switch_after", d.switch_after),
+        ] {
+            if v == 0 {
+                return Err(bad(key, "must be at least 1".into()));
+            }
         }
         if self.robots.is_empty() {
             return Err(bad("robot", "at least one [[robot]] is needed".into()));
@@ -198,6 +262,28 @@ impl DaemonConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn validation_errors_name_the_line() {
+        let text = "mode = \"event\"\n[[robot]]\nname = \"r1\"\n[[robot]]\nname = \"bad name\"\n[decision]\nraise_after = 3\n";
+        assert_eq!(line_of(text, "robot[1].name"), Some(5));
+        assert_eq!(line_of(text, "robot[0].name"), Some(3));
+        assert_eq!(line_of(text, "decision.raise_after"), Some(7));
+        assert_eq!(line_of(text, "mode"), Some(1));
+        let dir = std::env::temp_dir().join(format!("jw-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("c.toml");
+        std::fs::write(&p, text).unwrap();
+        let e = DaemonConfig::load(&p).unwrap_err().to_string();
+        assert!(e.contains("line 5: robot[1].name"), "{e}");
+        std::fs::write(&p, text.replace("bad name", "r2").replace("= 3", "= 0")).unwrap();
+        let e = DaemonConfig::load(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("line 7: decision.raise_after: must be at least 1"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn parses_defaults_and_rejects_unknown_keys_by_line() {

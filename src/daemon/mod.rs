@@ -6,6 +6,7 @@
 //! stale producers and heartbeats come from its timeout) or spins on a dedicated core.
 
 pub mod config;
+pub mod metrics;
 mod reactor;
 mod robot;
 pub mod watchdog;
@@ -75,6 +76,9 @@ pub struct RunLimits {
     pub exit_after_samples: Option<u64>,
     /// Make every k-th sample produce a `BenchTick` event (0 = off).
     pub bench_event_every: u64,
+    /// Test hook: once this many samples are in, the loop stops making progress (it sleeps
+    /// without processing or pinging the watchdog), as a hung loop would.
+    pub stall_after_samples: Option<u64>,
 }
 
 /// Per-robot figures at the end of a run.
@@ -130,6 +134,7 @@ pub struct Daemon {
     robots: Vec<RobotPorts>,
     listeners: Vec<iceoryx2::port::listener::Listener<ipc::Service>>,
     limits: RunLimits,
+    board: Option<Arc<metrics::MetricsBoard>>,
 }
 
 impl Daemon {
@@ -172,12 +177,38 @@ impl Daemon {
             robots.push(ports);
             listeners.push(listener);
         }
+        let board = match &cfg.metrics_listen {
+            Some(addr) => {
+                let board = Arc::new(metrics::MetricsBoard {
+                    robots: cfg
+                        .robots
+                        .iter()
+                        .map(|r| metrics::RobotGauges {
+                            name: r.name.clone(),
+                            ..Default::default()
+                        })
+                        .collect(),
+                });
+                let a = metrics::parse_loopback(addr).map_err(|message| DaemonError::Setup {
+                    robot: "-".into(),
+                    message,
+                })?;
+                let bound = metrics::serve(a, board.clone()).map_err(|e| DaemonError::Setup {
+                    robot: "-".into(),
+                    message: format!("metrics on {addr}: {e}"),
+                })?;
+                tracing::info!("metrics on http://{bound}/metrics");
+                Some(board)
+            }
+            None => None,
+        };
         Ok(Daemon {
             cfg,
             node,
             robots,
             listeners,
             limits,
+            board,
         })
     }
 
@@ -199,6 +230,22 @@ impl Daemon {
             ended_by: ended_by.into(),
             robots: self.robots.iter().map(RobotPorts::summary).collect(),
         })
+    }
+
+    /// The stall test hook: never returns once triggered.
+    fn maybe_stall(&self) {
+        if self.limits.stall_after_samples.is_some_and(|n| {
+            self.robots
+                .iter()
+                .map(|r| r.engine.counters().samples_in)
+                .sum::<u64>()
+                >= n
+        }) {
+            tracing::warn!("test hook: the processing loop stalls now");
+            loop {
+                std::thread::sleep(Duration::from_secs(3600));
+            }
+        }
     }
 
     fn samples_done(&self) -> bool {
@@ -257,17 +304,26 @@ impl Daemon {
                 }
             }
             if now >= next_status {
-                for r in &mut self.robots {
-                    r.publish_status(now);
-                }
+                self.heartbeat(now);
                 next_status = now + status_ns;
             }
+            self.maybe_stall();
             watchdog.progress();
             if check_signal && self.node.wait(Duration::ZERO).is_err() {
                 return Ok("signal");
             }
             if self.samples_done() {
                 return Ok("samples");
+            }
+        }
+    }
+
+    /// Status heartbeats, and the metrics board when there is one.
+    fn heartbeat(&mut self, now: u64) {
+        for (i, r) in self.robots.iter_mut().enumerate() {
+            r.publish_status(now);
+            if let Some(b) = &self.board {
+                r.fill_gauges(&b.robots[i]);
             }
         }
     }
@@ -290,11 +346,10 @@ impl Daemon {
                     }
                 }
                 if now >= next_status {
-                    for r in &mut self.robots {
-                        r.publish_status(now);
-                    }
+                    self.heartbeat(now);
                     next_status = now + status_ns;
                 }
+                self.maybe_stall();
                 watchdog.progress();
                 if self.node.wait(Duration::ZERO).is_err() {
                     return "signal";

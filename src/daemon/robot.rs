@@ -178,6 +178,31 @@ impl RobotPorts {
         }
     }
 
+    /// Copies the current figures into the metrics board (with each heartbeat).
+    pub(super) fn fill_gauges(&self, g: &super::metrics::RobotGauges) {
+        use std::sync::atomic::Ordering::Relaxed;
+        let c = self.engine.counters();
+        g.samples.store(c.samples_in, Relaxed);
+        g.rejected.store(c.rejected, Relaxed);
+        g.lost.store(c.lost, Relaxed);
+        g.events.store(c.events_out, Relaxed);
+        g.restarts.store(c.restarts, Relaxed);
+        g.raised_joint
+            .store(u64::from(self.engine.raised_joint()), Relaxed);
+        g.stale.store(
+            u64::from(self.engine.state() == jointwatch_ipc::wire::RobotState::Stale),
+            Relaxed,
+        );
+        let h = &self.hist;
+        for (a, v) in g.processing_ns.iter().zip([
+            h.value_at_quantile(0.5),
+            h.value_at_quantile(0.99),
+            h.max(),
+        ]) {
+            a.store(v, Relaxed);
+        }
+    }
+
     pub(super) fn summary(&self) -> RobotSummary {
         let c = *self.engine.counters();
         let h = &self.hist;

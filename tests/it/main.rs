@@ -1,6 +1,7 @@
 //! The one integration-test binary: each module covers one capability, end to end.
 
 mod cli;
+mod deploy;
 mod kin_reference;
 mod pipeline;
 mod residual;

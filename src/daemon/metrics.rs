@@ -1,0 +1,182 @@
+//! An optional Prometheus endpoint on a loopback address: a thread serving `/metrics` from
+//! atomics the processing loop updates with each status heartbeat (never per sample).
+
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpListener};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Figures of one robot, as last published.
+#[derive(Debug, Default)]
+pub struct RobotGauges {
+    /// Robot name.
+    pub name: String,
+    /// Samples received.
+    pub samples: AtomicU64,
+    /// Samples rejected.
+    pub rejected: AtomicU64,
+    /// Samples lost.
+    pub lost: AtomicU64,
+    /// Events published.
+    pub events: AtomicU64,
+    /// Producer restarts seen.
+    pub restarts: AtomicU64,
+    /// Processing time p50, p99, max (ns).
+    pub processing_ns: [AtomicU64; 3],
+    /// Raised joint (0 none).
+    pub raised_joint: AtomicU64,
+    /// 1 while the producer is stale.
+    pub stale: AtomicU64,
+}
+
+/// All robots' gauges.
+#[derive(Debug, Default)]
+pub struct MetricsBoard {
+    /// One entry per robot, in configuration order.
+    pub robots: Vec<RobotGauges>,
+}
+
+impl MetricsBoard {
+    /// The Prometheus text exposition of the board.
+    pub fn render(&self) -> String {
+        use std::fmt::Write as _;
+        let mut s = String::new();
+        let metric = |s: &mut String,
+                      name: &str,
+                      kind: &str,
+                      help: &str,
+                      get: &dyn Fn(&RobotGauges) -> String| {
+            let _ = writeln!(s, "# HELP {name} {help}\n# TYPE {name} {kind}");
+            for r in &self.robots {
+                let _ = writeln!(s, "{name}{{robot=\"{}\"}} {}", r.name, get(r));
+            }
+        };
+        let load = |a: &AtomicU64| a.load(Ordering::Relaxed).to_string();
+        metric(
+            &mut s,
+            "jointwatch_samples_total",
+            "counter",
+            "Pose samples received.",
+            &|r| load(&r.samples),
+        );
+        metric(
+            &mut s,
+            "jointwatch_rejected_total",
+            "counter",
+            "Pose samples rejected as invalid.",
+            &|r| load(&r.rejected),
+        );
+        metric(
+            &mut s,
+            "jointwatch_lost_total",
+            "counter",
+            "Pose samples lost (gaps in sequence numbers).",
+            &|r| load(&r.lost),
+        );
+        metric(
+            &mut s,
+            "jointwatch_events_total",
+            "counter",
+            "Fault events published.",
+            &|r| load(&r.events),
+        );
+        metric(
+            &mut s,
+            "jointwatch_producer_restarts_total",
+            "counter",
+            "Producer restarts seen.",
+            &|r| load(&r.restarts),
+        );
+        metric(
+            &mut s,
+            "jointwatch_raised_joint",
+            "gauge",
+            "Joint of the raised fault, 0 for none.",
+            &|r| load(&r.raised_joint),
+        );
+        metric(
+            &mut s,
+            "jointwatch_stale",
+            "gauge",
+            "1 while the producer is silent.",
+            &|r| load(&r.stale),
+        );
+        let _ = writeln!(
+            s,
+            "# HELP jointwatch_processing_seconds Per-sample processing time since start.\n# TYPE jointwatch_processing_seconds summary"
+        );
+        for r in &self.robots {
+            for (q, a) in ["0.5", "0.99", "1"].iter().zip(&r.processing_ns) {
+                let _ = writeln!(
+                    s,
+                    "jointwatch_processing_seconds{{robot=\"{}\",quantile=\"{q}\"}} {:e}",
+                    r.name,
+                    a.load(Ordering::Relaxed) as f64 * 1e-9
+                );
+            }
+        }
+        s
+    }
+}
+
+/// Parses and checks a metrics address: it must be a loopback address.
+pub fn parse_loopback(addr: &str) -> Result<SocketAddr, String> {
+    let a: SocketAddr = addr
+        .parse()
+        .map_err(|e| format!("'{addr}' is not an address:port ({e})"))?;
+    if !a.ip().is_loopback() {
+        return Err(format!(
+            "'{addr}' is not a loopback address; the metrics endpoint is only served locally"
+        ));
+    }
+    Ok(a)
+}
+
+/// Binds `addr` and serves the board from a background thread.
+pub fn serve(addr: SocketAddr, board: Arc<MetricsBoard>) -> std::io::Result<SocketAddr> {
+    let listener = TcpListener::bind(addr)?;
+    let local = listener.local_addr()?;
+    std::thread::Builder::new().name("jointwatch-metrics".into()).spawn(move || {
+        for conn in listener.incoming() {
+            let Ok(mut c) = conn else { continue };
+            let _ = c.set_read_timeout(Some(std::time::Duration::from_secs(2)));
+            let mut buf = [0u8; 1024];
+            let n = c.read(&mut buf).unwrap_or(0);
+            let req = String::from_utf8_lossy(&buf[..n]);
+            let (status, body) = if req.starts_with("GET /metrics") {
+                ("200 OK", board.render())
+            } else {
+                ("404 Not Found", "try /metrics\n".to_string())
+            };
+            let _ = write!(c, "HTTP/1.0 {status}\r\nContent-Type: text/plain; version=0.0.4\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}", body.len());
+        }
+    })?;
+    Ok(local)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn serves_prometheus_text_on_loopback_only() {
+        assert!(parse_loopback("0.0.0.0:9108").is_err());
+        let board = Arc::new(MetricsBoard {
+            robots: vec![RobotGauges {
+                name: "r1".into(),
+                ..Default::default()
+            }],
+        });
+        board.robots[0].samples.store(42, Ordering::Relaxed);
+        let addr = serve(parse_loopback("127.0.0.1:0").unwrap(), board).unwrap();
+        let mut c = std::net::TcpStream::connect(addr).unwrap();
+        c.write_all(b"GET /metrics HTTP/1.0\r\n\r\n").unwrap();
+        let mut out = String::new();
+        c.read_to_string(&mut out).unwrap();
+        assert!(out.starts_with("HTTP/1.0 200 OK"), "{out}");
+        assert!(
+            out.contains("jointwatch_samples_total{robot=\"r1\"} 42"),
+            "{out}"
+        );
+    }
+}

@@ -1,0 +1,244 @@
+//! Deployment: the installer into a staging root, `systemd-analyze verify` on every unit, the
+//! daemon unit's security exposure, the sd_notify protocol (READY once the ports are up; watchdog
+//! pings that stop when the processing loop stalls), and `config check`.
+
+use std::os::unix::fs::PermissionsExt;
+use std::os::unix::net::UnixDatagram;
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use jointwatch::child::ChildGuard;
+
+use crate::cli::{TempDir, jw};
+use crate::support::repo_path;
+
+fn install(dest: &Path, args: &[&str]) -> std::process::Output {
+    Command::new(repo_path("deploy/install.sh"))
+        .args(["--binary", env!("CARGO_BIN_EXE_jointwatch")])
+        .args(args)
+        .env("DESTDIR", dest)
+        .output()
+        .expect("install.sh runs")
+}
+
+#[test]
+fn the_installer_stages_everything_idempotently_and_uninstalls() {
+    let tmp = TempDir::new("install");
+    let dest = tmp.0.join("root");
+    let out = install(&dest, &[]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in [
+        "usr/bin/jointwatch",
+        "usr/lib/systemd/system/jointwatch-daemon.service",
+        "usr/lib/systemd/system/jointwatch-producer@.service",
+        "usr/lib/systemd/system/jointwatch-producer.target",
+        "usr/lib/sysusers.d/jointwatch.conf",
+        "usr/lib/tmpfiles.d/jointwatch.conf",
+        "etc/jointwatch/jointwatch.toml",
+        "etc/jointwatch/ipc.env",
+        "usr/share/jointwatch/models/residual-w50.json",
+        "usr/share/doc/jointwatch/deploy/README.md",
+    ] {
+        assert!(dest.join(f).exists(), "{f} missing");
+    }
+    let mode = std::fs::metadata(dest.join("usr/bin/jointwatch"))
+        .unwrap()
+        .permissions()
+        .mode();
+    assert_eq!(mode & 0o777, 0o755);
+    // The installed example configuration is valid.
+    let cfg = dest.join("etc/jointwatch/jointwatch.toml");
+    let out = jw(&["config", "check", cfg.to_str().unwrap()], "");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("name = \"robot1\""));
+    // Again: the edited configuration stays, a new example lands beside it.
+    std::fs::write(
+        &cfg,
+        std::fs::read_to_string(&cfg)
+            .unwrap()
+            .replace("robot1", "cell7"),
+    )
+    .unwrap();
+    assert!(install(&dest, &[]).status.success());
+    assert!(std::fs::read_to_string(&cfg).unwrap().contains("cell7"));
+    assert!(dest.join("etc/jointwatch/jointwatch.toml.example").exists());
+    // Uninstall keeps the configuration; purge removes it.
+    assert!(install(&dest, &["--uninstall"]).status.success());
+    assert!(
+        !dest.join("usr/bin/jointwatch").exists()
+            && !dest
+                .join("usr/lib/systemd/system/jointwatch-daemon.service")
+                .exists()
+    );
+    assert!(cfg.exists());
+    assert!(install(&dest, &["--uninstall", "--purge"]).status.success());
+    assert!(!dest.join("etc/jointwatch").exists());
+}
+
+#[test]
+fn every_unit_passes_systemd_analyze_verify_and_the_daemon_is_hardened() {
+    let tmp = TempDir::new("verify");
+    let dest = tmp.0.join("root");
+    assert!(install(&dest, &[]).status.success());
+    // verify resolves the units' dependencies (sysinit.target ...) inside the root: give it the
+    // host's stock units beside ours.
+    let units = dest.join("usr/lib/systemd/system");
+    for e in std::fs::read_dir("/usr/lib/systemd/system")
+        .expect("systemd's units are on this machine")
+        .flatten()
+    {
+        let to = units.join(e.file_name());
+        if !to.exists() && e.path().is_file() {
+            let _ = std::fs::copy(e.path(), to);
+        }
+    }
+    let out = Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(format!("--root={}", dest.display()))
+        .args([
+            "/usr/lib/systemd/system/jointwatch-daemon.service",
+            "/usr/lib/systemd/system/jointwatch-producer@robot1.service",
+            "/usr/lib/systemd/system/jointwatch-producer.target",
+        ])
+        .output()
+        .expect("systemd-analyze is installed (.ci/run installs systemd)");
+    let said =
+        String::from_utf8_lossy(&out.stderr).to_string() + &String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() && said.trim().is_empty(),
+        "systemd-analyze verify: {said}"
+    );
+    for (unit, limit) in [
+        ("jointwatch-daemon.service", 30),
+        ("jointwatch-producer@.service", 30),
+    ] {
+        let out = Command::new("systemd-analyze")
+            .args(["security", "--offline=yes", &format!("--threshold={limit}")])
+            .arg(repo_path(&format!("deploy/systemd/{unit}")))
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stdout);
+        let overall = text
+            .lines()
+            .find(|l| l.contains("Overall exposure level"))
+            .unwrap_or("")
+            .to_string();
+        assert!(
+            out.status.success(),
+            "{unit}: exposure above {}: {overall}",
+            limit as f64 / 10.0
+        );
+        println!("{unit}: {overall}");
+    }
+}
+
+#[test]
+fn the_daemon_speaks_sd_notify_and_stops_pinging_when_its_loop_stalls() {
+    let tmp = TempDir::new("notify");
+    let sock_path = tmp.0.join("notify.sock");
+    let sock = UnixDatagram::bind(&sock_path).unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    let domain = format!("jwt_notify_{}", std::process::id());
+    jointwatch_ipc::DomainConfig::remove_leftovers_of_dead("jwt_notify", None);
+    let mut daemon_cmd = Command::new(env!("CARGO_BIN_EXE_jointwatch"));
+    daemon_cmd
+        .args([
+            "daemon",
+            "--robot",
+            "n1",
+            "--test-stall-after-samples",
+            "500",
+        ])
+        .env("JOINTWATCH_DOMAIN", &domain)
+        .env("JOINTWATCH_LOG", "error")
+        .env("NOTIFY_SOCKET", &sock_path)
+        .env("WATCHDOG_USEC", "400000");
+    let mut daemon = ChildGuard::spawn("daemon", &mut daemon_cmd).unwrap();
+    let mut msgs: Vec<(Instant, String)> = Vec::new();
+    let mut buf = [0u8; 512];
+    let mut recv = |msgs: &mut Vec<(Instant, String)>, until: Instant| {
+        while Instant::now() < until {
+            if let Ok(n) = sock.recv(&mut buf) {
+                msgs.push((
+                    Instant::now(),
+                    String::from_utf8_lossy(&buf[..n]).into_owned(),
+                ));
+            }
+        }
+    };
+    recv(&mut msgs, Instant::now() + Duration::from_secs(2));
+    assert!(
+        msgs.first().is_some_and(|m| m.1.contains("READY=1")),
+        "{msgs:?}"
+    );
+    let mut producer_cmd = Command::new(env!("CARGO_BIN_EXE_jointwatch"));
+    producer_cmd
+        .args(["produce", "emulate", "--robot", "n1", "--duration", "6"])
+        .env("JOINTWATCH_DOMAIN", &domain)
+        .env("JOINTWATCH_LOG", "error");
+    let mut producer = ChildGuard::spawn("producer", &mut producer_cmd).unwrap();
+    let started = Instant::now();
+    // 500 samples at 250 Hz: the loop stalls about 2 s after the producer starts.
+    recv(&mut msgs, started + Duration::from_millis(1500));
+    let pings_before = msgs
+        .iter()
+        .filter(|m| m.1.contains("WATCHDOG=1") && m.0 >= started)
+        .count();
+    assert!(
+        pings_before >= 4,
+        "pings at half the 400 ms watchdog period while samples flow: {msgs:?}"
+    );
+    recv(&mut msgs, started + Duration::from_millis(5000));
+    let last_ping = msgs
+        .iter()
+        .filter(|m| m.1.contains("WATCHDOG=1"))
+        .map(|m| m.0)
+        .max()
+        .unwrap();
+    assert!(
+        last_ping < started + Duration::from_millis(3000),
+        "pings went on after the stall: last {:?} after start",
+        last_ping - started
+    );
+    producer.stop(Duration::from_secs(1));
+    daemon.stop(Duration::from_secs(1));
+    drop(daemon);
+    jointwatch_ipc::DomainConfig::new(&domain).remove_leftovers();
+}
+
+#[test]
+fn config_check_names_the_key_and_line() {
+    let tmp = TempDir::new("cfgcheck");
+    let f = tmp.file("j.toml");
+    std::fs::write(&f, "mode = \"event\"\nstale_after_ms = 250\nstatus_intervall_ms = 1000\n[[robot]]\nname = \"r1\"\n").unwrap();
+    let out = jw(&["config", "check", &f], "");
+    assert_eq!(out.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        e.contains("line 3") && e.contains("status_intervall_ms"),
+        "{e}"
+    );
+    std::fs::write(&f, "stale_after_ms = 0\n[[robot]]\nname = \"r1\"\n").unwrap();
+    let e = String::from_utf8_lossy(&jw(&["config", "check", &f], "").stderr).to_string();
+    assert!(e.contains("line 1: stale_after_ms"), "{e}");
+    std::fs::write(
+        &f,
+        "[[robot]]\nname = \"r1\"\nmodel = \"/nonexistent.json\"\n",
+    )
+    .unwrap();
+    let e = String::from_utf8_lossy(&jw(&["config", "check", &f], "").stderr).to_string();
+    assert!(
+        e.contains("robot r1") && e.contains("nonexistent.json"),
+        "{e}"
+    );
+}

@@ -1,0 +1,83 @@
+//! Criterion benches of the daemon's per-sample work: the fixed-size MLP forward pass of every
+//! shipped model, and one whole engine step (check, window, features, network, decision) for
+//! each shipped model. `cargo bench --bench daemon_step`.
+
+use std::hint::black_box;
+use std::sync::Arc;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use jointwatch::convert::sample_from_frame;
+use jointwatch::daemon::load_model;
+use jointwatch::emulator::{Emulator, EmulatorConfig, OrientationSource, Program};
+use jointwatch::engine::{DecisionConfig, RobotEngine};
+use jointwatch::kin::RobotModel;
+use jointwatch::model_file::ModelFile;
+use jointwatch::nn::fixed::FixedMlp;
+use jointwatch::sensors::imu::ImuNoise;
+use jointwatch::sensors::optitrack::OpticalNoise;
+use jointwatch_ipc::PoseSample;
+
+fn samples(n: usize) -> Vec<PoseSample> {
+    let model = RobotModel::ur10();
+    let cfg = EmulatorConfig {
+        model: model.clone(),
+        rate_hz: 250.0,
+        optical: OpticalNoise::default(),
+        imu: ImuNoise::default(),
+        orientation: OrientationSource::Optical,
+        faults: vec![],
+        seed: 1,
+        base_yaw_error_deg: 0.0,
+    };
+    let mut e = Emulator::new(cfg, Program::random(&model, 1, 60.0));
+    (0..n)
+        .map(|k| {
+            let f = e.next_frame();
+            let t = 1_000_000_000 + k as u64 * 4_000_000;
+            sample_from_frame(&f, 1, k as u64, t, t, 0)
+        })
+        .collect()
+}
+
+fn mlp(c: &mut Criterion) {
+    let paper = ModelFile::from_json(jointwatch::daemon::BUILTIN_PAPER_MODEL, "paper").unwrap();
+    let net = FixedMlp::<6, 13, 6>::from_mlp(&paper.mlp()).unwrap();
+    let x = [0.1, -0.2, 0.3, 0.4, -0.5, 0.6];
+    c.bench_function("fixed mlp 6-13-6 forward (paper network)", |b| {
+        b.iter(|| net.forward(black_box(&x)))
+    });
+    let residual =
+        ModelFile::from_json(jointwatch::daemon::BUILTIN_RESIDUAL_MODEL, "residual").unwrap();
+    let net = FixedMlp::<7, 13, 6>::from_mlp(&residual.mlp()).unwrap();
+    let x = [0.1, -0.2, 0.3, 0.4, -0.5, 0.6, 0.7];
+    c.bench_function("fixed mlp 7-13-6 forward (residual network)", |b| {
+        b.iter(|| net.forward(black_box(&x)))
+    });
+}
+
+fn step(c: &mut Criterion) {
+    let input = samples(4096);
+    for spec in ["builtin:paper", "builtin:residual"] {
+        let model = Arc::new(load_model(spec).unwrap());
+        let mut engine = RobotEngine::new(1, model, DecisionConfig::default(), 0);
+        // Warm the window so that every step infers.
+        for s in &input[..200] {
+            engine.process(s, s.sensor_time_ns);
+        }
+        let mut k = 200usize;
+        let mut seq = 200u64;
+        c.bench_function(&format!("engine step ({spec})"), |b| {
+            b.iter(|| {
+                let mut s = input[k];
+                s.seq = seq;
+                s.sensor_time_ns = 1_000_000_000 + seq * 4_000_000;
+                seq += 1;
+                k = if k + 1 == input.len() { 200 } else { k + 1 };
+                engine.process(black_box(&s), s.sensor_time_ns)
+            })
+        });
+    }
+}
+
+criterion_group!(benches, mlp, step);
+criterion_main!(benches);

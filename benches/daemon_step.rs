@@ -6,38 +6,10 @@ use std::hint::black_box;
 use std::sync::Arc;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use jointwatch::convert::sample_from_frame;
 use jointwatch::daemon::load_model;
-use jointwatch::emulator::{Emulator, EmulatorConfig, OrientationSource, Program};
 use jointwatch::engine::{DecisionConfig, RobotEngine};
-use jointwatch::kin::RobotModel;
 use jointwatch::model_file::ModelFile;
 use jointwatch::nn::fixed::FixedMlp;
-use jointwatch::sensors::imu::ImuNoise;
-use jointwatch::sensors::optitrack::OpticalNoise;
-use jointwatch_ipc::PoseSample;
-
-fn samples(n: usize) -> Vec<PoseSample> {
-    let model = RobotModel::ur10();
-    let cfg = EmulatorConfig {
-        model: model.clone(),
-        rate_hz: 250.0,
-        optical: OpticalNoise::default(),
-        imu: ImuNoise::default(),
-        orientation: OrientationSource::Optical,
-        faults: vec![],
-        seed: 1,
-        base_yaw_error_deg: 0.0,
-    };
-    let mut e = Emulator::new(cfg, Program::random(&model, 1, 60.0));
-    (0..n)
-        .map(|k| {
-            let f = e.next_frame();
-            let t = 1_000_000_000 + k as u64 * 4_000_000;
-            sample_from_frame(&f, 1, k as u64, t, t, 0)
-        })
-        .collect()
-}
 
 fn mlp(c: &mut Criterion) {
     let paper = ModelFile::from_json(jointwatch::daemon::BUILTIN_PAPER_MODEL, "paper").unwrap();
@@ -56,7 +28,7 @@ fn mlp(c: &mut Criterion) {
 }
 
 fn step(c: &mut Criterion) {
-    let input = samples(4096);
+    let input = jointwatch::bench::healthy_samples(4096, 1);
     for spec in ["builtin:paper", "builtin:residual"] {
         let model = Arc::new(load_model(spec).unwrap());
         let mut engine = RobotEngine::new(1, model, DecisionConfig::default(), 0);

@@ -9,6 +9,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod baseline;
+pub mod bench;
 pub mod child;
 pub mod convert;
 pub mod daemon;

@@ -117,6 +117,40 @@ impl PosePublisher {
         Ok(())
     }
 
+    /// Publishes one sample without notifying (batching publishers call [`Self::notify`] once
+    /// per batch).
+    pub fn send_quiet(
+        &mut self,
+        make: impl FnOnce(u64, u64) -> PoseSample,
+    ) -> Result<(), ProducerError> {
+        let sample = make(self.seq, monotonic_ns());
+        let loaned = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| self.send_error(&e))?;
+        loaned
+            .write_payload(sample)
+            .send()
+            .map_err(|e| self.send_error(&e))?;
+        self.seq += 1;
+        Ok(())
+    }
+
+    /// Wakes the subscribers.
+    pub fn notify(&self) -> Result<(), ProducerError> {
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(|e| self.send_error(&e))
+    }
+
+    fn send_error(&self, e: &dyn core::fmt::Debug) -> ProducerError {
+        ProducerError::Send {
+            service: self.service.clone(),
+            detail: format!("{e:?}"),
+        }
+    }
+
     /// Samples published so far.
     pub fn sent(&self) -> u64 {
         self.seq

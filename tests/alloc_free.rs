@@ -16,11 +16,9 @@ use std::time::Duration;
 
 use jointwatch::daemon::watchdog::Watchdog;
 use jointwatch::daemon::{Daemon, DaemonConfig, RobotConfig, RunLimits, WaitMode};
-use jointwatch::emulator::{Emulator, EmulatorConfig, OrientationSource, Program};
+use jointwatch::emulator::{Emulator, EmulatorConfig, Program};
 use jointwatch::kin::RobotModel;
 use jointwatch::producer::PosePublisher;
-use jointwatch::sensors::imu::ImuNoise;
-use jointwatch::sensors::optitrack::OpticalNoise;
 use jointwatch_ipc::{DomainConfig, RobotName, flags};
 
 struct Counting;
@@ -95,16 +93,7 @@ fn run_mode(mode: WaitMode, tag: &str, bench_every: u64, model: &str) -> (u64, u
     ready_rx.recv().unwrap();
     let mut out = PosePublisher::new(&domain, &robot).unwrap();
     let model = RobotModel::ur10();
-    let emu_cfg = EmulatorConfig {
-        model: model.clone(),
-        rate_hz: 250.0,
-        optical: OpticalNoise::default(),
-        imu: ImuNoise::default(),
-        orientation: OrientationSource::Optical,
-        faults: vec![],
-        seed: 3,
-        base_yaw_error_deg: 0.0,
-    };
+    let emu_cfg = EmulatorConfig::realistic(model.clone(), 250.0, 3);
     let mut emu = Emulator::new(emu_cfg, Program::paper(&model));
     let id = robot.id();
     let mut publish = |n: u64| {

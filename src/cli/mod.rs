@@ -1,5 +1,6 @@
 //! Command-line interface: argument definitions and dispatch to one module per subcommand.
 
+mod bench;
 mod commission;
 mod config;
 mod daemon;
@@ -61,6 +62,10 @@ enum Command {
     /// Online detection studies on unseen trajectories: the network beside the reference GLRT.
     #[command(subcommand)]
     Study(study::StudyCommand),
+    /// Benchmarks across processes: end-to-end latency against raw iceoryx2, daemon
+    /// throughput and CPU share.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
 }
 
 /// Parses the command line, runs the subcommand, and turns an error into a message and a
@@ -82,6 +87,7 @@ pub fn run() -> ExitCode {
         Command::Study(c) => study::run(c),
         Command::Commission(a) => commission::run(a),
         Command::Config(c) => config::run(c),
+        Command::Bench(c) => bench::run(c),
     };
     match result {
         Ok(code) => code,

@@ -82,7 +82,7 @@ pub struct RunLimits {
 }
 
 /// Per-robot figures at the end of a run.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct RobotSummary {
     /// Robot name.
     pub robot: String,
@@ -101,7 +101,7 @@ pub struct RobotSummary {
 }
 
 /// What a run did.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct DaemonSummary {
     /// Wait mode.
     pub mode: WaitMode,
@@ -286,7 +286,10 @@ impl Daemon {
                 Woken::Ready(ready) => {
                     for ev in ready {
                         let i = ev.u64 as usize;
-                        // Consume the wake-up, then drain everything queued.
+                        // Drain first, so that consuming the wake-up (a syscall) is off the
+                        // latency path; then drain again for a sample whose notification the
+                        // consumption may have swallowed.
+                        self.robots[i].drain(monotonic_ns);
                         let _ = self.listeners[i].try_wait(|_| {});
                         self.robots[i].drain(monotonic_ns);
                     }

@@ -109,6 +109,23 @@ pub struct EmulatorConfig {
     pub base_yaw_error_deg: f64,
 }
 
+impl EmulatorConfig {
+    /// The rig as it usually is: default sensor noise, optical orientation, no faults, an exact
+    /// camera registration.
+    pub fn realistic(model: RobotModel, rate_hz: f64, seed: u64) -> Self {
+        EmulatorConfig {
+            model,
+            rate_hz,
+            optical: OpticalNoise::default(),
+            imu: ImuNoise::default(),
+            orientation: OrientationSource::Optical,
+            faults: vec![],
+            seed,
+            base_yaw_error_deg: 0.0,
+        }
+    }
+}
+
 /// One camera frame's worth of output, in the robot base frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EmulatedFrame {

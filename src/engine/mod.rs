@@ -63,7 +63,7 @@ pub enum Detector {
 }
 
 /// Counters of one robot since start.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct Counters {
     /// Samples received.
     pub samples_in: u64,

@@ -168,7 +168,7 @@ impl InferenceModel {
             (Network::Pose(net), spec, _) => {
                 let row = FeedRow {
                     t_s: 0.0,
-                    pose: m.pose6,
+                    pose: m.pose6(),
                     q: m.joints,
                     label: None,
                     fault_deg: None,

@@ -6,8 +6,9 @@
 use nalgebra::Matrix6;
 
 use crate::baseline::Baseline;
+use crate::kin::fk::Chain;
 use crate::kin::{ModelError, RobotModel};
-use crate::residual::{NoiseModel, Projection, project};
+use crate::residual::{NoiseModel, Projection, project_frames};
 
 use super::sample::Measurement;
 
@@ -17,7 +18,8 @@ pub const MAX_WINDOW: usize = 256;
 /// The state.
 #[derive(Debug, Clone)]
 pub struct ResidualState {
-    model: RobotModel,
+    /// The (baseline-corrected) kinematic model, its constant parts worked out.
+    chain: Chain,
     w: Matrix6<f64>,
     window: usize,
     ring: [Projection; MAX_WINDOW],
@@ -76,7 +78,7 @@ impl ResidualState {
         };
         let w = noise.information().ok_or(ResidualSetupError::Singular)?;
         Ok(ResidualState {
-            model,
+            chain: Chain::new(&model),
             w,
             window,
             ring: [Projection::default(); MAX_WINDOW],
@@ -123,7 +125,7 @@ impl ResidualState {
     #[inline]
     pub fn push(&mut self, m: &Measurement) -> Option<(Projection, Option<Projection>)> {
         let q = m.joints?;
-        let p = project(&self.model, &self.w, &q, &m.position, &m.rotation);
+        let p = project_frames(&self.chain.frames(&q), &self.w, &m.position, &m.rotation);
         if self.len == self.window {
             let oldest = (self.head + MAX_WINDOW - self.window) % MAX_WINDOW;
             self.sum.sub(&self.ring[oldest]);

@@ -70,8 +70,6 @@ pub struct Measurement {
     pub position: Vector3<f64>,
     /// Tool orientation.
     pub rotation: Rotation3<f64>,
-    /// The pose as the paper writes it: x, y, z mm, roll, pitch, yaw deg.
-    pub pose6: [f64; 6],
     /// Reported joint angles, when the sample has them.
     pub joints: Option<[f64; 6]>,
 }
@@ -86,9 +84,18 @@ impl Measurement {
         rotation: Rotation3::from_matrix_unchecked(nalgebra::Matrix3::new(
             1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0,
         )),
-        pose6: [0.0; 6],
         joints: None,
     };
+}
+
+impl Measurement {
+    /// The pose as the paper writes it: x, y, z mm, roll, pitch, yaw deg (computed on demand:
+    /// only the pose network needs the Euler angles).
+    pub fn pose6(&self) -> [f64; 6] {
+        let e = EulerPaper::from_rotation(&self.rotation);
+        let p = self.position;
+        [p.x, p.y, p.z, e.roll_deg, e.pitch_deg, e.yaw_deg]
+    }
 }
 
 /// Checks one sample. `last_sensor_ns` is the previous accepted sample's sensor time.
@@ -125,21 +132,12 @@ pub fn check(
     }
     let rotation =
         UnitQuaternion::new_unchecked(Quaternion::new(w, x, y, z) / norm).to_rotation_matrix();
-    let e = EulerPaper::from_rotation(&rotation);
     Ok(Measurement {
         seq: s.seq,
         sensor_time_ns: s.sensor_time_ns,
         publish_time_ns: s.publish_time_ns,
         position,
         rotation,
-        pose6: [
-            position.x,
-            position.y,
-            position.z,
-            e.roll_deg,
-            e.pitch_deg,
-            e.yaw_deg,
-        ],
         joints: has_joints.then_some(s.joints_deg),
     })
 }
@@ -164,7 +162,7 @@ mod tests {
     #[test]
     fn good_and_bad_samples() {
         let m = check(&sample(), 7, Some(50)).unwrap();
-        assert_eq!(m.pose6[0], 612.0);
+        assert_eq!(m.pose6()[0], 612.0);
         assert!(m.joints.is_some());
         let mut s = sample();
         s.position_mm[1] = f64::NAN;

@@ -48,6 +48,47 @@ impl ChainFrames {
     }
 }
 
+/// A model's chain with everything that does not depend on the joints worked out once: base
+/// and tool frames, and each link's `sin`/`cos` of alpha. Its frames are bit for bit those of
+/// [`RobotModel::frames`] (same operations in the same order), at about half the cost; the
+/// daemon's hot path uses it.
+#[derive(Debug, Clone)]
+pub struct Chain {
+    base: Pose,
+    tool: Pose,
+    /// Per link: sin alpha, cos alpha, a, d, zero offset (deg).
+    links: [[f64; 5]; 6],
+}
+
+impl Chain {
+    /// The chain of `m`.
+    pub fn new(m: &RobotModel) -> Self {
+        Chain {
+            base: m.base_frame(),
+            tool: m.tool_frame(),
+            links: std::array::from_fn(|i| {
+                let j = &m.joints[i];
+                let (sa, ca) = j.alpha_deg.to_radians().sin_cos();
+                [sa, ca, j.a_mm, j.d_mm, j.offset_deg]
+            }),
+        }
+    }
+
+    /// All frames at `q`.
+    pub fn frames(&self, q: &Joints) -> ChainFrames {
+        let mut joint = [self.base; 7];
+        for i in 0..6 {
+            let [sa, ca, a, d, off] = self.links[i];
+            let (st, ct) = (q[i] + off).to_radians().sin_cos();
+            joint[i + 1] = joint[i] * dh_matrix(st, ct, sa, ca, a, d);
+        }
+        ChainFrames {
+            joint,
+            tool: joint[6] * self.tool,
+        }
+    }
+}
+
 impl RobotModel {
     /// DH thetas in radians for joint angles `q` (degrees, model convention).
     pub fn theta_rad(&self, q: &Joints) -> [f64; 6] {
@@ -77,6 +118,29 @@ impl RobotModel {
 mod tests {
     use super::*;
     use crate::kin::rotation::EulerPaper;
+
+    #[test]
+    fn the_precomputed_chain_gives_the_same_frames_bit_for_bit() {
+        let mut with_frames = RobotModel::ur10();
+        with_frames.base = Some(crate::kin::FrameSpec {
+            xyz_mm: [1.5, -2.0, 3.0],
+            rotvec_deg: [0.2, -0.1, 0.3],
+        });
+        with_frames.tool = with_frames.base;
+        for m in [RobotModel::ur10(), RobotModel::ur10_paper(), with_frames] {
+            let chain = Chain::new(&m);
+            for k in 0..200 {
+                let q: Joints = std::array::from_fn(|i| {
+                    ((k * 37 + i * 101) % 360) as f64 - 180.0 + 0.123 * k as f64
+                });
+                let (a, b) = (m.frames(&q), chain.frames(&q));
+                assert_eq!(a.tool.to_homogeneous(), b.tool.to_homogeneous());
+                for i in 0..7 {
+                    assert_eq!(a.joint[i].to_homogeneous(), b.joint[i].to_homogeneous());
+                }
+            }
+        }
+    }
 
     #[test]
     fn ur10_zero_pose_is_the_stretched_arm() {

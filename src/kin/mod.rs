@@ -10,7 +10,7 @@ pub mod rotation;
 /// A rigid transform in mm with its rotation as a matrix: what FK returns and IK takes.
 pub type Pose = nalgebra::IsometryMatrix3<f64>;
 
-pub use fk::ChainFrames;
+pub use fk::{Chain, ChainFrames};
 pub use ik::{IkError, IkSolutions};
 pub use model::{DhJoint, FrameSpec, Joints, ModelError, RobotModel};
 pub use rotation::EulerPaper;

@@ -126,9 +126,20 @@ pub fn project(
     position: &Vector3<f64>,
     rotation: &Rotation3<f64>,
 ) -> Projection {
-    let frames = model.frames(q);
+    project_frames(&model.frames(q), w, position, rotation)
+}
+
+/// [`project`] from the frames at the reported joints (the daemon computes them with a
+/// precomputed [`crate::kin::Chain`]).
+#[inline]
+pub fn project_frames(
+    frames: &crate::kin::fk::ChainFrames,
+    w: &Matrix6<f64>,
+    position: &Vector3<f64>,
+    rotation: &Rotation3<f64>,
+) -> Projection {
     let r = residual(position, rotation, &frames.tool);
-    let mut jac = crate::kin::jacobian::jacobian_from_frames(&frames);
+    let mut jac = crate::kin::jacobian::jacobian_from_frames(frames);
     let k = std::f64::consts::PI / 180.0;
     for c in 0..6 {
         for row in 0..3 {

@@ -19,14 +19,9 @@ use jointwatch::sensors::optitrack::OpticalNoise;
 fn record(seed: u64, seconds: f64, faults: Vec<FaultSpec>, yaw_error_deg: f64) -> Vec<FeedRow> {
     let model = RobotModel::ur10();
     let cfg = EmulatorConfig {
-        model: model.clone(),
-        rate_hz: 250.0,
-        optical: OpticalNoise::default(),
-        imu: ImuNoise::default(),
-        orientation: OrientationSource::Optical,
         faults,
-        seed,
         base_yaw_error_deg: yaw_error_deg,
+        ..EmulatorConfig::realistic(model.clone(), 250.0, seed)
     };
     let mut e = Emulator::new(cfg, Program::random(&model, seed, 60.0));
     let mut rows = Vec::new();

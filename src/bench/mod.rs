@@ -1,0 +1,282 @@
+//! Cross-process benchmarks (`jointwatch bench`): end-to-end latency against a raw iceoryx2
+//! baseline, and daemon throughput. This module owns what they share: the recorded healthy
+//! samples they publish, a private iceoryx2 domain per run, the daemon child they measure,
+//! percentile summaries and the description of the machine the figures come from.
+
+pub mod latency;
+pub mod relay;
+pub mod throughput;
+
+use std::io::Read;
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+use hdrhistogram::Histogram;
+use jointwatch_ipc::{DomainConfig, PoseSample};
+use serde::Serialize;
+
+use crate::child::ChildGuard;
+use crate::convert::sample_from_frame;
+use crate::daemon::{DaemonSummary, WaitMode};
+use crate::emulator::{Emulator, EmulatorConfig, Program};
+use crate::kin::RobotModel;
+
+/// Why a benchmark could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// IPC set-up failed.
+    #[error(transparent)]
+    Ipc(#[from] jointwatch_ipc::IpcError),
+    /// A child process could not be started or misbehaved.
+    #[error("{what}: {detail}")]
+    Child {
+        /// Which child.
+        what: String,
+        /// What went wrong.
+        detail: String,
+    },
+    /// Publishing failed.
+    #[error(transparent)]
+    Producer(#[from] crate::producer::ProducerError),
+}
+
+fn child_err(what: &str, detail: impl ToString) -> BenchError {
+    BenchError::Child {
+        what: what.into(),
+        detail: detail.to_string(),
+    }
+}
+
+/// `n` healthy samples of the emulated rig (random program, default noise, 250 Hz, seed 1),
+/// computed before the run so that producing them costs nothing while measuring.
+pub fn healthy_samples(n: usize, robot_id: u32) -> Vec<PoseSample> {
+    let model = RobotModel::ur10();
+    let cfg = EmulatorConfig::realistic(model.clone(), 250.0, 1);
+    let mut e = Emulator::new(cfg, Program::random(&model, 1, 60.0));
+    (0..n)
+        .map(|k| {
+            let f = e.next_frame();
+            let t = 1_000_000_000 + k as u64 * 4_000_000;
+            sample_from_frame(&f, robot_id, k as u64, t, t, 0)
+        })
+        .collect()
+}
+
+/// A private iceoryx2 domain for one benchmark run; its leftovers are removed when dropped.
+pub struct BenchDomain {
+    /// The domain.
+    pub config: DomainConfig,
+}
+
+impl BenchDomain {
+    /// A fresh domain `jwbench_<pid>_<tag>` (and removes those of dead bench runs).
+    pub fn new(tag: &str) -> Self {
+        DomainConfig::remove_leftovers_of_dead("jwbench", None);
+        BenchDomain {
+            config: DomainConfig::new(&format!("jwbench_{}_{tag}", std::process::id())),
+        }
+    }
+}
+
+impl Drop for BenchDomain {
+    fn drop(&mut self) {
+        self.config.remove_leftovers();
+    }
+}
+
+/// The process under test: a `jointwatch` child (daemon or relay) whose stdout is its JSON
+/// summary.
+pub struct BenchChild {
+    guard: ChildGuard,
+    what: String,
+}
+
+impl BenchChild {
+    /// Starts `jointwatch ARGS... --domain D` with logging quiet.
+    pub fn spawn(
+        exe: &Path,
+        what: &str,
+        args: &[String],
+        domain: &DomainConfig,
+    ) -> Result<Self, BenchError> {
+        let mut cmd = Command::new(exe);
+        cmd.args(args)
+            .args(["--domain", &domain.domain])
+            .env("JOINTWATCH_LOG", "error")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped());
+        let guard = ChildGuard::spawn(what, &mut cmd).map_err(|e| child_err(what, e))?;
+        Ok(BenchChild {
+            guard,
+            what: what.into(),
+        })
+    }
+
+    /// Its process id.
+    pub fn pid(&self) -> u32 {
+        self.guard.pid()
+    }
+
+    /// Fails when it has already exited.
+    pub fn check_alive(&mut self) -> Result<(), BenchError> {
+        match self.guard.try_status() {
+            Some(s) => Err(child_err(&self.what, format!("exited early ({s})"))),
+            None => Ok(()),
+        }
+    }
+
+    /// Waits for it to end by itself (up to `timeout`) and returns its stdout.
+    pub fn finish(mut self, timeout: std::time::Duration) -> Result<String, BenchError> {
+        let status = self
+            .guard
+            .wait_timeout(timeout)
+            .ok_or_else(|| child_err(&self.what, "did not end by itself"))?;
+        let mut out = String::new();
+        if let Some(o) = self.guard.child_mut().stdout.as_mut() {
+            o.read_to_string(&mut out)
+                .map_err(|e| child_err(&self.what, e))?;
+        }
+        if !status.success() {
+            return Err(child_err(&self.what, format!("ended with {status}")));
+        }
+        Ok(out)
+    }
+}
+
+/// The daemon arguments a benchmark uses.
+pub fn daemon_args(
+    robots: &[String],
+    model: &str,
+    mode: WaitMode,
+    every: u64,
+    samples: u64,
+) -> Vec<String> {
+    let mut a: Vec<String> = vec!["daemon".into()];
+    for r in robots {
+        a.extend(["--robot".into(), format!("{r}={model}")]);
+    }
+    a.extend([
+        "--mode".into(),
+        mode_name(mode).into(),
+        "--bench-event-every".into(),
+        every.to_string(),
+        "--exit-after-samples".into(),
+        samples.to_string(),
+        "--stale-after-ms".into(),
+        "60000".into(),
+        "--json".into(),
+    ]);
+    a
+}
+
+/// Parses the daemon's JSON summary.
+pub fn parse_daemon_summary(out: &str) -> Result<DaemonSummary, BenchError> {
+    let line = out.lines().rev().find(|l| l.starts_with('{')).unwrap_or("");
+    serde_json::from_str(line)
+        .map_err(|e| child_err("daemon", format!("unreadable summary ({e}): {out:?}")))
+}
+
+/// `event` or `spin`.
+pub fn mode_name(m: WaitMode) -> &'static str {
+    match m {
+        WaitMode::Event => "event",
+        WaitMode::Spin => "spin",
+    }
+}
+
+/// Percentiles of a latency or time histogram, ns.
+#[derive(Debug, Clone, Copy, Serialize, serde::Deserialize, Default)]
+pub struct Percentiles {
+    /// Values recorded.
+    pub count: u64,
+    /// Median.
+    pub p50: u64,
+    /// 90th percentile.
+    pub p90: u64,
+    /// 99th percentile.
+    pub p99: u64,
+    /// 99.9th percentile.
+    pub p999: u64,
+    /// Largest.
+    pub max: u64,
+}
+
+impl Percentiles {
+    /// Reads them off a histogram.
+    pub fn of(h: &Histogram<u64>) -> Self {
+        Percentiles {
+            count: h.len(),
+            p50: h.value_at_quantile(0.5),
+            p90: h.value_at_quantile(0.9),
+            p99: h.value_at_quantile(0.99),
+            p999: h.value_at_quantile(0.999),
+            max: h.max(),
+        }
+    }
+}
+
+/// A histogram for 1 ns .. 60 s at 3 significant digits.
+pub fn histogram() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds")
+}
+
+/// The machine the figures come from: CPU model, cores, kernel.
+pub fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, v)| v.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_default();
+    format!("{cpu}, {cores} cores, Linux {kernel}")
+}
+
+/// CPU time (user + system) a process has used, s; from /proc/PID/stat.
+pub fn process_cpu_seconds(pid: u32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the command name (which may hold spaces) start after the last ')'.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let utime: f64 = f.get(11)?.parse().ok()?;
+    let stime: f64 = f.get(12)?.parse().ok()?;
+    // SAFETY: sysconf with a valid name has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    Some((utime + stime) / hz.max(1.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cpu_time_of_this_process_is_read() {
+        let t0 = process_cpu_seconds(std::process::id()).unwrap();
+        let mut x = 0u64;
+        let start = std::time::Instant::now();
+        while start.elapsed().as_millis() < 50 {
+            x = std::hint::black_box(x.wrapping_add(1));
+        }
+        let t1 = process_cpu_seconds(std::process::id()).unwrap();
+        assert!(t1 >= t0, "{t0} {t1}");
+        assert!(process_cpu_seconds(u32::MAX).is_none());
+    }
+
+    #[test]
+    fn percentiles_read_off_a_histogram() {
+        let mut h = histogram();
+        for v in 1..=1000u64 {
+            h.record(v * 1000).unwrap();
+        }
+        let p = Percentiles::of(&h);
+        assert_eq!(p.count, 1000);
+        assert!((p.p50 as i64 - 500_000).abs() < 1000, "{p:?}");
+        assert!((p.max as i64 - 1_000_000).abs() < 1000, "{p:?}");
+    }
+}

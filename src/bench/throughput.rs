@@ -1,0 +1,331 @@
+//! `jointwatch bench throughput`: how many samples per second one daemon thread sustains. K
+//! robots' samples are published as fast as the daemon takes them, without a single sequence
+//! gap: the publisher keeps at most [`CREDIT`] samples in flight per robot (fewer than the pose
+//! buffer holds) and learns what the daemon has done from the bench ticks it publishes every
+//! [`ACK_EVERY`] samples. Then the CPU share of the daemon at a nominal load (10 robots at
+//! 250 Hz, each sample notified, as separate producers would).
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use jointwatch_ipc::time::monotonic_ns;
+use jointwatch_ipc::{DomainConfig, EventKind, FaultEvent, PoseSample, RobotName, services};
+use serde::Serialize;
+
+use super::{
+    BenchChild, BenchDomain, BenchError, child_err, daemon_args, mode_name, process_cpu_seconds,
+};
+use crate::daemon::WaitMode;
+use crate::producer::PosePublisher;
+
+/// Samples in flight per robot: below the pose buffer (256), so nothing is ever overwritten.
+pub const CREDIT: u64 = 192;
+/// The daemon acknowledges every this many samples (bench ticks).
+pub const ACK_EVERY: u64 = 32;
+/// Samples published per robot before notifying.
+const BATCH: u64 = 32;
+
+/// What to measure.
+#[derive(Debug, Clone)]
+pub struct ThroughputConfig {
+    /// Robots publishing at once.
+    pub robots: usize,
+    /// Samples per robot.
+    pub samples_per_robot: u64,
+    /// The daemon's model.
+    pub model: String,
+    /// How the daemon waits.
+    pub mode: WaitMode,
+    /// Length of the nominal-load run, s (0 skips it).
+    pub nominal_seconds: f64,
+}
+
+/// The saturated run.
+#[derive(Debug, Clone, Serialize)]
+pub struct Saturated {
+    /// Robots.
+    pub robots: usize,
+    /// Samples the daemon processed and acknowledged in the timed span.
+    pub samples: u64,
+    /// The timed span, s.
+    pub seconds: f64,
+    /// Samples per second.
+    pub samples_per_s: f64,
+    /// Sequence gaps the daemon counted (must be 0).
+    pub lost: u64,
+    /// Daemon CPU time over the span (1.0 = one core busy the whole time; below about 0.9 the
+    /// publisher, not the daemon, was the limit).
+    pub daemon_cpu_share: f64,
+    /// The daemon's per-sample processing time (p50, p99), ns.
+    pub processing_ns: [u64; 2],
+}
+
+/// The nominal-load run.
+#[derive(Debug, Clone, Serialize)]
+pub struct Nominal {
+    /// Robots.
+    pub robots: usize,
+    /// Rate per robot, Hz.
+    pub rate_hz: f64,
+    /// Length, s.
+    pub seconds: f64,
+    /// Samples processed.
+    pub samples: u64,
+    /// Sequence gaps (must be 0).
+    pub lost: u64,
+    /// Daemon CPU time over wall time (share of one core).
+    pub daemon_cpu_share: f64,
+    /// Daemon CPU time per sample, ns (wake-ups included).
+    pub cpu_ns_per_sample: f64,
+}
+
+/// The measured figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct ThroughputReport {
+    /// The machine.
+    pub machine: String,
+    /// The daemon's model.
+    pub model: String,
+    /// Wait mode.
+    pub mode: &'static str,
+    /// As fast as the daemon goes.
+    pub saturated: Saturated,
+    /// 10 robots at 250 Hz.
+    pub nominal: Option<Nominal>,
+}
+
+fn robot_names(k: usize) -> Result<Vec<RobotName>, BenchError> {
+    (0..k)
+        .map(|i| Ok(RobotName::new(&format!("bench-{i}"))?))
+        .collect()
+}
+
+fn subscribers(
+    node: &Node<ipc::Service>,
+    robots: &[RobotName],
+) -> Result<Vec<Subscriber<ipc::Service, FaultEvent, ()>>, BenchError> {
+    robots
+        .iter()
+        .map(|r| Ok(services::fault(node, r)?.subscriber()?))
+        .collect()
+}
+
+/// Waits for every robot's start event.
+fn await_start(
+    child: &mut BenchChild,
+    subs: &[Subscriber<ipc::Service, FaultEvent, ()>],
+) -> Result<(), BenchError> {
+    let mut seen = vec![false; subs.len()];
+    let t = Instant::now();
+    while !seen.iter().all(|s| *s) {
+        for (i, s) in subs.iter().enumerate() {
+            while let Ok(Some(e)) = s.receive() {
+                seen[i] |= e.kind() == Some(EventKind::DaemonStarted);
+            }
+        }
+        child.check_alive()?;
+        if t.elapsed() > Duration::from_secs(20) {
+            return Err(child_err("daemon", "did not start within 20 s"));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    Ok(())
+}
+
+fn publishers(dc: &DomainConfig, robots: &[RobotName]) -> Result<Vec<PosePublisher>, BenchError> {
+    robots
+        .iter()
+        .map(|r| Ok(PosePublisher::new(dc, r)?))
+        .collect()
+}
+
+fn sample(samples: &[PoseSample], robot_id: u32, seq: u64, now: u64) -> PoseSample {
+    PoseSample {
+        robot_id,
+        seq,
+        sensor_time_ns: 1_000_000_000 + seq * 4_000_000,
+        publish_time_ns: now,
+        ..samples[(seq as usize) % samples.len()]
+    }
+}
+
+/// Runs both parts; `progress` gets a line per part.
+pub fn run(
+    exe: &Path,
+    cfg: &ThroughputConfig,
+    samples: &[PoseSample],
+    mut progress: impl FnMut(&str),
+) -> Result<ThroughputReport, BenchError> {
+    let saturated = saturated(exe, cfg, samples)?;
+    progress(&format!(
+        "saturated: {} robots, {} samples in {:.2} s = {:.0} samples/s, {} lost, daemon CPU {:.0}%",
+        saturated.robots,
+        saturated.samples,
+        saturated.seconds,
+        saturated.samples_per_s,
+        saturated.lost,
+        100.0 * saturated.daemon_cpu_share
+    ));
+    let nominal = if cfg.nominal_seconds > 0.0 {
+        let n = nominal(exe, cfg, samples)?;
+        progress(&format!(
+            "nominal: {} robots at {} Hz for {:.0} s: daemon CPU {:.2}% of a core, {:.0} ns per sample, {} lost",
+            n.robots,
+            n.rate_hz,
+            n.seconds,
+            100.0 * n.daemon_cpu_share,
+            n.cpu_ns_per_sample,
+            n.lost
+        ));
+        Some(n)
+    } else {
+        None
+    };
+    Ok(ThroughputReport {
+        machine: super::machine(),
+        model: cfg.model.clone(),
+        mode: mode_name(cfg.mode),
+        saturated,
+        nominal,
+    })
+}
+
+fn saturated(
+    exe: &Path,
+    cfg: &ThroughputConfig,
+    samples: &[PoseSample],
+) -> Result<Saturated, BenchError> {
+    let dom = BenchDomain::new("tput");
+    let robots = robot_names(cfg.robots.max(1))?;
+    let node = dom.config.node::<ipc::Service>("jointwatch-bench-acks")?;
+    let subs = subscribers(&node, &robots)?;
+    let n = cfg.samples_per_robot.max(4 * CREDIT);
+    let names: Vec<String> = robots.iter().map(ToString::to_string).collect();
+    let args = daemon_args(
+        &names,
+        &cfg.model,
+        cfg.mode,
+        ACK_EVERY,
+        n * robots.len() as u64,
+    );
+    let mut child = BenchChild::spawn(exe, "daemon", &args, &dom.config)?;
+    await_start(&mut child, &subs)?;
+    let mut pubs = publishers(&dom.config, &robots)?;
+    let mut acked = vec![0u64; robots.len()];
+    let done = |acked: &[u64]| acked.iter().all(|a| a + ACK_EVERY > n);
+    let cpu0 = process_cpu_seconds(child.pid()).unwrap_or(0.0);
+    let t0 = monotonic_ns();
+    let mut idle = 0u64;
+    while !done(&acked) {
+        let mut progress = false;
+        for (i, p) in pubs.iter_mut().enumerate() {
+            let in_flight = p.sent() - acked[i];
+            let batch = CREDIT
+                .saturating_sub(in_flight)
+                .min(n - p.sent())
+                .min(BATCH);
+            if batch > 0 {
+                let id = p.robot_id();
+                for _ in 0..batch {
+                    p.send_quiet(|seq, now| sample(samples, id, seq, now))?;
+                }
+                p.notify()?;
+                progress = true;
+            }
+            while let Ok(Some(e)) = subs[i].receive() {
+                if e.kind() == Some(EventKind::BenchTick) {
+                    acked[i] = acked[i].max(e.trigger_seq + 1);
+                }
+            }
+        }
+        if !progress {
+            idle += 1;
+            if idle % 65_536 == 0 {
+                child.check_alive()?;
+            }
+            std::hint::spin_loop();
+        }
+    }
+    let t1 = monotonic_ns();
+    let cpu1 = process_cpu_seconds(child.pid()).unwrap_or(cpu0);
+    // The daemon ends after the last samples.
+    for p in &mut pubs {
+        p.notify()?;
+    }
+    let summary = super::parse_daemon_summary(&child.finish(Duration::from_secs(30))?)?;
+    let seconds = (t1 - t0) as f64 / 1e9;
+    let total: u64 = acked.iter().sum();
+    let worst = summary
+        .robots
+        .iter()
+        .map(|r| r.processing_ns)
+        .max_by_key(|p| p[2])
+        .unwrap_or([0; 5]);
+    Ok(Saturated {
+        robots: robots.len(),
+        samples: total,
+        seconds,
+        samples_per_s: total as f64 / seconds,
+        lost: summary.robots.iter().map(|r| r.counters.lost).sum(),
+        daemon_cpu_share: (cpu1 - cpu0) / seconds,
+        processing_ns: [worst[0], worst[2]],
+    })
+}
+
+fn nominal(
+    exe: &Path,
+    cfg: &ThroughputConfig,
+    samples: &[PoseSample],
+) -> Result<Nominal, BenchError> {
+    const ROBOTS: usize = 10;
+    const RATE_HZ: f64 = 250.0;
+    let dom = BenchDomain::new("nominal");
+    let robots = robot_names(ROBOTS)?;
+    let node = dom.config.node::<ipc::Service>("jointwatch-bench-acks")?;
+    let subs = subscribers(&node, &robots)?;
+    let per_robot = (cfg.nominal_seconds * RATE_HZ).round().max(1.0) as u64;
+    let names: Vec<String> = robots.iter().map(ToString::to_string).collect();
+    let args = daemon_args(
+        &names,
+        &cfg.model,
+        WaitMode::Event,
+        0,
+        per_robot * ROBOTS as u64,
+    );
+    let mut child = BenchChild::spawn(exe, "daemon", &args, &dom.config)?;
+    await_start(&mut child, &subs)?;
+    let mut pubs = publishers(&dom.config, &robots)?;
+    // Robot r publishes at t0 + k / rate + r / (rate * robots): evenly spread, like separate
+    // producers with their own clocks.
+    let step_ns = (1e9 / (RATE_HZ * ROBOTS as f64)) as u64;
+    let cpu0 = process_cpu_seconds(child.pid()).unwrap_or(0.0);
+    let t0 = monotonic_ns() + 1_000_000;
+    for k in 0..per_robot * ROBOTS as u64 {
+        let deadline = t0 + k * step_ns;
+        let now = monotonic_ns();
+        if deadline > now {
+            std::thread::sleep(Duration::from_nanos(deadline - now));
+        }
+        let p = &mut pubs[(k % ROBOTS as u64) as usize];
+        let id = p.robot_id();
+        p.send(|seq, now| sample(samples, id, seq, now))?;
+    }
+    // Let the daemon take the last samples, then read its CPU time before it exits.
+    std::thread::sleep(Duration::from_millis(20));
+    let t1 = monotonic_ns();
+    let cpu1 = process_cpu_seconds(child.pid()).unwrap_or(cpu0);
+    let summary = super::parse_daemon_summary(&child.finish(Duration::from_secs(30))?)?;
+    let seconds = (t1 - t0) as f64 / 1e9;
+    let total: u64 = summary.robots.iter().map(|r| r.counters.samples_in).sum();
+    Ok(Nominal {
+        robots: ROBOTS,
+        rate_hz: RATE_HZ,
+        seconds,
+        samples: total,
+        lost: summary.robots.iter().map(|r| r.counters.lost).sum(),
+        daemon_cpu_share: (cpu1 - cpu0) / seconds,
+        cpu_ns_per_sample: (cpu1 - cpu0) * 1e9 / total.max(1) as f64,
+    })
+}

@@ -1,0 +1,229 @@
+//! `jointwatch bench`: cross-process latency and throughput benchmarks (see benches/README.md).
+
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use jointwatch::bench::{self, latency, relay, throughput};
+use jointwatch::daemon::WaitMode;
+use jointwatch_ipc::RobotName;
+
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// End-to-end latency, producer to daemon to subscriber, beside a raw two-hop iceoryx2
+    /// baseline measured in the same run.
+    Latency(LatencyArgs),
+    /// Samples per second one daemon thread sustains with K robots publishing flat out (no
+    /// sequence gaps), and its CPU share at 10 robots x 250 Hz.
+    Throughput(ThroughputArgs),
+    /// The baseline's relay process (started by `bench latency`).
+    #[command(hide = true)]
+    Relay(RelayArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct LatencyArgs {
+    /// How daemon, baseline relay and subscriber wait: event (sleep, woken by notifications) or
+    /// spin (busy-poll).
+    #[arg(long, value_enum, default_value = "event")]
+    mode: WaitMode,
+    /// Samples through each of daemon and baseline (over all rounds).
+    #[arg(long, default_value_t = 20_000)]
+    samples: u64,
+    /// Publish rate, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    rate: f64,
+    /// Every k-th sample makes the daemon publish an event (a bench tick).
+    #[arg(long, default_value_t = 1)]
+    every: u64,
+    /// Rounds: baseline and daemon alternate, so that drift on a shared machine hits both.
+    #[arg(long, default_value_t = 4)]
+    rounds: u32,
+    /// The daemon's model.
+    #[arg(long, default_value = jointwatch::daemon::DEFAULT_MODEL)]
+    model: String,
+    /// Print the report as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct ThroughputArgs {
+    /// Robots publishing at once.
+    #[arg(long, default_value_t = 4)]
+    robots: usize,
+    /// Samples per robot in the saturated run.
+    #[arg(long, default_value_t = 500_000)]
+    samples: u64,
+    /// How the daemon waits in the saturated run (the nominal run always sleeps: event).
+    #[arg(long, value_enum, default_value = "event")]
+    mode: WaitMode,
+    /// Length of the nominal-load run (10 robots at 250 Hz), s; 0 skips it.
+    #[arg(long, default_value_t = 10.0)]
+    nominal_seconds: f64,
+    /// The daemon's model.
+    #[arg(long, default_value = jointwatch::daemon::DEFAULT_MODEL)]
+    model: String,
+    /// Print the report as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct RelayArgs {
+    #[arg(long)]
+    robot: String,
+    #[arg(long, value_enum, default_value = "event")]
+    mode: WaitMode,
+    #[arg(long, default_value_t = 1)]
+    every: u64,
+    #[arg(long)]
+    exit_after_samples: u64,
+    #[command(flatten)]
+    ipc: super::IpcArgs,
+}
+
+pub fn run(c: BenchCommand) -> Result<ExitCode> {
+    let exe = std::env::current_exe().context("cannot find the jointwatch executable")?;
+    match c {
+        BenchCommand::Latency(a) => {
+            jointwatch::daemon::load_model(&a.model)
+                .with_context(|| format!("model {}", a.model))?;
+            let cfg = latency::LatencyConfig {
+                mode: a.mode,
+                samples: a.samples,
+                rate_hz: a.rate,
+                every: a.every.max(1),
+                model: a.model.clone(),
+                rounds: a.rounds,
+                warmup: 500,
+            };
+            eprintln!(
+                "bench latency: {} samples at {} Hz through daemon ({}) and raw relay, {} mode, {} rounds",
+                a.samples,
+                a.rate,
+                a.model,
+                bench::mode_name(a.mode),
+                a.rounds
+            );
+            let samples = bench::healthy_samples(4096, 0);
+            let r = latency::run(&exe, &cfg, &samples, |l| eprintln!("  {l}"))?;
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                print_latency(&r);
+            }
+        }
+        BenchCommand::Throughput(a) => {
+            jointwatch::daemon::load_model(&a.model)
+                .with_context(|| format!("model {}", a.model))?;
+            let cfg = throughput::ThroughputConfig {
+                robots: a.robots.max(1),
+                samples_per_robot: a.samples,
+                model: a.model.clone(),
+                mode: a.mode,
+                nominal_seconds: a.nominal_seconds,
+            };
+            eprintln!(
+                "bench throughput: {} robots x {} samples, daemon ({}) in {} mode; then 10 robots at 250 Hz for {} s",
+                cfg.robots,
+                a.samples,
+                a.model,
+                bench::mode_name(a.mode),
+                a.nominal_seconds
+            );
+            let samples = bench::healthy_samples(4096, 0);
+            let r = throughput::run(&exe, &cfg, &samples, |l| eprintln!("  {l}"))?;
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                print_throughput(&r);
+            }
+        }
+        BenchCommand::Relay(a) => {
+            let robot = RobotName::new(&a.robot)?;
+            let s = relay::run(
+                &a.ipc.domain(),
+                &robot,
+                a.mode,
+                a.every,
+                a.exit_after_samples,
+            )?;
+            println!("{}", serde_json::to_string(&s)?);
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn us(ns: u64) -> String {
+    format!("{:.1}", ns as f64 / 1e3)
+}
+
+fn print_latency(r: &latency::LatencyReport) {
+    println!(
+        "end-to-end latency, sample publish -> event receipt ({} mode, {} Hz, every {}. sample, model {})",
+        r.mode, r.rate_hz, r.every, r.model
+    );
+    println!("machine: {}", r.machine);
+    println!(
+        "{:<22} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8}",
+        "us", "p50", "p90", "p99", "p99.9", "max", "n"
+    );
+    for (name, p) in [
+        ("daemon (2 hops + work)", &r.daemon),
+        ("raw iceoryx2, 2 hops", &r.baseline),
+    ] {
+        println!(
+            "{:<22} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8}",
+            name,
+            us(p.p50),
+            us(p.p90),
+            us(p.p99),
+            us(p.p999),
+            us(p.max),
+            p.count
+        );
+    }
+    println!(
+        "ratio daemon / baseline: p50 {:.2}x, p90 {:.2}x, p99 {:.2}x",
+        r.ratio.p50, r.ratio.p90, r.ratio.p99
+    );
+    let c = &r.daemon_compute;
+    println!(
+        "daemon compute per sample (ns): p50 {} p90 {} p99 {} p99.9 {} max {}",
+        c.p50, c.p90, c.p99, c.p999, c.max
+    );
+    println!(
+        "events published/received: daemon {}/{}, baseline {}/{}",
+        r.daemon_events[0], r.daemon_events[1], r.baseline_events[0], r.baseline_events[1]
+    );
+}
+
+fn print_throughput(r: &throughput::ThroughputReport) {
+    let s = &r.saturated;
+    println!("daemon throughput ({} mode, model {})", r.mode, r.model);
+    println!("machine: {}", r.machine);
+    println!(
+        "saturated: {} robots, {:.0} samples/s ({} samples in {:.2} s), {} sequence gaps, daemon CPU {:.0}% of a core, processing p50 {} ns p99 {} ns",
+        s.robots,
+        s.samples_per_s,
+        s.samples,
+        s.seconds,
+        s.lost,
+        100.0 * s.daemon_cpu_share,
+        s.processing_ns[0],
+        s.processing_ns[1]
+    );
+    if let Some(n) = &r.nominal {
+        println!(
+            "nominal: {} robots at {} Hz for {:.1} s: daemon CPU {:.2}% of a core ({:.0} ns per sample), {} samples, {} gaps",
+            n.robots,
+            n.rate_hz,
+            n.seconds,
+            100.0 * n.daemon_cpu_share,
+            n.cpu_ns_per_sample,
+            n.samples,
+            n.lost
+        );
+    }
+}

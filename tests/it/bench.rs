@@ -1,0 +1,86 @@
+//! The cross-process benchmarks run end to end on small settings: every event the daemon and
+//! the baseline relay publish is received and timed, and the saturated throughput run loses no
+//! sample. (The figures themselves are for benches/README.md, not for assertions here.)
+
+use serde_json::Value;
+
+use super::cli::jw;
+
+fn json(out: &std::process::Output) -> Value {
+    assert!(
+        out.status.success(),
+        "failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("JSON report")
+}
+
+#[test]
+fn latency_bench_times_every_event_through_daemon_and_baseline() {
+    let out = jw(
+        &[
+            "bench",
+            "latency",
+            "--samples",
+            "1400",
+            "--rate",
+            "2000",
+            "--rounds",
+            "1",
+            "--json",
+        ],
+        "",
+    );
+    let r = json(&out);
+    for (target, events) in [("daemon", "daemon_events"), ("baseline", "baseline_events")] {
+        // 1400 samples, the first 500 not timed.
+        let n = r[target]["count"].as_u64().unwrap();
+        assert!(n >= 800, "{target}: {n} events timed: {r}");
+        assert!(r[target]["p50"].as_u64().unwrap() > 0, "{r}");
+        let e = r[events].as_array().unwrap();
+        assert_eq!(e[0], e[1], "{target}: published and received differ: {r}");
+    }
+    // The residual model infers from the 50th sample on; every inference is an event.
+    assert_eq!(r["daemon_events"][0].as_u64().unwrap(), 1400 - 49, "{r}");
+    assert!(r["ratio"]["p50"].as_f64().unwrap() > 0.0, "{r}");
+    assert!(
+        r["daemon_compute"]["count"].as_u64().unwrap() == 1400,
+        "{r}"
+    );
+}
+
+#[test]
+fn throughput_bench_loses_nothing_and_measures_the_nominal_load() {
+    let out = jw(
+        &[
+            "bench",
+            "throughput",
+            "--robots",
+            "2",
+            "--samples",
+            "4000",
+            "--nominal-seconds",
+            "1",
+            "--json",
+        ],
+        "",
+    );
+    let r = json(&out);
+    let s = &r["saturated"];
+    assert_eq!(s["lost"], 0, "{r}");
+    assert!(s["samples"].as_u64().unwrap() > 2 * (4000 - 32), "{r}");
+    assert!(s["samples_per_s"].as_f64().unwrap() > 0.0, "{r}");
+    let n = &r["nominal"];
+    assert_eq!(n["samples"], 2500, "{r}");
+    assert_eq!(n["lost"], 0, "{r}");
+    let share = n["daemon_cpu_share"].as_f64().unwrap();
+    assert!((0.0..1.0).contains(&share), "{r}");
+}
+
+#[test]
+fn bench_rejects_an_unknown_model() {
+    let out = jw(&["bench", "latency", "--model", "no-such-model.json"], "");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no-such-model.json"), "{err}");
+}

@@ -20,6 +20,7 @@ use super::{
     BenchChild, BenchDomain, BenchError, Percentiles, child_err, daemon_args, histogram, mode_name,
 };
 use crate::daemon::WaitMode;
+use crate::daemon::reactor::Reactor;
 use crate::producer::PosePublisher;
 
 /// What to measure.
@@ -35,10 +36,14 @@ pub struct LatencyConfig {
     pub every: u64,
     /// The daemon's model.
     pub model: String,
-    /// Rounds; each runs the baseline, then the daemon, on samples/rounds samples.
+    /// Rounds; each runs the baseline and the daemon (alternating which goes first) on
+    /// samples/rounds samples.
     pub rounds: u32,
     /// Samples at the start of each round whose events are not timed (warm-up).
     pub warmup: u64,
+    /// Pin the bench process (producer and subscriber) to CPU 0 and the process under test
+    /// to CPU 1, so that wake-ups cross the same two cores on both paths.
+    pub pin: bool,
 }
 
 /// Daemon over baseline at three percentiles.
@@ -67,6 +72,8 @@ pub struct LatencyReport {
     pub every: u64,
     /// Rounds.
     pub rounds: u32,
+    /// Whether the processes were pinned (bench on CPU 0, daemon or relay on CPU 1).
+    pub pinned: bool,
     /// Publish to receipt through the daemon, ns.
     pub daemon: Percentiles,
     /// Publish to receipt through the raw relay, ns.
@@ -102,12 +109,23 @@ pub fn run(
     mut progress: impl FnMut(&str),
 ) -> Result<LatencyReport, BenchError> {
     let rounds = cfg.rounds.max(1);
+    let pinned = super::pin_bench_side(cfg.pin);
+    let cfg = &LatencyConfig {
+        pin: pinned,
+        ..cfg.clone()
+    };
     let per_round = (cfg.samples / u64::from(rounds)).max(cfg.warmup + 1);
     let (mut d, mut b) = (histogram(), histogram());
     let (mut de, mut be) = ([0u64; 2], [0u64; 2]);
     let mut compute = Percentiles::default();
     for r in 0..rounds {
-        for target in [Target::Relay, Target::Daemon] {
+        // Alternate which goes first, so that neither always runs on a machine just woken up.
+        let order = if r % 2 == 0 {
+            [Target::Relay, Target::Daemon]
+        } else {
+            [Target::Daemon, Target::Relay]
+        };
+        for target in order {
             let res = round(
                 exe,
                 target,
@@ -151,6 +169,7 @@ pub fn run(
         rate_hz: cfg.rate_hz,
         every: cfg.every,
         rounds,
+        pinned,
         daemon: dp,
         baseline: bp,
         ratio: Ratios {
@@ -178,14 +197,12 @@ fn round(
     let (ready_tx, ready_rx) = crossbeam::channel::bounded::<Result<(), String>>(1);
     let (started_tx, started_rx) = crossbeam::channel::bounded::<()>(1);
     let sub = {
-        let (dc, robot, stop, mode, warmup) = (
-            dom.config.clone(),
-            robot.clone(),
-            stop.clone(),
-            cfg.mode,
-            cfg.warmup,
-        );
+        let (dc, robot, stop) = (dom.config.clone(), robot.clone(), stop.clone());
+        let (mode, warmup, pin) = (cfg.mode, cfg.warmup, cfg.pin);
         std::thread::spawn(move || {
+            if pin {
+                super::pin_to_cpu(0, 0);
+            }
             subscriber(&dc, &robot, mode, warmup, &stop, ready_tx, started_tx)
         })
     };
@@ -214,6 +231,9 @@ fn round(
         "relay"
     };
     let mut child = BenchChild::spawn(exe, what, &args, &dom.config)?;
+    if cfg.pin {
+        super::pin_to_cpu(child.pid(), 1);
+    }
     let started = Instant::now();
     while started_rx.recv_timeout(Duration::from_millis(50)).is_err() {
         child.check_alive()?;
@@ -303,7 +323,12 @@ fn subscriber(
     let setup = || -> Result<_, jointwatch_ipc::IpcError> {
         let node = dc.node::<ipc::Service>("jointwatch-bench-subscriber")?;
         let ch = services::fault(&node, robot)?;
-        Ok((ch.subscriber()?, ch.listener()?, node))
+        // A spinning subscriber has no listener (nothing to notify).
+        let listener = match mode {
+            WaitMode::Event => Some(ch.listener()?),
+            WaitMode::Spin => None,
+        };
+        Ok((ch.subscriber()?, listener, node))
     };
     let (sub, listener, _node) = match setup() {
         Ok(p) => {
@@ -315,13 +340,31 @@ fn subscriber(
             return Err(e.to_string());
         }
     };
+    // It waits as daemon and relay do (epoll on the listener), so that waiting costs the same
+    // on both paths.
+    let mut reactor = Reactor::new().map_err(|e| format!("epoll: {e}"))?;
+    if let Some(l) = &listener {
+        // SAFETY: the listener outlives the reactor's use of its descriptor.
+        let fd = unsafe { l.file_descriptor().native_handle() };
+        reactor.add(fd, 0).map_err(|e| format!("epoll: {e}"))?;
+    }
     let mut hist = histogram();
     let mut received = 0u64;
     loop {
         if mode == WaitMode::Event {
-            let _ = listener.timed_wait(|_| {}, Duration::from_millis(10));
+            let _ = reactor.wait(10);
         }
-        while let Ok(Some(e)) = sub.receive() {
+        let mut drained = false;
+        loop {
+            let Ok(Some(e)) = sub.receive() else {
+                let Some(l) = listener.as_ref().filter(|_| !drained) else {
+                    break;
+                };
+                // Consume the wake-up after the first drain, then look once more.
+                let _ = l.try_wait(|_| {});
+                drained = true;
+                continue;
+            };
             let now = monotonic_ns();
             match e.kind() {
                 Some(EventKind::BenchTick) => {

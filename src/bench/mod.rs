@@ -143,6 +143,35 @@ impl BenchChild {
     }
 }
 
+/// CPUs online (not limited by this thread's affinity, unlike `available_parallelism`).
+pub fn online_cpus() -> usize {
+    // SAFETY: sysconf with a valid name has no preconditions.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) };
+    usize::try_from(n).unwrap_or(1).max(1)
+}
+
+/// Pins the calling thread to CPU 0 (the bench side) when `want` and the machine has two CPUs
+/// or more; whether it did.
+pub fn pin_bench_side(want: bool) -> bool {
+    want && online_cpus() >= 2 && pin_to_cpu(0, 0)
+}
+
+/// Pins process or thread `tid` (0: the calling thread) to CPU `cpu`; false when the system
+/// refused (fewer CPUs, or a restricted cpuset).
+pub fn pin_to_cpu(tid: u32, cpu: usize) -> bool {
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET and sched_setaffinity get a
+    // pointer to it and its size.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(
+            tid as libc::pid_t,
+            std::mem::size_of::<libc::cpu_set_t>(),
+            &set,
+        ) == 0
+    }
+}
+
 /// The daemon arguments a benchmark uses.
 pub fn daemon_args(
     robots: &[String],
@@ -231,7 +260,7 @@ pub fn machine() -> String {
                 .map(|(_, v)| v.trim().to_string())
         })
         .unwrap_or_else(|| "unknown CPU".into());
-    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let cores = online_cpus();
     let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease")
         .map(|s| s.trim().to_string())
         .unwrap_or_default();

@@ -1,7 +1,9 @@
 //! The latency baseline: a raw iceoryx2 relay with no jointwatch work in it. It receives pose
 //! samples and, for every k-th one, publishes a fault-event-sized message carrying the sample's
 //! times, waking in the same mode as the daemon. Two hops through it (producer to relay to
-//! subscriber) are what the daemon's end-to-end latency is compared with.
+//! subscriber) are what the daemon's end-to-end latency is compared with. In event mode it waits
+//! as the daemon does (epoll on the listener's descriptor), so that the comparison isolates
+//! jointwatch's own work.
 
 use std::time::Duration;
 
@@ -13,6 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use super::BenchError;
 use crate::daemon::WaitMode;
+use crate::daemon::reactor::{Reactor, Woken};
 
 /// What a relay run did.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize)]
@@ -78,6 +81,17 @@ pub fn run(
             }
         }
     };
+    let mut reactor = Reactor::new().map_err(|e| BenchError::Child {
+        what: "relay".into(),
+        detail: format!("epoll: {e}"),
+    })?;
+    // SAFETY: the listener outlives the reactor's use of its descriptor (both live for this
+    // call).
+    let fd = unsafe { listener.file_descriptor().native_handle() };
+    reactor.add(fd, 0).map_err(|e| BenchError::Child {
+        what: "relay".into(),
+        detail: format!("epoll: {e}"),
+    })?;
     let mut spins = 0u64;
     while sum.samples < samples {
         match mode {
@@ -89,9 +103,14 @@ pub fn run(
                 }
                 std::hint::spin_loop();
             }
-            WaitMode::Event => match listener.timed_wait(|_| {}, Duration::from_millis(100)) {
-                Ok(_) => {
+            WaitMode::Event => match reactor.wait(100) {
+                Ok(Woken::Ready(_)) => {
+                    // The daemon's order: drain, consume the wake-up, drain again.
                     drain(&mut sum);
+                    let _ = listener.try_wait(|_| {});
+                    drain(&mut sum);
+                }
+                Ok(Woken::Timeout | Woken::Interrupted) => {
                     if node.wait(Duration::ZERO).is_err() {
                         break;
                     }

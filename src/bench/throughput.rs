@@ -40,6 +40,8 @@ pub struct ThroughputConfig {
     pub mode: WaitMode,
     /// Length of the nominal-load run, s (0 skips it).
     pub nominal_seconds: f64,
+    /// Pin the publisher to CPU 0 and the daemon to CPU 1.
+    pub pin: bool,
 }
 
 /// The saturated run.
@@ -90,6 +92,8 @@ pub struct ThroughputReport {
     pub model: String,
     /// Wait mode.
     pub mode: &'static str,
+    /// Whether the publisher ran on CPU 0 and the daemon on CPU 1.
+    pub pinned: bool,
     /// As fast as the daemon goes.
     pub saturated: Saturated,
     /// 10 robots at 250 Hz.
@@ -158,6 +162,11 @@ pub fn run(
     samples: &[PoseSample],
     mut progress: impl FnMut(&str),
 ) -> Result<ThroughputReport, BenchError> {
+    let pinned = super::pin_bench_side(cfg.pin);
+    let cfg = &ThroughputConfig {
+        pin: pinned,
+        ..cfg.clone()
+    };
     let saturated = saturated(exe, cfg, samples)?;
     progress(&format!(
         "saturated: {} robots, {} samples in {:.2} s = {:.0} samples/s, {} lost, daemon CPU {:.0}%",
@@ -187,6 +196,7 @@ pub fn run(
         machine: super::machine(),
         model: cfg.model.clone(),
         mode: mode_name(cfg.mode),
+        pinned,
         saturated,
         nominal,
     })
@@ -211,6 +221,9 @@ fn saturated(
         n * robots.len() as u64,
     );
     let mut child = BenchChild::spawn(exe, "daemon", &args, &dom.config)?;
+    if cfg.pin {
+        super::pin_to_cpu(child.pid(), 1);
+    }
     await_start(&mut child, &subs)?;
     let mut pubs = publishers(&dom.config, &robots)?;
     let mut acked = vec![0u64; robots.len()];
@@ -295,6 +308,9 @@ fn nominal(
         per_robot * ROBOTS as u64,
     );
     let mut child = BenchChild::spawn(exe, "daemon", &args, &dom.config)?;
+    if cfg.pin {
+        super::pin_to_cpu(child.pid(), 1);
+    }
     await_start(&mut child, &subs)?;
     let mut pubs = publishers(&dom.config, &robots)?;
     // Robot r publishes at t0 + k / rate + r / (rate * robots): evenly spread, like separate

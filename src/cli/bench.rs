@@ -42,6 +42,10 @@ pub struct LatencyArgs {
     /// The daemon's model.
     #[arg(long, default_value = jointwatch::daemon::DEFAULT_MODEL)]
     model: String,
+    /// Do not pin the processes (by default the bench process runs on CPU 0 and the daemon or
+    /// relay on CPU 1).
+    #[arg(long)]
+    no_pin: bool,
     /// Print the report as JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -64,6 +68,10 @@ pub struct ThroughputArgs {
     /// The daemon's model.
     #[arg(long, default_value = jointwatch::daemon::DEFAULT_MODEL)]
     model: String,
+    /// Do not pin the processes (by default the publisher runs on CPU 0 and the daemon on
+    /// CPU 1).
+    #[arg(long)]
+    no_pin: bool,
     /// Print the report as JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -97,6 +105,7 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
                 model: a.model.clone(),
                 rounds: a.rounds,
                 warmup: 500,
+                pin: !a.no_pin,
             };
             eprintln!(
                 "bench latency: {} samples at {} Hz through daemon ({}) and raw relay, {} mode, {} rounds",
@@ -123,6 +132,7 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
                 model: a.model.clone(),
                 mode: a.mode,
                 nominal_seconds: a.nominal_seconds,
+                pin: !a.no_pin,
             };
             eprintln!(
                 "bench throughput: {} robots x {} samples, daemon ({}) in {} mode; then 10 robots at 250 Hz for {} s",
@@ -202,7 +212,15 @@ fn print_latency(r: &latency::LatencyReport) {
 fn print_throughput(r: &throughput::ThroughputReport) {
     let s = &r.saturated;
     println!("daemon throughput ({} mode, model {})", r.mode, r.model);
-    println!("machine: {}", r.machine);
+    println!(
+        "machine: {}{}",
+        r.machine,
+        if r.pinned {
+            "; publisher on CPU 0, daemon on CPU 1"
+        } else {
+            ""
+        }
+    );
     println!(
         "saturated: {} robots, {:.0} samples/s ({} samples in {:.2} s), {} sequence gaps, daemon CPU {:.0}% of a core, processing p50 {} ns p99 {} ns",
         s.robots,

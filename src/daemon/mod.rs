@@ -7,7 +7,7 @@
 
 pub mod config;
 pub mod metrics;
-mod reactor;
+pub mod reactor;
 mod robot;
 pub mod watchdog;
 

@@ -1,6 +1,7 @@
 //! Criterion benches of the daemon's per-sample work: the fixed-size MLP forward pass of every
 //! shipped model, and one whole engine step (check, window, features, network, decision) for
-//! each shipped model. `cargo bench --bench daemon_step`.
+//! each shipped model, with the f64 training form of the network as the baseline measured in the
+//! same run. `cargo bench --bench daemon_step`.
 
 use std::hint::black_box;
 use std::sync::Arc;
@@ -17,6 +18,15 @@ fn mlp(c: &mut Criterion) {
     let x = [0.1, -0.2, 0.3, 0.4, -0.5, 0.6];
     c.bench_function("fixed mlp 6-13-6 forward (paper network)", |b| {
         b.iter(|| net.forward(black_box(&x)))
+    });
+    // The baseline in the same run: the f64 training form of the same network.
+    let f64_net = paper.mlp();
+    let (mut h, mut y) = ([0.0; 13], [0.0; 6]);
+    c.bench_function("mlp 6-13-6 forward (f64 training form, baseline)", |b| {
+        b.iter(|| {
+            f64_net.forward_into(black_box(&x), &mut h, &mut y);
+            y[0]
+        })
     });
     let residual =
         ModelFile::from_json(jointwatch::daemon::BUILTIN_RESIDUAL_MODEL, "residual").unwrap();

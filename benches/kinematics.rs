@@ -12,6 +12,10 @@ fn kinematics(c: &mut Criterion) {
     let q = [20.0, -70.0, 80.0, -30.0, 50.0, 60.0];
     let pose = m.fk(&q);
     c.bench_function("fk ur10", |b| b.iter(|| m.fk(black_box(&q))));
+    let chain = jointwatch::kin::Chain::new(&m);
+    c.bench_function("fk ur10 (precomputed chain, the daemon's)", |b| {
+        b.iter(|| chain.frames(black_box(&q)).tool)
+    });
     c.bench_function("jacobian ur10", |b| b.iter(|| m.jacobian(black_box(&q))));
     c.bench_function("ik ur10 (all 8)", |b| {
         b.iter(|| m.ik(black_box(&pose)).unwrap())

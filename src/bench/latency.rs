@@ -1,9 +1,13 @@
 //! `jointwatch bench latency`: producer to daemon to subscriber, across processes. The bench
 //! process publishes healthy samples at a steady rate, a daemon child (run with a bench setting
 //! that makes every k-th sample produce an event) processes them, and a subscriber thread in the
-//! bench process takes the time from each sample's publish to its event's receipt. In the same
-//! run, alternating round by round, the same measurement through a raw iceoryx2 relay (two hops,
-//! the same payloads, the same wake-up mode) is the baseline the daemon is compared with.
+//! bench process takes the time from each sample's publish to its event's receipt.
+//!
+//! The baseline runs at the same time: a raw iceoryx2 relay child (two hops, the same payloads,
+//! the same wake-up mode and core) serves a second robot, and the producer interleaves the two
+//! robots' samples half a period apart. Both paths thus see the same machine state; on a
+//! virtual machine whose wake-up latency drifts by tens of microseconds from one second to the
+//! next, measuring them one after the other would compare the drift.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -41,8 +45,9 @@ pub struct LatencyConfig {
     pub rounds: u32,
     /// Samples at the start of each round whose events are not timed (warm-up).
     pub warmup: u64,
-    /// Pin the bench process (producer and subscriber) to CPU 0 and the process under test
-    /// to CPU 1, so that wake-ups cross the same two cores on both paths.
+    /// Pin the producer (and, on two cores, the subscriber) to CPU 0, the processes under test
+    /// to CPU 1 and, with three cores or more, the subscriber to CPU 2, so that wake-ups cross
+    /// the same cores on both paths.
     pub pin: bool,
 }
 
@@ -80,6 +85,11 @@ pub struct LatencyReport {
     pub baseline: Percentiles,
     /// Daemon over baseline.
     pub ratio: Ratios,
+    /// Daemon path split at the daemon's decision time stamp: publish to decision (hop 1 and
+    /// its wake-up), decision to receipt (the work after it, publishing, hop 2 and its wake-up).
+    pub daemon_hops: [Percentiles; 2],
+    /// The same split of the baseline path (its relay stamps the time it received the sample).
+    pub baseline_hops: [Percentiles; 2],
     /// The daemon's own per-sample compute time (receive to events published), ns, last round.
     pub daemon_compute: Percentiles,
     /// Events the daemon published / the subscriber received (all rounds, warm-up included).
@@ -88,17 +98,47 @@ pub struct LatencyReport {
     pub baseline_events: [u64; 2],
 }
 
-#[derive(Clone, Copy, PartialEq)]
-enum Target {
-    Daemon,
-    Relay,
-}
-
-struct Round {
+/// What one path (daemon or relay) of one round gave.
+struct Leg {
     hist: Histogram<u64>,
+    /// Publish to the relay's or daemon's decision time stamp (hop 1 with its wake-up).
+    hop1: Histogram<u64>,
+    /// Decision to receipt (work, publish, hop 2 with its wake-up).
+    hop2: Histogram<u64>,
     published: u64,
     received: u64,
-    compute: Option<Percentiles>,
+}
+
+/// Merged figures of one path over all rounds.
+struct Merged {
+    e2e: Histogram<u64>,
+    hop1: Histogram<u64>,
+    hop2: Histogram<u64>,
+    events: [u64; 2],
+}
+
+impl Merged {
+    fn new() -> Self {
+        Merged {
+            e2e: histogram(),
+            hop1: histogram(),
+            hop2: histogram(),
+            events: [0; 2],
+        }
+    }
+
+    fn add(&mut self, l: &Leg) -> Result<(), BenchError> {
+        for (a, b) in [
+            (&mut self.e2e, &l.hist),
+            (&mut self.hop1, &l.hop1),
+            (&mut self.hop2, &l.hop2),
+        ] {
+            a.add(b).map_err(|e| child_err("histogram", e))?;
+        }
+        self.events[0] += l.published;
+        self.events[1] += l.received;
+        Ok(())
+    }
 }
 
 /// Runs the benchmark; `progress` gets a line per round.
@@ -115,52 +155,43 @@ pub fn run(
         ..cfg.clone()
     };
     let per_round = (cfg.samples / u64::from(rounds)).max(cfg.warmup + 1);
-    let (mut d, mut b) = (histogram(), histogram());
-    let (mut de, mut be) = ([0u64; 2], [0u64; 2]);
+    let (mut d, mut b) = (Merged::new(), Merged::new());
     let mut compute = Percentiles::default();
     for r in 0..rounds {
-        // Alternate which goes first, so that neither always runs on a machine just woken up.
-        let order = if r % 2 == 0 {
-            [Target::Relay, Target::Daemon]
-        } else {
-            [Target::Daemon, Target::Relay]
+        // Event mode: both paths at once, interleaved. Spin mode: one after the other (two
+        // spinning processes would share the one core they are pinned to), alternating which
+        // goes first.
+        let plan: Vec<[bool; 2]> = match (cfg.mode, r % 2) {
+            (WaitMode::Event, _) => vec![[true, true]],
+            (WaitMode::Spin, 0) => vec![[true, false], [false, true]],
+            (WaitMode::Spin, _) => vec![[false, true], [true, false]],
         };
-        for target in order {
-            let res = round(
-                exe,
-                target,
-                cfg,
-                samples,
-                per_round,
-                &format!("{r}{}", target as u8),
-            )?;
-            let name = if target == Target::Daemon {
-                "daemon"
-            } else {
-                "baseline"
-            };
-            let p = Percentiles::of(&res.hist);
-            progress(&format!(
-                "round {}/{rounds} {name}: {} events timed, p50 {:.1} us, p99 {:.1} us",
-                r + 1,
-                p.count,
-                p.p50 as f64 / 1e3,
-                p.p99 as f64 / 1e3
-            ));
-            let (h, e) = if target == Target::Daemon {
-                (&mut d, &mut de)
-            } else {
-                (&mut b, &mut be)
-            };
-            h.add(&res.hist).map_err(|e| child_err("histogram", e))?;
-            e[0] += res.published;
-            e[1] += res.received;
-            if let Some(c) = res.compute {
+        let (mut pd, mut pb) = (Percentiles::default(), Percentiles::default());
+        for (k, active) in plan.iter().enumerate() {
+            let (relay, daemon) =
+                round(exe, cfg, samples, per_round, &format!("{r}_{k}"), *active)?;
+            if let Some(l) = relay {
+                b.add(&l)?;
+                pb = Percentiles::of(&l.hist);
+            }
+            if let Some((l, c)) = daemon {
+                d.add(&l)?;
+                pd = Percentiles::of(&l.hist);
                 compute = c;
             }
         }
+        progress(&format!(
+            "round {}/{rounds}: daemon p50 {:.1} us p99 {:.1} us; baseline p50 {:.1} us p99 {:.1} us ({} + {} events timed)",
+            r + 1,
+            pd.p50 as f64 / 1e3,
+            pd.p99 as f64 / 1e3,
+            pb.p50 as f64 / 1e3,
+            pb.p99 as f64 / 1e3,
+            pd.count,
+            pb.count
+        ));
     }
-    let (dp, bp) = (Percentiles::of(&d), Percentiles::of(&b));
+    let (dp, bp) = (Percentiles::of(&d.e2e), Percentiles::of(&b.e2e));
     let ratio = |a: u64, b: u64| a as f64 / (b.max(1)) as f64;
     Ok(LatencyReport {
         machine: super::machine(),
@@ -177,46 +208,58 @@ pub fn run(
             p90: ratio(dp.p90, bp.p90),
             p99: ratio(dp.p99, bp.p99),
         },
+        daemon_hops: [Percentiles::of(&d.hop1), Percentiles::of(&d.hop2)],
+        baseline_hops: [Percentiles::of(&b.hop1), Percentiles::of(&b.hop2)],
         daemon_compute: compute,
-        daemon_events: de,
-        baseline_events: be,
+        daemon_events: d.events,
+        baseline_events: b.events,
     })
 }
 
+/// What a round gave: the relay's path, and the daemon's with its compute time (for the paths
+/// that were active).
+type RoundLegs = (Option<Leg>, Option<(Leg, Percentiles)>);
+
+/// The two robots of a round: 0 goes through the relay, 1 through the daemon.
+const ROBOTS: [&str; 2] = ["bench-relay", "bench-daemon"];
+
+/// One round with the active paths (relay, daemon) side by side; returns what each active
+/// path gave (the daemon's with its own compute time).
 fn round(
     exe: &Path,
-    target: Target,
     cfg: &LatencyConfig,
     samples: &[PoseSample],
     n: u64,
     tag: &str,
-) -> Result<Round, BenchError> {
+    active: [bool; 2],
+) -> Result<RoundLegs, BenchError> {
     let dom = BenchDomain::new(&format!("lat{tag}"));
-    let robot = RobotName::new("bench")?;
+    let robots = [RobotName::new(ROBOTS[0])?, RobotName::new(ROBOTS[1])?];
     let stop = Arc::new(AtomicBool::new(false));
     let (ready_tx, ready_rx) = crossbeam::channel::bounded::<Result<(), String>>(1);
-    let (started_tx, started_rx) = crossbeam::channel::bounded::<()>(1);
+    let (started_tx, started_rx) = crossbeam::channel::bounded::<usize>(4);
     let sub = {
-        let (dc, robot, stop) = (dom.config.clone(), robot.clone(), stop.clone());
+        let (dc, robots, stop) = (dom.config.clone(), robots.clone(), stop.clone());
         let (mode, warmup, pin) = (cfg.mode, cfg.warmup, cfg.pin);
         std::thread::spawn(move || {
             if pin {
-                super::pin_to_cpu(0, 0);
+                // On two cores the subscriber shares CPU 0 with the producer; with three or
+                // more it gets its own.
+                super::pin_to_cpu(0, if super::online_cpus() >= 3 { 2 } else { 0 });
             }
-            subscriber(&dc, &robot, mode, warmup, &stop, ready_tx, started_tx)
+            subscriber(&dc, &robots, mode, warmup, &stop, ready_tx, started_tx)
         })
     };
     ready_rx
         .recv()
         .map_err(|e| child_err("subscriber", e))?
         .map_err(|e| child_err("subscriber", e))?;
-    let args: Vec<String> = match target {
-        Target::Daemon => daemon_args(&[robot.to_string()], &cfg.model, cfg.mode, cfg.every, n),
-        Target::Relay => vec![
+    let args: [Vec<String>; 2] = [
+        vec![
             "bench".into(),
             "relay".into(),
             "--robot".into(),
-            robot.to_string(),
+            ROBOTS[0].into(),
             "--mode".into(),
             mode_name(cfg.mode).into(),
             "--every".into(),
@@ -224,113 +267,159 @@ fn round(
             "--exit-after-samples".into(),
             n.to_string(),
         ],
-    };
-    let what = if target == Target::Daemon {
-        "daemon"
-    } else {
-        "relay"
-    };
-    let mut child = BenchChild::spawn(exe, what, &args, &dom.config)?;
-    if cfg.pin {
-        super::pin_to_cpu(child.pid(), 1);
-    }
-    let started = Instant::now();
-    while started_rx.recv_timeout(Duration::from_millis(50)).is_err() {
-        child.check_alive()?;
-        if started.elapsed() > Duration::from_secs(20) {
-            return Err(child_err(what, "sent no start event within 20 s"));
+        daemon_args(&[ROBOTS[1].to_string()], &cfg.model, cfg.mode, cfg.every, n),
+    ];
+    let mut children: [Option<BenchChild>; 2] = [None, None];
+    for t in 0..2 {
+        if active[t] {
+            let c = BenchChild::spawn(exe, ["relay", "daemon"][t], &args[t], &dom.config)?;
+            if cfg.pin {
+                super::pin_to_cpu(c.pid(), 1);
+            }
+            children[t] = Some(c);
         }
     }
-    let mut publisher = PosePublisher::new(&dom.config, &robot)?;
+    let started = Instant::now();
+    let mut up = [!active[0], !active[1]];
+    while !up.iter().all(|u| *u) {
+        if let Ok(i) = started_rx.recv_timeout(Duration::from_millis(50)) {
+            up[i] = true;
+        }
+        for c in children.iter_mut().flatten() {
+            c.check_alive()?;
+        }
+        if started.elapsed() > Duration::from_secs(20) {
+            return Err(child_err(
+                "relay or daemon",
+                "sent no start event within 20 s",
+            ));
+        }
+    }
+    let mut publishers = Vec::new();
+    for t in 0..2 {
+        if active[t] {
+            publishers.push((t, PosePublisher::new(&dom.config, &robots[t])?));
+        }
+    }
     let period_ns = (1e9 / cfg.rate_hz.max(1.0)) as u64;
     let t0 = monotonic_ns() + 1_000_000;
     for k in 0..n {
-        let deadline = t0 + k * period_ns;
-        loop {
+        for (t, publisher) in &mut publishers {
+            // The daemon's samples fall half a period after the relay's.
+            let deadline = t0 + k * period_ns + *t as u64 * period_ns / 2;
             let now = monotonic_ns();
-            if now >= deadline {
-                break;
+            if deadline > now {
+                // Sleep, never spin: on a small machine a spinning producer would take the
+                // core a spinning daemon or subscriber needs. Each sample carries its own
+                // publish time, so when it goes out does not matter.
+                std::thread::sleep(Duration::from_nanos(deadline - now));
             }
-            // Sleep, never spin: on a small machine a spinning producer would take the core
-            // a spinning daemon or subscriber needs. When a sample goes out does not matter;
-            // each carries its own publish time.
-            std::thread::sleep(Duration::from_nanos(deadline - now));
+            let s = samples[(k as usize) % samples.len()];
+            let robot_id = publisher.robot_id();
+            publisher.send(|seq, now| PoseSample {
+                robot_id,
+                seq,
+                sensor_time_ns: 1_000_000_000 + seq * 4_000_000,
+                publish_time_ns: now,
+                ..s
+            })?;
         }
-        let s = samples[(k as usize) % samples.len()];
-        let robot_id = publisher.robot_id();
-        publisher.send(|seq, now| PoseSample {
-            robot_id,
-            seq,
-            sensor_time_ns: 1_000_000_000 + seq * 4_000_000,
-            publish_time_ns: now,
-            ..s
-        })?;
     }
-    let out = child.finish(Duration::from_secs(30))?;
+    let [relay, daemon] = children;
+    let relay_out = relay
+        .map(|c| c.finish(Duration::from_secs(30)))
+        .transpose()?;
+    let daemon_out = daemon
+        .map(|c| c.finish(Duration::from_secs(30)))
+        .transpose()?;
     // Let the last events arrive, then stop the subscriber.
     std::thread::sleep(Duration::from_millis(200));
     stop.store(true, Ordering::Relaxed);
-    let (hist, received) = sub
+    let [rt, dt] = sub
         .join()
         .map_err(|_| child_err("subscriber", "panicked"))?
         .map_err(|e| child_err("subscriber", e))?;
-    let (published, compute) = match target {
-        Target::Daemon => {
-            let s = super::parse_daemon_summary(&out)?;
-            let r = s
+    let relay_leg = match relay_out {
+        Some(out) => {
+            let line = out.lines().rev().find(|l| l.starts_with('{')).unwrap_or("");
+            let rs: super::relay::RelaySummary = serde_json::from_str(line)
+                .map_err(|e| child_err("relay", format!("unreadable summary ({e}): {out:?}")))?;
+            Some(Leg {
+                hist: rt.e2e,
+                hop1: rt.hop1,
+                hop2: rt.hop2,
+                published: rs.events,
+                received: rt.received,
+            })
+        }
+        None => None,
+    };
+    let daemon_leg = match daemon_out {
+        Some(out) => {
+            let ds = super::parse_daemon_summary(&out)?;
+            let r = ds
                 .robots
                 .first()
                 .ok_or_else(|| child_err("daemon", "summary without robots"))?;
             let p = r.processing_ns;
-            // events_out counts the start event too.
-            (
-                r.counters.events_out.saturating_sub(1),
-                Some(Percentiles {
-                    count: r.counters.samples_in,
-                    p50: p[0],
-                    p90: p[1],
-                    p99: p[2],
-                    p999: p[3],
-                    max: p[4],
-                }),
-            )
+            let compute = Percentiles {
+                count: r.counters.samples_in,
+                p50: p[0],
+                p90: p[1],
+                p99: p[2],
+                p999: p[3],
+                max: p[4],
+            };
+            Some((
+                Leg {
+                    hist: dt.e2e,
+                    hop1: dt.hop1,
+                    hop2: dt.hop2,
+                    // events_out counts the start event too.
+                    published: r.counters.events_out.saturating_sub(1),
+                    received: dt.received,
+                },
+                compute,
+            ))
         }
-        Target::Relay => {
-            let line = out.lines().rev().find(|l| l.starts_with('{')).unwrap_or("");
-            let s: super::relay::RelaySummary = serde_json::from_str(line)
-                .map_err(|e| child_err("relay", format!("unreadable summary ({e}): {out:?}")))?;
-            (s.events, None)
-        }
+        None => None,
     };
-    Ok(Round {
-        hist,
-        published,
-        received,
-        compute,
-    })
+    Ok((relay_leg, daemon_leg))
 }
 
-/// The subscriber: times every bench tick from its sample's publish to now.
+/// What the subscriber measured on one path.
+struct Timed {
+    e2e: Histogram<u64>,
+    hop1: Histogram<u64>,
+    hop2: Histogram<u64>,
+    received: u64,
+}
+
+/// The subscriber: times every bench tick from its sample's publish to now, per robot.
 fn subscriber(
     dc: &DomainConfig,
-    robot: &RobotName,
+    robots: &[RobotName; 2],
     mode: WaitMode,
     warmup: u64,
     stop: &AtomicBool,
     ready: crossbeam::channel::Sender<Result<(), String>>,
-    started: crossbeam::channel::Sender<()>,
-) -> Result<(Histogram<u64>, u64), String> {
+    started: crossbeam::channel::Sender<usize>,
+) -> Result<[Timed; 2], String> {
     let setup = || -> Result<_, jointwatch_ipc::IpcError> {
         let node = dc.node::<ipc::Service>("jointwatch-bench-subscriber")?;
-        let ch = services::fault(&node, robot)?;
-        // A spinning subscriber has no listener (nothing to notify).
-        let listener = match mode {
-            WaitMode::Event => Some(ch.listener()?),
-            WaitMode::Spin => None,
-        };
-        Ok((ch.subscriber()?, listener, node))
+        let mut ports = Vec::new();
+        for r in robots {
+            let ch = services::fault(&node, r)?;
+            // A spinning subscriber has no listener (nothing to notify).
+            let listener = match mode {
+                WaitMode::Event => Some(ch.listener()?),
+                WaitMode::Spin => None,
+            };
+            ports.push((ch.subscriber()?, listener));
+        }
+        Ok((ports, node))
     };
-    let (sub, listener, _node) = match setup() {
+    let (ports, _node) = match setup() {
         Ok(p) => {
             let _ = ready.send(Ok(()));
             p
@@ -340,47 +429,60 @@ fn subscriber(
             return Err(e.to_string());
         }
     };
-    // It waits as daemon and relay do (epoll on the listener), so that waiting costs the same
-    // on both paths.
+    // It waits as daemon and relay do (epoll on the listeners).
     let mut reactor = Reactor::new().map_err(|e| format!("epoll: {e}"))?;
-    if let Some(l) = &listener {
-        // SAFETY: the listener outlives the reactor's use of its descriptor.
-        let fd = unsafe { l.file_descriptor().native_handle() };
-        reactor.add(fd, 0).map_err(|e| format!("epoll: {e}"))?;
+    for (i, (_, l)) in ports.iter().enumerate() {
+        if let Some(l) = l {
+            // SAFETY: the listener outlives the reactor's use of its descriptor.
+            let fd = unsafe { l.file_descriptor().native_handle() };
+            reactor
+                .add(fd, i as u64)
+                .map_err(|e| format!("epoll: {e}"))?;
+        }
     }
-    let mut hist = histogram();
-    let mut received = 0u64;
+    let mut timed = [0, 1].map(|_| Timed {
+        e2e: histogram(),
+        hop1: histogram(),
+        hop2: histogram(),
+        received: 0,
+    });
     loop {
         if mode == WaitMode::Event {
             let _ = reactor.wait(10);
         }
-        let mut drained = false;
-        loop {
-            let Ok(Some(e)) = sub.receive() else {
-                let Some(l) = listener.as_ref().filter(|_| !drained) else {
-                    break;
+        for (i, (sub, listener)) in ports.iter().enumerate() {
+            let mut drained = false;
+            loop {
+                let Ok(Some(e)) = sub.receive() else {
+                    let Some(l) = listener.as_ref().filter(|_| !drained) else {
+                        break;
+                    };
+                    // Consume the wake-up after the first drain, then look once more.
+                    let _ = l.try_wait(|_| {});
+                    drained = true;
+                    continue;
                 };
-                // Consume the wake-up after the first drain, then look once more.
-                let _ = l.try_wait(|_| {});
-                drained = true;
-                continue;
-            };
-            let now = monotonic_ns();
-            match e.kind() {
-                Some(EventKind::BenchTick) => {
-                    received += 1;
-                    if e.trigger_seq >= warmup {
-                        let _ = hist.record(now.saturating_sub(e.trigger_publish_time_ns).max(1));
+                let now = monotonic_ns();
+                match e.kind() {
+                    Some(EventKind::BenchTick) => {
+                        let t = &mut timed[i];
+                        t.received += 1;
+                        if e.trigger_seq >= warmup {
+                            let (p, d) = (e.trigger_publish_time_ns, e.decision_time_ns);
+                            let _ = t.e2e.record(now.saturating_sub(p).max(1));
+                            let _ = t.hop1.record(d.saturating_sub(p).max(1));
+                            let _ = t.hop2.record(now.saturating_sub(d).max(1));
+                        }
                     }
+                    Some(EventKind::DaemonStarted) => {
+                        let _ = started.try_send(i);
+                    }
+                    _ => {}
                 }
-                Some(EventKind::DaemonStarted) => {
-                    let _ = started.try_send(());
-                }
-                _ => {}
             }
         }
         if stop.load(Ordering::Relaxed) {
-            return Ok((hist, received));
+            return Ok(timed);
         }
         if mode == WaitMode::Spin {
             std::hint::spin_loop();

@@ -171,10 +171,18 @@ fn us(ns: u64) -> String {
 
 fn print_latency(r: &latency::LatencyReport) {
     println!(
-        "end-to-end latency, sample publish -> event receipt ({} mode, {} Hz, every {}. sample, model {})",
+        "end-to-end latency, sample publish -> event receipt ({} mode, {} Hz per path, an event every {} sample(s), model {}; daemon and baseline side by side)",
         r.mode, r.rate_hz, r.every, r.model
     );
-    println!("machine: {}", r.machine);
+    println!(
+        "machine: {}{}",
+        r.machine,
+        if r.pinned {
+            "; bench on CPU 0, daemon and relay on CPU 1"
+        } else {
+            ""
+        }
+    );
     println!(
         "{:<22} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8}",
         "us", "p50", "p90", "p99", "p99.9", "max", "n"
@@ -197,6 +205,13 @@ fn print_latency(r: &latency::LatencyReport) {
     println!(
         "ratio daemon / baseline: p50 {:.2}x, p90 {:.2}x, p99 {:.2}x",
         r.ratio.p50, r.ratio.p90, r.ratio.p99
+    );
+    println!(
+        "split at the decision time stamp, p50 (us): daemon {} + {}, baseline {} + {} (publish -> decision + decision -> receipt)",
+        us(r.daemon_hops[0].p50),
+        us(r.daemon_hops[1].p50),
+        us(r.baseline_hops[0].p50),
+        us(r.baseline_hops[1].p50)
     );
     let c = &r.daemon_compute;
     println!(

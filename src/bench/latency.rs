@@ -463,8 +463,11 @@ fn subscriber(
                     continue;
                 };
                 let now = monotonic_ns();
+                // Every event but the start one answers a sample: mostly bench ticks, but a
+                // model may raise or clear a fault instead (the paper's network on a random
+                // program does), which is timed the same way.
                 match e.kind() {
-                    Some(EventKind::BenchTick) => {
+                    Some(k) if k != EventKind::DaemonStarted => {
                         let t = &mut timed[i];
                         t.received += 1;
                         if e.trigger_seq >= warmup {

@@ -24,7 +24,7 @@ use super::{
     BenchChild, BenchDomain, BenchError, Percentiles, child_err, daemon_args, histogram, mode_name,
 };
 use crate::daemon::WaitMode;
-use crate::daemon::reactor::Reactor;
+use crate::daemon::reactor::{Reactor, Woken};
 use crate::producer::PosePublisher;
 
 /// What to measure.
@@ -168,8 +168,15 @@ pub fn run(
         };
         let (mut pd, mut pb) = (Percentiles::default(), Percentiles::default());
         for (k, active) in plan.iter().enumerate() {
-            let (relay, daemon) =
-                round(exe, cfg, samples, per_round, &format!("{r}_{k}"), *active)?;
+            let (relay, daemon) = round(
+                exe,
+                cfg,
+                samples,
+                per_round,
+                &format!("{r}_{k}"),
+                *active,
+                r % 2,
+            )?;
             if let Some(l) = relay {
                 b.add(&l)?;
                 pb = Percentiles::of(&l.hist);
@@ -232,6 +239,7 @@ fn round(
     n: u64,
     tag: &str,
     active: [bool; 2],
+    phase: u32,
 ) -> Result<RoundLegs, BenchError> {
     let dom = BenchDomain::new(&format!("lat{tag}"));
     let robots = [RobotName::new(ROBOTS[0])?, RobotName::new(ROBOTS[1])?];
@@ -305,8 +313,10 @@ fn round(
     let t0 = monotonic_ns() + 1_000_000;
     for k in 0..n {
         for (t, publisher) in &mut publishers {
-            // The daemon's samples fall half a period after the relay's.
-            let deadline = t0 + k * period_ns + *t as u64 * period_ns / 2;
+            // One path's samples fall half a period after the other's; which one alternates
+            // from round to round, so that neither always has the same place in the cycle.
+            let late = (*t as u64 + u64::from(phase)) % 2;
+            let deadline = t0 + k * period_ns + late * period_ns / 2;
             let now = monotonic_ns();
             if deadline > now {
                 // Sleep, never spin: on a small machine a spinning producer would take the
@@ -447,10 +457,21 @@ fn subscriber(
         received: 0,
     });
     loop {
+        // Which ports to look at: in event mode only those whose wake-up fired, so that an
+        // event is not time-stamped late by work on the other path's port.
+        let mut look = [true; 2];
         if mode == WaitMode::Event {
-            let _ = reactor.wait(10);
+            look = [false; 2];
+            if let Ok(Woken::Ready(ready)) = reactor.wait(10) {
+                for ev in ready {
+                    look[(ev.u64 as usize).min(1)] = true;
+                }
+            }
         }
         for (i, (sub, listener)) in ports.iter().enumerate() {
+            if !look[i] {
+                continue;
+            }
             let mut drained = false;
             loop {
                 let Ok(Some(e)) = sub.receive() else {

@@ -112,6 +112,73 @@ pub fn fit_pose_model(
         features.compute(r, &mut x);
         raw.push(&x, &target(r.label.unwrap_or(0)));
     }
+    let started = std::time::Instant::now();
+    let Trained {
+        scaling,
+        net,
+        outcome,
+        training,
+    } = train_scaled(
+        &mut raw,
+        &split,
+        cfg,
+        Provenance {
+            source: data_source,
+            sha256: data_sha256,
+            rows: rows.len(),
+        },
+        progress,
+    );
+    let mut model = ModelFile::new(&cfg.name, &net, scaling, features, kin_model, training);
+    for (part, idx) in [
+        ("train", &split.train),
+        ("val", &split.val),
+        ("test", &split.test),
+    ] {
+        let e = evaluate(&model, idx.iter().map(|&i| &rows[i]));
+        model.metrics.insert(part.into(), e);
+    }
+    Ok(Fitted {
+        model,
+        split,
+        outcome,
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// Where the training rows came from, for the model file.
+pub(crate) struct Provenance<'a> {
+    /// The data file's name.
+    pub source: &'a str,
+    /// SHA-256 of its bytes.
+    pub sha256: &'a str,
+    /// Rows it had.
+    pub rows: usize,
+}
+
+/// What [`train_scaled`] gave.
+pub(crate) struct Trained {
+    /// Input scaling, fitted on the training split.
+    pub scaling: MinMax,
+    /// The best initialisation's network.
+    pub net: crate::nn::Mlp,
+    /// Its training run.
+    pub outcome: TrainOutcome,
+    /// The record for the model file.
+    pub training: Training,
+}
+
+/// Scales `raw`'s inputs to [-1, 1] from the training split (in place), trains `cfg.restarts`
+/// initialisations on the training and validation splits, and keeps the one with the lowest
+/// validation error. Both model kinds train through here.
+pub(crate) fn train_scaled(
+    raw: &mut Samples,
+    split: &Split,
+    cfg: &FitConfig,
+    provenance: Provenance<'_>,
+    progress: &mut dyn FnMut(&EpochInfo),
+) -> Trained {
+    let dim = raw.inputs;
     let scaling = MinMax::fit(dim, split.train.iter().map(|&i| raw.x(i)));
     let (gain, offset) = scaling.gain_offset();
     for row in raw.x.chunks_mut(dim) {
@@ -125,7 +192,6 @@ pub fn fit_pose_model(
         hidden: cfg.hidden,
         outputs: 6,
     };
-    let started = std::time::Instant::now();
     let mut tried = Vec::new();
     let mut best: Option<(u64, TrainOutcome)> = None;
     for r in 0..cfg.restarts.max(1) {
@@ -150,24 +216,15 @@ pub fn fit_pose_model(
         seed,
         initialisations: tried,
         split_seed: cfg.split_seed,
-        data_source: data_source.into(),
-        data_sha256: data_sha256.into(),
-        data_rows: rows.len(),
+        data_source: provenance.source.into(),
+        data_sha256: provenance.sha256.into(),
+        data_rows: provenance.rows,
         outcome: (&outcome).into(),
     };
-    let mut model = ModelFile::new(&cfg.name, &net, scaling, features, kin_model, training);
-    for (part, idx) in [
-        ("train", &split.train),
-        ("val", &split.val),
-        ("test", &split.test),
-    ] {
-        let e = evaluate(&model, idx.iter().map(|&i| &rows[i]));
-        model.metrics.insert(part.into(), e);
-    }
-    Ok(Fitted {
-        model,
-        split,
+    Trained {
+        scaling,
+        net,
         outcome,
-        seconds: started.elapsed().as_secs_f64(),
-    })
+        training,
+    }
 }

@@ -13,11 +13,11 @@ use crate::engine::residual_state::ResidualState;
 use crate::engine::sample::check;
 use crate::features::{FeatureSpec, target};
 use crate::feed::FeedRow;
-use crate::fit::{FitConfig, FitError, Fitted};
+use crate::fit::{FitConfig, FitError, Fitted, Provenance, Trained, train_scaled};
 use crate::kin::RobotModel;
-use crate::model_file::{ModelFile, Training};
-use crate::nn::train::{EpochInfo, TrainOutcome, train};
-use crate::nn::{Dims, MinMax, Samples, Split};
+use crate::model_file::ModelFile;
+use crate::nn::train::EpochInfo;
+use crate::nn::{Samples, Split};
 use crate::residual::{NoiseModel, noise_from_rows, threshold::threshold_for};
 
 /// Residual-specific training settings.
@@ -196,46 +196,23 @@ pub fn fit_residual_model(
         raw.push(x, &target(l));
     }
     let split = Split::random(raw.len(), cfg.split_seed);
-    let scaling = MinMax::fit(7, split.train.iter().map(|&i| raw.x(i)));
-    let (gain, offset) = scaling.gain_offset();
-    for row in raw.x.chunks_mut(7) {
-        for c in 0..7 {
-            row[c] = row[c] * gain[c] + offset[c];
-        }
-    }
-    let (tr, va) = (raw.subset(&split.train), raw.subset(&split.val));
-    let dims = Dims {
-        inputs: 7,
-        hidden: cfg.hidden,
-        outputs: 6,
-    };
     let started = std::time::Instant::now();
-    let mut tried = Vec::new();
-    let mut best: Option<(u64, TrainOutcome)> = None;
-    for r in 0..cfg.restarts.max(1) {
-        let seed = cfg.seed.wrapping_add(r as u64);
-        let o = train(dims, &tr, &va, &cfg.options, seed, progress);
-        tried.push((seed, o.val_mse));
-        let done = o.val_mse <= cfg.good_enough_val_mse;
-        if best.as_ref().is_none_or(|(_, b)| o.val_mse < b.val_mse) {
-            best = Some((seed, o));
-        }
-        if done {
-            break;
-        }
-    }
-    let (seed, outcome) = best.expect("one initialisation");
-    let net = outcome.net.clone().expect("a network");
-    let training = Training {
-        options: cfg.options.clone(),
-        seed,
-        initialisations: tried,
-        split_seed: cfg.split_seed,
-        data_source: data_source.into(),
-        data_sha256: data_sha256.into(),
-        data_rows: rows.len(),
-        outcome: (&outcome).into(),
-    };
+    let Trained {
+        scaling,
+        net,
+        outcome,
+        training,
+    } = train_scaled(
+        &mut raw,
+        &split,
+        cfg,
+        Provenance {
+            source: data_source,
+            sha256: data_sha256,
+            rows: rows.len(),
+        },
+        progress,
+    );
     let mut model = ModelFile::new(&cfg.name, &net, scaling, spec, kin_model, training);
     let eval = |idx: &[usize]| {
         let mut sc = crate::metrics::Scorer::default();

@@ -298,20 +298,13 @@ impl Daemon {
                 }
                 Woken::Timeout | Woken::Interrupted => true,
             };
-            let now = monotonic_ns();
-            for r in &mut self.robots {
-                if r.check_stale(now, stale_ns) {
-                    // Dead or late? Cleanup tells: it removes a dead producer's ports, so that
-                    // a restarted one can connect.
-                    let _ = self.node.try_cleanup_dead_nodes();
-                }
-            }
-            if now >= next_status {
-                self.heartbeat(now);
-                next_status = now + status_ns;
-            }
-            self.maybe_stall();
-            watchdog.progress();
+            self.housekeeping(
+                monotonic_ns(),
+                stale_ns,
+                status_ns,
+                &mut next_status,
+                watchdog,
+            );
             if check_signal && self.node.wait(Duration::ZERO).is_err() {
                 return Ok("signal");
             }
@@ -319,6 +312,31 @@ impl Daemon {
                 return Ok("samples");
             }
         }
+    }
+
+    /// The work between samples, in both wait modes: stale producers, heartbeats, the stall
+    /// test hook, the watchdog ping.
+    fn housekeeping(
+        &mut self,
+        now: u64,
+        stale_ns: u64,
+        status_ns: u64,
+        next_status: &mut u64,
+        watchdog: &mut Watchdog,
+    ) {
+        for r in &mut self.robots {
+            if r.check_stale(now, stale_ns) {
+                // Dead or late? Cleanup tells: it removes a dead producer's ports, so that a
+                // restarted one can connect.
+                let _ = self.node.try_cleanup_dead_nodes();
+            }
+        }
+        if now >= *next_status {
+            self.heartbeat(now);
+            *next_status = now + status_ns;
+        }
+        self.maybe_stall();
+        watchdog.progress();
     }
 
     /// Status heartbeats, and the metrics board when there is one.
@@ -342,18 +360,13 @@ impl Daemon {
             }
             spins = spins.wrapping_add(1);
             if spins % 1024 == 0 {
-                let now = monotonic_ns();
-                for r in &mut self.robots {
-                    if r.check_stale(now, stale_ns) {
-                        let _ = self.node.try_cleanup_dead_nodes();
-                    }
-                }
-                if now >= next_status {
-                    self.heartbeat(now);
-                    next_status = now + status_ns;
-                }
-                self.maybe_stall();
-                watchdog.progress();
+                self.housekeeping(
+                    monotonic_ns(),
+                    stale_ns,
+                    status_ns,
+                    &mut next_status,
+                    watchdog,
+                );
                 if self.node.wait(Duration::ZERO).is_err() {
                     return "signal";
                 }

@@ -16,6 +16,20 @@ fn kinematics(c: &mut Criterion) {
     c.bench_function("fk ur10 (precomputed chain, the daemon's)", |b| {
         b.iter(|| chain.frames(black_box(&q)).tool)
     });
+    // The chain's trigonometry against libm's on the same six angles.
+    c.bench_function("sin_cos x6 (libm, radians)", |b| {
+        b.iter(|| {
+            let q = black_box(&q);
+            let sc: [(f64, f64); 6] = std::array::from_fn(|i| q[i].to_radians().sin_cos());
+            sc
+        })
+    });
+    c.bench_function("sin_cos x6 (kin::trig, degrees; the chain's)", |b| {
+        b.iter(|| {
+            let q = black_box(&q);
+            jointwatch::kin::trig::sin_cos_deg_n(q)
+        })
+    });
     c.bench_function("jacobian ur10", |b| b.iter(|| m.jacobian(black_box(&q))));
     c.bench_function("ik ur10 (all 8)", |b| {
         b.iter(|| m.ik(black_box(&pose)).unwrap())

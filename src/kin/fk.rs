@@ -49,9 +49,10 @@ impl ChainFrames {
 }
 
 /// A model's chain with everything that does not depend on the joints worked out once: base
-/// and tool frames, and each link's `sin`/`cos` of alpha. Its frames are bit for bit those of
-/// [`RobotModel::frames`] (same operations in the same order), at about half the cost; the
-/// daemon's hot path uses it.
+/// and tool frames, and each link's `sin`/`cos` of alpha. The daemon's hot path uses it: it
+/// takes `sin`/`cos` in degrees inline ([`super::trig`]) and applies each link's rotations to
+/// the frame's columns directly (48 flops a link instead of a general 63-flop product), so its
+/// frames agree with [`RobotModel::frames`] to rounding (about 1e-13 mm), not bit for bit.
 #[derive(Debug, Clone)]
 pub struct Chain {
     base: Pose,
@@ -75,18 +76,38 @@ impl Chain {
     }
 
     /// All frames at `q`.
+    #[inline]
     pub fn frames(&self, q: &Joints) -> ChainFrames {
+        let theta: [f64; 6] = std::array::from_fn(|i| q[i] + self.links[i][4]);
+        let (sin, cos) = super::trig::sin_cos_deg_n(&theta);
         let mut joint = [self.base; 7];
         for i in 0..6 {
-            let [sa, ca, a, d, off] = self.links[i];
-            let (st, ct) = (q[i] + off).to_radians().sin_cos();
-            joint[i + 1] = joint[i] * dh_matrix(st, ct, sa, ca, a, d);
+            let [sa, ca, a, d, _] = self.links[i];
+            joint[i + 1] = apply_link(&joint[i], sin[i], cos[i], sa, ca, a, d);
         }
         ChainFrames {
             joint,
             tool: joint[6] * self.tool,
         }
     }
+}
+
+/// `frame * Rz(theta) Tz(d) Tx(a) Rx(alpha)` on the frame's columns x, y, z and origin p:
+/// `x' = c x + s y`, `y' = c y - s x`, `p' = p + d z + a x'`, then `y'' = ca y' + sa z`,
+/// `z' = ca z - sa y'`.
+#[inline(always)]
+fn apply_link(frame: &Pose, st: f64, ct: f64, sa: f64, ca: f64, a: f64, d: f64) -> Pose {
+    let r = frame.rotation.matrix();
+    let (x, y, z) = (r.column(0), r.column(1), r.column(2));
+    let x1 = x * ct + y * st;
+    let y1 = y * ct - x * st;
+    let p = frame.translation.vector + z * d + x1 * a;
+    let y2 = y1 * ca + z * sa;
+    let z2 = z * ca - y1 * sa;
+    Pose::from_parts(
+        Translation3::from(p),
+        Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x1, y2, z2])),
+    )
 }
 
 impl RobotModel {
@@ -120,7 +141,7 @@ mod tests {
     use crate::kin::rotation::EulerPaper;
 
     #[test]
-    fn the_precomputed_chain_gives_the_same_frames_bit_for_bit() {
+    fn the_precomputed_chain_gives_the_same_frames_to_rounding() {
         let mut with_frames = RobotModel::ur10();
         with_frames.base = Some(crate::kin::FrameSpec {
             xyz_mm: [1.5, -2.0, 3.0],
@@ -134,9 +155,15 @@ mod tests {
                     ((k * 37 + i * 101) % 360) as f64 - 180.0 + 0.123 * k as f64
                 });
                 let (a, b) = (m.frames(&q), chain.frames(&q));
-                assert_eq!(a.tool.to_homogeneous(), b.tool.to_homogeneous());
+                let close = |x: &Pose, y: &Pose| {
+                    let d = x.to_homogeneous() - y.to_homogeneous();
+                    // Rotation entries to 1e-14, positions (up to ~2 m) to 1e-11 mm.
+                    d.fixed_view::<3, 3>(0, 0).amax() < 1e-14
+                        && d.fixed_view::<3, 1>(0, 3).amax() < 1e-11
+                };
+                assert!(close(&a.tool, &b.tool), "{q:?}");
                 for i in 0..7 {
-                    assert_eq!(a.joint[i].to_homogeneous(), b.joint[i].to_homogeneous());
+                    assert!(close(&a.joint[i], &b.joint[i]), "{q:?} frame {i}");
                 }
             }
         }

@@ -6,6 +6,7 @@ pub mod ik;
 pub mod jacobian;
 pub mod model;
 pub mod rotation;
+pub mod trig;
 
 /// A rigid transform in mm with its rotation as a matrix: what FK returns and IK takes.
 pub type Pose = nalgebra::IsometryMatrix3<f64>;

@@ -1,14 +1,13 @@
 //! Per-robot state of the residual-window model: the kinematic model (with the cell's
-//! baseline corrections), the information matrix, and a ring of per-sample projections with
+//! baseline corrections), the factored information matrix, and a ring of per-sample projections with
 //! their running sum over the window. Fixed size; the sum is recomputed from the ring every
 //! window to keep rounding from drifting.
-
-use nalgebra::Matrix6;
 
 use crate::baseline::Baseline;
 use crate::kin::fk::Chain;
 use crate::kin::{ModelError, RobotModel};
-use crate::residual::{NoiseModel, Projection, project_frames};
+use crate::residual::projector::Projector;
+use crate::residual::{NoiseModel, Projection};
 
 use super::sample::Measurement;
 
@@ -20,7 +19,7 @@ pub const MAX_WINDOW: usize = 256;
 pub struct ResidualState {
     /// The (baseline-corrected) kinematic model, its constant parts worked out.
     chain: Chain,
-    w: Matrix6<f64>,
+    projector: Projector,
     window: usize,
     ring: [Projection; MAX_WINDOW],
     head: usize,
@@ -38,8 +37,8 @@ pub enum ResidualSetupError {
     /// The window does not fit.
     #[error("window {0} must be 1..={MAX_WINDOW}")]
     Window(usize),
-    /// Singular covariance.
-    #[error("the noise covariance is singular")]
+    /// Singular or not positive definite covariance.
+    #[error("the noise covariance is singular or not positive definite")]
     Singular,
     /// The baseline was made for another model.
     #[error("baseline is for kinematic model '{baseline}', the model file uses '{model}'")]
@@ -76,10 +75,14 @@ impl ResidualState {
             }
             None => (base, *default_noise),
         };
-        let w = noise.information().ok_or(ResidualSetupError::Singular)?;
+        let projector = noise
+            .information()
+            .as_ref()
+            .and_then(Projector::new)
+            .ok_or(ResidualSetupError::Singular)?;
         Ok(ResidualState {
             chain: Chain::new(&model),
-            w,
+            projector,
             window,
             ring: [Projection::default(); MAX_WINDOW],
             head: 0,
@@ -125,7 +128,9 @@ impl ResidualState {
     #[inline]
     pub fn push(&mut self, m: &Measurement) -> Option<(Projection, Option<Projection>)> {
         let q = m.joints?;
-        let p = project_frames(&self.chain.frames(&q), &self.w, &m.position, &m.rotation);
+        let p = self
+            .projector
+            .project(&self.chain.frames(&q), &m.position, &m.rotation);
         if self.len == self.window {
             let oldest = (self.head + MAX_WINDOW - self.window) % MAX_WINDOW;
             self.sum.sub(&self.ring[oldest]);

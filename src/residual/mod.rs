@@ -5,6 +5,7 @@
 //! generalized likelihood ratio statistic `T_j = (sum J_j^T W r)^2 / sum J_j^T W J_j` and the
 //! offset estimate `(sum J_j^T W r) / (sum J_j^T W J_j)`.
 
+pub mod projector;
 pub mod threshold;
 
 use nalgebra::{Matrix6, Rotation3, Vector3, Vector6};
@@ -129,8 +130,8 @@ pub fn project(
     project_frames(&model.frames(q), w, position, rotation)
 }
 
-/// [`project`] from the frames at the reported joints (the daemon computes them with a
-/// precomputed [`crate::kin::Chain`]).
+/// [`project`] from the frames at the reported joints: the textbook form, `(D J)^T W r` with
+/// the full `W J` product (the daemon uses the factored [`projector::Projector`]).
 #[inline]
 pub fn project_frames(
     frames: &crate::kin::fk::ChainFrames,

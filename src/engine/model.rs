@@ -191,8 +191,9 @@ impl InferenceModel {
 }
 
 /// How sharply [`residual_features`] separates a joint from the strongest one: a joint whose
-/// score is 5% below the strongest gets `exp(-1)`.
-pub const SHARPNESS: f64 = 20.0;
+/// score is 5% below the strongest gets `exp(-1)`. A whole number, so that the features are
+/// a ratio to a power (see there).
+pub const SHARPNESS: i32 = 20;
 
 /// The residual-window features of a window's summed projection. With `a_j = ln(1 + |z_j| /
 /// sqrt(threshold))` (the GLRT score of joint j, log-compressed so that large faults do not
@@ -201,18 +202,33 @@ pub const SHARPNESS: f64 = 20.0;
 /// about parallel axes and differ only in their lever arms) and `m` (above ln 2 exactly when
 /// the GLRT would detect). Which joint, and whether at all, are then each a simple boundary for
 /// the network. Training uses this same function.
+///
+/// It computes them without six logarithms and six exponentials: with `u_j = |z_j| /
+/// sqrt(threshold)`, `exp(SHARPNESS (a_j - m)) = ((1 + u_j) / (1 + u_max))^SHARPNESS`, and `m`
+/// is one `ln_1p(u_max)`.
 #[inline]
 pub fn residual_features(sum: &crate::residual::Projection, threshold: f64) -> [f64; 7] {
+    const { assert!(SHARPNESS == 20, "pow_sharpness multiplies out x^20") };
     let z = sum.z();
     let k = 1.0 / threshold.sqrt();
-    let a: [f64; 6] = std::array::from_fn(|j| (z[j].abs() * k).ln_1p());
-    let m = a.iter().copied().fold(0.0, f64::max);
+    let u: [f64; 6] = std::array::from_fn(|j| z[j].abs() * k);
+    let u_max = u.iter().copied().fold(0.0, f64::max);
+    let inv = 1.0 / (1.0 + u_max);
     let mut x = [0.0; 7];
     for j in 0..6 {
-        x[j] = (SHARPNESS * (a[j] - m)).exp();
+        x[j] = pow_sharpness((1.0 + u[j]) * inv);
     }
-    x[6] = m;
+    x[6] = u_max.ln_1p();
     x
+}
+
+/// `r^SHARPNESS` (`r^20 = r^16 r^4`) by squaring.
+#[inline(always)]
+fn pow_sharpness(r: f64) -> f64 {
+    let r2 = r * r;
+    let r4 = r2 * r2;
+    let r16 = (r4 * r4) * (r4 * r4);
+    r16 * r4
 }
 
 /// SHA-256 of some bytes.
@@ -222,4 +238,52 @@ pub fn sha256(bytes: &[u8]) -> [u8; 32] {
     let mut out = [0u8; 32];
     out.copy_from_slice(&d);
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::residual::Projection;
+    use rand::{RngExt, SeedableRng};
+
+    /// The definition: logarithms, then exponentials.
+    fn by_definition(sum: &Projection, threshold: f64) -> [f64; 7] {
+        let z = sum.z();
+        let a: [f64; 6] = std::array::from_fn(|j| (z[j].abs() / threshold.sqrt()).ln_1p());
+        let m = a.iter().copied().fold(0.0, f64::max);
+        let mut x = [0.0; 7];
+        for j in 0..6 {
+            x[j] = (f64::from(SHARPNESS) * (a[j] - m)).exp();
+        }
+        x[6] = m;
+        x
+    }
+
+    #[test]
+    fn residual_features_agree_with_their_definition() {
+        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(5);
+        for n in 0..20_000 {
+            let mut p = Projection::default();
+            for j in 0..6 {
+                // From nothing to a strong fault, both signs; now and then an empty column.
+                p.s[j] = rng.random_range(-1.0..1.0) * 10f64.powf(rng.random_range(-3.0..4.0));
+                p.i[j] = if n % 97 == j {
+                    0.0
+                } else {
+                    rng.random_range(0.1..1e4)
+                };
+            }
+            let threshold = rng.random_range(5.0..40.0);
+            let (got, want) = (
+                residual_features(&p, threshold),
+                by_definition(&p, threshold),
+            );
+            for f in 0..7 {
+                assert!(
+                    (got[f] - want[f]).abs() <= 1e-12 * want[f].abs().max(1e-300),
+                    "feature {f}: {got:?} vs {want:?}"
+                );
+            }
+        }
+    }
 }

@@ -130,8 +130,10 @@ pub fn check(
     if last_sensor_ns.is_some_and(|t| s.sensor_time_ns < t) {
         return Err(Reject::TimeBackwards);
     }
+    let inv = 1.0 / norm;
     let rotation =
-        UnitQuaternion::new_unchecked(Quaternion::new(w, x, y, z) / norm).to_rotation_matrix();
+        UnitQuaternion::new_unchecked(Quaternion::new(w * inv, x * inv, y * inv, z * inv))
+            .to_rotation_matrix();
     Ok(Measurement {
         seq: s.seq,
         sensor_time_ns: s.sensor_time_ns,

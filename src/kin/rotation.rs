@@ -111,7 +111,12 @@ pub fn rotation_log(r: &Rotation3<f64>) -> Vector3<f64> {
     ) * 0.5;
     let s = v.norm();
     let c = (m.trace() - 1.0) * 0.5;
-    if c > -0.99 {
+    if c > 0.0 && s < 1e-2 {
+        // Under 0.57 deg (pose residuals): angle / sin(angle) = asin(s) / s by its series, the
+        // first omitted term (35/1152 s^8) below 1e-17.
+        let s2 = s * s;
+        v * (1.0 + s2 * (1.0 / 6.0 + s2 * (3.0 / 40.0 + s2 * (5.0 / 112.0))))
+    } else if c > -0.99 {
         let angle = s.atan2(c);
         // angle / sin(angle) -> 1 as angle -> 0.
         let k = if s > 1e-300 { angle / s } else { 1.0 };
@@ -190,6 +195,13 @@ mod tests {
             let l = rotation_log(&r);
             let rel = (l - axis.into_inner() * angle).norm() / angle;
             assert!(rel < 1e-9, "angle {angle}: relative error {rel}");
+        }
+        // Either side of the switch from the series to atan2.
+        for angle in [2e-3, 5e-3, 9.9e-3, 1.01e-2, 2e-2] {
+            let axis = nalgebra::Unit::new_normalize(Vector3::new(-0.7, 0.2, 0.4));
+            let l = rotation_log(&Rotation3::from_axis_angle(&axis, angle));
+            let rel = (l - axis.into_inner() * angle).norm() / angle;
+            assert!(rel < 1e-12, "angle {angle}: relative error {rel}");
         }
     }
 

@@ -73,19 +73,26 @@ impl RobotPorts {
     /// The hot path: every queued sample through the engine; events out. No allocation.
     #[inline]
     pub(super) fn drain(&mut self, clock: fn() -> u64) {
+        // One clock read per sample: taken after its receive, it stamps the sample and ends the
+        // previous one's processing time (which so includes the receive that followed it).
+        let mut previous: Option<u64> = None;
         loop {
             let received = match self.subscriber.receive() {
                 Ok(Some(s)) => *s,
-                Ok(None) => return,
+                Ok(None) => break,
                 Err(e) => {
                     self.receive_errors += 1;
                     if self.receive_errors.is_power_of_two() {
                         tracing::warn!(robot = %self.name, "receive failed ({} times): {e:?}", self.receive_errors);
                     }
-                    return;
+                    break;
                 }
             };
             let t0 = clock();
+            if let Some(p) = previous {
+                let _ = self.hist.record(t0.saturating_sub(p).max(1));
+            }
+            previous = Some(t0);
             if let Some(back) = self.engine.mark_alive(t0) {
                 tracing::info!(robot = %self.name, "samples are back");
                 self.publish(&back);
@@ -101,7 +108,9 @@ impl RobotPorts {
                 Step::Accepted(None) => {}
                 Step::Rejected(r) => self.note_reject(r, t0),
             }
-            let _ = self.hist.record(clock().saturating_sub(t0).max(1));
+        }
+        if let Some(p) = previous {
+            let _ = self.hist.record(clock().saturating_sub(p).max(1));
         }
     }
 

@@ -1,9 +1,10 @@
-//! The latency baseline: a raw iceoryx2 relay with no jointwatch work in it. It receives pose
-//! samples and, for every k-th one, publishes a fault-event-sized message carrying the sample's
-//! times, waking in the same mode as the daemon. Two hops through it (producer to relay to
-//! subscriber) are what the daemon's end-to-end latency is compared with. In event mode it waits
-//! as the daemon does (epoll on the listener's descriptor), so that the comparison isolates
-//! jointwatch's own work.
+//! The benches' baseline: a raw iceoryx2 relay with no jointwatch work in it. For each of its
+//! robots it receives pose samples and, for every k-th one, publishes a fault-event-sized
+//! message carrying the sample's times, waking in the same mode as the daemon. Two hops through
+//! it (producer to relay to subscriber) are what the daemon's end-to-end latency is compared
+//! with, and its rate with K robots publishing flat out is the daemon's throughput baseline. In
+//! event mode it waits as the daemon does (epoll on the listeners' descriptors), so that the
+//! comparison isolates jointwatch's own work.
 
 use std::time::Duration;
 
@@ -42,61 +43,93 @@ fn message(kind: EventKind, seq: u64, robot_id: u32, s: Option<&PoseSample>) -> 
     }
 }
 
-/// Relays robot `robot`'s samples until `samples` have arrived (or a signal).
+/// One robot's ports in the relay.
+struct RelayedRobot {
+    id: u32,
+    sub: iceoryx2::port::subscriber::Subscriber<ipc::Service, PoseSample, ()>,
+    listener: iceoryx2::port::listener::Listener<ipc::Service>,
+    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, FaultEvent, ()>,
+    notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    received: u64,
+}
+
+impl RelayedRobot {
+    fn publish(&self, e: FaultEvent) -> bool {
+        match self.publisher.loan_uninit() {
+            Ok(s) => {
+                let sent = s.write_payload(e).send().is_ok();
+                let _ = self.notifier.notify();
+                sent
+            }
+            Err(_) => false,
+        }
+    }
+
+    /// Every queued sample; a bench tick for every `every`-th.
+    fn drain(&mut self, every: u64, sum: &mut RelaySummary) {
+        while let Ok(Some(s)) = self.sub.receive() {
+            self.received += 1;
+            sum.samples += 1;
+            if self.received % every == 0 {
+                sum.events += 1;
+                self.publish(message(EventKind::BenchTick, sum.events, self.id, Some(&s)));
+            }
+        }
+    }
+}
+
+fn epoll_err(e: std::io::Error) -> BenchError {
+    BenchError::Child {
+        what: "relay".into(),
+        detail: format!("epoll: {e}"),
+    }
+}
+
+/// Relays the robots' samples until `samples` have arrived over all of them (or a signal).
 pub fn run(
     domain: &DomainConfig,
-    robot: &RobotName,
+    robots: &[RobotName],
     mode: WaitMode,
     every: u64,
     samples: u64,
 ) -> Result<RelaySummary, BenchError> {
     let node = domain.node::<ipc::Service>("jointwatch-bench-relay")?;
-    let pose = services::pose(&node, robot)?;
-    let fault = services::fault(&node, robot)?;
-    let (sub, listener) = (pose.subscriber()?, pose.listener()?);
-    let (publisher, notifier) = (fault.publisher()?, fault.notifier()?);
+    let mut ports = Vec::with_capacity(robots.len());
+    for robot in robots {
+        let pose = services::pose(&node, robot)?;
+        let fault = services::fault(&node, robot)?;
+        ports.push(RelayedRobot {
+            id: robot.id(),
+            sub: pose.subscriber()?,
+            listener: pose.listener()?,
+            publisher: fault.publisher()?,
+            notifier: fault.notifier()?,
+            received: 0,
+        });
+    }
     let every = every.max(1);
     let mut sum = RelaySummary {
         samples: 0,
         events: 0,
     };
-    let publish = |e: FaultEvent| {
-        if let Ok(s) = publisher.loan_uninit() {
-            let _ = s.write_payload(e).send();
-            let _ = notifier.notify();
-        }
-    };
-    publish(message(EventKind::DaemonStarted, 0, robot.id(), None));
-    let drain = |sum: &mut RelaySummary| {
-        while let Ok(Some(s)) = sub.receive() {
-            sum.samples += 1;
-            if sum.samples % every == 0 {
-                sum.events += 1;
-                publish(message(
-                    EventKind::BenchTick,
-                    sum.events,
-                    robot.id(),
-                    Some(&s),
-                ));
-            }
-        }
-    };
-    let mut reactor = Reactor::new().map_err(|e| BenchError::Child {
-        what: "relay".into(),
-        detail: format!("epoll: {e}"),
-    })?;
-    // SAFETY: the listener outlives the reactor's use of its descriptor (both live for this
-    // call).
-    let fd = unsafe { listener.file_descriptor().native_handle() };
-    reactor.add(fd, 0).map_err(|e| BenchError::Child {
-        what: "relay".into(),
-        detail: format!("epoll: {e}"),
-    })?;
+    for p in &ports {
+        p.publish(message(EventKind::DaemonStarted, 0, p.id, None));
+    }
+    let mut reactor = Reactor::new().map_err(epoll_err)?;
+    for (i, p) in ports.iter().enumerate() {
+        // SAFETY: the listener outlives the reactor's use of its descriptor (both live for
+        // this call).
+        let fd = unsafe { p.listener.file_descriptor().native_handle() };
+        reactor.add(fd, i as u64).map_err(epoll_err)?;
+    }
     let mut spins = 0u64;
+    let mut ready = Vec::with_capacity(robots.len());
     while sum.samples < samples {
         match mode {
             WaitMode::Spin => {
-                drain(&mut sum);
+                for p in &mut ports {
+                    p.drain(every, &mut sum);
+                }
                 spins = spins.wrapping_add(1);
                 if spins % 1024 == 0 && node.wait(Duration::ZERO).is_err() {
                     break;
@@ -104,11 +137,16 @@ pub fn run(
                 std::hint::spin_loop();
             }
             WaitMode::Event => match reactor.wait(100) {
-                Ok(Woken::Ready(_)) => {
+                Ok(Woken::Ready(events)) => {
+                    ready.clear();
+                    ready.extend(events.iter().map(|e| e.u64 as usize));
                     // The daemon's order: drain, consume the wake-up, drain again.
-                    drain(&mut sum);
-                    let _ = listener.try_wait(|_| {});
-                    drain(&mut sum);
+                    for &i in &ready {
+                        let p = &mut ports[i];
+                        p.drain(every, &mut sum);
+                        let _ = p.listener.try_wait(|_| {});
+                        p.drain(every, &mut sum);
+                    }
                 }
                 Ok(Woken::Timeout | Woken::Interrupted) => {
                     if node.wait(Duration::ZERO).is_err() {

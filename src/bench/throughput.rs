@@ -2,8 +2,10 @@
 //! robots' samples are published as fast as the daemon takes them, without a single sequence
 //! gap: the publisher keeps at most [`CREDIT`] samples in flight per robot (fewer than the pose
 //! buffer holds) and learns what the daemon has done from the bench ticks it publishes every
-//! [`ACK_EVERY`] samples. Then the CPU share of the daemon at a nominal load (10 robots at
-//! 250 Hz, each sample notified, as separate producers would).
+//! [`ACK_EVERY`] samples. The baseline, in the same run and the same way: the raw iceoryx2
+//! relay ([`super::relay`]) consuming the same K robots; the two alternate over several rounds
+//! so that a change in the shared machine's state hits both. Then the CPU share of the daemon
+//! at a nominal load (10 robots at 250 Hz, each sample notified, as separate producers would).
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -42,9 +44,19 @@ pub struct ThroughputConfig {
     pub nominal_seconds: f64,
     /// Pin the publisher to CPU 0 and the daemon to CPU 1.
     pub pin: bool,
+    /// Saturated rounds (each: the baseline, then the daemon).
+    pub rounds: u32,
 }
 
-/// The saturated run.
+/// What consumes the samples in a saturated run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Consumer {
+    Daemon,
+    Relay,
+}
+
+/// One saturated run of the daemon, or of the baseline relay (which has no sequence-gap
+/// counter or processing histogram: those fields are 0 for it).
 #[derive(Debug, Clone, Serialize)]
 pub struct Saturated {
     /// Robots.
@@ -94,8 +106,14 @@ pub struct ThroughputReport {
     pub mode: &'static str,
     /// Whether the publisher ran on CPU 0 and the daemon on CPU 1.
     pub pinned: bool,
-    /// As fast as the daemon goes.
+    /// As fast as the daemon goes: the round with the median rate.
     pub saturated: Saturated,
+    /// Every round's daemon run.
+    pub daemon_rounds: Vec<Saturated>,
+    /// Every round's baseline run (raw iceoryx2 relay, same robots and protocol).
+    pub baseline_rounds: Vec<Saturated>,
+    /// Median over the rounds of daemon rate / baseline rate in the same round.
+    pub ratio_to_baseline: f64,
     /// 10 robots at 250 Hz.
     pub nominal: Option<Nominal>,
 }
@@ -131,7 +149,7 @@ fn await_start(
         }
         child.check_alive()?;
         if t.elapsed() > Duration::from_secs(20) {
-            return Err(child_err("daemon", "did not start within 20 s"));
+            return Err(child_err("daemon or relay", "did not start within 20 s"));
         }
         std::thread::sleep(Duration::from_millis(5));
     }
@@ -167,16 +185,30 @@ pub fn run(
         pin: pinned,
         ..cfg.clone()
     };
-    let saturated = saturated(exe, cfg, samples)?;
-    progress(&format!(
-        "saturated: {} robots, {} samples in {:.2} s = {:.0} samples/s, {} lost, daemon CPU {:.0}%",
-        saturated.robots,
-        saturated.samples,
-        saturated.seconds,
-        saturated.samples_per_s,
-        saturated.lost,
-        100.0 * saturated.daemon_cpu_share
-    ));
+    let (mut daemon_rounds, mut baseline_rounds) = (Vec::new(), Vec::new());
+    for round in 1..=cfg.rounds.max(1) {
+        let b = saturated(exe, cfg, samples, Consumer::Relay)?;
+        let d = saturated(exe, cfg, samples, Consumer::Daemon)?;
+        progress(&format!(
+            "round {round}: daemon {:.0} samples/s ({} lost, CPU {:.0}%), raw relay {:.0} samples/s, ratio {:.2}",
+            d.samples_per_s,
+            d.lost,
+            100.0 * d.daemon_cpu_share,
+            b.samples_per_s,
+            d.samples_per_s / b.samples_per_s
+        ));
+        daemon_rounds.push(d);
+        baseline_rounds.push(b);
+    }
+    let mut ratios: Vec<f64> = daemon_rounds
+        .iter()
+        .zip(&baseline_rounds)
+        .map(|(d, b)| d.samples_per_s / b.samples_per_s)
+        .collect();
+    ratios.sort_by(f64::total_cmp);
+    let mut by_rate: Vec<&Saturated> = daemon_rounds.iter().collect();
+    by_rate.sort_by(|a, b| a.samples_per_s.total_cmp(&b.samples_per_s));
+    let saturated = by_rate[by_rate.len() / 2].clone();
     let nominal = if cfg.nominal_seconds > 0.0 {
         let n = nominal(exe, cfg, samples)?;
         progress(&format!(
@@ -198,6 +230,9 @@ pub fn run(
         mode: mode_name(cfg.mode),
         pinned,
         saturated,
+        daemon_rounds,
+        baseline_rounds,
+        ratio_to_baseline: ratios[ratios.len() / 2],
         nominal,
     })
 }
@@ -206,6 +241,7 @@ fn saturated(
     exe: &Path,
     cfg: &ThroughputConfig,
     samples: &[PoseSample],
+    consumer: Consumer,
 ) -> Result<Saturated, BenchError> {
     let dom = BenchDomain::new("tput");
     let robots = robot_names(cfg.robots.max(1))?;
@@ -213,14 +249,28 @@ fn saturated(
     let subs = subscribers(&node, &robots)?;
     let n = cfg.samples_per_robot.max(4 * CREDIT);
     let names: Vec<String> = robots.iter().map(ToString::to_string).collect();
-    let args = daemon_args(
-        &names,
-        &cfg.model,
-        cfg.mode,
-        ACK_EVERY,
-        n * robots.len() as u64,
-    );
-    let mut child = BenchChild::spawn(exe, "daemon", &args, &dom.config)?;
+    let total = n * robots.len() as u64;
+    let mut child = match consumer {
+        Consumer::Daemon => {
+            let args = daemon_args(&names, &cfg.model, cfg.mode, ACK_EVERY, total);
+            BenchChild::spawn(exe, "daemon", &args, &dom.config)?
+        }
+        Consumer::Relay => {
+            let mut args: Vec<String> = vec!["bench".into(), "relay".into()];
+            for r in &names {
+                args.extend(["--robot".into(), r.clone()]);
+            }
+            args.extend([
+                "--mode".into(),
+                mode_name(cfg.mode).into(),
+                "--every".into(),
+                ACK_EVERY.to_string(),
+                "--exit-after-samples".into(),
+                total.to_string(),
+            ]);
+            BenchChild::spawn(exe, "relay", &args, &dom.config)?
+        }
+    };
     if cfg.pin {
         super::pin_to_cpu(child.pid(), 1);
     }
@@ -267,21 +317,28 @@ fn saturated(
     for p in &mut pubs {
         p.notify()?;
     }
-    let summary = super::parse_daemon_summary(&child.finish(Duration::from_secs(30))?)?;
+    let out = child.finish(Duration::from_secs(30))?;
+    let (lost, worst) = match consumer {
+        Consumer::Daemon => {
+            let summary = super::parse_daemon_summary(&out)?;
+            let worst = summary
+                .robots
+                .iter()
+                .map(|r| r.processing_ns)
+                .max_by_key(|p| p[2])
+                .unwrap_or([0; 5]);
+            (summary.robots.iter().map(|r| r.counters.lost).sum(), worst)
+        }
+        Consumer::Relay => (0, [0; 5]),
+    };
     let seconds = (t1 - t0) as f64 / 1e9;
-    let total: u64 = acked.iter().sum();
-    let worst = summary
-        .robots
-        .iter()
-        .map(|r| r.processing_ns)
-        .max_by_key(|p| p[2])
-        .unwrap_or([0; 5]);
+    let acked_total: u64 = acked.iter().sum();
     Ok(Saturated {
         robots: robots.len(),
-        samples: total,
+        samples: acked_total,
         seconds,
-        samples_per_s: total as f64 / seconds,
-        lost: summary.robots.iter().map(|r| r.counters.lost).sum(),
+        samples_per_s: acked_total as f64 / seconds,
+        lost,
         daemon_cpu_share: (cpu1 - cpu0) / seconds,
         processing_ns: [worst[0], worst[2]],
     })

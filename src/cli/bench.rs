@@ -16,7 +16,7 @@ pub enum BenchCommand {
     /// Samples per second one daemon thread sustains with K robots publishing flat out (no
     /// sequence gaps), and its CPU share at 10 robots x 250 Hz.
     Throughput(ThroughputArgs),
-    /// The baseline's relay process (started by `bench latency`).
+    /// The baseline's relay process (started by `bench latency` and `bench throughput`).
     #[command(hide = true)]
     Relay(RelayArgs),
 }
@@ -59,9 +59,14 @@ pub struct ThroughputArgs {
     /// Samples per robot in the saturated run.
     #[arg(long, default_value_t = 500_000)]
     samples: u64,
-    /// How the daemon waits in the saturated run (the nominal run always sleeps: event).
+    /// How the daemon and the baseline wait in the saturated runs (the nominal run always
+    /// sleeps: event).
     #[arg(long, value_enum, default_value = "event")]
     mode: WaitMode,
+    /// Saturated rounds, each the raw iceoryx2 baseline then the daemon; the report gives the
+    /// median.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
+    rounds: u32,
     /// Length of the nominal-load run (10 robots at 250 Hz), s; 0 skips it.
     #[arg(long, default_value_t = 10.0)]
     nominal_seconds: f64,
@@ -79,8 +84,9 @@ pub struct ThroughputArgs {
 
 #[derive(Debug, Args)]
 pub struct RelayArgs {
-    #[arg(long)]
-    robot: String,
+    /// A robot to relay (repeat for more).
+    #[arg(long, required = true)]
+    robot: Vec<String>,
     #[arg(long, value_enum, default_value = "event")]
     mode: WaitMode,
     #[arg(long, default_value_t = 1)]
@@ -133,9 +139,11 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
                 mode: a.mode,
                 nominal_seconds: a.nominal_seconds,
                 pin: !a.no_pin,
+                rounds: a.rounds,
             };
             eprintln!(
-                "bench throughput: {} robots x {} samples, daemon ({}) in {} mode; then 10 robots at 250 Hz for {} s",
+                "bench throughput: {} rounds of {} robots x {} samples through the raw relay, then the daemon ({}), in {} mode; then 10 robots at 250 Hz for {} s",
+                a.rounds,
                 cfg.robots,
                 a.samples,
                 a.model,
@@ -151,10 +159,14 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
             }
         }
         BenchCommand::Relay(a) => {
-            let robot = RobotName::new(&a.robot)?;
+            let robots = a
+                .robot
+                .iter()
+                .map(|r| RobotName::new(r))
+                .collect::<Result<Vec<_>, _>>()?;
             let s = relay::run(
                 &a.ipc.domain(),
-                &robot,
+                &robots,
                 a.mode,
                 a.every,
                 a.exit_after_samples,
@@ -237,7 +249,8 @@ fn print_throughput(r: &throughput::ThroughputReport) {
         }
     );
     println!(
-        "saturated: {} robots, {:.0} samples/s ({} samples in {:.2} s), {} sequence gaps, daemon CPU {:.0}% of a core, processing p50 {} ns p99 {} ns",
+        "saturated (median of {} rounds): {} robots, {:.0} samples/s ({} samples in {:.2} s), {} sequence gaps, daemon CPU {:.0}% of a core, processing p50 {} ns p99 {} ns",
+        r.daemon_rounds.len(),
         s.robots,
         s.samples_per_s,
         s.samples,
@@ -246,6 +259,22 @@ fn print_throughput(r: &throughput::ThroughputReport) {
         100.0 * s.daemon_cpu_share,
         s.processing_ns[0],
         s.processing_ns[1]
+    );
+    let rates = |v: &[throughput::Saturated]| {
+        v.iter()
+            .map(|s| format!("{:.0}", s.samples_per_s))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    println!(
+        "baseline, raw iceoryx2 relay in the same rounds: {} samples/s; daemon: {}; ratio daemon / baseline (median): {:.2}",
+        rates(&r.baseline_rounds),
+        rates(&r.daemon_rounds),
+        r.ratio_to_baseline
+    );
+    println!(
+        "lost over all daemon rounds: {}",
+        r.daemon_rounds.iter().map(|s| s.lost).sum::<u64>()
     );
     if let Some(n) = &r.nominal {
         println!(

@@ -1,6 +1,6 @@
 //! The cross-process benchmarks run end to end on small settings: every event the daemon and
-//! the baseline relay publish is received and timed, and the saturated throughput run loses no
-//! sample. (The figures themselves are for benches/README.md, not for assertions here.)
+//! the baseline relay publish is received and timed, and the saturated throughput runs (daemon
+//! and raw relay) lose no sample. (The figures themselves are for benches/README.md, not for assertions here.)
 
 use serde_json::Value;
 
@@ -61,15 +61,26 @@ fn throughput_bench_loses_nothing_and_measures_the_nominal_load() {
             "4000",
             "--nominal-seconds",
             "1",
+            "--rounds",
+            "2",
             "--json",
         ],
         "",
     );
     let r = json(&out);
     let s = &r["saturated"];
-    assert_eq!(s["lost"], 0, "{r}");
-    assert!(s["samples"].as_u64().unwrap() > 2 * (4000 - 32), "{r}");
     assert!(s["samples_per_s"].as_f64().unwrap() > 0.0, "{r}");
+    // Both rounds of both the daemon and the raw relay saw every sample acknowledged, and the
+    // daemon counted no gap.
+    for runs in ["daemon_rounds", "baseline_rounds"] {
+        let runs = r[runs].as_array().unwrap();
+        assert_eq!(runs.len(), 2, "{r}");
+        for run in runs {
+            assert_eq!(run["lost"], 0, "{r}");
+            assert!(run["samples"].as_u64().unwrap() > 2 * (4000 - 32), "{r}");
+        }
+    }
+    assert!(r["ratio_to_baseline"].as_f64().unwrap() > 0.0, "{r}");
     let n = &r["nominal"];
     assert_eq!(n["samples"], 2500, "{r}");
     assert_eq!(n["lost"], 0, "{r}");

@@ -151,16 +151,16 @@ impl InferenceModel {
         match (&self.net, &self.features, state) {
             (Network::Residual(net), FeatureSpec::ResidualWindow { threshold, .. }, Some(st)) => {
                 let (sample, window) = st.push(m)?;
-                let sum = window?;
-                let mut x = residual_features(&sum, *threshold);
+                let scores = window?.scores();
+                let mut x = residual_features_of_z(&scores.z, *threshold);
                 for i in 0..7 {
                     x[i] = x[i] * self.gain[i] + self.offset[i];
                 }
-                let (best, t) = sum.best();
+                let (best, t) = crate::residual::best_of(&scores.z);
                 let reference = if t > *threshold { best as u8 + 1 } else { 0 };
                 Some(Inference {
                     outputs: net.forward(&x),
-                    offsets_deg: sum.offsets(),
+                    offsets_deg: scores.offsets,
                     reference: Some(reference),
                     sample,
                 })
@@ -208,8 +208,13 @@ pub const SHARPNESS: i32 = 20;
 /// is one `ln_1p(u_max)`.
 #[inline]
 pub fn residual_features(sum: &crate::residual::Projection, threshold: f64) -> [f64; 7] {
+    residual_features_of_z(&sum.z(), threshold)
+}
+
+/// [`residual_features`] from the window's z-scores (the daemon has them already).
+#[inline]
+pub fn residual_features_of_z(z: &[f64; 6], threshold: f64) -> [f64; 7] {
     const { assert!(SHARPNESS == 20, "pow_sharpness multiplies out x^20") };
-    let z = sum.z();
     let k = 1.0 / threshold.sqrt();
     let u: [f64; 6] = std::array::from_fn(|j| z[j].abs() * k);
     let u_max = u.iter().copied().fold(0.0, f64::max);

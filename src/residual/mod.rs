@@ -67,42 +67,62 @@ impl Projection {
         }
     }
 
+    /// The z-scores and offset estimates together, one square root and one division per
+    /// joint (`r = 1 / sqrt(i)`, `z = s r`, offset `= z r`).
+    #[inline]
+    pub fn scores(&self) -> Scores {
+        let mut sc = Scores {
+            z: [0.0; 6],
+            offsets: [0.0; 6],
+        };
+        for j in 0..6 {
+            if self.i[j] > 0.0 {
+                let r = 1.0 / self.i[j].sqrt();
+                sc.z[j] = self.s[j] * r;
+                sc.offsets[j] = sc.z[j] * r;
+            }
+        }
+        sc
+    }
+
     /// Signed GLRT z-scores `s_j / sqrt(i_j)` (so `T_j = z_j^2`).
     #[inline]
     pub fn z(&self) -> [f64; 6] {
-        std::array::from_fn(|j| {
-            if self.i[j] > 0.0 {
-                self.s[j] / self.i[j].sqrt()
-            } else {
-                0.0
-            }
-        })
+        self.scores().z
     }
 
     /// Offset estimates `s_j / i_j`, deg.
     #[inline]
     pub fn offsets(&self) -> [f64; 6] {
-        std::array::from_fn(|j| {
-            if self.i[j] > 0.0 {
-                self.s[j] / self.i[j]
-            } else {
-                0.0
-            }
-        })
+        self.scores().offsets
     }
 
     /// The joint (0-based) with the largest statistic, and that statistic.
     #[inline]
     pub fn best(&self) -> (usize, f64) {
-        let z = self.z();
-        let mut best = (0, 0.0);
-        for (j, v) in z.iter().enumerate() {
-            if v * v > best.1 {
-                best = (j, v * v);
-            }
-        }
-        best
+        best_of(&self.z())
     }
+}
+
+/// A projection's z-scores and offset estimates (0 for a joint without information).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scores {
+    /// `s_j / sqrt(i_j)`.
+    pub z: [f64; 6],
+    /// `s_j / i_j`, deg.
+    pub offsets: [f64; 6],
+}
+
+/// The joint (0-based) with the largest `z_j^2`, and that statistic.
+#[inline]
+pub fn best_of(z: &[f64; 6]) -> (usize, f64) {
+    let mut best = (0, 0.0);
+    for (j, v) in z.iter().enumerate() {
+        if v * v > best.1 {
+            best = (j, v * v);
+        }
+    }
+    best
 }
 
 /// The pose residual: measured minus predicted, position in mm and rotation as the log map of

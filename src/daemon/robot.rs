@@ -77,8 +77,10 @@ impl RobotPorts {
         // previous one's processing time (which so includes the receive that followed it).
         let mut previous: Option<u64> = None;
         loop {
-            let received = match self.subscriber.receive() {
-                Ok(Some(s)) => *s,
+            // Read in place (zero-copy); the sample goes back to the producer at the end of
+            // the iteration.
+            let sample = match self.subscriber.receive() {
+                Ok(Some(s)) => s,
                 Ok(None) => break,
                 Err(e) => {
                     self.receive_errors += 1;
@@ -98,7 +100,7 @@ impl RobotPorts {
                 self.publish(&back);
             }
             self.last_sample_ns = t0;
-            match self.engine.process(&received, t0) {
+            match self.engine.process(sample.payload(), t0) {
                 Step::Accepted(Some(event)) => {
                     self.publish(&event);
                     if event.kind != jointwatch_ipc::EventKind::BenchTick as u32 {

@@ -2,13 +2,13 @@
 //! (`D W D = L L^T`, with `D` the mm-per-rad to mm-per-deg scaling of the Jacobian's linear
 //! rows folded in), so that a sample costs seven upper-triangular products `U = L^T` instead of
 //! a full `W J` (`J_j^T W r = (U J_j) . (U r)`, `J_j^T W J_j = |U J_j|^2`). Agrees with the
-//! textbook form, [`super::project`], to rounding.
+//! textbook form, [`super::project`], to rounding. It takes the Jacobian's columns straight from
+//! the frames, without building the matrix.
 
 use nalgebra::{Matrix6, Rotation3, Vector3, Vector6};
 
 use super::{Projection, residual};
 use crate::kin::fk::ChainFrames;
-use crate::kin::jacobian::jacobian_from_frames;
 
 /// `U` with `U^T U = D W D`, row-major, zero below the diagonal.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -54,11 +54,13 @@ impl Projector {
         let k_inv = 180.0 / std::f64::consts::PI;
         let rs = [r[0] * k_inv, r[1] * k_inv, r[2] * k_inv, r[3], r[4], r[5]];
         let ur = self.mul(&rs);
-        let jac = jacobian_from_frames(frames);
+        // The geometric Jacobian's columns (as `jacobian_from_frames`), one at a time.
+        let p_end = frames.tool.translation.vector;
         let mut p = Projection::default();
         for j in 0..6 {
-            let c = jac.column(j);
-            let v = self.mul(&[c[0], c[1], c[2], c[3], c[4], c[5]]);
+            let z = frames.joint[j].rotation.matrix().column(2);
+            let lin = z.cross(&(p_end - frames.joint[j].translation.vector));
+            let v = self.mul(&[lin.x, lin.y, lin.z, z[0], z[1], z[2]]);
             let (mut s, mut i) = (0.0, 0.0);
             for a in 0..6 {
                 s += v[a] * ur[a];

@@ -56,7 +56,8 @@ impl ChainFrames {
 #[derive(Debug, Clone)]
 pub struct Chain {
     base: Pose,
-    tool: Pose,
+    /// The tool frame; `None` when the model has none (the flange is the tool point).
+    tool: Option<Pose>,
     /// Per link: sin alpha, cos alpha, a, d, zero offset (deg).
     links: [[f64; 5]; 6],
 }
@@ -66,7 +67,7 @@ impl Chain {
     pub fn new(m: &RobotModel) -> Self {
         Chain {
             base: m.base_frame(),
-            tool: m.tool_frame(),
+            tool: m.tool.map(|_| m.tool_frame()),
             links: std::array::from_fn(|i| {
                 let j = &m.joints[i];
                 let (sa, ca) = j.alpha_deg.to_radians().sin_cos();
@@ -87,7 +88,7 @@ impl Chain {
         }
         ChainFrames {
             joint,
-            tool: joint[6] * self.tool,
+            tool: self.tool.map_or(joint[6], |t| joint[6] * t),
         }
     }
 }

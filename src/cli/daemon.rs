@@ -24,7 +24,7 @@ pub struct DaemonArgs {
     /// Which detector decides: the network (default) or the reference GLRT.
     #[arg(long, value_enum)]
     detector: Option<jointwatch::engine::Detector>,
-    /// Wait mode: event (sleep on a WaitSet) or spin (busy-poll a dedicated core).
+    /// Wait mode: event (sleep in epoll on the listeners) or spin (busy-poll a dedicated core).
     #[arg(long, value_enum)]
     mode: Option<WaitMode>,
     /// iceoryx2 domain.

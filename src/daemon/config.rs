@@ -11,7 +11,7 @@ use crate::engine::DecisionConfig;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum WaitMode {
-    /// Sleep on an iceoryx2 WaitSet until the producer notifies (the default).
+    /// Sleep (epoll on the iceoryx2 listeners) until a producer notifies (the default).
     #[default]
     Event,
     /// Busy-poll on a dedicated core: lowest latency, one core at 100%.

@@ -123,11 +123,7 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
             );
             let samples = bench::healthy_samples(4096, 0);
             let r = latency::run(&exe, &cfg, &samples, |l| eprintln!("  {l}"))?;
-            if a.json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
-            } else {
-                print_latency(&r);
-            }
+            report(a.json, &r, print_latency)?;
         }
         BenchCommand::Throughput(a) => {
             jointwatch::daemon::load_model(&a.model)
@@ -152,11 +148,7 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
             );
             let samples = bench::healthy_samples(4096, 0);
             let r = throughput::run(&exe, &cfg, &samples, |l| eprintln!("  {l}"))?;
-            if a.json {
-                println!("{}", serde_json::to_string_pretty(&r)?);
-            } else {
-                print_throughput(&r);
-            }
+            report(a.json, &r, print_throughput)?;
         }
         BenchCommand::Relay(a) => {
             let robots = a
@@ -175,6 +167,16 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The report as JSON on stdout, or as text.
+fn report<T: serde::Serialize>(json: bool, r: &T, print: fn(&T)) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(r)?);
+    } else {
+        print(r);
+    }
+    Ok(())
 }
 
 fn us(ns: u64) -> String {

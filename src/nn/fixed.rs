@@ -35,7 +35,7 @@ pub struct DimensionMismatch {
     pub want_o: usize,
 }
 
-/// A fixed-size `I-H-O` sigmoid network (H <= 16, O <= 8).
+/// A fixed-size `I-H-O` sigmoid network (I <= 8, 4 <= H <= 16, O <= 8).
 #[derive(Debug, Clone, PartialEq)]
 pub struct FixedMlp<const I: usize, const H: usize, const O: usize> {
     /// Hidden weights / 2, input-major: `w1t[i][k]` is input i's weight into hidden unit k.
@@ -77,7 +77,8 @@ fn tanh_f32<const FUSED: bool>(x: f32) -> f32 {
         m(m(A[3], x2, A[2]), x4, m(A[1], x2, A[0])),
     );
     let q = m(m(B[3], x2, B[2]), x4, m(B[1], x2, B[0]));
-    x * p / q
+    // `x / q` first: q is ready before p, so the division overlaps p's last steps.
+    (x / q) * p
 }
 
 /// The logistic sigmoid through [`tanh_f32`], `0.5 + 0.5 tanh(x / 2)`.
@@ -159,47 +160,66 @@ impl<const I: usize, const H: usize, const O: usize> FixedMlp<I, H, O> {
         self.forward_with::<true>(x)
     }
 
-    /// The forward pass proper. The sums run in independent accumulators so that the pass is
-    /// not one long chain of dependent additions.
+    /// The forward pass proper, arranged for a short dependency chain: the hidden sums as a
+    /// tree of input pairs, the output sums in four accumulators that each start with a product.
     #[inline(always)]
     fn forward_with<const FUSED: bool>(&self, x: &[f64; I]) -> [f64; O] {
+        const {
+            assert!(
+                I >= 1 && I <= 8 && H >= 4,
+                "the sums below take 1..=8 inputs, H >= 4"
+            )
+        };
         let m = madd::<FUSED>;
-        let mut a0 = self.b1;
-        let mut a1 = [0.0f32; MAX_HIDDEN];
-        for i in (0..I).step_by(2) {
-            let xi = x[i] as f32;
+        let xs: [f32; I] = std::array::from_fn(|i| x[i] as f32);
+        // Pairs (0, 1), (2, 3), ...: `w_{i+1} x_{i+1} + w_i x_i`; the last pair (or single)
+        // also takes the bias. Then the pairs summed as a tree.
+        let pairs = I.div_ceil(2);
+        let mut part = [[0.0f32; MAX_HIDDEN]; 4];
+        for (p, acc) in part.iter_mut().enumerate().take(pairs) {
+            let i = 2 * p;
             for k in 0..MAX_HIDDEN {
-                a0[k] = m(self.w1t[i][k], xi, a0[k]);
+                let first = if p + 1 == pairs {
+                    m(self.w1t[i][k], xs[i], self.b1[k])
+                } else {
+                    self.w1t[i][k] * xs[i]
+                };
+                acc[k] = if i + 1 < I {
+                    m(self.w1t[i + 1][k], xs[i + 1], first)
+                } else {
+                    first
+                };
             }
-            if i + 1 < I {
-                let xj = x[i + 1] as f32;
-                for k in 0..MAX_HIDDEN {
-                    a1[k] = m(self.w1t[i + 1][k], xj, a1[k]);
-                }
-            }
+        }
+        let mut a = [0.0f32; MAX_HIDDEN];
+        for k in 0..MAX_HIDDEN {
+            a[k] = match pairs {
+                1 => part[0][k],
+                2 => part[0][k] + part[1][k],
+                3 => (part[0][k] + part[1][k]) + part[2][k],
+                _ => (part[0][k] + part[1][k]) + (part[2][k] + part[3][k]),
+            };
         }
         let mut h = [0.0f32; MAX_HIDDEN];
         for k in 0..MAX_HIDDEN {
-            h[k] = tanh_f32::<FUSED>(a0[k] + a1[k]);
+            h[k] = tanh_f32::<FUSED>(a[k]);
         }
-        // Padding hidden units have zero weights in and out: tanh(0) = 0 adds nothing.
-        let mut z = [
-            self.b2,
-            [0.0f32; MAX_OUTPUTS],
-            [0.0f32; MAX_OUTPUTS],
-            [0.0f32; MAX_OUTPUTS],
-        ];
-        for k in (0..MAX_HIDDEN).step_by(4) {
-            for (lane, zl) in z.iter_mut().enumerate() {
-                for o in 0..MAX_OUTPUTS {
-                    zl[o] = m(self.w2t[k + lane][o], h[k + lane], zl[o]);
-                }
+        // Hidden unit k goes to accumulator k % 4; the padding units are left out.
+        let mut z = [[0.0f32; MAX_OUTPUTS]; 4];
+        for (l, zl) in z.iter_mut().enumerate() {
+            for o in 0..MAX_OUTPUTS {
+                zl[o] = self.w2t[l][o] * h[l];
+            }
+        }
+        for k in 4..H {
+            for o in 0..MAX_OUTPUTS {
+                z[k % 4][o] = m(self.w2t[k][o], h[k], z[k % 4][o]);
             }
         }
         // All eight lanes through the sigmoid (one vector), then the O real ones out.
         let mut out = [0.0f32; MAX_OUTPUTS];
         for o in 0..MAX_OUTPUTS {
-            let half_z = (z[0][o] + z[1][o]) + (z[2][o] + z[3][o]);
+            let half_z = (z[0][o] + (z[1][o] + self.b2[o])) + (z[2][o] + z[3][o]);
             out[o] = madd::<FUSED>(0.5, tanh_f32::<FUSED>(half_z), 0.5);
         }
         std::array::from_fn(|o| f64::from(out[o]))

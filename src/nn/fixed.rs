@@ -44,6 +44,20 @@ pub struct FixedMlp<const I: usize, const H: usize, const O: usize> {
     /// Output weights / 4, hidden-major: `w2t[k][o]`; `b2` absorbs the hidden units' 0.5.
     w2t: [[f32; MAX_OUTPUTS]; MAX_HIDDEN],
     b2: [f32; MAX_OUTPUTS],
+    /// The CPU has AVX2 and FMA (detected when the network is built).
+    avx2_fma: bool,
+}
+
+/// Whether this CPU runs the AVX2 + FMA copy of the forward pass.
+fn has_avx2_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }
 
 /// `a * b + c`, fused into one rounding where the CPU path has FMA.
@@ -135,19 +149,25 @@ impl<const I: usize, const H: usize, const O: usize> FixedMlp<I, H, O> {
             }
             b2[o] = (0.5 * (row[H] + 0.5 * row[..H].iter().sum::<f64>())) as f32;
         }
-        Ok(FixedMlp { w1t, b1, w2t, b2 })
+        Ok(FixedMlp {
+            w1t,
+            b1,
+            w2t,
+            b2,
+            avx2_fma: has_avx2_fma(),
+        })
     }
 
-    /// Forward pass. On x86-64 CPUs with AVX2 and FMA (detected once, then a cached flag) it
+    /// Forward pass. On x86-64 CPUs with AVX2 and FMA (detected when the network is built) it
     /// runs a copy compiled for them, 8 lanes wide with fused multiply-adds; elsewhere the
     /// baseline SSE2 copy. Both are the same arithmetic up to rounding (about 1e-7), and one
     /// machine always takes the same path, so the daemon and `diagnose` agree exactly.
     #[inline]
     pub fn forward(&self, x: &[f64; I]) -> [f64; O] {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: the CPU has the features `forward_fma` is compiled for.
+        if self.avx2_fma {
+            // SAFETY: `avx2_fma` is private and only ever set from `has_avx2_fma()`, so the
+            // CPU has the features `forward_fma` is compiled for.
             return unsafe { self.forward_fma(x) };
         }
         self.forward_with::<false>(x)

@@ -81,14 +81,20 @@ impl Chain {
     pub fn frames(&self, q: &Joints) -> ChainFrames {
         let theta: [f64; 6] = std::array::from_fn(|i| q[i] + self.links[i][4]);
         let (sin, cos) = super::trig::sin_cos_deg_n(&theta);
-        let mut joint = [self.base; 7];
-        for i in 0..6 {
+        // Unrolled, each frame from the previous one's value (not reloaded from the array).
+        let link = |i: usize, f: &Pose| {
             let [sa, ca, a, d, _] = self.links[i];
-            joint[i + 1] = apply_link(&joint[i], sin[i], cos[i], sa, ca, a, d);
-        }
+            apply_link(f, sin[i], cos[i], sa, ca, a, d)
+        };
+        let f1 = link(0, &self.base);
+        let f2 = link(1, &f1);
+        let f3 = link(2, &f2);
+        let f4 = link(3, &f3);
+        let f5 = link(4, &f4);
+        let f6 = link(5, &f5);
         ChainFrames {
-            joint,
-            tool: self.tool.map_or(joint[6], |t| joint[6] * t),
+            joint: [self.base, f1, f2, f3, f4, f5, f6],
+            tool: self.tool.map_or(f6, |t| f6 * t),
         }
     }
 }

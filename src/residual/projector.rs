@@ -42,6 +42,9 @@ impl Projector {
     }
 
     /// One sample's projections from the frames at its reported joints and its measured pose.
+    /// The six Jacobian columns are laid out joint-minor (`jac[row][joint]`) so that every
+    /// step below runs across the joints at once; each joint's arithmetic is the same as one
+    /// column at a time.
     #[inline]
     pub fn project(
         &self,
@@ -54,20 +57,33 @@ impl Projector {
         let k_inv = 180.0 / std::f64::consts::PI;
         let rs = [r[0] * k_inv, r[1] * k_inv, r[2] * k_inv, r[3], r[4], r[5]];
         let ur = self.mul(&rs);
-        // The geometric Jacobian's columns (as `jacobian_from_frames`), one at a time.
+        // The geometric Jacobian's columns (as `jacobian_from_frames`): `z_j x (p - o_j)` over
+        // `z_j`.
         let p_end = frames.tool.translation.vector;
-        let mut p = Projection::default();
+        let mut jac = [[0.0f64; 6]; 6];
         for j in 0..6 {
             let z = frames.joint[j].rotation.matrix().column(2);
-            let lin = z.cross(&(p_end - frames.joint[j].translation.vector));
-            let v = self.mul(&[lin.x, lin.y, lin.z, z[0], z[1], z[2]]);
-            let (mut s, mut i) = (0.0, 0.0);
-            for a in 0..6 {
-                s += v[a] * ur[a];
-                i += v[a] * v[a];
+            let d = p_end - frames.joint[j].translation.vector;
+            jac[0][j] = z[1] * d[2] - z[2] * d[1];
+            jac[1][j] = z[2] * d[0] - z[0] * d[2];
+            jac[2][j] = z[0] * d[1] - z[1] * d[0];
+            jac[3][j] = z[0];
+            jac[4][j] = z[1];
+            jac[5][j] = z[2];
+        }
+        // `v = U J_j` row by row, and its products, for all joints together.
+        let mut p = Projection::default();
+        for row in 0..6 {
+            let mut v = [0.0f64; 6];
+            for c in row..6 {
+                for j in 0..6 {
+                    v[j] += self.u[row][c] * jac[c][j];
+                }
             }
-            p.s[j] = s;
-            p.i[j] = i;
+            for j in 0..6 {
+                p.s[j] += v[j] * ur[row];
+                p.i[j] += v[j] * v[j];
+            }
         }
         p
     }

@@ -109,14 +109,14 @@ pub fn rotation_log(r: &Rotation3<f64>) -> Vector3<f64> {
         m[(0, 2)] - m[(2, 0)],
         m[(1, 0)] - m[(0, 1)],
     ) * 0.5;
-    let s = v.norm();
+    let s2 = v.norm_squared();
     let c = (m.trace() - 1.0) * 0.5;
-    if c > 0.0 && s < 1e-2 {
-        // Under 0.57 deg (pose residuals): angle / sin(angle) = asin(s) / s by its series, the
-        // first omitted term (35/1152 s^8) below 1e-17.
-        let s2 = s * s;
+    if c > 0.0 && s2 < 1e-4 {
+        // Under 0.57 deg (pose residuals): angle / sin(angle) = asin(s) / s by its series in
+        // s^2 (no square root), the first omitted term (35/1152 s^8) below 1e-17.
         v * (1.0 + s2 * (1.0 / 6.0 + s2 * (3.0 / 40.0 + s2 * (5.0 / 112.0))))
     } else if c > -0.99 {
+        let s = s2.sqrt();
         let angle = s.atan2(c);
         // angle / sin(angle) -> 1 as angle -> 0.
         let k = if s > 1e-300 { angle / s } else { 1.0 };

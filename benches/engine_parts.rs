@@ -1,0 +1,104 @@
+//! Criterion benches of the parts of one residual-model engine step, to show where the
+//! step's time goes: the sample check, the chain's frames, the residual, the projections, the
+//! residual state's push (frames, projections, ring), the scores and features of a window, and
+//! the whole step in the same run. `cargo bench --bench engine_parts`.
+
+use std::hint::black_box;
+use std::sync::Arc;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use jointwatch::daemon::load_model;
+use jointwatch::engine::model::residual_features_of_z;
+use jointwatch::engine::sample::check;
+use jointwatch::engine::{DecisionConfig, ResidualState, RobotEngine, Step};
+use jointwatch::kin::RobotModel;
+use jointwatch::kin::fk::{Chain, ChainFrames};
+use jointwatch::residual::projector::Projector;
+use jointwatch::residual::{NoiseModel, Projection, best_of, residual};
+
+const N: usize = 4096;
+
+/// Not inlined, so that the bench keeps every frame, as the daemon does.
+#[inline(never)]
+fn frames_of(chain: &Chain, q: &[f64; 6]) -> ChainFrames {
+    chain.frames(q)
+}
+
+fn parts(c: &mut Criterion) {
+    let input = jointwatch::bench::healthy_samples(N, 1);
+    let ms: Vec<_> = input.iter().map(|s| check(s, 1, None).unwrap()).collect();
+    let mut k = 0usize;
+    let mut next = || {
+        k = (k + 1) % N;
+        k
+    };
+    c.bench_function("sample check", |b| {
+        b.iter(|| check(black_box(&input[next()]), 1, None).is_ok())
+    });
+    let chain = Chain::new(&RobotModel::ur10());
+    let q: Vec<[f64; 6]> = ms.iter().map(|m| m.joints.unwrap()).collect();
+    c.bench_function("chain frames", |b| {
+        b.iter(|| frames_of(&chain, black_box(&q[next()])).tool.translation.x)
+    });
+    let frames: Vec<_> = q.iter().map(|q| chain.frames(q)).collect();
+    c.bench_function("pose residual", |b| {
+        b.iter(|| {
+            let i = next();
+            residual(&ms[i].position, &ms[i].rotation, black_box(&frames[i].tool))[3]
+        })
+    });
+    let noise = NoiseModel::isotropic(0.2, 0.05);
+    let projector = Projector::new(&noise.information().unwrap()).unwrap();
+    c.bench_function("projections (residual included)", |b| {
+        b.iter(|| {
+            let i = next();
+            projector
+                .project(black_box(&frames[i]), &ms[i].position, &ms[i].rotation)
+                .s[0]
+        })
+    });
+    let mut state = ResidualState::new("ur10", 50, &noise, None).unwrap();
+    c.bench_function("residual state push (frames, projections, ring)", |b| {
+        b.iter(|| state.push(black_box(&ms[next()])).is_some())
+    });
+    let sums: Vec<Projection> = (0..N)
+        .map(|i| {
+            let mut p = Projection::default();
+            for j in 0..6 {
+                p.s[j] = ((i * 7 + j) % 13) as f64 - 6.0;
+                p.i[j] = 1.0 + j as f64;
+            }
+            p
+        })
+        .collect();
+    c.bench_function("window scores and features", |b| {
+        b.iter(|| {
+            let sc = black_box(&sums[next()]).scores();
+            let x = residual_features_of_z(&sc.z, 16.0);
+            x[0] + best_of(&sc.z).1 + sc.offsets[0]
+        })
+    });
+    let model = Arc::new(load_model("builtin:residual").unwrap());
+    let mut engine = RobotEngine::new(1, model, DecisionConfig::default(), 0);
+    for s in &input[..200] {
+        engine.process(s, s.sensor_time_ns);
+    }
+    let mut i = 200usize;
+    let mut seq = 200u64;
+    c.bench_function("whole engine step (builtin:residual)", |b| {
+        b.iter(|| {
+            let mut s = input[i];
+            s.seq = seq;
+            s.sensor_time_ns = 1_000_000_000 + seq * 4_000_000;
+            seq += 1;
+            i = if i + 1 == N { 200 } else { i + 1 };
+            matches!(
+                engine.process(black_box(&s), s.sensor_time_ns),
+                Step::Accepted(None)
+            )
+        })
+    });
+}
+
+criterion_group!(benches, parts);
+criterion_main!(benches);

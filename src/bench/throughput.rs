@@ -308,7 +308,10 @@ fn saturated(
             if idle % 65_536 == 0 {
                 child.check_alive()?;
             }
-            std::hint::spin_loop();
+            // Out of credit on every robot: the daemon has up to CREDIT samples per robot
+            // queued (hundreds of us of work), so sleep briefly instead of spinning, which on
+            // a shared host takes cycles from the core under test.
+            std::thread::sleep(Duration::from_micros(20));
         }
     }
     let t1 = monotonic_ns();

@@ -112,8 +112,7 @@ impl ResidualState {
     pub fn onset_estimate(&self, j: usize) -> (f64, f64, usize) {
         let (mut s, mut i) = (0.0, 0.0);
         let mut best = (0.0, 0.0, 0usize, 0.0f64);
-        for k in 0..self.len {
-            let p = &self.ring[(self.head + MAX_WINDOW - 1 - k) % MAX_WINDOW];
+        for (k, p) in self.newest_first().enumerate() {
             s += p.s[j];
             i += p.i[j];
             if i > 0.0 && s * s / i > best.3 {
@@ -121,6 +120,13 @@ impl ResidualState {
             }
         }
         (best.0, best.1, best.2)
+    }
+
+    /// The window's projections, newest first. The ring uses only its first `window` slots
+    /// (so a short window stays in cache); `head` is the next slot to write.
+    fn newest_first(&self) -> impl Iterator<Item = &Projection> {
+        let (before, after) = self.ring[..self.window].split_at(self.head);
+        before.iter().rev().chain(after.iter().rev()).take(self.len)
     }
 
     /// Adds a measurement; `None` when it has no joints. Returns this sample's projection and,
@@ -132,23 +138,80 @@ impl ResidualState {
             .projector
             .project(&self.chain.frames(&q), &m.position, &m.rotation);
         if self.len == self.window {
-            let oldest = (self.head + MAX_WINDOW - self.window) % MAX_WINDOW;
-            self.sum.sub(&self.ring[oldest]);
+            // Full: the slot about to be written holds the oldest.
+            self.sum.sub(&self.ring[self.head]);
         } else {
             self.len += 1;
         }
         self.ring[self.head] = p;
-        self.head = (self.head + 1) % MAX_WINDOW;
+        self.head += 1;
+        if self.head == self.window {
+            self.head = 0;
+        }
         self.sum.add(&p);
         self.since_recompute += 1;
         if self.since_recompute >= self.window {
             self.since_recompute = 0;
             let mut s = Projection::default();
-            for k in 0..self.len {
-                s.add(&self.ring[(self.head + MAX_WINDOW - 1 - k) % MAX_WINDOW]);
+            for q in self.newest_first() {
+                s.add(q);
             }
             self.sum = s;
         }
         Some((p, (self.len == self.window).then_some(self.sum)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::sample::check;
+
+    /// The ring against the plain definition: the window's sum is the sum of the last `window`
+    /// projections, and the onset estimate the best suffix of them, through restarts and wraps.
+    #[test]
+    fn the_window_sum_and_onset_estimate_match_a_plain_window() {
+        let samples = crate::bench::healthy_samples(400, 1);
+        let noise = NoiseModel::isotropic(0.2, 0.05);
+        for window in [1, 5, 50, MAX_WINDOW] {
+            let mut st = ResidualState::new("ur10", window, &noise, None).unwrap();
+            let mut seen: Vec<Projection> = Vec::new();
+            for (n, s) in samples.iter().enumerate() {
+                if n == 150 {
+                    st.clear();
+                    seen.clear();
+                }
+                let m = check(s, 1, None).unwrap();
+                let (p, sum) = st.push(&m).unwrap();
+                seen.push(p);
+                let last = &seen[seen.len().saturating_sub(window)..];
+                let mut want = Projection::default();
+                for q in last.iter().rev() {
+                    want.add(q);
+                }
+                match sum {
+                    Some(got) => {
+                        assert_eq!(last.len(), window);
+                        for j in 0..6 {
+                            let tol = 1e-9 * want.i[j].abs().max(1.0);
+                            assert!((got.s[j] - want.s[j]).abs() < tol, "window {window} n {n}");
+                            assert!((got.i[j] - want.i[j]).abs() < tol, "window {window} n {n}");
+                        }
+                    }
+                    None => assert!(last.len() < window, "window {window} n {n}"),
+                }
+                // The best suffix, newest first.
+                let j = n % 6;
+                let (mut s_acc, mut i_acc, mut best) = (0.0, 0.0, (0.0, 0.0, 0usize, 0.0));
+                for (k, q) in last.iter().rev().enumerate() {
+                    s_acc += q.s[j];
+                    i_acc += q.i[j];
+                    if i_acc > 0.0 && s_acc * s_acc / i_acc > best.3 {
+                        best = (s_acc, i_acc, k + 1, s_acc * s_acc / i_acc);
+                    }
+                }
+                assert_eq!(st.onset_estimate(j), (best.0, best.1, best.2));
+            }
+        }
     }
 }

@@ -15,8 +15,8 @@ pub mod flags {
     pub const REPLAYED: u32 = 1 << 3;
 }
 
-/// One measured end pose of one robot, in the robot base frame.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+/// One measured end pose of one robot, in the robot base frame. `Default` is all zeros.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
 #[type_name("jointwatch::PoseSample@v1")]
 pub struct PoseSample {

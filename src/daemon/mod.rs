@@ -96,8 +96,9 @@ pub struct RobotSummary {
     pub raised_joint: u8,
     /// State at the end.
     pub state: String,
-    /// Per-sample processing time, ns (from the clock read after its receive to the one after
-    /// the next receive): p50, p90, p99, p99.9, max.
+    /// Per-sample processing time, ns (from the clock read before the sample enters the engine
+    /// to the one after it: its events' send and notify included, the receive not): p50, p90,
+    /// p99, p99.9, max.
     pub processing_ns: [u64; 5],
 }
 

@@ -19,14 +19,32 @@ pub fn sin_cos_deg(x: f64) -> (f64, f64) {
 }
 
 /// `sin` and `cos` of `N` angles in degrees, computed lane by lane without branches (so that
-/// the compiler keeps them in SIMD registers); one test sends the batch to libm when an angle
-/// is NaN, infinite or beyond 1e9 deg.
+/// the compiler keeps them in SIMD registers); an angle that is NaN, infinite or beyond 1e9
+/// deg is then recomputed by libm. Each angle's result depends on that angle alone.
 #[inline]
 pub fn sin_cos_deg_n<const N: usize>(x: &[f64; N]) -> ([f64; N], [f64; N]) {
+    let (mut sin, mut cos) = sin_cos_deg_fast(x);
     if !x.iter().all(|v| v.abs() < FAST_LIMIT_DEG) {
-        let sc: [(f64, f64); N] = std::array::from_fn(|i| x[i].to_radians().sin_cos());
-        return (sc.map(|p| p.0), sc.map(|p| p.1));
+        by_libm_where_needed(x, &mut sin, &mut cos);
     }
+    (sin, cos)
+}
+
+/// Recomputes by libm the angles the fast path is not right for. Out of line and cold, so that
+/// the compiler does not turn it into libm calls on every lane followed by a select.
+#[cold]
+#[inline(never)]
+fn by_libm_where_needed<const N: usize>(x: &[f64; N], sin: &mut [f64; N], cos: &mut [f64; N]) {
+    for i in 0..N {
+        if x[i].is_nan() || x[i].abs() >= FAST_LIMIT_DEG {
+            (sin[i], cos[i]) = x[i].to_radians().sin_cos();
+        }
+    }
+}
+
+/// The branch-free path of [`sin_cos_deg_n`], right for `|x| < FAST_LIMIT_DEG`.
+#[inline(always)]
+fn sin_cos_deg_fast<const N: usize>(x: &[f64; N]) -> ([f64; N], [f64; N]) {
     let (mut sin, mut cos) = ([0.0; N], [0.0; N]);
     for i in 0..N {
         // n = round(x / 90); the low bits of the shifted sum are n mod 4 (two's complement).

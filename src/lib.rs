@@ -12,6 +12,7 @@ pub mod baseline;
 pub mod bench;
 pub mod child;
 pub mod convert;
+pub mod cpu;
 pub mod daemon;
 pub mod dataset;
 pub mod diagnose;

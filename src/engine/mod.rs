@@ -121,6 +121,8 @@ pub struct RobotEngine {
     last_class: u8,
     state: Option<ResidualState>,
     detector: Detector,
+    /// The CPU has AVX2 and FMA (detected when the engine is built).
+    avx2_fma: bool,
 }
 
 impl RobotEngine {
@@ -176,6 +178,7 @@ impl RobotEngine {
             last_class: 0,
             state,
             detector,
+            avx2_fma: crate::cpu::has_avx2_fma(),
         })
     }
 
@@ -212,9 +215,29 @@ impl RobotEngine {
         self.decider.raised()
     }
 
-    /// Processes one received sample at time `now_ns`.
+    /// Processes one received sample at time `now_ns`. On x86-64 CPUs with AVX2 and FMA
+    /// (detected when the engine is built) it runs a copy of the step compiled for them: the
+    /// same operations in wider registers (no fused multiply-adds are introduced, so the
+    /// results are the same bit for bit as the baseline copy's).
     #[inline]
     pub fn process(&mut self, s: &PoseSample, now_ns: u64) -> Step {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2_fma {
+            // SAFETY: `avx2_fma` is private and only ever set from `cpu::has_avx2_fma()`.
+            return unsafe { self.process_avx2_fma(s, now_ns) };
+        }
+        self.process_with(s, now_ns)
+    }
+
+    /// The step compiled for AVX2 + FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn process_avx2_fma(&mut self, s: &PoseSample, now_ns: u64) -> Step {
+        self.process_with(s, now_ns)
+    }
+
+    #[inline(always)]
+    fn process_with(&mut self, s: &PoseSample, now_ns: u64) -> Step {
         self.counters.samples_in += 1;
         // Every sample on this robot's service takes a sequence number, even one that is
         // rejected (a foreign robot id included): otherwise it would count as lost.
@@ -405,5 +428,48 @@ impl RobotEngine {
         self.event_seq += 1;
         self.counters.events_out += 1;
         e
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The copy of the step compiled for AVX2 + FMA and the baseline copy give the same
+    /// steps, bit for bit (events, scores and offsets), through a fault's raise.
+    #[test]
+    fn the_avx2_copy_and_the_baseline_copy_agree_exactly() {
+        let model = Arc::new(crate::daemon::load_model("builtin:residual").unwrap());
+        let mut fast = RobotEngine::new(1, model.clone(), DecisionConfig::default(), 7);
+        let mut base = RobotEngine::new(1, model, DecisionConfig::default(), 7);
+        base.avx2_fma = false;
+        let mut events = 0;
+        for (k, mut s) in crate::bench::healthy_samples(600, 1)
+            .into_iter()
+            .enumerate()
+        {
+            if k >= 300 {
+                // The reported joint 2 is 0.4 deg off the one that made the pose.
+                s.joints_deg[1] -= 0.4;
+            }
+            let (a, b) = (
+                fast.process(&s, s.sensor_time_ns),
+                base.process(&s, s.sensor_time_ns),
+            );
+            if let (Step::Accepted(Some(a)), Step::Accepted(Some(b))) = (a, b) {
+                events += 1;
+                // FaultEvent's fields compared as bits (NaN scores included).
+                assert_eq!(
+                    format!("{:?}", (a.kind, a.joint, a.scores.map(f64::to_bits))),
+                    format!("{:?}", (b.kind, b.joint, b.scores.map(f64::to_bits))),
+                    "sample {k}"
+                );
+                assert_eq!(a.offset_deg.to_bits(), b.offset_deg.to_bits(), "sample {k}");
+            } else {
+                assert_eq!(a, b, "sample {k}");
+            }
+        }
+        assert_eq!(fast.raised_joint(), 2, "the fault is raised");
+        assert!(events > 50, "{events} events compared");
     }
 }

@@ -48,18 +48,6 @@ pub struct FixedMlp<const I: usize, const H: usize, const O: usize> {
     avx2_fma: bool,
 }
 
-/// Whether this CPU runs the AVX2 + FMA copy of the forward pass.
-fn has_avx2_fma() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
 /// `a * b + c`, fused into one rounding where the CPU path has FMA.
 #[inline(always)]
 fn madd<const FUSED: bool>(a: f32, b: f32, c: f32) -> f32 {
@@ -154,7 +142,7 @@ impl<const I: usize, const H: usize, const O: usize> FixedMlp<I, H, O> {
             b1,
             w2t,
             b2,
-            avx2_fma: has_avx2_fma(),
+            avx2_fma: crate::cpu::has_avx2_fma(),
         })
     }
 
@@ -166,7 +154,7 @@ impl<const I: usize, const H: usize, const O: usize> FixedMlp<I, H, O> {
     pub fn forward(&self, x: &[f64; I]) -> [f64; O] {
         #[cfg(target_arch = "x86_64")]
         if self.avx2_fma {
-            // SAFETY: `avx2_fma` is private and only ever set from `has_avx2_fma()`, so the
+            // SAFETY: `avx2_fma` is private and only ever set from `cpu::has_avx2_fma()`, so the
             // CPU has the features `forward_fma` is compiled for.
             return unsafe { self.forward_fma(x) };
         }

@@ -4,13 +4,15 @@
 # default models. Idempotent: running it again updates the binary, units and models and keeps
 # the configuration you edited. DESTDIR installs into a staging root (packaging, tests).
 #
-#   sudo deploy/install.sh [--binary PATH]        install (default binary: target/release/jointwatch)
+#   sudo deploy/install.sh [--binary PATH]        install (default binary: target/dist/jointwatch, else target/release/jointwatch)
 #   sudo deploy/install.sh --uninstall [--purge]  remove (--purge also removes /etc/jointwatch and /var/lib/jointwatch)
 set -euo pipefail
 
 here="$(cd "$(dirname "$0")" && pwd)"
 root="${DESTDIR:-}"
-binary="$here/../target/release/jointwatch"
+# The deployment build (`cargo build --profile dist`: whole-program optimised) when there is one.
+binary="$here/../target/dist/jointwatch"
+[ -x "$binary" ] || binary="$here/../target/release/jointwatch"
 action=install
 purge=no
 while [ $# -gt 0 ]; do
@@ -40,7 +42,7 @@ if [ "$action" = uninstall ]; then
 fi
 
 if [ ! -x "$binary" ]; then
-  echo "install.sh: no executable at $binary: build it first (cargo build --release) or pass --binary PATH" >&2
+  echo "install.sh: no executable at $binary: build it first (cargo build --profile dist) or pass --binary PATH" >&2
   exit 1
 fi
 

@@ -51,8 +51,9 @@ impl ChainFrames {
 /// A model's chain with everything that does not depend on the joints worked out once: base
 /// and tool frames, and each link's `sin`/`cos` of alpha. The daemon's hot path uses it: it
 /// takes `sin`/`cos` in degrees inline ([`super::trig`]) and applies each link's rotations to
-/// the frame's columns directly (48 flops a link instead of a general 63-flop product), so its
-/// frames agree with [`RobotModel::frames`] to rounding (about 1e-13 mm), not bit for bit.
+/// the frame's columns directly (at most 48 flops a link instead of a general 63-flop product,
+/// fewer where a link's a, d or twist make terms zero), so its frames agree with
+/// [`RobotModel::frames`] to rounding (about 1e-13 mm), not bit for bit.
 #[derive(Debug, Clone)]
 pub struct Chain {
     base: Pose,
@@ -70,7 +71,9 @@ impl Chain {
             tool: m.tool.map(|_| m.tool_frame()),
             links: std::array::from_fn(|i| {
                 let j = &m.joints[i];
-                let (sa, ca) = j.alpha_deg.to_radians().sin_cos();
+                // In degrees, so that a twist of a whole number of quarter turns (every UR
+                // link's) has its sine and cosine exactly 0 and +-1.
+                let (sa, ca) = super::trig::sin_cos_deg(j.alpha_deg);
                 [sa, ca, j.a_mm, j.d_mm, j.offset_deg]
             }),
         }
@@ -101,16 +104,30 @@ impl Chain {
 
 /// `frame * Rz(theta) Tz(d) Tx(a) Rx(alpha)` on the frame's columns x, y, z and origin p:
 /// `x' = c x + s y`, `y' = c y - s x`, `p' = p + d z + a x'`, then `y'' = ca y' + sa z`,
-/// `z' = ca z - sa y'`.
+/// `z' = ca z - sa y'`. The terms a link's constants make exactly zero (a or d of 0, a twist of
+/// 0 or +-90 deg) are left out: the same numbers as with them, fewer operations. Which terms a
+/// link has never changes, so the branches are always predicted.
 #[inline(always)]
 fn apply_link(frame: &Pose, st: f64, ct: f64, sa: f64, ca: f64, a: f64, d: f64) -> Pose {
     let r = frame.rotation.matrix();
     let (x, y, z) = (r.column(0), r.column(1), r.column(2));
     let x1 = x * ct + y * st;
     let y1 = y * ct - x * st;
-    let p = frame.translation.vector + z * d + x1 * a;
-    let y2 = y1 * ca + z * sa;
-    let z2 = z * ca - y1 * sa;
+    let o = frame.translation.vector;
+    let p = if a == 0.0 {
+        o + z * d
+    } else if d == 0.0 {
+        o + x1 * a
+    } else {
+        o + z * d + x1 * a
+    };
+    let (y2, z2) = if ca == 0.0 {
+        (z * sa, -(y1 * sa))
+    } else if sa == 0.0 {
+        (y1 * ca, z * ca)
+    } else {
+        (y1 * ca + z * sa, z * ca - y1 * sa)
+    };
     Pose::from_parts(
         Translation3::from(p),
         Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x1, y2, z2])),
@@ -155,7 +172,20 @@ mod tests {
             rotvec_deg: [0.2, -0.1, 0.3],
         });
         with_frames.tool = with_frames.base;
-        for m in [RobotModel::ur10(), RobotModel::ur10_paper(), with_frames] {
+        // A commissioned model: every link with a, d and a twist off the quarter turns, so
+        // that no term of a link is zero.
+        let mut corrected = with_frames.clone();
+        for (i, j) in corrected.joints.iter_mut().enumerate() {
+            j.a_mm += 0.3 + i as f64 * 0.1;
+            j.d_mm -= 0.2 + i as f64 * 0.05;
+            j.alpha_deg += 0.01 * (i as f64 - 2.5);
+        }
+        for m in [
+            RobotModel::ur10(),
+            RobotModel::ur10_paper(),
+            with_frames,
+            corrected,
+        ] {
             let chain = Chain::new(&m);
             for k in 0..200 {
                 let q: Joints = std::array::from_fn(|i| {

@@ -2,7 +2,7 @@
 //! Rejections are a small `Copy` enum: the hot path counts them, it does not format them.
 
 use jointwatch_ipc::{PoseSample, flags};
-use nalgebra::{Quaternion, Rotation3, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use crate::kin::EulerPaper;
 
@@ -131,9 +131,7 @@ pub fn check(
         return Err(Reject::TimeBackwards);
     }
     let inv = 1.0 / norm;
-    let rotation =
-        UnitQuaternion::new_unchecked(Quaternion::new(w * inv, x * inv, y * inv, z * inv))
-            .to_rotation_matrix();
+    let rotation = rotation_of_unit_quaternion(w * inv, x * inv, y * inv, z * inv);
     Ok(Measurement {
         seq: s.seq,
         sensor_time_ns: s.sensor_time_ns,
@@ -144,9 +142,48 @@ pub fn check(
     })
 }
 
+/// The rotation matrix of the unit quaternion `w + x i + y j + z k`: nalgebra's
+/// `UnitQuaternion::to_rotation_matrix`, operation for operation (the same bits; a test checks),
+/// written out so that it inlines into the hot path (nalgebra's generic one stays a call).
+#[inline(always)]
+fn rotation_of_unit_quaternion(w: f64, i: f64, j: f64, k: f64) -> Rotation3<f64> {
+    let (ww, ii, jj, kk) = (w * w, i * i, j * j, k * k);
+    let ij = i * j * 2.0;
+    let wk = w * k * 2.0;
+    let wj = w * j * 2.0;
+    let ik = i * k * 2.0;
+    let jk = j * k * 2.0;
+    let wi = w * i * 2.0;
+    #[rustfmt::skip]
+    let m = Matrix3::new(
+        ww + ii - jj - kk, ij - wk, wj + ik,
+        wk + ij, ww - ii + jj - kk, jk - wi,
+        ik - wj, wi + jk, ww - ii - jj + kk,
+    );
+    Rotation3::from_matrix_unchecked(m)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::{Quaternion, UnitQuaternion};
+
+    #[test]
+    fn the_rotation_of_a_quaternion_is_nalgebras_bit_for_bit() {
+        let mut v = 0.123f64;
+        for _ in 0..10_000 {
+            let mut next = || {
+                v = (v * 997.0 + 0.271).fract();
+                2.0 * v - 1.0
+            };
+            let q = UnitQuaternion::new_normalize(Quaternion::new(next(), next(), next(), next()));
+            let (w, i, j, k) = (q.w, q.i, q.j, q.k);
+            assert_eq!(
+                rotation_of_unit_quaternion(w, i, j, k),
+                q.to_rotation_matrix()
+            );
+        }
+    }
 
     pub(crate) fn sample() -> PoseSample {
         PoseSample {

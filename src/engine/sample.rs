@@ -167,15 +167,13 @@ fn rotation_of_unit_quaternion(w: f64, i: f64, j: f64, k: f64) -> Rotation3<f64>
 mod tests {
     use super::*;
     use nalgebra::{Quaternion, UnitQuaternion};
+    use rand::{RngExt, SeedableRng};
 
     #[test]
     fn the_rotation_of_a_quaternion_is_nalgebras_bit_for_bit() {
-        let mut v = 0.123f64;
+        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(9);
         for _ in 0..10_000 {
-            let mut next = || {
-                v = (v * 997.0 + 0.271).fract();
-                2.0 * v - 1.0
-            };
+            let mut next = || rng.random_range(-1.0..1.0);
             let q = UnitQuaternion::new_normalize(Quaternion::new(next(), next(), next(), next()));
             let (w, i, j, k) = (q.w, q.i, q.j, q.k);
             assert_eq!(

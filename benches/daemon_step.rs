@@ -1,7 +1,7 @@
 //! Criterion benches of the daemon's per-sample work: the fixed-size MLP forward pass of every
 //! shipped model, and one whole engine step (check, window, features, network, decision) for
-//! each shipped model, with the f64 training form of the network as the baseline measured in the
-//! same run. `cargo bench --bench daemon_step`.
+//! each shipped model (the residual one on a healthy and on a faulty arm), with the f64
+//! training form of the network as the baseline measured in the same run. `cargo bench --bench daemon_step`.
 
 use std::hint::black_box;
 use std::sync::Arc;
@@ -38,17 +38,30 @@ fn mlp(c: &mut Criterion) {
 }
 
 fn step(c: &mut Criterion) {
-    let input = jointwatch::bench::healthy_samples(4096, 1);
-    for spec in ["builtin:paper", "builtin:residual"] {
+    let healthy = jointwatch::bench::healthy_samples(4096, 1);
+    // Joint 2 reported 0.5 deg off: the residual model's GLRT fires on every window, so its
+    // network runs on every step (the gate skips it on a healthy arm).
+    let mut faulty = healthy.clone();
+    for s in &mut faulty {
+        s.joints_deg[1] -= 0.5;
+    }
+    for (spec, arm, input) in [
+        ("builtin:paper", "", &healthy),
+        ("builtin:residual", ", healthy arm", &healthy),
+        ("builtin:residual", ", joint 2 faulty", &faulty),
+    ] {
         let model = Arc::new(load_model(spec).unwrap());
         let mut engine = RobotEngine::new(1, model, DecisionConfig::default(), 0);
-        // Warm the window so that every step infers.
+        // Warm the window so that every step infers (and a fault is raised).
         for s in &input[..200] {
             engine.process(s, s.sensor_time_ns);
         }
+        if spec == "builtin:residual" {
+            assert_eq!(engine.raised_joint() != 0, arm.contains("faulty"), "{arm}");
+        }
         let mut k = 200usize;
         let mut seq = 200u64;
-        c.bench_function(&format!("engine step ({spec})"), |b| {
+        c.bench_function(&format!("engine step ({spec}{arm})"), |b| {
             b.iter(|| {
                 let mut s = input[k];
                 s.seq = seq;

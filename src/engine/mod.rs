@@ -6,7 +6,6 @@ pub mod decision;
 pub mod model;
 pub mod residual_state;
 pub mod sample;
-pub mod window;
 
 use std::sync::Arc;
 
@@ -18,10 +17,6 @@ pub use decision::{Decider, DecisionConfig, Transition};
 pub use model::{Inference, InferenceModel, ModelLoadError};
 pub use residual_state::{ResidualSetupError, ResidualState};
 pub use sample::{Measurement, Reject};
-pub use window::PoseWindow;
-
-/// Measurements kept per robot.
-pub const WINDOW: usize = 128;
 
 /// Sensor time after a raise when the refined offset estimate is published, ns.
 pub const ESTIMATE_AFTER_NS: u64 = 1_000_000_000;
@@ -108,7 +103,8 @@ pub enum Step {
 pub struct RobotEngine {
     robot_id: u32,
     model: Arc<InferenceModel>,
-    window: PoseWindow<WINDOW>,
+    /// The newest accepted measurement (what a `SensorBack` event points at).
+    latest: Option<Measurement>,
     decider: Decider,
     expected_seq: Option<u64>,
     last_sensor_ns: Option<u64>,
@@ -165,7 +161,7 @@ impl RobotEngine {
         Ok(RobotEngine {
             robot_id,
             model,
-            window: PoseWindow::default(),
+            latest: None,
             decider: Decider::new(decision),
             expected_seq: None,
             last_sensor_ns: None,
@@ -256,20 +252,21 @@ impl RobotEngine {
             return Step::Rejected(Reject::NoJoints);
         }
         self.last_sensor_ns = Some(m.sensor_time_ns);
-        self.window.push(m);
-        let Some(inf) = self.model.infer(&self.window, self.state.as_mut()) else {
+        self.latest = Some(m);
+        let Some(mut inf) = self.model.infer(&m, self.state.as_mut()) else {
             return Step::Accepted(None);
         };
         self.counters.inferences += 1;
-        self.last_inference = Some(inf);
+        // The network runs only when the decision needs it (gated: only past the threshold).
         let class = match self.detector {
             Detector::Network => match inf.reference {
                 Some(0) => 0,
-                _ => crate::metrics::decide(&inf.outputs),
+                _ => crate::metrics::decide(&self.model.outputs(&mut inf)),
             },
-            Detector::NetworkUngated => crate::metrics::decide(&inf.outputs),
+            Detector::NetworkUngated => crate::metrics::decide(&self.model.outputs(&mut inf)),
             Detector::Glrt => inf.reference.unwrap_or(0),
         };
+        self.last_inference = Some(inf);
         self.last_class = class;
         let event = match self.decider.step(class) {
             Some(Transition::Raised(j)) => {
@@ -341,7 +338,7 @@ impl RobotEngine {
                 // Sequence numbers went back: a new producer. Its first samples must not be
                 // compared with the old one's.
                 self.counters.restarts += 1;
-                self.window.clear();
+                self.latest = None;
                 if let Some(st) = self.state.as_mut() {
                     st.clear();
                 }
@@ -373,10 +370,11 @@ impl RobotEngine {
             return None;
         }
         self.stale = false;
+        let latest = self.latest;
         Some(self.event(
             EventKind::SensorBack,
             self.decider.raised(),
-            self.window.latest().copied().as_ref(),
+            latest.as_ref(),
             now_ns,
             None,
         ))
@@ -398,10 +396,12 @@ impl RobotEngine {
         let mut scores = [f64::NAN; 7];
         let mut offset_deg = f64::NAN;
         let mut second_opinion = jointwatch_ipc::wire::NO_SECOND_OPINION;
-        if let Some(inf) = &self.last_inference {
-            let max = inf.outputs.iter().copied().fold(0.0, f64::max);
+        if let Some(inf) = &mut self.last_inference {
+            // The network's outputs, computed now if the decision did not need them.
+            let outputs = self.model.outputs(inf);
+            let max = outputs.iter().copied().fold(0.0, f64::max);
             scores[0] = 1.0 - max;
-            scores[1..].copy_from_slice(&inf.outputs);
+            scores[1..].copy_from_slice(&outputs);
             if (1..=6).contains(&joint) {
                 offset_deg = inf.offsets_deg[joint as usize - 1];
             }
@@ -471,5 +471,49 @@ mod tests {
         }
         assert_eq!(fast.raised_joint(), 2, "the fault is raised");
         assert!(events > 50, "{events} events compared");
+    }
+
+    /// The gated engine leaves the network out while the GLRT calls the window healthy and
+    /// runs it only for an event's scores: those are the bits the ungated engine, which runs
+    /// the network on every sample, reports for the same sample.
+    #[test]
+    fn scores_computed_on_demand_equal_the_ones_computed_every_sample() {
+        let model = Arc::new(crate::daemon::load_model("builtin:residual").unwrap());
+        let make = |detector| {
+            RobotEngine::with_baseline(
+                1,
+                model.clone(),
+                DecisionConfig::default(),
+                5,
+                None,
+                detector,
+            )
+            .unwrap()
+        };
+        let (mut lazy, mut eager) = (make(Detector::Network), make(Detector::NetworkUngated));
+        let mut compared = 0;
+        for (k, mut s) in crate::bench::healthy_samples(500, 1)
+            .into_iter()
+            .enumerate()
+        {
+            if k >= 300 {
+                s.joints_deg[4] += 0.3;
+            }
+            let (a, b) = (
+                lazy.process(&s, s.sensor_time_ns),
+                eager.process(&s, s.sensor_time_ns),
+            );
+            if let (Step::Accepted(Some(a)), Step::Accepted(Some(b))) = (a, b) {
+                assert!(a.scores.iter().all(|x| x.is_finite()), "sample {k}");
+                assert_eq!(
+                    a.scores.map(f64::to_bits),
+                    b.scores.map(f64::to_bits),
+                    "sample {k}"
+                );
+                compared += 1;
+            }
+        }
+        assert!(compared > 60, "{compared} events compared");
+        assert_eq!(lazy.raised_joint(), 5, "the fault is raised");
     }
 }

@@ -10,7 +10,7 @@ use crate::nn::Dims;
 use crate::nn::fixed::FixedMlp;
 
 use super::residual_state::{ResidualSetupError, ResidualState};
-use super::window::PoseWindow;
+use super::sample::Measurement;
 
 /// Most features any supported network takes.
 pub const MAX_FEATURES: usize = 64;
@@ -42,11 +42,16 @@ enum Network {
     Residual(FixedMlp<7, 13, 6>),
 }
 
-/// One inference.
+/// One inference: the features, the reference decision, and the network's outputs once they
+/// are asked for ([`InferenceModel::outputs`]). The network runs only when something needs
+/// it: with the gated detector a window the GLRT calls healthy is decided without it, and its
+/// outputs are then computed only if an event reports them (the same bits either way).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Inference {
-    /// The six outputs (joint 1..6 fault scores).
-    pub outputs: [f64; 6],
+    /// The network's scaled input (the pose network uses the first six).
+    pub input: [f64; 7],
+    /// The six outputs (joint 1..6 fault scores), once the network has run.
+    pub outputs: Option<[f64; 6]>,
     /// Estimated offset (deg) of each joint where the model gives one, else NaN.
     pub offsets_deg: [f64; 6],
     /// The reference GLRT's decision (0 healthy, 1..6), `None` for models without one.
@@ -139,17 +144,12 @@ impl InferenceModel {
         }
     }
 
-    /// Runs the model on the newest measurement; `None` until the window holds what the
-    /// features need.
+    /// Runs the model on the newest measurement (after `state`, for residual models, has
+    /// taken it in); `None` until the residual window is full.
     #[inline]
-    pub fn infer<const N: usize>(
-        &self,
-        w: &PoseWindow<N>,
-        state: Option<&mut ResidualState>,
-    ) -> Option<Inference> {
-        let m = w.latest()?;
+    pub fn infer(&self, m: &Measurement, state: Option<&mut ResidualState>) -> Option<Inference> {
         match (&self.net, &self.features, state) {
-            (Network::Residual(net), FeatureSpec::ResidualWindow { threshold, .. }, Some(st)) => {
+            (Network::Residual(_), FeatureSpec::ResidualWindow { threshold, .. }, Some(st)) => {
                 let (sample, window) = st.push(m)?;
                 let scores = window?.scores();
                 let mut x = residual_features_of_z(&scores.z, *threshold);
@@ -159,13 +159,14 @@ impl InferenceModel {
                 let (best, t) = crate::residual::best_of(&scores.z);
                 let reference = if t > *threshold { best as u8 + 1 } else { 0 };
                 Some(Inference {
-                    outputs: net.forward(&x),
+                    input: x,
+                    outputs: None,
                     offsets_deg: scores.offsets,
                     reference: Some(reference),
                     sample,
                 })
             }
-            (Network::Pose(net), spec, _) => {
+            (Network::Pose(_), spec, _) => {
                 let row = FeedRow {
                     t_s: 0.0,
                     pose: m.pose6(),
@@ -173,13 +174,14 @@ impl InferenceModel {
                     label: None,
                     fault_deg: None,
                 };
-                let mut x = [0.0; 6];
-                spec.compute(&row, &mut x);
+                let mut x = [0.0; 7];
+                spec.compute(&row, &mut x[..6]);
                 for i in 0..6 {
                     x[i] = x[i] * self.gain[i] + self.offset[i];
                 }
                 Some(Inference {
-                    outputs: net.forward(&x),
+                    input: x,
+                    outputs: None,
                     offsets_deg: [f64::NAN; 6],
                     reference: None,
                     sample: crate::residual::Projection::default(),
@@ -187,6 +189,23 @@ impl InferenceModel {
             }
             _ => None,
         }
+    }
+
+    /// The network's outputs for an inference, run now unless they already were.
+    #[inline]
+    pub fn outputs(&self, inf: &mut Inference) -> [f64; 6] {
+        if let Some(y) = inf.outputs {
+            return y;
+        }
+        let y = match &self.net {
+            Network::Residual(net) => net.forward(&inf.input),
+            Network::Pose(net) => {
+                let x: &[f64; 6] = inf.input[..6].try_into().expect("six inputs");
+                net.forward(x)
+            }
+        };
+        inf.outputs = Some(y);
+        y
     }
 }
 

@@ -46,6 +46,9 @@ pub struct ThroughputConfig {
     pub pin: bool,
     /// Saturated rounds (each: the baseline, then the daemon).
     pub rounds: u32,
+    /// How far off (deg) the samples report joint 2 (0: a healthy arm). Recorded in the report;
+    /// the caller builds the samples.
+    pub fault_deg: f64,
 }
 
 /// What consumes the samples in a saturated run.
@@ -74,6 +77,8 @@ pub struct Saturated {
     pub daemon_cpu_share: f64,
     /// The daemon's per-sample processing time (p50, p99), ns.
     pub processing_ns: [u64; 2],
+    /// Robots the daemon ended with a raised fault (0 for the relay).
+    pub raised_robots: usize,
 }
 
 /// The nominal-load run.
@@ -102,6 +107,8 @@ pub struct ThroughputReport {
     pub machine: String,
     /// The daemon's model.
     pub model: String,
+    /// How far off (deg) the samples reported joint 2 (0: a healthy arm).
+    pub fault_deg: f64,
     /// Wait mode.
     pub mode: &'static str,
     /// Whether the publisher ran on CPU 0 and the daemon on CPU 1.
@@ -227,6 +234,7 @@ pub fn run(
     Ok(ThroughputReport {
         machine: super::machine(),
         model: cfg.model.clone(),
+        fault_deg: cfg.fault_deg,
         mode: mode_name(cfg.mode),
         pinned,
         saturated,
@@ -321,7 +329,7 @@ fn saturated(
         p.notify()?;
     }
     let out = child.finish(Duration::from_secs(30))?;
-    let (lost, worst) = match consumer {
+    let (lost, worst, raised_robots) = match consumer {
         Consumer::Daemon => {
             let summary = super::parse_daemon_summary(&out)?;
             let worst = summary
@@ -330,9 +338,17 @@ fn saturated(
                 .map(|r| r.processing_ns)
                 .max_by_key(|p| p[2])
                 .unwrap_or([0; 5]);
-            (summary.robots.iter().map(|r| r.counters.lost).sum(), worst)
+            (
+                summary.robots.iter().map(|r| r.counters.lost).sum(),
+                worst,
+                summary
+                    .robots
+                    .iter()
+                    .filter(|r| r.raised_joint != 0)
+                    .count(),
+            )
         }
-        Consumer::Relay => (0, [0; 5]),
+        Consumer::Relay => (0, [0; 5], 0),
     };
     let seconds = (t1 - t0) as f64 / 1e9;
     let acked_total: u64 = acked.iter().sum();
@@ -344,6 +360,7 @@ fn saturated(
         lost,
         daemon_cpu_share: (cpu1 - cpu0) / seconds,
         processing_ns: [worst[0], worst[2]],
+        raised_robots,
     })
 }
 

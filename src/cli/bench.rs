@@ -73,6 +73,11 @@ pub struct ThroughputArgs {
     /// The daemon's model.
     #[arg(long, default_value = jointwatch::daemon::DEFAULT_MODEL)]
     model: String,
+    /// Report joint 2 this many degrees off the angle that made each pose, so that the
+    /// daemon holds a raised fault and runs its network on every sample (the worst case; 0, the
+    /// default, is a healthy arm, where a gated residual model decides most samples without it).
+    #[arg(long, default_value_t = 0.0)]
+    fault_deg: f64,
     /// Do not pin the processes (by default the publisher runs on CPU 0 and the daemon on
     /// CPU 1).
     #[arg(long)]
@@ -136,17 +141,22 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
                 nominal_seconds: a.nominal_seconds,
                 pin: !a.no_pin,
                 rounds: a.rounds,
+                fault_deg: a.fault_deg,
             };
             eprintln!(
-                "bench throughput: {} rounds of {} robots x {} samples through the raw relay, then the daemon ({}), in {} mode; then 10 robots at 250 Hz for {} s",
+                "bench throughput: {} rounds of {} robots x {} samples ({}) through the raw relay, then the daemon ({}), in {} mode; then 10 robots at 250 Hz for {} s",
                 a.rounds,
                 cfg.robots,
                 a.samples,
+                arm_state(a.fault_deg),
                 a.model,
                 bench::mode_name(a.mode),
                 a.nominal_seconds
             );
-            let samples = bench::healthy_samples(4096, 0);
+            let mut samples = bench::healthy_samples(4096, 0);
+            for s in &mut samples {
+                s.joints_deg[1] -= a.fault_deg;
+            }
             let r = throughput::run(&exe, &cfg, &samples, |l| eprintln!("  {l}"))?;
             report(a.json, &r, print_throughput)?;
         }
@@ -238,9 +248,22 @@ fn print_latency(r: &latency::LatencyReport) {
     );
 }
 
+fn arm_state(fault_deg: f64) -> String {
+    if fault_deg == 0.0 {
+        "healthy arm".into()
+    } else {
+        format!("joint 2 reported {fault_deg} deg off")
+    }
+}
+
 fn print_throughput(r: &throughput::ThroughputReport) {
     let s = &r.saturated;
-    println!("daemon throughput ({} mode, model {})", r.mode, r.model);
+    println!(
+        "daemon throughput ({} mode, model {}, {})",
+        r.mode,
+        r.model,
+        arm_state(r.fault_deg)
+    );
     println!(
         "machine: {}{}",
         r.machine,
@@ -275,8 +298,10 @@ fn print_throughput(r: &throughput::ThroughputReport) {
         r.ratio_to_baseline
     );
     println!(
-        "lost over all daemon rounds: {}",
-        r.daemon_rounds.iter().map(|s| s.lost).sum::<u64>()
+        "lost over all daemon rounds: {}; robots left with a raised fault: {} of {}",
+        r.daemon_rounds.iter().map(|s| s.lost).sum::<u64>(),
+        s.raised_robots,
+        s.robots
     );
     if let Some(n) = &r.nominal {
         println!(

@@ -23,6 +23,9 @@ pub mod qos {
     pub const POSE_BUFFER: usize = 256;
     /// Pose subscribers (daemon, recorder, benches).
     pub const POSE_MAX_SUBSCRIBERS: usize = 8;
+    /// Pose samples a subscriber may hold on loan at once (the daemon takes a batch of this
+    /// many before it copies them out and hands them back).
+    pub const POSE_MAX_BORROWED: usize = 16;
     /// Pose publishers (a restarted producer may overlap its dead predecessor until cleanup).
     pub const POSE_MAX_PUBLISHERS: usize = 2;
     /// Fault events a subscriber can hold.
@@ -136,6 +139,7 @@ pub fn pose<S: iceoryx2::service::Service>(
         .publish_subscribe::<PoseSample>()
         .enable_safe_overflow(true)
         .subscriber_max_buffer_size(qos::POSE_BUFFER)
+        .subscriber_max_borrowed_samples(qos::POSE_MAX_BORROWED)
         .history_size(0)
         .max_subscribers(qos::POSE_MAX_SUBSCRIBERS)
         .max_publishers(qos::POSE_MAX_PUBLISHERS)

@@ -1,6 +1,7 @@
 //! The benches' baseline: a raw iceoryx2 relay with no jointwatch work in it. For each of its
 //! robots it receives pose samples and, for every k-th one, publishes a fault-event-sized
-//! message carrying the sample's times, waking in the same mode as the daemon. Two hops through
+//! message carrying the sample's times, waking in the same mode as the daemon and taking the
+//! samples as it does (a batch on loan, then handed back in a row). Two hops through
 //! it (producer to relay to subscriber) are what the daemon's end-to-end latency is compared
 //! with, and its rate with K robots publishing flat out is the daemon's throughput baseline. In
 //! event mode it waits as the daemon does (epoll on the listeners' descriptors), so that the
@@ -9,10 +10,14 @@
 use std::time::Duration;
 
 use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
 use jointwatch_ipc::time::monotonic_ns;
 use jointwatch_ipc::wire::NO_SECOND_OPINION;
 use jointwatch_ipc::{DomainConfig, EventKind, FaultEvent, PoseSample, RobotName, services};
 use serde::{Deserialize, Serialize};
+
+/// Samples taken on loan at once, as the daemon does.
+const BATCH: usize = jointwatch_ipc::services::qos::POSE_MAX_BORROWED;
 
 use super::BenchError;
 use crate::daemon::WaitMode;
@@ -65,14 +70,32 @@ impl RelayedRobot {
         }
     }
 
-    /// Every queued sample; a bench tick for every `every`-th.
+    /// Every queued sample; a bench tick for every `every`-th. Taken as the daemon takes them:
+    /// a batch on loan, then handed back in a row.
     fn drain(&mut self, every: u64, sum: &mut RelaySummary) {
-        while let Ok(Some(s)) = self.sub.receive() {
-            self.received += 1;
-            sum.samples += 1;
-            if self.received % every == 0 {
-                sum.events += 1;
-                self.publish(message(EventKind::BenchTick, sum.events, self.id, Some(&s)));
+        let mut on_loan: [Option<Sample<ipc::Service, PoseSample, ()>>; BATCH] = Default::default();
+        loop {
+            let mut n = 0;
+            while n < BATCH {
+                match self.sub.receive() {
+                    Ok(Some(s)) => {
+                        on_loan[n] = Some(s);
+                        n += 1;
+                    }
+                    _ => break,
+                }
+            }
+            for held in &mut on_loan[..n] {
+                let Some(s) = held.take() else { continue };
+                self.received += 1;
+                sum.samples += 1;
+                if self.received % every == 0 {
+                    sum.events += 1;
+                    self.publish(message(EventKind::BenchTick, sum.events, self.id, Some(&s)));
+                }
+            }
+            if n < BATCH {
+                break;
             }
         }
     }

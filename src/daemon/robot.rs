@@ -6,14 +6,16 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
 use jointwatch_ipc::wire::Status;
 use jointwatch_ipc::{FaultEvent, IpcError, PoseSample, RobotName, services};
 
 use super::RobotSummary;
 use crate::engine::{Reject, RobotEngine, Step};
 
-/// Most samples taken off the subscriber before they are processed.
-pub const BATCH: usize = 16;
+/// Most samples taken off the subscriber before they are processed (all of them on loan at
+/// once: the pose service allows as many).
+pub const BATCH: usize = jointwatch_ipc::services::qos::POSE_MAX_BORROWED;
 
 /// Log at most one rejection line per robot per this many ns.
 const REJECT_LOG_EVERY_NS: u64 = 1_000_000_000;
@@ -75,19 +77,26 @@ impl RobotPorts {
 
     /// The hot path: every queued sample through the engine; events out. No allocation.
     ///
-    /// Samples are taken off the subscriber in batches of up to [`BATCH`] (each copied out and
-    /// handed back at once), then processed one after the other: the receive path and the
-    /// engine each run back to back, warm in the caches, instead of alternating. With one
-    /// sample queued (a robot at its nominal rate) a batch is that one sample.
+    /// Samples are taken off the subscriber in batches of up to [`BATCH`] (all on loan, then
+    /// copied out and handed back in a row), then processed one after the other: the receive
+    /// path and the engine each run back to back, warm in the caches, instead of alternating.
+    /// With one sample queued (a robot at its nominal rate) a batch is that one sample.
     #[inline]
     pub(super) fn drain(&mut self, clock: fn() -> u64) {
         let mut batch = [PoseSample::default(); BATCH];
+        let mut on_loan: [Option<Sample<ipc::Service, PoseSample, ()>>; BATCH] = Default::default();
         loop {
+            // The whole batch is taken first, each sample's cache lines prefetched as it comes
+            // (the producer's core wrote them), then copied out and handed back in a row: the
+            // queue the hand-backs go through stays in this core's cache for the burst instead
+            // of moving between the cores with every sample. The pose service lets a
+            // subscriber hold a batch on loan.
             let mut n = 0;
             while n < BATCH {
                 match self.subscriber.receive() {
                     Ok(Some(s)) => {
-                        batch[n] = *s.payload();
+                        prefetch(s.payload());
+                        on_loan[n] = Some(s);
                         n += 1;
                     }
                     Ok(None) => break,
@@ -98,6 +107,11 @@ impl RobotPorts {
                         }
                         break;
                     }
+                }
+            }
+            for (copy, held) in batch.iter_mut().zip(&mut on_loan[..n]) {
+                if let Some(s) = held.take() {
+                    *copy = *s.payload();
                 }
             }
             if n == 0 {
@@ -252,6 +266,25 @@ impl RobotPorts {
             ],
         }
     }
+}
+
+/// Asks for a sample's cache lines ahead of its copy.
+#[inline(always)]
+fn prefetch(s: &PoseSample) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        let p = (s as *const PoseSample).cast::<i8>();
+        // SAFETY: a prefetch is only a hint; it reads nothing and faults on no address. The
+        // three addresses are inside the sample (136 bytes: at most three 64-byte lines).
+        unsafe {
+            _mm_prefetch::<_MM_HINT_T0>(p);
+            _mm_prefetch::<_MM_HINT_T0>(p.add(64));
+            _mm_prefetch::<_MM_HINT_T0>(p.add(std::mem::size_of::<PoseSample>() - 1));
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = s;
 }
 
 fn log_event(robot: &RobotName, e: &FaultEvent) {

@@ -1,7 +1,8 @@
 //! Criterion benches of the parts of one residual-model engine step, to show where the
 //! step's time goes: the sample check, the chain's frames, the residual, the projections, the
 //! residual state's push (frames, projections, ring), the scores and features of a window, and
-//! the whole step in the same run. `cargo bench --bench engine_parts`.
+//! the whole step (on a healthy arm, where the gate decides without the network) in the same
+//! run. `cargo bench --bench engine_parts`.
 
 use std::hint::black_box;
 use std::sync::Arc;
@@ -85,7 +86,7 @@ fn parts(c: &mut Criterion) {
     }
     let mut i = 200usize;
     let mut seq = 200u64;
-    c.bench_function("whole engine step (builtin:residual)", |b| {
+    c.bench_function("whole engine step (builtin:residual, healthy arm)", |b| {
         b.iter(|| {
             let mut s = input[i];
             s.seq = seq;

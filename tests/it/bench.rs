@@ -88,6 +88,37 @@ fn throughput_bench_loses_nothing_and_measures_the_nominal_load() {
     assert!((0.0..1.0).contains(&share), "{r}");
 }
 
+/// With a joint reported off, the daemon ends every robot's run with a fault raised (so the
+/// run measured the network on every sample), and still loses nothing; a healthy run raises
+/// none (the default run above checks the rounds, this the fault state).
+#[test]
+fn throughput_bench_with_a_faulty_joint_raises_it_on_every_robot() {
+    let run = |fault: &str| {
+        let args = [
+            "bench",
+            "throughput",
+            "--robots",
+            "2",
+            "--samples",
+            "2000",
+            "--nominal-seconds",
+            "0",
+            "--rounds",
+            "1",
+            "--fault-deg",
+            fault,
+            "--json",
+        ];
+        json(&jw(&args, ""))
+    };
+    let r = run("0.5");
+    assert_eq!(r["fault_deg"], 0.5, "{r}");
+    assert_eq!(r["saturated"]["raised_robots"], 2, "{r}");
+    assert_eq!(r["saturated"]["lost"], 0, "{r}");
+    let r = run("0");
+    assert_eq!(r["saturated"]["raised_robots"], 0, "{r}");
+}
+
 #[test]
 fn bench_rejects_an_unknown_model() {
     let out = jw(&["bench", "latency", "--model", "no-such-model.json"], "");

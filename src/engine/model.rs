@@ -199,10 +199,7 @@ impl InferenceModel {
         }
         let y = match &self.net {
             Network::Residual(net) => net.forward(&inf.input),
-            Network::Pose(net) => {
-                let x: &[f64; 6] = inf.input[..6].try_into().expect("six inputs");
-                net.forward(x)
-            }
+            Network::Pose(net) => net.forward(&std::array::from_fn(|i| inf.input[i])),
         };
         inf.outputs = Some(y);
         y

@@ -1,7 +1,8 @@
 //! Criterion benches of the daemon's per-sample work: the fixed-size MLP forward pass of every
 //! shipped model, and one whole engine step (check, window, features, network, decision) for
 //! each shipped model (the residual one on a healthy and on a faulty arm), with the f64
-//! training form of the network as the baseline measured in the same run. `cargo bench --bench daemon_step`.
+//! training form of the network as the baseline measured in the same run.
+//! `cargo bench --bench daemon_step`.
 
 use std::hint::black_box;
 use std::sync::Arc;

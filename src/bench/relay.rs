@@ -16,12 +16,12 @@ use jointwatch_ipc::wire::NO_SECOND_OPINION;
 use jointwatch_ipc::{DomainConfig, EventKind, FaultEvent, PoseSample, RobotName, services};
 use serde::{Deserialize, Serialize};
 
-/// Samples taken on loan at once, as the daemon does.
-const BATCH: usize = jointwatch_ipc::services::qos::POSE_MAX_BORROWED;
-
 use super::BenchError;
 use crate::daemon::WaitMode;
 use crate::daemon::reactor::{Reactor, Woken};
+
+/// Samples taken on loan at once, as the daemon does.
+const BATCH: usize = jointwatch_ipc::services::qos::POSE_MAX_BORROWED;
 
 /// What a relay run did.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize)]

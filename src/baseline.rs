@@ -276,9 +276,9 @@ mod tests {
             orientation: OrientationSource::Optical,
             faults: vec![],
             seed: 4,
-            base_yaw_error_deg: 0.0,
+            cell: Default::default(),
         };
-        let mut e = Emulator::new(cfg, Program::random(&model, 4, 60.0));
+        let mut e = Emulator::new(cfg, Program::random(&model, 4, 60.0)).unwrap();
         let yaw = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), 0.2f64.to_radians());
         let rows: Vec<FeedRow> = (0..2400)
             .map(|_| {

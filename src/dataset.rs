@@ -208,6 +208,7 @@ impl DatasetSpec {
                     t_s: class as f64 * self.duration_s + t,
                     pose,
                     q: Some(q),
+                    joints_t_s: None,
                     label: Some(class),
                     fault_deg: Some(if class > 0 { self.fault_deg } else { 0.0 }),
                 });
@@ -246,8 +247,7 @@ impl DatasetSpec {
         let mut w = FeedWriter::new(
             Vec::with_capacity(rows.len() * 150),
             &self.meta(),
-            true,
-            true,
+            crate::feed::FeedColumns::LABELLED,
         )
         .expect("writing to memory");
         for r in &rows {

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use jointwatch_ipc::EventKind;
 use serde::Serialize;
 
-use crate::convert::sample_from_row;
+use crate::convert::{Stamps, sample_from_row};
 use crate::engine::{
     DecisionConfig, Detector, EngineSetupError, InferenceModel, RobotEngine, Step,
 };
@@ -24,6 +24,9 @@ pub enum DiagnoseError {
     /// Model, baseline and detector do not fit together.
     #[error(transparent)]
     Setup(#[from] EngineSetupError),
+    /// The feed's joints cannot be converted to the UR controller's convention.
+    #[error(transparent)]
+    Convention(#[from] crate::feed::FeedModelError),
 }
 
 /// One event the daemon would raise.
@@ -99,6 +102,7 @@ pub fn diagnose<R: BufRead>(
 ) -> Result<Diagnosis, DiagnoseError> {
     const T0_NS: u64 = 1_000_000_000;
     let robot_id = 1;
+    let to_ur = feed.to_ur()?;
     let mut engine = RobotEngine::with_baseline(robot_id, model, decision, 0, baseline, detector)?;
     let mut events = Vec::new();
     let mut rows: Vec<(f64, u8)> = Vec::new();
@@ -112,9 +116,10 @@ pub fn diagnose<R: BufRead>(
             Err(TableError::Row(_)) => continue,
             Err(e) => return Err(e.into()),
         };
-        let rel = row.t_s - *t_first.get_or_insert(row.t_s);
-        let t_ns = T0_NS + (rel * 1e9) as u64;
-        let sample = sample_from_row(&row, robot_id, seq, t_ns, t_ns);
+        let first = *t_first.get_or_insert(row.t_s);
+        let stamps = Stamps::of(T0_NS, 1.0, row.t_s, row.joints_t_s, first);
+        let t_ns = stamps.sensor_ns;
+        let sample = sample_from_row(&row, robot_id, seq, stamps, t_ns, &to_ur);
         seq += 1;
         let before = engine.counters().inferences;
         if let Step::Accepted(Some(e)) = engine.process(&sample, t_ns) {

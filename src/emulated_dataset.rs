@@ -6,9 +6,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::convert::row_from_frame;
 use crate::emulator::{
-    Emulator, EmulatorConfig, FaultSpec, OrientationSource, Program, ProgramError,
+    CellError, CellSpec, Emulator, EmulatorConfig, FaultSpec, OrientationSource, Program,
+    ProgramError,
 };
-use crate::feed::{FeedMeta, FeedRow, FeedWriter};
+use crate::feed::{FeedColumns, FeedMeta, FeedRow, FeedWriter};
 use crate::kin::{ModelError, RobotModel};
 use crate::sensors::imu::ImuNoise;
 use crate::sensors::optitrack::OpticalNoise;
@@ -80,6 +81,8 @@ pub struct EmulatedDatasetSpec {
     pub imu: ImuNoise,
     /// Orientation source.
     pub orientation: OrientationSource,
+    /// How the cell departs from the nominal one (the same arm and registration in every run).
+    pub cell: CellSpec,
     /// Seed.
     pub seed: u64,
 }
@@ -93,6 +96,9 @@ pub enum EmulatedDatasetError {
     /// Bad program.
     #[error(transparent)]
     Program(#[from] ProgramError),
+    /// Bad cell settings.
+    #[error(transparent)]
+    Cell(#[from] CellError),
     /// A parameter is out of range.
     #[error("{0}")]
     Invalid(String),
@@ -163,16 +169,18 @@ impl EmulatedDatasetSpec {
                     orientation: self.orientation,
                     faults,
                     seed: run_seed,
-                    base_yaw_error_deg: 0.0,
+                    cell: self.cell.clone(),
                 };
-                let mut e = Emulator::new(cfg, self.program.build(&model, run_seed)?);
+                let mut e = Emulator::new(cfg, self.program.build(&model, run_seed)?)?;
+                let shift = run as f64 * self.duration_s;
                 loop {
                     let f = e.next_frame();
                     if f.t_s >= self.duration_s {
                         break;
                     }
                     let mut row = row_from_frame(&f);
-                    row.t_s += run as f64 * self.duration_s;
+                    row.t_s += shift;
+                    row.joints_t_s = row.joints_t_s.map(|t| t + shift);
                     rows.push(row);
                 }
             }
@@ -220,6 +228,9 @@ impl EmulatedDatasetSpec {
             "orientation",
             format!("{:?}", self.orientation).to_lowercase(),
         );
+        if !self.cell.is_nominal() {
+            m.push("cell", self.cell.describe());
+        }
         m.push("seed", self.seed);
         m.push("rng", "ChaCha8");
         m.push(
@@ -232,13 +243,12 @@ impl EmulatedDatasetSpec {
     /// The database as feed CSV bytes.
     pub fn to_feed_bytes(&self) -> Result<Vec<u8>, EmulatedDatasetError> {
         let rows = self.generate()?;
-        let mut w = FeedWriter::new(
-            Vec::with_capacity(rows.len() * 160),
-            &self.meta(),
-            true,
-            true,
-        )
-        .expect("memory");
+        let cols = FeedColumns {
+            joint_times: self.cell.stamp_apart,
+            ..FeedColumns::LABELLED
+        };
+        let mut w = FeedWriter::new(Vec::with_capacity(rows.len() * 160), &self.meta(), cols)
+            .expect("memory");
         for r in &rows {
             w.write_row(r).expect("memory");
         }
@@ -261,6 +271,7 @@ mod tests {
             optical: OpticalNoise::default(),
             imu: ImuNoise::default(),
             orientation: OrientationSource::Optical,
+            cell: Default::default(),
             seed: 5,
         }
     }

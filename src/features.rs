@@ -123,6 +123,7 @@ mod tests {
             t_s: 0.0,
             pose: [0.0, 0.0, 0.0, roll, 0.0, 0.0],
             q: None,
+            joints_t_s: None,
             label: None,
             fault_deg: None,
         }

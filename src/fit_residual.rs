@@ -7,7 +7,7 @@
 //! still hold a fault that has just ended are left out. The network thus learns to raise as
 //! soon as the evidence is there, and not before.
 
-use crate::convert::sample_from_row;
+use crate::convert::{Stamps, sample_from_row};
 use crate::engine::model::residual_features;
 use crate::engine::residual_state::ResidualState;
 use crate::engine::sample::check;
@@ -70,6 +70,10 @@ pub fn extract(rows: &[FeedRow], spec: &FeatureSpec, stride: usize) -> Result<Ex
     };
     let mut state = ResidualState::new(kin_model, *window, noise, None)
         .map_err(|e| FitError::Features(e.to_string()))?;
+    // The state takes joints as the wire carries them, in the UR controller's convention.
+    let to_ur = RobotModel::resolve(kin_model)
+        .and_then(|m| m.to_ur())
+        .map_err(|e| FitError::Features(e.to_string()))?;
     let mut ex = Examples::default();
     let mut ring: std::collections::VecDeque<(u8, f64, [f64; 6])> =
         std::collections::VecDeque::with_capacity(*window);
@@ -98,7 +102,8 @@ pub fn extract(rows: &[FeedRow], spec: &FeatureSpec, stride: usize) -> Result<Ex
         }
         last = Some(row);
         let t_ns = 1_000_000_000 + (row.t_s * 1e9) as u64;
-        let Ok(m) = check(&sample_from_row(row, 1, k as u64, t_ns, t_ns), 1, last_ns) else {
+        let sample = sample_from_row(row, 1, k as u64, Stamps::same(t_ns), t_ns, &to_ur);
+        let Ok(m) = check(&sample, 1, last_ns) else {
             continue;
         };
         last_ns = Some(t_ns);

@@ -11,7 +11,7 @@ use jointwatch_ipc::time::monotonic_ns;
 use jointwatch_ipc::{DomainConfig, IpcError, PoseSample, RobotName, flags, services};
 use serde::Serialize;
 
-use crate::convert::{row_from_frame, sample_from_frame, sample_from_row};
+use crate::convert::{Stamps, row_from_frame, sample_from_frame, sample_from_row};
 use crate::emulator::{Emulator, OrientationSource};
 use crate::feed::{FeedReader, FeedWriter};
 use crate::table::TableError;
@@ -45,6 +45,12 @@ pub enum ProducerError {
     /// Recording failed.
     #[error("recording: {0}")]
     Record(#[from] std::io::Error),
+    /// The source's joint convention cannot be converted to the wire's.
+    #[error(transparent)]
+    Convention(#[from] crate::kin::ModelError),
+    /// The feed declares a model whose joints cannot be converted to the wire's convention.
+    #[error(transparent)]
+    FeedModel(#[from] crate::feed::FeedModelError),
 }
 
 /// What a run sent, printed when it ends.
@@ -183,6 +189,7 @@ pub fn run_emulation<W: std::io::Write>(
         OrientationSource::Optical => flags::ORIENTATION_OPTICAL,
         OrientationSource::Imu => flags::ORIENTATION_IMU,
     };
+    let to_ur = emulator.config().model.to_ur()?;
     let mut ended_by = "duration";
     let mut last_t = 0.0;
     loop {
@@ -190,24 +197,26 @@ pub fn run_emulation<W: std::io::Write>(
         if duration_s.is_some_and(|d| f.t_s >= d) {
             break;
         }
-        let sensor_ns = match pacing {
+        let stamps = match pacing {
             Pacing::Speed(x) => {
-                let due = start + (f.t_s / x * 1e9) as u64;
+                let due = start + (f.t_s.max(0.0) / x * 1e9) as u64;
                 if !out.wait_until(due) {
                     ended_by = "signal";
                     break;
                 }
-                due
+                Stamps::of(start, x, f.t_s, f.joints_t_s, 0.0)
             }
             Pacing::MaxRate => {
                 if out.sent() % 4096 == 0 && !out.wait_until(0) {
                     ended_by = "signal";
                     break;
                 }
-                monotonic_ns()
+                Stamps::of(monotonic_ns(), 1.0, f.t_s, f.joints_t_s, f.t_s)
             }
         };
-        out.send(|seq, now| sample_from_frame(&f, robot_id, seq, sensor_ns, now, orientation))?;
+        out.send(|seq, now| {
+            sample_from_frame(&f, robot_id, seq, stamps, now, orientation, &to_ur)
+        })?;
         if let Some(w) = record.as_deref_mut() {
             w.write_row(&row_from_frame(&f))?;
         }
@@ -224,6 +233,7 @@ pub fn run_replay<R: BufRead>(
 ) -> Result<ProducerSummary, ProducerError> {
     let start = monotonic_ns();
     let robot_id = out.robot_id();
+    let to_ur = feed.to_ur()?;
     let mut t0: Option<f64> = None;
     let mut last_t = 0.0;
     let mut ended_by = "done";
@@ -236,25 +246,27 @@ pub fn run_replay<R: BufRead>(
             }
             Err(e) => return Err(e.into()),
         };
-        let rel = row.t_s - *t0.get_or_insert(row.t_s);
-        let sensor_ns = match pacing {
+        let first = *t0.get_or_insert(row.t_s);
+        let rel = row.t_s - first;
+        let speed = match pacing {
             Pacing::Speed(x) => {
                 let due = start + (rel / x * 1e9) as u64;
                 if !out.wait_until(due) {
                     ended_by = "signal";
                     break;
                 }
-                due
+                x
             }
             Pacing::MaxRate => {
                 if out.sent() % 4096 == 0 && !out.wait_until(0) {
                     ended_by = "signal";
                     break;
                 }
-                start + (rel * 1e9) as u64
+                1.0
             }
         };
-        out.send(|seq, now| sample_from_row(&row, robot_id, seq, sensor_ns, now))?;
+        let stamps = Stamps::of(start, speed, row.t_s, row.joints_t_s, first);
+        out.send(|seq, now| sample_from_row(&row, robot_id, seq, stamps, now, &to_ur))?;
         last_t = rel;
     }
     Ok(summary(

@@ -94,7 +94,7 @@ fn run_mode(mode: WaitMode, tag: &str, bench_every: u64, model: &str) -> (u64, u
     let mut out = PosePublisher::new(&domain, &robot).unwrap();
     let model = RobotModel::ur10();
     let emu_cfg = EmulatorConfig::realistic(model.clone(), 250.0, 3);
-    let mut emu = Emulator::new(emu_cfg, Program::paper(&model));
+    let mut emu = Emulator::new(emu_cfg, Program::paper(&model)).unwrap();
     let id = robot.id();
     let mut publish = |n: u64| {
         for _ in 0..n {
@@ -104,9 +104,10 @@ fn run_mode(mode: WaitMode, tag: &str, bench_every: u64, model: &str) -> (u64, u
                     &f,
                     id,
                     seq,
-                    now,
+                    jointwatch::convert::Stamps::same(now),
                     now,
                     flags::ORIENTATION_OPTICAL,
+                    &jointwatch::kin::ToUr::IDENTITY,
                 )
             })
             .unwrap();

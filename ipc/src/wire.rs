@@ -15,10 +15,15 @@ pub mod flags {
     pub const REPLAYED: u32 = 1 << 3;
 }
 
-/// One measured end pose of one robot, in the robot base frame. `Default` is all zeros.
+/// One measured end pose of one robot, in the robot base frame, with the joint angles the
+/// controller reported. `Default` is all zeros.
+///
+/// The joint angles are always in the UR controller's convention (what RTDE's `actual_q`
+/// reports, in degrees: `theta_DH = q` plus the arm's own calibration), whatever convention
+/// the source recorded them in: producers convert on the way in.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
-#[type_name("jointwatch::PoseSample@v1")]
+#[type_name("jointwatch::PoseSample@v2")]
 pub struct PoseSample {
     /// [`crate::RobotName::id`] of the robot.
     pub robot_id: u32,
@@ -30,11 +35,17 @@ pub struct PoseSample {
     pub sensor_time_ns: u64,
     /// When the producer published the sample (CLOCK_MONOTONIC ns).
     pub publish_time_ns: u64,
+    /// When the controller reported `joints_deg` (CLOCK_MONOTONIC ns); 0 when the producer
+    /// knows only one time for both (then `sensor_time_ns` stands for it). A producer that
+    /// pairs two streams stamps each with its own time; the daemon then pairs the pose with the
+    /// joints interpolated at the pose's instant.
+    pub joints_time_ns: u64,
     /// Tool position in mm.
     pub position_mm: [f64; 3],
     /// Tool orientation as a unit quaternion (w, x, y, z).
     pub orientation_wxyz: [f64; 4],
-    /// Joint angles the controller reported at `sensor_time_ns` (deg, the model's convention).
+    /// Joint angles the controller reported (deg, the UR controller's convention), at
+    /// `joints_time_ns` (or `sensor_time_ns` when that is 0).
     pub joints_deg: [f64; 6],
 }
 
@@ -217,7 +228,7 @@ mod tests {
 
     #[test]
     fn sizes_are_stable_and_enums_round_trip() {
-        assert_eq!(std::mem::size_of::<PoseSample>(), 136);
+        assert_eq!(std::mem::size_of::<PoseSample>(), 144);
         assert_eq!(std::mem::size_of::<FaultEvent>(), 120);
         assert_eq!(std::mem::size_of::<Status>(), 160);
         for k in 1..=7 {

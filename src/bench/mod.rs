@@ -16,10 +16,11 @@ use jointwatch_ipc::{DomainConfig, PoseSample};
 use serde::Serialize;
 
 use crate::child::ChildGuard;
-use crate::convert::sample_from_frame;
+use crate::convert::{Stamps, sample_from_frame};
 use crate::daemon::{DaemonSummary, WaitMode};
 use crate::emulator::{Emulator, EmulatorConfig, Program};
 use crate::kin::RobotModel;
+use crate::kin::ToUr;
 
 /// Why a benchmark could not run.
 #[derive(Debug, thiserror::Error)]
@@ -52,12 +53,20 @@ fn child_err(what: &str, detail: impl ToString) -> BenchError {
 pub fn healthy_samples(n: usize, robot_id: u32) -> Vec<PoseSample> {
     let model = RobotModel::ur10();
     let cfg = EmulatorConfig::realistic(model.clone(), 250.0, 1);
-    let mut e = Emulator::new(cfg, Program::random(&model, 1, 60.0));
+    let mut e = Emulator::new(cfg, Program::random(&model, 1, 60.0)).expect("a nominal cell");
     (0..n)
         .map(|k| {
             let f = e.next_frame();
             let t = 1_000_000_000 + k as u64 * 4_000_000;
-            sample_from_frame(&f, robot_id, k as u64, t, t, 0)
+            sample_from_frame(
+                &f,
+                robot_id,
+                k as u64,
+                Stamps::same(t),
+                t,
+                0,
+                &ToUr::IDENTITY,
+            )
         })
         .collect()
 }

@@ -64,6 +64,8 @@ pub struct DatasetArgs {
     /// Orientation source of the emulated rig.
     #[arg(long, value_enum, default_value_t = OrientationSource::Optical)]
     orientation: OrientationSource,
+    #[command(flatten)]
+    cell: super::cell::CellArgs,
     /// Seed of the noise generator; recorded in the file.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -78,6 +80,11 @@ pub fn run(a: DatasetArgs) -> Result<ExitCode> {
             if a.fault_deg.len() != 1 || a.onset.is_some() {
                 bail!(
                     "the paper's simulation takes one --fault-deg and no --onset; lists and onsets are for --program"
+                );
+            }
+            if !a.cell.spec()?.is_nominal() {
+                bail!(
+                    "the cell flags (--dh-error, --camera-error, --stream-delay-ms, ...) describe the emulated rig: use them with --program"
                 );
             }
             if a.optical_noise_mm.is_some() || a.optical_rot_deg.is_some() {
@@ -147,6 +154,7 @@ pub fn run(a: DatasetArgs) -> Result<ExitCode> {
                 optical,
                 imu: ImuNoise::default(),
                 orientation: a.orientation,
+                cell: a.cell.spec()?,
                 seed: a.seed,
             };
             let bytes = spec.to_feed_bytes()?;

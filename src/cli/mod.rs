@@ -1,6 +1,7 @@
 //! Command-line interface: argument definitions and dispatch to one module per subcommand.
 
 mod bench;
+mod cell;
 mod commission;
 mod config;
 mod daemon;
@@ -216,4 +217,15 @@ pub(crate) fn parse_pair(s: &str, flag: &str) -> anyhow::Result<(f64, f64)> {
             .with_context(|| format!("{flag}: '{p}' is not a number"))
     };
     Ok((num(parts[0])?, num(parts[1])?))
+}
+
+/// Parses a comma-separated list of finite numbers, naming the flag in errors.
+pub(crate) fn parse_list(s: &str, flag: &str) -> anyhow::Result<Vec<f64>> {
+    s.split(',')
+        .map(str::trim)
+        .map(|p| match p.parse::<f64>() {
+            Ok(v) if v.is_finite() => Ok(v),
+            _ => anyhow::bail!("{flag}: '{p}' is not a finite number"),
+        })
+        .collect()
 }

@@ -8,7 +8,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use jointwatch::emulated_dataset::ProgramSpec;
 use jointwatch::emulator::{Emulator, EmulatorConfig, FaultSpec, OrientationSource};
-use jointwatch::feed::{FeedMeta, FeedReader, FeedWriter};
+use jointwatch::feed::{FeedColumns, FeedMeta, FeedReader, FeedWriter};
 use jointwatch::kin::RobotModel;
 use jointwatch::producer::{Pacing, PosePublisher, ProducerSummary, run_emulation, run_replay};
 use jointwatch::sensors::imu::ImuNoise;
@@ -20,7 +20,7 @@ use super::IpcArgs;
 #[derive(Debug, Subcommand)]
 pub enum ProduceCommand {
     /// Emulate the rig (UR10, optical tracker, WT61CL, controller joints) and publish in real time.
-    Emulate(EmulateArgs),
+    Emulate(Box<EmulateArgs>),
     /// Replay a recorded feed CSV.
     Replay(ReplayArgs),
 }
@@ -76,11 +76,8 @@ pub struct EmulateArgs {
     /// Optical orientation noise, deg.
     #[arg(long, default_value_t = 0.05)]
     optical_rot_deg: f64,
-    /// Camera-to-base misregistration: the real camera is turned by this much about the base's
-    /// vertical axis against eq. 14 (deg). Looks exactly like a joint-1 offset until the cell is
-    /// commissioned with it.
-    #[arg(long, default_value_t = 0.0)]
-    camera_yaw_error_deg: f64,
+    #[command(flatten)]
+    cell: super::cell::CellArgs,
     /// Stop after this many seconds of emulated time (default: run until Ctrl-C).
     #[arg(long)]
     duration: Option<f64>,
@@ -117,7 +114,7 @@ pub struct ReplayArgs {
 
 pub fn run(c: ProduceCommand) -> Result<ExitCode> {
     match c {
-        ProduceCommand::Emulate(a) => emulate(a),
+        ProduceCommand::Emulate(a) => emulate(*a),
         ProduceCommand::Replay(a) => replay(a),
     }
 }
@@ -162,9 +159,10 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
         orientation: a.orientation,
         faults: a.faults.clone(),
         seed: a.seed,
-        base_yaw_error_deg: a.camera_yaw_error_deg,
+        cell: a.cell.spec()?,
     };
-    let mut emulator = Emulator::new(cfg, program);
+    let cell = cfg.cell.clone();
+    let mut emulator = Emulator::new(cfg, program)?;
     let mut out = PosePublisher::new(&a.ipc.domain(), &robot)?;
     tracing::info!(robot = %robot, program = emulator.program_name(), rate_hz = a.rate, faults = a.faults.len(), "emulating");
     let summary = if let Some(path) = &a.record {
@@ -173,6 +171,9 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
         meta.push("generator", "jointwatch produce emulate");
         meta.push("program", &a.program);
         meta.push("rate_hz", a.rate);
+        if !cell.is_nominal() {
+            meta.push("cell", cell.describe());
+        }
         meta.push("seed", a.seed);
         for f in &a.faults {
             meta.push(
@@ -188,7 +189,11 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
         }
         let file = std::fs::File::create(path)
             .with_context(|| format!("cannot create {}", path.display()))?;
-        let mut w = FeedWriter::new(std::io::BufWriter::new(file), &meta, true, true)?;
+        let cols = FeedColumns {
+            joint_times: cell.stamp_apart,
+            ..FeedColumns::LABELLED
+        };
+        let mut w = FeedWriter::new(std::io::BufWriter::new(file), &meta, cols)?;
         let s = run_emulation(
             &mut emulator,
             &mut out,

@@ -141,6 +141,7 @@ fn setup(model: Arc<InferenceModel>, scale: f64, threads: usize) -> Setup {
         rate_hz: 250.0,
         baseline: None,
         threads,
+        cell: Default::default(),
     }
 }
 
@@ -335,6 +336,7 @@ fn window(a: &StudyArgs) -> Result<StudyResult> {
         optical: OpticalNoise::default(),
         imu: ImuNoise::default(),
         orientation: OrientationSource::Optical,
+        cell: Default::default(),
         seed: 11,
     };
     eprintln!("  generating the training database (as for the shipped model)");

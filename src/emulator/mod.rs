@@ -1,15 +1,18 @@
 //! The emulated cell: a UR10 running a motion program with scheduled joint offsets, seen by an
 //! emulated optical tracker (camera frame, eq. 14-15) and WT61CL (real frames through the
-//! real codec), with the controller's reported joints. It is a clock-free generator: the
-//! producer paces it in real time, dataset generation runs it as fast as it can.
+//! real codec), with the controller's reported joints; the cell may depart from the nominal
+//! one in the ways a real cell does ([`cell`]). It is a clock-free generator: the producer
+//! paces it in real time, dataset generation runs it as fast as it can.
 
+pub mod cell;
 pub mod program;
 
 use nalgebra::Rotation3;
-use rand::SeedableRng;
 use rand::rngs::ChaCha8Rng;
+use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
 
+pub use cell::{ArmSpec, CellError, CellSpec};
 pub use program::{Program, ProgramError};
 
 use crate::kin::{Joints, RobotModel};
@@ -104,9 +107,8 @@ pub struct EmulatorConfig {
     pub faults: Vec<FaultSpec>,
     /// Seed of every noise source.
     pub seed: u64,
-    /// Camera-to-base misregistration: the real camera is turned by this much about the base's
-    /// vertical axis against where the producer believes it (deg; 0 for an exact registration).
-    pub base_yaw_error_deg: f64,
+    /// How the cell departs from the nominal one (default: it does not).
+    pub cell: CellSpec,
 }
 
 impl EmulatorConfig {
@@ -121,7 +123,7 @@ impl EmulatorConfig {
             orientation: OrientationSource::Optical,
             faults: vec![],
             seed,
-            base_yaw_error_deg: 0.0,
+            cell: CellSpec::default(),
         }
     }
 }
@@ -129,8 +131,11 @@ impl EmulatorConfig {
 /// One camera frame's worth of output, in the robot base frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EmulatedFrame {
-    /// Time since the start, s.
+    /// The frame's time stamp since the start, s: its arrival (the joints' instant, jitter
+    /// included), or with `stamp_apart` the pose's own instant.
     pub t_s: f64,
+    /// With `stamp_apart`: the joints' own time stamp, s.
+    pub joints_t_s: Option<f64>,
     /// Measured flange position, mm.
     pub position_mm: [f64; 3],
     /// Measured flange orientation.
@@ -147,6 +152,12 @@ pub struct EmulatedFrame {
 pub struct Emulator {
     cfg: EmulatorConfig,
     program: Program,
+    /// The arm the pose shows (the nominal model unless the cell says otherwise).
+    arm: RobotModel,
+    /// The same program evaluated at the pose's instant, when that is not the joints'.
+    pose_program: Option<Program>,
+    cell_rng: ChaCha8Rng,
+    last_stamp_s: f64,
     tracker: OpticalTracker,
     imu: Wt61Emulator,
     decoder: Decoder,
@@ -158,12 +169,19 @@ pub struct Emulator {
 }
 
 impl Emulator {
-    /// A fresh run of `program` under `cfg`.
-    pub fn new(cfg: EmulatorConfig, program: Program) -> Self {
+    /// A fresh run of `program` under `cfg`; fails when the cell's settings do not fit.
+    pub fn new(cfg: EmulatorConfig, program: Program) -> Result<Self, CellError> {
+        cfg.cell.check()?;
+        let arm = cfg.cell.true_arm(&cfg.model)?;
         let rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-        Emulator {
+        Ok(Emulator {
+            arm,
+            pose_program: (cfg.cell.stream_delay_ms != 0.0).then(|| program.restarted()),
+            cell_rng: cell::cell_rng(cfg.seed),
+            last_stamp_s: f64::NEG_INFINITY,
             tracker: OpticalTracker::paper_rig(cfg.optical)
-                .with_base_yaw_error(cfg.base_yaw_error_deg),
+                .with_misregistration(&cfg.cell.camera_error)
+                .with_body_error(&cfg.cell.tool_error),
             imu: Wt61Emulator::new(cfg.imu, 37.0),
             decoder: Decoder::default(),
             aligner: ImuAligner::default(),
@@ -173,7 +191,12 @@ impl Emulator {
             k: 0,
             program,
             cfg,
-        }
+        })
+    }
+
+    /// The arm the emulator really moves.
+    pub fn true_arm(&self) -> &RobotModel {
+        &self.arm
     }
 
     /// The configuration.
@@ -205,14 +228,49 @@ impl Emulator {
         (label, deg, offsets)
     }
 
-    /// The next camera frame.
+    /// The next camera frame that reaches the producer (a cell that drops frames skips
+    /// some).
     pub fn next_frame(&mut self) -> EmulatedFrame {
+        loop {
+            let f = self.next_tick();
+            let drop = self.cfg.cell.drop_rate;
+            if drop == 0.0 || self.cell_rng.random::<f64>() >= drop {
+                return f;
+            }
+        }
+    }
+
+    /// A time stamp with the cell's jitter, kept increasing.
+    fn stamp(&mut self, t_s: f64) -> f64 {
+        let j = self.cfg.cell.jitter_ms;
+        let mut t = t_s;
+        if j > 0.0 {
+            t += 1e-3
+                * j
+                * rand_distr::Distribution::<f64>::sample(
+                    &rand_distr::StandardNormal,
+                    &mut self.cell_rng,
+                );
+        }
+        let t = t.max(self.last_stamp_s + 1e-6);
+        self.last_stamp_s = t;
+        t
+    }
+
+    /// The next camera frame, lost or not.
+    fn next_tick(&mut self) -> EmulatedFrame {
         let t_s = self.k as f64 / self.cfg.rate_hz;
         self.k += 1;
         let q_cmd = self.program.at(t_s);
-        let (label, fault_deg, offsets) = self.fault_at(t_s);
-        let q_true: Joints = std::array::from_fn(|i| q_cmd[i] + offsets[i]);
-        let flange = self.cfg.model.fk(&q_true);
+        // The instant the pose shows: the joints' instant less the cell's stream delay.
+        let t_pose = t_s - 1e-3 * self.cfg.cell.stream_delay_ms;
+        let q_pose = match &mut self.pose_program {
+            Some(p) => p.at(t_pose.max(0.0)),
+            None => q_cmd,
+        };
+        let (label, fault_deg, offsets) = self.fault_at(t_pose);
+        let q_true: Joints = std::array::from_fn(|i| q_pose[i] + offsets[i]);
+        let flange = self.arm.fk(&q_true);
         // The WT61CL runs at its own rate; its frames up to now pass through the codec. Between
         // camera frames the arm moves little, so the current true orientation stands for it.
         while (self.next_imu_k as f64) / IMU_RATE_HZ <= t_s {
@@ -234,8 +292,15 @@ impl Emulator {
             _ => optical.rotation,
         };
         let p = optical.translation.vector;
+        let (stamp, joints_t_s) = if self.cfg.cell.stamp_apart {
+            let pose = self.stamp(t_pose);
+            (pose, Some(t_s))
+        } else {
+            (self.stamp(t_s), None)
+        };
         EmulatedFrame {
-            t_s,
+            t_s: stamp,
+            joints_t_s,
             position_mm: [p.x, p.y, p.z],
             rotation,
             q_reported: q_cmd,
@@ -267,7 +332,7 @@ mod tests {
             orientation: OrientationSource::Optical,
             faults,
             seed: 1,
-            base_yaw_error_deg: 0.0,
+            cell: CellSpec::default(),
         }
     }
 
@@ -307,7 +372,7 @@ mod tests {
             at_s: 1.0,
             until_s: Some(2.0),
         }]);
-        let mut e = Emulator::new(cfg, Program::paper(&m));
+        let mut e = Emulator::new(cfg, Program::paper(&m)).unwrap();
         for _ in 0..750 {
             let f = e.next_frame();
             let mut q = f.q_reported;
@@ -328,7 +393,7 @@ mod tests {
         let mut cfg = quiet(vec![]);
         cfg.orientation = OrientationSource::Imu;
         cfg.imu.yaw_drift_deg_per_min = 60.0;
-        let mut e = Emulator::new(cfg, Program::paper(&m));
+        let mut e = Emulator::new(cfg, Program::paper(&m)).unwrap();
         let mut last = 0.0;
         for _ in 0..1000 {
             let f = e.next_frame();

@@ -7,15 +7,20 @@ use std::path::Path;
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
 
-use crate::kin::{Joints, RobotModel};
+use crate::kin::{JointConvention, Joints, RobotModel, ToUr};
 use crate::table::{TableError, TableReader};
 use crate::traj::{Interp, JointMove, PAPER_DURATION_S, PAPER_END, PAPER_START};
 
-/// Converts joint angles from the paper's convention (`ur10-paper`) to `model`'s: the same DH
-/// thetas, so the same physical configuration.
+/// Converts joint angles from the paper's convention (`ur10-paper`) to `model`'s: the same
+/// physical configuration. A model whose convention cannot be told is taken as the UR
+/// controller's.
 pub fn from_paper_convention(q_paper: &Joints, model: &RobotModel) -> Joints {
-    let paper = RobotModel::ur10_paper();
-    std::array::from_fn(|i| q_paper[i] + paper.joints[i].offset_deg - model.joints[i].offset_deg)
+    let q_ur = ToUr::from_convention(JointConvention::Paper).apply(q_paper);
+    model_to_ur(model).invert(&q_ur)
+}
+
+fn model_to_ur(model: &RobotModel) -> ToUr {
+    model.to_ur().unwrap_or(ToUr::IDENTITY)
 }
 
 /// Joint ranges (deg, UR controller convention) from which random targets are drawn: a wide
@@ -36,6 +41,9 @@ const RANDOM_BOX: [(f64, f64); 6] = [
 pub struct Program {
     moves: Vec<JointMove>,
     random: Option<(ChaCha8Rng, f64, Joints)>,
+    /// What rebuilds the program from its start: the moves it began with (the first one
+    /// for a random program) and, for a random program, its seed.
+    origin: (Vec<JointMove>, Option<u64>),
     start_s: f64,
     index: usize,
     name: String,
@@ -75,6 +83,7 @@ impl Program {
             },
         ];
         Program {
+            origin: (moves.clone(), None),
             moves,
             random: None,
             start_s: 0.0,
@@ -87,10 +96,10 @@ impl Program {
     /// most, at least 1 s each), seeded. Targets are drawn in the UR convention and converted
     /// to `model`'s.
     pub fn random(model: &RobotModel, seed: u64, speed_deg_s: f64) -> Self {
-        let ur = RobotModel::ur10();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let offsets: Joints =
-            std::array::from_fn(|i| ur.joints[i].offset_deg - model.joints[i].offset_deg);
+        // From the UR convention to the model's.
+        let to_ur = model_to_ur(model);
+        let offsets: Joints = to_ur.invert(&[0.0; 6]);
         let draw = |rng: &mut ChaCha8Rng| -> Joints {
             std::array::from_fn(|i| rng.random_range(RANDOM_BOX[i].0..RANDOM_BOX[i].1) + offsets[i])
         };
@@ -98,13 +107,40 @@ impl Program {
         let mut p = Program {
             moves: Vec::with_capacity(1),
             random: Some((rng, speed_deg_s, offsets)),
+            origin: (Vec::new(), Some(seed)),
             start_s: 0.0,
             index: 0,
             name: format!("random (seed {seed})"),
         };
         let first = p.next_random(start);
         p.moves.push(first);
+        p.origin.0 = p.moves.clone();
         p
+    }
+
+    /// The same program from its start (the same moves, a random one's from the same seed):
+    /// what a second clock reading the same motion at another instant follows.
+    pub fn restarted(&self) -> Program {
+        let (moves, seed) = &self.origin;
+        let random = match (&self.random, seed) {
+            (Some((_, speed, offsets)), Some(seed)) => {
+                let mut rng = ChaCha8Rng::seed_from_u64(*seed);
+                // The draws that made the start point and the first target, as `random` did.
+                for i in 0..12 {
+                    let _ = rng.random_range(RANDOM_BOX[i % 6].0..RANDOM_BOX[i % 6].1);
+                }
+                Some((rng, *speed, *offsets))
+            }
+            _ => None,
+        };
+        Program {
+            moves: moves.clone(),
+            random,
+            origin: self.origin.clone(),
+            start_s: 0.0,
+            index: 0,
+            name: self.name.clone(),
+        }
     }
 
     fn next_random(&mut self, from: Joints) -> JointMove {
@@ -158,7 +194,7 @@ impl Program {
             return Err(ProgramError::TooShort(name));
         }
         let n = points.len();
-        let moves = (0..n)
+        let moves: Vec<JointMove> = (0..n)
             .map(|i| {
                 let (a, _) = points[i];
                 let (b, d) = points[(i + 1) % n];
@@ -171,6 +207,7 @@ impl Program {
             })
             .collect();
         Ok(Program {
+            origin: (moves.clone(), None),
             moves,
             random: None,
             start_s: 0.0,
@@ -219,6 +256,18 @@ mod tests {
         let paper = RobotModel::ur10_paper();
         let d = (ur.fk(&q4).translation.vector - paper.fk(&PAPER_END).translation.vector).norm();
         assert!(d < 0.1, "{d}");
+    }
+
+    #[test]
+    fn a_restarted_program_follows_the_same_motion() {
+        let m = RobotModel::ur10();
+        for mut p in [Program::random(&m, 9, 60.0), Program::paper(&m)] {
+            let mut twin = p.restarted();
+            for k in 0..5000 {
+                let t = k as f64 * 0.01;
+                assert_eq!(p.at(t), twin.at(t), "t {t}");
+            }
+        }
     }
 
     #[test]

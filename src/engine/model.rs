@@ -171,6 +171,7 @@ impl InferenceModel {
                     t_s: 0.0,
                     pose: m.pose6(),
                     q: m.joints,
+                    joints_t_s: None,
                     label: None,
                     fault_deg: None,
                 };

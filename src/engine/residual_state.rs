@@ -62,7 +62,8 @@ impl ResidualState {
         if window == 0 || window > MAX_WINDOW {
             return Err(ResidualSetupError::Window(window));
         }
-        let base = RobotModel::resolve(kin_model)?;
+        // Joints arrive in the UR controller's convention, whatever the model file's is.
+        let base = RobotModel::resolve(kin_model)?.in_ur_convention()?;
         let (model, noise) = match baseline {
             Some(b) => {
                 if b.kin_model != base.name {

@@ -190,6 +190,7 @@ mod tests {
             seq: 1,
             sensor_time_ns: 100,
             publish_time_ns: 110,
+            joints_time_ns: 0,
             position_mm: [612.0, -256.1, 815.3],
             orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
             joints_deg: [0.0, -90.0, 90.0, 0.0, 0.0, 0.0],

@@ -6,7 +6,7 @@ mod write;
 use std::io::BufRead;
 use std::path::Path;
 
-pub use write::FeedWriter;
+pub use write::{FeedColumns, FeedWriter};
 
 use crate::kin::Joints;
 use crate::table::{LineError, TableError, TableReader};
@@ -17,6 +17,10 @@ pub const MAGIC: &str = "jointwatch feed v1";
 pub const POSE_COLUMNS: [&str; 6] = ["x_mm", "y_mm", "z_mm", "roll_deg", "pitch_deg", "yaw_deg"];
 /// The reported joint-angle columns.
 pub const JOINT_COLUMNS: [&str; 6] = ["q1_deg", "q2_deg", "q3_deg", "q4_deg", "q5_deg", "q6_deg"];
+/// The optional column of the joints' own time stamp (s, the `t_s` clock).
+pub const JOINT_TIME_COLUMN: &str = "joints_t_s";
+/// The model a feed without a `# model:` line is taken to be in.
+pub const DEFAULT_MODEL: &str = "ur10";
 
 /// One sample of a feed.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -27,6 +31,9 @@ pub struct FeedRow {
     pub pose: [f64; 6],
     /// Joint angles the controller reported (model convention, deg), when the feed has them.
     pub q: Option<Joints>,
+    /// When the controller reported them (s, on the `t_s` clock), when the feed stamps the
+    /// joints apart from the pose (`joints_t_s` column); else they are taken at `t_s`.
+    pub joints_t_s: Option<f64>,
     /// Ground truth: 0 healthy, 1..6 the faulty joint.
     pub label: Option<u8>,
     /// Ground truth: signed size of the offset in degrees.
@@ -86,10 +93,25 @@ pub enum FeedError {
     },
 }
 
+/// A feed declares a model whose joints cannot be converted to the UR controller's
+/// convention.
+#[derive(Debug, thiserror::Error)]
+#[error("feed {source_name} declares '# model: {model}'")]
+pub struct FeedModelError {
+    /// The feed.
+    pub source_name: String,
+    /// The model it names.
+    pub model: String,
+    /// Why it does not serve.
+    #[source]
+    pub source: Box<crate::kin::ModelError>,
+}
+
 struct Columns {
     t: usize,
     pose: [usize; 6],
     q: Option<[usize; 6]>,
+    q_t: Option<usize>,
     label: Option<usize>,
     fault: Option<usize>,
 }
@@ -162,6 +184,7 @@ impl<R: BufRead> FeedReader<R> {
             t: table.require("t_s")?,
             pose,
             q,
+            q_t: table.column(JOINT_TIME_COLUMN),
             label: table.column("label"),
             fault: table.column("fault_deg"),
         };
@@ -182,6 +205,25 @@ impl<R: BufRead> FeedReader<R> {
     /// Whether rows carry reported joint angles.
     pub fn has_joints(&self) -> bool {
         self.cols.q.is_some()
+    }
+
+    /// The kinematic model the feed declares (`# model:`), or [`DEFAULT_MODEL`].
+    pub fn model_name(&self) -> &str {
+        self.meta.model().unwrap_or(DEFAULT_MODEL)
+    }
+
+    /// The conversion of the feed's joint angles to the UR controller's convention (the
+    /// wire's), from the model the feed declares.
+    pub fn to_ur(&self) -> Result<crate::kin::ToUr, FeedModelError> {
+        let name = self.model_name();
+        let err = |source| FeedModelError {
+            source_name: self.source_name().to_string(),
+            model: name.to_string(),
+            source: Box::new(source),
+        };
+        crate::kin::RobotModel::resolve(name)
+            .and_then(|m| m.to_ur())
+            .map_err(err)
     }
 
     /// Whether rows carry ground-truth labels.
@@ -248,6 +290,10 @@ impl<R: BufRead> FeedReader<R> {
             }
             None => None,
         };
+        let joints_t_s = match (self.cols.q_t, q) {
+            (Some(c), Some(_)) => Some(t.number(rec, c)?),
+            _ => None,
+        };
         let label = match self.cols.label {
             Some(c) => {
                 let v = t.number(rec, c)?;
@@ -267,6 +313,7 @@ impl<R: BufRead> FeedReader<R> {
             t_s,
             pose,
             q,
+            joints_t_s,
             label,
             fault_deg,
         })

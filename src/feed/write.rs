@@ -3,36 +3,57 @@
 
 use std::io::Write;
 
-use super::{FeedMeta, FeedRow, JOINT_COLUMNS, MAGIC, POSE_COLUMNS};
+use super::{FeedMeta, FeedRow, JOINT_COLUMNS, JOINT_TIME_COLUMN, MAGIC, POSE_COLUMNS};
+
+/// Which optional columns a feed has.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FeedColumns {
+    /// `q1_deg..q6_deg`.
+    pub joints: bool,
+    /// `joints_t_s` (the joints stamped apart from the pose).
+    pub joint_times: bool,
+    /// `label,fault_deg`.
+    pub labels: bool,
+}
+
+impl FeedColumns {
+    /// Joints and labels, one time stamp per row: what the emulator records by default.
+    pub const LABELLED: FeedColumns = FeedColumns {
+        joints: true,
+        joint_times: false,
+        labels: true,
+    };
+}
 
 /// Writes feed rows to any `Write`.
 pub struct FeedWriter<W: Write> {
     out: W,
-    joints: bool,
-    labels: bool,
+    cols: FeedColumns,
     line: String,
 }
 
 impl<W: Write> FeedWriter<W> {
-    /// Writes the comment lines and header. `joints` and `labels` choose the optional columns.
-    pub fn new(mut out: W, meta: &FeedMeta, joints: bool, labels: bool) -> std::io::Result<Self> {
+    /// Writes the comment lines and the header of the chosen columns.
+    pub fn new(mut out: W, meta: &FeedMeta, cols: FeedColumns) -> std::io::Result<Self> {
         writeln!(out, "# {MAGIC}")?;
         for (k, v) in &meta.pairs {
             writeln!(out, "# {k}: {v}")?;
         }
         let mut header = vec!["t_s"];
         header.extend(POSE_COLUMNS);
-        if joints {
+        if cols.joints {
             header.extend(JOINT_COLUMNS);
+            if cols.joint_times {
+                header.push(JOINT_TIME_COLUMN);
+            }
         }
-        if labels {
+        if cols.labels {
             header.extend(["label", "fault_deg"]);
         }
         writeln!(out, "{}", header.join(","))?;
         Ok(FeedWriter {
             out,
-            joints,
-            labels,
+            cols,
             line: String::with_capacity(256),
         })
     }
@@ -46,12 +67,15 @@ impl<W: Write> FeedWriter<W> {
         for v in r.pose {
             let _ = write!(self.line, ",{:.6}", no_negative_zero(v));
         }
-        if self.joints {
+        if self.cols.joints {
             for v in r.q.unwrap_or([0.0; 6]) {
                 let _ = write!(self.line, ",{:.6}", no_negative_zero(v));
             }
+            if self.cols.joint_times {
+                let _ = write!(self.line, ",{:.6}", r.joints_t_s.unwrap_or(r.t_s));
+            }
         }
-        if self.labels {
+        if self.cols.labels {
             let fault = no_negative_zero(r.fault_deg.unwrap_or(0.0));
             let _ = write!(self.line, ",{},{fault:.6}", r.label.unwrap_or(0));
         }
@@ -84,10 +108,11 @@ mod tests {
             t_s: 0.004,
             pose: [612.0, -256.1, 815.3, 180.0, 0.0, 90.0],
             q: Some([0.0, -90.0, 90.0, 0.0, 0.0, 0.0]),
+            joints_t_s: None,
             label: Some(3),
             fault_deg: Some(0.5),
         };
-        let mut w = FeedWriter::new(Vec::new(), &meta, true, true).unwrap();
+        let mut w = FeedWriter::new(Vec::new(), &meta, FeedColumns::LABELLED).unwrap();
         w.write_row(&row).unwrap();
         let bytes = w.finish().unwrap();
         let f = Feed::from_reader(
@@ -97,5 +122,23 @@ mod tests {
         .unwrap();
         assert_eq!(f.meta, meta);
         assert_eq!(f.rows, vec![row]);
+        // With the joints' own time stamps.
+        let stamped = FeedRow {
+            joints_t_s: Some(0.001),
+            ..row
+        };
+        let cols = FeedColumns {
+            joint_times: true,
+            ..FeedColumns::LABELLED
+        };
+        let mut w = FeedWriter::new(Vec::new(), &meta, cols).unwrap();
+        w.write_row(&stamped).unwrap();
+        let bytes = w.finish().unwrap();
+        let f = Feed::from_reader(
+            FeedReader::new(bytes.as_slice(), "mem").unwrap(),
+            BadRows::Strict,
+        )
+        .unwrap();
+        assert_eq!(f.rows, vec![stamped]);
     }
 }

@@ -6,11 +6,18 @@ use super::Pose;
 use super::model::{DhJoint, Joints, RobotModel};
 
 /// The link transform `Rz(theta) Tz(d) Tx(a) Rx(alpha)` (eq. 1 of the paper), in mm, built
-/// directly as the matrix of eq. 1.
+/// directly as the matrix of eq. 1, then `Ry(beta)` when the row has a Hayati tilt.
 pub fn dh_transform(j: &DhJoint, theta_rad: f64) -> Pose {
     let (st, ct) = theta_rad.sin_cos();
     let (sa, ca) = j.alpha_deg.to_radians().sin_cos();
-    dh_matrix(st, ct, sa, ca, j.a_mm, j.d_mm)
+    let a = dh_matrix(st, ct, sa, ca, j.a_mm, j.d_mm);
+    if j.beta_deg == 0.0 {
+        return a;
+    }
+    a * Pose::from_parts(
+        Translation3::identity(),
+        Rotation3::from_axis_angle(&Vector3::y_axis(), j.beta_deg.to_radians()),
+    )
 }
 
 #[inline]
@@ -59,8 +66,8 @@ pub struct Chain {
     base: Pose,
     /// The tool frame; `None` when the model has none (the flange is the tool point).
     tool: Option<Pose>,
-    /// Per link: sin alpha, cos alpha, a, d, zero offset (deg).
-    links: [[f64; 5]; 6],
+    /// Per link: sin alpha, cos alpha, a, d, zero offset (deg), sin beta, cos beta.
+    links: [[f64; 7]; 6],
 }
 
 impl Chain {
@@ -74,7 +81,8 @@ impl Chain {
                 // In degrees, so that a twist of a whole number of quarter turns (every UR
                 // link's) has its sine and cosine exactly 0 and +-1.
                 let (sa, ca) = super::trig::sin_cos_deg(j.alpha_deg);
-                [sa, ca, j.a_mm, j.d_mm, j.offset_deg]
+                let (sb, cb) = super::trig::sin_cos_deg(j.beta_deg);
+                [sa, ca, j.a_mm, j.d_mm, j.offset_deg, sb, cb]
             }),
         }
     }
@@ -86,8 +94,9 @@ impl Chain {
         let (sin, cos) = super::trig::sin_cos_deg_n(&theta);
         // Unrolled, each frame from the previous one's value (not reloaded from the array).
         let link = |i: usize, f: &Pose| {
-            let [sa, ca, a, d, _] = self.links[i];
-            apply_link(f, sin[i], cos[i], sa, ca, a, d)
+            let [sa, ca, a, d, _, sb, cb] = self.links[i];
+            let f = apply_link(f, sin[i], cos[i], sa, ca, a, d);
+            if sb == 0.0 { f } else { apply_tilt(&f, sb, cb) }
         };
         let f1 = link(0, &self.base);
         let f2 = link(1, &f1);
@@ -131,6 +140,23 @@ fn apply_link(frame: &Pose, st: f64, ct: f64, sa: f64, ca: f64, a: f64, d: f64) 
     Pose::from_parts(
         Translation3::from(p),
         Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x1, y2, z2])),
+    )
+}
+
+/// `frame * Ry(beta)`: `x' = cb x - sb z`, `z' = sb x + cb z` (a calibrated link's Hayati
+/// tilt; nominal tables have none, and whether a link has one never changes, so the branch
+/// that skips it is always predicted).
+#[inline(always)]
+fn apply_tilt(frame: &Pose, sb: f64, cb: f64) -> Pose {
+    let r = frame.rotation.matrix();
+    let (x, y, z) = (r.column(0), r.column(1), r.column(2));
+    Pose::from_parts(
+        frame.translation,
+        Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[
+            x * cb - z * sb,
+            y.into_owned(),
+            x * sb + z * cb,
+        ])),
     )
 }
 
@@ -180,6 +206,9 @@ mod tests {
             j.d_mm -= 0.2 + i as f64 * 0.05;
             j.alpha_deg += 0.01 * (i as f64 - 2.5);
         }
+        // Hayati tilts on the links between parallel axes.
+        corrected.joints[1].beta_deg = 0.02;
+        corrected.joints[2].beta_deg = -0.015;
         for m in [
             RobotModel::ur10(),
             RobotModel::ur10_paper(),

@@ -1,12 +1,14 @@
 //! The robot kinematic model as data: a standard Denavit-Hartenberg chain with per-joint zero
-//! offsets and limits, optional base and tool frames, the two built-in UR10 models, and loading a
-//! user's calibrated model from TOML or JSON.
+//! offsets and limits (and, for links between parallel axes, Hayati's rotation about y, which
+//! the standard table cannot express), optional base and tool frames, the joint convention, the
+//! two built-in UR10 models, and loading a user's calibrated model from TOML or JSON.
 
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Rotation3, Translation3, Vector3};
 
 use super::Pose;
+use super::convention::{JointConvention, ToUr};
 use serde::{Deserialize, Serialize};
 
 /// Joint angles of a six-axis arm in degrees, in a model's own joint convention.
@@ -15,8 +17,10 @@ pub type Joints = [f64; 6];
 /// Names of the built-in models.
 pub const BUILTIN_MODELS: [&str; 2] = ["ur10", "ur10-paper"];
 
-/// One row of a standard DH table: `A = Rz(theta) Tz(d) Tx(a) Rx(alpha)`, with
-/// `theta = q + offset`.
+/// One row of a standard DH table: `A = Rz(theta) Tz(d) Tx(a) Rx(alpha) Ry(beta)`, with
+/// `theta = q + offset`. `beta` (Hayati's parameter, 0 in every nominal table) lets a
+/// calibrated link between nominally parallel axes tilt about its own y axis: in the standard
+/// table such a tilt needs a huge `d` (see `calib`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DhJoint {
@@ -35,6 +39,13 @@ pub struct DhJoint {
     /// Upper joint limit in degrees.
     #[serde(default = "default_max")]
     pub max_deg: f64,
+    /// Rotation about the link's y axis after the twist, in degrees (0 for a standard row).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub beta_deg: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 fn default_min() -> f64 {
@@ -83,6 +94,10 @@ pub struct RobotModel {
     /// Flange to tool point; identity when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tool: Option<FrameSpec>,
+    /// The convention of the joint angles the model takes; when absent it is recognised from
+    /// the zero offsets (about 0 for `ur`, about (0, -90, 0, -90, 0, 0) for `paper`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub convention: Option<JointConvention>,
 }
 
 /// Why a model could not be found, read or accepted.
@@ -109,6 +124,16 @@ pub enum ModelError {
         /// What the parser said (with line and key where it knows them).
         message: String,
     },
+    /// The joint convention is neither given nor recognisable from the zero offsets.
+    #[error(
+        "model '{model}': cannot tell its joint convention from its zero offsets {offsets_deg:?} deg; add convention = \"ur\" or \"paper\" to the model file"
+    )]
+    Convention {
+        /// Model name.
+        model: String,
+        /// Its zero offsets.
+        offsets_deg: [f64; 6],
+    },
     /// A parameter is out of range.
     #[error("model '{model}': field {field}: {why}")]
     Invalid {
@@ -129,8 +154,13 @@ fn dh(a_mm: f64, alpha_deg: f64, d_mm: f64, offset_deg: f64) -> DhJoint {
         offset_deg,
         min_deg: -360.0,
         max_deg: 360.0,
+        beta_deg: 0.0,
     }
 }
+
+/// How far (deg) a model's zero offsets may be from a convention's nominal ones and still be
+/// recognised as that convention (a calibrated arm's own zeros are a fraction of a degree off).
+const CONVENTION_TOLERANCE_DEG: f64 = 10.0;
 
 impl RobotModel {
     /// The UR controller's convention with the manufacturer's nominal UR10 parameters
@@ -150,6 +180,7 @@ impl RobotModel {
             ],
             base: None,
             tool: None,
+            convention: Some(JointConvention::Ur),
         }
     }
 
@@ -171,6 +202,7 @@ impl RobotModel {
             ],
             base: None,
             tool: None,
+            convention: Some(JointConvention::Paper),
         }
     }
 
@@ -232,6 +264,7 @@ impl RobotModel {
                 ("offset_deg", j.offset_deg),
                 ("min_deg", j.min_deg),
                 ("max_deg", j.max_deg),
+                ("beta_deg", j.beta_deg),
             ] {
                 if !v.is_finite() {
                     return Err(bad(format!("joints[{i}].{f}"), "must be a finite number"));
@@ -253,6 +286,47 @@ impl RobotModel {
             }
         }
         Ok(())
+    }
+
+    /// The convention of the joint angles this model takes: the declared one, or the one its
+    /// zero offsets show.
+    pub fn joint_convention(&self) -> Result<JointConvention, ModelError> {
+        if let Some(c) = self.convention {
+            return Ok(c);
+        }
+        JointConvention::ALL
+            .into_iter()
+            .find(|c| {
+                let nominal = c.nominal_offsets_deg();
+                self.joints
+                    .iter()
+                    .zip(nominal)
+                    .all(|(j, o)| (j.offset_deg - o).abs() <= CONVENTION_TOLERANCE_DEG)
+            })
+            .ok_or_else(|| ModelError::Convention {
+                model: self.name.clone(),
+                offsets_deg: std::array::from_fn(|i| self.joints[i].offset_deg),
+            })
+    }
+
+    /// The conversion of this model's joint angles to the UR controller's convention.
+    pub fn to_ur(&self) -> Result<ToUr, ModelError> {
+        Ok(ToUr::from_convention(self.joint_convention()?))
+    }
+
+    /// The same arm taking joint angles in the UR controller's convention (what the wire
+    /// carries): the convention's shift moved into the zero offsets, limits shifted with it.
+    pub fn in_ur_convention(&self) -> Result<RobotModel, ModelError> {
+        let conv = self.joint_convention()?;
+        let shift = conv.to_ur_deg();
+        let mut m = self.clone();
+        for (j, s) in m.joints.iter_mut().zip(shift) {
+            j.offset_deg -= s;
+            j.min_deg += s;
+            j.max_deg += s;
+        }
+        m.convention = Some(JointConvention::Ur);
+        Ok(m)
     }
 
     /// The base frame (identity when the model has none).
@@ -302,6 +376,33 @@ mod tests {
         m.joints[2].min_deg = 400.0;
         let e = m.validate().unwrap_err().to_string();
         assert!(e.contains("joints[2].min_deg"), "{e}");
+    }
+
+    #[test]
+    fn conventions_are_declared_or_recognised_and_convert_to_the_same_pose() {
+        let paper = RobotModel::ur10_paper();
+        let mut undeclared = paper.clone();
+        undeclared.convention = None;
+        assert_eq!(
+            undeclared.joint_convention().unwrap(),
+            JointConvention::Paper
+        );
+        let mut calibrated = RobotModel::ur10();
+        calibrated.convention = None;
+        calibrated.joints[1].offset_deg = 0.3;
+        assert_eq!(calibrated.joint_convention().unwrap(), JointConvention::Ur);
+        calibrated.joints[1].offset_deg = 45.0;
+        let e = calibrated.joint_convention().unwrap_err().to_string();
+        assert!(e.contains("convention") && e.contains("45"), "{e}");
+        // The paper's model in the UR convention is the UR model's chain (d4 aside).
+        let twin = paper.in_ur_convention().unwrap();
+        let q_paper = [10.0, -80.0, 70.0, -60.0, 80.0, 20.0];
+        let q_ur = paper.to_ur().unwrap().apply(&q_paper);
+        let (a, b) = (paper.fk(&q_paper), twin.fk(&q_ur));
+        assert!((a.translation.vector - b.translation.vector).norm() < 1e-9);
+        assert_eq!(q_ur, [10.0, -170.0, 70.0, -150.0, 80.0, 20.0]);
+        let ur = RobotModel::ur10().fk(&q_ur);
+        assert!((ur.translation.vector - b.translation.vector).norm() < 0.1);
     }
 
     #[test]

@@ -64,6 +64,7 @@ pub fn run(o: &Table4Options, residual: &ModelFile, residual_name: &str) -> Expe
             optical: OpticalNoise::default(),
             imu: ImuNoise::default(),
             orientation,
+            cell: Default::default(),
             seed: o.seed + 500,
         };
         let rows = spec.generate().expect("valid spec");

@@ -60,6 +60,7 @@ fn features(
         t_s: 0.0,
         pose: [t.x, t.y, t.z, e.roll_deg, e.pitch_deg, e.yaw_deg],
         q: None,
+        joints_t_s: None,
         label: None,
         fault_deg: None,
     };

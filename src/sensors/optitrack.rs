@@ -96,8 +96,10 @@ pub struct OpticalTracker {
     /// Base to camera as it really is: the believed one after a misregistration (identity when
     /// the registration is exact).
     pub true_camera_from_base: DAffine3,
-    /// Flange to marker rigid body.
+    /// Flange to marker rigid body, as the producer believes it.
     pub flange_to_body: DAffine3,
+    /// Flange to marker rigid body as it really is.
+    pub true_flange_to_body: DAffine3,
     /// Noise levels.
     pub noise: OpticalNoise,
 }
@@ -110,24 +112,30 @@ impl OpticalTracker {
             camera_from_base: c,
             true_camera_from_base: c,
             flange_to_body: DAffine3::from_translation(DVec3::new(0.0, 0.0, 60.0)),
+            true_flange_to_body: DAffine3::from_translation(DVec3::new(0.0, 0.0, 60.0)),
             noise,
         }
     }
 
-    /// The same rig whose real camera-to-base registration differs from the believed one by a
-    /// rotation of `yaw_deg` about the base's vertical axis: every measured base-frame pose comes
-    /// out turned by that much about the base z axis, which is exactly what a joint-1 offset
-    /// does.
-    pub fn with_base_yaw_error(mut self, yaw_deg: f64) -> Self {
-        self.true_camera_from_base =
-            self.camera_from_base * DAffine3::from_rotation_z(yaw_deg.to_radians());
+    /// The same rig whose real camera-to-base registration is off by `error`, a transform in
+    /// the base frame: every measured base-frame pose comes out as `error` times the true one.
+    /// A pure yaw error looks exactly like a joint-1 offset until the cell is commissioned.
+    pub fn with_misregistration(mut self, error: &crate::kin::FrameSpec) -> Self {
+        self.true_camera_from_base = self.camera_from_base * to_glam(&error.isometry());
+        self
+    }
+
+    /// The same rig whose marker body really sits at `error` (in the body frame) from where the
+    /// producer believes it.
+    pub fn with_body_error(mut self, error: &crate::kin::FrameSpec) -> Self {
+        self.true_flange_to_body = self.flange_to_body * to_glam(&error.isometry());
         self
     }
 
     /// The rigid body's pose in the camera frame as the tracker reports it, for a true flange
     /// pose in the base frame.
     pub fn measure(&self, flange_in_base: &Pose, rng: &mut ChaCha8Rng) -> DAffine3 {
-        let truth = self.true_camera_from_base * to_glam(flange_in_base) * self.flange_to_body;
+        let truth = self.true_camera_from_base * to_glam(flange_in_base) * self.true_flange_to_body;
         let n = |sd: f64, rng: &mut ChaCha8Rng| {
             if sd > 0.0 {
                 Normal::new(0.0, sd).expect("finite sd").sample(rng)

@@ -10,10 +10,10 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use serde::Serialize;
 
 use crate::baseline::Baseline;
-use crate::convert::{row_from_frame, sample_from_frame};
-use crate::emulator::{Emulator, EmulatorConfig, FaultSpec, OrientationSource, Program};
+use crate::convert::{Stamps, row_from_frame, sample_from_frame};
+use crate::emulator::{CellSpec, Emulator, EmulatorConfig, FaultSpec, OrientationSource, Program};
 use crate::engine::{DecisionConfig, Detector, InferenceModel, RobotEngine, Step};
-use crate::kin::RobotModel;
+use crate::kin::{RobotModel, ToUr};
 use crate::sensors::imu::ImuNoise;
 use crate::sensors::optitrack::OpticalNoise;
 use jointwatch_ipc::EventKind;
@@ -36,6 +36,8 @@ pub struct Setup {
     pub baseline: Option<Baseline>,
     /// Worker threads.
     pub threads: usize,
+    /// How the cell departs from the nominal one (the same cell in every run).
+    pub cell: CellSpec,
 }
 
 /// What one detector did in one run.
@@ -80,9 +82,17 @@ fn emulator(setup: &Setup, seed: u64, faults: Vec<FaultSpec>) -> Emulator {
         orientation: OrientationSource::Optical,
         faults,
         seed,
-        base_yaw_error_deg: 0.0,
+        cell: setup.cell.clone(),
     };
     Emulator::new(cfg, Program::random(&model, seed, 60.0))
+        .expect("the study's cell is checked when it is set up")
+}
+
+/// The wire sample of a study frame (the rig is a nominal UR10 convention arm).
+fn sample(f: &crate::emulator::EmulatedFrame, seq: u64) -> (jointwatch_ipc::PoseSample, u64) {
+    let stamps = Stamps::of(1_000_000_000, 1.0, f.t_s, f.joints_t_s, 0.0);
+    let s = sample_from_frame(f, 1, seq, stamps, stamps.sensor_ns, 0, &ToUr::IDENTITY);
+    (s, stamps.sensor_ns)
 }
 
 fn engines(setup: &Setup) -> [RobotEngine; 2] {
@@ -126,8 +136,7 @@ pub fn fault_run(
         if f.t_s >= onset_s + after_s {
             break;
         }
-        let t_ns = 1_000_000_000 + (f.t_s * 1e9) as u64;
-        let s = sample_from_frame(&f, 1, seq, t_ns, t_ns, 0);
+        let (s, t_ns) = sample(&f, seq);
         seq += 1;
         for (k, e) in eng.iter_mut().enumerate() {
             let Step::Accepted(Some(ev)) = e.process(&s, t_ns) else {
@@ -231,8 +240,7 @@ pub fn healthy(setup: &Setup, hours: f64, seed: u64) -> HealthyResult {
             if f.t_s >= run_s {
                 break;
             }
-            let t_ns = 1_000_000_000 + (f.t_s * 1e9) as u64;
-            let s = sample_from_frame(&f, 1, seq, t_ns, t_ns, 0);
+            let (s, t_ns) = sample(&f, seq);
             seq += 1;
             counts[0] += 1;
             for (k, e) in eng.iter_mut().enumerate() {

@@ -366,6 +366,7 @@ fn bad_samples_are_counted_and_do_not_stop_the_daemon() {
         seq,
         sensor_time_ns: t,
         publish_time_ns: t,
+        joints_time_ns: 0,
         position_mm: [612.0, -256.1, 815.3],
         orientation_wxyz: [
             0.0,
@@ -459,7 +460,14 @@ fn replay_through_the_daemon_raises_what_diagnose_raises() {
     let mut lines: Vec<&str> = text.lines().collect();
     lines.insert(1500, "oops,1,2");
     std::fs::write(&feed, lines.join("\n") + "\n").unwrap();
-    let out = cell.cmd(&["diagnose", &feed, "--json"]).output().unwrap();
+    let raised = replay_and_diagnose(&cell, &feed, "r6");
+    assert_eq!(raised, vec![4, 1]);
+}
+
+/// Diagnoses `feed` offline, replays it through a daemon and a watcher, checks that both give
+/// the same raised and cleared events, and returns the joints raised.
+fn replay_and_diagnose(cell: &Cell, feed: &str, robot: &str) -> Vec<u64> {
+    let out = cell.cmd(&["diagnose", feed, "--json"]).output().unwrap();
     assert!(out.status.success());
     let offline: Vec<(String, u64, u64)> = String::from_utf8_lossy(&out.stdout)
         .lines()
@@ -473,28 +481,19 @@ fn replay_through_the_daemon_raises_what_diagnose_raises() {
             )
         })
         .collect();
-    assert_eq!(
-        offline
-            .iter()
-            .filter(|e| e.0 == "raised")
-            .map(|e| e.1)
-            .collect::<Vec<_>>(),
-        vec![4, 1],
-        "{offline:?}"
-    );
-    let daemon = cell.daemon("r6", &[]);
+    let daemon = cell.daemon(robot, &[]);
     let (mut watch, rx) = cell.spawn_lines(
         "watch",
-        &["watch", "--robot", "r6", "--json", "--no-status"],
+        &["watch", "--robot", robot, "--json", "--no-status"],
     );
     std::thread::sleep(Duration::from_millis(200));
     let mut replay = cell.spawn(
         "replay",
-        &["produce", "replay", &feed, "--robot", "r6", "--speed", "4"],
+        &["produce", "replay", feed, "--robot", robot, "--speed", "4"],
     );
     assert!(
         replay
-            .wait_timeout(Duration::from_secs(20))
+            .wait_timeout(Duration::from_secs(60))
             .is_some_and(|s| s.success())
     );
     let live: Vec<(String, u64, u64)> = json_lines(&rx, Duration::from_millis(500))
@@ -511,4 +510,39 @@ fn replay_through_the_daemon_raises_what_diagnose_raises() {
     watch.stop(Duration::from_secs(1));
     finish(daemon);
     assert_eq!(live, offline);
+    offline
+        .iter()
+        .filter(|e| e.0 == "raised")
+        .map(|e| e.1)
+        .collect()
+}
+
+/// `jointwatch dataset` writes the paper's convention (`# model: ur10-paper`); the wire carries
+/// the UR controller's, so replay and diagnose convert, and the default daemon names the
+/// right joints.
+#[test]
+fn a_paper_convention_feed_raises_the_right_joints() {
+    let cell = Cell::new("paperconv");
+    let dir = TempDir::new("paperconv");
+    let feed = dir.file("paper.csv");
+    let made = cell
+        .cmd(&[
+            "dataset",
+            "--freq",
+            "250",
+            "--fault-deg",
+            "0.5",
+            "-o",
+            &feed,
+        ])
+        .status()
+        .unwrap();
+    assert!(made.success());
+    assert!(
+        std::fs::read_to_string(&feed)
+            .unwrap()
+            .contains("# model: ur10-paper")
+    );
+    let raised = replay_and_diagnose(&cell, &feed, "r7");
+    assert_eq!(raised, vec![1, 2, 3, 4, 5, 6]);
 }

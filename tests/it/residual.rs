@@ -8,10 +8,12 @@ use jointwatch::baseline::Baseline;
 use jointwatch::convert::row_from_frame;
 use jointwatch::diagnose::{Diagnosis, diagnose};
 use jointwatch::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
-use jointwatch::emulator::{Emulator, EmulatorConfig, FaultSpec, OrientationSource, Program};
+use jointwatch::emulator::{
+    CellSpec, Emulator, EmulatorConfig, FaultSpec, OrientationSource, Program,
+};
 use jointwatch::engine::{DecisionConfig, Detector};
-use jointwatch::feed::{FeedMeta, FeedReader, FeedRow, FeedWriter};
-use jointwatch::kin::RobotModel;
+use jointwatch::feed::{FeedColumns, FeedMeta, FeedReader, FeedRow, FeedWriter};
+use jointwatch::kin::{FrameSpec, RobotModel};
 use jointwatch::model_file::{ModelFile, sha256_hex};
 use jointwatch::sensors::imu::ImuNoise;
 use jointwatch::sensors::optitrack::OpticalNoise;
@@ -20,10 +22,16 @@ fn record(seed: u64, seconds: f64, faults: Vec<FaultSpec>, yaw_error_deg: f64) -
     let model = RobotModel::ur10();
     let cfg = EmulatorConfig {
         faults,
-        base_yaw_error_deg: yaw_error_deg,
+        cell: CellSpec {
+            camera_error: FrameSpec {
+                xyz_mm: [0.0; 3],
+                rotvec_deg: [0.0, 0.0, yaw_error_deg],
+            },
+            ..CellSpec::default()
+        },
         ..EmulatorConfig::realistic(model.clone(), 250.0, seed)
     };
-    let mut e = Emulator::new(cfg, Program::random(&model, seed, 60.0));
+    let mut e = Emulator::new(cfg, Program::random(&model, seed, 60.0)).unwrap();
     let mut rows = Vec::new();
     loop {
         let f = e.next_frame();
@@ -37,7 +45,7 @@ fn record(seed: u64, seconds: f64, faults: Vec<FaultSpec>, yaw_error_deg: f64) -
 fn run(rows: &[FeedRow], baseline: Option<&Baseline>, detector: Detector) -> Diagnosis {
     let mut meta = FeedMeta::default();
     meta.push("model", "ur10");
-    let mut w = FeedWriter::new(Vec::new(), &meta, true, true).unwrap();
+    let mut w = FeedWriter::new(Vec::new(), &meta, FeedColumns::LABELLED).unwrap();
     for r in rows {
         w.write_row(r).unwrap();
     }
@@ -131,6 +139,7 @@ fn the_builtin_residual_model_was_trained_on_the_documented_database() {
         optical: OpticalNoise::default(),
         imu: ImuNoise::default(),
         orientation: OrientationSource::Optical,
+        cell: Default::default(),
         seed: 11,
     };
     assert_eq!(

@@ -21,6 +21,7 @@ fn the_builtin_model_was_trained_on_the_documented_database() {
         optical: OpticalNoise::default(),
         imu: ImuNoise::default(),
         orientation: OrientationSource::Optical,
+        cell: Default::default(),
         seed: 1,
     };
     let bytes = spec.to_feed_bytes().unwrap();
@@ -64,7 +65,7 @@ mod engine_fuzz {
             let model = Arc::new(jointwatch::daemon::load_model("builtin:paper").unwrap());
             let mut e = RobotEngine::new(1, model, DecisionConfig::default(), 3);
             for (i, &seq) in seqs.iter().enumerate() {
-                let s = PoseSample { robot_id: if i % 7 == 6 { 2 } else { 1 }, flags, seq, sensor_time_ns: t.wrapping_add(i as u64), publish_time_ns: t, position_mm: pos, orientation_wxyz: quat, joints_deg: joints };
+                let s = PoseSample { robot_id: if i % 7 == 6 { 2 } else { 1 }, flags, seq, sensor_time_ns: t.wrapping_add(i as u64), publish_time_ns: t, joints_time_ns: 0, position_mm: pos, orientation_wxyz: quat, joints_deg: joints };
                 let _ = e.process(&s, t);
             }
             let c = e.counters();

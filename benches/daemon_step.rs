@@ -55,7 +55,7 @@ fn step(c: &mut Criterion) {
         let mut engine = RobotEngine::new(1, model, DecisionConfig::default(), 0);
         // Warm the window so that every step infers (and a fault is raised).
         for s in &input[..200] {
-            engine.process(s, s.sensor_time_ns);
+            let _ = engine.process(s, s.sensor_time_ns, &mut |_| {});
         }
         if spec == "builtin:residual" {
             assert_eq!(engine.raised_joint() != 0, arm.contains("faulty"), "{arm}");
@@ -69,7 +69,9 @@ fn step(c: &mut Criterion) {
                 s.sensor_time_ns = 1_000_000_000 + seq * 4_000_000;
                 seq += 1;
                 k = if k + 1 == input.len() { 200 } else { k + 1 };
-                engine.process(black_box(&s), s.sensor_time_ns)
+                let mut events = 0u32;
+                let _ = engine.process(black_box(&s), s.sensor_time_ns, &mut |_| events += 1);
+                events
             })
         });
     }

@@ -11,7 +11,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use jointwatch::daemon::load_model;
 use jointwatch::engine::model::residual_features_of_z;
 use jointwatch::engine::sample::check;
-use jointwatch::engine::{DecisionConfig, ResidualState, RobotEngine, Step};
+use jointwatch::engine::{DecisionConfig, ResidualState, RobotEngine};
 use jointwatch::kin::RobotModel;
 use jointwatch::kin::fk::{Chain, ChainFrames};
 use jointwatch::residual::projector::Projector;
@@ -82,7 +82,7 @@ fn parts(c: &mut Criterion) {
     let model = Arc::new(load_model("builtin:residual").unwrap());
     let mut engine = RobotEngine::new(1, model, DecisionConfig::default(), 0);
     for s in &input[..200] {
-        engine.process(s, s.sensor_time_ns);
+        let _ = engine.process(s, s.sensor_time_ns, &mut |_| {});
     }
     let mut i = 200usize;
     let mut seq = 200u64;
@@ -93,10 +93,9 @@ fn parts(c: &mut Criterion) {
             s.sensor_time_ns = 1_000_000_000 + seq * 4_000_000;
             seq += 1;
             i = if i + 1 == N { 200 } else { i + 1 };
-            matches!(
-                engine.process(black_box(&s), s.sensor_time_ns),
-                Step::Accepted(None)
-            )
+            let mut events = 0u32;
+            let _ = engine.process(black_box(&s), s.sensor_time_ns, &mut |_| events += 1);
+            events
         })
     });
 }

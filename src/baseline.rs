@@ -1,20 +1,50 @@
-//! Commissioning: a cell's healthy baseline, learned once from a healthy recording. It holds the
-//! residual camera-to-base registration (a correction in front of the model) and tool
-//! registration (a correction after the flange), fitted by damped Gauss-Newton, and the residual
-//! noise covariance left after them. Against it the detectors test for change: without it a
-//! small camera-yaw misregistration is indistinguishable from a joint-1 offset.
+//! Commissioning: a cell's healthy baseline, learned once from a healthy recording. It holds
+//! the arm as this cell has it: the kinematic calibration (the arm's own DH deltas with the
+//! camera-to-base and tool registration folded in, [`crate::calib`]), the delay between the
+//! pose and the joint streams, and the residual noise covariance left after them. Against it
+//! the detectors test for change: a joint offset is a change from the commissioned state (its
+//! joint zeros included), and a camera misregistration, a lagging camera or an arm off its
+//! nominal table is not a fault.
 
 use std::path::Path;
 
-use nalgebra::{DMatrix, DVector, Vector3};
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
+use crate::calib::{Estimate, FitError, FitOptions, JointTrack, Observation, Scope, fit};
 use crate::feed::FeedRow;
-use crate::kin::{EulerPaper, FrameSpec, Pose, RobotModel};
-use crate::residual::{NoiseModel, residual};
+use crate::kin::{EulerPaper, JointConvention, ModelError, RobotModel, ToUr};
+use crate::residual::NoiseModel;
 
 /// The `format` of baseline files.
 pub const FORMAT: &str = "jointwatch-baseline";
+/// The version this build writes and reads.
+pub const VERSION: u32 = 2;
+
+/// What the calibration found and how well the recording pinned it down.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationReport {
+    /// `full` (the arm's kinematics too) or `registration` (base, tool and delay only).
+    pub scope: String,
+    /// Every parameter against the starting model, with its standard error where the
+    /// recording identifies it on its own.
+    pub estimates: Vec<Estimate>,
+    /// Groups of parameters no recording can tell apart (held at the starting model; the
+    /// group acts as one).
+    pub unidentifiable: Vec<Vec<String>>,
+    /// Directions the recording identified.
+    pub rank: usize,
+    /// The most any recording identifies.
+    pub structural_rank: usize,
+    /// Largest standard deviation of the commissioned model's own error in the recording's
+    /// joint ranges, in noise sigmas.
+    pub worst_prediction_sd: f64,
+    /// Each joint's range of motion in the recording, deg.
+    pub joint_range_deg: [f64; 6],
+    /// Levenberg-Marquardt iterations.
+    pub iterations: usize,
+}
 
 /// A cell's healthy baseline.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -22,9 +52,9 @@ pub const FORMAT: &str = "jointwatch-baseline";
 pub struct Baseline {
     /// Always [`FORMAT`].
     pub format: String,
-    /// Format version (1).
+    /// Format version ([`VERSION`]).
     pub version: u32,
-    /// Kinematic model it was fitted for.
+    /// The model commissioning started from.
     pub kin_model: String,
     /// The recording it came from.
     pub source: String,
@@ -32,27 +62,41 @@ pub struct Baseline {
     pub source_sha256: String,
     /// Samples used.
     pub samples: usize,
-    /// Correction in front of the model (residual base registration).
-    pub base_correction: FrameSpec,
-    /// Correction after the flange (residual tool registration).
-    pub tool_correction: FrameSpec,
-    /// Residual noise after the corrections.
+    /// The commissioned arm, in the UR controller's joint convention (the wire's): calibrated
+    /// chain, base registration in front, tool registration after the flange.
+    pub model: RobotModel,
+    /// The pose shows the arm this long before its sample's joint time stamp, ms (the
+    /// daemon reads the joints at the pose's instant; negative: the joints lag).
+    pub stream_delay_ms: f64,
+    /// Standard error of the delay, ms.
+    pub stream_delay_se_ms: Option<f64>,
+    /// Residual noise after the calibration.
     pub noise: NoiseModel,
-    /// Residual RMS per axis before the corrections (mm, deg).
+    /// Residual RMS per axis against the starting model (mm, deg).
     pub rms_before: [f64; 6],
-    /// Residual RMS per axis after them.
+    /// Residual RMS per axis against the commissioned one.
     pub rms_after: [f64; 6],
+    /// The calibration's parameters and conditioning.
+    pub calibration: CalibrationReport,
 }
 
 /// Why commissioning failed or a baseline cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum BaselineError {
-    /// Not enough usable rows.
-    #[error("commissioning needs at least 200 healthy rows with joint angles; got {0}")]
-    TooFew(usize),
+    /// The recording has no joint angles.
+    #[error(
+        "the recording has no q1_deg..q6_deg columns: commissioning compares the pose with the model at the reported joints"
+    )]
+    NoJoints,
     /// The recording has faulty rows.
     #[error("the recording has {0} rows labelled faulty; commission from a healthy recording")]
     Faulty(usize),
+    /// The recording does not serve.
+    #[error(transparent)]
+    Fit(#[from] FitError),
+    /// The starting model does not serve.
+    #[error(transparent)]
+    Model(#[from] ModelError),
     /// File problems.
     #[error("baseline {path}: {message}")]
     File {
@@ -63,30 +107,39 @@ pub enum BaselineError {
     },
 }
 
-fn pose_of(row: &FeedRow) -> (Vector3<f64>, nalgebra::Rotation3<f64>) {
-    let r = EulerPaper {
-        roll_deg: row.pose[3],
-        pitch_deg: row.pose[4],
-        yaw_deg: row.pose[5],
-    }
-    .to_rotation();
-    (Vector3::new(row.pose[0], row.pose[1], row.pose[2]), r)
+/// How to commission.
+#[derive(Debug, Clone, Copy)]
+pub struct CommissionOptions {
+    /// What the fit may move.
+    pub scope: Scope,
+    /// Whether to estimate the stream delay.
+    pub delay: bool,
 }
 
-fn frame(p: &[f64]) -> FrameSpec {
-    FrameSpec {
-        xyz_mm: [p[0], p[1], p[2]],
-        rotvec_deg: [p[3], p[4], p[5]],
+impl Default for CommissionOptions {
+    fn default() -> Self {
+        CommissionOptions {
+            scope: Scope::Full,
+            delay: true,
+        }
+    }
+}
+
+/// A feed row's measured pose.
+pub fn observation(row: &FeedRow) -> Observation {
+    Observation {
+        t_s: row.t_s,
+        position: Vector3::new(row.pose[0], row.pose[1], row.pose[2]),
+        rotation: EulerPaper {
+            roll_deg: row.pose[3],
+            pitch_deg: row.pose[4],
+            yaw_deg: row.pose[5],
+        }
+        .to_rotation(),
     }
 }
 
 impl Baseline {
-    /// The model with the corrections applied: `base_correction * base * FK(q) * tool *
-    /// tool_correction`.
-    pub fn apply(&self, model: &RobotModel) -> RobotModel {
-        corrected(model, &self.base_correction, &self.tool_correction)
-    }
-
     /// Reads a baseline file.
     pub fn load(path: &Path) -> Result<Self, BaselineError> {
         let err = |message: String| BaselineError::File {
@@ -94,15 +147,38 @@ impl Baseline {
             message,
         };
         let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
-        let b: Baseline = serde_json::from_str(&text).map_err(|e| err(e.to_string()))?;
-        if b.format != FORMAT || b.version != 1 {
+        let head: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| err(e.to_string()))?;
+        let (format, version) = (head["format"].as_str(), head["version"].as_u64());
+        if format != Some(FORMAT) || version != Some(u64::from(VERSION)) {
             return Err(err(format!(
-                "format '{}' version {} is not {FORMAT} version 1",
-                b.format, b.version
+                "format {format:?} version {version:?} is not {FORMAT} version {VERSION}{}",
+                if version == Some(1) {
+                    " (version 1 held only a registration correction: commission the cell again)"
+                } else {
+                    ""
+                }
             )));
+        }
+        let b: Baseline = serde_json::from_value(head).map_err(|e| err(e.to_string()))?;
+        b.model
+            .validate()
+            .map_err(|e| err(format!("its model: {e}")))?;
+        if b.model.joint_convention().ok() != Some(JointConvention::Ur) {
+            return Err(err(
+                "its model does not take the UR controller's joint convention".into(),
+            ));
         }
         if b.noise.information().is_none() {
             return Err(err("the noise covariance is singular".into()));
+        }
+        if !(b.stream_delay_ms.is_finite()
+            && b.stream_delay_ms.abs() <= crate::calib::fit::MAX_DELAY_MS)
+        {
+            return Err(err(format!(
+                "stream_delay_ms {} is out of range",
+                b.stream_delay_ms
+            )));
         }
         Ok(b)
     }
@@ -115,10 +191,14 @@ impl Baseline {
         )
     }
 
-    /// Fits a baseline to healthy rows (with joint angles) of a recording.
+    /// Commissions from the healthy rows of a recording whose joints are in `rows_to_ur`'s
+    /// source convention, starting from `start` (any convention; the baseline's model takes
+    /// the UR controller's).
     pub fn commission(
         rows: &[FeedRow],
-        model: &RobotModel,
+        rows_to_ur: &ToUr,
+        start: &RobotModel,
+        opts: CommissionOptions,
         source: &str,
         sha256: &str,
     ) -> Result<Self, BaselineError> {
@@ -129,131 +209,62 @@ impl Baseline {
         if faulty > 0 {
             return Err(BaselineError::Faulty(faulty));
         }
-        let usable: Vec<&FeedRow> = rows.iter().filter(|r| r.q.is_some()).collect();
-        if usable.len() < 200 {
-            return Err(BaselineError::TooFew(usable.len()));
+        let with_q: Vec<&FeedRow> = rows.iter().filter(|r| r.q.is_some()).collect();
+        if with_q.is_empty() {
+            return Err(BaselineError::NoJoints);
         }
-        // At most 3000 rows, evenly spread, are plenty for 12 parameters.
-        let step = usable.len().div_ceil(3000);
-        let fit: Vec<&FeedRow> = usable.iter().step_by(step).copied().collect();
-        let residuals = |p: &[f64]| -> Vec<f64> {
-            let m = corrected(model, &frame(&p[..6]), &frame(&p[6..]));
-            let mut out = Vec::with_capacity(fit.len() * 6);
-            for row in &fit {
-                let (pos, rot) = pose_of(row);
-                let r = residual(&pos, &rot, &m.fk(&row.q.expect("filtered")));
-                // Scale rotations (deg) to be comparable with millimetres (about 0.3 mm ~ 0.05 deg).
-                out.extend([r[0], r[1], r[2], 6.0 * r[3], 6.0 * r[4], 6.0 * r[5]]);
-            }
-            out
-        };
-        let mut p = vec![0.0; 12];
-        let mut e = residuals(&p);
-        let mut cost: f64 = e.iter().map(|v| v * v).sum();
-        let mut mu = 1e-3;
-        for _ in 0..50 {
-            let mut jac = DMatrix::<f64>::zeros(e.len(), 12);
-            for k in 0..12 {
-                let mut q = p.clone();
-                let h = if k % 6 < 3 { 1e-4 } else { 1e-5 };
-                q[k] += h;
-                let e2 = residuals(&q);
-                for (r, (a, b)) in e2.iter().zip(&e).enumerate() {
-                    jac[(r, k)] = (a - b) / h;
-                }
-            }
-            let jt = jac.transpose();
-            let jtj = &jt * &jac;
-            let g = &jt * DVector::from_column_slice(&e);
-            let mut improved = false;
-            for _ in 0..20 {
-                let mut a = jtj.clone();
-                for d in 0..12 {
-                    a[(d, d)] += mu * (1.0 + jtj[(d, d)]);
-                }
-                let Some(step) = a.cholesky().map(|c| c.solve(&(-&g))) else {
-                    mu *= 10.0;
-                    continue;
-                };
-                let trial: Vec<f64> = p.iter().zip(step.iter()).map(|(a, b)| a + b).collect();
-                let e2 = residuals(&trial);
-                let c2: f64 = e2.iter().map(|v| v * v).sum();
-                if c2 < cost {
-                    let done = (cost - c2) < 1e-12 * cost.max(1e-30);
-                    p = trial;
-                    e = e2;
-                    cost = c2;
-                    mu = (mu * 0.3).max(1e-9);
-                    improved = !done;
-                    break;
-                }
-                mu *= 10.0;
-            }
-            if !improved {
-                break;
-            }
-        }
-        let base = frame(&p[..6]);
-        let tool = frame(&p[6..]);
-        let m = corrected(model, &base, &tool);
-        let stats = |m: &RobotModel| -> (Vec<[f64; 6]>, [f64; 6]) {
-            let rs: Vec<[f64; 6]> = usable
+        let obs: Vec<Observation> = with_q.iter().map(|r| observation(r)).collect();
+        let track = JointTrack::new(
+            with_q
                 .iter()
-                .map(|row| {
-                    let (pos, rot) = pose_of(row);
-                    let r = residual(&pos, &rot, &m.fk(&row.q.expect("filtered")));
-                    std::array::from_fn(|i| r[i])
+                .map(|r| {
+                    (
+                        r.joints_t_s.unwrap_or(r.t_s),
+                        rows_to_ur.apply(&r.q.expect("filtered")),
+                    )
                 })
-                .collect();
-            let rms = std::array::from_fn(|i| {
-                (rs.iter().map(|r| r[i] * r[i]).sum::<f64>() / rs.len() as f64).sqrt()
-            });
-            (rs, rms)
-        };
-        let (_, rms_before) = stats(model);
-        let (rs, rms_after) = stats(&m);
-        let n = rs.len() as f64;
-        let mean: [f64; 6] = std::array::from_fn(|i| rs.iter().map(|r| r[i]).sum::<f64>() / n);
-        let mut cov = [[0.0; 6]; 6];
-        for r in &rs {
-            for a in 0..6 {
-                for b in 0..6 {
-                    cov[a][b] += (r[a] - mean[a]) * (r[b] - mean[b]) / (n - 1.0);
-                }
-            }
-        }
+                .collect(),
+        );
+        let start = start.in_ur_convention()?;
+        let f = fit(
+            &start,
+            &obs,
+            &track,
+            FitOptions {
+                scope: opts.scope,
+                delay: opts.delay,
+            },
+        )?;
+        let mut model = f.model;
+        model.name = format!("{} commissioned", start.name);
+        model.description = format!("commissioned from {source} (sha256 {sha256})");
         Ok(Baseline {
             format: FORMAT.into(),
-            version: 1,
-            kin_model: model.name.clone(),
+            version: VERSION,
+            kin_model: start.name.clone(),
             source: source.into(),
             source_sha256: sha256.into(),
-            samples: usable.len(),
-            base_correction: base,
-            tool_correction: tool,
-            noise: NoiseModel { covariance: cov },
-            rms_before,
-            rms_after,
+            samples: f.used,
+            model,
+            stream_delay_ms: f.delay_ms,
+            stream_delay_se_ms: f.delay_se_ms,
+            noise: f.noise,
+            rms_before: f.rms_before,
+            rms_after: f.rms_after,
+            calibration: CalibrationReport {
+                scope: match opts.scope {
+                    Scope::Full => "full".into(),
+                    Scope::Registration => "registration".into(),
+                },
+                estimates: f.estimates,
+                unidentifiable: f.structural_groups,
+                rank: f.rank,
+                structural_rank: f.structural_rank,
+                worst_prediction_sd: f.worst_prediction_sd,
+                joint_range_deg: f.joint_range_deg,
+                iterations: f.iterations,
+            },
         })
-    }
-}
-
-/// `model` with a correction in front and one after the tool.
-pub fn corrected(model: &RobotModel, base: &FrameSpec, tool: &FrameSpec) -> RobotModel {
-    let mut m = model.clone();
-    let b: Pose = base.isometry() * model.base_frame();
-    let t: Pose = model.tool_frame() * tool.isometry();
-    m.base = Some(frame_of(&b));
-    m.tool = Some(frame_of(&t));
-    m
-}
-
-fn frame_of(p: &Pose) -> FrameSpec {
-    let v = crate::kin::rotation::rotation_log(&p.rotation) * (180.0 / std::f64::consts::PI);
-    let t = p.translation.vector;
-    FrameSpec {
-        xyz_mm: [t.x, t.y, t.z],
-        rotvec_deg: [v.x, v.y, v.z],
     }
 }
 
@@ -261,40 +272,41 @@ fn frame_of(p: &Pose) -> FrameSpec {
 mod tests {
     use super::*;
     use crate::convert::row_from_frame;
-    use crate::emulator::{Emulator, EmulatorConfig, OrientationSource, Program};
-    use crate::sensors::imu::ImuNoise;
-    use crate::sensors::optitrack::OpticalNoise;
+    use crate::emulator::{CellSpec, Emulator, EmulatorConfig, Program};
+    use crate::kin::FrameSpec;
 
     #[test]
-    fn learns_a_base_yaw_misregistration_and_the_noise() {
+    fn learns_a_base_yaw_misregistration_and_the_noise_and_round_trips() {
         let model = RobotModel::ur10();
         let cfg = EmulatorConfig {
-            model: model.clone(),
-            rate_hz: 120.0,
-            optical: OpticalNoise::default(),
-            imu: ImuNoise::default(),
-            orientation: OrientationSource::Optical,
-            faults: vec![],
-            seed: 4,
-            cell: Default::default(),
+            cell: CellSpec {
+                camera_error: FrameSpec {
+                    xyz_mm: [0.0; 3],
+                    rotvec_deg: [0.0, 0.0, 0.2],
+                },
+                ..CellSpec::default()
+            },
+            ..EmulatorConfig::realistic(model.clone(), 120.0, 4)
         };
         let mut e = Emulator::new(cfg, Program::random(&model, 4, 60.0)).unwrap();
-        let yaw = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), 0.2f64.to_radians());
-        let rows: Vec<FeedRow> = (0..2400)
-            .map(|_| {
-                let mut f = e.next_frame();
-                // The camera-to-base registration is off by 0.2 deg of yaw.
-                f.position_mm = (yaw * Vector3::from(f.position_mm)).into();
-                f.rotation = yaw * f.rotation;
-                row_from_frame(&f)
-            })
+        let rows: Vec<FeedRow> = (0..120 * 120)
+            .map(|_| row_from_frame(&e.next_frame()))
             .collect();
-        let b = Baseline::commission(&rows, &model, "mem", "00").unwrap();
-        assert!(
-            (b.base_correction.rotvec_deg[2] - 0.2).abs() < 0.02,
-            "{:?}",
-            b.base_correction
-        );
+        let b = Baseline::commission(
+            &rows,
+            &ToUr::IDENTITY,
+            &model,
+            CommissionOptions::default(),
+            "mem",
+            "00",
+        )
+        .unwrap();
+        // The yaw sits with joint 1's zero in one unidentifiable group: the model as a whole
+        // turns by 0.2 deg about the base's z axis.
+        let q = [10.0, -80.0, 70.0, -60.0, 80.0, 20.0];
+        let (a, m) = (model.fk(&q), b.model.fk(&q));
+        let turn = crate::kin::rotation::rotation_log_deg(&m.rotation, &a.rotation);
+        assert!((turn.z - 0.2).abs() < 0.01, "{turn}");
         assert!(
             b.rms_after[5] < b.rms_before[5] / 2.0,
             "{:?} -> {:?}",
@@ -303,6 +315,19 @@ mod tests {
         );
         // The remaining noise is the emulator's: about 0.05 deg per rotation axis.
         let sd = b.noise.covariance[5][5].sqrt();
-        assert!(sd > 0.03 && sd < 0.08, "{sd}");
+        assert!(sd > 0.04 && sd < 0.06, "{sd}");
+        assert!(b.stream_delay_ms.abs() < 0.1, "{}", b.stream_delay_ms);
+        let dir = std::env::temp_dir().join(format!("jw-baseline-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("b.json");
+        b.save(&path).unwrap();
+        assert_eq!(Baseline::load(&path).unwrap(), b);
+        let mut v1: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        v1["version"] = 1.into();
+        std::fs::write(&path, v1.to_string()).unwrap();
+        let e = Baseline::load(&path).unwrap_err().to_string();
+        assert!(e.contains("commission the cell again"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

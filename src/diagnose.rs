@@ -9,9 +9,7 @@ use jointwatch_ipc::EventKind;
 use serde::Serialize;
 
 use crate::convert::{Stamps, sample_from_row};
-use crate::engine::{
-    DecisionConfig, Detector, EngineSetupError, InferenceModel, RobotEngine, Step,
-};
+use crate::engine::{DecisionConfig, Detector, EngineSetupError, InferenceModel, RobotEngine};
 use crate::feed::FeedReader;
 use crate::table::TableError;
 
@@ -122,21 +120,24 @@ pub fn diagnose<R: BufRead>(
         let sample = sample_from_row(&row, robot_id, seq, stamps, t_ns, &to_ur);
         seq += 1;
         let before = engine.counters().inferences;
-        if let Step::Accepted(Some(e)) = engine.process(&sample, t_ns) {
+        let _ = engine.process(&sample, t_ns, &mut |e| {
             let kind = match e.kind() {
                 Some(EventKind::Raised) => "raised",
                 Some(EventKind::Cleared) => "cleared",
                 Some(EventKind::Estimate) => "estimate",
                 _ => "other",
             };
+            // The triggering sample's own time (a pose that waited for its joints is older
+            // than the row that released it).
+            let t_s = first + (e.trigger_sensor_time_ns.saturating_sub(T0_NS)) as f64 / 1e9;
             events.push(DiagnosedEvent {
-                t_s: row.t_s,
+                t_s,
                 kind: kind.into(),
                 joint: e.joint,
                 deg: e.offset_deg.is_finite().then_some(e.offset_deg),
                 trigger_seq: e.trigger_seq,
             });
-        }
+        });
         if let Some(label) = row.label {
             rows.push((row.t_s, label));
             if engine.counters().inferences > before {

@@ -10,6 +10,7 @@
 
 pub mod baseline;
 pub mod bench;
+pub mod calib;
 pub mod child;
 pub mod convert;
 pub mod cpu;

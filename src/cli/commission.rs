@@ -1,70 +1,120 @@
-//! `jointwatch commission`: learns a cell's healthy baseline from a healthy recording.
+//! `jointwatch commission`: learns a cell's healthy baseline from a healthy recording: the
+//! arm's own kinematics, the camera and tool registration, the stream delay and the noise.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Instant;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result};
 use clap::Args;
-use jointwatch::baseline::Baseline;
+use jointwatch::baseline::{Baseline, CommissionOptions};
+use jointwatch::calib::Scope;
 use jointwatch::kin::RobotModel;
 
 use super::load_feed;
 
 #[derive(Debug, Args)]
 pub struct CommissionArgs {
-    /// A recording of the cell in a healthy state (feed CSV with q1_deg..q6_deg), ideally a
-    /// program that moves every joint.
+    /// A recording of the cell in a healthy state (feed CSV with q1_deg..q6_deg), at least 20 s
+    /// (120 s recommended) of a program that moves every joint.
     file: PathBuf,
-    /// Kinematic model of the arm (default: the feed's `# model:` line, else ur10).
+    /// The model to start from (default: the feed's `# model:` line, else ur10): a built-in
+    /// name or a model file, e.g. the controller's factory calibration from
+    /// `jointwatch kin import-ur-calibration`.
     #[arg(long)]
     model: Option<String>,
+    /// Hold the arm's kinematics as the starting model has them; fit only the camera and tool
+    /// registration and the stream delay (to check a given calibration against the cell).
+    #[arg(long)]
+    registration_only: bool,
+    /// Take the pose and joint streams as simultaneous instead of estimating their delay.
+    #[arg(long)]
+    no_delay: bool,
     /// Stop at the first bad row instead of skipping it.
     #[arg(long)]
     strict: bool,
     /// Where to write the baseline JSON.
     #[arg(short, long)]
     output: PathBuf,
+    /// Also write the commissioned arm as a model file (TOML).
+    #[arg(long)]
+    model_out: Option<PathBuf>,
+    /// Print the baseline's report as JSON on stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 pub fn run(a: CommissionArgs) -> Result<ExitCode> {
+    let started = Instant::now();
     let loaded = load_feed(&a.file, a.strict)?;
-    if !loaded.feed.has_joints {
-        bail!(
-            "{} has no q1_deg..q6_deg columns: commissioning compares the pose with the model at the reported joints",
-            a.file.display()
-        );
-    }
-    let name = a
-        .model
-        .clone()
-        .or_else(|| loaded.feed.meta.model().map(str::to_string))
-        .unwrap_or_else(|| "ur10".into());
-    let model = RobotModel::resolve(&name)?;
+    let feed_model = loaded
+        .feed
+        .meta
+        .model()
+        .unwrap_or(jointwatch::feed::DEFAULT_MODEL)
+        .to_string();
+    let rows_to_ur = RobotModel::resolve(&feed_model)
+        .and_then(|m| m.to_ur())
+        .with_context(|| format!("feed {} declares '# model: {feed_model}'", a.file.display()))?;
+    let name = a.model.clone().unwrap_or(feed_model);
+    let start = RobotModel::resolve(&name)?;
+    eprintln!(
+        "commissioning from {} ({} rows, starting model {name})...",
+        a.file.display(),
+        loaded.feed.rows.len()
+    );
+    let opts = CommissionOptions {
+        scope: if a.registration_only {
+            Scope::Registration
+        } else {
+            Scope::Full
+        },
+        delay: !a.no_delay,
+    };
     let b = Baseline::commission(
         &loaded.feed.rows,
-        &model,
+        &rows_to_ur,
+        &start,
+        opts,
         &a.file.display().to_string(),
         &loaded.sha256,
-    )?;
-    b.save(&a.output)?;
-    let v = |x: &[f64; 3]| format!("({:+.4}, {:+.4}, {:+.4})", x[0], x[1], x[2]);
+    )
+    .with_context(|| format!("cannot commission from {}", a.file.display()))?;
+    b.save(&a.output)
+        .with_context(|| format!("cannot write {}", a.output.display()))?;
+    if let Some(p) = &a.model_out {
+        std::fs::write(p, b.model.to_toml())
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    let seconds = started.elapsed().as_secs_f64();
+    if a.json {
+        println!("{}", serde_json::to_string(&b)?);
+    }
+    report(&b, &a, &name, seconds);
+    Ok(ExitCode::SUCCESS)
+}
+
+fn report(b: &Baseline, a: &CommissionArgs, name: &str, seconds: f64) {
+    let c = &b.calibration;
     eprintln!(
-        "commissioned {} from {} healthy samples of {} (model {})",
+        "commissioned {} from {} healthy samples of {} (start {name}, {} fit, {:.1} s)",
         a.output.display(),
         b.samples,
         a.file.display(),
-        name
+        c.scope,
+        seconds
     );
-    eprintln!(
-        "  base correction: translation {} mm, rotation vector {} deg",
-        v(&b.base_correction.xyz_mm),
-        v(&b.base_correction.rotvec_deg)
-    );
-    eprintln!(
-        "  tool correction: translation {} mm, rotation vector {} deg",
-        v(&b.tool_correction.xyz_mm),
-        v(&b.tool_correction.rotvec_deg)
-    );
+    match b.stream_delay_se_ms {
+        Some(se) => eprintln!(
+            "  stream delay: the pose shows the arm {:+.3} ms (+-{se:.3}) before its joint stamp",
+            b.stream_delay_ms
+        ),
+        None if a.no_delay => eprintln!("  stream delay: not estimated (--no-delay)"),
+        None => eprintln!(
+            "  stream delay: {:+.3} ms, not identified",
+            b.stream_delay_ms
+        ),
+    }
     let rms = |r: &[f64; 6]| {
         format!(
             "{:.3} {:.3} {:.3} mm, {:.4} {:.4} {:.4} deg",
@@ -75,5 +125,25 @@ pub fn run(a: CommissionArgs) -> Result<ExitCode> {
     eprintln!("  residual RMS after:  {}", rms(&b.rms_after));
     let sd: [f64; 6] = std::array::from_fn(|i| b.noise.covariance[i][i].sqrt());
     eprintln!("  noise (1 sigma):     {}", rms(&sd));
-    Ok(ExitCode::SUCCESS)
+    eprintln!(
+        "  identified {} of the {} parameter directions any recording can; the model's own error stays under {:.3} noise sigmas in the recorded joint ranges",
+        c.rank, c.structural_rank, c.worst_prediction_sd
+    );
+    if !c.unidentifiable.is_empty() {
+        eprintln!("  held together (no recording tells them apart; each group acts as one):");
+        for g in &c.unidentifiable {
+            eprintln!("    {}", g.join(" ~ "));
+        }
+    }
+    let mut strongest: Vec<_> = c
+        .estimates
+        .iter()
+        .filter_map(|e| e.standard_error.map(|se| (e, se)))
+        .filter(|(e, _)| e.name != "delay_ms")
+        .collect();
+    strongest.sort_by(|x, y| (y.0.value / y.1).abs().total_cmp(&(x.0.value / x.1).abs()));
+    eprintln!("  largest departures from the starting model (value +- standard error):");
+    for (e, se) in strongest.iter().take(8) {
+        eprintln!("    {:<18} {:+.4} +- {:.4}", e.name, e.value, se);
+    }
 }

@@ -22,6 +22,21 @@ pub enum KinCommand {
     Ik(ModelArg),
     /// Print a model as TOML: the starting point for a calibrated model file.
     Model(ModelArg),
+    /// Read a UR controller's calibration.conf (its [mounting] deltas) into a model file: the
+    /// arm as its factory calibration has it, a starting point for `commission --model`.
+    ImportUrCalibration(ImportArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct ImportArgs {
+    /// The controller's calibration file (on the controller: /root/.urcontrol/calibration.conf).
+    file: std::path::PathBuf,
+    /// The nominal model the deltas are added to (UR controller convention).
+    #[arg(long, default_value = "ur10")]
+    nominal: String,
+    /// Where to write the model (TOML); `-` for stdout.
+    #[arg(short, long)]
+    output: std::path::PathBuf,
 }
 
 #[derive(Debug, Args)]
@@ -41,7 +56,39 @@ pub fn run(cmd: KinCommand) -> Result<ExitCode> {
             print!("{}", RobotModel::resolve(&a.model)?.to_toml());
             Ok(ExitCode::SUCCESS)
         }
+        KinCommand::ImportUrCalibration(a) => import(&a),
     }
+}
+
+fn import(a: &ImportArgs) -> Result<ExitCode> {
+    use jointwatch::calib::ur_calibration::UrCalibration;
+    let nominal = RobotModel::resolve(&a.nominal)?.in_ur_convention()?;
+    let cal = UrCalibration::load(&a.file)?;
+    let name = a.file.file_name().map_or_else(
+        || a.file.display().to_string(),
+        |n| n.to_string_lossy().into(),
+    );
+    let model = cal.apply(&nominal, &name);
+    model.validate()?;
+    let text = model.to_toml();
+    if a.output.as_os_str() == "-" {
+        print!("{text}");
+    } else {
+        std::fs::write(&a.output, &text)
+            .with_context(|| format!("cannot write {}", a.output.display()))?;
+        let at_tool = {
+            let q = [0.0, -90.0, 90.0, -90.0, -90.0, 0.0];
+            (model.fk(&q).translation.vector - nominal.fk(&q).translation.vector).norm()
+        };
+        eprintln!(
+            "wrote {} ({} plus the factory deltas of {}; calibration_status {}; at q = (0, -90, 90, -90, -90, 0) the flange is {at_tool:.2} mm from the nominal one)",
+            a.output.display(),
+            nominal.name,
+            a.file.display(),
+            cal.status.map_or("absent".into(), |s| s.to_string())
+        );
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn columns<R: BufRead>(t: &TableReader<R>, names: &[&str]) -> Result<Vec<usize>, TableError> {

@@ -20,6 +20,9 @@ use jointwatch::sensors::optitrack::OpticalNoise;
 use jointwatch::study::report::{StudyResult, StudyRow, TargetCheck, per_8h};
 use jointwatch::study::{Setup, commission, fault_runs, healthy, stats};
 
+/// Seconds of healthy running each study cell is commissioned from.
+const COMMISSION_S: f64 = 120.0;
+
 #[derive(Debug, Subcommand)]
 pub enum StudyCommand {
     /// Against the offset size (0.1, 0.2, 0.5, 1 deg) at the emulator's default noise, with the
@@ -184,7 +187,7 @@ fn magnitude(a: &StudyArgs) -> Result<StudyResult> {
     let runs = a.runs.unwrap_or(100);
     let hours = a.healthy_hours.unwrap_or(8.0);
     let mut s = setup(residual_model(&a.model)?, 1.0, a.threads);
-    s.baseline = Some(commission(&s, 60.0, a.seed));
+    s.baseline = Some(commission(&s, COMMISSION_S, a.seed)?);
     let mut rows = Vec::new();
     for (i, deg) in [0.1, 0.2, 0.5, 1.0].into_iter().enumerate() {
         // Healthy running does not depend on the offset size: measured once, with the first row.
@@ -298,7 +301,7 @@ fn noise(a: &StudyArgs) -> Result<StudyResult> {
     let mut rows = Vec::new();
     for (i, scale) in [0.5, 1.0, 2.0, 4.0].into_iter().enumerate() {
         let mut s = setup(model.clone(), scale, a.threads);
-        s.baseline = Some(commission(&s, 60.0, a.seed + i as u64));
+        s.baseline = Some(commission(&s, COMMISSION_S, a.seed + i as u64)?);
         rows.push(row(
             format!("x{scale}"),
             scale,
@@ -371,7 +374,7 @@ fn window(a: &StudyArgs) -> Result<StudyResult> {
         let file = fitted.model;
         let model = Arc::new(InferenceModel::new(&file, [0; 32], &file.name)?);
         let mut s = setup(model, 1.0, a.threads);
-        s.baseline = Some(commission(&s, 60.0, a.seed));
+        s.baseline = Some(commission(&s, COMMISSION_S, a.seed)?);
         rows.push(row(
             format!("{w} samples"),
             w as f64,

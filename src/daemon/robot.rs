@@ -11,7 +11,7 @@ use jointwatch_ipc::wire::Status;
 use jointwatch_ipc::{FaultEvent, IpcError, PoseSample, RobotName, services};
 
 use super::RobotSummary;
-use crate::engine::{Reject, RobotEngine, Step};
+use crate::engine::{Reject, RobotEngine};
 
 /// Most samples taken off the subscriber before they are processed (all of them on loan at
 /// once: the pose service allows as many).
@@ -20,11 +20,32 @@ pub const BATCH: usize = jointwatch_ipc::services::qos::POSE_MAX_BORROWED;
 /// Log at most one rejection line per robot per this many ns.
 const REJECT_LOG_EVERY_NS: u64 = 1_000_000_000;
 
+/// A robot's fault-event publisher with its wake-up notifier.
+struct FaultOut {
+    publisher: Publisher<ipc::Service, FaultEvent, ()>,
+    notifier: Notifier<ipc::Service>,
+}
+
+impl FaultOut {
+    fn publish(&mut self, robot: &RobotName, e: &FaultEvent) {
+        match self.publisher.loan_uninit() {
+            Ok(s) => {
+                if s.write_payload(*e).send().is_err() {
+                    tracing::warn!(robot = %robot, "fault event could not be sent");
+                }
+                let _ = self.notifier.notify();
+            }
+            Err(err) => {
+                tracing::warn!(robot = %robot, "fault event could not be loaned: {err:?}")
+            }
+        }
+    }
+}
+
 pub(super) struct RobotPorts {
     name: RobotName,
     subscriber: Subscriber<ipc::Service, PoseSample, ()>,
-    fault_pub: Publisher<ipc::Service, FaultEvent, ()>,
-    fault_notify: Notifier<ipc::Service>,
+    faults: FaultOut,
     status_pub: Publisher<ipc::Service, Status, ()>,
     status_notify: Notifier<ipc::Service>,
     pub(super) engine: RobotEngine,
@@ -52,8 +73,10 @@ impl RobotPorts {
         model_name[..n].copy_from_slice(&model.name.as_bytes()[..n]);
         let ports = RobotPorts {
             subscriber: pose.subscriber()?,
-            fault_pub: fault.publisher()?,
-            fault_notify: fault.notifier()?,
+            faults: FaultOut {
+                publisher: fault.publisher()?,
+                notifier: fault.notifier()?,
+            },
             status_pub: status.publisher()?,
             status_notify: status.notifier()?,
             engine,
@@ -126,15 +149,15 @@ impl RobotPorts {
                     self.publish(&back);
                 }
                 self.last_sample_ns = t0;
-                match self.engine.process(sample, t0) {
-                    Step::Accepted(Some(event)) => {
-                        self.publish(&event);
-                        if event.kind != jointwatch_ipc::EventKind::BenchTick as u32 {
-                            log_event(&self.name, &event);
-                        }
+                let (faults, name) = (&mut self.faults, &self.name);
+                let done = self.engine.process(sample, t0, &mut |event| {
+                    faults.publish(name, &event);
+                    if event.kind != jointwatch_ipc::EventKind::BenchTick as u32 {
+                        log_event(name, &event);
                     }
-                    Step::Accepted(None) => {}
-                    Step::Rejected(r) => self.note_reject(r, t0),
+                });
+                if let Err(r) = done {
+                    self.note_reject(r, t0);
                 }
                 let t1 = clock();
                 let _ = self.hist.record(t1.saturating_sub(t0).max(1));
@@ -176,17 +199,7 @@ impl RobotPorts {
     }
 
     fn publish(&mut self, e: &FaultEvent) {
-        match self.fault_pub.loan_uninit() {
-            Ok(s) => {
-                if s.write_payload(*e).send().is_err() {
-                    tracing::warn!(robot = %self.name, "fault event could not be sent");
-                }
-                let _ = self.fault_notify.notify();
-            }
-            Err(err) => {
-                tracing::warn!(robot = %self.name, "fault event could not be loaned: {err:?}")
-            }
-        }
+        self.faults.publish(&self.name, e);
     }
 
     pub(super) fn publish_status(&mut self, now: u64) {

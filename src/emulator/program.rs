@@ -61,6 +61,9 @@ pub enum ProgramError {
     /// Too few waypoints.
     #[error("program {0} needs at least two waypoints")]
     TooShort(String),
+    /// A waypoint's duration is not a positive number of seconds.
+    #[error("program {0}: every waypoint after the first needs a duration > 0 s")]
+    BadDuration(String),
 }
 
 impl Program {
@@ -190,8 +193,17 @@ impl Program {
             }
             points.push((q, d));
         }
+        Self::waypoints(&points, name)
+    }
+
+    /// Waypoints `(q, duration_s)` in the model's convention (each duration the time to reach
+    /// that waypoint from the previous one; the first is ignored), looped.
+    pub fn waypoints(points: &[(Joints, f64)], name: String) -> Result<Self, ProgramError> {
         if points.len() < 2 {
             return Err(ProgramError::TooShort(name));
+        }
+        if !points[1..].iter().all(|p| p.1.is_finite() && p.1 > 0.0) {
+            return Err(ProgramError::BadDuration(name));
         }
         let n = points.len();
         let moves: Vec<JointMove> = (0..n)

@@ -1,7 +1,8 @@
 //! The per-robot processing the daemon runs on every sample, and `diagnose` runs on a recorded
-//! feed: check, count losses, window, features, network, decision, event. Nothing here
-//! allocates after construction.
+//! feed: check, count losses, pair the pose with the joints at its instant, window, features,
+//! network, decision, event. Nothing here allocates after construction.
 
+pub mod align;
 pub mod decision;
 pub mod model;
 pub mod residual_state;
@@ -13,6 +14,7 @@ use jointwatch_ipc::wire::RobotState;
 use jointwatch_ipc::{EventKind, FaultEvent, PoseSample};
 use serde::Serialize;
 
+pub use align::StreamAligner;
 pub use decision::{Decider, DecisionConfig, Transition};
 pub use model::{Inference, InferenceModel, ModelLoadError};
 pub use residual_state::{ResidualSetupError, ResidualState};
@@ -74,6 +76,10 @@ pub struct Counters {
     pub inferences: u64,
     /// Fault events made.
     pub events_out: u64,
+    /// Accepted samples whose pose found no joints at its instant (the start of a stream, a
+    /// gap in the joints over 50 ms): counted, not used.
+    #[serde(default)]
+    pub unpaired: u64,
 }
 
 /// Why an engine cannot be built.
@@ -88,15 +94,6 @@ pub enum EngineSetupError {
     /// A baseline only makes sense for residual features.
     #[error("model '{0}' works on raw poses; a commissioned baseline does not apply to it")]
     BaselineUnused(String),
-}
-
-/// What one sample led to.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Step {
-    /// Refused, and why.
-    Rejected(Reject),
-    /// Accepted; an event when the decision changed (or a bench tick).
-    Accepted(Option<FaultEvent>),
 }
 
 /// One robot's state in the engine.
@@ -116,6 +113,8 @@ pub struct RobotEngine {
     refine: Option<Refine>,
     last_class: u8,
     state: Option<ResidualState>,
+    /// Pairs poses with the joints at their instant (residual models).
+    align: Option<StreamAligner>,
     detector: Detector,
     /// The CPU has AVX2 and FMA (detected when the engine is built).
     avx2_fma: bool,
@@ -141,8 +140,8 @@ impl RobotEngine {
         .expect("no baseline, network detector")
     }
 
-    /// An engine whose residual features (if the model has them) use a commissioned baseline,
-    /// deciding with `detector`.
+    /// An engine whose residual features (if the model has them) use a commissioned baseline
+    /// (its arm, noise and stream delay), deciding with `detector`.
     pub fn with_baseline(
         robot_id: u32,
         model: Arc<InferenceModel>,
@@ -172,6 +171,9 @@ impl RobotEngine {
             last_inference: None,
             refine: None,
             last_class: 0,
+            align: state
+                .is_some()
+                .then(|| StreamAligner::new(baseline.map_or(0.0, |b| b.stream_delay_ms))),
             state,
             detector,
             avx2_fma: crate::cpu::has_avx2_fma(),
@@ -211,29 +213,46 @@ impl RobotEngine {
         self.decider.raised()
     }
 
-    /// Processes one received sample at time `now_ns`. On x86-64 CPUs with AVX2 and FMA
-    /// (detected when the engine is built) it runs a copy of the step compiled for them: the
-    /// same operations in wider registers (no fused multiply-adds are introduced, so the
-    /// results are the same bit for bit as the baseline copy's).
+    /// Processes one received sample at time `now_ns`; the events it leads to go to `emit`
+    /// (usually none; with a stream delay a sample can release a pose that waited, and a gap
+    /// in the stream several). On x86-64 CPUs with AVX2 and FMA (detected when the engine is
+    /// built) it runs a copy of the step compiled for them: the same operations in wider
+    /// registers (no fused multiply-adds are introduced, so the results are the same bit for
+    /// bit as the baseline copy's).
     #[inline]
-    pub fn process(&mut self, s: &PoseSample, now_ns: u64) -> Step {
+    pub fn process<F: FnMut(FaultEvent)>(
+        &mut self,
+        s: &PoseSample,
+        now_ns: u64,
+        emit: &mut F,
+    ) -> Result<(), Reject> {
         #[cfg(target_arch = "x86_64")]
         if self.avx2_fma {
             // SAFETY: `avx2_fma` is private and only ever set from `cpu::has_avx2_fma()`.
-            return unsafe { self.process_avx2_fma(s, now_ns) };
+            return unsafe { self.process_avx2_fma(s, now_ns, emit) };
         }
-        self.process_with(s, now_ns)
+        self.process_with(s, now_ns, emit)
     }
 
     /// The step compiled for AVX2 + FMA.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn process_avx2_fma(&mut self, s: &PoseSample, now_ns: u64) -> Step {
-        self.process_with(s, now_ns)
+    unsafe fn process_avx2_fma<F: FnMut(FaultEvent)>(
+        &mut self,
+        s: &PoseSample,
+        now_ns: u64,
+        emit: &mut F,
+    ) -> Result<(), Reject> {
+        self.process_with(s, now_ns, emit)
     }
 
     #[inline(always)]
-    fn process_with(&mut self, s: &PoseSample, now_ns: u64) -> Step {
+    fn process_with<F: FnMut(FaultEvent)>(
+        &mut self,
+        s: &PoseSample,
+        now_ns: u64,
+        emit: &mut F,
+    ) -> Result<(), Reject> {
         self.counters.samples_in += 1;
         // Every sample on this robot's service takes a sequence number, even one that is
         // rejected (a foreign robot id included): otherwise it would count as lost.
@@ -243,19 +262,38 @@ impl RobotEngine {
             Err(r) => {
                 self.counters.rejected += 1;
                 self.counters.rejected_by[r.index()] += 1;
-                return Step::Rejected(r);
+                return Err(r);
             }
         };
         if self.state.is_some() && m.joints.is_none() {
             self.counters.rejected += 1;
             self.counters.rejected_by[Reject::NoJoints.index()] += 1;
-            return Step::Rejected(Reject::NoJoints);
+            return Err(Reject::NoJoints);
         }
         self.last_sensor_ns = Some(m.sensor_time_ns);
         self.latest = Some(m);
-        let Some(mut inf) = self.model.infer(&m, self.state.as_mut()) else {
-            return Step::Accepted(None);
+        let Some(align) = self.align.as_mut() else {
+            if let Some(e) = self.step(&m, now_ns) {
+                emit(e);
+            }
+            return Ok(());
         };
+        align.push(m);
+        while let Some(paired) = self.align.as_mut().and_then(StreamAligner::pop) {
+            if let Some(e) = self.step(&paired, now_ns) {
+                emit(e);
+            }
+        }
+        self.counters.unpaired = self.align.as_ref().map_or(0, StreamAligner::unpaired);
+        Ok(())
+    }
+
+    /// One measurement (paired with its joints) through the model and the decision; the
+    /// event it leads to, if any.
+    #[inline(always)]
+    fn step(&mut self, m: &Measurement, now_ns: u64) -> Option<FaultEvent> {
+        let m = *m;
+        let mut inf = self.model.infer(&m, self.state.as_mut())?;
         self.counters.inferences += 1;
         // The network runs only when the decision needs it (gated: only past the threshold).
         let class = match self.detector {
@@ -268,7 +306,7 @@ impl RobotEngine {
         };
         self.last_inference = Some(inf);
         self.last_class = class;
-        let event = match self.decider.step(class) {
+        match self.decider.step(class) {
             Some(Transition::Raised(j)) => {
                 let mut offset = None;
                 self.refine = None;
@@ -304,8 +342,7 @@ impl RobotEngine {
                     },
                 )
             }),
-        };
-        Step::Accepted(event)
+        }
     }
 
     /// Accumulates the raised joint's evidence; once a second of it is in, the `Estimate`
@@ -341,6 +378,9 @@ impl RobotEngine {
                 self.latest = None;
                 if let Some(st) = self.state.as_mut() {
                     st.clear();
+                }
+                if let Some(a) = self.align.as_mut() {
+                    a.clear();
                 }
                 self.last_sensor_ns = None;
             }
@@ -435,6 +475,15 @@ impl RobotEngine {
 mod tests {
     use super::*;
 
+    /// One sample through an engine: its event, if any (these streams release one each).
+    fn step(e: &mut RobotEngine, s: &PoseSample) -> Result<Option<FaultEvent>, Reject> {
+        let mut out = None;
+        e.process(s, s.sensor_time_ns, &mut |ev| {
+            assert!(out.replace(ev).is_none(), "one event per sample here");
+        })?;
+        Ok(out)
+    }
+
     /// The copy of the step compiled for AVX2 + FMA and the baseline copy give the same
     /// steps, bit for bit (events, scores and offsets), through a fault's raise.
     #[test]
@@ -452,11 +501,8 @@ mod tests {
                 // The reported joint 2 is 0.4 deg off the one that made the pose.
                 s.joints_deg[1] -= 0.4;
             }
-            let (a, b) = (
-                fast.process(&s, s.sensor_time_ns),
-                base.process(&s, s.sensor_time_ns),
-            );
-            if let (Step::Accepted(Some(a)), Step::Accepted(Some(b))) = (a, b) {
+            let (a, b) = (step(&mut fast, &s), step(&mut base, &s));
+            if let (Ok(Some(a)), Ok(Some(b))) = (a, b) {
                 events += 1;
                 // FaultEvent's fields compared as bits (NaN scores included).
                 assert_eq!(
@@ -499,11 +545,8 @@ mod tests {
             if k >= 300 {
                 s.joints_deg[4] += 0.3;
             }
-            let (a, b) = (
-                lazy.process(&s, s.sensor_time_ns),
-                eager.process(&s, s.sensor_time_ns),
-            );
-            if let (Step::Accepted(Some(a)), Step::Accepted(Some(b))) = (a, b) {
+            let (a, b) = (step(&mut lazy, &s), step(&mut eager, &s));
+            if let (Ok(Some(a)), Ok(Some(b))) = (a, b) {
                 assert!(a.scores.iter().all(|x| x.is_finite()), "sample {k}");
                 assert_eq!(
                     a.scores.map(f64::to_bits),

@@ -40,19 +40,11 @@ pub enum ResidualSetupError {
     /// Singular or not positive definite covariance.
     #[error("the noise covariance is singular or not positive definite")]
     Singular,
-    /// The baseline was made for another model.
-    #[error("baseline is for kinematic model '{baseline}', the model file uses '{model}'")]
-    ModelMismatch {
-        /// The baseline's model.
-        baseline: String,
-        /// The model file's.
-        model: String,
-    },
 }
 
 impl ResidualState {
-    /// State for `kin_model`, using the baseline's corrections and noise when given, else
-    /// `default_noise`.
+    /// State for `kin_model`, or for the baseline's commissioned arm and noise when given
+    /// (else `default_noise`). Joints arrive in the UR controller's convention.
     pub fn new(
         kin_model: &str,
         window: usize,
@@ -62,19 +54,13 @@ impl ResidualState {
         if window == 0 || window > MAX_WINDOW {
             return Err(ResidualSetupError::Window(window));
         }
-        // Joints arrive in the UR controller's convention, whatever the model file's is.
-        let base = RobotModel::resolve(kin_model)?.in_ur_convention()?;
         let (model, noise) = match baseline {
-            Some(b) => {
-                if b.kin_model != base.name {
-                    return Err(ResidualSetupError::ModelMismatch {
-                        baseline: b.kin_model.clone(),
-                        model: base.name.clone(),
-                    });
-                }
-                (b.apply(&base), b.noise)
-            }
-            None => (base, *default_noise),
+            Some(b) => (b.model.clone(), b.noise),
+            // Joints arrive in the UR controller's convention, whatever the model file's is.
+            None => (
+                RobotModel::resolve(kin_model)?.in_ur_convention()?,
+                *default_noise,
+            ),
         };
         let projector = noise
             .information()

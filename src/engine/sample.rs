@@ -72,6 +72,9 @@ pub struct Measurement {
     pub rotation: Rotation3<f64>,
     /// Reported joint angles, when the sample has them.
     pub joints: Option<[f64; 6]>,
+    /// When the joints were reported, ns (the sensor time when the producer stamped both
+    /// alike).
+    pub joints_time_ns: u64,
 }
 
 impl Measurement {
@@ -85,6 +88,7 @@ impl Measurement {
             1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0,
         )),
         joints: None,
+        joints_time_ns: 0,
     };
 }
 
@@ -139,6 +143,11 @@ pub fn check(
         position,
         rotation,
         joints: has_joints.then_some(s.joints_deg),
+        joints_time_ns: if s.joints_time_ns == 0 {
+            s.sensor_time_ns
+        } else {
+            s.joints_time_ns
+        },
     })
 }
 

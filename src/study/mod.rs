@@ -12,7 +12,7 @@ use serde::Serialize;
 use crate::baseline::Baseline;
 use crate::convert::{Stamps, row_from_frame, sample_from_frame};
 use crate::emulator::{CellSpec, Emulator, EmulatorConfig, FaultSpec, OrientationSource, Program};
-use crate::engine::{DecisionConfig, Detector, InferenceModel, RobotEngine, Step};
+use crate::engine::{DecisionConfig, Detector, InferenceModel, RobotEngine};
 use crate::kin::{RobotModel, ToUr};
 use crate::sensors::imu::ImuNoise;
 use crate::sensors::optitrack::OpticalNoise;
@@ -139,11 +139,8 @@ pub fn fault_run(
         let (s, t_ns) = sample(&f, seq);
         seq += 1;
         for (k, e) in eng.iter_mut().enumerate() {
-            let Step::Accepted(Some(ev)) = e.process(&s, t_ns) else {
-                continue;
-            };
             let r = &mut out[k];
-            match ev.kind() {
+            let _ = e.process(&s, t_ns, &mut |ev| match ev.kind() {
                 Some(EventKind::Raised) if f.t_s < onset_s => r.early_raises += 1,
                 Some(EventKind::Raised)
                     if ev.joint == u32::from(joint) && r.latency_s.is_none() =>
@@ -163,7 +160,7 @@ pub fn fault_run(
                     r.refined_estimate_deg = ev.offset_deg.is_finite().then_some(ev.offset_deg);
                 }
                 _ => {}
-            }
+            });
         }
     }
     FaultRun {
@@ -244,11 +241,12 @@ pub fn healthy(setup: &Setup, hours: f64, seed: u64) -> HealthyResult {
             seq += 1;
             counts[0] += 1;
             for (k, e) in eng.iter_mut().enumerate() {
-                if let Step::Accepted(Some(ev)) = e.process(&s, t_ns)
-                    && ev.kind() == Some(EventKind::Raised)
-                {
-                    counts[k + 1] += 1;
-                }
+                let c = &mut counts[k + 1];
+                let _ = e.process(&s, t_ns, &mut |ev| {
+                    if ev.kind() == Some(EventKind::Raised) {
+                        *c += 1;
+                    }
+                });
             }
         }
         counts
@@ -263,8 +261,12 @@ pub fn healthy(setup: &Setup, hours: f64, seed: u64) -> HealthyResult {
     }
 }
 
-/// Commissions a baseline from `seconds` of healthy emulation with the setup's noise.
-pub fn commission(setup: &Setup, seconds: f64, seed: u64) -> Baseline {
+/// Commissions a baseline from `seconds` of healthy emulation of the setup's cell.
+pub fn commission(
+    setup: &Setup,
+    seconds: f64,
+    seed: u64,
+) -> Result<Baseline, crate::baseline::BaselineError> {
     let mut emu = emulator(setup, STUDY_SEED_BASE + 90_000_000 + seed, vec![]);
     let mut rows = Vec::new();
     loop {
@@ -274,8 +276,14 @@ pub fn commission(setup: &Setup, seconds: f64, seed: u64) -> Baseline {
         }
         rows.push(row_from_frame(&f));
     }
-    Baseline::commission(&rows, &RobotModel::ur10(), "study commissioning run", "-")
-        .expect("healthy rows with joints")
+    Baseline::commission(
+        &rows,
+        &ToUr::IDENTITY,
+        &RobotModel::ur10(),
+        crate::baseline::CommissionOptions::default(),
+        "study commissioning run",
+        "-",
+    )
 }
 
 /// Runs `f(0..n)` on `threads` workers; results in index order.

@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use jointwatch::baseline::Baseline;
+use jointwatch::baseline::{Baseline, CommissionOptions};
 use jointwatch::convert::row_from_frame;
 use jointwatch::diagnose::{Diagnosis, diagnose};
 use jointwatch::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
@@ -13,7 +13,7 @@ use jointwatch::emulator::{
 };
 use jointwatch::engine::{DecisionConfig, Detector};
 use jointwatch::feed::{FeedColumns, FeedMeta, FeedReader, FeedRow, FeedWriter};
-use jointwatch::kin::{FrameSpec, RobotModel};
+use jointwatch::kin::{FrameSpec, RobotModel, ToUr};
 use jointwatch::model_file::{ModelFile, sha256_hex};
 use jointwatch::sensors::imu::ImuNoise;
 use jointwatch::sensors::optitrack::OpticalNoise;
@@ -93,8 +93,16 @@ fn every_joint_is_raised_on_an_unseen_trajectory_by_network_and_glrt() {
 
 #[test]
 fn commissioning_removes_a_camera_misregistration() {
-    let healthy = record(5151, 40.0, vec![], 0.2);
-    let baseline = Baseline::commission(&healthy, &RobotModel::ur10(), "mem", "-").unwrap();
+    let healthy = record(5151, 120.0, vec![], 0.2);
+    let baseline = Baseline::commission(
+        &healthy,
+        &ToUr::IDENTITY,
+        &RobotModel::ur10(),
+        CommissionOptions::default(),
+        "mem",
+        "-",
+    )
+    .unwrap();
     let with_fault = record(
         5252,
         12.0,

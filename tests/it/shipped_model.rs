@@ -61,16 +61,19 @@ mod engine_fuzz {
             pos in prop::array::uniform3(any_f64()),
             quat in prop::array::uniform4(any_f64()),
             joints in prop::array::uniform6(any_f64()),
+            joint_times in prop::collection::vec(any::<u64>(), 20),
+            residual in any::<bool>(),
         ) {
-            let model = Arc::new(jointwatch::daemon::load_model("builtin:paper").unwrap());
+            let name = if residual { "builtin:residual" } else { "builtin:paper" };
+            let model = Arc::new(jointwatch::daemon::load_model(name).unwrap());
             let mut e = RobotEngine::new(1, model, DecisionConfig::default(), 3);
             for (i, &seq) in seqs.iter().enumerate() {
-                let s = PoseSample { robot_id: if i % 7 == 6 { 2 } else { 1 }, flags, seq, sensor_time_ns: t.wrapping_add(i as u64), publish_time_ns: t, joints_time_ns: 0, position_mm: pos, orientation_wxyz: quat, joints_deg: joints };
-                let _ = e.process(&s, t);
+                let s = PoseSample { robot_id: if i % 7 == 6 { 2 } else { 1 }, flags, seq, sensor_time_ns: t.wrapping_add(i as u64), publish_time_ns: t, joints_time_ns: joint_times[i], position_mm: pos, orientation_wxyz: quat, joints_deg: joints };
+                let _ = e.process(&s, t, &mut |_| {});
             }
             let c = e.counters();
             prop_assert_eq!(c.samples_in, seqs.len() as u64);
-            prop_assert!(c.rejected + c.inferences <= c.samples_in);
+            prop_assert!(c.rejected + c.inferences + c.unpaired <= c.samples_in);
         }
     }
 }

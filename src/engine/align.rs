@@ -1,0 +1,242 @@
+//! Pairs each pose with the joints at the pose's own instant. The commissioned stream delay
+//! says the pose shows the arm `delay` before its time stamp (on the joints' clock); the joints
+//! are read there, interpolated linearly between the two readings around it from a fixed ring
+//! of recent readings. When the pose's instant is newer than the newest joints (a negative
+//! delay: the joints lag), the pose waits in a fixed queue until the joints catch up, so that
+//! the decision is delayed instead of extrapolated. With no delay and one stamp for both, a
+//! measurement passes unchanged (the same bits as without alignment). Fixed size, no
+//! allocation; a pose that cannot be paired (the start of a stream, a gap in the joints
+//! longer than [`MAX_JOINT_GAP_NS`], a full queue) is counted, never used.
+
+use super::sample::Measurement;
+
+/// Joint readings kept: 64 cover 256 ms at 250 Hz and 64 ms at 1 kHz.
+pub const JOINT_HISTORY: usize = 64;
+/// Poses that can wait for their joints.
+pub const POSE_QUEUE: usize = 64;
+/// The longest stretch between two joint readings interpolated across, ns.
+pub const MAX_JOINT_GAP_NS: u64 = 50_000_000;
+
+/// One joint reading.
+#[derive(Debug, Clone, Copy, Default)]
+struct Reading {
+    t_ns: u64,
+    q: [f64; 6],
+}
+
+/// The aligner of one robot.
+#[derive(Debug, Clone)]
+pub struct StreamAligner {
+    delay_ns: i64,
+    history: [Reading; JOINT_HISTORY],
+    /// Next slot to write, and readings held.
+    head: usize,
+    len: usize,
+    queue: [Measurement; POSE_QUEUE],
+    q_head: usize,
+    q_len: usize,
+    unpaired: u64,
+}
+
+impl StreamAligner {
+    /// An aligner for a stream delay of `delay_ms` (the pose shows the arm that long before
+    /// its time stamp).
+    pub fn new(delay_ms: f64) -> Self {
+        StreamAligner {
+            delay_ns: (delay_ms * 1e6).round() as i64,
+            history: [Reading::default(); JOINT_HISTORY],
+            head: 0,
+            len: 0,
+            queue: [Measurement::ZERO; POSE_QUEUE],
+            q_head: 0,
+            q_len: 0,
+            unpaired: 0,
+        }
+    }
+
+    /// Poses dropped because no joints could be paired with them.
+    pub fn unpaired(&self) -> u64 {
+        self.unpaired
+    }
+
+    /// Forgets everything held (a restarted producer).
+    pub fn clear(&mut self) {
+        self.len = 0;
+        self.q_len = 0;
+    }
+
+    /// Takes a measurement (with joints) in; then [`Self::pop`] hands out those ready.
+    #[inline]
+    pub fn push(&mut self, m: Measurement) {
+        if let Some(q) = m.joints {
+            let newest = self.newest_time();
+            if newest.is_none_or(|t| m.joints_time_ns > t) {
+                self.history[self.head] = Reading {
+                    t_ns: m.joints_time_ns,
+                    q,
+                };
+                self.head = (self.head + 1) % JOINT_HISTORY;
+                self.len = (self.len + 1).min(JOINT_HISTORY);
+            }
+        }
+        if self.q_len == POSE_QUEUE {
+            self.q_head = (self.q_head + 1) % POSE_QUEUE;
+            self.q_len -= 1;
+            self.unpaired += 1;
+        }
+        self.queue[(self.q_head + self.q_len) % POSE_QUEUE] = m;
+        self.q_len += 1;
+    }
+
+    /// The next waiting pose whose joints are known, with the joints at its instant; poses
+    /// that can never be paired are dropped (and counted) on the way.
+    #[inline]
+    pub fn pop(&mut self) -> Option<Measurement> {
+        while self.q_len > 0 {
+            let m = self.queue[self.q_head];
+            let instant = m.sensor_time_ns.saturating_add_signed(-self.delay_ns);
+            if self.delay_ns == 0 && instant == m.joints_time_ns && m.joints.is_some() {
+                // Stamped together, no delay: the sample's own joints.
+                self.advance();
+                return Some(m);
+            }
+            let newest = self.newest_time()?;
+            if instant > newest {
+                // The joints have not got there yet.
+                return None;
+            }
+            self.advance();
+            match self.joints_at(instant) {
+                Some(q) => {
+                    return Some(Measurement {
+                        joints: Some(q),
+                        joints_time_ns: instant,
+                        ..m
+                    });
+                }
+                None => self.unpaired += 1,
+            }
+        }
+        None
+    }
+
+    fn advance(&mut self) {
+        self.q_head = (self.q_head + 1) % POSE_QUEUE;
+        self.q_len -= 1;
+    }
+
+    fn newest_time(&self) -> Option<u64> {
+        (self.len > 0).then(|| self.history[(self.head + JOINT_HISTORY - 1) % JOINT_HISTORY].t_ns)
+    }
+
+    /// The joints at `t`, interpolated between the readings around it.
+    fn joints_at(&self, t: u64) -> Option<[f64; 6]> {
+        let mut later = self.history[(self.head + JOINT_HISTORY - 1) % JOINT_HISTORY];
+        if later.t_ns == t {
+            return Some(later.q);
+        }
+        for k in 2..=self.len {
+            let r = self.history[(self.head + JOINT_HISTORY - k) % JOINT_HISTORY];
+            if r.t_ns <= t {
+                let span = later.t_ns - r.t_ns;
+                if span > MAX_JOINT_GAP_NS {
+                    return None;
+                }
+                let w = (t - r.t_ns) as f64 / span as f64;
+                return Some(std::array::from_fn(|i| r.q[i] + w * (later.q[i] - r.q[i])));
+            }
+            later = r;
+        }
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn m(seq: u64, t_ns: u64, joints_t_ns: u64, q0: f64) -> Measurement {
+        Measurement {
+            seq,
+            sensor_time_ns: t_ns,
+            joints: Some([q0; 6]),
+            joints_time_ns: joints_t_ns,
+            ..Measurement::ZERO
+        }
+    }
+
+    #[test]
+    fn no_delay_passes_measurements_unchanged() {
+        let mut a = StreamAligner::new(0.0);
+        for k in 0..200u64 {
+            let x = m(k, 1_000 + k * 4_000_000, 1_000 + k * 4_000_000, k as f64);
+            a.push(x);
+            assert_eq!(a.pop(), Some(x));
+            assert_eq!(a.pop(), None);
+        }
+        assert_eq!(a.unpaired(), 0);
+    }
+
+    #[test]
+    fn a_lagging_pose_gets_the_joints_of_its_instant() {
+        // Joints q0 = t in ms; the pose shows the arm 6 ms before its stamp.
+        let mut a = StreamAligner::new(6.0);
+        let mut out = Vec::new();
+        for k in 0..100u64 {
+            let t = 100_000_000 + k * 4_000_000;
+            a.push(m(k, t, t, t as f64 / 1e6));
+            while let Some(x) = a.pop() {
+                out.push(x);
+            }
+        }
+        // The first two poses come before any joints around their instant.
+        assert_eq!(a.unpaired(), 2);
+        assert_eq!(out.len(), 98);
+        for x in &out {
+            let want = (x.sensor_time_ns - 6_000_000) as f64 / 1e6;
+            assert!((x.joints.unwrap()[3] - want).abs() < 1e-9, "{x:?}");
+        }
+    }
+
+    #[test]
+    fn a_leading_pose_waits_for_the_joints() {
+        // The pose shows the arm 6 ms after its stamp: the joints must catch up first.
+        let mut a = StreamAligner::new(-6.0);
+        let mut released = Vec::new();
+        for k in 0..50u64 {
+            let t = 100_000_000 + k * 4_000_000;
+            a.push(m(k, t, t, t as f64 / 1e6));
+            while let Some(x) = a.pop() {
+                released.push((k, x));
+            }
+        }
+        assert_eq!(a.unpaired(), 0);
+        // Pose k is released with sample k + 2 (8 ms later, the first joints past its instant).
+        for (k, x) in &released {
+            assert_eq!(x.seq + 2, *k);
+            let want = (x.sensor_time_ns + 6_000_000) as f64 / 1e6;
+            assert!((x.joints.unwrap()[0] - want).abs() < 1e-9);
+        }
+        assert_eq!(released.len(), 48);
+    }
+
+    #[test]
+    fn separate_stamps_and_gaps() {
+        // Joints stamped 2 ms after the pose; a 60 ms hole in the stream.
+        let mut a = StreamAligner::new(0.0);
+        let mut n = 0;
+        for k in 0..100u64 {
+            if (40..55).contains(&k) {
+                continue;
+            }
+            let t = 100_000_000 + k * 4_000_000;
+            a.push(m(k, t, t + 2_000_000, (t + 2_000_000) as f64 / 1e6));
+            while let Some(x) = a.pop() {
+                assert!((x.joints.unwrap()[1] - x.sensor_time_ns as f64 / 1e6).abs() < 1e-9);
+                n += 1;
+            }
+        }
+        // The first pose has no joints before it; the one after the hole neither (gap > 50 ms).
+        assert_eq!(a.unpaired(), 2, "{n}");
+    }
+}

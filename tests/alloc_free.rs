@@ -57,7 +57,49 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-fn run_mode(mode: WaitMode, tag: &str, bench_every: u64, model: &str) -> (u64, u64) {
+/// A baseline commissioned from 120 s of an emulated cell whose pose lags its joints by 6 ms:
+/// the daemon then pairs every pose with joints interpolated from its history.
+fn delayed_baseline(dir: &std::path::Path) -> std::path::PathBuf {
+    use jointwatch::baseline::{Baseline, CommissionOptions};
+    use jointwatch::emulator::CellSpec;
+    let model = RobotModel::ur10();
+    let cfg = EmulatorConfig {
+        cell: CellSpec {
+            stream_delay_ms: 6.0,
+            ..CellSpec::default()
+        },
+        ..EmulatorConfig::realistic(model.clone(), 250.0, 8)
+    };
+    let mut e = Emulator::new(cfg, Program::random(&model, 8, 60.0)).unwrap();
+    let rows: Vec<_> = (0..30_000)
+        .map(|_| jointwatch::convert::row_from_frame(&e.next_frame()))
+        .collect();
+    let b = Baseline::commission(
+        &rows,
+        &jointwatch::kin::ToUr::IDENTITY,
+        &model,
+        CommissionOptions::default(),
+        "alloc test",
+        "-",
+    )
+    .unwrap();
+    assert!(
+        (b.stream_delay_ms - 6.0).abs() < 0.1,
+        "{}",
+        b.stream_delay_ms
+    );
+    let path = dir.join("delayed.json");
+    b.save(&path).unwrap();
+    path
+}
+
+fn run_mode(
+    mode: WaitMode,
+    tag: &str,
+    bench_every: u64,
+    model: &str,
+    baseline: Option<&std::path::Path>,
+) -> (u64, u64) {
     DomainConfig::remove_leftovers_of_dead(&format!("jwt_alloc_{tag}"), None);
     let domain = DomainConfig::new(&format!("jwt_alloc_{tag}_{}", std::process::id()));
     let robot = RobotName::new("alloc-r1").unwrap();
@@ -71,7 +113,7 @@ fn run_mode(mode: WaitMode, tag: &str, bench_every: u64, model: &str) -> (u64, u
         robots: vec![RobotConfig {
             name: robot.to_string(),
             model: model.into(),
-            baseline: None,
+            baseline: baseline.map(|p| p.display().to_string()),
         }],
         ..Default::default()
     };
@@ -93,9 +135,19 @@ fn run_mode(mode: WaitMode, tag: &str, bench_every: u64, model: &str) -> (u64, u
     ready_rx.recv().unwrap();
     let mut out = PosePublisher::new(&domain, &robot).unwrap();
     let model = RobotModel::ur10();
-    let emu_cfg = EmulatorConfig::realistic(model.clone(), 250.0, 3);
+    // A cell as the baseline knows it: the delayed one when there is a baseline.
+    let emu_cfg = EmulatorConfig {
+        cell: jointwatch::emulator::CellSpec {
+            stream_delay_ms: if baseline.is_some() { 6.0 } else { 0.0 },
+            ..Default::default()
+        },
+        ..EmulatorConfig::realistic(model.clone(), 250.0, 3)
+    };
     let mut emu = Emulator::new(emu_cfg, Program::paper(&model)).unwrap();
     let id = robot.id();
+    // Sensor times from the emulated clock (the frames are 4 ms apart in it, whatever the
+    // publishing pace), as the stream delay is.
+    let t0 = jointwatch_ipc::time::monotonic_ns();
     let mut publish = |n: u64| {
         for _ in 0..n {
             let f = emu.next_frame();
@@ -104,7 +156,7 @@ fn run_mode(mode: WaitMode, tag: &str, bench_every: u64, model: &str) -> (u64, u
                     &f,
                     id,
                     seq,
-                    jointwatch::convert::Stamps::same(now),
+                    jointwatch::convert::Stamps::of(t0, 1.0, f.t_s, f.joints_t_s, 0.0),
                     now,
                     flags::ORIENTATION_OPTICAL,
                     &jointwatch::kin::ToUr::IDENTITY,
@@ -128,6 +180,13 @@ fn run_mode(mode: WaitMode, tag: &str, bench_every: u64, model: &str) -> (u64, u
     domain.remove_leftovers();
     assert_eq!(summary.robots[0].counters.samples_in, warmup + measured + 1);
     assert_eq!(summary.robots[0].counters.lost, 0);
+    if bench_every == 0 {
+        assert_eq!(
+            summary.robots[0].counters.events_out, 1,
+            "{tag}: a healthy run makes only the start event: {:?}",
+            summary.robots[0]
+        );
+    }
     if let Some(expected) = measured.checked_div(bench_every) {
         assert!(
             summary.robots[0].counters.events_out > expected,
@@ -140,19 +199,29 @@ fn run_mode(mode: WaitMode, tag: &str, bench_every: u64, model: &str) -> (u64, u
 /// One test function: the counter is global, so the runs must not overlap.
 #[test]
 fn steady_state_allocates_nothing_per_sample_and_an_event_costs_one() {
-    for (mode, tag, model) in [
-        (WaitMode::Spin, "spin", "builtin:residual"),
-        (WaitMode::Event, "event", "builtin:residual"),
-        (WaitMode::Spin, "paper", "builtin:paper"),
+    let dir = std::env::temp_dir().join(format!("jw-alloc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let delayed = delayed_baseline(&dir);
+    for (mode, tag, model, baseline) in [
+        (WaitMode::Spin, "spin", "builtin:residual", None),
+        (WaitMode::Event, "event", "builtin:residual", None),
+        (WaitMode::Spin, "paper", "builtin:paper", None),
+        (
+            WaitMode::Event,
+            "delayed",
+            "builtin:residual",
+            Some(delayed.as_path()),
+        ),
     ] {
-        let (allocs, samples) = run_mode(mode, tag, 0, model);
+        let (allocs, samples) = run_mode(mode, tag, 0, model, baseline);
         println!("{tag} ({model}): {allocs} heap allocations while processing {samples} samples");
         assert_eq!(
             allocs, 0,
             "{tag} mode, {model}: {allocs} allocations for {samples} samples"
         );
     }
-    let (allocs, samples) = run_mode(WaitMode::Spin, "events", 1, "builtin:residual");
+    std::fs::remove_dir_all(&dir).unwrap();
+    let (allocs, samples) = run_mode(WaitMode::Spin, "events", 1, "builtin:residual", None);
     println!(
         "spin, an event per sample: {allocs} heap allocations for {samples} samples and events"
     );

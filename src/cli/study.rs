@@ -33,6 +33,10 @@ pub enum StudyCommand {
     Noise(StudyArgs),
     /// Against the window length (10, 25, 50, 100 samples); a network is trained for each.
     Window(StudyArgs),
+    /// On cells that depart from the nominal model (DH error, misregistration, anisotropic
+    /// noise, stream delay, drops and jitter, all together), each commissioned first, with the
+    /// targets checked.
+    Mismatch(StudyArgs),
 }
 
 #[derive(Debug, Args)]
@@ -40,10 +44,11 @@ pub struct StudyArgs {
     /// Model for the magnitude and noise studies (a residual-window model).
     #[arg(long, default_value = jointwatch::daemon::DEFAULT_MODEL)]
     model: String,
-    /// Runs per joint and setting (default: 100 for magnitude, 20 otherwise).
+    /// Runs per joint and setting (default: 100 for magnitude, 50 for mismatch, 20 otherwise).
     #[arg(long)]
     runs: Option<usize>,
-    /// Hours of healthy running per setting (default: 8 for magnitude, 0.5 otherwise).
+    /// Hours of healthy running per setting (default: 8 for magnitude and mismatch, 0.5
+    /// otherwise).
     #[arg(long)]
     healthy_hours: Option<f64>,
     /// Worker threads.
@@ -66,10 +71,11 @@ pub fn run(c: StudyCommand) -> Result<ExitCode> {
         StudyCommand::Magnitude(a) => (magnitude(&a)?, a),
         StudyCommand::Noise(a) => (noise(&a)?, a),
         StudyCommand::Window(a) => (window(&a)?, a),
+        StudyCommand::Mismatch(a) => (mismatch(&a)?, a),
     };
     result.seconds = started.elapsed().as_secs_f64();
     println!(
-        "{:<10} {:<8} {:>6} {:>8} {:>10} {:>10} {:>8} {:>14}",
+        "{:<14} {:<8} {:>6} {:>8} {:>10} {:>10} {:>8} {:>14}",
         result.x_name.split(' ').next().unwrap_or("x"),
         "detector",
         "runs",
@@ -93,7 +99,7 @@ pub fn run(c: StudyCommand) -> Result<ExitCode> {
             ),
         ] {
             println!(
-                "{:<10} {:<8} {:>6} {:>8.2} {:>10.0} {:>10.0} {:>8.2} {:>14}",
+                "{:<14} {:<8} {:>6} {:>8.2} {:>10.0} {:>10.0} {:>8.2} {:>14}",
                 row.label,
                 name,
                 s.runs,
@@ -290,6 +296,7 @@ fn magnitude(a: &StudyArgs) -> Result<StudyResult> {
         x_name: "offset (deg)".into(),
         rows,
         targets,
+        sections: Vec::new(),
         seconds: 0.0,
     })
 }
@@ -321,6 +328,7 @@ fn noise(a: &StudyArgs) -> Result<StudyResult> {
         x_name: "noise scale".into(),
         rows,
         targets: Vec::new(),
+        sections: Vec::new(),
         seconds: 0.0,
     })
 }
@@ -393,6 +401,148 @@ fn window(a: &StudyArgs) -> Result<StudyResult> {
         x_name: "window (samples)".into(),
         rows,
         targets: Vec::new(),
+        sections: Vec::new(),
+        seconds: 0.0,
+    })
+}
+
+fn mismatch(a: &StudyArgs) -> Result<StudyResult> {
+    use jointwatch::study::mismatch::{MismatchSettings, SIZES, conditions, run_cell};
+    let settings = MismatchSettings {
+        runs: a.runs.unwrap_or(50),
+        hours: a.healthy_hours.unwrap_or(8.0),
+        commission_s: COMMISSION_S,
+        seed: a.seed,
+    };
+    let base = setup(residual_model(&a.model)?, 1.0, a.threads);
+    let mut cells = Vec::new();
+    for (i, c) in conditions().into_iter().enumerate() {
+        eprintln!(
+            "  {}: {}; commissioning on {} s, then {} fault runs and {} h healthy",
+            c.name,
+            c.description,
+            COMMISSION_S,
+            SIZES.len() * 6 * settings.runs,
+            settings.hours
+        );
+        let name = c.name;
+        let r = run_cell(&base, c, settings, i as u64)
+            .with_context(|| format!("commissioning cell '{name}'"))?;
+        let k = &r.commissioned;
+        eprintln!(
+            "    commissioned in {:.2} s: delay {:+.3} ms (true {:+.1}), residual RMS y {:.3} -> {:.3} mm",
+            k.seconds, k.delay_ms, k.true_delay_ms, k.rms_before[1], k.rms_after[1]
+        );
+        cells.push(r);
+    }
+    let nominal = (
+        cells[0].network.median_latency_s,
+        cells[0].glrt.median_latency_s,
+    );
+    let mut rows = Vec::new();
+    let mut targets = Vec::new();
+    let mut commissioning = String::from(
+        "## Commissioning\n\n| cell | fit time | stream delay found (true) | residual RMS before (x, y, z mm; deg) | after | directions identified |\n|---|---:|---:|---|---|---:|",
+    );
+    for (i, r) in cells.iter().enumerate() {
+        let name = r.condition.name;
+        let k = &r.commissioned;
+        let rms = |v: &[f64; 6]| {
+            format!(
+                "{:.3}, {:.3}, {:.3}; {:.4}",
+                v[0],
+                v[1],
+                v[2],
+                (v[3] * v[3] + v[4] * v[4] + v[5] * v[5]).sqrt()
+            )
+        };
+        commissioning.push_str(&format!(
+            "\n| {name} | {:.2} s | {:+.3} ms +- {:.3} ({:+.1}) | {} | {} | {} of {} |",
+            k.seconds,
+            k.delay_ms,
+            k.delay_se_ms.unwrap_or(f64::NAN),
+            k.true_delay_ms,
+            rms(&k.rms_before),
+            rms(&k.rms_after),
+            k.rank.0,
+            k.rank.1
+        ));
+        let h = r.healthy.expect("healthy running is measured per cell");
+        targets.push(TargetCheck {
+            target: format!(
+                "{name}: 0.1 deg raised on the right joint within 1 s in >= 99% of runs"
+            ),
+            network: format!("{:.2}%", 100.0 * r.network_small.right),
+            glrt: format!("{:.2}%", 100.0 * r.glrt_small.right),
+            met: r.network_small.right >= 0.99,
+        });
+        targets.push(TargetCheck {
+            target: format!(
+                "{name}: at most 1 false event per 8 h ({:.1} h measured)",
+                h.hours
+            ),
+            network: format!(
+                "{:.2} ({} events)",
+                per_8h(h.network_false, h.hours),
+                h.network_false
+            ),
+            glrt: format!(
+                "{:.2} ({} events)",
+                per_8h(h.glrt_false, h.hours),
+                h.glrt_false
+            ),
+            met: per_8h(h.network_false, h.hours) <= 1.0,
+        });
+        targets.push(TargetCheck {
+            target: format!("{name}: median latency within 1.2x of the nominal cell's"),
+            network: format!(
+                "{:.0} ms, {:.2}x",
+                1e3 * r.network.median_latency_s,
+                r.network.median_latency_s / nominal.0
+            ),
+            glrt: format!(
+                "{:.0} ms, {:.2}x",
+                1e3 * r.glrt.median_latency_s,
+                r.glrt.median_latency_s / nominal.1
+            ),
+            met: r.network.median_latency_s <= 1.2 * nominal.0,
+        });
+        targets.push(TargetCheck {
+            target: format!("{name}: commissioning of a {COMMISSION_S} s recording in under 10 s"),
+            network: format!("{:.2} s", k.seconds),
+            glrt: "(the same baseline)".into(),
+            met: k.seconds < 10.0,
+        });
+        rows.push(jointwatch::study::report::StudyRow {
+            label: name.into(),
+            x: i as f64,
+            network: r.network,
+            glrt: r.glrt,
+            healthy: r.healthy,
+            runs: Vec::new(),
+        });
+    }
+    let mut cells_md = String::from("## Cells\n");
+    for (i, r) in cells.iter().enumerate() {
+        cells_md.push_str(&format!(
+            "\n{i}. `{}`: {} (optical noise {} mm along / {} mm across the line of sight, {} deg).",
+            r.condition.name,
+            r.condition.description,
+            r.condition.optical.along_mm,
+            r.condition.optical.across_mm,
+            r.condition.optical.rot_deg
+        ));
+    }
+    Ok(StudyResult {
+        kind: "mismatch".into(),
+        description: format!(
+            "Each cell is commissioned on {COMMISSION_S} s of its own healthy running (a random program, the arm's DH deltas, base and tool registration and the stream delay fitted), then runs random programs never used in training with offsets of 0.1 and 0.5 deg (pooled in the table; the targets check 0.1 deg alone) starting 1-2 s into the run, {} runs per joint and size, and {} h of healthy running. The network is the shipped one ({}), not retrained per cell; both detectors see the same samples through the daemon's engine. Latencies count from the offset's true onset to the decision, so a camera that lags adds its delay.",
+            settings.runs, settings.hours, a.model
+        ),
+        x_name: "cell (index in the list below)".into(),
+        rows,
+        targets,
+        sections: vec![cells_md, commissioning],
         seconds: 0.0,
     })
 }

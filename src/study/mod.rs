@@ -2,6 +2,7 @@
 //! in which an offset starts mid-run, and long healthy runs, each seen by the network and by
 //! the reference GLRT side by side (same samples, same baseline, same debounce).
 
+pub mod mismatch;
 pub mod report;
 
 use std::sync::Arc;

@@ -51,6 +51,9 @@ pub struct StudyResult {
     pub rows: Vec<StudyRow>,
     /// Target checks.
     pub targets: Vec<TargetCheck>,
+    /// Further Markdown sections of the report (per-study detail), in order.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub sections: Vec<String>,
     /// Wall time, s.
     pub seconds: f64,
 }
@@ -230,6 +233,9 @@ pub fn write(dir: &Path, r: &StudyResult, command: &str) -> anyhow::Result<()> {
                 "; **more than 10% behind the reference**"
             }
         );
+    }
+    for section in &r.sections {
+        let _ = writeln!(s, "\n{section}");
     }
     let _ = writeln!(
         s,

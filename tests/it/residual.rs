@@ -5,11 +5,12 @@
 use std::sync::Arc;
 
 use jointwatch::baseline::{Baseline, CommissionOptions};
+use jointwatch::calib::Scope;
 use jointwatch::convert::row_from_frame;
 use jointwatch::diagnose::{Diagnosis, diagnose};
 use jointwatch::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
 use jointwatch::emulator::{
-    CellSpec, Emulator, EmulatorConfig, FaultSpec, OrientationSource, Program,
+    ArmSpec, CellSpec, Emulator, EmulatorConfig, FaultSpec, OrientationSource, Program,
 };
 use jointwatch::engine::{DecisionConfig, Detector};
 use jointwatch::feed::{FeedColumns, FeedMeta, FeedReader, FeedRow, FeedWriter};
@@ -19,16 +20,21 @@ use jointwatch::sensors::imu::ImuNoise;
 use jointwatch::sensors::optitrack::OpticalNoise;
 
 fn record(seed: u64, seconds: f64, faults: Vec<FaultSpec>, yaw_error_deg: f64) -> Vec<FeedRow> {
+    let cell = CellSpec {
+        camera_error: FrameSpec {
+            xyz_mm: [0.0; 3],
+            rotvec_deg: [0.0, 0.0, yaw_error_deg],
+        },
+        ..CellSpec::default()
+    };
+    record_cell(seed, seconds, faults, cell)
+}
+
+fn record_cell(seed: u64, seconds: f64, faults: Vec<FaultSpec>, cell: CellSpec) -> Vec<FeedRow> {
     let model = RobotModel::ur10();
     let cfg = EmulatorConfig {
         faults,
-        cell: CellSpec {
-            camera_error: FrameSpec {
-                xyz_mm: [0.0; 3],
-                rotvec_deg: [0.0, 0.0, yaw_error_deg],
-            },
-            ..CellSpec::default()
-        },
+        cell,
         ..EmulatorConfig::realistic(model.clone(), 250.0, seed)
     };
     let mut e = Emulator::new(cfg, Program::random(&model, seed, 60.0)).unwrap();
@@ -154,4 +160,103 @@ fn the_builtin_residual_model_was_trained_on_the_documented_database() {
         m.training.data_sha256,
         sha256_hex(&spec.to_feed_bytes().unwrap())
     );
+}
+
+/// An arm 2 mm / 0.1 deg off its table whose camera lags 6 ms: a baseline that only registers
+/// base and tool leaves structure the detectors read as faults; the full commissioning
+/// (kinematics and delay) leaves the noise, and a real 0.1 deg offset is still raised.
+#[test]
+fn commissioning_the_arm_and_the_delay_quiets_a_real_cell() {
+    let cell = CellSpec {
+        arm: ArmSpec::DhError {
+            mm: 2.0,
+            deg: 0.1,
+            seed: 7,
+        },
+        stream_delay_ms: 6.0,
+        ..CellSpec::default()
+    };
+    let healthy = record_cell(6161, 120.0, vec![], cell.clone());
+    let commission = |scope, delay| {
+        Baseline::commission(
+            &healthy,
+            &ToUr::IDENTITY,
+            &RobotModel::ur10(),
+            CommissionOptions { scope, delay },
+            "mem",
+            "-",
+        )
+        .unwrap()
+    };
+    let registration = commission(Scope::Registration, false);
+    let full = commission(Scope::Full, true);
+    assert!(
+        (full.stream_delay_ms - 6.0).abs() < 0.1,
+        "{}",
+        full.stream_delay_ms
+    );
+    let with_fault = record_cell(
+        6262,
+        20.0,
+        vec![FaultSpec {
+            joint: 4,
+            deg: -0.1,
+            at_s: 15.0,
+            until_s: None,
+        }],
+        cell,
+    );
+    let loose = run(&with_fault, Some(&registration), Detector::Network);
+    assert!(
+        loose.scores.unwrap().false_raises > 0,
+        "registration alone leaves the arm's own errors: {:?}",
+        loose.events
+    );
+    let tight = run(&with_fault, Some(&full), Detector::Network);
+    let s = tight.scores.unwrap();
+    assert_eq!(s.false_raises, 0, "{:?}", tight.events);
+    assert_eq!(s.detected, 1, "{:?}", tight.events);
+}
+
+/// The `combined` cell of `study mismatch` (DH error, misregistration, anisotropic noise, a
+/// 4 ms delay) through the study's own path: commissioned, every joint's 0.1 and 0.5 deg
+/// offsets raised right by both detectors, healthy running quiet.
+#[test]
+fn the_combined_mismatch_cell_meets_the_targets_in_a_short_study() {
+    use jointwatch::study::Setup;
+    use jointwatch::study::mismatch::{MismatchSettings, conditions, run_cell};
+    let setup = Setup {
+        model: Arc::new(jointwatch::daemon::load_model("builtin:residual").unwrap()),
+        decision: DecisionConfig::default(),
+        optical: OpticalNoise::default(),
+        rate_hz: 250.0,
+        baseline: None,
+        threads: 2,
+        cell: CellSpec::default(),
+    };
+    let combined = conditions()
+        .into_iter()
+        .find(|c| c.name == "combined")
+        .unwrap();
+    let settings = MismatchSettings {
+        runs: 2,
+        hours: 0.1,
+        commission_s: 120.0,
+        seed: 3,
+    };
+    let r = run_cell(&setup, combined, settings, 8).unwrap();
+    assert!(
+        (r.commissioned.delay_ms - 4.0).abs() < 0.1,
+        "{:?}",
+        r.commissioned
+    );
+    assert_eq!(
+        (r.network.runs, r.network.right),
+        (24, 1.0),
+        "{:?}",
+        r.network
+    );
+    assert_eq!(r.glrt.right, 1.0, "{:?}", r.glrt);
+    let h = r.healthy.unwrap();
+    assert_eq!((h.network_false, h.glrt_false), (0, 0), "{h:?}");
 }

@@ -1,12 +1,13 @@
-//! Analytic inverse kinematics of UR-type arms: all (up to 8) solutions of a tool pose, and the
-//! branch nearest a given configuration.
+//! Analytic inverse kinematics of UR-type arms: all solutions of a tool pose (8 for an ideal
+//! table), and the branch nearest a given configuration.
 //!
 //! The closed form is the usual one for arms whose joints 2-4 are parallel (shoulder, elbow,
 //! wrist 1) with a spherical-offset wrist: theta1 from the wrist centre, theta5 from the height
 //! of the flange along z1, theta6 from the rotation, then a planar 2R problem for theta2/theta3
 //! and theta4 from the remaining rotation. A calibrated model whose DH table departs slightly
-//! from the ideal UR structure is solved analytically on its ideal twin and then refined by
-//! Newton steps on the real model.
+//! from the ideal UR structure is solved analytically on its ideal twin and then refined on the
+//! real model, by Newton steps from the twin's solution and by following that solution while the
+//! table moves from the twin to the real one (near a singularity either alone can miss a branch).
 
 use nalgebra::Vector6;
 
@@ -16,10 +17,15 @@ use super::fk::dh_transform;
 use super::model::{Joints, RobotModel};
 use super::rotation::{rotation_log_deg, wrap_deg};
 
-/// At most eight solutions, each within the model's joint limits, angles in (-180, 180].
+/// Most solutions kept: an ideal UR table has at most 8; a calibrated one near a singularity
+/// can have a few more (a general 6R arm up to 16).
+pub const MAX_SOLUTIONS: usize = 16;
+
+/// The solutions of an IK problem (at most [`MAX_SOLUTIONS`]), each within the model's joint
+/// limits, angles in (-180, 180].
 #[derive(Debug, Clone, Copy, Default)]
 pub struct IkSolutions {
-    sols: [Joints; 8],
+    sols: [Joints; MAX_SOLUTIONS],
     len: usize,
 }
 
@@ -44,7 +50,7 @@ impl IkSolutions {
             .as_slice()
             .iter()
             .any(|s| s.iter().zip(&q).all(|(a, b)| wrap_deg(a - b).abs() < 1e-7));
-        if !dup && self.len < 8 {
+        if !dup && self.len < MAX_SOLUTIONS {
             self.sols[self.len] = q;
             self.len += 1;
         }
@@ -68,6 +74,17 @@ pub enum IkError {
         /// What a UR arm has there.
         expected: f64,
     },
+}
+
+/// For a non-ideal table (`slack` > 0) an angle `acos(c)` at least half a degree away from 0
+/// and 180 deg: there the twin's two branches `+-angle` coincide, while the table's own two
+/// solutions lie on either side; seeds half a degree apart reach both.
+fn away_from_fold(angle: f64, slack: f64) -> f64 {
+    if slack < 1e-6 {
+        return angle;
+    }
+    let d = 0.5f64.to_radians();
+    angle.clamp(d, std::f64::consts::PI - d)
 }
 
 /// How far a calibrated table may depart from the ideal structure and still be refined.
@@ -118,8 +135,13 @@ impl RobotModel {
         for i in [0, 3, 4, 5] {
             m.joints[i].a_mm = 0.0;
         }
+        // Joints 2-4 turn about parallel axes: their d's add up to one lateral offset.
+        m.joints[3].d_mm += m.joints[1].d_mm + m.joints[2].d_mm;
         m.joints[1].d_mm = 0.0;
         m.joints[2].d_mm = 0.0;
+        for j in &mut m.joints {
+            j.beta_deg = 0.0;
+        }
         m
     }
 
@@ -136,15 +158,22 @@ impl RobotModel {
         } else {
             self.ideal_twin()
         };
-        let raw = solver.ik_closed_form(pose, q6_hint.unwrap_or(0.0));
+        // A slightly non-ideal table can reach a pose near the elbow or wrist singularity that
+        // its ideal twin just misses: seed the refinement from the twin's nearest branch.
+        let slack = if exact { 1e-9 } else { 0.02 };
+        let raw = solver.ik_closed_form(pose, q6_hint.unwrap_or(0.0), slack);
         let mut out = IkSolutions::default();
         for q in raw.as_slice() {
-            let q = if exact {
-                Some(*q)
+            // Newton straight from the twin's solution, and the same solution followed while
+            // the table moves from the twin to this one: near a singularity (two elbow
+            // solutions a few degrees apart) either alone can land on the neighbouring branch
+            // or fail, together they find both.
+            let found = if exact {
+                [Some(*q), None]
             } else {
-                self.refine(pose, q)
+                [self.newton(pose, q), self.refine(pose, q)]
             };
-            if let Some(q) = q {
+            for q in found.into_iter().flatten() {
                 let q = q.map(wrap_deg);
                 if self.within_limits(&q) {
                     out.push_unique(q);
@@ -183,7 +212,7 @@ impl RobotModel {
 
     /// The closed form on an exactly UR-structured table; angles in the model convention, not
     /// yet wrapped or limit-checked.
-    fn ik_closed_form(&self, pose: &Pose, q6_free: f64) -> IkSolutions {
+    fn ik_closed_form(&self, pose: &Pose, q6_free: f64, slack: f64) -> IkSolutions {
         let j = &self.joints;
         let (a2, a3, d4, d6) = (j[1].a_mm, j[2].a_mm, j[3].d_mm, j[5].d_mm);
         let t06 = self.base_frame().inverse() * pose * self.tool_frame().inverse();
@@ -192,7 +221,7 @@ impl RobotModel {
         let p05 = p - z6 * d6;
         let mut out = IkSolutions::default();
         let rxy = p05.x.hypot(p05.y);
-        if rxy < d4.abs() - 1e-9 || rxy < 1e-12 {
+        if rxy < d4.abs() * (1.0 - slack) - 1e-9 || rxy < 1e-12 {
             return out;
         }
         let psi = p05.y.atan2(p05.x);
@@ -201,12 +230,12 @@ impl RobotModel {
         for t1 in [psi + phi, psi + std::f64::consts::PI - phi] {
             let (s1, c1) = t1.sin_cos();
             let c5 = (p.x * s1 - p.y * c1 - d4) / d6;
-            if c5.abs() > 1.0 + 1e-9 {
+            if c5.abs() > 1.0 + slack {
                 continue;
             }
             let t16 = dh_transform(&j[0], t1).inverse() * t06;
             let r16 = t16.rotation.matrix();
-            let base5 = c5.clamp(-1.0, 1.0).acos();
+            let base5 = away_from_fold(c5.clamp(-1.0, 1.0).acos(), slack);
             for t5 in [base5, -base5] {
                 let s5 = t5.sin();
                 let t6 = if s5.abs() > 1e-10 {
@@ -219,10 +248,10 @@ impl RobotModel {
                 let r14 = t14.rotation.matrix();
                 let t234 = r14[(1, 0)].atan2(r14[(0, 0)]);
                 let c3 = (p14.x * p14.x + p14.y * p14.y - a2 * a2 - a3 * a3) / (2.0 * a2 * a3);
-                if c3.abs() > 1.0 + 1e-9 {
+                if c3.abs() > 1.0 + slack {
                     continue;
                 }
-                let base3 = c3.clamp(-1.0, 1.0).acos();
+                let base3 = away_from_fold(c3.clamp(-1.0, 1.0).acos(), slack);
                 for t3 in [base3, -base3] {
                     let t2 = p14.y.atan2(p14.x) - (a3 * t3.sin()).atan2(a2 + a3 * t3.cos());
                     let t4 = t234 - t2 - t3;
@@ -237,10 +266,36 @@ impl RobotModel {
     }
 
     /// Newton (Gauss-Newton with the geometric Jacobian) refinement of a seed on this model.
+    /// The twin's solution `seed` followed while the table moves from the twin to this one in
+    /// small steps.
     fn refine(&self, pose: &Pose, seed: &Joints) -> Option<Joints> {
+        let twin = self.ideal_twin();
+        let mut q = *seed;
+        const STAGES: usize = 16;
+        for k in 1..=STAGES {
+            let w = k as f64 / STAGES as f64;
+            let mut m = self.clone();
+            for (mj, (a, b)) in m
+                .joints
+                .iter_mut()
+                .zip(twin.joints.iter().zip(&self.joints))
+            {
+                mj.a_mm = a.a_mm + w * (b.a_mm - a.a_mm);
+                mj.d_mm = a.d_mm + w * (b.d_mm - a.d_mm);
+                mj.alpha_deg = a.alpha_deg + w * (b.alpha_deg - a.alpha_deg);
+                mj.beta_deg = a.beta_deg + w * (b.beta_deg - a.beta_deg);
+            }
+            q = m.newton(pose, &q)?;
+        }
+        Some(q)
+    }
+
+    /// Damped Newton steps (at most 10 deg on any joint per step) from `seed` to a solution of
+    /// this table.
+    fn newton(&self, pose: &Pose, seed: &Joints) -> Option<Joints> {
         let target_r = pose.rotation;
         let mut q = *seed;
-        for _ in 0..50 {
+        for _ in 0..60 {
             let f = self.frames(&q);
             let dp = pose.translation.vector - f.tool.translation.vector;
             let dr = rotation_log_deg(&target_r, &f.tool.rotation).map(f64::to_radians);
@@ -250,8 +305,10 @@ impl RobotModel {
             }
             let jac = super::jacobian::jacobian_from_frames(&f);
             let step = jac.lu().solve(&err)?;
+            let largest = step.amax().to_degrees();
+            let scale = if largest > 10.0 { 10.0 / largest } else { 1.0 };
             for i in 0..6 {
-                q[i] += step[i].to_degrees();
+                q[i] += scale * step[i].to_degrees();
             }
         }
         None

@@ -11,6 +11,9 @@ Models:
              no joint offsets): the UR controller's joint convention.
   ur10-paper the paper's Table I (d4 = 163.9 mm) with theta_DH = q + (0, -90, 0, -90, 0, 0) deg,
              built as an rtb.DHRobot from RevoluteDH links with `offset`.
+  ur10-factory the UR10 nominal table plus the [mounting] deltas of tests/data/ur10_calibration.conf
+             (delta_theta as the links' `offset`), read here with Python's own list parsing: the
+             check of `jointwatch kin import-ur-calibration`.
 Columns: q1_deg..q6_deg (the model's joint convention), T00..T23 (base-to-flange transform,
 row-major, translation in mm), J00..J55 (geometric Jacobian in the base frame, jacob0, row-major,
 rows vx vy vz wx wy wz; linear rows in mm/rad, angular in rad/rad).
@@ -27,6 +30,32 @@ def paper_model():
     offset = [0, -pi / 2, 0, -pi / 2, 0, 0]
     links = [rtb.RevoluteDH(d=d[i], a=a[i], alpha=alpha[i], offset=offset[i]) for i in range(6)]
     return rtb.DHRobot(links, name="ur10-paper")
+
+
+def factory_model(conf_path):
+    deltas = {}
+    section = None
+    for line in open(conf_path):
+        line = line.split("#")[0].strip()
+        if line.startswith("["):
+            section = line.strip("[]")
+        elif section == "mounting" and "=" in line:
+            k, v = (x.strip() for x in line.split("=", 1))
+            if v.startswith("["):
+                deltas[k] = [float(x) for x in v.strip("[]").split(",")]
+    d = [0.1273, 0, 0, 0.163941, 0.1157, 0.0922]
+    a = [0, -0.612, -0.5723, 0, 0, 0]
+    alpha = [pi / 2, 0, 0, pi / 2, -pi / 2, 0]
+    links = [
+        rtb.RevoluteDH(
+            d=d[i] + deltas["delta_d"][i],
+            a=a[i] + deltas["delta_a"][i],
+            alpha=alpha[i] + deltas["delta_alpha"][i],
+            offset=deltas["delta_theta"][i],
+        )
+        for i in range(6)
+    ]
+    return rtb.DHRobot(links, name="ur10-factory")
 
 
 def write(robot, path, seed, n):
@@ -56,3 +85,9 @@ if __name__ == "__main__":
     here = os.path.dirname(os.path.abspath(__file__))
     write(rtb.models.DH.UR10(), os.path.join(here, "rtb_ur10.csv"), 20261213, 200)
     write(paper_model(), os.path.join(here, "rtb_ur10_paper.csv"), 20261214, 200)
+    write(
+        factory_model(os.path.join(here, "ur10_calibration.conf")),
+        os.path.join(here, "rtb_ur10_factory.csv"),
+        20261215,
+        200,
+    )

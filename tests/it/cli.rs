@@ -284,3 +284,174 @@ fn bad_feeds_are_reported_and_counted() {
     );
     assert!(text(&out.stderr).contains("none.json"));
 }
+
+/// `commission` refuses what it cannot use, with exit code 2 and a reason, and writes nothing;
+/// on a real cell's recording it writes the baseline and the model, and `diagnose` uses them.
+#[test]
+fn commission_refuses_bad_recordings_and_learns_a_real_cell() {
+    use jointwatch::convert::row_from_frame;
+    use jointwatch::emulator::{ArmSpec, CellSpec, Emulator, EmulatorConfig, FaultSpec, Program};
+    use jointwatch::feed::{FeedColumns, FeedMeta, FeedWriter};
+    use jointwatch::kin::RobotModel;
+    let dir = TempDir::new("commission");
+    let out = dir.file("b.json");
+    // The paper's database: every class but the first is faulty.
+    let paper = dataset(&dir, "paper.csv", &[]);
+    let o = jw(&["commission", &paper, "-o", &out], "");
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        text(&o.stderr).contains("labelled faulty"),
+        "{}",
+        text(&o.stderr)
+    );
+    // Its healthy first class alone is too short.
+    let short = dir.file("short.csv");
+    let head: Vec<String> = std::fs::read_to_string(&paper)
+        .unwrap()
+        .lines()
+        .take(150)
+        .map(str::to_string)
+        .collect();
+    std::fs::write(&short, head.join("\n") + "\n").unwrap();
+    let o = jw(&["commission", &short, "-o", &out], "");
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        text(&o.stderr).contains("at least 1000 rows over 20 s"),
+        "{}",
+        text(&o.stderr)
+    );
+    assert!(!Path::new(&out).exists(), "nothing written");
+    // A cell whose arm is 2 mm / 0.1 deg off its table, the pose stamped at its exposure and
+    // the joints at theirs (6 ms apart): the two stamps leave no delay to find.
+    let cell = CellSpec {
+        arm: ArmSpec::DhError {
+            mm: 2.0,
+            deg: 0.1,
+            seed: 9,
+        },
+        stream_delay_ms: 6.0,
+        stamp_apart: true,
+        ..CellSpec::default()
+    };
+    let write = |name: &str, seconds: f64, faults: Vec<FaultSpec>, seed: u64| {
+        let model = RobotModel::ur10();
+        let cfg = EmulatorConfig {
+            cell: cell.clone(),
+            faults,
+            ..EmulatorConfig::realistic(model.clone(), 250.0, seed)
+        };
+        let mut e = Emulator::new(cfg, Program::random(&model, seed, 60.0)).unwrap();
+        let mut meta = FeedMeta::default();
+        meta.push("model", "ur10");
+        let cols = FeedColumns {
+            joint_times: true,
+            ..FeedColumns::LABELLED
+        };
+        let path = dir.file(name);
+        let file = std::fs::File::create(&path).unwrap();
+        let mut w = FeedWriter::new(std::io::BufWriter::new(file), &meta, cols).unwrap();
+        loop {
+            let f = e.next_frame();
+            if f.t_s >= seconds {
+                break;
+            }
+            w.write_row(&row_from_frame(&f)).unwrap();
+        }
+        w.finish().unwrap();
+        path
+    };
+    let healthy = write("healthy.csv", 120.0, vec![], 31);
+    assert!(
+        std::fs::read_to_string(&healthy)
+            .unwrap()
+            .contains(",joints_t_s,")
+    );
+    let model_out = dir.file("arm.toml");
+    let o = jw(
+        &[
+            "commission",
+            &healthy,
+            "-o",
+            &out,
+            "--model-out",
+            &model_out,
+        ],
+        "",
+    );
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let err = text(&o.stderr);
+    assert!(err.contains("identified 31 of the 31"), "{err}");
+    let b: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert!(b["stream_delay_ms"].as_f64().unwrap().abs() < 0.1, "{b}");
+    assert!(
+        std::fs::read_to_string(&model_out)
+            .unwrap()
+            .contains("convention = \"ur\"")
+    );
+    let faulty = write(
+        "faulty.csv",
+        12.0,
+        vec![FaultSpec {
+            joint: 2,
+            deg: 0.1,
+            at_s: 6.0,
+            until_s: None,
+        }],
+        32,
+    );
+    let o = jw(&["diagnose", &faulty, "--baseline", &out, "--json"], "");
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let lines = text(&o.stdout);
+    let raised: Vec<serde_json::Value> = lines
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|v| v["kind"] == "raised")
+        .collect();
+    assert_eq!(raised.len(), 1, "{lines}");
+    assert_eq!(raised[0]["joint"], 2, "{lines}");
+    assert!(raised[0]["t_s"].as_f64().unwrap() > 6.0, "{lines}");
+}
+
+#[test]
+fn a_controllers_calibration_file_becomes_a_model_file() {
+    let dir = TempDir::new("urcal");
+    let conf = crate::support::repo_path("tests/data/ur10_calibration.conf");
+    let arm = dir.file("arm.toml");
+    let o = jw(
+        &[
+            "kin",
+            "import-ur-calibration",
+            &conf.display().to_string(),
+            "-o",
+            &arm,
+        ],
+        "",
+    );
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let toml = std::fs::read_to_string(&arm).unwrap();
+    assert!(toml.contains("convention = \"ur\""), "{toml}");
+    // The same forward kinematics as the library's import.
+    let q = "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n10,-80,70,-60,80,20\n";
+    let fk = jw(&["kin", "fk", "--model", &arm], q);
+    assert!(fk.status.success(), "{}", text(&fk.stderr));
+    let cal = jointwatch::calib::ur_calibration::UrCalibration::load(&conf).unwrap();
+    let model = cal.apply(&jointwatch::kin::RobotModel::ur10(), "x");
+    let want = model
+        .fk(&[10.0, -80.0, 70.0, -60.0, 80.0, 20.0])
+        .translation
+        .vector;
+    let row = text(&fk.stdout).lines().nth(1).unwrap().to_string();
+    let x: f64 = row.split(',').next().unwrap().parse().unwrap();
+    assert!((x - want.x).abs() < 1e-5, "{row} vs {want}");
+    // A malformed file names its line and key.
+    let bad = dir.file("bad.conf");
+    std::fs::write(&bad, "[mounting]\ndelta_a = [1, 2, x, 4, 5, 6]\n").unwrap();
+    let o = jw(&["kin", "import-ur-calibration", &bad, "-o", &arm], "");
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        text(&o.stderr).contains("line 2, key delta_a"),
+        "{}",
+        text(&o.stderr)
+    );
+}

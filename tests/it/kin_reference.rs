@@ -82,6 +82,20 @@ fn check_against_rtb(model: &RobotModel, file: &str) {
     }
 }
 
+/// A controller's calibration file read into a model (`kin import-ur-calibration`) gives the
+/// kinematics the Robotics Toolbox gives the same nominal table plus the same deltas.
+#[test]
+fn the_factory_calibration_import_matches_the_robotics_toolbox() {
+    use jointwatch::calib::ur_calibration::UrCalibration;
+    let cal = UrCalibration::load(&crate::support::repo_path(
+        "tests/data/ur10_calibration.conf",
+    ))
+    .unwrap();
+    assert_eq!(cal.status, Some(2));
+    let model = cal.apply(&RobotModel::ur10(), "ur10_calibration.conf");
+    check_against_rtb(&model, "tests/data/rtb_ur10_factory.csv");
+}
+
 #[test]
 fn ur10_agrees_with_the_robotics_toolbox() {
     check_against_rtb(&RobotModel::ur10(), "tests/data/rtb_ur10.csv");

@@ -260,3 +260,44 @@ fn the_combined_mismatch_cell_meets_the_targets_in_a_short_study() {
     let h = r.healthy.unwrap();
     assert_eq!((h.network_false, h.glrt_false), (0, 0), "{h:?}");
 }
+
+/// The controller's own calibration as a starting point and a check: on a cell whose arm is the
+/// one `calibration.conf` describes, holding that calibration and fitting only the registration
+/// explains the recording down to the noise, holding the nominal table does not, and a full
+/// commissioning from the nominal table gets there by itself.
+#[test]
+fn the_factory_calibration_explains_its_own_arm() {
+    use jointwatch::calib::ur_calibration::UrCalibration;
+    let conf = crate::support::repo_path("tests/data/ur10_calibration.conf");
+    let factory = UrCalibration::load(&conf)
+        .unwrap()
+        .apply(&RobotModel::ur10(), "ur10_calibration.conf");
+    let dir = std::env::temp_dir().join(format!("jw-factory-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let arm = dir.join("factory.toml");
+    std::fs::write(&arm, factory.to_toml()).unwrap();
+    let cell = CellSpec {
+        arm: ArmSpec::Model(arm.display().to_string()),
+        ..CellSpec::default()
+    };
+    let rows = record_cell(7171, 120.0, vec![], cell);
+    let fit = |start: &RobotModel, scope| {
+        let opts = CommissionOptions {
+            scope,
+            delay: false,
+        };
+        Baseline::commission(&rows, &ToUr::IDENTITY, start, opts, "mem", "-").unwrap()
+    };
+    let held_factory = fit(&factory, Scope::Registration);
+    let held_nominal = fit(&RobotModel::ur10(), Scope::Registration);
+    let full = fit(&RobotModel::ur10(), Scope::Full);
+    let norm = |r: &[f64; 6]| (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
+    let (a, b, c) = (
+        norm(&held_factory.rms_after),
+        norm(&held_nominal.rms_after),
+        norm(&full.rms_after),
+    );
+    assert!((a / c - 1.0).abs() < 0.02, "factory held {a}, full {c}");
+    assert!(b > 1.5 * c, "nominal held {b}, full {c}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

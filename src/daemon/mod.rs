@@ -163,6 +163,15 @@ impl Daemon {
                     robot: rc.name.clone(),
                     message: e.to_string(),
                 })?;
+            if let (Some(b), Some(path)) = (&baseline, &rc.baseline) {
+                tracing::info!(
+                    robot = %name,
+                    baseline = %path,
+                    arm = %b.model.name,
+                    stream_delay_ms = b.stream_delay_ms,
+                    "commissioned baseline: the arm's own kinematics, the pose read at its instant"
+                );
+            }
             let engine = crate::engine::RobotEngine::with_baseline(
                 name.id(),
                 Arc::new(model),

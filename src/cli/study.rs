@@ -8,6 +8,8 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
+use jointwatch::baseline::CommissionOptions;
+use jointwatch::calib::Scope;
 use jointwatch::daemon::load_model;
 use jointwatch::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
 use jointwatch::emulator::OrientationSource;
@@ -63,6 +65,10 @@ pub struct StudyArgs {
     /// Write the figures as JSON to this file (`-` for stdout).
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Commission each cell as before the arm's calibration: base and tool registration and
+    /// the noise only, no kinematics, no stream delay (to see what the calibration buys).
+    #[arg(long)]
+    registration_only: bool,
 }
 
 pub fn run(c: StudyCommand) -> Result<ExitCode> {
@@ -137,7 +143,7 @@ pub fn run(c: StudyCommand) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn setup(model: Arc<InferenceModel>, scale: f64, threads: usize) -> Setup {
+fn setup(model: Arc<InferenceModel>, scale: f64, a: &StudyArgs) -> Setup {
     let d = OpticalNoise::default();
     Setup {
         model,
@@ -149,8 +155,16 @@ fn setup(model: Arc<InferenceModel>, scale: f64, threads: usize) -> Setup {
         },
         rate_hz: 250.0,
         baseline: None,
-        threads,
+        threads: a.threads,
         cell: Default::default(),
+        commission: if a.registration_only {
+            CommissionOptions {
+                scope: Scope::Registration,
+                delay: false,
+            }
+        } else {
+            CommissionOptions::default()
+        },
     }
 }
 
@@ -192,7 +206,7 @@ fn row(
 fn magnitude(a: &StudyArgs) -> Result<StudyResult> {
     let runs = a.runs.unwrap_or(100);
     let hours = a.healthy_hours.unwrap_or(8.0);
-    let mut s = setup(residual_model(&a.model)?, 1.0, a.threads);
+    let mut s = setup(residual_model(&a.model)?, 1.0, a);
     s.baseline = Some(commission(&s, COMMISSION_S, a.seed)?);
     let mut rows = Vec::new();
     for (i, deg) in [0.1, 0.2, 0.5, 1.0].into_iter().enumerate() {
@@ -288,7 +302,7 @@ fn magnitude(a: &StudyArgs) -> Result<StudyResult> {
     Ok(StudyResult {
         kind: "magnitude".into(),
         description: format!(
-            "Each run: the emulated rig (default noise: optical 0.5 mm along / 0.12 mm across the line of sight, 0.05 deg; 250 Hz) runs a random point-to-point program whose seed no training set uses; the offset appears at a random time 1-2 s into the run (signs alternate) and the run goes on 1.5 s. The cell was commissioned on 60 s of healthy running first. Both detectors see the same samples through the daemon's engine, with the same debounce (raise after {} decisions, clear after {}). Model: {}. {runs} runs per joint and size; healthy running: {hours} h of ten-minute runs.",
+            "Each run: the emulated rig (default noise: optical 0.5 mm along / 0.12 mm across the line of sight, 0.05 deg; 250 Hz) runs a random point-to-point program whose seed no training set uses; the offset appears at a random time 1-2 s into the run (signs alternate) and the run goes on 1.5 s. The cell was commissioned (arm, registration, delay, noise) on {COMMISSION_S} s of healthy running first. Both detectors see the same samples through the daemon's engine, with the same debounce (raise after {} decisions, clear after {}). Model: {}. {runs} runs per joint and size; healthy running: {hours} h of ten-minute runs.",
             DecisionConfig::default().raise_after,
             DecisionConfig::default().clear_after,
             a.model
@@ -307,7 +321,7 @@ fn noise(a: &StudyArgs) -> Result<StudyResult> {
     let model = residual_model(&a.model)?;
     let mut rows = Vec::new();
     for (i, scale) in [0.5, 1.0, 2.0, 4.0].into_iter().enumerate() {
-        let mut s = setup(model.clone(), scale, a.threads);
+        let mut s = setup(model.clone(), scale, a);
         s.baseline = Some(commission(&s, COMMISSION_S, a.seed + i as u64)?);
         rows.push(row(
             format!("x{scale}"),
@@ -322,7 +336,7 @@ fn noise(a: &StudyArgs) -> Result<StudyResult> {
     Ok(StudyResult {
         kind: "noise".into(),
         description: format!(
-            "The optical noise scaled by 0.5, 1, 2 and 4 (x1 = 0.5 mm along / 0.12 mm across the line of sight, 0.05 deg); at each level the cell is commissioned on 60 s of healthy running, so both detectors know the noise. Offsets of 0.1 and 0.5 deg (pooled), {runs} runs per joint and size, random programs never used in training, onset 1-2 s into the run. Model: {}; it was trained at x1 only.",
+            "The optical noise scaled by 0.5, 1, 2 and 4 (x1 = 0.5 mm along / 0.12 mm across the line of sight, 0.05 deg); at each level the cell is commissioned on {COMMISSION_S} s of healthy running, so both detectors know the noise. Offsets of 0.1 and 0.5 deg (pooled), {runs} runs per joint and size, random programs never used in training, onset 1-2 s into the run. Model: {}; it was trained at x1 only.",
             a.model
         ),
         x_name: "noise scale".into(),
@@ -381,7 +395,7 @@ fn window(a: &StudyArgs) -> Result<StudyResult> {
         )?;
         let file = fitted.model;
         let model = Arc::new(InferenceModel::new(&file, [0; 32], &file.name)?);
-        let mut s = setup(model, 1.0, a.threads);
+        let mut s = setup(model, 1.0, a);
         s.baseline = Some(commission(&s, COMMISSION_S, a.seed)?);
         rows.push(row(
             format!("{w} samples"),
@@ -414,7 +428,7 @@ fn mismatch(a: &StudyArgs) -> Result<StudyResult> {
         commission_s: COMMISSION_S,
         seed: a.seed,
     };
-    let base = setup(residual_model(&a.model)?, 1.0, a.threads);
+    let base = setup(residual_model(&a.model)?, 1.0, a);
     let mut cells = Vec::new();
     for (i, c) in conditions().into_iter().enumerate() {
         eprintln!(
@@ -536,8 +550,15 @@ fn mismatch(a: &StudyArgs) -> Result<StudyResult> {
     Ok(StudyResult {
         kind: "mismatch".into(),
         description: format!(
-            "Each cell is commissioned on {COMMISSION_S} s of its own healthy running (a random program, the arm's DH deltas, base and tool registration and the stream delay fitted), then runs random programs never used in training with offsets of 0.1 and 0.5 deg (pooled in the table; the targets check 0.1 deg alone) starting 1-2 s into the run, {} runs per joint and size, and {} h of healthy running. The network is the shipped one ({}), not retrained per cell; both detectors see the same samples through the daemon's engine. Latencies count from the offset's true onset to the decision, so a camera that lags adds its delay.",
-            settings.runs, settings.hours, a.model
+            "Each cell is commissioned on {COMMISSION_S} s of its own healthy running (a random program; fitted: {}), then runs random programs never used in training with offsets of 0.1 and 0.5 deg (pooled in the table; the targets check 0.1 deg alone) starting 1-2 s into the run, {} runs per joint and size, and {} h of healthy running. The network is the shipped one ({}), not retrained per cell; both detectors see the same samples through the daemon's engine. Latencies count from the offset's true onset to the decision, so a camera that lags adds its delay.",
+            if a.registration_only {
+                "base and tool registration and the noise only, as before the arm's calibration (--registration-only)"
+            } else {
+                "the arm's DH deltas, base and tool registration, the stream delay and the noise"
+            },
+            settings.runs,
+            settings.hours,
+            a.model
         ),
         x_name: "cell (index in the list below)".into(),
         rows,

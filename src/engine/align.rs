@@ -3,7 +3,9 @@
 //! are read there, interpolated linearly between the two readings around it from a fixed ring
 //! of recent readings. When the pose's instant is newer than the newest joints (a negative
 //! delay: the joints lag), the pose waits in a fixed queue until the joints catch up, so that
-//! the decision is delayed instead of extrapolated. With no delay and one stamp for both, a
+//! the decision is delayed instead of extrapolated; only a lead of at most [`MAX_LEAD_NS`] (a
+//! delay estimated a few microseconds negative on a cell that has none) is extrapolated from
+//! the last two readings, rather than holding every decision back by a whole sample. With no delay and one stamp for both, a
 //! measurement passes unchanged (the same bits as without alignment). Fixed size, no
 //! allocation; a pose that cannot be paired (the start of a stream, a gap in the joints
 //! longer than [`MAX_JOINT_GAP_NS`], a full queue) is counted, never used.
@@ -16,6 +18,8 @@ pub const JOINT_HISTORY: usize = 64;
 pub const POSE_QUEUE: usize = 64;
 /// The longest stretch between two joint readings interpolated across, ns.
 pub const MAX_JOINT_GAP_NS: u64 = 50_000_000;
+/// The furthest past the newest joint reading a pose's instant is extrapolated to, ns.
+pub const MAX_LEAD_NS: u64 = 500_000;
 
 /// One joint reading.
 #[derive(Debug, Clone, Copy, Default)]
@@ -101,7 +105,7 @@ impl StreamAligner {
                 return Some(m);
             }
             let newest = self.newest_time()?;
-            if instant > newest {
+            if instant > newest.saturating_add(MAX_LEAD_NS) {
                 // The joints have not got there yet.
                 return None;
             }
@@ -129,11 +133,24 @@ impl StreamAligner {
         (self.len > 0).then(|| self.history[(self.head + JOINT_HISTORY - 1) % JOINT_HISTORY].t_ns)
     }
 
-    /// The joints at `t`, interpolated between the readings around it.
+    /// The joints at `t`, interpolated between the readings around it (or, up to
+    /// [`MAX_LEAD_NS`] past the newest, extrapolated from the last two).
     fn joints_at(&self, t: u64) -> Option<[f64; 6]> {
         let mut later = self.history[(self.head + JOINT_HISTORY - 1) % JOINT_HISTORY];
         if later.t_ns == t {
             return Some(later.q);
+        }
+        if t > later.t_ns {
+            if self.len < 2 {
+                return None;
+            }
+            let r = self.history[(self.head + JOINT_HISTORY - 2) % JOINT_HISTORY];
+            let span = later.t_ns - r.t_ns;
+            if span > MAX_JOINT_GAP_NS {
+                return None;
+            }
+            let w = (t - r.t_ns) as f64 / span as f64;
+            return Some(std::array::from_fn(|i| r.q[i] + w * (later.q[i] - r.q[i])));
         }
         for k in 2..=self.len {
             let r = self.history[(self.head + JOINT_HISTORY - k) % JOINT_HISTORY];
@@ -218,6 +235,25 @@ mod tests {
             assert!((x.joints.unwrap()[0] - want).abs() < 1e-9);
         }
         assert_eq!(released.len(), 48);
+    }
+
+    #[test]
+    fn a_lead_of_microseconds_is_extrapolated_not_waited_for() {
+        let mut a = StreamAligner::new(-0.011);
+        let mut n = 0;
+        for k in 0..20u64 {
+            let t = 100_000_000 + k * 4_000_000;
+            a.push(m(k, t, t, t as f64 / 1e6));
+            // Released with its own sample, from the second one on (two readings to go by).
+            if let Some(x) = a.pop() {
+                assert_eq!(x.seq, k);
+                let want = (x.sensor_time_ns + 11_000) as f64 / 1e6;
+                assert!((x.joints.unwrap()[0] - want).abs() < 1e-9);
+                n += 1;
+            }
+            assert_eq!(a.pop(), None);
+        }
+        assert_eq!((n, a.unpaired()), (19, 1));
     }
 
     #[test]

@@ -39,6 +39,8 @@ pub struct Setup {
     pub threads: usize,
     /// How the cell departs from the nominal one (the same cell in every run).
     pub cell: CellSpec,
+    /// How the cell is commissioned (default: everything, the arm's kinematics included).
+    pub commission: crate::baseline::CommissionOptions,
 }
 
 /// What one detector did in one run.
@@ -281,7 +283,7 @@ pub fn commission(
         &rows,
         &ToUr::IDENTITY,
         &RobotModel::ur10(),
-        crate::baseline::CommissionOptions::default(),
+        setup.commission,
         "study commissioning run",
         "-",
     )

@@ -233,6 +233,7 @@ fn the_combined_mismatch_cell_meets_the_targets_in_a_short_study() {
         baseline: None,
         threads: 2,
         cell: CellSpec::default(),
+        commission: CommissionOptions::default(),
     };
     let combined = conditions()
         .into_iter()

@@ -1,26 +1,20 @@
 //! The commissioning fit: Levenberg-Marquardt on the whitened pose residuals of a healthy
 //! recording, over the parameters of [`super::params`], each step taken only in the directions
-//! the recording identifies. The directions come from the eigen-decomposition of the
-//! column-scaled normal matrix: those with eigenvalues below [`RANK_TOL`] of the largest are
-//! dependent combinations and stay at the starting model. Which of them no recording could
-//! identify (the model's structural dependencies) is found the same way on generic
-//! configurations; a recording that leaves more unidentified, or whose calibrated model would be
-//! uncertain by more than [`PREDICTION_SD_LIMIT`] of the noise somewhere in its working range,
-//! is refused with what motion to add.
+//! the recording identifies ([`super::spectrum`]); the dependent combinations stay at the
+//! starting model. A recording that leaves more unidentified than the model's structural
+//! dependencies, or whose calibrated model would be uncertain by more than
+//! [`PREDICTION_SD_LIMIT`] of the noise somewhere in its working range, is refused with what
+//! motion to add.
 
-use nalgebra::{DMatrix, DVector, Matrix6, Rotation3, SymmetricEigen, Vector3, Vector6};
-use rand::rngs::ChaCha8Rng;
-use rand::{RngExt, SeedableRng};
+use nalgebra::{DMatrix, DVector, Matrix6, Rotation3, Vector3, Vector6};
 
 use super::ident::jacobian;
 use super::params::{Param, Scope, apply, parameters, values};
+use super::spectrum::{Spectrum, groups, joints_of, structural_spectrum, worst_prediction};
 use super::track::JointTrack;
 use crate::kin::{Joints, RobotModel};
 use crate::residual::{NoiseModel, residual};
 
-/// Eigenvalues of the scaled normal matrix below this share of the largest are dependent
-/// directions.
-pub const RANK_TOL: f64 = 1e-10;
 /// Largest standard deviation of the calibrated model's own error anywhere in the recording's
 /// joint ranges, in units of the per-sample noise: beyond it the recording does not pin the
 /// model down well enough for a detector that averages 50 samples.
@@ -31,9 +25,6 @@ pub const MAX_DELAY_MS: f64 = 100.0;
 pub const MIN_ROWS: usize = 1000;
 /// See [`MIN_ROWS`].
 pub const MIN_SECONDS: f64 = 20.0;
-/// Two parameters are reported as one dependent group when the projector onto the unidentified
-/// directions couples them by more than this.
-const COUPLING: f64 = 0.05;
 
 /// One measured pose of a recording.
 #[derive(Debug, Clone, Copy)]
@@ -174,14 +165,14 @@ struct Problem<'a> {
 
 impl Problem<'_> {
     /// Residuals (measured minus model) at the current state, one per usable observation, in
-    /// order, with each observation's joints.
-    fn residuals(&self, model: &RobotModel, delay_ms: f64) -> Vec<(Vector6<f64>, Joints)> {
+    /// order.
+    fn residuals(&self, model: &RobotModel, delay_ms: f64) -> Vec<Vector6<f64>> {
         let mut hint = 0;
         self.obs
             .iter()
             .filter_map(|o| {
                 let (q, _) = self.track.at(o.t_s - 1e-3 * delay_ms, &mut hint)?;
-                Some((residual(&o.position, &o.rotation, &model.fk(&q)), q))
+                Some(residual(&o.position, &o.rotation, &model.fk(&q)))
             })
             .collect()
     }
@@ -278,83 +269,6 @@ impl Problem<'_> {
     }
 }
 
-/// The column-scaled normal matrix's eigen-decomposition.
-struct Spectrum {
-    scale: DVector<f64>,
-    eig: SymmetricEigen<f64, nalgebra::Dyn>,
-    lambda_max: f64,
-}
-
-impl Spectrum {
-    fn of(a: &DMatrix<f64>) -> Self {
-        let np = a.nrows();
-        let scale = DVector::from_fn(np, |i, _| {
-            let d = a[(i, i)];
-            if d > 0.0 { d.sqrt() } else { 1.0 }
-        });
-        let scaled = DMatrix::from_fn(np, np, |i, j| a[(i, j)] / (scale[i] * scale[j]));
-        let eig = SymmetricEigen::new(scaled);
-        let lambda_max = eig.eigenvalues.iter().copied().fold(0.0, f64::max);
-        Spectrum {
-            scale,
-            eig,
-            lambda_max,
-        }
-    }
-
-    fn identified(&self, k: usize) -> bool {
-        self.eig.eigenvalues[k] > RANK_TOL * self.lambda_max
-    }
-
-    fn rank(&self) -> usize {
-        (0..self.eig.eigenvalues.len())
-            .filter(|&k| self.identified(k))
-            .count()
-    }
-
-    /// The damped step in the identified directions.
-    fn step(&self, b: &DVector<f64>, mu: f64) -> DVector<f64> {
-        let bs = b.component_div(&self.scale);
-        let mut d = DVector::zeros(b.len());
-        for k in 0..self.eig.eigenvalues.len() {
-            if !self.identified(k) {
-                continue;
-            }
-            let v = self.eig.eigenvectors.column(k);
-            d += v * (v.dot(&bs) / (self.eig.eigenvalues[k] + mu * self.lambda_max));
-        }
-        d.component_div(&self.scale)
-    }
-
-    /// The covariance of the estimate (whitened residuals: unit noise).
-    fn covariance(&self) -> DMatrix<f64> {
-        let np = self.scale.len();
-        let mut c = DMatrix::zeros(np, np);
-        for k in 0..np {
-            if !self.identified(k) {
-                continue;
-            }
-            let v = self.eig.eigenvectors.column(k);
-            c += v * v.transpose() / self.eig.eigenvalues[k];
-        }
-        DMatrix::from_fn(np, np, |i, j| c[(i, j)] / (self.scale[i] * self.scale[j]))
-    }
-
-    /// The projector onto the unidentified directions (scaled space).
-    fn null_projector(&self) -> DMatrix<f64> {
-        let np = self.scale.len();
-        let mut p = DMatrix::zeros(np, np);
-        for k in 0..np {
-            if self.identified(k) {
-                continue;
-            }
-            let v = self.eig.eigenvectors.column(k);
-            p += v * v.transpose();
-        }
-        p
-    }
-}
-
 /// Levenberg-Marquardt from `model`/`delay` under whitener `u`; returns the iterations taken.
 fn minimise(
     prob: &Problem,
@@ -395,12 +309,12 @@ fn minimise(
 }
 
 /// The residual covariance and per-axis RMS of residuals.
-fn stats(rs: &[(Vector6<f64>, Joints)]) -> (NoiseModel, [f64; 6]) {
+fn stats(rs: &[Vector6<f64>]) -> (NoiseModel, [f64; 6]) {
     let n = rs.len().max(2) as f64;
-    let mean = rs.iter().fold(Vector6::zeros(), |a, (r, _)| a + r) / n;
+    let mean = rs.iter().fold(Vector6::zeros(), |a, r| a + r) / n;
     let mut cov = [[0.0; 6]; 6];
     let mut ms = [0.0; 6];
-    for (r, _) in rs {
+    for r in rs {
         let d = r - mean;
         for a in 0..6 {
             ms[a] += r[a] * r[a] / n;
@@ -410,100 +324,6 @@ fn stats(rs: &[(Vector6<f64>, Joints)]) -> (NoiseModel, [f64; 6]) {
         }
     }
     (NoiseModel { covariance: cov }, ms.map(f64::sqrt))
-}
-
-/// Joints (1-based) sorted by their share of the given directions (scaled-space vectors),
-/// the leading ones that make up most of it, as "2, 3".
-fn joints_of(params: &[Param], dirs: &[DVector<f64>]) -> String {
-    let mut share = [0.0f64; 7];
-    for v in dirs {
-        for (k, p) in params.iter().enumerate() {
-            share[p.joint().unwrap_or(0)] += v[k] * v[k];
-        }
-    }
-    let total: f64 = share[1..].iter().sum();
-    let mut idx: Vec<usize> = (1..=6).collect();
-    idx.sort_by(|a, b| share[*b].total_cmp(&share[*a]));
-    let mut out = Vec::new();
-    let mut acc = 0.0;
-    for j in idx {
-        if acc >= 0.7 * total || share[j] <= 0.0 {
-            break;
-        }
-        acc += share[j];
-        out.push(j.to_string());
-    }
-    if out.is_empty() {
-        "none (base and tool)".into()
-    } else {
-        out.join(", ")
-    }
-}
-
-/// Generic configurations (the arm's every joint anywhere): what no recording can identify.
-fn structural_spectrum(model: &RobotModel, params: &[Param], u: &Matrix6<f64>) -> Spectrum {
-    let mut rng = ChaCha8Rng::seed_from_u64(0x5eed_ca11);
-    let obs: Vec<(Joints, f64)> = (0..400)
-        .map(|k| {
-            (
-                std::array::from_fn(|_| rng.random_range(-175.0..175.0)),
-                k as f64,
-            )
-        })
-        .collect();
-    spectrum_at(model, params, u, obs.iter().map(|o| o.0))
-}
-
-/// The scaled normal matrix's spectrum of a set of configurations (no delay column).
-fn spectrum_at(
-    model: &RobotModel,
-    params: &[Param],
-    u: &Matrix6<f64>,
-    configs: impl Iterator<Item = Joints>,
-) -> Spectrum {
-    let np = params.len();
-    let mut a = DMatrix::<f64>::zeros(np, np);
-    let mut cols = vec![[0.0; 6]; np];
-    let mut h = DMatrix::<f64>::zeros(6, np);
-    for q in configs {
-        jacobian(model, &q, &[0.0; 6], params, &mut cols);
-        for (c, col) in cols.iter().enumerate() {
-            h.set_column(c, &(u * Vector6::from_column_slice(col)));
-        }
-        a += h.transpose() * &h;
-    }
-    Spectrum::of(&a)
-}
-
-/// Groups of parameters coupled by a null projector.
-fn groups(params: &[Param], p: &DMatrix<f64>) -> Vec<Vec<String>> {
-    let np = params.len();
-    let mut group: Vec<Option<usize>> = vec![None; np];
-    let mut out: Vec<Vec<usize>> = Vec::new();
-    for i in 0..np {
-        if p[(i, i)] <= COUPLING || group[i].is_some() {
-            continue;
-        }
-        let g = out.len();
-        let mut members = vec![i];
-        group[i] = Some(g);
-        let mut k = 0;
-        while k < members.len() {
-            let m = members[k];
-            for j in 0..np {
-                if group[j].is_none() && p[(j, j)] > COUPLING && p[(m, j)].abs() > COUPLING {
-                    group[j] = Some(g);
-                    members.push(j);
-                }
-            }
-            k += 1;
-        }
-        members.sort_unstable();
-        out.push(members);
-    }
-    out.into_iter()
-        .map(|g| g.into_iter().map(|i| params[i].name()).collect())
-        .collect()
 }
 
 /// Fits `start` (in the UR joint convention) to a healthy recording: observations and the
@@ -677,52 +497,13 @@ fn coarse_delay(prob: &Problem, model: &RobotModel, u: &Matrix6<f64>) -> f64 {
     best.1
 }
 
-/// The largest standard deviation (noise sigmas) of the fitted model's pose over
-/// configurations drawn within each joint's recorded range.
-fn worst_prediction(
-    model: &RobotModel,
-    params: &[Param],
-    u: &Matrix6<f64>,
-    cov: &DMatrix<f64>,
-    track: &JointTrack,
-) -> f64 {
-    let bounds = track.bounds();
-    let mut rng = ChaCha8Rng::seed_from_u64(0x9e7d_1c70);
-    let np = params.len();
-    let mut cols = vec![[0.0; 6]; np];
-    let mut h = DMatrix::<f64>::zeros(6, np);
-    let mut worst: f64 = 0.0;
-    for _ in 0..300 {
-        let q: Joints = std::array::from_fn(|i| {
-            let (lo, hi) = bounds[i];
-            if hi > lo {
-                rng.random_range(lo..hi)
-            } else {
-                lo
-            }
-        });
-        jacobian(model, &q, &[0.0; 6], params, &mut cols);
-        for (c, col) in cols.iter().enumerate() {
-            let col = if params[c] == Param::Delay {
-                [0.0; 6]
-            } else {
-                *col
-            };
-            h.set_column(c, &(u * Vector6::from_column_slice(&col)));
-        }
-        let v = &h * cov * h.transpose();
-        for r in 0..6 {
-            worst = worst.max(v[(r, r)].max(0.0).sqrt());
-        }
-    }
-    worst
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::emulator::{ArmSpec, CellSpec, Emulator, EmulatorConfig, Program};
     use crate::kin::FrameSpec;
+    use rand::rngs::ChaCha8Rng;
+    use rand::{RngExt, SeedableRng};
 
     /// A healthy recording of an emulated cell: observations and the joint track.
     pub(crate) fn record(

@@ -12,6 +12,7 @@
 pub mod fit;
 pub mod ident;
 pub mod params;
+pub mod spectrum;
 pub mod track;
 pub mod ur_calibration;
 

@@ -283,6 +283,33 @@ fn bad_feeds_are_reported_and_counted() {
         "",
     );
     assert!(text(&out.stderr).contains("none.json"));
+    // A feed whose joints are in a convention nothing can convert is refused, naming it.
+    let alien = dir.file("alien.toml");
+    let mut model = jointwatch::kin::RobotModel::ur10();
+    model.convention = None;
+    model.joints[1].offset_deg = 45.0;
+    std::fs::write(&alien, model.to_toml()).unwrap();
+    for (name, declared) in [
+        ("bogus.csv", "bogus".to_string()),
+        ("alien.csv", alien.clone()),
+    ] {
+        let f = dir.file(name);
+        let body = std::fs::read_to_string(&clean).unwrap();
+        std::fs::write(
+            &f,
+            body.replacen("# model: ur10-paper", &format!("# model: {declared}"), 1),
+        )
+        .unwrap();
+        let out = jw(&["diagnose", &f], "");
+        assert_eq!(out.status.code(), Some(2), "{name}");
+        let e = text(&out.stderr);
+        assert!(
+            e.contains(&format!("declares '# model: {declared}'")),
+            "{e}"
+        );
+    }
+    let e = text(&jw(&["diagnose", &dir.file("alien.csv")], "").stderr);
+    assert!(e.contains("cannot tell its joint convention"), "{e}");
 }
 
 /// `commission` refuses what it cannot use, with exit code 2 and a reason, and writes nothing;

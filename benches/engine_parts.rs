@@ -2,7 +2,9 @@
 //! step's time goes: the sample check, the chain's frames, the residual, the projections, the
 //! residual state's push (frames, projections, ring), the scores and features of a window, and
 //! the whole step (on a healthy arm, where the gate decides without the network) in the same
-//! run. `cargo bench --bench engine_parts`.
+//! run; and the whole step on a commissioned cell (an arm 2 mm off its table, a camera 6 ms
+//! late: the calibrated chain with its tilts, every pose paired with interpolated joints).
+//! `cargo bench --bench engine_parts`.
 
 use std::hint::black_box;
 use std::sync::Arc;
@@ -100,5 +102,81 @@ fn parts(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, parts);
+/// The whole step on a commissioned cell whose pose lags its joints by 6 ms.
+fn commissioned(c: &mut Criterion) {
+    use jointwatch::baseline::{Baseline, CommissionOptions};
+    use jointwatch::convert::{Stamps, row_from_frame, sample_from_frame};
+    use jointwatch::emulator::{ArmSpec, CellSpec, Emulator, EmulatorConfig, Program};
+    use jointwatch::kin::ToUr;
+    let model = RobotModel::ur10();
+    let cfg = EmulatorConfig {
+        cell: CellSpec {
+            arm: ArmSpec::DhError {
+                mm: 2.0,
+                deg: 0.1,
+                seed: 1,
+            },
+            stream_delay_ms: 6.0,
+            ..CellSpec::default()
+        },
+        ..EmulatorConfig::realistic(model.clone(), 250.0, 2)
+    };
+    let mut e = Emulator::new(cfg, Program::random(&model, 2, 60.0)).unwrap();
+    let frames: Vec<_> = (0..30_000 + N).map(|_| e.next_frame()).collect();
+    let rows: Vec<_> = frames[..30_000].iter().map(row_from_frame).collect();
+    let b = Baseline::commission(
+        &rows,
+        &ToUr::IDENTITY,
+        &model,
+        CommissionOptions::default(),
+        "bench",
+        "-",
+    )
+    .unwrap();
+    let input: Vec<_> = frames[30_000..]
+        .iter()
+        .enumerate()
+        .map(|(k, f)| {
+            let t = 1_000_000_000 + k as u64 * 4_000_000;
+            sample_from_frame(f, 1, k as u64, Stamps::same(t), t, 0, &ToUr::IDENTITY)
+        })
+        .collect();
+    let net = Arc::new(load_model("builtin:residual").unwrap());
+    let mut engine = RobotEngine::with_baseline(
+        1,
+        net,
+        DecisionConfig::default(),
+        0,
+        Some(&b),
+        jointwatch::engine::Detector::Network,
+    )
+    .unwrap();
+    for s in &input[..200] {
+        let _ = engine.process(s, s.sensor_time_ns, &mut |_| {});
+    }
+    let mut i = 200usize;
+    let mut seq = 200u64;
+    c.bench_function(
+        "whole engine step (commissioned cell: calibrated chain, 6 ms delay)",
+        |bch| {
+            bch.iter(|| {
+                let mut s = input[i];
+                s.seq = seq;
+                s.sensor_time_ns = 1_000_000_000 + seq * 4_000_000;
+                seq += 1;
+                i = if i + 1 == N { 200 } else { i + 1 };
+                let mut events = 0u32;
+                let _ = engine.process(black_box(&s), s.sensor_time_ns, &mut |_| events += 1);
+                events
+            })
+        },
+    );
+    assert_eq!(
+        engine.raised_joint(),
+        0,
+        "the commissioned cell stays healthy"
+    );
+}
+
+criterion_group!(benches, parts, commissioned);
 criterion_main!(benches);

@@ -69,9 +69,28 @@ impl StreamAligner {
         self.q_len = 0;
     }
 
-    /// Takes a measurement (with joints) in; then [`Self::pop`] hands out those ready.
+    /// Takes a measurement in and, when it needs no pairing (no delay, one stamp for pose and
+    /// joints, nothing waiting before it), hands it straight back: the common case costs no
+    /// trip through the queue and no history. Otherwise it queues it; [`Self::pop`] then hands out those ready.
     #[inline]
-    pub fn push(&mut self, m: Measurement) {
+    pub fn push_or_pass(&mut self, m: Measurement) -> Option<Measurement> {
+        if self.delay_ns == 0
+            && self.q_len == 0
+            && m.joints.is_some()
+            && m.joints_time_ns == m.sensor_time_ns
+        {
+            // Nothing will be interpolated from it: the history starts afresh if stamps ever
+            // come apart (the first such pose then counts as unpaired).
+            self.len = 0;
+            return Some(m);
+        }
+        self.push(m);
+        None
+    }
+
+    /// Keeps a measurement's joints in the history.
+    #[inline]
+    fn remember(&mut self, m: &Measurement) {
         if let Some(q) = m.joints {
             let newest = self.newest_time();
             if newest.is_none_or(|t| m.joints_time_ns > t) {
@@ -83,6 +102,12 @@ impl StreamAligner {
                 self.len = (self.len + 1).min(JOINT_HISTORY);
             }
         }
+    }
+
+    /// Takes a measurement (with joints) in; then [`Self::pop`] hands out those ready.
+    #[inline]
+    pub fn push(&mut self, m: Measurement) {
+        self.remember(&m);
         if self.q_len == POSE_QUEUE {
             self.q_head = (self.q_head + 1) % POSE_QUEUE;
             self.q_len -= 1;
@@ -187,8 +212,12 @@ mod tests {
         let mut a = StreamAligner::new(0.0);
         for k in 0..200u64 {
             let x = m(k, 1_000 + k * 4_000_000, 1_000 + k * 4_000_000, k as f64);
-            a.push(x);
-            assert_eq!(a.pop(), Some(x));
+            if k % 2 == 0 {
+                assert_eq!(a.push_or_pass(x), Some(x));
+            } else {
+                a.push(x);
+                assert_eq!(a.pop(), Some(x));
+            }
             assert_eq!(a.pop(), None);
         }
         assert_eq!(a.unpaired(), 0);

@@ -278,7 +278,12 @@ impl RobotEngine {
             }
             return Ok(());
         };
-        align.push(m);
+        if let Some(m) = align.push_or_pass(m) {
+            if let Some(e) = self.step(&m, now_ns) {
+                emit(e);
+            }
+            return Ok(());
+        }
         while let Some(paired) = self.align.as_mut().and_then(StreamAligner::pop) {
             if let Some(e) = self.step(&paired, now_ns) {
                 emit(e);

@@ -66,8 +66,12 @@ pub struct Chain {
     base: Pose,
     /// The tool frame; `None` when the model has none (the flange is the tool point).
     tool: Option<Pose>,
-    /// Per link: sin alpha, cos alpha, a, d, zero offset (deg), sin beta, cos beta.
-    links: [[f64; 7]; 6],
+    /// Per link: sin alpha, cos alpha, a, d, zero offset (deg).
+    links: [[f64; 5]; 6],
+    /// Per link: sin and cos of the Hayati tilt beta.
+    tilts: [[f64; 2]; 6],
+    /// Whether any link is tilted (a calibrated table); nominal tables take the plain path.
+    tilted: bool,
 }
 
 impl Chain {
@@ -81,22 +85,51 @@ impl Chain {
                 // In degrees, so that a twist of a whole number of quarter turns (every UR
                 // link's) has its sine and cosine exactly 0 and +-1.
                 let (sa, ca) = super::trig::sin_cos_deg(j.alpha_deg);
-                let (sb, cb) = super::trig::sin_cos_deg(j.beta_deg);
-                [sa, ca, j.a_mm, j.d_mm, j.offset_deg, sb, cb]
+                [sa, ca, j.a_mm, j.d_mm, j.offset_deg]
             }),
+            tilts: std::array::from_fn(|i| {
+                let (sb, cb) = super::trig::sin_cos_deg(m.joints[i].beta_deg);
+                [sb, cb]
+            }),
+            tilted: m.joints.iter().any(|j| j.beta_deg != 0.0),
         }
     }
 
-    /// All frames at `q`.
+    /// All frames at `q`. A table with Hayati tilts takes its own copy of the chain, out of
+    /// line, in which every link applies its tilt (an untilted link's is exactly the identity);
+    /// a nominal one never meets the tilt at all.
     #[inline]
     pub fn frames(&self, q: &Joints) -> ChainFrames {
+        if self.tilted {
+            return self.frames_tilted(q);
+        }
         let theta: [f64; 6] = std::array::from_fn(|i| q[i] + self.links[i][4]);
         let (sin, cos) = super::trig::sin_cos_deg_n(&theta);
         // Unrolled, each frame from the previous one's value (not reloaded from the array).
         let link = |i: usize, f: &Pose| {
-            let [sa, ca, a, d, _, sb, cb] = self.links[i];
-            let f = apply_link(f, sin[i], cos[i], sa, ca, a, d);
-            if sb == 0.0 { f } else { apply_tilt(&f, sb, cb) }
+            let [sa, ca, a, d, _] = self.links[i];
+            apply_link(f, sin[i], cos[i], sa, ca, a, d)
+        };
+        let f1 = link(0, &self.base);
+        let f2 = link(1, &f1);
+        let f3 = link(2, &f2);
+        let f4 = link(3, &f3);
+        let f5 = link(4, &f4);
+        let f6 = link(5, &f5);
+        ChainFrames {
+            joint: [self.base, f1, f2, f3, f4, f5, f6],
+            tool: self.tool.map_or(f6, |t| f6 * t),
+        }
+    }
+
+    #[inline(never)]
+    fn frames_tilted(&self, q: &Joints) -> ChainFrames {
+        let theta: [f64; 6] = std::array::from_fn(|i| q[i] + self.links[i][4]);
+        let (sin, cos) = super::trig::sin_cos_deg_n(&theta);
+        let link = |i: usize, f: &Pose| {
+            let [sa, ca, a, d, _] = self.links[i];
+            let [sb, cb] = self.tilts[i];
+            apply_tilt(&apply_link(f, sin[i], cos[i], sa, ca, a, d), sb, cb)
         };
         let f1 = link(0, &self.base);
         let f2 = link(1, &f1);
@@ -144,8 +177,7 @@ fn apply_link(frame: &Pose, st: f64, ct: f64, sa: f64, ca: f64, a: f64, d: f64) 
 }
 
 /// `frame * Ry(beta)`: `x' = cb x - sb z`, `z' = sb x + cb z` (a calibrated link's Hayati
-/// tilt; nominal tables have none, and whether a link has one never changes, so the branch
-/// that skips it is always predicted).
+/// tilt; with beta = 0 exactly the frame itself).
 #[inline(always)]
 fn apply_tilt(frame: &Pose, sb: f64, cb: f64) -> Pose {
     let r = frame.rotation.matrix();

@@ -14,7 +14,7 @@ fn joints(row: &std::collections::HashMap<String, String>) -> Joints {
 #[test]
 fn table_ii_is_reproduced_to_a_micrometre() {
     let m = RobotModel::ur10_paper();
-    let rows = read_csv("../shared/data/paper_table2.csv");
+    let rows = read_csv("tests/data/paper_table2.csv");
     assert_eq!(rows.len(), 2);
     for row in &rows {
         let pose = m.fk(&joints(row));
@@ -154,8 +154,8 @@ proptest! {
 }
 
 #[test]
-fn embedded_table_iv_matches_the_shared_csv() {
-    let rows = read_csv("../shared/data/paper_table4.csv");
+fn embedded_table_iv_matches_the_papers_table() {
+    let rows = read_csv("tests/data/paper_table4.csv");
     assert_eq!(rows.len(), 9);
     for (row, &(f, d, psi)) in rows
         .iter()

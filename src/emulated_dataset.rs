@@ -289,4 +289,26 @@ mod tests {
         other.seed = 6;
         assert!(a != other.to_feed_bytes().unwrap());
     }
+
+    /// A cell whose camera lags, stamped apart and jittered, still gives a feed every reader
+    /// takes: times increasing across the classes, the joints' own stamps in their column.
+    #[test]
+    fn a_lagging_jittered_cell_gives_a_clean_feed() {
+        let mut s = spec();
+        s.cell = CellSpec {
+            stream_delay_ms: 5.0,
+            stamp_apart: true,
+            jitter_ms: 0.3,
+            ..CellSpec::default()
+        };
+        let bytes = s.to_feed_bytes().unwrap();
+        let feed = crate::feed::Feed::from_reader(
+            crate::feed::FeedReader::new(bytes.as_slice(), "mem").unwrap(),
+            crate::feed::BadRows::Strict,
+        )
+        .unwrap();
+        assert!(feed.rows.len() > 7 * 235, "{}", feed.rows.len());
+        assert!(feed.rows.iter().all(|r| r.joints_t_s.is_some()));
+        assert!(feed.meta.get("cell").unwrap().contains("stamped apart"));
+    }
 }

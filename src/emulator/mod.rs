@@ -233,6 +233,11 @@ impl Emulator {
     pub fn next_frame(&mut self) -> EmulatedFrame {
         loop {
             let f = self.next_tick();
+            // The camera starts at t = 0: a pose stamped before it (its instant before the
+            // start, or jitter) is not there.
+            if f.t_s < 0.0 {
+                continue;
+            }
             let drop = self.cfg.cell.drop_rate;
             if drop == 0.0 || self.cell_rng.random::<f64>() >= drop {
                 return f;
@@ -313,6 +318,7 @@ impl Emulator {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector3;
 
     fn quiet(faults: Vec<FaultSpec>) -> EmulatorConfig {
         EmulatorConfig {
@@ -384,6 +390,32 @@ mod tests {
             let want = m.fk(&q);
             let d = (nalgebra::Vector3::from(f.position_mm) - want.translation.vector).norm();
             assert!(d < 1e-6, "t {}: {d}", f.t_s);
+        }
+    }
+
+    #[test]
+    fn a_lagging_camera_stamped_apart_starts_at_zero_and_shows_the_past() {
+        let m = RobotModel::ur10();
+        let mut cfg = quiet(vec![]);
+        cfg.cell = CellSpec {
+            stream_delay_ms: 6.0,
+            stamp_apart: true,
+            jitter_ms: 0.3,
+            ..CellSpec::default()
+        };
+        let mut e = Emulator::new(cfg, Program::random(&m, 3, 60.0)).unwrap();
+        let mut twin = Program::random(&m, 3, 60.0);
+        let mut last = f64::NEG_INFINITY;
+        for _ in 0..500 {
+            let f = e.next_frame();
+            assert!(f.t_s >= 0.0 && f.t_s > last, "{} after {last}", f.t_s);
+            last = f.t_s;
+            // The joints are the program's at their stamp; the pose the program's 6 ms before.
+            let tj = f.joints_t_s.unwrap();
+            assert_eq!(f.q_reported, twin.at(tj));
+            let shown = m.fk(&Program::random(&m, 3, 60.0).at(tj - 0.006));
+            let d = (Vector3::from(f.position_mm) - shown.translation.vector).norm();
+            assert!(d < 1e-6, "{d}");
         }
     }
 

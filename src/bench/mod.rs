@@ -136,10 +136,21 @@ impl BenchChild {
 
     /// Waits for it to end by itself (up to `timeout`) and returns its stdout.
     pub fn finish(mut self, timeout: std::time::Duration) -> Result<String, BenchError> {
-        let status = self
-            .guard
-            .wait_timeout(timeout)
-            .ok_or_else(|| child_err(&self.what, "did not end by itself"))?;
+        let Some(status) = self.guard.wait_timeout(timeout) else {
+            // Asked to end, it prints what it counted: say that with the error.
+            self.guard.stop(std::time::Duration::from_secs(5));
+            let mut out = String::new();
+            if let Some(o) = self.guard.child_mut().stdout.as_mut() {
+                let _ = o.read_to_string(&mut out);
+            }
+            return Err(child_err(
+                &self.what,
+                format!(
+                    "did not end by itself; asked to, it reported: {}",
+                    out.trim()
+                ),
+            ));
+        };
         let mut out = String::new();
         if let Some(o) = self.guard.child_mut().stdout.as_mut() {
             o.read_to_string(&mut out)

@@ -172,6 +172,10 @@ pub fn run(
                     }
                 }
                 Ok(Woken::Timeout | Woken::Interrupted) => {
+                    // As the daemon: a missed wake-up costs at most the timeout.
+                    for p in &mut ports {
+                        p.drain(every, &mut sum);
+                    }
                     if node.wait(Duration::ZERO).is_err() {
                         break;
                     }

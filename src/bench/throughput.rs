@@ -285,11 +285,19 @@ fn saturated(
     await_start(&mut child, &subs)?;
     let mut pubs = publishers(&dom.config, &robots)?;
     let mut acked = vec![0u64; robots.len()];
-    let done = |acked: &[u64]| acked.iter().all(|a| a + ACK_EVERY > n);
+    // Done when every sample is out and acknowledged up to the last tick (the daemon
+    // acknowledges every ACK_EVERY-th): acknowledgements can catch up with a publisher that a
+    // loaded machine holds back, so they alone do not say that everything was sent.
+    let done = |acked: &[u64], pubs: &[PosePublisher]| {
+        acked
+            .iter()
+            .zip(pubs)
+            .all(|(a, p)| p.sent() == n && a + ACK_EVERY > n)
+    };
     let cpu0 = process_cpu_seconds(child.pid()).unwrap_or(0.0);
     let t0 = monotonic_ns();
     let mut idle = 0u64;
-    while !done(&acked) {
+    while !done(&acked, &pubs) {
         let mut progress = false;
         for (i, p) in pubs.iter_mut().enumerate() {
             let in_flight = p.sent() - acked[i];

@@ -307,7 +307,15 @@ impl Daemon {
                     wakeups = wakeups.wrapping_add(1);
                     wakeups % 1024 == 0
                 }
-                Woken::Timeout | Woken::Interrupted => true,
+                Woken::Timeout | Woken::Interrupted => {
+                    // A wake-up that never came (a notification the kernel dropped, a
+                    // listener that missed one) must not leave samples queued: look at every
+                    // robot at least every 100 ms.
+                    for r in &mut self.robots {
+                        r.drain(monotonic_ns);
+                    }
+                    true
+                }
             };
             self.housekeeping(
                 monotonic_ns(),

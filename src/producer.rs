@@ -164,13 +164,17 @@ impl PosePublisher {
 
     /// Sleeps until `deadline_ns` (CLOCK_MONOTONIC); false when a termination signal arrived.
     pub fn wait_until(&self, deadline_ns: u64) -> bool {
-        let now = monotonic_ns();
-        let d = if deadline_ns > now {
-            Duration::from_nanos(deadline_ns - now)
-        } else {
-            Duration::ZERO
-        };
-        self.node.wait(d).is_ok()
+        loop {
+            let now = monotonic_ns();
+            let d = Duration::from_nanos(deadline_ns.saturating_sub(now));
+            if !jointwatch_ipc::signal::sleep_unless_terminated(&self.node, d) {
+                return false;
+            }
+            // A signal other than a termination request may have cut the sleep short.
+            if monotonic_ns() >= deadline_ns {
+                return true;
+            }
+        }
     }
 }
 

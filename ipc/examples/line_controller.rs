@@ -6,6 +6,7 @@
 //! ```
 
 use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
 use jointwatch_ipc::{DomainConfig, EventKind, RobotName, services, time::monotonic_ns};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -42,7 +43,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         CallbackProgression::Continue
     };
-    // Returns on SIGINT / SIGTERM.
-    waitset.wait_and_process(on_wakeup)?;
+    // `wait_and_process` also returns when any other signal interrupts the wait (SIGCONT after
+    // a stop, a debugger): only SIGINT / SIGTERM (a termination request) ends the client.
+    let mut on_wakeup = on_wakeup;
+    while waitset.wait_and_process(&mut on_wakeup)? != WaitSetRunResult::TerminationRequest {}
     Ok(())
 }

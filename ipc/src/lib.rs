@@ -8,6 +8,7 @@
 
 pub mod domain;
 pub mod services;
+pub mod signal;
 pub mod time;
 pub mod wire;
 

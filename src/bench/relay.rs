@@ -7,8 +7,6 @@
 //! event mode it waits as the daemon does (epoll on the listeners' descriptors), so that the
 //! comparison isolates jointwatch's own work.
 
-use std::time::Duration;
-
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use jointwatch_ipc::time::monotonic_ns;
@@ -154,7 +152,7 @@ pub fn run(
                     p.drain(every, &mut sum);
                 }
                 spins = spins.wrapping_add(1);
-                if spins % 1024 == 0 && node.wait(Duration::ZERO).is_err() {
+                if spins % 1024 == 0 && jointwatch_ipc::signal::termination_requested(&node) {
                     break;
                 }
                 std::hint::spin_loop();
@@ -176,7 +174,7 @@ pub fn run(
                     for p in &mut ports {
                         p.drain(every, &mut sum);
                     }
-                    if node.wait(Duration::ZERO).is_err() {
+                    if jointwatch_ipc::signal::termination_requested(&node) {
                         break;
                     }
                 }

@@ -184,10 +184,10 @@ pub fn run(a: WatchArgs) -> Result<ExitCode> {
         if let Some(code) = exit {
             return Ok(ExitCode::from(code));
         }
-        if matches!(
-            r,
-            WaitSetRunResult::Interrupt | WaitSetRunResult::TerminationRequest
-        ) {
+        // Only SIGINT or SIGTERM ends the watch (the next wait reports it as a termination
+        // request); any other signal that interrupted the wait (SIGCONT after a stop, a
+        // debugger) goes on watching.
+        if r == WaitSetRunResult::TerminationRequest {
             return Ok(ExitCode::SUCCESS);
         }
     }

@@ -324,7 +324,7 @@ impl Daemon {
                 &mut next_status,
                 watchdog,
             );
-            if check_signal && self.node.wait(Duration::ZERO).is_err() {
+            if check_signal && jointwatch_ipc::signal::termination_requested(&self.node) {
                 return Ok("signal");
             }
             if self.samples_done() {
@@ -386,7 +386,7 @@ impl Daemon {
                     &mut next_status,
                     watchdog,
                 );
-                if self.node.wait(Duration::ZERO).is_err() {
+                if jointwatch_ipc::signal::termination_requested(&self.node) {
                     return "signal";
                 }
             }

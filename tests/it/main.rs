@@ -3,6 +3,7 @@
 mod bench;
 mod cli;
 mod deploy;
+mod faults;
 mod kin_reference;
 mod pipeline;
 mod residual;

@@ -15,12 +15,12 @@ use serde_json::Value;
 use crate::cli::TempDir;
 
 /// One test's private domain; removes its leftovers when dropped (after its processes).
-struct Cell {
+pub(crate) struct Cell {
     domain: String,
 }
 
 impl Cell {
-    fn new(test: &str) -> Self {
+    pub(crate) fn new(test: &str) -> Self {
         // What a crashed earlier run of this test left behind.
         DomainConfig::remove_leftovers_of_dead(&format!("jwt_{test}"), None);
         Cell {
@@ -28,7 +28,7 @@ impl Cell {
         }
     }
 
-    fn cmd(&self, args: &[&str]) -> Command {
+    pub(crate) fn cmd(&self, args: &[&str]) -> Command {
         let mut c = Command::new(env!("CARGO_BIN_EXE_jointwatch"));
         c.args(args)
             .env("JOINTWATCH_DOMAIN", &self.domain)
@@ -39,12 +39,12 @@ impl Cell {
         c
     }
 
-    fn spawn(&self, name: &str, args: &[&str]) -> ChildGuard {
+    pub(crate) fn spawn(&self, name: &str, args: &[&str]) -> ChildGuard {
         ChildGuard::spawn(name, &mut self.cmd(args)).expect("the binary starts")
     }
 
     /// Spawns a process whose stdout lines arrive on a channel.
-    fn spawn_lines(&self, name: &str, args: &[&str]) -> (ChildGuard, Receiver<String>) {
+    pub(crate) fn spawn_lines(&self, name: &str, args: &[&str]) -> (ChildGuard, Receiver<String>) {
         let mut g = self.spawn(name, args);
         let out = g.child_mut().stdout.take().unwrap();
         let (tx, rx) = unbounded();
@@ -58,11 +58,11 @@ impl Cell {
         (g, rx)
     }
 
-    fn ipc(&self) -> DomainConfig {
+    pub(crate) fn ipc(&self) -> DomainConfig {
         DomainConfig::new(&self.domain)
     }
 
-    fn daemon(&self, robot: &str, extra: &[&str]) -> ChildGuard {
+    pub(crate) fn daemon(&self, robot: &str, extra: &[&str]) -> ChildGuard {
         let mut args = vec!["daemon", "--robot", robot, "--json"];
         args.extend_from_slice(extra);
         let d = self.spawn("daemon", &args);
@@ -78,7 +78,7 @@ impl Drop for Cell {
 }
 
 /// Waits until the daemon has created the robot's fault service (its ports are up).
-fn wait_for_service(domain: &DomainConfig, robot: &str) {
+pub(crate) fn wait_for_service(domain: &DomainConfig, robot: &str) {
     use iceoryx2::prelude::*;
     let end = Instant::now() + Duration::from_secs(10);
     let name = ServiceName::new(&jointwatch_ipc::services::status_name(
@@ -102,7 +102,7 @@ fn wait_for_service(domain: &DomainConfig, robot: &str) {
     panic!("the daemon did not come up within 10 s");
 }
 
-fn json_lines(rx: &Receiver<String>, until: Duration) -> Vec<Value> {
+pub(crate) fn json_lines(rx: &Receiver<String>, until: Duration) -> Vec<Value> {
     let end = Instant::now() + until;
     let mut out = Vec::new();
     while let Ok(l) = rx.recv_deadline(end) {
@@ -114,7 +114,7 @@ fn json_lines(rx: &Receiver<String>, until: Duration) -> Vec<Value> {
 }
 
 /// Reads lines until one satisfies `pred` (returns it) or the time is up.
-fn wait_line(
+pub(crate) fn wait_line(
     rx: &Receiver<String>,
     until: Duration,
     pred: impl Fn(&Value) -> bool,
@@ -130,7 +130,7 @@ fn wait_line(
     None
 }
 
-fn kinds(events: &[Value], kind: &str) -> Vec<u64> {
+pub(crate) fn kinds(events: &[Value], kind: &str) -> Vec<u64> {
     events
         .iter()
         .filter(|e| e["kind"] == kind)
@@ -138,7 +138,7 @@ fn kinds(events: &[Value], kind: &str) -> Vec<u64> {
         .collect()
 }
 
-fn finish(mut daemon: ChildGuard) -> Value {
+pub(crate) fn finish(mut daemon: ChildGuard) -> Value {
     daemon.stop(Duration::from_secs(5));
     let out = daemon.into_child().wait_with_output().unwrap();
     serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {

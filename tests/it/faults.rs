@@ -1,0 +1,68 @@
+//! Fault injection on the running processes, as a deployment meets it: signals that are not a
+//! request to end (SIGCONT, SIGSTOP and SIGCONT), against the one that is (SIGTERM). Each test
+//! in its own iceoryx2 domain, its processes behind guards that kill them on drop.
+
+use std::time::Duration;
+
+use serde_json::Value;
+
+use crate::pipeline::{Cell, wait_line};
+
+fn samples_in(v: &Value) -> u64 {
+    v["samples_in"].as_u64().unwrap_or(0)
+}
+
+/// A stopped and continued process, or one that merely gets a SIGCONT (a debugger's attach,
+/// `kill -CONT`), goes on: producer, daemon and watcher. Only SIGTERM ends each, with exit 0.
+#[test]
+fn only_a_termination_request_ends_producer_daemon_and_watcher() {
+    let cell = Cell::new("signals");
+    let mut daemon = cell.daemon("rsig", &["--status-interval-ms", "100"]);
+    let (mut watch, rx) = cell.spawn_lines("watch", &["watch", "--robot", "rsig", "--json"]);
+    let mut producer = cell.spawn(
+        "producer",
+        &[
+            "produce",
+            "emulate",
+            "--robot",
+            "rsig",
+            "--program",
+            "random",
+            "--json",
+        ],
+    );
+    let first = wait_line(&rx, Duration::from_secs(30), |v| {
+        v["type"] == "status" && samples_in(v) > 0
+    })
+    .expect("the watcher sees the daemon's heartbeats with samples");
+    for g in [&producer, &daemon, &watch] {
+        g.signal(libc::SIGCONT);
+        g.signal(libc::SIGSTOP);
+        g.signal(libc::SIGCONT);
+        g.signal(libc::SIGCONT);
+    }
+    // Everything still runs: the watcher reports heartbeats with more samples, and later ones.
+    let later = wait_line(&rx, Duration::from_secs(30), |v| {
+        v["type"] == "status" && samples_in(v) > samples_in(&first) + 250
+    })
+    .expect("samples keep flowing after the signals");
+    assert!(producer.try_status().is_none(), "the producer runs on");
+    assert!(daemon.try_status().is_none(), "the daemon runs on");
+    assert!(watch.try_status().is_none(), "the watcher runs on");
+    assert!(samples_in(&later) > samples_in(&first));
+    // SIGTERM ends each, cleanly.
+    for (name, g) in [
+        ("producer", &mut producer),
+        ("watcher", &mut watch),
+        ("daemon", &mut daemon),
+    ] {
+        g.signal(libc::SIGTERM);
+        let s = g
+            .wait_timeout(Duration::from_secs(10))
+            .unwrap_or_else(|| panic!("{name} ends on SIGTERM"));
+        assert!(s.success(), "{name}: {s}");
+    }
+    let out = producer.into_child().wait_with_output().unwrap();
+    let summary: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(summary["ended_by"], "signal", "{summary}");
+}

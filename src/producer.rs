@@ -87,7 +87,11 @@ impl PosePublisher {
     pub fn new(domain: &DomainConfig, robot: &RobotName) -> Result<Self, IpcError> {
         let node = domain.node::<ipc::Service>(&format!("jointwatch-producer-{robot}"))?;
         let ch = services::pose(&node, robot)?;
-        let publisher = ch.publisher()?;
+        let publisher = ch.exclusive_publisher(&node, || {
+            format!(
+                "robot {robot} is already produced by another process: one producer per robot (stop that one, or publish under another robot name)"
+            )
+        })?;
         let notifier = ch.notifier()?;
         Ok(PosePublisher {
             service: ch.name().to_string(),

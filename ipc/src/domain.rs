@@ -17,6 +17,14 @@ pub enum IpcError {
         /// The rule it breaks.
         why: String,
     },
+    /// A service that takes one publisher already has it, held by a live process.
+    #[error("{what}")]
+    Taken {
+        /// The service.
+        service: String,
+        /// Who holds it, and what to do.
+        what: String,
+    },
     /// iceoryx2 refused to create or open something.
     #[error("iceoryx2: cannot {action} {name}: {detail}")]
     Iceoryx {

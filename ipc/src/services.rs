@@ -26,8 +26,9 @@ pub mod qos {
     /// Pose samples a subscriber may hold on loan at once (the daemon takes a batch of this
     /// many before it copies them out and hands them back).
     pub const POSE_MAX_BORROWED: usize = 16;
-    /// Pose publishers (a restarted producer may overlap its dead predecessor until cleanup).
-    pub const POSE_MAX_PUBLISHERS: usize = 2;
+    /// Pose publishers: one producer per robot (a second one is refused; a dead one's place
+    /// is freed by cleanup when the next one starts).
+    pub const POSE_MAX_PUBLISHERS: usize = 1;
     /// Fault events a subscriber can hold.
     pub const FAULT_BUFFER: usize = 64;
     /// Fault-event subscribers (line controllers, watchers, benches).
@@ -79,15 +80,40 @@ impl<S: iceoryx2::service::Service, T: core::fmt::Debug + ZeroCopySend + 'static
         &self.name
     }
 
-    /// A publisher that never blocks on a full subscriber.
-    pub fn publisher(&self) -> Result<Publisher<S, T, ()>, IpcError> {
-        self.data
-            .publisher_builder()
-            .backpressure_strategy(
-                iceoryx2::port::backpressure_strategy::BackpressureStrategy::DiscardData,
-            )
-            .create()
-            .map_err(|e| IpcError::iceoryx("create publisher on", &self.name, e))
+    /// The service's one publisher, which never blocks on a full subscriber (pose, fault and
+    /// status services take one each). When the
+    /// place is held, dead processes' ports are cleaned up and it is tried once more; a place
+    /// a live process holds is [`IpcError::Taken`], with `taken` saying who and what to do.
+    pub fn exclusive_publisher(
+        &self,
+        node: &Node<S>,
+        taken: impl FnOnce() -> String,
+    ) -> Result<Publisher<S, T, ()>, IpcError> {
+        use iceoryx2::port::publisher::PublisherCreateError;
+        let create = || {
+            self.data
+                .publisher_builder()
+                .backpressure_strategy(
+                    iceoryx2::port::backpressure_strategy::BackpressureStrategy::DiscardData,
+                )
+                .create()
+        };
+        let err = |e| IpcError::iceoryx("create publisher on", &self.name, e);
+        match create() {
+            Ok(p) => return Ok(p),
+            Err(PublisherCreateError::ExceedsMaxSupportedPublishers) => {}
+            Err(e) => return Err(err(e)),
+        }
+        // Perhaps a killed process's port: cleanup removes it if so.
+        let _ = node.try_cleanup_dead_nodes();
+        match create() {
+            Ok(p) => Ok(p),
+            Err(PublisherCreateError::ExceedsMaxSupportedPublishers) => Err(IpcError::Taken {
+                service: self.name.clone(),
+                what: taken(),
+            }),
+            Err(e) => Err(err(e)),
+        }
     }
 
     /// A subscriber.

@@ -68,6 +68,9 @@ pub enum EventKind {
     /// A refined offset estimate of the raised fault, from a full second of samples since its
     /// onset (`offset_deg`).
     Estimate = 7,
+    /// Samples of two sources interleave on one robot (their sequence numbers keep going
+    /// back): the diagnosis cannot be trusted until one stops.
+    SourceConflict = 8,
 }
 
 impl EventKind {
@@ -81,6 +84,7 @@ impl EventKind {
             5 => EventKind::DaemonStarted,
             6 => EventKind::BenchTick,
             7 => EventKind::Estimate,
+            8 => EventKind::SourceConflict,
             _ => return None,
         })
     }
@@ -95,6 +99,7 @@ impl EventKind {
             EventKind::DaemonStarted => "daemon_started",
             EventKind::BenchTick => "bench_tick",
             EventKind::Estimate => "estimate",
+            EventKind::SourceConflict => "source_conflict",
         }
     }
 }

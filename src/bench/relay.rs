@@ -123,7 +123,9 @@ pub fn run(
             id: robot.id(),
             sub: pose.subscriber()?,
             listener: pose.listener()?,
-            publisher: fault.publisher()?,
+            publisher: fault.exclusive_publisher(&node, || {
+                format!("robot {robot}'s fault service is already published")
+            })?,
             notifier: fault.notifier()?,
             received: 0,
         });

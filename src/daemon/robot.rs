@@ -74,10 +74,10 @@ impl RobotPorts {
         let ports = RobotPorts {
             subscriber: pose.subscriber()?,
             faults: FaultOut {
-                publisher: fault.publisher()?,
+                publisher: fault.exclusive_publisher(node, || served(name))?,
                 notifier: fault.notifier()?,
             },
-            status_pub: status.publisher()?,
+            status_pub: status.exclusive_publisher(node, || served(name))?,
             status_notify: status.notifier()?,
             engine,
             hist: Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds"),
@@ -281,6 +281,10 @@ impl RobotPorts {
     }
 }
 
+fn served(robot: &RobotName) -> String {
+    format!("robot {robot} is already served by another daemon (one daemon per robot and domain)")
+}
+
 /// Asks for a sample's cache lines ahead of its copy.
 #[inline(always)]
 fn prefetch(s: &PoseSample) {
@@ -301,6 +305,10 @@ fn prefetch(s: &PoseSample) {
 }
 
 fn log_event(robot: &RobotName, e: &FaultEvent) {
+    if e.kind() == Some(jointwatch_ipc::EventKind::SourceConflict) {
+        tracing::warn!(robot = %robot, trigger_seq = e.trigger_seq, "samples of two sources interleave on this robot (its sequence numbers keep going back): its diagnosis cannot be trusted until one stops");
+        return;
+    }
     let kind = e.kind().map_or("unknown", |k| k.name());
     tracing::info!(robot = %robot, kind, joint = e.joint, trigger_seq = e.trigger_seq, "fault event");
 }

@@ -20,6 +20,9 @@ pub use model::{Inference, InferenceModel, ModelLoadError};
 pub use residual_state::{ResidualSetupError, ResidualState};
 pub use sample::{Measurement, Reject};
 
+/// Two restarts of a robot's producer closer than this are two sources interleaving, ns.
+pub const SOURCE_CONFLICT_NS: u64 = 1_000_000_000;
+
 /// Sensor time after a raise when the refined offset estimate is published, ns.
 pub const ESTIMATE_AFTER_NS: u64 = 1_000_000_000;
 
@@ -115,6 +118,9 @@ pub struct RobotEngine {
     state: Option<ResidualState>,
     /// Pairs poses with the joints at their instant (residual models).
     align: Option<StreamAligner>,
+    /// When the producer last restarted, and whether two sources interleave.
+    last_restart_ns: Option<u64>,
+    source_conflict: bool,
     detector: Detector,
     /// The CPU has AVX2 and FMA (detected when the engine is built).
     avx2_fma: bool,
@@ -171,6 +177,8 @@ impl RobotEngine {
             last_inference: None,
             refine: None,
             last_class: 0,
+            last_restart_ns: None,
+            source_conflict: false,
             align: state
                 .is_some()
                 .then(|| StreamAligner::new(baseline.map_or(0.0, |b| b.stream_delay_ms))),
@@ -256,7 +264,11 @@ impl RobotEngine {
         self.counters.samples_in += 1;
         // Every sample on this robot's service takes a sequence number, even one that is
         // rejected (a foreign robot id included): otherwise it would count as lost.
-        self.track_sequence(s.seq);
+        if self.track_sequence(s.seq)
+            && let Some(e) = self.note_restart(now_ns)
+        {
+            emit(e);
+        }
         let m = match sample::check(s, self.robot_id, self.last_sensor_ns) {
             Ok(m) => m,
             Err(r) => {
@@ -373,10 +385,13 @@ impl RobotEngine {
         Some(self.event(EventKind::Estimate, joint, Some(m), now_ns, Some(offset)))
     }
 
-    fn track_sequence(&mut self, seq: u64) {
+    /// Counts losses and restarts; true when the sequence numbers went back (a new producer).
+    fn track_sequence(&mut self, seq: u64) -> bool {
+        let mut restarted = false;
         match self.expected_seq {
             Some(e) if seq > e => self.counters.lost += seq - e,
             Some(e) if seq < e => {
+                restarted = true;
                 // Sequence numbers went back: a new producer. Its first samples must not be
                 // compared with the old one's.
                 self.counters.restarts += 1;
@@ -392,6 +407,32 @@ impl RobotEngine {
             _ => {}
         }
         self.expected_seq = Some(seq + 1);
+        restarted
+    }
+
+    /// A second restart within [`SOURCE_CONFLICT_NS`] of the one before is no restart but two
+    /// sources interleaving on one robot: the `SourceConflict` event, once per episode (a
+    /// restart after a quiet stretch starts afresh).
+    fn note_restart(&mut self, now_ns: u64) -> Option<FaultEvent> {
+        let close = self
+            .last_restart_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) < SOURCE_CONFLICT_NS);
+        self.last_restart_ns = Some(now_ns);
+        if !close {
+            self.source_conflict = false;
+            return None;
+        }
+        if self.source_conflict {
+            return None;
+        }
+        self.source_conflict = true;
+        Some(self.event(
+            EventKind::SourceConflict,
+            self.decider.raised(),
+            None,
+            now_ns,
+            None,
+        ))
     }
 
     /// Marks the producer silent; returns the `SensorStale` event the first time.
@@ -479,6 +520,41 @@ impl RobotEngine {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Two producers' samples interleaved on one robot: one `SourceConflict` event, not a
+    /// silent stream of restarts; a single restart after a quiet stretch raises none.
+    #[test]
+    fn interleaved_sources_raise_one_conflict_event() {
+        let model = Arc::new(crate::daemon::load_model("builtin:residual").unwrap());
+        let mut e = RobotEngine::new(1, model, DecisionConfig::default(), 0);
+        let samples = crate::bench::healthy_samples(400, 1);
+        let mut conflicts = 0;
+        let count = |e: &mut RobotEngine, s: &PoseSample, now: u64| {
+            let mut n = 0;
+            let _ = e.process(s, now, &mut |ev| {
+                if ev.kind() == Some(EventKind::SourceConflict) {
+                    n += 1;
+                }
+            });
+            n
+        };
+        // One producer, then a restart 2 s later: no conflict.
+        for (k, s) in samples[..100].iter().enumerate() {
+            conflicts += count(&mut e, s, k as u64 * 4_000_000);
+        }
+        let mut restarted = samples[100];
+        restarted.seq = 0;
+        conflicts += count(&mut e, &restarted, 3_000_000_000);
+        assert_eq!((conflicts, e.counters().restarts), (0, 1));
+        // Two sources, A at seq 1000.., B at seq 0.., alternating.
+        for k in 0..100u64 {
+            let mut s = samples[101 + k as usize];
+            s.seq = if k % 2 == 0 { 1000 + k } else { k };
+            conflicts += count(&mut e, &s, 4_000_000_000 + k * 4_000_000);
+        }
+        assert_eq!(conflicts, 1, "one event per episode");
+        assert!(e.counters().restarts > 40);
+    }
 
     /// One sample through an engine: its event, if any (these streams release one each).
     fn step(e: &mut RobotEngine, s: &PoseSample) -> Result<Option<FaultEvent>, Reject> {

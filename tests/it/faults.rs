@@ -66,3 +66,75 @@ fn only_a_termination_request_ends_producer_daemon_and_watcher() {
     let summary: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(summary["ended_by"], "signal", "{summary}");
 }
+
+/// A robot has one producer and one daemon: a second of either is refused with exit code 2
+/// and a message that says which robot, and the first goes on undisturbed. A killed producer or
+/// daemon leaves its place to the next one (its dead ports are cleaned up).
+#[test]
+fn a_second_producer_or_daemon_is_refused_and_a_killed_one_replaced() {
+    let cell = Cell::new("dups");
+    let mut daemon = cell.daemon("rdup", &["--status-interval-ms", "100"]);
+    let (_watch, rx) = cell.spawn_lines("watch", &["watch", "--robot", "rdup", "--json"]);
+    let mut producer = cell.spawn(
+        "producer",
+        &[
+            "produce",
+            "emulate",
+            "--robot",
+            "rdup",
+            "--program",
+            "random",
+        ],
+    );
+    wait_line(&rx, Duration::from_secs(30), |v| {
+        v["type"] == "status" && samples_in(v) > 0
+    })
+    .expect("samples flow");
+    let second = cell
+        .cmd(&["produce", "emulate", "--robot", "rdup", "--duration", "1"])
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .unwrap();
+    assert_eq!(second.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&second.stderr);
+    assert!(
+        e.contains("robot rdup is already produced by another process"),
+        "{e}"
+    );
+    let second = cell
+        .cmd(&["daemon", "--robot", "rdup"])
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .unwrap();
+    assert_eq!(second.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&second.stderr);
+    assert!(
+        e.contains("robot rdup is already served by another daemon"),
+        "{e}"
+    );
+    // The first pair runs on, nothing lost.
+    let now = wait_line(&rx, Duration::from_secs(30), |v| v["type"] == "status").unwrap();
+    assert_eq!(now["lost"], 0, "{now}");
+    assert!(producer.try_status().is_none() && daemon.try_status().is_none());
+    // Killed, each is replaced by a new one.
+    producer.signal(libc::SIGKILL);
+    producer.wait_timeout(Duration::from_secs(5)).unwrap();
+    daemon.signal(libc::SIGKILL);
+    daemon.wait_timeout(Duration::from_secs(5)).unwrap();
+    let _daemon = cell.daemon("rdup", &["--status-interval-ms", "100"]);
+    let _producer = cell.spawn(
+        "producer",
+        &[
+            "produce",
+            "emulate",
+            "--robot",
+            "rdup",
+            "--program",
+            "random",
+        ],
+    );
+    wait_line(&rx, Duration::from_secs(30), |v| {
+        v["type"] == "status" && samples_in(v) > 50 && v["seq"].as_u64().unwrap_or(99) < 50
+    })
+    .expect("the new daemon's heartbeats with the new producer's samples reach the watcher");
+}

@@ -17,6 +17,14 @@ pub enum IpcError {
         /// The rule it breaks.
         why: String,
     },
+    /// The cell's settings file is unusable.
+    #[error("settings {source_name}: {message}")]
+    Settings {
+        /// The file.
+        source_name: String,
+        /// What is wrong.
+        message: String,
+    },
     /// A service that takes one publisher already has it, held by a live process.
     #[error("{what}")]
     Taken {

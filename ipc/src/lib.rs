@@ -7,7 +7,9 @@
 //! open services through [`services`], which fixes their names and QoS.
 
 pub mod domain;
+pub mod heartbeat;
 pub mod services;
+pub mod settings;
 pub mod signal;
 pub mod time;
 pub mod wire;

@@ -204,8 +204,9 @@ pub struct Status {
     pub events_out: u64,
     /// Faulty joint while a fault is raised, else 0.
     pub joint: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// The heartbeat period, ms: a consumer that hears nothing for three periods knows the
+    /// daemon is gone ([`crate::heartbeat::HeartbeatMonitor`]).
+    pub interval_ms: u32,
     /// Per-sample processing time percentiles in ns: p50, p90, p99, max (since start).
     pub processing_ns: [u64; 4],
     /// Model name, UTF-8, NUL padded.

@@ -167,7 +167,7 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
                 .map(|r| RobotName::new(r))
                 .collect::<Result<Vec<_>, _>>()?;
             let s = relay::run(
-                &a.ipc.domain(),
+                &a.ipc.domain()?,
                 &robots,
                 a.mode,
                 a.every,

@@ -98,12 +98,21 @@ pub fn effective_config(a: &DaemonArgs) -> Result<DaemonConfig> {
     if let Some(m) = &a.metrics_listen {
         c.metrics_listen = Some(m.clone());
     }
-    if let Some(d) = &a.domain {
-        c.domain = d.clone();
-    }
-    if let Some(r) = &a.iceoryx_root {
-        c.iceoryx_root = Some(r.clone());
-    }
+    // The domain and root as every process finds them: flags (or their environment
+    // variables), then the config file's own keys, then the cell's installed settings.
+    let file_domain = match &a.config {
+        Some(p) => std::fs::read_to_string(p)
+            .ok()
+            .and_then(|t| t.parse::<toml::Table>().ok())
+            .is_some_and(|t| t.contains_key("domain"))
+            .then(|| c.domain.clone()),
+        None => None,
+    };
+    let domain = a.domain.clone().or(file_domain);
+    let root = a.iceoryx_root.clone().or(c.iceoryx_root.clone());
+    let resolved = jointwatch_ipc::DomainConfig::resolve(domain.as_deref(), root.as_deref())?;
+    c.domain = resolved.domain;
+    c.iceoryx_root = resolved.root_path;
     if let Some(v) = a.stale_after_ms {
         c.stale_after_ms = v;
     }

@@ -185,23 +185,26 @@ pub(crate) fn load_feed(path: &std::path::Path, strict: bool) -> anyhow::Result<
     Ok(LoadedFeed { feed, sha256 })
 }
 
-/// Which iceoryx2 domain to join.
+/// Which iceoryx2 domain to join: these flags (or `JOINTWATCH_DOMAIN` /
+/// `JOINTWATCH_ICEORYX_ROOT`), else the cell's installed settings (`/etc/jointwatch/ipc.env`,
+/// or the file `JOINTWATCH_IPC_ENV` names), else domain `jointwatch` under `/tmp/iceoryx2`.
 #[derive(Debug, Clone, clap::Args)]
 pub(crate) struct IpcArgs {
-    /// iceoryx2 domain: every process of a cell must use the same one.
-    #[arg(long, env = "JOINTWATCH_DOMAIN", default_value = "jointwatch")]
-    pub domain: String,
-    /// iceoryx2 root directory (default /tmp/iceoryx2/).
+    /// iceoryx2 domain: every process of a cell must use the same one (default: the cell's
+    /// installed settings, else `jointwatch`).
+    #[arg(long, env = "JOINTWATCH_DOMAIN")]
+    pub domain: Option<String>,
+    /// iceoryx2 root directory (default: the cell's installed settings, else /tmp/iceoryx2/).
     #[arg(long, env = "JOINTWATCH_ICEORYX_ROOT")]
     pub iceoryx_root: Option<String>,
 }
 
 impl IpcArgs {
-    pub(crate) fn domain(&self) -> jointwatch_ipc::DomainConfig {
-        jointwatch_ipc::DomainConfig {
-            domain: self.domain.clone(),
-            root_path: self.iceoryx_root.clone(),
-        }
+    pub(crate) fn domain(&self) -> anyhow::Result<jointwatch_ipc::DomainConfig> {
+        Ok(jointwatch_ipc::DomainConfig::resolve(
+            self.domain.as_deref(),
+            self.iceoryx_root.as_deref(),
+        )?)
     }
 }
 

@@ -163,7 +163,7 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
     };
     let cell = cfg.cell.clone();
     let mut emulator = Emulator::new(cfg, program)?;
-    let mut out = PosePublisher::new(&a.ipc.domain(), &robot)?;
+    let mut out = PosePublisher::new(&a.ipc.domain()?, &robot)?;
     tracing::info!(robot = %robot, program = emulator.program_name(), rate_hz = a.rate, faults = a.faults.len(), "emulating");
     let summary = if let Some(path) = &a.record {
         let mut meta = FeedMeta::default();
@@ -212,7 +212,7 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
 fn replay(a: ReplayArgs) -> Result<ExitCode> {
     let robot = RobotName::new(&a.robot)?;
     let mut feed = FeedReader::open(&a.file)?;
-    let mut out = PosePublisher::new(&a.ipc.domain(), &robot)?;
+    let mut out = PosePublisher::new(&a.ipc.domain()?, &robot)?;
     let pacing = a.pace.pacing()?;
     if a.strict {
         // Check the whole file first, so that nothing is published from a bad one.

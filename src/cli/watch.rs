@@ -8,6 +8,7 @@ use anyhow::{Result, anyhow};
 use clap::Args;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
+use jointwatch_ipc::heartbeat::{HeartbeatMonitor, Liveness};
 use jointwatch_ipc::time::monotonic_ns;
 use jointwatch_ipc::wire::RobotState;
 use jointwatch_ipc::{EventKind, FaultEvent, RobotName, Status, services};
@@ -17,6 +18,9 @@ use super::IpcArgs;
 
 /// Exit code base with --exit-on-fault: the process exits with 10 + the faulty joint.
 pub const EXIT_FAULT_BASE: u8 = 10;
+/// Exit code with --exit-on-fault when the daemon falls silent (no heartbeat for three
+/// periods): nothing diagnoses the robot any more.
+pub const EXIT_DAEMON_SILENT: u8 = 4;
 
 #[derive(Debug, Args)]
 pub struct WatchArgs {
@@ -26,7 +30,8 @@ pub struct WatchArgs {
     /// One JSON object per line instead of text.
     #[arg(long)]
     json: bool,
-    /// Exit at the first raised fault, with exit code 10 + joint (11..16).
+    /// Exit at the first raised fault, with exit code 10 + joint (11..16), or with 4 when the
+    /// daemon falls silent (no heartbeat for three of its periods).
     #[arg(long)]
     exit_on_fault: bool,
     /// Give up after this many seconds (exit code 0; 3 with --exit-on-fault and no fault).
@@ -78,6 +83,28 @@ fn event_line(robot: &str, e: &FaultEvent, json_out: bool) -> String {
     }
 }
 
+fn liveness_line(robot: &str, change: Liveness, json_out: bool) -> String {
+    let now = monotonic_ns();
+    match (change, json_out) {
+        (Liveness::Silent { heard, since_ns }, true) => json!({
+            "type": "daemon_silent", "robot": robot, "heard": heard,
+            "silent_for_ms": now.saturating_sub(since_ns) / 1_000_000,
+        })
+        .to_string(),
+        (Liveness::Silent { heard, since_ns }, false) => format!(
+            "{robot}: DAEMON SILENT: {} for {} ms; the robot is not being diagnosed",
+            if heard {
+                "no heartbeat"
+            } else {
+                "no heartbeat ever"
+            },
+            now.saturating_sub(since_ns) / 1_000_000
+        ),
+        (Liveness::Back, true) => json!({"type": "daemon_back", "robot": robot}).to_string(),
+        (Liveness::Back, false) => format!("{robot}: daemon back: heartbeats again"),
+    }
+}
+
 fn status_line(robot: &str, s: &Status, json_out: bool) -> String {
     let state = s.state().map_or("unknown", RobotState::name);
     if json_out {
@@ -111,7 +138,7 @@ pub fn run(a: WatchArgs) -> Result<ExitCode> {
     let robot = RobotName::new(&a.robot)?;
     let node = a
         .ipc
-        .domain()
+        .domain()?
         .node::<ipc::Service>(&format!("jointwatch-watch-{robot}"))?;
     let faults = services::fault(&node, &robot)?;
     let status = services::status(&node, &robot)?;
@@ -129,14 +156,11 @@ pub fn run(a: WatchArgs) -> Result<ExitCode> {
     let deadline = a
         .timeout
         .map(|t| monotonic_ns() + (t.max(0.0) * 1e9) as u64);
-    let tg = match a.timeout {
-        Some(_) => Some(
-            waitset
-                .attach_interval(Duration::from_millis(50))
-                .map_err(|e| anyhow!("waitset: {e:?}"))?,
-        ),
-        None => None,
-    };
+    // Ticks for the timeout and for noticing a daemon that falls silent.
+    let tick = waitset
+        .attach_interval(Duration::from_millis(100))
+        .map_err(|e| anyhow!("waitset: {e:?}"))?;
+    let mut heartbeats = HeartbeatMonitor::new(monotonic_ns());
     if !a.json {
         eprintln!(
             "watching robot {robot} ({}, {}); Ctrl-C to stop",
@@ -164,14 +188,24 @@ pub fn run(a: WatchArgs) -> Result<ExitCode> {
                 if id.has_event_from(&sg) {
                     let _ = slis.try_wait(|_| {});
                     while let Ok(Some(s)) = ssub.receive() {
+                        if let Some(change) = heartbeats.heartbeat(&s, monotonic_ns()) {
+                            let _ =
+                                writeln!(out, "{}", liveness_line(robot.as_str(), change, a.json));
+                        }
                         if !a.no_status {
                             let _ = writeln!(out, "{}", status_line(robot.as_str(), &s, a.json));
                         }
                     }
                 }
+                let ticked = id.has_event_from(&tick);
+                if ticked && let Some(change) = heartbeats.check(monotonic_ns()) {
+                    let _ = writeln!(out, "{}", liveness_line(robot.as_str(), change, a.json));
+                    if a.exit_on_fault && exit.is_none() {
+                        exit = Some(EXIT_DAEMON_SILENT);
+                    }
+                }
                 let _ = out.flush();
-                let timed_out = tg.as_ref().is_some_and(|g| id.has_event_from(g))
-                    && deadline.is_some_and(|d| monotonic_ns() >= d);
+                let timed_out = ticked && deadline.is_some_and(|d| monotonic_ns() >= d);
                 if exit.is_some() || timed_out {
                     if timed_out && exit.is_none() {
                         exit = Some(if a.exit_on_fault { 3 } else { 0 });

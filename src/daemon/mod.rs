@@ -184,7 +184,7 @@ impl Daemon {
                 robot: rc.name.clone(),
                 message: e.to_string(),
             })?;
-            let (ports, listener) = RobotPorts::open(&node, &name, engine)?;
+            let (ports, listener) = RobotPorts::open(&node, &name, engine, cfg.status_interval_ms)?;
             robots.push(ports);
             listeners.push(listener);
         }

@@ -56,6 +56,8 @@ pub(super) struct RobotPorts {
     unlogged_rejects: u64,
     receive_errors: u64,
     model_name: [u8; 32],
+    /// The heartbeat period, as each heartbeat announces it.
+    status_interval_ms: u32,
 }
 
 impl RobotPorts {
@@ -63,6 +65,7 @@ impl RobotPorts {
         node: &Node<ipc::Service>,
         name: &RobotName,
         engine: RobotEngine,
+        status_interval_ms: u64,
     ) -> Result<(Self, iceoryx2::port::listener::Listener<ipc::Service>), IpcError> {
         let model = engine.model();
         let pose = services::pose(node, name)?;
@@ -87,6 +90,7 @@ impl RobotPorts {
             unlogged_rejects: 0,
             receive_errors: 0,
             model_name,
+            status_interval_ms: u32::try_from(status_interval_ms).unwrap_or(u32::MAX),
             name: name.clone(),
         };
         Ok((ports, pose.listener()?))
@@ -215,7 +219,7 @@ impl RobotPorts {
             lost: c.lost,
             events_out: c.events_out,
             joint: u32::from(self.engine.raised_joint()),
-            reserved: 0,
+            interval_ms: self.status_interval_ms,
             processing_ns: [
                 h.value_at_quantile(0.5),
                 h.value_at_quantile(0.9),

@@ -138,3 +138,103 @@ fn a_second_producer_or_daemon_is_refused_and_a_killed_one_replaced() {
     })
     .expect("the new daemon's heartbeats with the new producer's samples reach the watcher");
 }
+
+/// A watcher learns that the daemon is gone: no heartbeat for three of its periods prints
+/// `daemon_silent` (and, with `--exit-on-fault`, exits with code 4), heartbeats again print
+/// `daemon_back`. A watcher started after the daemon died is told at once.
+#[test]
+fn watchers_are_told_when_the_daemon_falls_silent_and_when_it_is_back() {
+    let cell = Cell::new("silent");
+    let mut daemon = cell.daemon("rsil", &["--status-interval-ms", "100"]);
+    let (_watch, rx) = cell.spawn_lines("watch", &["watch", "--robot", "rsil", "--json"]);
+    let mut strict = cell.spawn("strict", &["watch", "--robot", "rsil", "--exit-on-fault"]);
+    wait_line(&rx, Duration::from_secs(30), |v| v["type"] == "status").expect("heartbeats");
+    daemon.signal(libc::SIGKILL);
+    daemon.wait_timeout(Duration::from_secs(5)).unwrap();
+    let silent = wait_line(&rx, Duration::from_secs(30), |v| {
+        v["type"] == "daemon_silent"
+    })
+    .expect("the watcher reports the silence");
+    assert_eq!(silent["heard"], true, "{silent}");
+    let code = strict
+        .wait_timeout(Duration::from_secs(30))
+        .expect("strict watcher exits");
+    assert_eq!(code.code(), Some(4), "{code}");
+    // A watcher that starts now gets the dead daemon's last heartbeat (kept by the service)
+    // and is told at once.
+    let (_late, late_rx) = cell.spawn_lines("late", &["watch", "--robot", "rsil", "--json"]);
+    wait_line(&late_rx, Duration::from_secs(30), |v| {
+        v["type"] == "daemon_silent"
+    })
+    .expect("a late watcher learns the daemon is silent");
+    let _daemon = cell.daemon("rsil", &["--status-interval-ms", "100"]);
+    wait_line(&rx, Duration::from_secs(30), |v| v["type"] == "daemon_back")
+        .expect("the watcher reports the daemon back");
+}
+
+/// A consumer run by hand on a cell PC, without flags, joins the domain and root the units
+/// use, from the cell's settings file (`JOINTWATCH_IPC_ENV` points the test at its own).
+#[test]
+fn consumers_without_flags_join_the_domain_of_the_installed_settings() {
+    use std::process::{Command, Stdio};
+    let dir = crate::cli::TempDir::new("settings");
+    let root = dir.0.join("iceoryx2");
+    std::fs::create_dir_all(&root).unwrap();
+    let domain = format!("jwt_settings_{}", std::process::id());
+    let settings = dir.0.join("ipc.env");
+    std::fs::write(
+        &settings,
+        format!(
+            "# as deploy/etc/ipc.env\nJOINTWATCH_DOMAIN={domain}\nJOINTWATCH_ICEORYX_ROOT={}\n",
+            root.display()
+        ),
+    )
+    .unwrap();
+    let run = |args: &[&str]| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_jointwatch"));
+        c.args(args)
+            .env_remove("JOINTWATCH_DOMAIN")
+            .env_remove("JOINTWATCH_ICEORYX_ROOT")
+            .env("JOINTWATCH_IPC_ENV", &settings)
+            .env("JOINTWATCH_LOG", "warn")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null());
+        jointwatch::child::ChildGuard::spawn(args[0], &mut c).unwrap()
+    };
+    let _daemon = run(&["daemon", "--robot", "rset", "--status-interval-ms", "100"]);
+    let mut watch = run(&["watch", "--robot", "rset", "--json"]);
+    let out = watch.child_mut().stdout.take().unwrap();
+    let (tx, rx) = crossbeam::channel::unbounded();
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        for l in std::io::BufReader::new(out).lines().map_while(Result::ok) {
+            if tx.send(l).is_err() {
+                break;
+            }
+        }
+    });
+    let _producer = run(&[
+        "produce",
+        "emulate",
+        "--robot",
+        "rset",
+        "--program",
+        "random",
+        "--fault",
+        "joint=4,deg=0.5,at=1",
+    ]);
+    wait_line(&rx, Duration::from_secs(60), |v| {
+        v["kind"] == "raised" && v["joint"] == 4
+    })
+    .expect("the watcher, started without flags, sees the daemon raise joint 4");
+    // Everything lived under the settings' root.
+    assert!(std::fs::read_dir(&root).unwrap().next().is_some());
+    drop(_producer);
+    drop(_daemon);
+    jointwatch_ipc::DomainConfig {
+        domain,
+        root_path: Some(root.display().to_string()),
+    }
+    .remove_leftovers();
+}

@@ -146,7 +146,7 @@ impl Baseline {
             path: path.display().to_string(),
             message,
         };
-        let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
+        let text = crate::files::read_text_bounded(path).map_err(|e| err(e.to_string()))?;
         let head: serde_json::Value =
             serde_json::from_str(&text).map_err(|e| err(e.to_string()))?;
         let (format, version) = (head["format"].as_str(), head["version"].as_u64());

@@ -25,6 +25,9 @@ pub enum DiagnoseError {
     /// The feed's joints cannot be converted to the UR controller's convention.
     #[error(transparent)]
     Convention(#[from] crate::feed::FeedModelError),
+    /// Too few of the feed's rows are good.
+    #[error(transparent)]
+    Unusable(#[from] crate::feed::FeedError),
 }
 
 /// One event the daemon would raise.
@@ -90,13 +93,16 @@ pub struct Diagnosis {
 }
 
 /// Runs the engine over a feed. Samples are numbered and timed as `produce replay` numbers and
-/// times them (skipped bad rows take no number).
+/// times them (skipped bad rows take no number). A feed with no good row, or with more than
+/// `rows.max_bad_share` of its rows bad, is an error, and so is any bad row when `rows.bad` is
+/// strict.
 pub fn diagnose<R: BufRead>(
     feed: &mut FeedReader<R>,
     model: Arc<InferenceModel>,
     decision: DecisionConfig,
     baseline: Option<&crate::baseline::Baseline>,
     detector: Detector,
+    rows_policy: crate::feed::RowPolicy,
 ) -> Result<Diagnosis, DiagnoseError> {
     const T0_NS: u64 = 1_000_000_000;
     let robot_id = 1;
@@ -111,6 +117,9 @@ pub fn diagnose<R: BufRead>(
     while let Some(next) = feed.next_row() {
         let row = match next {
             Ok(r) => r,
+            Err(TableError::Row(e)) if rows_policy.bad == crate::feed::BadRows::Strict => {
+                return Err(TableError::Row(e).into());
+            }
             Err(TableError::Row(_)) => continue,
             Err(e) => return Err(e.into()),
         };
@@ -145,6 +154,7 @@ pub fn diagnose<R: BufRead>(
             }
         }
     }
+    feed.check_usable(rows_policy.max_bad_share)?;
     let scores = has_labels.then(|| score(&rows, &events, hits));
     Ok(Diagnosis {
         events,

@@ -66,6 +66,32 @@ impl FeatureSpec {
         }
     }
 
+    /// Checks values that can never work: a threshold that is not a positive number, a window
+    /// the engine cannot hold, an unwrapping centre that is not a number.
+    pub fn validate(&self) -> Result<(), String> {
+        match self {
+            FeatureSpec::PoseEuler { wrap_center_deg } => {
+                if wrap_center_deg.iter().any(|v| !v.is_finite()) {
+                    return Err("features.wrap_center_deg must be finite numbers".into());
+                }
+            }
+            FeatureSpec::ResidualWindow {
+                window, threshold, ..
+            } => {
+                let max = crate::engine::residual_state::MAX_WINDOW;
+                if !(1..=max).contains(window) {
+                    return Err(format!("features.window {window} must be 1..={max}"));
+                }
+                if !(threshold.is_finite() && *threshold > 0.0) {
+                    return Err(format!(
+                        "features.threshold {threshold} must be a positive number"
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Number of features.
     pub fn dim(&self) -> usize {
         match self {

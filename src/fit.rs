@@ -42,6 +42,12 @@ pub enum FitError {
     /// The features cannot be computed from this data.
     #[error("features: {0}")]
     Features(String),
+    /// An input took one value over all training rows: its scaling would be degenerate and
+    /// the network could not learn from it.
+    #[error(
+        "input {0} of the features has the same value ({1}) in every training row; the network cannot learn from it (record a program that moves the arm through more of its range)"
+    )]
+    ConstantInput(usize, f64),
 }
 
 /// A trained model with the split it was trained on.
@@ -128,7 +134,7 @@ pub fn fit_pose_model(
             rows: rows.len(),
         },
         progress,
-    );
+    )?;
     let mut model = ModelFile::new(&cfg.name, &net, scaling, features, kin_model, training);
     for (part, idx) in [
         ("train", &split.train),
@@ -177,9 +183,12 @@ pub(crate) fn train_scaled(
     cfg: &FitConfig,
     provenance: Provenance<'_>,
     progress: &mut dyn FnMut(&EpochInfo),
-) -> Trained {
+) -> Result<Trained, FitError> {
     let dim = raw.inputs;
     let scaling = MinMax::fit(dim, split.train.iter().map(|&i| raw.x(i)));
+    if let Some(i) = scaling.degenerate_input() {
+        return Err(FitError::ConstantInput(i, scaling.min[i]));
+    }
     let (gain, offset) = scaling.gain_offset();
     for row in raw.x.chunks_mut(dim) {
         for c in 0..dim {
@@ -221,10 +230,10 @@ pub(crate) fn train_scaled(
         data_rows: provenance.rows,
         outcome: (&outcome).into(),
     };
-    Trained {
+    Ok(Trained {
         scaling,
         net,
         outcome,
         training,
-    }
+    })
 }

@@ -217,7 +217,7 @@ pub fn fit_residual_model(
             rows: rows.len(),
         },
         progress,
-    );
+    )?;
     let mut model = ModelFile::new(&cfg.name, &net, scaling, spec, kin_model, training);
     let eval = |idx: &[usize]| {
         let mut sc = crate::metrics::Scorer::default();

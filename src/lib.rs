@@ -22,6 +22,7 @@ pub mod emulator;
 pub mod engine;
 pub mod features;
 pub mod feed;
+pub mod files;
 pub mod fit;
 pub mod fit_residual;
 pub mod kin;

@@ -141,6 +141,23 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
         .collect()
 }
 
+/// Lower-case hex SHA-256 of a file's bytes, read in pieces (any size, constant memory).
+pub fn sha256_file_hex(path: &std::path::Path) -> std::io::Result<String> {
+    use sha2::Digest;
+    use std::io::Read;
+    let mut f = std::fs::File::open(path)?;
+    let mut h = sha2::Sha256::new();
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let n = f.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        h.update(&buf[..n]);
+    }
+    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+}
+
 impl ModelFile {
     /// Packs a trained network with everything needed to use it.
     pub fn new(
@@ -255,6 +272,18 @@ impl ModelFile {
         if all.into_iter().any(|v| !v.is_finite()) {
             return bad("weights and scaling must be finite numbers".into());
         }
+        if let Some(i) = self.input_scaling.degenerate_input() {
+            return bad(format!(
+                "input_scaling of input {i} has min {} and max {}: min must be below max (the input would be ignored)",
+                self.input_scaling.min[i], self.input_scaling.max[i]
+            ));
+        }
+        self.features
+            .validate()
+            .map_err(|message| ModelFileError::Invalid {
+                path: path.into(),
+                message,
+            })?;
         crate::kin::RobotModel::resolve(&self.kin_model).map_err(|e| ModelFileError::Invalid {
             path: path.into(),
             message: e.to_string(),
@@ -265,7 +294,7 @@ impl ModelFile {
     /// Reads and validates a model file.
     pub fn load(path: &Path) -> Result<Self, ModelFileError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ModelFileError::Io {
+        let text = crate::files::read_text_bounded(path).map_err(|source| ModelFileError::Io {
             path: p.clone(),
             source,
         })?;

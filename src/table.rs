@@ -34,6 +34,43 @@ pub enum TableError {
     /// A data line is malformed (the rest of the table may still be readable).
     #[error(transparent)]
     Row(LineError),
+    /// A line is longer than [`MAX_LINE`]: not a table (reading stops there).
+    #[error(transparent)]
+    TooLong(LineError),
+}
+
+/// The longest line a table may have, bytes (a feed row is about 200).
+pub const MAX_LINE: usize = 64 * 1024;
+
+/// Reads one line into `buf` (cleared first), at most [`MAX_LINE`] bytes of it; `Ok(None)` at
+/// the end, `Err(None)` for a line that is longer.
+fn read_line<R: BufRead>(
+    input: &mut R,
+    buf: &mut String,
+) -> Result<Option<()>, Option<std::io::Error>> {
+    use std::io::Read;
+    buf.clear();
+    let n = input
+        .by_ref()
+        .take(MAX_LINE as u64 + 1)
+        .read_line(buf)
+        .map_err(Some)?;
+    if n == 0 {
+        return Ok(None);
+    }
+    if n > MAX_LINE && !buf.ends_with('\n') {
+        return Err(None);
+    }
+    Ok(Some(()))
+}
+
+fn too_long(source_name: &str, line: usize) -> TableError {
+    TableError::TooLong(LineError {
+        source_name: source_name.to_string(),
+        line,
+        column: None,
+        message: format!("is longer than {} KiB: not a table", MAX_LINE / 1024),
+    })
 }
 
 /// One data line, split into trimmed fields.
@@ -67,8 +104,12 @@ impl<R: BufRead> TableReader<R> {
             source,
         };
         loop {
-            buf.clear();
-            if input.read_line(&mut buf).map_err(io)? == 0 {
+            let read = match read_line(&mut input, &mut buf) {
+                Ok(r) => r,
+                Err(Some(e)) => return Err(io(e)),
+                Err(None) => return Err(too_long(source_name, line + 1)),
+            };
+            if read.is_none() {
                 return Err(TableError::Header(LineError {
                     source_name: source_name.to_string(),
                     line: line + 1,
@@ -161,16 +202,16 @@ impl<R: BufRead> TableReader<R> {
     /// fields is returned as an error.
     pub fn next_record(&mut self) -> Option<Result<Record, TableError>> {
         loop {
-            self.buf.clear();
-            match self.input.read_line(&mut self.buf) {
-                Ok(0) => return None,
-                Ok(_) => {}
-                Err(source) => {
+            match read_line(&mut self.input, &mut self.buf) {
+                Ok(None) => return None,
+                Ok(Some(())) => {}
+                Err(Some(source)) => {
                     return Some(Err(TableError::Io {
                         source_name: self.source_name.clone(),
                         source,
                     }));
                 }
+                Err(None) => return Some(Err(too_long(&self.source_name, self.line + 1))),
             }
             self.line += 1;
             let text = self.buf.trim_end_matches(['\n', '\r']);
@@ -243,6 +284,23 @@ mod tests {
         assert!(t.next_record().is_none());
         let e = t.require("z").err().unwrap().to_string();
         assert!(e.contains("column z"), "{e}");
+    }
+
+    #[test]
+    fn an_endless_line_stops_the_reading_with_an_error() {
+        // A header that never ends (as /dev/zero), and a row that is far too long.
+        let zeros = std::io::BufReader::new(std::io::repeat(0));
+        let e = TableReader::new(zeros, "/dev/zero").err().unwrap();
+        assert!(matches!(e, TableError::TooLong(_)), "{e}");
+        assert!(e.to_string().contains("/dev/zero: line 1"), "{e}");
+        let text = format!("x\n1\n{}\n2\n", "9".repeat(MAX_LINE + 10));
+        let mut t = TableReader::new(text.as_bytes(), "mem").unwrap();
+        assert!(t.next_record().unwrap().is_ok());
+        let e = t.next_record().unwrap().unwrap_err();
+        assert!(
+            matches!(e, TableError::TooLong(_)) && e.to_string().contains("line 3"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -173,6 +173,7 @@ impl DomainConfig {
             .unwrap_or_else(|| "/tmp/iceoryx2".into());
         let mut removed = 0;
         let mut dirs = vec![std::path::PathBuf::from("/dev/shm")];
+        dirs.push(std::path::PathBuf::from(&root));
         dirs.push(std::path::Path::new(&root).join("services"));
         dirs.push(std::path::Path::new(&root).join("nodes"));
         for dir in dirs {
@@ -199,9 +200,11 @@ impl DomainConfig {
     pub fn remove_leftovers_of_dead(base: &str, root_path: Option<&str>) -> usize {
         let start = format!("{base}_");
         let mut domains = std::collections::BTreeSet::new();
+        let root = root_path.unwrap_or("/tmp/iceoryx2");
         for dir in [
             "/dev/shm".to_string(),
-            format!("{}/services", root_path.unwrap_or("/tmp/iceoryx2")),
+            root.to_string(),
+            format!("{root}/services"),
         ] {
             let Ok(entries) = std::fs::read_dir(&dir) else {
                 continue;

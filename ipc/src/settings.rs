@@ -108,7 +108,7 @@ impl DomainConfig {
 }
 
 /// An iceoryx2 root path that can work: absolute, and a directory if it exists.
-fn check_root(root: &str) -> Result<(), IpcError> {
+pub fn check_root(root: &str) -> Result<(), IpcError> {
     let bad = |why: &str| IpcError::InvalidName {
         what: "iceoryx2 root path",
         value: root.to_string(),

@@ -62,10 +62,11 @@ const KEYS: [&str; 4] = ["delta_theta", "delta_a", "delta_d", "delta_alpha"];
 impl UrCalibration {
     /// Reads a file.
     pub fn load(path: &Path) -> Result<Self, UrCalibrationError> {
-        let text = std::fs::read_to_string(path).map_err(|source| UrCalibrationError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
+        let text =
+            crate::files::read_text_bounded(path).map_err(|source| UrCalibrationError::Io {
+                path: path.display().to_string(),
+                source,
+            })?;
         Self::parse(&text, &path.display().to_string())
     }
 

@@ -30,9 +30,8 @@ pub struct CommissionArgs {
     /// Take the pose and joint streams as simultaneous instead of estimating their delay.
     #[arg(long)]
     no_delay: bool,
-    /// Stop at the first bad row instead of skipping it.
-    #[arg(long)]
-    strict: bool,
+    #[command(flatten)]
+    rows: super::RowArgs,
     /// Where to write the baseline JSON.
     #[arg(short, long)]
     output: PathBuf,
@@ -46,7 +45,7 @@ pub struct CommissionArgs {
 
 pub fn run(a: CommissionArgs) -> Result<ExitCode> {
     let started = Instant::now();
-    let loaded = load_feed(&a.file, a.strict)?;
+    let loaded = load_feed(&a.file, &a.rows)?;
     let feed_model = loaded
         .feed
         .meta

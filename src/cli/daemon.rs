@@ -101,7 +101,7 @@ pub fn effective_config(a: &DaemonArgs) -> Result<DaemonConfig> {
     // The domain and root as every process finds them: flags (or their environment
     // variables), then the config file's own keys, then the cell's installed settings.
     let file_domain = match &a.config {
-        Some(p) => std::fs::read_to_string(p)
+        Some(p) => jointwatch::files::read_text_bounded(p)
             .ok()
             .and_then(|t| t.parse::<toml::Table>().ok())
             .is_some_and(|t| t.contains_key("domain"))

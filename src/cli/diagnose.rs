@@ -38,18 +38,30 @@ pub struct DiagnoseArgs {
     /// One JSON object per line: each event, then a summary.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    rows: super::RowArgs,
 }
 
 pub fn run(a: DiagnoseArgs) -> Result<ExitCode> {
     let model = Arc::new(load_model(&a.model)?);
     let mut feed = FeedReader::open(&a.file)?;
     let decision = DecisionConfig {
-        raise_after: a.raise_after.max(1),
-        clear_after: a.clear_after.max(1),
-        switch_after: a.switch_after.max(1),
+        raise_after: a.raise_after,
+        clear_after: a.clear_after,
+        switch_after: a.switch_after,
     };
+    decision
+        .check()
+        .map_err(|(key, why)| anyhow::anyhow!("--{}: {why}", key.replace('_', "-")))?;
     let baseline = a.baseline.as_deref().map(Baseline::load).transpose()?;
-    let d = diagnose(&mut feed, model, decision, baseline.as_ref(), a.detector)?;
+    let d = diagnose(
+        &mut feed,
+        model,
+        decision,
+        baseline.as_ref(),
+        a.detector,
+        a.rows.policy(),
+    )?;
     if a.json {
         for e in &d.events {
             println!("{}", serde_json::to_string(e)?);

@@ -34,14 +34,13 @@ pub struct EvalArgs {
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
-    /// Stop at the first bad row instead of skipping it.
-    #[arg(long)]
-    strict: bool,
+    #[command(flatten)]
+    rows: super::RowArgs,
 }
 
 pub fn run(a: EvalArgs) -> Result<ExitCode> {
     let model = ModelFile::load(&a.model)?;
-    let loaded = load_feed(&a.data, a.strict)?;
+    let loaded = load_feed(&a.data, &a.rows)?;
     let rows = &loaded.feed.rows;
     if !loaded.feed.has_labels {
         bail!(

@@ -19,7 +19,9 @@ pub enum KinCommand {
     Fk(ModelArg),
     /// Inverse kinematics. Reads x_mm,y_mm,z_mm and r00..r22 or roll_deg,pitch_deg,yaw_deg on
     /// stdin; writes case,q1_deg..q6_deg, one row per solution (case = 0-based input row).
-    Ik(ModelArg),
+    /// A pose out of reach gets no rows, a message naming its line, and exit code 2 at the end
+    /// (unless --allow-unreachable).
+    Ik(IkArgs),
     /// Print a model as TOML: the starting point for a calibrated model file.
     Model(ModelArg),
     /// Read a UR controller's calibration.conf (its [mounting] deltas) into a model file: the
@@ -40,6 +42,15 @@ pub struct ImportArgs {
 }
 
 #[derive(Debug, Args)]
+pub struct IkArgs {
+    #[command(flatten)]
+    model: ModelArg,
+    /// Exit 0 when some poses have no solution (each is still reported on stderr).
+    #[arg(long)]
+    allow_unreachable: bool,
+}
+
+#[derive(Debug, Args)]
 pub struct ModelArg {
     /// Kinematic model: ur10 (UR controller convention), ur10-paper (the paper's), or a .toml/.json file.
     #[arg(long, default_value = "ur10")]
@@ -51,7 +62,12 @@ pub fn run(cmd: KinCommand) -> Result<ExitCode> {
     let stdout = BufWriter::new(std::io::stdout().lock());
     match cmd {
         KinCommand::Fk(a) => fk(&RobotModel::resolve(&a.model)?, stdin, stdout),
-        KinCommand::Ik(a) => ik(&RobotModel::resolve(&a.model)?, stdin, stdout),
+        KinCommand::Ik(a) => ik(
+            &RobotModel::resolve(&a.model.model)?,
+            stdin,
+            stdout,
+            a.allow_unreachable,
+        ),
         KinCommand::Model(a) => {
             print!("{}", RobotModel::resolve(&a.model)?.to_toml());
             Ok(ExitCode::SUCCESS)
@@ -132,7 +148,12 @@ const R_COLUMNS: [&str; 9] = [
     "r00", "r01", "r02", "r10", "r11", "r12", "r20", "r21", "r22",
 ];
 
-fn ik(model: &RobotModel, input: impl BufRead, mut out: impl Write) -> Result<ExitCode> {
+fn ik(
+    model: &RobotModel,
+    input: impl BufRead,
+    mut out: impl Write,
+    allow_unreachable: bool,
+) -> Result<ExitCode> {
     let mut t = TableReader::new(input, "stdin")?;
     let pcols = columns(&t, &["x_mm", "y_mm", "z_mm"])?;
     let rcols = if R_COLUMNS.iter().all(|c| t.column(c).is_some()) {
@@ -150,6 +171,7 @@ fn ik(model: &RobotModel, input: impl BufRead, mut out: impl Write) -> Result<Ex
     writeln!(out, "case,q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg")?;
     let mut case = 0usize;
     let mut unreachable = 0usize;
+    let mut first_unreachable: Option<usize> = None;
     while let Some(rec) = t.next_record() {
         let rec = rec?;
         let p: Vec<f64> = pcols
@@ -182,6 +204,7 @@ fn ik(model: &RobotModel, input: impl BufRead, mut out: impl Write) -> Result<Ex
         let sols = model.ik(&pose)?;
         if sols.is_empty() {
             unreachable += 1;
+            first_unreachable.get_or_insert(rec.line);
             tracing::warn!("stdin line {}: pose is out of reach, no solution", rec.line);
         }
         for s in sols.as_slice() {
@@ -194,8 +217,14 @@ fn ik(model: &RobotModel, input: impl BufRead, mut out: impl Write) -> Result<Ex
         case += 1;
     }
     out.flush()?;
-    if unreachable > 0 {
-        tracing::warn!("{unreachable} of {case} poses had no solution");
+    if let Some(line) = first_unreachable {
+        let what = format!(
+            "{unreachable} of {case} poses had no solution, the first on stdin line {line}"
+        );
+        if !allow_unreachable {
+            anyhow::bail!("{what} (--allow-unreachable to accept)");
+        }
+        tracing::warn!("{what}");
     }
     Ok(ExitCode::SUCCESS)
 }

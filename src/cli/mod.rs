@@ -159,13 +159,49 @@ pub(crate) struct LoadedFeed {
     pub sha256: String,
 }
 
-/// Reads a whole feed; bad rows are skipped and reported unless `strict`.
-pub(crate) fn load_feed(path: &std::path::Path, strict: bool) -> anyhow::Result<LoadedFeed> {
+/// What to do with a feed's bad rows.
+#[derive(Debug, Clone, clap::Args)]
+pub(crate) struct RowArgs {
+    /// Stop at the first bad row instead of skipping it.
+    #[arg(long)]
+    pub strict: bool,
+    /// Fail when more than this share of the rows is bad (0..1): a run on what is left would
+    /// not stand for the recording.
+    #[arg(long, default_value_t = jointwatch::feed::MAX_BAD_SHARE, value_parser = parse_share)]
+    pub max_bad_share: f64,
+}
+
+/// A share in 0..1.
+fn parse_share(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
+        Ok(v) => Err(format!("{v} is not a share between 0 and 1")),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+impl RowArgs {
+    pub(crate) fn policy(&self) -> jointwatch::feed::RowPolicy {
+        jointwatch::feed::RowPolicy {
+            bad: if self.strict {
+                jointwatch::feed::BadRows::Strict
+            } else {
+                jointwatch::feed::BadRows::Skip
+            },
+            max_bad_share: self.max_bad_share,
+        }
+    }
+}
+
+/// Reads a whole feed; bad rows are skipped and reported unless `strict`, and the feed is
+/// refused when none is good or too many are bad.
+pub(crate) fn load_feed(path: &std::path::Path, rows: &RowArgs) -> anyhow::Result<LoadedFeed> {
+    let strict = rows.strict;
     use anyhow::Context;
     use jointwatch::feed::{BadRows, Feed, FeedReader};
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let sha256 = jointwatch::model_file::sha256_hex(&bytes);
-    let reader = FeedReader::new(bytes.as_slice(), &path.display().to_string())?;
+    // Streamed, line by line (an endless or binary file stops at its first over-long line),
+    // then hashed in a second streamed pass.
+    let reader = FeedReader::open(path)?;
     let feed = Feed::from_reader(
         reader,
         if strict {
@@ -174,6 +210,9 @@ pub(crate) fn load_feed(path: &std::path::Path, strict: bool) -> anyhow::Result<
             BadRows::Skip
         },
     )?;
+    feed.check_usable(&path.display().to_string(), rows.max_bad_share)?;
+    let sha256 = jointwatch::model_file::sha256_file_hex(path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
     if feed.bad_rows > 0 {
         tracing::warn!(
             "{}: skipped {} bad rows; first: {}",

@@ -102,9 +102,8 @@ pub struct ReplayArgs {
     robot: String,
     #[command(flatten)]
     pace: PaceArgs,
-    /// Stop at the first bad row instead of skipping it.
-    #[arg(long)]
-    strict: bool,
+    #[command(flatten)]
+    rows: super::RowArgs,
     /// Print the end-of-run summary as JSON.
     #[arg(long)]
     json: bool,
@@ -211,13 +210,21 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
 
 fn replay(a: ReplayArgs) -> Result<ExitCode> {
     let robot = RobotName::new(&a.robot)?;
+    let pacing = a.pace.pacing()?;
+    // The whole file is checked first, so that nothing is published from one that cannot be
+    // used (a bad row in strict mode, no good row, too many bad ones).
+    let mut check = FeedReader::open(&a.file)?;
+    check.to_ur()?;
+    while let Some(r) = check.next_row() {
+        match r {
+            Ok(_) => {}
+            Err(jointwatch::table::TableError::Row(e)) if !a.rows.strict => drop(e),
+            Err(e) => return Err(e.into()),
+        }
+    }
+    check.check_usable(a.rows.max_bad_share)?;
     let mut feed = FeedReader::open(&a.file)?;
     let mut out = PosePublisher::new(&a.ipc.domain()?, &robot)?;
-    let pacing = a.pace.pacing()?;
-    if a.strict {
-        // Check the whole file first, so that nothing is published from a bad one.
-        jointwatch::feed::Feed::read(&a.file, jointwatch::feed::BadRows::Strict)?;
-    }
     let summary = run_replay(&mut feed, &mut out, pacing)?;
     report(summary, robot.as_str(), a.json)
 }

@@ -70,9 +70,8 @@ pub struct TrainArgs {
     /// Model name (default: the output file's stem).
     #[arg(long)]
     name: Option<String>,
-    /// Stop at the first bad row of the data instead of skipping it.
-    #[arg(long)]
-    strict: bool,
+    #[command(flatten)]
+    rows: super::RowArgs,
     /// No per-epoch progress.
     #[arg(long, short)]
     quiet: bool,
@@ -88,7 +87,7 @@ pub fn run(a: TrainArgs) -> Result<ExitCode> {
     if !(a.learning_rate.is_finite() && a.learning_rate > 0.0) {
         bail!("--learning-rate must be a positive number");
     }
-    let loaded = load_feed(&a.data, a.strict)?;
+    let loaded = load_feed(&a.data, &a.rows)?;
     let mut options = TrainOptions::new(a.trainer);
     if let Some(m) = a.max_epochs {
         options.max_epochs = m;

@@ -176,7 +176,7 @@ pub fn line_of(text: &str, key: &str) -> Option<usize> {
 impl DaemonConfig {
     /// Reads and checks a configuration file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        let text = crate::files::read_text_bounded(path).map_err(|source| ConfigError::Io {
             path: path.into(),
             source,
         })?;
@@ -223,16 +223,13 @@ impl DaemonConfig {
         if let Some(m) = &self.metrics_listen {
             super::metrics::parse_loopback(m).map_err(|why| bad("metrics_listen", why))?;
         }
-        let d = &self.decision;
-        for (key, v) in [
-            ("decision.raise_after", d.raise_after),
-            ("decision.clear_after", d.clear_after),
-            ("decision.switch_after", d.switch_after),
-        ] {
-            if v == 0 {
-                return Err(bad(key, "must be at least 1".into()));
-            }
+        if let Some(root) = &self.iceoryx_root {
+            jointwatch_ipc::settings::check_root(root)
+                .map_err(|e| bad("iceoryx_root", e.to_string()))?;
         }
+        self.decision
+            .check()
+            .map_err(|(key, why)| bad(&format!("decision.{key}"), why))?;
         if self.robots.is_empty() {
             return Err(bad("robot", "at least one [[robot]] is needed".into()));
         }
@@ -279,9 +276,33 @@ mod tests {
         std::fs::write(&p, text.replace("bad name", "r2").replace("= 3", "= 0")).unwrap();
         let e = DaemonConfig::load(&p).unwrap_err().to_string();
         assert!(
-            e.contains("line 7: decision.raise_after: must be at least 1"),
+            e.contains("line 7: decision.raise_after: 0 must be 1..=100000"),
             "{e}"
         );
+        // Values that can never work: a count of 4e9, a root that is relative or a file.
+        std::fs::write(
+            &p,
+            text.replace("bad name", "r2")
+                .replace("= 3", "= 4000000000"),
+        )
+        .unwrap();
+        let e = DaemonConfig::load(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("decision.raise_after: 4000000000 must be"),
+            "{e}"
+        );
+        for (root, why) in [
+            ("relative/root".to_string(), "must be an absolute path"),
+            (p.display().to_string(), "exists and is not a directory"),
+        ] {
+            let t = format!(
+                "iceoryx_root = \"{root}\"\n{}",
+                text.replace("bad name", "r2")
+            );
+            std::fs::write(&p, t).unwrap();
+            let e = DaemonConfig::load(&p).unwrap_err().to_string();
+            assert!(e.contains("line 1: iceoryx_root") && e.contains(why), "{e}");
+        }
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -143,11 +143,9 @@ impl Daemon {
     /// Loads the models and opens every port. Nothing is received yet.
     pub fn new(cfg: DaemonConfig, limits: RunLimits) -> Result<Self, DaemonError> {
         cfg.validate("configuration")?;
-        let node = cfg
-            .domain_config()
-            .node::<ipc::Service>("jointwatch-daemon")?;
-        let mut robots = Vec::with_capacity(cfg.robots.len());
-        let mut listeners = Vec::with_capacity(cfg.robots.len());
+        // Every model and baseline is loaded before the domain is joined: a configuration
+        // that cannot work leaves nothing behind in shared memory.
+        let mut engines = Vec::with_capacity(cfg.robots.len());
         for rc in &cfg.robots {
             let name = RobotName::new(&rc.name)?;
             let model = load_model(&rc.model).map_err(|source| DaemonError::Model {
@@ -184,6 +182,14 @@ impl Daemon {
                 robot: rc.name.clone(),
                 message: e.to_string(),
             })?;
+            engines.push((name, engine));
+        }
+        let node = cfg
+            .domain_config()
+            .node::<ipc::Service>("jointwatch-daemon")?;
+        let mut robots = Vec::with_capacity(cfg.robots.len());
+        let mut listeners = Vec::with_capacity(cfg.robots.len());
+        for (name, engine) in engines {
             let (ports, listener) = RobotPorts::open(&node, &name, engine, cfg.status_interval_ms)?;
             robots.push(ports);
             listeners.push(listener);

@@ -27,6 +27,31 @@ impl Default for DecisionConfig {
     }
 }
 
+/// The most consecutive decisions a count may ask for: 100 s at 1 kHz. More would leave a
+/// fault unraised (or never cleared) for longer than any cell would wait.
+pub const MAX_DECISIONS: u32 = 100_000;
+
+impl DecisionConfig {
+    /// Each count in 1..=[`MAX_DECISIONS`]; the first that is not, by its key and why.
+    pub fn check(&self) -> Result<(), (&'static str, String)> {
+        for (key, v) in [
+            ("raise_after", self.raise_after),
+            ("clear_after", self.clear_after),
+            ("switch_after", self.switch_after),
+        ] {
+            if !(1..=MAX_DECISIONS).contains(&v) {
+                return Err((
+                    key,
+                    format!(
+                        "{v} must be 1..={MAX_DECISIONS} (consecutive decisions; {MAX_DECISIONS} is 100 s at 1 kHz)"
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// A change of state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Transition {

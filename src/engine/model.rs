@@ -76,7 +76,7 @@ impl InferenceModel {
     /// Reads a model file.
     pub fn load(path: &Path) -> Result<Self, ModelLoadError> {
         let p = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| ModelFileError::Io {
+        let bytes = crate::files::read_bounded(path).map_err(|source| ModelFileError::Io {
             path: p.clone(),
             source,
         })?;

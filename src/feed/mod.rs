@@ -21,6 +21,14 @@ pub const JOINT_COLUMNS: [&str; 6] = ["q1_deg", "q2_deg", "q3_deg", "q4_deg", "q
 pub const JOINT_TIME_COLUMN: &str = "joints_t_s";
 /// The model a feed without a `# model:` line is taken to be in.
 pub const DEFAULT_MODEL: &str = "ur10";
+/// The share of bad rows above which a whole feed is refused by default.
+pub const MAX_BAD_SHARE: f64 = 0.01;
+/// Largest time stamp a feed row may have, s (about 30 years).
+pub const MAX_TIME_S: f64 = 1e9;
+/// Largest position coordinate, mm (a cell is metres across).
+pub const MAX_POSITION_MM: f64 = 1e5;
+/// Largest angle (attitude, joint, offset), deg.
+pub const MAX_ANGLE_DEG: f64 = 720.0;
 
 /// One sample of a feed.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -77,12 +85,38 @@ pub enum BadRows {
     Strict,
 }
 
+/// How a run treats bad rows: skipped or fatal, and the share of them it tolerates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RowPolicy {
+    /// Skip bad rows, or stop at the first.
+    pub bad: BadRows,
+    /// The largest share of bad rows (0..1) a run still stands for.
+    pub max_bad_share: f64,
+}
+
+impl Default for RowPolicy {
+    fn default() -> Self {
+        Self {
+            bad: BadRows::Skip,
+            max_bad_share: MAX_BAD_SHARE,
+        }
+    }
+}
+
 /// Errors that stop reading a feed.
 #[derive(Debug, thiserror::Error)]
 pub enum FeedError {
     /// I/O, header or (in strict mode) row error.
     #[error(transparent)]
     Table(#[from] TableError),
+    /// Too few of its rows are good for a run on them to stand for the feed.
+    #[error("feed {source_name}: {why}")]
+    Unusable {
+        /// The feed.
+        source_name: String,
+        /// How many rows were bad, and the first.
+        why: String,
+    },
     /// The file could not be opened.
     #[error("cannot open feed {path}: {source}")]
     Open {
@@ -123,6 +157,8 @@ pub struct FeedReader<R> {
     meta: FeedMeta,
     last_t: Option<f64>,
     bad_rows: usize,
+    good_rows: usize,
+    first_bad: Option<LineError>,
 }
 
 impl FeedReader<std::io::BufReader<std::fs::File>> {
@@ -194,6 +230,8 @@ impl<R: BufRead> FeedReader<R> {
             meta,
             last_t: None,
             bad_rows: 0,
+            good_rows: 0,
+            first_bad: None,
         })
     }
 
@@ -244,29 +282,53 @@ impl<R: BufRead> FeedReader<R> {
     /// The next row: `Some(Ok)` a good row, `Some(Err(TableError::Row))` a bad one (counted;
     /// the caller decides whether to go on), `Some(Err(other))` a fatal error, `None` the end.
     pub fn next_row(&mut self) -> Option<Result<FeedRow, TableError>> {
-        let rec = match self.table.next_record()? {
-            Ok(r) => r,
-            Err(TableError::Row(e)) => {
-                self.bad_rows += 1;
-                return Some(Err(TableError::Row(e)));
-            }
+        let parsed = match self.table.next_record()? {
+            Ok(r) => self.parse(&r),
+            Err(TableError::Row(e)) => Err(e),
             Err(e) => return Some(Err(e)),
         };
-        match self.parse(&rec) {
+        match parsed {
             Ok(row) => {
                 self.last_t = Some(row.t_s);
+                self.good_rows += 1;
                 Some(Ok(row))
             }
             Err(e) => {
                 self.bad_rows += 1;
+                self.first_bad.get_or_insert_with(|| e.clone());
                 Some(Err(TableError::Row(e)))
             }
         }
     }
 
+    /// Whether what was read can stand for the feed: at least one good row, and bad rows no
+    /// more than `max_bad_share` of all. Otherwise an error that names the first bad row: a
+    /// run on a few of a file's rows would be a result about something else.
+    pub fn check_usable(&self, max_bad_share: f64) -> Result<(), FeedError> {
+        let first = self.first_bad.as_ref().map(ToString::to_string);
+        check_share(
+            self.source_name(),
+            self.good_rows,
+            self.bad_rows,
+            first.as_deref(),
+            max_bad_share,
+        )
+    }
+
     fn parse(&self, rec: &crate::table::Record) -> Result<FeedRow, LineError> {
         let t = &self.table;
-        let t_s = t.number(rec, self.cols.t)?;
+        let in_range = |c: usize, max: f64| -> Result<f64, LineError> {
+            let v = t.number(rec, c)?;
+            if v.abs() > max {
+                return Err(t.error(
+                    rec.line,
+                    Some(&t.header()[c]),
+                    format!("{v:e} is out of range (at most {max} in magnitude)"),
+                ));
+            }
+            Ok(v)
+        };
+        let t_s = in_range(self.cols.t, MAX_TIME_S)?;
         if let Some(last) = self.last_t
             && t_s <= last
         {
@@ -278,20 +340,27 @@ impl<R: BufRead> FeedReader<R> {
         }
         let mut pose = [0.0; 6];
         for (i, &c) in self.cols.pose.iter().enumerate() {
-            pose[i] = t.number(rec, c)?;
+            pose[i] = in_range(
+                c,
+                if i < 3 {
+                    MAX_POSITION_MM
+                } else {
+                    MAX_ANGLE_DEG
+                },
+            )?;
         }
         let q = match &self.cols.q {
             Some(cols) => {
                 let mut q = [0.0; 6];
                 for (i, &c) in cols.iter().enumerate() {
-                    q[i] = t.number(rec, c)?;
+                    q[i] = in_range(c, MAX_ANGLE_DEG)?;
                 }
                 Some(q)
             }
             None => None,
         };
         let joints_t_s = match (self.cols.q_t, q) {
-            (Some(c), Some(_)) => Some(t.number(rec, c)?),
+            (Some(c), Some(_)) => Some(in_range(c, MAX_TIME_S)?),
             _ => None,
         };
         let label = match self.cols.label {
@@ -308,7 +377,11 @@ impl<R: BufRead> FeedReader<R> {
             }
             None => None,
         };
-        let fault_deg = self.cols.fault.map(|c| t.number(rec, c)).transpose()?;
+        let fault_deg = self
+            .cols
+            .fault
+            .map(|c| in_range(c, MAX_ANGLE_DEG))
+            .transpose()?;
         Ok(FeedRow {
             t_s,
             pose,
@@ -318,6 +391,37 @@ impl<R: BufRead> FeedReader<R> {
             fault_deg,
         })
     }
+}
+
+/// At least one good row, and bad rows no more than `max_bad_share` of all (see
+/// [`FeedReader::check_usable`]).
+fn check_share(
+    source_name: &str,
+    good: usize,
+    bad: usize,
+    first_bad: Option<&str>,
+    max_bad_share: f64,
+) -> Result<(), FeedError> {
+    let first = first_bad.map_or_else(String::new, |e| format!("; the first: {e}"));
+    let unusable = |why: String| {
+        Err(FeedError::Unusable {
+            source_name: source_name.to_string(),
+            why,
+        })
+    };
+    if good == 0 {
+        return unusable(format!("it has no usable row ({bad} bad{first})"));
+    }
+    let total = good + bad;
+    let share = bad as f64 / total as f64;
+    if share > max_bad_share {
+        return unusable(format!(
+            "{bad} of its {total} rows ({:.1}%) are bad, more than the {:.1}% allowed (--max-bad-share){first}",
+            100.0 * share,
+            100.0 * max_bad_share,
+        ));
+    }
+    Ok(())
 }
 
 /// A whole feed in memory.
@@ -338,6 +442,17 @@ pub struct Feed {
 }
 
 impl Feed {
+    /// Whether the rows read can stand for the feed (see [`FeedReader::check_usable`]).
+    pub fn check_usable(&self, source_name: &str, max_bad_share: f64) -> Result<(), FeedError> {
+        check_share(
+            source_name,
+            self.rows.len(),
+            self.bad_rows,
+            self.bad_row_examples.first().map(String::as_str),
+            max_bad_share,
+        )
+    }
+
     /// Reads a whole feed file.
     pub fn read(path: &Path, policy: BadRows) -> Result<Feed, FeedError> {
         Self::from_reader(FeedReader::open(path)?, policy)

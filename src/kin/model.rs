@@ -229,7 +229,7 @@ impl RobotModel {
 
     /// Loads and validates a model file; JSON when the name ends in `.json`, TOML otherwise.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ModelError::Io {
+        let text = crate::files::read_text_bounded(path).map_err(|source| ModelError::Io {
             path: path.to_path_buf(),
             source,
         })?;

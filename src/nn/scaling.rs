@@ -26,6 +26,15 @@ impl MinMax {
         MinMax { min, max }
     }
 
+    /// The first input whose range is empty or inverted (`max - min` not above 1e-12): such
+    /// a scaling ignores that input, which no fit on varied data produces.
+    pub fn degenerate_input(&self) -> Option<usize> {
+        self.min
+            .iter()
+            .zip(&self.max)
+            .position(|(&lo, &hi)| (hi - lo).is_nan() || hi - lo <= 1e-12)
+    }
+
     /// Gain and offset per feature: `x' = gain * x + offset`.
     pub fn gain_offset(&self) -> (Vec<f64>, Vec<f64>) {
         self.min

@@ -82,6 +82,23 @@ fn fk_then_ik_round_trips_through_csv() {
     );
     assert!(out.status.success());
     assert!(text(&out.stdout).lines().count() > 1);
+    // A pose out of reach is named and fails the run; the reachable ones still get their rows.
+    let poses =
+        "x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg\n5000,0,0,0,0,0\n612,-256.1,815.3,180,0,90\n";
+    let out = jw(&["kin", "ik"], poses);
+    assert_eq!(out.status.code(), Some(2));
+    let e = text(&out.stderr);
+    assert!(e.contains("stdin line 2: pose is out of reach"), "{e}");
+    assert!(e.contains("1 of 2 poses had no solution"), "{e}");
+    assert!(
+        text(&out.stdout)
+            .lines()
+            .skip(1)
+            .all(|l| l.starts_with("1,"))
+    );
+    assert!(text(&out.stdout).lines().count() > 1);
+    let out = jw(&["kin", "ik", "--allow-unreachable"], poses);
+    assert!(out.status.success());
 }
 
 #[test]
@@ -480,5 +497,100 @@ fn a_controllers_calibration_file_becomes_a_model_file() {
         text(&o.stderr).contains("line 2, key delta_a"),
         "{}",
         text(&o.stderr)
+    );
+}
+
+/// A run that could only report nothing, or a wrong number, fails instead: a feed with no usable
+/// row, one with too many bad rows, an out-of-range angle, and an endless line.
+#[test]
+fn unusable_feeds_fail_instead_of_reporting_nothing() {
+    let dir = TempDir::new("unusable");
+    let clean = dataset(&dir, "clean.csv", &[]);
+    let body = std::fs::read_to_string(&clean).unwrap();
+    let (comments, rows): (Vec<&str>, Vec<&str>) = body.lines().partition(|l| l.starts_with('#'));
+    let write = |name: &str, rows: &[String]| {
+        let f = dir.file(name);
+        let mut s = comments.join("\n");
+        for r in rows {
+            s.push('\n');
+            s.push_str(r);
+        }
+        s.push('\n');
+        std::fs::write(&f, s).unwrap();
+        f
+    };
+    // Column 4 (roll_deg) of data row i replaced by `v` where `pick(i)`.
+    let with_roll = |pick: &dyn Fn(usize) -> bool, v: &str| -> Vec<String> {
+        rows.iter()
+            .enumerate()
+            .map(|(i, r)| {
+                if i == 0 || !pick(i) {
+                    return r.to_string();
+                }
+                let mut f: Vec<&str> = r.split(',').collect();
+                f[4] = v;
+                f.join(",")
+            })
+            .collect()
+    };
+    let header_only = write("header_only.csv", &[rows[0].to_string()]);
+    let all_bad = write("all_bad.csv", &with_roll(&|_| true, "x"));
+    let one_huge = write("one_huge.csv", &with_roll(&|i| i == 5, "1e308"));
+    let many_huge = write(
+        "many_huge.csv",
+        &with_roll(&|i| (5..40).contains(&i), "1e308"),
+    );
+    let nan = write("nan.csv", &with_roll(&|i| i % 10 == 3, "NaN"));
+
+    for (f, says) in [
+        (&header_only, "it has no usable row"),
+        (&all_bad, "it has no usable row"),
+        (&many_huge, "more than the 1.0% allowed"),
+        (&nan, "is not a finite number"),
+    ] {
+        let m = dir.file("m.json");
+        let train = [
+            "train",
+            "--data",
+            f.as_str(),
+            "--max-epochs",
+            "1",
+            "-q",
+            "-o",
+            &m,
+        ];
+        for cmd in [vec!["diagnose", f.as_str()], train.to_vec()] {
+            let out = jw(&cmd, "");
+            let e = text(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{cmd:?}: {e}");
+            assert!(e.contains(says), "{cmd:?}: {e}");
+        }
+        assert!(!Path::new(&m).exists(), "a refused run writes no model");
+    }
+    let e = text(&jw(&["diagnose", &many_huge], "").stderr);
+    assert!(
+        e.contains("line 22, column roll_deg: 1e308 is out of range"),
+        "{e}"
+    );
+    // One bad row in 1,400 is within the share: skipped, counted, and not raised as a fault.
+    let out = jw(&["diagnose", &one_huge], "");
+    let o = text(&out.stdout);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(o.contains("1 bad rows skipped"), "{o}");
+    assert!(o.contains("raised with the right joint: 6"), "{o}");
+    assert!(!o.contains("+57"), "{o}");
+    // A larger allowance lets the run go on; --strict refuses the first bad row.
+    let out = jw(&["diagnose", &many_huge, "--max-bad-share", "0.05"], "");
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let out = jw(&["diagnose", &one_huge, "--strict"], "");
+    assert_eq!(out.status.code(), Some(2));
+
+    // An endless line is refused at its bound, not read into memory.
+    let out = jw(&["diagnose", "/dev/zero"], "");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("/dev/zero: line 1: is longer than 64 KiB"),
+        "{}",
+        text(&out.stderr)
     );
 }

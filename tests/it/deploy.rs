@@ -241,4 +241,54 @@ fn config_check_names_the_key_and_line() {
         e.contains("robot r1") && e.contains("nonexistent.json"),
         "{e}"
     );
+    // Models that can never work: a negative threshold, a scaling whose min is its max. Both
+    // `config check` and the daemon refuse them before joining any domain.
+    let shipped: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(crate::support::repo_path("models/residual-w50.json")).unwrap(),
+    )
+    .unwrap();
+    let mut negative = shipped.clone();
+    negative["features"]["threshold"] = serde_json::json!(-1.0);
+    let mut flat = shipped.clone();
+    flat["input_scaling"]["max"][2] = flat["input_scaling"]["min"][2].clone();
+    for (name, model, why) in [
+        (
+            "negative.json",
+            negative,
+            "features.threshold -1 must be a positive number",
+        ),
+        ("flat.json", flat, "input_scaling of input 2 has min"),
+    ] {
+        let m = tmp.file(name);
+        std::fs::write(&m, serde_json::to_string(&model).unwrap()).unwrap();
+        std::fs::write(&f, format!("[[robot]]\nname = \"r1\"\nmodel = \"{m}\"\n")).unwrap();
+        for args in [
+            vec!["config", "check", f.as_str()],
+            vec![
+                "daemon",
+                "--config",
+                f.as_str(),
+                "--domain",
+                "jw_never_joined",
+            ],
+        ] {
+            let out = jw(&args, "");
+            let e = String::from_utf8_lossy(&out.stderr).to_string();
+            assert_eq!(out.status.code(), Some(2), "{args:?}: {e}");
+            assert!(e.contains(name) && e.contains(why), "{args:?}: {e}");
+        }
+    }
+    let left = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .filter(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .starts_with("jw_never_joined_")
+        })
+        .count();
+    assert_eq!(
+        left, 0,
+        "a daemon that refused its configuration joined the domain"
+    );
 }

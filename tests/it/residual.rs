@@ -64,6 +64,7 @@ fn run(rows: &[FeedRow], baseline: Option<&Baseline>, detector: Detector) -> Dia
         DecisionConfig::default(),
         baseline,
         detector,
+        jointwatch::feed::RowPolicy::default(),
     )
     .unwrap()
 }

@@ -33,6 +33,14 @@ pub enum IpcError {
         /// Who holds it, and what to do.
         what: String,
     },
+    /// The domain's management segment keeps this process out (see [`crate::management`]).
+    #[error("cannot join domain '{domain}': {why}")]
+    Management {
+        /// The domain.
+        domain: String,
+        /// What is wrong with the segment, and what to do.
+        why: String,
+    },
     /// iceoryx2 refused to create or open something.
     #[error("iceoryx2: cannot {action} {name}: {detail}")]
     Iceoryx {
@@ -243,7 +251,13 @@ impl DomainConfig {
             .config(&config)
             .name(&node_name)
             .create::<S>()
-            .map_err(|e| IpcError::iceoryx("create node", name, e))
+            .map_err(|e| match crate::management::explain(&self.domain) {
+                Some(why) => IpcError::Management {
+                    domain: self.domain.clone(),
+                    why,
+                },
+                None => IpcError::iceoryx("create node", name, e),
+            })
     }
 }
 

@@ -8,6 +8,7 @@
 
 pub mod domain;
 pub mod heartbeat;
+pub mod management;
 pub mod services;
 pub mod settings;
 pub mod signal;

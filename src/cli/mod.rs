@@ -9,6 +9,7 @@ mod dataset;
 mod demo;
 mod diagnose;
 mod eval;
+mod ipc;
 mod kin;
 mod paper;
 mod produce;
@@ -67,6 +68,9 @@ enum Command {
     /// throughput and CPU share.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Shared-memory housekeeping for an installed cell.
+    #[command(subcommand)]
+    Ipc(ipc::IpcCommand),
 }
 
 /// Parses the command line, runs the subcommand, and turns an error into a message and a
@@ -89,6 +93,7 @@ pub fn run() -> ExitCode {
         Command::Commission(a) => commission::run(a),
         Command::Config(c) => config::run(c),
         Command::Bench(c) => bench::run(c),
+        Command::Ipc(c) => ipc::run(c),
     };
     match result {
         Ok(code) => code,

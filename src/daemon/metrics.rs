@@ -2,9 +2,10 @@
 //! atomics the processing loop updates with each status heartbeat (never per sample).
 
 use std::io::{Read, Write};
-use std::net::{SocketAddr, TcpListener};
+use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
 
 /// Figures of one robot, as last published.
 #[derive(Debug, Default)]
@@ -132,26 +133,81 @@ pub fn parse_loopback(addr: &str) -> Result<SocketAddr, String> {
     Ok(a)
 }
 
-/// Binds `addr` and serves the board from a background thread.
-pub fn serve(addr: SocketAddr, board: Arc<MetricsBoard>) -> std::io::Result<SocketAddr> {
+/// How long one connection may take to send its request and take the answer; a client that
+/// is slower is dropped. Prometheus' default scrape timeout is 10 s.
+pub const CONNECTION_DEADLINE: Duration = Duration::from_secs(2);
+
+/// Connections served at once; more are answered 503 at once and closed.
+pub const MAX_CONNECTIONS: usize = 16;
+
+/// Serves `GET /metrics` on `addr` from a thread, each connection on its own thread with
+/// `deadline` to send its request and take the answer, so that idle or slow clients cannot
+/// hold up a scrape. Returns the bound address.
+pub fn serve(
+    addr: SocketAddr,
+    board: Arc<MetricsBoard>,
+    deadline: Duration,
+) -> std::io::Result<SocketAddr> {
     let listener = TcpListener::bind(addr)?;
     let local = listener.local_addr()?;
-    std::thread::Builder::new().name("jointwatch-metrics".into()).spawn(move || {
-        for conn in listener.incoming() {
-            let Ok(mut c) = conn else { continue };
-            let _ = c.set_read_timeout(Some(std::time::Duration::from_secs(2)));
-            let mut buf = [0u8; 1024];
-            let n = c.read(&mut buf).unwrap_or(0);
-            let req = String::from_utf8_lossy(&buf[..n]);
-            let (status, body) = if req.starts_with("GET /metrics") {
-                ("200 OK", board.render())
-            } else {
-                ("404 Not Found", "try /metrics\n".to_string())
-            };
-            let _ = write!(c, "HTTP/1.0 {status}\r\nContent-Type: text/plain; version=0.0.4\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}", body.len());
-        }
-    })?;
+    let active = Arc::new(AtomicUsize::new(0));
+    std::thread::Builder::new()
+        .name("jointwatch-metrics".into())
+        .spawn(move || {
+            for conn in listener.incoming() {
+                let Ok(mut c) = conn else { continue };
+                if active.fetch_add(1, Ordering::AcqRel) >= MAX_CONNECTIONS {
+                    active.fetch_sub(1, Ordering::AcqRel);
+                    let _ = c.set_nonblocking(true);
+                    let _ = c.write_all(b"HTTP/1.0 503 Service Unavailable\r\nContent-Length: 0\r\nConnection: close\r\n\r\n");
+                    continue;
+                }
+                let (board, active) = (board.clone(), active.clone());
+                let spawned = std::thread::Builder::new()
+                    .name("jointwatch-metrics-conn".into())
+                    .spawn(move || {
+                        answer(&mut c, &board, deadline);
+                        active.fetch_sub(1, Ordering::AcqRel);
+                    });
+                if spawned.is_err() {
+                    tracing::warn!("metrics: cannot start a thread for a connection");
+                }
+            }
+        })?;
     Ok(local)
+}
+
+/// Reads one request (up to its blank line, at most 4 KiB) and answers it, all within
+/// `deadline`.
+fn answer(c: &mut TcpStream, board: &MetricsBoard, deadline: Duration) {
+    let until = Instant::now() + deadline;
+    let mut buf = [0u8; 4096];
+    let mut n = 0;
+    while n < buf.len() && !buf[..n].windows(4).any(|w| w == b"\r\n\r\n") {
+        let left = until.saturating_duration_since(Instant::now());
+        if left.is_zero() || c.set_read_timeout(Some(left)).is_err() {
+            return;
+        }
+        match c.read(&mut buf[n..]) {
+            Ok(0) | Err(_) => break,
+            Ok(k) => n += k,
+        }
+    }
+    let req = String::from_utf8_lossy(&buf[..n]);
+    let (status, body) = if req.starts_with("GET /metrics") {
+        ("200 OK", board.render())
+    } else {
+        ("404 Not Found", "try /metrics\n".to_string())
+    };
+    let left = until.saturating_duration_since(Instant::now());
+    if left.is_zero() || c.set_write_timeout(Some(left)).is_err() {
+        return;
+    }
+    let _ = write!(
+        c,
+        "HTTP/1.0 {status}\r\nContent-Type: text/plain; version=0.0.4\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    );
 }
 
 #[cfg(test)]
@@ -168,8 +224,22 @@ mod tests {
             }],
         });
         board.robots[0].samples.store(42, Ordering::Relaxed);
-        let addr = serve(parse_loopback("127.0.0.1:0").unwrap(), board).unwrap();
-        let mut c = std::net::TcpStream::connect(addr).unwrap();
+        // A long deadline, so that the idle clients below are still held when the scrape is
+        // answered: served one after another, the scrape would wait for all of them.
+        let addr = serve(
+            parse_loopback("127.0.0.1:0").unwrap(),
+            board,
+            Duration::from_secs(120),
+        )
+        .unwrap();
+        let idle: Vec<TcpStream> = (0..6)
+            .map(|i| {
+                let mut c = TcpStream::connect(addr).unwrap();
+                c.write_all(&b"GET /met"[..i]).unwrap();
+                c
+            })
+            .collect();
+        let mut c = TcpStream::connect(addr).unwrap();
         c.write_all(b"GET /metrics HTTP/1.0\r\n\r\n").unwrap();
         let mut out = String::new();
         c.read_to_string(&mut out).unwrap();
@@ -178,5 +248,23 @@ mod tests {
             out.contains("jointwatch_samples_total{robot=\"r1\"} 42"),
             "{out}"
         );
+        for mut i in idle {
+            i.set_nonblocking(true).unwrap();
+            let e = i.read(&mut [0u8; 16]).unwrap_err();
+            assert_eq!(
+                e.kind(),
+                std::io::ErrorKind::WouldBlock,
+                "idle client still waiting"
+            );
+        }
+        // Beyond MAX_CONNECTIONS held at once, a client is told 503 at once.
+        let held: Vec<TcpStream> = (0..MAX_CONNECTIONS)
+            .map(|_| TcpStream::connect(addr).unwrap())
+            .collect();
+        let mut out = String::new();
+        let mut extra = TcpStream::connect(addr).unwrap();
+        extra.read_to_string(&mut out).unwrap();
+        assert!(out.starts_with("HTTP/1.0 503"), "{out}");
+        drop(held);
     }
 }

@@ -210,10 +210,11 @@ impl Daemon {
                     robot: "-".into(),
                     message,
                 })?;
-                let bound = metrics::serve(a, board.clone()).map_err(|e| DaemonError::Setup {
-                    robot: "-".into(),
-                    message: format!("metrics on {addr}: {e}"),
-                })?;
+                let bound = metrics::serve(a, board.clone(), metrics::CONNECTION_DEADLINE)
+                    .map_err(|e| DaemonError::Setup {
+                        robot: "-".into(),
+                        message: format!("metrics on {addr}: {e}"),
+                    })?;
                 tracing::info!("metrics on http://{bound}/metrics");
                 Some(board)
             }

@@ -117,6 +117,24 @@ fn every_unit_passes_systemd_analyze_verify_and_the_daemon_is_hardened() {
         out.status.success() && said.trim().is_empty(),
         "systemd-analyze verify: {said}"
     );
+    // What the docs promise the units do: restarted without a start limit, each start preceded
+    // by the root step that makes the domain's management segment the cell's own.
+    for unit in ["jointwatch-daemon.service", "jointwatch-producer@.service"] {
+        let text = std::fs::read_to_string(repo_path(&format!("deploy/systemd/{unit}"))).unwrap();
+        let unit_section = &text[..text.find("[Service]").unwrap()];
+        let keys: Vec<&str> = text.lines().map(str::trim).collect();
+        assert!(
+            unit_section
+                .lines()
+                .any(|l| l.trim() == "StartLimitIntervalSec=0"),
+            "{unit}"
+        );
+        assert!(keys.contains(&"Restart=on-failure"), "{unit}");
+        assert!(
+            keys.contains(&"ExecStartPre=+/usr/bin/jointwatch ipc prepare --user jointwatch"),
+            "{unit}"
+        );
+    }
     for (unit, limit) in [
         ("jointwatch-daemon.service", 30),
         ("jointwatch-producer@.service", 30),

@@ -238,3 +238,113 @@ fn consumers_without_flags_join_the_domain_of_the_installed_settings() {
     }
     .remove_leftovers();
 }
+
+/// Another local user who creates the domain's management segment first (mode 0600) keeps
+/// every process of the cell out: each says which file and what to do, and `ipc prepare` (run
+/// as root by the units) takes it back for the service user, mode 0600. Needs root (to act as
+/// two users); elsewhere it says so and checks nothing.
+#[test]
+fn a_management_segment_taken_by_another_user_is_named_and_taken_back() {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    use std::process::Command;
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 || Command::new("setpriv").arg("--help").output().is_err() {
+        eprintln!("skipped: needs root and setpriv to act as two local users");
+        return;
+    }
+    const SERVICE_UID: &str = "65534"; // nobody
+    const OTHER_UID: &str = "4242";
+    let dir = crate::cli::TempDir::new("mgmt");
+    let root = dir.0.join("iceoryx2");
+    std::fs::create_dir_all(&root).unwrap();
+    std::os::unix::fs::chown(&dir.0, Some(65534), None).unwrap();
+    std::os::unix::fs::chown(&root, Some(65534), None).unwrap();
+    let domain = jointwatch_ipc::DomainConfig {
+        domain: format!("jwt_mgmt_{}", std::process::id()),
+        root_path: Some(root.display().to_string()),
+    };
+    // The segment's name as iceoryx2 makes it, learnt from a scratch domain.
+    let scratch = jointwatch_ipc::DomainConfig {
+        domain: format!("{}x", domain.domain),
+        root_path: Some(dir.0.join("scratch").display().to_string()),
+    };
+    drop(
+        scratch
+            .node::<iceoryx2::service::ipc::Service>("probe")
+            .unwrap(),
+    );
+    let probe = jointwatch_ipc::management::segment_path(&scratch.domain).unwrap();
+    let tail = probe.file_name().unwrap().to_str().unwrap()[scratch.domain.len()..].to_string();
+    scratch.remove_leftovers();
+    let segment = format!("/dev/shm/{}{tail}", domain.domain);
+    let as_user = |uid: &str, args: &[&str]| {
+        Command::new("setpriv")
+            .args(["--reuid", uid, "--regid", uid, "--clear-groups"])
+            .arg(env!("CARGO_BIN_EXE_jointwatch"))
+            .args(args)
+            .args(["--domain", &domain.domain, "--iceoryx-root"])
+            .arg(&root)
+            .env("JOINTWATCH_LOG", "error")
+            .output()
+            .unwrap()
+    };
+    // The other user gets there first.
+    let made = Command::new("setpriv")
+        .args(["--reuid", OTHER_UID, "--regid", OTHER_UID, "--clear-groups"])
+        .args(["sh", "-c", &format!("umask 077; : > {segment}")])
+        .status()
+        .unwrap();
+    assert!(made.success());
+    for args in [
+        &["watch", "--robot", "rm"][..],
+        &["produce", "emulate", "--robot", "rm", "--duration", "0.2"][..],
+    ] {
+        let out = as_user(SERVICE_UID, args);
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {e}");
+        assert!(
+            e.contains(&segment) && e.contains("belongs to uid 4242") && e.contains("ipc prepare"),
+            "{args:?}: {e}"
+        );
+    }
+    // Prepared as the units do it, the segment is the service user's, private, and usable.
+    let out = Command::new(env!("CARGO_BIN_EXE_jointwatch"))
+        .args([
+            "ipc",
+            "prepare",
+            "--user",
+            "nobody",
+            "--domain",
+            &domain.domain,
+        ])
+        .arg("--iceoryx-root")
+        .arg(&root)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("owned by uid 4242"));
+    let md = std::fs::metadata(&segment).unwrap();
+    assert_eq!((md.uid(), md.permissions().mode() & 0o777), (65534, 0o600));
+    let out = as_user(
+        SERVICE_UID,
+        &["produce", "emulate", "--robot", "rm", "--duration", "0.2"],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // The other user can neither open nor truncate it now.
+    let out = Command::new("setpriv")
+        .args(["--reuid", OTHER_UID, "--regid", OTHER_UID, "--clear-groups"])
+        .args(["sh", "-c", &format!(": > {segment}")])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert_eq!(std::fs::metadata(&segment).unwrap().len(), 16);
+    domain.remove_leftovers();
+}

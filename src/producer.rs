@@ -4,11 +4,15 @@
 use std::io::BufRead;
 use std::time::Duration;
 
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use jointwatch_ipc::time::monotonic_ns;
-use jointwatch_ipc::{DomainConfig, IpcError, PoseSample, RobotName, flags, services};
+use jointwatch_ipc::{
+    DomainConfig, EventKind, FaultEvent, IpcError, PoseSample, RobotName, flags, services,
+};
 use serde::Serialize;
 
 use crate::convert::{Stamps, row_from_frame, sample_from_frame, sample_from_row};
@@ -43,7 +47,7 @@ pub enum ProducerError {
     #[error(transparent)]
     Feed(#[from] TableError),
     /// Recording failed.
-    #[error("recording: {0}")]
+    #[error("recording")]
     Record(#[from] std::io::Error),
     /// The source's joint convention cannot be converted to the wire's.
     #[error(transparent)]
@@ -70,12 +74,40 @@ pub struct ProducerSummary {
     pub sensor_span_s: f64,
     /// Why it ended: `done`, `duration`, `signal`.
     pub ended_by: String,
+    /// Whether the daemon confirmed the final count (every sample counted as received or lost
+    /// on its side): `confirmed`, `no_daemon` (nobody subscribed), or `unconfirmed` (no
+    /// confirmation within [`DRAIN_DEADLINE`]; samples still queued may be uncounted).
+    pub delivery: Delivery,
+}
+
+/// A recording is handed to the OS at least this often (ns), so that a killed producer loses
+/// at most a second of it.
+const RECORD_FLUSH_NS: u64 = 1_000_000_000;
+
+/// How long a producer waits at its end for the daemon to confirm its final count.
+pub const DRAIN_DEADLINE: Duration = Duration::from_secs(2);
+
+/// What became of a session's final count.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Delivery {
+    /// The daemon confirmed it.
+    Confirmed,
+    /// No subscriber: nobody to count.
+    #[default]
+    NoDaemon,
+    /// Sent, not confirmed in time.
+    Unconfirmed,
 }
 
 /// A robot's pose publisher with its wake-up notifier.
 pub struct PosePublisher {
     node: Node<ipc::Service>,
     publisher: Publisher<ipc::Service, PoseSample, ()>,
+    pose: services::Channel<ipc::Service, PoseSample>,
+    /// The daemon's events, for its confirmation of the final count.
+    confirmations: Subscriber<ipc::Service, FaultEvent, ()>,
+    confirmation_wakeup: Listener<ipc::Service>,
     notifier: Notifier<ipc::Service>,
     service: String,
     robot_id: u32,
@@ -93,10 +125,15 @@ impl PosePublisher {
             )
         })?;
         let notifier = ch.notifier()?;
+        let faults = services::fault(&node, robot)?;
+        let (confirmations, confirmation_wakeup) = (faults.subscriber()?, faults.listener()?);
         Ok(PosePublisher {
             service: ch.name().to_string(),
             node,
             publisher,
+            pose: ch,
+            confirmations,
+            confirmation_wakeup,
             notifier,
             robot_id: robot.id(),
             seq: 0,
@@ -166,6 +203,51 @@ impl PosePublisher {
         self.seq
     }
 
+    /// Ends the session: publishes the final count (a [`flags::SESSION_END`] marker) and waits
+    /// up to `deadline` for the daemon to confirm it, so that samples still queued when this
+    /// process exits (iceoryx2 discards them) are counted as lost, not nowhere. Returns at once
+    /// when nobody subscribes.
+    pub fn finish(&mut self, deadline: Duration) -> Result<Delivery, ProducerError> {
+        if self.pose.data.dynamic_config().number_of_subscribers() == 0 {
+            return Ok(Delivery::NoDaemon);
+        }
+        let count = self.seq;
+        let marker = PoseSample {
+            robot_id: self.robot_id,
+            flags: flags::SESSION_END,
+            seq: count,
+            publish_time_ns: monotonic_ns(),
+            ..PoseSample::default()
+        };
+        let loaned = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| self.send_error(&e))?;
+        loaned
+            .write_payload(marker)
+            .send()
+            .map_err(|e| self.send_error(&e))?;
+        self.notify()?;
+        let until = std::time::Instant::now() + deadline;
+        loop {
+            while let Ok(Some(e)) = self.confirmations.receive() {
+                if e.kind() == Some(EventKind::SessionEnded)
+                    && e.robot_id == self.robot_id
+                    && e.trigger_seq == count
+                {
+                    return Ok(Delivery::Confirmed);
+                }
+            }
+            let left = until.saturating_duration_since(std::time::Instant::now());
+            if left.is_zero() {
+                return Ok(Delivery::Unconfirmed);
+            }
+            let _ = self
+                .confirmation_wakeup
+                .timed_wait(|_| {}, left.min(Duration::from_millis(20)));
+        }
+    }
+
     /// Sleeps until `deadline_ns` (CLOCK_MONOTONIC); false when a termination signal arrived.
     pub fn wait_until(&self, deadline_ns: u64) -> bool {
         loop {
@@ -200,6 +282,7 @@ pub fn run_emulation<W: std::io::Write>(
     let to_ur = emulator.config().model.to_ur()?;
     let mut ended_by = "duration";
     let mut last_t = 0.0;
+    let mut last_flush_ns = start;
     loop {
         let f = emulator.next_frame();
         if duration_s.is_some_and(|d| f.t_s >= d) {
@@ -226,11 +309,28 @@ pub fn run_emulation<W: std::io::Write>(
             sample_from_frame(&f, robot_id, seq, stamps, now, orientation, &to_ur)
         })?;
         if let Some(w) = record.as_deref_mut() {
-            w.write_row(&row_from_frame(&f))?;
+            let written = w.write_row(&row_from_frame(&f)).and_then(|()| {
+                let now = monotonic_ns();
+                if now.saturating_sub(last_flush_ns) >= RECORD_FLUSH_NS {
+                    last_flush_ns = now;
+                    w.flush()?;
+                }
+                Ok(())
+            });
+            if let Err(e) = written {
+                // The samples sent so far are still accounted for on the daemon's side.
+                let _ = out.finish(DRAIN_DEADLINE);
+                return Err(ProducerError::Record(std::io::Error::new(
+                    e.kind(),
+                    format!("after {} samples: {e}", out.sent()),
+                )));
+            }
         }
         last_t = f.t_s;
     }
-    Ok(summary(out, start, 0, last_t, ended_by))
+    let mut s = summary(out, start, 0, last_t, ended_by);
+    s.delivery = out.finish(DRAIN_DEADLINE)?;
+    Ok(s)
 }
 
 /// Replays a feed; rows are paced by their `t_s` (relative to the first row).
@@ -277,13 +377,9 @@ pub fn run_replay<R: BufRead>(
         out.send(|seq, now| sample_from_row(&row, robot_id, seq, stamps, now, &to_ur))?;
         last_t = rel;
     }
-    Ok(summary(
-        out,
-        start,
-        feed.bad_rows() as u64,
-        last_t,
-        ended_by,
-    ))
+    let mut s = summary(out, start, feed.bad_rows() as u64, last_t, ended_by);
+    s.delivery = out.finish(DRAIN_DEADLINE)?;
+    Ok(s)
 }
 
 fn summary(
@@ -306,5 +402,6 @@ fn summary(
         },
         sensor_span_s: span,
         ended_by: ended_by.into(),
+        delivery: Delivery::NoDaemon,
     }
 }

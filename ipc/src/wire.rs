@@ -13,6 +13,10 @@ pub mod flags {
     pub const ORIENTATION_IMU: u32 = 1 << 2;
     /// The sample was replayed from a recorded feed.
     pub const REPLAYED: u32 = 1 << 3;
+    /// Not a pose: the producer's last word. Its `seq` is the number of samples it sent in this
+    /// session (one past the last one's), so that the daemon counts those it never received
+    /// as lost; the daemon confirms it with a [`crate::EventKind::SessionEnded`] event.
+    pub const SESSION_END: u32 = 1 << 4;
 }
 
 /// One measured end pose of one robot, in the robot base frame, with the joint angles the
@@ -71,6 +75,9 @@ pub enum EventKind {
     /// Samples of two sources interleave on one robot (their sequence numbers keep going
     /// back): the diagnosis cannot be trusted until one stops.
     SourceConflict = 8,
+    /// A producer ended its session cleanly: `trigger_seq` is the number of samples it sent,
+    /// every one of them now counted as received or lost.
+    SessionEnded = 9,
 }
 
 impl EventKind {
@@ -85,6 +92,7 @@ impl EventKind {
             6 => EventKind::BenchTick,
             7 => EventKind::Estimate,
             8 => EventKind::SourceConflict,
+            9 => EventKind::SessionEnded,
             _ => return None,
         })
     }
@@ -100,6 +108,7 @@ impl EventKind {
             EventKind::BenchTick => "bench_tick",
             EventKind::Estimate => "estimate",
             EventKind::SourceConflict => "source_conflict",
+            EventKind::SessionEnded => "session_ended",
         }
     }
 }

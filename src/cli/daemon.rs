@@ -167,6 +167,14 @@ pub fn run(a: DaemonArgs) -> Result<ExitCode> {
                 r.processing_ns[2],
                 r.processing_ns[4]
             );
+            eprintln!(
+                "{}: sent {} = received {} + lost {}; {} producer sessions ended with their final count, the others are counted to their last sequence number",
+                r.robot,
+                c.samples_in + c.lost,
+                c.samples_in,
+                c.lost,
+                c.sessions_ended
+            );
         }
         eprintln!(
             "daemon ended by {} after {:.1} s",

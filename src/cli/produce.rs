@@ -10,7 +10,9 @@ use jointwatch::emulated_dataset::ProgramSpec;
 use jointwatch::emulator::{Emulator, EmulatorConfig, FaultSpec, OrientationSource};
 use jointwatch::feed::{FeedColumns, FeedMeta, FeedReader, FeedWriter};
 use jointwatch::kin::RobotModel;
-use jointwatch::producer::{Pacing, PosePublisher, ProducerSummary, run_emulation, run_replay};
+use jointwatch::producer::{
+    Delivery, Pacing, PosePublisher, ProducerSummary, run_emulation, run_replay,
+};
 use jointwatch::sensors::imu::ImuNoise;
 use jointwatch::sensors::optitrack::OpticalNoise;
 use jointwatch_ipc::RobotName;
@@ -124,8 +126,20 @@ fn report(mut s: ProducerSummary, robot: &str, json: bool) -> Result<ExitCode> {
         println!("{}", serde_json::to_string(&s)?);
     } else {
         eprintln!(
-            "produced {} samples for {} in {:.2} s ({:.0} Hz), sensor time span {:.2} s, {} bad rows, ended by {}",
-            s.samples, s.robot, s.seconds, s.rate_hz, s.sensor_span_s, s.bad_rows, s.ended_by
+            "produced {} samples for {} in {:.2} s ({:.0} Hz), sensor time span {:.2} s, {} bad rows, ended by {}; final count {}",
+            s.samples,
+            s.robot,
+            s.seconds,
+            s.rate_hz,
+            s.sensor_span_s,
+            s.bad_rows,
+            s.ended_by,
+            match s.delivery {
+                Delivery::Confirmed => "confirmed by the daemon",
+                Delivery::NoDaemon => "not sent (no daemon subscribed)",
+                Delivery::Unconfirmed =>
+                    "not confirmed by the daemon in time: samples still queued may be uncounted",
+            }
         );
     }
     Ok(ExitCode::SUCCESS)
@@ -199,8 +213,10 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
             a.pace.pacing()?,
             a.duration,
             Some(&mut w),
-        )?;
-        w.finish()?;
+        )
+        .with_context(|| format!("--record {}", path.display()))?;
+        w.finish()
+            .with_context(|| format!("--record {}: recording", path.display()))?;
         s
     } else {
         run_emulation::<std::io::Sink>(&mut emulator, &mut out, a.pace.pacing()?, a.duration, None)?

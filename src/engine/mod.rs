@@ -11,7 +11,7 @@ pub mod sample;
 use std::sync::Arc;
 
 use jointwatch_ipc::wire::RobotState;
-use jointwatch_ipc::{EventKind, FaultEvent, PoseSample};
+use jointwatch_ipc::{EventKind, FaultEvent, PoseSample, flags};
 use serde::Serialize;
 
 pub use align::StreamAligner;
@@ -71,10 +71,16 @@ pub struct Counters {
     pub rejected: u64,
     /// Rejections by [`Reject`] kind, in [`Reject::ALL`] order.
     pub rejected_by: [u64; 6],
-    /// Samples lost (gaps in sequence numbers).
+    /// Samples lost: gaps in sequence numbers, counted from each session's 0 (a daemon started
+    /// under a running producer counts what that session sent before as lost) to its final
+    /// count (or to its last sample received, for a session that ended without one).
     pub lost: u64,
     /// Times the producer restarted (sequence numbers went back).
     pub restarts: u64,
+    /// Producer sessions that ended with their final count (a `SESSION_END` marker): the
+    /// samples of theirs never received are in `lost`.
+    #[serde(default)]
+    pub sessions_ended: u64,
     /// Inferences run.
     pub inferences: u64,
     /// Fault events made.
@@ -168,7 +174,8 @@ impl RobotEngine {
             model,
             latest: None,
             decider: Decider::new(decision),
-            expected_seq: None,
+            // Sessions number from 0: what a session sent before its first sample here is lost.
+            expected_seq: Some(0),
             last_sensor_ns: None,
             counters: Counters::default(),
             event_seq: 0,
@@ -261,6 +268,10 @@ impl RobotEngine {
         now_ns: u64,
         emit: &mut F,
     ) -> Result<(), Reject> {
+        if s.flags & flags::SESSION_END != 0 && s.robot_id == self.robot_id {
+            self.end_session(s, now_ns, emit);
+            return Ok(());
+        }
         self.counters.samples_in += 1;
         // Every sample on this robot's service takes a sequence number, even one that is
         // rejected (a foreign robot id included): otherwise it would count as lost.
@@ -385,6 +396,43 @@ impl RobotEngine {
         Some(self.event(EventKind::Estimate, joint, Some(m), now_ns, Some(offset)))
     }
 
+    /// A producer's final count: the samples it sent after the last one received are lost,
+    /// and the next session starts from sequence number 0 (not a restart).
+    #[cold]
+    fn end_session<F: FnMut(FaultEvent)>(&mut self, s: &PoseSample, now_ns: u64, emit: &mut F) {
+        if let Some(e) = self.expected_seq
+            && s.seq > e
+        {
+            self.counters.lost += s.seq - e;
+        }
+        self.counters.sessions_ended += 1;
+        // The next session numbers from 0: what it loses before its first sample arrives is
+        // lost too.
+        self.expected_seq = Some(0);
+        self.forget_producer();
+        let mut ev = self.event(
+            EventKind::SessionEnded,
+            self.decider.raised(),
+            None,
+            now_ns,
+            None,
+        );
+        ev.trigger_seq = s.seq;
+        emit(ev);
+    }
+
+    /// What must not be compared across two producers' samples.
+    fn forget_producer(&mut self) {
+        self.latest = None;
+        if let Some(st) = self.state.as_mut() {
+            st.clear();
+        }
+        if let Some(a) = self.align.as_mut() {
+            a.clear();
+        }
+        self.last_sensor_ns = None;
+    }
+
     /// Counts losses and restarts; true when the sequence numbers went back (a new producer).
     fn track_sequence(&mut self, seq: u64) -> bool {
         let mut restarted = false;
@@ -395,14 +443,7 @@ impl RobotEngine {
                 // Sequence numbers went back: a new producer. Its first samples must not be
                 // compared with the old one's.
                 self.counters.restarts += 1;
-                self.latest = None;
-                if let Some(st) = self.state.as_mut() {
-                    st.clear();
-                }
-                if let Some(a) = self.align.as_mut() {
-                    a.clear();
-                }
-                self.last_sensor_ns = None;
+                self.forget_producer();
             }
             _ => {}
         }
@@ -554,6 +595,40 @@ mod tests {
         }
         assert_eq!(conflicts, 1, "one event per episode");
         assert!(e.counters().restarts > 40);
+    }
+
+    /// A session's final count makes the samples never received lost, at its end and at the
+    /// next session's start; the session after a clean end is no restart.
+    #[test]
+    fn a_final_count_closes_the_session() {
+        let model = Arc::new(crate::daemon::load_model("builtin:residual").unwrap());
+        let mut e = RobotEngine::new(1, model, DecisionConfig::default(), 0);
+        let samples = crate::bench::healthy_samples(300, 1);
+        let mut ended = Vec::new();
+        // Session 1: seq 0..99 of which 10..19 missing, then 50 more sent but never received.
+        for s in samples[..100].iter().filter(|s| !(10..20).contains(&s.seq)) {
+            let _ = e.process(s, s.sensor_time_ns, &mut |_| {});
+        }
+        let end = PoseSample {
+            robot_id: 1,
+            flags: flags::SESSION_END,
+            seq: 150,
+            ..PoseSample::default()
+        };
+        let _ = e.process(&end, 1, &mut |ev| ended.push((ev.kind(), ev.trigger_seq)));
+        assert_eq!(ended, [(Some(EventKind::SessionEnded), 150)]);
+        assert_eq!((e.counters().samples_in, e.counters().lost), (90, 60));
+        // Session 2: its first 5 samples overwritten before the daemon read them.
+        for (k, s) in samples[100..200].iter().enumerate().skip(5) {
+            let mut s = *s;
+            s.seq = k as u64;
+            let _ = e.process(&s, s.sensor_time_ns, &mut |_| {});
+        }
+        let c = e.counters();
+        assert_eq!(
+            (c.samples_in, c.lost, c.restarts, c.sessions_ended),
+            (185, 65, 0, 1)
+        );
     }
 
     /// One sample through an engine: its event, if any (these streams release one each).

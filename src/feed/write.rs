@@ -84,6 +84,12 @@ impl<W: Write> FeedWriter<W> {
     }
 
     /// Flushes and returns the inner writer.
+    /// Hands what is buffered to the output (to the OS, for a file): what a kill -9 loses is
+    /// only what came after.
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        self.out.flush()
+    }
+
     pub fn finish(mut self) -> std::io::Result<W> {
         self.out.flush()?;
         Ok(self.out)

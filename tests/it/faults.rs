@@ -348,3 +348,119 @@ fn a_management_segment_taken_by_another_user_is_named_and_taken_back() {
     assert_eq!(std::fs::metadata(&segment).unwrap().len(), 16);
     domain.remove_leftovers();
 }
+
+/// Every sample a producer sends is counted by the daemon as received or lost, also the ones
+/// still queued when a producer at full speed exits (iceoryx2 discards those): the producer's
+/// final count closes each session, and the daemon confirms it.
+#[test]
+fn every_sample_sent_is_counted_as_received_or_lost() {
+    let cell = Cell::new("accounting");
+    let daemon = cell.daemon("racc", &[]);
+    let (_watch, rx) = cell.spawn_lines("watch", &["watch", "--robot", "racc", "--json"]);
+    let mut sent = 0;
+    for seed in ["1", "2"] {
+        let out = cell
+            .cmd(&[
+                "produce",
+                "emulate",
+                "--robot",
+                "racc",
+                "--program",
+                "random",
+                "--seed",
+                seed,
+                "--max-rate",
+                "--duration",
+                "90",
+                "--json",
+            ])
+            .output()
+            .unwrap();
+        assert!(out.status.success());
+        let s: Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(s["delivery"], "confirmed", "{s}");
+        sent += s["samples"].as_u64().unwrap();
+        let n = s["samples"].as_u64().unwrap();
+        wait_line(&rx, Duration::from_secs(30), |v| {
+            v["kind"] == "session_ended" && v["trigger_seq"] == n
+        })
+        .expect("watchers see the session end with its count");
+    }
+    assert_eq!(sent, 45_000);
+    let summary = crate::pipeline::finish(daemon);
+    let c = &summary["robots"][0]["counters"];
+    let (received, lost) = (
+        c["samples_in"].as_u64().unwrap(),
+        c["lost"].as_u64().unwrap(),
+    );
+    assert_eq!(received + lost, sent, "{c}");
+    assert_eq!(c["sessions_ended"], 2, "{c}");
+    assert_eq!(
+        c["restarts"], 0,
+        "a session after a clean end is no restart: {c}"
+    );
+}
+
+/// A recording is handed to the OS at least once a second, so that a producer killed with
+/// SIGKILL leaves what it recorded up to then; a recording that cannot be written ends the run
+/// with exit code 2, naming the file, and the samples sent are still accounted for.
+#[test]
+fn recordings_survive_a_kill_and_a_full_disk_fails_the_run_cleanly() {
+    let cell = Cell::new("record");
+    let dir = crate::cli::TempDir::new("record");
+    let file = dir.file("rec.csv");
+    let daemon = cell.daemon("rrec", &["--status-interval-ms", "100"]);
+    let (_watch, rx) = cell.spawn_lines("watch", &["watch", "--robot", "rrec", "--json"]);
+    // 20 Hz: two seconds of rows fit in the write buffer, so only flushing puts them on disk.
+    let producer = cell.spawn(
+        "producer",
+        &[
+            "produce", "emulate", "--robot", "rrec", "--rate", "20", "--record", &file,
+        ],
+    );
+    let seen = wait_line(&rx, Duration::from_secs(60), |v| {
+        v["type"] == "status" && samples_in(v) >= 30
+    })
+    .expect("samples flow");
+    producer.signal(libc::SIGKILL);
+    drop(producer);
+    let text = std::fs::read_to_string(&file).unwrap();
+    let rows = text
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.starts_with("t_s"))
+        .count();
+    assert!(
+        rows >= 10,
+        "{rows} rows on disk after {} samples were sent",
+        samples_in(&seen)
+    );
+    drop(daemon);
+    // A full disk: the run fails, naming the file.
+    let daemon = cell.daemon("rfull", &[]);
+    let out = cell
+        .cmd(&[
+            "produce",
+            "emulate",
+            "--robot",
+            "rfull",
+            "--max-rate",
+            "--duration",
+            "60",
+            "--record",
+            "/dev/full",
+        ])
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{e}");
+    assert!(
+        e.contains("--record /dev/full") && e.contains("No space left on device"),
+        "{e}"
+    );
+    let summary = crate::pipeline::finish(daemon);
+    assert_eq!(
+        summary["robots"][0]["counters"]["sessions_ended"], 1,
+        "{summary}"
+    );
+}

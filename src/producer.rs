@@ -171,6 +171,13 @@ impl PosePublisher {
         make: impl FnOnce(u64, u64) -> PoseSample,
     ) -> Result<(), ProducerError> {
         let sample = make(self.seq, monotonic_ns());
+        self.publish(sample)?;
+        self.seq += 1;
+        Ok(())
+    }
+
+    /// Loans, writes and sends one sample (no notification, no numbering).
+    fn publish(&self, sample: PoseSample) -> Result<(), ProducerError> {
         let loaned = self
             .publisher
             .loan_uninit()
@@ -179,7 +186,6 @@ impl PosePublisher {
             .write_payload(sample)
             .send()
             .map_err(|e| self.send_error(&e))?;
-        self.seq += 1;
         Ok(())
     }
 
@@ -219,14 +225,7 @@ impl PosePublisher {
             publish_time_ns: monotonic_ns(),
             ..PoseSample::default()
         };
-        let loaned = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| self.send_error(&e))?;
-        loaned
-            .write_payload(marker)
-            .send()
-            .map_err(|e| self.send_error(&e))?;
+        self.publish(marker)?;
         self.notify()?;
         let until = std::time::Instant::now() + deadline;
         loop {

@@ -5,6 +5,7 @@
 
 pub mod latency;
 pub mod relay;
+pub mod soak;
 pub mod throughput;
 
 use std::io::Read;
@@ -134,8 +135,19 @@ impl BenchChild {
         }
     }
 
+    /// Asks it to end (SIGTERM), waits up to `timeout`, and returns its stdout; an exit that
+    /// is not a success is an error.
+    pub fn terminate(self, timeout: std::time::Duration) -> Result<String, BenchError> {
+        self.guard.signal(libc::SIGTERM);
+        self.finish_within(timeout)
+    }
+
     /// Waits for it to end by itself (up to `timeout`) and returns its stdout.
-    pub fn finish(mut self, timeout: std::time::Duration) -> Result<String, BenchError> {
+    pub fn finish(self, timeout: std::time::Duration) -> Result<String, BenchError> {
+        self.finish_within(timeout)
+    }
+
+    fn finish_within(mut self, timeout: std::time::Duration) -> Result<String, BenchError> {
         let Some(status) = self.guard.wait_timeout(timeout) else {
             // Asked to end, it prints what it counted: say that with the error.
             self.guard.stop(std::time::Duration::from_secs(5));

@@ -4,7 +4,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use jointwatch::bench::{self, latency, relay, throughput};
+use jointwatch::bench::{self, latency, relay, soak, throughput};
 use jointwatch::daemon::WaitMode;
 use jointwatch_ipc::RobotName;
 
@@ -16,9 +16,35 @@ pub enum BenchCommand {
     /// Samples per second one daemon thread sustains with K robots publishing flat out (no
     /// sequence gaps), and its CPU share at 10 robots x 250 Hz.
     Throughput(ThroughputArgs),
+    /// A long run: one daemon, K producer processes at R Hz each stopped and restarted on a
+    /// schedule; the daemon's memory, file descriptors and processing p99 once a minute, and
+    /// every sample accounted for at the end.
+    Soak(SoakArgs),
     /// The baseline's relay process (started by `bench latency` and `bench throughput`).
     #[command(hide = true)]
     Relay(RelayArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct SoakArgs {
+    /// Robots, each with its own producer process.
+    #[arg(long, default_value_t = 10)]
+    robots: usize,
+    /// Publish rate of each producer, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    rate: f64,
+    /// Length of the run, minutes.
+    #[arg(long, default_value_t = 30.0)]
+    minutes: f64,
+    /// Stop and restart one producer (round robin) this often, s; 0 for never.
+    #[arg(long, default_value_t = 20.0)]
+    restart_every_s: f64,
+    /// The daemon's model.
+    #[arg(long, default_value = jointwatch::daemon::DEFAULT_MODEL)]
+    model: String,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -160,6 +186,32 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
             let r = throughput::run(&exe, &cfg, &samples, |l| eprintln!("  {l}"))?;
             report(a.json, &r, print_throughput)?;
         }
+        BenchCommand::Soak(a) => {
+            if !(a.rate.is_finite() && a.rate > 0.0 && a.rate <= 10_000.0) {
+                anyhow::bail!("--rate must be in (0, 10000] Hz");
+            }
+            if !(1..=64).contains(&a.robots) {
+                anyhow::bail!("--robots must be 1..=64");
+            }
+            jointwatch::daemon::load_model(&a.model)
+                .with_context(|| format!("model {}", a.model))?;
+            let cfg = soak::SoakConfig {
+                robots: a.robots,
+                rate_hz: a.rate,
+                minutes: a.minutes,
+                restart_every_s: a.restart_every_s,
+                model: a.model.clone(),
+            };
+            eprintln!(
+                "bench soak: {} robots at {} Hz for {} min, a producer restarted every {} s",
+                a.robots, a.rate, a.minutes, a.restart_every_s
+            );
+            let r = soak::run(&exe, &cfg, |l| eprintln!("  {l}"))?;
+            report(a.json, &r, print_soak)?;
+            if r.unaccounted != 0 {
+                anyhow::bail!("{} samples counted nowhere", r.unaccounted);
+            }
+        }
         BenchCommand::Relay(a) => {
             let robots = a
                 .robot
@@ -253,6 +305,26 @@ fn arm_state(fault_deg: f64) -> String {
         "healthy arm".into()
     } else {
         format!("joint 2 reported {fault_deg} deg off")
+    }
+}
+
+fn print_soak(r: &soak::SoakReport) {
+    println!(
+        "soak: {} robots at {} Hz for {:.1} min on {}",
+        r.robots,
+        r.rate_hz,
+        r.seconds / 60.0,
+        r.machine
+    );
+    println!(
+        "  samples: sent {} = received {} + lost {} (+ {} counted nowhere); {} producer sessions, {} ended with their final count",
+        r.sent, r.received, r.lost, r.unaccounted, r.producer_sessions, r.sessions_ended
+    );
+    if let Some((a, b)) = r.first_last() {
+        println!(
+            "  daemon, minute {:.0} -> {:.0}: RSS {} -> {} KiB, fds {} -> {}, processing p99 since start {} -> {} ns",
+            a.minute, b.minute, a.rss_kib, b.rss_kib, a.fds, b.fds, a.p99_ns, b.p99_ns
+        );
     }
 }
 

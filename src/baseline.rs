@@ -142,13 +142,20 @@ pub fn observation(row: &FeedRow) -> Observation {
 impl Baseline {
     /// Reads a baseline file.
     pub fn load(path: &Path) -> Result<Self, BaselineError> {
-        let err = |message: String| BaselineError::File {
+        let text = crate::files::read_text_bounded(path).map_err(|e| BaselineError::File {
             path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::from_json(&text, &path.display().to_string())
+    }
+
+    /// Reads and checks a baseline from its JSON text; `origin` names it in errors.
+    pub fn from_json(text: &str, origin: &str) -> Result<Self, BaselineError> {
+        let err = |message: String| BaselineError::File {
+            path: origin.to_string(),
             message,
         };
-        let text = crate::files::read_text_bounded(path).map_err(|e| err(e.to_string()))?;
-        let head: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| err(e.to_string()))?;
+        let head: serde_json::Value = serde_json::from_str(text).map_err(|e| err(e.to_string()))?;
         let (format, version) = (head["format"].as_str(), head["version"].as_u64());
         if format != Some(FORMAT) || version != Some(u64::from(VERSION)) {
             return Err(err(format!(

@@ -180,14 +180,19 @@ impl DaemonConfig {
             path: path.into(),
             source,
         })?;
-        let c: DaemonConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse {
+        Self::parse(&text, path)
+    }
+
+    /// Parses and checks a configuration's TOML text; `path` names it in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let c: DaemonConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
             path: path.into(),
             message: e.to_string(),
         })?;
         c.validate(&path.display().to_string())
             .map_err(|e| match e {
                 ConfigError::Invalid { path, key, why, .. } => ConfigError::Invalid {
-                    line: line_of(&text, &key),
+                    line: line_of(text, &key),
                     path,
                     key,
                     why,

@@ -137,10 +137,13 @@ impl Decoder {
                 self.bad_frames += 1;
                 // Resynchronise on a header inside the rejected bytes.
                 if let Some(p) = self.buf[1..].iter().position(|&b| b == HEADER) {
-                    let rest = self.buf[1 + p..].to_vec();
+                    // Copied out (no allocation): pushing refills `buf`.
+                    let mut rest = [0u8; FRAME_LEN];
+                    let n = FRAME_LEN - 1 - p;
+                    rest[..n].copy_from_slice(&self.buf[1 + p..]);
                     self.skipped_bytes += 1 + p as u64;
                     let mut out = None;
-                    for b in rest {
+                    for &b in &rest[..n] {
                         if let Some(f) = self.push(b) {
                             out = Some(f);
                         }

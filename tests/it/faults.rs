@@ -464,3 +464,141 @@ fn recordings_survive_a_kill_and_a_full_disk_fails_the_run_cleanly() {
         "{summary}"
     );
 }
+
+/// Entries a domain holds in /dev/shm and under the default iceoryx2 root.
+fn entries_of(domain: &str) -> usize {
+    let prefix = format!("{domain}_");
+    [
+        "/dev/shm",
+        "/tmp/iceoryx2",
+        "/tmp/iceoryx2/services",
+        "/tmp/iceoryx2/nodes",
+    ]
+    .iter()
+    .filter_map(|d| std::fs::read_dir(d).ok())
+    .flat_map(|d| d.flatten())
+    .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+    .count()
+}
+
+fn producer_args(robot: &str) -> Vec<&str> {
+    vec![
+        "produce",
+        "emulate",
+        "--robot",
+        robot,
+        "--program",
+        "random",
+    ]
+}
+
+/// Killed with SIGKILL and restarted twenty times each, the producer, the daemon (under a
+/// persistent fault) and a watcher leave a cell that works and holds no more shared-memory
+/// entries than one clean run does: a consumer sees each new daemon announce itself and raise
+/// the fault once, samples flow after each new producer, and a new watcher hears the daemon.
+#[test]
+fn kill_9_and_restart_twenty_times_each_leaves_a_working_clean_cell() {
+    const ROUNDS: usize = 20;
+    let cell = Cell::new("kill9");
+    let domain = cell.ipc().domain;
+    let mut faulty = producer_args("rk9");
+    faulty.extend(["--fault", "joint=3,deg=0.5,at=0"]);
+    // One clean run: what a domain holds after its processes end normally.
+    {
+        let daemon = cell.daemon("rk9", &["--status-interval-ms", "100"]);
+        let (mut watch, rx) = cell.spawn_lines("watch", &["watch", "--robot", "rk9", "--json"]);
+        let mut producer = cell.spawn("producer", &faulty);
+        wait_line(&rx, Duration::from_secs(60), |v| {
+            v["kind"] == "raised" && v["joint"] == 3
+        })
+        .expect("the fault is raised");
+        producer.stop(Duration::from_secs(5));
+        watch.stop(Duration::from_secs(5));
+        crate::pipeline::finish(daemon);
+    }
+    let clean = entries_of(&domain);
+
+    let (watch, rx) = cell.spawn_lines("watch", &["watch", "--robot", "rk9", "--json"]);
+    let mut producer = cell.spawn("producer", &faulty);
+    // The daemon, killed under a persistent fault: each new one starts, then raises it once.
+    let mut daemon = cell.daemon("rk9", &["--status-interval-ms", "100"]);
+    for round in 0..ROUNDS {
+        let mut seen = Vec::new();
+        let raised = wait_line(&rx, Duration::from_secs(60), |v| {
+            if let Some(k) = v["kind"].as_str() {
+                seen.push(k.to_string());
+            }
+            v["kind"] == "raised"
+        });
+        assert_eq!(
+            raised.map(|v| v["joint"].clone()),
+            Some(3.into()),
+            "round {round}: {seen:?}"
+        );
+        let started = seen.iter().position(|k| k == "daemon_started");
+        assert!(
+            started.is_some(),
+            "round {round}: daemon_started first: {seen:?}"
+        );
+        daemon.signal(libc::SIGKILL);
+        daemon.wait_timeout(Duration::from_secs(10)).unwrap();
+        daemon = cell.spawn(
+            "daemon",
+            &[
+                "daemon",
+                "--robot",
+                "rk9",
+                "--json",
+                "--status-interval-ms",
+                "100",
+            ],
+        );
+    }
+    // Once raised, a fault is not raised again by the same daemon.
+    let later = crate::pipeline::json_lines(&rx, Duration::from_secs(1));
+    assert!(
+        later.iter().filter(|v| v["kind"] == "raised").count() <= 1,
+        "{later:?}"
+    );
+
+    // The producer: each new one's samples reach the daemon.
+    for round in 0..ROUNDS {
+        let before = wait_line(&rx, Duration::from_secs(60), |v| v["type"] == "status")
+            .map(|v| samples_in(&v))
+            .unwrap();
+        producer.signal(libc::SIGKILL);
+        producer.wait_timeout(Duration::from_secs(10)).unwrap();
+        producer = cell.spawn("producer", &producer_args("rk9"));
+        // More than a second of samples (250 Hz), so that restarts are not two sources.
+        wait_line(&rx, Duration::from_secs(60), |v| {
+            v["type"] == "status" && samples_in(v) > before + 300
+        })
+        .unwrap_or_else(|| panic!("round {round}: no samples from the new producer"));
+    }
+    let status = wait_line(&rx, Duration::from_secs(60), |v| v["type"] == "status").unwrap();
+    assert!(
+        daemon.try_status().is_none(),
+        "the daemon runs on: {status}"
+    );
+
+    // The watcher: each new one hears the daemon.
+    watch.signal(libc::SIGKILL);
+    for round in 0..ROUNDS {
+        let (mut w, wrx) = cell.spawn_lines("watch", &["watch", "--robot", "rk9", "--json"]);
+        wait_line(&wrx, Duration::from_secs(60), |v| v["type"] == "status")
+            .unwrap_or_else(|| panic!("round {round}: the new watcher hears nothing"));
+        w.signal(libc::SIGKILL);
+        w.wait_timeout(Duration::from_secs(10)).unwrap();
+    }
+    // Everything ends normally now; what the killed ones left is cleaned up by then.
+    producer.stop(Duration::from_secs(5));
+    let (mut w, wrx) = cell.spawn_lines("watch", &["watch", "--robot", "rk9", "--json"]);
+    wait_line(&wrx, Duration::from_secs(60), |v| v["type"] == "status").unwrap();
+    w.stop(Duration::from_secs(5));
+    crate::pipeline::finish(daemon);
+    let left = entries_of(&domain);
+    assert!(
+        left <= clean,
+        "{left} entries left, {clean} after one clean run"
+    );
+}

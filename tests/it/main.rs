@@ -2,6 +2,7 @@
 
 mod bench;
 mod cli;
+mod decoders;
 mod deploy;
 mod faults;
 mod kin_reference;

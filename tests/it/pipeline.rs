@@ -117,7 +117,7 @@ pub(crate) fn json_lines(rx: &Receiver<String>, until: Duration) -> Vec<Value> {
 pub(crate) fn wait_line(
     rx: &Receiver<String>,
     until: Duration,
-    pred: impl Fn(&Value) -> bool,
+    mut pred: impl FnMut(&Value) -> bool,
 ) -> Option<Value> {
     let end = Instant::now() + until;
     while let Ok(l) = rx.recv_deadline(end) {

@@ -1,0 +1,186 @@
+//! Every decoder and file reader against random and mutated input: the feed CSV, model JSON,
+//! baseline JSON, daemon TOML and the WT61CL byte stream. None may panic or hang; each either
+//! accepts the input or says why not, and a valid input still decodes to what it holds.
+
+use std::io::Cursor;
+use std::path::Path;
+
+use jointwatch::baseline::Baseline;
+use jointwatch::daemon::DaemonConfig;
+use jointwatch::feed::FeedReader;
+use jointwatch::model_file::ModelFile;
+use jointwatch::sensors::wt61cl::{Decoder, FRAME_LEN, Wt61Frame};
+use proptest::prelude::*;
+
+use crate::support::repo_path;
+
+const FEED: &str = "# jointwatch feed v1\n# model: ur10\nt_s,x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg,q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg,label,fault_deg\n0.000,612.0,-256.1,815.3,180.0,0.0,90.0,0.0,-90.0,90.0,0.0,0.0,0.0,0,0\n0.004,612.1,-256.0,815.2,179.9,0.1,90.0,0.1,-90.1,90.1,0.0,0.1,0.0,0,0\n0.008,612.2,-255.9,815.1,179.8,0.2,90.1,0.2,-90.2,90.2,0.1,0.2,0.1,3,0.5\n";
+
+const CONFIG: &str = "domain = \"cell7\"\nmode = \"event\"\nstale_after_ms = 250\n[decision]\nraise_after = 5\nclear_after = 25\nswitch_after = 25\n[[robot]]\nname = \"robot1\"\nmodel = \"builtin:residual\"\n";
+
+/// One edit of a text: replace, insert or delete a byte, or cut it short.
+#[derive(Debug, Clone)]
+enum Edit {
+    Replace(usize, u8),
+    Insert(usize, u8),
+    Delete(usize),
+    Truncate(usize),
+}
+
+fn edits() -> impl Strategy<Value = Vec<Edit>> {
+    let one = prop_oneof![
+        (any::<usize>(), any::<u8>()).prop_map(|(i, b)| Edit::Replace(i, b)),
+        (any::<usize>(), any::<u8>()).prop_map(|(i, b)| Edit::Insert(i, b)),
+        any::<usize>().prop_map(Edit::Delete),
+        any::<usize>().prop_map(Edit::Truncate),
+    ];
+    prop::collection::vec(one, 1..8)
+}
+
+fn mutate(text: &str, edits: &[Edit]) -> Vec<u8> {
+    let mut b = text.as_bytes().to_vec();
+    for e in edits {
+        let n = b.len().max(1);
+        match *e {
+            Edit::Replace(i, v) if !b.is_empty() => b[i % n] = v,
+            Edit::Insert(i, v) => b.insert(i % (b.len() + 1), v),
+            Edit::Delete(i) if !b.is_empty() => {
+                b.remove(i % n);
+            }
+            Edit::Truncate(i) => b.truncate(i % n),
+            _ => {}
+        }
+    }
+    b
+}
+
+/// Reads a feed to its end; returns (good, bad) rows, or None when the header is refused.
+fn read_feed(bytes: &[u8]) -> Option<(usize, usize)> {
+    let mut r = FeedReader::new(Cursor::new(bytes), "fuzz.csv").ok()?;
+    let _ = r.to_ur();
+    let (mut good, mut bad) = (0, 0);
+    while let Some(row) = r.next_row() {
+        match row {
+            Ok(row) => {
+                assert!(row.t_s.is_finite() && row.pose.iter().all(|v| v.is_finite()));
+                good += 1;
+            }
+            Err(jointwatch::table::TableError::Row(_)) => bad += 1,
+            Err(_) => break,
+        }
+    }
+    let _ = r.check_usable(0.01);
+    Some((good, bad))
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(400))]
+
+    #[test]
+    fn feeds_decode_or_say_why(e in edits()) {
+        let bytes = mutate(FEED, &e);
+        if let Some((good, bad)) = read_feed(&bytes) {
+            let lines = bytes.split(|&b| b == b'\n').count();
+            prop_assert!(good + bad <= lines);
+        }
+    }
+
+    #[test]
+    fn random_bytes_as_a_feed(bytes in prop::collection::vec(any::<u8>(), 0..600)) {
+        let _ = read_feed(&bytes);
+    }
+
+    #[test]
+    fn daemon_configs_parse_or_say_why(e in edits()) {
+        let bytes = mutate(CONFIG, &e);
+        let text = String::from_utf8_lossy(&bytes);
+        if let Err(err) = DaemonConfig::parse(&text, Path::new("fuzz.toml")) {
+            prop_assert!(err.to_string().contains("fuzz.toml"), "{err}");
+        }
+    }
+
+    #[test]
+    fn wt61cl_streams_resynchronise(
+        frames in prop::collection::vec(
+            (prop::array::uniform3(-180.0f64..180.0), prop::array::uniform3(-16.0f64..16.0)), 1..12),
+        noise in prop::collection::vec(any::<u8>(), 0..64),
+        at in any::<usize>(),
+    ) {
+        // Valid frames with random bytes spliced in at one place: every frame after the noise
+        // still decodes; no byte is unaccounted for.
+        let encoded: Vec<[u8; FRAME_LEN]> = frames
+            .iter()
+            .enumerate()
+            .map(|(i, (angle, acc))| {
+                if i % 2 == 0 {
+                    Wt61Frame::Angle { deg: *angle, temp_c: 25.0 }.encode()
+                } else {
+                    Wt61Frame::Accel { g: *acc, temp_c: 25.0 }.encode()
+                }
+            })
+            .collect();
+        let cut = at % (encoded.len() + 1);
+        let mut stream: Vec<u8> = encoded[..cut].iter().flatten().copied().collect();
+        stream.extend(&noise);
+        stream.extend(encoded[cut..].iter().flatten());
+        let mut d = Decoder::default();
+        let mut got = Vec::new();
+        d.feed(&stream, |f| got.push(f.encode()));
+        prop_assert_eq!(&got[..cut.min(got.len())], &encoded[..cut], "the frames before the noise");
+        // After the noise the decoder finds the frames again: a false header in the noise can
+        // cost the first one or two after it, no more.
+        let after = &encoded[cut..];
+        let found = after.iter().filter(|f| got[cut.min(got.len())..].contains(f)).count();
+        prop_assert!(found + 2 >= after.len(), "{found} of {} frames after the noise", after.len());
+        prop_assert!(d.bad_frames <= noise.len() as u64 + 2);
+    }
+
+    #[test]
+    fn wt61cl_random_bytes(bytes in prop::collection::vec(any::<u8>(), 0..400)) {
+        let mut d = Decoder::default();
+        let mut n = 0u64;
+        d.feed(&bytes, |_| n += 1);
+        prop_assert!(n * FRAME_LEN as u64 <= bytes.len() as u64);
+    }
+}
+
+fn shipped(rel: &str) -> String {
+    std::fs::read_to_string(repo_path(rel)).unwrap()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(150))]
+
+    #[test]
+    fn model_files_load_or_say_why(e in edits()) {
+        let text = shipped("models/residual-w50.json");
+        let bytes = mutate(&text, &e);
+        let text = String::from_utf8_lossy(&bytes);
+        match ModelFile::from_json(&text, "fuzz.json") {
+            Ok(m) => {
+                // Whatever validates can be made ready for the hot path, or is refused.
+                let _ = jointwatch::engine::InferenceModel::new(&m, [0; 32], "fuzz.json");
+            }
+            Err(err) => prop_assert!(err.to_string().contains("fuzz.json"), "{err}"),
+        }
+    }
+
+    #[test]
+    fn baselines_load_or_say_why(e in edits()) {
+        let text = shipped("tests/data/baseline.json");
+        let bytes = mutate(&text, &e);
+        let text = String::from_utf8_lossy(&bytes);
+        if let Err(err) = Baseline::from_json(&text, "fuzz-baseline.json") {
+            prop_assert!(err.to_string().contains("fuzz-baseline.json"), "{err}");
+        }
+    }
+}
+
+/// The unmutated inputs decode: the mutations above start from something valid.
+#[test]
+fn the_seeds_of_the_mutations_are_valid() {
+    assert_eq!(read_feed(FEED.as_bytes()), Some((3, 0)));
+    DaemonConfig::parse(CONFIG, Path::new("c.toml")).unwrap();
+    ModelFile::from_json(&shipped("models/residual-w50.json"), "m").unwrap();
+    Baseline::from_json(&shipped("tests/data/baseline.json"), "b").unwrap();
+}

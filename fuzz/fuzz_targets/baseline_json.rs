@@ -1,0 +1,8 @@
+//! The commissioned-baseline reader on arbitrary text.
+#![no_main]
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    let text = String::from_utf8_lossy(data);
+    let _ = jointwatch::baseline::Baseline::from_json(&text, "fuzz.json");
+});

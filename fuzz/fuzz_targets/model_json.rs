@@ -1,0 +1,10 @@
+//! The model-file reader on arbitrary text; what validates is made ready for the hot path.
+#![no_main]
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    let text = String::from_utf8_lossy(data);
+    if let Ok(m) = jointwatch::model_file::ModelFile::from_json(&text, "fuzz.json") {
+        let _ = jointwatch::engine::InferenceModel::new(&m, [0; 32], "fuzz.json");
+    }
+});

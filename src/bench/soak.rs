@@ -68,6 +68,10 @@ pub struct SoakReport {
     pub sessions_ended: u64,
     /// `sent - received - lost`: samples counted nowhere (0 is the target).
     pub unaccounted: i64,
+    /// Per robot: sent, received, lost, sessions ended with their final count.
+    pub per_robot: Vec<[u64; 4]>,
+    /// Producer sessions whose final count the daemon did not confirm in time.
+    pub unconfirmed: u64,
     /// Once a minute.
     pub minutes: Vec<SoakMinute>,
 }
@@ -98,8 +102,8 @@ fn producer_args(robot: &str, rate_hz: f64, seed: u64) -> Vec<String> {
     .collect()
 }
 
-/// The `samples` a producer's JSON summary reports.
-fn samples_of(summary: &str, who: &str) -> Result<u64, BenchError> {
+/// The `samples` a producer's JSON summary reports, and whether the daemon confirmed them.
+fn samples_of(summary: &str, who: &str) -> Result<(u64, bool), BenchError> {
     let line = summary
         .lines()
         .rev()
@@ -107,9 +111,10 @@ fn samples_of(summary: &str, who: &str) -> Result<u64, BenchError> {
         .unwrap_or("");
     let v: serde_json::Value = serde_json::from_str(line)
         .map_err(|e| child_err(who, format!("unreadable summary ({e}): {summary:?}")))?;
-    v["samples"]
+    let n = v["samples"]
         .as_u64()
-        .ok_or_else(|| child_err(who, format!("no sample count in {line}")))
+        .ok_or_else(|| child_err(who, format!("no sample count in {line}")))?;
+    Ok((n, v["delivery"] == "confirmed"))
 }
 
 fn rss_kib(pid: u32) -> u64 {
@@ -195,7 +200,8 @@ pub fn run(
         (cfg.restart_every_s > 0.0).then(|| start + Duration::from_secs_f64(cfg.restart_every_s));
     let mut next_minute = start + Duration::from_secs(60);
     let mut turn = 0usize;
-    let mut sent = 0u64;
+    let mut sent = vec![0u64; names.len()];
+    let mut unconfirmed = 0u64;
     let mut minutes = Vec::new();
     let read_minute = |latest: &[Option<Status>], pid: u32, now: Instant| SoakMinute {
         minute: (now - start).as_secs_f64() / 60.0,
@@ -220,7 +226,9 @@ pub fn run(
             // The old one ends first: a robot takes one producer.
             if let Some(old) = producers[i].take() {
                 let who = format!("producer {}", names[i]);
-                sent += samples_of(&old.terminate(Duration::from_secs(10))?, &who)?;
+                let (n, ok) = samples_of(&old.terminate(Duration::from_secs(10))?, &who)?;
+                sent[i] += n;
+                unconfirmed += u64::from(!ok);
             }
             producers[i] = Some(spawn(i, &mut sessions)?);
             next_restart = Some(now + Duration::from_secs_f64(cfg.restart_every_s));
@@ -244,10 +252,26 @@ pub fn run(
     for (i, p) in producers.into_iter().enumerate() {
         let Some(p) = p else { continue };
         let who = format!("producer {}", names[i]);
-        sent += samples_of(&p.terminate(Duration::from_secs(10))?, &who)?;
+        let (n, ok) = samples_of(&p.terminate(Duration::from_secs(10))?, &who)?;
+        sent[i] += n;
+        unconfirmed += u64::from(!ok);
     }
     let seconds = start.elapsed().as_secs_f64();
     let summary = super::parse_daemon_summary(&daemon.terminate(Duration::from_secs(10))?)?;
+    let per_robot: Vec<[u64; 4]> = names
+        .iter()
+        .zip(&sent)
+        .map(|(name, &n)| {
+            let c = summary
+                .robots
+                .iter()
+                .find(|r| &r.robot == name)
+                .map(|r| r.counters)
+                .unwrap_or_default();
+            [n, c.samples_in, c.lost, c.sessions_ended]
+        })
+        .collect();
+    let sent: u64 = sent.iter().sum();
     let received: u64 = summary.robots.iter().map(|r| r.counters.samples_in).sum();
     let lost: u64 = summary.robots.iter().map(|r| r.counters.lost).sum();
     let sessions_ended = summary
@@ -266,6 +290,8 @@ pub fn run(
         lost,
         sessions_ended,
         unaccounted: sent as i64 - received as i64 - lost as i64,
+        per_robot,
+        unconfirmed,
         minutes,
     })
 }

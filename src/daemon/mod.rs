@@ -368,6 +368,7 @@ impl Daemon {
     /// Status heartbeats, and the metrics board when there is one.
     fn heartbeat(&mut self, now: u64) {
         for (i, r) in self.robots.iter_mut().enumerate() {
+            r.reconnect_if_deaf();
             r.publish_status(now);
             if let Some(b) = &self.board {
                 r.fill_gauges(&b.robots[i]);

@@ -44,7 +44,12 @@ impl FaultOut {
 
 pub(super) struct RobotPorts {
     name: RobotName,
+    pose: services::Channel<ipc::Service, PoseSample>,
     subscriber: Subscriber<ipc::Service, PoseSample, ()>,
+    /// Subscribers made anew because a producer was up and nothing arrived.
+    resubscribed: u64,
+    /// Heartbeats in a row with a producer up and the robot silent.
+    deaf_beats: u64,
     faults: FaultOut,
     status_pub: Publisher<ipc::Service, Status, ()>,
     status_notify: Notifier<ipc::Service>,
@@ -74,8 +79,11 @@ impl RobotPorts {
         let mut model_name = [0u8; 32];
         let n = model.name.len().min(32);
         model_name[..n].copy_from_slice(&model.name.as_bytes()[..n]);
+        let listener = pose.listener()?;
         let ports = RobotPorts {
             subscriber: pose.subscriber()?,
+            resubscribed: 0,
+            deaf_beats: 0,
             faults: FaultOut {
                 publisher: fault.exclusive_publisher(node, || served(name))?,
                 notifier: fault.notifier()?,
@@ -92,8 +100,44 @@ impl RobotPorts {
             model_name,
             status_interval_ms: u32::try_from(status_interval_ms).unwrap_or(u32::MAX),
             name: name.clone(),
+            pose,
         };
-        Ok((ports, pose.listener()?))
+        Ok((ports, listener))
+    }
+
+    /// iceoryx2 sometimes leaves a running subscriber unconnected to a publisher that started
+    /// after it (eclipse-iceoryx/iceoryx2#129): a restarted producer then publishes and the
+    /// daemon hears nothing, for good. Called once a heartbeat: while the robot is stale (or
+    /// has never sent) and its pose service has a publisher, the subscriber is made anew (a
+    /// new one connects to every publisher there is), after two heartbeats and then every 30.
+    /// Not on the hot path.
+    pub(super) fn reconnect_if_deaf(&mut self) {
+        let silent = matches!(
+            self.engine.state(),
+            jointwatch_ipc::wire::RobotState::Stale | jointwatch_ipc::wire::RobotState::Waiting
+        );
+        if !silent || self.pose.data.dynamic_config().number_of_publishers() == 0 {
+            self.deaf_beats = 0;
+            return;
+        }
+        self.deaf_beats += 1;
+        // Two heartbeats of silence first (a producer that has just started), then every 30
+        // (a producer that is up but stopped, SIGSTOP, stays so).
+        if self.deaf_beats != 2 && self.deaf_beats % 30 != 2 {
+            return;
+        }
+        match self.pose.subscriber() {
+            Ok(s) => {
+                self.subscriber = s;
+                self.resubscribed += 1;
+                tracing::warn!(
+                    robot = %self.name,
+                    "a producer is up but no sample arrives: subscribed anew ({} times so far)",
+                    self.resubscribed
+                );
+            }
+            Err(e) => tracing::warn!(robot = %self.name, "cannot subscribe anew: {e}"),
+        }
     }
 
     pub(super) fn announce_start(&mut self, now: u64) {

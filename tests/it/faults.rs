@@ -252,6 +252,8 @@ fn a_management_segment_taken_by_another_user_is_named_and_taken_back() {
         eprintln!("skipped: needs root and setpriv to act as two local users");
         return;
     }
+    // What a crashed earlier run of this test left behind.
+    jointwatch_ipc::DomainConfig::remove_leftovers_of_dead("jwt_mgmt", None);
     const SERVICE_UID: &str = "65534"; // nobody
     const OTHER_UID: &str = "4242";
     let dir = crate::cli::TempDir::new("mgmt");

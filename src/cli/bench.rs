@@ -187,9 +187,7 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
             report(a.json, &r, print_throughput)?;
         }
         BenchCommand::Soak(a) => {
-            if !(a.rate.is_finite() && a.rate > 0.0 && a.rate <= 10_000.0) {
-                anyhow::bail!("--rate must be in (0, 10000] Hz");
-            }
+            super::check_rate(a.rate)?;
             if !(1..=64).contains(&a.robots) {
                 anyhow::bail!("--robots must be 1..=64");
             }

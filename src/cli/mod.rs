@@ -176,6 +176,14 @@ pub(crate) struct RowArgs {
     pub max_bad_share: f64,
 }
 
+/// A producer's publish rate: in (0, 10000] Hz.
+pub(crate) fn check_rate(rate: f64) -> anyhow::Result<()> {
+    if !(rate.is_finite() && rate > 0.0 && rate <= 10_000.0) {
+        anyhow::bail!("--rate must be in (0, 10000] Hz");
+    }
+    Ok(())
+}
+
 /// A share in 0..1.
 fn parse_share(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {

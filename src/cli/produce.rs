@@ -148,9 +148,7 @@ fn report(mut s: ProducerSummary, robot: &str, json: bool) -> Result<ExitCode> {
 fn emulate(a: EmulateArgs) -> Result<ExitCode> {
     let robot = RobotName::new(&a.robot)?;
     let model = RobotModel::resolve(&a.model)?;
-    if !(a.rate.is_finite() && a.rate > 0.0 && a.rate <= 10_000.0) {
-        bail!("--rate must be in (0, 10000] Hz");
-    }
+    super::check_rate(a.rate)?;
     let (along, across) = super::parse_pair(&a.optical_noise_mm, "--optical-noise-mm")?;
     let optical = OpticalNoise {
         along_mm: along,

@@ -43,7 +43,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
 
     let mut on_wakeup = |id: WaitSetAttachmentId<ipc::Service>| {
-        if id.has_event_from(&fault_guard) {
+        // Each tick looks at both queues too: a wake-up iceoryx2 never connected (it gives up
+        // silently when its one attempt fails) then costs a tick, not an event.
+        let ticked = id.has_event_from(&tick);
+        if id.has_event_from(&fault_guard) || ticked {
             // Consume the wake-up, then drain every queued event: otherwise the WaitSet wakes
             // at once again.
             let _ = listener.try_wait(|_| {});
@@ -57,7 +60,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 );
             }
         }
-        if id.has_event_from(&status_guard) {
+        if id.has_event_from(&status_guard) || ticked {
             let _ = heartbeat_listener.try_wait(|_| {});
             while let Ok(Some(s)) = heartbeat_sub.receive() {
                 if heartbeats.heartbeat(&s, monotonic_ns()) == Some(Liveness::Back) {
@@ -65,9 +68,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
         }
-        if id.has_event_from(&tick)
-            && let Some(Liveness::Silent { heard, .. }) = heartbeats.check(monotonic_ns())
-        {
+        if ticked && let Some(Liveness::Silent { heard, .. }) = heartbeats.check(monotonic_ns()) {
             // Nothing diagnoses the robot now: a controller would stop the line or alarm here.
             println!(
                 "daemon_silent: {}",

@@ -72,6 +72,8 @@ pub struct SoakReport {
     pub per_robot: Vec<[u64; 4]>,
     /// Producer sessions whose final count the daemon did not confirm in time.
     pub unconfirmed: u64,
+    /// What the daemon did about connections iceoryx2 left down, over all robots.
+    pub connection: crate::daemon::ConnectionRepairs,
     /// Once a minute.
     pub minutes: Vec<SoakMinute>,
 }
@@ -279,7 +281,19 @@ pub fn run(
         .iter()
         .map(|r| r.counters.sessions_ended)
         .sum();
+    let connection =
+        summary
+            .robots
+            .iter()
+            .fold(crate::daemon::ConnectionRepairs::default(), |a, r| {
+                crate::daemon::ConnectionRepairs {
+                    resubscribed: a.resubscribed + r.connection.resubscribed,
+                    listener_renewed: a.listener_renewed + r.connection.listener_renewed,
+                    unwoken_samples: a.unwoken_samples + r.connection.unwoken_samples,
+                }
+            });
     Ok(SoakReport {
+        connection,
         machine: super::machine(),
         robots: names.len(),
         rate_hz: cfg.rate_hz,

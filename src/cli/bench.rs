@@ -318,6 +318,11 @@ fn print_soak(r: &soak::SoakReport) {
         "  samples: sent {} = received {} + lost {} (+ {} counted nowhere); {} producer sessions, {} ended with their final count",
         r.sent, r.received, r.lost, r.unaccounted, r.producer_sessions, r.sessions_ended
     );
+    let c = &r.connection;
+    println!(
+        "  connections iceoryx2 left down and the daemon repaired: {} subscribers made anew, {} listeners made anew ({} samples found by a sweep, unannounced); {} final counts unconfirmed",
+        c.resubscribed, c.listener_renewed, c.unwoken_samples, r.unconfirmed
+    );
     if let Some((a, b)) = r.first_last() {
         println!(
             "  daemon, minute {:.0} -> {:.0}: RSS {} -> {} KiB, fds {} -> {}, processing p99 since start {} -> {} ns",

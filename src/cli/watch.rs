@@ -174,7 +174,10 @@ pub fn run(a: WatchArgs) -> Result<ExitCode> {
         let r = waitset
             .wait_and_process_once(|id| {
                 use std::io::Write;
-                if id.has_event_from(&fg) {
+                // Each tick looks at both queues too: a wake-up iceoryx2 never connected (it
+                // gives up silently when the first attempt fails) costs a tick, not an event.
+                let ticked = id.has_event_from(&tick);
+                if id.has_event_from(&fg) || ticked {
                     let _ = flis.try_wait(|_| {});
                     while let Ok(Some(s)) = fsub.receive() {
                         let e = *s;
@@ -185,7 +188,7 @@ pub fn run(a: WatchArgs) -> Result<ExitCode> {
                         }
                     }
                 }
-                if id.has_event_from(&sg) {
+                if id.has_event_from(&sg) || ticked {
                     let _ = slis.try_wait(|_| {});
                     while let Ok(Some(s)) = ssub.receive() {
                         if let Some(change) = heartbeats.heartbeat(&s, monotonic_ns()) {
@@ -197,7 +200,6 @@ pub fn run(a: WatchArgs) -> Result<ExitCode> {
                         }
                     }
                 }
-                let ticked = id.has_event_from(&tick);
                 if ticked && let Some(change) = heartbeats.check(monotonic_ns()) {
                     let _ = writeln!(out, "{}", liveness_line(robot.as_str(), change, a.json));
                     if a.exit_on_fault && exit.is_none() {

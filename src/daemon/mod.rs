@@ -100,6 +100,21 @@ pub struct RobotSummary {
     /// to the one after it: its events' send and notify included, the receive not): p50, p90,
     /// p99, p99.9, max.
     pub processing_ns: [u64; 5],
+    /// How the daemon kept hearing the producer.
+    #[serde(default)]
+    pub connection: ConnectionRepairs,
+}
+
+/// What the daemon did about iceoryx2 connections that did not come up (eclipse-iceoryx/
+/// iceoryx2#129): each is logged as it happens.
+#[derive(Debug, Clone, Copy, Default, Serialize, serde::Deserialize)]
+pub struct ConnectionRepairs {
+    /// Subscribers made anew: a producer was up and no sample arrived.
+    pub resubscribed: u64,
+    /// Listeners made anew: samples arrived without wake-ups.
+    pub listener_renewed: u64,
+    /// Samples a sweep found that no wake-up had announced.
+    pub unwoken_samples: u64,
 }
 
 /// What a run did.
@@ -129,12 +144,22 @@ pub fn load_model(spec: &str) -> Result<InferenceModel, ModelLoadError> {
     InferenceModel::load(Path::new(spec))
 }
 
+/// Every robot is drained this often whether or not its producer's wake-up came, ns: with the
+/// pose subscriber's 256-sample buffer nothing is lost below 5 kHz even when no wake-up comes.
+const SWEEP_NS: u64 = 50_000_000;
+
+/// The descriptor a listener wakes on.
+fn listener_fd(l: &iceoryx2::port::listener::Listener<ipc::Service>) -> i32 {
+    // SAFETY: only registered with the reactor while the listener lives (a renewed listener
+    // is removed from the reactor before it is dropped).
+    unsafe { l.file_descriptor().native_handle() }
+}
+
 /// A configured daemon, ports up, ready to run.
 pub struct Daemon {
     cfg: DaemonConfig,
     node: Node<ipc::Service>,
     robots: Vec<RobotPorts>,
-    listeners: Vec<iceoryx2::port::listener::Listener<ipc::Service>>,
     limits: RunLimits,
     board: Option<Arc<metrics::MetricsBoard>>,
 }
@@ -188,11 +213,13 @@ impl Daemon {
             .domain_config()
             .node::<ipc::Service>("jointwatch-daemon")?;
         let mut robots = Vec::with_capacity(cfg.robots.len());
-        let mut listeners = Vec::with_capacity(cfg.robots.len());
         for (name, engine) in engines {
-            let (ports, listener) = RobotPorts::open(&node, &name, engine, cfg.status_interval_ms)?;
-            robots.push(ports);
-            listeners.push(listener);
+            robots.push(RobotPorts::open(
+                &node,
+                &name,
+                engine,
+                cfg.status_interval_ms,
+            )?);
         }
         let board = match &cfg.metrics_listen {
             Some(addr) => {
@@ -224,7 +251,6 @@ impl Daemon {
             cfg,
             node,
             robots,
-            listeners,
             limits,
             board,
         })
@@ -279,51 +305,44 @@ impl Daemon {
     fn run_event(&mut self, watchdog: &mut Watchdog) -> Result<&'static str, DaemonError> {
         let io_err = |e: std::io::Error| DaemonError::WaitSet(e.to_string());
         let mut reactor = Reactor::new().map_err(io_err)?;
-        for (i, l) in self.listeners.iter().enumerate() {
-            // SAFETY: the listener outlives the reactor's use of its descriptor (both live for
-            // this call).
-            let fd = unsafe { l.file_descriptor().native_handle() };
-            reactor.add(fd, i as u64).map_err(io_err)?;
+        for (i, r) in self.robots.iter().enumerate() {
+            reactor
+                .add(listener_fd(&r.listener), i as u64)
+                .map_err(io_err)?;
         }
         let stale_ns = self.cfg.stale_after_ms * 1_000_000;
         let status_ns = self.cfg.status_interval_ms * 1_000_000;
         let mut next_status = monotonic_ns() + status_ns;
+        let mut next_sweep = monotonic_ns() + SWEEP_NS;
         let mut wakeups: u64 = 0;
         loop {
             let now = monotonic_ns();
-            // Sleep until the next heartbeat, the next possible stale deadline, or 100 ms (so
-            // that a signal caught between two waits is seen soon).
-            let mut until = next_status.min(now + 100_000_000);
+            // Sleep until the next heartbeat, the next sweep, or the next possible stale
+            // deadline.
+            let mut until = next_status.min(next_sweep);
             for r in &self.robots {
                 if let Some(d) = r.stale_deadline(stale_ns) {
                     until = until.min(d);
                 }
             }
             let timeout_ms = (until.saturating_sub(now) / 1_000_000 + 1).min(100) as i32;
-            let check_signal = match reactor.wait(timeout_ms).map_err(io_err)? {
+            let mut check_signal = match reactor.wait(timeout_ms).map_err(io_err)? {
                 Woken::Ready(ready) => {
                     for ev in ready {
-                        let i = ev.u64 as usize;
-                        // Drain first, so that consuming the wake-up (a syscall) is off the
-                        // latency path; then drain again for a sample whose notification the
-                        // consumption may have swallowed.
-                        self.robots[i].drain(monotonic_ns);
-                        let _ = self.listeners[i].try_wait(|_| {});
-                        self.robots[i].drain(monotonic_ns);
+                        self.robots[ev.u64 as usize].on_wakeup(monotonic_ns);
                     }
                     wakeups = wakeups.wrapping_add(1);
                     wakeups % 1024 == 0
                 }
-                Woken::Timeout | Woken::Interrupted => {
-                    // A wake-up that never came (a notification the kernel dropped, a
-                    // listener that missed one) must not leave samples queued: look at every
-                    // robot at least every 100 ms.
-                    for r in &mut self.robots {
-                        r.drain(monotonic_ns);
-                    }
-                    true
-                }
+                Woken::Timeout | Woken::Interrupted => true,
             };
+            // A wake-up that never comes (a producer's notifier iceoryx2 left unconnected)
+            // must not leave samples queued: every robot is looked at every sweep, busy or not.
+            if monotonic_ns() >= next_sweep {
+                self.sweep(&mut reactor).map_err(io_err)?;
+                next_sweep = monotonic_ns() + SWEEP_NS;
+                check_signal = true;
+            }
             self.housekeeping(
                 monotonic_ns(),
                 stale_ns,
@@ -338,6 +357,18 @@ impl Daemon {
                 return Ok("samples");
             }
         }
+    }
+
+    /// Drains every robot; replaces a listener whose producer's wake-ups stopped coming.
+    fn sweep(&mut self, reactor: &mut Reactor) -> std::io::Result<()> {
+        for (i, r) in self.robots.iter_mut().enumerate() {
+            if let Some(new) = r.sweep(monotonic_ns) {
+                reactor.remove(listener_fd(&r.listener))?;
+                reactor.add(listener_fd(&new), i as u64)?;
+                r.listener = new;
+            }
+        }
+        Ok(())
     }
 
     /// The work between samples, in both wait modes: stale producers, heartbeats, the stall

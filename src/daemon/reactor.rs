@@ -56,6 +56,20 @@ impl Reactor {
         }
     }
 
+    /// Stops watching `fd`.
+    pub fn remove(&mut self, fd: i32) -> io::Result<()> {
+        let mut ev = libc::epoll_event { events: 0, u64: 0 };
+        // SAFETY: valid epoll fd; the event argument is ignored for DEL but must be non-null
+        // on old kernels.
+        let rc =
+            unsafe { libc::epoll_ctl(self.epfd.as_raw_fd(), libc::EPOLL_CTL_DEL, fd, &mut ev) };
+        if rc < 0 {
+            Err(io::Error::last_os_error())
+        } else {
+            Ok(())
+        }
+    }
+
     /// Waits up to `timeout_ms` (-1 forever).
     #[inline]
     pub fn wait(&mut self, timeout_ms: i32) -> io::Result<Woken<'_>> {
@@ -89,7 +103,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn reports_a_readable_pipe_and_times_out_otherwise() {
+    fn reports_a_readable_pipe_until_it_is_removed_and_times_out_otherwise() {
         let mut fds = [0i32; 2];
         // SAFETY: a pipe for the test; closed below.
         assert_eq!(unsafe { libc::pipe(fds.as_mut_ptr()) }, 0);
@@ -102,6 +116,11 @@ mod tests {
             Woken::Ready(ev) => assert_eq!({ ev[0].u64 }, 7),
             _ => panic!("pipe should be readable"),
         }
+        r.remove(fds[0]).unwrap();
+        assert!(
+            matches!(r.wait(10).unwrap(), Woken::Timeout),
+            "a removed descriptor wakes nobody"
+        );
         // SAFETY: closing our descriptors.
         unsafe {
             libc::close(fds[0]);

@@ -2,6 +2,7 @@
 //! hot path (drain the subscriber, process, publish events).
 
 use hdrhistogram::Histogram;
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -16,6 +17,12 @@ use crate::engine::{Reject, RobotEngine};
 /// Most samples taken off the subscriber before they are processed (all of them on loan at
 /// once: the pose service allows as many).
 pub const BATCH: usize = jointwatch_ipc::services::qos::POSE_MAX_BORROWED;
+
+/// Sweeps in a row that find a robot's samples without a wake-up before its listener is made
+/// anew (doubling after each renewal that does not help, up to [`RENEW_AFTER_MAX`]).
+const RENEW_AFTER_SWEEPS: u32 = 10;
+/// The longest wait between two renewals, in sweeps.
+const RENEW_AFTER_MAX: u32 = 640;
 
 /// Log at most one rejection line per robot per this many ns.
 const REJECT_LOG_EVERY_NS: u64 = 1_000_000_000;
@@ -46,6 +53,18 @@ pub(super) struct RobotPorts {
     name: RobotName,
     pose: services::Channel<ipc::Service, PoseSample>,
     subscriber: Subscriber<ipc::Service, PoseSample, ()>,
+    /// Woken when the producer notifies.
+    pub(super) listener: Listener<ipc::Service>,
+    /// A wake-up came since the last sweep.
+    woken: bool,
+    /// Sweeps in a row that found samples no wake-up announced.
+    unwoken_sweeps: u32,
+    /// Such sweeps after which the listener is made anew.
+    renew_after: u32,
+    /// Samples found by a sweep that no wake-up announced.
+    unwoken_samples: u64,
+    /// Listeners made anew because wake-ups stopped while samples arrived.
+    listener_renewed: u64,
     /// Subscribers made anew because a producer was up and nothing arrived.
     resubscribed: u64,
     /// Heartbeats in a row with a producer up and the robot silent.
@@ -71,7 +90,7 @@ impl RobotPorts {
         name: &RobotName,
         engine: RobotEngine,
         status_interval_ms: u64,
-    ) -> Result<(Self, iceoryx2::port::listener::Listener<ipc::Service>), IpcError> {
+    ) -> Result<Self, IpcError> {
         let model = engine.model();
         let pose = services::pose(node, name)?;
         let fault = services::fault(node, name)?;
@@ -79,9 +98,14 @@ impl RobotPorts {
         let mut model_name = [0u8; 32];
         let n = model.name.len().min(32);
         model_name[..n].copy_from_slice(&model.name.as_bytes()[..n]);
-        let listener = pose.listener()?;
-        let ports = RobotPorts {
+        Ok(RobotPorts {
             subscriber: pose.subscriber()?,
+            listener: pose.listener()?,
+            woken: false,
+            unwoken_sweeps: 0,
+            renew_after: RENEW_AFTER_SWEEPS,
+            unwoken_samples: 0,
+            listener_renewed: 0,
             resubscribed: 0,
             deaf_beats: 0,
             faults: FaultOut {
@@ -101,8 +125,59 @@ impl RobotPorts {
             status_interval_ms: u32::try_from(status_interval_ms).unwrap_or(u32::MAX),
             name: name.clone(),
             pose,
-        };
-        Ok((ports, listener))
+        })
+    }
+
+    /// Drains after a wake-up, and consumes the wake-up.
+    #[inline]
+    pub(super) fn on_wakeup(&mut self, clock: fn() -> u64) {
+        self.woken = true;
+        // Drain first, so that consuming the wake-up (a syscall) is off the latency path; then
+        // drain again for a sample whose notification the consumption may have swallowed.
+        self.drain(clock);
+        let _ = self.listener.try_wait(|_| {});
+        self.drain(clock);
+    }
+
+    /// A sweep: drains whether or not a wake-up came. A producer's notifier can stay
+    /// unconnected to this listener (iceoryx2 connects it once, when the listener list
+    /// changes, and gives up silently if that fails): its samples would then wait for a sweep.
+    /// When sweeps keep finding samples no wake-up announced, returns a new listener to
+    /// replace this one with (a changed listener list makes the producer's notifier connect
+    /// anew). Not on the hot path.
+    pub(super) fn sweep(&mut self, clock: fn() -> u64) -> Option<Listener<ipc::Service>> {
+        let found = self.drain(clock);
+        if std::mem::take(&mut self.woken) {
+            self.unwoken_sweeps = 0;
+            self.renew_after = RENEW_AFTER_SWEEPS;
+            return None;
+        }
+        if found == 0 {
+            return None;
+        }
+        self.unwoken_samples += found as u64;
+        self.unwoken_sweeps += 1;
+        if self.unwoken_sweeps < self.renew_after {
+            return None;
+        }
+        self.unwoken_sweeps = 0;
+        self.renew_after = (self.renew_after * 2).min(RENEW_AFTER_MAX);
+        match self.pose.listener() {
+            Ok(l) => {
+                self.listener_renewed += 1;
+                tracing::warn!(
+                    robot = %self.name,
+                    "samples arrive without wake-ups ({} so far): listening anew ({} times so far)",
+                    self.unwoken_samples,
+                    self.listener_renewed
+                );
+                Some(l)
+            }
+            Err(e) => {
+                tracing::warn!(robot = %self.name, "cannot listen anew: {e}");
+                None
+            }
+        }
     }
 
     /// iceoryx2 sometimes leaves a running subscriber unconnected to a publisher that started
@@ -153,7 +228,8 @@ impl RobotPorts {
     /// path and the engine each run back to back, warm in the caches, instead of alternating.
     /// With one sample queued (a robot at its nominal rate) a batch is that one sample.
     #[inline]
-    pub(super) fn drain(&mut self, clock: fn() -> u64) {
+    pub(super) fn drain(&mut self, clock: fn() -> u64) -> usize {
+        let mut total = 0;
         let mut batch = [PoseSample::default(); BATCH];
         let mut on_loan: [Option<Sample<ipc::Service, PoseSample, ()>>; BATCH] = Default::default();
         loop {
@@ -188,6 +264,7 @@ impl RobotPorts {
             if n == 0 {
                 break;
             }
+            total += n;
             // One clock read per sample, plus one per batch: each read ends one sample's
             // processing (engine and any event out, not the receive) and starts the next's.
             let mut t0 = clock();
@@ -215,6 +292,7 @@ impl RobotPorts {
                 break;
             }
         }
+        total
     }
 
     fn note_reject(&mut self, r: Reject, now: u64) {
@@ -325,6 +403,11 @@ impl RobotPorts {
                 h.value_at_quantile(0.999),
                 h.max(),
             ],
+            connection: super::ConnectionRepairs {
+                resubscribed: self.resubscribed,
+                listener_renewed: self.listener_renewed,
+                unwoken_samples: self.unwoken_samples,
+            },
         }
     }
 }

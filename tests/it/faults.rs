@@ -604,3 +604,78 @@ fn kill_9_and_restart_twenty_times_each_leaves_a_working_clean_cell() {
         "{left} entries left, {clean} after one clean run"
     );
 }
+
+/// A producer whose wake-ups never reach the daemon (iceoryx2 connects a notifier to a
+/// listener once and gives up silently when that fails) is still heard, while another robot
+/// keeps the daemon busy with wake-ups of its own: every robot is swept whether or not it
+/// woke the daemon, and a robot whose samples keep coming unannounced gets a new listener.
+/// Here the producer publishes without ever notifying until its final count.
+#[test]
+fn samples_that_come_without_wake_ups_are_still_received_and_counted() {
+    use jointwatch_ipc::{PoseSample, RobotName, flags};
+    let cell = Cell::new("unwoken");
+    let daemon = cell.daemon("rbusy", &["--robot", "rquiet"]);
+    let _busy = cell.spawn(
+        "busy producer",
+        &[
+            "produce",
+            "emulate",
+            "--robot",
+            "rbusy",
+            "--program",
+            "random",
+            "--rate",
+            "1000",
+        ],
+    );
+    let robot = RobotName::new("rquiet").unwrap();
+    let mut out = jointwatch::producer::PosePublisher::new(&cell.ipc(), &robot).unwrap();
+    let id = robot.id();
+    const SENT: u64 = 3000;
+    let mut t = 1_000_000_000u64;
+    for _ in 0..SENT {
+        t += 1_000_000;
+        out.send_quiet(|seq, _| PoseSample {
+            robot_id: id,
+            flags: flags::JOINTS_VALID,
+            seq,
+            sensor_time_ns: t,
+            publish_time_ns: t,
+            joints_time_ns: 0,
+            position_mm: [612.0, -256.1, 815.3],
+            orientation_wxyz: [
+                0.0,
+                0.0,
+                std::f64::consts::FRAC_1_SQRT_2,
+                std::f64::consts::FRAC_1_SQRT_2,
+            ],
+            joints_deg: [0.0, -180.0, 90.0, -90.0, 0.0, 0.0],
+        })
+        .unwrap();
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert_eq!(
+        out.finish(Duration::from_secs(30)).unwrap(),
+        jointwatch::producer::Delivery::Confirmed
+    );
+    let summary = crate::pipeline::finish(daemon);
+    let quiet = summary["robots"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["robot"] == "rquiet")
+        .unwrap();
+    let c = &quiet["counters"];
+    let received = c["samples_in"].as_u64().unwrap();
+    assert_eq!(received + c["lost"].as_u64().unwrap(), SENT, "{c}");
+    assert!(
+        received > jointwatch_ipc::services::qos::POSE_BUFFER as u64,
+        "more than the one bufferful the final wake-up finds: {quiet}"
+    );
+    let repairs = &quiet["connection"];
+    assert!(repairs["unwoken_samples"].as_u64().unwrap() > 0, "{quiet}");
+    assert!(
+        repairs["listener_renewed"].as_u64().unwrap() >= 1,
+        "{quiet}"
+    );
+}

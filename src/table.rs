@@ -1,5 +1,8 @@
 //! Numeric CSV tables as jointwatch reads them: `#` comment lines, one header line, columns
-//! found by name in any order, and errors that name the source, line and column.
+//! found by name in any order, and errors that name the source, line and column. The leading
+//! comments (a feed's `# model:` and the like) and the header are read here; the rows by the
+//! `csv` crate, through a bound on the line length so that no input can grow memory without
+//! limit.
 
 use std::io::BufRead;
 
@@ -79,18 +82,92 @@ pub struct Record {
     /// 1-based line number.
     pub line: usize,
     /// The fields.
-    pub fields: Vec<String>,
+    fields: csv::StringRecord,
+}
+
+impl Record {
+    /// Field `i` (trimmed).
+    pub fn field(&self, i: usize) -> &str {
+        self.fields.get(i).unwrap_or("")
+    }
+}
+
+/// The rows' byte stream, cut off with an error at a line longer than [`MAX_LINE`], noting
+/// where its lines start (the `csv` reader's own line count skips comment and blank lines).
+struct LineBound<R> {
+    inner: R,
+    /// Bytes since the last newline.
+    run: usize,
+    /// Bytes passed on.
+    passed: u64,
+    /// Offsets of the newlines passed on and not yet behind the current record (at most a
+    /// `csv` buffer's worth).
+    newlines: std::collections::VecDeque<u64>,
+    /// Newlines behind the current record.
+    lines_before: usize,
+}
+
+impl<R> LineBound<R> {
+    /// The 1-based line (of the rows' stream) that byte `offset` is on.
+    fn line_of(&mut self, offset: u64) -> usize {
+        while self.newlines.front().is_some_and(|&n| n < offset) {
+            self.newlines.pop_front();
+            self.lines_before += 1;
+        }
+        self.lines_before + 1
+    }
+
+    /// The line after every newline passed on.
+    fn next_line(&self) -> usize {
+        self.lines_before + self.newlines.len() + 1
+    }
+}
+
+/// The marker of a cut-off line inside the `io::Error` the `csv` reader passes on.
+#[derive(Debug, thiserror::Error)]
+#[error("line too long")]
+struct LineTooLong;
+
+impl<R: BufRead> std::io::Read for LineBound<R> {
+    fn read(&mut self, out: &mut [u8]) -> std::io::Result<usize> {
+        let avail = self.inner.fill_buf()?;
+        let mut n = avail.len().min(out.len());
+        for (i, &b) in avail[..n].iter().enumerate() {
+            if b == b'\n' {
+                self.run = 0;
+                self.newlines.push_back(self.passed + i as u64);
+            } else {
+                self.run += 1;
+                if self.run > MAX_LINE {
+                    if i == 0 {
+                        return Err(std::io::Error::new(
+                            std::io::ErrorKind::InvalidData,
+                            LineTooLong,
+                        ));
+                    }
+                    // What came before the long line still reaches the reader.
+                    n = i;
+                    break;
+                }
+            }
+        }
+        out[..n].copy_from_slice(&avail[..n]);
+        self.inner.consume(n);
+        self.passed += n as u64;
+        Ok(n)
+    }
 }
 
 /// Reads a table line by line.
 pub struct TableReader<R> {
-    input: R,
+    rows: csv::Reader<LineBound<R>>,
     source_name: String,
-    line: usize,
     header: Vec<String>,
     header_line: usize,
     comments: Vec<(usize, String)>,
-    buf: String,
+    record: csv::StringRecord,
+    /// Set once a fatal error was returned: nothing follows it.
+    done: bool,
 }
 
 impl<R: BufRead> TableReader<R> {
@@ -125,7 +202,12 @@ impl<R: BufRead> TableReader<R> {
                 break;
             }
         }
-        let header: Vec<String> = split(&buf).collect();
+        let header: Vec<String> = csv_reader(buf.as_bytes())
+            .records()
+            .next()
+            .and_then(Result::ok)
+            .map(|r| r.iter().map(str::to_string).collect())
+            .unwrap_or_default();
         let mut seen = std::collections::HashSet::new();
         for h in &header {
             if h.is_empty() || !seen.insert(h.clone()) {
@@ -138,13 +220,19 @@ impl<R: BufRead> TableReader<R> {
             }
         }
         Ok(TableReader {
-            input,
+            rows: csv_reader(LineBound {
+                inner: input,
+                run: 0,
+                passed: 0,
+                newlines: std::collections::VecDeque::new(),
+                lines_before: 0,
+            }),
             source_name: source_name.to_string(),
-            line,
             header,
             header_line: line,
             comments,
-            buf,
+            record: csv::StringRecord::new(),
+            done: false,
         })
     }
 
@@ -201,46 +289,80 @@ impl<R: BufRead> TableReader<R> {
     /// The next data line; comment and blank lines are skipped. A line with the wrong number of
     /// fields is returned as an error.
     pub fn next_record(&mut self) -> Option<Result<Record, TableError>> {
-        loop {
-            match read_line(&mut self.input, &mut self.buf) {
-                Ok(None) => return None,
-                Ok(Some(())) => {}
-                Err(Some(source)) => {
-                    return Some(Err(TableError::Io {
-                        source_name: self.source_name.clone(),
-                        source,
+        while !self.done {
+            let read = self.rows.read_record(&mut self.record);
+            // The line the record ends on: the reader is just past it (a record's own
+            // position is where the previous one ended, before any comment or blank line).
+            let end = self.rows.position().byte().saturating_sub(1);
+            let line = self.header_line + self.rows.get_mut().line_of(end);
+            match read {
+                Ok(false) => self.done = true,
+                Ok(true) => {
+                    // A line of blanks only.
+                    if self.record.len() == 1 && self.record[0].is_empty() {
+                        continue;
+                    }
+                    if self.record.len() != self.header.len() {
+                        let e = self.error(
+                            line,
+                            None,
+                            format!(
+                                "has {} fields, the header has {}",
+                                self.record.len(),
+                                self.header.len()
+                            ),
+                        );
+                        return Some(Err(TableError::Row(e)));
+                    }
+                    return Some(Ok(Record {
+                        line,
+                        fields: self.record.clone(),
                     }));
                 }
-                Err(None) => return Some(Err(too_long(&self.source_name, self.line + 1))),
+                Err(e) => return Some(Err(self.read_error(e))),
             }
-            self.line += 1;
-            let text = self.buf.trim_end_matches(['\n', '\r']);
-            if text.starts_with('#') || text.trim().is_empty() {
-                continue;
+        }
+        None
+    }
+
+    /// A reading error: a row that is not text (the next can be read), or the input cannot be
+    /// read further.
+    fn read_error(&mut self, e: csv::Error) -> TableError {
+        self.done = !matches!(e.kind(), csv::ErrorKind::Utf8 { .. });
+        let line = self.header_line + self.rows.get_ref().next_line();
+        match e.into_kind() {
+            csv::ErrorKind::Io(source) => {
+                if source
+                    .get_ref()
+                    .is_some_and(|inner| inner.is::<LineTooLong>())
+                {
+                    too_long(&self.source_name, line)
+                } else {
+                    TableError::Io {
+                        source_name: self.source_name.clone(),
+                        source,
+                    }
+                }
             }
-            let fields: Vec<String> = split(text).collect();
-            if fields.len() != self.header.len() {
-                let e = self.error(
-                    self.line,
-                    None,
-                    format!(
-                        "has {} fields, the header has {}",
-                        fields.len(),
-                        self.header.len()
-                    ),
-                );
-                return Some(Err(TableError::Row(e)));
-            }
-            return Some(Ok(Record {
-                line: self.line,
-                fields,
-            }));
+            csv::ErrorKind::Utf8 { err, .. } => TableError::Row(LineError {
+                source_name: self.source_name.clone(),
+                line: {
+                    let end = self.rows.position().byte().saturating_sub(1);
+                    self.header_line + self.rows.get_mut().line_of(end)
+                },
+                column: None,
+                message: format!("is not UTF-8 text ({err})"),
+            }),
+            other => TableError::Io {
+                source_name: self.source_name.clone(),
+                source: std::io::Error::other(format!("{other:?}")),
+            },
         }
     }
 
     /// Parses field `col` of `rec` as a finite number.
     pub fn number(&self, rec: &Record, col: usize) -> Result<f64, LineError> {
-        let text = &rec.fields[col];
+        let text = rec.field(col);
         let name = &self.header[col];
         match text.parse::<f64>() {
             Ok(v) if v.is_finite() => Ok(v),
@@ -258,10 +380,15 @@ impl<R: BufRead> TableReader<R> {
     }
 }
 
-fn split(line: &str) -> impl Iterator<Item = String> + '_ {
-    line.trim_end_matches(['\n', '\r'])
-        .split(',')
-        .map(|f| f.trim().to_string())
+/// The `csv` reader for rows (and the header line): `#` comments skipped, fields trimmed, rows
+/// of any length (checked against the header here, with the line named).
+fn csv_reader<I: std::io::Read>(input: I) -> csv::Reader<I> {
+    csv::ReaderBuilder::new()
+        .has_headers(false)
+        .comment(Some(b'#'))
+        .trim(csv::Trim::All)
+        .flexible(true)
+        .from_reader(input)
 }
 
 #[cfg(test)]
@@ -300,6 +427,35 @@ mod tests {
         assert!(
             matches!(e, TableError::TooLong(_)) && e.to_string().contains("line 3"),
             "{e}"
+        );
+    }
+
+    #[test]
+    fn blank_and_crlf_lines_quotes_and_a_row_that_is_not_text() {
+        let mut bytes = b"# c\r\nx , y\r\n\r\n1,2\r\n   \r\n\"3\", 4\r\n".to_vec();
+        bytes.extend_from_slice(b"5,\xff\n6,7\n");
+        let mut t = TableReader::new(&bytes[..], "mem").unwrap();
+        assert_eq!(t.header(), ["x", "y"]);
+        let mut got = Vec::new();
+        while let Some(r) = t.next_record() {
+            got.push(match r {
+                Ok(rec) => format!(
+                    "{}:{}+{}",
+                    rec.line,
+                    t.number(&rec, 0).unwrap(),
+                    t.number(&rec, 1).unwrap()
+                ),
+                Err(e) => e.to_string(),
+            });
+        }
+        assert_eq!(
+            got,
+            [
+                "4:1+2",
+                "6:3+4",
+                "mem: line 7: is not UTF-8 text (invalid utf-8: invalid UTF-8 in field 1 near byte index 0)",
+                "8:6+7"
+            ]
         );
     }
 

@@ -3,7 +3,9 @@
 //! producers, and never waits on a consumer (publishers overwrite the oldest queued sample).
 //!
 //! The loop either sleeps on the robots' wake-up listeners (epoll, see `reactor`; deadlines for
-//! stale producers and heartbeats come from its timeout) or spins on a dedicated core.
+//! stale producers and heartbeats come from its timeout) or spins on a dedicated core. Asleep,
+//! it still sweeps every robot every 50 ms, so that a producer whose wake-ups iceoryx2 never
+//! connected is heard late rather than not at all (and is given a new listener).
 
 pub mod config;
 pub mod metrics;

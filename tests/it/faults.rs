@@ -612,7 +612,7 @@ fn kill_9_and_restart_twenty_times_each_leaves_a_working_clean_cell() {
 /// Here the producer publishes without ever notifying until its final count.
 #[test]
 fn samples_that_come_without_wake_ups_are_still_received_and_counted() {
-    use jointwatch_ipc::{PoseSample, RobotName, flags};
+    use jointwatch_ipc::RobotName;
     let cell = Cell::new("unwoken");
     let daemon = cell.daemon("rbusy", &["--robot", "rquiet"]);
     let _busy = cell.spawn(
@@ -635,23 +635,8 @@ fn samples_that_come_without_wake_ups_are_still_received_and_counted() {
     let mut t = 1_000_000_000u64;
     for _ in 0..SENT {
         t += 1_000_000;
-        out.send_quiet(|seq, _| PoseSample {
-            robot_id: id,
-            flags: flags::JOINTS_VALID,
-            seq,
-            sensor_time_ns: t,
-            publish_time_ns: t,
-            joints_time_ns: 0,
-            position_mm: [612.0, -256.1, 815.3],
-            orientation_wxyz: [
-                0.0,
-                0.0,
-                std::f64::consts::FRAC_1_SQRT_2,
-                std::f64::consts::FRAC_1_SQRT_2,
-            ],
-            joints_deg: [0.0, -180.0, 90.0, -90.0, 0.0, 0.0],
-        })
-        .unwrap();
+        out.send_quiet(|seq, _| crate::pipeline::still_pose(id, seq, t))
+            .unwrap();
         std::thread::sleep(Duration::from_millis(1));
     }
     assert_eq!(

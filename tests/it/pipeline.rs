@@ -130,6 +130,26 @@ pub(crate) fn wait_line(
     None
 }
 
+/// A valid sample of an arm standing still at a reachable pose, stamped `t`.
+pub(crate) fn still_pose(robot_id: u32, seq: u64, t: u64) -> PoseSample {
+    PoseSample {
+        robot_id,
+        flags: flags::JOINTS_VALID,
+        seq,
+        sensor_time_ns: t,
+        publish_time_ns: t,
+        joints_time_ns: 0,
+        position_mm: [612.0, -256.1, 815.3],
+        orientation_wxyz: [
+            0.0,
+            0.0,
+            std::f64::consts::FRAC_1_SQRT_2,
+            std::f64::consts::FRAC_1_SQRT_2,
+        ],
+        joints_deg: [0.0, -180.0, 90.0, -90.0, 0.0, 0.0],
+    }
+}
+
 pub(crate) fn kinds(events: &[Value], kind: &str) -> Vec<u64> {
     events
         .iter()
@@ -358,22 +378,7 @@ fn bad_samples_are_counted_and_do_not_stop_the_daemon() {
     let robot = RobotName::new("r5").unwrap();
     let mut out = jointwatch::producer::PosePublisher::new(&cell.ipc(), &robot).unwrap();
     let id = robot.id();
-    let good = |seq: u64, t: u64| PoseSample {
-        robot_id: id,
-        flags: flags::JOINTS_VALID,
-        seq,
-        sensor_time_ns: t,
-        publish_time_ns: t,
-        joints_time_ns: 0,
-        position_mm: [612.0, -256.1, 815.3],
-        orientation_wxyz: [
-            0.0,
-            0.0,
-            std::f64::consts::FRAC_1_SQRT_2,
-            std::f64::consts::FRAC_1_SQRT_2,
-        ],
-        joints_deg: [0.0, -180.0, 90.0, -90.0, 0.0, 0.0],
-    };
+    let good = |seq: u64, t: u64| still_pose(id, seq, t);
     let mut t = 1_000_000_000u64;
     for _ in 0..50 {
         t += 4_000_000;

@@ -4,7 +4,7 @@
 //! `csv` crate, through a bound on the line length so that no input can grow memory without
 //! limit.
 
-use std::io::BufRead;
+use std::io::{BufRead, Read};
 
 /// A problem with one line of a table.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -51,7 +51,6 @@ fn read_line<R: BufRead>(
     input: &mut R,
     buf: &mut String,
 ) -> Result<Option<()>, Option<std::io::Error>> {
-    use std::io::Read;
     buf.clear();
     let n = input
         .by_ref()
@@ -160,7 +159,8 @@ impl<R: BufRead> std::io::Read for LineBound<R> {
 
 /// Reads a table line by line.
 pub struct TableReader<R> {
-    rows: csv::Reader<LineBound<R>>,
+    /// The header line, then the rest of the input.
+    rows: csv::Reader<LineBound<std::io::Chain<std::io::Cursor<Vec<u8>>, R>>>,
     source_name: String,
     header: Vec<String>,
     header_line: usize,
@@ -202,12 +202,27 @@ impl<R: BufRead> TableReader<R> {
                 break;
             }
         }
-        let header: Vec<String> = csv_reader(buf.as_bytes())
-            .records()
-            .next()
-            .and_then(Result::ok)
-            .map(|r| r.iter().map(str::to_string).collect())
-            .unwrap_or_default();
+        // One `csv` reader for the header line and the rows after it (building one is most of
+        // the cost of a small table).
+        let mut rows = csv_reader(LineBound {
+            inner: std::io::Cursor::new(buf.into_bytes()).chain(input),
+            run: 0,
+            passed: 0,
+            newlines: std::collections::VecDeque::new(),
+            lines_before: 0,
+        });
+        let mut record = csv::StringRecord::new();
+        let header: Vec<String> = match rows.read_record(&mut record) {
+            Ok(true) => record.iter().map(str::to_string).collect(),
+            _ => {
+                return Err(TableError::Header(LineError {
+                    source_name: source_name.to_string(),
+                    line,
+                    column: None,
+                    message: "the header is not a line of UTF-8 column names".into(),
+                }));
+            }
+        };
         let mut seen = std::collections::HashSet::new();
         for h in &header {
             if h.is_empty() || !seen.insert(h.clone()) {
@@ -220,18 +235,12 @@ impl<R: BufRead> TableReader<R> {
             }
         }
         Ok(TableReader {
-            rows: csv_reader(LineBound {
-                inner: input,
-                run: 0,
-                passed: 0,
-                newlines: std::collections::VecDeque::new(),
-                lines_before: 0,
-            }),
+            rows,
             source_name: source_name.to_string(),
             header,
             header_line: line,
             comments,
-            record: csv::StringRecord::new(),
+            record,
             done: false,
         })
     }
@@ -294,7 +303,7 @@ impl<R: BufRead> TableReader<R> {
             // The line the record ends on: the reader is just past it (a record's own
             // position is where the previous one ended, before any comment or blank line).
             let end = self.rows.position().byte().saturating_sub(1);
-            let line = self.header_line + self.rows.get_mut().line_of(end);
+            let line = self.header_line - 1 + self.rows.get_mut().line_of(end);
             match read {
                 Ok(false) => self.done = true,
                 Ok(true) => {
@@ -329,7 +338,7 @@ impl<R: BufRead> TableReader<R> {
     /// read further.
     fn read_error(&mut self, e: csv::Error) -> TableError {
         self.done = !matches!(e.kind(), csv::ErrorKind::Utf8 { .. });
-        let line = self.header_line + self.rows.get_ref().next_line();
+        let line = self.header_line - 1 + self.rows.get_ref().next_line();
         match e.into_kind() {
             csv::ErrorKind::Io(source) => {
                 if source
@@ -348,7 +357,7 @@ impl<R: BufRead> TableReader<R> {
                 source_name: self.source_name.clone(),
                 line: {
                     let end = self.rows.position().byte().saturating_sub(1);
-                    self.header_line + self.rows.get_mut().line_of(end)
+                    self.header_line - 1 + self.rows.get_mut().line_of(end)
                 },
                 column: None,
                 message: format!("is not UTF-8 text ({err})"),

@@ -243,11 +243,15 @@ impl DomainConfig {
             .sum()
     }
 
-    /// A node in this domain, named `name` (visible in `iox2 node list`).
+    /// A node in this domain, named `name` (visible in `iox2 node list`). From here on SIGINT
+    /// and SIGTERM are requests the process sees (see [`crate::signal`]): iceoryx2 installs its
+    /// handlers at the first look, so the node looks once at once. Without that, a request
+    /// that came before the process first looked (a daemon stopped just after it started)
+    /// would kill it outright, without its summary and with a signal for an exit status.
     pub fn node<S: iceoryx2::service::Service>(&self, name: &str) -> Result<Node<S>, IpcError> {
         let config = self.iceoryx_config()?;
         let node_name = NodeName::new(name).map_err(|e| IpcError::iceoryx("name node", name, e))?;
-        NodeBuilder::new()
+        let node = NodeBuilder::new()
             .config(&config)
             .name(&node_name)
             .create::<S>()
@@ -257,7 +261,10 @@ impl DomainConfig {
                     why,
                 },
                 None => IpcError::iceoryx("create node", name, e),
-            })
+            })?;
+        // Nothing can be pending: before this look a request would have ended the process.
+        let _ = node.wait(core::time::Duration::ZERO);
+        Ok(node)
     }
 }
 

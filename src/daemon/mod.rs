@@ -163,6 +163,8 @@ pub struct Daemon {
     node: Node<ipc::Service>,
     robots: Vec<RobotPorts>,
     limits: RunLimits,
+    /// Samples left before `--exit-after-samples` ends the run (`u64::MAX`: no limit).
+    budget: u64,
     board: Option<Arc<metrics::MetricsBoard>>,
 }
 
@@ -253,6 +255,7 @@ impl Daemon {
             cfg,
             node,
             robots,
+            budget: limits.exit_after_samples.unwrap_or(u64::MAX),
             limits,
             board,
         })
@@ -295,13 +298,7 @@ impl Daemon {
     }
 
     fn samples_done(&self) -> bool {
-        self.limits.exit_after_samples.is_some_and(|n| {
-            self.robots
-                .iter()
-                .map(|r| r.engine.counters().samples_in)
-                .sum::<u64>()
-                >= n
-        })
+        self.budget == 0
     }
 
     fn run_event(&mut self, watchdog: &mut Watchdog) -> Result<&'static str, DaemonError> {
@@ -331,7 +328,7 @@ impl Daemon {
             let mut check_signal = match reactor.wait(timeout_ms).map_err(io_err)? {
                 Woken::Ready(ready) => {
                     for ev in ready {
-                        self.robots[ev.u64 as usize].on_wakeup(monotonic_ns);
+                        self.robots[ev.u64 as usize].on_wakeup(monotonic_ns, &mut self.budget);
                     }
                     wakeups = wakeups.wrapping_add(1);
                     wakeups % 1024 == 0
@@ -367,7 +364,7 @@ impl Daemon {
     /// Drains every robot; replaces a listener whose producer's wake-ups stopped coming.
     fn sweep(&mut self, reactor: &mut Reactor) -> std::io::Result<()> {
         for (i, r) in self.robots.iter_mut().enumerate() {
-            if let Some(new) = r.sweep(monotonic_ns) {
+            if let Some(new) = r.sweep(monotonic_ns, &mut self.budget) {
                 reactor.remove(listener_fd(&r.listener))?;
                 reactor.add(listener_fd(&new), i as u64)?;
                 r.listener = new;
@@ -419,7 +416,7 @@ impl Daemon {
         let mut spins: u64 = 0;
         loop {
             for r in &mut self.robots {
-                r.drain(monotonic_ns);
+                r.drain(monotonic_ns, &mut self.budget);
             }
             spins = spins.wrapping_add(1);
             if spins % 1024 == 0 {

@@ -130,13 +130,13 @@ impl RobotPorts {
 
     /// Drains after a wake-up, and consumes the wake-up.
     #[inline]
-    pub(super) fn on_wakeup(&mut self, clock: fn() -> u64) {
+    pub(super) fn on_wakeup(&mut self, clock: fn() -> u64, budget: &mut u64) {
         self.woken = true;
         // Drain first, so that consuming the wake-up (a syscall) is off the latency path; then
         // drain again for a sample whose notification the consumption may have swallowed.
-        self.drain(clock);
+        self.drain(clock, budget);
         let _ = self.listener.try_wait(|_| {});
-        self.drain(clock);
+        self.drain(clock, budget);
     }
 
     /// A sweep: drains whether or not a wake-up came. A producer's notifier can stay
@@ -145,8 +145,12 @@ impl RobotPorts {
     /// When sweeps keep finding samples no wake-up announced, returns a new listener to
     /// replace this one with (a changed listener list makes the producer's notifier connect
     /// anew). Not on the hot path.
-    pub(super) fn sweep(&mut self, clock: fn() -> u64) -> Option<Listener<ipc::Service>> {
-        let found = self.drain(clock);
+    pub(super) fn sweep(
+        &mut self,
+        clock: fn() -> u64,
+        budget: &mut u64,
+    ) -> Option<Listener<ipc::Service>> {
+        let found = self.drain(clock, budget);
         if std::mem::take(&mut self.woken) {
             self.unwoken_sweeps = 0;
             self.renew_after = RENEW_AFTER_SWEEPS;
@@ -226,9 +230,10 @@ impl RobotPorts {
     /// Samples are taken off the subscriber in batches of up to [`BATCH`] (all on loan, then
     /// copied out and handed back in a row), then processed one after the other: the receive
     /// path and the engine each run back to back, warm in the caches, instead of alternating.
-    /// With one sample queued (a robot at its nominal rate) a batch is that one sample.
+    /// With one sample queued (a robot at its nominal rate) a batch is that one sample. At most
+    /// `budget` samples are taken (what is left of the run's sample limit), and counted off it.
     #[inline]
-    pub(super) fn drain(&mut self, clock: fn() -> u64) -> usize {
+    pub(super) fn drain(&mut self, clock: fn() -> u64, budget: &mut u64) -> usize {
         let mut total = 0;
         let mut batch = [PoseSample::default(); BATCH];
         let mut on_loan: [Option<Sample<ipc::Service, PoseSample, ()>>; BATCH] = Default::default();
@@ -239,7 +244,7 @@ impl RobotPorts {
             // of moving between the cores with every sample. The pose service lets a
             // subscriber hold a batch on loan.
             let mut n = 0;
-            while n < BATCH {
+            while n < BATCH && (n as u64) < *budget {
                 match self.subscriber.receive() {
                     Ok(Some(s)) => {
                         prefetch(s.payload());
@@ -265,6 +270,7 @@ impl RobotPorts {
                 break;
             }
             total += n;
+            *budget -= n as u64;
             // One clock read per sample, plus one per batch: each read ends one sample's
             // processing (engine and any event out, not the receive) and starts the next's.
             let mut t0 = clock();

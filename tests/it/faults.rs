@@ -18,7 +18,7 @@ fn samples_in(v: &Value) -> u64 {
 fn only_a_termination_request_ends_producer_daemon_and_watcher() {
     let cell = Cell::new("signals");
     let mut daemon = cell.daemon("rsig", &["--status-interval-ms", "100"]);
-    let (mut watch, rx) = cell.spawn_lines("watch", &["watch", "--robot", "rsig", "--json"]);
+    let (mut watch, rx) = cell.watch(&["--robot", "rsig", "--json"]);
     let mut producer = cell.spawn(
         "producer",
         &[
@@ -74,7 +74,7 @@ fn only_a_termination_request_ends_producer_daemon_and_watcher() {
 fn a_second_producer_or_daemon_is_refused_and_a_killed_one_replaced() {
     let cell = Cell::new("dups");
     let mut daemon = cell.daemon("rdup", &["--status-interval-ms", "100"]);
-    let (_watch, rx) = cell.spawn_lines("watch", &["watch", "--robot", "rdup", "--json"]);
+    let (_watch, rx) = cell.watch(&["--robot", "rdup", "--json"]);
     let mut producer = cell.spawn(
         "producer",
         &[
@@ -146,7 +146,7 @@ fn a_second_producer_or_daemon_is_refused_and_a_killed_one_replaced() {
 fn watchers_are_told_when_the_daemon_falls_silent_and_when_it_is_back() {
     let cell = Cell::new("silent");
     let mut daemon = cell.daemon("rsil", &["--status-interval-ms", "100"]);
-    let (_watch, rx) = cell.spawn_lines("watch", &["watch", "--robot", "rsil", "--json"]);
+    let (_watch, rx) = cell.watch(&["--robot", "rsil", "--json"]);
     let mut strict = cell.spawn("strict", &["watch", "--robot", "rsil", "--exit-on-fault"]);
     wait_line(&rx, Duration::from_secs(30), |v| v["type"] == "status").expect("heartbeats");
     daemon.signal(libc::SIGKILL);
@@ -358,7 +358,7 @@ fn a_management_segment_taken_by_another_user_is_named_and_taken_back() {
 fn every_sample_sent_is_counted_as_received_or_lost() {
     let cell = Cell::new("accounting");
     let daemon = cell.daemon("racc", &[]);
-    let (_watch, rx) = cell.spawn_lines("watch", &["watch", "--robot", "racc", "--json"]);
+    let (_watch, rx) = cell.watch(&["--robot", "racc", "--json"]);
     let mut sent = 0;
     for seed in ["1", "2"] {
         let out = cell
@@ -412,7 +412,7 @@ fn recordings_survive_a_kill_and_a_full_disk_fails_the_run_cleanly() {
     let dir = crate::cli::TempDir::new("record");
     let file = dir.file("rec.csv");
     let daemon = cell.daemon("rrec", &["--status-interval-ms", "100"]);
-    let (_watch, rx) = cell.spawn_lines("watch", &["watch", "--robot", "rrec", "--json"]);
+    let (_watch, rx) = cell.watch(&["--robot", "rrec", "--json"]);
     // 20 Hz: two seconds of rows fit in the write buffer, so only flushing puts them on disk.
     let producer = cell.spawn(
         "producer",
@@ -508,7 +508,7 @@ fn kill_9_and_restart_twenty_times_each_leaves_a_working_clean_cell() {
     // One clean run: what a domain holds after its processes end normally.
     {
         let daemon = cell.daemon("rk9", &["--status-interval-ms", "100"]);
-        let (mut watch, rx) = cell.spawn_lines("watch", &["watch", "--robot", "rk9", "--json"]);
+        let (mut watch, rx) = cell.watch(&["--robot", "rk9", "--json"]);
         let mut producer = cell.spawn("producer", &faulty);
         wait_line(&rx, Duration::from_secs(60), |v| {
             v["kind"] == "raised" && v["joint"] == 3
@@ -520,7 +520,7 @@ fn kill_9_and_restart_twenty_times_each_leaves_a_working_clean_cell() {
     }
     let clean = entries_of(&domain);
 
-    let (watch, rx) = cell.spawn_lines("watch", &["watch", "--robot", "rk9", "--json"]);
+    let (watch, rx) = cell.watch(&["--robot", "rk9", "--json"]);
     let mut producer = cell.spawn("producer", &faulty);
     // The daemon, killed under a persistent fault: each new one starts, then raises it once.
     let mut daemon = cell.daemon("rk9", &["--status-interval-ms", "100"]);
@@ -663,4 +663,25 @@ fn samples_that_come_without_wake_ups_are_still_received_and_counted() {
         repairs["listener_renewed"].as_u64().unwrap() >= 1,
         "{quiet}"
     );
+}
+
+/// A daemon asked to end the moment its ports are up (before its loop first looked for a
+/// request) ends cleanly with its summary: iceoryx2 installs its signal handlers at the first
+/// look, and a request before that used to kill the process outright.
+#[test]
+fn a_daemon_stopped_as_soon_as_it_is_up_ends_cleanly_with_its_summary() {
+    let cell = Cell::new("early_term");
+    for round in 0..5 {
+        let mut daemon = cell.daemon("rearly", &[]);
+        daemon.signal(libc::SIGTERM);
+        let status = daemon.wait_timeout(Duration::from_secs(30));
+        assert!(
+            status.is_some_and(|s| s.success()),
+            "round {round}: {status:?}"
+        );
+        let out = daemon.into_child().wait_with_output().unwrap();
+        let s: Value = serde_json::from_slice(&out.stdout)
+            .unwrap_or_else(|e| panic!("round {round}: no summary ({e})"));
+        assert_eq!(s["ended_by"], "signal", "round {round}: {s}");
+    }
 }

@@ -31,6 +31,7 @@ pub mod metrics;
 pub mod model_file;
 pub mod nn;
 pub mod paper;
+pub mod parallel;
 pub mod plot;
 pub mod producer;
 pub mod residual;

@@ -2,9 +2,6 @@
 //! (seeded) and scored on its 15% test split, with a second-order trainer and with the paper's
 //! plain gradient descent, psi beside top-1 and the all-zero baseline.
 
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use serde::Serialize;
 
 use crate::dataset::DatasetSpec;
@@ -239,31 +236,17 @@ pub fn run(o: &Table4Options, progress: &(dyn Fn(&Table4Cell) + Sync)) -> Table4
         };
         cost(&jobs[b]).total_cmp(&cost(&jobs[a]))
     });
-    let next = AtomicUsize::new(0);
-    let results = Mutex::new(vec![None; jobs.len()]);
-    crossbeam::scope(|s| {
-        for _ in 0..o.threads.max(1) {
-            s.spawn(|_| {
-                loop {
-                    let k = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&j) = order.get(k) else { break };
-                    let (_, _, f, d, p, t) = jobs[j];
-                    let r = run_cell(f, d, p, t, o);
-                    progress(&r.0);
-                    results
-                        .lock()
-                        .expect("no worker panics while holding the lock")[j] = Some(r);
-                }
-            });
-        }
-    })
-    .expect("table IV workers do not panic");
-    let cells = results
-        .into_inner()
-        .expect("workers are done")
-        .into_iter()
-        .flatten()
-        .collect();
+    let done = crate::parallel::run_indexed(o.threads, jobs.len(), |k| {
+        let (_, _, f, d, p, t) = jobs[order[k]];
+        let r = run_cell(f, d, p, t, o);
+        progress(&r.0);
+        (order[k], r)
+    });
+    let mut results = vec![None; jobs.len()];
+    for (j, r) in done {
+        results[j] = Some(r);
+    }
+    let cells = results.into_iter().flatten().collect();
     Table4Run {
         cells,
         seconds: started.elapsed().as_secs_f64(),

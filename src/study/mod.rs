@@ -6,7 +6,6 @@ pub mod mismatch;
 pub mod report;
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use serde::Serialize;
 
@@ -190,7 +189,7 @@ pub fn fault_runs(setup: &Setup, sizes: &[f64], runs: usize, seed: u64) -> Vec<F
             }
         }
     }
-    parallel(setup.threads, jobs.len(), |i| {
+    crate::parallel::run_indexed(setup.threads, jobs.len(), |i| {
         let (s, j, d, o) = jobs[i];
         fault_run(setup, s, j, d, o, 2.5)
     })
@@ -216,7 +215,7 @@ pub struct HealthyResult {
 pub fn healthy(setup: &Setup, hours: f64, seed: u64) -> HealthyResult {
     let run_s = 600.0;
     let n = ((hours * 3600.0) / run_s).ceil().max(1.0) as usize;
-    let results = parallel(setup.threads, n, |i| {
+    let results = crate::parallel::run_indexed(setup.threads, n, |i| {
         let mut emu = emulator(
             setup,
             STUDY_SEED_BASE + 50_000_000 + seed * 10_000 + i as u64,
@@ -287,32 +286,6 @@ pub fn commission(
         "study commissioning run",
         "-",
     )
-}
-
-/// Runs `f(0..n)` on `threads` workers; results in index order.
-fn parallel<T: Send>(threads: usize, n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
-    let next = AtomicUsize::new(0);
-    let slots: Vec<std::sync::Mutex<Option<T>>> =
-        (0..n).map(|_| std::sync::Mutex::new(None)).collect();
-    crossbeam::scope(|s| {
-        for _ in 0..threads.max(1) {
-            s.spawn(|_| {
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    if i >= n {
-                        break;
-                    }
-                    let r = f(i);
-                    *slots[i].lock().expect("no poisoned slot") = Some(r);
-                }
-            });
-        }
-    })
-    .expect("study workers do not panic");
-    slots
-        .into_iter()
-        .map(|m| m.into_inner().expect("slot").expect("every job ran"))
-        .collect()
 }
 
 /// Figures of one detector over a set of runs.

@@ -58,6 +58,28 @@ impl Cell {
         (g, rx)
     }
 
+    /// Starts `jointwatch watch ARGS...` and waits until it subscribes to the robot's fault
+    /// events (they keep no history: a watcher still starting would miss the first).
+    pub(crate) fn watch(&self, args: &[&str]) -> (ChildGuard, Receiver<String>) {
+        use iceoryx2::prelude::*;
+        let robot = args
+            .iter()
+            .position(|a| *a == "--robot")
+            .map(|i| args[i + 1])
+            .expect("a watch of one robot");
+        let before = fault_subscribers(&self.ipc(), robot);
+        let mut full = vec!["watch"];
+        full.extend_from_slice(args);
+        let (g, rx) = self.spawn_lines("watch", &full);
+        wait_for_ports(
+            &self.ipc(),
+            robot,
+            "the watcher's subscriber",
+            |_, fault| fault.data.dynamic_config().number_of_subscribers() > before,
+        );
+        (g, rx)
+    }
+
     pub(crate) fn ipc(&self) -> DomainConfig {
         DomainConfig::new(&self.domain)
     }
@@ -77,29 +99,62 @@ impl Drop for Cell {
     }
 }
 
-/// Waits until the daemon has created the robot's fault service (its ports are up).
+/// Waits until the daemon serves `robot`: its pose service has a subscriber and a listener
+/// (the daemon's), so that a producer started now is heard from its first sample.
 pub(crate) fn wait_for_service(domain: &DomainConfig, robot: &str) {
     use iceoryx2::prelude::*;
-    let end = Instant::now() + Duration::from_secs(10);
-    let name = ServiceName::new(&jointwatch_ipc::services::status_name(
-        &RobotName::new(robot).unwrap(),
-    ))
-    .unwrap();
-    let config = domain.iceoryx_config().unwrap();
+    wait_for_ports(domain, robot, "the daemon's pose subscriber", |pose, _| {
+        pose.data.dynamic_config().number_of_subscribers() >= 1
+            && pose.wakeup.dynamic_config().number_of_listeners() >= 1
+    });
+}
+
+/// Waits until `n` processes subscribe to `robot`'s fault events (a watcher is subscribed
+/// once it has started: the fault service keeps no history for one that comes later).
+pub(crate) fn wait_for_fault_subscribers(domain: &DomainConfig, robot: &str, n: usize) {
+    use iceoryx2::prelude::*;
+    wait_for_ports(domain, robot, "the fault subscribers", |_, fault| {
+        fault.data.dynamic_config().number_of_subscribers() >= n
+    });
+}
+
+/// Processes subscribed to `robot`'s fault events now (0 when nobody has opened them).
+fn fault_subscribers(domain: &DomainConfig, robot: &str) -> usize {
+    use iceoryx2::prelude::*;
+    let node = domain.node::<ipc::Service>("test-readiness").unwrap();
+    jointwatch_ipc::services::fault(&node, &RobotName::new(robot).unwrap())
+        .map(|f| f.data.dynamic_config().number_of_subscribers())
+        .unwrap_or(0)
+}
+
+/// Polls the robot's pose and fault services (opened as a test node) until `ready`.
+fn wait_for_ports(
+    domain: &DomainConfig,
+    robot: &str,
+    what: &str,
+    ready: impl Fn(
+        &jointwatch_ipc::services::Channel<iceoryx2::prelude::ipc::Service, PoseSample>,
+        &jointwatch_ipc::services::Channel<
+            iceoryx2::prelude::ipc::Service,
+            jointwatch_ipc::FaultEvent,
+        >,
+    ) -> bool,
+) {
+    use iceoryx2::prelude::*;
+    let end = Instant::now() + Duration::from_secs(30);
+    let name = RobotName::new(robot).unwrap();
+    let node = domain.node::<ipc::Service>("test-readiness").unwrap();
     while Instant::now() < end {
-        let found = <ipc::Service as iceoryx2::service::Service>::does_exist(
-            &name,
-            &config,
-            MessagingPattern::PublishSubscribe,
-        )
-        .unwrap_or(false);
-        if found {
-            std::thread::sleep(Duration::from_millis(100));
+        if let (Ok(pose), Ok(fault)) = (
+            jointwatch_ipc::services::pose(&node, &name),
+            jointwatch_ipc::services::fault(&node, &name),
+        ) && ready(&pose, &fault)
+        {
             return;
         }
-        std::thread::sleep(Duration::from_millis(20));
+        std::thread::sleep(Duration::from_millis(10));
     }
-    panic!("the daemon did not come up within 10 s");
+    panic!("{what} of robot {robot} did not come up within 30 s");
 }
 
 pub(crate) fn json_lines(rx: &Receiver<String>, until: Duration) -> Vec<Value> {
@@ -173,10 +228,7 @@ pub(crate) fn finish(mut daemon: ChildGuard) -> Value {
 fn a_fault_on_each_joint_is_raised_on_that_joint() {
     let cell = Cell::new("each_joint");
     let daemon = cell.daemon("r1", &[]);
-    let (mut watch, rx) = cell.spawn_lines(
-        "watch",
-        &["watch", "--robot", "r1", "--json", "--no-status"],
-    );
+    let (mut watch, rx) = cell.watch(&["--robot", "r1", "--json", "--no-status"]);
     let mut args = vec![
         "produce",
         "emulate",
@@ -225,10 +277,7 @@ fn a_fault_on_each_joint_is_raised_on_that_joint() {
 fn healthy_running_raises_nothing() {
     let cell = Cell::new("healthy");
     let daemon = cell.daemon("r2", &[]);
-    let (mut watch, rx) = cell.spawn_lines(
-        "watch",
-        &["watch", "--robot", "r2", "--json", "--no-status"],
-    );
+    let (mut watch, rx) = cell.watch(&["--robot", "r2", "--json", "--no-status"]);
     let mut producer = cell.spawn(
         "producer",
         &[
@@ -263,7 +312,7 @@ fn a_killed_producer_is_reported_stale_and_a_new_one_resumes() {
         "r3",
         &["--stale-after-ms", "200", "--status-interval-ms", "100"],
     );
-    let (mut watch, rx) = cell.spawn_lines("watch", &["watch", "--robot", "r3", "--json"]);
+    let (mut watch, rx) = cell.watch(&["--robot", "r3", "--json"]);
     let mut first = cell.spawn("producer-1", &["produce", "emulate", "--robot", "r3"]);
     let up = wait_line(&rx, Duration::from_secs(10), |v| {
         v["type"] == "status" && v["samples_in"].as_u64().unwrap_or(0) > 100
@@ -324,14 +373,13 @@ fn slow_and_dead_subscribers_do_not_slow_the_daemon() {
     let _never = faults.subscriber().unwrap();
     // A watcher that is killed: its buffer stays behind until cleanup.
     let mut dead = cell.spawn("dead-watch", &["watch", "--robot", "r4", "--json"]);
-    std::thread::sleep(Duration::from_millis(300));
+    wait_for_fault_subscribers(&cell.ipc(), "r4", 2);
     dead.signal(libc::SIGKILL);
     dead.wait_timeout(Duration::from_secs(2));
-    let (mut live, rx) = cell.spawn_lines(
-        "watch",
-        &["watch", "--robot", "r4", "--json", "--no-status"],
-    );
-    std::thread::sleep(Duration::from_millis(300));
+    let (mut live, rx) = cell.spawn_lines("watch", &["watch", "--robot", "r4", "--json"]);
+    // Subscribed: it subscribes to the fault events before the heartbeats it prints.
+    wait_line(&rx, Duration::from_secs(30), |v| v["type"] == "status")
+        .expect("the live watcher hears the daemon");
     let mut producer = cell.spawn(
         "producer",
         &[
@@ -485,11 +533,7 @@ fn replay_and_diagnose(cell: &Cell, feed: &str, robot: &str) -> Vec<u64> {
         })
         .collect();
     let daemon = cell.daemon(robot, &[]);
-    let (mut watch, rx) = cell.spawn_lines(
-        "watch",
-        &["watch", "--robot", robot, "--json", "--no-status"],
-    );
-    std::thread::sleep(Duration::from_millis(200));
+    let (mut watch, rx) = cell.watch(&["--robot", robot, "--json", "--no-status"]);
     let mut replay = cell.spawn(
         "replay",
         &["produce", "replay", feed, "--robot", robot, "--speed", "4"],

@@ -300,10 +300,7 @@ impl<R: BufRead> TableReader<R> {
     pub fn next_record(&mut self) -> Option<Result<Record, TableError>> {
         while !self.done {
             let read = self.rows.read_record(&mut self.record);
-            // The line the record ends on: the reader is just past it (a record's own
-            // position is where the previous one ended, before any comment or blank line).
-            let end = self.rows.position().byte().saturating_sub(1);
-            let line = self.header_line - 1 + self.rows.get_mut().line_of(end);
+            let line = self.line_just_read();
             match read {
                 Ok(false) => self.done = true,
                 Ok(true) => {
@@ -334,6 +331,13 @@ impl<R: BufRead> TableReader<R> {
         None
     }
 
+    /// The line the record just read ends on: the reader is just past it (a record's own
+    /// position is where the previous one ended, before any comment or blank line).
+    fn line_just_read(&mut self) -> usize {
+        let end = self.rows.position().byte().saturating_sub(1);
+        self.header_line - 1 + self.rows.get_mut().line_of(end)
+    }
+
     /// A reading error: a row that is not text (the next can be read), or the input cannot be
     /// read further.
     fn read_error(&mut self, e: csv::Error) -> TableError {
@@ -355,10 +359,7 @@ impl<R: BufRead> TableReader<R> {
             }
             csv::ErrorKind::Utf8 { err, .. } => TableError::Row(LineError {
                 source_name: self.source_name.clone(),
-                line: {
-                    let end = self.rows.position().byte().saturating_sub(1);
-                    self.header_line - 1 + self.rows.get_mut().line_of(end)
-                },
+                line: self.line_just_read(),
                 column: None,
                 message: format!("is not UTF-8 text ({err})"),
             }),

@@ -335,9 +335,6 @@ impl Daemon {
                 }
                 Woken::Timeout | Woken::Interrupted => true,
             };
-            if self.samples_done() {
-                return Ok("samples");
-            }
             // A wake-up that never comes (a producer's notifier iceoryx2 left unconnected)
             // must not leave samples queued: every robot is looked at every sweep, busy or not.
             if monotonic_ns() >= next_sweep {

@@ -42,27 +42,22 @@ impl Reactor {
 
     /// Watches `fd` for readability, reporting it with `token`.
     pub fn add(&mut self, fd: i32, token: u64) -> io::Result<()> {
-        let mut ev = libc::epoll_event {
-            events: libc::EPOLLIN as u32,
-            u64: token,
-        };
-        // SAFETY: valid epoll fd, caller-provided fd, event struct on the stack.
-        let rc =
-            unsafe { libc::epoll_ctl(self.epfd.as_raw_fd(), libc::EPOLL_CTL_ADD, fd, &mut ev) };
-        if rc < 0 {
-            Err(io::Error::last_os_error())
-        } else {
-            Ok(())
-        }
+        self.ctl(libc::EPOLL_CTL_ADD, fd, token)
     }
 
     /// Stops watching `fd`.
     pub fn remove(&mut self, fd: i32) -> io::Result<()> {
-        let mut ev = libc::epoll_event { events: 0, u64: 0 };
-        // SAFETY: valid epoll fd; the event argument is ignored for DEL but must be non-null
-        // on old kernels.
-        let rc =
-            unsafe { libc::epoll_ctl(self.epfd.as_raw_fd(), libc::EPOLL_CTL_DEL, fd, &mut ev) };
+        self.ctl(libc::EPOLL_CTL_DEL, fd, 0)
+    }
+
+    fn ctl(&mut self, op: i32, fd: i32, token: u64) -> io::Result<()> {
+        let mut ev = libc::epoll_event {
+            events: libc::EPOLLIN as u32,
+            u64: token,
+        };
+        // SAFETY: valid epoll fd, caller-provided fd, event struct on the stack (ignored for
+        // DEL, but it must not be null on old kernels).
+        let rc = unsafe { libc::epoll_ctl(self.epfd.as_raw_fd(), op, fd, &mut ev) };
         if rc < 0 {
             Err(io::Error::last_os_error())
         } else {

@@ -10,14 +10,14 @@ use std::hint::black_box;
 use std::sync::Arc;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use jointwatch::daemon::load_model;
-use jointwatch::engine::model::residual_features_of_z;
-use jointwatch::engine::sample::check;
-use jointwatch::engine::{DecisionConfig, ResidualState, RobotEngine};
+use jointwatch::detect::engine::model::residual_features_of_z;
+use jointwatch::detect::engine::sample::check;
+use jointwatch::detect::engine::{DecisionConfig, ResidualState, RobotEngine};
+use jointwatch::detect::registry::load_model;
+use jointwatch::detect::residual::projector::Projector;
+use jointwatch::detect::residual::{NoiseModel, Projection, best_of, residual};
 use jointwatch::kin::RobotModel;
 use jointwatch::kin::fk::{Chain, ChainFrames};
-use jointwatch::residual::projector::Projector;
-use jointwatch::residual::{NoiseModel, Projection, best_of, residual};
 
 const N: usize = 4096;
 
@@ -28,7 +28,7 @@ fn frames_of(chain: &Chain, q: &[f64; 6]) -> ChainFrames {
 }
 
 fn parts(c: &mut Criterion) {
-    let input = jointwatch::bench::healthy_samples(N, 1);
+    let input = jointwatch::rig::emulator::healthy_samples(N, 1);
     let ms: Vec<_> = input.iter().map(|s| check(s, 1, None).unwrap()).collect();
     let mut k = 0usize;
     let mut next = || {
@@ -104,10 +104,11 @@ fn parts(c: &mut Criterion) {
 
 /// The whole step on a commissioned cell whose pose lags its joints by 6 ms.
 fn commissioned(c: &mut Criterion) {
-    use jointwatch::baseline::{Baseline, CommissionOptions};
-    use jointwatch::convert::{Stamps, row_from_frame, sample_from_frame};
-    use jointwatch::emulator::{ArmSpec, CellSpec, Emulator, EmulatorConfig, Program};
+    use jointwatch::detect::baseline::{Baseline, CommissionOptions};
+    use jointwatch::feed::wire::Stamps;
     use jointwatch::kin::ToUr;
+    use jointwatch::rig::emulator::{ArmSpec, CellSpec, Emulator, EmulatorConfig, Program};
+    use jointwatch::rig::emulator::{row_from_frame, sample_from_frame};
     let model = RobotModel::ur10();
     let cfg = EmulatorConfig {
         cell: CellSpec {
@@ -148,7 +149,7 @@ fn commissioned(c: &mut Criterion) {
         DecisionConfig::default(),
         0,
         Some(&b),
-        jointwatch::engine::Detector::Network,
+        jointwatch::detect::engine::Detector::Network,
     )
     .unwrap();
     for s in &input[..200] {

@@ -1,41 +1,38 @@
 //! jointwatch: diagnoses which joint of a UR10 arm carries a constant angle offset, from the
 //! measured end pose.
 //!
-//! The library holds everything the `jointwatch` binary runs: kinematics, trajectories, the
-//! recorded-feed format, the paper's fault database, the networks and their trainers, the
-//! metrics and the paper's studies.
+//! The library holds everything the `jointwatch` binary runs, in layers from the bottom up
+//! (each may use only the ones below it; `tests/it/layering.rs` checks it):
+//!
+//! | layer | what it holds |
+//! |---|---|
+//! | [`util`] | bounded file reads, the CSV table reader, the work pool, child processes |
+//! | [`kin`], [`nn`] | UR10 kinematics and trajectories; the fixed-size MLP and its trainers |
+//! | [`feed`] | the recorded feed format and its conversion to wire samples |
+//! | [`detect`], [`rig`] | residuals, calibration, model, decision and the engine; the emulator, sensors and producer (neither uses the other) |
+//! | [`daemon`] | the inference daemon: ports, reactor, watchdog, metrics |
+//! | [`offline`] | datasets, training, the paper's tables, studies, `diagnose`, plots |
+//! | [`bench`] | the cross-process benchmarks |
+//!
+//! The data path reads across them: a source in `rig` publishes wire samples (`jointwatch-ipc`),
+//! the daemon hands each to the `detect` engine (window, features, network, decision), and the
+//! engine's events go back out on the wire.
 
 // Numerical kernels (matrix blocks, joint loops) read more plainly with explicit indices.
 #![allow(clippy::needless_range_loop)]
 
-pub mod baseline;
-pub mod bench;
-pub mod calib;
-pub mod child;
-pub mod convert;
-pub mod cpu;
-pub mod daemon;
-pub mod dataset;
-pub mod diagnose;
-pub mod emulated_dataset;
-pub mod emulator;
-pub mod engine;
-pub mod features;
-pub mod feed;
-pub mod files;
-pub mod fit;
-pub mod fit_residual;
+pub mod util;
+
 pub mod kin;
-pub mod kpca;
-pub mod metrics;
-pub mod model_file;
 pub mod nn;
-pub mod paper;
-pub mod parallel;
-pub mod plot;
-pub mod producer;
-pub mod residual;
-pub mod sensors;
-pub mod study;
-pub mod table;
-pub mod traj;
+
+pub mod feed;
+
+pub mod detect;
+pub mod rig;
+
+pub mod daemon;
+
+pub mod offline;
+
+pub mod bench;

@@ -16,9 +16,9 @@ use std::time::Duration;
 
 use jointwatch::daemon::watchdog::Watchdog;
 use jointwatch::daemon::{Daemon, DaemonConfig, RobotConfig, RunLimits, WaitMode};
-use jointwatch::emulator::{Emulator, EmulatorConfig, Program};
 use jointwatch::kin::RobotModel;
-use jointwatch::producer::PosePublisher;
+use jointwatch::rig::emulator::{Emulator, EmulatorConfig, Program};
+use jointwatch::rig::producer::PosePublisher;
 use jointwatch_ipc::{DomainConfig, RobotName, flags};
 
 struct Counting;
@@ -60,8 +60,8 @@ static GLOBAL: Counting = Counting;
 /// A baseline commissioned from 120 s of an emulated cell whose pose lags its joints by 6 ms:
 /// the daemon then pairs every pose with joints interpolated from its history.
 fn delayed_baseline(dir: &std::path::Path) -> std::path::PathBuf {
-    use jointwatch::baseline::{Baseline, CommissionOptions};
-    use jointwatch::emulator::CellSpec;
+    use jointwatch::detect::baseline::{Baseline, CommissionOptions};
+    use jointwatch::rig::emulator::CellSpec;
     let model = RobotModel::ur10();
     let cfg = EmulatorConfig {
         cell: CellSpec {
@@ -72,7 +72,7 @@ fn delayed_baseline(dir: &std::path::Path) -> std::path::PathBuf {
     };
     let mut e = Emulator::new(cfg, Program::random(&model, 8, 60.0)).unwrap();
     let rows: Vec<_> = (0..30_000)
-        .map(|_| jointwatch::convert::row_from_frame(&e.next_frame()))
+        .map(|_| jointwatch::rig::emulator::row_from_frame(&e.next_frame()))
         .collect();
     let b = Baseline::commission(
         &rows,
@@ -137,7 +137,7 @@ fn run_mode(
     let model = RobotModel::ur10();
     // A cell as the baseline knows it: the delayed one when there is a baseline.
     let emu_cfg = EmulatorConfig {
-        cell: jointwatch::emulator::CellSpec {
+        cell: jointwatch::rig::emulator::CellSpec {
             stream_delay_ms: if baseline.is_some() { 6.0 } else { 0.0 },
             ..Default::default()
         },
@@ -152,11 +152,11 @@ fn run_mode(
         for _ in 0..n {
             let f = emu.next_frame();
             out.send(|seq, now| {
-                jointwatch::convert::sample_from_frame(
+                jointwatch::rig::emulator::sample_from_frame(
                     &f,
                     id,
                     seq,
-                    jointwatch::convert::Stamps::of(t0, 1.0, f.t_s, f.joints_t_s, 0.0),
+                    jointwatch::feed::wire::Stamps::of(t0, 1.0, f.t_s, f.joints_t_s, 0.0),
                     now,
                     flags::ORIENTATION_OPTICAL,
                     &jointwatch::kin::ToUr::IDENTITY,

@@ -11,7 +11,7 @@ fuzz_target!(|data: &[u8]| {
     while let Some(row) = r.next_row() {
         match row {
             Ok(row) => assert!(row.t_s.is_finite()),
-            Err(jointwatch::table::TableError::Row(_)) => {}
+            Err(jointwatch::util::table::TableError::Row(_)) => {}
             Err(_) => break,
         }
     }

@@ -25,7 +25,7 @@ use super::{
 };
 use crate::daemon::WaitMode;
 use crate::daemon::reactor::{Reactor, Woken};
-use crate::producer::PosePublisher;
+use crate::rig::producer::PosePublisher;
 
 /// What to measure.
 #[derive(Debug, Clone)]

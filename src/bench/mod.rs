@@ -1,6 +1,5 @@
 //! Cross-process benchmarks (`jointwatch bench`): end-to-end latency against a raw iceoryx2
-//! baseline, and daemon throughput. This module owns what they share: the recorded healthy
-//! samples they publish, a private iceoryx2 domain per run, the daemon child they measure,
+//! baseline, and daemon throughput. This module owns what they share: a private iceoryx2 domain per run, the daemon child they measure,
 //! percentile summaries and the description of the machine the figures come from.
 
 pub mod latency;
@@ -13,15 +12,11 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 
 use hdrhistogram::Histogram;
-use jointwatch_ipc::{DomainConfig, PoseSample};
+use jointwatch_ipc::DomainConfig;
 use serde::Serialize;
 
-use crate::child::ChildGuard;
-use crate::convert::{Stamps, sample_from_frame};
 use crate::daemon::{DaemonSummary, WaitMode};
-use crate::emulator::{Emulator, EmulatorConfig, Program};
-use crate::kin::RobotModel;
-use crate::kin::ToUr;
+use crate::util::child::ChildGuard;
 
 /// Why a benchmark could not run.
 #[derive(Debug, thiserror::Error)]
@@ -39,7 +34,7 @@ pub enum BenchError {
     },
     /// Publishing failed.
     #[error(transparent)]
-    Producer(#[from] crate::producer::ProducerError),
+    Producer(#[from] crate::rig::producer::ProducerError),
 }
 
 fn child_err(what: &str, detail: impl ToString) -> BenchError {
@@ -47,29 +42,6 @@ fn child_err(what: &str, detail: impl ToString) -> BenchError {
         what: what.into(),
         detail: detail.to_string(),
     }
-}
-
-/// `n` healthy samples of the emulated rig (random program, default noise, 250 Hz, seed 1),
-/// computed before the run so that producing them costs nothing while measuring.
-pub fn healthy_samples(n: usize, robot_id: u32) -> Vec<PoseSample> {
-    let model = RobotModel::ur10();
-    let cfg = EmulatorConfig::realistic(model.clone(), 250.0, 1);
-    let mut e = Emulator::new(cfg, Program::random(&model, 1, 60.0)).expect("a nominal cell");
-    (0..n)
-        .map(|k| {
-            let f = e.next_frame();
-            let t = 1_000_000_000 + k as u64 * 4_000_000;
-            sample_from_frame(
-                &f,
-                robot_id,
-                k as u64,
-                Stamps::same(t),
-                t,
-                0,
-                &ToUr::IDENTITY,
-            )
-        })
-        .collect()
 }
 
 /// A private iceoryx2 domain for one benchmark run; its leftovers are removed when dropped.

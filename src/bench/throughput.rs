@@ -20,7 +20,7 @@ use super::{
     BenchChild, BenchDomain, BenchError, child_err, daemon_args, mode_name, process_cpu_seconds,
 };
 use crate::daemon::WaitMode;
-use crate::producer::PosePublisher;
+use crate::rig::producer::PosePublisher;
 
 /// Samples in flight per robot: below the pose buffer (256), so nothing is ever overwritten.
 pub const CREDIT: u64 = 192;

@@ -40,7 +40,7 @@ pub struct SoakArgs {
     #[arg(long, default_value_t = 20.0)]
     restart_every_s: f64,
     /// The daemon's model.
-    #[arg(long, default_value = jointwatch::daemon::DEFAULT_MODEL)]
+    #[arg(long, default_value = jointwatch::detect::registry::DEFAULT_MODEL)]
     model: String,
     /// Print the report as JSON.
     #[arg(long)]
@@ -66,7 +66,7 @@ pub struct LatencyArgs {
     #[arg(long, default_value_t = 4)]
     rounds: u32,
     /// The daemon's model.
-    #[arg(long, default_value = jointwatch::daemon::DEFAULT_MODEL)]
+    #[arg(long, default_value = jointwatch::detect::registry::DEFAULT_MODEL)]
     model: String,
     /// Do not pin the processes (by default the bench process runs on CPU 0 and the daemon or
     /// relay on CPU 1).
@@ -97,7 +97,7 @@ pub struct ThroughputArgs {
     #[arg(long, default_value_t = 10.0)]
     nominal_seconds: f64,
     /// The daemon's model.
-    #[arg(long, default_value = jointwatch::daemon::DEFAULT_MODEL)]
+    #[arg(long, default_value = jointwatch::detect::registry::DEFAULT_MODEL)]
     model: String,
     /// Report joint 2 this many degrees off the angle that made each pose, so that the
     /// daemon holds a raised fault and runs its network on every sample (the worst case; 0, the
@@ -132,7 +132,7 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
     let exe = std::env::current_exe().context("cannot find the jointwatch executable")?;
     match c {
         BenchCommand::Latency(a) => {
-            jointwatch::daemon::load_model(&a.model)
+            jointwatch::detect::registry::load_model(&a.model)
                 .with_context(|| format!("model {}", a.model))?;
             let cfg = latency::LatencyConfig {
                 mode: a.mode,
@@ -152,12 +152,12 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
                 bench::mode_name(a.mode),
                 a.rounds
             );
-            let samples = bench::healthy_samples(4096, 0);
+            let samples = jointwatch::rig::emulator::healthy_samples(4096, 0);
             let r = latency::run(&exe, &cfg, &samples, |l| eprintln!("  {l}"))?;
             report(a.json, &r, print_latency)?;
         }
         BenchCommand::Throughput(a) => {
-            jointwatch::daemon::load_model(&a.model)
+            jointwatch::detect::registry::load_model(&a.model)
                 .with_context(|| format!("model {}", a.model))?;
             let cfg = throughput::ThroughputConfig {
                 robots: a.robots.max(1),
@@ -179,7 +179,7 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
                 bench::mode_name(a.mode),
                 a.nominal_seconds
             );
-            let mut samples = bench::healthy_samples(4096, 0);
+            let mut samples = jointwatch::rig::emulator::healthy_samples(4096, 0);
             for s in &mut samples {
                 s.joints_deg[1] -= a.fault_deg;
             }
@@ -191,7 +191,7 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
             if !(1..=64).contains(&a.robots) {
                 anyhow::bail!("--robots must be 1..=64");
             }
-            jointwatch::daemon::load_model(&a.model)
+            jointwatch::detect::registry::load_model(&a.model)
                 .with_context(|| format!("model {}", a.model))?;
             let cfg = soak::SoakConfig {
                 robots: a.robots,

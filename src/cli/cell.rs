@@ -4,8 +4,8 @@
 
 use anyhow::{Result, bail};
 use clap::Args;
-use jointwatch::emulator::{ArmSpec, CellSpec};
 use jointwatch::kin::FrameSpec;
+use jointwatch::rig::emulator::{ArmSpec, CellSpec};
 
 #[derive(Debug, Clone, Args)]
 #[command(next_help_heading = "The emulated cell")]

@@ -7,8 +7,8 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use jointwatch::baseline::{Baseline, CommissionOptions};
-use jointwatch::calib::Scope;
+use jointwatch::detect::baseline::{Baseline, CommissionOptions};
+use jointwatch::detect::calib::Scope;
 use jointwatch::kin::RobotModel;
 
 use super::load_feed;

@@ -24,11 +24,11 @@ pub fn run(c: ConfigCommand) -> Result<ExitCode> {
         ConfigCommand::Check { file } => {
             let cfg = DaemonConfig::load(&file)?;
             for r in &cfg.robots {
-                jointwatch::daemon::load_model(&r.model).with_context(|| {
+                jointwatch::detect::registry::load_model(&r.model).with_context(|| {
                     format!("{}: robot {}: model {}", file.display(), r.name, r.model)
                 })?;
                 if let Some(b) = &r.baseline {
-                    jointwatch::baseline::Baseline::load(std::path::Path::new(b))
+                    jointwatch::detect::baseline::Baseline::load(std::path::Path::new(b))
                         .with_context(|| format!("{}: robot {}", file.display(), r.name))?;
                 }
             }
@@ -40,7 +40,7 @@ pub fn run(c: ConfigCommand) -> Result<ExitCode> {
             let mut cfg = DaemonConfig::default();
             cfg.robots.push(jointwatch::daemon::RobotConfig {
                 name: "robot1".into(),
-                model: jointwatch::daemon::DEFAULT_MODEL.into(),
+                model: jointwatch::detect::registry::DEFAULT_MODEL.into(),
                 baseline: None,
             });
             print!("{}", toml::to_string_pretty(&cfg)?);

@@ -23,7 +23,7 @@ pub struct DaemonArgs {
     baseline: Option<String>,
     /// Which detector decides: the network (default) or the reference GLRT.
     #[arg(long, value_enum)]
-    detector: Option<jointwatch::engine::Detector>,
+    detector: Option<jointwatch::detect::engine::Detector>,
     /// Wait mode: event (sleep in epoll on the listeners) or spin (busy-poll a dedicated core).
     #[arg(long, value_enum)]
     mode: Option<WaitMode>,
@@ -83,7 +83,7 @@ pub fn effective_config(a: &DaemonArgs) -> Result<DaemonConfig> {
                 },
                 None => RobotConfig {
                     name: r.clone(),
-                    model: jointwatch::daemon::DEFAULT_MODEL.into(),
+                    model: jointwatch::detect::registry::DEFAULT_MODEL.into(),
                     baseline: a.baseline.clone(),
                 },
             })
@@ -101,7 +101,7 @@ pub fn effective_config(a: &DaemonArgs) -> Result<DaemonConfig> {
     // The domain and root as every process finds them: flags (or their environment
     // variables), then the config file's own keys, then the cell's installed settings.
     let file_domain = match &a.config {
-        Some(p) => jointwatch::files::read_text_bounded(p)
+        Some(p) => jointwatch::util::files::read_text_bounded(p)
             .ok()
             .and_then(|t| t.parse::<toml::Table>().ok())
             .is_some_and(|t| t.contains_key("domain"))

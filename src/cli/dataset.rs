@@ -8,12 +8,12 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 
 use super::parse_pair;
-use jointwatch::dataset::{DatasetSpec, MeasurementErrors};
-use jointwatch::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
-use jointwatch::emulator::OrientationSource;
-use jointwatch::sensors::imu::ImuNoise;
-use jointwatch::sensors::optitrack::OpticalNoise;
-use jointwatch::traj::Interp;
+use jointwatch::kin::traj::Interp;
+use jointwatch::offline::dataset::{DatasetSpec, MeasurementErrors};
+use jointwatch::offline::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
+use jointwatch::rig::emulator::OrientationSource;
+use jointwatch::rig::sensors::imu::ImuNoise;
+use jointwatch::rig::sensors::optitrack::OpticalNoise;
 
 #[derive(Debug, Args)]
 pub struct DatasetArgs {

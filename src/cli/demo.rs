@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use jointwatch::child::ChildGuard;
+use jointwatch::util::child::ChildGuard;
 
 #[derive(Debug, Args)]
 pub struct DemoArgs {
@@ -30,7 +30,7 @@ pub struct DemoArgs {
     program: String,
     /// The daemon's model: builtin:residual (any trajectory) or builtin:paper (the paper's
     /// network, paper trajectory only), or a model file.
-    #[arg(long, default_value = jointwatch::daemon::DEFAULT_MODEL)]
+    #[arg(long, default_value = jointwatch::detect::registry::DEFAULT_MODEL)]
     model: String,
 }
 

@@ -7,18 +7,18 @@ use std::sync::Arc;
 
 use anyhow::Result;
 use clap::Args;
-use jointwatch::baseline::Baseline;
-use jointwatch::daemon::load_model;
-use jointwatch::diagnose::diagnose;
-use jointwatch::engine::{DecisionConfig, Detector};
+use jointwatch::detect::baseline::Baseline;
+use jointwatch::detect::engine::{DecisionConfig, Detector};
+use jointwatch::detect::registry::load_model;
 use jointwatch::feed::FeedReader;
+use jointwatch::offline::diagnose::diagnose;
 
 #[derive(Debug, Args)]
 pub struct DiagnoseArgs {
     /// The recorded feed.
     file: PathBuf,
     /// Model JSON, or builtin:residual / builtin:paper.
-    #[arg(long, default_value = jointwatch::daemon::DEFAULT_MODEL)]
+    #[arg(long, default_value = jointwatch::detect::registry::DEFAULT_MODEL)]
     model: String,
     /// Consecutive decisions for one joint that raise a fault (as the daemon).
     #[arg(long, default_value_t = DecisionConfig::default().raise_after)]

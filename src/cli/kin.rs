@@ -9,7 +9,7 @@ use clap::{Args, Subcommand};
 use jointwatch::kin::Pose;
 use jointwatch::kin::rotation::orthonormalize;
 use jointwatch::kin::{EulerPaper, RobotModel};
-use jointwatch::table::{TableError, TableReader};
+use jointwatch::util::table::{TableError, TableReader};
 use nalgebra::{Matrix3, Translation3};
 
 #[derive(Debug, Subcommand)]
@@ -77,7 +77,7 @@ pub fn run(cmd: KinCommand) -> Result<ExitCode> {
 }
 
 fn import(a: &ImportArgs) -> Result<ExitCode> {
-    use jointwatch::calib::ur_calibration::UrCalibration;
+    use jointwatch::detect::calib::ur_calibration::UrCalibration;
     let nominal = RobotModel::resolve(&a.nominal)?.in_ur_convention()?;
     let cal = UrCalibration::load(&a.file)?;
     let name = a.file.file_name().map_or_else(

@@ -224,7 +224,7 @@ pub(crate) fn load_feed(path: &std::path::Path, rows: &RowArgs) -> anyhow::Resul
         },
     )?;
     feed.check_usable(&path.display().to_string(), rows.max_bad_share)?;
-    let sha256 = jointwatch::model_file::sha256_file_hex(path)
+    let sha256 = jointwatch::detect::model_file::sha256_file_hex(path)
         .with_context(|| format!("cannot read {}", path.display()))?;
     if feed.bad_rows > 0 {
         tracing::warn!(

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use jointwatch::nn::TrainerKind;
-use jointwatch::paper::{
+use jointwatch::offline::paper::{
     ik_compare, ik_compare_report, kpca_report, kpca_study, table4, table4_report,
 };
 
@@ -227,11 +227,11 @@ fn run_experiment(a: StudyArgs) -> Result<ExitCode> {
     eprintln!(
         "section 5: training the paper's network on the 250 Hz / 0.5 deg simulation, testing on the emulated rig"
     );
-    let residual = jointwatch::model_file::ModelFile::from_json(
-        jointwatch::daemon::BUILTIN_RESIDUAL_MODEL,
+    let residual = jointwatch::detect::model_file::ModelFile::from_json(
+        jointwatch::detect::registry::BUILTIN_RESIDUAL_MODEL,
         "builtin:residual",
     )?;
-    let r = jointwatch::paper::experiment::run(&o, &residual, "builtin:residual");
+    let r = jointwatch::offline::paper::experiment::run(&o, &residual, "builtin:residual");
     println!(
         "{:<48} {:<8} {:>8} {:>8}",
         "model", "attitude", "psi%", "top1%"
@@ -240,7 +240,7 @@ fn run_experiment(a: StudyArgs) -> Result<ExitCode> {
         "{:<48} {:<8} {:>8.2} {:>8}",
         "the paper (experiment)",
         "imu",
-        jointwatch::paper::experiment::PAPER_EXPERIMENT_PSI,
+        jointwatch::offline::paper::experiment::PAPER_EXPERIMENT_PSI,
         "-"
     );
     for c in &r.cases {
@@ -253,6 +253,6 @@ fn run_experiment(a: StudyArgs) -> Result<ExitCode> {
         );
     }
     emit(&a.report, r.seconds, &r, |dir, cmd| {
-        jointwatch::paper::experiment::write(dir, &r, cmd)
+        jointwatch::offline::paper::experiment::write(dir, &r, cmd)
     })
 }

@@ -6,15 +6,15 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
-use jointwatch::emulated_dataset::ProgramSpec;
-use jointwatch::emulator::{Emulator, EmulatorConfig, FaultSpec, OrientationSource};
 use jointwatch::feed::{FeedColumns, FeedMeta, FeedReader, FeedWriter};
 use jointwatch::kin::RobotModel;
-use jointwatch::producer::{
+use jointwatch::offline::emulated_dataset::ProgramSpec;
+use jointwatch::rig::emulator::{Emulator, EmulatorConfig, FaultSpec, OrientationSource};
+use jointwatch::rig::producer::{
     Delivery, Pacing, PosePublisher, ProducerSummary, run_emulation, run_replay,
 };
-use jointwatch::sensors::imu::ImuNoise;
-use jointwatch::sensors::optitrack::OpticalNoise;
+use jointwatch::rig::sensors::imu::ImuNoise;
+use jointwatch::rig::sensors::optitrack::OpticalNoise;
 use jointwatch_ipc::RobotName;
 
 use super::IpcArgs;
@@ -232,7 +232,7 @@ fn replay(a: ReplayArgs) -> Result<ExitCode> {
     while let Some(r) = check.next_row() {
         match r {
             Ok(_) => {}
-            Err(jointwatch::table::TableError::Row(e)) if !a.rows.strict => drop(e),
+            Err(jointwatch::util::table::TableError::Row(e)) if !a.rows.strict => drop(e),
             Err(e) => return Err(e.into()),
         }
     }

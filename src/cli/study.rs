@@ -8,19 +8,19 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
-use jointwatch::baseline::CommissionOptions;
-use jointwatch::calib::Scope;
-use jointwatch::daemon::load_model;
-use jointwatch::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
-use jointwatch::emulator::OrientationSource;
-use jointwatch::engine::{DecisionConfig, InferenceModel};
-use jointwatch::fit::FitConfig;
-use jointwatch::fit_residual::{ResidualSettings, fit_residual_model};
+use jointwatch::detect::baseline::CommissionOptions;
+use jointwatch::detect::calib::Scope;
+use jointwatch::detect::engine::{DecisionConfig, InferenceModel};
+use jointwatch::detect::registry::load_model;
 use jointwatch::nn::{TrainOptions, TrainerKind};
-use jointwatch::sensors::imu::ImuNoise;
-use jointwatch::sensors::optitrack::OpticalNoise;
-use jointwatch::study::report::{StudyResult, StudyRow, TargetCheck, per_8h};
-use jointwatch::study::{Setup, commission, fault_runs, healthy, stats};
+use jointwatch::offline::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
+use jointwatch::offline::study::report::{StudyResult, StudyRow, TargetCheck, per_8h};
+use jointwatch::offline::study::{Setup, commission, fault_runs, healthy, stats};
+use jointwatch::offline::train::FitConfig;
+use jointwatch::offline::train::residual::{ResidualSettings, fit_residual_model};
+use jointwatch::rig::emulator::OrientationSource;
+use jointwatch::rig::sensors::imu::ImuNoise;
+use jointwatch::rig::sensors::optitrack::OpticalNoise;
 
 /// Seconds of healthy running each study cell is commissioned from.
 const COMMISSION_S: f64 = 120.0;
@@ -44,7 +44,7 @@ pub enum StudyCommand {
 #[derive(Debug, Args)]
 pub struct StudyArgs {
     /// Model for the magnitude and noise studies (a residual-window model).
-    #[arg(long, default_value = jointwatch::daemon::DEFAULT_MODEL)]
+    #[arg(long, default_value = jointwatch::detect::registry::DEFAULT_MODEL)]
     model: String,
     /// Runs per joint and setting (default: 100 for magnitude, 50 for mismatch, 20 otherwise).
     #[arg(long)]
@@ -129,7 +129,7 @@ pub fn run(c: StudyCommand) -> Result<ExitCode> {
     eprintln!("done in {:.0} s", result.seconds);
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     if let Some(dir) = &a.out {
-        jointwatch::study::report::write(dir, &result, &command)?;
+        jointwatch::offline::study::report::write(dir, &result, &command)?;
         eprintln!("report: {}", dir.join("report.md").display());
     }
     if let Some(j) = &a.json {
@@ -421,7 +421,7 @@ fn window(a: &StudyArgs) -> Result<StudyResult> {
 }
 
 fn mismatch(a: &StudyArgs) -> Result<StudyResult> {
-    use jointwatch::study::mismatch::{MismatchSettings, SIZES, conditions, run_cell};
+    use jointwatch::offline::study::mismatch::{MismatchSettings, SIZES, conditions, run_cell};
     let settings = MismatchSettings {
         runs: a.runs.unwrap_or(50),
         hours: a.healthy_hours.unwrap_or(8.0),
@@ -527,7 +527,7 @@ fn mismatch(a: &StudyArgs) -> Result<StudyResult> {
             glrt: "(the same baseline)".into(),
             met: k.seconds < 10.0,
         });
-        rows.push(jointwatch::study::report::StudyRow {
+        rows.push(jointwatch::offline::study::report::StudyRow {
             label: name.into(),
             x: i as f64,
             network: r.network,

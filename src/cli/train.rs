@@ -5,9 +5,9 @@ use std::process::ExitCode;
 
 use anyhow::{Result, bail};
 use clap::Args;
-use jointwatch::fit::{FitConfig, fit_pose_model};
-use jointwatch::fit_residual::{ResidualSettings, fit_residual_model};
 use jointwatch::nn::{TrainOptions, TrainerKind};
+use jointwatch::offline::train::residual::{ResidualSettings, fit_residual_model};
+use jointwatch::offline::train::{FitConfig, fit_pose_model};
 
 use super::{Progress, load_feed};
 

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::engine::DecisionConfig;
+use crate::detect::engine::DecisionConfig;
 
 /// How the daemon waits for samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, Default)]
@@ -34,7 +34,7 @@ pub struct RobotConfig {
 }
 
 fn default_model() -> String {
-    super::DEFAULT_MODEL.into()
+    crate::detect::registry::DEFAULT_MODEL.into()
 }
 
 /// The whole configuration.
@@ -61,7 +61,7 @@ pub struct DaemonConfig {
     pub decision: DecisionConfig,
     /// Which detector decides: `network` (the default) or `glrt` (residual models).
     #[serde(default)]
-    pub detector: crate::engine::Detector,
+    pub detector: crate::detect::engine::Detector,
     /// Serve Prometheus metrics on this loopback `address:port` (off when absent).
     #[serde(default)]
     pub metrics_listen: Option<String>,
@@ -89,7 +89,7 @@ impl Default for DaemonConfig {
             stale_after_ms: default_stale(),
             status_interval_ms: default_status(),
             decision: DecisionConfig::default(),
-            detector: crate::engine::Detector::Network,
+            detector: crate::detect::engine::Detector::Network,
             metrics_listen: None,
             robots: Vec::new(),
         }
@@ -176,10 +176,11 @@ pub fn line_of(text: &str, key: &str) -> Option<usize> {
 impl DaemonConfig {
     /// Reads and checks a configuration file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = crate::files::read_text_bounded(path).map_err(|source| ConfigError::Io {
-            path: path.into(),
-            source,
-        })?;
+        let text =
+            crate::util::files::read_text_bounded(path).map_err(|source| ConfigError::Io {
+                path: path.into(),
+                source,
+            })?;
         Self::parse(&text, path)
     }
 

@@ -27,19 +27,8 @@ use reactor::{Reactor, Woken};
 use robot::RobotPorts;
 use watchdog::Watchdog;
 
-use crate::engine::{InferenceModel, ModelLoadError};
-
-/// The paper's pose network shipped inside the binary (`builtin:paper`), trained by
-/// `jointwatch train`; see `models/README.md` for the commands. It knows the paper's trajectory
-/// only.
-pub const BUILTIN_PAPER_MODEL: &str = include_str!("../../models/paper-emulated-250hz.json");
-
-/// The residual-window network shipped inside the binary (`builtin:residual`, the default): any
-/// trajectory; see `models/README.md`.
-pub const BUILTIN_RESIDUAL_MODEL: &str = include_str!("../../models/residual-w50.json");
-
-/// The model a robot gets when none is named.
-pub const DEFAULT_MODEL: &str = "builtin:residual";
+use crate::detect::engine::ModelLoadError;
+use crate::detect::registry::load_model;
 
 /// Why the daemon cannot start or stopped with an error.
 #[derive(Debug, thiserror::Error)]
@@ -91,7 +80,7 @@ pub struct RobotSummary {
     /// Model name.
     pub model: String,
     /// Counters.
-    pub counters: crate::engine::Counters,
+    pub counters: crate::detect::engine::Counters,
     /// Rejections by kind.
     pub rejected_by: std::collections::BTreeMap<String, u64>,
     /// Raised joint at the end (0 none).
@@ -132,20 +121,6 @@ pub struct DaemonSummary {
     pub robots: Vec<RobotSummary>,
 }
 
-/// Loads a robot's model: a path, `builtin:residual` or `builtin:paper`.
-pub fn load_model(spec: &str) -> Result<InferenceModel, ModelLoadError> {
-    let builtin = match spec {
-        "builtin:paper" => Some(BUILTIN_PAPER_MODEL),
-        "builtin:residual" => Some(BUILTIN_RESIDUAL_MODEL),
-        _ => None,
-    };
-    if let Some(text) = builtin {
-        let file = crate::model_file::ModelFile::from_json(text, spec)?;
-        return InferenceModel::new(&file, crate::engine::model::sha256(text.as_bytes()), spec);
-    }
-    InferenceModel::load(Path::new(spec))
-}
-
 /// Every robot is drained this often whether or not its producer's wake-up came, ns: with the
 /// pose subscriber's 256-sample buffer nothing is lost below 5 kHz even when no wake-up comes.
 const SWEEP_NS: u64 = 50_000_000;
@@ -184,7 +159,7 @@ impl Daemon {
             let baseline = rc
                 .baseline
                 .as_deref()
-                .map(|p| crate::baseline::Baseline::load(Path::new(p)))
+                .map(|p| crate::detect::baseline::Baseline::load(Path::new(p)))
                 .transpose()
                 .map_err(|e| DaemonError::Setup {
                     robot: rc.name.clone(),
@@ -199,7 +174,7 @@ impl Daemon {
                     "commissioned baseline: the arm's own kinematics, the pose read at its instant"
                 );
             }
-            let engine = crate::engine::RobotEngine::with_baseline(
+            let engine = crate::detect::engine::RobotEngine::with_baseline(
                 name.id(),
                 Arc::new(model),
                 cfg.decision,

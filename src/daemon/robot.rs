@@ -12,7 +12,7 @@ use jointwatch_ipc::wire::Status;
 use jointwatch_ipc::{FaultEvent, IpcError, PoseSample, RobotName, services};
 
 use super::RobotSummary;
-use crate::engine::{Reject, RobotEngine};
+use crate::detect::engine::{Reject, RobotEngine};
 
 /// Most samples taken off the subscriber before they are processed (all of them on loan at
 /// once: the pose service allows as many).

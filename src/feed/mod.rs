@@ -1,6 +1,8 @@
-//! The recorded pose feed, CSV format v1 (shared/spec/feed-format.md): its rows, its reader
-//! (bad rows skipped and counted, or a strict stop) and its writer.
+//! The recorded pose feed, CSV format v1 (docs/feed-format.md): its rows, its reader (bad rows
+//! skipped and counted, or a strict stop), its writer, and the conversion of a row to the wire
+//! sample the daemon reads ([`wire`]).
 
+pub mod wire;
 mod write;
 
 use std::io::BufRead;
@@ -9,7 +11,7 @@ use std::path::Path;
 pub use write::{FeedColumns, FeedWriter};
 
 use crate::kin::Joints;
-use crate::table::{LineError, TableError, TableReader};
+use crate::util::table::{LineError, TableError, TableReader};
 
 /// First line of every feed.
 pub const MAGIC: &str = "jointwatch feed v1";
@@ -315,7 +317,7 @@ impl<R: BufRead> FeedReader<R> {
         )
     }
 
-    fn parse(&self, rec: &crate::table::Record) -> Result<FeedRow, LineError> {
+    fn parse(&self, rec: &crate::util::table::Record) -> Result<FeedRow, LineError> {
         let t = &self.table;
         let in_range = |c: usize, max: f64| -> Result<f64, LineError> {
             let v = t.number(rec, c)?;

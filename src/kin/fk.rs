@@ -2,8 +2,9 @@
 
 use nalgebra::{Matrix3, Point3, Rotation3, Translation3, Vector3};
 
+use super::Joints;
 use super::Pose;
-use super::model::{DhJoint, Joints, RobotModel};
+use super::model::{DhJoint, RobotModel};
 
 /// The link transform `Rz(theta) Tz(d) Tx(a) Rx(alpha)` (eq. 1 of the paper), in mm, built
 /// directly as the matrix of eq. 1, then `Ry(beta)` when the row has a Hayati tilt.

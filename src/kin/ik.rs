@@ -13,8 +13,9 @@ use nalgebra::Vector6;
 
 use super::Pose;
 
+use super::Joints;
 use super::fk::dh_transform;
-use super::model::{Joints, RobotModel};
+use super::model::RobotModel;
 use super::rotation::{rotation_log_deg, wrap_deg};
 
 /// Most solutions kept: an ideal UR table has at most 8; a calibrated one near a singularity

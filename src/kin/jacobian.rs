@@ -5,8 +5,9 @@
 
 use nalgebra::{Matrix6, Vector6};
 
+use super::Joints;
 use super::fk::ChainFrames;
-use super::model::{Joints, RobotModel};
+use super::model::RobotModel;
 
 /// Geometric Jacobian columns from precomputed frames: rows (vx, vy, vz) in mm/rad and
 /// (wx, wy, wz) in rad/rad.

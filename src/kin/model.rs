@@ -7,12 +7,9 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Rotation3, Translation3, Vector3};
 
-use super::Pose;
 use super::convention::{JointConvention, ToUr};
+use super::{Joints, Pose};
 use serde::{Deserialize, Serialize};
-
-/// Joint angles of a six-axis arm in degrees, in a model's own joint convention.
-pub type Joints = [f64; 6];
 
 /// Names of the built-in models.
 pub const BUILTIN_MODELS: [&str; 2] = ["ur10", "ur10-paper"];
@@ -229,10 +226,11 @@ impl RobotModel {
 
     /// Loads and validates a model file; JSON when the name ends in `.json`, TOML otherwise.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
-        let text = crate::files::read_text_bounded(path).map_err(|source| ModelError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text =
+            crate::util::files::read_text_bounded(path).map_err(|source| ModelError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
         let parse_err = |message: String| ModelError::Parse {
             path: path.to_path_buf(),
             message,

@@ -333,10 +333,12 @@ fn bad_feeds_are_reported_and_counted() {
 /// on a real cell's recording it writes the baseline and the model, and `diagnose` uses them.
 #[test]
 fn commission_refuses_bad_recordings_and_learns_a_real_cell() {
-    use jointwatch::convert::row_from_frame;
-    use jointwatch::emulator::{ArmSpec, CellSpec, Emulator, EmulatorConfig, FaultSpec, Program};
     use jointwatch::feed::{FeedColumns, FeedMeta, FeedWriter};
     use jointwatch::kin::RobotModel;
+    use jointwatch::rig::emulator::row_from_frame;
+    use jointwatch::rig::emulator::{
+        ArmSpec, CellSpec, Emulator, EmulatorConfig, FaultSpec, Program,
+    };
     let dir = TempDir::new("commission");
     let out = dir.file("b.json");
     // The paper's database: every class but the first is faulty.
@@ -479,7 +481,7 @@ fn a_controllers_calibration_file_becomes_a_model_file() {
     let q = "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n10,-80,70,-60,80,20\n";
     let fk = jw(&["kin", "fk", "--model", &arm], q);
     assert!(fk.status.success(), "{}", text(&fk.stderr));
-    let cal = jointwatch::calib::ur_calibration::UrCalibration::load(&conf).unwrap();
+    let cal = jointwatch::detect::calib::ur_calibration::UrCalibration::load(&conf).unwrap();
     let model = cal.apply(&jointwatch::kin::RobotModel::ur10(), "x");
     let want = model
         .fk(&[10.0, -80.0, 70.0, -60.0, 80.0, 20.0])

@@ -5,11 +5,11 @@
 use std::io::Cursor;
 use std::path::Path;
 
-use jointwatch::baseline::Baseline;
 use jointwatch::daemon::DaemonConfig;
+use jointwatch::detect::baseline::Baseline;
+use jointwatch::detect::model_file::ModelFile;
 use jointwatch::feed::FeedReader;
-use jointwatch::model_file::ModelFile;
-use jointwatch::sensors::wt61cl::{Decoder, FRAME_LEN, Wt61Frame};
+use jointwatch::rig::sensors::wt61cl::{Decoder, FRAME_LEN, Wt61Frame};
 use proptest::prelude::*;
 
 use crate::support::repo_path;
@@ -65,7 +65,7 @@ fn read_feed(bytes: &[u8]) -> Option<(usize, usize)> {
                 assert!(row.t_s.is_finite() && row.pose.iter().all(|v| v.is_finite()));
                 good += 1;
             }
-            Err(jointwatch::table::TableError::Row(_)) => bad += 1,
+            Err(jointwatch::util::table::TableError::Row(_)) => bad += 1,
             Err(_) => break,
         }
     }
@@ -159,7 +159,7 @@ proptest! {
         match ModelFile::from_json(&text, "fuzz.json") {
             Ok(m) => {
                 // Whatever validates can be made ready for the hot path, or is refused.
-                let _ = jointwatch::engine::InferenceModel::new(&m, [0; 32], "fuzz.json");
+                let _ = jointwatch::detect::engine::InferenceModel::new(&m, [0; 32], "fuzz.json");
             }
             Err(err) => prop_assert!(err.to_string().contains("fuzz.json"), "{err}"),
         }

@@ -200,7 +200,7 @@ fn consumers_without_flags_join_the_domain_of_the_installed_settings() {
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::null());
-        jointwatch::child::ChildGuard::spawn(args[0], &mut c).unwrap()
+        jointwatch::util::child::ChildGuard::spawn(args[0], &mut c).unwrap()
     };
     let _daemon = run(&["daemon", "--robot", "rset", "--status-interval-ms", "100"]);
     let mut watch = run(&["watch", "--robot", "rset", "--json"]);
@@ -629,7 +629,7 @@ fn samples_that_come_without_wake_ups_are_still_received_and_counted() {
         ],
     );
     let robot = RobotName::new("rquiet").unwrap();
-    let mut out = jointwatch::producer::PosePublisher::new(&cell.ipc(), &robot).unwrap();
+    let mut out = jointwatch::rig::producer::PosePublisher::new(&cell.ipc(), &robot).unwrap();
     let id = robot.id();
     const SENT: u64 = 3000;
     let mut t = 1_000_000_000u64;
@@ -641,7 +641,7 @@ fn samples_that_come_without_wake_ups_are_still_received_and_counted() {
     }
     assert_eq!(
         out.finish(Duration::from_secs(30)).unwrap(),
-        jointwatch::producer::Delivery::Confirmed
+        jointwatch::rig::producer::Delivery::Confirmed
     );
     let summary = crate::pipeline::finish(daemon);
     let quiet = summary["robots"]

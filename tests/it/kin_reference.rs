@@ -86,7 +86,7 @@ fn check_against_rtb(model: &RobotModel, file: &str) {
 /// kinematics the Robotics Toolbox gives the same nominal table plus the same deltas.
 #[test]
 fn the_factory_calibration_import_matches_the_robotics_toolbox() {
-    use jointwatch::calib::ur_calibration::UrCalibration;
+    use jointwatch::detect::calib::ur_calibration::UrCalibration;
     let cal = UrCalibration::load(&crate::support::repo_path(
         "tests/data/ur10_calibration.conf",
     ))
@@ -159,7 +159,7 @@ fn embedded_table_iv_matches_the_papers_table() {
     assert_eq!(rows.len(), 9);
     for (row, &(f, d, psi)) in rows
         .iter()
-        .zip(jointwatch::paper::table4::PAPER_TABLE4.iter())
+        .zip(jointwatch::offline::paper::table4::PAPER_TABLE4.iter())
     {
         assert_eq!(
             (

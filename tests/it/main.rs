@@ -6,6 +6,7 @@ mod decoders;
 mod deploy;
 mod faults;
 mod kin_reference;
+mod layering;
 mod pipeline;
 mod residual;
 mod shipped_model;

@@ -8,7 +8,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use crossbeam::channel::{Receiver, unbounded};
-use jointwatch::child::ChildGuard;
+use jointwatch::util::child::ChildGuard;
 use jointwatch_ipc::{DomainConfig, PoseSample, RobotName, flags};
 use serde_json::Value;
 
@@ -424,7 +424,7 @@ fn bad_samples_are_counted_and_do_not_stop_the_daemon() {
     let cell = Cell::new("bad");
     let daemon = cell.daemon("r5", &["--exit-after-samples", "107"]);
     let robot = RobotName::new("r5").unwrap();
-    let mut out = jointwatch::producer::PosePublisher::new(&cell.ipc(), &robot).unwrap();
+    let mut out = jointwatch::rig::producer::PosePublisher::new(&cell.ipc(), &robot).unwrap();
     let id = robot.id();
     let good = |seq: u64, t: u64| still_pose(id, seq, t);
     let mut t = 1_000_000_000u64;

@@ -1,0 +1,202 @@
+//! Per-robot state of the residual-window model: the kinematic model (with the cell's
+//! baseline corrections), the factored information matrix, and a ring of per-sample projections with
+//! their running sum over the window. Fixed size; the sum is recomputed from the ring every
+//! window to keep rounding from drifting.
+
+use crate::detect::baseline::Baseline;
+use crate::detect::features::MAX_WINDOW;
+use crate::detect::residual::projector::Projector;
+use crate::detect::residual::{NoiseModel, Projection};
+use crate::kin::fk::Chain;
+use crate::kin::{ModelError, RobotModel};
+
+use super::sample::Measurement;
+
+/// The state.
+#[derive(Debug, Clone)]
+pub struct ResidualState {
+    /// The (baseline-corrected) kinematic model, its constant parts worked out.
+    chain: Chain,
+    projector: Projector,
+    window: usize,
+    ring: [Projection; MAX_WINDOW],
+    head: usize,
+    len: usize,
+    sum: Projection,
+    since_recompute: usize,
+}
+
+/// Why the state cannot be built.
+#[derive(Debug, thiserror::Error)]
+pub enum ResidualSetupError {
+    /// Unknown kinematic model.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// The window does not fit.
+    #[error("window {0} must be 1..={MAX_WINDOW}")]
+    Window(usize),
+    /// Singular or not positive definite covariance.
+    #[error("the noise covariance is singular or not positive definite")]
+    Singular,
+}
+
+impl ResidualState {
+    /// State for `kin_model`, or for the baseline's commissioned arm and noise when given
+    /// (else `default_noise`). Joints arrive in the UR controller's convention.
+    pub fn new(
+        kin_model: &str,
+        window: usize,
+        default_noise: &NoiseModel,
+        baseline: Option<&Baseline>,
+    ) -> Result<Self, ResidualSetupError> {
+        if window == 0 || window > MAX_WINDOW {
+            return Err(ResidualSetupError::Window(window));
+        }
+        let (model, noise) = match baseline {
+            Some(b) => (b.model.clone(), b.noise),
+            // Joints arrive in the UR controller's convention, whatever the model file's is.
+            None => (
+                RobotModel::resolve(kin_model)?.in_ur_convention()?,
+                *default_noise,
+            ),
+        };
+        let projector = noise
+            .information()
+            .as_ref()
+            .and_then(Projector::new)
+            .ok_or(ResidualSetupError::Singular)?;
+        Ok(ResidualState {
+            chain: Chain::new(&model),
+            projector,
+            window,
+            ring: [Projection::default(); MAX_WINDOW],
+            head: 0,
+            len: 0,
+            sum: Projection::default(),
+            since_recompute: 0,
+        })
+    }
+
+    /// Forgets the window (a restarted producer).
+    pub fn clear(&mut self) {
+        self.len = 0;
+        self.head = 0;
+        self.sum = Projection::default();
+        self.since_recompute = 0;
+    }
+
+    /// The window length.
+    pub fn window(&self) -> usize {
+        self.window
+    }
+
+    /// The offset of joint `j` (0-based) estimated from the window's samples since the most
+    /// likely onset: over every suffix of the window, the one with the largest GLRT statistic
+    /// `S^2 / I`. Returns `(S, I, samples)`; the estimate is `S / I`. Unlike the whole-window
+    /// estimate it is not diluted by the healthy samples before a recent onset.
+    pub fn onset_estimate(&self, j: usize) -> (f64, f64, usize) {
+        let (mut s, mut i) = (0.0, 0.0);
+        let mut best = (0.0, 0.0, 0usize, 0.0f64);
+        for (k, p) in self.newest_first().enumerate() {
+            s += p.s[j];
+            i += p.i[j];
+            if i > 0.0 && s * s / i > best.3 {
+                best = (s, i, k + 1, s * s / i);
+            }
+        }
+        (best.0, best.1, best.2)
+    }
+
+    /// The window's projections, newest first. The ring uses only its first `window` slots
+    /// (so a short window stays in cache); `head` is the next slot to write.
+    fn newest_first(&self) -> impl Iterator<Item = &Projection> {
+        let (before, after) = self.ring[..self.window].split_at(self.head);
+        before.iter().rev().chain(after.iter().rev()).take(self.len)
+    }
+
+    /// Adds a measurement; `None` when it has no joints. Returns this sample's projection and,
+    /// once the window is full, the window's sum.
+    #[inline]
+    pub fn push(&mut self, m: &Measurement) -> Option<(Projection, Option<Projection>)> {
+        let q = m.joints?;
+        let p = self
+            .projector
+            .project(&self.chain.frames(&q), &m.position, &m.rotation);
+        if self.len == self.window {
+            // Full: the slot about to be written holds the oldest.
+            self.sum.sub(&self.ring[self.head]);
+        } else {
+            self.len += 1;
+        }
+        self.ring[self.head] = p;
+        self.head += 1;
+        if self.head == self.window {
+            self.head = 0;
+        }
+        self.sum.add(&p);
+        self.since_recompute += 1;
+        if self.since_recompute >= self.window {
+            self.since_recompute = 0;
+            let mut s = Projection::default();
+            for q in self.newest_first() {
+                s.add(q);
+            }
+            self.sum = s;
+        }
+        Some((p, (self.len == self.window).then_some(self.sum)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::detect::engine::sample::check;
+
+    /// The ring against the plain definition: the window's sum is the sum of the last `window`
+    /// projections, and the onset estimate the best suffix of them, through restarts and wraps.
+    #[test]
+    fn the_window_sum_and_onset_estimate_match_a_plain_window() {
+        let samples = crate::rig::emulator::healthy_samples(400, 1);
+        let noise = NoiseModel::isotropic(0.2, 0.05);
+        for window in [1, 5, 50, MAX_WINDOW] {
+            let mut st = ResidualState::new("ur10", window, &noise, None).unwrap();
+            let mut seen: Vec<Projection> = Vec::new();
+            for (n, s) in samples.iter().enumerate() {
+                if n == 150 {
+                    st.clear();
+                    seen.clear();
+                }
+                let m = check(s, 1, None).unwrap();
+                let (p, sum) = st.push(&m).unwrap();
+                seen.push(p);
+                let last = &seen[seen.len().saturating_sub(window)..];
+                let mut want = Projection::default();
+                for q in last.iter().rev() {
+                    want.add(q);
+                }
+                match sum {
+                    Some(got) => {
+                        assert_eq!(last.len(), window);
+                        for j in 0..6 {
+                            let tol = 1e-9 * want.i[j].abs().max(1.0);
+                            assert!((got.s[j] - want.s[j]).abs() < tol, "window {window} n {n}");
+                            assert!((got.i[j] - want.i[j]).abs() < tol, "window {window} n {n}");
+                        }
+                    }
+                    None => assert!(last.len() < window, "window {window} n {n}"),
+                }
+                // The best suffix, newest first.
+                let j = n % 6;
+                let (mut s_acc, mut i_acc, mut best) = (0.0, 0.0, (0.0, 0.0, 0usize, 0.0));
+                for (k, q) in last.iter().rev().enumerate() {
+                    s_acc += q.s[j];
+                    i_acc += q.i[j];
+                    if i_acc > 0.0 && s_acc * s_acc / i_acc > best.3 {
+                        best = (s_acc, i_acc, k + 1, s_acc * s_acc / i_acc);
+                    }
+                }
+                assert_eq!(st.onset_estimate(j), (best.0, best.1, best.2));
+            }
+        }
+    }
+}

@@ -1,0 +1,223 @@
+//! The daemon's offline twin: the same conversion to wire samples, the same engine (window,
+//! features, network, decision) over a recorded feed, and, when the feed carries labels, how
+//! fast and how right the raised faults were.
+
+use std::io::BufRead;
+use std::sync::Arc;
+
+use jointwatch_ipc::EventKind;
+use serde::Serialize;
+
+use crate::detect::engine::{
+    DecisionConfig, Detector, EngineSetupError, InferenceModel, RobotEngine,
+};
+use crate::feed::FeedReader;
+use crate::feed::wire::{Stamps, sample_from_row};
+use crate::util::table::TableError;
+
+/// Why a diagnosis could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum DiagnoseError {
+    /// The feed is unreadable.
+    #[error(transparent)]
+    Feed(#[from] TableError),
+    /// Model, baseline and detector do not fit together.
+    #[error(transparent)]
+    Setup(#[from] EngineSetupError),
+    /// The feed's joints cannot be converted to the UR controller's convention.
+    #[error(transparent)]
+    Convention(#[from] crate::feed::FeedModelError),
+    /// Too few of the feed's rows are good.
+    #[error(transparent)]
+    Unusable(#[from] crate::feed::FeedError),
+}
+
+/// One event the daemon would raise.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DiagnosedEvent {
+    /// Time of the triggering row (its `t_s`).
+    pub t_s: f64,
+    /// `raised` or `cleared`.
+    pub kind: String,
+    /// Joint 1..6.
+    pub joint: u32,
+    /// Estimated offset, where the model gives one.
+    pub deg: Option<f64>,
+    /// Sequence number the replay producer gives the triggering row.
+    pub trigger_seq: u64,
+}
+
+/// One labelled fault episode and what happened to it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Episode {
+    /// Faulty joint.
+    pub joint: u8,
+    /// Onset, s.
+    pub onset_s: f64,
+    /// End (first row after it), s.
+    pub end_s: f64,
+    /// Time from onset to the first raise of the right joint, s (`None`: never raised).
+    pub latency_s: Option<f64>,
+    /// Raises of other joints during the episode.
+    pub wrong_raises: usize,
+}
+
+/// Scores against the labels.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LabelScores {
+    /// Fault episodes in the feed.
+    pub episodes: Vec<Episode>,
+    /// Episodes raised with the right joint.
+    pub detected: usize,
+    /// Median detection latency over detected episodes, s.
+    pub median_latency_s: Option<f64>,
+    /// Largest detection latency, s.
+    pub max_latency_s: Option<f64>,
+    /// Raises while the label was healthy.
+    pub false_raises: usize,
+    /// Healthy time in the feed, s.
+    pub healthy_s: f64,
+    /// Share of rows whose per-sample decision equals the label.
+    pub sample_top1: f64,
+}
+
+/// What a diagnosis of a feed found.
+#[derive(Debug, Clone, Serialize)]
+pub struct Diagnosis {
+    /// Raised / cleared events.
+    pub events: Vec<DiagnosedEvent>,
+    /// Counters of the engine.
+    pub counters: crate::detect::engine::Counters,
+    /// Bad feed rows skipped.
+    pub bad_rows: usize,
+    /// Scores, when the feed has labels.
+    pub scores: Option<LabelScores>,
+}
+
+/// Runs the engine over a feed. Samples are numbered and timed as `produce replay` numbers and
+/// times them (skipped bad rows take no number). A feed with no good row, or with more than
+/// `rows.max_bad_share` of its rows bad, is an error, and so is any bad row when `rows.bad` is
+/// strict.
+pub fn diagnose<R: BufRead>(
+    feed: &mut FeedReader<R>,
+    model: Arc<InferenceModel>,
+    decision: DecisionConfig,
+    baseline: Option<&crate::detect::baseline::Baseline>,
+    detector: Detector,
+    rows_policy: crate::feed::RowPolicy,
+) -> Result<Diagnosis, DiagnoseError> {
+    const T0_NS: u64 = 1_000_000_000;
+    let robot_id = 1;
+    let to_ur = feed.to_ur()?;
+    let mut engine = RobotEngine::with_baseline(robot_id, model, decision, 0, baseline, detector)?;
+    let mut events = Vec::new();
+    let mut rows: Vec<(f64, u8)> = Vec::new();
+    let mut hits = 0usize;
+    let has_labels = feed.has_labels();
+    let mut t_first: Option<f64> = None;
+    let mut seq = 0u64;
+    while let Some(next) = feed.next_row() {
+        let row = match next {
+            Ok(r) => r,
+            Err(TableError::Row(e)) if rows_policy.bad == crate::feed::BadRows::Strict => {
+                return Err(TableError::Row(e).into());
+            }
+            Err(TableError::Row(_)) => continue,
+            Err(e) => return Err(e.into()),
+        };
+        let first = *t_first.get_or_insert(row.t_s);
+        let stamps = Stamps::of(T0_NS, 1.0, row.t_s, row.joints_t_s, first);
+        let t_ns = stamps.sensor_ns;
+        let sample = sample_from_row(&row, robot_id, seq, stamps, t_ns, &to_ur);
+        seq += 1;
+        let before = engine.counters().inferences;
+        let _ = engine.process(&sample, t_ns, &mut |e| {
+            let kind = match e.kind() {
+                Some(EventKind::Raised) => "raised",
+                Some(EventKind::Cleared) => "cleared",
+                Some(EventKind::Estimate) => "estimate",
+                _ => "other",
+            };
+            // The triggering sample's own time (a pose that waited for its joints is older
+            // than the row that released it).
+            let t_s = first + (e.trigger_sensor_time_ns.saturating_sub(T0_NS)) as f64 / 1e9;
+            events.push(DiagnosedEvent {
+                t_s,
+                kind: kind.into(),
+                joint: e.joint,
+                deg: e.offset_deg.is_finite().then_some(e.offset_deg),
+                trigger_seq: e.trigger_seq,
+            });
+        });
+        if let Some(label) = row.label {
+            rows.push((row.t_s, label));
+            if engine.counters().inferences > before {
+                hits += usize::from(engine.last_decision() == label);
+            }
+        }
+    }
+    feed.check_usable(rows_policy.max_bad_share)?;
+    let scores = has_labels.then(|| score(&rows, &events, hits));
+    Ok(Diagnosis {
+        events,
+        counters: *engine.counters(),
+        bad_rows: feed.bad_rows(),
+        scores,
+    })
+}
+
+/// How long after an episode's end a raise still counts for it, s.
+const GRACE_S: f64 = 1.0;
+
+fn score(rows: &[(f64, u8)], events: &[DiagnosedEvent], hits: usize) -> LabelScores {
+    let mut episodes: Vec<Episode> = Vec::new();
+    let mut healthy_s = 0.0;
+    for (i, &(t, label)) in rows.iter().enumerate() {
+        let next_t = rows.get(i + 1).map_or(t, |r| r.0);
+        let prev = if i > 0 { rows[i - 1].1 } else { 0 };
+        if label == 0 {
+            healthy_s += next_t - t;
+        } else if label != prev || episodes.is_empty() {
+            episodes.push(Episode {
+                joint: label,
+                onset_s: t,
+                end_s: next_t,
+                latency_s: None,
+                wrong_raises: 0,
+            });
+        }
+        if label != 0
+            && let Some(ep) = episodes.last_mut()
+        {
+            ep.end_s = next_t;
+        }
+    }
+    let mut false_raises = 0;
+    for e in events.iter().filter(|e| e.kind == "raised") {
+        // A raise up to GRACE_S after an episode ended still belongs to it (debounce).
+        match episodes
+            .iter_mut()
+            .rev()
+            .find(|ep| e.t_s >= ep.onset_s && e.t_s <= ep.end_s + GRACE_S)
+        {
+            Some(ep) if ep.joint as u32 == e.joint => {
+                if ep.latency_s.is_none() {
+                    ep.latency_s = Some(e.t_s - ep.onset_s);
+                }
+            }
+            Some(ep) => ep.wrong_raises += 1,
+            None => false_raises += 1,
+        }
+    }
+    let mut lat: Vec<f64> = episodes.iter().filter_map(|e| e.latency_s).collect();
+    lat.sort_by(f64::total_cmp);
+    LabelScores {
+        detected: lat.len(),
+        median_latency_s: (!lat.is_empty()).then(|| lat[lat.len() / 2]),
+        max_latency_s: lat.last().copied(),
+        episodes,
+        false_raises,
+        healthy_s,
+        sample_top1: hits as f64 / rows.len().max(1) as f64,
+    }
+}

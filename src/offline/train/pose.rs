@@ -1,0 +1,67 @@
+//! Training the paper's pose network: features of the pose, one example per row.
+
+use super::{FitConfig, FitError, Fitted, Provenance, Trained, evaluate, train_scaled};
+use crate::detect::features::{FeatureSpec, target};
+use crate::detect::model_file::ModelFile;
+use crate::feed::FeedRow;
+use crate::nn::Samples;
+use crate::nn::Split;
+use crate::nn::train::EpochInfo;
+
+/// Trains the paper's pose network on `rows`.
+pub fn fit_pose_model(
+    rows: &[FeedRow],
+    data_source: &str,
+    data_sha256: &str,
+    kin_model: &str,
+    cfg: &FitConfig,
+    progress: &mut dyn FnMut(&EpochInfo),
+) -> Result<Fitted, FitError> {
+    if let Some(i) = rows.iter().position(|r| r.label.is_none()) {
+        return Err(FitError::Unlabelled(i + 1));
+    }
+    if rows.len() < 20 {
+        return Err(FitError::TooFew(rows.len()));
+    }
+    let split = Split::random(rows.len(), cfg.split_seed);
+    let features = FeatureSpec::fit_pose_euler(split.train.iter().map(|&i| &rows[i]));
+    let dim = features.dim();
+    let mut raw = Samples::new(dim, 6);
+    let mut x = vec![0.0; dim];
+    for r in rows {
+        features.compute(r, &mut x);
+        raw.push(&x, &target(r.label.unwrap_or(0)));
+    }
+    let started = std::time::Instant::now();
+    let Trained {
+        scaling,
+        net,
+        outcome,
+        training,
+    } = train_scaled(
+        &mut raw,
+        &split,
+        cfg,
+        Provenance {
+            source: data_source,
+            sha256: data_sha256,
+            rows: rows.len(),
+        },
+        progress,
+    )?;
+    let mut model = ModelFile::new(&cfg.name, &net, scaling, features, kin_model, training);
+    for (part, idx) in [
+        ("train", &split.train),
+        ("val", &split.val),
+        ("test", &split.test),
+    ] {
+        let e = evaluate(&model, idx.iter().map(|&i| &rows[i]));
+        model.metrics.insert(part.into(), e);
+    }
+    Ok(Fitted {
+        model,
+        split,
+        outcome,
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}

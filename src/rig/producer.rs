@@ -1,0 +1,407 @@
+//! The producer side of the pipeline: numbering, time-stamping, publishing and notifying pose
+//! samples, paced in real time (or faster), from the emulator or from a recorded feed.
+
+use std::io::BufRead;
+use std::time::Duration;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use jointwatch_ipc::time::monotonic_ns;
+use jointwatch_ipc::{
+    DomainConfig, EventKind, FaultEvent, IpcError, PoseSample, RobotName, flags, services,
+};
+use serde::Serialize;
+
+use crate::feed::wire::{Stamps, sample_from_row};
+use crate::feed::{FeedReader, FeedWriter};
+use crate::rig::emulator::{Emulator, OrientationSource};
+use crate::rig::emulator::{row_from_frame, sample_from_frame};
+use crate::util::table::TableError;
+
+/// How fast to publish.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pacing {
+    /// At the samples' own times divided by this factor (1.0 = real time).
+    Speed(f64),
+    /// As fast as possible.
+    MaxRate,
+}
+
+/// Errors of a producer run.
+#[derive(Debug, thiserror::Error)]
+pub enum ProducerError {
+    /// IPC set-up failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// Publishing failed.
+    #[error("publishing on {service}: {detail}")]
+    Send {
+        /// The service.
+        service: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// The feed could not be read.
+    #[error(transparent)]
+    Feed(#[from] TableError),
+    /// Recording failed.
+    #[error("recording")]
+    Record(#[from] std::io::Error),
+    /// The source's joint convention cannot be converted to the wire's.
+    #[error(transparent)]
+    Convention(#[from] crate::kin::ModelError),
+    /// The feed declares a model whose joints cannot be converted to the wire's convention.
+    #[error(transparent)]
+    FeedModel(#[from] crate::feed::FeedModelError),
+}
+
+/// What a run sent, printed when it ends.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ProducerSummary {
+    /// Robot name.
+    pub robot: String,
+    /// Samples published.
+    pub samples: u64,
+    /// Feed rows skipped as bad (replay).
+    pub bad_rows: u64,
+    /// Wall time, s.
+    pub seconds: f64,
+    /// Mean publish rate, Hz.
+    pub rate_hz: f64,
+    /// Sensor time span covered, s.
+    pub sensor_span_s: f64,
+    /// Why it ended: `done`, `duration`, `signal`.
+    pub ended_by: String,
+    /// Whether the daemon confirmed the final count (every sample counted as received or lost
+    /// on its side): `confirmed`, `no_daemon` (nobody subscribed), or `unconfirmed` (no
+    /// confirmation within [`DRAIN_DEADLINE`]; samples still queued may be uncounted).
+    pub delivery: Delivery,
+}
+
+/// A recording is handed to the OS at least this often (ns), so that a killed producer loses
+/// at most a second of it.
+const RECORD_FLUSH_NS: u64 = 1_000_000_000;
+
+/// How long a producer waits at its end for the daemon to confirm its final count.
+pub const DRAIN_DEADLINE: Duration = Duration::from_secs(2);
+
+/// What became of a session's final count.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Delivery {
+    /// The daemon confirmed it.
+    Confirmed,
+    /// No subscriber: nobody to count.
+    #[default]
+    NoDaemon,
+    /// Sent, not confirmed in time.
+    Unconfirmed,
+}
+
+/// A robot's pose publisher with its wake-up notifier.
+pub struct PosePublisher {
+    node: Node<ipc::Service>,
+    publisher: Publisher<ipc::Service, PoseSample, ()>,
+    pose: services::Channel<ipc::Service, PoseSample>,
+    /// The daemon's events, for its confirmation of the final count.
+    confirmations: Subscriber<ipc::Service, FaultEvent, ()>,
+    confirmation_wakeup: Listener<ipc::Service>,
+    notifier: Notifier<ipc::Service>,
+    service: String,
+    robot_id: u32,
+    seq: u64,
+}
+
+impl PosePublisher {
+    /// Opens robot `robot`'s pose channel in `domain`.
+    pub fn new(domain: &DomainConfig, robot: &RobotName) -> Result<Self, IpcError> {
+        let node = domain.node::<ipc::Service>(&format!("jointwatch-producer-{robot}"))?;
+        let ch = services::pose(&node, robot)?;
+        let publisher = ch.exclusive_publisher(&node, || {
+            format!(
+                "robot {robot} is already produced by another process: one producer per robot (stop that one, or publish under another robot name)"
+            )
+        })?;
+        let notifier = ch.notifier()?;
+        let faults = services::fault(&node, robot)?;
+        let (confirmations, confirmation_wakeup) = (faults.subscriber()?, faults.listener()?);
+        Ok(PosePublisher {
+            service: ch.name().to_string(),
+            node,
+            publisher,
+            pose: ch,
+            confirmations,
+            confirmation_wakeup,
+            notifier,
+            robot_id: robot.id(),
+            seq: 0,
+        })
+    }
+
+    /// The robot's numeric id.
+    pub fn robot_id(&self) -> u32 {
+        self.robot_id
+    }
+
+    /// The node (for signal-aware waiting).
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+
+    /// Publishes one sample built by `make(seq, publish_time_ns)`, then notifies.
+    pub fn send(&mut self, make: impl FnOnce(u64, u64) -> PoseSample) -> Result<(), ProducerError> {
+        let err = |e: &dyn core::fmt::Debug| ProducerError::Send {
+            service: self.service.clone(),
+            detail: format!("{e:?}"),
+        };
+        let sample = make(self.seq, monotonic_ns());
+        let loaned = self.publisher.loan_uninit().map_err(|e| err(&e))?;
+        loaned.write_payload(sample).send().map_err(|e| err(&e))?;
+        self.notifier.notify().map_err(|e| err(&e))?;
+        self.seq += 1;
+        Ok(())
+    }
+
+    /// Publishes one sample without notifying (batching publishers call [`Self::notify`] once
+    /// per batch).
+    pub fn send_quiet(
+        &mut self,
+        make: impl FnOnce(u64, u64) -> PoseSample,
+    ) -> Result<(), ProducerError> {
+        let sample = make(self.seq, monotonic_ns());
+        self.publish(sample)?;
+        self.seq += 1;
+        Ok(())
+    }
+
+    /// Loans, writes and sends one sample (no notification, no numbering).
+    fn publish(&self, sample: PoseSample) -> Result<(), ProducerError> {
+        let loaned = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| self.send_error(&e))?;
+        loaned
+            .write_payload(sample)
+            .send()
+            .map_err(|e| self.send_error(&e))?;
+        Ok(())
+    }
+
+    /// Wakes the subscribers.
+    pub fn notify(&self) -> Result<(), ProducerError> {
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(|e| self.send_error(&e))
+    }
+
+    fn send_error(&self, e: &dyn core::fmt::Debug) -> ProducerError {
+        ProducerError::Send {
+            service: self.service.clone(),
+            detail: format!("{e:?}"),
+        }
+    }
+
+    /// Samples published so far.
+    pub fn sent(&self) -> u64 {
+        self.seq
+    }
+
+    /// Ends the session: publishes the final count (a [`flags::SESSION_END`] marker) and waits
+    /// up to `deadline` for the daemon to confirm it, so that samples still queued when this
+    /// process exits (iceoryx2 discards them) are counted as lost, not nowhere. Returns at once
+    /// when nobody subscribes.
+    pub fn finish(&mut self, deadline: Duration) -> Result<Delivery, ProducerError> {
+        if self.pose.data.dynamic_config().number_of_subscribers() == 0 {
+            return Ok(Delivery::NoDaemon);
+        }
+        let count = self.seq;
+        let marker = PoseSample {
+            robot_id: self.robot_id,
+            flags: flags::SESSION_END,
+            seq: count,
+            publish_time_ns: monotonic_ns(),
+            ..PoseSample::default()
+        };
+        self.publish(marker)?;
+        self.notify()?;
+        let until = std::time::Instant::now() + deadline;
+        loop {
+            while let Ok(Some(e)) = self.confirmations.receive() {
+                if e.kind() == Some(EventKind::SessionEnded)
+                    && e.robot_id == self.robot_id
+                    && e.trigger_seq == count
+                {
+                    return Ok(Delivery::Confirmed);
+                }
+            }
+            let left = until.saturating_duration_since(std::time::Instant::now());
+            if left.is_zero() {
+                return Ok(Delivery::Unconfirmed);
+            }
+            let _ = self
+                .confirmation_wakeup
+                .timed_wait(|_| {}, left.min(Duration::from_millis(20)));
+        }
+    }
+
+    /// Sleeps until `deadline_ns` (CLOCK_MONOTONIC); false when a termination signal arrived.
+    pub fn wait_until(&self, deadline_ns: u64) -> bool {
+        loop {
+            let now = monotonic_ns();
+            let d = Duration::from_nanos(deadline_ns.saturating_sub(now));
+            if !jointwatch_ipc::signal::sleep_unless_terminated(&self.node, d) {
+                return false;
+            }
+            // A signal other than a termination request may have cut the sleep short.
+            if monotonic_ns() >= deadline_ns {
+                return true;
+            }
+        }
+    }
+}
+
+/// Runs the emulator for `duration_s` (forever when `None`), publishing each frame; with
+/// `record`, also writes every frame (with ground truth) as a feed.
+pub fn run_emulation<W: std::io::Write>(
+    emulator: &mut Emulator,
+    out: &mut PosePublisher,
+    pacing: Pacing,
+    duration_s: Option<f64>,
+    mut record: Option<&mut FeedWriter<W>>,
+) -> Result<ProducerSummary, ProducerError> {
+    let start = monotonic_ns();
+    let robot_id = out.robot_id();
+    let orientation = match emulator.config().orientation {
+        OrientationSource::Optical => flags::ORIENTATION_OPTICAL,
+        OrientationSource::Imu => flags::ORIENTATION_IMU,
+    };
+    let to_ur = emulator.config().model.to_ur()?;
+    let mut ended_by = "duration";
+    let mut last_t = 0.0;
+    let mut last_flush_ns = start;
+    loop {
+        let f = emulator.next_frame();
+        if duration_s.is_some_and(|d| f.t_s >= d) {
+            break;
+        }
+        let stamps = match pacing {
+            Pacing::Speed(x) => {
+                let due = start + (f.t_s.max(0.0) / x * 1e9) as u64;
+                if !out.wait_until(due) {
+                    ended_by = "signal";
+                    break;
+                }
+                Stamps::of(start, x, f.t_s, f.joints_t_s, 0.0)
+            }
+            Pacing::MaxRate => {
+                if out.sent() % 4096 == 0 && !out.wait_until(0) {
+                    ended_by = "signal";
+                    break;
+                }
+                Stamps::of(monotonic_ns(), 1.0, f.t_s, f.joints_t_s, f.t_s)
+            }
+        };
+        out.send(|seq, now| {
+            sample_from_frame(&f, robot_id, seq, stamps, now, orientation, &to_ur)
+        })?;
+        if let Some(w) = record.as_deref_mut() {
+            let written = w.write_row(&row_from_frame(&f)).and_then(|()| {
+                let now = monotonic_ns();
+                if now.saturating_sub(last_flush_ns) >= RECORD_FLUSH_NS {
+                    last_flush_ns = now;
+                    w.flush()?;
+                }
+                Ok(())
+            });
+            if let Err(e) = written {
+                // The samples sent so far are still accounted for on the daemon's side.
+                let _ = out.finish(DRAIN_DEADLINE);
+                return Err(ProducerError::Record(std::io::Error::new(
+                    e.kind(),
+                    format!("after {} samples: {e}", out.sent()),
+                )));
+            }
+        }
+        last_t = f.t_s;
+    }
+    let mut s = summary(out, start, 0, last_t, ended_by);
+    s.delivery = out.finish(DRAIN_DEADLINE)?;
+    Ok(s)
+}
+
+/// Replays a feed; rows are paced by their `t_s` (relative to the first row).
+pub fn run_replay<R: BufRead>(
+    feed: &mut FeedReader<R>,
+    out: &mut PosePublisher,
+    pacing: Pacing,
+) -> Result<ProducerSummary, ProducerError> {
+    let start = monotonic_ns();
+    let robot_id = out.robot_id();
+    let to_ur = feed.to_ur()?;
+    let mut t0: Option<f64> = None;
+    let mut last_t = 0.0;
+    let mut ended_by = "done";
+    while let Some(next) = feed.next_row() {
+        let row = match next {
+            Ok(r) => r,
+            Err(TableError::Row(e)) => {
+                tracing::warn!("skipping bad row: {e}");
+                continue;
+            }
+            Err(e) => return Err(e.into()),
+        };
+        let first = *t0.get_or_insert(row.t_s);
+        let rel = row.t_s - first;
+        let speed = match pacing {
+            Pacing::Speed(x) => {
+                let due = start + (rel / x * 1e9) as u64;
+                if !out.wait_until(due) {
+                    ended_by = "signal";
+                    break;
+                }
+                x
+            }
+            Pacing::MaxRate => {
+                if out.sent() % 4096 == 0 && !out.wait_until(0) {
+                    ended_by = "signal";
+                    break;
+                }
+                1.0
+            }
+        };
+        let stamps = Stamps::of(start, speed, row.t_s, row.joints_t_s, first);
+        out.send(|seq, now| sample_from_row(&row, robot_id, seq, stamps, now, &to_ur))?;
+        last_t = rel;
+    }
+    let mut s = summary(out, start, feed.bad_rows() as u64, last_t, ended_by);
+    s.delivery = out.finish(DRAIN_DEADLINE)?;
+    Ok(s)
+}
+
+fn summary(
+    out: &PosePublisher,
+    start: u64,
+    bad_rows: u64,
+    span: f64,
+    ended_by: &str,
+) -> ProducerSummary {
+    let seconds = (monotonic_ns() - start) as f64 / 1e9;
+    ProducerSummary {
+        robot: String::new(),
+        samples: out.sent(),
+        bad_rows,
+        seconds,
+        rate_hz: if seconds > 0.0 {
+            out.sent() as f64 / seconds
+        } else {
+            0.0
+        },
+        sensor_span_s: span,
+        ended_by: ended_by.into(),
+        delivery: Delivery::NoDaemon,
+    }
+}

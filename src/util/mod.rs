@@ -1,0 +1,9 @@
+//! The bottom layer: small tools every other layer may use and that know nothing of robots.
+//! Bounded file reads with named errors, the line-numbered CSV table reader, the offline work
+//! pool, the CPU feature check and child processes killed on drop.
+
+pub mod child;
+pub mod cpu;
+pub mod files;
+pub mod parallel;
+pub mod table;

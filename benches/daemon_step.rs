@@ -56,13 +56,17 @@ fn step(c: &mut Criterion) {
         ("builtin:residual", ", joint 2 faulty", &faulty),
     ] {
         let model = Arc::new(load_model(spec).unwrap());
-        let mut engine = RobotEngine::new(1, model, DecisionConfig::default(), 0);
+        let mut engine = RobotEngine::new(1, model, DecisionConfig::default());
         // Warm the window so that every step infers (and a fault is raised).
         for s in &input[..200] {
             let _ = engine.process(s, s.sensor_time_ns, &mut |_| {});
         }
         if spec == "builtin:residual" {
-            assert_eq!(engine.raised_joint() != 0, arm.contains("faulty"), "{arm}");
+            assert_eq!(
+                engine.raised_joint().is_some(),
+                arm.contains("faulty"),
+                "{arm}"
+            );
         }
         let mut k = 200usize;
         let mut seq = 200u64;

@@ -82,7 +82,7 @@ fn parts(c: &mut Criterion) {
         })
     });
     let model = Arc::new(load_model("builtin:residual").unwrap());
-    let mut engine = RobotEngine::new(1, model, DecisionConfig::default(), 0);
+    let mut engine = RobotEngine::new(1, model, DecisionConfig::default());
     for s in &input[..200] {
         let _ = engine.process(s, s.sensor_time_ns, &mut |_| {});
     }
@@ -147,7 +147,6 @@ fn commissioned(c: &mut Criterion) {
         1,
         net,
         DecisionConfig::default(),
-        0,
         Some(&b),
         jointwatch::detect::engine::Detector::Network,
     )
@@ -174,7 +173,7 @@ fn commissioned(c: &mut Criterion) {
     );
     assert_eq!(
         engine.raised_joint(),
-        0,
+        None,
         "the commissioned cell stays healthy"
     );
 }

@@ -5,21 +5,27 @@
 //! mode: the same without wake-ups) on a thread whose allocations are counted; the producer
 //! publishes from the main thread, uncounted.
 //!
-//! Publishing a fault event is not allocation-free: iceoryx2 0.10 allocates one small `Rc` per
-//! loaned sample. Events are state changes, not per-sample work; the last run pins that cost at
-//! exactly one allocation per event, so that any other allocation shows up.
+//! Each setting runs twice, with more samples the second time, and must allocate exactly as
+//! much in both: whatever a run allocates once (start-up, the summary) cancels out, and no
+//! sleep has to guess when the daemon is done (each run ends by its exact sample limit).
+//!
+//! Publishing a message is not allocation-free: iceoryx2 0.10 allocates one small `Rc` per
+//! loaned sample. Fault events are state changes and verdicts are asked for, not per-sample
+//! work; the last pair of runs pins that cost at exactly one allocation per verdict, so that any
+//! other allocation shows up.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
+use iceoryx2::prelude::*;
 use jointwatch::daemon::watchdog::Watchdog;
 use jointwatch::daemon::{Daemon, DaemonConfig, RobotConfig, RunLimits, WaitMode};
 use jointwatch::kin::RobotModel;
 use jointwatch::rig::emulator::{Emulator, EmulatorConfig, Program};
 use jointwatch::rig::producer::PosePublisher;
-use jointwatch_ipc::{DomainConfig, RobotName, flags};
+use jointwatch_ipc::{DomainConfig, EventKind, RobotName, flags, services};
 
 struct Counting;
 
@@ -93,23 +99,34 @@ fn delayed_baseline(dir: &std::path::Path) -> std::path::PathBuf {
     path
 }
 
+/// What one daemon run did, as the allocator counted it.
+struct Run {
+    /// Heap allocations on the daemon's thread during `Daemon::run` (start-up, every sample,
+    /// the summary at the end).
+    allocs: u64,
+    /// Verdicts the test received.
+    verdicts: u64,
+}
+
+/// The daemon in `mode` serving one robot for exactly `samples` samples (publishing a verdict
+/// every `verdict_every`-th, 0: none), the producer a 5 kHz sensor.
 fn run_mode(
     mode: WaitMode,
     tag: &str,
-    bench_every: u64,
+    verdict_every: u64,
     model: &str,
     baseline: Option<&std::path::Path>,
-) -> (u64, u64) {
+    samples: u64,
+) -> Run {
     DomainConfig::remove_leftovers_of_dead(&format!("jwt_alloc_{tag}"), None);
     let domain = DomainConfig::new(&format!("jwt_alloc_{tag}_{}", std::process::id()));
     let robot = RobotName::new("alloc-r1").unwrap();
-    let warmup = 1000u64;
-    let measured = 5000u64;
     let cfg = DaemonConfig {
         domain: domain.domain.clone(),
         mode,
         status_interval_ms: 3_600_000,
         stale_after_ms: 3_600_000,
+        verdict_every,
         robots: vec![RobotConfig {
             name: robot.to_string(),
             model: model.into(),
@@ -118,21 +135,39 @@ fn run_mode(
         ..Default::default()
     };
     let limits = RunLimits {
-        exit_after_samples: Some(warmup + measured + 1),
-        bench_event_every: bench_every,
-        stall_after_samples: None,
+        exit_after_samples: Some(samples),
     };
-    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    // The test's own ports, up before the daemon: its start event says that its loop runs.
+    let node = domain.node::<ipc::Service>("alloc-test").unwrap();
+    let faults = services::fault(&node, &robot)
+        .unwrap()
+        .subscriber()
+        .unwrap();
+    let verdicts = services::verdict(&node, &robot)
+        .unwrap()
+        .subscriber()
+        .unwrap();
     // iceoryx2 ports are not Send: the daemon is built on its own thread.
     let handle = std::thread::spawn(move || {
-        let daemon = Daemon::new(cfg, limits).expect("daemon starts");
-        ready_tx.send(()).unwrap();
+        let mut daemon = Daemon::new(cfg, limits).expect("daemon starts");
         COUNT_HERE.with(|c| c.set(true));
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
         let summary = daemon.run(&mut Watchdog::disabled()).expect("daemon runs");
+        let allocs = ALLOCATIONS.load(Ordering::Relaxed) - before;
         COUNT_HERE.with(|c| c.set(false));
-        summary
+        // Its ports are closed after the count: iceoryx2's teardown allocates as it likes.
+        drop(daemon);
+        (summary, allocs)
     });
-    ready_rx.recv().unwrap();
+    while !std::iter::from_fn(|| faults.receive().ok().flatten())
+        .any(|e| e.kind() == Some(EventKind::DaemonStarted))
+    {
+        assert!(
+            !handle.is_finished(),
+            "{tag}: the daemon ended before it started"
+        );
+        std::thread::yield_now();
+    }
     let mut out = PosePublisher::new(&domain, &robot).unwrap();
     let model = RobotModel::ur10();
     // A cell as the baseline knows it: the delayed one when there is a baseline.
@@ -148,60 +183,56 @@ fn run_mode(
     // Sensor times from the emulated clock (the frames are 4 ms apart in it, whatever the
     // publishing pace), as the stream delay is.
     let t0 = jointwatch_ipc::time::monotonic_ns();
-    let mut publish = |n: u64| {
-        for _ in 0..n {
-            let f = emu.next_frame();
-            out.send(|seq, now| {
-                jointwatch::rig::emulator::sample_from_frame(
-                    &f,
-                    id,
-                    seq,
-                    jointwatch::feed::wire::Stamps::of(t0, 1.0, f.t_s, f.joints_t_s, 0.0),
-                    now,
-                    flags::ORIENTATION_OPTICAL,
-                    &jointwatch::kin::ToUr::IDENTITY,
-                )
-            })
-            .unwrap();
-            std::thread::sleep(Duration::from_micros(200));
-        }
-    };
-    std::thread::sleep(Duration::from_millis(200));
-    publish(warmup);
-    std::thread::sleep(Duration::from_millis(300));
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    publish(measured);
-    std::thread::sleep(Duration::from_millis(300));
-    let after = ALLOCATIONS.load(Ordering::Relaxed);
-    // One more sample ends the run.
-    publish(1);
-    let summary = handle.join().expect("daemon thread");
+    let mut received = 0u64;
+    for _ in 0..samples {
+        let f = emu.next_frame();
+        out.send(|seq, now| {
+            jointwatch::rig::emulator::sample_from_frame(
+                &f,
+                id,
+                seq,
+                jointwatch::feed::wire::Stamps::of(t0, 1.0, f.t_s, f.joints_t_s, 0.0),
+                now,
+                flags::ORIENTATION_OPTICAL,
+                &jointwatch::kin::ToUr::IDENTITY,
+            )
+        })
+        .unwrap();
+        received += std::iter::from_fn(|| verdicts.receive().ok().flatten()).count() as u64;
+        // The sensor's pace (5 kHz), which the pose buffer of 256 samples absorbs.
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    let (summary, allocs) = handle.join().expect("daemon thread");
+    received += std::iter::from_fn(|| verdicts.receive().ok().flatten()).count() as u64;
     drop(out);
     domain.remove_leftovers();
-    assert_eq!(summary.robots[0].counters.samples_in, warmup + measured + 1);
-    assert_eq!(summary.robots[0].counters.lost, 0);
-    if bench_every == 0 {
-        assert_eq!(
-            summary.robots[0].counters.events_out, 1,
-            "{tag}: a healthy run makes only the start event: {:?}",
-            summary.robots[0]
-        );
+    let r = &summary.robots[0];
+    assert_eq!(r.counters.samples_in, samples, "{tag}");
+    assert_eq!(r.counters.lost, 0, "{tag}");
+    assert_eq!(
+        r.counters.events_out, 1,
+        "{tag}: a healthy run makes only the start event: {r:?}"
+    );
+    if verdict_every == 0 {
+        assert_eq!(received, 0, "{tag}: no verdicts asked for");
+    } else {
+        assert!(received > 0, "{tag}: verdicts asked for and none came");
     }
-    if let Some(expected) = measured.checked_div(bench_every) {
-        assert!(
-            summary.robots[0].counters.events_out > expected,
-            "the bench setting produced events"
-        );
+    Run {
+        allocs,
+        verdicts: received,
     }
-    (after - before, measured)
 }
 
-/// One test function: the counter is global, so the runs must not overlap.
+/// One test function: the counter is global, so the runs must not overlap. Each setting runs
+/// twice, with 1,500 and with 4,500 samples: whatever the run allocates (start-up, the summary)
+/// it allocates in both, so the 3,000 samples more must add nothing.
 #[test]
-fn steady_state_allocates_nothing_per_sample_and_an_event_costs_one() {
+fn steady_state_allocates_nothing_per_sample_and_a_message_costs_one() {
     let dir = std::env::temp_dir().join(format!("jw-alloc-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let delayed = delayed_baseline(&dir);
+    let (short, long) = (1_500, 4_500);
     for (mode, tag, model, baseline) in [
         (WaitMode::Spin, "spin", "builtin:residual", None),
         (WaitMode::Event, "event", "builtin:residual", None),
@@ -213,20 +244,46 @@ fn steady_state_allocates_nothing_per_sample_and_an_event_costs_one() {
             Some(delayed.as_path()),
         ),
     ] {
-        let (allocs, samples) = run_mode(mode, tag, 0, model, baseline);
-        println!("{tag} ({model}): {allocs} heap allocations while processing {samples} samples");
+        let a = run_mode(mode, &format!("{tag}_a"), 0, model, baseline, short);
+        let b = run_mode(mode, &format!("{tag}_b"), 0, model, baseline, long);
+        println!(
+            "{tag} ({model}): {} heap allocations in a run of {short} samples, {} in one of {long}",
+            a.allocs, b.allocs
+        );
         assert_eq!(
-            allocs, 0,
-            "{tag} mode, {model}: {allocs} allocations for {samples} samples"
+            b.allocs,
+            a.allocs,
+            "{tag} mode, {model}: {} allocations for {} more samples",
+            b.allocs as i64 - a.allocs as i64,
+            long - short
         );
     }
     std::fs::remove_dir_all(&dir).unwrap();
-    let (allocs, samples) = run_mode(WaitMode::Spin, "events", 1, "builtin:residual", None);
+    // A verdict on every sample: each one published costs iceoryx2's one allocation.
+    let a = run_mode(
+        WaitMode::Spin,
+        "verdicts_a",
+        1,
+        "builtin:residual",
+        None,
+        short,
+    );
+    let b = run_mode(
+        WaitMode::Spin,
+        "verdicts_b",
+        1,
+        "builtin:residual",
+        None,
+        long,
+    );
     println!(
-        "spin, an event per sample: {allocs} heap allocations for {samples} samples and events"
+        "spin, a verdict per sample: {} more heap allocations for {} more verdicts",
+        b.allocs - a.allocs,
+        b.verdicts - a.verdicts
     );
     assert_eq!(
-        allocs, samples,
-        "one allocation per loaned event sample, nothing else"
+        b.allocs - a.allocs,
+        b.verdicts - a.verdicts,
+        "one allocation per loaned verdict, nothing else"
     );
 }

@@ -16,7 +16,7 @@ pub mod time;
 pub mod wire;
 
 pub use domain::{DomainConfig, IpcError, RobotName};
-pub use wire::{EventKind, FaultEvent, PoseSample, Status, flags};
+pub use wire::{EventKind, FaultEvent, PoseSample, Status, Verdict, flags};
 
 /// Number of joints of the arms jointwatch diagnoses.
 pub const JOINTS: usize = 6;

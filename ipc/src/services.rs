@@ -5,7 +5,9 @@
 //! - `jointwatch/R/pose`: [`PoseSample`]s, producer to daemon (publish-subscribe), plus an event
 //!   service of the same name the producer notifies after each send;
 //! - `jointwatch/R/fault`: [`FaultEvent`]s, daemon to controllers, plus its event service;
-//! - `jointwatch/R/status`: [`Status`] heartbeats, daemon to controllers, plus its event service.
+//! - `jointwatch/R/status`: [`Status`] heartbeats, daemon to controllers, plus its event service;
+//! - `jointwatch/R/verdict`: [`Verdict`]s, the daemon's decision on every k-th sample when it is
+//!   configured to publish them (`verdict_every`), plus its event service.
 //!
 //! Publishers never block: safe overflow is on (a full subscriber buffer loses its oldest
 //! sample), so sequence numbers are how a consumer counts losses.
@@ -15,7 +17,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::domain::{IpcError, RobotName};
-use crate::wire::{FaultEvent, PoseSample, Status};
+use crate::wire::{FaultEvent, PoseSample, Status, Verdict};
 
 /// Buffer sizes and limits.
 pub mod qos {
@@ -38,6 +40,10 @@ pub mod qos {
     pub const STATUS_BUFFER: usize = 8;
     /// Status subscribers.
     pub const STATUS_MAX_SUBSCRIBERS: usize = 16;
+    /// Verdicts a subscriber can hold.
+    pub const VERDICT_BUFFER: usize = 256;
+    /// Verdict subscribers (plotters, recorders, benches).
+    pub const VERDICT_MAX_SUBSCRIBERS: usize = 8;
     /// Listeners per event service.
     pub const EVENT_MAX_LISTENERS: usize = 16;
     /// Notifiers per event service.
@@ -59,6 +65,11 @@ pub fn fault_name(robot: &RobotName) -> String {
 /// Name of the status service (and of its event service).
 pub fn status_name(robot: &RobotName) -> String {
     format!("jointwatch/{robot}/status")
+}
+
+/// Name of the verdict service (and of its event service).
+pub fn verdict_name(robot: &RobotName) -> String {
+    format!("jointwatch/{robot}/verdict")
 }
 
 fn service_name(name: &str) -> Result<ServiceName, IpcError> {
@@ -216,6 +227,30 @@ pub fn status<S: iceoryx2::service::Service>(
         .subscriber_max_buffer_size(qos::STATUS_BUFFER)
         .history_size(1)
         .max_subscribers(qos::STATUS_MAX_SUBSCRIBERS)
+        .max_publishers(1)
+        .max_nodes(qos::MAX_NODES)
+        .open_or_create()
+        .map_err(|e| IpcError::iceoryx("open service", &name, e))?;
+    Ok(Channel {
+        data,
+        wakeup: wakeup(node, &name)?,
+        name,
+    })
+}
+
+/// Opens (or creates) the verdict channel of a robot.
+pub fn verdict<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    robot: &RobotName,
+) -> Result<Channel<S, Verdict>, IpcError> {
+    let name = verdict_name(robot);
+    let data = node
+        .service_builder(&service_name(&name)?)
+        .publish_subscribe::<Verdict>()
+        .enable_safe_overflow(true)
+        .subscriber_max_buffer_size(qos::VERDICT_BUFFER)
+        .history_size(0)
+        .max_subscribers(qos::VERDICT_MAX_SUBSCRIBERS)
         .max_publishers(1)
         .max_nodes(qos::MAX_NODES)
         .open_or_create()

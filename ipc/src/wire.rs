@@ -67,8 +67,7 @@ pub enum EventKind {
     SensorBack = 4,
     /// The daemon started serving this robot.
     DaemonStarted = 5,
-    /// Benchmark tick: emitted for every k-th sample when the daemon runs with a bench setting.
-    BenchTick = 6,
+    // 6 was a benchmark tick in earlier builds; benchmarks now read the verdict stream.
     /// A refined offset estimate of the raised fault, from a full second of samples since its
     /// onset (`offset_deg`).
     Estimate = 7,
@@ -89,7 +88,6 @@ impl EventKind {
             3 => EventKind::SensorStale,
             4 => EventKind::SensorBack,
             5 => EventKind::DaemonStarted,
-            6 => EventKind::BenchTick,
             7 => EventKind::Estimate,
             8 => EventKind::SourceConflict,
             9 => EventKind::SessionEnded,
@@ -105,7 +103,6 @@ impl EventKind {
             EventKind::SensorStale => "sensor_stale",
             EventKind::SensorBack => "sensor_back",
             EventKind::DaemonStarted => "daemon_started",
-            EventKind::BenchTick => "bench_tick",
             EventKind::Estimate => "estimate",
             EventKind::SourceConflict => "source_conflict",
             EventKind::SessionEnded => "session_ended",
@@ -151,6 +148,39 @@ impl FaultEvent {
     pub fn kind(&self) -> Option<EventKind> {
         EventKind::from_u32(self.kind)
     }
+}
+
+/// The daemon's decision on one sample, before debouncing: published on a robot's verdict
+/// service for every k-th sample it infers on when the daemon is asked to (`verdict_every`),
+/// for plots of the scores over time and for latency measurements. A consumer that only needs
+/// to know about faults reads the [`FaultEvent`]s instead.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("jointwatch::Verdict@v1")]
+pub struct Verdict {
+    /// [`crate::RobotName::id`] of the robot.
+    pub robot_id: u32,
+    /// This sample's class: 0 healthy, 1..6 the joint the detector names.
+    pub class: u32,
+    /// The joint raised after debouncing (what the fault events have said so far), else 0.
+    pub raised_joint: u32,
+    /// What the model-based reference detector (windowed GLRT) names for this sample: joint
+    /// 1..6, 0 for healthy, [`NO_SECOND_OPINION`] when the model has none.
+    pub second_opinion_joint: u32,
+    /// Per-daemon verdict sequence number for this robot, from 0: gaps are verdicts lost.
+    pub verdict_seq: u64,
+    /// Class scores: healthy, then joints 1..6 (the model's outputs).
+    pub scores: [f64; 7],
+    /// Estimated offset of the class's joint in degrees where the model gives one, else NaN.
+    pub offset_deg: f64,
+    /// Sequence number of the sample decided on.
+    pub sample_seq: u64,
+    /// Its sensor time (CLOCK_MONOTONIC ns).
+    pub sample_sensor_time_ns: u64,
+    /// Its publish time (CLOCK_MONOTONIC ns).
+    pub sample_publish_time_ns: u64,
+    /// When the daemon decided (CLOCK_MONOTONIC ns).
+    pub decision_time_ns: u64,
 }
 
 /// What the daemon thinks of a robot, in [`Status::state`].
@@ -246,9 +276,11 @@ mod tests {
         assert_eq!(std::mem::size_of::<PoseSample>(), 144);
         assert_eq!(std::mem::size_of::<FaultEvent>(), 120);
         assert_eq!(std::mem::size_of::<Status>(), 160);
-        for k in 1..=7 {
+        assert_eq!(std::mem::size_of::<Verdict>(), 120);
+        for k in (1..=5).chain(7..=9) {
             assert_eq!(EventKind::from_u32(k).unwrap() as u32, k);
         }
+        assert_eq!(EventKind::from_u32(6), None);
         assert_eq!(EventKind::from_u32(99), None);
         assert_eq!(RobotState::from_u32(2), Some(RobotState::Faulty));
     }

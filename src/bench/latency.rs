@@ -9,6 +9,7 @@
 //! virtual machine whose wake-up latency drifts by tens of microseconds from one second to the
 //! next, measuring them one after the other would compare the drift.
 
+use crate::util::named::Named;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -20,9 +21,7 @@ use jointwatch_ipc::time::monotonic_ns;
 use jointwatch_ipc::{DomainConfig, EventKind, PoseSample, RobotName, services};
 use serde::Serialize;
 
-use super::{
-    BenchChild, BenchDomain, BenchError, Percentiles, child_err, daemon_args, histogram, mode_name,
-};
+use super::{BenchChild, BenchDomain, BenchError, Percentiles, child_err, daemon_args, histogram};
 use crate::daemon::WaitMode;
 use crate::daemon::reactor::{Reactor, Woken};
 use crate::rig::producer::PosePublisher;
@@ -202,7 +201,7 @@ pub fn run(
     let ratio = |a: u64, b: u64| a as f64 / (b.max(1)) as f64;
     Ok(LatencyReport {
         machine: super::machine(),
-        mode: mode_name(cfg.mode),
+        mode: cfg.mode.name(),
         model: cfg.model.clone(),
         rate_hz: cfg.rate_hz,
         every: cfg.every,
@@ -269,7 +268,7 @@ fn round(
             "--robot".into(),
             ROBOTS[0].into(),
             "--mode".into(),
-            mode_name(cfg.mode).into(),
+            cfg.mode.name().into(),
             "--every".into(),
             cfg.every.to_string(),
             "--exit-after-samples".into(),
@@ -385,8 +384,7 @@ fn round(
                     hist: dt.e2e,
                     hop1: dt.hop1,
                     hop2: dt.hop2,
-                    // events_out counts the start event too.
-                    published: r.counters.events_out.saturating_sub(1),
+                    published: r.counters.verdicts_out,
                     received: dt.received,
                 },
                 compute,
@@ -405,7 +403,8 @@ struct Timed {
     received: u64,
 }
 
-/// The subscriber: times every bench tick from its sample's publish to now, per robot.
+/// The subscriber: times every verdict from its sample's publish to now, per robot; the
+/// fault events tell it when each path has started.
 fn subscriber(
     dc: &DomainConfig,
     robots: &[RobotName; 2],
@@ -419,13 +418,14 @@ fn subscriber(
         let node = dc.node::<ipc::Service>("jointwatch-bench-subscriber")?;
         let mut ports = Vec::new();
         for r in robots {
-            let ch = services::fault(&node, r)?;
+            let ch = services::verdict(&node, r)?;
             // A spinning subscriber has no listener (nothing to notify).
             let listener = match mode {
                 WaitMode::Event => Some(ch.listener()?),
                 WaitMode::Spin => None,
             };
-            ports.push((ch.subscriber()?, listener));
+            let faults = services::fault(&node, r)?.subscriber()?;
+            ports.push((ch.subscriber()?, listener, faults));
         }
         Ok((ports, node))
     };
@@ -441,7 +441,7 @@ fn subscriber(
     };
     // It waits as daemon and relay do (epoll on the listeners).
     let mut reactor = Reactor::new().map_err(|e| format!("epoll: {e}"))?;
-    for (i, (_, l)) in ports.iter().enumerate() {
+    for (i, (_, l, _)) in ports.iter().enumerate() {
         if let Some(l) = l {
             // SAFETY: the listener outlives the reactor's use of its descriptor.
             let fd = unsafe { l.file_descriptor().native_handle() };
@@ -468,13 +468,18 @@ fn subscriber(
                 }
             }
         }
-        for (i, (sub, listener)) in ports.iter().enumerate() {
+        for (i, (sub, listener, faults)) in ports.iter().enumerate() {
+            while let Ok(Some(e)) = faults.receive() {
+                if e.kind() == Some(EventKind::DaemonStarted) {
+                    let _ = started.try_send(i);
+                }
+            }
             if !look[i] {
                 continue;
             }
             let mut drained = false;
             loop {
-                let Ok(Some(e)) = sub.receive() else {
+                let Ok(Some(v)) = sub.receive() else {
                     let Some(l) = listener.as_ref().filter(|_| !drained) else {
                         break;
                     };
@@ -484,24 +489,13 @@ fn subscriber(
                     continue;
                 };
                 let now = monotonic_ns();
-                // Every event but the start one answers a sample: mostly bench ticks, but a
-                // model may raise or clear a fault instead (the paper's network on a random
-                // program does), which is timed the same way.
-                match e.kind() {
-                    Some(k) if k != EventKind::DaemonStarted => {
-                        let t = &mut timed[i];
-                        t.received += 1;
-                        if e.trigger_seq >= warmup {
-                            let (p, d) = (e.trigger_publish_time_ns, e.decision_time_ns);
-                            let _ = t.e2e.record(now.saturating_sub(p).max(1));
-                            let _ = t.hop1.record(d.saturating_sub(p).max(1));
-                            let _ = t.hop2.record(now.saturating_sub(d).max(1));
-                        }
-                    }
-                    Some(EventKind::DaemonStarted) => {
-                        let _ = started.try_send(i);
-                    }
-                    _ => {}
+                let t = &mut timed[i];
+                t.received += 1;
+                if v.sample_seq >= warmup {
+                    let (p, d) = (v.sample_publish_time_ns, v.decision_time_ns);
+                    let _ = t.e2e.record(now.saturating_sub(p).max(1));
+                    let _ = t.hop1.record(d.saturating_sub(p).max(1));
+                    let _ = t.hop2.record(now.saturating_sub(d).max(1));
                 }
             }
         }

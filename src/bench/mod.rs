@@ -7,6 +7,7 @@ pub mod relay;
 pub mod soak;
 pub mod throughput;
 
+use crate::util::named::Named;
 use std::io::Read;
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -190,8 +191,8 @@ pub fn daemon_args(
     }
     a.extend([
         "--mode".into(),
-        mode_name(mode).into(),
-        "--bench-event-every".into(),
+        mode.name().into(),
+        "--verdict-every".into(),
         every.to_string(),
         "--exit-after-samples".into(),
         samples.to_string(),
@@ -207,14 +208,6 @@ pub fn parse_daemon_summary(out: &str) -> Result<DaemonSummary, BenchError> {
     let line = out.lines().rev().find(|l| l.starts_with('{')).unwrap_or("");
     serde_json::from_str(line)
         .map_err(|e| child_err("daemon", format!("unreadable summary ({e}): {out:?}")))
-}
-
-/// `event` or `spin`.
-pub fn mode_name(m: WaitMode) -> &'static str {
-    match m {
-        WaitMode::Event => "event",
-        WaitMode::Spin => "spin",
-    }
 }
 
 /// Percentiles of a latency or time histogram, ns.

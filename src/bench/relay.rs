@@ -1,6 +1,6 @@
 //! The benches' baseline: a raw iceoryx2 relay with no jointwatch work in it. For each of its
-//! robots it receives pose samples and, for every k-th one, publishes a fault-event-sized
-//! message carrying the sample's times, waking in the same mode as the daemon and taking the
+//! robots it receives pose samples and, for every k-th one, publishes a verdict carrying the
+//! sample's times (the daemon's message for it, with nothing decided), waking in the same mode as the daemon and taking the
 //! samples as it does (a batch on loan, then handed back in a row). Two hops through
 //! it (producer to relay to subscriber) are what the daemon's end-to-end latency is compared
 //! with, and its rate with K robots publishing flat out is the daemon's throughput baseline. In
@@ -10,7 +10,7 @@
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use jointwatch_ipc::time::monotonic_ns;
-use jointwatch_ipc::wire::NO_SECOND_OPINION;
+use jointwatch_ipc::wire::{NO_SECOND_OPINION, Verdict};
 use jointwatch_ipc::{DomainConfig, EventKind, FaultEvent, PoseSample, RobotName, services};
 use serde::{Deserialize, Serialize};
 
@@ -46,6 +46,23 @@ fn message(kind: EventKind, seq: u64, robot_id: u32, s: Option<&PoseSample>) -> 
     }
 }
 
+/// A verdict on sample `s` that decides nothing (the relay runs no model).
+fn verdict(seq: u64, robot_id: u32, s: &PoseSample) -> Verdict {
+    Verdict {
+        robot_id,
+        class: 0,
+        raised_joint: 0,
+        second_opinion_joint: NO_SECOND_OPINION,
+        verdict_seq: seq,
+        scores: [f64::NAN; 7],
+        offset_deg: f64::NAN,
+        sample_seq: s.seq,
+        sample_sensor_time_ns: s.sensor_time_ns,
+        sample_publish_time_ns: s.publish_time_ns,
+        decision_time_ns: monotonic_ns(),
+    }
+}
+
 /// One robot's ports in the relay.
 struct RelayedRobot {
     id: u32,
@@ -53,6 +70,8 @@ struct RelayedRobot {
     listener: iceoryx2::port::listener::Listener<ipc::Service>,
     publisher: iceoryx2::port::publisher::Publisher<ipc::Service, FaultEvent, ()>,
     notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    verdicts: iceoryx2::port::publisher::Publisher<ipc::Service, Verdict, ()>,
+    verdict_notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
     received: u64,
 }
 
@@ -68,7 +87,19 @@ impl RelayedRobot {
         }
     }
 
-    /// Every queued sample; a bench tick for every `every`-th. Taken as the daemon takes them:
+    /// Publishes a verdict (the daemon's per-sample message, with nothing decided).
+    fn publish_verdict(&self, v: Verdict) -> bool {
+        match self.verdicts.loan_uninit() {
+            Ok(s) => {
+                let sent = s.write_payload(v).send().is_ok();
+                let _ = self.verdict_notifier.notify();
+                sent
+            }
+            Err(_) => false,
+        }
+    }
+
+    /// Every queued sample; a verdict for every `every`-th. Taken as the daemon takes them:
     /// a batch on loan, then handed back in a row.
     fn drain(&mut self, every: u64, sum: &mut RelaySummary) {
         let mut on_loan: [Option<Sample<ipc::Service, PoseSample, ()>>; BATCH] = Default::default();
@@ -89,7 +120,7 @@ impl RelayedRobot {
                 sum.samples += 1;
                 if self.received % every == 0 {
                     sum.events += 1;
-                    self.publish(message(EventKind::BenchTick, sum.events, self.id, Some(&s)));
+                    self.publish_verdict(verdict(sum.events, self.id, &s));
                 }
             }
             if n < BATCH {
@@ -119,6 +150,7 @@ pub fn run(
     for robot in robots {
         let pose = services::pose(&node, robot)?;
         let fault = services::fault(&node, robot)?;
+        let verdict = services::verdict(&node, robot)?;
         ports.push(RelayedRobot {
             id: robot.id(),
             sub: pose.subscriber()?,
@@ -127,6 +159,10 @@ pub fn run(
                 format!("robot {robot}'s fault service is already published")
             })?,
             notifier: fault.notifier()?,
+            verdicts: verdict.exclusive_publisher(&node, || {
+                format!("robot {robot}'s verdict service is already published")
+            })?,
+            verdict_notifier: verdict.notifier()?,
             received: 0,
         });
     }

@@ -1,30 +1,30 @@
 //! `jointwatch bench throughput`: how many samples per second one daemon thread sustains. K
 //! robots' samples are published as fast as the daemon takes them, without a single sequence
 //! gap: the publisher keeps at most [`CREDIT`] samples in flight per robot (fewer than the pose
-//! buffer holds) and learns what the daemon has done from the bench ticks it publishes every
+//! buffer holds) and learns what the daemon has done from the verdicts it publishes every
 //! [`ACK_EVERY`] samples. The baseline, in the same run and the same way: the raw iceoryx2
 //! relay ([`super::relay`]) consuming the same K robots; the two alternate over several rounds
 //! so that a change in the shared machine's state hits both. Then the CPU share of the daemon
 //! at a nominal load (10 robots at 250 Hz, each sample notified, as separate producers would).
 
+use crate::util::named::Named;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use jointwatch_ipc::time::monotonic_ns;
+use jointwatch_ipc::wire::Verdict;
 use jointwatch_ipc::{DomainConfig, EventKind, FaultEvent, PoseSample, RobotName, services};
 use serde::Serialize;
 
-use super::{
-    BenchChild, BenchDomain, BenchError, child_err, daemon_args, mode_name, process_cpu_seconds,
-};
+use super::{BenchChild, BenchDomain, BenchError, child_err, daemon_args, process_cpu_seconds};
 use crate::daemon::WaitMode;
 use crate::rig::producer::PosePublisher;
 
 /// Samples in flight per robot: below the pose buffer (256), so nothing is ever overwritten.
 pub const CREDIT: u64 = 192;
-/// The daemon acknowledges every this many samples (bench ticks).
+/// The daemon acknowledges every this many samples (a verdict each).
 pub const ACK_EVERY: u64 = 32;
 /// Samples published per robot before notifying.
 const BATCH: u64 = 32;
@@ -141,6 +141,17 @@ fn subscribers(
         .collect()
 }
 
+/// Each robot's verdict subscriber: the acknowledgements.
+fn ack_subscribers(
+    node: &Node<ipc::Service>,
+    robots: &[RobotName],
+) -> Result<Vec<Subscriber<ipc::Service, Verdict, ()>>, BenchError> {
+    robots
+        .iter()
+        .map(|r| Ok(services::verdict(node, r)?.subscriber()?))
+        .collect()
+}
+
 /// Waits for every robot's start event.
 fn await_start(
     child: &mut BenchChild,
@@ -235,7 +246,7 @@ pub fn run(
         machine: super::machine(),
         model: cfg.model.clone(),
         fault_deg: cfg.fault_deg,
-        mode: mode_name(cfg.mode),
+        mode: cfg.mode.name(),
         pinned,
         saturated,
         daemon_rounds,
@@ -255,6 +266,7 @@ fn saturated(
     let robots = robot_names(cfg.robots.max(1))?;
     let node = dom.config.node::<ipc::Service>("jointwatch-bench-acks")?;
     let subs = subscribers(&node, &robots)?;
+    let acks = ack_subscribers(&node, &robots)?;
     let n = cfg.samples_per_robot.max(4 * CREDIT);
     let names: Vec<String> = robots.iter().map(ToString::to_string).collect();
     let total = n * robots.len() as u64;
@@ -270,7 +282,7 @@ fn saturated(
             }
             args.extend([
                 "--mode".into(),
-                mode_name(cfg.mode).into(),
+                cfg.mode.name().into(),
                 "--every".into(),
                 ACK_EVERY.to_string(),
                 "--exit-after-samples".into(),
@@ -285,7 +297,7 @@ fn saturated(
     await_start(&mut child, &subs)?;
     let mut pubs = publishers(&dom.config, &robots)?;
     let mut acked = vec![0u64; robots.len()];
-    // Done when every sample is out and acknowledged up to the last tick (the daemon
+    // Done when every sample is out and acknowledged up to the last verdict (the daemon
     // acknowledges every ACK_EVERY-th): acknowledgements can catch up with a publisher that a
     // loaded machine holds back, so they alone do not say that everything was sent.
     let done = |acked: &[u64], pubs: &[PosePublisher]| {
@@ -313,10 +325,8 @@ fn saturated(
                 p.notify()?;
                 progress = true;
             }
-            while let Ok(Some(e)) = subs[i].receive() {
-                if e.kind() == Some(EventKind::BenchTick) {
-                    acked[i] = acked[i].max(e.trigger_seq + 1);
-                }
+            while let Ok(Some(v)) = acks[i].receive() {
+                acked[i] = acked[i].max(v.sample_seq + 1);
             }
         }
         if !progress {

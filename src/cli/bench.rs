@@ -4,8 +4,9 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use jointwatch::bench::{self, latency, relay, soak, throughput};
+use jointwatch::bench::{latency, relay, soak, throughput};
 use jointwatch::daemon::WaitMode;
+use jointwatch::util::named::Named;
 use jointwatch_ipc::RobotName;
 
 #[derive(Debug, Subcommand)]
@@ -51,7 +52,7 @@ pub struct SoakArgs {
 pub struct LatencyArgs {
     /// How daemon, baseline relay and subscriber wait: event (sleep, woken by notifications) or
     /// spin (busy-poll).
-    #[arg(long, value_enum, default_value = "event")]
+    #[arg(long, value_parser = super::named::<WaitMode>(), default_value = "event")]
     mode: WaitMode,
     /// Samples through each of daemon and baseline (over all rounds).
     #[arg(long, default_value_t = 20_000)]
@@ -59,7 +60,7 @@ pub struct LatencyArgs {
     /// Publish rate, Hz.
     #[arg(long, default_value_t = 1000.0)]
     rate: f64,
-    /// Every k-th sample makes the daemon publish an event (a bench tick).
+    /// Every k-th sample makes the daemon publish its verdict (the message timed).
     #[arg(long, default_value_t = 1)]
     every: u64,
     /// Rounds: baseline and daemon alternate, so that drift on a shared machine hits both.
@@ -87,7 +88,7 @@ pub struct ThroughputArgs {
     samples: u64,
     /// How the daemon and the baseline wait in the saturated runs (the nominal run always
     /// sleeps: event).
-    #[arg(long, value_enum, default_value = "event")]
+    #[arg(long, value_parser = super::named::<WaitMode>(), default_value = "event")]
     mode: WaitMode,
     /// Saturated rounds, each the raw iceoryx2 baseline then the daemon; the report gives the
     /// median.
@@ -118,7 +119,7 @@ pub struct RelayArgs {
     /// A robot to relay (repeat for more).
     #[arg(long, required = true)]
     robot: Vec<String>,
-    #[arg(long, value_enum, default_value = "event")]
+    #[arg(long, value_parser = super::named::<WaitMode>(), default_value = "event")]
     mode: WaitMode,
     #[arg(long, default_value_t = 1)]
     every: u64,
@@ -149,7 +150,7 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
                 a.samples,
                 a.rate,
                 a.model,
-                bench::mode_name(a.mode),
+                a.mode.name(),
                 a.rounds
             );
             let samples = jointwatch::rig::emulator::healthy_samples(4096, 0);
@@ -176,7 +177,7 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
                 a.samples,
                 arm_state(a.fault_deg),
                 a.model,
-                bench::mode_name(a.mode),
+                a.mode.name(),
                 a.nominal_seconds
             );
             let mut samples = jointwatch::rig::emulator::healthy_samples(4096, 0);

@@ -22,10 +22,10 @@ pub struct DaemonArgs {
     #[arg(long)]
     baseline: Option<String>,
     /// Which detector decides: the network (default) or the reference GLRT.
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = super::named::<jointwatch::detect::engine::Detector>())]
     detector: Option<jointwatch::detect::engine::Detector>,
     /// Wait mode: event (sleep in epoll on the listeners) or spin (busy-poll a dedicated core).
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = super::named::<WaitMode>())]
     mode: Option<WaitMode>,
     /// iceoryx2 domain.
     #[arg(long, env = "JOINTWATCH_DOMAIN")]
@@ -51,15 +51,13 @@ pub struct DaemonArgs {
     /// Serve Prometheus metrics on this loopback address:port.
     #[arg(long)]
     metrics_listen: Option<String>,
-    /// Test hook: after this many samples the processing loop stalls (watchdog tests).
-    #[arg(long, hide = true)]
-    test_stall_after_samples: Option<u64>,
     /// End cleanly after this many samples (tests, benchmarks).
     #[arg(long)]
     exit_after_samples: Option<u64>,
-    /// Benchmarks: every k-th sample produces a bench_tick event.
-    #[arg(long, default_value_t = 0)]
-    bench_event_every: u64,
+    /// Publish every k-th sample's verdict (class, scores, offset) on each robot's verdict
+    /// service, for plots and latency measurements (0: none; the config's `verdict_every`).
+    #[arg(long)]
+    verdict_every: Option<u64>,
     /// Print the end-of-run summary as JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -128,6 +126,9 @@ pub fn effective_config(a: &DaemonArgs) -> Result<DaemonConfig> {
     if let Some(v) = a.switch_after {
         c.decision.switch_after = v;
     }
+    if let Some(v) = a.verdict_every {
+        c.verdict_every = v;
+    }
     if c.robots.is_empty() {
         bail!("no robot to serve: give --robot NAME or a --config file with [[robot]] entries");
     }
@@ -139,14 +140,14 @@ pub fn run(a: DaemonArgs) -> Result<ExitCode> {
     let cfg = effective_config(&a)?;
     let limits = RunLimits {
         exit_after_samples: a.exit_after_samples,
-        bench_event_every: a.bench_event_every,
-        stall_after_samples: a.test_stall_after_samples,
     };
     let names: Vec<&str> = cfg.robots.iter().map(|r| r.name.as_str()).collect();
     tracing::info!(domain = %cfg.domain, mode = ?cfg.mode, robots = ?names, "starting");
-    let daemon = Daemon::new(cfg, limits)?;
+    let mut daemon = Daemon::new(cfg, limits)?;
     let mut watchdog = Watchdog::from_env();
     let summary = daemon.run(&mut watchdog)?;
+    // Ports closed before the summary is out, as a stopped daemon's should be.
+    drop(daemon);
     watchdog.stopping();
     if a.json {
         println!("{}", serde_json::to_string(&summary)?);

@@ -37,7 +37,7 @@ pub struct DatasetArgs {
     #[arg(long, value_name = "paper|random|FILE")]
     program: Option<String>,
     /// Time scaling of the paper's move (paper simulation only).
-    #[arg(long, value_enum, default_value_t = Interp::Quintic)]
+    #[arg(long, value_parser = super::named::<Interp>(), default_value = "quintic")]
     interp: Interp,
     /// Kinematic model (joint convention of the q columns). Default: ur10-paper for the paper's
     /// simulation, ur10 with --program.
@@ -62,7 +62,7 @@ pub struct DatasetArgs {
     #[arg(long)]
     optical_rot_deg: Option<f64>,
     /// Orientation source of the emulated rig.
-    #[arg(long, value_enum, default_value_t = OrientationSource::Optical)]
+    #[arg(long, value_parser = super::named::<OrientationSource>(), default_value = "optical")]
     orientation: OrientationSource,
     #[command(flatten)]
     cell: super::cell::CellArgs,

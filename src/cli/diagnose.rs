@@ -27,7 +27,7 @@ pub struct DiagnoseArgs {
     #[arg(long, default_value_t = DecisionConfig::default().clear_after)]
     clear_after: u32,
     /// Which detector decides: the model's network, or the reference GLRT (residual models).
-    #[arg(long, value_enum, default_value_t = Detector::Network)]
+    #[arg(long, value_parser = super::named::<Detector>(), default_value = "network")]
     detector: Detector,
     /// A commissioned baseline (from `jointwatch commission`) for residual models.
     #[arg(long)]

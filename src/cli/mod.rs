@@ -73,6 +73,15 @@ enum Command {
     Ipc(ipc::IpcCommand),
 }
 
+/// The parser of a library enumeration's names: `--help` lists them, anything else is refused
+/// with the list.
+pub(crate) fn named<T: jointwatch::util::named::Named + Send + Sync>()
+-> impl clap::builder::TypedValueParser<Value = T> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(T::ALL.iter().map(|v| v.name()))
+        .map(|s| T::from_name(&s).expect("clap accepted only listed names"))
+}
+
 /// Parses the command line, runs the subcommand, and turns an error into a message and a
 /// non-zero exit code.
 pub fn run() -> ExitCode {

@@ -49,7 +49,7 @@ pub struct Table4Args {
     #[command(flatten)]
     report: ReportArgs,
     /// Trainers to run each cell with.
-    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [TrainerKind::Lm, TrainerKind::Gd])]
+    #[arg(long, value_parser = super::named::<TrainerKind>(), value_delimiter = ',', default_values = ["lm", "gd"])]
     trainers: Vec<TrainerKind>,
     /// Seed of the weights and of the split.
     #[arg(long, default_value_t = 1)]

@@ -70,7 +70,7 @@ pub struct EmulateArgs {
     #[arg(long, default_value = "ur10")]
     model: String,
     /// Orientation source.
-    #[arg(long, value_enum, default_value_t = OrientationSource::Optical)]
+    #[arg(long, value_parser = super::named::<OrientationSource>(), default_value = "optical")]
     orientation: OrientationSource,
     /// Optical position noise along,across the line of sight, mm.
     #[arg(long, value_name = "ALONG,ACROSS", default_value = "0.5,0.12")]

@@ -1,5 +1,6 @@
 //! `jointwatch train`: trains the paper's network on a labelled feed and writes a model file.
 
+use jointwatch::util::named::Named;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -27,7 +28,7 @@ pub struct TrainArgs {
     data: PathBuf,
     /// Optimiser: lm (Levenberg-Marquardt), scg (scaled conjugate gradient), gd (the paper's
     /// plain per-sample back-propagation).
-    #[arg(long, value_enum, default_value_t = TrainerKind::Lm)]
+    #[arg(long, value_parser = super::named::<TrainerKind>(), default_value = "lm")]
     trainer: TrainerKind,
     /// What the network sees: `pose` (the paper's raw end pose, one trajectory only) or
     /// `residual` (GLRT scores of a residual window against the kinematic model: any

@@ -1,5 +1,5 @@
-//! `jointwatch watch`: prints a robot's fault events and status heartbeats as they arrive,
-//! sleeping on a WaitSet.
+//! `jointwatch watch`: prints a robot's fault events and status heartbeats as they arrive, and
+//! with `--verdicts` its per-sample verdicts, sleeping on a WaitSet.
 
 use std::process::ExitCode;
 use std::time::Duration;
@@ -10,7 +10,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use jointwatch_ipc::heartbeat::{HeartbeatMonitor, Liveness};
 use jointwatch_ipc::time::monotonic_ns;
-use jointwatch_ipc::wire::RobotState;
+use jointwatch_ipc::wire::{NO_SECOND_OPINION, RobotState, Verdict};
 use jointwatch_ipc::{EventKind, FaultEvent, RobotName, Status, services};
 use serde_json::json;
 
@@ -40,6 +40,10 @@ pub struct WatchArgs {
     /// Do not print status heartbeats.
     #[arg(long)]
     no_status: bool,
+    /// Print the verdicts too (the daemon publishes them when run with `--verdict-every K` or
+    /// `verdict_every` in its configuration): each inferred sample's class and scores.
+    #[arg(long)]
+    verdicts: bool,
     #[command(flatten)]
     ipc: IpcArgs,
 }
@@ -80,6 +84,35 @@ fn event_line(robot: &str, e: &FaultEvent, json_out: bool) -> String {
             String::new()
         };
         format!("{robot}: #{} {what}{deg}{lat}", e.event_seq)
+    }
+}
+
+fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
+}
+
+fn verdict_line(robot: &str, v: &Verdict, json_out: bool) -> String {
+    if json_out {
+        json!({
+            "type": "verdict", "robot": robot, "class": v.class, "raised_joint": v.raised_joint,
+            "second_opinion": (v.second_opinion_joint != NO_SECOND_OPINION).then_some(v.second_opinion_joint),
+            "deg": finite(v.offset_deg), "verdict_seq": v.verdict_seq, "sample_seq": v.sample_seq,
+            "sample_sensor_time_ns": v.sample_sensor_time_ns, "decision_time_ns": v.decision_time_ns,
+            "scores": v.scores.map(finite),
+        })
+        .to_string()
+    } else {
+        let class = match v.class {
+            0 => "healthy".to_string(),
+            j => format!("joint {j}"),
+        };
+        let deg = finite(v.offset_deg).map_or(String::new(), |d| format!(" {d:+.3} deg"));
+        format!(
+            "{robot}: verdict #{} on sample {}: {class}{deg} (scores {})",
+            v.verdict_seq,
+            v.sample_seq,
+            v.scores.map(|s| format!("{s:.2}")).join(" ")
+        )
     }
 }
 
@@ -144,6 +177,13 @@ pub fn run(a: WatchArgs) -> Result<ExitCode> {
     let status = services::status(&node, &robot)?;
     let (fsub, flis) = (faults.subscriber()?, faults.listener()?);
     let (ssub, slis) = (status.subscriber()?, status.listener()?);
+    let verdicts = match a.verdicts {
+        true => {
+            let ch = services::verdict(&node, &robot)?;
+            Some((ch.subscriber()?, ch.listener()?))
+        }
+        false => None,
+    };
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
         .map_err(|e| anyhow!("waitset: {e:?}"))?;
@@ -153,6 +193,14 @@ pub fn run(a: WatchArgs) -> Result<ExitCode> {
     let sg = waitset
         .attach_notification(&slis)
         .map_err(|e| anyhow!("waitset: {e:?}"))?;
+    let vg = match &verdicts {
+        Some((_, l)) => Some(
+            waitset
+                .attach_notification(l)
+                .map_err(|e| anyhow!("waitset: {e:?}"))?,
+        ),
+        None => None,
+    };
     let deadline = a
         .timeout
         .map(|t| monotonic_ns() + (t.max(0.0) * 1e9) as u64);
@@ -198,6 +246,14 @@ pub fn run(a: WatchArgs) -> Result<ExitCode> {
                         if !a.no_status {
                             let _ = writeln!(out, "{}", status_line(robot.as_str(), &s, a.json));
                         }
+                    }
+                }
+                if let (Some((vsub, vlis)), Some(vg)) = (&verdicts, &vg)
+                    && (id.has_event_from(vg) || ticked)
+                {
+                    let _ = vlis.try_wait(|_| {});
+                    while let Ok(Some(v)) = vsub.receive() {
+                        let _ = writeln!(out, "{}", verdict_line(robot.as_str(), &v, a.json));
                     }
                 }
                 if ticked && let Some(change) = heartbeats.check(monotonic_ns()) {

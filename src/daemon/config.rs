@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::detect::engine::DecisionConfig;
 
 /// How the daemon waits for samples.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum WaitMode {
     /// Sleep (epoll on the iceoryx2 listeners) until a producer notifies (the default).
@@ -16,6 +16,17 @@ pub enum WaitMode {
     Event,
     /// Busy-poll on a dedicated core: lowest latency, one core at 100%.
     Spin,
+}
+
+impl crate::util::named::Named for WaitMode {
+    const ALL: &'static [Self] = &[WaitMode::Event, WaitMode::Spin];
+
+    fn name(self) -> &'static str {
+        match self {
+            WaitMode::Event => "event",
+            WaitMode::Spin => "spin",
+        }
+    }
 }
 
 /// One robot the daemon serves.
@@ -65,6 +76,11 @@ pub struct DaemonConfig {
     /// Serve Prometheus metrics on this loopback `address:port` (off when absent).
     #[serde(default)]
     pub metrics_listen: Option<String>,
+    /// Publish the verdict on every this-many-th inferred sample of each robot on its verdict
+    /// service (`jointwatch/<robot>/verdict`: class, scores, offset), for plots and latency
+    /// measurements; 0 (the default) publishes none.
+    #[serde(default)]
+    pub verdict_every: u64,
     /// The robots.
     #[serde(default, rename = "robot")]
     pub robots: Vec<RobotConfig>,
@@ -91,6 +107,7 @@ impl Default for DaemonConfig {
             decision: DecisionConfig::default(),
             detector: crate::detect::engine::Detector::Network,
             metrics_listen: None,
+            verdict_every: 0,
             robots: Vec::new(),
         }
     }

@@ -15,7 +15,6 @@ pub mod watchdog;
 
 use std::path::Path;
 use std::sync::Arc;
-use std::time::Duration;
 
 use iceoryx2::prelude::*;
 use jointwatch_ipc::time::monotonic_ns;
@@ -65,11 +64,6 @@ pub enum DaemonError {
 pub struct RunLimits {
     /// End cleanly after this many samples (all robots together).
     pub exit_after_samples: Option<u64>,
-    /// Make every k-th sample produce a `BenchTick` event (0 = off).
-    pub bench_event_every: u64,
-    /// Test hook: once this many samples are in, the loop stops making progress (it sleeps
-    /// without processing or pinging the watchdog), as a hung loop would.
-    pub stall_after_samples: Option<u64>,
 }
 
 /// Per-robot figures at the end of a run.
@@ -137,7 +131,6 @@ pub struct Daemon {
     cfg: DaemonConfig,
     node: Node<ipc::Service>,
     robots: Vec<RobotPorts>,
-    limits: RunLimits,
     /// Samples left before `--exit-after-samples` ends the run (`u64::MAX`: no limit).
     budget: u64,
     board: Option<Arc<metrics::MetricsBoard>>,
@@ -178,7 +171,6 @@ impl Daemon {
                 name.id(),
                 Arc::new(model),
                 cfg.decision,
-                limits.bench_event_every,
                 baseline.as_ref(),
                 cfg.detector,
             )
@@ -198,6 +190,7 @@ impl Daemon {
                 &name,
                 engine,
                 cfg.status_interval_ms,
+                cfg.verdict_every,
             )?);
         }
         let board = match &cfg.metrics_listen {
@@ -231,13 +224,13 @@ impl Daemon {
             node,
             robots,
             budget: limits.exit_after_samples.unwrap_or(u64::MAX),
-            limits,
             board,
         })
     }
 
-    /// Runs until a signal, or the sample limit; returns the summary.
-    pub fn run(mut self, watchdog: &mut Watchdog) -> Result<DaemonSummary, DaemonError> {
+    /// Runs until a signal, or the sample limit; returns the summary. The ports stay open
+    /// until the daemon is dropped.
+    pub fn run(&mut self, watchdog: &mut Watchdog) -> Result<DaemonSummary, DaemonError> {
         let started = monotonic_ns();
         let now = monotonic_ns();
         for r in &mut self.robots {
@@ -254,22 +247,6 @@ impl Daemon {
             ended_by: ended_by.into(),
             robots: self.robots.iter().map(RobotPorts::summary).collect(),
         })
-    }
-
-    /// The stall test hook: never returns once triggered.
-    fn maybe_stall(&self) {
-        if self.limits.stall_after_samples.is_some_and(|n| {
-            self.robots
-                .iter()
-                .map(|r| r.engine.counters().samples_in)
-                .sum::<u64>()
-                >= n
-        }) {
-            tracing::warn!("test hook: the processing loop stalls now");
-            loop {
-                std::thread::sleep(Duration::from_secs(3600));
-            }
-        }
     }
 
     fn samples_done(&self) -> bool {
@@ -345,8 +322,8 @@ impl Daemon {
         Ok(())
     }
 
-    /// The work between samples, in both wait modes: stale producers, heartbeats, the stall
-    /// test hook, the watchdog ping.
+    /// The work between samples, in both wait modes: stale producers, heartbeats, the
+    /// watchdog ping.
     fn housekeeping(
         &mut self,
         now: u64,
@@ -366,7 +343,6 @@ impl Daemon {
             self.heartbeat(now);
             *next_status = now + status_ns;
         }
-        self.maybe_stall();
         watchdog.progress();
     }
 

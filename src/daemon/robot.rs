@@ -8,10 +8,11 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
-use jointwatch_ipc::wire::Status;
+use jointwatch_ipc::wire::{Status, Verdict};
 use jointwatch_ipc::{FaultEvent, IpcError, PoseSample, RobotName, services};
 
 use super::RobotSummary;
+use crate::detect::class::JointId;
 use crate::detect::engine::{Reject, RobotEngine};
 
 /// Most samples taken off the subscriber before they are processed (all of them on loan at
@@ -49,6 +50,34 @@ impl FaultOut {
     }
 }
 
+/// A robot's verdict publisher with its wake-up notifier and its decimation.
+struct VerdictOut {
+    publisher: Publisher<ipc::Service, Verdict, ()>,
+    notifier: Notifier<ipc::Service>,
+    /// Publish one verdict every this many inferences.
+    every: u64,
+    /// The inference count at which the next one is due.
+    next_at: u64,
+}
+
+impl VerdictOut {
+    /// Publishes the engine's verdict if one is due after `inferences`.
+    #[inline]
+    fn maybe_publish(&mut self, engine: &mut RobotEngine, now: u64) {
+        let inferences = engine.counters().inferences;
+        if inferences < self.next_at {
+            return;
+        }
+        self.next_at = (inferences / self.every + 1) * self.every;
+        let Some(v) = engine.verdict(now) else { return };
+        if let Ok(s) = self.publisher.loan_uninit()
+            && s.write_payload(v).send().is_ok()
+        {
+            let _ = self.notifier.notify();
+        }
+    }
+}
+
 pub(super) struct RobotPorts {
     name: RobotName,
     pose: services::Channel<ipc::Service, PoseSample>,
@@ -70,6 +99,7 @@ pub(super) struct RobotPorts {
     /// Heartbeats in a row with a producer up and the robot silent.
     deaf_beats: u64,
     faults: FaultOut,
+    verdicts: Option<VerdictOut>,
     status_pub: Publisher<ipc::Service, Status, ()>,
     status_notify: Notifier<ipc::Service>,
     pub(super) engine: RobotEngine,
@@ -90,6 +120,7 @@ impl RobotPorts {
         name: &RobotName,
         engine: RobotEngine,
         status_interval_ms: u64,
+        verdict_every: u64,
     ) -> Result<Self, IpcError> {
         let model = engine.model();
         let pose = services::pose(node, name)?;
@@ -111,6 +142,18 @@ impl RobotPorts {
             faults: FaultOut {
                 publisher: fault.exclusive_publisher(node, || served(name))?,
                 notifier: fault.notifier()?,
+            },
+            verdicts: match verdict_every {
+                0 => None,
+                every => {
+                    let channel = services::verdict(node, name)?;
+                    Some(VerdictOut {
+                        publisher: channel.exclusive_publisher(node, || served(name))?,
+                        notifier: channel.notifier()?,
+                        every,
+                        next_at: every,
+                    })
+                }
             },
             status_pub: status.exclusive_publisher(node, || served(name))?,
             status_notify: status.notifier()?,
@@ -283,12 +326,15 @@ impl RobotPorts {
                 let (faults, name) = (&mut self.faults, &self.name);
                 let done = self.engine.process(sample, t0, &mut |event| {
                     faults.publish(name, &event);
-                    if event.kind != jointwatch_ipc::EventKind::BenchTick as u32 {
-                        log_event(name, &event);
-                    }
+                    log_event(name, &event);
                 });
-                if let Err(r) = done {
-                    self.note_reject(r, t0);
+                match done {
+                    Ok(()) => {
+                        if let Some(v) = self.verdicts.as_mut() {
+                            v.maybe_publish(&mut self.engine, t0);
+                        }
+                    }
+                    Err(r) => self.note_reject(r, t0),
                 }
                 let t1 = clock();
                 let _ = self.hist.record(t1.saturating_sub(t0).max(1));
@@ -335,7 +381,7 @@ impl RobotPorts {
     }
 
     pub(super) fn publish_status(&mut self, now: u64) {
-        let c = *self.engine.counters();
+        let c = self.engine.counters();
         let h = &self.hist;
         let status = Status {
             robot_id: self.name.id(),
@@ -346,7 +392,7 @@ impl RobotPorts {
             rejected: c.rejected,
             lost: c.lost,
             events_out: c.events_out,
-            joint: u32::from(self.engine.raised_joint()),
+            joint: self.engine.raised_joint().map_or(0, JointId::wire),
             interval_ms: self.status_interval_ms,
             processing_ns: [
                 h.value_at_quantile(0.5),
@@ -373,8 +419,12 @@ impl RobotPorts {
         g.lost.store(c.lost, Relaxed);
         g.events.store(c.events_out, Relaxed);
         g.restarts.store(c.restarts, Relaxed);
-        g.raised_joint
-            .store(u64::from(self.engine.raised_joint()), Relaxed);
+        g.raised_joint.store(
+            self.engine
+                .raised_joint()
+                .map_or(0, |j| u64::from(j.number())),
+            Relaxed,
+        );
         g.stale.store(
             u64::from(self.engine.state() == jointwatch_ipc::wire::RobotState::Stale),
             Relaxed,
@@ -390,7 +440,7 @@ impl RobotPorts {
     }
 
     pub(super) fn summary(&self) -> RobotSummary {
-        let c = *self.engine.counters();
+        let c = self.engine.counters();
         let h = &self.hist;
         RobotSummary {
             robot: self.name.to_string(),
@@ -400,7 +450,7 @@ impl RobotPorts {
                 .iter()
                 .map(|r| (r.name().to_string(), c.rejected_by[r.index()]))
                 .collect(),
-            raised_joint: self.engine.raised_joint(),
+            raised_joint: self.engine.raised_joint().map_or(0, JointId::number),
             state: self.engine.state().name().into(),
             processing_ns: [
                 h.value_at_quantile(0.5),

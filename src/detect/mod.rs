@@ -1,7 +1,8 @@
 //! Detection: from a wire sample to a fault decision. The pose residual against the cell's
 //! model and its per-joint GLRT ([`residual`]), the commissioning that gives the cell's own
 //! model ([`calib`], [`baseline`]), the network's inputs ([`features`]), the model file and the
-//! shipped models ([`model_file`], [`registry`]), the decision rule and its scores ([`score`]),
+//! shipped models ([`model_file`], [`registry`]), the classes a diagnosis names ([`class`]), the decision rule and
+//! its scores ([`score`]),
 //! and the per-robot engine that runs all of it on each sample without allocating
 //! ([`engine`]).
 //!
@@ -9,6 +10,7 @@
 
 pub mod baseline;
 pub mod calib;
+pub mod class;
 pub mod engine;
 pub mod features;
 pub mod model_file;

@@ -4,16 +4,20 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::detect::class::{Class, JointId};
 use crate::detect::features::target;
 
 /// Decision rule: healthy when every output is below 0.5, else the joint of the largest output.
-pub fn decide(outputs: &[f64]) -> u8 {
+pub fn decide(outputs: &[f64]) -> Class {
     let (best, &v) = outputs
         .iter()
         .enumerate()
         .max_by(|a, b| a.1.total_cmp(b.1))
         .expect("at least one output");
-    if v < 0.5 { 0 } else { best as u8 + 1 }
+    match JointId::from_index(best) {
+        Some(j) if v >= 0.5 => Class::Joint(j),
+        _ => Class::Healthy,
+    }
 }
 
 /// Scores of a set of labelled outputs.
@@ -53,7 +57,7 @@ impl Scorer {
         self.sq_err[c] += e;
         self.count[c] += 1;
         self.total_sq += e;
-        self.confusion[c][decide(outputs) as usize] += 1;
+        self.confusion[c][usize::from(decide(outputs).label())] += 1;
     }
 
     /// The scores so far.
@@ -170,8 +174,8 @@ mod tests {
         }
         let e = s.finish();
         assert_eq!((e.psi, e.top1), (1.0, 1.0));
-        assert_eq!(decide(&[0.1, 0.49, 0.2, 0.0, 0.0, 0.0]), 0);
-        assert_eq!(decide(&[0.1, 0.6, 0.9, 0.0, 0.0, 0.0]), 3);
+        assert_eq!(decide(&[0.1, 0.49, 0.2, 0.0, 0.0, 0.0]), Class::Healthy);
+        assert_eq!(decide(&[0.1, 0.6, 0.9, 0.0, 0.0, 0.0]).label(), 3);
         let mut s = Scorer::default();
         s.add(&[0.0, 1.0, 0.0, 0.0, 0.0, 0.0], 0);
         assert_eq!(s.finish().false_alarm_rate, Some(1.0));

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use crate::kin::Joints;
 
 /// Time scaling of a point-to-point move. The paper does not say which it used.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum Interp {
     /// Quintic polynomial with zero velocity and acceleration at both ends (MATLAB's `jtraj`).
@@ -32,6 +32,14 @@ impl Interp {
             Interp::Quintic => "quintic",
             Interp::Linear => "linear",
         }
+    }
+}
+
+impl crate::util::named::Named for Interp {
+    const ALL: &'static [Self] = &[Interp::Quintic, Interp::Linear];
+
+    fn name(self) -> &'static str {
+        Interp::name(self)
     }
 }
 

@@ -109,7 +109,7 @@ pub fn diagnose<R: BufRead>(
     const T0_NS: u64 = 1_000_000_000;
     let robot_id = 1;
     let to_ur = feed.to_ur()?;
-    let mut engine = RobotEngine::with_baseline(robot_id, model, decision, 0, baseline, detector)?;
+    let mut engine = RobotEngine::with_baseline(robot_id, model, decision, baseline, detector)?;
     let mut events = Vec::new();
     let mut rows: Vec<(f64, u8)> = Vec::new();
     let mut hits = 0usize;
@@ -152,7 +152,7 @@ pub fn diagnose<R: BufRead>(
         if let Some(label) = row.label {
             rows.push((row.t_s, label));
             if engine.counters().inferences > before {
-                hits += usize::from(engine.last_decision() == label);
+                hits += usize::from(engine.last_decision().label() == label);
             }
         }
     }
@@ -160,7 +160,7 @@ pub fn diagnose<R: BufRead>(
     let scores = has_labels.then(|| score(&rows, &events, hits));
     Ok(Diagnosis {
         events,
-        counters: *engine.counters(),
+        counters: engine.counters(),
         bad_rows: feed.bad_rows(),
         scores,
     })

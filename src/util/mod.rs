@@ -1,9 +1,11 @@
 //! The bottom layer: small tools every other layer may use and that know nothing of robots.
 //! Bounded file reads with named errors, the line-numbered CSV table reader, the offline work
-//! pool, the CPU feature check and child processes killed on drop.
+//! pool, the CPU feature check, child processes killed on drop, and
+//! enumerations named alike everywhere.
 
 pub mod child;
 pub mod cpu;
 pub mod files;
+pub mod named;
 pub mod parallel;
 pub mod table;

@@ -1,4 +1,4 @@
-//! The cross-process benchmarks run end to end on small settings: every event the daemon and
+//! The cross-process benchmarks run end to end on small settings: every verdict the daemon and
 //! the baseline relay publish is received and timed, and the saturated throughput runs (daemon
 //! and raw relay) lose no sample. (The figures themselves are for benches/README.md, not for assertions here.)
 
@@ -16,7 +16,7 @@ fn json(out: &std::process::Output) -> Value {
 }
 
 #[test]
-fn latency_bench_times_every_event_through_daemon_and_baseline() {
+fn latency_bench_times_every_verdict_through_daemon_and_baseline() {
     let out = jw(
         &[
             "bench",
@@ -35,12 +35,12 @@ fn latency_bench_times_every_event_through_daemon_and_baseline() {
     for (target, events) in [("daemon", "daemon_events"), ("baseline", "baseline_events")] {
         // 1400 samples, the first 500 not timed.
         let n = r[target]["count"].as_u64().unwrap();
-        assert!(n >= 800, "{target}: {n} events timed: {r}");
+        assert!(n >= 800, "{target}: {n} verdicts timed: {r}");
         assert!(r[target]["p50"].as_u64().unwrap() > 0, "{r}");
         let e = r[events].as_array().unwrap();
         assert_eq!(e[0], e[1], "{target}: published and received differ: {r}");
     }
-    // The residual model infers from the 50th sample on; every inference is an event.
+    // The residual model infers from the 50th sample on; every inference makes a verdict.
     assert_eq!(r["daemon_events"][0].as_u64().unwrap(), 1400 - 49, "{r}");
     assert!(r["ratio"]["p50"].as_f64().unwrap() > 0.0, "{r}");
     assert!(

@@ -109,13 +109,20 @@ pub(crate) fn wait_for_service(domain: &DomainConfig, robot: &str) {
     });
 }
 
-/// Waits until `n` processes subscribe to `robot`'s fault events (a watcher is subscribed
-/// once it has started: the fault service keeps no history for one that comes later).
-pub(crate) fn wait_for_fault_subscribers(domain: &DomainConfig, robot: &str, n: usize) {
+/// Waits until `robot`'s verdicts have `n` subscribers.
+fn wait_for_verdict_subscribers(domain: &DomainConfig, robot: &str, n: usize) {
     use iceoryx2::prelude::*;
-    wait_for_ports(domain, robot, "the fault subscribers", |_, fault| {
-        fault.data.dynamic_config().number_of_subscribers() >= n
-    });
+    let node = domain.node::<ipc::Service>("test-readiness").unwrap();
+    let channel =
+        jointwatch_ipc::services::verdict(&node, &RobotName::new(robot).unwrap()).unwrap();
+    let waited = std::time::Instant::now();
+    while channel.data.dynamic_config().number_of_subscribers() < n {
+        assert!(
+            waited.elapsed() < Duration::from_secs(60),
+            "{robot}'s verdicts never had {n} subscribers"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
 }
 
 /// Processes subscribed to `robot`'s fault events now (0 when nobody has opened them).
@@ -365,18 +372,24 @@ fn slow_and_dead_subscribers_do_not_slow_the_daemon() {
     let n_s = n.to_string();
     let daemon = cell.daemon(
         "r4",
-        &["--bench-event-every", "1", "--exit-after-samples", &n_s],
+        &["--verdict-every", "1", "--exit-after-samples", &n_s],
     );
     // A subscriber that never reads, in this process.
     let node = cell.ipc().node::<ipc::Service>("never-reads").unwrap();
-    let faults = jointwatch_ipc::services::fault(&node, &RobotName::new("r4").unwrap()).unwrap();
-    let _never = faults.subscriber().unwrap();
+    let verdicts =
+        jointwatch_ipc::services::verdict(&node, &RobotName::new("r4").unwrap()).unwrap();
+    let _never = verdicts.subscriber().unwrap();
     // A watcher that is killed: its buffer stays behind until cleanup.
-    let mut dead = cell.spawn("dead-watch", &["watch", "--robot", "r4", "--json"]);
-    wait_for_fault_subscribers(&cell.ipc(), "r4", 2);
+    let mut dead = cell.spawn(
+        "dead-watch",
+        &["watch", "--robot", "r4", "--json", "--verdicts"],
+    );
+    // The dead one subscribed to the verdicts too (its last port) before it is killed.
+    wait_for_verdict_subscribers(&cell.ipc(), "r4", 2);
     dead.signal(libc::SIGKILL);
     dead.wait_timeout(Duration::from_secs(2));
-    let (mut live, rx) = cell.spawn_lines("watch", &["watch", "--robot", "r4", "--json"]);
+    let (mut live, rx) =
+        cell.spawn_lines("watch", &["watch", "--robot", "r4", "--json", "--verdicts"]);
     // Subscribed: it subscribes to the fault events before the heartbeats it prints.
     wait_line(&rx, Duration::from_secs(30), |v| v["type"] == "status")
         .expect("the live watcher hears the daemon");
@@ -402,20 +415,18 @@ fn slow_and_dead_subscribers_do_not_slow_the_daemon() {
     let c = &s["robots"][0]["counters"];
     assert_eq!(c["samples_in"], n);
     assert_eq!(c["lost"], 0, "{s}");
-    // Every inference (all but the residual window's first 49 samples) sent a bench tick.
+    // Every inference (all but the residual window's first 49 samples) sent a verdict.
     let inferences = c["inferences"].as_u64().unwrap();
-    assert!(
-        inferences > n - 64 && c["events_out"].as_u64().unwrap() > inferences,
-        "{s}"
-    );
-    let ticks = json_lines(&rx, Duration::from_millis(500));
+    assert!(inferences > n - 64, "{s}");
+    let lines = json_lines(&rx, Duration::from_millis(500));
     live.stop(Duration::from_secs(1));
+    let heard = lines.iter().filter(|v| v["type"] == "verdict").count();
     assert!(
-        ticks.iter().filter(|v| v["kind"] == "bench_tick").count() > (n / 2) as usize,
-        "the live watcher kept receiving"
+        heard > (n / 2) as usize,
+        "the live watcher kept receiving: {heard}"
     );
     drop(_never);
-    drop(faults);
+    drop(verdicts);
     drop(node);
 }
 

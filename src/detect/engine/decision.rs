@@ -5,6 +5,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::detect::class::{Class, JointId};
+
 /// Debounce and hysteresis settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -55,18 +57,18 @@ impl DecisionConfig {
 /// A change of state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Transition {
-    /// A fault on this joint (1..6) is raised (or the raised joint changes to it).
-    Raised(u8),
+    /// A fault on this joint is raised (or the raised joint changes to it).
+    Raised(JointId),
     /// The fault on this joint cleared.
-    Cleared(u8),
+    Cleared(JointId),
 }
 
 /// The debouncing state machine.
 #[derive(Debug, Clone)]
 pub struct Decider {
     cfg: DecisionConfig,
-    raised: u8,
-    candidate: u8,
+    raised: Option<JointId>,
+    candidate: Class,
     run: u32,
 }
 
@@ -75,45 +77,46 @@ impl Decider {
     pub fn new(cfg: DecisionConfig) -> Self {
         Decider {
             cfg,
-            raised: 0,
-            candidate: 0,
+            raised: None,
+            candidate: Class::Healthy,
             run: 0,
         }
     }
 
-    /// The joint currently raised (0 = none).
-    pub fn raised(&self) -> u8 {
+    /// The joint currently raised.
+    pub fn raised(&self) -> Option<JointId> {
         self.raised
     }
 
-    /// Feeds one decision (0 healthy, 1..6 a joint).
+    /// Feeds one decision.
     #[inline]
-    pub fn step(&mut self, class: u8) -> Option<Transition> {
+    pub fn step(&mut self, class: Class) -> Option<Transition> {
         if class == self.candidate {
             self.run = self.run.saturating_add(1);
         } else {
             self.candidate = class;
             self.run = 1;
         }
-        if class == self.raised {
+        if class == Class::of_joint(self.raised) {
             return None;
         }
-        if class == 0 {
-            if self.run >= self.cfg.clear_after.max(1) {
-                let j = self.raised;
-                self.raised = 0;
-                return Some(Transition::Cleared(j));
+        match class {
+            Class::Healthy => {
+                if self.run >= self.cfg.clear_after.max(1) {
+                    return self.raised.take().map(Transition::Cleared);
+                }
             }
-        } else if self.run
-            >= if self.raised == 0 {
-                self.cfg.raise_after
-            } else {
-                self.cfg.switch_after
+            Class::Joint(j) => {
+                let needed = if self.raised.is_none() {
+                    self.cfg.raise_after
+                } else {
+                    self.cfg.switch_after
+                };
+                if self.run >= needed.max(1) {
+                    self.raised = Some(j);
+                    return Some(Transition::Raised(j));
+                }
             }
-            .max(1)
-        {
-            self.raised = class;
-            return Some(Transition::Raised(class));
         }
         None
     }
@@ -123,6 +126,14 @@ impl Decider {
 mod tests {
     use super::*;
 
+    fn class(label: u8) -> Class {
+        Class::from_label(label).unwrap()
+    }
+
+    fn joint(n: u8) -> JointId {
+        JointId::new(n).unwrap()
+    }
+
     #[test]
     fn debounces_raises_and_clears() {
         let mut d = Decider::new(DecisionConfig {
@@ -131,26 +142,26 @@ mod tests {
             switch_after: 3,
         });
         let seq = [0, 2, 2, 0, 2, 2, 2, 2, 0, 2, 0, 0, 0];
-        let out: Vec<Option<Transition>> = seq.iter().map(|&c| d.step(c)).collect();
-        assert_eq!(out[6], Some(Transition::Raised(2)));
+        let out: Vec<Option<Transition>> = seq.iter().map(|&c| d.step(class(c))).collect();
+        assert_eq!(out[6], Some(Transition::Raised(joint(2))));
         assert_eq!(out.iter().filter(|o| o.is_some()).count(), 2);
-        assert_eq!(out[11], Some(Transition::Cleared(2)));
+        assert_eq!(out[11], Some(Transition::Cleared(joint(2))));
         // Switching joints while raised re-raises on the new joint.
         let mut d = Decider::new(DecisionConfig {
             raise_after: 2,
             clear_after: 5,
             switch_after: 2,
         });
-        let out: Vec<_> = [1, 1, 4, 4].iter().map(|&c| d.step(c)).collect();
+        let out: Vec<_> = [1, 1, 4, 4].iter().map(|&c| d.step(class(c))).collect();
         assert_eq!(
             out,
             vec![
                 None,
-                Some(Transition::Raised(1)),
+                Some(Transition::Raised(joint(1))),
                 None,
-                Some(Transition::Raised(4))
+                Some(Transition::Raised(joint(4)))
             ]
         );
-        assert_eq!(d.raised(), 4);
+        assert_eq!(d.raised(), Some(joint(4)));
     }
 }

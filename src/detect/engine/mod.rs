@@ -1,53 +1,44 @@
 //! The per-robot processing the daemon runs on every sample, and `diagnose` runs on a recorded
 //! feed: check, count losses, pair the pose with the joints at its instant, window, features,
 //! network, decision, event. Nothing here allocates after construction.
+//!
+//! [`RobotEngine`] runs the step and holds its named parts: the sample check ([`sample`]), the
+//! sequence and its losses ([`sequence`]), whether the producer is heard ([`liveness`]), the
+//! pose-joint pairing ([`align`]), the residual window ([`residual_state`]), the model
+//! ([`model`]), debounce and hysteresis ([`decision`]), the refined offset of a raised fault
+//! ([`refine`]) and the numbered messages out ([`messages`]).
 
 pub mod align;
 pub mod decision;
+pub mod liveness;
+pub mod messages;
 pub mod model;
+pub mod refine;
 pub mod residual_state;
 pub mod sample;
+pub mod sequence;
 
 use std::sync::Arc;
 
-use jointwatch_ipc::wire::RobotState;
+use jointwatch_ipc::wire::{RobotState, Verdict};
 use jointwatch_ipc::{EventKind, FaultEvent, PoseSample, flags};
 use serde::Serialize;
 
 pub use align::StreamAligner;
 pub use decision::{Decider, DecisionConfig, Transition};
+pub use liveness::Liveness;
+pub use messages::{Messages, Opinion};
 pub use model::{Inference, InferenceModel, ModelLoadError};
+pub use refine::{ESTIMATE_AFTER_NS, OffsetRefiner};
 pub use residual_state::{ResidualSetupError, ResidualState};
 pub use sample::{Measurement, Reject};
+pub use sequence::{Continuity, SOURCE_CONFLICT_NS, SequenceTracker};
 
-/// Two restarts of a robot's producer closer than this are two sources interleaving, ns.
-pub const SOURCE_CONFLICT_NS: u64 = 1_000_000_000;
-
-/// Sensor time after a raise when the refined offset estimate is published, ns.
-pub const ESTIMATE_AFTER_NS: u64 = 1_000_000_000;
-
-/// The offset of a raised fault, accumulated from its estimated onset on.
-#[derive(Debug, Clone, Copy)]
-struct Refine {
-    joint: u8,
-    s: f64,
-    i: f64,
-    since_ns: u64,
-    emitted: bool,
-}
+use crate::detect::class::{Class, JointId};
+use crate::util::named::Named;
 
 /// Which detector decides.
-#[derive(
-    Debug,
-    Clone,
-    Copy,
-    PartialEq,
-    Eq,
-    Default,
-    serde::Serialize,
-    serde::Deserialize,
-    clap::ValueEnum,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Detector {
     /// The model's network (the default). With residual models its fault decision is gated by
@@ -60,6 +51,18 @@ pub enum Detector {
     NetworkUngated,
     /// The model-based reference: a windowed GLRT on the residuals (residual models only).
     Glrt,
+}
+
+impl Named for Detector {
+    const ALL: &'static [Self] = &[Detector::Network, Detector::NetworkUngated, Detector::Glrt];
+
+    fn name(self) -> &'static str {
+        match self {
+            Detector::Network => "network",
+            Detector::NetworkUngated => "network-ungated",
+            Detector::Glrt => "glrt",
+        }
+    }
 }
 
 /// Counters of one robot since start.
@@ -85,6 +88,9 @@ pub struct Counters {
     pub inferences: u64,
     /// Fault events made.
     pub events_out: u64,
+    /// Verdicts made (when they are asked for).
+    #[serde(default)]
+    pub verdicts_out: u64,
     /// Accepted samples whose pose found no joints at its instant (the start of a stream, a
     /// gap in the joints over 50 ms): counted, not used.
     #[serde(default)]
@@ -105,51 +111,42 @@ pub enum EngineSetupError {
     BaselineUnused(String),
 }
 
+/// The last inference: on which measurement, what it found, what it decided.
+struct LastStep {
+    measurement: Measurement,
+    inference: Inference,
+    class: Class,
+}
+
 /// One robot's state in the engine.
 pub struct RobotEngine {
     robot_id: u32,
     model: Arc<InferenceModel>,
-    /// The newest accepted measurement (what a `SensorBack` event points at).
-    latest: Option<Measurement>,
-    decider: Decider,
-    expected_seq: Option<u64>,
-    last_sensor_ns: Option<u64>,
-    counters: Counters,
-    event_seq: u64,
-    bench_every: u64,
-    stale: bool,
-    last_inference: Option<Inference>,
-    refine: Option<Refine>,
-    last_class: u8,
-    state: Option<ResidualState>,
-    /// Pairs poses with the joints at their instant (residual models).
-    align: Option<StreamAligner>,
-    /// When the producer last restarted, and whether two sources interleave.
-    last_restart_ns: Option<u64>,
-    source_conflict: bool,
     detector: Detector,
     /// The CPU has AVX2 and FMA (detected when the engine is built).
     avx2_fma: bool,
+    /// The residual window (residual models).
+    window: Option<ResidualState>,
+    /// Pairs poses with the joints at their instant (residual models).
+    align: Option<StreamAligner>,
+    sequence: SequenceTracker,
+    liveness: Liveness,
+    decider: Decider,
+    refiner: OffsetRefiner,
+    messages: Messages,
+    /// The newest accepted measurement (what a `SensorBack` event points at, and what the
+    /// next sample's time is checked against).
+    latest: Option<Measurement>,
+    last_step: Option<LastStep>,
+    /// The counts the engine keeps itself (the sequence's are in `sequence`).
+    counts: Counters,
 }
 
 impl RobotEngine {
-    /// An engine for robot `robot_id` with a model and decision settings. `bench_every` > 0
-    /// makes every k-th accepted sample produce a `BenchTick` event (latency benchmarks).
-    pub fn new(
-        robot_id: u32,
-        model: Arc<InferenceModel>,
-        decision: DecisionConfig,
-        bench_every: u64,
-    ) -> Self {
-        Self::with_baseline(
-            robot_id,
-            model,
-            decision,
-            bench_every,
-            None,
-            Detector::Network,
-        )
-        .expect("no baseline, network detector")
+    /// An engine for robot `robot_id` with a model and decision settings.
+    pub fn new(robot_id: u32, model: Arc<InferenceModel>, decision: DecisionConfig) -> Self {
+        Self::with_baseline(robot_id, model, decision, None, Detector::Network)
+            .expect("no baseline, network detector")
     }
 
     /// An engine whose residual features (if the model has them) use a commissioned baseline
@@ -158,46 +155,46 @@ impl RobotEngine {
         robot_id: u32,
         model: Arc<InferenceModel>,
         decision: DecisionConfig,
-        bench_every: u64,
         baseline: Option<&crate::detect::baseline::Baseline>,
         detector: Detector,
     ) -> Result<Self, EngineSetupError> {
-        let state = model.new_state(baseline)?;
-        if detector == Detector::Glrt && state.is_none() {
+        let window = model.new_state(baseline)?;
+        if detector == Detector::Glrt && window.is_none() {
             return Err(EngineSetupError::NoReference(model.name.clone()));
         }
-        if baseline.is_some() && state.is_none() {
+        if baseline.is_some() && window.is_none() {
             return Err(EngineSetupError::BaselineUnused(model.name.clone()));
         }
         Ok(RobotEngine {
             robot_id,
             model,
-            latest: None,
-            decider: Decider::new(decision),
-            // Sessions number from 0: what a session sent before its first sample here is lost.
-            expected_seq: Some(0),
-            last_sensor_ns: None,
-            counters: Counters::default(),
-            event_seq: 0,
-            bench_every,
-            stale: false,
-            last_inference: None,
-            refine: None,
-            last_class: 0,
-            last_restart_ns: None,
-            source_conflict: false,
-            align: state
-                .is_some()
-                .then(|| StreamAligner::new(baseline.map_or(0.0, |b| b.stream_delay_ms))),
-            state,
             detector,
             avx2_fma: crate::util::cpu::has_avx2_fma(),
+            align: window
+                .is_some()
+                .then(|| StreamAligner::new(baseline.map_or(0.0, |b| b.stream_delay_ms))),
+            window,
+            sequence: SequenceTracker::new(),
+            liveness: Liveness::new(),
+            decider: Decider::new(decision),
+            refiner: OffsetRefiner::new(),
+            messages: Messages::new(robot_id),
+            latest: None,
+            last_step: None,
+            counts: Counters::default(),
         })
     }
 
     /// Counters so far.
-    pub fn counters(&self) -> &Counters {
-        &self.counters
+    pub fn counters(&self) -> Counters {
+        Counters {
+            lost: self.sequence.lost(),
+            restarts: self.sequence.restarts(),
+            sessions_ended: self.sequence.sessions_ended(),
+            events_out: self.messages.events_made(),
+            verdicts_out: self.messages.verdicts_made(),
+            ..self.counts
+        }
     }
 
     /// The model.
@@ -207,24 +204,24 @@ impl RobotEngine {
 
     /// The robot's state as the status heartbeat reports it.
     pub fn state(&self) -> RobotState {
-        if self.stale {
+        if self.liveness.is_stale() {
             RobotState::Stale
-        } else if self.counters.samples_in == 0 {
+        } else if self.counts.samples_in == 0 {
             RobotState::Waiting
-        } else if self.decider.raised() != 0 {
+        } else if self.decider.raised().is_some() {
             RobotState::Faulty
         } else {
             RobotState::Healthy
         }
     }
 
-    /// The per-sample decision of the last inference (0 healthy, 1..6 a joint).
-    pub fn last_decision(&self) -> u8 {
-        self.last_class
+    /// The per-sample decision of the last inference.
+    pub fn last_decision(&self) -> Class {
+        self.last_step.as_ref().map_or(Class::Healthy, |s| s.class)
     }
 
-    /// The joint currently raised (0 = none).
-    pub fn raised_joint(&self) -> u8 {
+    /// The joint currently raised.
+    pub fn raised_joint(&self) -> Option<JointId> {
         self.decider.raised()
     }
 
@@ -272,28 +269,24 @@ impl RobotEngine {
             self.end_session(s, now_ns, emit);
             return Ok(());
         }
-        self.counters.samples_in += 1;
+        self.counts.samples_in += 1;
         // Every sample on this robot's service takes a sequence number, even one that is
         // rejected (a foreign robot id included): otherwise it would count as lost.
-        if self.track_sequence(s.seq)
-            && let Some(e) = self.note_restart(now_ns)
-        {
-            emit(e);
-        }
-        let m = match sample::check(s, self.robot_id, self.last_sensor_ns) {
-            Ok(m) => m,
-            Err(r) => {
-                self.counters.rejected += 1;
-                self.counters.rejected_by[r.index()] += 1;
-                return Err(r);
+        if self.sequence.take(s.seq) == Continuity::Restarted {
+            // A new producer: its first samples must not be compared with the old one's.
+            self.forget_producer();
+            if self.sequence.conflict_begins(now_ns) {
+                emit(self.event(EventKind::SourceConflict, None, now_ns));
             }
-        };
-        if self.state.is_some() && m.joints.is_none() {
-            self.counters.rejected += 1;
-            self.counters.rejected_by[Reject::NoJoints.index()] += 1;
-            return Err(Reject::NoJoints);
         }
-        self.last_sensor_ns = Some(m.sensor_time_ns);
+        let last_sensor_ns = self.latest.map(|m| m.sensor_time_ns);
+        let m = match sample::check(s, self.robot_id, last_sensor_ns) {
+            Ok(m) => m,
+            Err(r) => return Err(self.reject(r)),
+        };
+        if self.window.is_some() && m.joints.is_none() {
+            return Err(self.reject(Reject::NoJoints));
+        }
         self.latest = Some(m);
         let Some(align) = self.align.as_mut() else {
             if let Some(e) = self.step(&m, now_ns) {
@@ -312,8 +305,15 @@ impl RobotEngine {
                 emit(e);
             }
         }
-        self.counters.unpaired = self.align.as_ref().map_or(0, StreamAligner::unpaired);
+        self.counts.unpaired = self.align.as_ref().map_or(0, StreamAligner::unpaired);
         Ok(())
+    }
+
+    #[cold]
+    fn reject(&mut self, r: Reject) -> Reject {
+        self.counts.rejected += 1;
+        self.counts.rejected_by[r.index()] += 1;
+        r
     }
 
     /// One measurement (paired with its joints) through the model and the decision; the
@@ -321,102 +321,74 @@ impl RobotEngine {
     #[inline(always)]
     fn step(&mut self, m: &Measurement, now_ns: u64) -> Option<FaultEvent> {
         let m = *m;
-        let mut inf = self.model.infer(&m, self.state.as_mut())?;
-        self.counters.inferences += 1;
+        let mut inf = self.model.infer(&m, self.window.as_mut())?;
+        self.counts.inferences += 1;
         // The network runs only when the decision needs it (gated: only past the threshold).
         let class = match self.detector {
             Detector::Network => match inf.reference {
-                Some(0) => 0,
+                Some(Class::Healthy) => Class::Healthy,
                 _ => crate::detect::score::decide(&self.model.outputs(&mut inf)),
             },
             Detector::NetworkUngated => crate::detect::score::decide(&self.model.outputs(&mut inf)),
-            Detector::Glrt => inf.reference.unwrap_or(0),
+            Detector::Glrt => inf.reference.unwrap_or(Class::Healthy),
         };
-        self.last_inference = Some(inf);
-        self.last_class = class;
+        let sample = inf.sample;
+        self.last_step = Some(LastStep {
+            measurement: m,
+            inference: inf,
+            class,
+        });
         match self.decider.step(class) {
             Some(Transition::Raised(j)) => {
-                let mut offset = None;
-                self.refine = None;
-                if let Some(st) = &self.state {
-                    let (s, i, _) = st.onset_estimate(j as usize - 1);
-                    if i > 0.0 {
-                        offset = Some(s / i);
-                        self.refine = Some(Refine {
-                            joint: j,
-                            s,
-                            i,
-                            since_ns: m.sensor_time_ns,
-                            emitted: false,
-                        });
-                    }
-                }
-                Some(self.event(EventKind::Raised, j, Some(&m), now_ns, offset))
+                self.refiner.stop();
+                let offset = self.window.as_ref().and_then(|w| {
+                    let (s, i, _) = w.onset_estimate(j.index());
+                    self.refiner.start(j, s, i, m.sensor_time_ns)
+                });
+                Some(self.event_on(EventKind::Raised, Some(j), &m, now_ns, offset))
             }
             Some(Transition::Cleared(j)) => {
-                self.refine = None;
-                Some(self.event(EventKind::Cleared, j, Some(&m), now_ns, None))
+                self.refiner.stop();
+                Some(self.event_on(EventKind::Cleared, Some(j), &m, now_ns, None))
             }
-            None => self.refined_estimate(&inf, &m, now_ns).or_else(|| {
-                (self.bench_every > 0 && self.counters.inferences % self.bench_every == 0).then(
-                    || {
-                        self.event(
-                            EventKind::BenchTick,
-                            self.decider.raised(),
-                            Some(&m),
-                            now_ns,
-                            None,
-                        )
-                    },
-                )
-            }),
+            None => {
+                let (j, offset) = self.refiner.add(&sample, m.sensor_time_ns)?;
+                Some(self.event_on(EventKind::Estimate, Some(j), &m, now_ns, Some(offset)))
+            }
         }
     }
 
-    /// Accumulates the raised joint's evidence; once a second of it is in, the `Estimate`
-    /// event with the refined offset.
-    fn refined_estimate(
-        &mut self,
-        inf: &Inference,
-        m: &Measurement,
-        now_ns: u64,
-    ) -> Option<FaultEvent> {
-        let r = self.refine.as_mut()?;
-        let j = r.joint as usize - 1;
-        r.s += inf.sample.s[j];
-        r.i += inf.sample.i[j];
-        if r.emitted
-            || m.sensor_time_ns.saturating_sub(r.since_ns) < ESTIMATE_AFTER_NS
-            || r.i <= 0.0
-        {
-            return None;
-        }
-        r.emitted = true;
-        let (joint, offset) = (r.joint, r.s / r.i);
-        Some(self.event(EventKind::Estimate, joint, Some(m), now_ns, Some(offset)))
+    /// The verdict on the last sample inferred on, decided at `now_ns` (`None` before the
+    /// first inference). Runs the network now if the decision did not need it.
+    pub fn verdict(&mut self, now_ns: u64) -> Option<Verdict> {
+        let opinion = self.opinion()?;
+        let raised = self.decider.raised();
+        let last = self.last_step.as_ref()?;
+        Some(
+            self.messages
+                .verdict(&last.measurement, last.class, raised, &opinion, now_ns),
+        )
+    }
+
+    /// What the last inference thinks (the network's outputs computed now if the decision did
+    /// not need them).
+    fn opinion(&mut self) -> Option<Opinion> {
+        let last = self.last_step.as_mut()?;
+        let outputs = self.model.outputs(&mut last.inference);
+        Some(Opinion::new(
+            &outputs,
+            last.inference.offsets_deg,
+            last.inference.reference,
+        ))
     }
 
     /// A producer's final count: the samples it sent after the last one received are lost,
     /// and the next session starts from sequence number 0 (not a restart).
     #[cold]
     fn end_session<F: FnMut(FaultEvent)>(&mut self, s: &PoseSample, now_ns: u64, emit: &mut F) {
-        if let Some(e) = self.expected_seq
-            && s.seq > e
-        {
-            self.counters.lost += s.seq - e;
-        }
-        self.counters.sessions_ended += 1;
-        // The next session numbers from 0: what it loses before its first sample arrives is
-        // lost too.
-        self.expected_seq = Some(0);
+        self.sequence.end_session(s.seq);
         self.forget_producer();
-        let mut ev = self.event(
-            EventKind::SessionEnded,
-            self.decider.raised(),
-            None,
-            now_ns,
-            None,
-        );
+        let mut ev = self.event(EventKind::SessionEnded, self.decider.raised(), now_ns);
         ev.trigger_seq = s.seq;
         emit(ev);
     }
@@ -424,137 +396,63 @@ impl RobotEngine {
     /// What must not be compared across two producers' samples.
     fn forget_producer(&mut self) {
         self.latest = None;
-        if let Some(st) = self.state.as_mut() {
-            st.clear();
+        if let Some(w) = self.window.as_mut() {
+            w.clear();
         }
         if let Some(a) = self.align.as_mut() {
             a.clear();
         }
-        self.last_sensor_ns = None;
-    }
-
-    /// Counts losses and restarts; true when the sequence numbers went back (a new producer).
-    fn track_sequence(&mut self, seq: u64) -> bool {
-        let mut restarted = false;
-        match self.expected_seq {
-            Some(e) if seq > e => self.counters.lost += seq - e,
-            Some(e) if seq < e => {
-                restarted = true;
-                // Sequence numbers went back: a new producer. Its first samples must not be
-                // compared with the old one's.
-                self.counters.restarts += 1;
-                self.forget_producer();
-            }
-            _ => {}
-        }
-        self.expected_seq = Some(seq + 1);
-        restarted
-    }
-
-    /// A second restart within [`SOURCE_CONFLICT_NS`] of the one before is no restart but two
-    /// sources interleaving on one robot: the `SourceConflict` event, once per episode (a
-    /// restart after a quiet stretch starts afresh).
-    fn note_restart(&mut self, now_ns: u64) -> Option<FaultEvent> {
-        let close = self
-            .last_restart_ns
-            .is_some_and(|t| now_ns.saturating_sub(t) < SOURCE_CONFLICT_NS);
-        self.last_restart_ns = Some(now_ns);
-        if !close {
-            self.source_conflict = false;
-            return None;
-        }
-        if self.source_conflict {
-            return None;
-        }
-        self.source_conflict = true;
-        Some(self.event(
-            EventKind::SourceConflict,
-            self.decider.raised(),
-            None,
-            now_ns,
-            None,
-        ))
     }
 
     /// Marks the producer silent; returns the `SensorStale` event the first time.
     pub fn mark_stale(&mut self, now_ns: u64) -> Option<FaultEvent> {
-        if self.stale || self.counters.samples_in == 0 {
-            return None;
-        }
-        self.stale = true;
-        Some(self.event(
-            EventKind::SensorStale,
-            self.decider.raised(),
-            None,
-            now_ns,
-            None,
-        ))
+        self.liveness
+            .go_stale(self.counts.samples_in > 0)
+            .then(|| self.event(EventKind::SensorStale, self.decider.raised(), now_ns))
     }
 
     /// Marks samples as flowing again; returns the `SensorBack` event after a stale period.
     pub fn mark_alive(&mut self, now_ns: u64) -> Option<FaultEvent> {
-        if !self.stale {
+        if !self.liveness.heard() {
             return None;
         }
-        self.stale = false;
-        let latest = self.latest;
-        Some(self.event(
+        let opinion = self.opinion();
+        let (raised, latest) = (self.decider.raised(), self.latest);
+        Some(self.messages.event(
             EventKind::SensorBack,
-            self.decider.raised(),
+            raised,
             latest.as_ref(),
             now_ns,
+            opinion.as_ref(),
             None,
         ))
     }
 
     /// The `DaemonStarted` event.
     pub fn started_event(&mut self, now_ns: u64) -> FaultEvent {
-        self.event(EventKind::DaemonStarted, 0, None, now_ns, None)
+        self.event(EventKind::DaemonStarted, None, now_ns)
     }
 
-    fn event(
+    /// An event no sample triggered.
+    fn event(&mut self, kind: EventKind, joint: Option<JointId>, now_ns: u64) -> FaultEvent {
+        let opinion = self.opinion();
+        self.messages
+            .event(kind, joint, None, now_ns, opinion.as_ref(), None)
+    }
+
+    /// An event sample `m` triggered.
+    #[inline]
+    fn event_on(
         &mut self,
         kind: EventKind,
-        joint: u8,
-        trigger: Option<&Measurement>,
+        joint: Option<JointId>,
+        m: &Measurement,
         now_ns: u64,
-        offset_override: Option<f64>,
+        offset_deg: Option<f64>,
     ) -> FaultEvent {
-        let mut scores = [f64::NAN; 7];
-        let mut offset_deg = f64::NAN;
-        let mut second_opinion = jointwatch_ipc::wire::NO_SECOND_OPINION;
-        if let Some(inf) = &mut self.last_inference {
-            // The network's outputs, computed now if the decision did not need them.
-            let outputs = self.model.outputs(inf);
-            let max = outputs.iter().copied().fold(0.0, f64::max);
-            scores[0] = 1.0 - max;
-            scores[1..].copy_from_slice(&outputs);
-            if (1..=6).contains(&joint) {
-                offset_deg = inf.offsets_deg[joint as usize - 1];
-            }
-            if let Some(r) = inf.reference {
-                second_opinion = u32::from(r);
-            }
-        }
-        if let Some(o) = offset_override {
-            offset_deg = o;
-        }
-        let e = FaultEvent {
-            robot_id: self.robot_id,
-            kind: kind as u32,
-            event_seq: self.event_seq,
-            joint: u32::from(joint),
-            second_opinion_joint: second_opinion,
-            offset_deg,
-            scores,
-            trigger_seq: trigger.map_or(0, |m| m.seq),
-            trigger_sensor_time_ns: trigger.map_or(0, |m| m.sensor_time_ns),
-            trigger_publish_time_ns: trigger.map_or(0, |m| m.publish_time_ns),
-            decision_time_ns: now_ns,
-        };
-        self.event_seq += 1;
-        self.counters.events_out += 1;
-        e
+        let opinion = self.opinion();
+        self.messages
+            .event(kind, joint, Some(m), now_ns, opinion.as_ref(), offset_deg)
     }
 }
 
@@ -567,7 +465,7 @@ mod tests {
     #[test]
     fn interleaved_sources_raise_one_conflict_event() {
         let model = Arc::new(crate::detect::registry::load_model("builtin:residual").unwrap());
-        let mut e = RobotEngine::new(1, model, DecisionConfig::default(), 0);
+        let mut e = RobotEngine::new(1, model, DecisionConfig::default());
         let samples = crate::rig::emulator::healthy_samples(400, 1);
         let mut conflicts = 0;
         let count = |e: &mut RobotEngine, s: &PoseSample, now: u64| {
@@ -602,7 +500,7 @@ mod tests {
     #[test]
     fn a_final_count_closes_the_session() {
         let model = Arc::new(crate::detect::registry::load_model("builtin:residual").unwrap());
-        let mut e = RobotEngine::new(1, model, DecisionConfig::default(), 0);
+        let mut e = RobotEngine::new(1, model, DecisionConfig::default());
         let samples = crate::rig::emulator::healthy_samples(300, 1);
         let mut ended = Vec::new();
         // Session 1: seq 0..99 of which 10..19 missing, then 50 more sent but never received.
@@ -631,24 +529,43 @@ mod tests {
         );
     }
 
-    /// One sample through an engine: its event, if any (these streams release one each).
-    fn step(e: &mut RobotEngine, s: &PoseSample) -> Result<Option<FaultEvent>, Reject> {
+    /// One sample through an engine: its event, if any (these streams release one each), and
+    /// its verdict.
+    fn step(
+        e: &mut RobotEngine,
+        s: &PoseSample,
+    ) -> Result<(Option<FaultEvent>, Option<Verdict>), Reject> {
         let mut out = None;
         e.process(s, s.sensor_time_ns, &mut |ev| {
             assert!(out.replace(ev).is_none(), "one event per sample here");
         })?;
-        Ok(out)
+        Ok((out, e.verdict(s.sensor_time_ns)))
+    }
+
+    /// The fields of a verdict or event as bits (NaN scores included).
+    fn bits(v: &Verdict) -> String {
+        format!(
+            "{:?}",
+            (
+                v.class,
+                v.raised_joint,
+                v.second_opinion_joint,
+                v.sample_seq,
+                v.scores.map(f64::to_bits),
+                v.offset_deg.to_bits()
+            )
+        )
     }
 
     /// The copy of the step compiled for AVX2 + FMA and the baseline copy give the same
-    /// steps, bit for bit (events, scores and offsets), through a fault's raise.
+    /// steps, bit for bit (events, verdicts, scores and offsets), through a fault's raise.
     #[test]
     fn the_avx2_copy_and_the_baseline_copy_agree_exactly() {
         let model = Arc::new(crate::detect::registry::load_model("builtin:residual").unwrap());
-        let mut fast = RobotEngine::new(1, model.clone(), DecisionConfig::default(), 7);
-        let mut base = RobotEngine::new(1, model, DecisionConfig::default(), 7);
+        let mut fast = RobotEngine::new(1, model.clone(), DecisionConfig::default());
+        let mut base = RobotEngine::new(1, model, DecisionConfig::default());
         base.avx2_fma = false;
-        let mut events = 0;
+        let (mut events, mut verdicts) = (0, 0);
         for (k, mut s) in crate::rig::emulator::healthy_samples(600, 1)
             .into_iter()
             .enumerate()
@@ -658,9 +575,12 @@ mod tests {
                 s.joints_deg[1] -= 0.4;
             }
             let (a, b) = (step(&mut fast, &s), step(&mut base, &s));
-            if let (Ok(Some(a)), Ok(Some(b))) = (a, b) {
+            let (Ok((ea, va)), Ok((eb, vb))) = (a, b) else {
+                assert_eq!(a, b, "sample {k}");
+                continue;
+            };
+            if let (Some(a), Some(b)) = (ea, eb) {
                 events += 1;
-                // FaultEvent's fields compared as bits (NaN scores included).
                 assert_eq!(
                     format!("{:?}", (a.kind, a.joint, a.scores.map(f64::to_bits))),
                     format!("{:?}", (b.kind, b.joint, b.scores.map(f64::to_bits))),
@@ -668,29 +588,31 @@ mod tests {
                 );
                 assert_eq!(a.offset_deg.to_bits(), b.offset_deg.to_bits(), "sample {k}");
             } else {
-                assert_eq!(a, b, "sample {k}");
+                assert_eq!(ea, eb, "sample {k}");
             }
+            assert_eq!(va.map(|v| bits(&v)), vb.map(|v| bits(&v)), "sample {k}");
+            verdicts += usize::from(va.is_some());
         }
-        assert_eq!(fast.raised_joint(), 2, "the fault is raised");
-        assert!(events > 50, "{events} events compared");
+        assert_eq!(
+            fast.raised_joint().map(JointId::number),
+            Some(2),
+            "the fault is raised"
+        );
+        assert!(
+            events >= 2 && verdicts > 500,
+            "{events} events, {verdicts} verdicts compared"
+        );
     }
 
     /// The gated engine leaves the network out while the GLRT calls the window healthy and
-    /// runs it only for an event's scores: those are the bits the ungated engine, which runs
+    /// runs it only for a message's scores: those are the bits the ungated engine, which runs
     /// the network on every sample, reports for the same sample.
     #[test]
     fn scores_computed_on_demand_equal_the_ones_computed_every_sample() {
         let model = Arc::new(crate::detect::registry::load_model("builtin:residual").unwrap());
         let make = |detector| {
-            RobotEngine::with_baseline(
-                1,
-                model.clone(),
-                DecisionConfig::default(),
-                5,
-                None,
-                detector,
-            )
-            .unwrap()
+            RobotEngine::with_baseline(1, model.clone(), DecisionConfig::default(), None, detector)
+                .unwrap()
         };
         let (mut lazy, mut eager) = (make(Detector::Network), make(Detector::NetworkUngated));
         let mut compared = 0;
@@ -701,8 +623,11 @@ mod tests {
             if k >= 300 {
                 s.joints_deg[4] += 0.3;
             }
-            let (a, b) = (step(&mut lazy, &s), step(&mut eager, &s));
-            if let (Ok(Some(a)), Ok(Some(b))) = (a, b) {
+            let (Ok((_, Some(a))), Ok((_, Some(b)))) = (step(&mut lazy, &s), step(&mut eager, &s))
+            else {
+                continue;
+            };
+            if k % 5 == 0 {
                 assert!(a.scores.iter().all(|x| x.is_finite()), "sample {k}");
                 assert_eq!(
                     a.scores.map(f64::to_bits),
@@ -712,7 +637,11 @@ mod tests {
                 compared += 1;
             }
         }
-        assert!(compared > 60, "{compared} events compared");
-        assert_eq!(lazy.raised_joint(), 5, "the fault is raised");
+        assert!(compared > 60, "{compared} verdicts compared");
+        assert_eq!(
+            lazy.raised_joint().map(JointId::number),
+            Some(5),
+            "the fault is raised"
+        );
     }
 }

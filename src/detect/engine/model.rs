@@ -3,6 +3,7 @@
 
 use std::path::Path;
 
+use crate::detect::class::{Class, JointId};
 use crate::detect::features::FeatureSpec;
 use crate::detect::model_file::{ModelFile, ModelFileError};
 use crate::feed::FeedRow;
@@ -54,8 +55,8 @@ pub struct Inference {
     pub outputs: Option<[f64; 6]>,
     /// Estimated offset (deg) of each joint where the model gives one, else NaN.
     pub offsets_deg: [f64; 6],
-    /// The reference GLRT's decision (0 healthy, 1..6), `None` for models without one.
-    pub reference: Option<u8>,
+    /// The reference GLRT's decision, `None` for models without one.
+    pub reference: Option<Class>,
     /// This sample's own projections (residual models; zero otherwise).
     pub sample: crate::detect::residual::Projection,
 }
@@ -158,7 +159,10 @@ impl InferenceModel {
                     x[i] = x[i] * self.gain[i] + self.offset[i];
                 }
                 let (best, t) = crate::detect::residual::best_of(&scores.z);
-                let reference = if t > *threshold { best as u8 + 1 } else { 0 };
+                let reference = match JointId::from_index(best) {
+                    Some(j) if t > *threshold => Class::Joint(j),
+                    _ => Class::Healthy,
+                };
                 Some(Inference {
                     input: x,
                     outputs: None,

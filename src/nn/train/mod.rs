@@ -123,7 +123,7 @@ impl Split {
 }
 
 /// Which optimiser.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum TrainerKind {
     /// Levenberg-Marquardt (MATLAB's `trainlm`).
@@ -134,9 +134,10 @@ pub enum TrainerKind {
     Gd,
 }
 
-impl TrainerKind {
-    /// Name as on the command line.
-    pub fn name(self) -> &'static str {
+impl crate::util::named::Named for TrainerKind {
+    const ALL: &'static [Self] = &[TrainerKind::Lm, TrainerKind::Scg, TrainerKind::Gd];
+
+    fn name(self) -> &'static str {
         match self {
             TrainerKind::Lm => "lm",
             TrainerKind::Scg => "scg",

@@ -2,6 +2,7 @@
 //! (seeded) and scored on its 15% test split, with a second-order trainer and with the paper's
 //! plain gradient descent, psi beside top-1 and the all-zero baseline.
 
+use crate::util::named::Named;
 use serde::Serialize;
 
 use crate::detect::model_file::sha256_hex;

@@ -106,7 +106,6 @@ fn engines(setup: &Setup) -> [RobotEngine; 2] {
             1,
             setup.model.clone(),
             setup.decision,
-            0,
             setup.baseline.as_ref(),
             d,
         )
@@ -229,7 +228,6 @@ pub fn healthy(setup: &Setup, hours: f64, seed: u64) -> HealthyResult {
             1,
             setup.model.clone(),
             setup.decision,
-            0,
             setup.baseline.as_ref(),
             Detector::NetworkUngated,
         )

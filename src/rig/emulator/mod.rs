@@ -82,7 +82,7 @@ impl std::str::FromStr for FaultSpec {
 }
 
 /// Where the published orientation comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum OrientationSource {
     /// The optical rigid body (reliable; the default).
@@ -90,6 +90,17 @@ pub enum OrientationSource {
     Optical,
     /// The WT61CL, its yaw aligned once to the optical orientation at start-up (then it drifts).
     Imu,
+}
+
+impl crate::util::named::Named for OrientationSource {
+    const ALL: &'static [Self] = &[OrientationSource::Optical, OrientationSource::Imu];
+
+    fn name(self) -> &'static str {
+        match self {
+            OrientationSource::Optical => "optical",
+            OrientationSource::Imu => "imu",
+        }
+    }
 }
 
 /// Everything that determines an emulation run.

@@ -42,23 +42,28 @@ pub enum IpcError {
         why: String,
     },
     /// iceoryx2 refused to create or open something.
-    #[error("iceoryx2: cannot {action} {name}: {detail}")]
+    #[error("iceoryx2: cannot {action} {name}: {source:?}")]
     Iceoryx {
         /// What was attempted ("create node", "open service", ...).
         action: &'static str,
         /// Of what.
         name: String,
-        /// iceoryx2's error.
-        detail: String,
+        /// iceoryx2's error (its variant name is what the message shows).
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
     },
 }
 
 impl IpcError {
-    pub(crate) fn iceoryx(action: &'static str, name: &str, e: impl core::fmt::Debug) -> Self {
+    pub(crate) fn iceoryx(
+        action: &'static str,
+        name: &str,
+        e: impl std::error::Error + Send + Sync + 'static,
+    ) -> Self {
         IpcError::Iceoryx {
             action,
             name: name.to_string(),
-            detail: format!("{e:?}"),
+            source: Box::new(e),
         }
     }
 }

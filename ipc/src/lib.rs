@@ -6,6 +6,8 @@
 //! Every process of a cell must be built against the same iceoryx2 version (`=0.10.0`) and
 //! open services through [`services`], which fixes their names and QoS.
 
+#![deny(missing_docs)]
+
 pub mod domain;
 pub mod heartbeat;
 pub mod management;

@@ -244,7 +244,7 @@ impl DaemonConfig {
             ));
         }
         if let Some(m) = &self.metrics_listen {
-            super::metrics::parse_loopback(m).map_err(|why| bad("metrics_listen", why))?;
+            super::metrics::parse_loopback(m).map_err(|e| bad("metrics_listen", e.to_string()))?;
         }
         if let Some(root) = &self.iceoryx_root {
             jointwatch_ipc::settings::check_root(root)

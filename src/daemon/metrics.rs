@@ -1,5 +1,15 @@
 //! An optional Prometheus endpoint on a loopback address: a thread serving `/metrics` from
-//! atomics the processing loop updates with each status heartbeat (never per sample).
+//! atomics the processing loop updates with each status heartbeat (never per sample). The
+//! exposition is prometheus-client's (OpenMetrics text); the HTTP side is the few lines a
+//! `GET /metrics` needs, each connection on its own thread with a deadline, so that an idle
+//! client cannot hold up a scrape.
+
+use prometheus_client::collector::Collector;
+use prometheus_client::encoding::{DescriptorEncoder, EncodeMetric};
+use prometheus_client::metrics::MetricType;
+use prometheus_client::metrics::counter::ConstCounter;
+use prometheus_client::metrics::gauge::ConstGauge;
+use prometheus_client::registry::Registry;
 
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
@@ -38,97 +48,126 @@ pub struct MetricsBoard {
 }
 
 impl MetricsBoard {
-    /// The Prometheus text exposition of the board.
-    pub fn render(&self) -> String {
-        use std::fmt::Write as _;
+    /// The OpenMetrics text exposition of the board (prometheus-client's encoder), ending in
+    /// `# EOF`.
+    pub fn render(self: &Arc<Self>) -> String {
+        let mut registry = Registry::default();
+        registry.register_collector(Box::new(BoardCollector(self.clone())));
         let mut s = String::new();
-        let metric = |s: &mut String,
-                      name: &str,
-                      kind: &str,
-                      help: &str,
-                      get: &dyn Fn(&RobotGauges) -> String| {
-            let _ = writeln!(s, "# HELP {name} {help}\n# TYPE {name} {kind}");
-            for r in &self.robots {
-                let _ = writeln!(s, "{name}{{robot=\"{}\"}} {}", r.name, get(r));
-            }
-        };
-        let load = |a: &AtomicU64| a.load(Ordering::Relaxed).to_string();
-        metric(
-            &mut s,
-            "jointwatch_samples_total",
-            "counter",
-            "Pose samples received.",
-            &|r| load(&r.samples),
-        );
-        metric(
-            &mut s,
-            "jointwatch_rejected_total",
-            "counter",
-            "Pose samples rejected as invalid.",
-            &|r| load(&r.rejected),
-        );
-        metric(
-            &mut s,
-            "jointwatch_lost_total",
-            "counter",
-            "Pose samples lost (gaps in sequence numbers).",
-            &|r| load(&r.lost),
-        );
-        metric(
-            &mut s,
-            "jointwatch_events_total",
-            "counter",
-            "Fault events published.",
-            &|r| load(&r.events),
-        );
-        metric(
-            &mut s,
-            "jointwatch_producer_restarts_total",
-            "counter",
-            "Producer restarts seen.",
-            &|r| load(&r.restarts),
-        );
-        metric(
-            &mut s,
-            "jointwatch_raised_joint",
-            "gauge",
-            "Joint of the raised fault, 0 for none.",
-            &|r| load(&r.raised_joint),
-        );
-        metric(
-            &mut s,
-            "jointwatch_stale",
-            "gauge",
-            "1 while the producer is silent.",
-            &|r| load(&r.stale),
-        );
-        let _ = writeln!(
-            s,
-            "# HELP jointwatch_processing_seconds Per-sample processing time since start.\n# TYPE jointwatch_processing_seconds summary"
-        );
-        for r in &self.robots {
-            for (q, a) in ["0.5", "0.99", "1"].iter().zip(&r.processing_ns) {
-                let _ = writeln!(
-                    s,
-                    "jointwatch_processing_seconds{{robot=\"{}\",quantile=\"{q}\"}} {:e}",
-                    r.name,
-                    a.load(Ordering::Relaxed) as f64 * 1e-9
-                );
-            }
-        }
+        // Writing to a String cannot fail.
+        let _ = prometheus_client::encoding::text::encode(&mut s, &registry);
         s
     }
 }
 
+/// Reads the board's atomics on each scrape.
+#[derive(Debug)]
+struct BoardCollector(Arc<MetricsBoard>);
+
+impl Collector for BoardCollector {
+    fn encode(&self, mut encoder: DescriptorEncoder) -> std::fmt::Result {
+        let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        type Pick = fn(&RobotGauges) -> &AtomicU64;
+        let counters: [(&str, &str, Pick); 5] = [
+            ("jointwatch_samples", "Pose samples received.", |r| {
+                &r.samples
+            }),
+            (
+                "jointwatch_rejected",
+                "Pose samples rejected as invalid.",
+                |r| &r.rejected,
+            ),
+            (
+                "jointwatch_lost",
+                "Pose samples lost (gaps in sequence numbers).",
+                |r| &r.lost,
+            ),
+            ("jointwatch_events", "Fault events published.", |r| {
+                &r.events
+            }),
+            (
+                "jointwatch_producer_restarts",
+                "Producer restarts seen.",
+                |r| &r.restarts,
+            ),
+        ];
+        for (name, help, pick) in counters {
+            let mut family = encoder.encode_descriptor(name, help, None, MetricType::Counter)?;
+            for r in &self.0.robots {
+                let labels = [("robot", r.name.as_str())];
+                ConstCounter::new(load(pick(r))).encode(family.encode_family(&labels)?)?;
+            }
+        }
+        let gauges: [(&str, &str, Pick); 2] = [
+            (
+                "jointwatch_raised_joint",
+                "Joint of the raised fault, 0 for none.",
+                |r| &r.raised_joint,
+            ),
+            ("jointwatch_stale", "1 while the producer is silent.", |r| {
+                &r.stale
+            }),
+        ];
+        for (name, help, pick) in gauges {
+            let mut family = encoder.encode_descriptor(name, help, None, MetricType::Gauge)?;
+            for r in &self.0.robots {
+                let labels = [("robot", r.name.as_str())];
+                ConstGauge::new(load(pick(r)) as i64).encode(family.encode_family(&labels)?)?;
+            }
+        }
+        let mut family = encoder.encode_descriptor(
+            "jointwatch_processing_seconds",
+            "Per-sample processing time since start, at the quantile (1: the longest).",
+            None,
+            MetricType::Gauge,
+        )?;
+        for r in &self.0.robots {
+            for (q, a) in ["0.5", "0.99", "1"].iter().zip(&r.processing_ns) {
+                let labels = [("robot", r.name.as_str()), ("quantile", q)];
+                ConstGauge::new(load(a) as f64 * 1e-9).encode(family.encode_family(&labels)?)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Why the metrics endpoint cannot be served.
+#[derive(Debug, thiserror::Error)]
+pub enum MetricsError {
+    /// The address does not parse.
+    #[error("'{address}' is not an address:port ({source})")]
+    NotAnAddress {
+        /// As given.
+        address: String,
+        /// The parser's reason.
+        source: std::net::AddrParseError,
+    },
+    /// The address is not a loopback one.
+    #[error("'{address}' is not a loopback address; the metrics endpoint is only served locally")]
+    NotLoopback {
+        /// As given.
+        address: String,
+    },
+    /// It cannot be bound or served.
+    #[error("metrics on {address}: {source}")]
+    Serve {
+        /// The address.
+        address: SocketAddr,
+        /// The system's reason.
+        source: std::io::Error,
+    },
+}
+
 /// Parses and checks a metrics address: it must be a loopback address.
-pub fn parse_loopback(addr: &str) -> Result<SocketAddr, String> {
-    let a: SocketAddr = addr
-        .parse()
-        .map_err(|e| format!("'{addr}' is not an address:port ({e})"))?;
+pub fn parse_loopback(addr: &str) -> Result<SocketAddr, MetricsError> {
+    let a: SocketAddr = addr.parse().map_err(|source| MetricsError::NotAnAddress {
+        address: addr.into(),
+        source,
+    })?;
     if !a.ip().is_loopback() {
-        return Err(format!(
-            "'{addr}' is not a loopback address; the metrics endpoint is only served locally"
-        ));
+        return Err(MetricsError::NotLoopback {
+            address: addr.into(),
+        });
     }
     Ok(a)
 }
@@ -147,9 +186,13 @@ pub fn serve(
     addr: SocketAddr,
     board: Arc<MetricsBoard>,
     deadline: Duration,
-) -> std::io::Result<SocketAddr> {
-    let listener = TcpListener::bind(addr)?;
-    let local = listener.local_addr()?;
+) -> Result<SocketAddr, MetricsError> {
+    let serve_err = |source| MetricsError::Serve {
+        address: addr,
+        source,
+    };
+    let listener = TcpListener::bind(addr).map_err(serve_err)?;
+    let local = listener.local_addr().map_err(serve_err)?;
     let active = Arc::new(AtomicUsize::new(0));
     std::thread::Builder::new()
         .name("jointwatch-metrics".into())
@@ -173,13 +216,14 @@ pub fn serve(
                     tracing::warn!("metrics: cannot start a thread for a connection");
                 }
             }
-        })?;
+        })
+        .map_err(serve_err)?;
     Ok(local)
 }
 
 /// Reads one request (up to its blank line, at most 4 KiB) and answers it, all within
 /// `deadline`.
-fn answer(c: &mut TcpStream, board: &MetricsBoard, deadline: Duration) {
+fn answer(c: &mut TcpStream, board: &Arc<MetricsBoard>, deadline: Duration) {
     let until = Instant::now() + deadline;
     let mut buf = [0u8; 4096];
     let mut n = 0;
@@ -205,7 +249,7 @@ fn answer(c: &mut TcpStream, board: &MetricsBoard, deadline: Duration) {
     }
     let _ = write!(
         c,
-        "HTTP/1.0 {status}\r\nContent-Type: text/plain; version=0.0.4\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        "HTTP/1.0 {status}\r\nContent-Type: application/openmetrics-text; version=1.0.0; charset=utf-8\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
         body.len()
     );
 }
@@ -248,6 +292,13 @@ mod tests {
             out.contains("jointwatch_samples_total{robot=\"r1\"} 42"),
             "{out}"
         );
+        // OpenMetrics as prometheus-client writes it: typed families, the end marker.
+        assert!(out.contains("# TYPE jointwatch_samples counter"), "{out}");
+        assert!(
+            out.contains("jointwatch_processing_seconds{robot=\"r1\",quantile=\"0.99\"} 0.0"),
+            "{out}"
+        );
+        assert!(out.trim_end().ends_with("# EOF"), "{out}");
         for mut i in idle {
             i.set_nonblocking(true).unwrap();
             let e = i.read(&mut [0u8; 16]).unwrap_err();
@@ -257,7 +308,14 @@ mod tests {
                 "idle client still waiting"
             );
         }
-        // Beyond MAX_CONNECTIONS held at once, a client is told 503 at once.
+        // Beyond MAX_CONNECTIONS held at once, a client is told 503 at once. A server of its
+        // own: the idle clients above may still be on their way out of the first one's count.
+        let addr = serve(
+            parse_loopback("127.0.0.1:0").unwrap(),
+            Arc::new(MetricsBoard::default()),
+            Duration::from_secs(120),
+        )
+        .unwrap();
         let held: Vec<TcpStream> = (0..MAX_CONNECTIONS)
             .map(|_| TcpStream::connect(addr).unwrap())
             .collect();

@@ -46,17 +46,28 @@ pub enum DaemonError {
     /// IPC set-up failed.
     #[error(transparent)]
     Ipc(#[from] IpcError),
+    /// A robot's commissioned baseline cannot be read.
+    #[error("robot {robot}: {source}")]
+    Baseline {
+        /// The robot.
+        robot: String,
+        /// The cause.
+        source: crate::detect::baseline::BaselineError,
+    },
     /// A robot's baseline or detector does not fit its model.
-    #[error("robot {robot}: {message}")]
-    Setup {
+    #[error("robot {robot}: {source}")]
+    Engine {
         /// The robot.
         robot: String,
         /// What does not fit.
-        message: String,
+        source: crate::detect::engine::EngineSetupError,
     },
+    /// The metrics endpoint cannot be served.
+    #[error(transparent)]
+    Metrics(#[from] metrics::MetricsError),
     /// Waiting for wake-ups failed.
     #[error("waiting for samples: {0}")]
-    WaitSet(String),
+    Wait(#[from] std::io::Error),
 }
 
 /// Run limits for tests and benchmarks.
@@ -154,9 +165,9 @@ impl Daemon {
                 .as_deref()
                 .map(|p| crate::detect::baseline::Baseline::load(Path::new(p)))
                 .transpose()
-                .map_err(|e| DaemonError::Setup {
+                .map_err(|source| DaemonError::Baseline {
                     robot: rc.name.clone(),
-                    message: e.to_string(),
+                    source,
                 })?;
             if let (Some(b), Some(path)) = (&baseline, &rc.baseline) {
                 tracing::info!(
@@ -174,9 +185,9 @@ impl Daemon {
                 baseline.as_ref(),
                 cfg.detector,
             )
-            .map_err(|e| DaemonError::Setup {
+            .map_err(|source| DaemonError::Engine {
                 robot: rc.name.clone(),
-                message: e.to_string(),
+                source,
             })?;
             engines.push((name, engine));
         }
@@ -205,15 +216,8 @@ impl Daemon {
                         })
                         .collect(),
                 });
-                let a = metrics::parse_loopback(addr).map_err(|message| DaemonError::Setup {
-                    robot: "-".into(),
-                    message,
-                })?;
-                let bound = metrics::serve(a, board.clone(), metrics::CONNECTION_DEADLINE)
-                    .map_err(|e| DaemonError::Setup {
-                        robot: "-".into(),
-                        message: format!("metrics on {addr}: {e}"),
-                    })?;
+                let a = metrics::parse_loopback(addr)?;
+                let bound = metrics::serve(a, board.clone(), metrics::CONNECTION_DEADLINE)?;
                 tracing::info!("metrics on http://{bound}/metrics");
                 Some(board)
             }
@@ -254,7 +258,7 @@ impl Daemon {
     }
 
     fn run_event(&mut self, watchdog: &mut Watchdog) -> Result<&'static str, DaemonError> {
-        let io_err = |e: std::io::Error| DaemonError::WaitSet(e.to_string());
+        let io_err = DaemonError::Wait;
         let mut reactor = Reactor::new().map_err(io_err)?;
         for (i, r) in self.robots.iter().enumerate() {
             reactor

@@ -37,12 +37,13 @@ pub enum ProducerError {
     #[error(transparent)]
     Ipc(#[from] IpcError),
     /// Publishing failed.
-    #[error("publishing on {service}: {detail}")]
+    #[error("publishing on {service}: {source:?}")]
     Send {
         /// The service.
         service: String,
-        /// iceoryx2's error.
-        detail: String,
+        /// iceoryx2's error (its variant name is what the message shows).
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
     },
     /// The feed could not be read.
     #[error(transparent)]
@@ -153,14 +154,9 @@ impl PosePublisher {
 
     /// Publishes one sample built by `make(seq, publish_time_ns)`, then notifies.
     pub fn send(&mut self, make: impl FnOnce(u64, u64) -> PoseSample) -> Result<(), ProducerError> {
-        let err = |e: &dyn core::fmt::Debug| ProducerError::Send {
-            service: self.service.clone(),
-            detail: format!("{e:?}"),
-        };
         let sample = make(self.seq, monotonic_ns());
-        let loaned = self.publisher.loan_uninit().map_err(|e| err(&e))?;
-        loaned.write_payload(sample).send().map_err(|e| err(&e))?;
-        self.notifier.notify().map_err(|e| err(&e))?;
+        self.publish(sample)?;
+        self.notify()?;
         self.seq += 1;
         Ok(())
     }
@@ -182,11 +178,11 @@ impl PosePublisher {
         let loaned = self
             .publisher
             .loan_uninit()
-            .map_err(|e| self.send_error(&e))?;
+            .map_err(|e| self.send_error(e))?;
         loaned
             .write_payload(sample)
             .send()
-            .map_err(|e| self.send_error(&e))?;
+            .map_err(|e| self.send_error(e))?;
         Ok(())
     }
 
@@ -195,13 +191,14 @@ impl PosePublisher {
         self.notifier
             .notify()
             .map(|_| ())
-            .map_err(|e| self.send_error(&e))
+            .map_err(|e| self.send_error(e))
     }
 
-    fn send_error(&self, e: &dyn core::fmt::Debug) -> ProducerError {
+    #[cold]
+    fn send_error(&self, e: impl std::error::Error + Send + Sync + 'static) -> ProducerError {
         ProducerError::Send {
             service: self.service.clone(),
-            detail: format!("{e:?}"),
+            source: Box::new(e),
         }
     }
 

@@ -162,7 +162,7 @@ pub fn run(a: DaemonArgs) -> Result<ExitCode> {
                 c.lost,
                 c.restarts,
                 c.events_out,
-                r.state,
+                r.state.name(),
                 r.raised_joint,
                 r.processing_ns[0],
                 r.processing_ns[2],
@@ -179,7 +179,8 @@ pub fn run(a: DaemonArgs) -> Result<ExitCode> {
         }
         eprintln!(
             "daemon ended by {} after {:.1} s",
-            summary.ended_by, summary.seconds
+            summary.ended_by.name(),
+            summary.seconds
         );
     }
     Ok(ExitCode::SUCCESS)

@@ -133,7 +133,7 @@ fn report(mut s: ProducerSummary, robot: &str, json: bool) -> Result<ExitCode> {
             s.rate_hz,
             s.sensor_span_s,
             s.bad_rows,
-            s.ended_by,
+            s.ended_by.name(),
             match s.delivery {
                 Delivery::Confirmed => "confirmed by the daemon",
                 Delivery::NoDaemon => "not sent (no daemon subscribed)",

@@ -18,6 +18,7 @@ use std::sync::Arc;
 
 use iceoryx2::prelude::*;
 use jointwatch_ipc::time::monotonic_ns;
+use jointwatch_ipc::wire::RobotState;
 use jointwatch_ipc::{IpcError, RobotName};
 use serde::Serialize;
 
@@ -90,8 +91,9 @@ pub struct RobotSummary {
     pub rejected_by: std::collections::BTreeMap<String, u64>,
     /// Raised joint at the end (0 none).
     pub raised_joint: u8,
-    /// State at the end.
-    pub state: String,
+    /// State at the end (`waiting`, `healthy`, `faulty`, `stale`).
+    #[serde(with = "state_by_name")]
+    pub state: RobotState,
     /// Per-sample processing time, ns (from the clock read before the sample enters the engine
     /// to the one after it: its events' send and notify included, the receive not): p50, p90,
     /// p99, p99.9, max.
@@ -113,6 +115,49 @@ pub struct ConnectionRepairs {
     pub unwoken_samples: u64,
 }
 
+/// Why a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EndedBy {
+    /// SIGINT or SIGTERM.
+    Signal,
+    /// The sample limit (`--exit-after-samples`) was reached.
+    Samples,
+}
+
+impl EndedBy {
+    /// Its name, as the summary gives it.
+    pub fn name(self) -> &'static str {
+        match self {
+            EndedBy::Signal => "signal",
+            EndedBy::Samples => "samples",
+        }
+    }
+}
+
+/// A robot's state in the summary by its wire name (the wire crate has no serde).
+mod state_by_name {
+    use jointwatch_ipc::wire::RobotState;
+
+    const ALL: [RobotState; 4] = [
+        RobotState::Waiting,
+        RobotState::Healthy,
+        RobotState::Faulty,
+        RobotState::Stale,
+    ];
+
+    pub fn serialize<S: serde::Serializer>(s: &RobotState, ser: S) -> Result<S::Ok, S::Error> {
+        ser.serialize_str(s.name())
+    }
+
+    pub fn deserialize<'de, D: serde::Deserializer<'de>>(de: D) -> Result<RobotState, D::Error> {
+        let name = <std::borrow::Cow<'de, str> as serde::Deserialize>::deserialize(de)?;
+        ALL.into_iter().find(|s| s.name() == name).ok_or_else(|| {
+            serde::de::Error::unknown_variant(&name, &["waiting", "healthy", "faulty", "stale"])
+        })
+    }
+}
+
 /// What a run did.
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct DaemonSummary {
@@ -120,8 +165,8 @@ pub struct DaemonSummary {
     pub mode: WaitMode,
     /// Wall time, s.
     pub seconds: f64,
-    /// Why it ended: `samples`, `signal`.
-    pub ended_by: String,
+    /// Why it ended.
+    pub ended_by: EndedBy,
     /// Per robot.
     pub robots: Vec<RobotSummary>,
 }
@@ -248,7 +293,7 @@ impl Daemon {
         Ok(DaemonSummary {
             mode: self.cfg.mode,
             seconds: (monotonic_ns() - started) as f64 / 1e9,
-            ended_by: ended_by.into(),
+            ended_by,
             robots: self.robots.iter().map(RobotPorts::summary).collect(),
         })
     }
@@ -257,12 +302,12 @@ impl Daemon {
         self.budget == 0
     }
 
-    fn run_event(&mut self, watchdog: &mut Watchdog) -> Result<&'static str, DaemonError> {
+    fn run_event(&mut self, watchdog: &mut Watchdog) -> Result<EndedBy, DaemonError> {
         let io_err = DaemonError::Wait;
         let mut reactor = Reactor::new().map_err(io_err)?;
         for (i, r) in self.robots.iter().enumerate() {
             reactor
-                .add(listener_fd(&r.listener), i as u64)
+                .add(listener_fd(&r.input.listener), i as u64)
                 .map_err(io_err)?;
         }
         let stale_ns = self.cfg.stale_after_ms * 1_000_000;
@@ -306,10 +351,10 @@ impl Daemon {
                 watchdog,
             );
             if check_signal && jointwatch_ipc::signal::termination_requested(&self.node) {
-                return Ok("signal");
+                return Ok(EndedBy::Signal);
             }
             if self.samples_done() {
-                return Ok("samples");
+                return Ok(EndedBy::Samples);
             }
         }
     }
@@ -318,9 +363,9 @@ impl Daemon {
     fn sweep(&mut self, reactor: &mut Reactor) -> std::io::Result<()> {
         for (i, r) in self.robots.iter_mut().enumerate() {
             if let Some(new) = r.sweep(monotonic_ns, &mut self.budget) {
-                reactor.remove(listener_fd(&r.listener))?;
+                reactor.remove(listener_fd(&r.input.listener))?;
                 reactor.add(listener_fd(&new), i as u64)?;
-                r.listener = new;
+                r.input.listener = new;
             }
         }
         Ok(())
@@ -361,7 +406,7 @@ impl Daemon {
         }
     }
 
-    fn run_spin(&mut self, watchdog: &mut Watchdog) -> &'static str {
+    fn run_spin(&mut self, watchdog: &mut Watchdog) -> EndedBy {
         let stale_ns = self.cfg.stale_after_ms * 1_000_000;
         let status_ns = self.cfg.status_interval_ms * 1_000_000;
         let mut next_status = monotonic_ns() + status_ns;
@@ -380,11 +425,11 @@ impl Daemon {
                     watchdog,
                 );
                 if jointwatch_ipc::signal::termination_requested(&self.node) {
-                    return "signal";
+                    return EndedBy::Signal;
                 }
             }
             if self.samples_done() {
-                return "samples";
+                return EndedBy::Samples;
             }
             std::hint::spin_loop();
         }

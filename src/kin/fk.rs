@@ -123,6 +123,8 @@ impl Chain {
         }
     }
 
+    /// [`Self::frames`] with each link's tilt applied. A copy, not one generic function for
+    /// both: the shared form made the plain chain 53 -> 91 ns (benches/CHANGELOG.md, 2026-12-15).
     #[inline(never)]
     fn frames_tilted(&self, q: &Joints) -> ChainFrames {
         let theta: [f64; 6] = std::array::from_fn(|i| q[i] + self.links[i][4]);

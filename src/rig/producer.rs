@@ -59,6 +59,30 @@ pub enum ProducerError {
     FeedModel(#[from] crate::feed::FeedModelError),
 }
 
+/// Why a producer ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ProducerEnd {
+    /// The feed was replayed to its end.
+    #[default]
+    Done,
+    /// The emulation ran for its `--duration`.
+    Duration,
+    /// SIGINT or SIGTERM.
+    Signal,
+}
+
+impl ProducerEnd {
+    /// Its name, as the summary gives it.
+    pub fn name(self) -> &'static str {
+        match self {
+            ProducerEnd::Done => "done",
+            ProducerEnd::Duration => "duration",
+            ProducerEnd::Signal => "signal",
+        }
+    }
+}
+
 /// What a run sent, printed when it ends.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct ProducerSummary {
@@ -74,8 +98,8 @@ pub struct ProducerSummary {
     pub rate_hz: f64,
     /// Sensor time span covered, s.
     pub sensor_span_s: f64,
-    /// Why it ended: `done`, `duration`, `signal`.
-    pub ended_by: String,
+    /// Why it ended.
+    pub ended_by: ProducerEnd,
     /// Whether the daemon confirmed the final count (every sample counted as received or lost
     /// on its side): `confirmed`, `no_daemon` (nobody subscribed), or `unconfirmed` (no
     /// confirmation within [`DRAIN_DEADLINE`]; samples still queued may be uncounted).
@@ -277,7 +301,7 @@ pub fn run_emulation<W: std::io::Write>(
         OrientationSource::Imu => flags::ORIENTATION_IMU,
     };
     let to_ur = emulator.config().model.to_ur()?;
-    let mut ended_by = "duration";
+    let mut ended_by = ProducerEnd::Duration;
     let mut last_t = 0.0;
     let mut last_flush_ns = start;
     loop {
@@ -289,14 +313,14 @@ pub fn run_emulation<W: std::io::Write>(
             Pacing::Speed(x) => {
                 let due = start + (f.t_s.max(0.0) / x * 1e9) as u64;
                 if !out.wait_until(due) {
-                    ended_by = "signal";
+                    ended_by = ProducerEnd::Signal;
                     break;
                 }
                 Stamps::of(start, x, f.t_s, f.joints_t_s, 0.0)
             }
             Pacing::MaxRate => {
                 if out.sent() % 4096 == 0 && !out.wait_until(0) {
-                    ended_by = "signal";
+                    ended_by = ProducerEnd::Signal;
                     break;
                 }
                 Stamps::of(monotonic_ns(), 1.0, f.t_s, f.joints_t_s, f.t_s)
@@ -341,7 +365,7 @@ pub fn run_replay<R: BufRead>(
     let to_ur = feed.to_ur()?;
     let mut t0: Option<f64> = None;
     let mut last_t = 0.0;
-    let mut ended_by = "done";
+    let mut ended_by = ProducerEnd::Done;
     while let Some(next) = feed.next_row() {
         let row = match next {
             Ok(r) => r,
@@ -357,14 +381,14 @@ pub fn run_replay<R: BufRead>(
             Pacing::Speed(x) => {
                 let due = start + (rel / x * 1e9) as u64;
                 if !out.wait_until(due) {
-                    ended_by = "signal";
+                    ended_by = ProducerEnd::Signal;
                     break;
                 }
                 x
             }
             Pacing::MaxRate => {
                 if out.sent() % 4096 == 0 && !out.wait_until(0) {
-                    ended_by = "signal";
+                    ended_by = ProducerEnd::Signal;
                     break;
                 }
                 1.0
@@ -384,7 +408,7 @@ fn summary(
     start: u64,
     bad_rows: u64,
     span: f64,
-    ended_by: &str,
+    ended_by: ProducerEnd,
 ) -> ProducerSummary {
     let seconds = (monotonic_ns() - start) as f64 / 1e9;
     ProducerSummary {
@@ -398,7 +422,7 @@ fn summary(
             0.0
         },
         sensor_span_s: span,
-        ended_by: ended_by.into(),
+        ended_by,
         delivery: Delivery::NoDaemon,
     }
 }

@@ -91,6 +91,27 @@ pub(crate) struct Trained {
     pub training: Training,
 }
 
+/// [`train_scaled`], then the model file of the kept network with `features` (its metrics
+/// still empty), and the kept training run.
+pub(crate) fn train_model(
+    raw: &mut Samples,
+    split: &Split,
+    cfg: &FitConfig,
+    provenance: Provenance<'_>,
+    features: crate::detect::features::FeatureSpec,
+    kin_model: &str,
+    progress: &mut dyn FnMut(&EpochInfo),
+) -> Result<(ModelFile, TrainOutcome), FitError> {
+    let Trained {
+        scaling,
+        net,
+        outcome,
+        training,
+    } = train_scaled(raw, split, cfg, provenance, progress)?;
+    let model = ModelFile::new(&cfg.name, &net, scaling, features, kin_model, training);
+    Ok((model, outcome))
+}
+
 /// Scales `raw`'s inputs to [-1, 1] from the training split (in place), trains `cfg.restarts`
 /// initialisations on the training and validation splits, and keeps the one with the lowest
 /// validation error. Both model kinds train through here.

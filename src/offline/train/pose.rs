@@ -1,8 +1,7 @@
 //! Training the paper's pose network: features of the pose, one example per row.
 
-use super::{FitConfig, FitError, Fitted, Provenance, Trained, evaluate, train_scaled};
+use super::{FitConfig, FitError, Fitted, Provenance, evaluate, train_model};
 use crate::detect::features::{FeatureSpec, target};
-use crate::detect::model_file::ModelFile;
 use crate::feed::FeedRow;
 use crate::nn::Samples;
 use crate::nn::Split;
@@ -33,23 +32,14 @@ pub fn fit_pose_model(
         raw.push(&x, &target(r.label.unwrap_or(0)));
     }
     let started = std::time::Instant::now();
-    let Trained {
-        scaling,
-        net,
-        outcome,
-        training,
-    } = train_scaled(
-        &mut raw,
-        &split,
-        cfg,
-        Provenance {
-            source: data_source,
-            sha256: data_sha256,
-            rows: rows.len(),
-        },
-        progress,
+    let provenance = Provenance {
+        source: data_source,
+        sha256: data_sha256,
+        rows: rows.len(),
+    };
+    let (mut model, outcome) = train_model(
+        &mut raw, &split, cfg, provenance, features, kin_model, progress,
     )?;
-    let mut model = ModelFile::new(&cfg.name, &net, scaling, features, kin_model, training);
     for (part, idx) in [
         ("train", &split.train),
         ("val", &split.val),

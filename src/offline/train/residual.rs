@@ -7,12 +7,11 @@
 //! still hold a fault that has just ended are left out. The network thus learns to raise as
 //! soon as the evidence is there, and not before.
 
-use super::{FitConfig, FitError, Fitted, Provenance, Trained, train_scaled};
+use super::{FitConfig, FitError, Fitted, Provenance, train_model};
 use crate::detect::engine::model::residual_features;
 use crate::detect::engine::residual_state::ResidualState;
 use crate::detect::engine::sample::check;
 use crate::detect::features::{FeatureSpec, target};
-use crate::detect::model_file::ModelFile;
 use crate::detect::residual::{NoiseModel, noise_from_rows, threshold::threshold_for};
 use crate::feed::FeedRow;
 use crate::feed::wire::{Stamps, sample_from_row};
@@ -202,23 +201,13 @@ pub fn fit_residual_model(
     }
     let split = Split::random(raw.len(), cfg.split_seed);
     let started = std::time::Instant::now();
-    let Trained {
-        scaling,
-        net,
-        outcome,
-        training,
-    } = train_scaled(
-        &mut raw,
-        &split,
-        cfg,
-        Provenance {
-            source: data_source,
-            sha256: data_sha256,
-            rows: rows.len(),
-        },
-        progress,
-    )?;
-    let mut model = ModelFile::new(&cfg.name, &net, scaling, spec, kin_model, training);
+    let provenance = Provenance {
+        source: data_source,
+        sha256: data_sha256,
+        rows: rows.len(),
+    };
+    let (mut model, outcome) =
+        train_model(&mut raw, &split, cfg, provenance, spec, kin_model, progress)?;
     let eval = |idx: &[usize]| {
         let mut sc = crate::detect::score::Scorer::default();
         let mlp = model.mlp();

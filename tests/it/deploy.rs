@@ -1,6 +1,6 @@
 //! Deployment: the installer into a staging root, `systemd-analyze verify` on every unit, the
 //! daemon unit's security exposure, the sd_notify protocol (READY once the ports are up; watchdog
-//! pings that stop when the processing loop stalls), and `config check`.
+//! pings that follow the processing loop: none while the daemon is stopped), and `config check`.
 
 use std::os::unix::fs::PermissionsExt;
 use std::os::unix::net::UnixDatagram;

@@ -48,7 +48,7 @@ impl VerdictOut {
     /// Publishes the engine's verdict if one is due after `inferences`.
     #[inline]
     pub(super) fn maybe_publish(&mut self, engine: &mut RobotEngine, now: u64) {
-        let inferences = engine.counters().inferences;
+        let inferences = engine.inferences();
         if inferences < self.next_at {
             return;
         }

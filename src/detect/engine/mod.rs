@@ -197,6 +197,12 @@ impl RobotEngine {
         }
     }
 
+    /// Inferences run so far (the one count the hot path reads).
+    #[inline]
+    pub fn inferences(&self) -> u64 {
+        self.counts.inferences
+    }
+
     /// The model.
     pub fn model(&self) -> &InferenceModel {
         &self.model

@@ -1,31 +1,13 @@
 //! Detection thresholds from false-alarm targets: the chi-square(1) quantile of the GLRT
-//! statistic, with a Bonferroni share for the six joints.
-
-/// Complementary error function: Numerical Recipes' `erfcc` (a Chebyshev fit with relative
-/// error below 1.2e-7 everywhere, so tail probabilities keep their digits).
-pub fn erfc(x: f64) -> f64 {
-    let z = x.abs();
-    let t = 1.0 / (1.0 + 0.5 * z);
-    let ans = t
-        * (-z * z - 1.265_512_23
-            + t * (1.000_023_68
-                + t * (0.374_091_96
-                    + t * (0.096_784_18
-                        + t * (-0.186_288_06
-                            + t * (0.278_868_07
-                                + t * (-1.135_203_98
-                                    + t * (1.488_515_87
-                                        + t * (-0.822_152_23 + t * 0.170_872_77)))))))))
-            .exp();
-    if x >= 0.0 { ans } else { 2.0 - ans }
-}
+//! statistic, with a Bonferroni share for the six joints. The tail probability is `libm`'s
+//! complementary error function (the musl routine, correct to the last bits).
 
 /// P(chi-square(1) > x).
 pub fn chi2_1_survival(x: f64) -> f64 {
     if x <= 0.0 {
         1.0
     } else {
-        erfc((x / 2.0).sqrt())
+        libm::erfc((x / 2.0).sqrt())
     }
 }
 
@@ -69,6 +51,11 @@ mod tests {
         ] {
             assert!((chi2_1_survival(x) - p).abs() < 1e-6, "{x}");
             assert!((chi2_1_quantile_upper(p) - x).abs() < 1e-3, "{p}");
+        }
+        // Far tails, against CPython's math.erfc (the thresholds live there): P(X > 30) and
+        // P(X > 50), to 1e-12 relative.
+        for (x, p) in [(30.0, 4.320_463_057_827_492e-8), (50.0, 1.537_459_794_428_035_1e-12)] {
+            assert!((chi2_1_survival(x) / p - 1.0).abs() < 1e-12, "{x}");
         }
         // One false event per 8 h at 250 Hz over six joints.
         let eta = threshold_for(1.0 / 8.0, 250.0);

@@ -54,7 +54,10 @@ mod tests {
         }
         // Far tails, against CPython's math.erfc (the thresholds live there): P(X > 30) and
         // P(X > 50), to 1e-12 relative.
-        for (x, p) in [(30.0, 4.320_463_057_827_492e-8), (50.0, 1.537_459_794_428_035_1e-12)] {
+        for (x, p) in [
+            (30.0, 4.320_463_057_827_492e-8),
+            (50.0, 1.537_459_794_428_035_1e-12),
+        ] {
             assert!((chi2_1_survival(x) / p - 1.0).abs() < 1e-12, "{x}");
         }
         // One false event per 8 h at 250 Hz over six joints.

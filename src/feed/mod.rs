@@ -8,7 +8,7 @@ mod write;
 use std::io::BufRead;
 use std::path::Path;
 
-pub use write::{FeedColumns, FeedWriter};
+pub use write::{FeedColumns, FeedWriter, feed_bytes};
 
 use crate::kin::Joints;
 use crate::util::table::{LineError, TableError, TableReader};

@@ -101,6 +101,16 @@ fn no_negative_zero(v: f64) -> f64 {
     if v.abs() < 5e-7 { 0.0 } else { v }
 }
 
+/// A whole feed written to memory (which cannot fail): `rows` under `meta`'s comment lines.
+pub fn feed_bytes(meta: &FeedMeta, cols: FeedColumns, rows: &[FeedRow]) -> Vec<u8> {
+    let mut w = FeedWriter::new(Vec::with_capacity(rows.len() * 160), meta, cols)
+        .expect("writing to memory");
+    for r in rows {
+        w.write_row(r).expect("writing to memory");
+    }
+    w.finish().expect("writing to memory")
+}
+
 #[cfg(test)]
 mod tests {
     use super::super::{BadRows, Feed, FeedReader};

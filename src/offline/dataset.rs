@@ -11,7 +11,7 @@ use rand::rngs::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use crate::feed::{FeedMeta, FeedRow, FeedWriter};
+use crate::feed::{FeedMeta, FeedRow};
 use crate::kin::rotation::wrap_deg;
 use crate::kin::traj::{Interp, JointMove, PAPER_DURATION_S};
 use crate::kin::{EulerPaper, RobotModel};
@@ -244,16 +244,11 @@ impl DatasetSpec {
     /// The database as feed CSV bytes.
     pub fn to_feed_bytes(&self) -> Result<Vec<u8>, DatasetError> {
         let rows = self.generate()?;
-        let mut w = FeedWriter::new(
-            Vec::with_capacity(rows.len() * 150),
+        Ok(crate::feed::feed_bytes(
             &self.meta(),
             crate::feed::FeedColumns::LABELLED,
-        )
-        .expect("writing to memory");
-        for r in &rows {
-            w.write_row(r).expect("writing to memory");
-        }
-        Ok(w.finish().expect("writing to memory"))
+            &rows,
+        ))
     }
 }
 

@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::feed::{FeedColumns, FeedMeta, FeedRow, FeedWriter};
+use crate::feed::{FeedColumns, FeedMeta, FeedRow};
 use crate::kin::{ModelError, RobotModel};
 use crate::rig::emulator::row_from_frame;
 use crate::rig::emulator::{
@@ -247,12 +247,7 @@ impl EmulatedDatasetSpec {
             joint_times: self.cell.stamp_apart,
             ..FeedColumns::LABELLED
         };
-        let mut w = FeedWriter::new(Vec::with_capacity(rows.len() * 160), &self.meta(), cols)
-            .expect("memory");
-        for r in &rows {
-            w.write_row(r).expect("memory");
-        }
-        Ok(w.finish().expect("memory"))
+        Ok(crate::feed::feed_bytes(&self.meta(), cols, &rows))
     }
 }
 

@@ -13,6 +13,7 @@ mod ipc;
 mod kin;
 mod paper;
 mod produce;
+mod sensor;
 mod study;
 mod train;
 mod watch;
@@ -71,6 +72,9 @@ enum Command {
     /// Shared-memory housekeeping for an installed cell.
     #[command(subcommand)]
     Ipc(ipc::IpcCommand),
+    /// Read a sensor directly, to check it before a producer uses it.
+    #[command(subcommand)]
+    Sensor(sensor::SensorCommand),
 }
 
 /// The parser of a library enumeration's names: `--help` lists them, anything else is refused
@@ -103,6 +107,7 @@ pub fn run() -> ExitCode {
         Command::Config(c) => config::run(c),
         Command::Bench(c) => bench::run(c),
         Command::Ipc(c) => ipc::run(c),
+        Command::Sensor(c) => sensor::run(c),
     };
     match result {
         Ok(code) => code,

@@ -184,3 +184,178 @@ fn the_seeds_of_the_mutations_are_valid() {
     ModelFile::from_json(&shipped("models/residual-w50.json"), "m").unwrap();
     Baseline::from_json(&shipped("tests/data/baseline.json"), "b").unwrap();
 }
+
+/// A pseudo-terminal: the master side to write the "sensor's" bytes into, the slave's path for
+/// the reader, and the slave's descriptor kept open so that the line stays up.
+struct Pty {
+    master: std::fs::File,
+    slave_path: String,
+    _slave: std::fs::File,
+}
+
+fn pty() -> Pty {
+    use std::os::fd::FromRawFd;
+    let (mut master, mut slave) = (0, 0);
+    // SAFETY: openpty writes two descriptors; the name, termios and window size are not asked for.
+    let rc = unsafe {
+        libc::openpty(
+            &mut master,
+            &mut slave,
+            std::ptr::null_mut(),
+            std::ptr::null(),
+            std::ptr::null(),
+        )
+    };
+    assert_eq!(rc, 0, "openpty: {}", std::io::Error::last_os_error());
+    // SAFETY: ttyname on a descriptor just opened; the static buffer is copied out at once.
+    let name = unsafe { std::ffi::CStr::from_ptr(libc::ttyname(slave)) };
+    Pty {
+        slave_path: name.to_string_lossy().into_owned(),
+        // SAFETY: both descriptors are ours alone from here on.
+        master: unsafe { std::fs::File::from_raw_fd(master) },
+        _slave: unsafe { std::fs::File::from_raw_fd(slave) },
+    }
+}
+
+/// The serial-port reader on a pseudo-terminal (what a USB serial adapter looks like to it):
+/// frames of every kind arrive decoded, with noise and a corrupted frame between them counted
+/// and skipped.
+#[test]
+fn the_wt61cl_reader_decodes_frames_arriving_on_a_serial_line() {
+    use jointwatch::rig::sensors::wt61cl_port::Wt61Port;
+    use std::io::Write;
+    let mut line = pty();
+    let mut port = Wt61Port::open(&line.slave_path).unwrap();
+    let sent: Vec<Wt61Frame> = (0..60)
+        .map(|k| {
+            let x = k as f64;
+            match k % 3 {
+                0 => Wt61Frame::Angle {
+                    deg: [x * 2.5 - 70.0, 45.0 - x, 179.0 - 5.0 * x],
+                    temp_c: 24.5,
+                },
+                1 => Wt61Frame::Accel {
+                    g: [0.01 * x, -1.0, 0.5],
+                    temp_c: 24.5,
+                },
+                _ => Wt61Frame::Gyro {
+                    dps: [x, -x, 1000.0 - x],
+                    temp_c: 24.5,
+                },
+            }
+        })
+        .collect();
+    // Line noise first, a stray header byte in it.
+    let mut bytes = vec![0x00, 0x13, 0x55];
+    for (k, f) in sent.iter().enumerate() {
+        let mut b = f.encode();
+        if k == 30 {
+            // A frame hit by line noise: its checksum no longer fits.
+            b[4] ^= 0x20;
+        }
+        bytes.extend_from_slice(&b);
+    }
+    line.master.write_all(&bytes).unwrap();
+    let expected: Vec<Wt61Frame> = sent
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| *k != 30)
+        .map(|(_, f)| Wt61Frame::decode(&f.encode()).unwrap())
+        .collect();
+    let mut got = Vec::new();
+    let waited = std::time::Instant::now();
+    while got.len() < expected.len() {
+        assert!(
+            waited.elapsed() < std::time::Duration::from_secs(60),
+            "{} of {} frames",
+            got.len(),
+            expected.len()
+        );
+        port.poll(|f, t| {
+            assert!(t > 0);
+            got.push(f);
+        })
+        .unwrap();
+    }
+    assert_eq!(got, expected);
+    let c = port.counts();
+    // Bad: the 11 bytes from the stray header on, and the corrupted frame.
+    assert_eq!((c.frames, c.bad_frames), (59, 2), "{c:?}");
+    assert_eq!(c.bytes, bytes.len() as u64);
+    assert!(c.skipped_bytes >= 3, "{c:?}");
+    // A device that is not there is named.
+    let e = Wt61Port::open("/dev/jointwatch-no-such-tty")
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("/dev/jointwatch-no-such-tty") && e.contains("115200 8N1"),
+        "{e}"
+    );
+}
+
+/// `jointwatch sensor wt61cl` on a line that keeps sending (as the sensor does, about 100 Hz):
+/// the frames as JSON, then the counts; a line that stays silent is exit 2 with what to check.
+#[test]
+fn sensor_wt61cl_prints_what_the_line_carries_and_names_a_silent_device() {
+    use std::io::Write;
+    use std::process::{Command, Stdio};
+    let mut line = pty();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_jointwatch"))
+        .args(["sensor", "wt61cl", "--device", &line.slave_path])
+        .args(["--count", "3", "--seconds", "60", "--json"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let angle = Wt61Frame::Angle {
+        deg: [10.0, -20.0, 30.0],
+        temp_c: 25.0,
+    };
+    let waited = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        assert!(
+            waited.elapsed() < std::time::Duration::from_secs(60),
+            "no end"
+        );
+        line.master.write_all(&angle.encode()).unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 4, "{lines:?}");
+    for l in &lines[..3] {
+        assert_eq!(l["type"], "angle");
+        let v: Vec<f64> = serde_json::from_value(l["values"].clone()).unwrap();
+        assert!(
+            (v[0] - 10.0).abs() < 0.01 && (v[1] + 20.0).abs() < 0.01,
+            "{l}"
+        );
+    }
+    assert_eq!(lines[3]["type"], "counts");
+    assert!(lines[3]["frames"].as_u64().unwrap() >= 3, "{}", lines[3]);
+    // Nothing on the line: exit 2 and what to check.
+    let quiet = pty();
+    let out = Command::new(env!("CARGO_BIN_EXE_jointwatch"))
+        .args([
+            "sensor",
+            "wt61cl",
+            "--device",
+            &quiet.slave_path,
+            "--seconds",
+            "0.2",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains(&quiet.slave_path) && e.contains("115200"), "{e}");
+}

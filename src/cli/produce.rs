@@ -66,6 +66,10 @@ pub struct EmulateArgs {
     /// Seed of every noise source and of the random program.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Also send the emulated WT61CL's frames on a serial line: a pseudo-terminal linked at
+    /// this path, for `jointwatch sensor wt61cl --device PATH` or any serial reader.
+    #[arg(long, value_name = "PATH")]
+    serve_wt61cl: Option<std::path::PathBuf>,
     /// Kinematic model of the arm (and convention of the reported joints).
     #[arg(long, default_value = "ur10")]
     model: String,
@@ -175,6 +179,14 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
     let cell = cfg.cell.clone();
     let mut emulator = Emulator::new(cfg, program)?;
     let mut out = PosePublisher::new(&a.ipc.domain()?, &robot)?;
+    let mut imu_line = match &a.serve_wt61cl {
+        Some(path) => {
+            let line = jointwatch::rig::sensors::wt61cl_serve::Wt61Line::open(path)?;
+            tracing::info!(path = %path.display(), "WT61CL frames on a serial line");
+            Some(line)
+        }
+        None => None,
+    };
     tracing::info!(robot = %robot, program = emulator.program_name(), rate_hz = a.rate, faults = a.faults.len(), "emulating");
     let summary = if let Some(path) = &a.record {
         let mut meta = FeedMeta::default();
@@ -211,14 +223,30 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
             a.pace.pacing()?,
             a.duration,
             Some(&mut w),
+            imu_line.as_mut(),
         )
         .with_context(|| format!("--record {}", path.display()))?;
         w.finish()
             .with_context(|| format!("--record {}: recording", path.display()))?;
         s
     } else {
-        run_emulation::<std::io::Sink>(&mut emulator, &mut out, a.pace.pacing()?, a.duration, None)?
+        run_emulation::<std::io::Sink>(
+            &mut emulator,
+            &mut out,
+            a.pace.pacing()?,
+            a.duration,
+            None,
+            imu_line.as_mut(),
+        )?
     };
+    if let Some(line) = &imu_line {
+        eprintln!(
+            "WT61CL line {}: {} frames sent, {} dropped (the line was full: nobody reading)",
+            line.path().display(),
+            line.sent(),
+            line.dropped()
+        );
+    }
     report(summary, robot.as_str(), a.json)
 }
 

@@ -19,6 +19,7 @@ use crate::feed::wire::{Stamps, sample_from_row};
 use crate::feed::{FeedReader, FeedWriter};
 use crate::rig::emulator::{Emulator, OrientationSource};
 use crate::rig::emulator::{row_from_frame, sample_from_frame};
+use crate::rig::sensors::wt61cl_serve::Wt61Line;
 use crate::util::table::TableError;
 
 /// How fast to publish.
@@ -286,13 +287,15 @@ impl PosePublisher {
 }
 
 /// Runs the emulator for `duration_s` (forever when `None`), publishing each frame; with
-/// `record`, also writes every frame (with ground truth) as a feed.
+/// `record`, also writes every frame (with ground truth) as a feed; with `imu_line`, sends the
+/// emulated WT61CL's frames on that serial line as they come.
 pub fn run_emulation<W: std::io::Write>(
     emulator: &mut Emulator,
     out: &mut PosePublisher,
     pacing: Pacing,
     duration_s: Option<f64>,
     mut record: Option<&mut FeedWriter<W>>,
+    mut imu_line: Option<&mut Wt61Line>,
 ) -> Result<ProducerSummary, ProducerError> {
     let start = monotonic_ns();
     let robot_id = out.robot_id();
@@ -329,6 +332,11 @@ pub fn run_emulation<W: std::io::Write>(
         out.send(|seq, now| {
             sample_from_frame(&f, robot_id, seq, stamps, now, orientation, &to_ur)
         })?;
+        if let Some(line) = imu_line.as_deref_mut() {
+            for frame in emulator.imu_bytes() {
+                line.send(frame);
+            }
+        }
         if let Some(w) = record.as_deref_mut() {
             let written = w.write_row(&row_from_frame(&f)).and_then(|()| {
                 let now = monotonic_ns();

@@ -359,3 +359,64 @@ fn sensor_wt61cl_prints_what_the_line_carries_and_names_a_silent_device() {
     let e = String::from_utf8_lossy(&out.stderr);
     assert!(e.contains(&quiet.slave_path) && e.contains("115200"), "{e}");
 }
+
+/// The emulated rig's WT61CL on a serial line (`produce emulate --serve-wt61cl PATH`) read by
+/// the serial reader (`sensor wt61cl --device PATH`): all three frame kinds arrive, the attitude
+/// one within the emulator's range.
+#[test]
+fn the_emulated_wt61cl_serves_its_frames_on_a_serial_line() {
+    use std::process::Command;
+    let cell = crate::pipeline::Cell::new("wt61_serve");
+    let dir = crate::cli::TempDir::new("wt61serve");
+    let link = dir.0.join("wt61cl");
+    let link_s = link.display().to_string();
+    let mut producer = cell.spawn(
+        "producer",
+        &[
+            "produce",
+            "emulate",
+            "--robot",
+            "w1",
+            "--duration",
+            "600",
+            "--serve-wt61cl",
+            &link_s,
+        ],
+    );
+    let waited = std::time::Instant::now();
+    while !link.exists() {
+        assert!(
+            waited.elapsed() < std::time::Duration::from_secs(60),
+            "no {link_s}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_jointwatch"))
+        .args(["sensor", "wt61cl", "--device", &link_s, "--count", "30"])
+        .args(["--seconds", "60", "--json"])
+        .output()
+        .unwrap();
+    producer.stop(std::time::Duration::from_secs(2));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    for kind in ["angle", "accel", "gyro"] {
+        assert!(
+            lines.iter().any(|l| l["type"] == kind),
+            "no {kind}: {lines:?}"
+        );
+    }
+    for l in lines.iter().filter(|l| l["type"] == "angle") {
+        let v: Vec<f64> = serde_json::from_value(l["values"].clone()).unwrap();
+        assert!(v.iter().all(|a| a.abs() <= 180.0), "{l}");
+    }
+    let counts = lines.last().unwrap();
+    assert_eq!(counts["type"], "counts");
+    assert_eq!(counts["bad_frames"], 0, "{counts}");
+}

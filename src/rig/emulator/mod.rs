@@ -20,7 +20,7 @@ pub use program::{Program, ProgramError};
 use crate::kin::{Joints, RobotModel};
 use crate::rig::sensors::imu::{ImuAligner, ImuNoise, RATE_HZ as IMU_RATE_HZ, Wt61Emulator};
 use crate::rig::sensors::optitrack::{OpticalNoise, OpticalTracker};
-use crate::rig::sensors::wt61cl::{Decoder, Wt61Frame};
+use crate::rig::sensors::wt61cl::{Decoder, FRAME_LEN, Wt61Frame};
 
 /// A scheduled joint offset.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -177,11 +177,24 @@ pub struct Emulator {
     aligner: ImuAligner,
     last_imu_angles: Option<[f64; 3]>,
     next_imu_k: u64,
+    /// The WT61CL's frames of the last step, as it sends them.
+    imu_bytes: [[u8; FRAME_LEN]; IMU_FRAMES_PER_STEP],
+    imu_frames: usize,
     rng: ChaCha8Rng,
     k: u64,
 }
 
+/// The most WT61CL frames one camera frame can bring (three kinds per IMU sample, the IMU at
+/// up to four samples per camera frame); more are left out of [`Emulator::imu_bytes`] only.
+const IMU_FRAMES_PER_STEP: usize = 12;
+
 impl Emulator {
+    /// The WT61CL's frames that the last [`Self::next_frame`] produced, the 11 bytes each as
+    /// the sensor sends them (what `--serve-wt61cl` writes to its serial line).
+    pub fn imu_bytes(&self) -> &[[u8; FRAME_LEN]] {
+        &self.imu_bytes[..self.imu_frames]
+    }
+
     /// A fresh run of `program` under `cfg`; fails when the cell's settings do not fit.
     pub fn new(cfg: EmulatorConfig, program: Program) -> Result<Self, CellError> {
         cfg.cell.check()?;
@@ -198,6 +211,8 @@ impl Emulator {
             imu: Wt61Emulator::new(cfg.imu, 37.0),
             decoder: Decoder::default(),
             aligner: ImuAligner::default(),
+            imu_bytes: [[0; FRAME_LEN]; IMU_FRAMES_PER_STEP],
+            imu_frames: 0,
             last_imu_angles: None,
             next_imu_k: 0,
             rng,
@@ -280,6 +295,7 @@ impl Emulator {
         let t_s = self.k as f64 / self.cfg.rate_hz;
         self.k += 1;
         let q_cmd = self.program.at(t_s);
+        self.imu_frames = 0;
         // The instant the pose shows: the joints' instant less the cell's stream delay.
         let t_pose = t_s - 1e-3 * self.cfg.cell.stream_delay_ms;
         let q_pose = match &mut self.pose_program {
@@ -295,6 +311,10 @@ impl Emulator {
             let t_imu = self.next_imu_k as f64 / IMU_RATE_HZ;
             self.next_imu_k += 1;
             for frame in self.imu.frames(t_imu, &flange.rotation, &mut self.rng) {
+                if self.imu_frames < IMU_FRAMES_PER_STEP {
+                    self.imu_bytes[self.imu_frames] = frame;
+                    self.imu_frames += 1;
+                }
                 let last = &mut self.last_imu_angles;
                 self.decoder.feed(&frame, |f| {
                     if let Wt61Frame::Angle { deg, .. } = f {

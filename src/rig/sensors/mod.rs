@@ -5,3 +5,4 @@ pub mod imu;
 pub mod optitrack;
 pub mod wt61cl;
 pub mod wt61cl_port;
+pub mod wt61cl_serve;

@@ -1,5 +1,6 @@
-//! Zero heap allocations per sample in the daemon's steady state, counted by a global
-//! allocator. Its own test binary: the counting allocator must not see other tests.
+//! Zero heap allocations per sample in the daemon's steady state, and per read in the WT61CL
+//! serial reader, counted by a global allocator. Its own test binary: the counting allocator
+//! must not see other tests.
 //!
 //! The daemon runs its real loop (event mode: epoll wake-up, drain, engine, decision; spin
 //! mode: the same without wake-ups) on a thread whose allocations are counted; the producer
@@ -30,6 +31,9 @@ use jointwatch_ipc::{DomainConfig, EventKind, RobotName, flags, services};
 struct Counting;
 
 static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+/// The tests of this binary count one at a time (the counter is global).
+static COUNTED: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 thread_local! {
     static COUNT_HERE: Cell<bool> = const { Cell::new(false) };
@@ -229,6 +233,7 @@ fn run_mode(
 /// it allocates in both, so the 3,000 samples more must add nothing.
 #[test]
 fn steady_state_allocates_nothing_per_sample_and_a_message_costs_one() {
+    let _one_at_a_time = COUNTED.lock().unwrap_or_else(|e| e.into_inner());
     let dir = std::env::temp_dir().join(format!("jw-alloc-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let delayed = delayed_baseline(&dir);
@@ -286,4 +291,65 @@ fn steady_state_allocates_nothing_per_sample_and_a_message_costs_one() {
         b.verdicts - a.verdicts,
         "one allocation per loaned verdict, nothing else"
     );
+}
+
+/// The WT61CL serial reader allocates nothing per read in steady state: frames written into a
+/// pseudo-terminal, read and decoded with the counter on (the runs of the test above take the
+/// same lock, so that the global counter sees one at a time).
+#[test]
+fn the_serial_wt61cl_reader_allocates_nothing_per_read() {
+    use jointwatch::rig::sensors::wt61cl::Wt61Frame;
+    use jointwatch::rig::sensors::wt61cl_port::Wt61Port;
+    use std::io::Write;
+    use std::os::fd::FromRawFd;
+    let _one_at_a_time = COUNTED.lock().unwrap_or_else(|e| e.into_inner());
+    let (mut m, mut s) = (0, 0);
+    // SAFETY: openpty writes two descriptors; nothing else is passed.
+    let rc = unsafe {
+        libc::openpty(
+            &mut m,
+            &mut s,
+            std::ptr::null_mut(),
+            std::ptr::null(),
+            std::ptr::null(),
+        )
+    };
+    assert_eq!(rc, 0);
+    // SAFETY: ttyname on a descriptor just opened, copied out at once; the descriptors are ours.
+    let path = unsafe { std::ffi::CStr::from_ptr(libc::ttyname(s)) }
+        .to_string_lossy()
+        .into_owned();
+    let (mut master, _slave) =
+        unsafe { (std::fs::File::from_raw_fd(m), std::fs::File::from_raw_fd(s)) };
+    let mut port = Wt61Port::open(&path).unwrap();
+    let frame = Wt61Frame::Angle {
+        deg: [1.0, 2.0, 3.0],
+        temp_c: 20.0,
+    }
+    .encode();
+    let mut got = 0u64;
+    let read_all = |port: &mut Wt61Port, n: u64, got: &mut u64| {
+        let target = *got + n;
+        while *got < target {
+            port.poll(|_, _| *got += 1).unwrap();
+        }
+    };
+    // Warm-up: the first reads, outside the count.
+    for _ in 0..20 {
+        master.write_all(&frame).unwrap();
+    }
+    read_all(&mut port, 20, &mut got);
+    COUNT_HERE.with(|c| c.set(true));
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    for _ in 0..50 {
+        for _ in 0..10 {
+            master.write_all(&frame).unwrap();
+        }
+        read_all(&mut port, 10, &mut got);
+    }
+    let allocs = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    COUNT_HERE.with(|c| c.set(false));
+    println!("serial reader: {allocs} heap allocations for 500 frames");
+    assert_eq!(allocs, 0, "{allocs} allocations reading 500 frames");
+    assert_eq!(port.counts().frames, 520);
 }

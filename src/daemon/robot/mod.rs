@@ -66,14 +66,19 @@ impl RobotPorts {
         verdict_every: u64,
     ) -> Result<Self, IpcError> {
         let taken = || served(name);
+        // The outputs first, the pose subscriber last: a robot whose pose service has the
+        // daemon's subscriber is fully served (what producers and tests wait for).
+        let faults = FaultOut::open(node, name, taken)?;
+        let verdicts = match verdict_every {
+            0 => None,
+            every => Some(VerdictOut::open(node, name, every, taken)?),
+        };
+        let status = StatusOut::open(node, name, &engine, status_interval_ms, taken)?;
         Ok(RobotPorts {
             input: PoseIn::open(node, name)?,
-            faults: FaultOut::open(node, name, taken)?,
-            verdicts: match verdict_every {
-                0 => None,
-                every => Some(VerdictOut::open(node, name, every, taken)?),
-            },
-            status: StatusOut::open(node, name, &engine, status_interval_ms, taken)?,
+            faults,
+            verdicts,
+            status,
             engine,
             hist: Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds"),
             last_sample_ns: 0,

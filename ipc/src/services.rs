@@ -190,19 +190,22 @@ pub fn pose<S: iceoryx2::service::Service>(
     })
 }
 
-/// Opens (or creates) the fault-event channel of a robot.
-pub fn fault<S: iceoryx2::service::Service>(
+/// A daemon output channel: one publisher, safe overflow, `buffer` samples per subscriber,
+/// the newest `history` kept for late joiners.
+fn daemon_output<S: iceoryx2::service::Service, T: core::fmt::Debug + ZeroCopySend + 'static>(
     node: &Node<S>,
-    robot: &RobotName,
-) -> Result<Channel<S, FaultEvent>, IpcError> {
-    let name = fault_name(robot);
+    name: String,
+    buffer: usize,
+    history: usize,
+    subscribers: usize,
+) -> Result<Channel<S, T>, IpcError> {
     let data = node
         .service_builder(&service_name(&name)?)
-        .publish_subscribe::<FaultEvent>()
+        .publish_subscribe::<T>()
         .enable_safe_overflow(true)
-        .subscriber_max_buffer_size(qos::FAULT_BUFFER)
-        .history_size(0)
-        .max_subscribers(qos::FAULT_MAX_SUBSCRIBERS)
+        .subscriber_max_buffer_size(buffer)
+        .history_size(history)
+        .max_subscribers(subscribers)
         .max_publishers(1)
         .max_nodes(qos::MAX_NODES)
         .open_or_create()
@@ -212,6 +215,20 @@ pub fn fault<S: iceoryx2::service::Service>(
         wakeup: wakeup(node, &name)?,
         name,
     })
+}
+
+/// Opens (or creates) the fault-event channel of a robot.
+pub fn fault<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    robot: &RobotName,
+) -> Result<Channel<S, FaultEvent>, IpcError> {
+    daemon_output(
+        node,
+        fault_name(robot),
+        qos::FAULT_BUFFER,
+        0,
+        qos::FAULT_MAX_SUBSCRIBERS,
+    )
 }
 
 /// Opens (or creates) the status channel of a robot.
@@ -219,23 +236,13 @@ pub fn status<S: iceoryx2::service::Service>(
     node: &Node<S>,
     robot: &RobotName,
 ) -> Result<Channel<S, Status>, IpcError> {
-    let name = status_name(robot);
-    let data = node
-        .service_builder(&service_name(&name)?)
-        .publish_subscribe::<Status>()
-        .enable_safe_overflow(true)
-        .subscriber_max_buffer_size(qos::STATUS_BUFFER)
-        .history_size(1)
-        .max_subscribers(qos::STATUS_MAX_SUBSCRIBERS)
-        .max_publishers(1)
-        .max_nodes(qos::MAX_NODES)
-        .open_or_create()
-        .map_err(|e| IpcError::iceoryx("open service", &name, e))?;
-    Ok(Channel {
-        data,
-        wakeup: wakeup(node, &name)?,
-        name,
-    })
+    daemon_output(
+        node,
+        status_name(robot),
+        qos::STATUS_BUFFER,
+        1,
+        qos::STATUS_MAX_SUBSCRIBERS,
+    )
 }
 
 /// Opens (or creates) the verdict channel of a robot.
@@ -243,21 +250,11 @@ pub fn verdict<S: iceoryx2::service::Service>(
     node: &Node<S>,
     robot: &RobotName,
 ) -> Result<Channel<S, Verdict>, IpcError> {
-    let name = verdict_name(robot);
-    let data = node
-        .service_builder(&service_name(&name)?)
-        .publish_subscribe::<Verdict>()
-        .enable_safe_overflow(true)
-        .subscriber_max_buffer_size(qos::VERDICT_BUFFER)
-        .history_size(0)
-        .max_subscribers(qos::VERDICT_MAX_SUBSCRIBERS)
-        .max_publishers(1)
-        .max_nodes(qos::MAX_NODES)
-        .open_or_create()
-        .map_err(|e| IpcError::iceoryx("open service", &name, e))?;
-    Ok(Channel {
-        data,
-        wakeup: wakeup(node, &name)?,
-        name,
-    })
+    daemon_output(
+        node,
+        verdict_name(robot),
+        qos::VERDICT_BUFFER,
+        0,
+        qos::VERDICT_MAX_SUBSCRIBERS,
+    )
 }

@@ -185,6 +185,19 @@ fn the_seeds_of_the_mutations_are_valid() {
     Baseline::from_json(&shipped("tests/data/baseline.json"), "b").unwrap();
 }
 
+/// The JSON lines a successful run printed.
+fn json_output(out: &std::process::Output) -> Vec<serde_json::Value> {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
 /// A pseudo-terminal: the master side to write the "sensor's" bytes into, the slave's path for
 /// the reader, and the slave's descriptor kept open so that the line stays up.
 struct Pty {
@@ -322,15 +335,7 @@ fn sensor_wt61cl_prints_what_the_line_carries_and_names_a_silent_device() {
         std::thread::sleep(std::time::Duration::from_millis(10));
     }
     let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let lines = json_output(&out);
     assert_eq!(lines.len(), 4, "{lines:?}");
     for l in &lines[..3] {
         assert_eq!(l["type"], "angle");
@@ -397,15 +402,7 @@ fn the_emulated_wt61cl_serves_its_frames_on_a_serial_line() {
         .output()
         .unwrap();
     producer.stop(std::time::Duration::from_secs(2));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let lines = json_output(&out);
     for kind in ["angle", "accel", "gyro"] {
         assert!(
             lines.iter().any(|l| l["type"] == kind),

@@ -5,5 +5,7 @@
 //! Uses `kin`, `feed` and `util`; the detection layer does not see it.
 
 pub mod emulator;
+pub mod natnet;
 pub mod producer;
+pub mod rtde;
 pub mod sensors;

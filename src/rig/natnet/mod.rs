@@ -1,0 +1,10 @@
+//! OptiTrack NatNet (Motive's streaming protocol): the wire format ([`packet`]), the client
+//! the live producer reads a rigid body with ([`client`]), the axes and units of Motive's
+//! frame against the cell's ([`axes`]), and the emulated Motive's server ([`server`]).
+
+pub mod axes;
+pub mod client;
+pub mod packet;
+pub mod server;
+
+pub use packet::{BodyFrame, FrameError, ServerInfo, Version};

@@ -1,0 +1,442 @@
+//! An emulated UR controller's RTDE server: accepts any number of clients, answers the
+//! protocol-version, controller-version, output set-up, start and pause requests as a UR
+//! e-Series controller does (unknown outputs come back `NOT_FOUND`, input set-ups are
+//! refused), and streams each started client's recipe at its frequency on the controller's
+//! clock: seconds since the controller started, which runs [`CLOCK_DRIFT_PPM`] fast against
+//! CLOCK_MONOTONIC so that a client must track drift as it would on a real cell.
+//!
+//! The joints come from a source the caller gives (the emulator's motion program), evaluated
+//! at each package's own instant. Each client is served by its own thread, which never
+//! blocks the emulation. This is the emulator's side, not the hot path.
+
+use std::io::{ErrorKind, Read, Write};
+use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use jointwatch_ipc::time::monotonic_ns;
+
+use super::packet::{
+    ControllerState, Framed, Kind, MAX_FREQUENCY_HZ, MAX_PACKET, PROTOCOL_VERSION, Writer, frame,
+};
+
+/// The controller's version the emulated one reports (an e-Series, software 5.12).
+pub const CONTROLLER_VERSION: [u32; 4] = [5, 12, 0, 1_101_534];
+/// How long the emulated controller had been up when the emulation started, s.
+pub const UPTIME_AT_START_S: f64 = 8_143.25;
+/// How fast the controller's clock runs against CLOCK_MONOTONIC, parts per million.
+pub const CLOCK_DRIFT_PPM: f64 = 40.0;
+
+/// What the emulated arm reports at an instant: joints (rad, rad/s) and modes; the server
+/// fills in the timestamp.
+pub type StateSource = Box<dyn FnMut(f64) -> ControllerState + Send>;
+
+/// The outputs the emulated controller offers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Output {
+    Timestamp,
+    ActualQ,
+    ActualQd,
+    TargetQ,
+    TargetQd,
+    RobotMode,
+    SafetyMode,
+    RuntimeState,
+    RobotStatusBits,
+    SafetyStatusBits,
+    SpeedScaling,
+}
+
+impl Output {
+    fn of(name: &str) -> Option<Output> {
+        Some(match name {
+            "timestamp" => Output::Timestamp,
+            "actual_q" => Output::ActualQ,
+            "actual_qd" => Output::ActualQd,
+            "target_q" => Output::TargetQ,
+            "target_qd" => Output::TargetQd,
+            "robot_mode" => Output::RobotMode,
+            "safety_mode" => Output::SafetyMode,
+            "runtime_state" => Output::RuntimeState,
+            "robot_status_bits" => Output::RobotStatusBits,
+            "safety_status_bits" => Output::SafetyStatusBits,
+            "speed_scaling" | "target_speed_fraction" => Output::SpeedScaling,
+            _ => return None,
+        })
+    }
+
+    fn type_name(self) -> &'static str {
+        match self {
+            Output::Timestamp | Output::SpeedScaling => "DOUBLE",
+            Output::ActualQ | Output::ActualQd | Output::TargetQ | Output::TargetQd => "VECTOR6D",
+            Output::RobotMode | Output::SafetyMode => "INT32",
+            Output::RuntimeState | Output::RobotStatusBits | Output::SafetyStatusBits => "UINT32",
+        }
+    }
+
+    fn encode(self, s: &ControllerState, w: &mut Writer) {
+        match self {
+            Output::Timestamp => {
+                w.f64(s.timestamp_s);
+            }
+            Output::ActualQ | Output::TargetQ => s.q_rad.iter().for_each(|v| {
+                w.f64(*v);
+            }),
+            Output::ActualQd | Output::TargetQd => s.qd_rad_s.iter().for_each(|v| {
+                w.f64(*v);
+            }),
+            Output::RobotMode => {
+                w.u32(s.robot_mode as u32);
+            }
+            Output::SafetyMode => {
+                w.u32(s.safety_mode as u32);
+            }
+            Output::RuntimeState => {
+                w.u32(s.runtime_state);
+            }
+            // Power on, program running.
+            Output::RobotStatusBits => {
+                w.u32(0b11);
+            }
+            // Normal mode.
+            Output::SafetyStatusBits => {
+                w.u32(1);
+            }
+            Output::SpeedScaling => {
+                w.f64(1.0);
+            }
+        }
+    }
+}
+
+/// The controller's clock at CLOCK_MONOTONIC `t_ns`, for an emulation started at `epoch_ns`.
+pub fn controller_time_s(epoch_ns: u64, t_ns: u64) -> f64 {
+    let t = (t_ns as f64 - epoch_ns as f64) * 1e-9;
+    UPTIME_AT_START_S + t * (1.0 + CLOCK_DRIFT_PPM * 1e-6)
+}
+
+/// A running emulated RTDE server.
+pub struct RtdeServer {
+    addr: SocketAddr,
+    stop: Arc<AtomicBool>,
+    sent: Arc<AtomicU64>,
+    clients: Arc<AtomicU64>,
+    accept: Option<JoinHandle<()>>,
+}
+
+impl RtdeServer {
+    /// Listens on `addr` (port 0 picks one); each client's joints come from a fresh
+    /// `make_source()`, evaluated at seconds since `epoch_ns` (CLOCK_MONOTONIC).
+    pub fn spawn(
+        addr: &str,
+        epoch_ns: u64,
+        make_source: impl Fn() -> StateSource + Send + 'static,
+    ) -> std::io::Result<Self> {
+        let listener = TcpListener::bind(addr)?;
+        listener.set_nonblocking(true)?;
+        let addr = listener.local_addr()?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let sent = Arc::new(AtomicU64::new(0));
+        let clients = Arc::new(AtomicU64::new(0));
+        let (s, n, c) = (stop.clone(), sent.clone(), clients.clone());
+        let accept = std::thread::Builder::new()
+            .name("rtde-accept".into())
+            .spawn(move || {
+                let mut threads = Vec::new();
+                while !s.load(Ordering::Relaxed) {
+                    match listener.accept() {
+                        Ok((stream, peer)) => {
+                            c.fetch_add(1, Ordering::Relaxed);
+                            tracing::info!(%peer, "RTDE client connected");
+                            let (s, n, source) = (s.clone(), n.clone(), make_source());
+                            threads.push(std::thread::spawn(move || {
+                                let mut session = Session::new(stream, epoch_ns, source, s, n);
+                                if let Err(e) = session.run() {
+                                    tracing::info!(%peer, "RTDE client gone: {e}");
+                                }
+                            }));
+                        }
+                        Err(e) if e.kind() == ErrorKind::WouldBlock => {
+                            std::thread::sleep(Duration::from_millis(5))
+                        }
+                        Err(e) => {
+                            tracing::warn!("RTDE server: accept failed: {e}");
+                            std::thread::sleep(Duration::from_millis(50))
+                        }
+                    }
+                }
+                for t in threads {
+                    let _ = t.join();
+                }
+            })?;
+        Ok(RtdeServer {
+            addr,
+            stop,
+            sent,
+            clients,
+            accept: Some(accept),
+        })
+    }
+
+    /// The address it listens on.
+    pub fn local_addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// Data packages sent so far, to all clients.
+    pub fn sent(&self) -> u64 {
+        self.sent.load(Ordering::Relaxed)
+    }
+
+    /// Clients that connected so far.
+    pub fn clients(&self) -> u64 {
+        self.clients.load(Ordering::Relaxed)
+    }
+}
+
+impl Drop for RtdeServer {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.accept.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// One client's connection.
+struct Session {
+    stream: TcpStream,
+    epoch_ns: u64,
+    source: StateSource,
+    stop: Arc<AtomicBool>,
+    sent: Arc<AtomicU64>,
+    buf: Vec<u8>,
+    w: Writer,
+    recipe: Vec<Output>,
+    frequency_hz: f64,
+    streaming: bool,
+    next_tick: u64,
+}
+
+impl Session {
+    fn new(
+        stream: TcpStream,
+        epoch_ns: u64,
+        source: StateSource,
+        stop: Arc<AtomicBool>,
+        sent: Arc<AtomicU64>,
+    ) -> Self {
+        let _ = stream.set_nodelay(true);
+        Session {
+            stream,
+            epoch_ns,
+            source,
+            stop,
+            sent,
+            buf: Vec::with_capacity(2 * MAX_PACKET),
+            w: Writer::default(),
+            recipe: Vec::new(),
+            frequency_hz: MAX_FREQUENCY_HZ,
+            streaming: false,
+            next_tick: 0,
+        }
+    }
+
+    fn run(&mut self) -> std::io::Result<()> {
+        let mut chunk = [0u8; 1024];
+        while !self.stop.load(Ordering::Relaxed) {
+            let wait = if self.streaming {
+                let due = self.tick_time_ns(self.next_tick);
+                Duration::from_nanos(due.saturating_sub(monotonic_ns()))
+            } else {
+                Duration::from_millis(50)
+            };
+            if !wait.is_zero() {
+                self.stream.set_read_timeout(Some(wait))?;
+                match self.stream.read(&mut chunk) {
+                    Ok(0) => return Err(ErrorKind::UnexpectedEof.into()),
+                    Ok(n) => {
+                        self.buf.extend_from_slice(&chunk[..n]);
+                        self.requests()?;
+                        continue;
+                    }
+                    Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {}
+                    Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+                    Err(e) => return Err(e),
+                }
+            }
+            if self.streaming && monotonic_ns() >= self.tick_time_ns(self.next_tick) {
+                self.send_data()?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The CLOCK_MONOTONIC instant of output tick `k` (the controller's clock runs fast, so
+    /// its ticks come a little early on the PC's).
+    fn tick_time_ns(&self, k: u64) -> u64 {
+        let t = k as f64 / self.frequency_hz / (1.0 + CLOCK_DRIFT_PPM * 1e-6);
+        self.epoch_ns + (t * 1e9) as u64
+    }
+
+    fn send_data(&mut self) -> std::io::Result<()> {
+        let t_ns = self.tick_time_ns(self.next_tick);
+        self.next_tick += 1;
+        let t_s = (t_ns - self.epoch_ns) as f64 * 1e-9;
+        let mut s = (self.source)(t_s);
+        s.timestamp_s = controller_time_s(self.epoch_ns, t_ns);
+        self.w.start(Kind::DataPackage).u8(1);
+        for o in &self.recipe {
+            o.encode(&s, &mut self.w);
+        }
+        self.stream.write_all(self.w.finish())?;
+        self.sent.fetch_add(1, Ordering::Relaxed);
+        Ok(())
+    }
+
+    fn requests(&mut self) -> std::io::Result<()> {
+        loop {
+            let (kind, payload, len) = match frame(&self.buf) {
+                Framed::Partial => return Ok(()),
+                Framed::Corrupt(size) => {
+                    return Err(std::io::Error::new(
+                        ErrorKind::InvalidData,
+                        format!("corrupt request: size {size}"),
+                    ));
+                }
+                Framed::Packet { kind, payload, len } => (kind, payload.to_vec(), len),
+            };
+            self.buf.drain(..len);
+            self.answer(kind, &payload)?;
+        }
+    }
+
+    fn answer(&mut self, kind: u8, p: &[u8]) -> std::io::Result<()> {
+        let reply: &[u8] = match Kind::of(kind) {
+            Some(Kind::RequestProtocolVersion) => {
+                let v = p.get(..2).map(|b| u16::from_be_bytes([b[0], b[1]]));
+                let ok = v == Some(PROTOCOL_VERSION);
+                self.w
+                    .start(Kind::RequestProtocolVersion)
+                    .u8(ok as u8)
+                    .finish()
+            }
+            Some(Kind::GetUrControlVersion) => {
+                self.w.start(Kind::GetUrControlVersion);
+                for v in CONTROLLER_VERSION {
+                    self.w.u32(v);
+                }
+                self.w.finish()
+            }
+            Some(Kind::SetupOutputs) => {
+                let freq = p
+                    .get(..8)
+                    .map(|b| f64::from_be_bytes(b.try_into().unwrap()));
+                let names = String::from_utf8_lossy(p.get(8..).unwrap_or(&[])).into_owned();
+                let outputs: Vec<Option<Output>> = names.split(',').map(Output::of).collect();
+                let types: Vec<&str> = outputs
+                    .iter()
+                    .map(|o| o.map_or("NOT_FOUND", Output::type_name))
+                    .collect();
+                let ok = freq.is_some_and(|f| f > 0.0 && f <= MAX_FREQUENCY_HZ)
+                    && outputs.iter().all(Option::is_some);
+                if ok {
+                    self.frequency_hz = freq.unwrap_or(MAX_FREQUENCY_HZ);
+                    self.recipe = outputs.into_iter().flatten().collect();
+                }
+                self.w
+                    .start(Kind::SetupOutputs)
+                    .u8(ok as u8)
+                    .bytes(types.join(",").as_bytes())
+                    .finish()
+            }
+            Some(Kind::SetupInputs) => self
+                .w
+                .start(Kind::SetupInputs)
+                .u8(0)
+                .bytes(b"IN_USE")
+                .finish(),
+            Some(Kind::Start) => {
+                let ok = !self.recipe.is_empty();
+                if ok && !self.streaming {
+                    self.streaming = true;
+                    // The next whole tick of the controller's output clock.
+                    let t = (monotonic_ns().saturating_sub(self.epoch_ns)) as f64 * 1e-9;
+                    self.next_tick =
+                        (t * (1.0 + CLOCK_DRIFT_PPM * 1e-6) * self.frequency_hz).ceil() as u64;
+                }
+                self.w.start(Kind::Start).u8(ok as u8).finish()
+            }
+            Some(Kind::Pause) => {
+                self.streaming = false;
+                self.w.start(Kind::Pause).u8(1).finish()
+            }
+            Some(Kind::TextMessage) => return Ok(()),
+            _ => self
+                .w
+                .start(Kind::TextMessage)
+                .text(&format!("unknown package type {kind}"), "RTDE", 1)
+                .finish(),
+        };
+        self.stream.write_all(reply)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rig::rtde::client::{RtdeClient, RtdeError};
+
+    fn source() -> StateSource {
+        Box::new(|t| ControllerState {
+            q_rad: [t, -t, 0.5, 0.0, 1.0, 2.0],
+            robot_mode: 7,
+            safety_mode: 1,
+            runtime_state: 2,
+            ..ControllerState::default()
+        })
+    }
+
+    #[test]
+    fn our_client_streams_the_recipe_from_the_emulated_controller() {
+        let epoch = monotonic_ns();
+        let server = RtdeServer::spawn("127.0.0.1:0", epoch, source).unwrap();
+        let addr = server.local_addr().to_string();
+        let mut c = RtdeClient::connect(&addr, 500.0, Duration::from_secs(5)).unwrap();
+        assert_eq!(c.controller_version(), CONTROLLER_VERSION);
+        let mut got: Vec<(ControllerState, u64)> = Vec::new();
+        while got.len() < 50 {
+            c.poll(|s, t| got.push((*s, t))).unwrap();
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        for w in got.windows(2) {
+            let dt = w[1].0.timestamp_s - w[0].0.timestamp_s;
+            // One tick of the controller's 500 Hz clock apart, consecutive.
+            assert!((dt - 0.002).abs() < 1e-9, "{dt}");
+        }
+        for (s, arrival) in &got {
+            assert!(s.is_running());
+            // The joints are the source's at the package's instant on the PC's clock, which
+            // the controller's clock reads ahead of by its uptime and drift.
+            let t = (s.timestamp_s - UPTIME_AT_START_S) / (1.0 + CLOCK_DRIFT_PPM * 1e-6);
+            assert!((s.q_rad[0] - t).abs() < 1e-6, "{} vs {t}", s.q_rad[0]);
+            assert!(*arrival >= epoch + (t * 1e9) as u64);
+        }
+        assert_eq!(c.counts().data as usize, got.len());
+        assert_eq!(server.clients(), 1);
+    }
+
+    #[test]
+    fn a_controller_that_is_not_there_is_an_error_naming_it() {
+        let l = TcpListener::bind("127.0.0.1:0").unwrap();
+        let addr = l.local_addr().unwrap().to_string();
+        drop(l);
+        let e = RtdeClient::connect(&addr, 500.0, Duration::from_secs(2))
+            .err()
+            .unwrap();
+        assert!(matches!(e, RtdeError::Connect { .. }), "{e}");
+        assert!(e.to_string().contains(&addr), "{e}");
+    }
+}

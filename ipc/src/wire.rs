@@ -17,6 +17,18 @@ pub mod flags {
     /// session (one past the last one's), so that the daemon counts those it never received
     /// as lost; the daemon confirms it with a [`crate::EventKind::SessionEnded`] event.
     pub const SESSION_END: u32 = 1 << 4;
+    /// The pose was not measured: the rigid body lost tracking. The pose fields hold nothing.
+    pub const POSE_UNTRACKED: u32 = 1 << 5;
+    /// No joints could be paired with the pose: the controller is silent, or its stream has a
+    /// gap around the pose's instant.
+    pub const JOINTS_STALE: u32 = 1 << 6;
+    /// The controller reports the arm not running (not in running mode, or a protective or
+    /// emergency stop): it may not be where its joints say.
+    pub const ARM_NOT_RUNNING: u32 = 1 << 7;
+    /// Any of these says the cell cannot be measured right now: the daemon counts such a
+    /// sample, never scores it, and does not take it as a sign of life (so that a cell that
+    /// stays unmeasurable goes stale, never faulty).
+    pub const NOT_MEASURABLE: u32 = POSE_UNTRACKED | JOINTS_STALE | ARM_NOT_RUNNING;
 }
 
 /// One measured end pose of one robot, in the robot base frame, with the joint angles the

@@ -32,6 +32,10 @@ pub struct DemoArgs {
     /// network, paper trajectory only), or a model file.
     #[arg(long, default_value = jointwatch::detect::registry::DEFAULT_MODEL)]
     model: String,
+    /// Run the chain a real cell runs: the emulator serves NatNet and RTDE on loopback (an
+    /// emulated Motive and UR controller) and `produce live` reads them and publishes.
+    #[arg(long, conflicts_with = "forever")]
+    live: bool,
 }
 
 const ONSET_S: f64 = 5.0;
@@ -128,6 +132,61 @@ pub fn run(a: DemoArgs) -> Result<ExitCode> {
             }
         }
     });
+    // With --live: the emulator serves the rig's protocols and publishes nothing; the producer
+    // the daemon hears is `produce live`, reading them.
+    let _emulator = if a.live {
+        let (natnet, rtde) = (free_port("udp")?, free_port("tcp")?);
+        let mut em_args = producer_args.clone();
+        em_args.extend([
+            "--serve-natnet".into(),
+            format!("127.0.0.1:{natnet}"),
+            "--serve-rtde".into(),
+            format!("127.0.0.1:{rtde}"),
+        ]);
+        // The emulator outlives the live producer by a second, so that it ends first.
+        if let Some(i) = em_args.iter().position(|x| x == "--duration") {
+            em_args[i + 1] = (RUN_S + 1.0).to_string();
+        }
+        let mut em_cmd = Command::new(&exe);
+        em_cmd
+            .args(&em_args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        quiet(&mut em_cmd);
+        let mut em = ChildGuard::spawn("emulator", &mut em_cmd)?;
+        let err = em.child_mut().stderr.take().context("emulator stderr")?;
+        let mut lines = BufReader::new(err).lines();
+        let mut served = 0;
+        while served < 2 {
+            match lines.next() {
+                Some(Ok(l)) if l.contains(" served at ") => served += 1,
+                Some(Ok(_)) => {}
+                _ => bail!("the emulator ended before serving NatNet and RTDE"),
+            }
+        }
+        std::thread::spawn(move || lines.for_each(drop));
+        println!(
+            "  the emulator serves NatNet at 127.0.0.1:{natnet} and RTDE at 127.0.0.1:{rtde}; produce live reads them"
+        );
+        producer_args = vec![
+            "produce".into(),
+            "live".into(),
+            "--robot".into(),
+            robot.into(),
+            "--natnet".into(),
+            format!("127.0.0.1:{natnet}"),
+            "--rigid-body".into(),
+            "tool".into(),
+            "--rtde".into(),
+            format!("127.0.0.1:{rtde}"),
+            "--duration".into(),
+            RUN_S.to_string(),
+            "--json".into(),
+        ];
+        Some(em)
+    } else {
+        None
+    };
     let mut prod_cmd = Command::new(&exe);
     prod_cmd.args(&producer_args).stdout(Stdio::piped());
     quiet(&mut prod_cmd);
@@ -206,6 +265,18 @@ pub fn run(a: DemoArgs) -> Result<ExitCode> {
         );
         Ok(ExitCode::from(1))
     }
+}
+
+/// A loopback port free now (the emulator binds it a moment later).
+fn free_port(kind: &str) -> Result<u16> {
+    Ok(match kind {
+        "udp" => std::net::UdpSocket::bind("127.0.0.1:0")?
+            .local_addr()?
+            .port(),
+        _ => std::net::TcpListener::bind("127.0.0.1:0")?
+            .local_addr()?
+            .port(),
+    })
 }
 
 fn show_event(

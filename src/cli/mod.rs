@@ -11,6 +11,7 @@ mod diagnose;
 mod eval;
 mod ipc;
 mod kin;
+mod live;
 mod paper;
 mod produce;
 mod sensor;

@@ -1,5 +1,6 @@
-//! `jointwatch produce emulate|replay`: publishes pose samples of one robot over iceoryx2, from
-//! the emulated rig or from a recorded feed.
+//! `jointwatch produce emulate|replay|live`: publishes pose samples of one robot over iceoryx2,
+//! from the emulated rig (which can also serve the rig's own protocols), from a recorded feed,
+//! or from a real cell's NatNet, RTDE and serial streams.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -10,11 +11,15 @@ use jointwatch::feed::{FeedColumns, FeedMeta, FeedReader, FeedWriter};
 use jointwatch::kin::RobotModel;
 use jointwatch::offline::emulated_dataset::ProgramSpec;
 use jointwatch::rig::emulator::{Emulator, EmulatorConfig, FaultSpec, OrientationSource};
+use jointwatch::rig::natnet::axes::MotiveAxes;
+use jointwatch::rig::natnet::server::{NatNetServe, NatNetServer};
 use jointwatch::rig::producer::{
-    Delivery, Pacing, PosePublisher, ProducerSummary, run_emulation, run_replay,
+    Delivery, NoSink, Pacing, PosePublisher, ProducerSummary, SampleSink, run_emulation, run_replay,
 };
+use jointwatch::rig::rtde::RtdeServer;
 use jointwatch::rig::sensors::imu::ImuNoise;
 use jointwatch::rig::sensors::optitrack::OpticalNoise;
+use jointwatch::rig::served::Served;
 use jointwatch_ipc::RobotName;
 
 use super::IpcArgs;
@@ -25,6 +30,10 @@ pub enum ProduceCommand {
     Emulate(Box<EmulateArgs>),
     /// Replay a recorded feed CSV.
     Replay(ReplayArgs),
+    /// Read a real cell (or an emulated one serving its protocols): the tool's rigid body from
+    /// OptiTrack Motive over NatNet, the joints from the UR controller over RTDE, optionally the
+    /// WT61CL on its serial port; pair them on one clock and publish.
+    Live(Box<super::live::LiveArgs>),
 }
 
 #[derive(Debug, Args)]
@@ -70,6 +79,26 @@ pub struct EmulateArgs {
     /// this path, for `jointwatch sensor wt61cl --device PATH` or any serial reader.
     #[arg(long, value_name = "PATH")]
     serve_wt61cl: Option<std::path::PathBuf>,
+    /// Serve NatNet as an emulated Motive with its command port at ADDR (e.g.
+    /// 127.0.0.1:1510): frames to every client that connects (unicast).
+    #[arg(long, value_name = "ADDR")]
+    serve_natnet: Option<std::net::SocketAddr>,
+    /// With --serve-natnet, also send the frames to this multicast group and data port.
+    #[arg(long, value_name = "GROUP:PORT", num_args = 0..=1, default_missing_value = "239.255.42.99:1511")]
+    natnet_multicast: Option<std::net::SocketAddrV4>,
+    /// The NatNet bitstream version served (3.0, 3.1, 4.0, 4.1).
+    #[arg(long, default_value = "4.1")]
+    natnet_version: jointwatch::rig::natnet::Version,
+    /// The rigid body the emulated Motive streams: NAME:ID.
+    #[arg(long, default_value = "tool:1", value_name = "NAME:ID")]
+    natnet_body: String,
+    /// Serve RTDE as an emulated UR e-Series controller at ADDR (e.g. 127.0.0.1:30004).
+    #[arg(long, value_name = "ADDR")]
+    serve_rtde: Option<String>,
+    /// With --serve-natnet or --serve-rtde, publish on iceoryx2 as well (by default a serving
+    /// emulator leaves the robot's pose service to the live producer that reads it).
+    #[arg(long)]
+    also_publish: bool,
     /// Kinematic model of the arm (and convention of the reported joints).
     #[arg(long, default_value = "ur10")]
     model: String,
@@ -121,6 +150,7 @@ pub fn run(c: ProduceCommand) -> Result<ExitCode> {
     match c {
         ProduceCommand::Emulate(a) => emulate(*a),
         ProduceCommand::Replay(a) => replay(a),
+        ProduceCommand::Live(a) => super::live::run(*a),
     }
 }
 
@@ -178,16 +208,92 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
     };
     let cell = cfg.cell.clone();
     let mut emulator = Emulator::new(cfg, program)?;
-    let mut out = PosePublisher::new(&a.ipc.domain()?, &robot)?;
-    let mut imu_line = match &a.serve_wt61cl {
-        Some(path) => {
-            let line = jointwatch::rig::sensors::wt61cl_serve::Wt61Line::open(path)?;
-            tracing::info!(path = %path.display(), "WT61CL frames on a serial line");
-            Some(line)
+    let serving = a.serve_natnet.is_some() || a.serve_rtde.is_some();
+    if serving && a.pace.pacing()? != Pacing::Speed(1.0) {
+        bail!(
+            "--serve-natnet and --serve-rtde run in real time: --speed and --max-rate do not apply"
+        );
+    }
+    let mut served = Served::new();
+    if let Some(path) = &a.serve_wt61cl {
+        served.imu = Some(jointwatch::rig::sensors::wt61cl_serve::Wt61Line::open(
+            path,
+        )?);
+        tracing::info!(path = %path.display(), "WT61CL frames on a serial line");
+    }
+    if let Some(addr) = a.serve_natnet {
+        let (name, id) = a
+            .natnet_body
+            .rsplit_once(':')
+            .and_then(|(n, i)| Some((n.to_string(), i.parse::<i32>().ok()?)))
+            .with_context(|| format!("--natnet-body '{}' is not NAME:ID", a.natnet_body))?;
+        let interface = match addr.ip() {
+            std::net::IpAddr::V4(ip) => ip,
+            std::net::IpAddr::V6(_) => bail!("--serve-natnet {addr}: NatNet is IPv4"),
+        };
+        let server = NatNetServer::bind(NatNetServe {
+            command: addr,
+            multicast: a.natnet_multicast.map(|g| (*g.ip(), g.port(), interface)),
+            version: a.natnet_version,
+            body: (name, id),
+        })
+        .with_context(|| format!("--serve-natnet {addr}"))?;
+        eprintln!(
+            "NatNet {} served at {}",
+            a.natnet_version,
+            server.local_addr()?
+        );
+        served.natnet = Some((server, MotiveAxes::default()));
+    }
+    let _rtde = match &a.serve_rtde {
+        Some(addr) => {
+            let source = jointwatch::rig::served::controller_source(&emulator)?;
+            let server = RtdeServer::spawn(addr, served.epoch_ns, source)
+                .with_context(|| format!("--serve-rtde {addr}"))?;
+            eprintln!("RTDE served at {}", server.local_addr());
+            Some(server)
         }
         None => None,
     };
-    tracing::info!(robot = %robot, program = emulator.program_name(), rate_hz = a.rate, faults = a.faults.len(), "emulating");
+    let publish = !serving || a.also_publish;
+    if publish {
+        let mut out = PosePublisher::new(&a.ipc.domain()?, &robot)?;
+        emulate_into(
+            &a,
+            &mut emulator,
+            &mut out,
+            &cell,
+            &mut served,
+            robot.as_str(),
+        )
+    } else {
+        let mut out = NoSink::new(&a.ipc.domain()?, &robot)?;
+        emulate_into(
+            &a,
+            &mut emulator,
+            &mut out,
+            &cell,
+            &mut served,
+            robot.as_str(),
+        )
+    }
+}
+
+fn emulate_into(
+    a: &EmulateArgs,
+    emulator: &mut Emulator,
+    out: &mut impl SampleSink,
+    cell: &jointwatch::rig::emulator::CellSpec,
+    served: &mut Served,
+    robot: &str,
+) -> Result<ExitCode> {
+    tracing::info!(
+        robot,
+        program = emulator.program_name(),
+        rate_hz = a.rate,
+        faults = a.faults.len(),
+        "emulating"
+    );
     let summary = if let Some(path) = &a.record {
         let mut meta = FeedMeta::default();
         meta.push("model", &a.model);
@@ -218,28 +324,28 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
         };
         let mut w = FeedWriter::new(std::io::BufWriter::new(file), &meta, cols)?;
         let s = run_emulation(
-            &mut emulator,
-            &mut out,
+            emulator,
+            out,
             a.pace.pacing()?,
             a.duration,
             Some(&mut w),
-            imu_line.as_mut(),
+            served,
         )
         .with_context(|| format!("--record {}", path.display()))?;
         w.finish()
             .with_context(|| format!("--record {}: recording", path.display()))?;
         s
     } else {
-        run_emulation::<std::io::Sink>(
-            &mut emulator,
-            &mut out,
-            a.pace.pacing()?,
-            a.duration,
-            None,
-            imu_line.as_mut(),
-        )?
+        run_emulation::<std::io::Sink>(emulator, out, a.pace.pacing()?, a.duration, None, served)?
     };
-    if let Some(line) = &imu_line {
+    if let Some((server, _)) = &served.natnet {
+        let n = server.served();
+        eprintln!(
+            "NatNet: {} frames served, {} connects, {} send errors, {} requests not understood",
+            n.frames, n.connects, n.send_errors, n.unrecognized
+        );
+    }
+    if let Some(line) = &served.imu {
         eprintln!(
             "WT61CL line {}: {} frames sent, {} dropped (the line was full: nobody reading)",
             line.path().display(),
@@ -247,7 +353,7 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
             line.dropped()
         );
     }
-    report(summary, robot.as_str(), a.json)
+    report(summary, robot, a.json)
 }
 
 fn replay(a: ReplayArgs) -> Result<ExitCode> {

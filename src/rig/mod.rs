@@ -5,7 +5,9 @@
 //! Uses `kin`, `feed` and `util`; the detection layer does not see it.
 
 pub mod emulator;
+pub mod live;
 pub mod natnet;
 pub mod producer;
 pub mod rtde;
 pub mod sensors;
+pub mod served;

@@ -19,7 +19,7 @@ use crate::feed::wire::{Stamps, sample_from_row};
 use crate::feed::{FeedReader, FeedWriter};
 use crate::rig::emulator::{Emulator, OrientationSource};
 use crate::rig::emulator::{row_from_frame, sample_from_frame};
-use crate::rig::sensors::wt61cl_serve::Wt61Line;
+use crate::rig::served::{self, Served};
 use crate::util::table::TableError;
 
 /// How fast to publish.
@@ -272,32 +272,112 @@ impl PosePublisher {
 
     /// Sleeps until `deadline_ns` (CLOCK_MONOTONIC); false when a termination signal arrived.
     pub fn wait_until(&self, deadline_ns: u64) -> bool {
-        loop {
-            let now = monotonic_ns();
-            let d = Duration::from_nanos(deadline_ns.saturating_sub(now));
-            if !jointwatch_ipc::signal::sleep_unless_terminated(&self.node, d) {
-                return false;
-            }
-            // A signal other than a termination request may have cut the sleep short.
-            if monotonic_ns() >= deadline_ns {
-                return true;
-            }
+        sleep_until(&self.node, deadline_ns)
+    }
+}
+
+/// Where an emulation's samples go: a [`PosePublisher`], or nowhere when the emulator only
+/// serves its protocols (a live producer then publishes what it reads of them).
+pub trait SampleSink {
+    /// Publishes one sample built by `make(seq, publish_time_ns)`.
+    fn send(&mut self, make: impl FnOnce(u64, u64) -> PoseSample) -> Result<(), ProducerError>;
+    /// Sleeps until `deadline_ns`; false when a termination signal arrived.
+    fn wait_until(&self, deadline_ns: u64) -> bool;
+    /// Samples published.
+    fn sent(&self) -> u64;
+    /// The robot's id.
+    fn robot_id(&self) -> u32;
+    /// Ends the session.
+    fn finish(&mut self, deadline: Duration) -> Result<Delivery, ProducerError>;
+}
+
+impl SampleSink for PosePublisher {
+    fn send(&mut self, make: impl FnOnce(u64, u64) -> PoseSample) -> Result<(), ProducerError> {
+        PosePublisher::send(self, make)
+    }
+    fn wait_until(&self, deadline_ns: u64) -> bool {
+        PosePublisher::wait_until(self, deadline_ns)
+    }
+    fn sent(&self) -> u64 {
+        PosePublisher::sent(self)
+    }
+    fn robot_id(&self) -> u32 {
+        PosePublisher::robot_id(self)
+    }
+    fn finish(&mut self, deadline: Duration) -> Result<Delivery, ProducerError> {
+        PosePublisher::finish(self, deadline)
+    }
+}
+
+/// No publisher: the emulation only serves its protocols. Keeps a node for signal-aware
+/// waiting.
+pub struct NoSink {
+    node: Node<ipc::Service>,
+    robot_id: u32,
+}
+
+impl NoSink {
+    /// A node in `domain` named after the robot's emulator.
+    pub fn new(domain: &DomainConfig, robot: &RobotName) -> Result<Self, IpcError> {
+        Ok(NoSink {
+            node: domain.node::<ipc::Service>(&format!("jointwatch-emulator-{robot}"))?,
+            robot_id: robot.id(),
+        })
+    }
+}
+
+impl SampleSink for NoSink {
+    fn send(&mut self, _: impl FnOnce(u64, u64) -> PoseSample) -> Result<(), ProducerError> {
+        Ok(())
+    }
+    fn wait_until(&self, deadline_ns: u64) -> bool {
+        sleep_until(&self.node, deadline_ns)
+    }
+    fn sent(&self) -> u64 {
+        0
+    }
+    fn robot_id(&self) -> u32 {
+        self.robot_id
+    }
+    fn finish(&mut self, _: Duration) -> Result<Delivery, ProducerError> {
+        Ok(Delivery::NoDaemon)
+    }
+}
+
+/// Sleeps until `deadline_ns` (CLOCK_MONOTONIC); false when a termination signal arrived.
+pub fn sleep_until(node: &Node<ipc::Service>, deadline_ns: u64) -> bool {
+    loop {
+        let now = monotonic_ns();
+        let d = Duration::from_nanos(deadline_ns.saturating_sub(now));
+        if !jointwatch_ipc::signal::sleep_unless_terminated(node, d) {
+            return false;
+        }
+        // A signal other than a termination request may have cut the sleep short.
+        if monotonic_ns() >= deadline_ns {
+            return true;
         }
     }
 }
 
-/// Runs the emulator for `duration_s` (forever when `None`), publishing each frame; with
-/// `record`, also writes every frame (with ground truth) as a feed; with `imu_line`, sends the
-/// emulated WT61CL's frames on that serial line as they come.
+/// Runs the emulator for `duration_s` (forever when `None`), publishing each frame to `out`;
+/// with `record`, also writes every frame (with ground truth) as a feed; `served` sends the
+/// emulated sensors' and controller's own protocols as the frames come, on the clock that
+/// started at its epoch.
 pub fn run_emulation<W: std::io::Write>(
     emulator: &mut Emulator,
-    out: &mut PosePublisher,
+    out: &mut impl SampleSink,
     pacing: Pacing,
     duration_s: Option<f64>,
     mut record: Option<&mut FeedWriter<W>>,
-    mut imu_line: Option<&mut Wt61Line>,
+    served: &mut Served,
 ) -> Result<ProducerSummary, ProducerError> {
-    let start = monotonic_ns();
+    let start = served.epoch_ns;
+    // A served frame leaves when Motive would send it: its transmit stamp's time.
+    let lag_s = if served.natnet.is_some() {
+        served::NATNET_TRANSMIT_S
+    } else {
+        0.0
+    };
     let robot_id = out.robot_id();
     let orientation = match emulator.config().orientation {
         OrientationSource::Optical => flags::ORIENTATION_OPTICAL,
@@ -314,7 +394,7 @@ pub fn run_emulation<W: std::io::Write>(
         }
         let stamps = match pacing {
             Pacing::Speed(x) => {
-                let due = start + (f.t_s.max(0.0) / x * 1e9) as u64;
+                let due = start + ((f.t_s.max(0.0) + lag_s) / x * 1e9) as u64;
                 if !out.wait_until(due) {
                     ended_by = ProducerEnd::Signal;
                     break;
@@ -332,11 +412,7 @@ pub fn run_emulation<W: std::io::Write>(
         out.send(|seq, now| {
             sample_from_frame(&f, robot_id, seq, stamps, now, orientation, &to_ur)
         })?;
-        if let Some(line) = imu_line.as_deref_mut() {
-            for frame in emulator.imu_bytes() {
-                line.send(frame);
-            }
-        }
+        served.send(emulator, &f);
         if let Some(w) = record.as_deref_mut() {
             let written = w.write_row(&row_from_frame(&f)).and_then(|()| {
                 let now = monotonic_ns();
@@ -357,7 +433,7 @@ pub fn run_emulation<W: std::io::Write>(
         }
         last_t = f.t_s;
     }
-    let mut s = summary(out, start, 0, last_t, ended_by);
+    let mut s = summary(out.sent(), start, 0, last_t, ended_by);
     s.delivery = out.finish(DRAIN_DEADLINE)?;
     Ok(s)
 }
@@ -406,13 +482,13 @@ pub fn run_replay<R: BufRead>(
         out.send(|seq, now| sample_from_row(&row, robot_id, seq, stamps, now, &to_ur))?;
         last_t = rel;
     }
-    let mut s = summary(out, start, feed.bad_rows() as u64, last_t, ended_by);
+    let mut s = summary(out.sent(), start, feed.bad_rows() as u64, last_t, ended_by);
     s.delivery = out.finish(DRAIN_DEADLINE)?;
     Ok(s)
 }
 
 fn summary(
-    out: &PosePublisher,
+    sent: u64,
     start: u64,
     bad_rows: u64,
     span: f64,
@@ -421,11 +497,11 @@ fn summary(
     let seconds = (monotonic_ns() - start) as f64 / 1e9;
     ProducerSummary {
         robot: String::new(),
-        samples: out.sent(),
+        samples: sent,
         bad_rows,
         seconds,
         rate_hz: if seconds > 0.0 {
-            out.sent() as f64 / seconds
+            sent as f64 / seconds
         } else {
             0.0
         },

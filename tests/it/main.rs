@@ -7,6 +7,7 @@ mod deploy;
 mod faults;
 mod kin_reference;
 mod layering;
+mod live;
 mod pipeline;
 mod residual;
 mod shipped_model;

@@ -175,11 +175,18 @@ impl RobotPorts {
             // processing (engine and any event out, not the receive) and starts the next's.
             let mut t0 = clock();
             for sample in &batch[..n] {
-                if let Some(back) = self.engine.mark_alive(t0) {
-                    tracing::info!(robot = %self.name, "samples are back");
-                    self.publish(&back);
+                // A sample that says the cell cannot be measured is no sign of life: a cell
+                // that stays so goes stale.
+                if sample.flags & jointwatch_ipc::flags::NOT_MEASURABLE == 0 {
+                    if let Some(back) = self.engine.mark_alive(t0) {
+                        tracing::info!(robot = %self.name, "samples are back");
+                        self.publish(&back);
+                    }
+                    self.last_sample_ns = t0;
+                } else if self.last_sample_ns == 0 {
+                    // The deadline runs from the first sample, measurable or not.
+                    self.last_sample_ns = t0;
                 }
-                self.last_sample_ns = t0;
                 let (faults, name) = (&mut self.faults, &self.name);
                 let done = self.engine.process(sample, t0, &mut |event| {
                     faults.publish(name, &event);

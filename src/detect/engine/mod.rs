@@ -73,7 +73,7 @@ pub struct Counters {
     /// Samples rejected, all reasons.
     pub rejected: u64,
     /// Rejections by [`Reject`] kind, in [`Reject::ALL`] order.
-    pub rejected_by: [u64; 6],
+    pub rejected_by: [u64; 7],
     /// Samples lost: gaps in sequence numbers, counted from each session's 0 (a daemon started
     /// under a running producer counts what that session sent before as lost) to its final
     /// count (or to its last sample received, for a session that ended without one).
@@ -284,6 +284,9 @@ impl RobotEngine {
             if self.sequence.conflict_begins(now_ns) {
                 emit(self.event(EventKind::SourceConflict, None, now_ns));
             }
+        }
+        if s.flags & flags::NOT_MEASURABLE != 0 {
+            return Err(self.reject(Reject::NotMeasurable));
         }
         let last_sensor_ns = self.latest.map(|m| m.sensor_time_ns);
         let m = match sample::check(s, self.robot_id, last_sensor_ns) {

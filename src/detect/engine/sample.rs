@@ -21,17 +21,21 @@ pub enum Reject {
     WrongRobot,
     /// The model needs the reported joint angles and the sample has none.
     NoJoints,
+    /// The producer flagged the cell as not measurable right now ([`flags::NOT_MEASURABLE`]:
+    /// tracking lost, joints stale, the arm not running).
+    NotMeasurable,
 }
 
 impl Reject {
     /// All kinds, in counter order.
-    pub const ALL: [Reject; 6] = [
+    pub const ALL: [Reject; 7] = [
         Reject::NonFinite,
         Reject::BadQuaternion,
         Reject::OutOfRange,
         Reject::TimeBackwards,
         Reject::WrongRobot,
         Reject::NoJoints,
+        Reject::NotMeasurable,
     ];
 
     /// Index into per-kind counters.
@@ -48,6 +52,7 @@ impl Reject {
             Reject::TimeBackwards => "time_backwards",
             Reject::WrongRobot => "wrong_robot",
             Reject::NoJoints => "no_joints",
+            Reject::NotMeasurable => "not_measurable",
         }
     }
 }

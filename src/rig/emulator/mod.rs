@@ -180,6 +180,8 @@ pub struct Emulator {
     /// The WT61CL's frames of the last step, as it sends them.
     imu_bytes: [[u8; FRAME_LEN]; IMU_FRAMES_PER_STEP],
     imu_frames: usize,
+    /// The marker body as the tracker measured it in the last step, camera frame (mm).
+    last_body: glam::DAffine3,
     rng: ChaCha8Rng,
     k: u64,
 }
@@ -213,6 +215,7 @@ impl Emulator {
             aligner: ImuAligner::default(),
             imu_bytes: [[0; FRAME_LEN]; IMU_FRAMES_PER_STEP],
             imu_frames: 0,
+            last_body: glam::DAffine3::IDENTITY,
             last_imu_angles: None,
             next_imu_k: 0,
             rng,
@@ -220,6 +223,18 @@ impl Emulator {
             program,
             cfg,
         })
+    }
+
+    /// The marker rigid body's pose as the tracker measured it in the last step, in the
+    /// camera (cell) frame, mm: what an emulated Motive streams.
+    pub fn body_in_camera(&self) -> &glam::DAffine3 {
+        &self.last_body
+    }
+
+    /// The motion program from its start (an emulated controller evaluates it at its own
+    /// instants).
+    pub fn program_restarted(&self) -> Program {
+        self.program.restarted()
     }
 
     /// The arm the emulator really moves.
@@ -324,6 +339,7 @@ impl Emulator {
             }
         }
         let body = self.tracker.measure(&flange, &mut self.rng);
+        self.last_body = body;
         let optical = self.tracker.flange_in_base(&body);
         let rotation = match (self.cfg.orientation, self.last_imu_angles) {
             (OrientationSource::Imu, Some(a)) => self.aligner.orientation(&a, &optical.rotation),

@@ -736,3 +736,55 @@ mod tests {
         }
     }
 }
+
+/// Checked against an implementation this project did not write: the `natnet` crate's
+/// synthetic server builds its datagrams with its own encoder.
+#[cfg(test)]
+mod against_the_natnet_crate {
+    use super::*;
+    use natnet::{PlannedBody, SyntheticServer};
+
+    #[test]
+    fn our_decoder_reads_the_natnet_crates_synthetic_frames_in_every_version() {
+        let versions = [
+            (
+                natnet::Version::new(3, 0, 0, 0),
+                Version { major: 3, minor: 0 },
+            ),
+            (
+                natnet::Version::new(3, 1, 0, 0),
+                Version { major: 3, minor: 1 },
+            ),
+            (
+                natnet::Version::new(4, 0, 0, 0),
+                Version { major: 4, minor: 0 },
+            ),
+            (natnet::Version::V4_1, Version { major: 4, minor: 1 }),
+        ];
+        for (theirs, ours) in versions {
+            let server = SyntheticServer::new(theirs, 10_000_000).with_clock_offset_secs(0.03);
+            let bodies = [
+                PlannedBody::tracked(1, [0.412, 1.25, -0.3], [0.1, -0.2, 0.3, 0.927_362]),
+                PlannedBody::dropout(2),
+            ];
+            for k in 0..50 {
+                let t = 2.0 + k as f64 / 240.0;
+                let d = server
+                    .datagram(100 + k, t, &bodies)
+                    .expect("the crate encodes");
+                let (id, p) = split(&d).unwrap();
+                assert_eq!(id, msg::FRAMEOFDATA);
+                let f = decode_frame(p, ours, 1).unwrap_or_else(|e| panic!("{ours}: {e}"));
+                assert!(f.found && f.tracking_valid, "{ours}");
+                assert_eq!(f.frame_number, 100 + k);
+                assert_eq!(f.position, bodies[0].position);
+                assert_eq!(f.orientation_xyzw, bodies[0].orientation);
+                assert_eq!(f.mid_exposure_ticks, (t * 1e7).round() as u64);
+                assert!((f.timestamp_s - (t + 0.03)).abs() < 1e-12);
+                // The dropout is there, untracked: a flag, never a pose.
+                let g = decode_frame(p, ours, 2).unwrap();
+                assert!(g.found && !g.tracking_valid);
+            }
+        }
+    }
+}

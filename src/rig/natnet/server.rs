@@ -119,6 +119,11 @@ impl NatNetServer {
         self.served
     }
 
+    /// The rigid body's streaming id.
+    pub fn body_id(&self) -> i32 {
+        self.cfg.body.1
+    }
+
     /// Unicast clients now subscribed.
     pub fn clients(&self) -> usize {
         self.clients.len()

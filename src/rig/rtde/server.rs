@@ -247,27 +247,31 @@ impl Session {
     fn run(&mut self) -> std::io::Result<()> {
         let mut chunk = [0u8; 1024];
         while !self.stop.load(Ordering::Relaxed) {
-            let wait = if self.streaming {
-                let due = self.tick_time_ns(self.next_tick);
-                Duration::from_nanos(due.saturating_sub(monotonic_ns()))
-            } else {
-                Duration::from_millis(50)
-            };
-            if !wait.is_zero() {
-                self.stream.set_read_timeout(Some(wait))?;
-                match self.stream.read(&mut chunk) {
-                    Ok(0) => return Err(ErrorKind::UnexpectedEof.into()),
-                    Ok(n) => {
-                        self.buf.extend_from_slice(&chunk[..n]);
-                        self.requests()?;
-                        continue;
-                    }
-                    Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {}
-                    Err(e) if e.kind() == ErrorKind::Interrupted => continue,
-                    Err(e) => return Err(e),
-                }
+            // Streaming: look for requests without waiting, then sleep to the next tick (a
+            // socket timeout would round the wait up to the kernel's tick, milliseconds late).
+            self.stream.set_nonblocking(self.streaming)?;
+            if !self.streaming {
+                self.stream
+                    .set_read_timeout(Some(Duration::from_millis(50)))?;
             }
-            if self.streaming && monotonic_ns() >= self.tick_time_ns(self.next_tick) {
+            match self.stream.read(&mut chunk) {
+                Ok(0) => return Err(ErrorKind::UnexpectedEof.into()),
+                Ok(n) => {
+                    self.buf.extend_from_slice(&chunk[..n]);
+                    self.requests()?;
+                    continue;
+                }
+                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {}
+                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+                Err(e) => return Err(e),
+            }
+            if self.streaming {
+                let due = self.tick_time_ns(self.next_tick);
+                let now = monotonic_ns();
+                if due > now {
+                    std::thread::sleep(Duration::from_nanos((due - now).min(5_000_000)));
+                    continue;
+                }
                 self.send_data()?;
             }
         }

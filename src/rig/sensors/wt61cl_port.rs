@@ -86,6 +86,11 @@ impl Wt61Port {
         })
     }
 
+    /// The port's descriptor, for `poll(2)` (a read after it says readable does not wait).
+    pub fn raw_fd(&self) -> std::os::fd::RawFd {
+        std::os::fd::AsRawFd::as_raw_fd(&self.port)
+    }
+
     /// The device path.
     pub fn device(&self) -> &str {
         &self.device

@@ -1,0 +1,221 @@
+//! `jointwatch produce live`: connects to the cell's Motive (NatNet), UR controller (RTDE) and
+//! optionally the WT61CL, then runs the live producer until a signal or `--duration`.
+
+use std::net::{Ipv4Addr, SocketAddrV4};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use jointwatch::feed::{FeedColumns, FeedMeta, FeedWriter};
+use jointwatch::rig::live::{Controller, LiveOptions, LiveSummary, run_live};
+use jointwatch::rig::natnet::Version;
+use jointwatch::rig::natnet::axes::{MotiveAxes, UpAxis};
+use jointwatch::rig::natnet::client::{BodySelector, NatNetClient, NatNetOptions};
+use jointwatch::rig::producer::{Delivery, PosePublisher};
+use jointwatch::rig::rtde::RtdeClient;
+use jointwatch::rig::sensors::optitrack::{OpticalNoise, OpticalTracker};
+use jointwatch::rig::sensors::wt61cl_port::Wt61Port;
+use jointwatch_ipc::RobotName;
+
+use super::IpcArgs;
+
+#[derive(Debug, Args)]
+pub struct LiveArgs {
+    /// Robot name (names its services).
+    #[arg(long)]
+    robot: String,
+    /// Motive's command port: HOST[:PORT] (port 1510 when not given).
+    #[arg(long, value_name = "HOST[:PORT]")]
+    natnet: String,
+    /// The tool's rigid body in Motive: its streaming id, or its name.
+    #[arg(long, value_name = "ID|NAME")]
+    rigid_body: BodySelector,
+    /// Receive the frames from this multicast group and data port instead of unicast.
+    #[arg(long, value_name = "GROUP:PORT", num_args = 0..=1, default_missing_value = "239.255.42.99:1511")]
+    multicast: Option<SocketAddrV4>,
+    /// The local interface (its IPv4 address) to receive on and join the group on.
+    #[arg(long, default_value = "0.0.0.0")]
+    interface: Ipv4Addr,
+    /// Decode as this NatNet version instead of the one Motive reports.
+    #[arg(long)]
+    natnet_version: Option<Version>,
+    /// Motive's streaming up axis.
+    #[arg(long, value_parser = super::named::<UpAxis>(), default_value = "y")]
+    up_axis: UpAxis,
+    /// Millimetres per Motive unit (1000: Motive streams metres).
+    #[arg(long, default_value_t = 1000.0)]
+    mm_per_unit: f64,
+    /// The UR controller: HOST[:PORT] (port 30004 when not given).
+    #[arg(long, value_name = "HOST[:PORT]")]
+    rtde: String,
+    /// RTDE output frequency, Hz (500 on e-Series, 125 on CB3).
+    #[arg(long, default_value_t = 500.0)]
+    rtde_hz: f64,
+    /// The WT61CL's serial device (read and counted beside the optical pose).
+    #[arg(long, value_name = "DEV")]
+    imu: Option<String>,
+    /// The commissioned stream delay: the pose shows the arm this long before its stamp, ms.
+    /// Give it here or in the daemon's commissioning, not both.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    stream_delay_ms: f64,
+    /// Stop after this many seconds (default: run until Ctrl-C).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Also write every measurable sample to this feed CSV (for commissioning).
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// How long each connection step may take, s.
+    #[arg(long, default_value_t = 5.0)]
+    connect_timeout: f64,
+    /// Print the end-of-run summary as JSON.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    ipc: IpcArgs,
+}
+
+pub fn run(a: LiveArgs) -> Result<ExitCode> {
+    let robot = RobotName::new(&a.robot)?;
+    if !(a.rtde_hz > 0.0 && a.rtde_hz <= 500.0) {
+        bail!("--rtde-hz must be in (0, 500]");
+    }
+    if !(a.stream_delay_ms.is_finite() && a.stream_delay_ms.abs() <= 1000.0) {
+        bail!("--stream-delay-ms must be within +-1000");
+    }
+    if !(a.mm_per_unit.is_finite() && a.mm_per_unit > 0.0) {
+        bail!("--mm-per-unit must be positive");
+    }
+    let timeout = Duration::from_secs_f64(a.connect_timeout.clamp(0.1, 600.0));
+    let mut natnet = NatNetClient::connect(&NatNetOptions {
+        server: a.natnet.clone(),
+        multicast: a.multicast.map(|g| (*g.ip(), g.port())),
+        interface: a.interface,
+        body: a.rigid_body.clone(),
+        version: a.natnet_version,
+        timeout,
+    })?;
+    eprintln!(
+        "NatNet: {} {} at {}, bitstream {}, rigid body {} is id {}, clock {} Hz, {}",
+        natnet.info().application,
+        natnet
+            .info()
+            .application_version
+            .map(|v| v.to_string())
+            .join("."),
+        a.natnet,
+        natnet.version(),
+        a.rigid_body,
+        natnet.body_id(),
+        natnet.info().clock_hz,
+        if a.multicast.is_some() {
+            "multicast"
+        } else {
+            "unicast"
+        }
+    );
+    let client = RtdeClient::connect(&a.rtde, a.rtde_hz, timeout)?;
+    eprintln!(
+        "RTDE: controller {} at {}, {} Hz",
+        client.controller_version().map(|v| v.to_string()).join("."),
+        a.rtde,
+        client.frequency_hz()
+    );
+    let mut controller = Controller {
+        addr: a.rtde.clone(),
+        frequency_hz: a.rtde_hz,
+        client: Some(client),
+    };
+    let mut imu = match &a.imu {
+        Some(dev) => Some(Wt61Port::open(dev)?),
+        None => None,
+    };
+    let opts = LiveOptions {
+        axes: MotiveAxes {
+            up: a.up_axis,
+            mm_per_unit: a.mm_per_unit,
+        },
+        tracker: OpticalTracker::paper_rig(OpticalNoise::default()),
+        stream_delay_ns: (a.stream_delay_ms * 1e6).round() as i64,
+        duration: a.duration.map(Duration::from_secs_f64),
+    };
+    let mut out = PosePublisher::new(&a.ipc.domain()?, &robot)?;
+    let mut s = match &a.record {
+        Some(path) => {
+            let mut meta = FeedMeta::default();
+            meta.push("model", "ur10");
+            meta.push("generator", "jointwatch produce live");
+            meta.push("natnet", &a.natnet);
+            meta.push("rtde", &a.rtde);
+            meta.push("stream_delay_ms", a.stream_delay_ms);
+            let file = std::fs::File::create(path)
+                .with_context(|| format!("cannot create {}", path.display()))?;
+            let cols = FeedColumns {
+                joints: true,
+                joint_times: false,
+                labels: false,
+            };
+            let mut w = FeedWriter::new(std::io::BufWriter::new(file), &meta, cols)?;
+            let s = run_live(
+                &mut natnet,
+                &mut controller,
+                imu.as_mut(),
+                &opts,
+                &mut out,
+                Some(&mut w),
+            )
+            .with_context(|| format!("--record {}", path.display()))?;
+            w.finish()
+                .with_context(|| format!("--record {}", path.display()))?;
+            s
+        }
+        None => run_live::<std::io::Sink>(
+            &mut natnet,
+            &mut controller,
+            imu.as_mut(),
+            &opts,
+            &mut out,
+            None,
+        )?,
+    };
+    s.robot = robot.to_string();
+    report(&s, a.json)
+}
+
+fn report(s: &LiveSummary, json: bool) -> Result<ExitCode> {
+    if json {
+        println!("{}", serde_json::to_string(s)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    eprintln!(
+        "live: {} samples for {} in {:.2} s ({} untracked, {} without joints, {} arm not running); \
+         NatNet {} frames, {} out of order, {} truncated, {} bad counts, {} other; \
+         RTDE {} packages, {} reconnects; clocks: Motive {:+.1} ppm, controller {:+.1} ppm; \
+         added latency median {:.0} us, p99 {:.0} us, max {:.0} us; final count {}",
+        s.samples,
+        s.robot,
+        s.seconds,
+        s.untracked,
+        s.joints_stale,
+        s.not_running,
+        s.natnet.frames,
+        s.natnet.out_of_order,
+        s.natnet.truncated,
+        s.natnet.bad_count,
+        s.natnet.other,
+        s.rtde.data,
+        s.rtde_reconnects,
+        s.natnet_drift_ppm,
+        s.rtde_drift_ppm,
+        s.latency_us[0],
+        s.latency_us[1],
+        s.latency_us[2],
+        match s.delivery {
+            Delivery::Confirmed => "confirmed by the daemon",
+            Delivery::NoDaemon => "not sent (no daemon subscribed)",
+            Delivery::Unconfirmed => "not confirmed by the daemon in time",
+        }
+    );
+    Ok(ExitCode::SUCCESS)
+}

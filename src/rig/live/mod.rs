@@ -1,0 +1,365 @@
+//! The live producer: reads the cell's own protocols (the rigid body over NatNet, the
+//! controller's joints over RTDE, optionally the WT61CL on its serial port) in one thread that
+//! waits on all their sockets at once, puts every source's time stamps on CLOCK_MONOTONIC
+//! ([`clock`]), pairs each pose with the joints at its camera's mid-exposure instant less the
+//! commissioned stream delay ([`pairing`]), and publishes the sample.
+//!
+//! What cannot be measured is published flagged, never dropped and never as a pose: a rigid
+//! body out of tracking ([`flags::POSE_UNTRACKED`]), joints that cannot be paired within
+//! [`JOINT_WAIT_NS`] ([`flags::JOINTS_STALE`]), an arm that is not running
+//! ([`flags::ARM_NOT_RUNNING`]); the daemon counts those and goes stale if they last. A
+//! controller that drops the connection is reconnected with a doubling back-off, logged. In
+//! steady state nothing is allocated per packet: fixed buffers, a fixed queue of poses
+//! waiting for their joints, a histogram of the added latency allocated once.
+
+pub mod clock;
+pub mod pairing;
+
+use std::time::Duration;
+
+use hdrhistogram::Histogram;
+use jointwatch_ipc::flags;
+use jointwatch_ipc::time::monotonic_ns;
+use jointwatch_ipc::{PoseSample, signal};
+use serde::Serialize;
+
+use crate::feed::wire::quaternion_wxyz;
+use crate::feed::{FeedRow, FeedWriter};
+use crate::kin::EulerPaper;
+use crate::rig::natnet::BodyFrame;
+use crate::rig::natnet::axes::MotiveAxes;
+use crate::rig::natnet::client::{NatNetClient, NatNetCounts};
+use crate::rig::producer::{DRAIN_DEADLINE, Delivery, PosePublisher, ProducerError};
+use crate::rig::rtde::{RtdeClient, RtdeCounts};
+use crate::rig::sensors::optitrack::OpticalTracker;
+use crate::rig::sensors::wt61cl_port::Wt61Port;
+use clock::ClockMap;
+use pairing::{JointHistory, Paired};
+
+/// How long a pose waits for the joints at its instant before it goes out flagged, ns.
+pub const JOINT_WAIT_NS: u64 = 20_000_000;
+/// Poses that can wait at once (20 ms of a 1 kHz camera).
+const WAITING: usize = 32;
+/// The longest wait in one `poll(2)`, ms: the loop also looks for signals and deadlines.
+const POLL_MS: i32 = 5;
+/// Reconnection back-off, ns: from the first to the last.
+const BACKOFF_NS: (u64, u64) = (250_000_000, 4_000_000_000);
+
+/// The controller's connection and how to make it again.
+pub struct Controller {
+    /// The address (`host[:port]`).
+    pub addr: String,
+    /// The output frequency asked for, Hz.
+    pub frequency_hz: f64,
+    /// The connection, when up.
+    pub client: Option<RtdeClient>,
+}
+
+/// How the live producer turns what it reads into samples.
+#[derive(Debug, Clone)]
+pub struct LiveOptions {
+    /// Motive's axes and units against the cell frame.
+    pub axes: MotiveAxes,
+    /// The believed camera registration and marker body (eq. 14, the tool offset).
+    pub tracker: OpticalTracker,
+    /// The commissioned stream delay: the pose shows the arm this long before its stamp, ns.
+    pub stream_delay_ns: i64,
+    /// Stop after this long (run until a signal when `None`).
+    pub duration: Option<Duration>,
+}
+
+/// What a live run did.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct LiveSummary {
+    /// Robot name.
+    pub robot: String,
+    /// Samples published, flagged ones included.
+    pub samples: u64,
+    /// Of those: the body untracked.
+    pub untracked: u64,
+    /// Of those: no joints paired.
+    pub joints_stale: u64,
+    /// Of those: the arm not running.
+    pub not_running: u64,
+    /// Wall time, s.
+    pub seconds: f64,
+    /// NatNet frames received and what was skipped.
+    pub natnet: NatNetCounts,
+    /// RTDE packages received and what was skipped (the last connection's and before).
+    pub rtde: RtdeCounts,
+    /// Times the controller connection was made again.
+    pub rtde_reconnects: u64,
+    /// WT61CL frames decoded and bad.
+    pub imu_frames: u64,
+    /// WT61CL bad frames.
+    pub imu_bad_frames: u64,
+    /// Motive's clock against CLOCK_MONOTONIC, ppm.
+    pub natnet_drift_ppm: f64,
+    /// The controller's clock against CLOCK_MONOTONIC, ppm.
+    pub rtde_drift_ppm: f64,
+    /// Added latency from a frame's arrival to its sample's publication: median, p99, max, us.
+    pub latency_us: [f64; 3],
+    /// Whether the daemon confirmed the final count.
+    pub delivery: Delivery,
+}
+
+/// Errors of a live run.
+#[derive(Debug, thiserror::Error)]
+pub enum LiveError {
+    /// Publishing failed.
+    #[error(transparent)]
+    Producer(#[from] ProducerError),
+    /// Recording failed.
+    #[error("recording: {0}")]
+    Record(#[from] std::io::Error),
+}
+
+/// A pose waiting for its joints.
+#[derive(Debug, Clone, Copy, Default)]
+struct Waiting {
+    frame: BodyFrame,
+    arrival_ns: u64,
+    instant_ns: u64,
+}
+
+/// Runs until a signal or the duration: reads, pairs, publishes (and records).
+pub fn run_live<W: std::io::Write>(
+    natnet: &mut NatNetClient,
+    controller: &mut Controller,
+    mut imu: Option<&mut Wt61Port>,
+    opts: &LiveOptions,
+    out: &mut PosePublisher,
+    mut record: Option<&mut FeedWriter<W>>,
+) -> Result<LiveSummary, LiveError> {
+    let start = monotonic_ns();
+    let mut s = LiveSummary::default();
+    let mut lat = Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3).expect("valid bounds");
+    let (mut motive, mut ctrl) = (ClockMap::default(), ClockMap::default());
+    let mut joints = JointHistory::default();
+    let mut waiting = [Waiting::default(); WAITING];
+    let (mut w_head, mut w_len) = (0usize, 0usize);
+    let clock_hz = natnet.info().clock_hz.max(1) as f64;
+    let mut backoff = BACKOFF_NS.0;
+    let mut retry_at = 0u64;
+    let mut rtde_before = RtdeCounts::default();
+    let mut first_sensor_ns: Option<u64> = None;
+    let robot_id = out.robot_id();
+    loop {
+        let now = monotonic_ns();
+        if signal::termination_requested(out.node())
+            || opts
+                .duration
+                .is_some_and(|d| now - start >= d.as_nanos() as u64)
+        {
+            break;
+        }
+        let imu_readable = wait_readable(natnet, controller, imu.as_deref());
+        // The controller first: its joints may be what a waiting pose needs.
+        if let Some(c) = controller.client.as_mut() {
+            let polled = c.poll(|st, t| {
+                ctrl.add(st.timestamp_s, t);
+                if let Some(at) = ctrl.to_monotonic(st.timestamp_s) {
+                    joints.push(at, st.q_rad.map(f64::to_degrees), st.is_running());
+                }
+            });
+            if let Err(e) = polled {
+                tracing::warn!("{e}; reconnecting");
+                rtde_before = add_counts(rtde_before, c.counts());
+                controller.client = None;
+                joints.clear();
+                retry_at = monotonic_ns() + backoff;
+            }
+        } else if monotonic_ns() >= retry_at {
+            match RtdeClient::connect(
+                &controller.addr,
+                controller.frequency_hz,
+                Duration::from_millis(250),
+            ) {
+                Ok(c) => {
+                    tracing::info!(controller = %controller.addr, "RTDE connected again");
+                    s.rtde_reconnects += 1;
+                    backoff = BACKOFF_NS.0;
+                    controller.client = Some(c);
+                }
+                Err(e) => {
+                    tracing::warn!("{e}; next try in {} ms", backoff / 1_000_000);
+                    retry_at = monotonic_ns() + backoff;
+                    backoff = (backoff * 2).min(BACKOFF_NS.1);
+                }
+            }
+        }
+        if let Some(port) = imu.as_deref_mut()
+            && imu_readable
+            && let Err(e) = port.poll(|_, _| {})
+        {
+            tracing::warn!("{e}");
+        }
+        natnet.poll(|f, t| {
+            motive.add(f.transmit_ticks as f64 / clock_hz, t);
+            let exposure = motive
+                .to_monotonic(f.mid_exposure_ticks as f64 / clock_hz)
+                .unwrap_or(t);
+            let instant = (exposure as i64 - opts.stream_delay_ns).max(0) as u64;
+            if w_len == WAITING {
+                // The oldest waiter goes out flagged rather than be lost.
+                w_len -= 1;
+            }
+            waiting[(w_head + w_len) % WAITING] = Waiting {
+                frame: *f,
+                arrival_ns: t,
+                instant_ns: instant,
+            };
+            w_len += 1;
+        });
+        // Publish, oldest first, what is ready: paired, or waited long enough.
+        while w_len > 0 {
+            let w = waiting[w_head];
+            let now = monotonic_ns();
+            let paired = joints.at(w.instant_ns);
+            if paired == Paired::NotYet && now.saturating_sub(w.arrival_ns) < JOINT_WAIT_NS {
+                break;
+            }
+            w_head = (w_head + 1) % WAITING;
+            w_len -= 1;
+            let sample = sample_of(&w, paired, robot_id, opts);
+            let first = *first_sensor_ns.get_or_insert(sample.sensor_time_ns);
+            let mut published = sample;
+            out.send(|seq, t| {
+                published.seq = seq;
+                published.publish_time_ns = t;
+                published
+            })?;
+            s.samples += 1;
+            s.untracked += (sample.flags & flags::POSE_UNTRACKED != 0) as u64;
+            s.joints_stale += (sample.flags & flags::JOINTS_STALE != 0) as u64;
+            s.not_running += (sample.flags & flags::ARM_NOT_RUNNING != 0) as u64;
+            let _ = lat.record(
+                published
+                    .publish_time_ns
+                    .saturating_sub(w.arrival_ns)
+                    .max(1),
+            );
+            if let Some(w) = record.as_deref_mut()
+                && sample.flags & flags::NOT_MEASURABLE == 0
+            {
+                w.write_row(&row_of(&sample, first))?;
+            }
+        }
+    }
+    s.seconds = (monotonic_ns() - start) as f64 * 1e-9;
+    s.natnet = natnet.counts();
+    s.rtde = add_counts(
+        rtde_before,
+        controller
+            .client
+            .as_ref()
+            .map(RtdeClient::counts)
+            .unwrap_or_default(),
+    );
+    if let Some(c) = controller.client.as_mut() {
+        c.pause();
+    }
+    if let Some(p) = imu.as_deref() {
+        let c = p.counts();
+        (s.imu_frames, s.imu_bad_frames) = (c.frames, c.bad_frames);
+    }
+    s.natnet_drift_ppm = motive.drift_ppm();
+    s.rtde_drift_ppm = ctrl.drift_ppm();
+    s.latency_us = [0.5, 0.99, 1.0].map(|q| lat.value_at_quantile(q) as f64 / 1e3);
+    if let Some(w) = record {
+        w.flush()?;
+    }
+    s.delivery = out.finish(DRAIN_DEADLINE)?;
+    Ok(s)
+}
+
+/// The sample of a pose and what its joints turned out to be.
+fn sample_of(w: &Waiting, paired: Paired, robot_id: u32, opts: &LiveOptions) -> PoseSample {
+    let mut s = PoseSample {
+        robot_id,
+        flags: flags::ORIENTATION_OPTICAL,
+        sensor_time_ns: w.instant_ns,
+        ..PoseSample::default()
+    };
+    if w.frame.tracking_valid {
+        let body = opts
+            .axes
+            .to_cell(w.frame.position, w.frame.orientation_xyzw);
+        let flange = opts.tracker.flange_in_base(&body);
+        let p = flange.translation.vector;
+        s.position_mm = [p.x, p.y, p.z];
+        s.orientation_wxyz = quaternion_wxyz(&flange.rotation);
+    } else {
+        s.flags |= flags::POSE_UNTRACKED;
+        s.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
+    }
+    match paired {
+        Paired::Joints(q, running) => {
+            s.flags |= flags::JOINTS_VALID;
+            s.joints_deg = q;
+            if !running {
+                s.flags |= flags::ARM_NOT_RUNNING;
+            }
+        }
+        Paired::NotYet | Paired::Unpairable => s.flags |= flags::JOINTS_STALE,
+    }
+    s
+}
+
+/// The feed row of a published sample (time from the first sample's).
+fn row_of(s: &PoseSample, first_ns: u64) -> FeedRow {
+    let [w, x, y, z] = s.orientation_wxyz;
+    let r = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z))
+        .to_rotation_matrix();
+    let e = EulerPaper::from_rotation(&r);
+    FeedRow {
+        t_s: s.sensor_time_ns.saturating_sub(first_ns) as f64 * 1e-9,
+        pose: [
+            s.position_mm[0],
+            s.position_mm[1],
+            s.position_mm[2],
+            e.roll_deg,
+            e.pitch_deg,
+            e.yaw_deg,
+        ],
+        q: (s.flags & flags::JOINTS_VALID != 0).then_some(s.joints_deg),
+        joints_t_s: None,
+        label: None,
+        fault_deg: None,
+    }
+}
+
+fn add_counts(a: RtdeCounts, b: RtdeCounts) -> RtdeCounts {
+    RtdeCounts {
+        bytes: a.bytes + b.bytes,
+        data: a.data + b.data,
+        texts: a.texts + b.texts,
+        other_recipe: a.other_recipe + b.other_recipe,
+        bad_length: a.bad_length + b.bad_length,
+        unexpected: a.unexpected + b.unexpected,
+    }
+}
+
+/// Waits up to [`POLL_MS`] for any input to become readable; whether the serial port is.
+fn wait_readable(natnet: &NatNetClient, controller: &Controller, imu: Option<&Wt61Port>) -> bool {
+    let mut fds = [libc::pollfd {
+        fd: -1,
+        events: libc::POLLIN,
+        revents: 0,
+    }; 4];
+    let [a, b] = natnet.raw_fds();
+    let sources = [
+        a,
+        b,
+        controller.client.as_ref().map(RtdeClient::raw_fd),
+        imu.map(Wt61Port::raw_fd),
+    ];
+    for (p, fd) in fds.iter_mut().zip(sources) {
+        p.fd = fd.unwrap_or(-1);
+    }
+    // SAFETY: `fds` is a valid array of pollfd for the call; negative descriptors are ignored.
+    unsafe {
+        libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, POLL_MS);
+    }
+    fds[3].revents & libc::POLLIN != 0
+}

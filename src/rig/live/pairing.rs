@@ -1,0 +1,150 @@
+//! The controller's recent joints, on CLOCK_MONOTONIC, read at any instant they bracket:
+//! linear interpolation between the two readings around it. A fixed ring of
+//! [`JOINT_HISTORY`] readings (128 ms at 500 Hz), no allocation. An instant past the newest
+//! reading is [`Paired::NotYet`] (the pose waits for the next package), one before the
+//! oldest or across a gap longer than [`MAX_GAP_NS`] cannot be paired.
+
+/// Readings kept.
+pub const JOINT_HISTORY: usize = 64;
+/// The longest stretch between two readings interpolated across, ns (more than six missed
+/// packages at 125 Hz).
+pub const MAX_GAP_NS: u64 = 50_000_000;
+
+/// One reading: instant, joints (deg, UR convention), whether the arm was running.
+#[derive(Debug, Clone, Copy, Default)]
+struct Reading {
+    t_ns: u64,
+    q_deg: [f64; 6],
+    running: bool,
+}
+
+/// What the joints are at an instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Paired {
+    /// The joints there, and whether the arm was running on both sides.
+    Joints([f64; 6], bool),
+    /// Newer than the newest reading.
+    NotYet,
+    /// Older than the oldest reading, or in a gap.
+    Unpairable,
+}
+
+/// The ring of readings.
+#[derive(Debug, Clone)]
+pub struct JointHistory {
+    ring: [Reading; JOINT_HISTORY],
+    head: usize,
+    len: usize,
+    out_of_order: u64,
+}
+
+impl Default for JointHistory {
+    fn default() -> Self {
+        JointHistory {
+            ring: [Reading::default(); JOINT_HISTORY],
+            head: 0,
+            len: 0,
+            out_of_order: 0,
+        }
+    }
+}
+
+impl JointHistory {
+    /// Adds a reading; one not newer than the newest is counted and dropped.
+    pub fn push(&mut self, t_ns: u64, q_deg: [f64; 6], running: bool) {
+        if self.newest_ns().is_some_and(|n| t_ns <= n) {
+            self.out_of_order += 1;
+            return;
+        }
+        self.ring[self.head] = Reading {
+            t_ns,
+            q_deg,
+            running,
+        };
+        self.head = (self.head + 1) % JOINT_HISTORY;
+        self.len = (self.len + 1).min(JOINT_HISTORY);
+    }
+
+    /// Forgets every reading (the controller reconnected: its clock may have restarted).
+    pub fn clear(&mut self) {
+        self.len = 0;
+    }
+
+    fn get(&self, i: usize) -> &Reading {
+        // i = 0 is the oldest held.
+        &self.ring[(self.head + JOINT_HISTORY - self.len + i) % JOINT_HISTORY]
+    }
+
+    /// The newest reading's instant.
+    pub fn newest_ns(&self) -> Option<u64> {
+        (self.len > 0).then(|| self.get(self.len - 1).t_ns)
+    }
+
+    /// Readings that came out of order.
+    pub fn out_of_order(&self) -> u64 {
+        self.out_of_order
+    }
+
+    /// The joints at `t_ns`.
+    pub fn at(&self, t_ns: u64) -> Paired {
+        let Some(newest) = self.newest_ns() else {
+            return Paired::NotYet;
+        };
+        if t_ns > newest {
+            return Paired::NotYet;
+        }
+        // Newest first: the instant asked for is nearly always among the last few.
+        for i in (0..self.len).rev() {
+            let a = self.get(i);
+            if a.t_ns == t_ns {
+                return Paired::Joints(a.q_deg, a.running);
+            }
+            if a.t_ns < t_ns {
+                let b = self.get(i + 1);
+                if b.t_ns - a.t_ns > MAX_GAP_NS {
+                    return Paired::Unpairable;
+                }
+                let w = (t_ns - a.t_ns) as f64 / (b.t_ns - a.t_ns) as f64;
+                let q = std::array::from_fn(|j| a.q_deg[j] + w * (b.q_deg[j] - a.q_deg[j]));
+                return Paired::Joints(q, a.running && b.running);
+            }
+        }
+        Paired::Unpairable
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn joints_are_interpolated_between_the_readings_around_an_instant() {
+        let mut h = JointHistory::default();
+        for k in 0..100u64 {
+            h.push(1_000_000 + k * 2_000_000, [k as f64; 6], k != 90);
+        }
+        // 64 kept: readings 36..99.
+        assert_eq!(
+            h.at(1_000_000 + 50 * 2_000_000 + 500_000),
+            Paired::Joints([50.25; 6], true)
+        );
+        assert_eq!(
+            h.at(1_000_000 + 99 * 2_000_000),
+            Paired::Joints([99.0; 6], true)
+        );
+        assert_eq!(h.at(1_000_000 + 99 * 2_000_000 + 1), Paired::NotYet);
+        assert_eq!(h.at(1_000_000 + 10 * 2_000_000), Paired::Unpairable);
+        // Not running on one side: not running.
+        assert!(matches!(
+            h.at(1_000_000 + 90 * 2_000_000 + 1),
+            Paired::Joints(_, false)
+        ));
+        h.push(5, [0.0; 6], true);
+        assert_eq!(h.out_of_order(), 1);
+        // A gap of 60 ms is not bridged.
+        let mut g = JointHistory::default();
+        g.push(0, [0.0; 6], true);
+        g.push(60_000_000, [1.0; 6], true);
+        assert_eq!(g.at(30_000_000), Paired::Unpairable);
+    }
+}

@@ -1,0 +1,119 @@
+//! What an emulation sends besides, or instead of, its iceoryx2 samples: the emulated rig's
+//! own protocols. Each camera frame goes to the emulated Motive as a NatNet frame of data (the
+//! marker body in Motive's axes and units, stamped on Motive's clock: mid-exposure at the
+//! frame's instant, received [`NATNET_RECEIVED_S`] and sent [`NATNET_TRANSMIT_S`] after it),
+//! and the WT61CL's frames of that step to its serial line. The emulated controller's RTDE
+//! server runs in its own threads on the same epoch ([`controller_source`] is its joints).
+
+use glam::DVec3;
+use jointwatch_ipc::time::monotonic_ns;
+
+use crate::rig::emulator::{EmulatedFrame, Emulator};
+use crate::rig::natnet::axes::MotiveAxes;
+use crate::rig::natnet::packet::FrameOut;
+use crate::rig::natnet::server::{BODY_MARKERS_MM, NatNetServer, ticks_at};
+use crate::rig::rtde::ControllerState;
+use crate::rig::rtde::packet::{ROBOT_MODE_RUNNING, RUNTIME_PLAYING, SAFETY_MODE_NORMAL};
+use crate::rig::rtde::server::StateSource;
+use crate::rig::sensors::wt61cl_serve::Wt61Line;
+
+/// Camera data reaches Motive this long after mid-exposure, s.
+pub const NATNET_RECEIVED_S: f64 = 0.0019;
+/// Motive sends a frame this long after mid-exposure, s (its software latency).
+pub const NATNET_TRANSMIT_S: f64 = 0.0028;
+/// The marker body's mean marker error, Motive units (m).
+const MEAN_ERROR_M: f32 = 0.000_15;
+
+/// The protocols an emulation serves.
+pub struct Served {
+    /// CLOCK_MONOTONIC at emulated time 0, ns.
+    pub epoch_ns: u64,
+    /// The WT61CL's serial line.
+    pub imu: Option<Wt61Line>,
+    /// The emulated Motive, and its axes.
+    pub natnet: Option<(NatNetServer, MotiveAxes)>,
+    frame_number: i32,
+}
+
+impl Served {
+    /// Nothing served yet; the epoch is now.
+    pub fn new() -> Self {
+        Served {
+            epoch_ns: monotonic_ns(),
+            imu: None,
+            natnet: None,
+            frame_number: 0,
+        }
+    }
+
+    /// Sends what the emulator's last step `f` produced.
+    pub fn send(&mut self, emulator: &Emulator, f: &EmulatedFrame) {
+        if let Some(line) = self.imu.as_mut() {
+            for frame in emulator.imu_bytes() {
+                line.send(frame);
+            }
+        }
+        if let Some((server, axes)) = self.natnet.as_mut() {
+            server.poll_commands(monotonic_ns());
+            let body = emulator.body_in_camera();
+            let (position, orientation_xyzw) = axes.to_motive(body);
+            let markers = BODY_MARKERS_MM
+                .map(|m| axes.point_to_motive(body.transform_point3(DVec3::from(m))));
+            self.frame_number += 1;
+            server.send(&FrameOut {
+                frame_number: self.frame_number,
+                body_id: server.body_id(),
+                tracking_valid: true,
+                position,
+                orientation_xyzw,
+                markers,
+                mean_error: MEAN_ERROR_M,
+                timestamp_s: f.t_s,
+                ticks: [
+                    ticks_at(f.t_s),
+                    ticks_at(f.t_s + NATNET_RECEIVED_S),
+                    ticks_at(f.t_s + NATNET_TRANSMIT_S),
+                ],
+            });
+        }
+    }
+}
+
+impl Default for Served {
+    fn default() -> Self {
+        Served::new()
+    }
+}
+
+/// The emulated controller's joints: a fresh copy of the emulator's program per client,
+/// evaluated at each package's instant, in the UR controller's convention (rad), with the
+/// velocity from the last two instants, the arm running.
+pub fn controller_source(
+    emulator: &Emulator,
+) -> Result<impl Fn() -> StateSource + Send + 'static, crate::kin::ModelError> {
+    let to_ur = emulator.config().model.to_ur()?;
+    let template = std::sync::Mutex::new(emulator.program_restarted());
+    Ok(move || -> StateSource {
+        let mut program = template
+            .lock()
+            .map(|p| p.restarted())
+            .expect("program template");
+        let mut last: Option<(f64, [f64; 6])> = None;
+        Box::new(move |t: f64| {
+            let q = to_ur.apply(&program.at(t)).map(f64::to_radians);
+            let qd = match last {
+                Some((t0, q0)) if t > t0 => std::array::from_fn(|j| (q[j] - q0[j]) / (t - t0)),
+                _ => [0.0; 6],
+            };
+            last = Some((t, q));
+            ControllerState {
+                timestamp_s: 0.0,
+                q_rad: q,
+                qd_rad_s: qd,
+                robot_mode: ROBOT_MODE_RUNNING,
+                safety_mode: SAFETY_MODE_NORMAL,
+                runtime_state: RUNTIME_PLAYING,
+            }
+        })
+    })
+}

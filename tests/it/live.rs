@@ -1,0 +1,191 @@
+//! The live inputs end to end: the emulator serving its rig's own protocols (NatNet, RTDE),
+//! `produce live` reading them into the daemon, a scheduled offset raised on its joint; and
+//! the errors a user meets when a source is not there.
+
+use std::io::{BufRead, BufReader};
+use std::process::Stdio;
+use std::time::Duration;
+
+use serde_json::Value;
+
+use crate::pipeline::{Cell, finish, json_lines, kinds};
+use jointwatch::util::child::ChildGuard;
+
+fn free_udp() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn free_tcp() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Starts `produce emulate ARGS` and waits until it says it serves `n` protocols.
+fn serving_emulator(cell: &Cell, args: &[&str], n: usize) -> ChildGuard {
+    let mut full = vec!["produce", "emulate"];
+    full.extend_from_slice(args);
+    let mut c = cell.cmd(&full);
+    c.stderr(Stdio::piped()).stdout(Stdio::null());
+    let mut g = ChildGuard::spawn("emulator", &mut c).unwrap();
+    let mut lines = BufReader::new(g.child_mut().stderr.take().unwrap()).lines();
+    let mut served = 0;
+    while served < n {
+        let l = lines.next().expect("the emulator serves").unwrap();
+        served += l.contains(" served at ") as usize;
+    }
+    std::thread::spawn(move || lines.for_each(drop));
+    g
+}
+
+#[test]
+fn an_offset_served_over_natnet_and_rtde_is_raised_on_its_joint_by_produce_live() {
+    let cell = Cell::new("live_chain");
+    let daemon = cell.daemon("r1", &[]);
+    let (mut watch, rx) = cell.watch(&["--robot", "r1", "--json", "--no-status"]);
+    let (natnet, rtde) = (
+        format!("127.0.0.1:{}", free_udp()),
+        format!("127.0.0.1:{}", free_tcp()),
+    );
+    // Mid-move on the paper program (its move ends are the wrist singularity).
+    let _emulator = serving_emulator(
+        &cell,
+        &[
+            "--robot",
+            "r1",
+            "--duration",
+            "9",
+            "--fault",
+            "joint=2,deg=0.5,at=5.25,until=6.25",
+            "--serve-natnet",
+            &natnet,
+            "--serve-rtde",
+            &rtde,
+            "--natnet-version",
+            "3.1",
+        ],
+        2,
+    );
+    let mut live = cell.spawn(
+        "live",
+        &[
+            "produce",
+            "live",
+            "--robot",
+            "r1",
+            "--natnet",
+            &natnet,
+            "--rigid-body",
+            "tool",
+            "--rtde",
+            &rtde,
+            "--duration",
+            "8",
+            "--json",
+        ],
+    );
+    let status = live
+        .wait_timeout(Duration::from_secs(60))
+        .expect("produce live ends");
+    assert!(status.success(), "{status:?}");
+    let out = live.into_child().wait_with_output().unwrap();
+    let s: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let events = json_lines(&rx, Duration::from_millis(500));
+    watch.stop(Duration::from_secs(1));
+    assert_eq!(kinds(&events, "raised"), vec![2], "{events:?}");
+    assert_eq!(kinds(&events, "cleared"), vec![2], "{events:?}");
+    // 8 s of a 250 Hz camera, nothing bad on the wire, the clocks' drifts found.
+    let samples = s["samples"].as_u64().unwrap();
+    assert!(samples > 1800, "{s}");
+    for k in [
+        "truncated",
+        "bad_count",
+        "out_of_order",
+        "other",
+        "untracked",
+    ] {
+        assert_eq!(s["natnet"][k], 0, "{k}: {s}");
+    }
+    assert!(s["rtde"]["data"].as_u64().unwrap() > 3500, "{s}");
+    assert!(
+        (s["rtde_drift_ppm"].as_f64().unwrap() + 40.0).abs() < 10.0,
+        "{s}"
+    );
+    assert!(
+        (s["natnet_drift_ppm"].as_f64().unwrap() - 25.0).abs() < 10.0,
+        "{s}"
+    );
+    assert_eq!(s["delivery"], "confirmed");
+    let d = finish(daemon);
+    assert_eq!(d["robots"][0]["counters"]["lost"], 0);
+}
+
+#[test]
+fn produce_live_names_the_source_it_cannot_use_and_exits_2() {
+    let cell = Cell::new("live_errors");
+    let run = |args: &[&str]| {
+        let mut full = vec![
+            "produce",
+            "live",
+            "--robot",
+            "r2",
+            "--connect-timeout",
+            "0.5",
+        ];
+        full.extend_from_slice(args);
+        let out = cell.cmd(&full).stderr(Stdio::piped()).output().unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    // No Motive there.
+    let nobody = format!("127.0.0.1:{}", free_udp());
+    let (code, err) = run(&[
+        "--natnet",
+        &nobody,
+        "--rigid-body",
+        "1",
+        "--rtde",
+        "127.0.0.1:1",
+    ]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains(&format!("NatNet server {nobody}")), "{err}");
+    // Motive there, but not the body; then the body, but no controller.
+    let natnet = format!("127.0.0.1:{}", free_udp());
+    let _emulator = serving_emulator(
+        &cell,
+        &[
+            "--robot",
+            "r2",
+            "--serve-natnet",
+            &natnet,
+            "--duration",
+            "60",
+        ],
+        1,
+    );
+    let (code, err) = run(&[
+        "--natnet",
+        &natnet,
+        "--rigid-body",
+        "wrist",
+        "--rtde",
+        "127.0.0.1:1",
+    ]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("rigid body 'wrist' is not in the stream") && err.contains("'tool' (1)"),
+        "{err}"
+    );
+    let rtde = format!("127.0.0.1:{}", free_tcp());
+    let (code, err) = run(&["--natnet", &natnet, "--rigid-body", "1", "--rtde", &rtde]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains(&format!("RTDE controller {rtde}")), "{err}");
+}

@@ -219,7 +219,7 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
         served.imu = Some(jointwatch::rig::sensors::wt61cl_serve::Wt61Line::open(
             path,
         )?);
-        tracing::info!(path = %path.display(), "WT61CL frames on a serial line");
+        eprintln!("WT61CL served at {}", path.display());
     }
     if let Some(addr) = a.serve_natnet {
         let (name, id) = a

@@ -1,5 +1,6 @@
-//! `jointwatch sensor`: reads a sensor directly, to check its wiring and settings before a
-//! producer uses it: the WT61CL on its serial port, frame by frame.
+//! `jointwatch sensor`: reads a sensor or the controller directly, to check wiring and
+//! settings before a producer uses them: the WT61CL on its serial port, a rigid body from
+//! Motive over NatNet, the joints from a UR controller over RTDE, one line per frame.
 
 use std::io::Write;
 use std::process::ExitCode;
@@ -16,6 +17,56 @@ pub enum SensorCommand {
     /// The WT61CL attitude sensor on a serial port (115200 8N1): its decoded frames as they
     /// arrive, then what was read, decoded and skipped.
     Wt61cl(Wt61Args),
+    /// A rigid body from OptiTrack Motive over NatNet: each frame's number, pose (Motive's
+    /// frame and units), tracking flag and camera stamps, then the counts.
+    Natnet(NatNetArgs),
+    /// A UR controller over RTDE: each data package's timestamp, joints and modes, then the
+    /// counts.
+    Rtde(RtdeArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct NatNetArgs {
+    /// Motive's command port: HOST[:PORT] (1510 when not given).
+    #[arg(long, value_name = "HOST[:PORT]")]
+    server: String,
+    /// The rigid body: its streaming id or its name.
+    #[arg(long, value_name = "ID|NAME")]
+    rigid_body: jointwatch::rig::natnet::client::BodySelector,
+    /// Receive from this multicast group and data port instead of unicast.
+    #[arg(long, value_name = "GROUP:PORT", num_args = 0..=1, default_missing_value = "239.255.42.99:1511")]
+    multicast: Option<std::net::SocketAddrV4>,
+    /// The local interface's IPv4 address.
+    #[arg(long, default_value = "0.0.0.0")]
+    interface: std::net::Ipv4Addr,
+    /// Stop after this many frames.
+    #[arg(long)]
+    count: Option<u64>,
+    /// Stop after this many seconds.
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// One JSON object per frame, and one for the counts.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct RtdeArgs {
+    /// The controller: HOST[:PORT] (30004 when not given).
+    #[arg(long, value_name = "HOST[:PORT]")]
+    controller: String,
+    /// Output frequency, Hz.
+    #[arg(long, default_value_t = 500.0)]
+    frequency: f64,
+    /// Stop after this many packages.
+    #[arg(long)]
+    count: Option<u64>,
+    /// Stop after this many seconds.
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// One JSON object per package, and one for the counts.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -35,7 +86,129 @@ pub struct Wt61Args {
 }
 
 pub fn run(c: SensorCommand) -> Result<ExitCode> {
-    let SensorCommand::Wt61cl(a) = c;
+    match c {
+        SensorCommand::Wt61cl(a) => wt61cl(a),
+        SensorCommand::Natnet(a) => natnet(a),
+        SensorCommand::Rtde(a) => rtde(a),
+    }
+}
+
+fn natnet(a: NatNetArgs) -> Result<ExitCode> {
+    use jointwatch::rig::natnet::client::{NatNetClient, NatNetOptions};
+    let mut c = NatNetClient::connect(&NatNetOptions {
+        server: a.server.clone(),
+        multicast: a.multicast.map(|g| (*g.ip(), g.port())),
+        interface: a.interface,
+        body: a.rigid_body.clone(),
+        version: None,
+        timeout: Duration::from_secs(5),
+    })?;
+    let until = Instant::now() + Duration::from_secs_f64(a.seconds.max(0.0));
+    let mut out = std::io::stdout().lock();
+    let mut shown = 0u64;
+    while Instant::now() < until && a.count.is_none_or(|n| shown < n) {
+        c.poll(|f, t_ns| {
+            if a.count.is_some_and(|n| shown >= n) {
+                return;
+            }
+            shown += 1;
+            let line = if a.json {
+                json!({"frame": f.frame_number, "position": f.position, "orientation_xyzw": f.orientation_xyzw,
+                       "tracking_valid": f.tracking_valid, "mean_error": f.mean_error, "timestamp_s": f.timestamp_s,
+                       "mid_exposure_ticks": f.mid_exposure_ticks, "transmit_ticks": f.transmit_ticks, "t_ns": t_ns})
+                .to_string()
+            } else {
+                format!(
+                    "frame {:8} pos {:+9.5} {:+9.5} {:+9.5} quat {:+8.5} {:+8.5} {:+8.5} {:+8.5} {}",
+                    f.frame_number, f.position[0], f.position[1], f.position[2], f.orientation_xyzw[0],
+                    f.orientation_xyzw[1], f.orientation_xyzw[2], f.orientation_xyzw[3],
+                    if f.tracking_valid { "tracked" } else { "NOT TRACKED" }
+                )
+            };
+            let _ = writeln!(out, "{line}");
+        });
+        std::thread::sleep(Duration::from_micros(500));
+    }
+    let n = c.counts();
+    if a.json {
+        let _ = writeln!(
+            out,
+            "{}",
+            json!({"type": "counts", "server": a.server, "body_id": c.body_id(), "version": c.version().to_string(), "counts": n})
+        );
+    } else {
+        eprintln!(
+            "{}: NatNet {}, body id {}: {:?}",
+            a.server,
+            c.version(),
+            c.body_id(),
+            n
+        );
+    }
+    if n.frames == 0 {
+        eprintln!(
+            "jointwatch: no frame of rigid body {} from {} in {} s",
+            a.rigid_body, a.server, a.seconds
+        );
+        return Ok(ExitCode::from(2));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn rtde(a: RtdeArgs) -> Result<ExitCode> {
+    use jointwatch::rig::rtde::RtdeClient;
+    let mut c = RtdeClient::connect(&a.controller, a.frequency, Duration::from_secs(5))?;
+    let until = Instant::now() + Duration::from_secs_f64(a.seconds.max(0.0));
+    let mut out = std::io::stdout().lock();
+    let mut shown = 0u64;
+    while Instant::now() < until && a.count.is_none_or(|n| shown < n) {
+        c.poll(|s, t_ns| {
+            if a.count.is_some_and(|n| shown >= n) {
+                return;
+            }
+            shown += 1;
+            let line = if a.json {
+                json!({"timestamp": s.timestamp_s, "actual_q": s.q_rad, "actual_qd": s.qd_rad_s, "robot_mode": s.robot_mode,
+                       "safety_mode": s.safety_mode, "runtime_state": s.runtime_state, "t_ns": t_ns})
+                .to_string()
+            } else {
+                format!(
+                    "t {:12.3} q {:+8.4} {:+8.4} {:+8.4} {:+8.4} {:+8.4} {:+8.4} rad, mode {} safety {}",
+                    s.timestamp_s, s.q_rad[0], s.q_rad[1], s.q_rad[2], s.q_rad[3], s.q_rad[4], s.q_rad[5],
+                    s.robot_mode, s.safety_mode
+                )
+            };
+            let _ = writeln!(out, "{line}");
+        })?;
+        std::thread::sleep(Duration::from_micros(500));
+    }
+    let n = c.counts();
+    if a.json {
+        let _ = writeln!(
+            out,
+            "{}",
+            json!({"type": "counts", "controller": a.controller, "version": c.controller_version(), "counts": n})
+        );
+    } else {
+        eprintln!(
+            "{}: controller {:?}: {:?}",
+            a.controller,
+            c.controller_version(),
+            n
+        );
+    }
+    c.pause();
+    if n.data == 0 {
+        eprintln!(
+            "jointwatch: no data package from {} in {} s",
+            a.controller, a.seconds
+        );
+        return Ok(ExitCode::from(2));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn wt61cl(a: Wt61Args) -> Result<ExitCode> {
     let mut port = Wt61Port::open(&a.device)?;
     let until = Instant::now() + Duration::from_secs_f64(a.seconds.max(0.0));
     let mut out = std::io::stdout().lock();

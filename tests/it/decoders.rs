@@ -200,13 +200,13 @@ fn json_output(out: &std::process::Output) -> Vec<serde_json::Value> {
 
 /// A pseudo-terminal: the master side to write the "sensor's" bytes into, the slave's path for
 /// the reader, and the slave's descriptor kept open so that the line stays up.
-struct Pty {
-    master: std::fs::File,
-    slave_path: String,
+pub(crate) struct Pty {
+    pub(crate) master: std::fs::File,
+    pub(crate) slave_path: String,
     _slave: std::fs::File,
 }
 
-fn pty() -> Pty {
+pub(crate) fn pty() -> Pty {
     use std::os::fd::FromRawFd;
     let (mut master, mut slave) = (0, 0);
     // SAFETY: openpty writes two descriptors; the name, termios and window size are not asked for.

@@ -12,3 +12,4 @@ mod pipeline;
 mod residual;
 mod shipped_model;
 mod support;
+mod third_party;

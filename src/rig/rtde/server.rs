@@ -339,7 +339,12 @@ impl Session {
                     .get(..8)
                     .map(|b| f64::from_be_bytes(b.try_into().unwrap()));
                 let names = String::from_utf8_lossy(p.get(8..).unwrap_or(&[])).into_owned();
-                let outputs: Vec<Option<Output>> = names.split(',').map(Output::of).collect();
+                // ur_rtde ends its list with a comma; the controller takes that as no name.
+                let outputs: Vec<Option<Output>> = names
+                    .split(',')
+                    .filter(|n| !n.is_empty())
+                    .map(Output::of)
+                    .collect();
                 let types: Vec<&str> = outputs
                     .iter()
                     .map(|o| o.map_or("NOT_FOUND", Output::type_name))

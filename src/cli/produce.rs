@@ -95,6 +95,17 @@ pub struct EmulateArgs {
     /// Serve RTDE as an emulated UR e-Series controller at ADDR (e.g. 127.0.0.1:30004).
     #[arg(long, value_name = "ADDR")]
     serve_rtde: Option<String>,
+    /// With --serve-natnet: the rigid body out of view (streamed untracked) at=S,until=S.
+    /// Repeatable.
+    #[arg(long, value_name = "at=S,until=S")]
+    occlude: Vec<jointwatch::rig::served::Window>,
+    /// With --serve-rtde: a protective stop (safety mode 3) at=S,until=S. Repeatable.
+    #[arg(long, value_name = "at=S,until=S")]
+    protective_stop: Vec<jointwatch::rig::served::Window>,
+    /// With --serve-rtde: the controller restarts S seconds in (drops its clients, refuses
+    /// connections for a second, its clock starts again).
+    #[arg(long, value_name = "S")]
+    controller_restart_at: Option<f64>,
     /// With --serve-natnet or --serve-rtde, publish on iceoryx2 as well (by default a serving
     /// emulator leaves the robot's pose service to the live producer that reads it).
     #[arg(long)]
@@ -215,6 +226,7 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
         );
     }
     let mut served = Served::new();
+    served.occlusions = a.occlude.clone();
     if let Some(path) = &a.serve_wt61cl {
         served.imu = Some(jointwatch::rig::sensors::wt61cl_serve::Wt61Line::open(
             path,
@@ -247,8 +259,9 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
     }
     let _rtde = match &a.serve_rtde {
         Some(addr) => {
-            let source = jointwatch::rig::served::controller_source(&emulator)?;
-            let server = RtdeServer::spawn(addr, served.epoch_ns, source)
+            let source =
+                jointwatch::rig::served::controller_source(&emulator, a.protective_stop.clone())?;
+            let server = RtdeServer::spawn(addr, served.epoch_ns, a.controller_restart_at, source)
                 .with_context(|| format!("--serve-rtde {addr}"))?;
             eprintln!("RTDE served at {}", server.local_addr());
             Some(server)

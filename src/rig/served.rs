@@ -13,7 +13,9 @@ use crate::rig::natnet::axes::MotiveAxes;
 use crate::rig::natnet::packet::FrameOut;
 use crate::rig::natnet::server::{BODY_MARKERS_MM, NatNetServer, ticks_at};
 use crate::rig::rtde::ControllerState;
-use crate::rig::rtde::packet::{ROBOT_MODE_RUNNING, RUNTIME_PLAYING, SAFETY_MODE_NORMAL};
+use crate::rig::rtde::packet::{
+    ROBOT_MODE_RUNNING, RUNTIME_PLAYING, SAFETY_MODE_NORMAL, SAFETY_MODE_PROTECTIVE_STOP,
+};
 use crate::rig::rtde::server::StateSource;
 use crate::rig::sensors::wt61cl_serve::Wt61Line;
 
@@ -24,6 +26,49 @@ pub const NATNET_TRANSMIT_S: f64 = 0.0028;
 /// The marker body's mean marker error, Motive units (m).
 const MEAN_ERROR_M: f32 = 0.000_15;
 
+/// A stretch of emulated time: `at=S,until=S`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Window {
+    /// Start, s.
+    pub at_s: f64,
+    /// End, s.
+    pub until_s: f64,
+}
+
+impl Window {
+    /// Whether `t_s` falls in it.
+    pub fn holds(&self, t_s: f64) -> bool {
+        t_s >= self.at_s && t_s < self.until_s
+    }
+}
+
+impl std::str::FromStr for Window {
+    type Err = String;
+    /// Parses `at=S,until=S`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (mut at, mut until) = (None, None);
+        for part in s.split(',') {
+            let (k, v) = part
+                .split_once('=')
+                .ok_or_else(|| format!("'{part}' is not key=value (in '{s}')"))?;
+            let v: f64 = v
+                .trim()
+                .parse()
+                .map_err(|_| format!("{k}: '{v}' is not a number"))?;
+            match k.trim() {
+                "at" => at = Some(v),
+                "until" => until = Some(v),
+                other => return Err(format!("unknown key '{other}' (use at, until)")),
+            }
+        }
+        let (at_s, until_s) = (at.ok_or("missing at=S")?, until.ok_or("missing until=S")?);
+        if !(at_s.is_finite() && until_s.is_finite() && 0.0 <= at_s && at_s < until_s) {
+            return Err("need 0 <= at < until".into());
+        }
+        Ok(Window { at_s, until_s })
+    }
+}
+
 /// The protocols an emulation serves.
 pub struct Served {
     /// CLOCK_MONOTONIC at emulated time 0, ns.
@@ -32,6 +77,8 @@ pub struct Served {
     pub imu: Option<Wt61Line>,
     /// The emulated Motive, and its axes.
     pub natnet: Option<(NatNetServer, MotiveAxes)>,
+    /// When the rigid body is out of the cameras' view (Motive streams it untracked).
+    pub occlusions: Vec<Window>,
     frame_number: i32,
 }
 
@@ -42,6 +89,7 @@ impl Served {
             epoch_ns: monotonic_ns(),
             imu: None,
             natnet: None,
+            occlusions: Vec::new(),
             frame_number: 0,
         }
     }
@@ -56,14 +104,20 @@ impl Served {
         if let Some((server, axes)) = self.natnet.as_mut() {
             server.poll_commands(monotonic_ns());
             let body = emulator.body_in_camera();
-            let (position, orientation_xyzw) = axes.to_motive(body);
-            let markers = BODY_MARKERS_MM
+            let tracked = !self.occlusions.iter().any(|w| w.holds(f.t_s));
+            let (mut position, mut orientation_xyzw) = axes.to_motive(body);
+            let mut markers = BODY_MARKERS_MM
                 .map(|m| axes.point_to_motive(body.transform_point3(DVec3::from(m))));
+            if !tracked {
+                // What Motive streams for a body it lost: present, flagged, no pose.
+                (position, orientation_xyzw, markers) =
+                    ([0.0; 3], [0.0, 0.0, 0.0, 1.0], [[0.0; 3]; 3]);
+            }
             self.frame_number += 1;
             server.send(&FrameOut {
                 frame_number: self.frame_number,
                 body_id: server.body_id(),
-                tracking_valid: true,
+                tracking_valid: tracked,
                 position,
                 orientation_xyzw,
                 markers,
@@ -87,9 +141,11 @@ impl Default for Served {
 
 /// The emulated controller's joints: a fresh copy of the emulator's program per client,
 /// evaluated at each package's instant, in the UR controller's convention (rad), with the
-/// velocity from the last two instants, the arm running.
+/// velocity from the last two instants; the arm running, except in a protective stop (safety
+/// mode 3) during `stops`.
 pub fn controller_source(
     emulator: &Emulator,
+    stops: Vec<Window>,
 ) -> Result<impl Fn() -> StateSource + Send + 'static, crate::kin::ModelError> {
     let to_ur = emulator.config().model.to_ur()?;
     let template = std::sync::Mutex::new(emulator.program_restarted());
@@ -99,6 +155,7 @@ pub fn controller_source(
             .map(|p| p.restarted())
             .expect("program template");
         let mut last: Option<(f64, [f64; 6])> = None;
+        let stops = stops.clone();
         Box::new(move |t: f64| {
             let q = to_ur.apply(&program.at(t)).map(f64::to_radians);
             let qd = match last {
@@ -106,12 +163,17 @@ pub fn controller_source(
                 _ => [0.0; 6],
             };
             last = Some((t, q));
+            let stopped = stops.iter().any(|w| w.holds(t));
             ControllerState {
                 timestamp_s: 0.0,
                 q_rad: q,
                 qd_rad_s: qd,
                 robot_mode: ROBOT_MODE_RUNNING,
-                safety_mode: SAFETY_MODE_NORMAL,
+                safety_mode: if stopped {
+                    SAFETY_MODE_PROTECTIVE_STOP
+                } else {
+                    SAFETY_MODE_NORMAL
+                },
                 runtime_state: RUNTIME_PLAYING,
             }
         })

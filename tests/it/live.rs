@@ -189,3 +189,82 @@ fn produce_live_names_the_source_it_cannot_use_and_exits_2() {
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains(&format!("RTDE controller {rtde}")), "{err}");
 }
+
+#[test]
+fn lost_tracking_a_protective_stop_and_a_restarted_controller_go_stale_never_faulty() {
+    let cell = Cell::new("live_flags");
+    let daemon = cell.daemon("r3", &[]);
+    let (mut watch, rx) = cell.watch(&["--robot", "r3", "--json", "--no-status"]);
+    let (natnet, rtde) = (
+        format!("127.0.0.1:{}", free_udp()),
+        format!("127.0.0.1:{}", free_tcp()),
+    );
+    let _emulator = serving_emulator(
+        &cell,
+        &[
+            "--robot",
+            "r3",
+            "--duration",
+            "12",
+            "--serve-natnet",
+            &natnet,
+            "--serve-rtde",
+            &rtde,
+            "--occlude",
+            "at=2,until=3.5",
+            "--protective-stop",
+            "at=4.5,until=6",
+            "--controller-restart-at",
+            "7",
+        ],
+        2,
+    );
+    let mut live = cell.spawn(
+        "live",
+        &[
+            "produce",
+            "live",
+            "--robot",
+            "r3",
+            "--natnet",
+            &natnet,
+            "--rigid-body",
+            "1",
+            "--rtde",
+            &rtde,
+            "--duration",
+            "10",
+            "--json",
+        ],
+    );
+    let status = live
+        .wait_timeout(Duration::from_secs(60))
+        .expect("produce live ends");
+    assert!(status.success(), "{status:?}");
+    let s: Value =
+        serde_json::from_slice(&live.into_child().wait_with_output().unwrap().stdout).unwrap();
+    let events = json_lines(&rx, Duration::from_millis(500));
+    watch.stop(Duration::from_secs(1));
+    // 1.5 s untracked and 1.5 s stopped at 250 Hz; the restart: a reconnection and poses
+    // without joints while the controller was away.
+    let n = |k: &str| s[k].as_u64().unwrap();
+    assert!((330..=420).contains(&n("untracked")), "{s}");
+    assert!((330..=420).contains(&n("not_running")), "{s}");
+    assert!(n("joints_stale") >= 200, "{s}");
+    assert!(n("rtde_reconnects") >= 1, "{s}");
+    // Each of the three reaches the daemon as stale and back, none as a fault.
+    assert!(kinds(&events, "raised").is_empty(), "{events:?}");
+    let stale = events
+        .iter()
+        .filter(|e| e["kind"] == "sensor_stale")
+        .count();
+    let back = events.iter().filter(|e| e["kind"] == "sensor_back").count();
+    assert!(stale >= 3 && back >= 3, "{events:?}");
+    let d = finish(daemon);
+    let r = &d["robots"][0];
+    assert_eq!(r["counters"]["lost"], 0, "{d}");
+    assert!(
+        r["rejected_by"]["not_measurable"].as_u64().unwrap() >= n("untracked") + n("not_running"),
+        "{d}"
+    );
+}

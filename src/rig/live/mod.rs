@@ -42,6 +42,8 @@ pub const JOINT_WAIT_NS: u64 = 20_000_000;
 const WAITING: usize = 32;
 /// The longest wait in one `poll(2)`, ms: the loop also looks for signals and deadlines.
 const POLL_MS: i32 = 5;
+/// How long each step of a reconnection may take.
+const RECONNECT_TIMEOUT: Duration = Duration::from_secs(2);
 /// Reconnection back-off, ns: from the first to the last.
 const BACKOFF_NS: (u64, u64) = (250_000_000, 4_000_000_000);
 
@@ -81,6 +83,8 @@ pub struct LiveSummary {
     pub joints_stale: u64,
     /// Of those: the arm not running.
     pub not_running: u64,
+    /// Poses dropped because more were waiting for their joints than the queue holds.
+    pub waiting_overflow: u64,
     /// Wall time, s.
     pub seconds: f64,
     /// NatNet frames received and what was skipped.
@@ -97,7 +101,8 @@ pub struct LiveSummary {
     pub natnet_drift_ppm: f64,
     /// The controller's clock against CLOCK_MONOTONIC, ppm.
     pub rtde_drift_ppm: f64,
-    /// Added latency from a frame's arrival to its sample's publication: median, p99, max, us.
+    /// Added latency from a frame's arrival to its sample's publication, measurable samples
+    /// only: median, p99, max, us.
     pub latency_us: [f64; 3],
     /// Whether the daemon confirmed the final count.
     pub delivery: Delivery,
@@ -141,8 +146,12 @@ pub fn run_live<W: std::io::Write>(
     let clock_hz = natnet.info().clock_hz.max(1) as f64;
     let mut backoff = BACKOFF_NS.0;
     let mut retry_at = 0u64;
+    let mut connecting: Option<
+        crossbeam::channel::Receiver<Result<RtdeClient, crate::rig::rtde::RtdeError>>,
+    > = None;
     let mut rtde_before = RtdeCounts::default();
     let mut first_sensor_ns: Option<u64> = None;
+    let mut overflowed = 0u64;
     let robot_id = out.robot_id();
     loop {
         let now = monotonic_ns();
@@ -169,24 +178,32 @@ pub fn run_live<W: std::io::Write>(
                 joints.clear();
                 retry_at = monotonic_ns() + backoff;
             }
-        } else if monotonic_ns() >= retry_at {
-            match RtdeClient::connect(
-                &controller.addr,
-                controller.frequency_hz,
-                Duration::from_millis(250),
-            ) {
-                Ok(c) => {
+        } else if let Some(attempt) = connecting.as_ref() {
+            // A connection attempt runs in its own thread, so that the poses keep flowing
+            // (flagged) however long the controller takes to answer.
+            match attempt.try_recv() {
+                Ok(Ok(c)) => {
                     tracing::info!(controller = %controller.addr, "RTDE connected again");
                     s.rtde_reconnects += 1;
                     backoff = BACKOFF_NS.0;
                     controller.client = Some(c);
+                    connecting = None;
                 }
-                Err(e) => {
+                Ok(Err(e)) => {
                     tracing::warn!("{e}; next try in {} ms", backoff / 1_000_000);
                     retry_at = monotonic_ns() + backoff;
                     backoff = (backoff * 2).min(BACKOFF_NS.1);
+                    connecting = None;
                 }
+                Err(_) => {}
             }
+        } else if monotonic_ns() >= retry_at {
+            let (tx, rx) = crossbeam::channel::bounded(1);
+            let (addr, hz) = (controller.addr.clone(), controller.frequency_hz);
+            std::thread::spawn(move || {
+                let _ = tx.send(RtdeClient::connect(&addr, hz, RECONNECT_TIMEOUT));
+            });
+            connecting = Some(rx);
         }
         if let Some(port) = imu.as_deref_mut()
             && imu_readable
@@ -201,8 +218,10 @@ pub fn run_live<W: std::io::Write>(
                 .unwrap_or(t);
             let instant = (exposure as i64 - opts.stream_delay_ns).max(0) as u64;
             if w_len == WAITING {
-                // The oldest waiter goes out flagged rather than be lost.
+                // No room: the oldest waiter is dropped, and counted.
+                w_head = (w_head + 1) % WAITING;
                 w_len -= 1;
+                overflowed += 1;
             }
             waiting[(w_head + w_len) % WAITING] = Waiting {
                 frame: *f,
@@ -233,12 +252,12 @@ pub fn run_live<W: std::io::Write>(
             s.untracked += (sample.flags & flags::POSE_UNTRACKED != 0) as u64;
             s.joints_stale += (sample.flags & flags::JOINTS_STALE != 0) as u64;
             s.not_running += (sample.flags & flags::ARM_NOT_RUNNING != 0) as u64;
-            let _ = lat.record(
-                published
-                    .publish_time_ns
-                    .saturating_sub(w.arrival_ns)
-                    .max(1),
-            );
+            // The latency the pipeline adds in steady state: poses that had to wait for their
+            // joints (an outage) go out flagged and are not timed.
+            if sample.flags & flags::NOT_MEASURABLE == 0 {
+                let waited = published.publish_time_ns.saturating_sub(w.arrival_ns);
+                let _ = lat.record(waited.max(1));
+            }
             if let Some(w) = record.as_deref_mut()
                 && sample.flags & flags::NOT_MEASURABLE == 0
             {
@@ -247,6 +266,7 @@ pub fn run_live<W: std::io::Write>(
         }
     }
     s.seconds = (monotonic_ns() - start) as f64 * 1e-9;
+    s.waiting_overflow = overflowed;
     s.natnet = natnet.counts();
     s.rtde = add_counts(
         rtde_before,

@@ -77,6 +77,8 @@ pub const ROBOT_MODE_RUNNING: i32 = 7;
 pub const SAFETY_MODE_NORMAL: i32 = 1;
 /// `safety_mode` REDUCED (still moving as commanded).
 pub const SAFETY_MODE_REDUCED: i32 = 2;
+/// `safety_mode` PROTECTIVE_STOP.
+pub const SAFETY_MODE_PROTECTIVE_STOP: i32 = 3;
 /// `runtime_state` PLAYING.
 pub const RUNTIME_PLAYING: u32 = 2;
 

@@ -28,6 +28,10 @@ pub const CONTROLLER_VERSION: [u32; 4] = [5, 12, 0, 1_101_534];
 pub const UPTIME_AT_START_S: f64 = 8_143.25;
 /// How fast the controller's clock runs against CLOCK_MONOTONIC, parts per million.
 pub const CLOCK_DRIFT_PPM: f64 = 40.0;
+/// A restarted controller refuses connections this long, s.
+pub const RESTART_DOWN_S: f64 = 1.0;
+/// Its clock when it takes connections again, s (it counts from its own start).
+pub const UPTIME_AFTER_RESTART_S: f64 = 0.75;
 
 /// What the emulated arm reports at an instant: joints (rad, rad/s) and modes; the server
 /// fills in the timestamp.
@@ -111,10 +115,16 @@ impl Output {
     }
 }
 
-/// The controller's clock at CLOCK_MONOTONIC `t_ns`, for an emulation started at `epoch_ns`.
-pub fn controller_time_s(epoch_ns: u64, t_ns: u64) -> f64 {
+/// The controller's clock at CLOCK_MONOTONIC `t_ns`, for an emulation started at `epoch_ns`
+/// whose controller restarts `restart_at_s` into it (its clock then starts again).
+pub fn controller_time_s(epoch_ns: u64, t_ns: u64, restart_at_s: Option<f64>) -> f64 {
     let t = (t_ns as f64 - epoch_ns as f64) * 1e-9;
-    UPTIME_AT_START_S + t * (1.0 + CLOCK_DRIFT_PPM * 1e-6)
+    match restart_at_s {
+        Some(r) if t >= r => {
+            UPTIME_AFTER_RESTART_S + (t - r - RESTART_DOWN_S) * (1.0 + CLOCK_DRIFT_PPM * 1e-6)
+        }
+        _ => UPTIME_AT_START_S + t * (1.0 + CLOCK_DRIFT_PPM * 1e-6),
+    }
 }
 
 /// A running emulated RTDE server.
@@ -128,10 +138,13 @@ pub struct RtdeServer {
 
 impl RtdeServer {
     /// Listens on `addr` (port 0 picks one); each client's joints come from a fresh
-    /// `make_source()`, evaluated at seconds since `epoch_ns` (CLOCK_MONOTONIC).
+    /// `make_source()`, evaluated at seconds since `epoch_ns` (CLOCK_MONOTONIC). With
+    /// `restart_at_s`, the controller restarts that far into the emulation: it drops every
+    /// client, refuses new ones for [`RESTART_DOWN_S`], and its clock starts again.
     pub fn spawn(
         addr: &str,
         epoch_ns: u64,
+        restart_at_s: Option<f64>,
         make_source: impl Fn() -> StateSource + Send + 'static,
     ) -> std::io::Result<Self> {
         let listener = TcpListener::bind(addr)?;
@@ -146,13 +159,19 @@ impl RtdeServer {
             .spawn(move || {
                 let mut threads = Vec::new();
                 while !s.load(Ordering::Relaxed) {
+                    let t = monotonic_ns().saturating_sub(epoch_ns) as f64 * 1e-9;
+                    let down = restart_at_s.is_some_and(|r| t >= r && t < r + RESTART_DOWN_S);
                     match listener.accept() {
+                        // Restarting: the connection is taken and dropped at once.
+                        Ok((stream, _)) if down => drop(stream),
                         Ok((stream, peer)) => {
                             c.fetch_add(1, Ordering::Relaxed);
                             tracing::info!(%peer, "RTDE client connected");
                             let (s, n, source) = (s.clone(), n.clone(), make_source());
                             threads.push(std::thread::spawn(move || {
                                 let mut session = Session::new(stream, epoch_ns, source, s, n);
+                                session.clock_restart_s = restart_at_s;
+                                session.ends_at_s = restart_at_s.filter(|r| t < *r);
                                 if let Err(e) = session.run() {
                                     tracing::info!(%peer, "RTDE client gone: {e}");
                                 }
@@ -218,6 +237,10 @@ struct Session {
     frequency_hz: f64,
     streaming: bool,
     next_tick: u64,
+    /// When the controller's clock starts again.
+    clock_restart_s: Option<f64>,
+    /// When the controller restarts under this session (it then ends).
+    ends_at_s: Option<f64>,
 }
 
 impl Session {
@@ -241,12 +264,21 @@ impl Session {
             frequency_hz: MAX_FREQUENCY_HZ,
             streaming: false,
             next_tick: 0,
+            clock_restart_s: None,
+            ends_at_s: None,
         }
     }
 
     fn run(&mut self) -> std::io::Result<()> {
         let mut chunk = [0u8; 1024];
         while !self.stop.load(Ordering::Relaxed) {
+            let t = monotonic_ns().saturating_sub(self.epoch_ns) as f64 * 1e-9;
+            if self.ends_at_s.is_some_and(|r| t >= r) {
+                return Err(std::io::Error::new(
+                    ErrorKind::ConnectionAborted,
+                    "the controller restarts",
+                ));
+            }
             // Streaming: look for requests without waiting, then sleep to the next tick (a
             // socket timeout would round the wait up to the kernel's tick, milliseconds late).
             self.stream.set_nonblocking(self.streaming)?;
@@ -290,7 +322,7 @@ impl Session {
         self.next_tick += 1;
         let t_s = (t_ns - self.epoch_ns) as f64 * 1e-9;
         let mut s = (self.source)(t_s);
-        s.timestamp_s = controller_time_s(self.epoch_ns, t_ns);
+        s.timestamp_s = controller_time_s(self.epoch_ns, t_ns, self.clock_restart_s);
         self.w.start(Kind::DataPackage).u8(1);
         for o in &self.recipe {
             o.encode(&s, &mut self.w);
@@ -411,7 +443,7 @@ mod tests {
     #[test]
     fn our_client_streams_the_recipe_from_the_emulated_controller() {
         let epoch = monotonic_ns();
-        let server = RtdeServer::spawn("127.0.0.1:0", epoch, source).unwrap();
+        let server = RtdeServer::spawn("127.0.0.1:0", epoch, None, source).unwrap();
         let addr = server.local_addr().to_string();
         let mut c = RtdeClient::connect(&addr, 500.0, Duration::from_secs(5)).unwrap();
         assert_eq!(c.controller_version(), CONTROLLER_VERSION);

@@ -1,5 +1,6 @@
-//! Zero heap allocations per sample in the daemon's steady state, and per read in the WT61CL
-//! serial reader, counted by a global allocator. Its own test binary: the counting allocator
+//! Zero heap allocations per sample in the daemon's steady state, per read in the WT61CL
+//! serial reader, and per packet in the live producer (beyond iceoryx2's one per published
+//! sample), counted by a global allocator. Its own test binary: the counting allocator
 //! must not see other tests.
 //!
 //! The daemon runs its real loop (event mode: epoll wake-up, drain, engine, decision; spin
@@ -352,4 +353,129 @@ fn the_serial_wt61cl_reader_allocates_nothing_per_read() {
     println!("serial reader: {allocs} heap allocations for 500 frames");
     assert_eq!(allocs, 0, "{allocs} allocations reading 500 frames");
     assert_eq!(port.counts().frames, 520);
+}
+
+/// One `produce live` run of `seconds` against an emulated Motive (fed at 500 Hz from an
+/// uncounted thread) and an emulated controller: the run's allocations and samples.
+fn live_run(tag: &str, seconds: f64) -> (u64, u64) {
+    use jointwatch::rig::live::{Controller, LiveOptions, run_live};
+    use jointwatch::rig::natnet::Version;
+    use jointwatch::rig::natnet::axes::MotiveAxes;
+    use jointwatch::rig::natnet::client::{BodySelector, NatNetClient, NatNetOptions};
+    use jointwatch::rig::natnet::packet::FrameOut;
+    use jointwatch::rig::natnet::server::{NatNetServe, NatNetServer, ticks_at};
+    use jointwatch::rig::rtde::{ControllerState, RtdeClient, RtdeServer};
+    use jointwatch::rig::sensors::optitrack::{OpticalNoise, OpticalTracker};
+    use jointwatch_ipc::time::monotonic_ns;
+    use std::sync::Arc;
+    use std::sync::atomic::AtomicBool;
+
+    DomainConfig::remove_leftovers_of_dead(&format!("jwt_alloc_{tag}"), None);
+    let domain = DomainConfig::new(&format!("jwt_alloc_{tag}_{}", std::process::id()));
+    let epoch = monotonic_ns();
+    let rtde = RtdeServer::spawn("127.0.0.1:0", epoch, None, || {
+        Box::new(|t| ControllerState {
+            q_rad: [0.1 * t, -1.5, 1.2, -1.2, 1.5, 0.2],
+            robot_mode: 7,
+            safety_mode: 1,
+            runtime_state: 2,
+            ..ControllerState::default()
+        })
+    })
+    .unwrap();
+    let mut motive = NatNetServer::bind(NatNetServe {
+        command: "127.0.0.1:0".parse().unwrap(),
+        multicast: None,
+        version: Version { major: 4, minor: 1 },
+        body: ("tool".into(), 1),
+    })
+    .unwrap();
+    let natnet_addr = motive.local_addr().unwrap().to_string();
+    let stop = Arc::new(AtomicBool::new(false));
+    let feeding = stop.clone();
+    // The emulated Motive: answers requests, and a frame every 2 ms once a client is there.
+    let feeder = std::thread::spawn(move || {
+        let mut k = 0i32;
+        let axes = MotiveAxes::default();
+        let tracker = OpticalTracker::paper_rig(OpticalNoise::default());
+        let flange = RobotModel::ur10().fk(&[10.0, -80.0, 70.0, -60.0, 80.0, 20.0]);
+        let body = tracker.camera_from_base
+            * jointwatch::rig::sensors::optitrack::to_glam(&flange)
+            * tracker.flange_to_body;
+        let (position, orientation_xyzw) = axes.to_motive(&body);
+        while !feeding.load(Ordering::Relaxed) {
+            motive.poll_commands(monotonic_ns());
+            if motive.clients() > 0 {
+                let t = (monotonic_ns() - epoch) as f64 * 1e-9;
+                k += 1;
+                motive.send(&FrameOut {
+                    frame_number: k,
+                    body_id: 1,
+                    tracking_valid: true,
+                    position,
+                    orientation_xyzw,
+                    markers: [[0.0; 3]; 3],
+                    mean_error: 0.0001,
+                    timestamp_s: t,
+                    ticks: [ticks_at(t - 0.003), ticks_at(t - 0.001), ticks_at(t)],
+                });
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    });
+    let rtde_addr = rtde.local_addr().to_string();
+    let handle = std::thread::spawn(move || {
+        let mut natnet = NatNetClient::connect(&NatNetOptions {
+            server: natnet_addr,
+            multicast: None,
+            interface: std::net::Ipv4Addr::LOCALHOST,
+            body: BodySelector::Id(1),
+            version: None,
+            timeout: Duration::from_secs(5),
+        })
+        .unwrap();
+        let client = RtdeClient::connect(&rtde_addr, 500.0, Duration::from_secs(5)).unwrap();
+        let mut controller = Controller {
+            addr: rtde_addr,
+            frequency_hz: 500.0,
+            client: Some(client),
+        };
+        let mut out = PosePublisher::new(&domain, &RobotName::new("alloc-live").unwrap()).unwrap();
+        let opts = LiveOptions {
+            axes: MotiveAxes::default(),
+            tracker: OpticalTracker::paper_rig(OpticalNoise::default()),
+            stream_delay_ns: 0,
+            duration: Some(Duration::from_secs_f64(seconds)),
+        };
+        COUNT_HERE.with(|c| c.set(true));
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        let s =
+            run_live::<std::io::Sink>(&mut natnet, &mut controller, None, &opts, &mut out, None)
+                .unwrap();
+        let allocs = ALLOCATIONS.load(Ordering::Relaxed) - before;
+        COUNT_HERE.with(|c| c.set(false));
+        assert_eq!(s.natnet.truncated + s.natnet.bad_count + s.natnet.other, 0);
+        (allocs, s.samples)
+    });
+    let got = handle.join().unwrap();
+    stop.store(true, Ordering::Relaxed);
+    feeder.join().unwrap();
+    got
+}
+
+/// The live producer: decoding a NatNet frame and RTDE packages, mapping the clocks, pairing
+/// and building the sample allocate nothing; publishing costs iceoryx2's one allocation per
+/// loaned sample, so that two runs differ by exactly their difference in samples.
+#[test]
+fn the_live_producer_allocates_nothing_per_packet_beyond_iceoryx2s_loan() {
+    let _one_at_a_time = COUNTED.lock().unwrap_or_else(|e| e.into_inner());
+    let (a1, n1) = live_run("live1", 1.0);
+    let (a2, n2) = live_run("live2", 3.0);
+    println!("produce live: {a1} allocations for {n1} samples, {a2} for {n2}");
+    assert!(n1 > 300 && n2 > n1 + 600, "{n1} and {n2} samples");
+    assert_eq!(
+        a2 - a1,
+        n2 - n1,
+        "{a1} allocations for {n1} samples, {a2} for {n2}"
+    );
 }

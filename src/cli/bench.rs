@@ -21,6 +21,9 @@ pub enum BenchCommand {
     /// schedule; the daemon's memory, file descriptors and processing p99 once a minute, and
     /// every sample accounted for at the end.
     Soak(SoakArgs),
+    /// The live inputs at rate: an emulator serving NatNet (1 kHz) and RTDE (500 Hz), `produce
+    /// live` and a daemon; every count, the added latency, whether the targets hold.
+    Live(super::bench_live::LiveBenchArgs),
     /// The baseline's relay process (started by `bench latency` and `bench throughput`).
     #[command(hide = true)]
     Relay(RelayArgs),
@@ -132,6 +135,7 @@ pub struct RelayArgs {
 pub fn run(c: BenchCommand) -> Result<ExitCode> {
     let exe = std::env::current_exe().context("cannot find the jointwatch executable")?;
     match c {
+        BenchCommand::Live(a) => return super::bench_live::run(a),
         BenchCommand::Latency(a) => {
             jointwatch::detect::registry::load_model(&a.model)
                 .with_context(|| format!("model {}", a.model))?;

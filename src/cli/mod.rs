@@ -1,6 +1,7 @@
 //! Command-line interface: argument definitions and dispatch to one module per subcommand.
 
 mod bench;
+mod bench_live;
 mod cell;
 mod commission;
 mod config;

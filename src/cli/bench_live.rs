@@ -5,7 +5,6 @@
 //! publication beside the daemon's own per-sample processing in the same run, and whether the
 //! targets hold: 0 samples lost, added latency p99 under 50 us. Exit 2 when they do not.
 
-use std::io::{BufRead, BufReader};
 use std::process::{Command, ExitCode, Stdio};
 use std::time::Duration;
 
@@ -46,18 +45,8 @@ pub fn run(a: LiveBenchArgs) -> Result<ExitCode> {
             .stdin(Stdio::null());
         c
     };
-    let natnet = format!(
-        "127.0.0.1:{}",
-        std::net::UdpSocket::bind("127.0.0.1:0")?
-            .local_addr()?
-            .port()
-    );
-    let rtde = format!(
-        "127.0.0.1:{}",
-        std::net::TcpListener::bind("127.0.0.1:0")?
-            .local_addr()?
-            .port()
-    );
+    let natnet = super::serving::free_loopback(true)?;
+    let rtde = super::serving::free_loopback(false)?;
     let mut daemon = ChildGuard::spawn(
         "daemon",
         cmd(&["daemon", "--robot", "bench-live", "--json"]).stdout(Stdio::piped()),
@@ -67,9 +56,8 @@ pub fn run(a: LiveBenchArgs) -> Result<ExitCode> {
         (a.seconds + 2.0).to_string(),
         a.seconds.to_string(),
     );
-    let mut em = ChildGuard::spawn(
-        "emulator",
-        cmd(&[
+    let (mut em, em_lines) = super::serving::spawn_serving(
+        &mut cmd(&[
             "produce",
             "emulate",
             "--robot",
@@ -82,21 +70,9 @@ pub fn run(a: LiveBenchArgs) -> Result<ExitCode> {
             &natnet,
             "--serve-rtde",
             &rtde,
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped()),
+        ]),
+        2,
     )?;
-    let mut lines =
-        BufReader::new(em.child_mut().stderr.take().context("emulator stderr")?).lines();
-    let mut served = 0;
-    while served < 2 {
-        match lines.next() {
-            Some(Ok(l)) if l.contains(" served at ") => served += 1,
-            Some(Ok(_)) => {}
-            _ => bail!("the emulator ended before serving NatNet and RTDE"),
-        }
-    }
-    let em_lines = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>());
     eprintln!(
         "bench live: NatNet at {} Hz and RTDE at 500 Hz for {} s ...",
         a.rate, a.seconds

@@ -135,38 +135,25 @@ pub fn run(a: DemoArgs) -> Result<ExitCode> {
     // With --live: the emulator serves the rig's protocols and publishes nothing; the producer
     // the daemon hears is `produce live`, reading them.
     let _emulator = if a.live {
-        let (natnet, rtde) = (free_port("udp")?, free_port("tcp")?);
+        let natnet = super::serving::free_loopback(true)?;
+        let rtde = super::serving::free_loopback(false)?;
         let mut em_args = producer_args.clone();
         em_args.extend([
             "--serve-natnet".into(),
-            format!("127.0.0.1:{natnet}"),
+            natnet.clone(),
             "--serve-rtde".into(),
-            format!("127.0.0.1:{rtde}"),
+            rtde.clone(),
         ]);
         // The emulator outlives the live producer by a second, so that it ends first.
         if let Some(i) = em_args.iter().position(|x| x == "--duration") {
             em_args[i + 1] = (RUN_S + 1.0).to_string();
         }
         let mut em_cmd = Command::new(&exe);
-        em_cmd
-            .args(&em_args)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped());
+        em_cmd.args(&em_args);
         quiet(&mut em_cmd);
-        let mut em = ChildGuard::spawn("emulator", &mut em_cmd)?;
-        let err = em.child_mut().stderr.take().context("emulator stderr")?;
-        let mut lines = BufReader::new(err).lines();
-        let mut served = 0;
-        while served < 2 {
-            match lines.next() {
-                Some(Ok(l)) if l.contains(" served at ") => served += 1,
-                Some(Ok(_)) => {}
-                _ => bail!("the emulator ended before serving NatNet and RTDE"),
-            }
-        }
-        std::thread::spawn(move || lines.for_each(drop));
+        let (em, _rest) = super::serving::spawn_serving(&mut em_cmd, 2)?;
         println!(
-            "  the emulator serves NatNet at 127.0.0.1:{natnet} and RTDE at 127.0.0.1:{rtde}; produce live reads them"
+            "  the emulator serves NatNet at {natnet} and RTDE at {rtde}; produce live reads them"
         );
         producer_args = vec![
             "produce".into(),
@@ -174,11 +161,11 @@ pub fn run(a: DemoArgs) -> Result<ExitCode> {
             "--robot".into(),
             robot.into(),
             "--natnet".into(),
-            format!("127.0.0.1:{natnet}"),
+            natnet.clone(),
             "--rigid-body".into(),
             "tool".into(),
             "--rtde".into(),
-            format!("127.0.0.1:{rtde}"),
+            rtde.clone(),
             "--duration".into(),
             RUN_S.to_string(),
             "--json".into(),
@@ -265,18 +252,6 @@ pub fn run(a: DemoArgs) -> Result<ExitCode> {
         );
         Ok(ExitCode::from(1))
     }
-}
-
-/// A loopback port free now (the emulator binds it a moment later).
-fn free_port(kind: &str) -> Result<u16> {
-    Ok(match kind {
-        "udp" => std::net::UdpSocket::bind("127.0.0.1:0")?
-            .local_addr()?
-            .port(),
-        _ => std::net::TcpListener::bind("127.0.0.1:0")?
-            .local_addr()?
-            .port(),
-    })
 }
 
 fn show_event(

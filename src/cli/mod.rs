@@ -16,6 +16,7 @@ mod live;
 mod paper;
 mod produce;
 mod sensor;
+mod serving;
 mod study;
 mod train;
 mod watch;

@@ -446,6 +446,7 @@ fn live_run(tag: &str, seconds: f64) -> (u64, u64) {
             tracker: OpticalTracker::paper_rig(OpticalNoise::default()),
             stream_delay_ns: 0,
             duration: Some(Duration::from_secs_f64(seconds)),
+            orientation: jointwatch::rig::emulator::OrientationSource::Optical,
         };
         COUNT_HERE.with(|c| c.set(true));
         let before = ALLOCATIONS.load(Ordering::Relaxed);

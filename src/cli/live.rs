@@ -9,6 +9,7 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use jointwatch::feed::{FeedColumns, FeedMeta, FeedWriter};
+use jointwatch::rig::emulator::OrientationSource;
 use jointwatch::rig::live::{Controller, LiveOptions, LiveSummary, run_live};
 use jointwatch::rig::natnet::Version;
 use jointwatch::rig::natnet::axes::{MotiveAxes, UpAxis};
@@ -53,9 +54,13 @@ pub struct LiveArgs {
     /// RTDE output frequency, Hz (500 on e-Series, 125 on CB3).
     #[arg(long, default_value_t = 500.0)]
     rtde_hz: f64,
-    /// The WT61CL's serial device (read and counted beside the optical pose).
+    /// The WT61CL's serial device.
     #[arg(long, value_name = "DEV")]
     imu: Option<String>,
+    /// Where the published orientation comes from: the optical rigid body, or the WT61CL (its
+    /// yaw aligned once to the optical orientation; needs --imu).
+    #[arg(long, value_parser = super::named::<OrientationSource>(), default_value = "optical")]
+    orientation: OrientationSource,
     /// The commissioned stream delay: the pose shows the arm this long before its stamp, ms.
     /// Give it here or in the daemon's commissioning, not both.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
@@ -86,6 +91,9 @@ pub fn run(a: LiveArgs) -> Result<ExitCode> {
     }
     if !(a.mm_per_unit.is_finite() && a.mm_per_unit > 0.0) {
         bail!("--mm-per-unit must be positive");
+    }
+    if a.orientation == OrientationSource::Imu && a.imu.is_none() {
+        bail!("--orientation imu needs the WT61CL: --imu DEV");
     }
     let timeout = Duration::from_secs_f64(a.connect_timeout.clamp(0.1, 600.0));
     let mut natnet = NatNetClient::connect(&NatNetOptions {
@@ -139,6 +147,7 @@ pub fn run(a: LiveArgs) -> Result<ExitCode> {
         tracker: OpticalTracker::paper_rig(OpticalNoise::default()),
         stream_delay_ns: (a.stream_delay_ms * 1e6).round() as i64,
         duration: a.duration.map(Duration::from_secs_f64),
+        orientation: a.orientation,
     };
     let mut out = PosePublisher::new(&a.ipc.domain()?, &robot)?;
     let mut s = match &a.record {
@@ -192,7 +201,8 @@ fn report(s: &LiveSummary, json: bool) -> Result<ExitCode> {
         "live: {} samples for {} in {:.2} s ({} untracked, {} without joints, {} arm not running); \
          NatNet {} frames, {} out of order, {} truncated, {} bad counts, {} other; \
          RTDE {} packages, {} reconnects; clocks: Motive {:+.1} ppm, controller {:+.1} ppm; \
-         added latency median {:.0} us, p99 {:.0} us, max {:.0} us; final count {}",
+         added latency median {:.0} us, p99 {:.0} us, max {:.0} us; WT61CL {} frames ({} bad), \
+         {} samples oriented by it, {} with its attitude stale; final count {}",
         s.samples,
         s.robot,
         s.seconds,
@@ -211,6 +221,10 @@ fn report(s: &LiveSummary, json: bool) -> Result<ExitCode> {
         s.latency_us[0],
         s.latency_us[1],
         s.latency_us[2],
+        s.imu_frames,
+        s.imu_bad_frames,
+        s.imu_oriented,
+        s.imu_stale,
         match s.delivery {
             Delivery::Confirmed => "confirmed by the daemon",
             Delivery::NoDaemon => "not sent (no daemon subscribed)",

@@ -268,3 +268,65 @@ fn lost_tracking_a_protective_stop_and_a_restarted_controller_go_stale_never_fau
         "{d}"
     );
 }
+
+#[test]
+fn the_wt61cl_on_its_serial_line_orients_the_live_samples_when_asked() {
+    let cell = Cell::new("live_imu");
+    let dir = std::env::temp_dir().join(format!("jw_live_imu_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let tty = dir.join("ttyWT61CL");
+    let tty = tty.to_str().unwrap();
+    let (natnet, rtde) = (
+        format!("127.0.0.1:{}", free_udp()),
+        format!("127.0.0.1:{}", free_tcp()),
+    );
+    let _emulator = serving_emulator(
+        &cell,
+        &[
+            "--robot",
+            "r4",
+            "--duration",
+            "30",
+            "--serve-natnet",
+            &natnet,
+            "--serve-rtde",
+            &rtde,
+            "--serve-wt61cl",
+            tty,
+        ],
+        3,
+    );
+    let base = [
+        "produce",
+        "live",
+        "--robot",
+        "r4",
+        "--natnet",
+        &natnet,
+        "--rigid-body",
+        "1",
+        "--rtde",
+        &rtde,
+    ];
+    // The WT61CL's orientation needs the WT61CL.
+    let mut no_imu = base.to_vec();
+    no_imu.extend(["--orientation", "imu"]);
+    let out = cell.cmd(&no_imu).stderr(Stdio::piped()).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--imu DEV"));
+    let mut args = no_imu.clone();
+    args.extend(["--imu", tty, "--duration", "3", "--json"]);
+    let out = cell.cmd(&args).output().unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(out.status.success());
+    let s: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let n = |k: &str| s[k].as_u64().unwrap();
+    // 3 s of a 100 Hz sensor, three frame kinds each; every tracked sample after its first
+    // attitude oriented by it.
+    assert!(n("imu_frames") >= 600, "{s}");
+    assert_eq!(n("imu_bad_frames"), 0, "{s}");
+    assert!(
+        n("imu_oriented") + n("imu_stale") == n("samples") && n("imu_stale") <= 10,
+        "{s}"
+    );
+}

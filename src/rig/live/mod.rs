@@ -26,16 +26,21 @@ use serde::Serialize;
 use crate::feed::wire::quaternion_wxyz;
 use crate::feed::{FeedRow, FeedWriter};
 use crate::kin::EulerPaper;
+use crate::rig::emulator::OrientationSource;
 use crate::rig::natnet::BodyFrame;
 use crate::rig::natnet::axes::MotiveAxes;
 use crate::rig::natnet::client::{NatNetClient, NatNetCounts};
 use crate::rig::producer::{DRAIN_DEADLINE, Delivery, PosePublisher, ProducerError};
 use crate::rig::rtde::{RtdeClient, RtdeCounts};
+use crate::rig::sensors::imu::ImuAligner;
 use crate::rig::sensors::optitrack::OpticalTracker;
+use crate::rig::sensors::wt61cl::Wt61Frame;
 use crate::rig::sensors::wt61cl_port::Wt61Port;
 use clock::ClockMap;
 use pairing::{JointHistory, Paired};
 
+/// A WT61CL attitude older than this is not used, ns (the sensor sends at 100 Hz).
+pub const IMU_STALE_NS: u64 = 100_000_000;
 /// How long a pose waits for the joints at its instant before it goes out flagged, ns.
 pub const JOINT_WAIT_NS: u64 = 20_000_000;
 /// Poses that can wait at once (20 ms of a 1 kHz camera).
@@ -68,6 +73,8 @@ pub struct LiveOptions {
     pub stream_delay_ns: i64,
     /// Stop after this long (run until a signal when `None`).
     pub duration: Option<Duration>,
+    /// Where the published orientation comes from (the WT61CL needs a port).
+    pub orientation: OrientationSource,
 }
 
 /// What a live run did.
@@ -97,6 +104,10 @@ pub struct LiveSummary {
     pub imu_frames: u64,
     /// WT61CL bad frames.
     pub imu_bad_frames: u64,
+    /// Samples whose orientation came from the WT61CL (`orientation = imu`).
+    pub imu_oriented: u64,
+    /// Samples that kept the optical orientation because the WT61CL's attitude was stale.
+    pub imu_stale: u64,
     /// Motive's clock against CLOCK_MONOTONIC, ppm.
     pub natnet_drift_ppm: f64,
     /// The controller's clock against CLOCK_MONOTONIC, ppm.
@@ -152,6 +163,8 @@ pub fn run_live<W: std::io::Write>(
     let mut rtde_before = RtdeCounts::default();
     let mut first_sensor_ns: Option<u64> = None;
     let mut overflowed = 0u64;
+    let mut attitude: Option<([f64; 3], u64)> = None;
+    let mut aligner = ImuAligner::default();
     let robot_id = out.robot_id();
     loop {
         let now = monotonic_ns();
@@ -207,7 +220,11 @@ pub fn run_live<W: std::io::Write>(
         }
         if let Some(port) = imu.as_deref_mut()
             && imu_readable
-            && let Err(e) = port.poll(|_, _| {})
+            && let Err(e) = port.poll(|f, t| {
+                if let Wt61Frame::Angle { deg, .. } = f {
+                    attitude = Some((deg, t));
+                }
+            })
         {
             tracing::warn!("{e}");
         }
@@ -240,7 +257,28 @@ pub fn run_live<W: std::io::Write>(
             }
             w_head = (w_head + 1) % WAITING;
             w_len -= 1;
-            let sample = sample_of(&w, paired, robot_id, opts);
+            let mut sample = sample_of(&w, paired, robot_id, opts);
+            if opts.orientation == OrientationSource::Imu
+                && sample.flags & flags::POSE_UNTRACKED == 0
+            {
+                // The WT61CL's latest attitude, its yaw aligned once to the optical one; an
+                // attitude older than IMU_STALE_NS leaves the optical orientation in place.
+                match attitude {
+                    Some((deg, t)) if w.arrival_ns.saturating_sub(t) < IMU_STALE_NS => {
+                        let [qw, qx, qy, qz] = sample.orientation_wxyz;
+                        let optical = nalgebra::UnitQuaternion::from_quaternion(
+                            nalgebra::Quaternion::new(qw, qx, qy, qz),
+                        )
+                        .to_rotation_matrix();
+                        sample.orientation_wxyz =
+                            quaternion_wxyz(&aligner.orientation(&deg, &optical));
+                        sample.flags =
+                            (sample.flags & !flags::ORIENTATION_OPTICAL) | flags::ORIENTATION_IMU;
+                        s.imu_oriented += 1;
+                    }
+                    _ => s.imu_stale += 1,
+                }
+            }
             let first = *first_sensor_ns.get_or_insert(sample.sensor_time_ns);
             let mut published = sample;
             out.send(|seq, t| {

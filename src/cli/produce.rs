@@ -83,7 +83,8 @@ pub struct EmulateArgs {
     /// 127.0.0.1:1510): frames to every client that connects (unicast).
     #[arg(long, value_name = "ADDR")]
     serve_natnet: Option<std::net::SocketAddr>,
-    /// With --serve-natnet, also send the frames to this multicast group and data port.
+    /// With --serve-natnet, send the frames to this multicast group and data port instead (as
+    /// a Motive set to multicast: clients still connect for its description).
     #[arg(long, value_name = "GROUP:PORT", num_args = 0..=1, default_missing_value = "239.255.42.99:1511")]
     natnet_multicast: Option<std::net::SocketAddrV4>,
     /// The NatNet bitstream version served (3.0, 3.1, 4.0, 4.1).

@@ -330,3 +330,57 @@ fn the_wt61cl_on_its_serial_line_orients_the_live_samples_when_asked() {
         "{s}"
     );
 }
+
+#[test]
+fn produce_live_takes_the_frames_from_a_multicast_group() {
+    let cell = Cell::new("live_multicast");
+    let (natnet, rtde) = (
+        format!("127.0.0.1:{}", free_udp()),
+        format!("127.0.0.1:{}", free_tcp()),
+    );
+    let group = format!("239.255.42.99:{}", free_udp());
+    let _emulator = serving_emulator(
+        &cell,
+        &[
+            "--robot",
+            "r5",
+            "--duration",
+            "30",
+            "--serve-natnet",
+            &natnet,
+            "--natnet-multicast",
+            &group,
+            "--serve-rtde",
+            &rtde,
+        ],
+        2,
+    );
+    let out = cell
+        .cmd(&[
+            "produce",
+            "live",
+            "--robot",
+            "r5",
+            "--natnet",
+            &natnet,
+            "--rigid-body",
+            "tool",
+            "--rtde",
+            &rtde,
+            "--multicast",
+            &group,
+            "--interface",
+            "127.0.0.1",
+            "--duration",
+            "2",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let s: Value = serde_json::from_slice(&out.stdout).unwrap();
+    // 2 s at 250 Hz, each frame once (a Motive set to multicast sends to the group only).
+    assert!(s["natnet"]["frames"].as_u64().unwrap() >= 450, "{s}");
+    assert_eq!(s["natnet"]["out_of_order"], 0, "{s}");
+    assert_eq!(s["samples"], s["natnet"]["frames"], "{s}");
+}

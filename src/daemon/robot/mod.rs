@@ -54,6 +54,8 @@ pub(super) struct RobotPorts {
     hist: Histogram<u64>,
     /// When the last sample arrived (the daemon's clock), 0 before the first.
     last_sample_ns: u64,
+    /// Whether any sample (flagged or not) arrived since the last heartbeat.
+    heard_since_beat: bool,
     rejects: RejectLog,
 }
 
@@ -82,6 +84,7 @@ impl RobotPorts {
             engine,
             hist: Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds"),
             last_sample_ns: 0,
+            heard_since_beat: false,
             rejects: RejectLog::default(),
             name: name.clone(),
         })
@@ -114,8 +117,12 @@ impl RobotPorts {
     /// iceoryx2 sometimes leaves a running subscriber unconnected to a publisher that started
     /// after it (eclipse-iceoryx/iceoryx2#129): a restarted producer then publishes and the
     /// daemon hears nothing, for good. Called once a heartbeat. Not on the hot path.
+    /// A robot stale only because its producer flags the cell as not measurable still hears
+    /// it: that is no deafness, and a new subscriber would only risk a sample in the swap.
     pub(super) fn reconnect_if_deaf(&mut self) {
-        let silent = matches!(self.engine.state(), RobotState::Stale | RobotState::Waiting);
+        let silent = matches!(self.engine.state(), RobotState::Stale | RobotState::Waiting)
+            && !self.heard_since_beat;
+        self.heard_since_beat = false;
         self.input.reconnect_if_deaf(silent);
     }
 
@@ -171,6 +178,7 @@ impl RobotPorts {
             }
             total += n;
             *budget -= n as u64;
+            self.heard_since_beat = true;
             // One clock read per sample, plus one per batch: each read ends one sample's
             // processing (engine and any event out, not the receive) and starts the next's.
             let mut t0 = clock();

@@ -1,8 +1,8 @@
 //! The emulated Motive's NatNet server: answers connects with its description, model-definition
 //! requests with the one rigid body it streams, text commands with a response, keeps a list of
 //! unicast clients (those that connected or sent a keep-alive within [`CLIENT_TIMEOUT_NS`]),
-//! and sends each frame of data to all of them from its command port, as Motive does, and to
-//! the multicast group when asked. Its high-resolution clock runs at [`CLOCK_HZ`] from its own
+//! and sends each frame of data to all of them from its command port, as Motive does in
+//! unicast mode, or, set to multicast, to the group only. Its high-resolution clock runs at [`CLOCK_HZ`] from its own
 //! origin and [`CLOCK_DRIFT_PPM`] slow against CLOCK_MONOTONIC, so that a client must map it.
 //!
 //! Never blocks: the emulation loop calls [`NatNetServer::poll_commands`] and
@@ -199,9 +199,13 @@ impl NatNetServer {
     /// Sends one frame to every client (and the group).
     pub fn send(&mut self, f: &FrameOut) {
         encode_frame(f, &self.cfg.body.0, self.cfg.version, &mut self.buf);
-        for (to, _) in &self.clients {
-            if self.socket.send_to(&self.buf, to).is_err() {
-                self.served.send_errors += 1;
+        // A Motive set to multicast sends its frames to the group only; its clients connect
+        // for the description and the model definitions.
+        if self.multicast.is_none() {
+            for (to, _) in &self.clients {
+                if self.socket.send_to(&self.buf, to).is_err() {
+                    self.served.send_errors += 1;
+                }
             }
         }
         if let Some((s, to)) = &self.multicast

@@ -3,7 +3,7 @@
 //! the errors a user meets when a source is not there.
 
 use std::io::{BufRead, BufReader};
-use std::process::Stdio;
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use serde_json::Value;
@@ -383,4 +383,89 @@ fn produce_live_takes_the_frames_from_a_multicast_group() {
     assert!(s["natnet"]["frames"].as_u64().unwrap() >= 450, "{s}");
     assert_eq!(s["natnet"]["out_of_order"], 0, "{s}");
     assert_eq!(s["samples"], s["natnet"]["frames"], "{s}");
+}
+
+#[test]
+fn demo_live_runs_the_whole_chain_and_raises_the_offset_on_its_joint() {
+    let out = Command::new(env!("CARGO_BIN_EXE_jointwatch"))
+        .args(["demo", "--live"])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    assert!(text.contains("produce live reads them"), "{text}");
+    assert!(text.contains("FAULT RAISED on joint 3"), "{text}");
+    assert!(
+        text.contains("the offset was raised on the right joint and cleared"),
+        "{text}"
+    );
+}
+
+#[test]
+fn produce_live_records_a_feed_of_its_measurable_samples() {
+    let cell = Cell::new("live_record");
+    let (natnet, rtde) = (
+        format!("127.0.0.1:{}", free_udp()),
+        format!("127.0.0.1:{}", free_tcp()),
+    );
+    let _emulator = serving_emulator(
+        &cell,
+        &[
+            "--robot",
+            "r6",
+            "--duration",
+            "30",
+            "--serve-natnet",
+            &natnet,
+            "--serve-rtde",
+            &rtde,
+            "--occlude",
+            "at=0.5,until=1",
+        ],
+        2,
+    );
+    let feed = std::env::temp_dir().join(format!("jw_live_record_{}.csv", std::process::id()));
+    let out = cell
+        .cmd(&[
+            "produce",
+            "live",
+            "--robot",
+            "r6",
+            "--natnet",
+            &natnet,
+            "--rigid-body",
+            "tool",
+            "--rtde",
+            &rtde,
+            "--duration",
+            "2",
+            "--record",
+            feed.to_str().unwrap(),
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let s: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let mut reader = jointwatch::feed::FeedReader::open(&feed).unwrap();
+    let mut rows = Vec::new();
+    while let Some(r) = reader.next_row() {
+        rows.push(r.unwrap());
+    }
+    let _ = std::fs::remove_file(&feed);
+    // Every measurable sample, with its joints, in time order; none of the flagged ones.
+    let n = |k: &str| s[k].as_u64().unwrap();
+    assert_eq!(
+        rows.len() as u64,
+        n("samples") - n("untracked") - n("joints_stale") - n("not_running"),
+        "{s}"
+    );
+    assert!(n("untracked") > 100, "{s}");
+    assert!(rows.iter().all(|r| r.q.is_some()));
+    assert!(rows.windows(2).all(|w| w[1].t_s > w[0].t_s));
+    assert_eq!(
+        reader.meta().get("generator"),
+        Some("jointwatch produce live")
+    );
 }

@@ -105,7 +105,7 @@ pub fn run(a: LiveArgs) -> Result<ExitCode> {
         timeout,
     })?;
     eprintln!(
-        "NatNet: {} {} at {}, bitstream {}, rigid body {} is id {}, clock {} Hz, {}",
+        "NatNet: {} {} at {}, bitstream {}, rigid body {}, clock {} Hz, {}",
         natnet.info().application,
         natnet
             .info()
@@ -114,8 +114,10 @@ pub fn run(a: LiveArgs) -> Result<ExitCode> {
             .join("."),
         a.natnet,
         natnet.version(),
-        a.rigid_body,
-        natnet.body_id(),
+        match &a.rigid_body {
+            BodySelector::Id(id) => format!("id {id}"),
+            BodySelector::Name(n) => format!("'{n}' (id {})", natnet.body_id()),
+        },
         natnet.info().clock_hz,
         if a.multicast.is_some() {
             "multicast"

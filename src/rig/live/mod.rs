@@ -130,6 +130,53 @@ pub enum LiveError {
     Record(#[from] std::io::Error),
 }
 
+/// Says, in the log, that a source has gone quiet: first after [`SILENT_NS`], then at doubling
+/// intervals while it stays so, and once when it is back.
+#[derive(Debug, Clone, Copy)]
+struct Silence {
+    what: &'static str,
+    last_heard_ns: u64,
+    next_warning_ns: u64,
+    warned: bool,
+}
+
+/// A source quiet this long is logged, ns.
+const SILENT_NS: u64 = 1_000_000_000;
+
+impl Silence {
+    fn new(what: &'static str, now: u64) -> Self {
+        Silence {
+            what,
+            last_heard_ns: now,
+            next_warning_ns: now + SILENT_NS,
+            warned: false,
+        }
+    }
+
+    fn heard(&mut self, now: u64) {
+        if self.warned {
+            tracing::info!("{} is back", self.what);
+        }
+        self.last_heard_ns = now;
+        self.next_warning_ns = now + SILENT_NS;
+        self.warned = false;
+    }
+
+    #[cold]
+    fn warn(&mut self, now: u64) {
+        let quiet = now - self.last_heard_ns;
+        tracing::warn!("nothing from {} for {} ms", self.what, quiet / 1_000_000);
+        self.warned = true;
+        self.next_warning_ns = now + quiet;
+    }
+
+    fn check(&mut self, now: u64) {
+        if now >= self.next_warning_ns {
+            self.warn(now);
+        }
+    }
+}
+
 /// A pose waiting for its joints.
 #[derive(Debug, Clone, Copy, Default)]
 struct Waiting {
@@ -164,6 +211,8 @@ pub fn run_live<W: std::io::Write>(
     let mut first_sensor_ns: Option<u64> = None;
     let mut overflowed = 0u64;
     let mut attitude: Option<([f64; 3], u64)> = None;
+    let mut natnet_quiet = Silence::new("the NatNet server (no frame of the rigid body)", start);
+    let mut imu_quiet = Silence::new("the WT61CL", start);
     let mut aligner = ImuAligner::default();
     let robot_id = out.robot_id();
     loop {
@@ -228,6 +277,14 @@ pub fn run_live<W: std::io::Write>(
         {
             tracing::warn!("{e}");
         }
+        let now = monotonic_ns();
+        let frames_before = natnet.counts().frames;
+        if imu.is_some() {
+            match attitude {
+                Some((_, t)) if now.saturating_sub(t) < SILENT_NS => imu_quiet.heard(t),
+                _ => imu_quiet.check(now),
+            }
+        }
         natnet.poll(|f, t| {
             motive.add(f.transmit_ticks as f64 / clock_hz, t);
             let exposure = motive
@@ -247,6 +304,11 @@ pub fn run_live<W: std::io::Write>(
             };
             w_len += 1;
         });
+        if natnet.counts().frames > frames_before {
+            natnet_quiet.heard(monotonic_ns());
+        } else {
+            natnet_quiet.check(monotonic_ns());
+        }
         // Publish, oldest first, what is ready: paired, or waited long enough.
         while w_len > 0 {
             let w = waiting[w_head];

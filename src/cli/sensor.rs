@@ -25,6 +25,20 @@ pub enum SensorCommand {
     Rtde(RtdeArgs),
 }
 
+/// How long to read, and how to print.
+#[derive(Debug, Args)]
+pub struct ReadArgs {
+    /// Stop after this many frames (or packages).
+    #[arg(long)]
+    count: Option<u64>,
+    /// Stop after this many seconds.
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// One JSON object per frame (or package), and one for the counts.
+    #[arg(long)]
+    json: bool,
+}
+
 #[derive(Debug, Args)]
 pub struct NatNetArgs {
     /// Motive's command port: HOST[:PORT] (1510 when not given).
@@ -39,15 +53,8 @@ pub struct NatNetArgs {
     /// The local interface's IPv4 address.
     #[arg(long, default_value = "0.0.0.0")]
     interface: std::net::Ipv4Addr,
-    /// Stop after this many frames.
-    #[arg(long)]
-    count: Option<u64>,
-    /// Stop after this many seconds.
-    #[arg(long, default_value_t = 10.0)]
-    seconds: f64,
-    /// One JSON object per frame, and one for the counts.
-    #[arg(long)]
-    json: bool,
+    #[command(flatten)]
+    read: ReadArgs,
 }
 
 #[derive(Debug, Args)]
@@ -58,15 +65,8 @@ pub struct RtdeArgs {
     /// Output frequency, Hz.
     #[arg(long, default_value_t = 500.0)]
     frequency: f64,
-    /// Stop after this many packages.
-    #[arg(long)]
-    count: Option<u64>,
-    /// Stop after this many seconds.
-    #[arg(long, default_value_t = 10.0)]
-    seconds: f64,
-    /// One JSON object per package, and one for the counts.
-    #[arg(long)]
-    json: bool,
+    #[command(flatten)]
+    read: ReadArgs,
 }
 
 #[derive(Debug, Args)]
@@ -74,15 +74,8 @@ pub struct Wt61Args {
     /// The serial device, e.g. /dev/ttyUSB0.
     #[arg(long)]
     device: String,
-    /// Stop after this many frames.
-    #[arg(long)]
-    count: Option<u64>,
-    /// Stop after this many seconds.
-    #[arg(long, default_value_t = 10.0)]
-    seconds: f64,
-    /// One JSON object per frame, and one for the counts.
-    #[arg(long)]
-    json: bool,
+    #[command(flatten)]
+    read: ReadArgs,
 }
 
 pub fn run(c: SensorCommand) -> Result<ExitCode> {
@@ -103,16 +96,16 @@ fn natnet(a: NatNetArgs) -> Result<ExitCode> {
         version: None,
         timeout: Duration::from_secs(5),
     })?;
-    let until = Instant::now() + Duration::from_secs_f64(a.seconds.max(0.0));
+    let until = Instant::now() + Duration::from_secs_f64(a.read.seconds.max(0.0));
     let mut out = std::io::stdout().lock();
     let mut shown = 0u64;
-    while Instant::now() < until && a.count.is_none_or(|n| shown < n) {
+    while Instant::now() < until && a.read.count.is_none_or(|n| shown < n) {
         c.poll(|f, t_ns| {
-            if a.count.is_some_and(|n| shown >= n) {
+            if a.read.count.is_some_and(|n| shown >= n) {
                 return;
             }
             shown += 1;
-            let line = if a.json {
+            let line = if a.read.json {
                 json!({"frame": f.frame_number, "position": f.position, "orientation_xyzw": f.orientation_xyzw,
                        "tracking_valid": f.tracking_valid, "mean_error": f.mean_error, "timestamp_s": f.timestamp_s,
                        "mid_exposure_ticks": f.mid_exposure_ticks, "transmit_ticks": f.transmit_ticks, "t_ns": t_ns})
@@ -130,7 +123,7 @@ fn natnet(a: NatNetArgs) -> Result<ExitCode> {
         std::thread::sleep(Duration::from_micros(500));
     }
     let n = c.counts();
-    if a.json {
+    if a.read.json {
         let _ = writeln!(
             out,
             "{}",
@@ -148,7 +141,7 @@ fn natnet(a: NatNetArgs) -> Result<ExitCode> {
     if n.frames == 0 {
         eprintln!(
             "jointwatch: no frame of rigid body {} from {} in {} s",
-            a.rigid_body, a.server, a.seconds
+            a.rigid_body, a.server, a.read.seconds
         );
         return Ok(ExitCode::from(2));
     }
@@ -158,16 +151,16 @@ fn natnet(a: NatNetArgs) -> Result<ExitCode> {
 fn rtde(a: RtdeArgs) -> Result<ExitCode> {
     use jointwatch::rig::rtde::RtdeClient;
     let mut c = RtdeClient::connect(&a.controller, a.frequency, Duration::from_secs(5))?;
-    let until = Instant::now() + Duration::from_secs_f64(a.seconds.max(0.0));
+    let until = Instant::now() + Duration::from_secs_f64(a.read.seconds.max(0.0));
     let mut out = std::io::stdout().lock();
     let mut shown = 0u64;
-    while Instant::now() < until && a.count.is_none_or(|n| shown < n) {
+    while Instant::now() < until && a.read.count.is_none_or(|n| shown < n) {
         c.poll(|s, t_ns| {
-            if a.count.is_some_and(|n| shown >= n) {
+            if a.read.count.is_some_and(|n| shown >= n) {
                 return;
             }
             shown += 1;
-            let line = if a.json {
+            let line = if a.read.json {
                 json!({"timestamp": s.timestamp_s, "actual_q": s.q_rad, "actual_qd": s.qd_rad_s, "robot_mode": s.robot_mode,
                        "safety_mode": s.safety_mode, "runtime_state": s.runtime_state, "t_ns": t_ns})
                 .to_string()
@@ -183,7 +176,7 @@ fn rtde(a: RtdeArgs) -> Result<ExitCode> {
         std::thread::sleep(Duration::from_micros(500));
     }
     let n = c.counts();
-    if a.json {
+    if a.read.json {
         let _ = writeln!(
             out,
             "{}",
@@ -201,7 +194,7 @@ fn rtde(a: RtdeArgs) -> Result<ExitCode> {
     if n.data == 0 {
         eprintln!(
             "jointwatch: no data package from {} in {} s",
-            a.controller, a.seconds
+            a.controller, a.read.seconds
         );
         return Ok(ExitCode::from(2));
     }
@@ -210,20 +203,20 @@ fn rtde(a: RtdeArgs) -> Result<ExitCode> {
 
 fn wt61cl(a: Wt61Args) -> Result<ExitCode> {
     let mut port = Wt61Port::open(&a.device)?;
-    let until = Instant::now() + Duration::from_secs_f64(a.seconds.max(0.0));
+    let until = Instant::now() + Duration::from_secs_f64(a.read.seconds.max(0.0));
     let mut out = std::io::stdout().lock();
     let mut shown = 0u64;
-    while Instant::now() < until && a.count.is_none_or(|n| shown < n) {
+    while Instant::now() < until && a.read.count.is_none_or(|n| shown < n) {
         port.poll(|f, t_ns| {
-            if a.count.is_some_and(|n| shown >= n) {
+            if a.read.count.is_some_and(|n| shown >= n) {
                 return;
             }
             shown += 1;
-            let _ = writeln!(out, "{}", frame_line(&f, t_ns, a.json));
+            let _ = writeln!(out, "{}", frame_line(&f, t_ns, a.read.json));
         })?;
     }
     let c = port.counts();
-    if a.json {
+    if a.read.json {
         let _ = writeln!(
             out,
             "{}",
@@ -244,7 +237,7 @@ fn wt61cl(a: Wt61Args) -> Result<ExitCode> {
         eprintln!(
             "jointwatch: no WT61CL frame from {} in {} s: check the wiring and that the sensor sends at 115200 baud",
             port.device(),
-            a.seconds
+            a.read.seconds
         );
         return Ok(ExitCode::from(2));
     }

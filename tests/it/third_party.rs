@@ -336,7 +336,13 @@ fn witmotion_reads_the_emulated_wt61cl_on_its_serial_line() {
         String::from_utf8_lossy(&out.stderr)
     );
     let got = json_lines(&out.stdout);
-    assert_eq!(got.len(), 120, "witmotion decoded {} frames", got.len());
+    assert_eq!(
+        got.len(),
+        120,
+        "witmotion decoded {} frames; it said: {}",
+        got.len(),
+        String::from_utf8_lossy(&out.stderr)
+    );
     for kind in ["accel", "gyro", "angle"] {
         assert!(
             got.iter().filter(|g| g["kind"] == kind).count() >= 30,

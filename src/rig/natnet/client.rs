@@ -10,7 +10,7 @@
 //! changed makes the client ask for the definitions again.
 
 use std::io::ErrorKind;
-use std::net::{IpAddr, Ipv4Addr, SocketAddr, SocketAddrV4, ToSocketAddrs, UdpSocket};
+use std::net::{IpAddr, Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
 use std::os::fd::{AsRawFd, FromRawFd, RawFd};
 use std::time::{Duration, Instant};
 
@@ -483,20 +483,11 @@ impl Drop for NatNetClient {
     }
 }
 
-/// `host[:port]`, the port 1510 when not given.
+/// `host[:port]`, the protocol's port when not given.
 fn resolve(addr: &str) -> Option<SocketAddr> {
-    let with_port = if addr
-        .rsplit_once(':')
-        .is_some_and(|(_, p)| p.parse::<u16>().is_ok())
-    {
-        addr.to_string()
-    } else {
-        format!("{addr}:{}", super::packet::COMMAND_PORT)
-    };
-    with_port
-        .to_socket_addrs()
-        .ok()?
-        .find(|a| matches!(a.ip(), IpAddr::V4(_)))
+    crate::util::net::resolve_with_default_port(addr, super::packet::COMMAND_PORT, |a| {
+        matches!(a.ip(), IpAddr::V4(_))
+    })
 }
 
 /// A UDP socket bound to the data port with address reuse (Motive's clients share the port),

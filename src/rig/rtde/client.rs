@@ -10,7 +10,7 @@
 //! cannot re-synchronise), as the controller closing it does.
 
 use std::io::{ErrorKind, Read, Write};
-use std::net::{SocketAddr, TcpStream, ToSocketAddrs};
+use std::net::{SocketAddr, TcpStream};
 use std::os::fd::{AsRawFd, RawFd};
 use std::time::{Duration, Instant};
 
@@ -403,17 +403,9 @@ impl RtdeClient {
     }
 }
 
-/// `host[:port]`, the port 30004 when not given.
+/// `host[:port]`, the protocol's port when not given.
 fn resolve(addr: &str) -> Option<SocketAddr> {
-    let with_port = if addr
-        .rsplit_once(':')
-        .is_some_and(|(_, p)| p.parse::<u16>().is_ok())
-    {
-        addr.to_string()
-    } else {
-        format!("{addr}:{}", super::packet::PORT)
-    };
-    with_port.to_socket_addrs().ok()?.next()
+    crate::util::net::resolve_with_default_port(addr, super::packet::PORT, |_| true)
 }
 
 #[cold]

@@ -62,6 +62,20 @@ impl Wt61Line {
             )
         };
         use std::os::fd::AsRawFd;
+        // Raw mode, as a USB serial adapter's line is: a pseudo-terminal starts canonical and
+        // echoing, and the echo of frames nobody reads back fills the master's side until the
+        // line stalls (every frame then dropped) even after a reader opens it.
+        // SAFETY: tcgetattr/cfmakeraw/tcsetattr on a descriptor owned here, with a termios
+        // this function owns.
+        let raw = unsafe {
+            let mut t: libc::termios = std::mem::zeroed();
+            let ok = libc::tcgetattr(terminal.as_raw_fd(), &mut t) == 0;
+            libc::cfmakeraw(&mut t);
+            ok && libc::tcsetattr(terminal.as_raw_fd(), libc::TCSANOW, &t) == 0
+        };
+        if !raw {
+            return Err(Wt61LineError::Pty(std::io::Error::last_os_error()));
+        }
         // SAFETY: fcntl on a descriptor owned here; O_NONBLOCK so that a write never waits.
         let nonblocking = unsafe {
             let fl = libc::fcntl(master.as_raw_fd(), libc::F_GETFL);

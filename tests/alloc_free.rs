@@ -362,7 +362,7 @@ fn live_run(tag: &str, seconds: f64) -> (u64, u64) {
     use jointwatch::rig::natnet::Version;
     use jointwatch::rig::natnet::axes::MotiveAxes;
     use jointwatch::rig::natnet::client::{BodySelector, NatNetClient, NatNetOptions};
-    use jointwatch::rig::natnet::packet::FrameOut;
+    use jointwatch::rig::natnet::encode::FrameOut;
     use jointwatch::rig::natnet::server::{NatNetServe, NatNetServer, ticks_at};
     use jointwatch::rig::rtde::{ControllerState, RtdeClient, RtdeServer};
     use jointwatch::rig::sensors::optitrack::{OpticalNoise, OpticalTracker};

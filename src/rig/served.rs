@@ -10,7 +10,7 @@ use jointwatch_ipc::time::monotonic_ns;
 
 use crate::rig::emulator::{EmulatedFrame, Emulator};
 use crate::rig::natnet::axes::MotiveAxes;
-use crate::rig::natnet::packet::FrameOut;
+use crate::rig::natnet::encode::FrameOut;
 use crate::rig::natnet::server::{BODY_MARKERS_MM, NatNetServer, ticks_at};
 use crate::rig::rtde::ControllerState;
 use crate::rig::rtde::packet::{

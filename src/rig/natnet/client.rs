@@ -17,9 +17,10 @@ use std::time::{Duration, Instant};
 use jointwatch_ipc::time::monotonic_ns;
 use serde::Serialize;
 
+use super::encode::datagram;
 use super::packet::{
-    BodyFrame, FrameError, MAX_DATAGRAM, PARAM_MODELS_CHANGED, ServerInfo, Version, datagram,
-    decode_frame, decode_rigid_bodies, msg, split,
+    BodyFrame, FrameError, MAX_DATAGRAM, PARAM_MODELS_CHANGED, ServerInfo, Version, decode_frame,
+    decode_rigid_bodies, msg, split,
 };
 
 /// A unicast client's keep-alive period, ns.

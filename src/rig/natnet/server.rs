@@ -11,9 +11,8 @@
 use std::io::ErrorKind;
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
 
-use super::packet::{
-    FrameOut, ServerInfo, Version, datagram, encode_frame, encode_model_def, msg, split,
-};
+use super::encode::{FrameOut, datagram, encode_frame, encode_model_def};
+use super::packet::{ServerInfo, Version, msg, split};
 
 /// Ticks per second of the emulated Motive's high-resolution clock.
 pub const CLOCK_HZ: u64 = 10_000_000;

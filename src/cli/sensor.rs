@@ -39,6 +39,40 @@ pub struct ReadArgs {
     json: bool,
 }
 
+impl ReadArgs {
+    fn budget(&self) -> Budget {
+        Budget {
+            until: Instant::now() + Duration::from_secs_f64(self.seconds.max(0.0)),
+            left: self.count,
+        }
+    }
+}
+
+/// What is left of a read: time, and frames to show.
+struct Budget {
+    until: Instant,
+    left: Option<u64>,
+}
+
+impl Budget {
+    /// Whether to read on.
+    fn more(&self) -> bool {
+        Instant::now() < self.until && self.left != Some(0)
+    }
+
+    /// Whether one more frame may be shown (and counts it).
+    fn take(&mut self) -> bool {
+        match &mut self.left {
+            Some(0) => false,
+            Some(n) => {
+                *n -= 1;
+                true
+            }
+            None => true,
+        }
+    }
+}
+
 #[derive(Debug, Args)]
 pub struct NatNetArgs {
     /// Motive's command port: HOST[:PORT] (1510 when not given).
@@ -96,15 +130,13 @@ fn natnet(a: NatNetArgs) -> Result<ExitCode> {
         version: None,
         timeout: Duration::from_secs(5),
     })?;
-    let until = Instant::now() + Duration::from_secs_f64(a.read.seconds.max(0.0));
     let mut out = std::io::stdout().lock();
-    let mut shown = 0u64;
-    while Instant::now() < until && a.read.count.is_none_or(|n| shown < n) {
+    let mut budget = a.read.budget();
+    while budget.more() {
         c.poll(|f, t_ns| {
-            if a.read.count.is_some_and(|n| shown >= n) {
+            if !budget.take() {
                 return;
             }
-            shown += 1;
             let line = if a.read.json {
                 json!({"frame": f.frame_number, "position": f.position, "orientation_xyzw": f.orientation_xyzw,
                        "tracking_valid": f.tracking_valid, "mean_error": f.mean_error, "timestamp_s": f.timestamp_s,
@@ -151,15 +183,13 @@ fn natnet(a: NatNetArgs) -> Result<ExitCode> {
 fn rtde(a: RtdeArgs) -> Result<ExitCode> {
     use jointwatch::rig::rtde::RtdeClient;
     let mut c = RtdeClient::connect(&a.controller, a.frequency, Duration::from_secs(5))?;
-    let until = Instant::now() + Duration::from_secs_f64(a.read.seconds.max(0.0));
     let mut out = std::io::stdout().lock();
-    let mut shown = 0u64;
-    while Instant::now() < until && a.read.count.is_none_or(|n| shown < n) {
+    let mut budget = a.read.budget();
+    while budget.more() {
         c.poll(|s, t_ns| {
-            if a.read.count.is_some_and(|n| shown >= n) {
+            if !budget.take() {
                 return;
             }
-            shown += 1;
             let line = if a.read.json {
                 json!({"timestamp": s.timestamp_s, "actual_q": s.q_rad, "actual_qd": s.qd_rad_s, "robot_mode": s.robot_mode,
                        "safety_mode": s.safety_mode, "runtime_state": s.runtime_state, "t_ns": t_ns})
@@ -203,15 +233,13 @@ fn rtde(a: RtdeArgs) -> Result<ExitCode> {
 
 fn wt61cl(a: Wt61Args) -> Result<ExitCode> {
     let mut port = Wt61Port::open(&a.device)?;
-    let until = Instant::now() + Duration::from_secs_f64(a.read.seconds.max(0.0));
     let mut out = std::io::stdout().lock();
-    let mut shown = 0u64;
-    while Instant::now() < until && a.read.count.is_none_or(|n| shown < n) {
+    let mut budget = a.read.budget();
+    while budget.more() {
         port.poll(|f, t_ns| {
-            if a.read.count.is_some_and(|n| shown >= n) {
+            if !budget.take() {
                 return;
             }
-            shown += 1;
             let _ = writeln!(out, "{}", frame_line(&f, t_ns, a.read.json));
         })?;
     }

@@ -11,7 +11,7 @@ use serde_json::Value;
 use crate::pipeline::{Cell, finish, json_lines, kinds};
 use jointwatch::util::child::ChildGuard;
 
-fn free_udp() -> u16 {
+pub(crate) fn free_udp() -> u16 {
     std::net::UdpSocket::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()
@@ -19,7 +19,7 @@ fn free_udp() -> u16 {
         .port()
 }
 
-fn free_tcp() -> u16 {
+pub(crate) fn free_tcp() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()
@@ -28,7 +28,7 @@ fn free_tcp() -> u16 {
 }
 
 /// Starts `produce emulate ARGS` and waits until it says it serves `n` protocols.
-fn serving_emulator(cell: &Cell, args: &[&str], n: usize) -> ChildGuard {
+pub(crate) fn serving_emulator(cell: &Cell, args: &[&str], n: usize) -> ChildGuard {
     let mut full = vec!["produce", "emulate"];
     full.extend_from_slice(args);
     let mut c = cell.cmd(&full);

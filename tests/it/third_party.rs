@@ -48,26 +48,11 @@ fn json_lines(out: &[u8]) -> Vec<Value> {
         .collect()
 }
 
-/// Starts `produce emulate ARGS` and waits until it says it serves.
+/// Starts `produce emulate ARGS` for robot `tp` (a minute at most) and waits until it serves.
 fn serving_emulator(cell: &Cell, args: &[&str]) -> ChildGuard {
-    let mut full = vec!["produce", "emulate", "--robot", "tp", "--duration", "60"];
+    let mut full = vec!["--robot", "tp", "--duration", "60"];
     full.extend_from_slice(args);
-    let mut c = cell.cmd(&full);
-    c.stderr(Stdio::piped()).stdout(Stdio::null());
-    let mut g = ChildGuard::spawn("emulator", &mut c).unwrap();
-    let mut lines = BufReader::new(g.child_mut().stderr.take().unwrap()).lines();
-    loop {
-        let l = lines
-            .next()
-            .expect("the emulator serves (is the port free?)")
-            .unwrap();
-        assert!(!l.contains("Error"), "{l}");
-        if l.contains(" served at ") {
-            break;
-        }
-    }
-    std::thread::spawn(move || lines.for_each(drop));
-    g
+    crate::live::serving_emulator(cell, &full, 1)
 }
 
 fn as_f32s(v: &Value) -> Vec<f32> {
@@ -87,11 +72,7 @@ fn natnet_clients_of_others_decode_the_emulated_motive_as_ours_does() {
         ("3.1", &["natnet"][..]),
         ("4.0", &["natnet"][..]),
     ] {
-        let port = std::net::UdpSocket::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
+        let port = crate::live::free_udp();
         let addr = format!("127.0.0.1:{port}");
         let _emulator = serving_emulator(
             &cell,

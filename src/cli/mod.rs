@@ -2,6 +2,7 @@
 
 mod bench;
 mod bench_live;
+mod bridge;
 mod cell;
 mod commission;
 mod config;
@@ -78,6 +79,9 @@ enum Command {
     /// Read a sensor directly, to check it before a producer uses it.
     #[command(subcommand)]
     Sensor(sensor::SensorCommand),
+    /// Bridges beyond the cell PC: fault events and status to the plant's MQTT broker.
+    #[command(subcommand)]
+    Bridge(bridge::BridgeCommand),
 }
 
 /// The parser of a library enumeration's names: `--help` lists them, anything else is refused
@@ -111,6 +115,7 @@ pub fn run() -> ExitCode {
         Command::Bench(c) => bench::run(c),
         Command::Ipc(c) => ipc::run(c),
         Command::Sensor(c) => sensor::run(c),
+        Command::Bridge(c) => bridge::run(c),
     };
     match result {
         Ok(code) => code,

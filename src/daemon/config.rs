@@ -84,6 +84,98 @@ pub struct DaemonConfig {
     /// The robots.
     #[serde(default, rename = "robot")]
     pub robots: Vec<RobotConfig>,
+    /// The MQTT bridge (`jointwatch bridge mqtt --config FILE`), a process of its own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mqtt: Option<MqttConfig>,
+}
+
+/// The `[mqtt]` section: where `jointwatch bridge mqtt` sends the robots' fault events and
+/// status. The bridge reads it with the robots and domain of the same file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MqttConfig {
+    /// `mqtt://HOST[:PORT]` (1883) or `mqtts://HOST[:PORT]` (TLS, 8883).
+    pub broker: String,
+    /// The cell's name in every topic: `jointwatch/<cell>/...`.
+    pub cell: String,
+    /// MQTT client id (default `jointwatch-<cell>`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub client_id: Option<String>,
+    /// User name, where the broker wants one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub username: Option<String>,
+    /// File whose first line is the password (keep it mode 0600).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub password_file: Option<String>,
+    /// PEM file of the CA that signed the broker's certificate (else the system's roots).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ca_file: Option<String>,
+    /// PEM client certificate, where the broker wants mutual TLS (with `client_key`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub client_cert: Option<String>,
+    /// Its PEM private key.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub client_key: Option<String>,
+    /// Events kept while the broker is away; the oldest are dropped (and counted) beyond.
+    #[serde(default = "default_mqtt_buffer")]
+    pub buffer: usize,
+    /// A robot's status is published at most this often, ms.
+    #[serde(default = "default_mqtt_status")]
+    pub status_interval_ms: u64,
+    /// MQTT keep-alive, s: a broker silent for about this long counts as gone.
+    #[serde(default = "default_keep_alive")]
+    pub keep_alive_s: u64,
+}
+
+/// The bridge's default event buffer.
+pub fn default_mqtt_buffer() -> usize {
+    10_000
+}
+/// The bridge's default status interval, ms.
+pub fn default_mqtt_status() -> u64 {
+    1000
+}
+/// The bridge's default keep-alive, s.
+pub fn default_keep_alive() -> u64 {
+    5
+}
+
+impl MqttConfig {
+    /// Checks ranges; the broker URL itself is checked by the bridge.
+    pub fn check(&self) -> Result<(), (String, String)> {
+        let bad = |k: &str, why: String| Err((format!("mqtt.{k}"), why));
+        if self.broker.trim().is_empty() {
+            return bad("broker", "is empty".into());
+        }
+        if self.cell.is_empty() || self.cell.contains(['/', '+', '#', ' ']) {
+            return bad(
+                "cell",
+                format!("'{}' cannot be an MQTT topic level", self.cell),
+            );
+        }
+        if !(1..=10_000_000).contains(&self.buffer) {
+            return bad("buffer", format!("{} must be 1..10000000", self.buffer));
+        }
+        if !(1000..=3_600_000).contains(&self.status_interval_ms) {
+            return bad(
+                "status_interval_ms",
+                format!("{} must be 1000..3600000", self.status_interval_ms),
+            );
+        }
+        if !(1..=3600).contains(&self.keep_alive_s) {
+            return bad(
+                "keep_alive_s",
+                format!("{} must be 1..3600", self.keep_alive_s),
+            );
+        }
+        if self.client_cert.is_some() != self.client_key.is_some() {
+            return bad(
+                "client_cert",
+                "client_cert and client_key go together".into(),
+            );
+        }
+        Ok(())
+    }
 }
 
 fn default_domain() -> String {
@@ -109,6 +201,7 @@ impl Default for DaemonConfig {
             metrics_listen: None,
             verdict_every: 0,
             robots: Vec::new(),
+            mqtt: None,
         }
     }
 }
@@ -253,6 +346,9 @@ impl DaemonConfig {
         self.decision
             .check()
             .map_err(|(key, why)| bad(&format!("decision.{key}"), why))?;
+        if let Some(m) = &self.mqtt {
+            m.check().map_err(|(key, why)| bad(&key, why))?;
+        }
         if self.robots.is_empty() {
             return Err(bad("robot", "at least one [[robot]] is needed".into()));
         }

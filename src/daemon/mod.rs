@@ -22,7 +22,7 @@ use jointwatch_ipc::wire::RobotState;
 use jointwatch_ipc::{IpcError, RobotName};
 use serde::Serialize;
 
-pub use config::{ConfigError, DaemonConfig, RobotConfig, WaitMode};
+pub use config::{ConfigError, DaemonConfig, MqttConfig, RobotConfig, WaitMode};
 use reactor::{Reactor, Woken};
 use robot::RobotPorts;
 use watchdog::Watchdog;

@@ -22,6 +22,7 @@ const LAYERS: &[(&str, u32)] = &[
     ("detect", 3),
     ("rig", 3),
     ("daemon", 4),
+    ("bridge", 5),
     ("offline", 5),
     ("bench", 6),
 ];

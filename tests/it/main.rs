@@ -8,6 +8,7 @@ mod faults;
 mod kin_reference;
 mod layering;
 mod live;
+mod mqtt;
 mod pipeline;
 mod residual;
 mod shipped_model;

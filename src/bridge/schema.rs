@@ -1,0 +1,287 @@
+//! The bridge's MQTT topics and JSON payloads, version [`SCHEMA`]; `docs/mqtt.md` is their
+//! documentation for consumers. A change that removes or retypes a field is a new version; new
+//! fields may appear within one.
+//!
+//! | topic | payload | QoS | retained |
+//! |---|---|---|---|
+//! | `jointwatch/<cell>/<robot>/event` | [`EventMessage`] or [`DroppedMessage`] | 1 | no |
+//! | `jointwatch/<cell>/<robot>/status` | [`StatusMessage`] | 1 | yes |
+//! | `jointwatch/<cell>/bridge` | `online` / `offline` (the last will) | 1 | yes |
+
+use jointwatch_ipc::wire::{NO_SECOND_OPINION, RobotState};
+use jointwatch_ipc::{EventKind, FaultEvent, Status};
+use serde::{Deserialize, Serialize};
+
+/// The schema name every payload carries in its `schema` field.
+pub const SCHEMA: &str = "jointwatch.mqtt.v1";
+
+/// The bridge's presence payload while it runs.
+pub const ONLINE: &str = "online";
+/// Its presence payload after a clean stop, and its last will.
+pub const OFFLINE: &str = "offline";
+
+/// `jointwatch/<cell>/<robot>/event`.
+pub fn event_topic(cell: &str, robot: &str) -> String {
+    format!("jointwatch/{cell}/{robot}/event")
+}
+
+/// `jointwatch/<cell>/<robot>/status`.
+pub fn status_topic(cell: &str, robot: &str) -> String {
+    format!("jointwatch/{cell}/{robot}/status")
+}
+
+/// `jointwatch/<cell>/bridge`.
+pub fn presence_topic(cell: &str) -> String {
+    format!("jointwatch/{cell}/bridge")
+}
+
+/// Whether `name` can stand in a topic level: non-empty, no `/`, `+`, `#`, NUL or spaces.
+pub fn check_topic_level(name: &str) -> Result<(), String> {
+    if name.is_empty() {
+        return Err("is empty".into());
+    }
+    if name.len() > 64 {
+        return Err(format!("'{name}' is longer than 64 bytes"));
+    }
+    match name
+        .chars()
+        .find(|c| matches!(c, '/' | '+' | '#' | '\0') || c.is_whitespace() || c.is_control())
+    {
+        Some(c) => Err(format!(
+            "'{name}' holds {c:?}, which an MQTT topic level cannot"
+        )),
+        None => Ok(()),
+    }
+}
+
+/// Maps the cell PC's CLOCK_MONOTONIC to Unix time, as read when the bridge took a message in.
+#[derive(Debug, Clone, Copy)]
+pub struct WallClock {
+    unix_minus_mono_ns: i128,
+}
+
+impl WallClock {
+    /// The mapping now.
+    pub fn now() -> Self {
+        let unix = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as i128);
+        WallClock {
+            unix_minus_mono_ns: unix - jointwatch_ipc::time::monotonic_ns() as i128,
+        }
+    }
+
+    /// Unix time in ms of a CLOCK_MONOTONIC instant (0 stays 0: "never").
+    pub fn unix_ms(&self, mono_ns: u64) -> u64 {
+        if mono_ns == 0 {
+            return 0;
+        }
+        ((mono_ns as i128 + self.unix_minus_mono_ns).max(0) / 1_000_000) as u64
+    }
+}
+
+fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
+}
+
+/// One fault event of one robot, as the daemon raised it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EventMessage {
+    /// [`SCHEMA`].
+    pub schema: String,
+    /// The cell.
+    pub cell: String,
+    /// The robot.
+    pub robot: String,
+    /// `raised`, `cleared`, `estimate`, `sensor_stale`, `sensor_back`, `daemon_started`,
+    /// `source_conflict`, `session_ended`, or `unknown_<n>`.
+    pub kind: String,
+    /// The daemon's event sequence number for this robot, from 0 at its start: a gap is an
+    /// event lost (a [`DroppedMessage`] says which the bridge dropped); a repeat is a resend.
+    pub event_seq: u64,
+    /// The faulty joint 1..6 for `raised`, `cleared` and `estimate`, else 0.
+    pub joint: u32,
+    /// The estimated offset, degrees, where the model gives one.
+    pub offset_deg: Option<f64>,
+    /// What the model-based reference detector named: 0 healthy, 1..6 a joint; absent when the
+    /// model has none.
+    pub second_opinion_joint: Option<u32>,
+    /// The network's class scores: healthy, then joints 1..6.
+    pub scores: [Option<f64>; 7],
+    /// The sequence number of the pose sample that decided it.
+    pub trigger_seq: u64,
+    /// When the daemon decided, Unix ms (the cell PC's clock).
+    pub decision_time_unix_ms: u64,
+    /// When the daemon decided, the cell PC's CLOCK_MONOTONIC, ns.
+    pub decision_time_ns: u64,
+    /// The triggering sample's sensor time, CLOCK_MONOTONIC ns (0 when none).
+    pub trigger_sensor_time_ns: u64,
+}
+
+impl EventMessage {
+    /// The message for event `e` of `robot` in `cell`.
+    pub fn new(cell: &str, robot: &str, e: &FaultEvent, clock: &WallClock) -> Self {
+        EventMessage {
+            schema: SCHEMA.into(),
+            cell: cell.into(),
+            robot: robot.into(),
+            kind: e
+                .kind()
+                .map_or_else(|| format!("unknown_{}", e.kind), |k| k.name().into()),
+            event_seq: e.event_seq,
+            joint: e.joint,
+            offset_deg: finite(e.offset_deg),
+            second_opinion_joint: (e.second_opinion_joint != NO_SECOND_OPINION)
+                .then_some(e.second_opinion_joint),
+            scores: e.scores.map(finite),
+            trigger_seq: e.trigger_seq,
+            decision_time_unix_ms: clock.unix_ms(e.decision_time_ns),
+            decision_time_ns: e.decision_time_ns,
+            trigger_sensor_time_ns: e.trigger_sensor_time_ns,
+        }
+    }
+}
+
+/// Events of a robot that the bridge dropped (its buffer was full while the broker was away),
+/// published on the event topic ahead of the robot's events that were kept.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DroppedMessage {
+    /// [`SCHEMA`].
+    pub schema: String,
+    /// The cell.
+    pub cell: String,
+    /// The robot.
+    pub robot: String,
+    /// Always `bridge_dropped`.
+    pub kind: String,
+    /// The first dropped event's sequence number.
+    pub first_event_seq: u64,
+    /// The last dropped event's sequence number.
+    pub last_event_seq: u64,
+    /// How many events were dropped in that range.
+    pub count: u64,
+}
+
+/// The `kind` of a [`DroppedMessage`].
+pub const DROPPED_KIND: &str = "bridge_dropped";
+
+/// A robot's latest status heartbeat from the daemon, and whether the daemon still beats.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StatusMessage {
+    /// [`SCHEMA`].
+    pub schema: String,
+    /// The cell.
+    pub cell: String,
+    /// The robot.
+    pub robot: String,
+    /// `alive`, or `silent` when the daemon's heartbeat stopped for three of its periods (the
+    /// other fields are then the last heartbeat's).
+    pub daemon: String,
+    /// `waiting`, `healthy`, `faulty`, `stale`, or `unknown_<n>`.
+    pub state: String,
+    /// The faulty joint while a fault is raised, else 0.
+    pub joint: u32,
+    /// The heartbeat's sequence number.
+    pub seq: u64,
+    /// When the daemon made it, Unix ms.
+    pub time_unix_ms: u64,
+    /// Samples received, rejected and lost, and events published, since the daemon started.
+    pub samples_in: u64,
+    /// See `samples_in`.
+    pub rejected: u64,
+    /// See `samples_in`.
+    pub lost: u64,
+    /// See `samples_in`.
+    pub events_out: u64,
+    /// The daemon's per-sample processing time: p50, p90, p99, max, ns.
+    pub processing_ns: [u64; 4],
+    /// The model's name.
+    pub model: String,
+    /// Events the bridge holds for the broker, and has dropped, over all robots.
+    pub bridge_buffered: u64,
+    /// See `bridge_buffered`.
+    pub bridge_dropped: u64,
+}
+
+impl StatusMessage {
+    /// The message for heartbeat `s`.
+    pub fn new(
+        cell: &str,
+        robot: &str,
+        s: &Status,
+        silent: bool,
+        clock: &WallClock,
+        (bridge_buffered, bridge_dropped): (u64, u64),
+    ) -> Self {
+        StatusMessage {
+            schema: SCHEMA.into(),
+            cell: cell.into(),
+            robot: robot.into(),
+            daemon: if silent { "silent" } else { "alive" }.into(),
+            state: s
+                .state()
+                .map_or_else(|| format!("unknown_{}", s.state), |k| k.name().into()),
+            joint: s.joint,
+            seq: s.seq,
+            time_unix_ms: clock.unix_ms(s.time_ns),
+            samples_in: s.samples_in,
+            rejected: s.rejected,
+            lost: s.lost,
+            events_out: s.events_out,
+            processing_ns: s.processing_ns,
+            model: s.model_name().into(),
+            bridge_buffered,
+            bridge_dropped,
+        }
+    }
+}
+
+/// The kind name of a wire event kind, for logs.
+pub fn kind_name(e: &FaultEvent) -> &'static str {
+    e.kind().map_or("unknown", EventKind::name)
+}
+
+/// The state name of a status, for logs.
+pub fn state_name(s: &Status) -> &'static str {
+    s.state().map_or("unknown", RobotState::name)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn topic_levels_refuse_what_mqtt_cannot_carry() {
+        assert!(check_topic_level("cell-7").is_ok());
+        for bad in ["", "a/b", "a+", "#", "a b", "x\0"] {
+            assert!(check_topic_level(bad).is_err(), "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn an_event_round_trips_through_json_with_nan_as_null() {
+        let e = FaultEvent {
+            robot_id: 1,
+            kind: EventKind::Raised as u32,
+            event_seq: 4,
+            joint: 3,
+            second_opinion_joint: NO_SECOND_OPINION,
+            offset_deg: 0.5,
+            scores: [0.1, 0.0, 0.0, 0.9, f64::NAN, 0.0, 0.0],
+            trigger_seq: 99,
+            trigger_sensor_time_ns: 5,
+            trigger_publish_time_ns: 6,
+            decision_time_ns: 7_000_000,
+        };
+        let m = EventMessage::new("c", "r", &e, &WallClock::now());
+        let text = serde_json::to_string(&m).unwrap();
+        assert!(
+            text.contains("\"kind\":\"raised\"") && text.contains("null"),
+            "{text}"
+        );
+        let back: EventMessage = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, m);
+        assert_eq!(back.second_opinion_joint, None);
+        assert!(back.decision_time_unix_ms > 1_600_000_000_000);
+    }
+}

@@ -3,6 +3,7 @@
 //! percentile summaries and the description of the machine the figures come from.
 
 pub mod latency;
+pub mod mqtt;
 pub mod relay;
 pub mod soak;
 pub mod throughput;

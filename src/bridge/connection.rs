@@ -238,6 +238,7 @@ pub fn drive(mut conn: Connection, link: Arc<Mutex<Link>>, stop: Arc<AtomicBool>
     lock(&link).on_connected();
     let mut backoff = BACKOFF_MIN;
     let mut down_since: Option<Instant> = None;
+    let mut attempts = 0u64;
     loop {
         match conn.recv() {
             Ok(Ok(Event::Incoming(Packet::ConnAck(_)))) => {
@@ -251,6 +252,7 @@ pub fn drive(mut conn: Connection, link: Arc<Mutex<Link>>, stop: Arc<AtomicBool>
                 );
                 backoff = BACKOFF_MIN;
                 down_since = None;
+                attempts = 0;
             }
             Ok(Ok(Event::Outgoing(MqttOut::Publish(pkid)))) => lock(&link).outbox.sent(pkid),
             Ok(Ok(Event::Incoming(Packet::PubAck(a)))) => lock(&link).outbox.acknowledged(a.pkid),
@@ -271,15 +273,18 @@ pub fn drive(mut conn: Connection, link: Arc<Mutex<Link>>, stop: Arc<AtomicBool>
                     if stop.load(Ordering::Relaxed) {
                         return;
                     }
-                    let counts = l.outbox.counts();
-                    tracing::warn!(
-                        broker = %broker,
-                        "broker {broker}: {}; reconnecting in {} ms ({} events buffered, {} dropped so far)",
-                        describe(&e),
-                        backoff.as_millis(),
-                        l.outbox.buffered(),
-                        counts.dropped
-                    );
+                    // Every attempt while the back-off grows, then one a minute.
+                    attempts += 1;
+                    if backoff < BACKOFF_MAX || attempts % 12 == 0 {
+                        tracing::warn!(
+                            broker = %broker,
+                            "broker {broker}: {}; reconnecting in {} ms (attempt {attempts}; {} events buffered, {} dropped so far)",
+                            describe(&e),
+                            backoff.as_millis(),
+                            l.outbox.buffered(),
+                            l.outbox.counts().dropped
+                        );
+                    }
                 }
                 down_since.get_or_insert_with(Instant::now);
                 let until = Instant::now() + backoff;

@@ -4,7 +4,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use jointwatch::bench::{latency, relay, soak, throughput};
+use jointwatch::bench::{latency, mqtt, relay, soak, throughput};
 use jointwatch::daemon::WaitMode;
 use jointwatch::util::named::Named;
 use jointwatch_ipc::RobotName;
@@ -24,9 +24,33 @@ pub enum BenchCommand {
     /// The live inputs at rate: an emulator serving NatNet (1 kHz) and RTDE (500 Hz), `produce
     /// live` and a daemon; every count, the added latency, whether the targets hold.
     Live(super::bench_live::LiveBenchArgs),
+    /// Fault events to the plant's broker: decision to an MQTT subscriber through `bridge mqtt`
+    /// at K robots x R Hz, beside the same events on iceoryx2, and the daemon's processing with
+    /// and without the bridge.
+    Mqtt(MqttBenchArgs),
     /// The baseline's relay process (started by `bench latency` and `bench throughput`).
     #[command(hide = true)]
     Relay(RelayArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct MqttBenchArgs {
+    /// Robots, each with its own producer process.
+    #[arg(long, default_value_t = 10)]
+    robots: usize,
+    /// Publish rate of each producer, Hz.
+    #[arg(long, default_value_t = 250.0)]
+    rate: f64,
+    /// Length of each of the two phases, s.
+    #[arg(long, default_value_t = 30.0)]
+    seconds: f64,
+    /// A broker to use (mqtt://HOST[:PORT]); default: a mosquitto started on a free loopback
+    /// port.
+    #[arg(long)]
+    broker: Option<String>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -215,6 +239,30 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
                 anyhow::bail!("{} samples counted nowhere", r.unaccounted);
             }
         }
+        BenchCommand::Mqtt(a) => {
+            super::check_rate(a.rate)?;
+            if !(1..=64).contains(&a.robots) {
+                anyhow::bail!("--robots must be 1..=64");
+            }
+            if !(4.0..=3600.0).contains(&a.seconds) {
+                anyhow::bail!("--seconds must be 4..=3600");
+            }
+            let cfg = mqtt::MqttBenchConfig {
+                robots: a.robots,
+                rate_hz: a.rate,
+                seconds: a.seconds,
+                broker: a.broker.clone(),
+            };
+            eprintln!(
+                "bench mqtt: {} robots at {} Hz, two phases of {} s (without, then with the bridge)",
+                a.robots, a.rate, a.seconds
+            );
+            let r = mqtt::run(&exe, &cfg, |l| eprintln!("  {l}"))?;
+            report(a.json, &r, print_mqtt)?;
+            if !r.target_met {
+                return Ok(ExitCode::from(1));
+            }
+        }
         BenchCommand::Relay(a) => {
             let robots = a
                 .robot
@@ -309,6 +357,51 @@ fn arm_state(fault_deg: f64) -> String {
     } else {
         format!("joint 2 reported {fault_deg} deg off")
     }
+}
+
+fn print_mqtt(r: &mqtt::MqttBenchReport) {
+    let us = |ns: u64| ns as f64 / 1e3;
+    println!(
+        "bench mqtt: {} robots at {} Hz, {} s per phase, on {}; broker {}",
+        r.robots, r.rate_hz, r.seconds, r.machine, r.broker
+    );
+    let l = &r.mqtt_latency_ns;
+    let b = &r.ipc_latency_ns;
+    println!(
+        "  decision -> broker subscriber: p50 {:.0} us, p99 {:.0} us, max {:.0} us over {} events (target: p99 under {} ms){}",
+        us(l.p50),
+        us(l.p99),
+        us(l.max),
+        l.count,
+        mqtt::TARGET_P99_NS / 1_000_000,
+        if r.target_met { "" } else { "  NOT MET" }
+    );
+    println!(
+        "  baseline, decision -> iceoryx2 subscriber (same events): p50 {:.0} us, p99 {:.0} us, max {:.0} us",
+        us(b.p50),
+        us(b.p99),
+        us(b.max)
+    );
+    println!(
+        "  events: {} on iceoryx2, {} from the broker, {} missing; the bridge used {:.2}% of a core",
+        r.events_ipc,
+        r.events_mqtt,
+        r.events_missing,
+        100.0 * r.bridge_cpu_share
+    );
+    let (a, w) = (&r.daemon_alone, &r.daemon_bridged);
+    println!(
+        "  daemon processing without / with the bridge: p50 {} / {} ns, p99 {} / {} ns (ratio {:.2}); samples {} / {}, lost {} / {}",
+        a.p50_ns,
+        w.p50_ns,
+        a.p99_ns,
+        w.p99_ns,
+        r.daemon_p99_ratio,
+        a.samples_in,
+        w.samples_in,
+        a.lost,
+        w.lost
+    );
 }
 
 fn print_soak(r: &soak::SoakReport) {

@@ -37,6 +37,7 @@ fn the_installer_stages_everything_idempotently_and_uninstalls() {
         "usr/lib/systemd/system/jointwatch-daemon.service",
         "usr/lib/systemd/system/jointwatch-producer@.service",
         "usr/lib/systemd/system/jointwatch-producer.target",
+        "usr/lib/systemd/system/jointwatch-bridge-mqtt.service",
         "usr/lib/sysusers.d/jointwatch.conf",
         "usr/lib/tmpfiles.d/jointwatch.conf",
         "etc/jointwatch/jointwatch.toml",
@@ -108,6 +109,7 @@ fn every_unit_passes_systemd_analyze_verify_and_the_daemon_is_hardened() {
             "/usr/lib/systemd/system/jointwatch-daemon.service",
             "/usr/lib/systemd/system/jointwatch-producer@robot1.service",
             "/usr/lib/systemd/system/jointwatch-producer.target",
+            "/usr/lib/systemd/system/jointwatch-bridge-mqtt.service",
         ])
         .output()
         .expect("systemd-analyze is installed (.ci/run installs systemd)");
@@ -119,7 +121,11 @@ fn every_unit_passes_systemd_analyze_verify_and_the_daemon_is_hardened() {
     );
     // What the docs promise the units do: restarted without a start limit, each start preceded
     // by the root step that makes the domain's management segment the cell's own.
-    for unit in ["jointwatch-daemon.service", "jointwatch-producer@.service"] {
+    for unit in [
+        "jointwatch-daemon.service",
+        "jointwatch-producer@.service",
+        "jointwatch-bridge-mqtt.service",
+    ] {
         let text = std::fs::read_to_string(repo_path(&format!("deploy/systemd/{unit}"))).unwrap();
         let unit_section = &text[..text.find("[Service]").unwrap()];
         let keys: Vec<&str> = text.lines().map(str::trim).collect();
@@ -138,6 +144,7 @@ fn every_unit_passes_systemd_analyze_verify_and_the_daemon_is_hardened() {
     for (unit, limit) in [
         ("jointwatch-daemon.service", 30),
         ("jointwatch-producer@.service", 30),
+        ("jointwatch-bridge-mqtt.service", 30),
     ] {
         let out = Command::new("systemd-analyze")
             .args(["security", "--offline=yes", &format!("--threshold={limit}")])

@@ -580,3 +580,33 @@ fn a_broker_not_there_refusing_the_login_or_untrusted_is_an_error_naming_it() {
     );
     wait_for(&rx, "jointwatch/c1/bridge online", &mut Vec::new());
 }
+
+#[test]
+fn the_mqtt_bench_times_every_event_through_the_broker_beside_iceoryx2() {
+    if mosquitto().is_none() {
+        return;
+    }
+    let out = crate::cli::jw(
+        &["bench", "mqtt", "--robots", "2", "--seconds", "5", "--json"],
+        "",
+    );
+    // Exit 1 is a target missed on a loaded machine: the counts still hold.
+    assert!(
+        matches!(out.status.code(), Some(0 | 1)),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: Value = serde_json::from_slice(&out.stdout).expect("a JSON report");
+    let ipc = r["events_ipc"].as_u64().unwrap();
+    assert!(
+        ipc >= 6,
+        "two robots, two faults each, raised and cleared: {r}"
+    );
+    assert_eq!(r["events_mqtt"].as_u64().unwrap(), ipc, "{r}");
+    assert_eq!(r["events_missing"], 0, "{r}");
+    assert_eq!(r["mqtt_latency_ns"]["count"].as_u64().unwrap(), ipc, "{r}");
+    for phase in ["daemon_alone", "daemon_bridged"] {
+        assert_eq!(r[phase]["samples_in"], 2 * 5 * 250, "{phase}: {r}");
+        assert_eq!(r[phase]["lost"], 0, "{phase}: {r}");
+    }
+}

@@ -11,7 +11,7 @@
 //! | [`feed`] | the recorded feed format and its conversion to wire samples |
 //! | [`detect`], [`rig`] | residuals, calibration, model, decision and the engine; the emulator, sensors and producer (neither uses the other) |
 //! | [`daemon`] | the inference daemon: ports, reactor, watchdog, metrics |
-//! | [`bridge`] | the daemon's events and status out to an MQTT broker |
+//! | [`bridge`], [`record`] | the daemon's events and status out to an MQTT broker; a cell's samples, events and status into an MCAP recording |
 //! | [`offline`] | datasets, training, the paper's tables, studies, `diagnose`, plots |
 //! | [`bench`] | the cross-process benchmarks |
 //!
@@ -36,5 +36,6 @@ pub mod daemon;
 
 pub mod bridge;
 pub mod offline;
+pub mod record;
 
 pub mod bench;

@@ -450,9 +450,7 @@ fn live_run(tag: &str, seconds: f64) -> (u64, u64) {
         };
         COUNT_HERE.with(|c| c.set(true));
         let before = ALLOCATIONS.load(Ordering::Relaxed);
-        let s =
-            run_live::<std::io::Sink>(&mut natnet, &mut controller, None, &opts, &mut out, None)
-                .unwrap();
+        let s = run_live(&mut natnet, &mut controller, None, &opts, &mut out, None).unwrap();
         let allocs = ALLOCATIONS.load(Ordering::Relaxed) - before;
         COUNT_HERE.with(|c| c.set(false));
         assert_eq!(s.natnet.truncated + s.natnet.bad_count + s.natnet.other, 0);

@@ -44,7 +44,7 @@ pub struct DiagnoseArgs {
 
 pub fn run(a: DiagnoseArgs) -> Result<ExitCode> {
     let model = Arc::new(load_model(&a.model)?);
-    let mut feed = FeedReader::open(&a.file)?;
+    let mut feed = FeedReader::open_robot(&a.file, a.rows.feed_robot.as_deref())?;
     let decision = DecisionConfig {
         raise_after: a.raise_after,
         clear_after: a.clear_after,
@@ -62,6 +62,13 @@ pub fn run(a: DiagnoseArgs) -> Result<ExitCode> {
         a.detector,
         a.rows.policy(),
     )?;
+    if let Some(first) = feed.first_bad_row() {
+        tracing::warn!(
+            "{}: skipped {} bad rows; first: {first}",
+            a.file.display(),
+            feed.bad_rows()
+        );
+    }
     if a.json {
         for e in &d.events {
             println!("{}", serde_json::to_string(e)?);

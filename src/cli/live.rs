@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use jointwatch::feed::{FeedColumns, FeedMeta, FeedWriter};
+use jointwatch::feed::{FeedColumns, FeedMeta};
 use jointwatch::rig::emulator::OrientationSource;
 use jointwatch::rig::live::{Controller, LiveOptions, LiveSummary, run_live};
 use jointwatch::rig::natnet::Version;
@@ -160,28 +160,27 @@ pub fn run(a: LiveArgs) -> Result<ExitCode> {
             meta.push("natnet", &a.natnet);
             meta.push("rtde", &a.rtde);
             meta.push("stream_delay_ms", a.stream_delay_ms);
-            let file = std::fs::File::create(path)
-                .with_context(|| format!("cannot create {}", path.display()))?;
             let cols = FeedColumns {
                 joints: true,
                 joint_times: false,
                 labels: false,
             };
-            let mut w = FeedWriter::new(std::io::BufWriter::new(file), &meta, cols)?;
+            let mut w = jointwatch::feed::create_recording(path, &meta, cols, robot.as_str())
+                .with_context(|| format!("--record {}", path.display()))?;
             let s = run_live(
                 &mut natnet,
                 &mut controller,
                 imu.as_mut(),
                 &opts,
                 &mut out,
-                Some(&mut w),
+                Some(w.as_mut()),
             )
             .with_context(|| format!("--record {}", path.display()))?;
             w.finish()
                 .with_context(|| format!("--record {}", path.display()))?;
             s
         }
-        None => run_live::<std::io::Sink>(
+        None => run_live(
             &mut natnet,
             &mut controller,
             imu.as_mut(),

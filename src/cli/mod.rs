@@ -16,6 +16,7 @@ mod kin;
 mod live;
 mod paper;
 mod produce;
+mod record;
 mod sensor;
 mod serving;
 mod study;
@@ -79,6 +80,11 @@ enum Command {
     /// Read a sensor directly, to check it before a producer uses it.
     #[command(subcommand)]
     Sensor(sensor::SensorCommand),
+    /// Record a cell's pose samples, fault events and status as MCAP (Foxglove opens it;
+    /// replay, diagnose and commission read it back).
+    Record(record::RecordArgs),
+    /// Convert a feed between CSV and MCAP (by the output's extension).
+    Convert(record::ConvertArgs),
     /// Bridges beyond the cell PC: fault events and status to the plant's MQTT broker.
     #[command(subcommand)]
     Bridge(bridge::BridgeCommand),
@@ -116,6 +122,8 @@ pub fn run() -> ExitCode {
         Command::Ipc(c) => ipc::run(c),
         Command::Sensor(c) => sensor::run(c),
         Command::Bridge(c) => bridge::run(c),
+        Command::Record(a) => record::record(a),
+        Command::Convert(a) => record::convert(a),
     };
     match result {
         Ok(code) => code,
@@ -196,6 +204,9 @@ pub(crate) struct RowArgs {
     /// not stand for the recording.
     #[arg(long, default_value_t = jointwatch::feed::MAX_BAD_SHARE, value_parser = parse_share)]
     pub max_bad_share: f64,
+    /// Of an MCAP recording (`.mcap`) with several robots, the robot whose feed to read.
+    #[arg(long)]
+    pub feed_robot: Option<String>,
 }
 
 /// A producer's publish rate: in (0, 10000] Hz.
@@ -236,7 +247,7 @@ pub(crate) fn load_feed(path: &std::path::Path, rows: &RowArgs) -> anyhow::Resul
     use jointwatch::feed::{BadRows, Feed, FeedReader};
     // Streamed, line by line (an endless or binary file stops at its first over-long line),
     // then hashed in a second streamed pass.
-    let reader = FeedReader::open(path)?;
+    let reader = FeedReader::open_robot(path, rows.feed_robot.as_deref())?;
     let feed = Feed::from_reader(
         reader,
         if strict {

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
-use jointwatch::feed::{FeedColumns, FeedMeta, FeedReader, FeedWriter};
+use jointwatch::feed::{FeedColumns, FeedMeta, FeedReader};
 use jointwatch::kin::RobotModel;
 use jointwatch::offline::emulated_dataset::ProgramSpec;
 use jointwatch::rig::emulator::{Emulator, EmulatorConfig, FaultSpec, OrientationSource};
@@ -330,19 +330,18 @@ fn emulate_into(
                 ),
             );
         }
-        let file = std::fs::File::create(path)
-            .with_context(|| format!("cannot create {}", path.display()))?;
         let cols = FeedColumns {
             joint_times: cell.stamp_apart,
             ..FeedColumns::LABELLED
         };
-        let mut w = FeedWriter::new(std::io::BufWriter::new(file), &meta, cols)?;
+        let mut w = jointwatch::feed::create_recording(path, &meta, cols, robot)
+            .with_context(|| format!("--record {}", path.display()))?;
         let s = run_emulation(
             emulator,
             out,
             a.pace.pacing()?,
             a.duration,
-            Some(&mut w),
+            Some(w.as_mut()),
             served,
         )
         .with_context(|| format!("--record {}", path.display()))?;
@@ -350,7 +349,7 @@ fn emulate_into(
             .with_context(|| format!("--record {}: recording", path.display()))?;
         s
     } else {
-        run_emulation::<std::io::Sink>(emulator, out, a.pace.pacing()?, a.duration, None, served)?
+        run_emulation(emulator, out, a.pace.pacing()?, a.duration, None, served)?
     };
     if let Some((server, _)) = &served.natnet {
         let n = server.served();
@@ -375,7 +374,7 @@ fn replay(a: ReplayArgs) -> Result<ExitCode> {
     let pacing = a.pace.pacing()?;
     // The whole file is checked first, so that nothing is published from one that cannot be
     // used (a bad row in strict mode, no good row, too many bad ones).
-    let mut check = FeedReader::open(&a.file)?;
+    let mut check = FeedReader::open_robot(&a.file, a.rows.feed_robot.as_deref())?;
     check.to_ur()?;
     while let Some(r) = check.next_row() {
         match r {
@@ -385,7 +384,14 @@ fn replay(a: ReplayArgs) -> Result<ExitCode> {
         }
     }
     check.check_usable(a.rows.max_bad_share)?;
-    let mut feed = FeedReader::open(&a.file)?;
+    if let Some(first) = check.first_bad_row() {
+        tracing::warn!(
+            "{}: skipping {} bad rows; first: {first}",
+            a.file.display(),
+            check.bad_rows()
+        );
+    }
+    let mut feed = FeedReader::open_robot(&a.file, a.rows.feed_robot.as_deref())?;
     let mut out = PosePublisher::new(&a.ipc.domain()?, &robot)?;
     let summary = run_replay(&mut feed, &mut out, pacing)?;
     report(summary, robot.as_str(), a.json)

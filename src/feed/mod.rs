@@ -2,6 +2,7 @@
 //! skipped and counted, or a strict stop), its writer, and the conversion of a row to the wire
 //! sample the daemon reads ([`wire`]).
 
+pub mod mcap;
 pub mod wire;
 mod write;
 
@@ -31,6 +32,51 @@ pub const MAX_TIME_S: f64 = 1e9;
 pub const MAX_POSITION_MM: f64 = 1e5;
 /// Largest angle (attitude, joint, offset), deg.
 pub const MAX_ANGLE_DEG: f64 = 720.0;
+
+/// Where a producer records the rows it publishes: a feed CSV ([`FeedWriter`]) or an MCAP
+/// recording ([`mcap::McapRowSink`]); [`create_recording`] picks by the file's extension.
+pub trait RowSink {
+    /// Writes one row.
+    fn write_row(&mut self, r: &FeedRow) -> std::io::Result<()>;
+    /// Hands what is written to the OS (an MCAP recording closes its current chunk).
+    fn flush(&mut self) -> std::io::Result<()>;
+    /// Ends the recording (an MCAP recording writes its summary and footer).
+    fn finish(self: Box<Self>) -> std::io::Result<()>;
+}
+
+impl<W: std::io::Write> RowSink for FeedWriter<W> {
+    fn write_row(&mut self, r: &FeedRow) -> std::io::Result<()> {
+        FeedWriter::write_row(self, r)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        FeedWriter::flush(self)
+    }
+    fn finish(self: Box<Self>) -> std::io::Result<()> {
+        FeedWriter::finish(*self).map(drop)
+    }
+}
+
+/// Creates a recording at `path` of `robot`'s rows under `meta`: MCAP for a `.mcap` path
+/// (the row times taken from now on the Unix clock), else a feed CSV with `cols`.
+pub fn create_recording(
+    path: &Path,
+    meta: &FeedMeta,
+    cols: FeedColumns,
+    robot: &str,
+) -> std::io::Result<Box<dyn RowSink>> {
+    if mcap::is_mcap(path) {
+        let sink = mcap::McapRowSink::create(path, meta, robot).map_err(std::io::Error::other)?;
+        return Ok(Box::new(sink));
+    }
+    let file = std::fs::File::create(path).map_err(|e| {
+        std::io::Error::new(e.kind(), format!("cannot create {}: {e}", path.display()))
+    })?;
+    Ok(Box::new(FeedWriter::new(
+        std::io::BufWriter::new(file),
+        meta,
+        cols,
+    )?))
+}
 
 /// One sample of a feed.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -119,6 +165,9 @@ pub enum FeedError {
         /// How many rows were bad, and the first.
         why: String,
     },
+    /// An MCAP recording that holds no usable feed.
+    #[error(transparent)]
+    Mcap(#[from] mcap::McapFeedError),
     /// The file could not be opened.
     #[error("cannot open feed {path}: {source}")]
     Open {
@@ -161,16 +210,56 @@ pub struct FeedReader<R> {
     bad_rows: usize,
     good_rows: usize,
     first_bad: Option<LineError>,
+    /// Where an MCAP source stopped making sense: reported as a bad row after its last row.
+    damage: Option<LineError>,
 }
 
-impl FeedReader<std::io::BufReader<std::fs::File>> {
-    /// Opens a feed file.
+/// A feed source opened by path: a CSV file, or an MCAP recording's rows.
+pub type FeedSource = Box<dyn BufRead + Send>;
+
+impl FeedReader<FeedSource> {
+    /// Opens a feed file: CSV, or an MCAP recording (`.mcap`) with one robot's feed.
     pub fn open(path: &Path) -> Result<Self, FeedError> {
-        let f = std::fs::File::open(path).map_err(|source| FeedError::Open {
-            path: path.display().to_string(),
+        Self::open_robot(path, None)
+    }
+
+    /// Opens a feed file; of an MCAP recording with several robots, `robot`'s feed.
+    ///
+    /// An MCAP recording's rows go through the CSV reader at the feed format's six decimals
+    /// (1 nm, 1 µdeg), so that every check a CSV row meets applies to them too. A recording
+    /// that stops making sense before its end (cut short, damaged) gives the rows before that
+    /// point, then one bad row that names the byte offset.
+    pub fn open_robot(path: &Path, robot: Option<&str>) -> Result<Self, FeedError> {
+        let name = path.display().to_string();
+        let open_err = |source| FeedError::Open {
+            path: name.clone(),
             source,
-        })?;
-        Self::new(std::io::BufReader::new(f), &path.display().to_string())
+        };
+        if !mcap::is_mcap(path) {
+            let f = std::fs::File::open(path).map_err(open_err)?;
+            return Self::new(Box::new(std::io::BufReader::new(f)), &name);
+        }
+        let bytes = std::fs::read(path).map_err(open_err)?;
+        let feed = mcap::read_feed(&bytes, &name, robot)?;
+        let cols = FeedColumns {
+            joints: feed.rows.iter().any(|r| r.q.is_some()),
+            joint_times: feed.rows.iter().any(|r| r.joints_t_s.is_some()),
+            labels: feed.rows.iter().any(|r| r.label.is_some()),
+        };
+        let csv = feed_bytes(&feed.meta, cols, &feed.rows);
+        let mut reader = Self::new(Box::new(std::io::Cursor::new(csv)), &name)?;
+        reader.damage = feed.damage.map(|d| LineError {
+            source_name: name.clone(),
+            line: feed.rows.len() + 1,
+            column: None,
+            message: format!(
+                "(row {} of /{}/feed on) the MCAP file stops making sense {d}; the {} rows before it are read",
+                feed.rows.len() + 1,
+                feed.robot,
+                feed.rows.len()
+            ),
+        });
+        Ok(reader)
     }
 }
 
@@ -234,6 +323,7 @@ impl<R: BufRead> FeedReader<R> {
             bad_rows: 0,
             good_rows: 0,
             first_bad: None,
+            damage: None,
         })
     }
 
@@ -276,6 +366,11 @@ impl<R: BufRead> FeedReader<R> {
         self.table.source_name()
     }
 
+    /// The first bad row met, if any.
+    pub fn first_bad_row(&self) -> Option<&LineError> {
+        self.first_bad.as_ref()
+    }
+
     /// Bad rows met so far.
     pub fn bad_rows(&self) -> usize {
         self.bad_rows
@@ -284,7 +379,13 @@ impl<R: BufRead> FeedReader<R> {
     /// The next row: `Some(Ok)` a good row, `Some(Err(TableError::Row))` a bad one (counted;
     /// the caller decides whether to go on), `Some(Err(other))` a fatal error, `None` the end.
     pub fn next_row(&mut self) -> Option<Result<FeedRow, TableError>> {
-        let parsed = match self.table.next_record()? {
+        let Some(record) = self.table.next_record() else {
+            let d = self.damage.take()?;
+            self.bad_rows += 1;
+            self.first_bad.get_or_insert_with(|| d.clone());
+            return Some(Err(TableError::Row(d)));
+        };
+        let parsed = match record {
             Ok(r) => self.parse(&r),
             Err(TableError::Row(e)) => Err(e),
             Err(e) => return Some(Err(e)),

@@ -16,7 +16,7 @@ use jointwatch_ipc::{
 use serde::Serialize;
 
 use crate::feed::wire::{Stamps, sample_from_row};
-use crate::feed::{FeedReader, FeedWriter};
+use crate::feed::{FeedReader, RowSink};
 use crate::rig::emulator::{Emulator, OrientationSource};
 use crate::rig::emulator::{row_from_frame, sample_from_frame};
 use crate::rig::served::{self, Served};
@@ -363,12 +363,12 @@ pub fn sleep_until(node: &Node<ipc::Service>, deadline_ns: u64) -> bool {
 /// with `record`, also writes every frame (with ground truth) as a feed; `served` sends the
 /// emulated sensors' and controller's own protocols as the frames come, on the clock that
 /// started at its epoch.
-pub fn run_emulation<W: std::io::Write>(
+pub fn run_emulation(
     emulator: &mut Emulator,
     out: &mut impl SampleSink,
     pacing: Pacing,
     duration_s: Option<f64>,
-    mut record: Option<&mut FeedWriter<W>>,
+    mut record: Option<&mut dyn RowSink>,
     served: &mut Served,
 ) -> Result<ProducerSummary, ProducerError> {
     let start = served.epoch_ns;

@@ -23,6 +23,7 @@ const LAYERS: &[(&str, u32)] = &[
     ("rig", 3),
     ("daemon", 4),
     ("bridge", 5),
+    ("record", 5),
     ("offline", 5),
     ("bench", 6),
 ];

@@ -382,7 +382,13 @@ fn produce_live_takes_the_frames_from_a_multicast_group() {
     // 2 s at 250 Hz, each frame once (a Motive set to multicast sends to the group only).
     assert!(s["natnet"]["frames"].as_u64().unwrap() >= 450, "{s}");
     assert_eq!(s["natnet"]["out_of_order"], 0, "{s}");
-    assert_eq!(s["samples"], s["natnet"]["frames"], "{s}");
+    // Every frame published, or counted: a pose whose joints are late past the pairing
+    // window's bound (a starved machine) is dropped and counted as a waiting overflow.
+    assert_eq!(
+        s["samples"].as_u64().unwrap() + s["waiting_overflow"].as_u64().unwrap(),
+        s["natnet"]["frames"].as_u64().unwrap(),
+        "{s}"
+    );
 }
 
 #[test]

@@ -10,6 +10,7 @@ mod layering;
 mod live;
 mod mqtt;
 mod pipeline;
+mod record;
 mod residual;
 mod shipped_model;
 mod support;

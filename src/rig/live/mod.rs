@@ -24,7 +24,7 @@ use jointwatch_ipc::{PoseSample, signal};
 use serde::Serialize;
 
 use crate::feed::wire::quaternion_wxyz;
-use crate::feed::{FeedRow, FeedWriter};
+use crate::feed::{FeedRow, RowSink};
 use crate::kin::EulerPaper;
 use crate::rig::emulator::OrientationSource;
 use crate::rig::natnet::BodyFrame;
@@ -186,13 +186,13 @@ struct Waiting {
 }
 
 /// Runs until a signal or the duration: reads, pairs, publishes (and records).
-pub fn run_live<W: std::io::Write>(
+pub fn run_live(
     natnet: &mut NatNetClient,
     controller: &mut Controller,
     mut imu: Option<&mut Wt61Port>,
     opts: &LiveOptions,
     out: &mut PosePublisher,
-    mut record: Option<&mut FeedWriter<W>>,
+    mut record: Option<&mut dyn RowSink>,
 ) -> Result<LiveSummary, LiveError> {
     let start = monotonic_ns();
     let mut s = LiveSummary::default();

@@ -1,0 +1,327 @@
+//! `jointwatch record`: a cell's pose samples, fault events and status, read from iceoryx2 and
+//! written as one MCAP recording (`feed::mcap`) that Foxglove opens and that replay,
+//! diagnosis and commissioning read back.
+//!
+//! One thread sleeps on a WaitSet over every robot's pose, fault and status services. Each
+//! pose sample becomes a feed row (its time from the first sample of the recording on; joints
+//! in the UR controller's convention) and the MCAP views of it; a sample flagged not
+//! measurable is counted and not recorded, as `produce live --record` does. A gap in a
+//! robot's sample sequence is counted as lost: the recorder fell more than its queue (256
+//! samples) behind. The current chunk is closed every second, so that a recorder killed
+//! without warning loses at most the last second.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use jointwatch_ipc::time::monotonic_ns;
+use jointwatch_ipc::{
+    DomainConfig, EventKind, FaultEvent, PoseSample, RobotName, Status, flags, services,
+};
+use serde::Serialize;
+
+use crate::feed::mcap::{LogLevel, McapFeedError, McapFeedWriter};
+use crate::feed::wire::rotation_from_wxyz;
+use crate::feed::{FeedMeta, FeedRow};
+use crate::kin::EulerPaper;
+
+/// What to record.
+#[derive(Debug, Clone)]
+pub struct RecordConfig {
+    /// The robots.
+    pub robots: Vec<RobotName>,
+    /// The file.
+    pub output: PathBuf,
+    /// Stop after this long (else at SIGINT/SIGTERM).
+    pub duration: Option<Duration>,
+    /// The domain.
+    pub domain: DomainConfig,
+}
+
+/// One robot's counts.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct RobotCounts {
+    /// The robot.
+    pub robot: String,
+    /// Pose samples recorded.
+    pub samples: u64,
+    /// Samples flagged not measurable, not recorded.
+    pub not_measurable: u64,
+    /// Samples missed: gaps in the producer's sequence numbers.
+    pub lost: u64,
+    /// Fault events recorded.
+    pub events: u64,
+    /// Status heartbeats recorded.
+    pub statuses: u64,
+}
+
+/// What the recorder did.
+#[derive(Debug, Clone, Serialize)]
+pub struct RecordSummary {
+    /// The file.
+    pub output: String,
+    /// Per robot.
+    pub robots: Vec<RobotCounts>,
+    /// Wall time, s.
+    pub seconds: f64,
+    /// The file's size, bytes.
+    pub bytes: u64,
+}
+
+/// Why recording failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// iceoryx2 set-up failed.
+    #[error(transparent)]
+    Ipc(#[from] jointwatch_ipc::IpcError),
+    /// The WaitSet failed.
+    #[error("waitset: {0}")]
+    WaitSet(String),
+    /// Writing the file failed.
+    #[error(transparent)]
+    Write(#[from] McapFeedError),
+}
+
+struct Ports {
+    pose: (
+        iceoryx2::port::subscriber::Subscriber<ipc::Service, PoseSample, ()>,
+        iceoryx2::port::listener::Listener<ipc::Service>,
+    ),
+    fault: (
+        iceoryx2::port::subscriber::Subscriber<ipc::Service, FaultEvent, ()>,
+        iceoryx2::port::listener::Listener<ipc::Service>,
+    ),
+    status: (
+        iceoryx2::port::subscriber::Subscriber<ipc::Service, Status, ()>,
+        iceoryx2::port::listener::Listener<ipc::Service>,
+    ),
+}
+
+/// The log line of a fault event and its level.
+fn event_log(e: &FaultEvent) -> (LogLevel, String) {
+    let deg = if e.offset_deg.is_finite() {
+        format!(" {:+.3} deg", e.offset_deg)
+    } else {
+        String::new()
+    };
+    let (level, what) = match e.kind() {
+        Some(EventKind::Raised) => (
+            LogLevel::Error,
+            format!("FAULT RAISED on joint {}{deg}", e.joint),
+        ),
+        Some(EventKind::Cleared) => (
+            LogLevel::Info,
+            format!("fault on joint {} cleared", e.joint),
+        ),
+        Some(EventKind::Estimate) => (
+            LogLevel::Info,
+            format!("joint {} offset estimate{deg}", e.joint),
+        ),
+        Some(k @ (EventKind::SensorStale | EventKind::SourceConflict)) => {
+            (LogLevel::Warning, k.name().replace('_', " "))
+        }
+        Some(k) => (LogLevel::Info, k.name().replace('_', " ")),
+        None => (LogLevel::Warning, format!("unknown event kind {}", e.kind)),
+    };
+    (
+        level,
+        format!("{what} (event #{}, sample {})", e.event_seq, e.trigger_seq),
+    )
+}
+
+/// Unix ns of a CLOCK_MONOTONIC instant, by the offset read at the start.
+fn unix_ns(offset: i128, mono: u64) -> u64 {
+    (mono as i128 + offset).max(0) as u64
+}
+
+/// Records until SIGINT/SIGTERM or the duration; `ready` is called once every subscriber is
+/// up.
+pub fn run(cfg: &RecordConfig, ready: impl FnOnce()) -> Result<RecordSummary, RecordError> {
+    let node = cfg.domain.node::<ipc::Service>("jointwatch-record")?;
+    let mut ports = Vec::new();
+    for r in &cfg.robots {
+        let pose = services::pose(&node, r)?;
+        let fault = services::fault(&node, r)?;
+        let status = services::status(&node, r)?;
+        ports.push(Ports {
+            pose: (pose.subscriber()?, pose.listener()?),
+            fault: (fault.subscriber()?, fault.listener()?),
+            status: (status.subscriber()?, status.listener()?),
+        });
+    }
+    let mut meta = FeedMeta::default();
+    meta.push("model", "ur10");
+    meta.push("generator", "jointwatch record");
+    let mut w = McapFeedWriter::create(&cfg.output, &meta)?;
+    let ids = cfg
+        .robots
+        .iter()
+        .map(|r| w.add_robot(r.as_str()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let ws_err = |e: &dyn std::fmt::Debug| RecordError::WaitSet(format!("{e:?}"));
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| ws_err(&e))?;
+    let mut guards = Vec::new();
+    for p in &ports {
+        guards.push([
+            waitset
+                .attach_notification(&p.pose.1)
+                .map_err(|e| ws_err(&e))?,
+            waitset
+                .attach_notification(&p.fault.1)
+                .map_err(|e| ws_err(&e))?,
+            waitset
+                .attach_notification(&p.status.1)
+                .map_err(|e| ws_err(&e))?,
+        ]);
+    }
+    let tick = waitset
+        .attach_interval(Duration::from_millis(100))
+        .map_err(|e| ws_err(&e))?;
+    let unix_now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as i128);
+    let offset = unix_now - monotonic_ns() as i128;
+    let start = monotonic_ns();
+    let end = cfg.duration.map(|d| start + d.as_nanos() as u64);
+    let mut counts: Vec<RobotCounts> = cfg
+        .robots
+        .iter()
+        .map(|r| RobotCounts {
+            robot: r.as_str().into(),
+            ..RobotCounts::default()
+        })
+        .collect();
+    let mut next_seq: Vec<Option<u64>> = vec![None; ports.len()];
+    let mut last_t_s: Vec<f64> = vec![f64::NEG_INFINITY; ports.len()];
+    let mut t0: Option<u64> = None;
+    let mut last_flush = start;
+    let mut failed: Option<McapFeedError> = None;
+    tracing::info!(
+        "recording robots {} to {}",
+        counts
+            .iter()
+            .map(|c| c.robot.as_str())
+            .collect::<Vec<_>>()
+            .join(", "),
+        cfg.output.display()
+    );
+    ready();
+    loop {
+        let mut stop = false;
+        let r = waitset
+            .wait_and_process_once(|id| {
+                let ticked = id.has_event_from(&tick);
+                let mut step = || -> Result<(), McapFeedError> {
+                    for (i, (p, g)) in ports.iter().zip(&guards).enumerate() {
+                        if ticked || id.has_event_from(&g[0]) {
+                            let _ = p.pose.1.try_wait(|_| {});
+                            while let Ok(Some(s)) = p.pose.0.receive() {
+                                let s = *s;
+                                let c = &mut counts[i];
+                                if let Some(n) = next_seq[i]
+                                    && s.seq > n
+                                {
+                                    c.lost += s.seq - n;
+                                }
+                                next_seq[i] = Some(s.seq + 1);
+                                // A producer's end-of-session marker carries its count, no pose.
+                                if s.flags & flags::SESSION_END != 0 {
+                                    continue;
+                                }
+                                if s.flags & flags::NOT_MEASURABLE != 0 {
+                                    c.not_measurable += 1;
+                                    continue;
+                                }
+                                let t0 = *t0.get_or_insert(s.sensor_time_ns);
+                                let t_s = (s.sensor_time_ns as i128 - t0 as i128) as f64 * 1e-9;
+                                // A feed's times increase strictly: a producer that starts
+                                // again with older stamps is skipped until it is past.
+                                if t_s <= last_t_s[i] {
+                                    c.not_measurable += 1;
+                                    continue;
+                                }
+                                last_t_s[i] = t_s;
+                                let e = EulerPaper::from_rotation(&rotation_from_wxyz(&s.orientation_wxyz));
+                                let row = FeedRow {
+                                    t_s,
+                                    pose: [
+                                        s.position_mm[0],
+                                        s.position_mm[1],
+                                        s.position_mm[2],
+                                        e.roll_deg,
+                                        e.pitch_deg,
+                                        e.yaw_deg,
+                                    ],
+                                    q: (s.flags & flags::JOINTS_VALID != 0).then_some(s.joints_deg),
+                                    joints_t_s: (s.joints_time_ns != 0).then(|| {
+                                        (s.joints_time_ns as i128 - t0 as i128) as f64 * 1e-9
+                                    }),
+                                    label: None,
+                                    fault_deg: None,
+                                };
+                                w.write_row(ids[i], &row, unix_ns(offset, s.sensor_time_ns))?;
+                                c.samples += 1;
+                            }
+                        }
+                        if ticked || id.has_event_from(&g[1]) {
+                            let _ = p.fault.1.try_wait(|_| {});
+                            while let Ok(Some(e)) = p.fault.0.receive() {
+                                let (level, msg) = event_log(&e);
+                                w.write_log(ids[i], unix_ns(offset, e.decision_time_ns), level, &msg)?;
+                                counts[i].events += 1;
+                            }
+                        }
+                        if ticked || id.has_event_from(&g[2]) {
+                            let _ = p.status.1.try_wait(|_| {});
+                            while let Ok(Some(s)) = p.status.0.receive() {
+                                let fields = serde_json::json!({
+                                    "state": s.state().map_or("unknown", |k| k.name()),
+                                    "joint": s.joint, "seq": s.seq, "samples_in": s.samples_in,
+                                    "rejected": s.rejected, "lost": s.lost, "events_out": s.events_out,
+                                    "processing_ns": s.processing_ns, "model": s.model_name(),
+                                });
+                                w.write_status(ids[i], unix_ns(offset, s.time_ns), fields)?;
+                                counts[i].statuses += 1;
+                            }
+                        }
+                    }
+                    let now = monotonic_ns();
+                    if now.saturating_sub(last_flush) >= 1_000_000_000 {
+                        last_flush = now;
+                        w.flush()?;
+                    }
+                    Ok(())
+                };
+                if let Err(e) = step() {
+                    failed = Some(e);
+                    return CallbackProgression::Stop;
+                }
+                if ticked && end.is_some_and(|e| monotonic_ns() >= e) {
+                    stop = true;
+                    return CallbackProgression::Stop;
+                }
+                CallbackProgression::Continue
+            })
+            .map_err(|e| ws_err(&e))?;
+        if let Some(e) = failed {
+            return Err(e.into());
+        }
+        if stop || r == WaitSetRunResult::TerminationRequest {
+            break;
+        }
+    }
+    w.finish()?;
+    Ok(RecordSummary {
+        output: cfg.output.display().to_string(),
+        bytes: file_size(&cfg.output),
+        robots: counts,
+        seconds: (monotonic_ns() - start) as f64 * 1e-9,
+    })
+}
+
+fn file_size(p: &Path) -> u64 {
+    std::fs::metadata(p).map_or(0, |m| m.len())
+}

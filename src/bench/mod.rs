@@ -4,6 +4,7 @@
 
 pub mod latency;
 pub mod mqtt;
+pub mod record;
 pub mod relay;
 pub mod soak;
 pub mod throughput;

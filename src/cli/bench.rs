@@ -4,7 +4,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use jointwatch::bench::{latency, mqtt, relay, soak, throughput};
+use jointwatch::bench::{latency, mqtt, record, relay, soak, throughput};
 use jointwatch::daemon::WaitMode;
 use jointwatch::util::named::Named;
 use jointwatch_ipc::RobotName;
@@ -28,9 +28,28 @@ pub enum BenchCommand {
     /// at K robots x R Hz, beside the same events on iceoryx2, and the daemon's processing with
     /// and without the bridge.
     Mqtt(MqttBenchArgs),
+    /// The MCAP recorder at rate: `jointwatch record` against K producers at R Hz; every
+    /// sample recorded, and the recorder's CPU share.
+    Record(RecordBenchArgs),
     /// The baseline's relay process (started by `bench latency` and `bench throughput`).
     #[command(hide = true)]
     Relay(RelayArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct RecordBenchArgs {
+    /// Robots, each with its own producer process.
+    #[arg(long, default_value_t = 10)]
+    robots: usize,
+    /// Publish rate of each producer, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    rate: f64,
+    /// How long the producers run, s.
+    #[arg(long, default_value_t = 20.0)]
+    seconds: f64,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -259,6 +278,43 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
             );
             let r = mqtt::run(&exe, &cfg, |l| eprintln!("  {l}"))?;
             report(a.json, &r, print_mqtt)?;
+            if !r.target_met {
+                return Ok(ExitCode::from(1));
+            }
+        }
+        BenchCommand::Record(a) => {
+            super::check_rate(a.rate)?;
+            if !(1..=64).contains(&a.robots) {
+                anyhow::bail!("--robots must be 1..=64");
+            }
+            if !(1.0..=3600.0).contains(&a.seconds) {
+                anyhow::bail!("--seconds must be 1..=3600");
+            }
+            let cfg = record::RecordBenchConfig {
+                robots: a.robots,
+                rate_hz: a.rate,
+                seconds: a.seconds,
+            };
+            let r = record::run(&exe, &cfg, |l| eprintln!("  {l}"))?;
+            report(a.json, &r, |r: &record::RecordBenchReport| {
+                println!(
+                    "bench record: {} robots at {} Hz for {} s on {}",
+                    r.robots, r.rate_hz, r.seconds, r.machine
+                );
+                println!(
+                    "  samples: sent {}, recorded {}, lost {}; recorder CPU {:.2}% of one core (target: under {:.0}%){}",
+                    r.sent,
+                    r.recorded,
+                    r.lost,
+                    100.0 * r.recorder_cpu_share,
+                    100.0 * record::TARGET_CPU_SHARE,
+                    if r.target_met { "" } else { "  NOT MET" }
+                );
+                println!(
+                    "  file: {} bytes, {:.0} bytes per sample",
+                    r.bytes, r.bytes_per_sample
+                );
+            })?;
             if !r.target_met {
                 return Ok(ExitCode::from(1));
             }

@@ -23,6 +23,10 @@ pub struct RecordArgs {
     /// Stop after this many seconds (default: at Ctrl-C / SIGTERM).
     #[arg(long)]
     duration: Option<f64>,
+    /// Write each robot's views (poses, joints, residual) at most this often, Hz; 0 with
+    /// every sample. The feed channel keeps every sample.
+    #[arg(long, default_value_t = 50.0)]
+    view_rate: f64,
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -52,6 +56,7 @@ pub fn record(a: RecordArgs) -> Result<ExitCode> {
         output: a.output.clone(),
         duration: a.duration.map(Duration::from_secs_f64),
         domain: a.ipc.domain()?,
+        view_every_ns: view_interval(a.view_rate)?,
     };
     let s = run_record(&cfg, || {})?;
     if a.json {
@@ -70,6 +75,14 @@ pub fn record(a: RecordArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// The view interval of a `--view-rate` in Hz (0: every row).
+fn view_interval(rate: f64) -> Result<u64> {
+    if !(rate.is_finite() && (0.0..=100_000.0).contains(&rate)) {
+        bail!("--view-rate must be 0..100000 Hz");
+    }
+    Ok(if rate == 0.0 { 0 } else { (1e9 / rate) as u64 })
+}
+
 #[derive(Debug, Args)]
 pub struct ConvertArgs {
     /// The feed to read: CSV, or an MCAP recording.
@@ -82,6 +95,9 @@ pub struct ConvertArgs {
     /// Of an MCAP recording with several robots, the robot whose feed to read.
     #[arg(long)]
     feed_robot: Option<String>,
+    /// Write the views (poses, joints, residual) at most this often, Hz; 0 with every row.
+    #[arg(long, default_value_t = 50.0)]
+    view_rate: f64,
 }
 
 pub fn convert(a: ConvertArgs) -> Result<ExitCode> {
@@ -123,6 +139,7 @@ pub fn convert(a: ConvertArgs) -> Result<ExitCode> {
     // CSV to MCAP: strict, so that what is written is the whole feed.
     let mut feed = FeedReader::open(&a.input)?;
     let mut w = McapFeedWriter::create(&a.output, feed.meta())?;
+    w.set_view_interval(view_interval(a.view_rate)?);
     let id = w.add_robot(&a.robot)?;
     let mut n = 0u64;
     while let Some(r) = feed.next_row() {

@@ -82,6 +82,29 @@ pub fn sample_from_row(
     }
 }
 
+/// The feed row of a wire sample (the other way): times in seconds from `first_ns`, the
+/// orientation as the paper's Euler angles, the joints as the wire has them (UR convention),
+/// no ground truth. What a recorder of the wire writes.
+pub fn row_from_sample(s: &PoseSample, first_ns: u64) -> FeedRow {
+    let since = |t: u64| (t as i128 - first_ns as i128) as f64 * 1e-9;
+    let e = EulerPaper::from_rotation(&rotation_from_wxyz(&s.orientation_wxyz));
+    FeedRow {
+        t_s: since(s.sensor_time_ns),
+        pose: [
+            s.position_mm[0],
+            s.position_mm[1],
+            s.position_mm[2],
+            e.roll_deg,
+            e.pitch_deg,
+            e.yaw_deg,
+        ],
+        q: (s.flags & flags::JOINTS_VALID != 0).then_some(s.joints_deg),
+        joints_t_s: (s.joints_time_ns != 0).then(|| since(s.joints_time_ns)),
+        label: None,
+        fault_deg: None,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

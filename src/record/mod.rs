@@ -2,7 +2,8 @@
 //! written as one MCAP recording (`feed::mcap`) that Foxglove opens and that replay,
 //! diagnosis and commissioning read back.
 //!
-//! One thread sleeps on a WaitSet over every robot's pose, fault and status services. Each
+//! One thread sleeps on a WaitSet over every robot's fault and status services and drains the
+//! pose samples every 50 ms. Each
 //! pose sample becomes a feed row (its time from the first sample of the recording on; joints
 //! in the UR controller's convention) and the MCAP views of it; a sample flagged not
 //! measurable is counted and not recorded, as `produce live --record` does. A gap in a
@@ -21,10 +22,9 @@ use jointwatch_ipc::{
 };
 use serde::Serialize;
 
+use crate::feed::FeedMeta;
 use crate::feed::mcap::{LogLevel, McapFeedError, McapFeedWriter};
-use crate::feed::wire::rotation_from_wxyz;
-use crate::feed::{FeedMeta, FeedRow};
-use crate::kin::EulerPaper;
+use crate::feed::wire::row_from_sample;
 
 /// What to record.
 #[derive(Debug, Clone)]
@@ -37,6 +37,8 @@ pub struct RecordConfig {
     pub duration: Option<Duration>,
     /// The domain.
     pub domain: DomainConfig,
+    /// Each robot's views at most this often, ns (0: with every sample).
+    pub view_every_ns: u64,
 }
 
 /// One robot's counts.
@@ -84,10 +86,7 @@ pub enum RecordError {
 }
 
 struct Ports {
-    pose: (
-        iceoryx2::port::subscriber::Subscriber<ipc::Service, PoseSample, ()>,
-        iceoryx2::port::listener::Listener<ipc::Service>,
-    ),
+    pose: iceoryx2::port::subscriber::Subscriber<ipc::Service, PoseSample, ()>,
     fault: (
         iceoryx2::port::subscriber::Subscriber<ipc::Service, FaultEvent, ()>,
         iceoryx2::port::listener::Listener<ipc::Service>,
@@ -145,7 +144,7 @@ pub fn run(cfg: &RecordConfig, ready: impl FnOnce()) -> Result<RecordSummary, Re
         let fault = services::fault(&node, r)?;
         let status = services::status(&node, r)?;
         ports.push(Ports {
-            pose: (pose.subscriber()?, pose.listener()?),
+            pose: pose.subscriber()?,
             fault: (fault.subscriber()?, fault.listener()?),
             status: (status.subscriber()?, status.listener()?),
         });
@@ -154,6 +153,7 @@ pub fn run(cfg: &RecordConfig, ready: impl FnOnce()) -> Result<RecordSummary, Re
     meta.push("model", "ur10");
     meta.push("generator", "jointwatch record");
     let mut w = McapFeedWriter::create(&cfg.output, &meta)?;
+    w.set_view_interval(cfg.view_every_ns);
     let ids = cfg
         .robots
         .iter()
@@ -167,9 +167,6 @@ pub fn run(cfg: &RecordConfig, ready: impl FnOnce()) -> Result<RecordSummary, Re
     for p in &ports {
         guards.push([
             waitset
-                .attach_notification(&p.pose.1)
-                .map_err(|e| ws_err(&e))?,
-            waitset
                 .attach_notification(&p.fault.1)
                 .map_err(|e| ws_err(&e))?,
             waitset
@@ -177,8 +174,11 @@ pub fn run(cfg: &RecordConfig, ready: impl FnOnce()) -> Result<RecordSummary, Re
                 .map_err(|e| ws_err(&e))?,
         ]);
     }
+    // Samples are drained on this tick, not woken for one by one: a recorder has no latency
+    // to keep, and 10 robots at 1 kHz would otherwise cost 10,000 wake-ups a second. The
+    // subscriber's queue (256 samples) holds 256 ms at 1 kHz, five ticks.
     let tick = waitset
-        .attach_interval(Duration::from_millis(100))
+        .attach_interval(Duration::from_millis(50))
         .map_err(|e| ws_err(&e))?;
     let unix_now = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -186,22 +186,26 @@ pub fn run(cfg: &RecordConfig, ready: impl FnOnce()) -> Result<RecordSummary, Re
     let offset = unix_now - monotonic_ns() as i128;
     let start = monotonic_ns();
     let end = cfg.duration.map(|d| start + d.as_nanos() as u64);
-    let mut counts: Vec<RobotCounts> = cfg
-        .robots
-        .iter()
-        .map(|r| RobotCounts {
-            robot: r.as_str().into(),
-            ..RobotCounts::default()
-        })
-        .collect();
-    let mut next_seq: Vec<Option<u64>> = vec![None; ports.len()];
-    let mut last_t_s: Vec<f64> = vec![f64::NEG_INFINITY; ports.len()];
-    let mut t0: Option<u64> = None;
+    let mut rec = Recorder {
+        counts: cfg
+            .robots
+            .iter()
+            .map(|r| RobotCounts {
+                robot: r.as_str().into(),
+                ..RobotCounts::default()
+            })
+            .collect(),
+        next_seq: vec![None; ports.len()],
+        last_t_s: vec![f64::NEG_INFINITY; ports.len()],
+        t0: None,
+        offset,
+        ids,
+    };
     let mut last_flush = start;
     let mut failed: Option<McapFeedError> = None;
     tracing::info!(
         "recording robots {} to {}",
-        counts
+        rec.counts
             .iter()
             .map(|c| c.robot.as_str())
             .collect::<Vec<_>>()
@@ -216,77 +220,8 @@ pub fn run(cfg: &RecordConfig, ready: impl FnOnce()) -> Result<RecordSummary, Re
                 let ticked = id.has_event_from(&tick);
                 let mut step = || -> Result<(), McapFeedError> {
                     for (i, (p, g)) in ports.iter().zip(&guards).enumerate() {
-                        if ticked || id.has_event_from(&g[0]) {
-                            let _ = p.pose.1.try_wait(|_| {});
-                            while let Ok(Some(s)) = p.pose.0.receive() {
-                                let s = *s;
-                                let c = &mut counts[i];
-                                if let Some(n) = next_seq[i]
-                                    && s.seq > n
-                                {
-                                    c.lost += s.seq - n;
-                                }
-                                next_seq[i] = Some(s.seq + 1);
-                                // A producer's end-of-session marker carries its count, no pose.
-                                if s.flags & flags::SESSION_END != 0 {
-                                    continue;
-                                }
-                                if s.flags & flags::NOT_MEASURABLE != 0 {
-                                    c.not_measurable += 1;
-                                    continue;
-                                }
-                                let t0 = *t0.get_or_insert(s.sensor_time_ns);
-                                let t_s = (s.sensor_time_ns as i128 - t0 as i128) as f64 * 1e-9;
-                                // A feed's times increase strictly: a producer that starts
-                                // again with older stamps is skipped until it is past.
-                                if t_s <= last_t_s[i] {
-                                    c.not_measurable += 1;
-                                    continue;
-                                }
-                                last_t_s[i] = t_s;
-                                let e = EulerPaper::from_rotation(&rotation_from_wxyz(&s.orientation_wxyz));
-                                let row = FeedRow {
-                                    t_s,
-                                    pose: [
-                                        s.position_mm[0],
-                                        s.position_mm[1],
-                                        s.position_mm[2],
-                                        e.roll_deg,
-                                        e.pitch_deg,
-                                        e.yaw_deg,
-                                    ],
-                                    q: (s.flags & flags::JOINTS_VALID != 0).then_some(s.joints_deg),
-                                    joints_t_s: (s.joints_time_ns != 0).then(|| {
-                                        (s.joints_time_ns as i128 - t0 as i128) as f64 * 1e-9
-                                    }),
-                                    label: None,
-                                    fault_deg: None,
-                                };
-                                w.write_row(ids[i], &row, unix_ns(offset, s.sensor_time_ns))?;
-                                c.samples += 1;
-                            }
-                        }
-                        if ticked || id.has_event_from(&g[1]) {
-                            let _ = p.fault.1.try_wait(|_| {});
-                            while let Ok(Some(e)) = p.fault.0.receive() {
-                                let (level, msg) = event_log(&e);
-                                w.write_log(ids[i], unix_ns(offset, e.decision_time_ns), level, &msg)?;
-                                counts[i].events += 1;
-                            }
-                        }
-                        if ticked || id.has_event_from(&g[2]) {
-                            let _ = p.status.1.try_wait(|_| {});
-                            while let Ok(Some(s)) = p.status.0.receive() {
-                                let fields = serde_json::json!({
-                                    "state": s.state().map_or("unknown", |k| k.name()),
-                                    "joint": s.joint, "seq": s.seq, "samples_in": s.samples_in,
-                                    "rejected": s.rejected, "lost": s.lost, "events_out": s.events_out,
-                                    "processing_ns": s.processing_ns, "model": s.model_name(),
-                                });
-                                w.write_status(ids[i], unix_ns(offset, s.time_ns), fields)?;
-                                counts[i].statuses += 1;
-                            }
-                        }
+                        let (events, status) = (id.has_event_from(&g[0]), id.has_event_from(&g[1]));
+                        rec.drain(i, p, &mut w, ticked, ticked || events, ticked || status)?;
                     }
                     let now = monotonic_ns();
                     if now.saturating_sub(last_flush) >= 1_000_000_000 {
@@ -313,13 +248,96 @@ pub fn run(cfg: &RecordConfig, ready: impl FnOnce()) -> Result<RecordSummary, Re
             break;
         }
     }
+    // What arrived since the last tick.
+    for (i, p) in ports.iter().enumerate() {
+        rec.drain(i, p, &mut w, true, true, true)?;
+    }
     w.finish()?;
     Ok(RecordSummary {
         output: cfg.output.display().to_string(),
         bytes: file_size(&cfg.output),
-        robots: counts,
+        robots: rec.counts,
         seconds: (monotonic_ns() - start) as f64 * 1e-9,
     })
+}
+
+/// The recorder's per-robot state.
+struct Recorder {
+    counts: Vec<RobotCounts>,
+    next_seq: Vec<Option<u64>>,
+    last_t_s: Vec<f64>,
+    /// The first sample's sensor time: the recording's t = 0.
+    t0: Option<u64>,
+    /// Unix minus CLOCK_MONOTONIC, ns.
+    offset: i128,
+    /// Each robot's index in the writer.
+    ids: Vec<usize>,
+}
+
+impl Recorder {
+    /// Writes what robot `i`'s chosen queues hold.
+    fn drain<W: std::io::Write + std::io::Seek>(
+        &mut self,
+        i: usize,
+        p: &Ports,
+        w: &mut McapFeedWriter<W>,
+        poses: bool,
+        events: bool,
+        status: bool,
+    ) -> Result<(), McapFeedError> {
+        let id = self.ids[i];
+        while let Some(s) = poses.then(|| p.pose.receive().ok().flatten()).flatten() {
+            let s = *s;
+            let c = &mut self.counts[i];
+            if let Some(n) = self.next_seq[i]
+                && s.seq > n
+            {
+                c.lost += s.seq - n;
+            }
+            self.next_seq[i] = Some(s.seq + 1);
+            // A producer's end-of-session marker carries its count, no pose.
+            if s.flags & flags::SESSION_END != 0 {
+                continue;
+            }
+            if s.flags & flags::NOT_MEASURABLE != 0 {
+                c.not_measurable += 1;
+                continue;
+            }
+            let t0 = *self.t0.get_or_insert(s.sensor_time_ns);
+            let row = row_from_sample(&s, t0);
+            // A feed's times increase strictly: a producer that starts again with older
+            // stamps is skipped until it is past them.
+            if row.t_s <= self.last_t_s[i] {
+                c.not_measurable += 1;
+                continue;
+            }
+            self.last_t_s[i] = row.t_s;
+            w.write_row(id, &row, unix_ns(self.offset, s.sensor_time_ns))?;
+            c.samples += 1;
+        }
+        if events {
+            let _ = p.fault.1.try_wait(|_| {});
+            while let Ok(Some(e)) = p.fault.0.receive() {
+                let (level, msg) = event_log(&e);
+                w.write_log(id, unix_ns(self.offset, e.decision_time_ns), level, &msg)?;
+                self.counts[i].events += 1;
+            }
+        }
+        if status {
+            let _ = p.status.1.try_wait(|_| {});
+            while let Ok(Some(s)) = p.status.0.receive() {
+                let fields = serde_json::json!({
+                    "state": s.state().map_or("unknown", |k| k.name()),
+                    "joint": s.joint, "seq": s.seq, "samples_in": s.samples_in,
+                    "rejected": s.rejected, "lost": s.lost, "events_out": s.events_out,
+                    "processing_ns": s.processing_ns, "model": s.model_name(),
+                });
+                w.write_status(id, unix_ns(self.offset, s.time_ns), fields)?;
+                self.counts[i].statuses += 1;
+            }
+        }
+        Ok(())
+    }
 }
 
 fn file_size(p: &Path) -> u64 {

@@ -135,7 +135,7 @@ fn fault_subscribers(domain: &DomainConfig, robot: &str) -> usize {
 }
 
 /// Polls the robot's pose and fault services (opened as a test node) until `ready`.
-fn wait_for_ports(
+pub(crate) fn wait_for_ports(
     domain: &DomainConfig,
     robot: &str,
     what: &str,

@@ -6,12 +6,17 @@
 
 use std::process::Stdio;
 
+use iceoryx2::prelude::*;
 use serde_json::Value;
 
 use crate::cli::{TempDir, jw};
 use crate::pipeline::{Cell, finish, json_lines};
 
 fn emulate_args(out: &str) -> Vec<String> {
+    emulate_for(out, "3")
+}
+
+fn emulate_for(out: &str, seconds: &str) -> Vec<String> {
     [
         "produce",
         "emulate",
@@ -19,7 +24,7 @@ fn emulate_args(out: &str) -> Vec<String> {
         "rec1",
         "--max-rate",
         "--duration",
-        "3",
+        seconds,
         "--seed",
         "5",
         "--fault",
@@ -88,7 +93,8 @@ fn a_cut_mcap_file_names_its_offset_and_keeps_the_rows_before() {
     let dir = TempDir::new("mcap_cut");
     let cell = Cell::new("mcap_cut");
     let mcap = dir.file("a.mcap");
-    let a = emulate_args(&mcap);
+    // 12 s (3000 rows): several chunks, so that a cut keeps some.
+    let a = emulate_for(&mcap, "12");
     let a: Vec<&str> = a.iter().map(String::as_str).collect();
     ok(&cell.cmd(&a).stderr(Stdio::piped()).output().unwrap());
     let bytes = std::fs::read(&mcap).unwrap();
@@ -106,7 +112,7 @@ fn a_cut_mcap_file_names_its_offset_and_keeps_the_rows_before() {
         .lines()
         .filter(|l| !l.starts_with('#') && !l.starts_with("t_s"))
         .count();
-    assert!(n > 100 && n < 750, "{n} rows kept of 750");
+    assert!(n > 200 && n < 3000, "{n} rows kept of 3000");
     // The rows kept are the recording's first ones.
     let full = jw(&["convert", &mcap, &dir.file("full.csv")], "");
     ok(&full);
@@ -181,11 +187,25 @@ fn a_recorded_cell_is_read_back_by_pypi_mcap_diagnose_and_replay() {
     let (rec, rec_out) = cell.spawn_lines(
         "record",
         &[
-            "record", "--robot", "rec1", "--robot", "rec2", "-o", &out, "--json",
+            "record",
+            "--robot",
+            "rec1",
+            "--robot",
+            "rec2",
+            "-o",
+            &out,
+            "--json",
+            "--view-rate",
+            "0",
         ],
     );
-    // Ready once its pose subscriber is up: the samples keep no history.
-    crate::pipeline::wait_for_service(&cell.ipc(), "rec2");
+    // Ready once its pose subscribers are up: the samples keep no history.
+    crate::pipeline::wait_for_ports(
+        &cell.ipc(),
+        "rec2",
+        "the recorder's subscriber",
+        |pose, _| pose.data.dynamic_config().number_of_subscribers() >= 1,
+    );
     let produced = cell
         .cmd(&[
             "produce",
@@ -300,13 +320,14 @@ fn a_recorded_cell_is_read_back_by_pypi_mcap_diagnose_and_replay() {
                 "{msg}: {f}"
             );
         }
+        // The pose view is in metres to the micrometre.
         let p = &ch["/rec1/pose"][msg]["pose"]["position"];
         assert!(
-            (p["x"].as_f64().unwrap() * 1e3 - row[1]).abs() < 1e-6,
+            (p["x"].as_f64().unwrap() * 1e3 - row[1]).abs() < 1e-3,
             "{msg}: {p}"
         );
         assert!(
-            (p["z"].as_f64().unwrap() * 1e3 - row[3]).abs() < 1e-6,
+            (p["z"].as_f64().unwrap() * 1e3 - row[3]).abs() < 1e-3,
             "{msg}: {p}"
         );
     }
@@ -325,4 +346,33 @@ fn a_recorded_cell_is_read_back_by_pypi_mcap_diagnose_and_replay() {
             .unwrap()
             .contains("jointwatch record")
     );
+}
+
+#[test]
+fn the_record_bench_accounts_for_every_sample() {
+    let out = jw(
+        &[
+            "bench",
+            "record",
+            "--robots",
+            "2",
+            "--rate",
+            "500",
+            "--seconds",
+            "2",
+            "--json",
+        ],
+        "",
+    );
+    // Exit 1 is the CPU target missed on a loaded machine: the counts still hold.
+    assert!(
+        matches!(out.status.code(), Some(0 | 1)),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: Value = serde_json::from_slice(&out.stdout).expect("a JSON report");
+    assert_eq!(r["sent"], 2 * 2 * 500, "{r}");
+    assert_eq!(r["recorded"], r["sent"], "{r}");
+    assert_eq!(r["lost"], 0, "{r}");
+    assert!(r["bytes"].as_u64().unwrap() > 0, "{r}");
 }

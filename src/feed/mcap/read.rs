@@ -47,9 +47,13 @@ pub struct McapFeed {
 struct RowJson {
     t_s: f64,
     pose: [f64; 6],
+    #[serde(default)]
     q: Option<[f64; 6]>,
+    #[serde(default)]
     joints_t_s: Option<f64>,
+    #[serde(default)]
     label: Option<u8>,
+    #[serde(default)]
     fault_deg: Option<f64>,
 }
 
@@ -254,10 +258,11 @@ mod tests {
 
     fn rows(n: usize) -> Vec<FeedRow> {
         (0..n)
+            // Values at six decimals (the feed format's), as the nearest doubles.
             .map(|i| FeedRow {
-                t_s: i as f64 * 0.004,
+                t_s: (i * 4) as f64 / 1000.0,
                 pose: [612.0 + i as f64, -256.1, 815.3, -180.0, 0.1, 90.0],
-                q: Some([0.0, -90.0, 90.0, 0.0, 0.0, i as f64 * 1e-3]),
+                q: Some([0.0, -90.0, 90.0, 0.0, 0.0, i as f64 / 1000.0]),
                 joints_t_s: None,
                 label: Some(0),
                 fault_deg: Some(0.0),

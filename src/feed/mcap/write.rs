@@ -6,7 +6,7 @@
 use std::collections::BTreeMap;
 use std::io::{Seek, Write};
 
-use serde_json::json;
+use serde::Serialize;
 
 use super::{FEED_SCHEMA, META_NAME, McapFeedError};
 use crate::feed::{FeedMeta, FeedRow};
@@ -53,11 +53,19 @@ pub struct McapFeedWriter<W: Write + Seek> {
     w: mcap::Writer<W>,
     path: String,
     schemas: Schemas,
-    robots: Vec<(String, Channels)>,
+    /// Per robot: its name, channels and the time of its last views.
+    robots: Vec<(String, Channels, Option<u64>)>,
     sequence: u32,
     model: RobotModel,
     to_ur: ToUr,
+    buf: Vec<u8>,
+    view_every_ns: u64,
 }
+
+/// The views (poses, joints, residual) of a robot are written at most this often by default,
+/// ns (50 Hz): enough for Foxglove's plots and 3D panel (a fault's onset shows within 20 ms),
+/// and a twentieth of the writing at 1 kHz. The feed channel keeps every row.
+pub const VIEW_EVERY_NS: u64 = 20_000_000;
 
 const UR_JOINTS: [&str; 6] = [
     "shoulder_pan_joint",
@@ -68,20 +76,119 @@ const UR_JOINTS: [&str; 6] = [
     "wrist_3_joint",
 ];
 
-fn stamp(t_ns: u64) -> serde_json::Value {
-    json!({"sec": t_ns / 1_000_000_000, "nsec": t_ns % 1_000_000_000})
+// The messages, as their schemas (schemas/*.json) lay them out: derived serialisation into a
+// reused buffer, no JSON tree per message.
+
+#[derive(Serialize)]
+struct Time {
+    sec: u64,
+    nsec: u64,
 }
 
-fn pose_json(t_ns: u64, p: &Pose) -> serde_json::Value {
-    let [w, x, y, z] = crate::kin::rotation::quaternion_wxyz(&p.rotation);
-    json!({
-        "timestamp": stamp(t_ns),
-        "frame_id": "base",
-        "pose": {
-            "position": {"x": p.translation.x / 1e3, "y": p.translation.y / 1e3, "z": p.translation.z / 1e3},
-            "orientation": {"x": x, "y": y, "z": z, "w": w},
-        }
-    })
+fn stamp(t_ns: u64) -> Time {
+    Time {
+        sec: t_ns / 1_000_000_000,
+        nsec: t_ns % 1_000_000_000,
+    }
+}
+
+#[derive(Serialize)]
+struct Vec3 {
+    x: f64,
+    y: f64,
+    z: f64,
+}
+
+#[derive(Serialize)]
+struct Quat {
+    x: f64,
+    y: f64,
+    z: f64,
+    w: f64,
+}
+
+#[derive(Serialize)]
+struct PoseBody {
+    position: Vec3,
+    orientation: Quat,
+}
+
+#[derive(Serialize)]
+struct PoseInFrame {
+    timestamp: Time,
+    frame_id: &'static str,
+    pose: PoseBody,
+}
+
+/// `v` to `decimals` places, as the double nearest that decimal (an exact integer divided by
+/// an exact power of ten is rounded once), so that it prints in at most that many places:
+/// short numbers cost less to print and to compress.
+fn round(v: f64, decimals: i32) -> f64 {
+    let scale = 10f64.powi(decimals);
+    let n = (v * scale).round();
+    if n.abs() < 9e15 { n / scale } else { v }
+}
+
+/// The feed format's precision (docs/feed-format.md): six decimals.
+const FEED_DECIMALS: i32 = 6;
+
+fn pose_msg(t_ns: u64, p: &Pose) -> PoseInFrame {
+    let [w, x, y, z] = crate::kin::rotation::quaternion_wxyz(&p.rotation).map(|c| round(c, 9));
+    PoseInFrame {
+        timestamp: stamp(t_ns),
+        frame_id: "base",
+        pose: PoseBody {
+            // Metres, to the micrometre.
+            position: Vec3 {
+                x: round(p.translation.x / 1e3, 6),
+                y: round(p.translation.y / 1e3, 6),
+                z: round(p.translation.z / 1e3, 6),
+            },
+            orientation: Quat { x, y, z, w },
+        },
+    }
+}
+
+/// A feed row; an absent optional column is an absent field (the schema allows null too).
+#[derive(Serialize)]
+struct FeedRowMsg<'a> {
+    t_s: f64,
+    pose: &'a [f64; 6],
+    #[serde(skip_serializing_if = "Option::is_none")]
+    q: &'a Option<[f64; 6]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    joints_t_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    label: Option<u8>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    fault_deg: Option<f64>,
+}
+
+#[derive(Serialize)]
+struct JointStateMsg<'a> {
+    timestamp: Time,
+    name: &'a [&'a str; 6],
+    position: [f64; 6],
+    position_deg: [f64; 6],
+}
+
+#[derive(Serialize)]
+struct ResidualMsg {
+    timestamp: Time,
+    position_mm: Vec3,
+    position_norm_mm: f64,
+    rotation_deg: Vec3,
+    rotation_norm_deg: f64,
+}
+
+#[derive(Serialize)]
+struct LogMsg<'a> {
+    timestamp: Time,
+    level: u8,
+    message: &'a str,
+    name: &'a str,
+    file: &'a str,
+    line: u32,
 }
 
 impl McapFeedWriter<std::io::BufWriter<std::fs::File>> {
@@ -119,6 +226,12 @@ impl<W: Write + Seek> McapFeedWriter<W> {
             // 256 KiB before compression (about 200 rows): a cut file loses at most that
             // much, and 10 robots at 1 kHz make about 50 chunks a second.
             .chunk_size(Some(CHUNK_BYTES))
+            // zstd's fastest level: at 10 robots x 1 kHz the default (3) made compression
+            // half of the recorder's time.
+            .compression_level(1)
+            // In the writing thread: zstd's worker threads (the default, one per core) cost
+            // more in hand-offs than they save on chunks this size, on cores the cell needs.
+            .compression_threads(0)
             .profile("")
             .library(concat!("jointwatch ", env!("CARGO_PKG_VERSION")))
             .create(w)
@@ -163,6 +276,8 @@ impl<W: Write + Seek> McapFeedWriter<W> {
             sequence: 0,
             model,
             to_ur,
+            buf: Vec::with_capacity(1024),
+            view_every_ns: VIEW_EVERY_NS,
         })
     }
 
@@ -171,6 +286,11 @@ impl<W: Write + Seek> McapFeedWriter<W> {
             path: self.path.clone(),
             why: e.to_string(),
         }
+    }
+
+    /// Writes the views of each robot at most every `ns` (0: with every row).
+    pub fn set_view_interval(&mut self, ns: u64) {
+        self.view_every_ns = ns;
     }
 
     /// Adds a robot's channels (written out at once); returns its index for the writes.
@@ -193,36 +313,31 @@ impl<W: Write + Seek> McapFeedWriter<W> {
             })
         })()
         .map_err(|e| self.err(e))?;
-        self.robots.push((name.into(), c));
+        self.robots.push((name.into(), c, None));
         // The channels in a chunk of their own: a file cut anywhere later still names them.
         self.flush()?;
         Ok(self.robots.len() - 1)
     }
 
-    fn put(
-        &mut self,
-        channel: u16,
-        t_ns: u64,
-        data: &serde_json::Value,
-    ) -> Result<(), McapFeedError> {
+    fn put(&mut self, channel: u16, t_ns: u64, data: &impl Serialize) -> Result<(), McapFeedError> {
         self.sequence = self.sequence.wrapping_add(1);
-        let bytes = serde_json::to_vec(data).unwrap_or_default();
-        self.w
-            .write_to_known_channel(
-                &mcap::records::MessageHeader {
-                    channel_id: channel,
-                    sequence: self.sequence,
-                    log_time: t_ns,
-                    publish_time: t_ns,
-                },
-                &bytes,
-            )
-            .map_err(|e| self.err(e))
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, data).expect("serialising to memory");
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: self.sequence,
+            log_time: t_ns,
+            publish_time: t_ns,
+        };
+        match self.w.write_to_known_channel(&header, &self.buf) {
+            Ok(()) => Ok(()),
+            Err(e) => Err(self.err(e)),
+        }
     }
 
     /// Writes one feed row of `robot` at `t_ns` (the recording's clock: Unix ns for a live
-    /// recording): the row, the measured pose and, with joints, the joints, the modelled pose
-    /// and the residual.
+    /// recording), and, at most once per view interval, the measured pose and, with joints,
+    /// the joints, the modelled pose and the residual.
     pub fn write_row(
         &mut self,
         robot: usize,
@@ -233,11 +348,20 @@ impl<W: Write + Seek> McapFeedWriter<W> {
         self.put(
             c.feed,
             t_ns,
-            &json!({
-                "t_s": row.t_s, "pose": row.pose, "q": row.q, "joints_t_s": row.joints_t_s,
-                "label": row.label, "fault_deg": row.fault_deg,
-            }),
+            &FeedRowMsg {
+                t_s: round(row.t_s, FEED_DECIMALS),
+                pose: &row.pose.map(|v| round(v, FEED_DECIMALS)),
+                q: &row.q.map(|q| q.map(|v| round(v, FEED_DECIMALS))),
+                joints_t_s: row.joints_t_s.map(|v| round(v, FEED_DECIMALS)),
+                label: row.label,
+                fault_deg: row.fault_deg.map(|v| round(v, FEED_DECIMALS)),
+            },
         )?;
+        let last = &mut self.robots[robot].2;
+        if last.is_some_and(|l| t_ns < l.saturating_add(self.view_every_ns)) {
+            return Ok(());
+        }
+        *last = Some(t_ns);
         let r = EulerPaper {
             roll_deg: row.pose[3],
             pitch_deg: row.pose[4],
@@ -248,29 +372,41 @@ impl<W: Write + Seek> McapFeedWriter<W> {
             nalgebra::Translation3::new(row.pose[0], row.pose[1], row.pose[2]),
             r,
         );
-        self.put(c.pose, t_ns, &pose_json(t_ns, &measured))?;
+        self.put(c.pose, t_ns, &pose_msg(t_ns, &measured))?;
         let Some(q) = row.q else { return Ok(()) };
         let ur = self.to_ur.apply(&q);
         self.put(
             c.joints,
             t_ns,
-            &json!({
-                "timestamp": stamp(t_ns), "name": UR_JOINTS,
-                "position": ur.map(f64::to_radians), "position_deg": ur,
-            }),
+            &JointStateMsg {
+                timestamp: stamp(t_ns),
+                name: &UR_JOINTS,
+                position: ur.map(|d| round(d.to_radians(), 9)),
+                position_deg: ur.map(|d| round(d, 7)),
+            },
         )?;
         let modelled = self.model.fk(&q);
-        self.put(c.pose_model, t_ns, &pose_json(t_ns, &modelled))?;
+        self.put(c.pose_model, t_ns, &pose_msg(t_ns, &modelled))?;
         let dp = measured.translation.vector - modelled.translation.vector;
         let dr = crate::kin::rotation::rotation_log_deg(&measured.rotation, &modelled.rotation);
         self.put(
             c.residual,
             t_ns,
-            &json!({
-                "timestamp": stamp(t_ns),
-                "position_mm": {"x": dp.x, "y": dp.y, "z": dp.z}, "position_norm_mm": dp.norm(),
-                "rotation_deg": {"x": dr.x, "y": dr.y, "z": dr.z}, "rotation_norm_deg": dr.norm(),
-            }),
+            &ResidualMsg {
+                timestamp: stamp(t_ns),
+                position_mm: Vec3 {
+                    x: round(dp.x, 5),
+                    y: round(dp.y, 5),
+                    z: round(dp.z, 5),
+                },
+                position_norm_mm: round(dp.norm(), 5),
+                rotation_deg: Vec3 {
+                    x: round(dr.x, 6),
+                    y: round(dr.y, 6),
+                    z: round(dr.z, 6),
+                },
+                rotation_norm_deg: round(dr.norm(), 6),
+            },
         )
     }
 
@@ -287,10 +423,14 @@ impl<W: Write + Seek> McapFeedWriter<W> {
         self.put(
             c.events,
             t_ns,
-            &json!({
-                "timestamp": stamp(t_ns), "level": level as u8, "message": message,
-                "name": name, "file": "", "line": 0,
-            }),
+            &LogMsg {
+                timestamp: stamp(t_ns),
+                level: level as u8,
+                message,
+                name: &name,
+                file: "",
+                line: 0,
+            },
         )
     }
 
@@ -303,7 +443,11 @@ impl<W: Write + Seek> McapFeedWriter<W> {
     ) -> Result<(), McapFeedError> {
         let c = self.robots[robot].1;
         if let Some(m) = fields.as_object_mut() {
-            m.insert("timestamp".into(), stamp(t_ns));
+            let t = stamp(t_ns);
+            m.insert(
+                "timestamp".into(),
+                serde_json::json!({"sec": t.sec, "nsec": t.nsec}),
+            );
         }
         self.put(c.status, t_ns, &fields)
     }

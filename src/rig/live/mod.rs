@@ -25,7 +25,6 @@ use serde::Serialize;
 
 use crate::feed::wire::quaternion_wxyz;
 use crate::feed::{FeedRow, RowSink};
-use crate::kin::EulerPaper;
 use crate::rig::emulator::OrientationSource;
 use crate::rig::natnet::BodyFrame;
 use crate::rig::natnet::axes::MotiveAxes;
@@ -361,7 +360,11 @@ pub fn run_live(
             if let Some(w) = record.as_deref_mut()
                 && sample.flags & flags::NOT_MEASURABLE == 0
             {
-                w.write_row(&row_of(&sample, first))?;
+                // The joints are paired at the pose's time: one stamp per row.
+                w.write_row(&FeedRow {
+                    joints_t_s: None,
+                    ..crate::feed::wire::row_from_sample(&sample, first)
+                })?;
             }
         }
     }
@@ -424,29 +427,6 @@ fn sample_of(w: &Waiting, paired: Paired, robot_id: u32, opts: &LiveOptions) -> 
         Paired::NotYet | Paired::Unpairable => s.flags |= flags::JOINTS_STALE,
     }
     s
-}
-
-/// The feed row of a published sample (time from the first sample's).
-fn row_of(s: &PoseSample, first_ns: u64) -> FeedRow {
-    let [w, x, y, z] = s.orientation_wxyz;
-    let r = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z))
-        .to_rotation_matrix();
-    let e = EulerPaper::from_rotation(&r);
-    FeedRow {
-        t_s: s.sensor_time_ns.saturating_sub(first_ns) as f64 * 1e-9,
-        pose: [
-            s.position_mm[0],
-            s.position_mm[1],
-            s.position_mm[2],
-            e.roll_deg,
-            e.pitch_deg,
-            e.yaw_deg,
-        ],
-        q: (s.flags & flags::JOINTS_VALID != 0).then_some(s.joints_deg),
-        joints_t_s: None,
-        label: None,
-        fault_deg: None,
-    }
 }
 
 fn add_counts(a: RtdeCounts, b: RtdeCounts) -> RtdeCounts {

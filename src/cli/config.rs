@@ -32,6 +32,10 @@ pub fn run(c: ConfigCommand) -> Result<ExitCode> {
                         .with_context(|| format!("{}: robot {}", file.display(), r.name))?;
                 }
             }
+            if let Some(m) = &cfg.mqtt {
+                jointwatch::bridge::broker::BrokerUrl::parse(&m.broker)
+                    .with_context(|| format!("{}: mqtt.broker", file.display()))?;
+            }
             println!("# {}: valid; effective configuration:", file.display());
             print!("{}", toml::to_string_pretty(&cfg)?);
             Ok(ExitCode::SUCCESS)

@@ -610,3 +610,41 @@ fn the_mqtt_bench_times_every_event_through_the_broker_beside_iceoryx2() {
         assert_eq!(r[phase]["lost"], 0, "{phase}: {r}");
     }
 }
+
+#[test]
+fn the_mqtt_section_of_the_daemon_configuration_is_checked_and_read() {
+    let dir = TempDir::new("mqtt_config");
+    let file = dir.file("jointwatch.toml");
+    let write = |mqtt: &str| {
+        std::fs::write(&file, format!("[[robot]]\nname = \"r1\"\n[mqtt]\n{mqtt}\n")).unwrap()
+    };
+    let check = |want: &[&str]| {
+        let out = crate::cli::jw(&["config", "check", &file], "");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        for w in want {
+            assert!(err.contains(w), "wanted {w:?} in: {err}");
+        }
+    };
+    write("broker = \"http://x\"\ncell = \"c1\"");
+    check(&["mqtt.broker", "unknown scheme 'http'"]);
+    write("broker = \"mqtt://x\"\ncell = \"a/b\"");
+    check(&["line 5: mqtt.cell", "cannot be an MQTT topic level"]);
+    write("broker = \"mqtt://x\"\ncell = \"c1\"\nbufer = 3");
+    check(&["unknown field `bufer`"]);
+    // The bridge takes broker, cell and robots from the file.
+    let nobody = format!("mqtt://127.0.0.1:{}", free_tcp());
+    write(&format!("broker = \"{nobody}\"\ncell = \"c1\""));
+    let cell = Cell::new("mqtt_config");
+    let out = cell
+        .cmd(&["bridge", "mqtt", "--config", &file])
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&nobody) && err.contains("cannot reach it"),
+        "{err}"
+    );
+}

@@ -209,6 +209,7 @@ pub fn run_live(
     let mut rtde_before = RtdeCounts::default();
     let mut first_sensor_ns: Option<u64> = None;
     let mut overflowed = 0u64;
+    let mut last_flush_ns = start;
     let mut attitude: Option<([f64; 3], u64)> = None;
     let mut natnet_quiet = Silence::new("the NatNet server (no frame of the rigid body)", start);
     let mut imu_quiet = Silence::new("the WT61CL", start);
@@ -365,6 +366,13 @@ pub fn run_live(
                     joints_t_s: None,
                     ..crate::feed::wire::row_from_sample(&sample, first)
                 })?;
+                // Handed to the OS (an MCAP chunk closed) once a second: a killed producer
+                // loses at most the last second of its recording.
+                let now = monotonic_ns();
+                if now.saturating_sub(last_flush_ns) >= 1_000_000_000 {
+                    last_flush_ns = now;
+                    w.flush()?;
+                }
             }
         }
     }

@@ -15,6 +15,18 @@ fn json(out: &std::process::Output) -> Value {
     serde_json::from_slice(&out.stdout).expect("JSON report")
 }
 
+/// A bench's JSON report, exit 0 or 1: 1 is a time or CPU target missed on a loaded machine,
+/// and the counts the caller checks hold either way.
+pub(crate) fn report_allowing_a_missed_target(args: &[&str]) -> Value {
+    let out = jw(args, "");
+    assert!(
+        matches!(out.status.code(), Some(0 | 1)),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("a JSON report")
+}
+
 #[test]
 fn latency_bench_times_every_verdict_through_daemon_and_baseline() {
     let out = jw(

@@ -586,17 +586,15 @@ fn the_mqtt_bench_times_every_event_through_the_broker_beside_iceoryx2() {
     if mosquitto().is_none() {
         return;
     }
-    let out = crate::cli::jw(
-        &["bench", "mqtt", "--robots", "2", "--seconds", "5", "--json"],
-        "",
-    );
-    // Exit 1 is a target missed on a loaded machine: the counts still hold.
-    assert!(
-        matches!(out.status.code(), Some(0 | 1)),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r: Value = serde_json::from_slice(&out.stdout).expect("a JSON report");
+    let r = crate::bench::report_allowing_a_missed_target(&[
+        "bench",
+        "mqtt",
+        "--robots",
+        "2",
+        "--seconds",
+        "5",
+        "--json",
+    ]);
     let ipc = r["events_ipc"].as_u64().unwrap();
     assert!(
         ipc >= 6,

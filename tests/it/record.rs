@@ -350,27 +350,17 @@ fn a_recorded_cell_is_read_back_by_pypi_mcap_diagnose_and_replay() {
 
 #[test]
 fn the_record_bench_accounts_for_every_sample() {
-    let out = jw(
-        &[
-            "bench",
-            "record",
-            "--robots",
-            "2",
-            "--rate",
-            "500",
-            "--seconds",
-            "2",
-            "--json",
-        ],
-        "",
-    );
-    // Exit 1 is the CPU target missed on a loaded machine: the counts still hold.
-    assert!(
-        matches!(out.status.code(), Some(0 | 1)),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r: Value = serde_json::from_slice(&out.stdout).expect("a JSON report");
+    let r = crate::bench::report_allowing_a_missed_target(&[
+        "bench",
+        "record",
+        "--robots",
+        "2",
+        "--rate",
+        "500",
+        "--seconds",
+        "2",
+        "--json",
+    ]);
     assert_eq!(r["sent"], 2 * 2 * 500, "{r}");
     assert_eq!(r["recorded"], r["sent"], "{r}");
     assert_eq!(r["lost"], 0, "{r}");

@@ -59,6 +59,8 @@ struct Entry {
     event_seq: u64,
     payload: Vec<u8>,
     handed: bool,
+    /// Handed out on an earlier link: a further hand-out is a resend.
+    sent_before: bool,
 }
 
 /// What a publish handed to the client was, matched to its packet id when it leaves.
@@ -94,7 +96,6 @@ pub struct Outbox {
     connected: bool,
     next_id: u64,
     counts: OutboxCounts,
-    ever_handed: std::collections::HashSet<u64>,
 }
 
 impl Outbox {
@@ -109,7 +110,6 @@ impl Outbox {
             connected: false,
             next_id: 0,
             counts: OutboxCounts::default(),
-            ever_handed: std::collections::HashSet::new(),
         }
     }
 
@@ -120,7 +120,6 @@ impl Outbox {
         if self.entries.len() >= self.capacity
             && let Some(old) = self.entries.pop_front()
         {
-            self.ever_handed.remove(&old.id);
             let note = DropNote {
                 robot: old.robot,
                 first_event_seq: old.event_seq,
@@ -137,6 +136,7 @@ impl Outbox {
             event_seq,
             payload,
             handed: false,
+            sent_before: false,
         });
         self.next_id += 1;
         dropped
@@ -221,9 +221,10 @@ impl Outbox {
                 return;
             }
             e.handed = true;
-            if !self.ever_handed.insert(e.id) {
+            if e.sent_before {
                 self.counts.resent += 1;
             }
+            e.sent_before = true;
             self.handed.push_back(Handed::Event(e.id));
         }
     }
@@ -247,7 +248,6 @@ impl Outbox {
             Some(Handed::Event(id)) => {
                 if let Some(i) = self.entries.iter().position(|e| e.id == id) {
                     self.entries.remove(i);
-                    self.ever_handed.remove(&id);
                     self.counts.delivered += 1;
                 }
             }

@@ -55,7 +55,9 @@ pub enum IpcError {
 }
 
 impl IpcError {
-    pub(crate) fn iceoryx(
+    /// An iceoryx2 call on the service or node `name` failed: `action` says which (`open
+    /// service`, `create listener on`, ...).
+    pub fn iceoryx(
         action: &'static str,
         name: &str,
         e: impl std::error::Error + Send + Sync + 'static,

@@ -11,7 +11,13 @@
 //!
 //! Publishers never block: safe overflow is on (a full subscriber buffer loses its oldest
 //! sample), so sequence numbers are how a consumer counts losses.
+//!
+//! Each data service has one owner (the robot's producer, or its daemon), whose publisher is
+//! named [`OWNER_PORT`]; a second owner is refused. Beside it, a service admits
+//! [`qos::LINK_PUBLISHERS`] unnamed publishers: an iceoryx2 link (`jointwatch bridge zenoh`)
+//! holds one on every service it carries, to publish what arrives from the other host.
 
+use iceoryx2::port::port_name::PortName;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
@@ -28,9 +34,13 @@ pub mod qos {
     /// Pose samples a subscriber may hold on loan at once (the daemon takes a batch of this
     /// many before it copies them out and hands them back).
     pub const POSE_MAX_BORROWED: usize = 16;
-    /// Pose publishers: one producer per robot (a second one is refused; a dead one's place
-    /// is freed by cleanup when the next one starts).
-    pub const POSE_MAX_PUBLISHERS: usize = 1;
+    /// Publishers an iceoryx2 link may hold on each service beside its owner: two tunnels
+    /// (to two other hosts) per cell PC.
+    pub const LINK_PUBLISHERS: usize = 2;
+    /// Publishers of every data service: its owner (a producer or the daemon; a second owner
+    /// is refused, a dead one's place is freed by cleanup when the next one starts) and the
+    /// links.
+    pub const MAX_PUBLISHERS: usize = 1 + LINK_PUBLISHERS;
     /// Fault events a subscriber can hold.
     pub const FAULT_BUFFER: usize = 64;
     /// Fault-event subscribers (line controllers, watchers, benches).
@@ -51,6 +61,9 @@ pub mod qos {
     /// Nodes that may open one service.
     pub const MAX_NODES: usize = 24;
 }
+
+/// The port name of a data service's owner publisher (see [`Channel::exclusive_publisher`]).
+pub const OWNER_PORT: &str = "jointwatch-owner";
 
 /// Name of the pose service (and of its event service).
 pub fn pose_name(robot: &RobotName) -> String {
@@ -91,40 +104,69 @@ impl<S: iceoryx2::service::Service, T: core::fmt::Debug + ZeroCopySend + 'static
         &self.name
     }
 
-    /// The service's one publisher, which never blocks on a full subscriber (pose, fault and
-    /// status services take one each). When the
-    /// place is held, dead processes' ports are cleaned up and it is tried once more; a place
+    /// The service's owner publisher (named [`OWNER_PORT`]), which never blocks on a full
+    /// subscriber (pose, fault and status services take one owner each). When another owner
+    /// holds the place, dead processes' ports are cleaned up and it is tried once more; an owner
     /// a live process holds is [`IpcError::Taken`], with `taken` saying who and what to do.
+    ///
+    /// Two owners starting at the same moment may both be refused, never both admitted: each
+    /// registers its publisher before it looks for another.
     pub fn exclusive_publisher(
         &self,
         node: &Node<S>,
         taken: impl FnOnce() -> String,
     ) -> Result<Publisher<S, T, ()>, IpcError> {
         use iceoryx2::port::publisher::PublisherCreateError;
-        let create = || {
-            self.data
+        let owner = PortName::new(OWNER_PORT).expect("OWNER_PORT is a valid port name");
+        let err = |e| IpcError::iceoryx("create publisher on", &self.name, e);
+        for attempt in 0..2 {
+            let created = self
+                .data
                 .publisher_builder()
+                .name(&owner)
                 .backpressure_strategy(
                     iceoryx2::port::backpressure_strategy::BackpressureStrategy::DiscardData,
                 )
-                .create()
-        };
-        let err = |e| IpcError::iceoryx("create publisher on", &self.name, e);
-        match create() {
-            Ok(p) => return Ok(p),
-            Err(PublisherCreateError::ExceedsMaxSupportedPublishers) => {}
-            Err(e) => return Err(err(e)),
+                .create();
+            match created {
+                Ok(p) if !self.has_other_owner(p.id()) => return Ok(p),
+                Ok(p) => drop(p),
+                Err(PublisherCreateError::ExceedsMaxSupportedPublishers) => {}
+                Err(e) => return Err(err(e)),
+            }
+            if attempt == 0 {
+                // Perhaps a killed process's port: cleanup removes it if so.
+                let _ = node.try_cleanup_dead_nodes();
+            }
         }
-        // Perhaps a killed process's port: cleanup removes it if so.
-        let _ = node.try_cleanup_dead_nodes();
-        match create() {
-            Ok(p) => Ok(p),
-            Err(PublisherCreateError::ExceedsMaxSupportedPublishers) => Err(IpcError::Taken {
-                service: self.name.clone(),
-                what: taken(),
-            }),
-            Err(e) => Err(err(e)),
-        }
+        Err(IpcError::Taken {
+            service: self.name.clone(),
+            what: taken(),
+        })
+    }
+
+    /// Whether an owner publisher other than `mine` is registered on the service.
+    fn has_other_owner(&self, mine: iceoryx2::identifiers::UniquePublisherId) -> bool {
+        self.find_owner(|id| id != mine)
+    }
+
+    /// Whether the service has an owner publisher (a producer, or the daemon), as opposed to
+    /// none or only links' publishers. It may be a dead process's until cleanup.
+    pub fn has_owner(&self) -> bool {
+        self.find_owner(|_| true)
+    }
+
+    fn find_owner(&self, admit: impl Fn(iceoryx2::identifiers::UniquePublisherId) -> bool) -> bool {
+        let mut found = false;
+        self.data.dynamic_config().list_publishers(|p| {
+            if p.publisher_name.as_str() == OWNER_PORT && admit(p.publisher_id) {
+                found = true;
+                CallbackProgression::Stop
+            } else {
+                CallbackProgression::Continue
+            }
+        });
+        found
     }
 
     /// A subscriber.
@@ -152,7 +194,10 @@ impl<S: iceoryx2::service::Service, T: core::fmt::Debug + ZeroCopySend + 'static
     }
 }
 
-fn wakeup<S: iceoryx2::service::Service>(
+/// Opens (or creates) the wake-up event service beside the data service `name`, with the QoS
+/// every jointwatch process uses (an iceoryx2 link listens on it to forward publications at
+/// once).
+pub fn wakeup<S: iceoryx2::service::Service>(
     node: &Node<S>,
     name: &str,
 ) -> Result<event::PortFactory<S>, IpcError> {
@@ -179,7 +224,7 @@ pub fn pose<S: iceoryx2::service::Service>(
         .subscriber_max_borrowed_samples(qos::POSE_MAX_BORROWED)
         .history_size(0)
         .max_subscribers(qos::POSE_MAX_SUBSCRIBERS)
-        .max_publishers(qos::POSE_MAX_PUBLISHERS)
+        .max_publishers(qos::MAX_PUBLISHERS)
         .max_nodes(qos::MAX_NODES)
         .open_or_create()
         .map_err(|e| IpcError::iceoryx("open service", &name, e))?;
@@ -206,7 +251,7 @@ fn daemon_output<S: iceoryx2::service::Service, T: core::fmt::Debug + ZeroCopySe
         .subscriber_max_buffer_size(buffer)
         .history_size(history)
         .max_subscribers(subscribers)
-        .max_publishers(1)
+        .max_publishers(qos::MAX_PUBLISHERS)
         .max_nodes(qos::MAX_NODES)
         .open_or_create()
         .map_err(|e| IpcError::iceoryx("open service", &name, e))?;
@@ -257,4 +302,36 @@ pub fn verdict<S: iceoryx2::service::Service>(
         0,
         qos::VERDICT_MAX_SUBSCRIBERS,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::DomainConfig;
+
+    #[test]
+    fn a_links_publisher_is_no_owner_and_a_second_owner_is_refused() {
+        let domain = DomainConfig::new(&format!("jwipc_owner_{}", std::process::id()));
+        {
+            let node = domain.node::<ipc::Service>("owner-test").unwrap();
+            let robot = RobotName::new("r1").unwrap();
+            let pose = pose(&node, &robot).unwrap();
+            assert!(!pose.has_owner());
+            // What an iceoryx2 link holds on every service it carries: an unnamed publisher.
+            let _link = pose.data.publisher_builder().create().unwrap();
+            assert!(!pose.has_owner());
+            let owner = pose.exclusive_publisher(&node, || "first".into()).unwrap();
+            assert!(pose.has_owner());
+            let second = pose.exclusive_publisher(&node, || "held by the first".into());
+            match second {
+                Err(IpcError::Taken { what, .. }) => assert_eq!(what, "held by the first"),
+                other => panic!("a second owner was not refused: {:?}", other.map(|_| ())),
+            }
+            drop(owner);
+            assert!(!pose.has_owner());
+            pose.exclusive_publisher(&node, || "none left".into())
+                .expect("the place is free again");
+        }
+        domain.remove_leftovers();
+    }
 }

@@ -102,10 +102,11 @@ impl PoseIn {
     }
 
     /// Once a heartbeat, while the robot is `silent` (stale, or it has never sent): if its pose
-    /// service has a publisher, the subscriber is made anew (a new one connects to every
-    /// publisher there is), after two heartbeats and then every 30.
+    /// service has a producer's publisher, the subscriber is made anew (a new one connects to
+    /// every publisher there is), after two heartbeats and then every 30. A link's publisher
+    /// (`bridge zenoh`) is always there and says nothing of a producer behind it.
     pub(super) fn reconnect_if_deaf(&mut self, silent: bool) {
-        if !silent || self.pose.data.dynamic_config().number_of_publishers() == 0 {
+        if !silent || !self.pose.has_owner() {
             self.deaf_beats = 0;
             return;
         }

@@ -37,5 +37,7 @@ pub mod daemon;
 pub mod bridge;
 pub mod offline;
 pub mod record;
+#[cfg(feature = "zenoh")]
+pub mod tunnel;
 
 pub mod bench;

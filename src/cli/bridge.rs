@@ -20,6 +20,10 @@ pub enum BridgeCommand {
     /// a second) to an MQTT broker, riding out broker outages with a bounded buffer. Topics and
     /// payloads: docs/mqtt.md.
     Mqtt(MqttArgs),
+    /// Carry the robots' iceoryx2 services (pose samples, fault events, status, verdicts) to
+    /// and from the jointwatch tunnels on other hosts, over Zenoh: iceoryx2's link tunnel. Needs
+    /// a build with `--features zenoh`; see deploy/README.md.
+    Zenoh(super::bridge_zenoh::ZenohArgs),
 }
 
 #[derive(Debug, Args)]
@@ -77,6 +81,7 @@ pub struct MqttArgs {
 pub fn run(c: BridgeCommand) -> Result<ExitCode> {
     match c {
         BridgeCommand::Mqtt(a) => mqtt(a),
+        BridgeCommand::Zenoh(a) => super::bridge_zenoh::run(a),
     }
 }
 
@@ -156,32 +161,8 @@ fn bridge_config(a: &MqttArgs) -> Result<BridgeConfig> {
     if password.is_some() && m.username.is_none() {
         bail!("a password needs a user name: give --username (or `username` in [mqtt])");
     }
-    let robots: Vec<String> = if a.robots.is_empty() {
-        file.as_ref()
-            .map(|f| f.robots.iter().map(|r| r.name.clone()).collect())
-            .unwrap_or_default()
-    } else {
-        a.robots.clone()
-    };
-    if robots.is_empty() {
-        bail!("no robot to bridge: give --robot NAME or a --config file with [[robot]] entries");
-    }
-    let robots = robots
-        .iter()
-        .map(|r| RobotName::new(r).with_context(|| format!("robot '{r}'")))
-        .collect::<Result<Vec<_>>>()?;
-    // The domain as every process finds it: flags (or their environment), the file's, the
-    // cell's installed settings.
-    let domain = jointwatch_ipc::DomainConfig::resolve(
-        a.ipc.domain.as_deref().or(file
-            .as_ref()
-            .filter(|_| a.config.as_ref().is_some_and(|p| names_domain(p)))
-            .map(|f| f.domain.as_str())),
-        a.ipc
-            .iceoryx_root
-            .as_deref()
-            .or(file.as_ref().and_then(|f| f.iceoryx_root.as_deref())),
-    )?;
+    let (robots, domain) =
+        robots_and_domain(a.config.as_deref(), file.as_ref(), &a.robots, &a.ipc)?;
     Ok(BridgeConfig {
         broker: BrokerSettings {
             client_id: m
@@ -205,6 +186,38 @@ fn bridge_config(a: &MqttArgs) -> Result<BridgeConfig> {
         status_every: Duration::from_millis(m.status_interval_ms),
         domain,
     })
+}
+
+/// The robots (flags, else the configuration's) and the domain as every process finds it:
+/// flags (or their environment), the file's, the cell's installed settings.
+pub(super) fn robots_and_domain(
+    path: Option<&std::path::Path>,
+    file: Option<&DaemonConfig>,
+    robots: &[String],
+    ipc: &super::IpcArgs,
+) -> Result<(Vec<RobotName>, jointwatch_ipc::DomainConfig)> {
+    let robots: Vec<String> = if robots.is_empty() {
+        file.map(|f| f.robots.iter().map(|r| r.name.clone()).collect())
+            .unwrap_or_default()
+    } else {
+        robots.to_vec()
+    };
+    if robots.is_empty() {
+        bail!("no robot to bridge: give --robot NAME or a --config file with [[robot]] entries");
+    }
+    let robots = robots
+        .iter()
+        .map(|r| RobotName::new(r).with_context(|| format!("robot '{r}'")))
+        .collect::<Result<Vec<_>>>()?;
+    let domain = jointwatch_ipc::DomainConfig::resolve(
+        ipc.domain.as_deref().or(file
+            .filter(|_| path.is_some_and(names_domain))
+            .map(|f| f.domain.as_str())),
+        ipc.iceoryx_root
+            .as_deref()
+            .or(file.and_then(|f| f.iceoryx_root.as_deref())),
+    )?;
+    Ok((robots, domain))
 }
 
 /// Whether the file sets `domain` itself (else the cell's installed settings decide).

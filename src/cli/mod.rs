@@ -3,6 +3,7 @@
 mod bench;
 mod bench_live;
 mod bridge;
+mod bridge_zenoh;
 mod cell;
 mod commission;
 mod config;
@@ -85,7 +86,8 @@ enum Command {
     Record(record::RecordArgs),
     /// Convert a feed between CSV and MCAP (by the output's extension).
     Convert(record::ConvertArgs),
-    /// Bridges beyond the cell PC: fault events and status to the plant's MQTT broker.
+    /// Bridges beyond the cell PC: fault events and status to the plant's MQTT broker; the
+    /// iceoryx2 services to other cell PCs over Zenoh.
     #[command(subcommand)]
     Bridge(bridge::BridgeCommand),
 }

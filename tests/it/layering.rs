@@ -25,6 +25,7 @@ const LAYERS: &[(&str, u32)] = &[
     ("bridge", 5),
     ("record", 5),
     ("offline", 5),
+    ("tunnel", 5),
     ("bench", 6),
 ];
 

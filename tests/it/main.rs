@@ -15,3 +15,4 @@ mod residual;
 mod shipped_model;
 mod support;
 mod third_party;
+mod tunnel;

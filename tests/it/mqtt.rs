@@ -19,7 +19,7 @@ use serde_json::Value;
 
 use crate::cli::TempDir;
 use crate::live::free_tcp;
-use crate::pipeline::Cell;
+use crate::pipeline::{Cell, assert_consecutive_event_seqs};
 
 /// The broker and its command-line client, or None (test skipped) where they are missing.
 fn mosquitto() -> Option<PathBuf> {
@@ -253,14 +253,7 @@ fn a_fault_raised_and_cleared_reaches_the_broker_in_order_and_the_will_fires_on_
     );
     assert_eq!(raised["schema"], "jointwatch.mqtt.v1");
     assert_eq!(raised["cell"], "c7");
-    let seqs: Vec<u64> = events
-        .iter()
-        .map(|e| e["event_seq"].as_u64().unwrap())
-        .collect();
-    assert!(
-        seqs.windows(2).all(|w| w[1] == w[0] + 1),
-        "no gap, no repeat: {seqs:?}"
-    );
+    assert_consecutive_event_seqs(&events);
     let statuses = events_on(&seen, "jointwatch/c7/r1/status");
     assert!(
         statuses

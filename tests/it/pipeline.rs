@@ -212,6 +212,18 @@ pub(crate) fn still_pose(robot_id: u32, seq: u64, t: u64) -> PoseSample {
     }
 }
 
+/// Asserts that the events' `event_seq` run on by one: in order, none missing, none repeated.
+pub(crate) fn assert_consecutive_event_seqs(events: &[Value]) {
+    let seqs: Vec<u64> = events
+        .iter()
+        .map(|e| e["event_seq"].as_u64().unwrap())
+        .collect();
+    assert!(
+        seqs.windows(2).all(|w| w[1] == w[0] + 1),
+        "events in order, none missing or repeated: {seqs:?}"
+    );
+}
+
 pub(crate) fn kinds(events: &[Value], kind: &str) -> Vec<u64> {
     events
         .iter()

@@ -25,12 +25,12 @@ while [ $# -gt 0 ]; do
   esac
 done
 
-units=(jointwatch-daemon.service jointwatch-producer@.service jointwatch-producer.target jointwatch-bridge-mqtt.service)
+units=(jointwatch-daemon.service jointwatch-producer@.service jointwatch-producer.target jointwatch-bridge-mqtt.service jointwatch-bridge-zenoh.service)
 live_system() { [ -z "$root" ] && [ -d /run/systemd/system ]; }
 
 if [ "$action" = uninstall ]; then
   if live_system; then
-    systemctl disable --now jointwatch-daemon.service jointwatch-producer.target jointwatch-bridge-mqtt.service 2>/dev/null || true
+    systemctl disable --now jointwatch-daemon.service jointwatch-producer.target jointwatch-bridge-mqtt.service jointwatch-bridge-zenoh.service 2>/dev/null || true
   fi
   for u in "${units[@]}"; do rm -f "$root/usr/lib/systemd/system/$u"; done
   rm -f "$root/usr/bin/jointwatch" "$root/usr/lib/sysusers.d/jointwatch.conf" "$root/usr/lib/tmpfiles.d/jointwatch.conf"
@@ -55,7 +55,7 @@ install -D -m 0644 "$here/README.md" "$root/usr/share/doc/jointwatch/deploy/READ
 for m in "$here"/../models/*.json; do install -D -m 0644 "$m" "$root/usr/share/jointwatch/models/$(basename "$m")"; done
 # Configuration: installed once, never overwritten (a newer example lands beside it).
 install -d -m 0755 "$root/etc/jointwatch"
-for f in jointwatch.toml ipc.env producer-robot1.env; do
+for f in jointwatch.toml ipc.env producer-robot1.env zenoh.json5; do
   if [ -e "$root/etc/jointwatch/$f" ]; then
     install -m 0644 "$here/etc/$f" "$root/etc/jointwatch/$f.example"
   else

@@ -38,6 +38,8 @@ fn the_installer_stages_everything_idempotently_and_uninstalls() {
         "usr/lib/systemd/system/jointwatch-producer@.service",
         "usr/lib/systemd/system/jointwatch-producer.target",
         "usr/lib/systemd/system/jointwatch-bridge-mqtt.service",
+        "usr/lib/systemd/system/jointwatch-bridge-zenoh.service",
+        "etc/jointwatch/zenoh.json5",
         "usr/lib/sysusers.d/jointwatch.conf",
         "usr/lib/tmpfiles.d/jointwatch.conf",
         "etc/jointwatch/jointwatch.toml",
@@ -110,6 +112,7 @@ fn every_unit_passes_systemd_analyze_verify_and_the_daemon_is_hardened() {
             "/usr/lib/systemd/system/jointwatch-producer@robot1.service",
             "/usr/lib/systemd/system/jointwatch-producer.target",
             "/usr/lib/systemd/system/jointwatch-bridge-mqtt.service",
+            "/usr/lib/systemd/system/jointwatch-bridge-zenoh.service",
         ])
         .output()
         .expect("systemd-analyze is installed (.ci/run installs systemd)");
@@ -125,6 +128,7 @@ fn every_unit_passes_systemd_analyze_verify_and_the_daemon_is_hardened() {
         "jointwatch-daemon.service",
         "jointwatch-producer@.service",
         "jointwatch-bridge-mqtt.service",
+        "jointwatch-bridge-zenoh.service",
     ] {
         let text = std::fs::read_to_string(repo_path(&format!("deploy/systemd/{unit}"))).unwrap();
         let unit_section = &text[..text.find("[Service]").unwrap()];
@@ -145,6 +149,7 @@ fn every_unit_passes_systemd_analyze_verify_and_the_daemon_is_hardened() {
         ("jointwatch-daemon.service", 30),
         ("jointwatch-producer@.service", 30),
         ("jointwatch-bridge-mqtt.service", 30),
+        ("jointwatch-bridge-zenoh.service", 30),
     ] {
         let out = Command::new("systemd-analyze")
             .args(["security", "--offline=yes", &format!("--threshold={limit}")])

@@ -34,8 +34,8 @@ pub mod qos {
     /// Pose samples a subscriber may hold on loan at once (the daemon takes a batch of this
     /// many before it copies them out and hands them back).
     pub const POSE_MAX_BORROWED: usize = 16;
-    /// Publishers an iceoryx2 link may hold on each service beside its owner: two tunnels
-    /// (to two other hosts) per cell PC.
+    /// Publishers iceoryx2 links may hold on each service beside its owner: jointwatch's
+    /// tunnel (`bridge zenoh`, one per domain) and one more link or gateway.
     pub const LINK_PUBLISHERS: usize = 2;
     /// Publishers of every data service: its owner (a producer or the daemon; a second owner
     /// is refused, a dead one's place is freed by cleanup when the next one starts) and the

@@ -154,6 +154,7 @@ pub fn run(
             })?;
     let zenoh_id = session.zid().to_string();
 
+    refuse_a_second_tunnel(&cfg.domain)?;
     let holder = cfg.domain.node::<ipc::Service>(NODE_NAME)?;
     let node = cfg
         .domain
@@ -284,6 +285,38 @@ pub fn run(
     stop.store(true, Ordering::Relaxed);
     let _ = forwarder.join();
     result.map(|()| summary)
+}
+
+/// A second tunnel in one domain would send every local sample to the other hosts twice, and
+/// deliver theirs here twice: it is refused, naming the first one's process.
+fn refuse_a_second_tunnel(domain: &DomainConfig) -> Result<(), TunnelError> {
+    use iceoryx2::node::{NodeState, NodeView};
+    let config = domain.iceoryx_config()?;
+    let mut running = None;
+    let _ = Node::<ipc::Service>::list(&config, |state| {
+        if let NodeState::Alive(view) = &state
+            && view
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name().as_str() == NODE_NAME)
+        {
+            running = Some(view.id().pid::<ipc::Service>().map(|p| p.value()));
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    });
+    match running {
+        None => Ok(()),
+        Some(pid) => Err(TunnelError::Ipc(IpcError::Taken {
+            service: NODE_NAME.into(),
+            what: format!(
+                "another bridge zenoh{} already carries domain {}: a second would deliver every \
+                 sample twice; stop it first",
+                pid.map_or(String::new(), |p| format!(" (pid {p})")),
+                domain.domain
+            ),
+        })),
+    }
 }
 
 /// Tells `report` which peers and bridged services came or went since the last look.

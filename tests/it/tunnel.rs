@@ -2,7 +2,8 @@
 //! domains on one machine, as between two cell PCs: the producer in one, the daemon in the
 //! other, the watcher back in the first. Both ends of the link are iceoryx2's own (its link
 //! tunnel and Zenoh carrier); the test checks that jointwatch's services cross it whole, both
-//! ways. Without the feature, the command says how to get it.
+//! ways, and that a second tunnel in a domain is refused. Without the feature, the command says
+//! how to get it.
 //!
 //! Run with: `cargo test --release --features zenoh --test it tunnel`
 
@@ -86,6 +87,15 @@ mod zenoh_link {
         let (tunnel_b, rx_b) = tunnel(&b, "tunnel-b", ("--connect", &endpoint));
         wait_until_linked(&rx_a, "tunnel-a");
         wait_until_linked(&rx_b, "tunnel-b");
+        // A second tunnel in a domain would deliver every sample twice.
+        let second = b
+            .cmd(&["bridge", "zenoh", "--robot", "r1", "--no-multicast"])
+            .stderr(std::process::Stdio::piped())
+            .output()
+            .unwrap();
+        assert_eq!(second.status.code(), Some(2));
+        let err = String::from_utf8_lossy(&second.stderr);
+        assert!(err.contains("another bridge zenoh"), "{err}");
 
         // The daemon in B; its heartbeats reaching a watcher in A say both ways are open.
         let daemon = b.spawn("daemon", &["daemon", "--robot", "r1", "--json"]);

@@ -12,7 +12,6 @@ use jointwatch::bridge::broker::{BrokerSettings, BrokerUrl};
 use jointwatch::bridge::run::{BridgeConfig, run as run_bridge};
 use jointwatch::daemon::config::{default_keep_alive, default_mqtt_buffer, default_mqtt_status};
 use jointwatch::daemon::{DaemonConfig, MqttConfig};
-use jointwatch_ipc::RobotName;
 
 #[derive(Debug, Subcommand)]
 pub enum BridgeCommand {
@@ -162,7 +161,7 @@ fn bridge_config(a: &MqttArgs) -> Result<BridgeConfig> {
         bail!("a password needs a user name: give --username (or `username` in [mqtt])");
     }
     let (robots, domain) =
-        robots_and_domain(a.config.as_deref(), file.as_ref(), &a.robots, &a.ipc)?;
+        super::robots_and_domain(a.config.as_deref(), file.as_ref(), &a.robots, &a.ipc)?;
     Ok(BridgeConfig {
         broker: BrokerSettings {
             client_id: m
@@ -186,46 +185,6 @@ fn bridge_config(a: &MqttArgs) -> Result<BridgeConfig> {
         status_every: Duration::from_millis(m.status_interval_ms),
         domain,
     })
-}
-
-/// The robots (flags, else the configuration's) and the domain as every process finds it:
-/// flags (or their environment), the file's, the cell's installed settings.
-pub(super) fn robots_and_domain(
-    path: Option<&std::path::Path>,
-    file: Option<&DaemonConfig>,
-    robots: &[String],
-    ipc: &super::IpcArgs,
-) -> Result<(Vec<RobotName>, jointwatch_ipc::DomainConfig)> {
-    let robots: Vec<String> = if robots.is_empty() {
-        file.map(|f| f.robots.iter().map(|r| r.name.clone()).collect())
-            .unwrap_or_default()
-    } else {
-        robots.to_vec()
-    };
-    if robots.is_empty() {
-        bail!("no robot to bridge: give --robot NAME or a --config file with [[robot]] entries");
-    }
-    let robots = robots
-        .iter()
-        .map(|r| RobotName::new(r).with_context(|| format!("robot '{r}'")))
-        .collect::<Result<Vec<_>>>()?;
-    let domain = jointwatch_ipc::DomainConfig::resolve(
-        ipc.domain.as_deref().or(file
-            .filter(|_| path.is_some_and(names_domain))
-            .map(|f| f.domain.as_str())),
-        ipc.iceoryx_root
-            .as_deref()
-            .or(file.and_then(|f| f.iceoryx_root.as_deref())),
-    )?;
-    Ok((robots, domain))
-}
-
-/// Whether the file sets `domain` itself (else the cell's installed settings decide).
-fn names_domain(p: &std::path::Path) -> bool {
-    jointwatch::util::files::read_text_bounded(p)
-        .ok()
-        .and_then(|t| t.parse::<toml::Table>().ok())
-        .is_some_and(|t| t.contains_key("domain"))
 }
 
 fn mqtt(a: MqttArgs) -> Result<ExitCode> {

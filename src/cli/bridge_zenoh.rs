@@ -58,7 +58,7 @@ pub fn run(a: ZenohArgs) -> Result<ExitCode> {
         None => None,
     };
     let (robots, domain) =
-        super::bridge::robots_and_domain(a.config.as_deref(), file.as_ref(), &a.robots, &a.ipc)?;
+        super::robots_and_domain(a.config.as_deref(), file.as_ref(), &a.robots, &a.ipc)?;
     let cfg = TunnelConfig {
         domain,
         robots,

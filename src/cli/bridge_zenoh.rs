@@ -69,8 +69,6 @@ pub fn run(a: ZenohArgs) -> Result<ExitCode> {
             multicast_scouting: a.no_multicast.then_some(false),
         },
     };
-    // Checked before anything opens, so that a bad file or endpoint is an error at the start.
-    cfg.zenoh.zenoh_config()?;
     let json_out = a.json;
     let summary = run_tunnel(&cfg, |event| {
         let line = match event {

@@ -6,10 +6,12 @@
 //! (by their information), and the chain is grown by the estimate every
 //! [`UPDATE_EVERY`] samples. Fixed size, no allocation.
 //!
-//! A joint offset is never taken in: samples count only while the decision is healthy (no
-//! fault raised or suspected by the reference test), so a raised fault freezes the estimate
-//! for as long as it lasts, and the window is long (minutes) against the milliseconds a fault
-//! takes to be raised.
+//! A joint offset is never taken in. While the decision is healthy every sample counts; while
+//! the reference test suspects a fault not yet raised, none does (the window is long, minutes,
+//! against the milliseconds a fault takes to be raised); while a fault is raised on a joint,
+//! each sample gives only the scale's information orthogonal to that joint's column (the
+//! scale and that joint's offset estimated together), so the arm's growth goes on being
+//! followed under a fault of any size and length and the fault is not absorbed.
 
 /// The window the tracker averages over, samples (a minute at 250 Hz): long against the
 /// milliseconds a fault takes to be raised, short against a warm-up's tens of minutes.
@@ -18,6 +20,17 @@ pub const TIME_CONSTANT_SAMPLES: f64 = 15_000.0;
 pub const UPDATE_EVERY: u32 = 64;
 /// The largest growth the tracker takes (a 40 K rise of aluminium is 9.2e-4).
 pub const MAX_SCALE: f64 = 2e-3;
+
+/// Which of a sample's growth information the tracker takes, by the decision on the sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GrowthGate {
+    /// Nothing raised or suspected: all of it.
+    Healthy,
+    /// A fault raised on this joint (index 0..6): the part its offset cannot explain.
+    Raised(usize),
+    /// A fault suspected, not yet raised: none.
+    Hold,
+}
 
 /// The tracker.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -231,6 +231,12 @@ impl RobotEngine {
         self.last_step.as_ref().map_or(Class::Healthy, |s| s.class)
     }
 
+    /// The links' growth tracked so far (a scale on every length; 0 as commissioned), where
+    /// a commissioned baseline is in use.
+    pub fn tracked_growth(&self) -> Option<f64> {
+        self.window.as_ref().and_then(|w| w.growth())
+    }
+
     /// The joint currently raised.
     pub fn raised_joint(&self) -> Option<JointId> {
         self.decider.raised()
@@ -338,9 +344,14 @@ impl RobotEngine {
         let mut inf = self.model.infer(&m, self.window.as_mut())?;
         self.counts.inferences += 1;
         if let Some(w) = self.window.as_mut() {
-            // The growth takes this sample in only while nothing is raised or suspected.
-            let healthy = inf.reference == Some(Class::Healthy) && self.decider.raised().is_none();
-            w.settle_growth(healthy);
+            // The growth follows the arm beside a raised fault, and waits while one is
+            // suspected ([`growth`]).
+            let gate = match (self.decider.raised(), inf.reference) {
+                (Some(j), _) => growth::GrowthGate::Raised(j.index()),
+                (None, Some(Class::Healthy)) => growth::GrowthGate::Healthy,
+                (None, _) => growth::GrowthGate::Hold,
+            };
+            w.settle_growth(gate);
         }
         // The network runs only when the decision needs it (gated: only past the threshold).
         let class = match self.detector {

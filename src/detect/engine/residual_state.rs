@@ -7,12 +7,13 @@
 
 use crate::detect::baseline::Baseline;
 use crate::detect::features::MAX_WINDOW;
-use crate::detect::residual::projector::Projector;
+use crate::detect::residual::projector::{GrowthTerms, Projector};
 use crate::detect::residual::{NoiseModel, Projection};
 use crate::kin::fk::Chain;
 use crate::kin::gravity::{deflected, gravity_torques};
 use crate::kin::{LinkMasses, ModelError, Payload, RobotModel};
 
+use super::growth::GrowthGate;
 use super::sample::Measurement;
 
 /// The state.
@@ -27,7 +28,7 @@ pub struct ResidualState {
     growth: Option<super::growth::GrowthTracker>,
     /// The growth terms of the last sample pushed, until the decision on it says whether
     /// they may be taken in.
-    pending_growth: Option<[f64; 2]>,
+    pending_growth: Option<(GrowthTerms, Projection)>,
     projector: Projector,
     window: usize,
     ring: [Projection; MAX_WINDOW],
@@ -106,14 +107,19 @@ impl ResidualState {
             .map(super::growth::GrowthTracker::scale)
     }
 
-    /// Takes the last sample's growth terms in when `healthy` (no fault raised, none
-    /// suspected); the chain follows the estimate.
+    /// Takes the last sample's growth terms in as the decision on it allows
+    /// ([`GrowthGate`]); the chain follows the estimate.
     #[inline]
-    pub fn settle_growth(&mut self, healthy: bool) {
-        let (Some(g), Some(terms)) = (self.growth.as_mut(), self.pending_growth.take()) else {
+    pub fn settle_growth(&mut self, gate: GrowthGate) {
+        let (Some(g), Some((terms, p))) = (self.growth.as_mut(), self.pending_growth.take()) else {
             return;
         };
-        if healthy && let Some(k) = g.take(terms) {
+        let taken = match gate {
+            GrowthGate::Healthy => terms.alone(),
+            GrowthGate::Raised(j) => terms.beside_joint(j, &p),
+            GrowthGate::Hold => return,
+        };
+        if let Some(k) = g.take(taken) {
             self.chain.set_length_scale(1.0 + k);
         }
     }
@@ -185,7 +191,7 @@ impl ResidualState {
             let (p, g) = self
                 .projector
                 .project_growing(&frames, &m.position, &m.rotation);
-            self.pending_growth = Some(g);
+            self.pending_growth = Some((g, p));
             p
         } else {
             self.projector.project(&frames, &m.position, &m.rotation)

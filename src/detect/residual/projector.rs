@@ -10,6 +10,38 @@ use nalgebra::{Matrix6, Rotation3, Vector3, Vector6};
 use super::{Projection, residual};
 use crate::kin::fk::ChainFrames;
 
+/// One sample's terms of a uniform growth of the links, with `g` the tool's motion per unit
+/// of scale (mm): the flange's position from the base, rotations unchanged.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct GrowthTerms {
+    /// `g^T W r`.
+    pub gr: f64,
+    /// `g^T W g`.
+    pub gg: f64,
+    /// `g^T W J_j` per joint (deg^-1).
+    pub ga: [f64; 6],
+}
+
+impl GrowthTerms {
+    /// The scale's least-squares terms `[g^T W r, g^T W g]`.
+    #[inline]
+    pub fn alone(&self) -> [f64; 2] {
+        [self.gr, self.gg]
+    }
+
+    /// The terms with joint `j`'s offset estimated beside the scale in this sample (`p` the
+    /// sample's projections): the scale's information orthogonal to joint `j`'s column, so
+    /// that an offset of that joint, whatever its size, moves the scale not at all.
+    #[inline]
+    pub fn beside_joint(&self, j: usize, p: &Projection) -> [f64; 2] {
+        if p.i[j] <= 0.0 {
+            return self.alone();
+        }
+        let k = self.ga[j] / p.i[j];
+        [self.gr - k * p.s[j], self.gg - k * self.ga[j]]
+    }
+}
+
 /// `U` with `U^T U = D W D`, row-major, zero below the diagonal.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Projector {
@@ -55,16 +87,14 @@ impl Projector {
         self.project_with::<false>(frames, position, rotation).0
     }
 
-    /// [`Self::project`], and the terms of a uniform growth of the links: `g^T W r` and
-    /// `g^T W g`, with `g` the tool's motion per unit of scale (mm): the flange's position from
-    /// the base, rotations unchanged. Their ratio is the scale's least-squares step.
+    /// [`Self::project`], and the terms of a uniform growth of the links ([`GrowthTerms`]).
     #[inline]
     pub fn project_growing(
         &self,
         frames: &ChainFrames,
         position: &Vector3<f64>,
         rotation: &Rotation3<f64>,
-    ) -> (Projection, [f64; 2]) {
+    ) -> (Projection, GrowthTerms) {
         self.project_with::<true>(frames, position, rotation)
     }
 
@@ -74,19 +104,22 @@ impl Projector {
         frames: &ChainFrames,
         position: &Vector3<f64>,
         rotation: &Rotation3<f64>,
-    ) -> (Projection, [f64; 2]) {
+    ) -> (Projection, GrowthTerms) {
         let r = residual(position, rotation, &frames.tool);
         // U D^-1 r: the residual's linear rows are already mm, not mm/rad.
         let k_inv = 180.0 / std::f64::consts::PI;
         let rs = [r[0] * k_inv, r[1] * k_inv, r[2] * k_inv, r[3], r[4], r[5]];
         let ur = self.mul(&rs);
-        let growth = if GROWTH {
+        let mut growth = GrowthTerms::default();
+        let ug = if GROWTH {
             let g = frames.joint[6].translation.vector - frames.joint[0].translation.vector;
             let ug = self.mul(&[g.x * k_inv, g.y * k_inv, g.z * k_inv, 0.0, 0.0, 0.0]);
             let dot = |a: &[f64; 6], b: &[f64; 6]| (0..6).map(|i| a[i] * b[i]).sum::<f64>();
-            [dot(&ug, &ur), dot(&ug, &ug)]
+            growth.gr = dot(&ug, &ur);
+            growth.gg = dot(&ug, &ug);
+            ug
         } else {
-            [0.0; 2]
+            [0.0; 6]
         };
         // The geometric Jacobian's columns (as `jacobian_from_frames`): `z_j x (p - o_j)` over
         // `z_j`.
@@ -114,6 +147,11 @@ impl Projector {
             for j in 0..6 {
                 p.s[j] += v[j] * ur[row];
                 p.i[j] += v[j] * v[j];
+            }
+            if GROWTH {
+                for j in 0..6 {
+                    growth.ga[j] += v[j] * ug[row];
+                }
             }
         }
         (p, growth)
@@ -160,5 +198,43 @@ mod tests {
             }
         }
         assert!(Projector::new(&Matrix6::zeros()).is_none());
+    }
+
+    #[test]
+    fn the_growth_beside_a_joint_ignores_that_joints_offset() {
+        let m = RobotModel::ur10();
+        let w = NoiseModel::isotropic(0.2, 0.05).information().unwrap();
+        let projector = Projector::new(&w).unwrap();
+        let q = [10.0, -100.0, 80.0, -60.0, 70.0, 20.0];
+        let mut grown = m.clone();
+        let scale = 3e-4;
+        for j in &mut grown.joints {
+            j.a_mm *= 1.0 + scale;
+            j.d_mm *= 1.0 + scale;
+        }
+        for joint in 0..6 {
+            let mut qt = q;
+            qt[joint] += 0.1;
+            let truth = grown.fk(&qt);
+            let (p, g) = projector.project_growing(
+                &m.frames(&q),
+                &truth.translation.vector,
+                &truth.rotation,
+            );
+            // Beside its joint, the scale's step is the growth (to the first order of the
+            // two); taken alone, an offset of joint 2 or 3 (which moves the tool partly along
+            // its reach) biases it.
+            let [gr, gg] = g.beside_joint(joint, &p);
+            assert!(
+                (gr / gg - scale).abs() < 0.03 * scale,
+                "joint {}: {}",
+                joint + 1,
+                gr / gg
+            );
+            let [ar, ag] = g.alone();
+            if joint == 1 || joint == 2 {
+                assert!((ar / ag - scale).abs() > 0.3 * scale, "joint {}", joint + 1);
+            }
+        }
     }
 }

@@ -39,6 +39,45 @@ pub enum StudyCommand {
     /// noise, stream delay, drops and jitter, all together), each commissioned first, with the
     /// targets checked.
     Mismatch(StudyArgs),
+    /// A production shift on a real arm (compliant joints, a pick-and-place payload, a
+    /// warm-up from cold, each alone and together), commissioned cold, with fault episodes
+    /// that come and go through the shift, the targets checked per cell.
+    Shift(ShiftArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct ShiftArgs {
+    /// Hours of each cell's shift.
+    #[arg(long, default_value_t = 8.0)]
+    hours: f64,
+    /// Fault episodes in each shift (at least 45 s apart).
+    #[arg(long, default_value_t = 48)]
+    episodes: usize,
+    /// Only these cells (comma-separated names; default: all).
+    #[arg(long, value_delimiter = ',')]
+    cells: Vec<String>,
+    /// Model (a residual-window model).
+    #[arg(long, default_value = jointwatch::detect::registry::DEFAULT_MODEL)]
+    model: String,
+    /// Worker threads (one cell each).
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Seed of the program, the episodes and the noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    #[command(flatten)]
+    report: ReportArgs,
+}
+
+/// Where a study's report goes.
+#[derive(Debug, Args, Default)]
+pub struct ReportArgs {
+    /// Directory for the Markdown report and SVG figures.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Write the figures as JSON to this file (`-` for stdout).
+    #[arg(long)]
+    json: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -59,12 +98,8 @@ pub struct StudyArgs {
     /// Seed of the study's runs (programs, onsets, noise).
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Directory for the Markdown report and SVG figures.
-    #[arg(long)]
-    out: Option<PathBuf>,
-    /// Write the figures as JSON to this file (`-` for stdout).
-    #[arg(long)]
-    json: Option<PathBuf>,
+    #[command(flatten)]
+    report: ReportArgs,
     /// Commission each cell as before the arm's calibration: base and tool registration and
     /// the noise only, no kinematics, no stream delay (to see what the calibration buys).
     #[arg(long)]
@@ -73,11 +108,12 @@ pub struct StudyArgs {
 
 pub fn run(c: StudyCommand) -> Result<ExitCode> {
     let started = Instant::now();
-    let (mut result, a) = match c {
-        StudyCommand::Magnitude(a) => (magnitude(&a)?, a),
-        StudyCommand::Noise(a) => (noise(&a)?, a),
-        StudyCommand::Window(a) => (window(&a)?, a),
-        StudyCommand::Mismatch(a) => (mismatch(&a)?, a),
+    let (mut result, report) = match c {
+        StudyCommand::Magnitude(a) => (magnitude(&a)?, a.report),
+        StudyCommand::Noise(a) => (noise(&a)?, a.report),
+        StudyCommand::Window(a) => (window(&a)?, a.report),
+        StudyCommand::Mismatch(a) => (mismatch(&a)?, a.report),
+        StudyCommand::Shift(a) => (shift(&a)?, a.report),
     };
     result.seconds = started.elapsed().as_secs_f64();
     println!(
@@ -128,11 +164,11 @@ pub fn run(c: StudyCommand) -> Result<ExitCode> {
     }
     eprintln!("done in {:.0} s", result.seconds);
     let command = std::env::args().collect::<Vec<_>>().join(" ");
-    if let Some(dir) = &a.out {
+    if let Some(dir) = &report.out {
         jointwatch::offline::study::report::write(dir, &result, &command)?;
         eprintln!("report: {}", dir.join("report.md").display());
     }
-    if let Some(j) = &a.json {
+    if let Some(j) = &report.json {
         let text = serde_json::to_string_pretty(&result)? + "\n";
         if j.as_os_str() == "-" {
             print!("{text}");
@@ -312,6 +348,7 @@ fn magnitude(a: &StudyArgs) -> Result<StudyResult> {
         rows,
         targets,
         sections: Vec::new(),
+        figures: Vec::new(),
         seconds: 0.0,
     })
 }
@@ -344,6 +381,7 @@ fn noise(a: &StudyArgs) -> Result<StudyResult> {
         rows,
         targets: Vec::new(),
         sections: Vec::new(),
+        figures: Vec::new(),
         seconds: 0.0,
     })
 }
@@ -417,6 +455,7 @@ fn window(a: &StudyArgs) -> Result<StudyResult> {
         rows,
         targets: Vec::new(),
         sections: Vec::new(),
+        figures: Vec::new(),
         seconds: 0.0,
     })
 }
@@ -565,6 +604,59 @@ fn mismatch(a: &StudyArgs) -> Result<StudyResult> {
         rows,
         targets,
         sections: vec![cells_md, commissioning],
+        figures: Vec::new(),
         seconds: 0.0,
     })
+}
+
+fn shift(a: &ShiftArgs) -> Result<StudyResult> {
+    use jointwatch::offline::study::shift::{ShiftSettings, cells, episodes, report, run_cell};
+    let settings = ShiftSettings {
+        hours: a.hours,
+        episodes: a.episodes,
+        commission_s: COMMISSION_S,
+        seed: a.seed,
+    };
+    // Checked before any cell runs: a shift too short for its episodes is a usage error.
+    episodes(&settings)?;
+    let mut chosen = cells();
+    if !a.cells.is_empty() {
+        let known: Vec<&str> = chosen.iter().map(|c| c.name).collect();
+        if let Some(bad) = a.cells.iter().find(|n| !known.contains(&n.as_str())) {
+            bail!("unknown cell '{bad}': the cells are {}", known.join(", "));
+        }
+        chosen.retain(|c| a.cells.iter().any(|n| n == c.name));
+    }
+    let study = StudyArgs {
+        model: a.model.clone(),
+        runs: None,
+        healthy_hours: None,
+        threads: 1,
+        seed: a.seed,
+        report: ReportArgs::default(),
+        registration_only: false,
+    };
+    let base = setup(residual_model(&a.model)?, 1.0, &study);
+    eprintln!(
+        "  {} cells, {} h each with {} episodes, {} at a time",
+        chosen.len(),
+        a.hours,
+        a.episodes,
+        a.threads
+    );
+    let results = jointwatch::util::parallel::run_indexed(a.threads, chosen.len(), |i| {
+        let c = chosen[i].clone();
+        let name = c.name;
+        let r = run_cell(&base, c, settings);
+        match &r {
+            Ok(r) => eprintln!(
+                "    {name}: commissioned in {:.2} s, shift emulated in {:.0} s: {} false events (network), {} (GLRT)",
+                r.commissioned.seconds, r.seconds, r.network.false_events, r.glrt.false_events
+            ),
+            Err(e) => eprintln!("    {name}: {e}"),
+        }
+        r
+    });
+    let results = results.into_iter().collect::<Result<Vec<_>, _>>()?;
+    Ok(report::build(&results, &settings, &a.model))
 }

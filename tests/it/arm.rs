@@ -538,3 +538,70 @@ fn a_warming_arm_is_tracked_not_raised_and_a_long_step_is_held() {
         "cleared at {cleared:?} before the repair"
     );
 }
+
+/// `study shift` as a user runs it, on a short shift: the softer cell with the errors
+/// commissioning handles beside the rigid reference, each commissioned cold on its production
+/// program. Every episode is raised on the right joint first, the step held through the
+/// warm-up stays raised on its joint (the growth is followed beside it), and the report, its
+/// figures and its JSON are written. A shift too short for its episodes, or an unknown cell,
+/// is a usage error that names the fix.
+#[test]
+fn the_shift_study_runs_a_short_shift_and_holds_a_step_through_the_warm_up() {
+    let dir = TempDir::new("arm_shift");
+    let (out, json) = (dir.file("report"), dir.file("shift.json"));
+    let args = [
+        "study",
+        "shift",
+        "--hours",
+        "0.1",
+        "--episodes",
+        "6",
+        "--cells",
+        "rigid,softer-combined",
+        "--seed",
+        "31",
+        "--out",
+        &out,
+        "--json",
+        &json,
+    ];
+    ok(&jw(&args, ""));
+    let report = std::fs::read_to_string(format!("{out}/report.md")).unwrap();
+    assert!(report.contains("## Targets") && report.contains("## Commissioning"));
+    for svg in ["shift_1.svg", "shift_growth.svg"] {
+        assert!(
+            std::path::Path::new(&format!("{out}/{svg}")).exists(),
+            "{svg}"
+        );
+    }
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = r["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for row in rows {
+        let label = &row["label"];
+        assert_eq!(row["network"]["runs"], 6, "{label}");
+        assert_eq!(row["network"]["right"], 1.0, "{label}: {}", row["network"]);
+        assert_eq!(row["glrt"]["right"], 1.0, "{label}: {}", row["glrt"]);
+    }
+    let held = r["targets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| {
+            let t = t["target"].as_str().unwrap();
+            t.starts_with("softer-combined:") && t.contains("held")
+        })
+        .expect("the held step's target");
+    assert_eq!(held["met"], true, "{held}");
+
+    let bad = jw(
+        &["study", "shift", "--hours", "0.1", "--episodes", "48"],
+        "",
+    );
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--episodes"));
+    let bad = jw(&["study", "shift", "--cells", "rigid,wobbly"], "");
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("'wobbly'"));
+}

@@ -11,7 +11,7 @@ use crate::kin::FrameSpec;
 use crate::rig::emulator::{ArmSpec, CellSpec};
 use crate::rig::sensors::optitrack::OpticalNoise;
 
-/// One cell of the study.
+/// One cell of a study.
 #[derive(Debug, Clone, Serialize)]
 pub struct Condition {
     /// Short name (`dh-large`).
@@ -24,8 +24,9 @@ pub struct Condition {
     pub cell: CellSpec,
 }
 
-fn misregistration() -> (FrameSpec, FrameSpec) {
-    // 2 mm and 0.3 deg of camera error, a 1 mm tool offset.
+/// The misregistration of the studies' misregistered cells: 2 mm and 0.3 deg of camera error,
+/// a 1 mm tool offset.
+pub fn misregistration() -> (FrameSpec, FrameSpec) {
     (
         FrameSpec {
             xyz_mm: [1.2, -1.6, 0.0],
@@ -38,18 +39,23 @@ fn misregistration() -> (FrameSpec, FrameSpec) {
     )
 }
 
+/// The studies' isotropic optical noise: 0.2 mm, 0.05 deg.
+pub const ISOTROPIC: OpticalNoise = OpticalNoise {
+    along_mm: 0.2,
+    across_mm: 0.2,
+    rot_deg: 0.05,
+};
+
+/// The studies' anisotropic optical noise: 0.6 mm along the line of sight, 0.12 mm across.
+pub const ANISOTROPIC: OpticalNoise = OpticalNoise {
+    along_mm: 0.6,
+    across_mm: 0.12,
+    rot_deg: 0.05,
+};
+
 /// The study's cells, nominal first.
 pub fn conditions() -> Vec<Condition> {
-    let iso = OpticalNoise {
-        along_mm: 0.2,
-        across_mm: 0.2,
-        rot_deg: 0.05,
-    };
-    let aniso = OpticalNoise {
-        along_mm: 0.6,
-        across_mm: 0.12,
-        rot_deg: 0.05,
-    };
+    let (iso, aniso) = (ISOTROPIC, ANISOTROPIC);
     let (camera, tool) = misregistration();
     let cell = |f: &dyn Fn(&mut CellSpec)| {
         let mut c = CellSpec::default();

@@ -4,6 +4,7 @@
 
 pub mod mismatch;
 pub mod report;
+pub mod shift;
 
 use std::sync::Arc;
 
@@ -209,8 +210,8 @@ pub struct HealthyResult {
     pub network_false: u64,
     /// Raises by the reference.
     pub glrt_false: u64,
-    /// Raises the network would make without the threshold gate.
-    pub ungated_false: u64,
+    /// Raises the network would make without the threshold gate (where measured).
+    pub ungated_false: Option<u64>,
 }
 
 /// Runs healthy emulation for `hours`.
@@ -260,7 +261,7 @@ pub fn healthy(setup: &Setup, hours: f64, seed: u64) -> HealthyResult {
         samples: sum(0),
         network_false: sum(1),
         glrt_false: sum(2),
-        ungated_false: sum(3),
+        ungated_false: Some(sum(3)),
     }
 }
 

@@ -38,6 +38,27 @@ pub struct TargetCheck {
     pub met: bool,
 }
 
+/// A figure of line series beside the standard ones.
+#[derive(Debug, Clone, Serialize)]
+pub struct Figure {
+    /// File name in the report's directory (`shift_growth.svg`).
+    pub file: String,
+    /// Title.
+    pub title: String,
+    /// Axis labels.
+    pub x_label: String,
+    /// Of the values.
+    pub y_label: String,
+    /// One panel per entry.
+    pub panels: Vec<FigurePanel>,
+}
+
+/// A named series of (x, y) points.
+pub type Series = (String, Vec<(f64, f64)>);
+
+/// A panel's title and its series.
+pub type FigurePanel = (String, Vec<Series>);
+
 /// A whole study.
 #[derive(Debug, Clone, Serialize)]
 pub struct StudyResult {
@@ -54,6 +75,9 @@ pub struct StudyResult {
     /// Further Markdown sections of the report (per-study detail), in order.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub sections: Vec<String>,
+    /// Further figures (per-study detail).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub figures: Vec<Figure>,
     /// Wall time, s.
     pub seconds: f64,
 }
@@ -132,6 +156,9 @@ pub fn write(dir: &Path, r: &StudyResult, command: &str) -> anyhow::Result<()> {
             "",
         )?;
     }
+    for f in &r.figures {
+        draw(dir, f)?;
+    }
     let mut s = String::new();
     let _ = writeln!(s, "# Study: {}\n", r.kind);
     let _ = writeln!(
@@ -198,14 +225,16 @@ pub fn write(dir: &Path, r: &StudyResult, command: &str) -> anyhow::Result<()> {
         let h = row.healthy.expect("filtered");
         let _ = writeln!(
             s,
-            "\nHealthy running at {}: {:.1} h, {} samples. The network (as the daemon runs it: its fault decisions gated by the GLRT threshold) raised {} false events, the GLRT {}; the network alone, without the gate, would have raised {} ({:.1} per 8 h).",
+            "\nHealthy running at {}: {:.1} h, {} samples. The network (as the daemon runs it: its fault decisions gated by the GLRT threshold) raised {} false events, the GLRT {}{}.",
             row.label,
             h.hours,
             h.samples,
             h.network_false,
             h.glrt_false,
-            h.ungated_false,
-            per_8h(h.ungated_false, h.hours)
+            h.ungated_false.map_or(String::new(), |u| format!(
+                "; the network alone, without the gate, would have raised {u} ({:.1} per 8 h)",
+                per_8h(u, h.hours)
+            ))
         );
     }
     let _ = writeln!(s, "\n## Network against the reference\n");
@@ -244,4 +273,29 @@ pub fn write(dir: &Path, r: &StudyResult, command: &str) -> anyhow::Result<()> {
     );
     std::fs::write(dir.join("report.md"), s)?;
     Ok(())
+}
+
+fn draw(dir: &Path, f: &Figure) -> Result<(), plot::PlotError> {
+    let panels: Vec<Panel> = f
+        .panels
+        .iter()
+        .map(|(title, series)| Panel {
+            title: title.clone(),
+            series: series.clone(),
+        })
+        .collect();
+    let values = panels
+        .iter()
+        .flat_map(|p| p.series.iter().flat_map(|(_, pts)| pts.iter().map(|p| p.1)))
+        .filter(|v| v.is_finite());
+    let (lo, hi) = values.fold((0.0f64, 1.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    plot::line_panels(
+        &dir.join(&f.file),
+        &f.title,
+        2,
+        &panels,
+        (lo, hi * 1.1),
+        &f.x_label,
+        &f.y_label,
+    )
 }

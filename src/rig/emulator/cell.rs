@@ -29,6 +29,8 @@ pub enum ArmSpec {
     },
     /// A model file (for example one read from a controller's `calibration.conf`).
     Model(String),
+    /// A model given in full (a study's arm with a controller's factory calibration).
+    Table(Box<RobotModel>),
 }
 
 /// Why a cell cannot be emulated.
@@ -134,6 +136,7 @@ impl CellSpec {
             ArmSpec::Nominal => return Ok(nominal.clone()),
             ArmSpec::DhError { mm, deg, seed } => dh_error(nominal, *mm, *deg, *seed),
             ArmSpec::Model(path) => RobotModel::load(std::path::Path::new(path))?,
+            ArmSpec::Table(model) => (**model).clone(),
         };
         let (a, n) = (arm.joint_convention()?, nominal.joint_convention()?);
         if a != n {
@@ -159,6 +162,7 @@ impl CellSpec {
                 parts.push(format!("DH error +-{mm} mm +-{deg} deg (seed {seed})"))
             }
             ArmSpec::Model(p) => parts.push(format!("true arm {p}")),
+            ArmSpec::Table(m) => parts.push(format!("true arm {}", m.name)),
         }
         let frame = |f: &FrameSpec| {
             format!(

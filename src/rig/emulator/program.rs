@@ -125,6 +125,30 @@ impl Program {
         p
     }
 
+    /// A production cycle: `moves` random point-to-point moves drawn as [`Self::random`]
+    /// draws them (the last returns to the first point), repeated forever, as a cell runs one
+    /// program all shift.
+    pub fn cycle(model: &RobotModel, seed: u64, speed_deg_s: f64, moves: usize) -> Self {
+        let mut r = Program::random(model, seed, speed_deg_s);
+        let mut points = vec![(r.moves[0].start, 0.0)];
+        for _ in 0..moves.max(2) - 1 {
+            let mv = r.moves[0];
+            points.push((mv.end, mv.duration_s));
+            let next = r.next_random(mv.end);
+            r.moves[0] = next;
+        }
+        // The move back to the start takes the time its travel needs, as a drawn one would.
+        let travel = points[points.len() - 1]
+            .0
+            .iter()
+            .zip(&points[0].0)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        points[0].1 = (1.875 * travel / speed_deg_s).max(1.0);
+        let name = format!("production cycle of {moves} moves (seed {seed})");
+        Self::waypoints(&points, name).expect("two or more waypoints, durations > 0")
+    }
+
     /// The same program from its start (the same moves, a random one's from the same seed):
     /// what a second clock reading the same motion at another instant follows.
     pub fn restarted(&self) -> Program {
@@ -292,6 +316,29 @@ mod tests {
                 let t = k as f64 * 0.01;
                 assert_eq!(p.at(t), twin.at(t), "t {t}");
             }
+        }
+    }
+
+    #[test]
+    fn a_production_cycle_repeats_its_moves_and_closes() {
+        let m = RobotModel::ur10();
+        let mut p = Program::cycle(&m, 5, 60.0, 8);
+        let period: f64 = p.moves.iter().map(|mv| mv.duration_s).sum();
+        assert_eq!(p.moves.len(), 8);
+        for (a, b) in p.moves.iter().zip(p.moves.iter().cycle().skip(1)) {
+            assert_eq!(a.end, b.start);
+        }
+        for k in 0..200 {
+            let t = k as f64 * 0.37;
+            let (x, y) = (p.at(t), p.restarted().at(t));
+            assert_eq!(x, y);
+            let later = p.restarted().at(t + period);
+            let d = x
+                .iter()
+                .zip(&later)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(d < 1e-6, "t {t}: {d} deg a period later");
         }
     }
 

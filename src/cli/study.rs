@@ -53,7 +53,8 @@ pub struct ShiftArgs {
     /// Fault episodes in each shift (at least 45 s apart).
     #[arg(long, default_value_t = 48)]
     episodes: usize,
-    /// Only these cells (comma-separated names; default: all).
+    /// Only these cells, comma-separated (default: all): rigid, compliance, payload, warm-up,
+    /// stiffer, softer, stiffer-factory, softer-combined.
     #[arg(long, value_delimiter = ',')]
     cells: Vec<String>,
     /// Model (a residual-window model).

@@ -73,34 +73,34 @@ fn cell_targets(c: &ShiftResult, rigid_median: Option<(f64, f64)>) -> Vec<Target
     let name = c.cell.name;
     let (n, g) = (c.stats(true, None), c.stats(false, None));
     let h = c.healthy_hours;
-    let mut t = vec![
-        TargetCheck {
-            target: format!("{name}: at most 1 false event per 8 h ({h:.2} h of healthy running)"),
-            network: format!(
-                "{:.2} ({} events, {} after a repair)",
-                per_8h(c.network.false_events, h),
-                c.network.false_events,
-                c.network.after_repair
-            ),
-            glrt: format!(
-                "{:.2} ({} events, {} after a repair)",
-                per_8h(c.glrt.false_events, h),
-                c.glrt.false_events,
-                c.glrt.after_repair
-            ),
-            met: per_8h(c.network.false_events, h) <= 1.0,
-        },
-        TargetCheck {
-            target: format!(
-                "{name}: the right joint raised first within 1 s in >= 99% of {} episodes",
-                n.runs
-            ),
-            network: format!("{:.2}%", 100.0 * n.right),
-            glrt: format!("{:.2}%", 100.0 * g.right),
-            met: n.right >= 0.99,
-        },
-    ];
-    if let Some((rn, rg)) = rigid_median.filter(|_| name != "rigid") {
+    let mut t = vec![TargetCheck {
+        target: format!("{name}: at most 1 false event per 8 h ({h:.2} h of healthy running)"),
+        network: format!(
+            "{:.2} ({} events, {} after a repair)",
+            per_8h(c.network.false_events, h),
+            c.network.false_events,
+            c.network.after_repair
+        ),
+        glrt: format!(
+            "{:.2} ({} events, {} after a repair)",
+            per_8h(c.glrt.false_events, h),
+            c.glrt.false_events,
+            c.glrt.after_repair
+        ),
+        met: per_8h(c.network.false_events, h) <= 1.0,
+    }];
+    // A shift without episodes (`--episodes 0`) is healthy running only.
+    let episodes = n.runs > 0;
+    t.extend(episodes.then(|| TargetCheck {
+        target: format!(
+            "{name}: the right joint raised first within 1 s in >= 99% of {} episodes",
+            n.runs
+        ),
+        network: format!("{:.2}%", 100.0 * n.right),
+        glrt: format!("{:.2}%", 100.0 * g.right),
+        met: n.right >= 0.99,
+    }));
+    if let Some((rn, rg)) = rigid_median.filter(|_| name != "rigid" && episodes) {
         t.push(TargetCheck {
             target: format!("{name}: median latency within 1.2x of the rigid cell's"),
             network: format!(
@@ -135,7 +135,7 @@ fn cell_targets(c: &ShiftResult, rigid_median: Option<(f64, f64)>) -> Vec<Target
         };
         t.push(TargetCheck {
             target: format!(
-                "{name}: a {} deg step on joint {} from {:.0} s after the cold start, held {:.0} min through the warm-up, raised on its joint and held",
+                "{name}: a {} deg step on joint {} from {:.0} s after a cold start, held {:.0} min, raised on its joint and held",
                 h.deg,
                 h.joint,
                 h.onset_s,

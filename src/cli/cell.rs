@@ -1,12 +1,12 @@
 //! The flags that make the emulated rig any real cell: the arm's own kinematics, camera and
-//! tool misregistration, a stream delay, lost frames and time-stamp jitter, and the arm's
+//! tool misregistration (and its creep), a stream delay, lost frames and time-stamp jitter, and the arm's
 //! mechanics (compliant joints, a payload program, a warm-up, the controller's signals).
 //! Shared by `produce emulate` and `dataset --program`.
 
 use anyhow::{Result, bail};
 use clap::Args;
 use jointwatch::kin::{FrameSpec, LinkMasses, Payload};
-use jointwatch::rig::emulator::{ArmSpec, CellSpec, MechanicsSpec, Warmup};
+use jointwatch::rig::emulator::{ArmSpec, CellSpec, MechanicsSpec, RegistrationCreep, Warmup};
 
 #[derive(Debug, Clone, Args)]
 #[command(next_help_heading = "The emulated cell")]
@@ -25,6 +25,7 @@ pub struct CellArgs {
     #[arg(
         long,
         value_name = "X,Y,Z,RX,RY,RZ",
+        allow_hyphen_values = true,
         conflicts_with = "camera_yaw_error_deg"
     )]
     camera_error: Option<String>,
@@ -34,7 +35,7 @@ pub struct CellArgs {
     camera_yaw_error_deg: Option<f64>,
     /// The marker body sits this far from where the producer believes it (body frame):
     /// translation mm, rotation vector deg.
-    #[arg(long, value_name = "X,Y,Z,RX,RY,RZ")]
+    #[arg(long, value_name = "X,Y,Z,RX,RY,RZ", allow_hyphen_values = true)]
     tool_error: Option<String>,
     /// The pose shows the arm this long before the joints' instant, ms (negative: the joints
     /// lag the pose).
@@ -50,6 +51,16 @@ pub struct CellArgs {
     /// `joints_t_s` column), instead of one arrival time for both.
     #[arg(long)]
     stamp_apart: bool,
+    /// The camera's registration creeps from --camera-error by this much over the run (base
+    /// frame: translation mm, rotation vector deg), along --creep-time-constant-s.
+    #[arg(long, value_name = "X,Y,Z,RX,RY,RZ", allow_hyphen_values = true)]
+    camera_creep: Option<String>,
+    /// The marker body's registration creeps from --tool-error by this much (body frame).
+    #[arg(long, value_name = "X,Y,Z,RX,RY,RZ", allow_hyphen_values = true)]
+    tool_creep: Option<String>,
+    /// Time constant of the creep, s.
+    #[arg(long, default_value_t = 7200.0)]
+    creep_time_constant_s: f64,
     #[command(flatten)]
     mechanics: MechanicsArgs,
 }
@@ -187,10 +198,7 @@ impl CellArgs {
             },
             (None, None) => FrameSpec::default(),
         };
-        let tool_error = match &self.tool_error {
-            Some(s) => frame(s, "--tool-error")?,
-            None => FrameSpec::default(),
-        };
+        let tool_error = optional_frame(&self.tool_error, "--tool-error")?;
         let spec = CellSpec {
             arm,
             camera_error,
@@ -200,10 +208,21 @@ impl CellArgs {
             jitter_ms: self.jitter_ms,
             stamp_apart: self.stamp_apart,
             mechanics: self.mechanics.spec()?,
+            creep: RegistrationCreep {
+                camera: optional_frame(&self.camera_creep, "--camera-creep")?,
+                tool: optional_frame(&self.tool_creep, "--tool-creep")?,
+                time_constant_s: self.creep_time_constant_s,
+            },
         };
         spec.check()?;
         Ok(spec)
     }
+}
+
+/// [`frame`] where the flag is given, else no error.
+fn optional_frame(s: &Option<String>, flag: &str) -> Result<FrameSpec> {
+    s.as_deref()
+        .map_or(Ok(FrameSpec::default()), |s| frame(s, flag))
 }
 
 /// Parses `X,Y,Z,RX,RY,RZ` (mm, deg).

@@ -45,7 +45,7 @@ enum Command {
     #[command(subcommand)]
     Kin(kin::KinCommand),
     /// Generate the paper's joint fault database (Table III) as a feed CSV.
-    Dataset(dataset::DatasetArgs),
+    Dataset(Box<dataset::DatasetArgs>),
     /// Train a fault-diagnosis network on a labelled feed.
     Train(train::TrainArgs),
     /// Score a model on a labelled feed: psi, top-1, confusion, false alarms.
@@ -109,7 +109,7 @@ pub fn run() -> ExitCode {
     let result = match cli.command {
         Command::Demo(a) => demo::run(a),
         Command::Kin(c) => kin::run(c),
-        Command::Dataset(a) => dataset::run(a),
+        Command::Dataset(a) => dataset::run(*a),
         Command::Train(a) => train::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Paper(c) => paper::run(c),

@@ -1,6 +1,6 @@
 //! How an emulated cell departs from the nominal one its producer believes in: the arm's own
 //! kinematics (a seeded DH error or a calibrated model file as the "true" arm), the camera's
-//! and the marker body's misregistration, a delay between the pose and the joint streams,
+//! and the marker body's misregistration (and its slow creep), a delay between the pose and the joint streams,
 //! frames the camera loses and jitter on the time stamps, and the arm's mechanics (a compliant,
 //! loaded, warming arm: [`super::mechanics`]). The default is the nominal cell.
 
@@ -81,6 +81,52 @@ pub struct CellSpec {
     pub stamp_apart: bool,
     /// The arm's compliance, payload and warm-up, and what its controller reports of them.
     pub mechanics: super::mechanics::MechanicsSpec,
+    /// The registrations' slow creep from the errors above over the shift (a camera mount
+    /// that settles, a marker plate that works loose).
+    pub creep: RegistrationCreep,
+}
+
+/// How far the camera's and the marker body's registrations creep from where they were at
+/// the start: each error goes to itself plus its creep along `1 - exp(-t / time_constant_s)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RegistrationCreep {
+    /// The camera's creep, in the base frame as `camera_error`.
+    pub camera: FrameSpec,
+    /// The marker body's creep, in the body frame as `tool_error`.
+    pub tool: FrameSpec,
+    /// Time constant, s.
+    pub time_constant_s: f64,
+}
+
+impl Default for RegistrationCreep {
+    fn default() -> Self {
+        RegistrationCreep {
+            camera: FrameSpec::default(),
+            tool: FrameSpec::default(),
+            time_constant_s: 7200.0,
+        }
+    }
+}
+
+impl RegistrationCreep {
+    /// Whether anything creeps.
+    pub fn is_none(&self) -> bool {
+        self.camera == FrameSpec::default() && self.tool == FrameSpec::default()
+    }
+
+    /// The share of the creep done at `t_s`.
+    pub fn done_at(&self, t_s: f64) -> f64 {
+        1.0 - (-t_s.max(0.0) / self.time_constant_s).exp()
+    }
+
+    /// `start` moved by the share `done` of `creep` (component by component: both are small).
+    pub fn moved(start: &FrameSpec, creep: &FrameSpec, done: f64) -> FrameSpec {
+        FrameSpec {
+            xyz_mm: std::array::from_fn(|i| start.xyz_mm[i] + done * creep.xyz_mm[i]),
+            rotvec_deg: std::array::from_fn(|i| start.rotvec_deg[i] + done * creep.rotvec_deg[i]),
+        }
+    }
 }
 
 /// Largest stream delay the emulator takes, ms.
@@ -98,6 +144,8 @@ impl CellSpec {
         let frames = [
             ("camera_error", &self.camera_error),
             ("tool_error", &self.tool_error),
+            ("creep.camera", &self.creep.camera),
+            ("creep.tool", &self.creep.tool),
         ];
         for (name, f) in frames {
             if !f.xyz_mm.iter().chain(&f.rotvec_deg).all(|v| v.is_finite()) {
@@ -117,6 +165,10 @@ impl CellSpec {
             return bad(format!("jitter {} ms must be in [0, 10]", self.jitter_ms));
         }
         self.mechanics.check().map_err(CellError::Invalid)?;
+        let tc = self.creep.time_constant_s;
+        if !(tc.is_finite() && tc > 0.0) {
+            return bad(format!("creep time constant {tc} s must be > 0"));
+        }
         if let ArmSpec::DhError { mm, deg, .. } = self.arm
             && !(mm.is_finite()
                 && deg.is_finite()
@@ -180,6 +232,14 @@ impl CellSpec {
         }
         if self.tool_error != FrameSpec::default() {
             parts.push(format!("tool error {}", frame(&self.tool_error)));
+        }
+        if !self.creep.is_none() {
+            parts.push(format!(
+                "registration creep: camera {}, tool {} (time constant {} s)",
+                frame(&self.creep.camera),
+                frame(&self.creep.tool),
+                self.creep.time_constant_s
+            ));
         }
         if self.stream_delay_ms != 0.0 {
             parts.push(format!(

@@ -14,7 +14,7 @@ use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-pub use cell::{ArmSpec, CellError, CellSpec};
+pub use cell::{ArmSpec, CellError, CellSpec, RegistrationCreep};
 pub use frame::{healthy_samples, row_from_frame, sample_from_frame};
 pub use mechanics::{Mechanics, MechanicsSpec, Warmup};
 pub use program::{Program, ProgramError};
@@ -364,6 +364,9 @@ impl Emulator {
                 });
             }
         }
+        if !self.cfg.cell.creep.is_none() {
+            self.creep_registrations(t_pose);
+        }
         let body = self.tracker.measure(&flange, &mut self.rng);
         self.last_body = body;
         let optical = self.tracker.flange_in_base(&body);
@@ -388,6 +391,22 @@ impl Emulator {
             fault_deg,
             signals,
         }
+    }
+
+    /// The tracker's true registrations as they have crept by `t_s` (the believed ones stay).
+    fn creep_registrations(&mut self, t_s: f64) {
+        let cell = &self.cfg.cell;
+        let done = cell.creep.done_at(t_s);
+        let camera = cell::RegistrationCreep::moved(&cell.camera_error, &cell.creep.camera, done);
+        let tool = cell::RegistrationCreep::moved(&cell.tool_error, &cell.creep.tool, done);
+        let t = &mut self.tracker;
+        t.true_camera_from_base = t.camera_from_base;
+        t.true_flange_to_body = t.flange_to_body;
+        self.tracker = self
+            .tracker
+            .clone()
+            .with_misregistration(&camera)
+            .with_body_error(&tool);
     }
 
     /// What the controller reports at the joints' instant `t_s`, commanding `q_cmd`.

@@ -1,6 +1,6 @@
 //! Criterion benches of the parts of one residual-model engine step, to show where the
 //! step's time goes: the sample check, the chain's frames, the residual, the projections, the
-//! residual state's push (frames, projections, ring), the scores and features of a window, and
+//! residual state's push (frames, projections, ring; and with the nuisance tracked), the scores and features of a window, and
 //! the whole step (on a healthy arm, where the gate decides without the network) in the same
 //! run; and the whole step on a commissioned cell (an arm 2 mm off its table, a camera 6 ms
 //! late: the calibrated chain with its tilts, every pose paired with interpolated joints).
@@ -12,7 +12,7 @@ use std::sync::Arc;
 use criterion::{Criterion, criterion_group, criterion_main};
 use jointwatch::detect::engine::model::residual_features_of_z;
 use jointwatch::detect::engine::sample::check;
-use jointwatch::detect::engine::{DecisionConfig, ResidualState, RobotEngine};
+use jointwatch::detect::engine::{DecisionConfig, ResidualState, RobotEngine, nuisance};
 use jointwatch::detect::registry::load_model;
 use jointwatch::detect::residual::projector::Projector;
 use jointwatch::detect::residual::{NoiseModel, Projection, best_of, residual};
@@ -63,6 +63,18 @@ fn parts(c: &mut Criterion) {
     let mut state = ResidualState::new("ur10", 50, &noise, None).unwrap();
     c.bench_function("residual state push (frames, projections, ring)", |b| {
         b.iter(|| state.push(black_box(&ms[next()])).is_some())
+    });
+    // The same with the slow change that is not a fault tracked, as a commissioned cell
+    // has it: the sample's eleven nuisance directions taken in while healthy, the chain
+    // moved every 64 samples.
+    let mut tracked = ResidualState::new("ur10", 50, &noise, None).unwrap();
+    tracked.track_nuisance(nuisance::WINDOWS);
+    c.bench_function("residual state push, nuisance tracked", |b| {
+        b.iter(|| {
+            let pushed = tracked.push(black_box(&ms[next()])).is_some();
+            tracked.settle_nuisance(nuisance::NuisanceGate::Healthy);
+            pushed
+        })
     });
     let sums: Vec<Projection> = (0..N)
         .map(|i| {

@@ -108,6 +108,13 @@ impl Chain {
         }
     }
 
+    /// Puts the base frame and the tool frame (on the flange) where they are now (a
+    /// registration's creep tracked online); the links stay.
+    pub fn set_frames(&mut self, base: Pose, tool: Pose) {
+        self.base = base;
+        self.tool = Some(tool);
+    }
+
     /// All frames at `q`. A table with Hayati tilts takes its own copy of the chain, out of
     /// line, in which every link applies its tilt (an untilted link's is exactly the identity);
     /// a nominal one never meets the tilt at all.

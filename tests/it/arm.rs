@@ -2,7 +2,8 @@
 //! pick-and-place payload and grows as it warms, and its controller reports torques,
 //! temperatures and payload; `produce emulate --record` and `dataset` write them in the feed's
 //! signal columns, `produce live` reads them over RTDE (a signal the controller lacks named
-//! once and left out, or stood in for by the currents), and `sensor rtde` shows them.
+//! once and left out, or stood in for by the currents), and `sensor rtde` shows them; the
+//! daemon's engine tracks the growth and the registrations' creep instead of raising them.
 
 use std::process::Stdio;
 
@@ -481,6 +482,32 @@ fn commissioning_a_loaded_soft_arm_fits_its_compliance_and_quiets_it() {
     assert_eq!(scores["episodes"][0]["joint"].as_u64(), Some(2), "{scores}");
 }
 
+/// `commission` on `rec`, then `diagnose` of `run` with that baseline: its JSON lines and
+/// its summary's scores.
+fn commission_and_diagnose(
+    rec: &str,
+    run: &str,
+    baseline: &str,
+) -> (Vec<serde_json::Value>, serde_json::Value) {
+    ok(&jw(&["commission", rec, "-o", baseline], ""));
+    let out = jw(&["diagnose", run, "--baseline", baseline, "--json"], "");
+    let lines = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    (lines, summary(&out)["scores"].clone())
+}
+
+/// The times of the diagnosis's events of `kind` within `span` (s).
+fn events_in(lines: &[serde_json::Value], kind: &str, span: std::ops::Range<f64>) -> Vec<f64> {
+    lines
+        .iter()
+        .filter(|l| l["kind"] == kind)
+        .filter_map(|l| l["t_s"].as_f64())
+        .filter(|t| span.contains(t))
+        .collect()
+}
+
 /// The soft, loaded arm warming by 12 K from a cold commissioning (its time constant cut to
 /// 5 min so that a test sees it whole): the daemon's engine tracks the links' growth instead of
 /// raising it, and a 0.1 deg step on joint 3 late in the warm-up is raised on joint 3 and held
@@ -507,13 +534,7 @@ fn a_warming_arm_is_tracked_not_raised_and_a_long_step_is_held() {
         "1200",
         &["--fault", "joint=3,deg=0.1,at=900,until=1020"],
     );
-    ok(&jw(&["commission", &rec, "-o", &baseline], ""));
-    let out = jw(&["diagnose", &run, "--baseline", &baseline, "--json"], "");
-    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
-    let s = summary(&out)["scores"].clone();
+    let (lines, s) = commission_and_diagnose(&rec, &run, &baseline);
     // 20 minutes, 12 K of growth (0.3 mm and more at the tool): at most a couple of false events.
     assert!(s["false_raises"].as_u64().unwrap() <= 3, "{s}");
     let e = &s["episodes"][0];
@@ -523,19 +544,57 @@ fn a_warming_arm_is_tracked_not_raised_and_a_long_step_is_held() {
         "{s}"
     );
     // Raised once in the episode and held to its end.
-    let in_episode = |k: &str| {
-        lines
-            .iter()
-            .filter(|l| l["kind"] == k)
-            .filter_map(|l| l["t_s"].as_f64())
-            .filter(|t| (900.0..1021.0).contains(t))
-            .collect::<Vec<_>>()
-    };
+    let in_episode = |k: &str| events_in(&lines, k, 900.0..1021.0);
     assert_eq!(in_episode("raised").len(), 1, "{lines:?}");
     let cleared = in_episode("cleared");
     assert!(
         cleared.iter().all(|&t| t >= 1020.0),
         "cleared at {cleared:?} before the repair"
+    );
+}
+
+/// The camera's registration and the marker body's on the flange creeping (toward 0.35 mm
+/// and 0.016 deg, and 0.25 mm and 0.013 deg, with a 1 h time constant: about 0.4 mm an hour
+/// at the tool at first) after a commissioning without creep: the engine tracks the creep
+/// instead of raising it, and a 0.1 deg step on joint 2 late in the half-hour run is raised on
+/// joint 2, once, while it lasts.
+#[test]
+fn a_creeping_registration_is_tracked_not_raised_and_a_step_is_raised() {
+    let dir = TempDir::new("arm_creep");
+    let cell = Cell::new("arm_creep");
+    let (rec, run, baseline) = (
+        dir.file("comm.csv"),
+        dir.file("run.csv"),
+        dir.file("b.json"),
+    );
+    let base = ["--camera-error", "1,-2,1.5,0.05,-0.05,0.1"];
+    emulate_random(&cell, "arm6", &rec, "103", "120", &base);
+    let mut creeping = base.to_vec();
+    creeping.extend_from_slice(&[
+        "--camera-creep",
+        "0.25,-0.2,0.15,0.012,-0.01,0",
+        "--tool-creep",
+        "-0.15,0.15,0.12,0.01,0.008,0",
+        "--creep-time-constant-s",
+        "3600",
+        "--fault",
+        "joint=2,deg=0.1,at=1680,until=1740",
+    ]);
+    emulate_random(&cell, "arm6", &run, "204", "1800", &creeping);
+    let (lines, s) = commission_and_diagnose(&rec, &run, &baseline);
+    // Half an hour of creep, a few tenths of a millimetre at the tool by its end: at most one
+    // false event.
+    assert!(s["false_raises"].as_u64().unwrap() <= 1, "{s}");
+    let e = &s["episodes"][0];
+    assert_eq!(
+        (e["joint"].as_u64(), e["wrong_raises"].as_u64()),
+        (Some(2), Some(0)),
+        "{s}"
+    );
+    assert_eq!(
+        events_in(&lines, "raised", 1680.0..1741.0).len(),
+        1,
+        "{lines:?}"
     );
 }
 

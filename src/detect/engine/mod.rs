@@ -10,10 +10,10 @@
 
 pub mod align;
 pub mod decision;
-pub mod growth;
 pub mod liveness;
 pub mod messages;
 pub mod model;
+pub mod nuisance;
 pub mod refine;
 pub mod residual_state;
 pub mod sample;
@@ -160,9 +160,10 @@ impl RobotEngine {
         detector: Detector,
     ) -> Result<Self, EngineSetupError> {
         let mut window = model.new_state(baseline)?;
-        // A commissioned cell's links grow as the arm warms: tracked, not raised.
+        // A commissioned cell's links grow as the arm warms and its registrations creep:
+        // tracked, not raised.
         if let (Some(w), Some(_)) = (window.as_mut(), baseline) {
-            w.track_growth(growth::TIME_CONSTANT_SAMPLES);
+            w.track_nuisance(nuisance::WINDOWS);
         }
         if detector == Detector::Glrt && window.is_none() {
             return Err(EngineSetupError::NoReference(model.name.clone()));
@@ -231,10 +232,10 @@ impl RobotEngine {
         self.last_step.as_ref().map_or(Class::Healthy, |s| s.class)
     }
 
-    /// The links' growth tracked so far (a scale on every length; 0 as commissioned), where
-    /// a commissioned baseline is in use.
-    pub fn tracked_growth(&self) -> Option<f64> {
-        self.window.as_ref().and_then(|w| w.growth())
+    /// The slow change that is not a fault tracked so far (the links' growth, the
+    /// registrations' creep; zero as commissioned), where a commissioned baseline is in use.
+    pub fn tracked_nuisance(&self) -> Option<nuisance::Nuisance> {
+        self.window.as_ref().and_then(|w| w.nuisance())
     }
 
     /// The joint currently raised.
@@ -344,14 +345,14 @@ impl RobotEngine {
         let mut inf = self.model.infer(&m, self.window.as_mut())?;
         self.counts.inferences += 1;
         if let Some(w) = self.window.as_mut() {
-            // The growth follows the arm beside a raised fault, and waits while one is
-            // suspected ([`growth`]).
+            // The nuisance follows the arm beside a raised fault, and waits while one is
+            // suspected ([`nuisance`]).
             let gate = match (self.decider.raised(), inf.reference) {
-                (Some(j), _) => growth::GrowthGate::Raised(j.index()),
-                (None, Some(Class::Healthy)) => growth::GrowthGate::Healthy,
-                (None, _) => growth::GrowthGate::Hold,
+                (Some(j), _) => nuisance::NuisanceGate::Raised(j.index()),
+                (None, Some(Class::Healthy)) => nuisance::NuisanceGate::Healthy,
+                (None, _) => nuisance::NuisanceGate::Hold,
             };
-            w.settle_growth(gate);
+            w.settle_nuisance(gate);
         }
         // The network runs only when the decision needs it (gated: only past the threshold).
         let class = match self.detector {

@@ -2,18 +2,18 @@
 //! baseline corrections, its joints' compliances among them: each sample's joints are taken
 //! where they are under their load), the factored information matrix, and a ring of
 //! per-sample projections with
-//! their running sum over the window. Fixed size; the sum is recomputed from the ring every
+//! their running sum over the window, and the slow change that is not a fault, tracked. Fixed size; the sum is recomputed from the ring every
 //! window to keep rounding from drifting.
 
 use crate::detect::baseline::Baseline;
 use crate::detect::features::MAX_WINDOW;
-use crate::detect::residual::projector::{GrowthTerms, Projector};
+use crate::detect::residual::projector::Projector;
 use crate::detect::residual::{NoiseModel, Projection};
 use crate::kin::fk::Chain;
 use crate::kin::gravity::{deflected, gravity_torques};
-use crate::kin::{LinkMasses, ModelError, Payload, RobotModel};
+use crate::kin::{LinkMasses, ModelError, Payload, Pose, RobotModel};
 
-use super::growth::GrowthGate;
+use super::nuisance::{Nuisance, NuisanceGate, NuisanceSample, NuisanceTracker, Windows};
 use super::sample::Measurement;
 
 /// The state.
@@ -24,11 +24,13 @@ pub struct ResidualState {
     /// The commissioned joints' compliances (deg per kNm), and the masses whose weight loads
     /// them where a sample has no torques.
     compliance: Option<([f64; 6], LinkMasses)>,
-    /// The links' slow uniform growth (as the arm warms), tracked while healthy.
-    growth: Option<super::growth::GrowthTracker>,
-    /// The growth terms of the last sample pushed, until the decision on it says whether
-    /// they may be taken in.
-    pending_growth: Option<(GrowthTerms, Projection)>,
+    /// The commissioned base and tool frames, which the tracked creep moves from.
+    frames0: (Pose, Pose),
+    /// The slow change that is not a fault (the links' growth as the arm warms, the
+    /// registrations' creep), tracked while healthy.
+    nuisance: Option<NuisanceTracker>,
+    /// The last sample pushed, until the decision on it says what of it may be taken in.
+    pending: Option<NuisanceSample>,
     projector: Projector,
     window: usize,
     ring: [Projection; MAX_WINDOW],
@@ -78,8 +80,9 @@ impl ResidualState {
             .and_then(Projector::new)
             .ok_or(ResidualSetupError::Singular)?;
         Ok(ResidualState {
-            growth: None,
-            pending_growth: None,
+            frames0: (model.base_frame(), model.tool_frame()),
+            nuisance: None,
+            pending: None,
             compliance: model
                 .compliance_deg_per_knm
                 .map(|c| (c, LinkMasses::ur10())),
@@ -94,33 +97,29 @@ impl ResidualState {
         })
     }
 
-    /// Tracks the links' uniform growth from now on, over `time_constant_samples` samples
-    /// ([`super::growth`]).
-    pub fn track_growth(&mut self, time_constant_samples: f64) {
-        self.growth = Some(super::growth::GrowthTracker::new(time_constant_samples));
+    /// Tracks the slow change that is not a fault from now on, over `windows`
+    /// ([`super::nuisance`]).
+    pub fn track_nuisance(&mut self, windows: Windows) {
+        self.nuisance = Some(NuisanceTracker::new(windows));
     }
 
-    /// The growth tracked so far (a scale: 0 for the commissioned lengths), if tracked.
-    pub fn growth(&self) -> Option<f64> {
-        self.growth
-            .as_ref()
-            .map(super::growth::GrowthTracker::scale)
+    /// The nuisance tracked so far (zero for the cell as commissioned), if tracked.
+    pub fn nuisance(&self) -> Option<Nuisance> {
+        self.nuisance.as_ref().map(NuisanceTracker::nuisance)
     }
 
-    /// Takes the last sample's growth terms in as the decision on it allows
-    /// ([`GrowthGate`]); the chain follows the estimate.
+    /// Takes the last sample in as the decision on it allows ([`NuisanceGate`]); the chain
+    /// follows the estimate.
     #[inline]
-    pub fn settle_growth(&mut self, gate: GrowthGate) {
-        let (Some(g), Some((terms, p))) = (self.growth.as_mut(), self.pending_growth.take()) else {
+    pub fn settle_nuisance(&mut self, gate: NuisanceGate) {
+        let (Some(t), Some(sample)) = (self.nuisance.as_mut(), self.pending.take()) else {
             return;
         };
-        let taken = match gate {
-            GrowthGate::Healthy => terms.alone(),
-            GrowthGate::Raised(j) => terms.beside_joint(j, &p),
-            GrowthGate::Hold => return,
-        };
-        if let Some(k) = g.take(taken) {
-            self.chain.set_length_scale(1.0 + k);
+        if let Some(n) = t.take(&sample, gate, &self.projector) {
+            let (base0, tool0) = &self.frames0;
+            self.chain.set_length_scale(1.0 + n.growth);
+            self.chain
+                .set_frames(n.base_frame(base0), n.tool_frame(tool0));
         }
     }
 
@@ -187,11 +186,11 @@ impl ResidualState {
     pub fn push(&mut self, m: &Measurement) -> Option<(Projection, Option<Projection>)> {
         let q = self.where_joints_are(m)?;
         let frames = self.chain.frames(&q);
-        let p = if self.growth.is_some() {
-            let (p, g) = self
+        let p = if self.nuisance.is_some() {
+            let (p, w) = self
                 .projector
-                .project_growing(&frames, &m.position, &m.rotation);
-            self.pending_growth = Some((g, p));
+                .project_whitened(&frames, &m.position, &m.rotation);
+            self.pending = Some(NuisanceSample::new(&frames, p, w));
             p
         } else {
             self.projector.project(&frames, &m.position, &m.rotation)

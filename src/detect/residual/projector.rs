@@ -10,36 +10,15 @@ use nalgebra::{Matrix6, Rotation3, Vector3, Vector6};
 use super::{Projection, residual};
 use crate::kin::fk::ChainFrames;
 
-/// One sample's terms of a uniform growth of the links, with `g` the tool's motion per unit
-/// of scale (mm): the flange's position from the base, rotations unchanged.
+/// One sample in the projector's whitened coordinates: `U D^-1 r` of its residual and
+/// `U J_j` of each joint's column, so that any other direction `c` (mm, deg) whitened by
+/// [`Projector::whiten`] gives `c^T W r` and `c^T W J_j` as dot products.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct GrowthTerms {
-    /// `g^T W r`.
-    pub gr: f64,
-    /// `g^T W g`.
-    pub gg: f64,
-    /// `g^T W J_j` per joint (deg^-1).
-    pub ga: [f64; 6],
-}
-
-impl GrowthTerms {
-    /// The scale's least-squares terms `[g^T W r, g^T W g]`.
-    #[inline]
-    pub fn alone(&self) -> [f64; 2] {
-        [self.gr, self.gg]
-    }
-
-    /// The terms with joint `j`'s offset estimated beside the scale in this sample (`p` the
-    /// sample's projections): the scale's information orthogonal to joint `j`'s column, so
-    /// that an offset of that joint, whatever its size, moves the scale not at all.
-    #[inline]
-    pub fn beside_joint(&self, j: usize, p: &Projection) -> [f64; 2] {
-        if p.i[j] <= 0.0 {
-            return self.alone();
-        }
-        let k = self.ga[j] / p.i[j];
-        [self.gr - k * p.s[j], self.gg - k * self.ga[j]]
-    }
+pub struct Whitened {
+    /// `U D^-1 r`.
+    pub residual: [f64; 6],
+    /// `U J_j` per joint (`joints[j]`), per degree.
+    pub joints: [[f64; 6]; 6],
 }
 
 /// `U` with `U^T U = D W D`, row-major, zero below the diagonal.
@@ -61,7 +40,15 @@ impl Projector {
         })
     }
 
-    /// `U x` (`u` for the residual: it is not scaled, so `D` is undone on it).
+    /// `U D^-1 c` of a direction `c` (linear rows mm, angular rows deg per unit of whatever
+    /// moves along it): its dot product with [`Whitened::residual`] is `c^T W r`.
+    #[inline]
+    pub fn whiten(&self, c: &[f64; 6]) -> [f64; 6] {
+        let k_inv = 180.0 / std::f64::consts::PI;
+        self.mul(&[c[0] * k_inv, c[1] * k_inv, c[2] * k_inv, c[3], c[4], c[5]])
+    }
+
+    /// `U x`.
     #[inline(always)]
     fn mul(&self, x: &[f64; 6]) -> [f64; 6] {
         std::array::from_fn(|r| {
@@ -87,40 +74,28 @@ impl Projector {
         self.project_with::<false>(frames, position, rotation).0
     }
 
-    /// [`Self::project`], and the terms of a uniform growth of the links ([`GrowthTerms`]).
+    /// [`Self::project`], and the sample whitened ([`Whitened`]).
     #[inline]
-    pub fn project_growing(
+    pub fn project_whitened(
         &self,
         frames: &ChainFrames,
         position: &Vector3<f64>,
         rotation: &Rotation3<f64>,
-    ) -> (Projection, GrowthTerms) {
+    ) -> (Projection, Whitened) {
         self.project_with::<true>(frames, position, rotation)
     }
 
     #[inline(always)]
-    fn project_with<const GROWTH: bool>(
+    fn project_with<const WHITENED: bool>(
         &self,
         frames: &ChainFrames,
         position: &Vector3<f64>,
         rotation: &Rotation3<f64>,
-    ) -> (Projection, GrowthTerms) {
+    ) -> (Projection, Whitened) {
         let r = residual(position, rotation, &frames.tool);
         // U D^-1 r: the residual's linear rows are already mm, not mm/rad.
-        let k_inv = 180.0 / std::f64::consts::PI;
-        let rs = [r[0] * k_inv, r[1] * k_inv, r[2] * k_inv, r[3], r[4], r[5]];
-        let ur = self.mul(&rs);
-        let mut growth = GrowthTerms::default();
-        let ug = if GROWTH {
-            let g = frames.joint[6].translation.vector - frames.joint[0].translation.vector;
-            let ug = self.mul(&[g.x * k_inv, g.y * k_inv, g.z * k_inv, 0.0, 0.0, 0.0]);
-            let dot = |a: &[f64; 6], b: &[f64; 6]| (0..6).map(|i| a[i] * b[i]).sum::<f64>();
-            growth.gr = dot(&ug, &ur);
-            growth.gg = dot(&ug, &ug);
-            ug
-        } else {
-            [0.0; 6]
-        };
+        let ur = self.whiten(&[r[0], r[1], r[2], r[3], r[4], r[5]]);
+        let mut whitened = Whitened::default();
         // The geometric Jacobian's columns (as `jacobian_from_frames`): `z_j x (p - o_j)` over
         // `z_j`.
         let p_end = frames.tool.translation.vector;
@@ -148,13 +123,16 @@ impl Projector {
                 p.s[j] += v[j] * ur[row];
                 p.i[j] += v[j] * v[j];
             }
-            if GROWTH {
+            if WHITENED {
                 for j in 0..6 {
-                    growth.ga[j] += v[j] * ug[row];
+                    whitened.joints[j][row] = v[j];
                 }
             }
         }
-        (p, growth)
+        if WHITENED {
+            whitened.residual = ur;
+        }
+        (p, whitened)
     }
 }
 
@@ -201,40 +179,37 @@ mod tests {
     }
 
     #[test]
-    fn the_growth_beside_a_joint_ignores_that_joints_offset() {
+    fn the_whitened_sample_gives_the_projections_and_any_directions_terms() {
         let m = RobotModel::ur10();
-        let w = NoiseModel::isotropic(0.2, 0.05).information().unwrap();
+        let mut noise = NoiseModel::isotropic(0.2, 0.05);
+        noise.covariance[0][2] = 0.01;
+        noise.covariance[2][0] = 0.01;
+        let w = noise.information().unwrap();
         let projector = Projector::new(&w).unwrap();
         let q = [10.0, -100.0, 80.0, -60.0, 70.0, 20.0];
-        let mut grown = m.clone();
-        let scale = 3e-4;
-        for j in &mut grown.joints {
-            j.a_mm *= 1.0 + scale;
-            j.d_mm *= 1.0 + scale;
-        }
-        for joint in 0..6 {
-            let mut qt = q;
-            qt[joint] += 0.1;
-            let truth = grown.fk(&qt);
-            let (p, g) = projector.project_growing(
-                &m.frames(&q),
-                &truth.translation.vector,
-                &truth.rotation,
-            );
-            // Beside its joint, the scale's step is the growth (to the first order of the
-            // two); taken alone, an offset of joint 2 or 3 (which moves the tool partly along
-            // its reach) biases it.
-            let [gr, gg] = g.beside_joint(joint, &p);
+        let mut qt = q;
+        qt[2] += 0.1;
+        let truth = m.fk(&qt);
+        let frames = m.frames(&q);
+        let (pos, rot) = (truth.translation.vector, truth.rotation);
+        let (p, wh) = projector.project_whitened(&frames, &pos, &rot);
+        assert_eq!(p, projector.project(&frames, &pos, &rot));
+        let dot = |a: &[f64; 6], b: &[f64; 6]| (0..6).map(|i| a[i] * b[i]).sum::<f64>();
+        // A direction (mm, deg) against the textbook c^T W r.
+        let c = [0.3, -1.0, 0.7, 0.02, 0.0, -0.01];
+        let r = residual(&pos, &rot, &frames.tool);
+        let cv = nalgebra::Vector6::from_column_slice(&c);
+        let want = (cv.transpose() * w * r)[0];
+        let got = dot(&projector.whiten(&c), &wh.residual);
+        assert!(
+            (got - want).abs() < 1e-9 * want.abs().max(1.0),
+            "{got} {want}"
+        );
+        for j in 0..6 {
             assert!(
-                (gr / gg - scale).abs() < 0.03 * scale,
-                "joint {}: {}",
-                joint + 1,
-                gr / gg
+                (dot(&wh.joints[j], &wh.residual) - p.s[j]).abs() < 1e-9 * p.s[j].abs().max(1.0)
             );
-            let [ar, ag] = g.alone();
-            if joint == 1 || joint == 2 {
-                assert!((ar / ag - scale).abs() > 0.3 * scale, "joint {}", joint + 1);
-            }
+            assert!((dot(&wh.joints[j], &wh.joints[j]) - p.i[j]).abs() < 1e-9 * p.i[j]);
         }
     }
 }

@@ -361,7 +361,7 @@ pub fn run_cell(
         },
         &mut |t_s, eng| {
             let truth = warm.rise_at(t_s) * warm.growth_per_k;
-            let tracked = eng[0].tracked_growth().unwrap_or(f64::NAN);
+            let tracked = eng[0].tracked_nuisance().map_or(f64::NAN, |n| n.growth);
             growth_ppm.push((t_s / 60.0, 1e6 * truth, 1e6 * tracked));
         },
     );

@@ -8,8 +8,8 @@
 //!
 //! Each sample gives the whitened least-squares terms of the eleven parameters from its
 //! residual against the chain as it is now tracked; the terms are averaged over exponential
-//! windows by their information, and the chain is moved to the estimate every
-//! [`UPDATE_EVERY`] samples. The growth, which a warm-up drives in tens of minutes, has a
+//! windows by their information, and the chain is moved to the estimate every 64 samples. It
+//! sees one sample in [`TAKE_EVERY`]. The growth, which a warm-up drives in tens of minutes, has a
 //! window of a minute; the creep, which takes hours, one of five minutes, so that its ten
 //! parameters do not chase what a warm-up's change and the noise leave in the residual of a
 //! minute (with one minute for all eleven, a soft, loaded, warming arm with geometric errors
@@ -33,7 +33,8 @@ use crate::detect::residual::projector::{Projector, Whitened};
 use crate::kin::Pose;
 use crate::kin::fk::ChainFrames;
 
-/// The windows the tracker averages over, samples.
+/// The windows the tracker averages over, in samples of the stream (of which it takes every
+/// [`TAKE_EVERY`]-th).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Windows {
     /// The growth's.
@@ -50,8 +51,12 @@ pub const WINDOWS: Windows = Windows {
     growth: 15_000.0,
     creep: 75_000.0,
 };
-/// Samples between two updates of the chain.
-pub const UPDATE_EVERY: u32 = 64;
+/// The tracker sees every this many samples of the stream: its windows are minutes, so an
+/// eighth of their samples still determines it to a few micrometres at the tool (at a few
+/// tenths of a millimetre of noise), at an eighth of the cost per sample.
+pub const TAKE_EVERY: u32 = 8;
+/// Samples the tracker takes between two updates of the chain (every 64 of the stream).
+pub const UPDATE_EVERY: u32 = 8;
 /// The number of parameters.
 pub const PARAMETERS: usize = 11;
 
@@ -222,7 +227,8 @@ pub struct NuisanceTracker {
 impl NuisanceTracker {
     /// A tracker averaging over about `windows` samples.
     pub fn new(windows: Windows) -> Self {
-        let keep = |n: f64| 1.0 - 1.0 / n.max(1.0);
+        let every = f64::from(TAKE_EVERY);
+        let keep = |n: f64| 1.0 - 1.0 / (n / every).max(1.0);
         NuisanceTracker {
             theta: SVector::zeros(),
             growth_eta: 0.0,
@@ -230,7 +236,7 @@ impl NuisanceTracker {
             creep_eta: SVector::zeros(),
             creep_info: SMatrix::zeros(),
             keep: (keep(windows.growth), keep(windows.creep)),
-            creep_settle: (windows.creep / 5.0).clamp(1.0, f64::from(u32::MAX)) as u32,
+            creep_settle: (windows.creep / 5.0 / every).clamp(1.0, f64::from(u32::MAX)) as u32,
             taken: 0,
             since_update: 0,
         }

@@ -13,7 +13,9 @@ use crate::kin::fk::Chain;
 use crate::kin::gravity::{deflected, gravity_torques};
 use crate::kin::{LinkMasses, ModelError, Payload, Pose, RobotModel};
 
-use super::nuisance::{Nuisance, NuisanceGate, NuisanceSample, NuisanceTracker, Windows};
+use super::nuisance::{
+    Nuisance, NuisanceGate, NuisanceSample, NuisanceTracker, TAKE_EVERY, Windows,
+};
 use super::sample::Measurement;
 
 /// The state.
@@ -29,8 +31,10 @@ pub struct ResidualState {
     /// The slow change that is not a fault (the links' growth as the arm warms, the
     /// registrations' creep), tracked while healthy.
     nuisance: Option<NuisanceTracker>,
-    /// The last sample pushed, until the decision on it says what of it may be taken in.
+    /// The last sample pushed, until the decision on it says what of it may be taken in, and
+    /// the samples until the next one the tracker sees ([`TAKE_EVERY`]).
     pending: Option<NuisanceSample>,
+    until_nuisance: u32,
     projector: Projector,
     window: usize,
     ring: [Projection; MAX_WINDOW],
@@ -83,6 +87,7 @@ impl ResidualState {
             frames0: (model.base_frame(), model.tool_frame()),
             nuisance: None,
             pending: None,
+            until_nuisance: 0,
             compliance: model
                 .compliance_deg_per_knm
                 .map(|c| (c, LinkMasses::ur10())),
@@ -186,7 +191,9 @@ impl ResidualState {
     pub fn push(&mut self, m: &Measurement) -> Option<(Projection, Option<Projection>)> {
         let q = self.where_joints_are(m)?;
         let frames = self.chain.frames(&q);
-        let p = if self.nuisance.is_some() {
+        self.until_nuisance = self.until_nuisance.saturating_sub(1);
+        let p = if self.nuisance.is_some() && self.until_nuisance == 0 {
+            self.until_nuisance = TAKE_EVERY;
             let (p, w) = self
                 .projector
                 .project_whitened(&frames, &m.position, &m.rotation);

@@ -54,7 +54,7 @@ pub struct ShiftArgs {
     #[arg(long, default_value_t = 48)]
     episodes: usize,
     /// Only these cells, comma-separated (default: all): rigid, compliance, payload, warm-up,
-    /// stiffer, softer, stiffer-factory, softer-combined.
+    /// stiffer, softer, stiffer-factory, softer-combined, softer-creep.
     #[arg(long, value_delimiter = ',')]
     cells: Vec<String>,
     /// Model (a residual-window model).

@@ -1,14 +1,15 @@
 //! The cells of `study shift`: a rigid reference, each effect of a real arm alone (its joints'
 //! compliance, the pick-and-place payload, the warm-up), and all of them together on stiffer
-//! and softer joints, on a factory-calibrated arm and with the errors commissioning already
-//! handles.
+//! and softer joints, on a factory-calibrated arm, with the errors commissioning already
+//! handles, and with registrations that creep through the shift.
 
 use crate::detect::calib::ur_calibration::UrCalibration;
+use crate::kin::FrameSpec;
 use crate::kin::RobotModel;
 use crate::kin::gravity::Payload;
 use crate::offline::study::mismatch::{ANISOTROPIC, Condition, ISOTROPIC, misregistration};
 use crate::rig::emulator::mechanics::{MechanicsSpec, Warmup};
-use crate::rig::emulator::{ArmSpec, CellSpec};
+use crate::rig::emulator::{ArmSpec, CellSpec, RegistrationCreep};
 
 /// The factory calibration of the "factory" cells' arm (made-up deltas of a real arm's size).
 const FACTORY_CALIBRATION: &str = include_str!("ur10_factory_calibration.conf");
@@ -129,5 +130,33 @@ pub fn cells() -> Vec<ShiftCell> {
                 ..cell(all(SOFTER))
             },
         },
+        ShiftCell {
+            name: "softer-creep",
+            description: "the softer cell whose registrations creep through the shift (time constant 2 h): the camera's by 0.3 mm and 0.016 deg, the marker body's by 0.1 mm and 0.019 deg, neither about its own z axis",
+            optical: iso,
+            cell: CellSpec {
+                creep: creep(),
+                ..cell(all(SOFTER))
+            },
+        },
     ]
+}
+
+/// The registrations' creep of the "creep" cell: no published figures; a camera mount
+/// settling and a marker plate working loose by a few tenths of a millimetre. Neither turns
+/// about its own z axis: the camera's turn about the base's vertical is a change of joint 1's
+/// zero, the body's about the flange axis one of joint 6's, to every measurement, and is
+/// raised as such (the cell is to be registered again).
+fn creep() -> RegistrationCreep {
+    RegistrationCreep {
+        camera: FrameSpec {
+            xyz_mm: [0.2, -0.15, 0.15],
+            rotvec_deg: [0.012, -0.01, 0.0],
+        },
+        tool: FrameSpec {
+            xyz_mm: [0.06, 0.05, -0.06],
+            rotvec_deg: [-0.015, 0.012, 0.0],
+        },
+        time_constant_s: 7200.0,
+    }
 }

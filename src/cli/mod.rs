@@ -130,10 +130,24 @@ pub fn run() -> ExitCode {
     match result {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("jointwatch: error: {e:#}");
+            eprintln!("jointwatch: error: {}", message(&e));
             ExitCode::from(2)
         }
     }
+}
+
+/// The error and its causes, `: `-separated, each cause left out where the message before it
+/// already ends with it (the library's errors name their cause in their own message).
+fn message(e: &anyhow::Error) -> String {
+    let mut out = e.to_string();
+    for cause in e.chain().skip(1) {
+        let text = cause.to_string();
+        if !out.ends_with(&text) {
+            out.push_str(": ");
+            out.push_str(&text);
+        }
+    }
+    out
 }
 
 /// Logs go through tracing: to the systemd journal (with fields) when the process runs under
@@ -363,4 +377,21 @@ pub(crate) fn parse_list(s: &str, flag: &str) -> anyhow::Result<Vec<f64>> {
             _ => anyhow::bail!("{flag}: '{p}' is not a finite number"),
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::message;
+
+    #[test]
+    fn a_cause_the_message_already_names_is_not_repeated() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let e = anyhow::Error::new(jointwatch::feed::FeedError::Open {
+            path: "run.csv".into(),
+            source: io,
+        });
+        assert_eq!(message(&e), "cannot open feed run.csv: no such file");
+        let e = anyhow::anyhow!("inner").context("outer");
+        assert_eq!(message(&e), "outer: inner");
+    }
 }

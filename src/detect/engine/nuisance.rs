@@ -6,16 +6,16 @@
 //! out: the base's is exactly joint 1's zero, the body's about the flange axis exactly
 //! joint 6's, so no motion tells them apart and neither may be taken as creep.
 //!
-//! Each sample gives the whitened least-squares terms of the eleven parameters from its
-//! residual against the chain as it is now tracked; the terms are averaged over exponential
-//! windows by their information, and the chain is moved to the estimate every 64 samples. It
-//! sees one sample in [`TAKE_EVERY`]. The growth, which a warm-up drives in tens of minutes, has a
-//! window of a minute; the creep, which takes hours, one of five minutes, so that its ten
-//! parameters do not chase what a warm-up's change and the noise leave in the residual of a
-//! minute (with one minute for all eleven, a soft, loaded, warming arm with geometric errors
-//! raised two or three more false events in 8 h than with the growth alone). Each of the
-//! two is solved with the other held at its current value (the residual is always against
-//! both, so the pair settles on the joint solution). A small prior holds the estimate where it
+//! Each sample the tracker sees (one in [`TAKE_EVERY`]) gives the whitened least-squares
+//! terms of the eleven parameters from its residual against the chain as now tracked; the
+//! terms are averaged over exponential windows by their information, and the chain is moved
+//! to the estimate every 64 samples. The growth, which a warm-up drives in tens of minutes,
+//! has a window of a minute; the creep, which takes hours, one of five minutes, and it waits
+//! a fifth of that before it first moves the chain, so that its ten parameters chase neither
+//! what a warm-up's change leaves in a minute's residual nor the commissioned residual of the
+//! few poses of the first seconds (`docs/commissioning.md` has what each cost). Each of the
+//! two is solved with the other held at its current value; the residual is always against
+//! both, so the pair settles on the joint solution. A small prior holds the estimate where it
 //! is along directions the recent motion does not excite (a tool that keeps its orientation
 //! cannot tell the camera's translation from its own). Fixed size, no allocation.
 //!

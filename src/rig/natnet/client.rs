@@ -6,8 +6,10 @@
 //!
 //! Streaming is non-blocking into one fixed datagram buffer: no allocation per packet. Bad
 //! datagrams are counted by [`FrameError`] kind, frames older than the last one (UDP may
-//! reorder) as out of order, and neither yields a frame. A frame whose params say the models
-//! changed makes the client ask for the definitions again.
+//! reorder) as out of order, and neither yields a frame, unless the numbers have started
+//! again (a restarted Motive: far behind, or a run of frames behind that follow each other),
+//! which is logged, counted and followed. A frame whose params say the models changed makes
+//! the client ask for the definitions again.
 
 use std::io::ErrorKind;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
@@ -25,6 +27,12 @@ use super::packet::{
 
 /// A unicast client's keep-alive period, ns.
 pub const KEEPALIVE_NS: u64 = 1_000_000_000;
+/// A frame this many numbers behind the last is the server's stream starting again (Motive
+/// restarted: its numbers start low), at once.
+pub const RESTART_JUMP: i64 = 10_000;
+/// Or this many frames in a row behind the last, each after the one before: a stream that
+/// started again not long before the last frame's number.
+pub const RESTART_RUN: u32 = 8;
 
 /// Which rigid body to follow.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -162,6 +170,10 @@ pub struct NatNetCounts {
     pub other: u64,
     /// Model definitions received.
     pub model_defs: u64,
+    /// Times the frame numbers started again (the server restarted; [`RESTART_JUMP`],
+    /// [`RESTART_RUN`]). Not a bucket of datagrams: the frame that shows it is counted as any
+    /// other, and the run before it as out of order.
+    pub restarts: u64,
 }
 
 /// A connected NatNet client.
@@ -177,6 +189,8 @@ pub struct NatNetClient {
     buf: Box<[u8; MAX_DATAGRAM]>,
     counts: NatNetCounts,
     last_frame: Option<i32>,
+    /// The last frame behind `last_frame`, and how many in a row came so.
+    behind: Option<(i32, u32)>,
     last_keepalive_ns: u64,
 }
 
@@ -232,6 +246,7 @@ impl NatNetClient {
             buf: Box::new([0; MAX_DATAGRAM]),
             counts: NatNetCounts::default(),
             last_frame: None,
+            behind: None,
             last_keepalive_ns: monotonic_ns(),
         };
         // The hello OptiTrack's client sends: "Ping", padded, with the version it speaks.
@@ -421,11 +436,15 @@ impl NatNetClient {
         match id {
             msg::FRAMEOFDATA => match decode_frame(payload, self.version, self.body_id) {
                 Ok(f) => {
-                    if self.last_frame.is_some_and(|last| f.frame_number <= last) {
+                    if let Some(last) = self.last_frame
+                        && f.frame_number <= last
+                        && !self.started_again(f.frame_number, last)
+                    {
                         self.counts.out_of_order += 1;
                         return false;
                     }
                     self.last_frame = Some(f.frame_number);
+                    self.behind = None;
                     if f.params & PARAM_MODELS_CHANGED != 0 {
                         let _ = self
                             .command
@@ -465,6 +484,26 @@ impl NatNetClient {
                 false
             }
         }
+    }
+
+    /// Whether frame `n`, at or before the `last` one, is the server's stream starting again:
+    /// far behind it, or the [`RESTART_RUN`]-th in a row behind it, each after the one before
+    /// (a late or repeated datagram is neither).
+    fn started_again(&mut self, n: i32, last: i32) -> bool {
+        let run = match self.behind {
+            Some((prev, run)) if n > prev => run + 1,
+            _ => 1,
+        };
+        self.behind = Some((n, run));
+        if i64::from(last) - i64::from(n) <= RESTART_JUMP && run < RESTART_RUN {
+            return false;
+        }
+        self.counts.restarts += 1;
+        tracing::warn!(
+            server = %self.server,
+            "NatNet frame numbers started again at {n} after {last}: the server restarted; following the new numbers"
+        );
+        true
     }
 
     fn count_error(&mut self, e: FrameError) {

@@ -219,7 +219,9 @@ impl NatNetServer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rig::natnet::client::{BodySelector, NatNetClient, NatNetError, NatNetOptions};
+    use crate::rig::natnet::client::{
+        BodySelector, NatNetClient, NatNetError, NatNetOptions, RESTART_RUN,
+    };
     use std::time::Duration;
 
     fn serve(version: Version) -> NatNetServer {
@@ -274,15 +276,8 @@ mod tests {
             let mut got = Vec::new();
             for k in 0..20 {
                 server.send(&FrameOut {
-                    frame_number: k,
-                    body_id: 7,
                     tracking_valid: k != 5,
-                    position: [k as f32, 1.0, 2.0],
-                    orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
-                    markers: [[0.0; 3]; 3],
-                    mean_error: 0.0,
-                    timestamp_s: k as f64 / 250.0,
-                    ticks: [ticks_at(k as f64 / 250.0); 3],
+                    ..frame(k)
                 });
                 while got.len() <= k as usize {
                     c.poll(|f, _| got.push(*f));
@@ -296,6 +291,71 @@ mod tests {
             );
             assert_eq!(c.counts().untracked, 1);
         }
+    }
+
+    fn frame(k: i32) -> FrameOut {
+        FrameOut {
+            frame_number: k,
+            body_id: 7,
+            tracking_valid: true,
+            position: [k as f32, 1.0, 2.0],
+            orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
+            markers: [[0.0; 3]; 3],
+            mean_error: 0.0,
+            timestamp_s: k as f64 / 250.0,
+            ticks: [ticks_at(k as f64 / 250.0); 3],
+        }
+    }
+
+    /// Sends `frames` and polls the client until every one of them is counted somewhere.
+    fn stream(server: &mut NatNetServer, c: &mut NatNetClient, frames: &[i32]) -> Vec<i32> {
+        let mut got = Vec::new();
+        for &k in frames {
+            let before = c.counts().datagrams;
+            server.send(&frame(k));
+            while c.counts().datagrams == before {
+                c.poll(|f, _| got.push(f.frame_number));
+            }
+        }
+        got
+    }
+
+    #[test]
+    fn a_server_restarted_on_its_port_is_followed_and_a_late_frame_is_not_a_restart() {
+        let v = Version { major: 4, minor: 1 };
+        let mut server = serve(v);
+        let addr = server.local_addr().unwrap();
+        let o = options(&server, BodySelector::Id(7));
+        let mut c = connect(&mut server, &o).unwrap();
+        // A late datagram and a repeated one: out of order, no restart.
+        let got = stream(&mut server, &mut c, &[100, 101, 103, 102, 103, 104]);
+        assert_eq!(got, [100, 101, 103, 104]);
+        assert_eq!((c.counts().out_of_order, c.counts().restarts), (2, 0));
+        // Motive restarted on the same port after a few seconds of streaming: numbers from 0,
+        // behind the last by less than a jump. The client's keepalive makes it known again.
+        drop(server);
+        let mut server = NatNetServer::bind(NatNetServe {
+            command: addr,
+            multicast: None,
+            version: v,
+            body: ("tool".into(), 7),
+        })
+        .unwrap();
+        while server.clients() == 0 {
+            c.poll(|_, _| {});
+            server.poll_commands(jointwatch_ipc::time::monotonic_ns());
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let restarted: Vec<i32> = (0..20).collect();
+        let got = stream(&mut server, &mut c, &restarted);
+        let run = RESTART_RUN as i32;
+        assert_eq!(got, (run - 1..20).collect::<Vec<_>>());
+        assert_eq!(c.counts().restarts, 1);
+        assert_eq!(c.counts().out_of_order, 2 + u64::from(RESTART_RUN) - 1);
+        // Long streaming before it: the first frame far behind starts again at once.
+        stream(&mut server, &mut c, &[50_000]);
+        let got = stream(&mut server, &mut c, &[0, 1]);
+        assert_eq!((got, c.counts().restarts), (vec![0, 1], 2));
     }
 
     #[test]

@@ -215,7 +215,7 @@ fn report(s: &LiveSummary, json: bool) -> Result<ExitCode> {
     }
     eprintln!(
         "live: {} samples for {} in {:.2} s ({} untracked, {} without joints, {} arm not running); \
-         NatNet {} frames, {} out of order, {} restarts, {} truncated, {} bad counts, {} other; \
+         NatNet {} frames, {} out of order, {} restarts, {} foreign, {} truncated, {} bad counts, {} other; \
          RTDE {} packages, {} reconnects; clocks: Motive {:+.1} ppm, controller {:+.1} ppm; \
          added latency median {:.0} us, p99 {:.0} us, max {:.0} us; WT61CL {} frames ({} bad), \
          {} samples oriented by it, {} with its attitude stale; final count {}",
@@ -228,6 +228,7 @@ fn report(s: &LiveSummary, json: bool) -> Result<ExitCode> {
         s.natnet.frames,
         s.natnet.out_of_order,
         s.natnet.restarts,
+        s.natnet.foreign,
         s.natnet.truncated,
         s.natnet.bad_count,
         s.natnet.other,

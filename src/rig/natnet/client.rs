@@ -4,7 +4,9 @@
 //! alive every [`KEEPALIVE_NS`]) or from the multicast group on the data port, on an interface
 //! of choice. Each frame is stamped with the CLOCK_MONOTONIC time of its arrival.
 //!
-//! Streaming is non-blocking into one fixed datagram buffer: no allocation per packet. Bad
+//! Only the server is listened to: a datagram from another source is counted foreign and
+//! dropped unread. Streaming is non-blocking into one fixed datagram buffer: no allocation
+//! per packet. Bad
 //! datagrams are counted by [`FrameError`] kind, frames older than the last one (UDP may
 //! reorder) as out of order, and neither yields a frame, unless the numbers have started
 //! again (a restarted Motive: far behind, or a run of frames behind that follow each other),
@@ -170,6 +172,9 @@ pub struct NatNetCounts {
     pub other: u64,
     /// Model definitions received.
     pub model_defs: u64,
+    /// Datagrams from anyone but the server (its host, from its command or data port on
+    /// unicast; its host on multicast), dropped unread.
+    pub foreign: u64,
     /// Times the frame numbers started again (the server restarted; [`RESTART_JUMP`],
     /// [`RESTART_RUN`]). Not a bucket of datagrams: the frame that shows it is counted as any
     /// other, and the run before it as out of order.
@@ -335,6 +340,10 @@ impl NatNetClient {
                 next_send = Instant::now() + Duration::from_millis(500);
             }
             match self.command.recv_from(&mut self.buf[..]) {
+                Ok((_, from)) if !self.is_the_servers(from, false) => {
+                    self.foreign(from);
+                    continue;
+                }
                 Ok((n, _)) => {
                     if let Ok((got, p)) = split(&self.buf[..n])
                         && got == want
@@ -408,8 +417,8 @@ impl NatNetClient {
                     self.data.as_ref()
                 };
                 let Some(sock) = sock else { break };
-                let n = match sock.recv_from(&mut self.buf[..]) {
-                    Ok((n, _)) => n,
+                let (n, from) = match sock.recv_from(&mut self.buf[..]) {
+                    Ok(x) => x,
                     Err(e) if e.kind() == ErrorKind::WouldBlock => break,
                     Err(e) if e.kind() == ErrorKind::Interrupted => continue,
                     // ICMP port unreachable from an earlier send: the server is not up yet.
@@ -418,6 +427,10 @@ impl NatNetClient {
                 let t_ns = monotonic_ns();
                 self.counts.datagrams += 1;
                 self.counts.bytes += n as u64;
+                if !self.is_the_servers(from, which == 1) {
+                    self.foreign(from);
+                    continue;
+                }
                 handed += self.take(n, t_ns, &mut on_frame) as usize;
             }
         }
@@ -483,6 +496,26 @@ impl NatNetClient {
                 self.counts.other += 1;
                 false
             }
+        }
+    }
+
+    /// Whether a datagram from `from` is the server's: on unicast its address, or its host's
+    /// data port; on the multicast group (`multicast`), its host.
+    fn is_the_servers(&self, from: SocketAddr, multicast: bool) -> bool {
+        let host = from.ip() == self.server_addr.ip();
+        host && (multicast
+            || from.port() == self.server_addr.port()
+            || from.port() == self.info.data_port)
+    }
+
+    /// Counts a datagram that is not the server's; the first is logged with its source.
+    fn foreign(&mut self, from: SocketAddr) {
+        self.counts.foreign += 1;
+        if self.counts.foreign == 1 {
+            tracing::warn!(
+                server = %self.server,
+                "NatNet datagram from {from}, not the server: dropped (each such is counted as foreign)"
+            );
         }
     }
 

@@ -359,6 +359,38 @@ mod tests {
     }
 
     #[test]
+    fn datagrams_from_anyone_but_the_server_are_counted_foreign_and_change_nothing() {
+        let v = Version { major: 4, minor: 1 };
+        let mut server = serve(v);
+        let o = options(&server, BodySelector::Id(7));
+        let mut c = connect(&mut server, &o).unwrap();
+        stream(&mut server, &mut c, &[100, 101]);
+        // Another local sender, on its own port, aims at the client's port: a frame numbered
+        // i32::MAX (it would blind the client), poses, and model definitions that move the
+        // client to another body.
+        let client = server.clients[0].0;
+        let spoofer = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut buf = Vec::new();
+        for k in [i32::MAX, 102, 103] {
+            encode_frame(&frame(k), "tool", v, &mut buf);
+            spoofer.send_to(&buf, client).unwrap();
+        }
+        let defs = encode_model_def("other", 9, &[[0.0; 3]; 3], v);
+        spoofer
+            .send_to(&datagram(msg::MODELDEF, &defs), client)
+            .unwrap();
+        while c.counts().datagrams < 6 {
+            c.poll(|_, _| panic!("a spoofed frame was handed out"));
+        }
+        assert_eq!(c.counts().foreign, 4);
+        // The server's frames still flow, on the same body, numbered on.
+        let got = stream(&mut server, &mut c, &[102, 103, 104]);
+        assert_eq!((got, c.body_id()), (vec![102, 103, 104], 7));
+        let n = c.counts();
+        assert_eq!((n.out_of_order, n.model_defs, n.frames), (0, 1, 5));
+    }
+
+    #[test]
     fn a_body_that_is_not_streamed_is_an_error_listing_those_that_are() {
         let mut server = serve(Version { major: 4, minor: 1 });
         let o = options(&server, BodySelector::Id(3));

@@ -1,7 +1,7 @@
 //! The flags that make the emulated rig any real cell: the arm's own kinematics, camera and
-//! tool misregistration (and its creep), a stream delay, lost frames and time-stamp jitter, and the arm's
-//! mechanics (compliant joints, a payload program, a warm-up, the controller's signals).
-//! Shared by `produce emulate` and `dataset --program`.
+//! tool misregistration (and its creep), a stream delay, lost frames and time-stamp jitter,
+//! and the arm's mechanics (compliant joints, a payload program, a warm-up, the controller's
+//! signals). Shared by `produce emulate` and `dataset --program`.
 
 use anyhow::{Result, bail};
 use clap::Args;

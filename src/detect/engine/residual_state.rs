@@ -1,9 +1,9 @@
 //! Per-robot state of the residual-window model: the kinematic model (with the cell's
 //! baseline corrections, its joints' compliances among them: each sample's joints are taken
 //! where they are under their load), the factored information matrix, and a ring of
-//! per-sample projections with
-//! their running sum over the window, and the slow change that is not a fault, tracked. Fixed size; the sum is recomputed from the ring every
-//! window to keep rounding from drifting.
+//! per-sample projections with their running sum over the window, and the slow change that
+//! is not a fault, tracked. Fixed size; the sum is recomputed from the ring every window to
+//! keep rounding from drifting.
 
 use crate::detect::baseline::Baseline;
 use crate::detect::features::MAX_WINDOW;

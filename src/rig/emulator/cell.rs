@@ -1,8 +1,9 @@
 //! How an emulated cell departs from the nominal one its producer believes in: the arm's own
 //! kinematics (a seeded DH error or a calibrated model file as the "true" arm), the camera's
-//! and the marker body's misregistration (and its slow creep), a delay between the pose and the joint streams,
-//! frames the camera loses and jitter on the time stamps, and the arm's mechanics (a compliant,
-//! loaded, warming arm: [`super::mechanics`]). The default is the nominal cell.
+//! and the marker body's misregistration (and its slow creep), a delay between the pose and
+//! the joint streams, frames the camera loses and jitter on the time stamps, and the arm's
+//! mechanics (a compliant, loaded, warming arm: [`super::mechanics`]). The default is the
+//! nominal cell.
 
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};

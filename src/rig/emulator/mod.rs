@@ -399,9 +399,7 @@ impl Emulator {
         let done = cell.creep.done_at(t_s);
         let camera = cell::RegistrationCreep::moved(&cell.camera_error, &cell.creep.camera, done);
         let tool = cell::RegistrationCreep::moved(&cell.tool_error, &cell.creep.tool, done);
-        let t = &mut self.tracker;
-        t.true_camera_from_base = t.camera_from_base;
-        t.true_flange_to_body = t.flange_to_body;
+        // Each sets its true frame from the believed one, so nothing accumulates.
         self.tracker = self
             .tracker
             .clone()

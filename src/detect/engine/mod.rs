@@ -4,9 +4,10 @@
 //!
 //! [`RobotEngine`] runs the step and holds its named parts: the sample check ([`sample`]), the
 //! sequence and its losses ([`sequence`]), whether the producer is heard ([`liveness`]), the
-//! pose-joint pairing ([`align`]), the residual window ([`residual_state`]), the model
-//! ([`model`]), debounce and hysteresis ([`decision`]), the refined offset of a raised fault
-//! ([`refine`]) and the numbered messages out ([`messages`]).
+//! pose-joint pairing ([`align`]), the residual window ([`residual_state`]) with the slow
+//! change tracked beside it ([`nuisance`], and what the temperatures say of it: [`thermal`]),
+//! the model ([`model`]), debounce and hysteresis ([`decision`]), the refined offset of a
+//! raised fault ([`refine`]) and the numbered messages out ([`messages`]).
 
 pub mod align;
 pub mod decision;
@@ -18,6 +19,7 @@ pub mod refine;
 pub mod residual_state;
 pub mod sample;
 pub mod sequence;
+pub mod thermal;
 
 use std::sync::Arc;
 
@@ -236,6 +238,27 @@ impl RobotEngine {
     /// registrations' creep; zero as commissioned), where a commissioned baseline is in use.
     pub fn tracked_nuisance(&self) -> Option<nuisance::Nuisance> {
         self.window.as_ref().and_then(|w| w.nuisance())
+    }
+
+    /// What a restarted engine would need to go on tracking from here (see
+    /// [`Self::resume_tracking`]), where a commissioned baseline is in use.
+    pub fn tracked_state(&self) -> Option<nuisance::TrackedState> {
+        self.window.as_ref().and_then(|w| w.tracked_state())
+    }
+
+    /// The links' growth per K of the joints' mean temperature this engine has fitted, once
+    /// the temperatures have spread enough to fix it.
+    pub fn growth_per_k(&self) -> Option<f64> {
+        self.window.as_ref().and_then(|w| w.growth_per_k())
+    }
+
+    /// Goes on tracking from a state an earlier engine on the same commissioning saved
+    /// ([`nuisance::TrackedState::is_plausible`] checked by the caller), before the first
+    /// sample.
+    pub fn resume_tracking(&mut self, saved: &nuisance::TrackedState) {
+        if let Some(w) = self.window.as_mut() {
+            w.resume_nuisance(saved);
+        }
     }
 
     /// The joint currently raised.

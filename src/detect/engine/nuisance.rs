@@ -25,8 +25,15 @@
 //! each sample gives only the information orthogonal to that joint's column (the nuisance
 //! and that joint's offset estimated together), so the arm's drift goes on being followed
 //! under a fault of any size and length and the fault is not absorbed.
+//!
+//! A tracker can go on from another's [`TrackedState`] (a restarted daemon): the nuisance
+//! and the growth's fit against the joints' temperatures ([`super::thermal`]), which moves
+//! the growth to the temperature of the resumed tracker's first sample.
 
 use nalgebra::{Rotation3, SMatrix, SVector, Translation3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::thermal::GrowthByTemperature;
 
 use crate::detect::residual::Projection;
 use crate::detect::residual::projector::{Projector, Whitened};
@@ -89,7 +96,7 @@ pub enum NuisanceGate {
 }
 
 /// The nuisance as tracked: the growth and the two registrations' creep.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Nuisance {
     /// Scale on every link length, less 1.
     pub growth: f64,
@@ -101,7 +108,36 @@ pub struct Nuisance {
     pub tool: [f64; 5],
 }
 
+/// What a tracker needs to go on where another left off (a restarted daemon): the nuisance
+/// and what the temperatures told so far. The windows' sums are not kept: the resumed
+/// tracker holds the nuisance where it was until its own samples move it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrackedState {
+    /// The nuisance.
+    pub nuisance: Nuisance,
+    /// The growth against the joints' temperature.
+    pub thermal: GrowthByTemperature,
+}
+
+impl TrackedState {
+    /// Whether every number is finite and within the tracker's limits (a saved state read
+    /// back).
+    pub fn is_plausible(&self) -> bool {
+        let v = self.nuisance.to_vector();
+        self.thermal.is_finite()
+            && (0..PARAMETERS).all(|k| v[k].is_finite() && v[k].abs() <= LIMITS[k].0)
+    }
+}
+
 impl Nuisance {
+    fn to_vector(self) -> SVector<f64, PARAMETERS> {
+        SVector::from_fn(|k, _| match k {
+            0 => self.growth,
+            1..=5 => self.base[k - 1],
+            _ => self.tool[k - 6],
+        })
+    }
+
     fn from_vector(v: &SVector<f64, PARAMETERS>) -> Self {
         Nuisance {
             growth: v[0],
@@ -148,12 +184,20 @@ pub struct NuisanceSample {
     /// The base's x and y axes, the flange's x, y and z axes (world).
     base_axes: [Vector3<f64>; 2],
     flange_axes: [Vector3<f64>; 3],
+    /// The joints' mean temperature, deg C, where the sample has them.
+    mean_temperature_c: Option<f64>,
 }
 
 impl NuisanceSample {
-    /// The sample at `frames` with its projection and whitened form.
+    /// The sample at `frames` with its projection and whitened form, and the joints'
+    /// temperatures where it has them.
     #[inline]
-    pub fn new(frames: &ChainFrames, projection: Projection, whitened: Whitened) -> Self {
+    pub fn new(
+        frames: &ChainFrames,
+        projection: Projection,
+        whitened: Whitened,
+        temperatures_c: Option<&[f64; 6]>,
+    ) -> Self {
         let (b, f) = (&frames.joint[0], &frames.joint[6]);
         let axis = |p: &Pose, i: usize| p.rotation.matrix().column(i).into_owned();
         NuisanceSample {
@@ -164,6 +208,7 @@ impl NuisanceSample {
             tool_point: frames.tool.translation.vector,
             base_axes: [axis(b, 0), axis(b, 1)],
             flange_axes: [axis(f, 0), axis(f, 1), axis(f, 2)],
+            mean_temperature_c: temperatures_c.map(|t| t.iter().sum::<f64>() / 6.0),
         }
     }
 
@@ -222,6 +267,11 @@ pub struct NuisanceTracker {
     creep_settle: u32,
     taken: u32,
     since_update: u32,
+    /// The growth against the joints' mean temperature, where the samples have them.
+    thermal: GrowthByTemperature,
+    /// Resumed from a saved state and no sample taken since: the first temperature moves the
+    /// growth along the fitted line.
+    resumed: bool,
 }
 
 impl NuisanceTracker {
@@ -239,7 +289,31 @@ impl NuisanceTracker {
             creep_settle: (windows.creep / 5.0 / every).clamp(1.0, f64::from(u32::MAX)) as u32,
             taken: 0,
             since_update: 0,
+            thermal: GrowthByTemperature::default(),
+            resumed: false,
         }
+    }
+
+    /// Goes on from `saved` (checked with [`TrackedState::is_plausible`]): the nuisance is
+    /// held there, the creep waits for its own samples as at a start, and the first sample's
+    /// temperature moves the growth along the saved fit when there is one.
+    pub fn resume(&mut self, saved: &TrackedState) {
+        self.theta = saved.nuisance.to_vector();
+        self.thermal = saved.thermal;
+        self.resumed = true;
+    }
+
+    /// What a resumed tracker would need to go on from here.
+    pub fn tracked_state(&self) -> TrackedState {
+        TrackedState {
+            nuisance: self.nuisance(),
+            thermal: self.thermal,
+        }
+    }
+
+    /// The growth per K of the joints' mean temperature fitted so far, once it is known.
+    pub fn growth_per_k(&self) -> Option<f64> {
+        self.thermal.slope_per_k()
     }
 
     /// The nuisance tracked.
@@ -261,6 +335,9 @@ impl NuisanceTracker {
             NuisanceGate::Healthy => None,
             NuisanceGate::Raised(j) => Some(j),
         };
+        if let Some(moved) = self.take_temperature(sample.mean_temperature_c) {
+            return Some(moved);
+        }
         let c = sample.directions(u);
         let r = &sample.whitened.residual;
         let mut b = SVector::<f64, PARAMETERS>::from_fn(|k, _| dot(&c[k], r));
@@ -304,6 +381,23 @@ impl NuisanceTracker {
         self.solve()
     }
 
+    /// Takes a sample's mean temperature into the fit's lagged mean. A resumed tracker's first
+    /// sample moves the growth to where the fit puts this temperature, and returns it.
+    #[inline]
+    fn take_temperature(&mut self, mean_c: Option<f64>) -> Option<Nuisance> {
+        let resumed = std::mem::take(&mut self.resumed);
+        let t = mean_c?;
+        if resumed {
+            let moved = self.thermal.growth_at(t, self.theta[0]);
+            self.thermal.restart_lag_at(t);
+            let g = moved?;
+            self.theta[0] = g.clamp(-LIMITS[0].0, LIMITS[0].0);
+            return Some(self.nuisance());
+        }
+        self.thermal.take_temperature(t, self.keep.0);
+        None
+    }
+
     /// The estimate from the sums, held where it is by the prior along what they do not
     /// determine (the creep held as it is until it has settled); `None` (nothing moved) if
     /// the creep's system is not positive definite.
@@ -324,6 +418,7 @@ impl NuisanceTracker {
         }
         let solved = |k: usize| if k == 0 { growth } else { creep[k - 1] };
         self.theta = SVector::from_fn(|k, _| solved(k).clamp(-LIMITS[k].0, LIMITS[k].0));
+        self.thermal.take_growth(self.theta[0]);
         Some(self.nuisance())
     }
 }
@@ -378,7 +473,7 @@ mod tests {
                 s += p.s[joint];
                 i += p.i[joint];
             }
-            if let Some(n) = t.take(&NuisanceSample::new(&frames, p, w), gate, &u) {
+            if let Some(n) = t.take(&NuisanceSample::new(&frames, p, w, None), gate, &u) {
                 chain.set_length_scale(1.0 + n.growth);
                 chain.set_frames(n.base_frame(&base0), n.tool_frame(&tool0));
             }
@@ -434,6 +529,64 @@ mod tests {
         }
     }
 
+    /// A tracker resumed from a saved state holds it; where the samples have temperatures and
+    /// the saved fit has a slope, the first one moves the growth along it (the arm cooled by
+    /// 5 K while the daemon was down), and nothing else.
+    #[test]
+    fn a_resumed_tracker_goes_on_from_the_saved_state_and_its_temperature() {
+        let mut thermal = GrowthByTemperature::default();
+        for k in 0..=5000 {
+            // A warm-up from 25 to 35 deg C at 2e-5 per K (no lag: the weight kept is 0).
+            let t = 25.0 + 10.0 * f64::from(k) / 5000.0;
+            thermal.take_temperature(t, 0.0);
+            thermal.take_growth(2e-5 * (t - 25.0));
+        }
+        let saved = TrackedState {
+            nuisance: Nuisance {
+                growth: 2e-4,
+                ..truth()
+            },
+            thermal,
+        };
+        assert!(saved.is_plausible());
+        let m = RobotModel::ur10();
+        let u = Projector::new(&NoiseModel::isotropic(0.2, 0.05).information().unwrap()).unwrap();
+        let frames = m.frames(&[10.0, -80.0, 70.0, -60.0, 80.0, 20.0]);
+        let (p, w) = u.project_whitened(
+            &frames,
+            &frames.tool.translation.vector,
+            &frames.tool.rotation,
+        );
+        let windows = Windows {
+            growth: 2000.0,
+            creep: 2000.0,
+        };
+        let at_30 = NuisanceSample::new(&frames, p, w, Some(&[30.0; 6]));
+        let mut t = NuisanceTracker::new(windows);
+        t.resume(&saved);
+        assert_eq!(t.nuisance(), saved.nuisance);
+        let moved = t.take(&at_30, NuisanceGate::Healthy, &u).unwrap();
+        assert!((moved.growth - 1e-4).abs() < 1e-9, "{moved:?}");
+        assert_eq!(
+            (moved.base, moved.tool),
+            (saved.nuisance.base, saved.nuisance.tool)
+        );
+        // Only the first sample: the next ones are the tracker's own again.
+        assert_eq!(t.take(&at_30, NuisanceGate::Healthy, &u), None);
+        // Without temperatures the first sample moves nothing.
+        let mut t = NuisanceTracker::new(windows);
+        t.resume(&saved);
+        let no_temperature = NuisanceSample::new(&frames, p, w, None);
+        assert_eq!(t.take(&no_temperature, NuisanceGate::Healthy, &u), None);
+        assert_eq!(t.nuisance(), saved.nuisance);
+        // A state beyond what a tracker holds is not plausible.
+        let mut wild = saved;
+        wild.nuisance.base[0] = 50.0;
+        assert!(!wild.is_plausible());
+        wild.nuisance.base[0] = f64::NAN;
+        assert!(!wild.is_plausible());
+    }
+
     #[test]
     fn nonsense_is_not_taken() {
         let m = RobotModel::ur10();
@@ -452,7 +605,7 @@ mod tests {
         for _ in 0..2 * UPDATE_EVERY {
             assert_eq!(
                 t.take(
-                    &NuisanceSample::new(&frames, p, w),
+                    &NuisanceSample::new(&frames, p, w, None),
                     NuisanceGate::Healthy,
                     &u
                 ),

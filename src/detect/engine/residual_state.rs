@@ -14,7 +14,7 @@ use crate::kin::gravity::{deflected, gravity_torques};
 use crate::kin::{LinkMasses, ModelError, Payload, Pose, RobotModel};
 
 use super::nuisance::{
-    Nuisance, NuisanceGate, NuisanceSample, NuisanceTracker, TAKE_EVERY, Windows,
+    Nuisance, NuisanceGate, NuisanceSample, NuisanceTracker, TAKE_EVERY, TrackedState, Windows,
 };
 use super::sample::Measurement;
 
@@ -113,6 +113,33 @@ impl ResidualState {
         self.nuisance.as_ref().map(NuisanceTracker::nuisance)
     }
 
+    /// What a tracker resumed elsewhere would need to go on from here, if tracked.
+    pub fn tracked_state(&self) -> Option<TrackedState> {
+        self.nuisance.as_ref().map(NuisanceTracker::tracked_state)
+    }
+
+    /// The growth per K of the joints' mean temperature fitted so far, once known.
+    pub fn growth_per_k(&self) -> Option<f64> {
+        self.nuisance.as_ref()?.growth_per_k()
+    }
+
+    /// Goes on from a saved state (see [`NuisanceTracker::resume`]); the chain is moved to it
+    /// now. Nothing is done when the nuisance is not tracked.
+    pub fn resume_nuisance(&mut self, saved: &TrackedState) {
+        let Some(t) = self.nuisance.as_mut() else {
+            return;
+        };
+        t.resume(saved);
+        self.move_chain(&saved.nuisance);
+    }
+
+    fn move_chain(&mut self, n: &Nuisance) {
+        let (base0, tool0) = &self.frames0;
+        self.chain.set_length_scale(1.0 + n.growth);
+        self.chain
+            .set_frames(n.base_frame(base0), n.tool_frame(tool0));
+    }
+
     /// Takes the last sample in as the decision on it allows ([`NuisanceGate`]); the chain
     /// follows the estimate.
     #[inline]
@@ -121,10 +148,7 @@ impl ResidualState {
             return;
         };
         if let Some(n) = t.take(&sample, gate, &self.projector) {
-            let (base0, tool0) = &self.frames0;
-            self.chain.set_length_scale(1.0 + n.growth);
-            self.chain
-                .set_frames(n.base_frame(base0), n.tool_frame(tool0));
+            self.move_chain(&n);
         }
     }
 
@@ -197,7 +221,8 @@ impl ResidualState {
             let (p, w) = self
                 .projector
                 .project_whitened(&frames, &m.position, &m.rotation);
-            self.pending = Some(NuisanceSample::new(&frames, p, w));
+            let temperatures = m.temperatures_c.as_ref();
+            self.pending = Some(NuisanceSample::new(&frames, p, w, temperatures));
             p
         } else {
             self.projector.project(&frames, &m.position, &m.rotation)

@@ -4,7 +4,7 @@
 use jointwatch_ipc::{PoseSample, flags};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
-use crate::feed::signals::{MAX_COG_MM, MAX_PAYLOAD_KG, MAX_TORQUE_NM};
+use crate::feed::signals::{MAX_COG_MM, MAX_PAYLOAD_KG, MAX_TORQUE_NM, TEMPERATURE_RANGE_C};
 use crate::kin::{EulerPaper, Payload};
 
 /// Why a sample was refused.
@@ -86,6 +86,8 @@ pub struct Measurement {
     pub torques_nm: Option<[f64; 6]>,
     /// The payload the controller is set to, when the sample says.
     pub payload: Option<Payload>,
+    /// The joints' temperatures the controller reported, deg C, when the sample has them.
+    pub temperatures_c: Option<[f64; 6]>,
 }
 
 impl Measurement {
@@ -102,6 +104,7 @@ impl Measurement {
         joints_time_ns: 0,
         torques_nm: None,
         payload: None,
+        temperatures_c: None,
     };
 }
 
@@ -146,13 +149,20 @@ pub fn check(
     }
     let torques = s.flags & flags::TORQUES_VALID != 0;
     let payload = s.flags & flags::PAYLOAD_VALID != 0;
+    let temperatures = s.flags & flags::TEMPERATURES_VALID != 0;
     let payload_numbers = std::iter::once(&s.payload_kg).chain(&s.payload_cog_mm);
     if (torques && !s.joint_torques_nm.iter().all(|v| v.is_finite()))
         || (payload && !payload_numbers.clone().all(|v| v.is_finite()))
+        || (temperatures && !s.joint_temperatures_c.iter().all(|v| v.is_finite()))
     {
         return Err(Reject::NonFinite);
     }
+    let (t_min, t_max) = TEMPERATURE_RANGE_C;
     if (torques && s.joint_torques_nm.iter().any(|v| v.abs() > MAX_TORQUE_NM))
+        || (temperatures
+            && s.joint_temperatures_c
+                .iter()
+                .any(|v| !(t_min..=t_max).contains(v)))
         || (payload
             && (!(0.0..=MAX_PAYLOAD_KG).contains(&s.payload_kg)
                 || s.payload_cog_mm.iter().any(|v| v.abs() > MAX_COG_MM)))
@@ -181,6 +191,7 @@ pub fn check(
             mass_kg: s.payload_kg,
             cog_mm: s.payload_cog_mm,
         }),
+        temperatures_c: temperatures.then_some(s.joint_temperatures_c),
     })
 }
 

@@ -51,6 +51,11 @@ pub struct DaemonArgs {
     /// Serve Prometheus metrics on this loopback address:port.
     #[arg(long)]
     metrics_listen: Option<String>,
+    /// Keep each commissioned robot's tracked slow change (links' growth, registrations'
+    /// creep) here across restarts (the config's `state_dir`; default `$STATE_DIRECTORY`,
+    /// which systemd sets, else none).
+    #[arg(long, value_name = "DIR")]
+    state_dir: Option<String>,
     /// End cleanly after this many samples (tests, benchmarks).
     #[arg(long)]
     exit_after_samples: Option<u64>,
@@ -129,6 +134,12 @@ pub fn effective_config(a: &DaemonArgs) -> Result<DaemonConfig> {
     if let Some(v) = a.verdict_every {
         c.verdict_every = v;
     }
+    // systemd's StateDirectory= sets the variable (a list separated by colons: the first).
+    let from_systemd = std::env::var("STATE_DIRECTORY")
+        .ok()
+        .and_then(|v| v.split(':').next().map(str::to_owned))
+        .filter(|d| !d.is_empty());
+    c.state_dir = a.state_dir.clone().or(c.state_dir.take()).or(from_systemd);
     if c.robots.is_empty() {
         bail!("no robot to serve: give --robot NAME or a --config file with [[robot]] entries");
     }

@@ -8,8 +8,10 @@ use std::sync::Arc;
 use anyhow::Result;
 use clap::Args;
 use jointwatch::detect::baseline::Baseline;
+use jointwatch::detect::engine::nuisance::TrackedState;
 use jointwatch::detect::engine::{DecisionConfig, Detector};
 use jointwatch::detect::registry::load_model;
+use jointwatch::detect::tracked_file::{self, Resume};
 use jointwatch::feed::FeedReader;
 use jointwatch::offline::diagnose::diagnose;
 
@@ -32,6 +34,13 @@ pub struct DiagnoseArgs {
     /// A commissioned baseline (from `jointwatch commission`) for residual models.
     #[arg(long)]
     baseline: Option<PathBuf>,
+    /// Go on from the slow change (the links' growth, the registrations' creep) tracked on the
+    /// same commissioning and saved in FILE, by the daemon or an earlier `diagnose`, and save
+    /// it there at the end: a cell's recordings diagnosed in turn, as the daemon would have
+    /// run through them. A file that does not exist yet, or one saved on another
+    /// commissioning, starts from the commissioned arm. Needs `--baseline`.
+    #[arg(long, value_name = "FILE", requires = "baseline")]
+    tracked_state: Option<PathBuf>,
     /// Consecutive decisions for another joint that move a raised fault (as the daemon).
     #[arg(long, default_value_t = DecisionConfig::default().switch_after)]
     switch_after: u32,
@@ -40,6 +49,23 @@ pub struct DiagnoseArgs {
     json: bool,
     #[command(flatten)]
     rows: super::RowArgs,
+}
+
+/// The saved state to go on from, if `path` holds one for this commissioning (saved by the
+/// daemon for any of its robots, or by an earlier diagnosis).
+fn resume_from(path: &std::path::Path, b: &Baseline) -> Result<Option<TrackedState>> {
+    Ok(match tracked_file::load(path, None, b)? {
+        Resume::From(state, _) => Some(state),
+        Resume::Absent => None,
+        Resume::OtherCommissioning(sha) => {
+            tracing::warn!(
+                "{}: saved on another commissioning (recording sha256 {sha}); starting from the \
+                 commissioned arm, and it will be replaced",
+                path.display()
+            );
+            None
+        }
+    })
 }
 
 pub fn run(a: DiagnoseArgs) -> Result<ExitCode> {
@@ -54,6 +80,10 @@ pub fn run(a: DiagnoseArgs) -> Result<ExitCode> {
         .check()
         .map_err(|(key, why)| anyhow::anyhow!("--{}: {why}", key.replace('_', "-")))?;
     let baseline = a.baseline.as_deref().map(Baseline::load).transpose()?;
+    let resume = match (&a.tracked_state, &baseline) {
+        (Some(path), Some(b)) => resume_from(path, b)?,
+        _ => None,
+    };
     let d = diagnose(
         &mut feed,
         model,
@@ -61,7 +91,12 @@ pub fn run(a: DiagnoseArgs) -> Result<ExitCode> {
         baseline.as_ref(),
         a.detector,
         a.rows.policy(),
+        resume.as_ref(),
     )?;
+    if let (Some(path), Some(b), Some(state)) = (&a.tracked_state, &baseline, &d.tracked) {
+        let robot = a.rows.feed_robot.as_deref().unwrap_or("diagnose");
+        tracked_file::save(path, robot, b, state)?;
+    }
     if let Some(first) = feed.first_bad_row() {
         tracing::warn!(
             "{}: skipped {} bad rows; first: {first}",

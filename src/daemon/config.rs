@@ -81,6 +81,11 @@ pub struct DaemonConfig {
     /// measurements; 0 (the default) publishes none.
     #[serde(default)]
     pub verdict_every: u64,
+    /// Where each commissioned robot's tracked slow change (links' growth, registrations'
+    /// creep) is kept across restarts, one file per robot (`<robot>.tracked.json`); made if
+    /// missing. Absent: `$STATE_DIRECTORY` (systemd's `StateDirectory=`), else nothing kept.
+    #[serde(default)]
+    pub state_dir: Option<String>,
     /// The robots.
     #[serde(default, rename = "robot")]
     pub robots: Vec<RobotConfig>,
@@ -200,6 +205,7 @@ impl Default for DaemonConfig {
             detector: crate::detect::engine::Detector::Network,
             metrics_listen: None,
             verdict_every: 0,
+            state_dir: None,
             robots: Vec::new(),
             mqtt: None,
         }

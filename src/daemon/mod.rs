@@ -11,6 +11,7 @@ pub mod config;
 pub mod metrics;
 pub mod reactor;
 mod robot;
+pub mod tracked;
 pub mod watchdog;
 
 use std::path::Path;
@@ -66,6 +67,9 @@ pub enum DaemonError {
     /// The metrics endpoint cannot be served.
     #[error(transparent)]
     Metrics(#[from] metrics::MetricsError),
+    /// The state directory cannot be made.
+    #[error(transparent)]
+    StateDir(#[from] tracked::StateDirError),
     /// Waiting for wake-ups failed.
     #[error("waiting for samples: {0}")]
     Wait(#[from] std::io::Error),
@@ -101,6 +105,12 @@ pub struct RobotSummary {
     /// How the daemon kept hearing the producer.
     #[serde(default)]
     pub connection: ConnectionRepairs,
+    /// The slow change tracked at the end (with a commissioned baseline).
+    #[serde(default)]
+    pub tracked: Option<crate::detect::engine::nuisance::Nuisance>,
+    /// The links' growth per K of the joints' mean temperature fitted, once known.
+    #[serde(default)]
+    pub growth_per_k: Option<f64>,
 }
 
 /// What the daemon did about iceoryx2 connections that did not come up (eclipse-iceoryx/
@@ -190,6 +200,7 @@ pub struct Daemon {
     /// Samples left before `--exit-after-samples` ends the run (`u64::MAX`: no limit).
     budget: u64,
     board: Option<Arc<metrics::MetricsBoard>>,
+    tracked: tracked::TrackedKeeper,
 }
 
 impl Daemon {
@@ -199,6 +210,8 @@ impl Daemon {
         // Every model and baseline is loaded before the domain is joined: a configuration
         // that cannot work leaves nothing behind in shared memory.
         let mut engines = Vec::with_capacity(cfg.robots.len());
+        let state_dir = cfg.state_dir.as_deref().map(Path::new);
+        let mut tracked = tracked::TrackedKeeper::new(state_dir)?;
         for rc in &cfg.robots {
             let name = RobotName::new(&rc.name)?;
             let model = load_model(&rc.model).map_err(|source| DaemonError::Model {
@@ -223,7 +236,7 @@ impl Daemon {
                     "commissioned baseline: the arm's own kinematics, the pose read at its instant"
                 );
             }
-            let engine = crate::detect::engine::RobotEngine::with_baseline(
+            let mut engine = crate::detect::engine::RobotEngine::with_baseline(
                 name.id(),
                 Arc::new(model),
                 cfg.decision,
@@ -234,6 +247,7 @@ impl Daemon {
                 robot: rc.name.clone(),
                 source,
             })?;
+            tracked.add(state_dir, &rc.name, baseline.as_ref(), &mut engine);
             engines.push((name, engine));
         }
         let node = cfg
@@ -274,6 +288,7 @@ impl Daemon {
             robots,
             budget: limits.exit_after_samples.unwrap_or(u64::MAX),
             board,
+            tracked,
         })
     }
 
@@ -286,10 +301,13 @@ impl Daemon {
             r.announce_start(now);
         }
         watchdog.ready();
+        self.tracked.start(now);
         let ended_by = match self.cfg.mode {
-            WaitMode::Event => self.run_event(watchdog)?,
-            WaitMode::Spin => self.run_spin(watchdog),
+            WaitMode::Event => self.run_event(watchdog),
+            WaitMode::Spin => Ok(self.run_spin(watchdog)),
         };
+        self.tracked.finish(self.robots.iter().map(|r| &r.engine));
+        let ended_by = ended_by?;
         Ok(DaemonSummary {
             mode: self.cfg.mode,
             seconds: (monotonic_ns() - started) as f64 / 1e9,
@@ -395,7 +413,8 @@ impl Daemon {
         watchdog.progress();
     }
 
-    /// Status heartbeats, and the metrics board when there is one.
+    /// Status heartbeats, the metrics board when there is one, and the tracked states' save
+    /// once a minute.
     fn heartbeat(&mut self, now: u64) {
         for (i, r) in self.robots.iter_mut().enumerate() {
             r.reconnect_if_deaf();
@@ -404,6 +423,8 @@ impl Daemon {
                 r.fill_gauges(&b.robots[i]);
             }
         }
+        self.tracked
+            .tick(now, self.robots.iter().map(|r| &r.engine));
     }
 
     fn run_spin(&mut self, watchdog: &mut Watchdog) -> EndedBy {

@@ -2,7 +2,7 @@
 //! model and its per-joint GLRT ([`residual`]), the commissioning that gives the cell's own
 //! model ([`calib`], [`baseline`]), the network's inputs ([`features`]), the model file and the
 //! shipped models ([`model_file`], [`registry`]), the classes a diagnosis names ([`class`]), the decision rule and
-//! its scores ([`score`]),
+//! its scores ([`score`]), the tracked slow change saved across restarts ([`tracked_file`]),
 //! and the per-robot engine that runs all of it on each sample without allocating
 //! ([`engine`]).
 //!
@@ -17,3 +17,4 @@ pub mod model_file;
 pub mod registry;
 pub mod residual;
 pub mod score;
+pub mod tracked_file;

@@ -8,6 +8,7 @@ use std::sync::Arc;
 use jointwatch_ipc::EventKind;
 use serde::Serialize;
 
+use crate::detect::engine::nuisance::TrackedState;
 use crate::detect::engine::{
     DecisionConfig, Detector, EngineSetupError, InferenceModel, RobotEngine,
 };
@@ -92,12 +93,16 @@ pub struct Diagnosis {
     pub bad_rows: usize,
     /// Scores, when the feed has labels.
     pub scores: Option<LabelScores>,
+    /// The slow change tracked at the end (with a baseline), to go on from.
+    #[serde(skip)]
+    pub tracked: Option<TrackedState>,
 }
 
 /// Runs the engine over a feed. Samples are numbered and timed as `produce replay` numbers and
 /// times them (skipped bad rows take no number). A feed with no good row, or with more than
 /// `rows.max_bad_share` of its rows bad, is an error, and so is any bad row when `rows.bad` is
-/// strict.
+/// strict. With `resume`, the engine goes on tracking the slow change from a saved state
+/// (the tracking needs a baseline).
 pub fn diagnose<R: BufRead>(
     feed: &mut FeedReader<R>,
     model: Arc<InferenceModel>,
@@ -105,11 +110,15 @@ pub fn diagnose<R: BufRead>(
     baseline: Option<&crate::detect::baseline::Baseline>,
     detector: Detector,
     rows_policy: crate::feed::RowPolicy,
+    resume: Option<&TrackedState>,
 ) -> Result<Diagnosis, DiagnoseError> {
     const T0_NS: u64 = 1_000_000_000;
     let robot_id = 1;
     let to_ur = feed.to_ur()?;
     let mut engine = RobotEngine::with_baseline(robot_id, model, decision, baseline, detector)?;
+    if let Some(saved) = resume {
+        engine.resume_tracking(saved);
+    }
     let mut events = Vec::new();
     let mut rows: Vec<(f64, u8)> = Vec::new();
     let mut hits = 0usize;
@@ -163,6 +172,7 @@ pub fn diagnose<R: BufRead>(
         counters: engine.counters(),
         bad_rows: feed.bad_rows(),
         scores,
+        tracked: engine.tracked_state(),
     })
 }
 

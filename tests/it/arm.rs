@@ -557,7 +557,8 @@ fn a_warming_arm_is_tracked_not_raised_and_a_long_step_is_held() {
 /// and 0.016 deg, and 0.25 mm and 0.013 deg, with a 1 h time constant: about 0.4 mm an hour
 /// at the tool at first) after a commissioning without creep: the engine tracks the creep
 /// instead of raising it, and a 0.1 deg step on joint 2 late in the half-hour run is raised on
-/// joint 2, once, while it lasts.
+/// joint 2, once, while it lasts. Restarted 25 min in from the state it saved, it stays quiet
+/// and raises the step; restarted from the commissioned registrations, it does not.
 #[test]
 fn a_creeping_registration_is_tracked_not_raised_and_a_step_is_raised() {
     let dir = TempDir::new("arm_creep");
@@ -596,6 +597,63 @@ fn a_creeping_registration_is_tracked_not_raised_and_a_step_is_raised() {
         1,
         "{lines:?}"
     );
+
+    // Restarted 25 min in, the detector goes on from the creep it tracked, saved in a file
+    // (`--tracked-state`, as the daemon's state directory keeps it): started again from the
+    // commissioned registrations, it raises them for minutes.
+    let (first, rest, state) = (
+        dir.file("first.csv"),
+        dir.file("rest.csv"),
+        dir.file("tracked.json"),
+    );
+    split_feed(&run, 1500.0, &first, &rest);
+    let scores = |feed: &str, extra: &[&str]| {
+        let mut a = vec!["diagnose", feed, "--baseline", &baseline, "--json"];
+        a.extend_from_slice(extra);
+        summary(&jw(&a, ""))["scores"].clone()
+    };
+    let fresh = scores(&rest, &[]);
+    assert!(fresh["false_raises"].as_u64().unwrap() >= 5, "{fresh}");
+    let tracked = ["--tracked-state", state.as_str()];
+    assert!(scores(&first, &tracked)["false_raises"].as_u64().unwrap() <= 1);
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).unwrap();
+    assert!(
+        saved["state"]["nuisance"]["base"][0].as_f64().unwrap() > 0.05,
+        "the camera's creep along x (0.25 mm in full) is in the saved state: {saved}"
+    );
+    let resumed = scores(&rest, &tracked);
+    assert!(resumed["false_raises"].as_u64().unwrap() <= 1, "{resumed}");
+    let e = &resumed["episodes"][0];
+    assert_eq!(
+        (e["joint"].as_u64(), e["wrong_raises"].as_u64()),
+        (Some(2), Some(0)),
+        "{resumed}"
+    );
+}
+
+/// Writes the rows of feed `path` before `at_s` to `before` and the others to `after`, each
+/// with the feed's header.
+fn split_feed(path: &str, at_s: f64, before: &str, after: &str) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.by_ref().take_while(|l| l.starts_with('#')).collect();
+    let columns = text.lines().nth(header.len()).unwrap();
+    let (mut a, mut b) = (String::new(), String::new());
+    for out in [&mut a, &mut b] {
+        for h in header.iter().chain([&columns]) {
+            out.push_str(h);
+            out.push('\n');
+        }
+    }
+    for l in lines {
+        let t: f64 = l.split(',').next().unwrap().parse().unwrap();
+        let out = if t < at_s { &mut a } else { &mut b };
+        out.push_str(l);
+        out.push('\n');
+    }
+    std::fs::write(before, a).unwrap();
+    std::fs::write(after, b).unwrap();
 }
 
 /// `study shift` as a user runs it, on a short shift: the softer cell with the errors
@@ -663,4 +721,96 @@ fn the_shift_study_runs_a_short_shift_and_holds_a_step_through_the_warm_up() {
     let bad = jw(&["study", "shift", "--cells", "rigid,wobbly"], "");
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("'wobbly'"));
+}
+
+/// The daemon keeps each commissioned robot's tracked slow change in its state directory: a
+/// daemon that ends saves it (the camera's creep it followed), the next one goes on from it
+/// (its summary after a handful of samples holds the saved state, bit for bit), and one on
+/// another commissioning starts from that arm instead.
+#[test]
+fn the_daemon_keeps_the_tracked_state_across_restarts() {
+    let dir = TempDir::new("arm_keep");
+    let cell = Cell::new("arm_keep");
+    let (rec, other, run) = (
+        dir.file("comm.csv"),
+        dir.file("other.csv"),
+        dir.file("run.csv"),
+    );
+    let (baseline, other_baseline, states) =
+        (dir.file("b.json"), dir.file("b2.json"), dir.file("state"));
+    emulate_random(&cell, "k", &rec, "105", "120", &[]);
+    emulate_random(&cell, "k", &other, "106", "120", &[]);
+    ok(&jw(&["commission", &rec, "-o", &baseline], ""));
+    ok(&jw(&["commission", &other, "-o", &other_baseline], ""));
+    // A camera that creeps by 1 mm along x within a minute and a half (no temperatures move:
+    // the saved fit has no slope, so nothing but the saved state moves the resumed chain).
+    let creep = [
+        "--camera-creep",
+        "1,0,0,0,0,0",
+        "--creep-time-constant-s",
+        "20",
+    ];
+    emulate_random(&cell, "k", &run, "207", "100", &creep);
+    let daemon = |b: &str, extra: &[&str]| {
+        let mut a = vec!["--baseline", b, "--state-dir", states.as_str()];
+        a.extend_from_slice(extra);
+        cell.daemon("k1", &a)
+    };
+    let replay = |speed: &str| {
+        cell.spawn(
+            "replay",
+            &["produce", "replay", &run, "--robot", "k1", "--speed", speed],
+        )
+    };
+    let first = daemon(&baseline, &[]);
+    let mut r = replay("10");
+    assert!(
+        r.wait_timeout(std::time::Duration::from_secs(120))
+            .is_some_and(|s| s.success())
+    );
+    let ended = crate::pipeline::finish(first);
+    let tracked = &ended["robots"][0]["tracked"];
+    assert!(tracked["base"][0].as_f64().unwrap() > 0.3, "{ended}");
+    let file = format!("{states}/k1.tracked.json");
+    let saved: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    assert_eq!(&saved["state"]["nuisance"], tracked, "{saved}");
+    assert_eq!(saved["robot"], "k1");
+
+    // The next daemon, a few samples in: the saved state, not the commissioned arm.
+    let few = ["--exit-after-samples", "20"];
+    let next = daemon(&baseline, &few);
+    let _r = replay("1");
+    let mut next = next;
+    assert!(
+        next.wait_timeout(std::time::Duration::from_secs(60))
+            .is_some()
+    );
+    let out = next.into_child().wait_with_output().unwrap();
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(&s["robots"][0]["tracked"], tracked, "{s}");
+    drop(_r);
+
+    // Another commissioning: its own arm, the file replaced at the end.
+    let other_daemon = daemon(&other_baseline, &few);
+    let _r = replay("1");
+    let mut other_daemon = other_daemon;
+    assert!(
+        other_daemon
+            .wait_timeout(std::time::Duration::from_secs(60))
+            .is_some()
+    );
+    let out = other_daemon.into_child().wait_with_output().unwrap();
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        s["robots"][0]["tracked"]["base"][0].as_f64(),
+        Some(0.0),
+        "{s}"
+    );
+    let replaced: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    assert_ne!(
+        replaced["commissioned_from_sha256"],
+        saved["commissioned_from_sha256"]
+    );
 }

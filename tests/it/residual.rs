@@ -65,6 +65,7 @@ fn run(rows: &[FeedRow], baseline: Option<&Baseline>, detector: Detector) -> Dia
         baseline,
         detector,
         jointwatch::feed::RowPolicy::default(),
+        None,
     )
     .unwrap()
 }

@@ -298,6 +298,8 @@ impl RobotPorts {
                 h.max(),
             ],
             connection: self.input.repairs(),
+            tracked: self.engine.tracked_state().map(|t| t.nuisance),
+            growth_per_k: self.engine.growth_per_k(),
         }
     }
 }

@@ -377,7 +377,7 @@ fn live_run(tag: &str, seconds: f64) -> (u64, u64) {
     DomainConfig::remove_leftovers_of_dead(&format!("jwt_alloc_{tag}"), None);
     let domain = DomainConfig::new(&format!("jwt_alloc_{tag}_{}", std::process::id()));
     let epoch = monotonic_ns();
-    let rtde = RtdeServer::spawn("127.0.0.1:0", epoch, None, vec![], || {
+    let rtde = RtdeServer::spawn("127.0.0.1:0", epoch, Default::default(), || {
         Box::new(|t| ControllerState {
             q_rad: [0.1 * t, -1.5, 1.2, -1.2, 1.5, 0.2],
             robot_mode: 7,
@@ -444,6 +444,7 @@ fn live_run(tag: &str, seconds: f64) -> (u64, u64) {
             frequency_hz: 500.0,
             client: Some(client),
             request: Default::default(),
+            stall_after: None,
         };
         let mut out = PosePublisher::new(&domain, &RobotName::new("alloc-live").unwrap()).unwrap();
         let opts = LiveOptions {

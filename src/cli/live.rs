@@ -54,6 +54,11 @@ pub struct LiveArgs {
     /// RTDE output frequency, Hz (500 on e-Series, 125 on CB3).
     #[arg(long, default_value_t = 500.0)]
     rtde_hz: f64,
+    /// An RTDE stream that sends no data package for this long, its connection open, has
+    /// stalled: warned, closed and made again, ms (default: twenty package periods, at least
+    /// 100).
+    #[arg(long, value_name = "MS", value_parser = clap::value_parser!(u64).range(1..=60_000))]
+    rtde_stall_ms: Option<u64>,
     /// Each joint's torque constant, Nm/A: where the controller lacks
     /// actual_current_as_torque, its actual_current times these are the torques (UR
     /// publishes none; without them such a controller's torques are left out).
@@ -136,12 +141,17 @@ pub fn run(a: LiveArgs) -> Result<ExitCode> {
             None => None,
         },
     };
-    let client = RtdeClient::connect_with(&a.rtde, a.rtde_hz, timeout, request)?;
+    let stall_after = a.rtde_stall_ms.map(Duration::from_millis);
+    let mut client = RtdeClient::connect_with(&a.rtde, a.rtde_hz, timeout, request)?;
+    if let Some(d) = stall_after {
+        client.set_stall_after(d);
+    }
     eprintln!(
-        "RTDE: controller {} at {}, {} Hz",
+        "RTDE: controller {} at {}, {} Hz, a stall after {} ms without data",
         client.controller_version().map(|v| v.to_string()).join("."),
         a.rtde,
-        client.frequency_hz()
+        client.frequency_hz(),
+        client.stall_after().as_millis()
     );
     super::sensor::report_missing_signals(&client);
     let signals = client.signal_columns();
@@ -150,6 +160,7 @@ pub fn run(a: LiveArgs) -> Result<ExitCode> {
         frequency_hz: a.rtde_hz,
         client: Some(client),
         request,
+        stall_after,
     };
     let mut imu = match &a.imu {
         Some(dev) => Some(Wt61Port::open(dev)?),
@@ -216,7 +227,7 @@ fn report(s: &LiveSummary, json: bool) -> Result<ExitCode> {
     eprintln!(
         "live: {} samples for {} in {:.2} s ({} untracked, {} without joints, {} arm not running); \
          NatNet {} frames, {} out of order, {} restarts, {} foreign, {} truncated, {} bad counts, {} other; \
-         RTDE {} packages, {} reconnects; clocks: Motive {:+.1} ppm, controller {:+.1} ppm; \
+         RTDE {} packages, {} stalls, {} reconnects; clocks: Motive {:+.1} ppm, controller {:+.1} ppm; \
          added latency median {:.0} us, p99 {:.0} us, max {:.0} us; WT61CL {} frames ({} bad), \
          {} samples oriented by it, {} with its attitude stale; final count {}",
         s.samples,
@@ -233,6 +244,7 @@ fn report(s: &LiveSummary, json: bool) -> Result<ExitCode> {
         s.natnet.bad_count,
         s.natnet.other,
         s.rtde.data,
+        s.rtde_stalls,
         s.rtde_reconnects,
         s.natnet_drift_ppm,
         s.rtde_drift_ppm,

@@ -111,6 +111,10 @@ pub struct EmulateArgs {
     /// NOT_FOUND, as an older controller does), e.g. actual_current_as_torque,payload_cog.
     #[arg(long, value_name = "OUTPUT,...", value_delimiter = ',')]
     controller_lacks: Vec<String>,
+    /// With --serve-rtde: the controller sends no data package at=S,until=S, its clients'
+    /// connections left open (a stalled stream). Repeatable.
+    #[arg(long, value_name = "at=S,until=S")]
+    controller_stall: Vec<jointwatch::rig::served::Window>,
     /// With --serve-natnet or --serve-rtde, publish on iceoryx2 as well (by default a serving
     /// emulator leaves the robot's pose service to the live producer that reads it).
     #[arg(long)]
@@ -269,8 +273,15 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
             let server = RtdeServer::spawn(
                 addr,
                 served.epoch_ns,
-                a.controller_restart_at,
-                a.controller_lacks.clone(),
+                jointwatch::rig::rtde::ControllerFaults {
+                    restart_at_s: a.controller_restart_at,
+                    lacks: a.controller_lacks.clone(),
+                    stalls: a
+                        .controller_stall
+                        .iter()
+                        .map(|w| (w.at_s, w.until_s))
+                        .collect(),
+                },
                 source,
             )
             .with_context(|| format!("--serve-rtde {addr}"))?;

@@ -103,6 +103,10 @@ pub struct RtdeArgs {
     /// actual_current_as_torque, its actual_current times these are the torques.
     #[arg(long, value_name = "K1,..,K6")]
     torque_constants: Option<String>,
+    /// No data package for this long, the connection open, is a stall: reported, exit 2, ms
+    /// (default: twenty package periods, at least 100).
+    #[arg(long, value_name = "MS", value_parser = clap::value_parser!(u64).range(1..=60_000))]
+    stall_ms: Option<u64>,
     #[command(flatten)]
     read: ReadArgs,
 }
@@ -227,6 +231,9 @@ fn rtde(a: RtdeArgs) -> Result<ExitCode> {
     };
     let mut c =
         RtdeClient::connect_with(&a.controller, a.frequency, Duration::from_secs(5), request)?;
+    if let Some(ms) = a.stall_ms {
+        c.set_stall_after(Duration::from_millis(ms));
+    }
     report_missing_signals(&c);
     let decoder = c.signal_decoder();
     let mut out = std::io::stdout().lock();

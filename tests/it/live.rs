@@ -44,58 +44,84 @@ pub(crate) fn serving_emulator(cell: &Cell, args: &[&str], n: usize) -> ChildGua
     g
 }
 
+/// Ports for a Motive and a controller, and the emulator serving both for `robot` for
+/// `seconds` with `extra` arguments.
+pub(crate) fn serving_rig(
+    cell: &Cell,
+    robot: &str,
+    seconds: &str,
+    extra: &[&str],
+) -> (String, String, ChildGuard) {
+    let (natnet, rtde) = (
+        format!("127.0.0.1:{}", free_udp()),
+        format!("127.0.0.1:{}", free_tcp()),
+    );
+    let mut args = vec![
+        "--robot",
+        robot,
+        "--duration",
+        seconds,
+        "--serve-natnet",
+        &natnet,
+        "--serve-rtde",
+        &rtde,
+    ];
+    args.extend_from_slice(extra);
+    let emulator = serving_emulator(cell, &args, 2);
+    (natnet, rtde, emulator)
+}
+
+/// Runs `produce live` for `robot` from the emulated Motive at `natnet` (its `body`) and the
+/// controller at `rtde` for `seconds`, with `extra` arguments, and returns its JSON summary.
+pub(crate) fn produce_live(
+    cell: &Cell,
+    (robot, body): (&str, &str),
+    (natnet, rtde): (&str, &str),
+    seconds: &str,
+    extra: &[&str],
+) -> Value {
+    let mut args = vec![
+        "produce",
+        "live",
+        "--robot",
+        robot,
+        "--natnet",
+        natnet,
+        "--rigid-body",
+        body,
+        "--rtde",
+        rtde,
+        "--duration",
+        seconds,
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    let mut live = cell.spawn("live", &args);
+    let status = live
+        .wait_timeout(Duration::from_secs(60))
+        .expect("produce live ends");
+    assert!(status.success(), "{status:?}");
+    serde_json::from_slice(&live.into_child().wait_with_output().unwrap().stdout).unwrap()
+}
+
 #[test]
 fn an_offset_served_over_natnet_and_rtde_is_raised_on_its_joint_by_produce_live() {
     let cell = Cell::new("live_chain");
     let daemon = cell.daemon("r1", &[]);
     let (mut watch, rx) = cell.watch(&["--robot", "r1", "--json", "--no-status"]);
-    let (natnet, rtde) = (
-        format!("127.0.0.1:{}", free_udp()),
-        format!("127.0.0.1:{}", free_tcp()),
-    );
     // Mid-move on the paper program (its move ends are the wrist singularity).
-    let _emulator = serving_emulator(
+    let (natnet, rtde, _emulator) = serving_rig(
         &cell,
+        "r1",
+        "9",
         &[
-            "--robot",
-            "r1",
-            "--duration",
-            "9",
             "--fault",
             "joint=2,deg=0.5,at=5.25,until=6.25",
-            "--serve-natnet",
-            &natnet,
-            "--serve-rtde",
-            &rtde,
             "--natnet-version",
             "3.1",
         ],
-        2,
     );
-    let mut live = cell.spawn(
-        "live",
-        &[
-            "produce",
-            "live",
-            "--robot",
-            "r1",
-            "--natnet",
-            &natnet,
-            "--rigid-body",
-            "tool",
-            "--rtde",
-            &rtde,
-            "--duration",
-            "8",
-            "--json",
-        ],
-    );
-    let status = live
-        .wait_timeout(Duration::from_secs(60))
-        .expect("produce live ends");
-    assert!(status.success(), "{status:?}");
-    let out = live.into_child().wait_with_output().unwrap();
-    let s: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let s = produce_live(&cell, ("r1", "tool"), (&natnet, &rtde), "8", &[]);
     let events = json_lines(&rx, Duration::from_millis(500));
     watch.stop(Duration::from_secs(1));
     assert_eq!(kinds(&events, "raised"), vec![2], "{events:?}");
@@ -195,21 +221,11 @@ fn lost_tracking_a_protective_stop_and_a_restarted_controller_go_stale_never_fau
     let cell = Cell::new("live_flags");
     let daemon = cell.daemon("r3", &[]);
     let (mut watch, rx) = cell.watch(&["--robot", "r3", "--json", "--no-status"]);
-    let (natnet, rtde) = (
-        format!("127.0.0.1:{}", free_udp()),
-        format!("127.0.0.1:{}", free_tcp()),
-    );
-    let _emulator = serving_emulator(
+    let (natnet, rtde, _emulator) = serving_rig(
         &cell,
+        "r3",
+        "12",
         &[
-            "--robot",
-            "r3",
-            "--duration",
-            "12",
-            "--serve-natnet",
-            &natnet,
-            "--serve-rtde",
-            &rtde,
             "--occlude",
             "at=2,until=3.5",
             "--protective-stop",
@@ -217,32 +233,8 @@ fn lost_tracking_a_protective_stop_and_a_restarted_controller_go_stale_never_fau
             "--controller-restart-at",
             "7",
         ],
-        2,
     );
-    let mut live = cell.spawn(
-        "live",
-        &[
-            "produce",
-            "live",
-            "--robot",
-            "r3",
-            "--natnet",
-            &natnet,
-            "--rigid-body",
-            "1",
-            "--rtde",
-            &rtde,
-            "--duration",
-            "10",
-            "--json",
-        ],
-    );
-    let status = live
-        .wait_timeout(Duration::from_secs(60))
-        .expect("produce live ends");
-    assert!(status.success(), "{status:?}");
-    let s: Value =
-        serde_json::from_slice(&live.into_child().wait_with_output().unwrap().stdout).unwrap();
+    let s = produce_live(&cell, ("r3", "1"), (&natnet, &rtde), "10", &[]);
     let events = json_lines(&rx, Duration::from_millis(500));
     watch.stop(Duration::from_secs(1));
     // 1.5 s untracked and 1.5 s stopped at 250 Hz; the restart: a reconnection and poses
@@ -267,6 +259,68 @@ fn lost_tracking_a_protective_stop_and_a_restarted_controller_go_stale_never_fau
         r["rejected_by"]["not_measurable"].as_u64().unwrap() >= n("untracked") + n("not_running"),
         "{d}"
     );
+}
+
+#[test]
+fn a_controller_that_stalls_with_its_connection_open_is_reconnected_and_sensor_rtde_says_so() {
+    let cell = Cell::new("live_stall");
+    let daemon = cell.daemon("r7", &[]);
+    let (mut watch, rx) = cell.watch(&["--robot", "r7", "--json", "--no-status"]);
+    // The controller sends nothing from 3 s to 5 s, its sockets left open.
+    let (natnet, rtde, _emulator) =
+        serving_rig(&cell, "r7", "14", &["--controller-stall", "at=3,until=5"]);
+    let s = produce_live(&cell, ("r7", "1"), (&natnet, &rtde), "8", &[]);
+    let events = json_lines(&rx, Duration::from_millis(500));
+    watch.stop(Duration::from_secs(1));
+    let n = |k: &str| s[k].as_u64().unwrap();
+    // The stall is seen, closed and the connection made again; the poses in it went without
+    // joints, and those after it have them again (before, every sample from the stall on was
+    // without joints).
+    assert!(n("rtde_stalls") >= 1, "{s}");
+    assert!(n("rtde_reconnects") >= 1, "{s}");
+    assert!(n("joints_stale") >= 200, "{s}");
+    assert!(n("joints_stale") < n("samples") / 2, "{s}");
+    assert!(kinds(&events, "raised").is_empty(), "{events:?}");
+    assert!(
+        events.iter().any(|e| e["kind"] == "sensor_back"),
+        "{events:?}"
+    );
+    finish(daemon);
+    // sensor rtde on a stream that never sends reports the stall and exits 2.
+    let cell2 = Cell::new("live_stall_sensor");
+    let rtde2 = format!("127.0.0.1:{}", free_tcp());
+    let _emulator2 = serving_emulator(
+        &cell2,
+        &[
+            "--robot",
+            "r8",
+            "--duration",
+            "60",
+            "--serve-rtde",
+            &rtde2,
+            "--controller-stall",
+            "at=0,until=60",
+        ],
+        1,
+    );
+    let out = cell2
+        .cmd(&[
+            "sensor",
+            "rtde",
+            "--controller",
+            &rtde2,
+            "--seconds",
+            "30",
+            "--stall-ms",
+            "300",
+        ])
+        .stderr(Stdio::piped())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains(&format!("RTDE controller {rtde2}")), "{err}");
+    assert!(err.contains("stalled"), "{err}");
 }
 
 #[test]
@@ -355,30 +409,13 @@ fn produce_live_takes_the_frames_from_a_multicast_group() {
         ],
         2,
     );
-    let out = cell
-        .cmd(&[
-            "produce",
-            "live",
-            "--robot",
-            "r5",
-            "--natnet",
-            &natnet,
-            "--rigid-body",
-            "tool",
-            "--rtde",
-            &rtde,
-            "--multicast",
-            &group,
-            "--interface",
-            "127.0.0.1",
-            "--duration",
-            "2",
-            "--json",
-        ])
-        .output()
-        .unwrap();
-    assert!(out.status.success());
-    let s: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let s = produce_live(
+        &cell,
+        ("r5", "tool"),
+        (&natnet, &rtde),
+        "2",
+        &["--multicast", &group, "--interface", "127.0.0.1"],
+    );
     // 2 s at 250 Hz, each frame once (a Motive set to multicast sends to the group only).
     assert!(s["natnet"]["frames"].as_u64().unwrap() >= 450, "{s}");
     assert_eq!(s["natnet"]["out_of_order"], 0, "{s}");
@@ -411,49 +448,16 @@ fn demo_live_runs_the_whole_chain_and_raises_the_offset_on_its_joint() {
 #[test]
 fn produce_live_records_a_feed_of_its_measurable_samples() {
     let cell = Cell::new("live_record");
-    let (natnet, rtde) = (
-        format!("127.0.0.1:{}", free_udp()),
-        format!("127.0.0.1:{}", free_tcp()),
-    );
-    let _emulator = serving_emulator(
-        &cell,
-        &[
-            "--robot",
-            "r6",
-            "--duration",
-            "30",
-            "--serve-natnet",
-            &natnet,
-            "--serve-rtde",
-            &rtde,
-            "--occlude",
-            "at=0.5,until=1",
-        ],
-        2,
-    );
+    let (natnet, rtde, _emulator) =
+        serving_rig(&cell, "r6", "30", &["--occlude", "at=0.5,until=1"]);
     let feed = std::env::temp_dir().join(format!("jw_live_record_{}.csv", std::process::id()));
-    let out = cell
-        .cmd(&[
-            "produce",
-            "live",
-            "--robot",
-            "r6",
-            "--natnet",
-            &natnet,
-            "--rigid-body",
-            "tool",
-            "--rtde",
-            &rtde,
-            "--duration",
-            "2",
-            "--record",
-            feed.to_str().unwrap(),
-            "--json",
-        ])
-        .output()
-        .unwrap();
-    assert!(out.status.success());
-    let s: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let s = produce_live(
+        &cell,
+        ("r6", "tool"),
+        (&natnet, &rtde),
+        "2",
+        &["--record", feed.to_str().unwrap()],
+    );
     let mut reader = jointwatch::feed::FeedReader::open(&feed).unwrap();
     let mut rows = Vec::new();
     while let Some(r) = reader.next_row() {

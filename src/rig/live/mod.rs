@@ -61,6 +61,8 @@ pub struct Controller {
     pub client: Option<RtdeClient>,
     /// How to stand in for signals the controller lacks (kept for reconnections).
     pub request: crate::rig::rtde::SignalRequest,
+    /// The stall limit, where not the client's default (kept for reconnections).
+    pub stall_after: Option<Duration>,
 }
 
 /// How the live producer turns what it reads into samples.
@@ -99,6 +101,9 @@ pub struct LiveSummary {
     pub natnet: NatNetCounts,
     /// RTDE packages received and what was skipped (the last connection's and before).
     pub rtde: RtdeCounts,
+    /// Times the controller's stream stalled with its connection open (each closed and made
+    /// again).
+    pub rtde_stalls: u64,
     /// Times the controller connection was made again.
     pub rtde_reconnects: u64,
     /// WT61CL frames decoded and bad.
@@ -238,6 +243,9 @@ pub fn run_live(
                 }
             });
             if let Err(e) = polled {
+                if matches!(e, crate::rig::rtde::RtdeError::Stalled { .. }) {
+                    s.rtde_stalls += 1;
+                }
                 tracing::warn!("{e}; reconnecting");
                 rtde_before = add_counts(rtde_before, c.counts());
                 controller.client = None;
@@ -248,7 +256,10 @@ pub fn run_live(
             // A connection attempt runs in its own thread, so that the poses keep flowing
             // (flagged) however long the controller takes to answer.
             match attempt.try_recv() {
-                Ok(Ok(c)) => {
+                Ok(Ok(mut c)) => {
+                    if let Some(d) = controller.stall_after {
+                        c.set_stall_after(d);
+                    }
                     tracing::info!(controller = %controller.addr, "RTDE connected again");
                     s.rtde_reconnects += 1;
                     backoff = BACKOFF_NS.0;

@@ -9,7 +9,9 @@
 //! polls the socket beside the others) into a fixed buffer: no allocation per packet. Text
 //! messages are logged and counted; packets of other types, of another recipe or of the wrong
 //! length are counted and skipped; a corrupt size field ends the connection (RTDE over TCP
-//! cannot re-synchronise), as the controller closing it does.
+//! cannot re-synchronise), as the controller closing it does, and so does a stream that
+//! stalls: no data package for [`RtdeClient::stall_after`] (by default twenty package
+//! periods, at least 100 ms) while the socket stays open.
 
 use std::io::{ErrorKind, Read, Write};
 use std::net::{SocketAddr, TcpStream};
@@ -87,6 +89,19 @@ pub enum RtdeError {
     Closed {
         /// The controller.
         peer: String,
+    },
+    /// The connection stayed open and no data package came.
+    #[error(
+        "RTDE controller {peer}: no data package for {silent_ms} ms (the stream stalled with \
+         the connection open; stall limit {limit_ms} ms)"
+    )]
+    Stalled {
+        /// The controller.
+        peer: String,
+        /// How long nothing came, ms.
+        silent_ms: u64,
+        /// The limit, ms.
+        limit_ms: u64,
     },
     /// Reading or writing failed.
     #[error("RTDE controller {peer}: {source}")]
@@ -192,6 +207,15 @@ pub struct RtdeClient {
     controller_version: [u32; 4],
     frequency_hz: f64,
     counts: RtdeCounts,
+    /// When the last data package (or the start) was read, and how long a silence may last.
+    last_data_ns: u64,
+    stall_after_ns: u64,
+}
+
+/// The default stall limit at `frequency_hz`: twenty package periods, at least 100 ms (a UR
+/// controller's output thread is real-time: a late package is milliseconds late, not tens).
+pub fn default_stall_after(frequency_hz: f64) -> Duration {
+    Duration::from_secs_f64((20.0 / frequency_hz.max(1.0)).max(0.1))
 }
 
 impl RtdeClient {
@@ -229,7 +253,10 @@ impl RtdeClient {
             controller_version: [0; 4],
             frequency_hz: frequency_hz.clamp(1.0, MAX_FREQUENCY_HZ),
             counts: RtdeCounts::default(),
+            last_data_ns: 0,
+            stall_after_ns: 0,
         };
+        c.set_stall_after(default_stall_after(c.frequency_hz));
         let mut w = Writer::default();
         c.send(
             w.start(Kind::RequestProtocolVersion)
@@ -268,7 +295,19 @@ impl RtdeClient {
             });
         }
         c.stream.set_nonblocking(true).map_err(|e| c.io(e))?;
+        c.last_data_ns = monotonic_ns();
         Ok(c)
+    }
+
+    /// How long the stream may go without a data package before [`Self::poll`] calls it
+    /// stalled.
+    pub fn stall_after(&self) -> Duration {
+        Duration::from_nanos(self.stall_after_ns)
+    }
+
+    /// Sets the stall limit (at least a millisecond).
+    pub fn set_stall_after(&mut self, limit: Duration) {
+        self.stall_after_ns = (limit.as_nanos() as u64).max(1_000_000);
     }
 
     /// Sets up the outputs: [`RECIPE`] and the signals; the signals the controller lacks are
@@ -397,7 +436,8 @@ impl RtdeClient {
 
     /// Reads what has arrived (never blocks) and hands each data package to `on_state` with
     /// its arrival time (CLOCK_MONOTONIC ns). Returns the number handed out; an error when the
-    /// connection ended or its stream is corrupt.
+    /// connection ended, its stream is corrupt, or it stalled ([`RtdeError::Stalled`]: the
+    /// caller closes it).
     pub fn poll(
         &mut self,
         mut on_state: impl FnMut(&ControllerState, u64),
@@ -419,6 +459,16 @@ impl RtdeClient {
             self.counts.bytes += n as u64;
             self.len += n;
             handed += self.drain(t_ns, &mut on_state)?;
+        }
+        if handed == 0 {
+            let silent = monotonic_ns().saturating_sub(self.last_data_ns);
+            if silent > self.stall_after_ns {
+                return Err(RtdeError::Stalled {
+                    peer: self.peer.clone(),
+                    silent_ms: silent / 1_000_000,
+                    limit_ms: self.stall_after_ns / 1_000_000,
+                });
+            }
         }
         Ok(handed)
     }
@@ -442,6 +492,7 @@ impl RtdeClient {
                             match ControllerState::decode_recipe(payload, &self.recipe) {
                                 Some((id, s)) if id == self.recipe_id => {
                                     self.counts.data += 1;
+                                    self.last_data_ns = t_ns;
                                     handed += 1;
                                     on_state(&s, t_ns);
                                 }

@@ -9,4 +9,4 @@ pub mod server;
 
 pub use client::{MissingSignal, RtdeClient, RtdeCounts, RtdeError, SignalDecoder, SignalRequest};
 pub use packet::ControllerState;
-pub use server::RtdeServer;
+pub use server::{ControllerFaults, RtdeServer};

@@ -15,6 +15,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::JoinHandle;
 use std::time::Duration;
+#[cfg(test)]
+use std::time::Instant;
 
 use jointwatch_ipc::time::monotonic_ns;
 
@@ -159,6 +161,19 @@ pub fn controller_time_s(epoch_ns: u64, t_ns: u64, restart_at_s: Option<f64>) ->
     }
 }
 
+/// What the emulated controller does besides serving, as a real one may.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ControllerFaults {
+    /// It restarts this far into the emulation, s: drops every client, refuses new ones for
+    /// [`RESTART_DOWN_S`], and its clock starts again.
+    pub restart_at_s: Option<f64>,
+    /// The outputs it does not know (an older controller): it answers them `NOT_FOUND`.
+    pub lacks: Vec<String>,
+    /// Spans `(at, until)`, s, in which it sends its clients no data package while their
+    /// connections stay open (a real-time thread overrun, a switch that holds the link).
+    pub stalls: Vec<(f64, f64)>,
+}
+
 /// A running emulated RTDE server.
 pub struct RtdeServer {
     addr: SocketAddr,
@@ -170,19 +185,17 @@ pub struct RtdeServer {
 
 impl RtdeServer {
     /// Listens on `addr` (port 0 picks one); each client's joints come from a fresh
-    /// `make_source()`, evaluated at seconds since `epoch_ns` (CLOCK_MONOTONIC). With
-    /// `restart_at_s`, the controller restarts that far into the emulation: it drops every
-    /// client, refuses new ones for [`RESTART_DOWN_S`], and its clock starts again. The
-    /// outputs named in `lacks` it does not know (an older controller): it answers them
-    /// `NOT_FOUND`.
+    /// `make_source()`, evaluated at seconds since `epoch_ns` (CLOCK_MONOTONIC); `faults`
+    /// says what goes wrong when.
     pub fn spawn(
         addr: &str,
         epoch_ns: u64,
-        restart_at_s: Option<f64>,
-        lacks: Vec<String>,
+        faults: ControllerFaults,
         make_source: impl Fn() -> StateSource + Send + 'static,
     ) -> std::io::Result<Self> {
-        let lacks: Arc<[String]> = lacks.into();
+        let restart_at_s = faults.restart_at_s;
+        let lacks: Arc<[String]> = faults.lacks.into();
+        let stalls: Arc<[(f64, f64)]> = faults.stalls.into();
         let listener = TcpListener::bind(addr)?;
         listener.set_nonblocking(true)?;
         let addr = listener.local_addr()?;
@@ -204,10 +217,11 @@ impl RtdeServer {
                             c.fetch_add(1, Ordering::Relaxed);
                             tracing::info!(%peer, "RTDE client connected");
                             let (s, n, source) = (s.clone(), n.clone(), make_source());
-                            let lacks = lacks.clone();
+                            let (lacks, stalls) = (lacks.clone(), stalls.clone());
                             threads.push(std::thread::spawn(move || {
                                 let mut session = Session::new(stream, epoch_ns, source, s, n);
                                 session.lacks = lacks;
+                                session.stalls = stalls;
                                 session.clock_restart_s = restart_at_s;
                                 session.ends_at_s = restart_at_s.filter(|r| t < *r);
                                 if let Err(e) = session.run() {
@@ -281,6 +295,8 @@ struct Session {
     ends_at_s: Option<f64>,
     /// Outputs this controller does not know.
     lacks: Arc<[String]>,
+    /// When it sends no data, s.
+    stalls: Arc<[(f64, f64)]>,
 }
 
 impl Session {
@@ -307,6 +323,7 @@ impl Session {
             clock_restart_s: None,
             ends_at_s: None,
             lacks: Arc::from([]),
+            stalls: Arc::from([]),
         }
     }
 
@@ -362,6 +379,13 @@ impl Session {
         let t_ns = self.tick_time_ns(self.next_tick);
         self.next_tick += 1;
         let t_s = (t_ns - self.epoch_ns) as f64 * 1e-9;
+        if self
+            .stalls
+            .iter()
+            .any(|&(at, until)| t_s >= at && t_s < until)
+        {
+            return Ok(());
+        }
         let mut s = (self.source)(t_s);
         s.timestamp_s = controller_time_s(self.epoch_ns, t_ns, self.clock_restart_s);
         self.w.start(Kind::DataPackage).u8(1);
@@ -484,7 +508,8 @@ mod tests {
     #[test]
     fn our_client_streams_the_recipe_from_the_emulated_controller() {
         let epoch = monotonic_ns();
-        let server = RtdeServer::spawn("127.0.0.1:0", epoch, None, vec![], source).unwrap();
+        let server =
+            RtdeServer::spawn("127.0.0.1:0", epoch, ControllerFaults::default(), source).unwrap();
         let addr = server.local_addr().to_string();
         let mut c = RtdeClient::connect(&addr, 500.0, Duration::from_secs(5)).unwrap();
         assert_eq!(c.controller_version(), CONTROLLER_VERSION);
@@ -546,7 +571,11 @@ mod tests {
             "actual_current_as_torque".to_string(),
             "payload_cog".to_string(),
         ];
-        let server = RtdeServer::spawn("127.0.0.1:0", epoch, None, lacks, loaded_source).unwrap();
+        let faults = ControllerFaults {
+            lacks,
+            ..ControllerFaults::default()
+        };
+        let server = RtdeServer::spawn("127.0.0.1:0", epoch, faults, loaded_source).unwrap();
         let addr = server.local_addr().to_string();
         // Without torque constants: no torques, the rest as the controller gives them.
         let mut c = RtdeClient::connect(&addr, 500.0, Duration::from_secs(5)).unwrap();
@@ -578,14 +607,11 @@ mod tests {
         let sig = c.signals(&first);
         assert_eq!(sig.torques_nm, Some([0.0, -100.0, -30.0, 2.0, 1.0, 0.0]));
         // A controller that lacks one of the six needed outputs is an error naming it.
-        let server = RtdeServer::spawn(
-            "127.0.0.1:0",
-            epoch,
-            None,
-            vec!["actual_q".into()],
-            loaded_source,
-        )
-        .unwrap();
+        let faults = ControllerFaults {
+            lacks: vec!["actual_q".into()],
+            ..ControllerFaults::default()
+        };
+        let server = RtdeServer::spawn("127.0.0.1:0", epoch, faults, loaded_source).unwrap();
         let e = RtdeClient::connect(
             &server.local_addr().to_string(),
             500.0,
@@ -594,6 +620,44 @@ mod tests {
         .err()
         .unwrap();
         assert!(e.to_string().contains("'actual_q' is NOT_FOUND"), "{e}");
+    }
+
+    #[test]
+    fn a_stream_that_stops_with_the_connection_open_is_a_stall() {
+        let epoch = monotonic_ns();
+        let faults = ControllerFaults {
+            stalls: vec![(0.3, 600.0)],
+            ..ControllerFaults::default()
+        };
+        let server = RtdeServer::spawn("127.0.0.1:0", epoch, faults, source).unwrap();
+        let addr = server.local_addr().to_string();
+        let mut c = RtdeClient::connect(&addr, 500.0, Duration::from_secs(5)).unwrap();
+        assert_eq!(c.stall_after(), Duration::from_millis(100));
+        c.set_stall_after(Duration::from_millis(50));
+        let mut handed = 0;
+        let give_up = Instant::now() + Duration::from_secs(60);
+        let e = loop {
+            match c.poll(|_, _| handed += 1) {
+                Ok(_) => assert!(Instant::now() < give_up, "no stall reported"),
+                Err(e) => break e,
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        };
+        // (Data came first unless the set-up took longer than the emulator's first 0.3 s.)
+        tracing::debug!(handed, "before the stall");
+        match &e {
+            RtdeError::Stalled {
+                peer,
+                silent_ms,
+                limit_ms,
+            } => {
+                assert_eq!(peer, &addr);
+                assert!(*silent_ms >= 50, "{e}");
+                assert_eq!(*limit_ms, 50);
+            }
+            other => panic!("not a stall: {other}"),
+        }
+        assert!(e.to_string().contains("stalled"), "{e}");
     }
 
     #[test]

@@ -41,6 +41,15 @@ pub enum IpcError {
         /// What is wrong with the segment, and what to do.
         why: String,
     },
+    /// The iceoryx2 root (or the directory it is in) is not this user's to trust (see
+    /// [`crate::ownership`]).
+    #[error("cannot trust the iceoryx2 root: {path} {why}")]
+    UntrustedRoot {
+        /// The directory.
+        path: String,
+        /// Who owns it and how it may be written, and what to do.
+        why: String,
+    },
     /// iceoryx2 refused to create or open something.
     #[error("iceoryx2: cannot {action} {name}: {source:?}")]
     Iceoryx {
@@ -122,6 +131,9 @@ impl core::fmt::Display for RobotName {
     }
 }
 
+/// iceoryx2's root directory when none is given.
+pub const DEFAULT_ROOT: &str = "/tmp/iceoryx2";
+
 /// The iceoryx2 domain of a cell: a prefix for every shared-memory name, and the directory of
 /// iceoryx2's other files. Every producer, daemon and controller of a cell uses the same one.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -177,15 +189,17 @@ impl DomainConfig {
         Ok(config)
     }
 
+    /// The iceoryx2 root directory: the one given, else iceoryx2's default.
+    pub fn root(&self) -> &str {
+        self.root_path.as_deref().unwrap_or(DEFAULT_ROOT)
+    }
+
     /// Removes the files a domain leaves behind once every process of it has ended (iceoryx2
     /// keeps a small management segment per domain in /dev/shm). Never call it while any node
     /// of the domain lives. Returns how many files were removed.
     pub fn remove_leftovers(&self) -> usize {
         let prefix = format!("{}_", self.domain);
-        let root = self
-            .root_path
-            .clone()
-            .unwrap_or_else(|| "/tmp/iceoryx2".into());
+        let root = self.root().to_string();
         let mut removed = 0;
         let mut dirs = vec![std::path::PathBuf::from("/dev/shm")];
         dirs.push(std::path::PathBuf::from(&root));
@@ -215,7 +229,7 @@ impl DomainConfig {
     pub fn remove_leftovers_of_dead(base: &str, root_path: Option<&str>) -> usize {
         let start = format!("{base}_");
         let mut domains = std::collections::BTreeSet::new();
-        let root = root_path.unwrap_or("/tmp/iceoryx2");
+        let root = root_path.unwrap_or(DEFAULT_ROOT);
         for dir in [
             "/dev/shm".to_string(),
             root.to_string(),
@@ -258,6 +272,8 @@ impl DomainConfig {
     pub fn node<S: iceoryx2::service::Service>(&self, name: &str) -> Result<Node<S>, IpcError> {
         let config = self.iceoryx_config()?;
         let node_name = NodeName::new(name).map_err(|e| IpcError::iceoryx("name node", name, e))?;
+        crate::ownership::check_segment(&self.domain)?;
+        crate::ownership::check_root(std::path::Path::new(self.root()))?;
         let node = NodeBuilder::new()
             .config(&config)
             .name(&node_name)
@@ -269,6 +285,7 @@ impl DomainConfig {
                 },
                 None => IpcError::iceoryx("create node", name, e),
             })?;
+        crate::ownership::make_segment_private(&self.domain)?;
         // Nothing can be pending: before this look a request would have ended the process.
         let _ = node.wait(core::time::Duration::ZERO);
         Ok(node)

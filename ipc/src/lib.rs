@@ -11,6 +11,7 @@
 pub mod domain;
 pub mod heartbeat;
 pub mod management;
+pub mod ownership;
 pub mod services;
 pub mod settings;
 pub mod signal;

@@ -38,9 +38,13 @@ fn is_segment_of(domain: &str, name: &str) -> bool {
         && tail.ends_with(".global_mgmt")
 }
 
-fn euid() -> u32 {
-    // SAFETY: geteuid has no preconditions and cannot fail.
-    unsafe { libc::geteuid() }
+/// What to do about a segment that keeps the cell out.
+pub(crate) fn remedy(path: &std::path::Path) -> String {
+    format!(
+        "remove it as root (`rm {p}`) and start again; an installed cell prepares it with \
+         `jointwatch ipc prepare --user jointwatch`, which the units run",
+        p = path.display()
+    )
 }
 
 /// What keeps this process from using the domain's management segment, if anything: owned by
@@ -49,12 +53,8 @@ pub fn explain(domain: &str) -> Option<String> {
     let path = segment_path(domain)?;
     let md = std::fs::metadata(&path).ok()?;
     let mode = md.permissions().mode() & 0o777;
-    let me = euid();
-    let fix = format!(
-        "remove it as root (`rm {p}`) and start again; an installed cell prepares it with \
-         `jointwatch ipc prepare --user jointwatch`, which the units run",
-        p = path.display()
-    );
+    let me = crate::ownership::euid();
+    let fix = remedy(&path);
     if let Err(e) = std::fs::OpenOptions::new()
         .read(true)
         .write(true)
@@ -118,6 +118,7 @@ pub fn make_private(domain: &DomainConfig) -> Result<PathBuf, IpcError> {
         source_name: format!("domain '{}'", domain.domain),
         message: format!("iceoryx2 made no management segment in {SHM_DIR}"),
     })?;
+    // (Creating the node made it owner-only already; a segment made before is made so here.)
     std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600))
         .map_err(|e| settings_error(domain, "cannot make it private", e))?;
     Ok(path)

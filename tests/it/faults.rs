@@ -266,9 +266,11 @@ fn a_management_segment_taken_by_another_user_is_named_and_taken_back() {
         root_path: Some(root.display().to_string()),
     };
     // The segment's name as iceoryx2 makes it, learnt from a scratch domain.
+    // (This process is root: it trusts no root in a directory the service user owns.)
+    let scratch_dir = crate::cli::TempDir::new("mgmt_scratch");
     let scratch = jointwatch_ipc::DomainConfig {
         domain: format!("{}x", domain.domain),
-        root_path: Some(dir.0.join("scratch").display().to_string()),
+        root_path: Some(scratch_dir.0.join("iceoryx2").display().to_string()),
     };
     drop(
         scratch
@@ -290,24 +292,41 @@ fn a_management_segment_taken_by_another_user_is_named_and_taken_back() {
             .output()
             .unwrap()
     };
-    // The other user gets there first.
-    let made = Command::new("setpriv")
-        .args(["--reuid", OTHER_UID, "--regid", OTHER_UID, "--clear-groups"])
-        .args(["sh", "-c", &format!("umask 077; : > {segment}")])
-        .status()
-        .unwrap();
-    assert!(made.success());
-    for args in [
-        &["watch", "--robot", "rm"][..],
-        &["produce", "emulate", "--robot", "rm", "--duration", "0.2"][..],
+    // The other user gets there first: an empty segment only it may open, or sixteen bytes
+    // of garbage anyone may (which iceoryx2 alone reports as UnableToGenerateUniqueNodeId).
+    // Each process of the cell names the file, its owner and what to do; so does root.
+    for (made_by, mode) in [
+        ("umask 077; : > {segment}", "0600"),
+        ("umask 000; head -c 16 /dev/urandom > {segment}", "0666"),
     ] {
-        let out = as_user(SERVICE_UID, args);
-        let e = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{args:?}: {e}");
-        assert!(
-            e.contains(&segment) && e.contains("belongs to uid 4242") && e.contains("ipc prepare"),
-            "{args:?}: {e}"
-        );
+        let made = Command::new("setpriv")
+            .args(["--reuid", OTHER_UID, "--regid", OTHER_UID, "--clear-groups"])
+            .args(["sh", "-c", &made_by.replace("{segment}", &segment)])
+            .status()
+            .unwrap();
+        assert!(made.success());
+        for (uid, args) in [
+            (SERVICE_UID, &["watch", "--robot", "rm"][..]),
+            (
+                SERVICE_UID,
+                &["produce", "emulate", "--robot", "rm", "--duration", "0.2"][..],
+            ),
+            ("0", &["watch", "--robot", "rm"][..]),
+        ] {
+            let out = as_user(uid, args);
+            let e = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{args:?}: {e}");
+            assert!(
+                e.contains(&segment)
+                    && e.contains("belongs to uid 4242")
+                    && e.contains(&format!("mode {mode}"))
+                    && e.contains("ipc prepare"),
+                "{args:?}: {e}"
+            );
+        }
+        if mode == "0600" {
+            std::fs::remove_file(&segment).unwrap();
+        }
     }
     // Prepared as the units do it, the segment is the service user's, private, and usable.
     let out = Command::new(env!("CARGO_BIN_EXE_jointwatch"))
@@ -349,6 +368,82 @@ fn a_management_segment_taken_by_another_user_is_named_and_taken_back() {
     assert!(!out.status.success());
     assert_eq!(std::fs::metadata(&segment).unwrap().len(), 16);
     domain.remove_leftovers();
+}
+
+/// An iceoryx2 root that others may write, or that another user made (the default
+/// `/tmp/iceoryx2` is open to whoever creates it first), would let that user delete the cell's
+/// service files under a running daemon: every process refuses it, naming the directory, its
+/// owner and mode, and what to do. The other user's part needs root; elsewhere it is skipped.
+#[test]
+fn an_iceoryx2_root_others_may_write_or_another_user_made_is_refused() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = crate::cli::TempDir::new("untrusted_root");
+    let root = dir.0.join("iceoryx2");
+    std::fs::create_dir_all(root.join("services")).unwrap();
+    let domain = format!("jwt_root_{}", std::process::id());
+    // (A process that is not refused is killed by its guard, and fails the test.)
+    let run = |args: &[&str]| {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_jointwatch"));
+        c.args(args)
+            .args(["--domain", &domain, "--iceoryx-root"])
+            .arg(&root)
+            .env("JOINTWATCH_LOG", "error")
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped());
+        let mut g = jointwatch::util::child::ChildGuard::spawn("untrusted", &mut c).unwrap();
+        g.wait_timeout(Duration::from_secs(60))
+            .expect("the process ends by itself");
+        g.into_child().wait_with_output().unwrap()
+    };
+    let refused = |why: &str| {
+        for args in [
+            &["watch", "--robot", "rr"][..],
+            &["produce", "emulate", "--robot", "rr", "--duration", "0.2"][..],
+            &["daemon", "--robot", "rr"][..],
+        ] {
+            let out = run(args);
+            let e = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{args:?}: {e}");
+            assert!(
+                e.contains(&root.display().to_string()) && e.contains(why),
+                "{args:?}: {e}"
+            );
+            assert!(e.contains("--iceoryx-root"), "{args:?}: {e}");
+        }
+    };
+    std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o777)).unwrap();
+    refused("mode 0777");
+    std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o750)).unwrap();
+    std::fs::set_permissions(
+        root.join("services"),
+        std::fs::Permissions::from_mode(0o773),
+    )
+    .unwrap();
+    refused("mode 0773");
+    std::fs::set_permissions(
+        root.join("services"),
+        std::fs::Permissions::from_mode(0o750),
+    )
+    .unwrap();
+    // Made private, the same root serves.
+    let out = run(&["produce", "emulate", "--robot", "rr", "--duration", "0.2"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } == 0 {
+        std::os::unix::fs::chown(&root, Some(4242), Some(4242)).unwrap();
+        refused("owner uid 4242");
+    } else {
+        eprintln!("another user's root: skipped (needs root to make one)");
+    }
+    jointwatch_ipc::DomainConfig {
+        domain: domain.clone(),
+        root_path: Some(root.display().to_string()),
+    }
+    .remove_leftovers();
 }
 
 /// Every sample a producer sends is counted by the daemon as received or lost, also the ones

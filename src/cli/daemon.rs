@@ -188,6 +188,12 @@ pub fn run(a: DaemonArgs) -> Result<ExitCode> {
                 c.sessions_ended
             );
         }
+        if let Some(m) = &summary.metrics {
+            match &m.error {
+                None => eprintln!("metrics: served on {}", m.listen),
+                Some(e) => eprintln!("metrics: not served ({e})"),
+            }
+        }
         eprintln!(
             "daemon ended by {} after {:.1} s",
             summary.ended_by.name(),

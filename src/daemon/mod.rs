@@ -179,6 +179,38 @@ pub struct DaemonSummary {
     pub ended_by: EndedBy,
     /// Per robot.
     pub robots: Vec<RobotSummary>,
+    /// The metrics endpoint, where one was asked for.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub metrics: Option<MetricsEndpoint>,
+}
+
+/// Whether the metrics endpoint asked for is served.
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
+pub struct MetricsEndpoint {
+    /// The address asked for (bound, when served).
+    pub listen: String,
+    /// Whether it is served.
+    pub served: bool,
+    /// Why not.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+}
+
+impl MetricsEndpoint {
+    /// The daemon's status as systemd shows it.
+    fn status(endpoint: Option<&Self>) -> String {
+        match endpoint {
+            Some(MetricsEndpoint {
+                served: false,
+                error,
+                ..
+            }) => format!(
+                "serving; metrics not served: {}",
+                error.as_deref().unwrap_or("unknown")
+            ),
+            _ => "serving".to_string(),
+        }
+    }
 }
 
 /// Every robot is drained this often whether or not its producer's wake-up came, ns: with the
@@ -200,6 +232,8 @@ pub struct Daemon {
     /// Samples left before `--exit-after-samples` ends the run (`u64::MAX`: no limit).
     budget: u64,
     board: Option<Arc<metrics::MetricsBoard>>,
+    /// The metrics endpoint, where one was asked for.
+    metrics: Option<MetricsEndpoint>,
     tracked: tracked::TrackedKeeper,
 }
 
@@ -263,6 +297,7 @@ impl Daemon {
                 cfg.verdict_every,
             )?);
         }
+        let mut endpoint = None;
         let board = match &cfg.metrics_listen {
             Some(addr) => {
                 let board = Arc::new(metrics::MetricsBoard {
@@ -276,9 +311,27 @@ impl Daemon {
                         .collect(),
                 });
                 let a = metrics::parse_loopback(addr)?;
-                let bound = metrics::serve(a, board.clone(), metrics::CONNECTION_DEADLINE)?;
-                tracing::info!("metrics on http://{bound}/metrics");
-                Some(board)
+                match metrics::serve(a, board.clone(), metrics::Deadlines::default()) {
+                    Ok(bound) => {
+                        tracing::info!("metrics on http://{bound}/metrics");
+                        endpoint = Some(MetricsEndpoint {
+                            listen: bound.to_string(),
+                            served: true,
+                            error: None,
+                        });
+                        Some(board)
+                    }
+                    // Metrics are for people watching; the diagnosis goes on without them.
+                    Err(e) => {
+                        tracing::warn!("{e}; the daemon runs without metrics");
+                        endpoint = Some(MetricsEndpoint {
+                            listen: a.to_string(),
+                            served: false,
+                            error: Some(e.to_string()),
+                        });
+                        None
+                    }
+                }
             }
             None => None,
         };
@@ -288,6 +341,7 @@ impl Daemon {
             robots,
             budget: limits.exit_after_samples.unwrap_or(u64::MAX),
             board,
+            metrics: endpoint,
             tracked,
         })
     }
@@ -300,7 +354,7 @@ impl Daemon {
         for r in &mut self.robots {
             r.announce_start(now);
         }
-        watchdog.ready();
+        watchdog.ready(&MetricsEndpoint::status(self.metrics.as_ref()));
         self.tracked.start(now);
         let ended_by = match self.cfg.mode {
             WaitMode::Event => self.run_event(watchdog),
@@ -313,6 +367,7 @@ impl Daemon {
             seconds: (monotonic_ns() - started) as f64 / 1e9,
             ended_by,
             robots: self.robots.iter().map(RobotPorts::summary).collect(),
+            metrics: self.metrics.clone(),
         })
     }
 

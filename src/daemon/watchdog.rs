@@ -43,9 +43,9 @@ impl Watchdog {
         self.pings
     }
 
-    /// Tells systemd the daemon is ready (ports are up).
-    pub fn ready(&mut self) {
-        if let Err(e) = sd_notify::notify(&[NotifyState::Ready, NotifyState::Status("serving")]) {
+    /// Tells systemd the daemon is ready (ports are up), with its `status` line.
+    pub fn ready(&mut self, status: &str) {
+        if let Err(e) = sd_notify::notify(&[NotifyState::Ready, NotifyState::Status(status)]) {
             tracing::warn!("sd_notify READY failed: {e}");
         }
         self.last_ping_ns = monotonic_ns();

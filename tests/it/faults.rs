@@ -7,6 +7,7 @@ use std::time::Duration;
 use serde_json::Value;
 
 use crate::pipeline::{Cell, wait_line};
+use jointwatch::util::child::ChildGuard;
 
 fn samples_in(v: &Value) -> u64 {
     v["samples_in"].as_u64().unwrap_or(0)
@@ -444,6 +445,77 @@ fn an_iceoryx2_root_others_may_write_or_another_user_made_is_refused() {
         root_path: Some(root.display().to_string()),
     }
     .remove_leftovers();
+}
+
+/// One scrape of `addr`: its status line, or why there was none.
+fn scrape(addr: &str) -> Result<String, String> {
+    use std::io::{Read, Write};
+    let mut c = std::net::TcpStream::connect(addr).map_err(|e| e.to_string())?;
+    c.write_all(b"GET /metrics HTTP/1.0\r\n\r\n")
+        .map_err(|e| e.to_string())?;
+    let mut out = String::new();
+    c.read_to_string(&mut out).map_err(|e| e.to_string())?;
+    Ok(out.lines().next().unwrap_or("").to_string())
+}
+
+/// The metrics endpoint is for whoever watches the cell: a port already taken leaves the daemon
+/// serving without it (said in its log, its status and its summary), and another local user's
+/// slow connections cannot starve the scrapes (a limit per user, a deadline for the request
+/// head). The other user's part needs root; elsewhere it is skipped.
+#[test]
+fn metrics_survive_a_taken_port_and_another_users_slow_connections() {
+    use std::io::{BufRead, BufReader};
+    use std::process::{Command, Stdio};
+    let cell = Cell::new("metrics");
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let at = taken.local_addr().unwrap().to_string();
+    let d = crate::pipeline::finish(cell.daemon("rmt", &["--metrics-listen", &at]));
+    assert_eq!(d["metrics"]["served"], false, "{d}");
+    let why = d["metrics"]["error"].as_str().unwrap();
+    assert!(why.contains(&at) && why.contains("in use"), "{why}");
+    drop(taken);
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 || Command::new("setpriv").arg("--help").output().is_err() {
+        eprintln!("another user's slow connections: skipped (needs root and setpriv)");
+        return;
+    }
+    let port = crate::live::free_tcp();
+    let at = format!("127.0.0.1:{port}");
+    let daemon = cell.daemon("rms", &["--metrics-listen", &at]);
+    let waited = std::time::Instant::now();
+    while scrape(&at).is_err() {
+        assert!(
+            waited.elapsed() < Duration::from_secs(60),
+            "metrics never served"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // uid 4242 keeps 40 connections open, each one byte into its request, made again every
+    // 0.3 s.
+    let script = format!(
+        "trap '' PIPE; first=1; while :; do fds=(); for i in $(seq 40); do \
+         if exec {{fd}}<>/dev/tcp/127.0.0.1/{port}; then printf G >&$fd 2>/dev/null; \
+         fds+=($fd); fi; done 2>/dev/null; [ $first = 1 ] && echo held; first=0; sleep 0.3; \
+         for fd in \"${{fds[@]}}\"; do exec {{fd}}>&-; done; done"
+    );
+    let mut attacker = Command::new("setpriv");
+    attacker
+        .args(["--reuid", "4242", "--regid", "4242", "--clear-groups"])
+        .args(["bash", "-c", &script])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null());
+    let mut attacker = ChildGuard::spawn("slow clients", &mut attacker).unwrap();
+    let mut lines = BufReader::new(attacker.child_mut().stdout.take().unwrap()).lines();
+    assert_eq!(lines.next().unwrap().unwrap(), "held");
+    let answered: Vec<Result<String, String>> = (0..32).map(|_| scrape(&at)).collect();
+    drop(attacker);
+    let ok = answered
+        .iter()
+        .filter(|r| r.as_deref().is_ok_and(|l| l.starts_with("HTTP/1.0 200")))
+        .count();
+    assert_eq!(ok, 32, "{answered:?}");
+    let d = crate::pipeline::finish(daemon);
+    assert_eq!(d["metrics"]["served"], true, "{d}");
 }
 
 /// Every sample a producer sends is counted by the daemon as received or lost, also the ones

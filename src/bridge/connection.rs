@@ -207,8 +207,22 @@ pub fn describe(e: &ConnectionError) -> String {
         }
         ConnectionError::Io(io) => format!("cannot reach it: {io}"),
         ConnectionError::NetworkTimeout => "no answer to the connection attempt".into(),
-        ConnectionError::Tls(t) => format!("TLS: {t}"),
+        ConnectionError::Tls(t) => tls_words(&t.to_string()),
         other => other.to_string(),
+    }
+}
+
+/// A TLS failure, with what to do where the cause is a common set-up mistake.
+fn tls_words(t: &str) -> String {
+    if t.contains("CaUsedAsEndEntity") {
+        format!(
+            "TLS: {t}: the broker presents a CA certificate (CA:TRUE, as `openssl req -x509` \
+             makes by default) as its own, which rustls refuses; make a CA, sign the broker a \
+             certificate with CA:FALSE and its name or address, and give the CA as --ca-file \
+             (docs/mqtt.md, \"A broker's certificate\")"
+        )
+    } else {
+        format!("TLS: {t}")
     }
 }
 

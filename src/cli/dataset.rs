@@ -166,7 +166,7 @@ pub fn run(a: DatasetArgs) -> Result<ExitCode> {
         use std::io::Write;
         std::io::stdout().lock().write_all(&bytes)?;
     } else {
-        std::fs::write(&a.output, &bytes)
+        jointwatch::util::output::write(&a.output, &bytes)
             .with_context(|| format!("cannot write {}", a.output.display()))?;
         eprintln!(
             "wrote {} (about {rows} rows, 7 classes, from {what}, {} Hz, fault {} deg, seed {})",

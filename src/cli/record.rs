@@ -117,7 +117,7 @@ pub fn convert(a: ConvertArgs) -> Result<ExitCode> {
         if is_mcap(&a.output) {
             bail!("{out}: MCAP to MCAP is a copy; give a .csv output");
         }
-        std::fs::write(&a.output, feed_bytes(&feed.meta, cols, &feed.rows))
+        jointwatch::util::output::write(&a.output, &feed_bytes(&feed.meta, cols, &feed.rows))
             .with_context(|| format!("cannot write {out}"))?;
         eprintln!(
             "{name}: {} rows of robot {} -> {out}",

@@ -70,7 +70,7 @@ pub fn create_recording(
         let sink = mcap::McapRowSink::create(path, meta, robot).map_err(std::io::Error::other)?;
         return Ok(Box::new(sink));
     }
-    let file = std::fs::File::create(path).map_err(|e| {
+    let file = crate::util::output::create(path).map_err(|e| {
         std::io::Error::new(e.kind(), format!("cannot create {}: {e}", path.display()))
     })?;
     Ok(Box::new(FeedWriter::new(

@@ -9,5 +9,6 @@ pub mod cpu;
 pub mod files;
 pub mod named;
 pub mod net;
+pub mod output;
 pub mod parallel;
 pub mod table;

@@ -45,23 +45,32 @@ pub enum TableError {
 /// The longest line a table may have, bytes (a feed row is about 200).
 pub const MAX_LINE: usize = 64 * 1024;
 
+/// Why a leading line could not be read.
+enum LineFault {
+    Io(std::io::Error),
+    /// Longer than [`MAX_LINE`].
+    TooLong,
+    /// Not UTF-8 from this byte (0-based) of the line on.
+    NotText(usize),
+}
+
 /// Reads one line into `buf` (cleared first), at most [`MAX_LINE`] bytes of it; `Ok(None)` at
-/// the end, `Err(None)` for a line that is longer.
-fn read_line<R: BufRead>(
-    input: &mut R,
-    buf: &mut String,
-) -> Result<Option<()>, Option<std::io::Error>> {
+/// the end.
+fn read_line<R: BufRead>(input: &mut R, buf: &mut String) -> Result<Option<()>, LineFault> {
     buf.clear();
+    let mut bytes = std::mem::take(buf).into_bytes();
     let n = input
         .by_ref()
         .take(MAX_LINE as u64 + 1)
-        .read_line(buf)
-        .map_err(Some)?;
+        .read_until(b'\n', &mut bytes)
+        .map_err(LineFault::Io)?;
     if n == 0 {
         return Ok(None);
     }
+    *buf =
+        String::from_utf8(bytes).map_err(|e| LineFault::NotText(e.utf8_error().valid_up_to()))?;
     if n > MAX_LINE && !buf.ends_with('\n') {
-        return Err(None);
+        return Err(LineFault::TooLong);
     }
     Ok(Some(()))
 }
@@ -183,8 +192,16 @@ impl<R: BufRead> TableReader<R> {
         loop {
             let read = match read_line(&mut input, &mut buf) {
                 Ok(r) => r,
-                Err(Some(e)) => return Err(io(e)),
-                Err(None) => return Err(too_long(source_name, line + 1)),
+                Err(LineFault::Io(e)) => return Err(io(e)),
+                Err(LineFault::TooLong) => return Err(too_long(source_name, line + 1)),
+                Err(LineFault::NotText(at)) => {
+                    return Err(TableError::Header(LineError {
+                        source_name: source_name.to_string(),
+                        line: line + 1,
+                        column: None,
+                        message: format!("is not UTF-8 text (from byte {}): not a table", at + 1),
+                    }));
+                }
             };
             if read.is_none() {
                 return Err(TableError::Header(LineError {

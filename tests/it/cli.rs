@@ -327,6 +327,19 @@ fn bad_feeds_are_reported_and_counted() {
     }
     let e = text(&jw(&["diagnose", &dir.file("alien.csv")], "").stderr);
     assert!(e.contains("cannot tell its joint convention"), "{e}");
+    // Bytes that are not text are named by their line, once (an endless device too).
+    let binary = dir.file("binary.csv");
+    std::fs::write(&binary, [b'#', b' ', 0xff, 0xfe, b'\n']).unwrap();
+    for f in [binary.as_str(), "/dev/urandom"] {
+        let out = jw(&["diagnose", f], "");
+        assert_eq!(out.status.code(), Some(2), "{f}");
+        let e = text(&out.stderr);
+        assert!(
+            e.contains(&format!("{f}: line 1: is not UTF-8 text")),
+            "{e}"
+        );
+        assert_eq!(e.matches("line").count(), 1, "{e}");
+    }
 }
 
 /// `commission` refuses what it cannot use, with exit code 2 and a reason, and writes nothing;

@@ -518,6 +518,52 @@ fn metrics_survive_a_taken_port_and_another_users_slow_connections() {
     assert_eq!(d["metrics"]["served"], true, "{d}");
 }
 
+/// An output path where another user planted a symbolic link (in /tmp, say) is refused, for
+/// each command that writes a feed or a recording, and the file it points to is left as it was.
+#[test]
+fn outputs_are_not_written_through_a_planted_symbolic_link() {
+    let cell = Cell::new("planted_link");
+    let dir = crate::cli::TempDir::new("planted_link");
+    let victim = dir.file("victim");
+    std::fs::write(&victim, b"keep").unwrap();
+    let feed = dir.file("feed.csv");
+    cell.succeeds(&["dataset", "--freq", "50", "--fault-deg", "1", "-o", &feed]);
+    for (name, args) in [
+        (
+            "d.csv",
+            vec!["dataset", "--freq", "50", "--fault-deg", "1", "-o"],
+        ),
+        ("c.mcap", vec!["convert", "--robot", "rl", &feed]),
+        (
+            "p.csv",
+            vec![
+                "produce",
+                "emulate",
+                "--robot",
+                "rl",
+                "--duration",
+                "0.2",
+                "--record",
+            ],
+        ),
+        (
+            "r.mcap",
+            vec!["record", "--robot", "rl", "--duration", "0.2", "-o"],
+        ),
+    ] {
+        let link = dir.file(name);
+        std::os::unix::fs::symlink(&victim, &link).unwrap();
+        let mut args = args.clone();
+        args.push(&link);
+        let e = cell.fails(&args);
+        assert!(
+            e.contains(&link) && e.contains("symbolic link"),
+            "{args:?}: {e}"
+        );
+        assert_eq!(std::fs::read(&victim).unwrap(), b"keep", "{args:?}");
+    }
+}
+
 /// Every sample a producer sends is counted by the daemon as received or lost, also the ones
 /// still queued when a producer at full speed exits (iceoryx2 discards those): the producer's
 /// final count closes each session, and the daemon confirms it.

@@ -574,6 +574,65 @@ fn a_broker_not_there_refusing_the_login_or_untrusted_is_an_error_naming_it() {
     wait_for(&rx, "jointwatch/c1/bridge online", &mut Vec::new());
 }
 
+/// A broker whose certificate is self-signed with CA:TRUE (what `openssl req -x509` makes by
+/// default), given as its own CA: rustls refuses a CA certificate as the server's, and the
+/// error says so and what to make instead. The TLS server is OpenSSL's `s_server`.
+#[test]
+fn a_self_signed_ca_certificate_as_the_brokers_own_is_refused_with_the_remedy() {
+    let dir = TempDir::new("mqtt_ca_true");
+    let made = Command::new("openssl")
+        .args(["req", "-x509", "-newkey", "rsa:2048", "-nodes"])
+        .args(["-keyout", "key.pem", "-out", "cert.pem", "-days", "2"])
+        .args([
+            "-subj",
+            "/CN=127.0.0.1",
+            "-addext",
+            "subjectAltName=IP:127.0.0.1",
+        ])
+        .current_dir(&dir.0)
+        .output()
+        .expect("openssl runs");
+    assert!(made.status.success());
+    let port = free_tcp().to_string();
+    let mut server = Command::new("openssl");
+    server
+        .args([
+            "s_server", "-accept", &port, "-cert", "cert.pem", "-key", "key.pem",
+        ])
+        .current_dir(&dir.0)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null());
+    let mut server = ChildGuard::spawn("openssl s_server", &mut server).unwrap();
+    let mut out = BufReader::new(server.child_mut().stdout.take().unwrap()).lines();
+    while !out
+        .next()
+        .expect("s_server starts")
+        .unwrap()
+        .contains("ACCEPT")
+    {}
+    std::thread::spawn(move || out.for_each(drop));
+    let cell = Cell::new("mqtt_ca_true");
+    let url = format!("mqtts://127.0.0.1:{port}");
+    let ca = dir.file("cert.pem");
+    let err = cell.fails(&[
+        "bridge",
+        "mqtt",
+        "--cell",
+        "c1",
+        "--robot",
+        "r1",
+        "--broker",
+        &url,
+        "--ca-file",
+        &ca,
+    ]);
+    assert!(
+        err.contains(&url) && err.contains("CaUsedAsEndEntity") && err.contains("CA:FALSE"),
+        "{err}"
+    );
+}
+
 #[test]
 fn the_mqtt_bench_times_every_event_through_the_broker_beside_iceoryx2() {
     if mosquitto().is_none() {
@@ -627,13 +686,7 @@ fn the_mqtt_section_of_the_daemon_configuration_is_checked_and_read() {
     let nobody = format!("mqtt://127.0.0.1:{}", free_tcp());
     write(&format!("broker = \"{nobody}\"\ncell = \"c1\""));
     let cell = Cell::new("mqtt_config");
-    let out = cell
-        .cmd(&["bridge", "mqtt", "--config", &file])
-        .stderr(Stdio::piped())
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
+    let err = cell.fails(&["bridge", "mqtt", "--config", &file]);
     assert!(
         err.contains(&nobody) && err.contains("cannot reach it"),
         "{err}"

@@ -39,6 +39,22 @@ impl Cell {
         c
     }
 
+    /// Runs `args`, which must succeed; returns what it printed.
+    pub(crate) fn succeeds(&self, args: &[&str]) -> std::process::Output {
+        let out = self.cmd(args).stderr(Stdio::piped()).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{args:?}: {err}");
+        out
+    }
+
+    /// Runs `args`, which must fail as bad input does (exit 2); returns what it said.
+    pub(crate) fn fails(&self, args: &[&str]) -> String {
+        let out = self.cmd(args).stderr(Stdio::piped()).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        err
+    }
+
     pub(crate) fn spawn(&self, name: &str, args: &[&str]) -> ChildGuard {
         ChildGuard::spawn(name, &mut self.cmd(args)).expect("the binary starts")
     }

@@ -377,4 +377,34 @@ mod tests {
             .to_string();
         assert!(e.contains("x.mcap: not an MCAP file"), "{e}");
     }
+
+    #[test]
+    fn a_full_disk_is_named_as_the_system_names_it() {
+        // /dev/full answers every write with ENOSPC, as a full file system does.
+        let full = std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/full")
+            .unwrap();
+        let meta = FeedMeta::default();
+        let e = match McapFeedWriter::new(std::io::BufWriter::new(full), "full.mcap", &meta) {
+            Err(e) => e,
+            Ok(mut w) => {
+                let id = w.add_robot("r1").unwrap();
+                let mut e = None;
+                for (i, r) in rows(2000).iter().enumerate() {
+                    if let Err(x) = w.write_row(id, r, i as u64 * 4_000_000) {
+                        e = Some(x);
+                        break;
+                    }
+                }
+                e.or_else(|| w.finish().err())
+                    .expect("a full disk fails a write")
+            }
+        };
+        let e = e.to_string();
+        assert!(
+            e.contains("full.mcap") && e.contains("No space left on device"),
+            "{e}"
+        );
+    }
 }

@@ -199,11 +199,20 @@ struct LogMsg<'a> {
     line: u32,
 }
 
+/// What an mcap error says: for an I/O error the system's own words ("No space left on
+/// device"), which the library's message ("I/O error from writing, ...") leaves out.
+fn mcap_why(e: &mcap::McapError) -> String {
+    match e {
+        mcap::McapError::Io(io) => io.to_string(),
+        other => other.to_string(),
+    }
+}
+
 impl McapFeedWriter<std::io::BufWriter<std::fs::File>> {
     /// Creates `path` for a recording whose feed rows carry `meta` (its `model` is the one the
     /// joints are in, and the one the modelled pose is computed with).
     pub fn create(path: &std::path::Path, meta: &FeedMeta) -> Result<Self, McapFeedError> {
-        let f = std::fs::File::create(path).map_err(|source| McapFeedError::Io {
+        let f = crate::util::output::create(path).map_err(|source| McapFeedError::Io {
             path: path.display().to_string(),
             source,
         })?;
@@ -220,7 +229,7 @@ impl<W: Write + Seek> McapFeedWriter<W> {
     pub fn new(w: W, path: &str, meta: &FeedMeta) -> Result<Self, McapFeedError> {
         let err = |e: mcap::McapError| McapFeedError::Write {
             path: path.into(),
-            why: e.to_string(),
+            why: mcap_why(&e),
         };
         let model_name = meta.model().unwrap_or(crate::feed::DEFAULT_MODEL);
         let bad_model = |e: crate::kin::ModelError| McapFeedError::Write {
@@ -292,7 +301,7 @@ impl<W: Write + Seek> McapFeedWriter<W> {
     fn err(&self, e: mcap::McapError) -> McapFeedError {
         McapFeedError::Write {
             path: self.path.clone(),
-            why: e.to_string(),
+            why: mcap_why(&e),
         }
     }
 

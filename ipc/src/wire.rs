@@ -35,6 +35,11 @@ pub mod flags {
     pub const TEMPERATURES_VALID: u32 = 1 << 9;
     /// `payload_kg` and `payload_cog_mm` hold the payload the controller is set to.
     pub const PAYLOAD_VALID: u32 = 1 << 10;
+    /// The pose source restarted just before this sample (a Motive restart: its frame
+    /// numbers started again), so the samples before are not to be compared with it: the
+    /// daemon forgets them and reports the break as a stale period (a `SensorStale` event,
+    /// then `SensorBack` with the next measurable sample).
+    pub const SOURCE_RESTARTED: u32 = 1 << 11;
 }
 
 /// One measured end pose of one robot, in the robot base frame, with the joint angles the

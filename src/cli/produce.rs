@@ -100,6 +100,10 @@ pub struct EmulateArgs {
     /// Repeatable.
     #[arg(long, value_name = "at=S,until=S")]
     occlude: Vec<jointwatch::rig::served::Window>,
+    /// With --serve-natnet: Motive restarts S seconds in (its port bound again, its frame
+    /// numbers from 1 again).
+    #[arg(long, value_name = "S")]
+    natnet_restart_at: Option<f64>,
     /// With --serve-rtde: a protective stop (safety mode 3) at=S,until=S. Repeatable.
     #[arg(long, value_name = "at=S,until=S")]
     protective_stop: Vec<jointwatch::rig::served::Window>,
@@ -265,6 +269,7 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
             server.local_addr()?
         );
         served.natnet = Some((server, MotiveAxes::default()));
+        served.natnet_restart_at = a.natnet_restart_at;
     }
     let _rtde = match &a.serve_rtde {
         Some(addr) => {

@@ -83,6 +83,9 @@ pub struct Served {
     pub natnet: Option<(NatNetServer, MotiveAxes)>,
     /// When the rigid body is out of the cameras' view (Motive streams it untracked).
     pub occlusions: Vec<Window>,
+    /// When the emulated Motive restarts, s: it closes its socket, binds the same port again
+    /// and numbers its frames from 1 again (its clients must find it again).
+    pub natnet_restart_at: Option<f64>,
     frame_number: i32,
 }
 
@@ -94,7 +97,30 @@ impl Served {
             imu: None,
             natnet: None,
             occlusions: Vec::new(),
+            natnet_restart_at: None,
             frame_number: 0,
+        }
+    }
+
+    /// Motive restarts: the server is made again on its port, its frame numbers from 1.
+    fn restart_natnet(&mut self) {
+        let Some((server, axes)) = self.natnet.take() else {
+            return;
+        };
+        let mut cfg = server.config().clone();
+        if let Ok(a) = server.local_addr() {
+            cfg.command = a;
+        }
+        drop(server);
+        match NatNetServer::bind(cfg) {
+            Ok(s) => {
+                tracing::info!("the emulated Motive restarted");
+                self.natnet = Some((s, axes));
+                self.frame_number = 0;
+            }
+            Err(e) => {
+                tracing::warn!("the emulated Motive cannot bind again after its restart: {e}")
+            }
         }
     }
 
@@ -104,6 +130,10 @@ impl Served {
             for frame in emulator.imu_bytes() {
                 line.send(frame);
             }
+        }
+        if self.natnet_restart_at.is_some_and(|at| f.t_s >= at) {
+            self.natnet_restart_at = None;
+            self.restart_natnet();
         }
         if let Some((server, axes)) = self.natnet.as_mut() {
             server.poll_commands(monotonic_ns());

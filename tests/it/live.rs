@@ -385,30 +385,82 @@ fn the_wt61cl_on_its_serial_line_orients_the_live_samples_when_asked() {
     );
 }
 
+/// Two NatNet 4.1 frames of body 1 as files: one numbered i32::MAX, one far off.
+fn spoofed_frames(dir: &crate::cli::TempDir) -> Vec<String> {
+    use jointwatch::rig::natnet::encode::{FrameOut, encode_frame};
+    let v = jointwatch::rig::natnet::Version { major: 4, minor: 1 };
+    [i32::MAX, 7]
+        .iter()
+        .enumerate()
+        .map(|(i, &k)| {
+            let mut buf = Vec::new();
+            let f = FrameOut {
+                frame_number: k,
+                body_id: 1,
+                tracking_valid: true,
+                position: [9.0, 9.0, 9.0],
+                orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
+                markers: [[9.0; 3]; 3],
+                mean_error: 0.0,
+                timestamp_s: 1.0,
+                ticks: [1, 2, 3],
+            };
+            encode_frame(&f, "tool", v, &mut buf);
+            let path = dir.file(&format!("spoof{i}.bin"));
+            std::fs::write(&path, &buf).unwrap();
+            path
+        })
+        .collect()
+}
+
+/// Sends the datagrams in `files` to 127.0.0.1:`port` every 5 ms, as uid 4242 where this
+/// process is root (bash's /dev/udp, one datagram per file), else as this user.
+fn spoofer(files: &[String], port: &str) -> ChildGuard {
+    let sends: String = files
+        .iter()
+        .map(|f| format!("cat {f} > /dev/udp/127.0.0.1/{port} 2>/dev/null; "))
+        .collect();
+    let script = format!("while :; do {sends}sleep 0.005; done");
+    // SAFETY: geteuid has no preconditions.
+    let root =
+        unsafe { libc::geteuid() } == 0 && Command::new("setpriv").arg("--help").output().is_ok();
+    let mut c = if root {
+        for f in files {
+            std::os::unix::fs::chown(f, Some(4242), None).unwrap();
+        }
+        let mut c = Command::new("setpriv");
+        c.args([
+            "--reuid",
+            "4242",
+            "--regid",
+            "4242",
+            "--clear-groups",
+            "bash",
+            "-c",
+        ]);
+        c
+    } else {
+        let mut c = Command::new("bash");
+        c.arg("-c");
+        c
+    };
+    c.arg(&script).stdout(Stdio::null()).stderr(Stdio::null());
+    ChildGuard::spawn("spoofer", &mut c).unwrap()
+}
+
 #[test]
 fn produce_live_takes_the_frames_from_a_multicast_group() {
     let cell = Cell::new("live_multicast");
-    let (natnet, rtde) = (
-        format!("127.0.0.1:{}", free_udp()),
-        format!("127.0.0.1:{}", free_tcp()),
-    );
     let group = format!("239.255.42.99:{}", free_udp());
-    let _emulator = serving_emulator(
-        &cell,
-        &[
-            "--robot",
-            "r5",
-            "--duration",
-            "30",
-            "--serve-natnet",
-            &natnet,
-            "--natnet-multicast",
-            &group,
-            "--serve-rtde",
-            &rtde,
-        ],
-        2,
-    );
+    let (natnet, rtde, _emulator) = serving_rig(&cell, "r5", "30", &["--natnet-multicast", &group]);
+    // Meanwhile another local user (uid 4242 where this runs as root) sends frames to the
+    // data port on this host's address, not to the group: a frame numbered i32::MAX (taken,
+    // it would put every real frame out of order) and a pose far off. They come from the
+    // server's host, so only the group they were not sent to tells them apart.
+    let dir = crate::cli::TempDir::new("live_multicast_spoof");
+    let data_port = group.rsplit(':').next().unwrap();
+    let spoof = spoofed_frames(&dir);
+    let _spoofer = spoofer(&spoof, data_port);
     let s = produce_live(
         &cell,
         ("r5", "tool"),
@@ -416,9 +468,11 @@ fn produce_live_takes_the_frames_from_a_multicast_group() {
         "2",
         &["--multicast", &group, "--interface", "127.0.0.1"],
     );
-    // 2 s at 250 Hz, each frame once (a Motive set to multicast sends to the group only).
+    // 2 s at 250 Hz, each frame once (a Motive set to multicast sends to the group only),
+    // none of the spoofer's.
     assert!(s["natnet"]["frames"].as_u64().unwrap() >= 450, "{s}");
     assert_eq!(s["natnet"]["out_of_order"], 0, "{s}");
+    assert_eq!(s["natnet"]["restarts"], 0, "{s}");
     // Every frame published, or counted: a pose whose joints are late past the pairing
     // window's bound (a starved machine) is dropped and counted as a waiting overflow.
     assert_eq!(
@@ -426,6 +480,46 @@ fn produce_live_takes_the_frames_from_a_multicast_group() {
         s["natnet"]["frames"].as_u64().unwrap(),
         "{s}"
     );
+}
+
+/// Motive restarts under a connected client (here on multicast, where its frames are back at
+/// once): the client follows the new frame numbers, and the daemon is told of the break as a
+/// stale period, sensor_stale then sensor_back, never a fault.
+#[test]
+fn a_motive_restart_is_followed_and_reaches_the_daemon_as_stale_and_back() {
+    let cell = Cell::new("live_natnet_restart");
+    let daemon = cell.daemon("r9", &[]);
+    let (mut watch, rx) = cell.watch(&["--robot", "r9", "--json", "--no-status"]);
+    let group = format!("239.255.42.98:{}", free_udp());
+    let (natnet, rtde, _emulator) = serving_rig(
+        &cell,
+        "r9",
+        "30",
+        &["--natnet-multicast", &group, "--natnet-restart-at", "3"],
+    );
+    let s = produce_live(
+        &cell,
+        ("r9", "tool"),
+        (&natnet, &rtde),
+        "5",
+        &["--multicast", &group, "--interface", "127.0.0.1"],
+    );
+    let events = json_lines(&rx, Duration::from_millis(500));
+    watch.stop(Duration::from_secs(1));
+    // The restart, and only the frames of the run that shows it out of order.
+    assert_eq!(s["natnet"]["restarts"], 1, "{s}");
+    assert!(s["natnet"]["out_of_order"].as_u64().unwrap() < 10, "{s}");
+    assert!(s["natnet"]["frames"].as_u64().unwrap() >= 1000, "{s}");
+    assert!(kinds(&events, "raised").is_empty(), "{events:?}");
+    let seen: Vec<&str> = events
+        .iter()
+        .filter_map(|e| e["kind"].as_str())
+        .filter(|k| k.starts_with("sensor_"))
+        .collect();
+    // (Then stale once more, when produce live has ended.)
+    assert_eq!(seen[..2], ["sensor_stale", "sensor_back"], "{events:?}");
+    let d = finish(daemon);
+    assert_eq!(d["robots"][0]["counters"]["lost"], 0, "{d}");
 }
 
 #[test]

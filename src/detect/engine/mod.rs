@@ -320,6 +320,9 @@ impl RobotEngine {
                 emit(self.event(EventKind::SourceConflict, None, now_ns));
             }
         }
+        if s.flags & flags::SOURCE_RESTARTED != 0 {
+            self.source_restarted(now_ns, emit);
+        }
         if s.flags & flags::NOT_MEASURABLE != 0 {
             return Err(self.reject(Reject::NotMeasurable));
         }
@@ -445,6 +448,16 @@ impl RobotEngine {
         let mut ev = self.event(EventKind::SessionEnded, self.decider.raised(), now_ns);
         ev.trigger_seq = s.seq;
         emit(ev);
+    }
+
+    /// The pose source restarted ([`flags::SOURCE_RESTARTED`]): what came before is forgotten,
+    /// and the break is reported as a stale period (back with the next measurable sample).
+    #[cold]
+    fn source_restarted<F: FnMut(FaultEvent)>(&mut self, now_ns: u64, emit: &mut F) {
+        self.forget_producer();
+        if let Some(e) = self.mark_stale(now_ns) {
+            emit(e);
+        }
     }
 
     /// What must not be compared across two producers' samples.
@@ -581,6 +594,34 @@ mod tests {
             (c.samples_in, c.lost, c.restarts, c.sessions_ended),
             (185, 65, 0, 1)
         );
+    }
+
+    /// A sample flagged as the first after the pose source restarted makes the engine forget
+    /// what came before and report the break: stale at it, back with the next sample.
+    #[test]
+    fn a_restarted_source_is_reported_as_a_stale_period() {
+        let model = Arc::new(crate::detect::registry::load_model("builtin:residual").unwrap());
+        let mut e = RobotEngine::new(1, model, DecisionConfig::default());
+        let samples = crate::rig::emulator::healthy_samples(200, 1);
+        let mut kinds = Vec::new();
+        for s in &samples[..100] {
+            let _ = e.process(s, s.sensor_time_ns, &mut |ev| kinds.push(ev.kind()));
+        }
+        kinds.clear();
+        let mut restarted = samples[100];
+        restarted.flags |= flags::SOURCE_RESTARTED;
+        let _ = e.process(&restarted, restarted.sensor_time_ns, &mut |ev| {
+            kinds.push(ev.kind())
+        });
+        assert_eq!(kinds, [Some(EventKind::SensorStale)]);
+        assert_eq!(e.state(), RobotState::Stale);
+        let back = e
+            .mark_alive(samples[101].sensor_time_ns)
+            .map(|ev| ev.kind());
+        assert_eq!(back, Some(Some(EventKind::SensorBack)));
+        // It was a break in the pose stream, not a lost sample or a new producer.
+        let c = e.counters();
+        assert_eq!((c.lost, c.restarts), (0, 0));
     }
 
     /// One sample through an engine: its event, if any (these streams release one each), and

@@ -189,6 +189,8 @@ struct Waiting {
     frame: BodyFrame,
     arrival_ns: u64,
     instant_ns: u64,
+    /// The first frame after Motive restarted.
+    restarted: bool,
 }
 
 /// Runs until a signal or the duration: reads, pairs, publishes (and records).
@@ -206,6 +208,8 @@ pub fn run_live(
     let (mut motive, mut ctrl) = (ClockMap::default(), ClockMap::default());
     let mut joints = JointHistory::default();
     let mut waiting = [Waiting::default(); WAITING];
+    // The number of the last frame the client handed out.
+    let mut last_handed: Option<i32> = None;
     let (mut w_head, mut w_len) = (0usize, 0usize);
     let clock_hz = natnet.info().clock_hz.max(1) as f64;
     let mut backoff = BACKOFF_NS.0;
@@ -315,16 +319,26 @@ pub fn run_live(
                 .to_monotonic(f.mid_exposure_ticks as f64 / clock_hz)
                 .unwrap_or(t);
             let instant = (exposure as i64 - opts.stream_delay_ns).max(0) as u64;
+            // The client hands frames in order of their numbers, except the first after a
+            // restart of Motive.
+            let restarted = last_handed.is_some_and(|l| f.frame_number <= l);
+            last_handed = Some(f.frame_number);
             if w_len == WAITING {
-                // No room: the oldest waiter is dropped, and counted.
+                // No room: the oldest waiter is dropped, and counted (a restart it marked
+                // passes to the next).
+                let dropped = waiting[w_head].restarted;
                 w_head = (w_head + 1) % WAITING;
                 w_len -= 1;
                 overflowed += 1;
+                if w_len > 0 {
+                    waiting[w_head].restarted |= dropped;
+                }
             }
             waiting[(w_head + w_len) % WAITING] = Waiting {
                 frame: *f,
                 arrival_ns: t,
                 instant_ns: instant,
+                restarted,
             };
             w_len += 1;
         });
@@ -432,7 +446,11 @@ pub fn run_live(
 fn sample_of(w: &Waiting, paired: Paired, robot_id: u32, opts: &LiveOptions) -> PoseSample {
     let mut s = PoseSample {
         robot_id,
-        flags: flags::ORIENTATION_OPTICAL,
+        flags: if w.restarted {
+            flags::ORIENTATION_OPTICAL | flags::SOURCE_RESTARTED
+        } else {
+            flags::ORIENTATION_OPTICAL
+        },
         sensor_time_ns: w.instant_ns,
         ..PoseSample::default()
     };

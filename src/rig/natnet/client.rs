@@ -563,8 +563,10 @@ fn resolve(addr: &str) -> Option<SocketAddr> {
     })
 }
 
-/// A UDP socket bound to the data port with address reuse (Motive's clients share the port),
-/// joined to `group` on `interface`.
+/// A UDP socket bound to `group` and the data port with address reuse (Motive's clients share
+/// the port), joined to `group` on `interface`. Bound to the group, not to any address, it is
+/// given only datagrams sent to the group (Linux): a datagram sent to the data port on this
+/// host's own address, from the server's host or not, never reaches it.
 fn multicast_socket(group: Ipv4Addr, port: u16, interface: Ipv4Addr) -> std::io::Result<UdpSocket> {
     // SAFETY: plain socket calls on a descriptor this function owns until it hands it to
     // `UdpSocket`, which then owns and closes it.
@@ -586,7 +588,9 @@ fn multicast_socket(group: Ipv4Addr, port: u16, interface: Ipv4Addr) -> std::io:
     let addr: libc::sockaddr_in = libc::sockaddr_in {
         sin_family: libc::AF_INET as libc::sa_family_t,
         sin_port: port.to_be(),
-        sin_addr: libc::in_addr { s_addr: 0 },
+        sin_addr: libc::in_addr {
+            s_addr: u32::from(group).to_be(),
+        },
         sin_zero: [0; 8],
     };
     // SAFETY: `addr` is a valid sockaddr_in for the call's duration.

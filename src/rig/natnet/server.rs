@@ -118,6 +118,11 @@ impl NatNetServer {
         self.served
     }
 
+    /// Where and how it streams.
+    pub fn config(&self) -> &NatNetServe {
+        &self.cfg
+    }
+
     /// The rigid body's streaming id.
     pub fn body_id(&self) -> i32 {
         self.cfg.body.1

@@ -28,7 +28,8 @@ pub struct DiagnoseArgs {
     /// Consecutive healthy decisions that clear it (as the daemon).
     #[arg(long, default_value_t = DecisionConfig::default().clear_after)]
     clear_after: u32,
-    /// Which detector decides: the model's network, or the reference GLRT (residual models).
+    /// Which detector decides: the model's network, the reference GLRT, or the sequential test
+    /// (residual models; docs/detection.md).
     #[arg(long, value_parser = super::named::<Detector>(), default_value = "network")]
     detector: Detector,
     /// A commissioned baseline (from `jointwatch commission`) for residual models.

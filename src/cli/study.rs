@@ -140,7 +140,16 @@ pub fn run(c: StudyCommand) -> Result<ExitCode> {
                 &row.glrt,
                 row.healthy.map(|h| per_8h(h.glrt_false, h.hours)),
             ),
-        ] {
+        ]
+        .into_iter()
+        .chain(row.sequential.as_ref().map(|s| {
+            (
+                "sequential",
+                s,
+                row.healthy
+                    .and_then(|h| h.sequential_false.map(|c| per_8h(c, h.hours))),
+            )
+        })) {
             println!(
                 "{:<14} {:<8} {:>6} {:>8.2} {:>10.0} {:>10.0} {:>8.2} {:>14}",
                 row.label,
@@ -236,6 +245,7 @@ fn row(
         x,
         network: stats(&r, true, 1.0),
         glrt: stats(&r, false, 1.0),
+        sequential: jointwatch::offline::study::sequential_stats(&r, 1.0),
         healthy: h,
         runs: r,
     }
@@ -573,6 +583,7 @@ fn mismatch(a: &StudyArgs) -> Result<StudyResult> {
             x: i as f64,
             network: r.network,
             glrt: r.glrt,
+            sequential: None,
             healthy: r.healthy,
             runs: Vec::new(),
         });

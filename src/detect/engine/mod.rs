@@ -19,6 +19,7 @@ pub mod refine;
 pub mod residual_state;
 pub mod sample;
 pub mod sequence;
+pub mod sequential;
 pub mod thermal;
 
 use std::sync::Arc;
@@ -54,16 +55,26 @@ pub enum Detector {
     NetworkUngated,
     /// The model-based reference: a windowed GLRT on the residuals (residual models only).
     Glrt,
+    /// The sequential test alone: per-joint CUSUMs over a grid of offset sizes, raised the
+    /// sample its evidence passes the threshold for one false alarm per eight hours, no
+    /// debounce (residual models only; [`crate::detect::residual::sequential`]).
+    Sequential,
 }
 
 impl Named for Detector {
-    const ALL: &'static [Self] = &[Detector::Network, Detector::NetworkUngated, Detector::Glrt];
+    const ALL: &'static [Self] = &[
+        Detector::Network,
+        Detector::NetworkUngated,
+        Detector::Glrt,
+        Detector::Sequential,
+    ];
 
     fn name(self) -> &'static str {
         match self {
             Detector::Network => "network",
             Detector::NetworkUngated => "network-ungated",
             Detector::Glrt => "glrt",
+            Detector::Sequential => "sequential",
         }
     }
 }
@@ -135,6 +146,8 @@ pub struct RobotEngine {
     sequence: SequenceTracker,
     liveness: Liveness,
     decider: Decider,
+    /// The sequential detector's state (used by [`Detector::Sequential`] only).
+    sequential: sequential::SequentialDecision,
     refiner: OffsetRefiner,
     messages: Messages,
     /// The newest accepted measurement (what a `SensorBack` event points at, and what the
@@ -167,7 +180,7 @@ impl RobotEngine {
         if let (Some(w), Some(_)) = (window.as_mut(), baseline) {
             w.track_nuisance(nuisance::WINDOWS);
         }
-        if detector == Detector::Glrt && window.is_none() {
+        if matches!(detector, Detector::Glrt | Detector::Sequential) && window.is_none() {
             return Err(EngineSetupError::NoReference(model.name.clone()));
         }
         if baseline.is_some() && window.is_none() {
@@ -184,7 +197,16 @@ impl RobotEngine {
             window,
             sequence: SequenceTracker::new(),
             liveness: Liveness::new(),
-            decider: Decider::new(decision),
+            // The sequential test's statistic carries its own evidence: no debounce.
+            decider: Decider::new(if detector == Detector::Sequential {
+                DecisionConfig {
+                    raise_after: 1,
+                    ..decision
+                }
+            } else {
+                decision
+            }),
+            sequential: Default::default(),
             refiner: OffsetRefiner::new(),
             messages: Messages::new(robot_id),
             latest: None,
@@ -388,6 +410,12 @@ impl RobotEngine {
             },
             Detector::NetworkUngated => crate::detect::score::decide(&self.model.outputs(&mut inf)),
             Detector::Glrt => inf.reference.unwrap_or(Class::Healthy),
+            Detector::Sequential => self.sequential.decide(
+                &inf.sample,
+                m.sensor_time_ns,
+                self.decider.raised().is_some(),
+                inf.reference,
+            ),
         };
         let sample = inf.sample;
         self.last_step = Some(LastStep {
@@ -469,6 +497,7 @@ impl RobotEngine {
         if let Some(a) = self.align.as_mut() {
             a.clear();
         }
+        self.sequential.reset();
     }
 
     /// Marks the producer silent; returns the `SensorStale` event the first time.
@@ -622,6 +651,39 @@ mod tests {
         // It was a break in the pose stream, not a lost sample or a new producer.
         let c = e.counters();
         assert_eq!((c.lost, c.restarts), (0, 0));
+    }
+
+    /// The sequential detector raises an offset on its joint, and sooner than the windowed
+    /// reference on the same samples (it needs no window to fill and no debounce).
+    #[test]
+    fn the_sequential_detector_raises_the_joint_sooner_than_the_window() {
+        let model = Arc::new(crate::detect::registry::load_model("builtin:residual").unwrap());
+        let make = |d| {
+            RobotEngine::with_baseline(1, model.clone(), DecisionConfig::default(), None, d)
+                .unwrap()
+        };
+        let (mut seq, mut glrt) = (make(Detector::Sequential), make(Detector::Glrt));
+        let mut raised = [None, None];
+        for (k, mut s) in crate::rig::emulator::healthy_samples(600, 1)
+            .into_iter()
+            .enumerate()
+        {
+            if k >= 300 {
+                s.joints_deg[1] -= 0.2;
+            }
+            for (n, e) in [&mut seq, &mut glrt].into_iter().enumerate() {
+                let _ = e.process(&s, s.sensor_time_ns, &mut |ev| {
+                    if ev.kind() == Some(EventKind::Raised) && raised[n].is_none() {
+                        raised[n] = Some((k, ev.joint));
+                    }
+                });
+            }
+        }
+        let (Some((ks, js)), Some((kg, jg))) = (raised[0], raised[1]) else {
+            panic!("both raise: {raised:?}");
+        };
+        assert_eq!((js, jg), (2, 2), "{raised:?}");
+        assert!(ks >= 300 && ks < kg, "sequential at {ks}, window at {kg}");
     }
 
     /// One sample through an engine: its event, if any (these streams release one each), and

@@ -6,6 +6,7 @@
 //! offset estimate `(sum J_j^T W r) / (sum J_j^T W J_j)`.
 
 pub mod projector;
+pub mod sequential;
 pub mod threshold;
 
 use nalgebra::{Matrix6, Rotation3, Vector3, Vector6};

@@ -76,6 +76,9 @@ pub struct FaultRun {
     pub network: DetectorRun,
     /// The reference.
     pub glrt: DetectorRun,
+    /// The sequential test, where the study ran it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sequential: Option<DetectorRun>,
 }
 
 fn emulator(setup: &Setup, seed: u64, faults: Vec<FaultSpec>) -> Emulator {
@@ -102,16 +105,18 @@ fn sample(f: &crate::rig::emulator::EmulatedFrame, seq: u64) -> (jointwatch_ipc:
 }
 
 fn engines(setup: &Setup) -> [RobotEngine; 2] {
-    [Detector::Network, Detector::Glrt].map(|d| {
-        RobotEngine::with_baseline(
-            1,
-            setup.model.clone(),
-            setup.decision,
-            setup.baseline.as_ref(),
-            d,
-        )
-        .expect("studies need a residual model")
-    })
+    [Detector::Network, Detector::Glrt].map(|d| engine(setup, d))
+}
+
+fn engine(setup: &Setup, d: Detector) -> RobotEngine {
+    RobotEngine::with_baseline(
+        1,
+        setup.model.clone(),
+        setup.decision,
+        setup.baseline.as_ref(),
+        d,
+    )
+    .expect("studies need a residual model")
 }
 
 /// Runs one offset starting at `onset_s`, for `after_s` more seconds.
@@ -133,8 +138,9 @@ pub fn fault_run(
             until_s: None,
         }],
     );
-    let mut eng = engines(setup);
-    let mut out = [DetectorRun::default(); 2];
+    let [net, glrt] = engines(setup);
+    let mut eng = [net, glrt, engine(setup, Detector::Sequential)];
+    let mut out = [DetectorRun::default(); 3];
     let mut seq = 0u64;
     loop {
         let f = emu.next_frame();
@@ -174,6 +180,7 @@ pub fn fault_run(
         onset_s,
         network: out[0],
         glrt: out[1],
+        sequential: Some(out[2]),
     }
 }
 
@@ -212,6 +219,9 @@ pub struct HealthyResult {
     pub glrt_false: u64,
     /// Raises the network would make without the threshold gate (where measured).
     pub ungated_false: Option<u64>,
+    /// Raises by the sequential test (where measured).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sequential_false: Option<u64>,
 }
 
 /// Runs healthy emulation for `hours`.
@@ -225,16 +235,9 @@ pub fn healthy(setup: &Setup, hours: f64, seed: u64) -> HealthyResult {
             vec![],
         );
         let [net, glrt] = engines(setup);
-        let ungated = RobotEngine::with_baseline(
-            1,
-            setup.model.clone(),
-            setup.decision,
-            setup.baseline.as_ref(),
-            Detector::NetworkUngated,
-        )
-        .expect("studies need a residual model");
-        let mut eng = [net, glrt, ungated];
-        let mut counts = [0u64; 4];
+        let ungated = engine(setup, Detector::NetworkUngated);
+        let mut eng = [net, glrt, ungated, engine(setup, Detector::Sequential)];
+        let mut counts = [0u64; 5];
         let mut seq = 0;
         loop {
             let f = emu.next_frame();
@@ -262,6 +265,7 @@ pub fn healthy(setup: &Setup, hours: f64, seed: u64) -> HealthyResult {
         network_false: sum(1),
         glrt_false: sum(2),
         ungated_false: Some(sum(3)),
+        sequential_false: Some(sum(4)),
     }
 }
 
@@ -322,9 +326,24 @@ fn quantile(v: &[f64], q: f64) -> f64 {
     s[((s.len() - 1) as f64 * q).round() as usize]
 }
 
-/// Summarises one detector's runs.
+/// Summarises one detector's runs: the network's, or the reference's.
 pub fn stats(runs: &[FaultRun], network: bool, deadline_s: f64) -> Stats {
-    let pick = |r: &FaultRun| if network { r.network } else { r.glrt };
+    stats_by(
+        runs,
+        |r| if network { r.network } else { r.glrt },
+        deadline_s,
+    )
+}
+
+/// Summarises the sequential test's runs, where every run has it.
+pub fn sequential_stats(runs: &[FaultRun], deadline_s: f64) -> Option<Stats> {
+    runs.iter()
+        .all(|r| r.sequential.is_some())
+        .then(|| stats_by(runs, |r| r.sequential.unwrap_or_default(), deadline_s))
+}
+
+/// Summarises the runs of the detector `pick` takes.
+fn stats_by(runs: &[FaultRun], pick: impl Fn(&FaultRun) -> DetectorRun, deadline_s: f64) -> Stats {
     let lat: Vec<f64> = runs
         .iter()
         .filter_map(|r| pick(r).latency_s)

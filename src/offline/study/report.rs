@@ -19,6 +19,9 @@ pub struct StudyRow {
     pub network: Stats,
     /// Reference figures.
     pub glrt: Stats,
+    /// The sequential test's figures, where the study ran it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sequential: Option<Stats>,
     /// Healthy running at this setting, if measured.
     pub healthy: Option<HealthyResult>,
     /// Every run.
@@ -186,7 +189,16 @@ pub fn write(dir: &Path, r: &StudyResult, command: &str) -> anyhow::Result<()> {
                 &row.glrt,
                 row.healthy.map(|h| (h.glrt_false, h.hours)),
             ),
-        ] {
+        ]
+        .into_iter()
+        .chain(row.sequential.as_ref().map(|st| {
+            (
+                "sequential",
+                st,
+                row.healthy
+                    .and_then(|h| h.sequential_false.map(|c| (c, h.hours))),
+            )
+        })) {
             let fa = fa.map_or("-".into(), |(c, h)| {
                 format!("{:.2} ({c} in {h:.1} h)", per_8h(c, h))
             });

@@ -382,6 +382,7 @@ pub fn run_cell(
                 onset_s: e.at_s,
                 network: *n,
                 glrt: *g,
+                sequential: None,
             })
             .collect(),
         network: net.counts,

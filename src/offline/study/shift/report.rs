@@ -27,12 +27,14 @@ pub fn build(cells: &[ShiftResult], s: &ShiftSettings, model: &str) -> StudyResu
             x: i as f64,
             network: c.stats(true, None),
             glrt: c.stats(false, None),
+            sequential: None,
             healthy: Some(HealthyResult {
                 hours: c.healthy_hours,
                 samples: c.samples,
                 network_false: c.network.false_events,
                 glrt_false: c.glrt.false_events,
                 ungated_false: None,
+                sequential_false: None,
             }),
             runs: c.episodes.clone(),
         })

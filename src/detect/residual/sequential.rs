@@ -1,0 +1,253 @@
+//! The sequential test (docs/detection.md, "A sequential test"): for each joint and each offset
+//! size of a grid, both signs, Page's CUSUM on the sample's log-likelihood ratio of that offset
+//! against none, `delta * s_j - delta^2 * i_j / 2` (with `s_j = J_j^T W r`, `i_j = J_j^T W J_j`
+//! from [`super::Projection`]). Each statistic is the evidence, in nats, that the offset began
+//! at the best onset since the last time it was zero; the largest over the grid stands for
+//! the unknown size. A CUSUM attains Lorden's bound on the detection delay, `ln(gamma) / I`,
+//! for the size it is tuned to, and a grid of sizes a factor of 2.5 apart loses at most a small
+//! factor between them. O(1) per sample (6 x 2 x [`SIZES_DEG`] updates), no allocation.
+
+use super::Projection;
+
+/// The offset sizes tested, deg (each with both signs).
+pub const SIZES_DEG: [f64; 7] = [0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0];
+
+/// Statistics per joint: each size with either sign.
+const PER_JOINT: usize = 2 * SIZES_DEG.len();
+
+/// The threshold, nats, for `false_alarms_per_8h` false alarms in eight hours at `rate_hz`
+/// samples a second across six joints and the grid's statistics: a CUSUM's mean time between
+/// false alarms is at least `e^h` samples (Lorden), shared out among the `6 x 2 x sizes`
+/// statistics by a union bound.
+pub fn threshold_nats(false_alarms_per_8h: f64, rate_hz: f64) -> f64 {
+    let samples_per_8h = 8.0 * 3600.0 * rate_hz.max(1.0);
+    (samples_per_8h * (6 * PER_JOINT) as f64 / false_alarms_per_8h.max(1e-9)).ln()
+}
+
+/// The false alarms the sequential test is set for, per eight hours (all joints together).
+pub const FALSE_ALARMS_PER_8H: f64 = 1.0;
+
+/// The stream's sample rate, from its sample times (the threshold depends on it): a running
+/// mean of the intervals, ignoring gaps. Until it has seen [`RATE_SAMPLES`] intervals it takes
+/// 1 kHz, the fastest stream a cell runs (a higher threshold: fewer false alarms, not more).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct StreamRate {
+    last_ns: u64,
+    mean_interval_ns: f64,
+    intervals: u32,
+}
+
+/// Intervals seen before the measured rate is trusted.
+pub const RATE_SAMPLES: u32 = 50;
+
+impl StreamRate {
+    /// Takes a sample time.
+    #[inline]
+    pub fn observe(&mut self, t_ns: u64) {
+        let dt = t_ns.saturating_sub(self.last_ns) as f64;
+        // A gap (a pause, a restart) is no interval of the stream.
+        let gap = self.intervals > 0 && dt > 10.0 * self.mean_interval_ns;
+        if self.last_ns > 0 && dt > 0.0 && !gap {
+            let n = f64::from(self.intervals.min(1000) + 1);
+            self.mean_interval_ns += (dt - self.mean_interval_ns) / n;
+            self.intervals = self.intervals.saturating_add(1);
+        }
+        self.last_ns = t_ns;
+    }
+
+    /// Samples a second.
+    pub fn hz(&self) -> f64 {
+        if self.intervals < RATE_SAMPLES || self.mean_interval_ns <= 0.0 {
+            1000.0
+        } else {
+            1e9 / self.mean_interval_ns
+        }
+    }
+}
+
+/// What the test says after a sample.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Evidence {
+    /// Per joint, the largest statistic over the grid, nats.
+    pub nats: [f64; 6],
+    /// Per joint, the signed size of that statistic, deg.
+    pub size_deg: [f64; 6],
+}
+
+impl Evidence {
+    /// The joint (0-based) with the most evidence, and its evidence.
+    pub fn best(&self) -> (usize, f64) {
+        (0..6).fold((0, f64::NEG_INFINITY), |(bj, bn), j| {
+            if self.nats[j] > bn {
+                (j, self.nats[j])
+            } else {
+                (bj, bn)
+            }
+        })
+    }
+}
+
+/// The CUSUMs of six joints over the size grid.
+#[derive(Debug, Clone, Copy)]
+pub struct SequentialTest {
+    g: [[f64; PER_JOINT]; 6],
+}
+
+impl Default for SequentialTest {
+    fn default() -> Self {
+        SequentialTest {
+            g: [[0.0; PER_JOINT]; 6],
+        }
+    }
+}
+
+/// The signed size of statistic `k`.
+#[inline(always)]
+fn size(k: usize) -> f64 {
+    let d = SIZES_DEG[k / 2];
+    if k % 2 == 0 { d } else { -d }
+}
+
+impl SequentialTest {
+    /// Takes one sample's projections; returns the evidence after it. Each statistic is held
+    /// at most at `cap` nats: evidence beyond what a decision needs would only delay seeing
+    /// that an offset went away or moved to another joint (a statistic falls by about the
+    /// information of a sample per sample once its offset is gone).
+    #[inline]
+    pub fn update(&mut self, p: &Projection, cap: f64) -> Evidence {
+        let mut e = Evidence::default();
+        for j in 0..6 {
+            let (s, i) = (p.s[j], p.i[j]);
+            let (mut best, mut best_k) = (0.0, 0);
+            for (k, g) in self.g[j].iter_mut().enumerate() {
+                let d = size(k);
+                *g = (*g + d * s - 0.5 * d * d * i).clamp(0.0, cap);
+                if *g > best {
+                    (best, best_k) = (*g, k);
+                }
+            }
+            e.nats[j] = best;
+            e.size_deg[j] = if best > 0.0 { size(best_k) } else { 0.0 };
+        }
+        e
+    }
+
+    /// Forgets all evidence (a new producer, a restarted source, a fault cleared).
+    pub fn reset(&mut self) {
+        *self = SequentialTest::default();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_distr::{Distribution, StandardNormal};
+
+    /// A joint's whitened sample: `s = i * delta + sqrt(i) * n`, `n ~ N(0, 1)`.
+    fn sample(rng: &mut impl Rng, info: &[f64; 6], delta: &[f64; 6]) -> Projection {
+        let mut p = Projection::default();
+        for j in 0..6 {
+            let n: f64 = StandardNormal.sample(rng);
+            p.s[j] = info[j] * delta[j] + info[j].sqrt() * n;
+            p.i[j] = info[j];
+        }
+        p
+    }
+
+    /// Samples until the evidence first passes `h` (at most `limit`).
+    fn run_length(
+        rng: &mut impl Rng,
+        info: &[f64; 6],
+        delta: &[f64; 6],
+        h: f64,
+        limit: usize,
+    ) -> usize {
+        let mut t = SequentialTest::default();
+        for n in 1..=limit {
+            if t.update(&sample(rng, info, delta), f64::INFINITY).best().1 > h {
+                return n;
+            }
+        }
+        limit
+    }
+
+    /// On healthy white noise, false alarms come no more often than the threshold promises:
+    /// at a threshold set for one false alarm per 20,000 samples, the mean run length
+    /// before one is at least that (Lorden's bound with the union over the statistics is
+    /// conservative).
+    #[test]
+    fn false_alarms_are_no_more_frequent_than_the_threshold_says() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(29);
+        // 0.1 deg gives 1 nat per sample on every joint: information 200 deg^-2.
+        let info = [200.0; 6];
+        // One per 20,000 samples: rate and duration chosen so.
+        let h = threshold_nats(1.0, 20_000.0 / (8.0 * 3600.0));
+        let runs: Vec<usize> = (0..40)
+            .map(|_| run_length(&mut rng, &info, &[0.0; 6], h, 200_000))
+            .collect();
+        let mean = runs.iter().sum::<usize>() as f64 / runs.len() as f64;
+        eprintln!("healthy: mean run length {mean:.0} samples at h = {h:.2} nats");
+        assert!(
+            mean >= 20_000.0,
+            "mean run length {mean} at h = {h:.2} nats"
+        );
+    }
+
+    /// An offset of a size on the grid, or between two sizes, is detected within twice the
+    /// delay of the CUSUM that knows the joint and the size (the oracle), on the same samples,
+    /// and on its joint.
+    #[test]
+    fn an_offset_is_detected_close_to_the_oracles_delay_on_its_joint() {
+        let h = threshold_nats(1.0, 250.0);
+        let info = [200.0, 150.0, 120.0, 40.0, 30.0, 20.0];
+        for (joint, delta) in [(1usize, 0.1), (3, -0.07), (0, 0.035), (5, 0.25)] {
+            let mut d = [0.0; 6];
+            d[joint] = delta;
+            let (mut ours, mut oracle, mut right) = (Vec::new(), Vec::new(), 0);
+            let mut rng = rand::rngs::StdRng::seed_from_u64(7 + joint as u64);
+            for _ in 0..60 {
+                let samples: Vec<Projection> =
+                    (0..20_000).map(|_| sample(&mut rng, &info, &d)).collect();
+                let mut t = SequentialTest::default();
+                let (at, best) = samples
+                    .iter()
+                    .enumerate()
+                    .map(|(n, p)| (n, t.update(p, 2.0 * h).best()))
+                    .find(|(_, (_, nats))| *nats > h)
+                    .unwrap();
+                right += usize::from(best.0 == joint);
+                ours.push(at + 1);
+                // The oracle: one CUSUM, the true joint and size, the threshold of one statistic
+                // per joint.
+                let h1 = threshold_nats(1.0, 250.0) - (PER_JOINT as f64).ln();
+                let mut g = 0.0f64;
+                let n = samples
+                    .iter()
+                    .position(|p| {
+                        g = (g + delta * p.s[joint] - 0.5 * delta * delta * p.i[joint]).max(0.0);
+                        g > h1
+                    })
+                    .unwrap();
+                oracle.push(n + 1);
+            }
+            ours.sort_unstable();
+            oracle.sort_unstable();
+            let (m, o) = (ours[30] as f64, oracle[30] as f64);
+            eprintln!(
+                "joint {} {delta} deg: median {m} samples, oracle {o}, right joint {right}/60",
+                joint + 1
+            );
+            assert!(
+                m <= 2.0 * o,
+                "joint {} {delta} deg: median {m} vs oracle {o}",
+                joint + 1
+            );
+            assert!(
+                right >= 57,
+                "joint {} {delta} deg: right joint {right} of 60",
+                joint + 1
+            );
+        }
+    }
+}

@@ -35,6 +35,11 @@ impl SequentialDecision {
             self.test.reset();
             return reference.unwrap_or(Class::Healthy);
         }
+        // Like the window, the test starts once the stream has run a while (its rate known):
+        // a stream's first samples (an aligner, a tracker settling) are no evidence.
+        if !self.rate.is_known() {
+            return Class::Healthy;
+        }
         let h = threshold_nats(FALSE_ALARMS_PER_8H, self.rate.hz());
         let (joint, nats) = self.test.update(p, f64::INFINITY).best();
         if nats > h {

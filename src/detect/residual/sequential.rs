@@ -10,7 +10,7 @@
 use super::Projection;
 
 /// The offset sizes tested, deg (each with both signs).
-pub const SIZES_DEG: [f64; 7] = [0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0];
+pub const SIZES_DEG: [f64; 6] = [0.025, 0.05, 0.1, 0.25, 0.5, 1.0];
 
 /// Statistics per joint: each size with either sign.
 const PER_JOINT: usize = 2 * SIZES_DEG.len();
@@ -53,6 +53,11 @@ impl StreamRate {
             self.intervals = self.intervals.saturating_add(1);
         }
         self.last_ns = t_ns;
+    }
+
+    /// Whether enough intervals were seen for [`Self::hz`] to be the stream's.
+    pub fn is_known(&self) -> bool {
+        self.intervals >= RATE_SAMPLES && self.mean_interval_ns > 0.0
     }
 
     /// Samples a second.

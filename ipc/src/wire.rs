@@ -117,6 +117,16 @@ pub enum EventKind {
     /// A producer ended its session cleanly: `trigger_seq` is the number of samples it sent,
     /// every one of them now counted as received or lost.
     SessionEnded = 9,
+    /// The raised fault is on another joint than the one raised (`joint`, with its offset):
+    /// the evidence for it has overtaken the raised joint's by the isolation margin. The
+    /// fault stays raised; a line controller sends maintenance to this joint instead.
+    Reassigned = 10,
+    /// The evidence of an offset has passed the false-alarm threshold but does not yet tell
+    /// which joint it is on (the sequential detector: two joints' evidence within the
+    /// isolation margin). No joint is named (`joint` 0): `scores[0]` is the threshold and
+    /// `scores[1..=6]` each joint's evidence, in nats. A line controller may stop on it; a
+    /// `Raised` follows once one joint is isolated. Once per suspicion.
+    Suspect = 11,
 }
 
 impl EventKind {
@@ -131,6 +141,8 @@ impl EventKind {
             7 => EventKind::Estimate,
             8 => EventKind::SourceConflict,
             9 => EventKind::SessionEnded,
+            10 => EventKind::Reassigned,
+            11 => EventKind::Suspect,
             _ => return None,
         })
     }
@@ -146,6 +158,8 @@ impl EventKind {
             EventKind::Estimate => "estimate",
             EventKind::SourceConflict => "source_conflict",
             EventKind::SessionEnded => "session_ended",
+            EventKind::Reassigned => "reassigned",
+            EventKind::Suspect => "suspect",
         }
     }
 }
@@ -161,7 +175,8 @@ pub struct FaultEvent {
     pub kind: u32,
     /// Per-daemon event sequence number for this robot, from 0.
     pub event_seq: u64,
-    /// Faulty joint 1..6 for `Raised` (and the joint that cleared for `Cleared`), else 0.
+    /// Faulty joint 1..6 for `Raised` and `Reassigned` (and the joint that cleared for
+    /// `Cleared`), else 0.
     pub joint: u32,
     /// What the model-based reference detector (windowed GLRT) names at the decision time:
     /// joint 1..6, 0 for healthy, [`NO_SECOND_OPINION`] when the model has none.
@@ -317,7 +332,7 @@ mod tests {
         assert_eq!(std::mem::size_of::<FaultEvent>(), 120);
         assert_eq!(std::mem::size_of::<Status>(), 160);
         assert_eq!(std::mem::size_of::<Verdict>(), 120);
-        for k in (1..=5).chain(7..=9) {
+        for k in (1..=5).chain(7..=11) {
             assert_eq!(EventKind::from_u32(k).unwrap() as u32, k);
         }
         assert_eq!(EventKind::from_u32(6), None);

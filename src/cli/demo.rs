@@ -288,6 +288,10 @@ fn show_event(
             );
             *raised_ok |= j == u64::from(joint) || forever;
         }
+        "reassigned" => {
+            println!("  [{t:4.1} s] FAULT REASSIGNED to joint {j}");
+            *raised_ok |= j == u64::from(joint) || forever;
+        }
         "cleared" => {
             let removed = if forever {
                 (t / 20.0).floor() * 20.0 + REMOVE_S

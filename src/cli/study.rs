@@ -118,7 +118,7 @@ pub fn run(c: StudyCommand) -> Result<ExitCode> {
     };
     result.seconds = started.elapsed().as_secs_f64();
     println!(
-        "{:<14} {:<8} {:>6} {:>8} {:>10} {:>10} {:>8} {:>14}",
+        "{:<14} {:<10} {:>6} {:>8} {:>10} {:>10} {:>8} {:>8} {:>14}",
         result.x_name.split(' ').next().unwrap_or("x"),
         "detector",
         "runs",
@@ -126,6 +126,7 @@ pub fn run(c: StudyCommand) -> Result<ExitCode> {
         "median_ms",
         "p90_ms",
         "wrong%",
+        "first%",
         "false/8h"
     );
     for row in &result.rows {
@@ -151,7 +152,7 @@ pub fn run(c: StudyCommand) -> Result<ExitCode> {
             )
         })) {
             println!(
-                "{:<14} {:<8} {:>6} {:>8.2} {:>10.0} {:>10.0} {:>8.2} {:>14}",
+                "{:<14} {:<10} {:>6} {:>8.2} {:>10.0} {:>10.0} {:>8.2} {:>8.2} {:>14}",
                 row.label,
                 name,
                 s.runs,
@@ -159,7 +160,24 @@ pub fn run(c: StudyCommand) -> Result<ExitCode> {
                 1e3 * s.median_latency_s,
                 1e3 * s.p90_latency_s,
                 100.0 * s.wrong_raise_runs,
+                100.0 * s.wrong_first_runs,
                 fa.map_or("-".into(), |v| format!("{v:.2}"))
+            );
+        }
+    }
+    for row in &result.rows {
+        if let Some(s) = &row.sequential {
+            let healthy = row
+                .healthy
+                .and_then(|h| h.sequential_suspects.map(|c| (c, h.hours)))
+                .map_or(String::new(), |(c, h)| {
+                    format!("; {c} suspect events in {h:.1} h of healthy running")
+                });
+            println!(
+                "{:<14} sequential: suspect before the raise in {:.2}% of runs, first event {:.0} ms after onset (median){healthy}",
+                row.label,
+                100.0 * s.suspected_first_runs,
+                1e3 * s.median_first_event_s
             );
         }
     }
@@ -532,7 +550,6 @@ fn mismatch(a: &StudyArgs) -> Result<StudyResult> {
             k.rank.0,
             k.rank.1
         ));
-        let h = r.healthy.expect("healthy running is measured per cell");
         targets.push(TargetCheck {
             target: format!(
                 "{name}: 0.1 deg raised on the right joint within 1 s in >= 99% of runs"
@@ -541,23 +558,26 @@ fn mismatch(a: &StudyArgs) -> Result<StudyResult> {
             glrt: format!("{:.2}%", 100.0 * r.glrt_small.right),
             met: r.network_small.right >= 0.99,
         });
-        targets.push(TargetCheck {
-            target: format!(
-                "{name}: at most 1 false event per 8 h ({:.1} h measured)",
-                h.hours
-            ),
-            network: format!(
-                "{:.2} ({} events)",
-                per_8h(h.network_false, h.hours),
-                h.network_false
-            ),
-            glrt: format!(
-                "{:.2} ({} events)",
-                per_8h(h.glrt_false, h.hours),
-                h.glrt_false
-            ),
-            met: per_8h(h.network_false, h.hours) <= 1.0,
-        });
+        // With --healthy-hours 0 there is no false-event figure to check.
+        if let Some(h) = r.healthy {
+            targets.push(TargetCheck {
+                target: format!(
+                    "{name}: at most 1 false event per 8 h ({:.1} h measured)",
+                    h.hours
+                ),
+                network: format!(
+                    "{:.2} ({} events)",
+                    per_8h(h.network_false, h.hours),
+                    h.network_false
+                ),
+                glrt: format!(
+                    "{:.2} ({} events)",
+                    per_8h(h.glrt_false, h.hours),
+                    h.glrt_false
+                ),
+                met: per_8h(h.network_false, h.hours) <= 1.0,
+            });
+        }
         targets.push(TargetCheck {
             target: format!("{name}: median latency within 1.2x of the nominal cell's"),
             network: format!(
@@ -583,7 +603,7 @@ fn mismatch(a: &StudyArgs) -> Result<StudyResult> {
             x: i as f64,
             network: r.network,
             glrt: r.glrt,
-            sequential: None,
+            sequential: r.sequential,
             healthy: r.healthy,
             runs: Vec::new(),
         });

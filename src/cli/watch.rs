@@ -66,6 +66,11 @@ fn event_line(robot: &str, e: &FaultEvent, json_out: bool) -> String {
     } else {
         let what = match e.kind() {
             Some(EventKind::Raised) => format!("FAULT RAISED on joint {}", e.joint),
+            Some(EventKind::Reassigned) => format!("FAULT REASSIGNED to joint {}", e.joint),
+            Some(EventKind::Suspect) => format!(
+                "FAULT SUSPECTED, joint not yet isolated (evidence, nats: {})",
+                jointwatch::detect::engine::messages::suspect_evidence(e)
+            ),
             Some(EventKind::Cleared) => format!("fault on joint {} cleared", e.joint),
             Some(k) => k.name().replace('_', " "),
             None => format!("unknown event kind {}", e.kind),

@@ -143,6 +143,8 @@ pub fn diagnose<R: BufRead>(
         let _ = engine.process(&sample, t_ns, &mut |e| {
             let kind = match e.kind() {
                 Some(EventKind::Raised) => "raised",
+                Some(EventKind::Reassigned) => "reassigned",
+                Some(EventKind::Suspect) => "suspect",
                 Some(EventKind::Cleared) => "cleared",
                 Some(EventKind::Estimate) => "estimate",
                 _ => "other",
@@ -203,7 +205,10 @@ fn score(rows: &[(f64, u8)], events: &[DiagnosedEvent], hits: usize) -> LabelSco
         }
     }
     let mut false_raises = 0;
-    for e in events.iter().filter(|e| e.kind == "raised") {
+    for e in events
+        .iter()
+        .filter(|e| e.kind == "raised" || e.kind == "reassigned")
+    {
         // A raise up to GRACE_S after an episode ended still belongs to it (debounce).
         match episodes
             .iter_mut()

@@ -109,6 +109,17 @@ fn event_log(e: &FaultEvent) -> (LogLevel, String) {
             LogLevel::Error,
             format!("FAULT RAISED on joint {}{deg}", e.joint),
         ),
+        Some(EventKind::Suspect) => (
+            LogLevel::Warning,
+            format!(
+                "fault suspected, joint not yet isolated (evidence, nats: {})",
+                crate::detect::engine::messages::suspect_evidence(e)
+            ),
+        ),
+        Some(EventKind::Reassigned) => (
+            LogLevel::Error,
+            format!("FAULT REASSIGNED to joint {}{deg}", e.joint),
+        ),
         Some(EventKind::Cleared) => (
             LogLevel::Info,
             format!("fault on joint {} cleared", e.joint),

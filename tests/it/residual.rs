@@ -71,7 +71,7 @@ fn run(rows: &[FeedRow], baseline: Option<&Baseline>, detector: Detector) -> Dia
 }
 
 #[test]
-fn every_joint_is_raised_on_an_unseen_trajectory_by_network_and_glrt() {
+fn every_joint_is_raised_on_an_unseen_trajectory_by_network_glrt_and_sequential_test() {
     // Seed 4242: no training set uses it. Offsets of 0.2 deg in turn, 2 s each, 2 s apart.
     let faults: Vec<FaultSpec> = (1..=6)
         .map(|j| FaultSpec {
@@ -82,9 +82,16 @@ fn every_joint_is_raised_on_an_unseen_trajectory_by_network_and_glrt() {
         })
         .collect();
     let rows = record(4242, 25.0, faults, 0.0);
-    for detector in [Detector::Network, Detector::Glrt] {
+    let mut median_latency = Vec::new();
+    for detector in [Detector::Network, Detector::Glrt, Detector::Sequential] {
         let d = run(&rows, None, detector);
         let s = d.scores.expect("labelled");
+        assert!(
+            d.events.iter().all(|e| e.kind != "reassigned"),
+            "{detector:?}: {:?}",
+            d.events
+        );
+        median_latency.push(s.median_latency_s.unwrap());
         assert_eq!(s.detected, 6, "{detector:?}: {:?}", s.episodes);
         assert_eq!(s.false_raises, 0, "{detector:?}");
         assert!(
@@ -97,6 +104,11 @@ fn every_joint_is_raised_on_an_unseen_trajectory_by_network_and_glrt() {
             assert!((e.deg.unwrap() - truth).abs() < 0.02, "{detector:?}: {e:?}");
         }
     }
+    // The sequential test raises sooner than the window on the same samples.
+    assert!(
+        median_latency[2] < median_latency[1],
+        "median latency: {median_latency:?}"
+    );
 }
 
 #[test]

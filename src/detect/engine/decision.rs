@@ -57,8 +57,10 @@ impl DecisionConfig {
 /// A change of state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Transition {
-    /// A fault on this joint is raised (or the raised joint changes to it).
+    /// A fault on this joint is raised.
     Raised(JointId),
+    /// The raised fault moves to this joint.
+    Reassigned(JointId),
     /// The fault on this joint cleared.
     Cleared(JointId),
 }
@@ -113,8 +115,12 @@ impl Decider {
                     self.cfg.switch_after
                 };
                 if self.run >= needed.max(1) {
-                    self.raised = Some(j);
-                    return Some(Transition::Raised(j));
+                    let moved = self.raised.replace(j).is_some();
+                    return Some(if moved {
+                        Transition::Reassigned(j)
+                    } else {
+                        Transition::Raised(j)
+                    });
                 }
             }
         }
@@ -146,7 +152,7 @@ mod tests {
         assert_eq!(out[6], Some(Transition::Raised(joint(2))));
         assert_eq!(out.iter().filter(|o| o.is_some()).count(), 2);
         assert_eq!(out[11], Some(Transition::Cleared(joint(2))));
-        // Switching joints while raised re-raises on the new joint.
+        // Switching joints while raised reassigns the fault to the new joint.
         let mut d = Decider::new(DecisionConfig {
             raise_after: 2,
             clear_after: 5,
@@ -159,7 +165,7 @@ mod tests {
                 None,
                 Some(Transition::Raised(joint(1))),
                 None,
-                Some(Transition::Raised(joint(4)))
+                Some(Transition::Reassigned(joint(4)))
             ]
         );
         assert_eq!(d.raised(), Some(joint(4)));

@@ -201,6 +201,7 @@ impl RobotEngine {
             decider: Decider::new(if detector == Detector::Sequential {
                 DecisionConfig {
                     raise_after: 1,
+                    switch_after: 1,
                     ..decision
                 }
             } else {
@@ -413,7 +414,7 @@ impl RobotEngine {
             Detector::Sequential => self.sequential.decide(
                 &inf.sample,
                 m.sensor_time_ns,
-                self.decider.raised().is_some(),
+                self.decider.raised(),
                 inf.reference,
             ),
         };
@@ -424,19 +425,27 @@ impl RobotEngine {
             class,
         });
         match self.decider.step(class) {
-            Some(Transition::Raised(j)) => {
+            Some(t @ (Transition::Raised(j) | Transition::Reassigned(j))) => {
                 self.refiner.stop();
                 let offset = self.window.as_ref().and_then(|w| {
                     let (s, i, _) = w.onset_estimate(j.index());
                     self.refiner.start(j, s, i, m.sensor_time_ns)
                 });
-                Some(self.event_on(EventKind::Raised, Some(j), &m, now_ns, offset))
+                let kind = if matches!(t, Transition::Raised(_)) {
+                    EventKind::Raised
+                } else {
+                    EventKind::Reassigned
+                };
+                Some(self.event_on(kind, Some(j), &m, now_ns, offset))
             }
             Some(Transition::Cleared(j)) => {
                 self.refiner.stop();
                 Some(self.event_on(EventKind::Cleared, Some(j), &m, now_ns, None))
             }
             None => {
+                if let Some(s) = self.sequential.take_suspicion() {
+                    return Some(self.suspect_event(&m, now_ns, s));
+                }
                 let (j, offset) = self.refiner.add(&sample, m.sensor_time_ns)?;
                 Some(self.event_on(EventKind::Estimate, Some(j), &m, now_ns, Some(offset)))
             }
@@ -538,6 +547,29 @@ impl RobotEngine {
 
     /// An event sample `m` triggered.
     #[inline]
+    /// The `Suspect` event of a suspicion: no joint, the threshold and each joint's evidence
+    /// in place of the scores.
+    #[cold]
+    fn suspect_event(
+        &mut self,
+        m: &Measurement,
+        now_ns: u64,
+        s: sequential::Suspicion,
+    ) -> FaultEvent {
+        let mut e = self.event_on(EventKind::Suspect, None, m, now_ns, None);
+        e.scores = [
+            s.threshold_nats,
+            s.nats[0],
+            s.nats[1],
+            s.nats[2],
+            s.nats[3],
+            s.nats[4],
+            s.nats[5],
+        ];
+        e.offset_deg = f64::NAN;
+        e
+    }
+
     fn event_on(
         &mut self,
         kind: EventKind,

@@ -4,13 +4,19 @@
 //! from [`super::Projection`]). Each statistic is the evidence, in nats, that the offset began
 //! at the best onset since the last time it was zero; the largest over the grid stands for
 //! the unknown size. A CUSUM attains Lorden's bound on the detection delay, `ln(gamma) / I`,
-//! for the size it is tuned to, and a grid of sizes a factor of 2.5 apart loses at most a small
-//! factor between them. O(1) per sample (6 x 2 x [`SIZES_DEG`] updates), no allocation.
+//! for the size it is tuned to, and a grid of sizes a factor of 1.25 apart loses at most 1% between
+//! them. O(1) per sample (6 x 2 x [`SIZES_DEG`] updates), no allocation.
 
 use super::Projection;
 
-/// The offset sizes tested, deg (each with both signs).
-pub const SIZES_DEG: [f64; 6] = [0.025, 0.05, 0.1, 0.25, 0.5, 1.0];
+/// The offset sizes tested, deg (each with both signs): 0.025 deg to 1.1 deg, each 1.25 times
+/// the last. A CUSUM tuned to `b` gains `2ab - b^2` of the `a^2` an offset `a` offers; a
+/// factor of 1.25 between neighbours keeps that above 99%, so the joint whose offset it is
+/// keeps the lead a neighbouring joint's better-fitting size could otherwise take from it.
+pub const SIZES_DEG: [f64; 18] = [
+    0.025, 0.03125, 0.039, 0.0488, 0.061, 0.0763, 0.0954, 0.1192, 0.149, 0.1863, 0.2328, 0.291,
+    0.3638, 0.4547, 0.5684, 0.7105, 0.8882, 1.1102,
+];
 
 /// Statistics per joint: each size with either sign.
 const PER_JOINT: usize = 2 * SIZES_DEG.len();
@@ -26,6 +32,16 @@ pub fn threshold_nats(false_alarms_per_8h: f64, rate_hz: f64) -> f64 {
 
 /// The false alarms the sequential test is set for, per eight hours (all joints together).
 pub const FALSE_ALARMS_PER_8H: f64 = 1.0;
+
+/// The share of raises that may name the wrong joint.
+pub const WRONG_ISOLATION: f64 = 1e-3;
+
+/// The margin, nats, by which the raised joint's evidence must beat every other joint's: the
+/// difference of two joints' statistics is the log-likelihood ratio of one offset against the
+/// other, which passes `m` under the other with probability at most `e^-m`; five rivals.
+pub fn isolation_margin_nats(wrong_isolation: f64) -> f64 {
+    (5.0 / wrong_isolation.clamp(1e-12, 1.0)).ln()
+}
 
 /// The stream's sample rate, from its sample times (the threshold depends on it): a running
 /// mean of the intervals, ignoring gaps. Until it has seen [`RATE_SAMPLES`] intervals it takes
@@ -80,6 +96,14 @@ pub struct Evidence {
 }
 
 impl Evidence {
+    /// The evidence of the runner-up joint: the most among the joints other than `best`.
+    pub fn runner_up(&self, best: usize) -> f64 {
+        (0..6)
+            .filter(|&j| j != best)
+            .map(|j| self.nats[j])
+            .fold(0.0, f64::max)
+    }
+
     /// The joint (0-based) with the most evidence, and its evidence.
     pub fn best(&self) -> (usize, f64) {
         (0..6).fold((0, f64::NEG_INFINITY), |(bj, bn), j| {

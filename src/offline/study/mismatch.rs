@@ -181,6 +181,8 @@ pub struct CellResult {
     pub network_small: super::Stats,
     /// Only the 0.1 deg runs, reference.
     pub glrt_small: super::Stats,
+    /// The sequential test over all runs.
+    pub sequential: Option<super::Stats>,
     /// Healthy running.
     pub healthy: Option<HealthyResult>,
 }
@@ -232,6 +234,7 @@ pub fn run_cell(
         glrt: stats(&runs, false, 1.0),
         network_small: stats(&small, true, 1.0),
         glrt_small: stats(&small, false, 1.0),
+        sequential: super::sequential_stats(&runs, 1.0),
         healthy: h,
         commissioned,
         condition,

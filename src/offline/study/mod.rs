@@ -59,8 +59,15 @@ pub struct DetectorRun {
     pub wrong_raises: u32,
     /// The first such other joint.
     pub first_wrong_joint: Option<u8>,
+    /// Whether the first raise after the onset named another joint (what a line controller
+    /// acting on the first event would send maintenance to).
+    pub wrong_first: bool,
     /// Raises before the onset (false alarms).
     pub early_raises: u32,
+    /// Seconds from onset to the first `Suspect` event (the sequential test's evidence past
+    /// the threshold before a joint is isolated), where there was one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub suspect_s: Option<f64>,
 }
 
 /// One run with a mid-run onset.
@@ -152,18 +159,27 @@ pub fn fault_run(
         for (k, e) in eng.iter_mut().enumerate() {
             let r = &mut out[k];
             let _ = e.process(&s, t_ns, &mut |ev| match ev.kind() {
-                Some(EventKind::Raised) if f.t_s < onset_s => r.early_raises += 1,
-                Some(EventKind::Raised)
+                // Before the onset by the frame's truth, not its stamp (a stamp's jitter can
+                // put the first faulty frame a fraction of a millisecond before the onset).
+                Some(EventKind::Raised | EventKind::Reassigned) if f.label == 0 => {
+                    r.early_raises += 1
+                }
+                Some(EventKind::Raised | EventKind::Reassigned)
                     if ev.joint == u32::from(joint) && r.latency_s.is_none() =>
                 {
-                    r.latency_s = Some(f.t_s - onset_s);
+                    r.latency_s = Some((f.t_s - onset_s).max(0.0));
                     r.raise_estimate_deg = ev.offset_deg.is_finite().then_some(ev.offset_deg);
                 }
                 // The right joint again (after a switch away and back).
-                Some(EventKind::Raised) if ev.joint == u32::from(joint) => {}
-                Some(EventKind::Raised) => {
+                Some(EventKind::Raised | EventKind::Reassigned) if ev.joint == u32::from(joint) => {
+                }
+                Some(EventKind::Raised | EventKind::Reassigned) => {
+                    r.wrong_first |= r.wrong_raises == 0 && r.latency_s.is_none();
                     r.wrong_raises += 1;
                     r.first_wrong_joint.get_or_insert(ev.joint as u8);
+                }
+                Some(EventKind::Suspect) if f.label != 0 && r.suspect_s.is_none() => {
+                    r.suspect_s = Some((f.t_s - onset_s).max(0.0));
                 }
                 Some(EventKind::Estimate)
                     if ev.joint == u32::from(joint) && r.refined_estimate_deg.is_none() =>
@@ -222,6 +238,10 @@ pub struct HealthyResult {
     /// Raises by the sequential test (where measured).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sequential_false: Option<u64>,
+    /// Its `Suspect` events (where measured): evidence past the threshold that never
+    /// isolated a joint, or did so later.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sequential_suspects: Option<u64>,
 }
 
 /// Runs healthy emulation for `hours`.
@@ -237,7 +257,7 @@ pub fn healthy(setup: &Setup, hours: f64, seed: u64) -> HealthyResult {
         let [net, glrt] = engines(setup);
         let ungated = engine(setup, Detector::NetworkUngated);
         let mut eng = [net, glrt, ungated, engine(setup, Detector::Sequential)];
-        let mut counts = [0u64; 5];
+        let mut counts = [0u64; 6];
         let mut seq = 0;
         loop {
             let f = emu.next_frame();
@@ -247,14 +267,16 @@ pub fn healthy(setup: &Setup, hours: f64, seed: u64) -> HealthyResult {
             let (s, t_ns) = sample(&f, seq);
             seq += 1;
             counts[0] += 1;
+            let mut suspects = 0;
             for (k, e) in eng.iter_mut().enumerate() {
                 let c = &mut counts[k + 1];
-                let _ = e.process(&s, t_ns, &mut |ev| {
-                    if ev.kind() == Some(EventKind::Raised) {
-                        *c += 1;
-                    }
+                let _ = e.process(&s, t_ns, &mut |ev| match ev.kind() {
+                    Some(EventKind::Raised | EventKind::Reassigned) => *c += 1,
+                    Some(EventKind::Suspect) => suspects += 1,
+                    _ => {}
                 });
             }
+            counts[5] += suspects;
         }
         counts
     });
@@ -266,6 +288,7 @@ pub fn healthy(setup: &Setup, hours: f64, seed: u64) -> HealthyResult {
         glrt_false: sum(2),
         ungated_false: Some(sum(3)),
         sequential_false: Some(sum(4)),
+        sequential_suspects: Some(sum(5)),
     }
 }
 
@@ -309,6 +332,16 @@ pub struct Stats {
     pub max_latency_s: f64,
     /// Share of runs with a wrong-joint raise after the onset.
     pub wrong_raise_runs: f64,
+    /// Share of runs whose first raise after the onset named another joint.
+    #[serde(default)]
+    pub wrong_first_runs: f64,
+    /// Share of runs with a `Suspect` event after the onset before the right joint's raise.
+    #[serde(default)]
+    pub suspected_first_runs: f64,
+    /// Median time from onset to the first event that would stop a line (a suspicion or a
+    /// raise of any joint), s.
+    #[serde(default)]
+    pub median_first_event_s: f64,
     /// Median |estimate at raise - truth|, deg.
     pub median_raise_error_deg: f64,
     /// Share of runs whose refined estimate is within 0.02 deg of the truth.
@@ -361,6 +394,16 @@ fn stats_by(runs: &[FaultRun], pick: impl Fn(&FaultRun) -> DetectorRun, deadline
                 .map_or(f64::INFINITY, |e| (e - r.deg).abs())
         })
         .collect();
+    let first_event: Vec<f64> = runs
+        .iter()
+        .filter_map(|r| {
+            let d = pick(r);
+            [d.suspect_s, d.latency_s]
+                .into_iter()
+                .flatten()
+                .reduce(f64::min)
+        })
+        .collect();
     let n = runs.len().max(1) as f64;
     Stats {
         runs: runs.len(),
@@ -369,6 +412,17 @@ fn stats_by(runs: &[FaultRun], pick: impl Fn(&FaultRun) -> DetectorRun, deadline
         p90_latency_s: quantile(&lat, 0.9),
         max_latency_s: lat.iter().copied().fold(f64::NAN, f64::max),
         wrong_raise_runs: runs.iter().filter(|r| pick(r).wrong_raises > 0).count() as f64 / n,
+        wrong_first_runs: runs.iter().filter(|r| pick(r).wrong_first).count() as f64 / n,
+        suspected_first_runs: runs
+            .iter()
+            .filter(|r| {
+                let d = pick(r);
+                d.suspect_s
+                    .is_some_and(|s| d.latency_s.is_none_or(|l| s < l))
+            })
+            .count() as f64
+            / n,
+        median_first_event_s: quantile(&first_event, 0.5),
         median_raise_error_deg: quantile(&raise_err, 0.5),
         refined_within_002: refined.iter().filter(|e| **e <= 0.02).count() as f64 / n,
         max_refined_error_deg: refined.iter().copied().fold(0.0, f64::max),

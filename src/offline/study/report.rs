@@ -173,10 +173,13 @@ pub fn write(dir: &Path, r: &StudyResult, command: &str) -> anyhow::Result<()> {
     let _ = writeln!(s, "{}\n", r.description);
     let _ = writeln!(
         s,
-        "| {} | detector | runs | right joint within 1 s | median latency | p90 | max | wrong-raise runs | median error at raise | refined within 0.02 deg | false events per 8 h (hours measured) |",
+        "| {} | detector | runs | right joint within 1 s | median latency | p90 | max | wrong-raise runs | wrong joint first | median error at raise | refined within 0.02 deg | false events per 8 h (hours measured) |",
         r.x_name
     );
-    let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    let _ = writeln!(
+        s,
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+    );
     for row in &r.rows {
         for (name, st, fa) in [
             (
@@ -204,7 +207,7 @@ pub fn write(dir: &Path, r: &StudyResult, command: &str) -> anyhow::Result<()> {
             });
             let _ = writeln!(
                 s,
-                "| {} | {name} | {} | {} | {} | {} | {} | {} | {:.4} deg | {} | {fa} |",
+                "| {} | {name} | {} | {} | {} | {} | {} | {} | {} | {:.4} deg | {} | {fa} |",
                 row.label,
                 st.runs,
                 pct(st.right),
@@ -212,6 +215,7 @@ pub fn write(dir: &Path, r: &StudyResult, command: &str) -> anyhow::Result<()> {
                 ms(st.p90_latency_s),
                 ms(st.max_latency_s),
                 pct(st.wrong_raise_runs),
+                pct(st.wrong_first_runs),
                 st.median_raise_error_deg,
                 pct(st.refined_within_002)
             );

@@ -354,7 +354,9 @@ pub fn run_cell(
             let current = faults.partition_point(|e| e.at_s <= t_s).checked_sub(1);
             let (joint, episode) = (ev.joint as u8, current.map(|k| (k, &faults[k])));
             match ev.kind() {
-                Some(EventKind::Raised) => tally[k].raised(t_s, joint, ev.offset_deg, episode),
+                Some(EventKind::Raised | EventKind::Reassigned) => {
+                    tally[k].raised(t_s, joint, ev.offset_deg, episode)
+                }
                 Some(EventKind::Estimate) => tally[k].estimate(t_s, joint, ev.offset_deg, episode),
                 _ => {}
             }
@@ -494,7 +496,7 @@ fn held_step(setup: &Setup, s: &ShiftSettings) -> HeldStep {
             let since = t_s - onset_s;
             match ev.kind() {
                 _ if since < 0.0 => {}
-                Some(EventKind::Raised) => {
+                Some(EventKind::Raised | EventKind::Reassigned) => {
                     h.first.get_or_insert((since, ev.joint as u8));
                     match (on_joint, h.on_joint_s) {
                         (true, None) => h.on_joint_s = Some(since),

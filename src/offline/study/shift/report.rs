@@ -35,6 +35,7 @@ pub fn build(cells: &[ShiftResult], s: &ShiftSettings, model: &str) -> StudyResu
                 glrt_false: c.glrt.false_events,
                 ungated_false: None,
                 sequential_false: None,
+                sequential_suspects: None,
             }),
             runs: c.episodes.clone(),
         })

@@ -101,6 +101,8 @@ mod tests {
             processing_ns: [0; 4],
             model_name: [0; 32],
             model_sha256: [0; 32],
+            joint_offset_deg: [f64::NAN; 6],
+            joint_offset_se_deg: [f64::NAN; 6],
         }
     }
 

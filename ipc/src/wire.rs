@@ -127,6 +127,11 @@ pub enum EventKind {
     /// `scores[1..=6]` each joint's evidence, in nats. A line controller may stop on it; a
     /// `Raised` follows once one joint is isolated. Once per suspicion.
     Suspect = 11,
+    /// A joint's estimated offset from its commissioned zero (`offset_deg`, estimated with
+    /// the other five over the last minute or so) has moved past the warning level with
+    /// confidence, however slowly it got there: `joint` is drifting. Maintenance, not a
+    /// stop; a fault follows if it grows on. Once per joint until it falls back.
+    Drift = 12,
 }
 
 impl EventKind {
@@ -143,6 +148,7 @@ impl EventKind {
             9 => EventKind::SessionEnded,
             10 => EventKind::Reassigned,
             11 => EventKind::Suspect,
+            12 => EventKind::Drift,
             _ => return None,
         })
     }
@@ -160,6 +166,7 @@ impl EventKind {
             EventKind::SessionEnded => "session_ended",
             EventKind::Reassigned => "reassigned",
             EventKind::Suspect => "suspect",
+            EventKind::Drift => "drift",
         }
     }
 }
@@ -175,8 +182,8 @@ pub struct FaultEvent {
     pub kind: u32,
     /// Per-daemon event sequence number for this robot, from 0.
     pub event_seq: u64,
-    /// Faulty joint 1..6 for `Raised` and `Reassigned` (and the joint that cleared for
-    /// `Cleared`), else 0.
+    /// Faulty joint 1..6 for `Raised` and `Reassigned` (the joint that cleared for `Cleared`,
+    /// the drifting one for `Drift`), else 0.
     pub joint: u32,
     /// What the model-based reference detector (windowed GLRT) names at the decision time:
     /// joint 1..6, 0 for healthy, [`NO_SECOND_OPINION`] when the model has none.
@@ -278,7 +285,7 @@ impl RobotState {
 /// The daemon's periodic heartbeat for one robot.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("jointwatch::Status@v1")]
+#[type_name("jointwatch::Status@v2")]
 pub struct Status {
     /// [`crate::RobotName::id`] of the robot.
     pub robot_id: u32,
@@ -307,12 +314,29 @@ pub struct Status {
     pub model_name: [u8; 32],
     /// SHA-256 of the model file.
     pub model_sha256: [u8; 32],
+    /// Each joint's estimated offset from its commissioned zero (joints 1..6, deg), estimated
+    /// together over about the last minute; NaN until the motion has told them apart (or for
+    /// a model without residuals).
+    pub joint_offset_deg: [f64; 6],
+    /// Their standard errors, deg (NaN likewise). What they leave out is the commissioning's
+    /// own accuracy, a few thousandths of a degree on a well-calibrated cell.
+    pub joint_offset_se_deg: [f64; 6],
 }
 
 impl Status {
     /// The state, if the wire value is a known one.
     pub fn state(&self) -> Option<RobotState> {
         RobotState::from_u32(self.state)
+    }
+
+    /// Each joint's estimated offset and its standard error (deg), once known.
+    pub fn joint_health(&self) -> Option<([f64; 6], [f64; 6])> {
+        let known = self
+            .joint_offset_deg
+            .iter()
+            .chain(&self.joint_offset_se_deg)
+            .all(|v| v.is_finite());
+        known.then_some((self.joint_offset_deg, self.joint_offset_se_deg))
     }
 
     /// The model name as text.
@@ -330,9 +354,9 @@ mod tests {
     fn sizes_are_stable_and_enums_round_trip() {
         assert_eq!(std::mem::size_of::<PoseSample>(), 272);
         assert_eq!(std::mem::size_of::<FaultEvent>(), 120);
-        assert_eq!(std::mem::size_of::<Status>(), 160);
+        assert_eq!(std::mem::size_of::<Status>(), 256);
         assert_eq!(std::mem::size_of::<Verdict>(), 120);
-        for k in (1..=5).chain(7..=11) {
+        for k in (1..=5).chain(7..=12) {
             assert_eq!(EventKind::from_u32(k).unwrap() as u32, k);
         }
         assert_eq!(EventKind::from_u32(6), None);

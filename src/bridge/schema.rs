@@ -197,6 +197,11 @@ pub struct StatusMessage {
     pub processing_ns: [u64; 4],
     /// The model's name.
     pub model: String,
+    /// Each joint's estimated offset from its commissioned zero, deg (joints 1..6), and its
+    /// standard error; `null` until the daemon has one.
+    pub joint_offset_deg: Option<[f64; 6]>,
+    /// See `joint_offset_deg`.
+    pub joint_offset_se_deg: Option<[f64; 6]>,
     /// Events the bridge holds for the broker, and has dropped, over all robots.
     pub bridge_buffered: u64,
     /// See `bridge_buffered`.
@@ -230,6 +235,8 @@ impl StatusMessage {
             events_out: s.events_out,
             processing_ns: s.processing_ns,
             model: s.model_name().into(),
+            joint_offset_deg: s.joint_health().map(|h| h.0),
+            joint_offset_se_deg: s.joint_health().map(|h| h.1),
             bridge_buffered,
             bridge_dropped,
         }

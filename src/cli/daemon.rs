@@ -48,6 +48,12 @@ pub struct DaemonArgs {
     /// Consecutive decisions for another joint that move a raised fault.
     #[arg(long)]
     switch_after: Option<u32>,
+    /// The sequential detector's wanted false alarms per 8 h, all joints together.
+    #[arg(long)]
+    false_alarm_per_8h: Option<f64>,
+    /// Report a joint as drifting past this estimated offset, deg (default 0.02).
+    #[arg(long)]
+    drift_warn_deg: Option<f64>,
     /// Serve Prometheus metrics on this loopback address:port.
     #[arg(long)]
     metrics_listen: Option<String>,
@@ -130,6 +136,12 @@ pub fn effective_config(a: &DaemonArgs) -> Result<DaemonConfig> {
     }
     if let Some(v) = a.switch_after {
         c.decision.switch_after = v;
+    }
+    if let Some(v) = a.false_alarm_per_8h {
+        c.decision.false_alarm_per_8h = v;
+    }
+    if let Some(v) = a.drift_warn_deg {
+        c.decision.drift_warn_deg = v;
     }
     if let Some(v) = a.verdict_every {
         c.verdict_every = v;

@@ -45,6 +45,13 @@ pub struct DiagnoseArgs {
     /// Consecutive decisions for another joint that move a raised fault (as the daemon).
     #[arg(long, default_value_t = DecisionConfig::default().switch_after)]
     switch_after: u32,
+    /// The sequential detector's wanted false alarms per 8 h, all joints together.
+    #[arg(long, default_value_t = DecisionConfig::default().false_alarm_per_8h)]
+    false_alarm_per_8h: f64,
+    /// Report a joint as drifting once its estimated offset from its commissioned zero has
+    /// moved past this many degrees with confidence.
+    #[arg(long, default_value_t = DecisionConfig::default().drift_warn_deg)]
+    drift_warn_deg: f64,
     /// One JSON object per line: each event, then a summary.
     #[arg(long)]
     json: bool,
@@ -76,6 +83,8 @@ pub fn run(a: DiagnoseArgs) -> Result<ExitCode> {
         raise_after: a.raise_after,
         clear_after: a.clear_after,
         switch_after: a.switch_after,
+        false_alarm_per_8h: a.false_alarm_per_8h,
+        drift_warn_deg: a.drift_warn_deg,
     };
     decision
         .check()

@@ -21,6 +21,7 @@ mod record;
 mod sensor;
 mod serving;
 mod study;
+mod study_drift;
 mod train;
 mod watch;
 

@@ -69,7 +69,8 @@ pub struct EmulateArgs {
     /// Camera frame rate, Hz (the V120:Trio's native 120, or the paper's 250).
     #[arg(long, default_value_t = 250.0)]
     rate: f64,
-    /// A scheduled offset: joint=J,deg=D,at=SECONDS[,until=SECONDS]. Repeatable.
+    /// A scheduled offset: joint=J,deg=D,at=SECONDS[,until=SECONDS][,ramp=SECONDS] (ramp: the
+    /// offset grows from nothing to D over that long, a drift). Repeatable.
     #[arg(long = "fault", value_name = "joint=J,deg=D,at=S")]
     faults: Vec<FaultSpec>,
     /// Seed of every noise source and of the random program.
@@ -348,11 +349,12 @@ fn emulate_into(
             meta.push(
                 "fault",
                 format!(
-                    "joint={},deg={},at={},until={}",
+                    "joint={},deg={},at={},until={},ramp={}",
                     f.joint,
                     f.deg,
                     f.at_s,
-                    f.until_s.map_or("never".into(), |u| u.to_string())
+                    f.until_s.map_or("never".into(), |u| u.to_string()),
+                    f.ramp_s
                 ),
             );
         }

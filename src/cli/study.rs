@@ -43,6 +43,10 @@ pub enum StudyCommand {
     /// warm-up from cold, each alone and together), commissioned cold, with fault episodes
     /// that come and go through the shift, the targets checked per cell.
     Shift(ShiftArgs),
+    /// A joint zero that creeps (0.02 deg over a minute, 0.05 over 10, 0.1 over 30) on a
+    /// commissioned cell: when each joint's health estimate reports the drift, at what true
+    /// offset, and whether a fault is raised.
+    Drift(super::study_drift::DriftArgs),
 }
 
 #[derive(Debug, Args)]
@@ -109,12 +113,16 @@ pub struct StudyArgs {
 
 pub fn run(c: StudyCommand) -> Result<ExitCode> {
     let started = Instant::now();
+    if let StudyCommand::Drift(a) = &c {
+        return super::study_drift::run(a);
+    }
     let (mut result, report) = match c {
         StudyCommand::Magnitude(a) => (magnitude(&a)?, a.report),
         StudyCommand::Noise(a) => (noise(&a)?, a.report),
         StudyCommand::Window(a) => (window(&a)?, a.report),
         StudyCommand::Mismatch(a) => (mismatch(&a)?, a.report),
         StudyCommand::Shift(a) => (shift(&a)?, a.report),
+        StudyCommand::Drift(_) => unreachable!("run above"),
     };
     result.seconds = started.elapsed().as_secs_f64();
     println!(
@@ -207,6 +215,20 @@ pub fn run(c: StudyCommand) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// The nominal cell at the default noise, nothing commissioned yet.
+pub fn plain_setup(model: Arc<InferenceModel>, threads: usize) -> Setup {
+    Setup {
+        model,
+        decision: DecisionConfig::default(),
+        optical: OpticalNoise::default(),
+        rate_hz: 250.0,
+        baseline: None,
+        threads,
+        cell: Default::default(),
+        commission: CommissionOptions::default(),
+    }
+}
+
 fn setup(model: Arc<InferenceModel>, scale: f64, a: &StudyArgs) -> Setup {
     let d = OpticalNoise::default();
     Setup {
@@ -233,7 +255,7 @@ fn setup(model: Arc<InferenceModel>, scale: f64, a: &StudyArgs) -> Setup {
     }
 }
 
-fn residual_model(spec: &str) -> Result<Arc<InferenceModel>> {
+pub fn residual_model(spec: &str) -> Result<Arc<InferenceModel>> {
     let m = load_model(spec)?;
     if !m.features().needs_joints() {
         bail!(

@@ -151,11 +151,19 @@ fn status_line(robot: &str, s: &Status, json_out: bool) -> String {
             "samples_in": s.samples_in, "rejected": s.rejected, "lost": s.lost, "events_out": s.events_out,
             "processing_ns": {"p50": s.processing_ns[0], "p90": s.processing_ns[1], "p99": s.processing_ns[2], "max": s.processing_ns[3]},
             "model": s.model_name(),
+            "joint_offset_deg": s.joint_health().map(|h| h.0),
+            "joint_offset_se_deg": s.joint_health().map(|h| h.1),
         })
         .to_string()
     } else {
+        let health = s.joint_health().map_or(String::new(), |(x, se)| {
+            let joints: Vec<String> = (0..6)
+                .map(|j| format!("{}: {:+.4}+-{:.4}", j + 1, x[j], se[j]))
+                .collect();
+            format!("; joint offsets deg {}", joints.join(", "))
+        });
         format!(
-            "{robot}: status {state}{}; {} samples, {} rejected, {} lost, {} events; processing p50 {} ns p99 {} ns; model {}",
+            "{robot}: status {state}{}; {} samples, {} rejected, {} lost, {} events; processing p50 {} ns p99 {} ns; model {}{health}",
             if s.joint > 0 {
                 format!(" (joint {})", s.joint)
             } else {

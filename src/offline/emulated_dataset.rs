@@ -157,6 +157,7 @@ impl EmulatedDatasetSpec {
                         deg,
                         at_s,
                         until_s: None,
+                        ramp_s: 0.0,
                     }]
                 } else {
                     Vec::new()

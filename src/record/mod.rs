@@ -342,6 +342,8 @@ impl Recorder {
                     "joint": s.joint, "seq": s.seq, "samples_in": s.samples_in,
                     "rejected": s.rejected, "lost": s.lost, "events_out": s.events_out,
                     "processing_ns": s.processing_ns, "model": s.model_name(),
+                    "joint_offset_deg": s.joint_health().map(|h| h.0),
+                    "joint_offset_se_deg": s.joint_health().map(|h| h.1),
                 });
                 w.write_status(id, unix_ns(self.offset, s.time_ns), fields)?;
                 self.counts[i].statuses += 1;

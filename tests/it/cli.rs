@@ -469,6 +469,7 @@ fn commission_refuses_bad_recordings_and_learns_a_real_cell() {
             deg: 0.1,
             at_s: 6.0,
             until_s: None,
+            ramp_s: 0.0,
         }],
         32,
     );

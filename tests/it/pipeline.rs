@@ -309,6 +309,52 @@ fn a_fault_on_each_joint_is_raised_on_that_joint() {
     assert_eq!(s["robots"][0]["counters"]["lost"], 0);
 }
 
+/// Every heartbeat carries each joint's estimated offset: after half a minute of a 0.5 deg
+/// offset on joint 3, its estimate has moved towards it (the window is about a minute) and
+/// the other five stay near zero.
+#[test]
+fn every_joints_offset_is_in_the_heartbeat() {
+    let cell = Cell::new("health");
+    let daemon = cell.daemon("r9", &[]);
+    let (mut watch, rx) = cell.watch(&["--robot", "r9", "--json"]);
+    let producer = cell.spawn(
+        "producer",
+        &[
+            "produce",
+            "emulate",
+            "--robot",
+            "r9",
+            "--speed",
+            "10",
+            "--duration",
+            "40",
+            "--fault",
+            "joint=3,deg=0.5,at=10",
+        ],
+    );
+    let last = wait_line(&rx, Duration::from_secs(120), |v| {
+        v["type"] == "status"
+            && v["samples_in"].as_u64().unwrap_or(0) >= 9_000
+            && v["joint_offset_deg"].is_array()
+    })
+    .expect("a heartbeat with the joints' offsets after the run");
+    drop(producer);
+    watch.stop(Duration::from_secs(1));
+    finish(daemon);
+    let x: Vec<f64> = (0..6)
+        .map(|j| last["joint_offset_deg"][j].as_f64().unwrap())
+        .collect();
+    let se: Vec<f64> = (0..6)
+        .map(|j| last["joint_offset_se_deg"][j].as_f64().unwrap())
+        .collect();
+    eprintln!("joint offsets {x:?} deg, standard errors {se:?}");
+    assert!(x[2] > 0.1 && x[2] < 0.5, "joint 3: {x:?}");
+    for j in [0, 1, 3, 4, 5] {
+        assert!(x[j].abs() < 0.25 * x[2], "joint {}: {x:?}", j + 1);
+    }
+    assert!(se.iter().all(|e| *e > 0.0 && *e < 0.02), "{se:?}");
+}
+
 #[test]
 fn healthy_running_raises_nothing() {
     let cell = Cell::new("healthy");

@@ -79,6 +79,7 @@ fn every_joint_is_raised_on_an_unseen_trajectory_by_network_glrt_and_sequential_
             deg: if j % 2 == 0 { -0.2 } else { 0.2 },
             at_s: 4.0 * j as f64 - 2.0,
             until_s: Some(4.0 * j as f64),
+            ramp_s: 0.0,
         })
         .collect();
     let rows = record(4242, 25.0, faults, 0.0);
@@ -131,6 +132,7 @@ fn commissioning_removes_a_camera_misregistration() {
             deg: 0.1,
             at_s: 8.0,
             until_s: None,
+            ramp_s: 0.0,
         }],
         0.2,
     );
@@ -225,6 +227,7 @@ fn commissioning_the_arm_and_the_delay_quiets_a_real_cell() {
             deg: -0.1,
             at_s: 15.0,
             until_s: None,
+            ramp_s: 0.0,
         }],
         cell,
     );

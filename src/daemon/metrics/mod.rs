@@ -40,6 +40,11 @@ pub struct RobotGauges {
     pub raised_joint: AtomicU64,
     /// 1 while the producer is stale.
     pub stale: AtomicU64,
+    /// Each joint's estimated offset from its commissioned zero and its standard error, deg,
+    /// as `f64` bits (NaN until known).
+    pub joint_offset_deg: [AtomicU64; 6],
+    /// See `joint_offset_deg`.
+    pub joint_offset_se_deg: [AtomicU64; 6],
 }
 
 /// All robots' gauges.
@@ -127,6 +132,37 @@ impl Collector for BoardCollector {
             for (q, a) in ["0.5", "0.99", "1"].iter().zip(&r.processing_ns) {
                 let labels = [("robot", r.name.as_str()), ("quantile", q)];
                 ConstGauge::new(load(a) as f64 * 1e-9).encode(family.encode_family(&labels)?)?;
+            }
+        }
+        let health: [(&str, &str, bool); 2] = [
+            (
+                "jointwatch_joint_offset_degrees",
+                "Each joint's estimated offset from its commissioned zero, the six estimated together over about a minute (absent until known).",
+                false,
+            ),
+            (
+                "jointwatch_joint_offset_stderr_degrees",
+                "The standard error of jointwatch_joint_offset_degrees.",
+                true,
+            ),
+        ];
+        for (name, help, se) in health {
+            let mut family = encoder.encode_descriptor(name, help, None, MetricType::Gauge)?;
+            for r in &self.0.robots {
+                for j in 0..6 {
+                    let (x, e) = (
+                        load(&r.joint_offset_deg[j]),
+                        load(&r.joint_offset_se_deg[j]),
+                    );
+                    let (x, e) = (f64::from_bits(x), f64::from_bits(e));
+                    // Known once the heartbeat has filled a standard error (never 0 when known).
+                    if x.is_finite() && e.is_finite() && e > 0.0 {
+                        let joint = (j + 1).to_string();
+                        let labels = [("robot", r.name.as_str()), ("joint", joint.as_str())];
+                        ConstGauge::new(if se { e } else { x })
+                            .encode(family.encode_family(&labels)?)?;
+                    }
+                }
             }
         }
         Ok(())

@@ -267,6 +267,14 @@ impl RobotPorts {
             u64::from(self.engine.state() == jointwatch_ipc::wire::RobotState::Stale),
             Relaxed,
         );
+        let health = self
+            .engine
+            .joint_health()
+            .unwrap_or(crate::detect::engine::health::HealthEstimate::UNKNOWN);
+        for j in 0..6 {
+            g.joint_offset_deg[j].store(health.offset_deg[j].to_bits(), Relaxed);
+            g.joint_offset_se_deg[j].store(health.se_deg[j].to_bits(), Relaxed);
+        }
         let h = &self.hist;
         for (a, v) in g.processing_ns.iter().zip([
             h.value_at_quantile(0.5),

@@ -11,6 +11,7 @@ use jointwatch_ipc::{FaultEvent, IpcError, RobotName, services};
 
 use crate::detect::class::JointId;
 use crate::detect::engine::RobotEngine;
+use crate::detect::engine::health::HealthEstimate;
 
 /// A robot's fault-event publisher with its wake-up notifier.
 pub(super) struct FaultOut {
@@ -135,6 +136,7 @@ impl StatusOut {
         now: u64,
     ) {
         let c = engine.counters();
+        let health = engine.joint_health().unwrap_or(HealthEstimate::UNKNOWN);
         let status = Status {
             robot_id,
             state: engine.state() as u32,
@@ -154,6 +156,8 @@ impl StatusOut {
             ],
             model_name: self.model_name,
             model_sha256: engine.model().sha256,
+            joint_offset_deg: health.offset_deg,
+            joint_offset_se_deg: health.se_deg,
         };
         self.seq += 1;
         if let Ok(s) = self.publisher.loan_uninit() {

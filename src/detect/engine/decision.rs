@@ -17,6 +17,12 @@ pub struct DecisionConfig {
     pub clear_after: u32,
     /// Consecutive decisions for another joint that move a raised fault to it.
     pub switch_after: u32,
+    /// The sequential detector's wanted false alarms per eight hours, all joints together
+    /// (its threshold follows from it and the stream's rate).
+    pub false_alarm_per_8h: f64,
+    /// A joint whose estimated offset from its commissioned zero has moved past this with
+    /// confidence is reported as drifting (a `Drift` event), deg.
+    pub drift_warn_deg: f64,
 }
 
 impl Default for DecisionConfig {
@@ -25,6 +31,8 @@ impl Default for DecisionConfig {
             raise_after: 5,
             clear_after: 25,
             switch_after: 25,
+            false_alarm_per_8h: crate::detect::residual::sequential::FALSE_ALARMS_PER_8H,
+            drift_warn_deg: super::health::DRIFT_WARN_DEG,
         }
     }
 }
@@ -49,6 +57,21 @@ impl DecisionConfig {
                     ),
                 ));
             }
+        }
+        if !(self.false_alarm_per_8h > 0.0 && self.false_alarm_per_8h <= 1e6) {
+            return Err((
+                "false_alarm_per_8h",
+                format!(
+                    "{} must be above 0 and at most 1e6",
+                    self.false_alarm_per_8h
+                ),
+            ));
+        }
+        if !(self.drift_warn_deg > 0.0 && self.drift_warn_deg <= 10.0) {
+            return Err((
+                "drift_warn_deg",
+                format!("{} deg must be above 0 and at most 10", self.drift_warn_deg),
+            ));
         }
         Ok(())
     }
@@ -146,6 +169,7 @@ mod tests {
             raise_after: 3,
             clear_after: 2,
             switch_after: 3,
+            ..DecisionConfig::default()
         });
         let seq = [0, 2, 2, 0, 2, 2, 2, 2, 0, 2, 0, 0, 0];
         let out: Vec<Option<Transition>> = seq.iter().map(|&c| d.step(class(c))).collect();
@@ -157,6 +181,7 @@ mod tests {
             raise_after: 2,
             clear_after: 5,
             switch_after: 2,
+            ..DecisionConfig::default()
         });
         let out: Vec<_> = [1, 1, 4, 4].iter().map(|&c| d.step(class(c))).collect();
         assert_eq!(

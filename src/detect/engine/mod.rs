@@ -11,6 +11,7 @@
 
 pub mod align;
 pub mod decision;
+pub mod health;
 pub mod liveness;
 pub mod messages;
 pub mod model;
@@ -148,6 +149,8 @@ pub struct RobotEngine {
     decider: Decider,
     /// The sequential detector's state (used by [`Detector::Sequential`] only).
     sequential: sequential::SequentialDecision,
+    /// The level past which a joint's estimated offset is a drift, deg.
+    drift_warn_deg: f64,
     refiner: OffsetRefiner,
     messages: Messages,
     /// The newest accepted measurement (what a `SensorBack` event points at, and what the
@@ -207,13 +210,20 @@ impl RobotEngine {
             } else {
                 decision
             }),
-            sequential: Default::default(),
+            sequential: sequential::SequentialDecision::new(decision.false_alarm_per_8h),
+            drift_warn_deg: decision.drift_warn_deg,
             refiner: OffsetRefiner::new(),
             messages: Messages::new(robot_id),
             latest: None,
             last_step: None,
             counts: Counters::default(),
         })
+    }
+
+    /// Every joint's estimated offset from its commissioned zero, once the motion has told
+    /// the six apart (residual models; [`health`]).
+    pub fn joint_health(&self) -> Option<health::HealthEstimate> {
+        self.window.as_ref()?.health()
     }
 
     /// Counters so far.
@@ -445,6 +455,22 @@ impl RobotEngine {
             None => {
                 if let Some(s) = self.sequential.take_suspicion() {
                     return Some(self.suspect_event(&m, now_ns, s));
+                }
+                let raised = self.decider.raised();
+                let warn = self.drift_warn_deg;
+                if let Some(d) = self
+                    .window
+                    .as_mut()
+                    .and_then(|w| w.take_drift(warn, raised))
+                {
+                    let offset = Some(d.offset_deg);
+                    return Some(self.event_on(
+                        EventKind::Drift,
+                        Some(d.joint),
+                        &m,
+                        now_ns,
+                        offset,
+                    ));
                 }
                 let (j, offset) = self.refiner.add(&sample, m.sensor_time_ns)?;
                 Some(self.event_on(EventKind::Estimate, Some(j), &m, now_ns, Some(offset)))

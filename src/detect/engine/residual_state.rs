@@ -13,6 +13,7 @@ use crate::kin::fk::Chain;
 use crate::kin::gravity::{deflected, gravity_torques};
 use crate::kin::{LinkMasses, ModelError, Payload, Pose, RobotModel};
 
+use super::health::{Drift, HealthEstimate, JointHealth};
 use super::nuisance::{
     Nuisance, NuisanceGate, NuisanceSample, NuisanceTracker, TAKE_EVERY, TrackedState, Windows,
 };
@@ -35,6 +36,8 @@ pub struct ResidualState {
     /// the samples until the next one the tracker sees ([`TAKE_EVERY`]).
     pending: Option<NuisanceSample>,
     until_nuisance: u32,
+    /// Every joint's offset from its commissioned zero, from the same samples.
+    health: JointHealth,
     projector: Projector,
     window: usize,
     ring: [Projection; MAX_WINDOW],
@@ -88,6 +91,7 @@ impl ResidualState {
             nuisance: None,
             pending: None,
             until_nuisance: 0,
+            health: JointHealth::default(),
             compliance: model
                 .compliance_deg_per_knm
                 .map(|c| (c, LinkMasses::ur10())),
@@ -150,6 +154,20 @@ impl ResidualState {
         if let Some(n) = t.take(&sample, gate, &self.projector) {
             self.move_chain(&n);
         }
+    }
+
+    /// Every joint's offset from its commissioned zero, once the motion has told them apart.
+    pub fn health(&self) -> Option<HealthEstimate> {
+        self.health.estimate()
+    }
+
+    /// A joint newly drifted past `warn_deg` ([`JointHealth::take_drift`]).
+    pub fn take_drift(
+        &mut self,
+        warn_deg: f64,
+        raised: Option<crate::detect::class::JointId>,
+    ) -> Option<Drift> {
+        self.health.take_drift(warn_deg, raised)
     }
 
     /// Forgets the window (a restarted producer).
@@ -216,13 +234,16 @@ impl ResidualState {
         let q = self.where_joints_are(m)?;
         let frames = self.chain.frames(&q);
         self.until_nuisance = self.until_nuisance.saturating_sub(1);
-        let p = if self.nuisance.is_some() && self.until_nuisance == 0 {
+        let p = if self.until_nuisance == 0 {
             self.until_nuisance = TAKE_EVERY;
             let (p, w) = self
                 .projector
                 .project_whitened(&frames, &m.position, &m.rotation);
-            let temperatures = m.temperatures_c.as_ref();
-            self.pending = Some(NuisanceSample::new(&frames, p, w, temperatures));
+            self.health.take(&w, m.sensor_time_ns);
+            if self.nuisance.is_some() {
+                let temperatures = m.temperatures_c.as_ref();
+                self.pending = Some(NuisanceSample::new(&frames, p, w, temperatures));
+            }
             p
         } else {
             self.projector.project(&frames, &m.position, &m.rotation)

@@ -1,7 +1,7 @@
 //! The sequential detector's decision ([`super::Detector::Sequential`]): the sample's
 //! projections into the per-joint CUSUMs ([`crate::detect::residual::sequential`]), and a
 //! joint named the sample its evidence passes the threshold set for
-//! [`FALSE_ALARMS_PER_8H`] at the stream's own rate and beats every other joint's by the
+//! the wanted false-alarm rate at the stream's own rate and beats every other joint's by the
 //! isolation margin. Once a fault is raised, the windowed reference says when it clears, and
 //! the raised joint is reassigned only when another joint's offset explains the samples since
 //! the raise better by the threshold (a generalised likelihood ratio with both sizes fitted).
@@ -9,13 +9,14 @@
 use crate::detect::class::{Class, JointId};
 use crate::detect::residual::Projection;
 use crate::detect::residual::sequential::{
-    FALSE_ALARMS_PER_8H, SequentialTest, StreamRate, WRONG_ISOLATION, isolation_margin_nats,
-    threshold_nats,
+    SequentialTest, StreamRate, WRONG_ISOLATION, isolation_margin_nats, threshold_nats,
 };
 
 /// The test, the rate its threshold is set at, and the projections since the last raise.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy)]
 pub struct SequentialDecision {
+    /// The false alarms per eight hours the threshold is set for.
+    false_alarms_per_8h: f64,
     test: SequentialTest,
     rate: StreamRate,
     since_raise: Projection,
@@ -46,6 +47,18 @@ fn fitted_nats(p: &Projection, j: usize) -> f64 {
 }
 
 impl SequentialDecision {
+    /// A decision set for `false_alarms_per_8h` false alarms per eight hours (all joints).
+    pub fn new(false_alarms_per_8h: f64) -> Self {
+        SequentialDecision {
+            false_alarms_per_8h,
+            test: SequentialTest::default(),
+            rate: StreamRate::default(),
+            since_raise: Projection::default(),
+            suspected: false,
+            pending: None,
+        }
+    }
+
     /// Takes a sample's projections at its sensor time. With no fault raised: the joint whose
     /// evidence passed the threshold and the isolation margin, or healthy. With one raised
     /// (`raised`): healthy when the windowed reference (`reference`) says the offset is gone,
@@ -71,7 +84,7 @@ impl SequentialDecision {
         if !self.rate.is_known() {
             return Class::Healthy;
         }
-        let h = threshold_nats(FALSE_ALARMS_PER_8H, self.rate.hz());
+        let h = threshold_nats(self.false_alarms_per_8h, self.rate.hz());
         let evidence = self.test.update(p, f64::INFINITY);
         let (joint, nats) = evidence.best();
         // Isolation before raising: the joint must beat the runner-up by the margin, else
@@ -108,7 +121,7 @@ impl SequentialDecision {
         if reference == Some(Class::Healthy) {
             return Class::Healthy;
         }
-        let h = threshold_nats(FALSE_ALARMS_PER_8H, self.rate.hz());
+        let h = threshold_nats(self.false_alarms_per_8h, self.rate.hz());
         let held = fitted_nats(&self.since_raise, raised.index());
         let (best, lead) = (0..6)
             .filter(|&k| k != raised.index())
@@ -132,6 +145,7 @@ impl SequentialDecision {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::detect::residual::sequential::FALSE_ALARMS_PER_8H;
 
     /// A projection of `delta` deg on `joint` seen through joints whose columns overlap:
     /// `s_k = c_kj * delta` with `c` the Gram matrix of the columns, no noise.
@@ -156,12 +170,12 @@ mod tests {
         let two = JointId::new(2).unwrap();
         let three = JointId::new(3).unwrap();
         let fault = seen(&c, 1, 0.1);
-        let mut d = SequentialDecision::default();
+        let mut d = SequentialDecision::new(FALSE_ALARMS_PER_8H);
         let stays = (0..2000).all(|_| {
             d.decide(&fault, 0, Some(two), Some(Class::Joint(three))) == Class::Joint(two)
         });
         assert!(stays, "the right joint was reassigned");
-        let mut d = SequentialDecision::default();
+        let mut d = SequentialDecision::new(FALSE_ALARMS_PER_8H);
         let moved = (1..=2000).find(|_| {
             d.decide(&fault, 0, Some(three), Some(Class::Joint(three))) != Class::Joint(three)
         });
@@ -193,7 +207,7 @@ mod tests {
         }
         (c[1][2], c[2][1]) = (99.5, 99.5);
         let fault = seen(&c, 1, 0.1);
-        let mut d = SequentialDecision::default();
+        let mut d = SequentialDecision::new(FALSE_ALARMS_PER_8H);
         // 250 Hz stamps, the rate learnt first on healthy samples.
         let mut t = 0;
         for _ in 0..60 {

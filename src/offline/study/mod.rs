@@ -2,6 +2,7 @@
 //! in which an offset starts mid-run, and long healthy runs, each seen by the network and by
 //! the reference GLRT side by side (same samples, same baseline, same debounce).
 
+pub mod drift;
 pub mod mismatch;
 pub mod report;
 pub mod shift;
@@ -143,6 +144,7 @@ pub fn fault_run(
             deg,
             at_s: onset_s,
             until_s: None,
+            ramp_s: 0.0,
         }],
     );
     let [net, glrt] = engines(setup);
@@ -271,7 +273,8 @@ pub fn healthy(setup: &Setup, hours: f64, seed: u64) -> HealthyResult {
             for (k, e) in eng.iter_mut().enumerate() {
                 let c = &mut counts[k + 1];
                 let _ = e.process(&s, t_ns, &mut |ev| match ev.kind() {
-                    Some(EventKind::Raised | EventKind::Reassigned) => *c += 1,
+                    // A drift warning on a healthy arm is a false event as much as a raise.
+                    Some(EventKind::Raised | EventKind::Reassigned | EventKind::Drift) => *c += 1,
                     Some(EventKind::Suspect) => suspects += 1,
                     _ => {}
                 });

@@ -36,14 +36,18 @@ pub struct FaultSpec {
     pub at_s: f64,
     /// End time, s (never when `None`).
     pub until_s: Option<f64>,
+    /// Seconds the offset takes to grow from nothing at `at_s` to `deg` (a drift: a slipping
+    /// encoder coupling, a loosening flange); 0 for a step.
+    #[serde(default)]
+    pub ramp_s: f64,
 }
 
 impl std::str::FromStr for FaultSpec {
     type Err = String;
 
-    /// Parses `joint=J,deg=D,at=S[,until=S]`.
+    /// Parses `joint=J,deg=D,at=S[,until=S][,ramp=S]`.
     fn from_str(s: &str) -> Result<Self, String> {
-        let (mut joint, mut deg, mut at, mut until) = (None, None, None, None);
+        let (mut joint, mut deg, mut at, mut until, mut ramp) = (None, None, None, None, None);
         for part in s.split(',') {
             let (k, v) = part
                 .split_once('=')
@@ -58,7 +62,12 @@ impl std::str::FromStr for FaultSpec {
                 "deg" => deg = Some(num(v)?),
                 "at" => at = Some(num(v)?),
                 "until" => until = Some(num(v)?),
-                other => return Err(format!("unknown key '{other}' (use joint, deg, at, until)")),
+                "ramp" => ramp = Some(num(v)?),
+                other => {
+                    return Err(format!(
+                        "unknown key '{other}' (use joint, deg, at, until, ramp)"
+                    ));
+                }
             }
         }
         let joint = joint.ok_or("missing joint=1..6")?;
@@ -75,11 +84,16 @@ impl std::str::FromStr for FaultSpec {
         if !at_s.is_finite() || at_s < 0.0 || until.is_some_and(|u: f64| u.is_nan() || u <= at_s) {
             return Err("need 0 <= at < until".into());
         }
+        let ramp_s = ramp.unwrap_or(0.0);
+        if !(ramp_s.is_finite() && ramp_s >= 0.0) {
+            return Err(format!("ramp must be seconds >= 0, got {ramp_s}"));
+        }
         Ok(FaultSpec {
             joint: joint as u8,
             deg,
             at_s,
             until_s: until,
+            ramp_s,
         })
     }
 }
@@ -278,9 +292,14 @@ impl Emulator {
         let (mut label, mut deg) = (0, 0.0);
         for f in &self.cfg.faults {
             if t_s >= f.at_s && f.until_s.is_none_or(|u| t_s < u) {
-                offsets[f.joint as usize - 1] += f.deg;
+                let grown = if f.ramp_s > 0.0 {
+                    ((t_s - f.at_s) / f.ramp_s).min(1.0)
+                } else {
+                    1.0
+                };
+                offsets[f.joint as usize - 1] += f.deg * grown;
                 label = f.joint;
-                deg = f.deg;
+                deg = f.deg * grown;
             }
         }
         (label, deg, offsets)
@@ -455,7 +474,8 @@ mod tests {
                 joint: 3,
                 deg: 0.5,
                 at_s: 2.5,
-                until_s: Some(10.0)
+                until_s: Some(10.0),
+                ramp_s: 0.0,
             }
         );
         assert!(
@@ -481,6 +501,7 @@ mod tests {
             deg: 0.5,
             at_s: 1.0,
             until_s: Some(2.0),
+            ramp_s: 0.0,
         }]);
         let mut e = Emulator::new(cfg, Program::paper(&m)).unwrap();
         for _ in 0..750 {

@@ -120,6 +120,7 @@ pub fn episodes(s: &ShiftSettings) -> Result<Vec<FaultSpec>, ShiftError> {
                 deg,
                 at_s,
                 until_s: Some(at_s + EPISODE_S),
+                ramp_s: 0.0,
             }
         })
         .collect())
@@ -483,6 +484,7 @@ fn held_step(setup: &Setup, s: &ShiftSettings) -> HeldStep {
         deg,
         at_s: onset_s,
         until_s: None,
+        ramp_s: 0.0,
     };
     let mut held = [Held::default(); 2];
     drive(

@@ -1,0 +1,292 @@
+//! Every joint's health: the six joint zeros' offsets from the commissioned ones, estimated
+//! together (one least-squares problem over the six Jacobian columns, so that two joints off
+//! at once are each named with their own offset) over an exponential window of
+//! [`TIME_CONSTANT_S`], with their standard errors; and the drift warning, raised once per
+//! joint when its estimate has moved past the warning level with confidence, however slowly
+//! it got there.
+//!
+//! It takes the samples the nuisance tracker sees ([`super::nuisance::TAKE_EVERY`]), in the
+//! projector's whitened coordinates: `A = sum w (U J)^T (U J)`, `g = sum w (U J)^T (U r)`,
+//! each older sample's weight decayed by `exp(-dt / tau)` on its sensor time. The estimate is
+//! `A^-1 g`; with weights `lambda^k` its covariance is `A^-1 / (1 + lambda)` for white
+//! residuals (the weights count each sample in `A` once and in the noise twice). It is
+//! solved every [`SOLVE_EVERY`] samples taken (a 6 x 6 Cholesky on the stack). What the
+//! standard error does not hold is what the commissioning could not calibrate away: a healthy
+//! cell's estimate wanders by its calibration's accuracy as the program moves through the
+//! workspace, which is why the warning level is well above it. Fixed size, no allocation.
+
+use nalgebra::{Matrix6, Vector6};
+
+use crate::detect::class::JointId;
+use crate::detect::residual::projector::Whitened;
+
+/// The window's time constant, s: a minute (long against the noise, short against a drift of
+/// hundredths of a degree over minutes).
+pub const TIME_CONSTANT_S: f64 = 60.0;
+
+/// Samples taken between two solutions.
+pub const SOLVE_EVERY: u32 = 32;
+
+/// How many standard errors past the warning level an estimate must be to warn: checked
+/// about once a second on six joints, 5 sigma keeps chance warnings below one in years.
+pub const DRIFT_SIGMAS: f64 = 5.0;
+
+/// The default warning level, deg.
+pub const DRIFT_WARN_DEG: f64 = 0.02;
+
+/// The six offsets and their standard errors, deg.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HealthEstimate {
+    /// Each joint's offset from its commissioned zero, deg.
+    pub offset_deg: [f64; 6],
+    /// Its standard error, deg.
+    pub se_deg: [f64; 6],
+}
+
+impl HealthEstimate {
+    /// No estimate: NaN everywhere (the wire's word for "not known").
+    pub const UNKNOWN: HealthEstimate = HealthEstimate {
+        offset_deg: [f64::NAN; 6],
+        se_deg: [f64::NAN; 6],
+    };
+}
+
+/// A joint whose estimate has drifted past the warning level.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Drift {
+    /// The joint.
+    pub joint: JointId,
+    /// Its estimated offset, deg.
+    pub offset_deg: f64,
+}
+
+/// The estimator.
+#[derive(Debug, Clone, Copy)]
+pub struct JointHealth {
+    a: [[f64; 6]; 6],
+    g: [f64; 6],
+    /// The decay of one sample's weight at the last sample (for the covariance).
+    lambda: f64,
+    last_ns: u64,
+    until_solve: u32,
+    estimate: Option<HealthEstimate>,
+    /// Per joint: warned of since its estimate last fell back.
+    warned: [bool; 6],
+    pending: Option<Drift>,
+}
+
+impl Default for JointHealth {
+    fn default() -> Self {
+        JointHealth {
+            a: [[0.0; 6]; 6],
+            g: [0.0; 6],
+            lambda: 1.0,
+            last_ns: 0,
+            until_solve: SOLVE_EVERY,
+            estimate: None,
+            warned: [false; 6],
+            pending: None,
+        }
+    }
+}
+
+impl JointHealth {
+    /// Takes one whitened sample measured at `sensor_time_ns`.
+    #[inline]
+    pub fn take(&mut self, w: &Whitened, sensor_time_ns: u64) {
+        if self.last_ns > 0 && sensor_time_ns > self.last_ns {
+            let dt = (sensor_time_ns - self.last_ns) as f64 * 1e-9;
+            self.lambda = (-dt / TIME_CONSTANT_S).exp();
+            for r in 0..6 {
+                self.g[r] *= self.lambda;
+                for c in r..6 {
+                    self.a[r][c] *= self.lambda;
+                }
+            }
+        }
+        self.last_ns = sensor_time_ns;
+        for r in 0..6 {
+            let jr = &w.joints[r];
+            self.g[r] += dot(jr, &w.residual);
+            for c in r..6 {
+                self.a[r][c] += dot(jr, &w.joints[c]);
+            }
+        }
+        self.until_solve -= 1;
+        if self.until_solve == 0 {
+            self.until_solve = SOLVE_EVERY;
+            self.estimate = self.solve();
+        }
+    }
+
+    /// The estimate from the samples so far (`None` until the motion has told the six joints
+    /// apart).
+    fn solve(&self) -> Option<HealthEstimate> {
+        let a = Matrix6::from_fn(|r, c| self.a[r.min(c)][r.max(c)]);
+        let chol = a.cholesky()?;
+        let x = chol.solve(&Vector6::from_column_slice(&self.g));
+        let cov = chol.inverse() / (1.0 + self.lambda);
+        let est = HealthEstimate {
+            offset_deg: std::array::from_fn(|j| x[j]),
+            se_deg: std::array::from_fn(|j| cov[(j, j)].max(0.0).sqrt()),
+        };
+        est.offset_deg
+            .iter()
+            .chain(&est.se_deg)
+            .all(|v| v.is_finite())
+            .then_some(est)
+    }
+
+    /// The latest estimate, once there is one.
+    pub fn estimate(&self) -> Option<HealthEstimate> {
+        self.estimate
+    }
+
+    /// A joint newly drifted past `warn_deg` with confidence ([`DRIFT_SIGMAS`]), once per
+    /// joint until its estimate falls back below half of it. The joint `raised` (a fault)
+    /// is not warned of: its offset is a fault's.
+    pub fn take_drift(&mut self, warn_deg: f64, raised: Option<JointId>) -> Option<Drift> {
+        if let Some(e) = self.estimate {
+            for j in 0..6 {
+                let x = e.offset_deg[j].abs();
+                if x < 0.5 * warn_deg {
+                    self.warned[j] = false;
+                } else if !self.warned[j]
+                    && x - DRIFT_SIGMAS * e.se_deg[j] > warn_deg
+                    && raised.is_none_or(|r| r.index() != j)
+                    && self.pending.is_none()
+                {
+                    self.warned[j] = true;
+                    self.pending = JointId::from_index(j).map(|joint| Drift {
+                        joint,
+                        offset_deg: e.offset_deg[j],
+                    });
+                }
+            }
+        }
+        self.pending.take()
+    }
+
+    /// Forgets everything (a new producer).
+    pub fn reset(&mut self) {
+        *self = JointHealth::default();
+    }
+}
+
+#[inline(always)]
+fn dot(a: &[f64; 6], b: &[f64; 6]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{DMatrix, DVector};
+    use rand::{Rng, RngExt, SeedableRng};
+    use rand_distr::{Distribution, StandardNormal};
+
+    /// A whitened sample: random well-conditioned columns, the residual their combination
+    /// with `offsets` plus unit white noise.
+    fn sample(rng: &mut impl Rng, offsets: &[f64; 6]) -> Whitened {
+        let mut w = Whitened::default();
+        for j in 0..6 {
+            for r in 0..6 {
+                w.joints[j][r] =
+                    60.0 * rng.random::<f64>() - 30.0 + if r == j { 40.0 } else { 0.0 };
+            }
+        }
+        for r in 0..6 {
+            let n: f64 = StandardNormal.sample(rng);
+            w.residual[r] = (0..6).map(|j| w.joints[j][r] * offsets[j]).sum::<f64>() + n;
+        }
+        w
+    }
+
+    /// Two joints off together are both estimated, the rest near zero; the estimate agrees
+    /// with a weighted least-squares solution by nalgebra's SVD on the stacked samples, and
+    /// its standard errors with the spread over repeated runs.
+    #[test]
+    fn the_six_offsets_are_estimated_together_as_weighted_least_squares_says() {
+        let truth = [0.0, 0.25, -0.25, 0.0, 0.0, 0.0];
+        let mut rng = rand::rngs::StdRng::seed_from_u64(31);
+        let mut errors = Vec::new();
+        for run in 0..40 {
+            let mut h = JointHealth::default();
+            let samples: Vec<Whitened> = (0..640).map(|_| sample(&mut rng, &truth)).collect();
+            // 31.25 Hz for 20.48 s.
+            for (k, w) in samples.iter().enumerate() {
+                h.take(w, 1_000_000_000 + k as u64 * 32_000_000);
+            }
+            let e = h.estimate().expect("an estimate");
+            if run == 0 {
+                // The reference: rows scaled by sqrt(weight), solved by SVD.
+                let lambda = (-0.032f64 / TIME_CONSTANT_S).exp();
+                let n = samples.len();
+                let mut m = DMatrix::zeros(6 * n, 6);
+                let mut y = DVector::zeros(6 * n);
+                for (k, w) in samples.iter().enumerate() {
+                    let s = lambda.powi((n - 1 - k) as i32).sqrt();
+                    for r in 0..6 {
+                        for j in 0..6 {
+                            m[(6 * k + r, j)] = s * w.joints[j][r];
+                        }
+                        y[6 * k + r] = s * w.residual[r];
+                    }
+                }
+                let x = m.svd(true, true).solve(&y, 1e-12).unwrap();
+                for j in 0..6 {
+                    assert!(
+                        (x[j] - e.offset_deg[j]).abs() < 1e-9,
+                        "joint {}: {} vs {}",
+                        j + 1,
+                        e.offset_deg[j],
+                        x[j]
+                    );
+                }
+            }
+            errors.push((e.offset_deg[1] - truth[1], e.se_deg[1]));
+        }
+        let rms = (errors.iter().map(|(d, _)| d * d).sum::<f64>() / errors.len() as f64).sqrt();
+        let se = errors[0].1;
+        assert!(
+            rms > 0.6 * se && rms < 1.5 * se,
+            "spread {rms:.2e} against a standard error of {se:.2e}"
+        );
+    }
+
+    /// A slow drift on one joint warns once, on that joint, past the level; an estimate
+    /// below it never warns; a raised joint is not warned of.
+    #[test]
+    fn a_drift_past_the_level_warns_once_on_its_joint() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(32);
+        let mut h = JointHealth::default();
+        let mut warnings = Vec::new();
+        // 0.05 deg over 600 s on joint 4, 31.25 Hz.
+        for k in 0..(700 * 31) {
+            let t = k as f64 / 31.25;
+            let mut off = [0.0; 6];
+            off[3] = 0.05 * (t / 600.0).min(1.0);
+            h.take(&sample(&mut rng, &off), 1 + (t * 1e9) as u64);
+            if let Some(d) = h.take_drift(DRIFT_WARN_DEG, None) {
+                warnings.push((t, d));
+            }
+        }
+        assert_eq!(warnings.len(), 1, "{warnings:?}");
+        let (t, d) = warnings[0];
+        assert_eq!(d.joint, JointId::new(4).unwrap());
+        assert!(d.offset_deg > DRIFT_WARN_DEG, "{d:?}");
+        // The window lags the ramp by about its time constant.
+        let true_then = 0.05 * t / 600.0;
+        assert!(
+            true_then < 0.03,
+            "warned at {t:.0} s, the offset {true_then:.4} deg"
+        );
+        let mut h = JointHealth::default();
+        for k in 0..(100 * 31) {
+            let off = [0.0, 0.0, 0.0, 0.05, 0.0, 0.0];
+            h.take(&sample(&mut rng, &off), 1 + k as u64 * 32_000_000);
+            assert_eq!(h.take_drift(0.06, None), None, "below the level");
+            assert_eq!(h.take_drift(0.02, JointId::new(4)), None, "raised");
+        }
+    }
+}

@@ -1,0 +1,141 @@
+//! `study drift`: a joint zero that creeps (a slipping encoder coupling, a loosening flange),
+//! 0.02-0.1 deg over 1-30 min, on a cell commissioned first and its slow change tracked as
+//! the daemon tracks it. For each run: when the joint's health estimate reports it as a
+//! drift and what the true offset was then, whether and when a fault is raised, and any
+//! event on another joint. The drift must be seen, not absorbed by the nuisance tracking.
+
+use serde::Serialize;
+
+use super::{Setup, commission, emulator, engine, sample};
+use crate::detect::engine::Detector;
+use crate::rig::emulator::FaultSpec;
+use jointwatch_ipc::EventKind;
+
+/// The ramps: offset, deg, and the seconds it takes to grow.
+pub const RAMPS: [(f64, f64); 3] = [(0.02, 60.0), (0.05, 600.0), (0.1, 1800.0)];
+
+/// Seconds of healthy running before a ramp starts (the health estimate and the tracked
+/// nuisance settled).
+pub const LEAD_S: f64 = 120.0;
+
+/// Seconds of running after a ramp has reached its size.
+pub const AFTER_S: f64 = 60.0;
+
+/// One ramp run.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct DriftRun {
+    /// Joint 1..6.
+    pub joint: u8,
+    /// The offset the ramp reaches, deg.
+    pub deg: f64,
+    /// Seconds it takes.
+    pub ramp_s: f64,
+    /// Seconds from the ramp's start to the first `Drift` event on the joint.
+    pub drift_s: Option<f64>,
+    /// The true offset then, deg.
+    pub drift_true_deg: Option<f64>,
+    /// The offset the event reported, deg.
+    pub drift_estimate_deg: Option<f64>,
+    /// Seconds from the ramp's start to the first raise (or reassignment) of the joint.
+    pub raised_s: Option<f64>,
+    /// The true offset then, deg.
+    pub raised_true_deg: Option<f64>,
+    /// Drift events on other joints after the start.
+    pub wrong_drifts: u32,
+    /// Raises or reassignments of other joints after the start.
+    pub wrong_raises: u32,
+    /// Raises or reassignments before the start.
+    pub early_events: u32,
+    /// Drift events before the start.
+    pub early_drifts: u32,
+}
+
+/// Runs one ramp with the detector `d` deciding.
+pub fn drift_run(
+    setup: &Setup,
+    seed: u64,
+    joint: u8,
+    deg: f64,
+    ramp_s: f64,
+    d: Detector,
+) -> DriftRun {
+    let fault = FaultSpec {
+        joint,
+        deg,
+        at_s: LEAD_S,
+        until_s: None,
+        ramp_s,
+    };
+    let mut emu = emulator(setup, seed, vec![fault]);
+    let mut eng = engine(setup, d);
+    let mut r = DriftRun {
+        joint,
+        deg,
+        ramp_s,
+        ..DriftRun::default()
+    };
+    let truth = |t: f64| deg * ((t - LEAD_S) / ramp_s).clamp(0.0, 1.0);
+    let mut seq = 0;
+    loop {
+        let f = emu.next_frame();
+        if f.t_s >= LEAD_S + ramp_s + AFTER_S {
+            return r;
+        }
+        let (s, t_ns) = sample(&f, seq);
+        seq += 1;
+        let since = f.t_s - LEAD_S;
+        let _ = eng.process(&s, t_ns, &mut |ev| {
+            let on_joint = ev.joint == u32::from(joint);
+            match ev.kind() {
+                Some(EventKind::Drift) if f.label == 0 => r.early_drifts += 1,
+                Some(EventKind::Raised | EventKind::Reassigned) if f.label == 0 => {
+                    r.early_events += 1;
+                }
+                Some(EventKind::Drift) if on_joint && r.drift_s.is_none() => {
+                    r.drift_s = Some(since);
+                    r.drift_true_deg = Some(truth(f.t_s));
+                    r.drift_estimate_deg = Some(ev.offset_deg);
+                }
+                Some(EventKind::Drift) if !on_joint => r.wrong_drifts += 1,
+                Some(EventKind::Raised | EventKind::Reassigned) if on_joint => {
+                    r.raised_s.get_or_insert(since);
+                    r.raised_true_deg.get_or_insert(truth(f.t_s));
+                }
+                Some(EventKind::Raised | EventKind::Reassigned) => r.wrong_raises += 1,
+                _ => {}
+            }
+        });
+    }
+}
+
+/// A cell's ramps: commissioned on `commission_s` of healthy running first, then `runs` ramps
+/// of each size on each joint (signs alternating), in parallel; results in a fixed order.
+pub fn drift_runs(
+    base: &Setup,
+    commission_s: f64,
+    runs: usize,
+    seed: u64,
+    d: Detector,
+) -> Result<Vec<DriftRun>, crate::detect::baseline::BaselineError> {
+    let mut setup = base.clone();
+    setup.baseline = Some(commission(&setup, commission_s, seed)?);
+    let mut jobs = Vec::new();
+    for (ri, &(deg, ramp_s)) in RAMPS.iter().enumerate() {
+        for joint in 1..=6u8 {
+            for k in 0..runs {
+                let n = (ri * 6 + joint as usize - 1) * runs + k;
+                let run_seed = super::STUDY_SEED_BASE + 30_000_000 + seed * 10_000 + n as u64;
+                let signed = if k % 2 == 1 { -deg } else { deg };
+                jobs.push((run_seed, joint, signed, ramp_s));
+            }
+        }
+    }
+    Ok(crate::util::parallel::run_indexed(
+        setup.threads,
+        jobs.len(),
+        |i| {
+            let (s, j, deg, ramp) = jobs[i];
+            drift_run(&setup, s, j, deg, ramp, d)
+        },
+    ))
+}

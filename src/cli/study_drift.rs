@@ -73,8 +73,17 @@ pub fn run(a: &DriftArgs) -> Result<ExitCode> {
     );
     let runs = drift_runs(&setup, 120.0, a.runs, a.seed, a.detector)?;
     println!(
-        "{:<16} {:>5} {:>8} {:>14} {:>14} {:>8} {:>12} {:>7}",
-        "ramp", "runs", "drift%", "true_at_med", "true_at_max", "raised%", "wrong_joint", "early"
+        "{:<16} {:>5} {:>7} {:>12} {:>12} {:>8} {:>12} {:>12} {:>6} {:>6}",
+        "ramp",
+        "runs",
+        "drift%",
+        "drift_at_med",
+        "drift_at_max",
+        "raised%",
+        "raise_at_med",
+        "raise_at_max",
+        "wrong",
+        "early"
     );
     let mut target = None;
     for &(deg, ramp_s) in &RAMPS {
@@ -87,28 +96,44 @@ pub fn run(a: &DriftArgs) -> Result<ExitCode> {
             .filter_map(|r| r.drift_true_deg.map(f64::abs))
             .collect();
         let max_at = at.iter().copied().fold(f64::NAN, f64::max);
+        let raised_at: Vec<f64> = these
+            .iter()
+            .filter_map(|r| r.raised_true_deg.map(f64::abs))
+            .collect();
+        let max_raised = raised_at.iter().copied().fold(f64::NAN, f64::max);
         let wrong: u32 = these.iter().map(|r| r.wrong_drifts + r.wrong_raises).sum();
         let early: u32 = these.iter().map(|r| r.early_events + r.early_drifts).sum();
         println!(
-            "{:<16} {:>5} {:>8.1} {:>10.4} deg {:>10.4} deg {:>8.1} {:>12} {:>7}",
+            "{:<16} {:>5} {:>7.1} {:>8.4} deg {:>8.4} deg {:>8.1} {:>8.4} deg {:>8.4} deg {:>6} {:>6}",
             format!("{deg} deg/{:.0} min", ramp_s / 60.0),
             these.len(),
             pct(&these, |r| r.drift_s.is_some()),
-            median(at.clone()),
+            median(at),
             max_at,
             pct(&these, |r| r.raised_s.is_some()),
+            median(raised_at),
+            max_raised,
             wrong,
             early
         );
         if deg == 0.05 && ramp_s == 600.0 {
-            let before = pct(&these, |r| r.drift_true_deg.is_some_and(|t| t.abs() < 0.03));
-            target = Some(before);
+            let before = |t: Option<f64>| t.is_some_and(|t| t.abs() < 0.03);
+            let as_drift = pct(&these, |r| before(r.drift_true_deg));
+            let either = pct(&these, |r| {
+                before(r.drift_true_deg) || before(r.raised_true_deg)
+            });
+            target = Some((as_drift, either, wrong));
         }
     }
-    if let Some(before) = target {
+    if let Some((as_drift, either, wrong)) = target {
+        let verdict = |ok: bool| if ok { "met" } else { "NOT MET" };
         println!(
-            "target: 0.05 deg over 10 min reported as drift on the right joint before 0.03 deg: {before:.1}% of runs -> {}",
-            if before >= 100.0 { "met" } else { "NOT MET" }
+            "target: 0.05 deg over 10 min reported as drift on the right joint before 0.03 deg: {as_drift:.1}% of runs -> {}",
+            verdict(as_drift >= 100.0 && wrong == 0)
+        );
+        println!(
+            "        as a drift or a fault on the right joint before 0.03 deg: {either:.1}% of runs, {wrong} events on another joint -> {}",
+            verdict(either >= 100.0 && wrong == 0)
         );
     }
     eprintln!("done in {:.0} s", started.elapsed().as_secs_f64());

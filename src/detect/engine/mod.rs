@@ -205,6 +205,7 @@ impl RobotEngine {
                 DecisionConfig {
                     raise_after: 1,
                     switch_after: 1,
+                    clear_after: 1,
                     ..decision
                 }
             } else {
@@ -421,12 +422,10 @@ impl RobotEngine {
             },
             Detector::NetworkUngated => crate::detect::score::decide(&self.model.outputs(&mut inf)),
             Detector::Glrt => inf.reference.unwrap_or(Class::Healthy),
-            Detector::Sequential => self.sequential.decide(
-                &inf.sample,
-                m.sensor_time_ns,
-                self.decider.raised(),
-                inf.reference,
-            ),
+            Detector::Sequential => {
+                self.sequential
+                    .decide(&inf.sample, m.sensor_time_ns, self.decider.raised())
+            }
         };
         let sample = inf.sample;
         self.last_step = Some(LastStep {

@@ -1,25 +1,34 @@
 //! The sequential detector's decision ([`super::Detector::Sequential`]): the sample's
 //! projections into the per-joint CUSUMs ([`crate::detect::residual::sequential`]), and a
-//! joint named the sample its evidence passes the threshold set for
-//! the wanted false-alarm rate at the stream's own rate and beats every other joint's by the
-//! isolation margin. Once a fault is raised, the windowed reference says when it clears, and
-//! the raised joint is reassigned only when another joint's offset explains the samples since
-//! the raise better by the threshold (a generalised likelihood ratio with both sizes fitted).
+//! joint named the sample its evidence passes the threshold set for the wanted false-alarm
+//! rate at the stream's own rate, once its offset, its size fitted on the samples since the
+//! onset, explains them better than every other joint's by the isolation margin (until then
+//! a suspicion). A raised fault clears when the CUSUM of "no offset" against the offset
+//! fitted at the raise passes the threshold, and it is reassigned only when another joint's
+//! offset explains the samples since the raise better by the threshold (a generalised
+//! likelihood ratio with both sizes fitted). No debounce: the statistics carry the evidence.
 
 use crate::detect::class::{Class, JointId};
 use crate::detect::residual::Projection;
 use crate::detect::residual::sequential::{
-    SequentialTest, StreamRate, WRONG_ISOLATION, isolation_margin_nats, threshold_nats,
+    History, SequentialTest, StreamRate, WRONG_ISOLATION, fitted_nats, isolation_margin_nats,
+    threshold_nats,
 };
 
-/// The test, the rate its threshold is set at, and the projections since the last raise.
-#[derive(Debug, Clone, Copy)]
+/// The test, the rate its threshold is set at, the recent projections it fits sizes on, and
+/// what it follows of a raised fault.
+#[derive(Debug, Clone)]
 pub struct SequentialDecision {
     /// The false alarms per eight hours the threshold is set for.
     false_alarms_per_8h: f64,
     test: SequentialTest,
     rate: StreamRate,
+    history: History,
+    /// While raised: the projections since the raise, the offset fitted at the raise (deg)
+    /// and the evidence that it has gone (nats).
     since_raise: Projection,
+    raised_deg: f64,
+    gone_nats: f64,
     /// Whether the current evidence was already reported as a suspicion.
     suspected: bool,
     /// A suspicion not yet taken by [`Self::take_suspicion`].
@@ -35,17 +44,6 @@ pub struct Suspicion {
     pub nats: [f64; 6],
 }
 
-/// The log-likelihood, nats, of an offset on joint `j` of the size that fits `p` best (the
-/// sum of a run of samples' projections) against none: `s_j^2 / (2 i_j)`.
-#[inline]
-fn fitted_nats(p: &Projection, j: usize) -> f64 {
-    if p.i[j] > 0.0 {
-        p.s[j] * p.s[j] / (2.0 * p.i[j])
-    } else {
-        0.0
-    }
-}
-
 impl SequentialDecision {
     /// A decision set for `false_alarms_per_8h` false alarms per eight hours (all joints).
     pub fn new(false_alarms_per_8h: f64) -> Self {
@@ -53,56 +51,118 @@ impl SequentialDecision {
             false_alarms_per_8h,
             test: SequentialTest::default(),
             rate: StreamRate::default(),
+            history: History::default(),
             since_raise: Projection::default(),
+            raised_deg: 0.0,
+            gone_nats: 0.0,
             suspected: false,
             pending: None,
         }
     }
 
     /// Takes a sample's projections at its sensor time. With no fault raised: the joint whose
-    /// evidence passed the threshold and the isolation margin, or healthy. With one raised
-    /// (`raised`): healthy when the windowed reference (`reference`) says the offset is gone,
-    /// another joint when the samples since the raise make the case for it, else the raised
-    /// joint.
+    /// evidence passed the threshold and, its size fitted on the samples since its onset,
+    /// explains them better than every other joint by the isolation margin; else healthy.
+    /// With one raised (`raised`): healthy once the evidence that its offset has gone passes
+    /// the threshold, another joint when the samples since the raise make the case for it,
+    /// else the raised joint.
     #[inline]
     pub fn decide(
         &mut self,
         p: &Projection,
         sensor_time_ns: u64,
         raised: Option<JointId>,
-        reference: Option<Class>,
     ) -> Class {
         self.rate.observe(sensor_time_ns);
+        self.history.push(p);
+        let h = threshold_nats(self.false_alarms_per_8h, self.rate.hz());
         if let Some(j) = raised {
             self.test.reset();
             self.suspected = false;
-            return self.follow(p, j, reference);
+            return self.follow(p, j, h);
         }
-        self.since_raise = Projection::default();
         // Like the window, the test starts once the stream has run a while (its rate known):
         // a stream's first samples (an aligner, a tracker settling) are no evidence.
         if !self.rate.is_known() {
             return Class::Healthy;
         }
-        let h = threshold_nats(self.false_alarms_per_8h, self.rate.hz());
         let evidence = self.test.update(p, f64::INFINITY);
         let (joint, nats) = evidence.best();
-        // Isolation before raising: the joint must beat the runner-up by the margin, else
-        // it stays a suspicion (the parallel joints 2, 3 and 4 look alike for a while).
-        if nats > h && nats - evidence.runner_up(joint) > isolation_margin_nats(WRONG_ISOLATION) {
-            return JointId::from_index(joint).map_or(Class::Healthy, Class::Joint);
+        if nats <= h {
+            if nats < 0.5 * h {
+                // The evidence has fallen well back: a later one is a new suspicion.
+                self.suspected = false;
+            }
+            return Class::Healthy;
         }
-        if nats > h && !self.suspected {
-            self.suspected = true;
-            self.pending = Some(Suspicion {
-                threshold_nats: h,
-                nats: evidence.nats,
-            });
-        } else if nats < 0.5 * h {
-            // The evidence has fallen well back: a later one is a new suspicion.
-            self.suspected = false;
+        match self.isolate(joint, evidence.run[joint] as usize) {
+            Some((joint, deg)) => self.raise(joint, deg),
+            None => {
+                if !self.suspected {
+                    self.suspected = true;
+                    self.pending = Some(Suspicion {
+                        threshold_nats: h,
+                        nats: evidence.nats,
+                    });
+                }
+                Class::Healthy
+            }
         }
-        Class::Healthy
+    }
+
+    /// Isolation before raising: over the `run` samples since the candidate's statistic left
+    /// zero, each joint's offset with its size fitted (not the grid's: a joint whose offset is
+    /// smaller than the grid's smallest size would otherwise lose to a neighbour whose larger
+    /// size fits), the candidate must explain them best and beat the runner-up by the margin.
+    /// The joint and its fitted offset, deg.
+    fn isolate(&self, candidate: usize, run: usize) -> Option<(JointId, f64)> {
+        let sum = self.history.last(run);
+        let fit: [f64; 6] = std::array::from_fn(|k| fitted_nats(&sum, k));
+        let rival = (0..6)
+            .filter(|&k| k != candidate)
+            .map(|k| fit[k])
+            .fold(0.0, f64::max);
+        let isolated = fit[candidate] - rival > isolation_margin_nats(WRONG_ISOLATION);
+        let joint = JointId::from_index(candidate)?;
+        (isolated && sum.i[candidate] > 0.0).then(|| (joint, sum.s[candidate] / sum.i[candidate]))
+    }
+
+    fn raise(&mut self, joint: JointId, deg: f64) -> Class {
+        (self.since_raise, self.raised_deg, self.gone_nats) = (Projection::default(), deg, 0.0);
+        Class::Joint(joint)
+    }
+
+    /// The decision while `raised` is, at threshold `h`: the offset fitted at the raise has
+    /// gone once the CUSUM of "none" against it passes `h`; another joint replaces the raised
+    /// one only when its fitted offset explains the samples since the raise better by `h`
+    /// (tested every sample, so the margin of one raise is not enough).
+    #[inline]
+    fn follow(&mut self, p: &Projection, raised: JointId, h: f64) -> Class {
+        let j = raised.index();
+        let d = self.raised_deg;
+        self.gone_nats = (self.gone_nats - (d * p.s[j] - 0.5 * d * d * p.i[j])).max(0.0);
+        if self.gone_nats > h {
+            return Class::Healthy;
+        }
+        self.since_raise.add(p);
+        let held = fitted_nats(&self.since_raise, j);
+        let (best, lead) = (0..6)
+            .filter(|&k| k != j)
+            .map(|k| (k, fitted_nats(&self.since_raise, k) - held))
+            .fold((j, 0.0), |b, c| if c.1 > b.1 { c } else { b });
+        match JointId::from_index(best) {
+            Some(other) if lead > h => {
+                let s = &self.since_raise;
+                self.raised_deg = if s.i[best] > 0.0 {
+                    s.s[best] / s.i[best]
+                } else {
+                    d
+                };
+                self.gone_nats = 0.0;
+                Class::Joint(other)
+            }
+            _ => Class::Joint(raised),
+        }
     }
 
     /// The suspicion the last decision found, once: evidence past the threshold on joints
@@ -111,33 +171,12 @@ impl SequentialDecision {
         self.pending.take()
     }
 
-    /// The decision while `raised` is: the reference says when it clears; another joint
-    /// replaces it only when its fitted offset explains the samples since the raise better
-    /// by the false-alarm threshold (tested every sample, so the margin of one raise is not
-    /// enough).
-    #[inline]
-    fn follow(&mut self, p: &Projection, raised: JointId, reference: Option<Class>) -> Class {
-        self.since_raise.add(p);
-        if reference == Some(Class::Healthy) {
-            return Class::Healthy;
-        }
-        let h = threshold_nats(self.false_alarms_per_8h, self.rate.hz());
-        let held = fitted_nats(&self.since_raise, raised.index());
-        let (best, lead) = (0..6)
-            .filter(|&k| k != raised.index())
-            .map(|k| (k, fitted_nats(&self.since_raise, k) - held))
-            .fold((raised.index(), 0.0), |b, c| if c.1 > b.1 { c } else { b });
-        if lead > h {
-            JointId::from_index(best).map_or(Class::Joint(raised), Class::Joint)
-        } else {
-            Class::Joint(raised)
-        }
-    }
-
     /// Forgets the evidence (not the rate).
     pub fn reset(&mut self) {
         self.test.reset();
+        self.history.clear();
         self.since_raise = Projection::default();
+        self.gone_nats = 0.0;
         (self.suspected, self.pending) = (false, None);
     }
 }
@@ -159,7 +198,9 @@ mod tests {
     }
 
     /// Joints 2 and 3 alike (columns at 0.95 correlation): a fault raised on joint 3 while
-    /// the samples say joint 2 is reassigned to 2, and one raised on the right joint stays.
+    /// the samples say joint 2 is reassigned to 2, and one raised on the right joint stays;
+    /// once the offset has gone, the raised fault clears, after the evidence of that passes
+    /// the threshold, not at once.
     #[test]
     fn a_raised_joint_is_reassigned_only_when_another_explains_the_samples_better() {
         let mut c = [[0.0; 6]; 6];
@@ -171,17 +212,15 @@ mod tests {
         let three = JointId::new(3).unwrap();
         let fault = seen(&c, 1, 0.1);
         let mut d = SequentialDecision::new(FALSE_ALARMS_PER_8H);
-        let stays = (0..2000).all(|_| {
-            d.decide(&fault, 0, Some(two), Some(Class::Joint(three))) == Class::Joint(two)
-        });
+        d.raise(two, 0.1);
+        let stays = (0..2000).all(|_| d.decide(&fault, 0, Some(two)) == Class::Joint(two));
         assert!(stays, "the right joint was reassigned");
         let mut d = SequentialDecision::new(FALSE_ALARMS_PER_8H);
-        let moved = (1..=2000).find(|_| {
-            d.decide(&fault, 0, Some(three), Some(Class::Joint(three))) != Class::Joint(three)
-        });
+        d.raise(three, 0.095);
+        let moved = (1..=2000).find(|_| d.decide(&fault, 0, Some(three)) != Class::Joint(three));
         let n = moved.expect("never reassigned");
         assert_eq!(
-            d.decide(&fault, 0, Some(three), None),
+            d.decide(&fault, 0, Some(three)),
             Class::Joint(two),
             "reassigned to the joint the samples say"
         );
@@ -190,37 +229,38 @@ mod tests {
             n > 100,
             "reassigned after {n} samples, before the threshold"
         );
-        assert_eq!(
-            d.decide(&fault, 0, Some(three), Some(Class::Healthy)),
-            Class::Healthy
-        );
+        // The offset gone: 0.5 nats a sample that the fitted 0.1 deg is not there.
+        let gone = seen(&c, 1, 0.0);
+        let mut d = SequentialDecision::new(FALSE_ALARMS_PER_8H);
+        d.raise(two, 0.1);
+        let cleared = (1..=1000).find(|_| d.decide(&gone, 0, Some(two)) == Class::Healthy);
+        let n = cleared.expect("never cleared");
+        assert!(n > 20, "cleared after {n} samples");
     }
 
-    /// Joints 2 and 3 nearly alike (0.995): the evidence passes the threshold on both before
+    /// Joints 2 and 3 nearly alike (0.99): the evidence passes the threshold on both before
     /// the margin tells them apart, so a suspicion is reported once, with both joints'
-    /// evidence, and the right joint is raised later.
+    /// evidence, and the right joint is raised later (once its fitted offset explains the
+    /// samples better by the margin).
     #[test]
     fn evidence_that_does_not_isolate_a_joint_is_a_suspicion_first() {
         let mut c = [[0.0; 6]; 6];
         for (k, row) in c.iter_mut().enumerate() {
             row[k] = 100.0;
         }
-        (c[1][2], c[2][1]) = (99.5, 99.5);
+        (c[1][2], c[2][1]) = (99.0, 99.0);
         let fault = seen(&c, 1, 0.1);
         let mut d = SequentialDecision::new(FALSE_ALARMS_PER_8H);
         // 250 Hz stamps, the rate learnt first on healthy samples.
         let mut t = 0;
         for _ in 0..60 {
             t += 4_000_000;
-            assert_eq!(
-                d.decide(&Projection::default(), t, None, None),
-                Class::Healthy
-            );
+            assert_eq!(d.decide(&Projection::default(), t, None), Class::Healthy);
         }
         let (mut suspicions, mut raised) = (Vec::new(), None);
         for n in 0..5000 {
             t += 4_000_000;
-            let class = d.decide(&fault, t, None, None);
+            let class = d.decide(&fault, t, None);
             suspicions.extend(d.take_suspicion().map(|s| (n, s)));
             if class != Class::Healthy {
                 raised = Some((n, class));
@@ -232,8 +272,10 @@ mod tests {
         assert_eq!(suspicions.len(), 1, "{suspicions:?}");
         let (when, s) = suspicions[0];
         assert!(when < at, "suspected at {when}, raised at {at}");
+        // Joint 2 past the threshold, joint 3 within the margin of it.
+        let margin = isolation_margin_nats(WRONG_ISOLATION);
         assert!(
-            s.nats[1] > s.threshold_nats && s.nats[2] > s.threshold_nats,
+            s.nats[1] > s.threshold_nats && s.nats[1] - s.nats[2] < margin,
             "{s:?}"
         );
     }

@@ -93,6 +93,71 @@ pub struct Evidence {
     pub nats: [f64; 6],
     /// Per joint, the signed size of that statistic, deg.
     pub size_deg: [f64; 6],
+    /// Per joint, the samples since that statistic was last zero (its onset, capped at
+    /// [`MAX_RUN`]).
+    pub run: [u32; 6],
+}
+
+/// The longest run a statistic counts, samples (4 s at 250 Hz): the history the isolation
+/// looks back over ([`History`]).
+pub const MAX_RUN: u32 = 1024;
+
+/// The last [`MAX_RUN`] samples' projections as running totals, so that the sum over any
+/// recent run is one subtraction: what the isolation fits each joint's offset size on.
+#[derive(Debug, Clone)]
+pub struct History {
+    totals: Box<[Projection; MAX_RUN as usize + 1]>,
+    /// Slot of the newest total, and how many are valid.
+    head: usize,
+    len: usize,
+}
+
+impl Default for History {
+    fn default() -> Self {
+        History {
+            totals: Box::new([Projection::default(); MAX_RUN as usize + 1]),
+            head: 0,
+            len: 1,
+        }
+    }
+}
+
+impl History {
+    /// Adds a sample.
+    #[inline]
+    pub fn push(&mut self, p: &Projection) {
+        let mut t = self.totals[self.head];
+        t.add(p);
+        self.head = (self.head + 1) % self.totals.len();
+        self.totals[self.head] = t;
+        self.len = (self.len + 1).min(self.totals.len());
+    }
+
+    /// The sum over the last `n` samples (at most those held).
+    pub fn last(&self, n: usize) -> Projection {
+        let n = n.min(self.len - 1);
+        let k = self.totals.len();
+        let mut s = self.totals[self.head];
+        s.sub(&self.totals[(self.head + k - n) % k]);
+        s
+    }
+
+    /// Forgets everything.
+    pub fn clear(&mut self) {
+        self.totals[0] = Projection::default();
+        (self.head, self.len) = (0, 1);
+    }
+}
+
+/// The log-likelihood, nats, of an offset on joint `j` of the size that fits `p` best (the
+/// sum of a run of samples' projections) against none: `s_j^2 / (2 i_j)`.
+#[inline]
+pub fn fitted_nats(p: &Projection, j: usize) -> f64 {
+    if p.i[j] > 0.0 {
+        p.s[j] * p.s[j] / (2.0 * p.i[j])
+    } else {
+        0.0
+    }
 }
 
 impl Evidence {
@@ -116,16 +181,18 @@ impl Evidence {
     }
 }
 
-/// The CUSUMs of six joints over the size grid.
+/// The CUSUMs of six joints over the size grid, with each one's run length.
 #[derive(Debug, Clone, Copy)]
 pub struct SequentialTest {
     g: [[f64; PER_JOINT]; 6],
+    run: [[u32; PER_JOINT]; 6],
 }
 
 impl Default for SequentialTest {
     fn default() -> Self {
         SequentialTest {
             g: [[0.0; PER_JOINT]; 6],
+            run: [[0; PER_JOINT]; 6],
         }
     }
 }
@@ -148,15 +215,17 @@ impl SequentialTest {
         for j in 0..6 {
             let (s, i) = (p.s[j], p.i[j]);
             let (mut best, mut best_k) = (0.0, 0);
-            for (k, g) in self.g[j].iter_mut().enumerate() {
+            for (k, (g, run)) in self.g[j].iter_mut().zip(&mut self.run[j]).enumerate() {
                 let d = size(k);
                 *g = (*g + d * s - 0.5 * d * d * i).clamp(0.0, cap);
+                *run = if *g > 0.0 { (*run + 1).min(MAX_RUN) } else { 0 };
                 if *g > best {
                     (best, best_k) = (*g, k);
                 }
             }
             e.nats[j] = best;
             e.size_deg[j] = if best > 0.0 { size(best_k) } else { 0.0 };
+            e.run[j] = self.run[j][best_k];
         }
         e
     }

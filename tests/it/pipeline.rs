@@ -609,14 +609,15 @@ fn replay_through_the_daemon_raises_what_diagnose_raises() {
 }
 
 /// Diagnoses `feed` offline, replays it through a daemon and a watcher, checks that both give
-/// the same raised and cleared events, and returns the joints raised.
+/// the same raised, reassigned and cleared events, and returns the joints raised or
+/// reassigned to, in order.
 fn replay_and_diagnose(cell: &Cell, feed: &str, robot: &str) -> Vec<u64> {
     let out = cell.cmd(&["diagnose", feed, "--json"]).output().unwrap();
     assert!(out.status.success());
     let offline: Vec<(String, u64, u64)> = String::from_utf8_lossy(&out.stdout)
         .lines()
         .filter_map(|l| serde_json::from_str::<Value>(l).ok())
-        .filter(|v| v["kind"] == "raised" || v["kind"] == "cleared")
+        .filter(|v| ["raised", "reassigned", "cleared"].contains(&v["kind"].as_str().unwrap_or("")))
         .map(|v| {
             (
                 v["kind"].as_str().unwrap().to_string(),
@@ -638,7 +639,7 @@ fn replay_and_diagnose(cell: &Cell, feed: &str, robot: &str) -> Vec<u64> {
     );
     let live: Vec<(String, u64, u64)> = json_lines(&rx, Duration::from_millis(500))
         .into_iter()
-        .filter(|v| v["kind"] == "raised" || v["kind"] == "cleared")
+        .filter(|v| ["raised", "reassigned", "cleared"].contains(&v["kind"].as_str().unwrap_or("")))
         .map(|v| {
             (
                 v["kind"].as_str().unwrap().to_string(),
@@ -652,7 +653,7 @@ fn replay_and_diagnose(cell: &Cell, feed: &str, robot: &str) -> Vec<u64> {
     assert_eq!(live, offline);
     offline
         .iter()
-        .filter(|e| e.0 == "raised")
+        .filter(|e| e.0 == "raised" || e.0 == "reassigned")
         .map(|e| e.1)
         .collect()
 }

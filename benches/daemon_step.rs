@@ -8,7 +8,7 @@ use std::hint::black_box;
 use std::sync::Arc;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use jointwatch::detect::engine::{DecisionConfig, RobotEngine};
+use jointwatch::detect::engine::{DecisionConfig, Detector, RobotEngine};
 use jointwatch::detect::model_file::ModelFile;
 use jointwatch::detect::registry::load_model;
 use jointwatch::nn::fixed::FixedMlp;
@@ -50,13 +50,31 @@ fn step(c: &mut Criterion) {
     for s in &mut faulty {
         s.joints_deg[1] -= 0.5;
     }
-    for (spec, arm, input) in [
-        ("builtin:paper", "", &healthy),
-        ("builtin:residual", ", healthy arm", &healthy),
-        ("builtin:residual", ", joint 2 faulty", &faulty),
+    for (spec, arm, input, detector) in [
+        ("builtin:paper", "", &healthy, Detector::Network),
+        (
+            "builtin:residual",
+            ", healthy arm",
+            &healthy,
+            Detector::Network,
+        ),
+        (
+            "builtin:residual",
+            ", joint 2 faulty",
+            &faulty,
+            Detector::Network,
+        ),
+        (
+            "builtin:residual",
+            ", healthy arm, sequential detector",
+            &healthy,
+            Detector::Sequential,
+        ),
     ] {
         let model = Arc::new(load_model(spec).unwrap());
-        let mut engine = RobotEngine::new(1, model, DecisionConfig::default());
+        let mut engine =
+            RobotEngine::with_baseline(1, model, DecisionConfig::default(), None, detector)
+                .unwrap();
         // Warm the window so that every step infers (and a fault is raised).
         for s in &input[..200] {
             let _ = engine.process(s, s.sensor_time_ns, &mut |_| {});

@@ -24,6 +24,7 @@ use std::time::Duration;
 use iceoryx2::prelude::*;
 use jointwatch::daemon::watchdog::Watchdog;
 use jointwatch::daemon::{Daemon, DaemonConfig, RobotConfig, RunLimits, WaitMode};
+use jointwatch::detect::engine::Detector;
 use jointwatch::kin::RobotModel;
 use jointwatch::rig::emulator::{Emulator, EmulatorConfig, Program};
 use jointwatch::rig::producer::PosePublisher;
@@ -125,6 +126,7 @@ fn run_mode(
     verdict_every: u64,
     model: &str,
     baseline: Option<&std::path::Path>,
+    detector: Detector,
     samples: u64,
 ) -> Run {
     DomainConfig::remove_leftovers_of_dead(&format!("jwt_alloc_{tag}"), None);
@@ -136,6 +138,7 @@ fn run_mode(
         status_interval_ms: 3_600_000,
         stale_after_ms: 3_600_000,
         verdict_every,
+        detector,
         robots: vec![RobotConfig {
             name: robot.to_string(),
             model: model.into(),
@@ -243,19 +246,44 @@ fn steady_state_allocates_nothing_per_sample_and_a_message_costs_one() {
     std::fs::create_dir_all(&dir).unwrap();
     let delayed = delayed_baseline(&dir);
     let (short, long) = (1_500, 4_500);
-    for (mode, tag, model, baseline) in [
-        (WaitMode::Spin, "spin", "builtin:residual", None),
-        (WaitMode::Event, "event", "builtin:residual", None),
-        (WaitMode::Spin, "paper", "builtin:paper", None),
+    let net = Detector::Network;
+    for (mode, tag, model, baseline, detector) in [
+        (WaitMode::Spin, "spin", "builtin:residual", None, net),
+        (WaitMode::Event, "event", "builtin:residual", None, net),
+        (WaitMode::Spin, "paper", "builtin:paper", None, net),
         (
             WaitMode::Event,
             "delayed",
             "builtin:residual",
             Some(delayed.as_path()),
+            net,
+        ),
+        (
+            WaitMode::Spin,
+            "sequential",
+            "builtin:residual",
+            None,
+            Detector::Sequential,
         ),
     ] {
-        let a = run_mode(mode, &format!("{tag}_a"), 0, model, baseline, short);
-        let b = run_mode(mode, &format!("{tag}_b"), 0, model, baseline, long);
+        let a = run_mode(
+            mode,
+            &format!("{tag}_a"),
+            0,
+            model,
+            baseline,
+            detector,
+            short,
+        );
+        let b = run_mode(
+            mode,
+            &format!("{tag}_b"),
+            0,
+            model,
+            baseline,
+            detector,
+            long,
+        );
         println!(
             "{tag} ({model}): {} heap allocations in a run of {short} samples, {} in one of {long}",
             a.allocs, b.allocs
@@ -276,6 +304,7 @@ fn steady_state_allocates_nothing_per_sample_and_a_message_costs_one() {
         1,
         "builtin:residual",
         None,
+        Detector::Network,
         short,
     );
     let b = run_mode(
@@ -284,6 +313,7 @@ fn steady_state_allocates_nothing_per_sample_and_a_message_costs_one() {
         1,
         "builtin:residual",
         None,
+        Detector::Network,
         long,
     );
     println!(

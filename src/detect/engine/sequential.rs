@@ -95,7 +95,7 @@ impl SequentialDecision {
             }
             return Class::Healthy;
         }
-        match self.isolate(joint, evidence.run[joint] as usize) {
+        match self.isolate(joint, self.test.onset(joint).1 as usize) {
             Some((joint, deg)) => self.raise(joint, deg),
             None => {
                 if !self.suspected {

@@ -91,11 +91,6 @@ impl StreamRate {
 pub struct Evidence {
     /// Per joint, the largest statistic over the grid, nats.
     pub nats: [f64; 6],
-    /// Per joint, the signed size of that statistic, deg.
-    pub size_deg: [f64; 6],
-    /// Per joint, the samples since that statistic was last zero (its onset, capped at
-    /// [`MAX_RUN`]).
-    pub run: [u32; 6],
 }
 
 /// The longest run a statistic counts, samples (4 s at 250 Hz): the history the isolation
@@ -197,12 +192,28 @@ impl Default for SequentialTest {
     }
 }
 
-/// The signed size of statistic `k`.
-#[inline(always)]
-fn size(k: usize) -> f64 {
-    let d = SIZES_DEG[k / 2];
-    if k % 2 == 0 { d } else { -d }
-}
+/// The signed size of each statistic: each size with either sign.
+const SIGNED: [f64; PER_JOINT] = {
+    let mut out = [0.0; PER_JOINT];
+    let mut k = 0;
+    while k < PER_JOINT {
+        let d = SIZES_DEG[k / 2];
+        out[k] = if k % 2 == 0 { d } else { -d };
+        k += 1;
+    }
+    out
+};
+
+/// Half the square of each statistic's size (the information term's factor).
+const HALF_SQUARED: [f64; PER_JOINT] = {
+    let mut out = [0.0; PER_JOINT];
+    let mut k = 0;
+    while k < PER_JOINT {
+        out[k] = 0.5 * SIGNED[k] * SIGNED[k];
+        k += 1;
+    }
+    out
+};
 
 impl SequentialTest {
     /// Takes one sample's projections; returns the evidence after it. Each statistic is held
@@ -214,20 +225,33 @@ impl SequentialTest {
         let mut e = Evidence::default();
         for j in 0..6 {
             let (s, i) = (p.s[j], p.i[j]);
-            let (mut best, mut best_k) = (0.0, 0);
-            for (k, (g, run)) in self.g[j].iter_mut().zip(&mut self.run[j]).enumerate() {
-                let d = size(k);
-                *g = (*g + d * s - 0.5 * d * d * i).clamp(0.0, cap);
-                *run = if *g > 0.0 { (*run + 1).min(MAX_RUN) } else { 0 };
-                if *g > best {
-                    (best, best_k) = (*g, k);
+            // Two plain passes the compiler vectorises, then the largest.
+            let (g, run) = (&mut self.g[j], &mut self.run[j]);
+            for k in 0..PER_JOINT {
+                g[k] = (g[k] + SIGNED[k] * s - HALF_SQUARED[k] * i).clamp(0.0, cap);
+            }
+            for k in 0..PER_JOINT {
+                run[k] = (run[k] + 1).min(MAX_RUN) * u32::from(g[k] > 0.0);
+            }
+            // The largest, four lanes at a time (which one it is only matters past the
+            // threshold: [`Self::onset`]).
+            let mut lanes = [0.0f64; 4];
+            for chunk in g.chunks_exact(4) {
+                for (l, v) in lanes.iter_mut().zip(chunk) {
+                    *l = l.max(*v);
                 }
             }
-            e.nats[j] = best;
-            e.size_deg[j] = if best > 0.0 { size(best_k) } else { 0.0 };
-            e.run[j] = self.run[j][best_k];
+            e.nats[j] = lanes.iter().copied().fold(0.0, f64::max);
         }
         e
+    }
+
+    /// Joint `j`'s (0-based) largest statistic: its signed size, deg, and the samples since it
+    /// was last zero (its onset, capped at [`MAX_RUN`]).
+    pub fn onset(&self, j: usize) -> (f64, u32) {
+        let g = &self.g[j];
+        let k = (0..PER_JOINT).fold(0, |b, k| if g[k] > g[b] { k } else { b });
+        (SIGNED[k], self.run[j][k])
     }
 
     /// Forgets all evidence (a new producer, a restarted source, a fault cleared).

@@ -21,7 +21,8 @@ pub struct DaemonArgs {
     /// --robot.
     #[arg(long)]
     baseline: Option<String>,
-    /// Which detector decides: the network (default) or the reference GLRT.
+    /// Which detector decides: the network (default), the reference GLRT, or the sequential
+    /// test (docs/detection.md).
     #[arg(long, value_parser = super::named::<jointwatch::detect::engine::Detector>())]
     detector: Option<jointwatch::detect::engine::Detector>,
     /// Wait mode: event (sleep in epoll on the listeners) or spin (busy-poll a dedicated core).

@@ -70,7 +70,8 @@ pub struct DaemonConfig {
     /// Debounce and hysteresis.
     #[serde(default)]
     pub decision: DecisionConfig,
-    /// Which detector decides: `network` (the default) or `glrt` (residual models).
+    /// Which detector decides: `network` (the default), `glrt` or `sequential` (residual
+    /// models).
     #[serde(default)]
     pub detector: crate::detect::engine::Detector,
     /// Serve Prometheus metrics on this loopback `address:port` (off when absent).

@@ -57,8 +57,9 @@ pub enum Detector {
     /// The model-based reference: a windowed GLRT on the residuals (residual models only).
     Glrt,
     /// The sequential test alone: per-joint CUSUMs over a grid of offset sizes, raised the
-    /// sample its evidence passes the threshold for one false alarm per eight hours, no
-    /// debounce (residual models only; [`crate::detect::residual::sequential`]).
+    /// sample its evidence passes the threshold for the wanted false alarms per eight hours
+    /// and its joint is isolated (a `Suspect` event until then), cleared and reassigned by
+    /// sequential tests too, no debounce (residual models only; [`sequential`]).
     Sequential,
 }
 

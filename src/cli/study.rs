@@ -205,14 +205,20 @@ pub fn run(c: StudyCommand) -> Result<ExitCode> {
         eprintln!("report: {}", dir.join("report.md").display());
     }
     if let Some(j) = &report.json {
-        let text = serde_json::to_string_pretty(&result)? + "\n";
-        if j.as_os_str() == "-" {
-            print!("{text}");
-        } else {
-            std::fs::write(j, text).with_context(|| format!("cannot write {}", j.display()))?;
-        }
+        write_json(j, &result)?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Writes a study's figures as JSON to `path` (`-` for stdout).
+pub fn write_json(path: &std::path::Path, figures: &impl serde::Serialize) -> Result<()> {
+    let text = serde_json::to_string_pretty(figures)? + "\n";
+    if path.as_os_str() == "-" {
+        print!("{text}");
+    } else {
+        std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
 }
 
 /// The nominal cell at the default noise, nothing commissioned yet.

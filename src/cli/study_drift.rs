@@ -3,7 +3,7 @@
 
 use std::process::ExitCode;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::Args;
 use jointwatch::detect::engine::Detector;
 use jointwatch::offline::study::drift::{DriftRun, RAMPS, drift_runs};
@@ -138,12 +138,7 @@ pub fn run(a: &DriftArgs) -> Result<ExitCode> {
     }
     eprintln!("done in {:.0} s", started.elapsed().as_secs_f64());
     if let Some(j) = &a.json {
-        let text = serde_json::to_string_pretty(&runs)? + "\n";
-        if j.as_os_str() == "-" {
-            print!("{text}");
-        } else {
-            std::fs::write(j, text).with_context(|| format!("cannot write {}", j.display()))?;
-        }
+        super::study::write_json(j, &runs)?;
     }
     Ok(ExitCode::SUCCESS)
 }

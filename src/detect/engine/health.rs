@@ -18,7 +18,7 @@
 use nalgebra::{Matrix6, Vector6};
 
 use crate::detect::class::JointId;
-use crate::detect::residual::projector::Whitened;
+use crate::detect::residual::projector::{Whitened, dot};
 
 /// The window's time constant, s: a minute (long against the noise, short against a drift of
 /// hundredths of a degree over minutes).
@@ -171,11 +171,6 @@ impl JointHealth {
     pub fn reset(&mut self) {
         *self = JointHealth::default();
     }
-}
-
-#[inline(always)]
-fn dot(a: &[f64; 6], b: &[f64; 6]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 #[cfg(test)]

@@ -36,7 +36,7 @@ use serde::{Deserialize, Serialize};
 use super::thermal::GrowthByTemperature;
 
 use crate::detect::residual::Projection;
-use crate::detect::residual::projector::{Projector, Whitened};
+use crate::detect::residual::projector::{Projector, Whitened, dot};
 use crate::kin::Pose;
 use crate::kin::fk::ChainFrames;
 
@@ -239,10 +239,6 @@ impl NuisanceSample {
         ]
         .map(|c| u.whiten(&c))
     }
-}
-
-fn dot(a: &[f64; 6], b: &[f64; 6]) -> f64 {
-    (0..6).map(|i| a[i] * b[i]).sum()
 }
 
 /// The creep's parameters (all but the growth).

@@ -77,8 +77,7 @@ impl SequentialDecision {
         self.history.push(p);
         let h = threshold_nats(self.false_alarms_per_8h, self.rate.hz());
         if let Some(j) = raised {
-            self.test.reset();
-            self.suspected = false;
+            // The test was reset at the raise and waits, untouched, for the fault to clear.
             return self.follow(p, j, h);
         }
         // Like the window, the test starts once the stream has run a while (its rate known):
@@ -128,6 +127,8 @@ impl SequentialDecision {
     }
 
     fn raise(&mut self, joint: JointId, deg: f64) -> Class {
+        self.test.reset();
+        self.suspected = false;
         (self.since_raise, self.raised_deg, self.gone_nats) = (Projection::default(), deg, 0.0);
         Class::Joint(joint)
     }
@@ -186,6 +187,16 @@ mod tests {
     use super::*;
     use crate::detect::residual::sequential::FALSE_ALARMS_PER_8H;
 
+    /// Six joints' columns, each of information 100, joints 2 and 3 overlapping by `overlap`.
+    fn gram(overlap: f64) -> [[f64; 6]; 6] {
+        let mut c = [[0.0; 6]; 6];
+        for (k, row) in c.iter_mut().enumerate() {
+            row[k] = 100.0;
+        }
+        (c[1][2], c[2][1]) = (overlap, overlap);
+        c
+    }
+
     /// A projection of `delta` deg on `joint` seen through joints whose columns overlap:
     /// `s_k = c_kj * delta` with `c` the Gram matrix of the columns, no noise.
     fn seen(c: &[[f64; 6]; 6], joint: usize, delta: f64) -> Projection {
@@ -203,11 +214,7 @@ mod tests {
     /// the threshold, not at once.
     #[test]
     fn a_raised_joint_is_reassigned_only_when_another_explains_the_samples_better() {
-        let mut c = [[0.0; 6]; 6];
-        for (k, row) in c.iter_mut().enumerate() {
-            row[k] = 100.0;
-        }
-        (c[1][2], c[2][1]) = (95.0, 95.0);
+        let c = gram(95.0);
         let two = JointId::new(2).unwrap();
         let three = JointId::new(3).unwrap();
         let fault = seen(&c, 1, 0.1);
@@ -244,11 +251,7 @@ mod tests {
     /// samples better by the margin).
     #[test]
     fn evidence_that_does_not_isolate_a_joint_is_a_suspicion_first() {
-        let mut c = [[0.0; 6]; 6];
-        for (k, row) in c.iter_mut().enumerate() {
-            row[k] = 100.0;
-        }
-        (c[1][2], c[2][1]) = (99.0, 99.0);
+        let c = gram(99.0);
         let fault = seen(&c, 1, 0.1);
         let mut d = SequentialDecision::new(FALSE_ALARMS_PER_8H);
         // 250 Hz stamps, the rate learnt first on healthy samples.

@@ -21,6 +21,12 @@ pub struct Whitened {
     pub joints: [[f64; 6]; 6],
 }
 
+/// The dot product of two whitened vectors (a residual, a column, a direction).
+#[inline(always)]
+pub fn dot(a: &[f64; 6], b: &[f64; 6]) -> f64 {
+    (0..6).map(|i| a[i] * b[i]).sum()
+}
+
 /// `U` with `U^T U = D W D`, row-major, zero below the diagonal.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Projector {

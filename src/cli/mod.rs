@@ -22,6 +22,7 @@ mod sensor;
 mod serving;
 mod study;
 mod study_drift;
+mod study_limit;
 mod train;
 mod watch;
 

@@ -47,6 +47,11 @@ pub enum StudyCommand {
     /// commissioned cell: when each joint's health estimate reports the drift, at what true
     /// offset, and whether a fault is raised.
     Drift(super::study_drift::DriftArgs),
+    /// How close each detector comes to what the samples allow: per run the oracle's delay
+    /// (the CUSUM that knows the joint and the size) beside each detector's, offsets of
+    /// 0.01-0.25 deg, two joints at once and slow ramps, on the nominal cell and the cells of
+    /// `study mismatch` and `study shift`, each commissioned; the targets checked per cell.
+    Limit(super::study_limit::LimitArgs),
 }
 
 #[derive(Debug, Args)]
@@ -113,8 +118,10 @@ pub struct StudyArgs {
 
 pub fn run(c: StudyCommand) -> Result<ExitCode> {
     let started = Instant::now();
-    if let StudyCommand::Drift(a) = &c {
-        return super::study_drift::run(a);
+    match &c {
+        StudyCommand::Drift(a) => return super::study_drift::run(a),
+        StudyCommand::Limit(a) => return super::study_limit::run(a),
+        _ => {}
     }
     let (mut result, report) = match c {
         StudyCommand::Magnitude(a) => (magnitude(&a)?, a.report),
@@ -122,7 +129,7 @@ pub fn run(c: StudyCommand) -> Result<ExitCode> {
         StudyCommand::Window(a) => (window(&a)?, a.report),
         StudyCommand::Mismatch(a) => (mismatch(&a)?, a.report),
         StudyCommand::Shift(a) => (shift(&a)?, a.report),
-        StudyCommand::Drift(_) => unreachable!("run above"),
+        StudyCommand::Drift(_) | StudyCommand::Limit(_) => unreachable!("run above"),
     };
     result.seconds = started.elapsed().as_secs_f64();
     println!(
@@ -297,6 +304,27 @@ fn row(
     }
 }
 
+/// The healthy-running target: at most one false event per 8 h, over at least 2 h.
+fn healthy_target(healthy: &jointwatch::offline::study::HealthyResult) -> TargetCheck {
+    TargetCheck {
+        target: format!(
+            "healthy: at most 1 false event per 8 h (measured over {:.1} h)",
+            healthy.hours
+        ),
+        network: format!(
+            "{:.2} per 8 h ({} events)",
+            per_8h(healthy.network_false, healthy.hours),
+            healthy.network_false
+        ),
+        glrt: format!(
+            "{:.2} per 8 h ({} events)",
+            per_8h(healthy.glrt_false, healthy.hours),
+            healthy.glrt_false
+        ),
+        met: per_8h(healthy.network_false, healthy.hours) <= 1.0 && healthy.hours >= 2.0,
+    }
+}
+
 fn magnitude(a: &StudyArgs) -> Result<StudyResult> {
     let runs = a.runs.unwrap_or(100);
     let hours = a.healthy_hours.unwrap_or(8.0);
@@ -316,7 +344,6 @@ fn magnitude(a: &StudyArgs) -> Result<StudyResult> {
             a.seed + i as u64,
         ));
     }
-    let healthy = rows[0].healthy.expect("measured with the first row");
     let mut targets = Vec::new();
     for r in rows.iter().filter(|r| r.x >= 0.5) {
         targets.push(TargetCheck {
@@ -355,23 +382,10 @@ fn magnitude(a: &StudyArgs) -> Result<StudyResult> {
             met: r.network.refined_within_002 >= 0.99,
         });
     }
-    targets.push(TargetCheck {
-        target: format!(
-            "healthy: at most 1 false event per 8 h (measured over {:.1} h)",
-            healthy.hours
-        ),
-        network: format!(
-            "{:.2} per 8 h ({} events)",
-            per_8h(healthy.network_false, healthy.hours),
-            healthy.network_false
-        ),
-        glrt: format!(
-            "{:.2} per 8 h ({} events)",
-            per_8h(healthy.glrt_false, healthy.hours),
-            healthy.glrt_false
-        ),
-        met: per_8h(healthy.network_false, healthy.hours) <= 1.0 && healthy.hours >= 2.0,
-    });
+    // `--healthy-hours 0`: no healthy running, no target on it.
+    if let Some(healthy) = rows[0].healthy {
+        targets.push(healthy_target(&healthy));
+    }
     for r in &rows {
         let lat = r.network.median_latency_s / r.glrt.median_latency_s - 1.0;
         let acc = r.glrt.right - r.network.right;

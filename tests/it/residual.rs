@@ -328,3 +328,108 @@ fn the_factory_calibration_explains_its_own_arm() {
     assert!(b > 1.5 * c, "nominal held {b}, full {c}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `study limit` as a user runs it on the nominal cell: each step run's oracle (the CUSUM that
+/// knows the joint and the size) beside the detectors. The oracle crosses within 2 s for every
+/// offset of 0.05 deg and up; the sequential detector's median delay for 0.1 deg is within 2x
+/// of the oracle's on the same runs (the target), and its first raise never names the
+/// wrong joint from 0.02 deg up. The report, its figures and the JSON are written; an unknown
+/// cell is a usage error naming the cells there are.
+#[test]
+fn the_limit_study_puts_each_detector_beside_the_oracle() {
+    use crate::cli::{TempDir, jw};
+    let dir = TempDir::new("limit");
+    let (out, json) = (dir.file("report"), dir.file("limit.json"));
+    let args = [
+        "study",
+        "limit",
+        "--cells",
+        "nominal",
+        "--runs",
+        "2",
+        "--pair-runs",
+        "3",
+        "--ramp-runs",
+        "0",
+        "--seed",
+        "41",
+        "--out",
+        &out,
+        "--json",
+        &json,
+    ];
+    let run = jw(&args, "");
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let report = std::fs::read_to_string(format!("{out}/report.md")).unwrap();
+    assert!(report.contains("## Targets, per cell") && report.contains("| nominal |"));
+    for svg in ["limit_latency.svg", "limit_smallest.svg"] {
+        assert!(
+            std::path::Path::new(&format!("{out}/{svg}")).exists(),
+            "{svg}"
+        );
+    }
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let steps = r["cells"][0]["steps"].as_array().unwrap();
+    assert_eq!(steps.len(), 5 * 6 * 2);
+    assert_eq!(r["cells"][0]["pairs"].as_array().unwrap().len(), 3);
+    for s in steps {
+        let deg = s["deg"].as_f64().unwrap().abs();
+        let sequential = &s["detectors"][2];
+        if deg >= 0.05 {
+            assert!(s["oracle_s"].as_f64().is_some_and(|t| t <= 2.0), "{s}");
+        }
+        if deg >= 0.02 {
+            assert_eq!(sequential["wrong_first"], false, "{s}");
+            assert_eq!(sequential["early_raises"], 0, "{s}");
+        }
+    }
+    let tenth = r["figures"][0]["sizes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|z| z["deg"] == 0.1)
+        .unwrap();
+    let over = tenth["over_oracle"][2].as_f64().unwrap();
+    assert!((0.5..=2.0).contains(&over), "{tenth}");
+
+    let bad = jw(&["study", "limit", "--cells", "nominal,wobbly"], "");
+    assert_eq!(bad.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("wobbly") && err.contains("softer-creep"),
+        "{err}"
+    );
+}
+
+/// `study magnitude --healthy-hours 0` (no healthy running) is a study without a healthy
+/// target, not a panic.
+#[test]
+fn the_magnitude_study_runs_without_healthy_running() {
+    let run = crate::cli::jw(
+        &[
+            "study",
+            "magnitude",
+            "--runs",
+            "1",
+            "--healthy-hours",
+            "0",
+            "--seed",
+            "43",
+        ],
+        "",
+    );
+    let (out, err) = (
+        String::from_utf8_lossy(&run.stdout),
+        String::from_utf8_lossy(&run.stderr),
+    );
+    assert!(run.status.success(), "{err}");
+    assert!(
+        out.contains("target 0.5 deg") && !out.contains("target healthy"),
+        "{out}"
+    );
+}

@@ -269,6 +269,13 @@ impl RobotEngine {
         self.last_step.as_ref().map_or(Class::Healthy, |s| s.class)
     }
 
+    /// The last inference's own projections on the joints' Jacobian columns (residual
+    /// models): what every residual test of this sample starts from.
+    pub fn last_projection(&self) -> Option<crate::detect::residual::Projection> {
+        self.window.as_ref()?;
+        self.last_step.as_ref().map(|s| s.inference.sample)
+    }
+
     /// The slow change that is not a fault tracked so far (the links' growth, the
     /// registrations' creep; zero as commissioned), where a commissioned baseline is in use.
     pub fn tracked_nuisance(&self) -> Option<nuisance::Nuisance> {

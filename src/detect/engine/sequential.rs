@@ -112,18 +112,21 @@ impl SequentialDecision {
     /// Isolation before raising: over the `run` samples since the candidate's statistic left
     /// zero, each joint's offset with its size fitted (not the grid's: a joint whose offset is
     /// smaller than the grid's smallest size would otherwise lose to a neighbour whose larger
-    /// size fits), the candidate must explain them best and beat the runner-up by the margin.
-    /// The joint and its fitted offset, deg.
+    /// size fits), the joint that explains them best must beat the runner-up by the margin:
+    /// it, not the candidate, is named (a joint-2 offset can pass the threshold first on
+    /// joint 3's statistic, whose larger size moves the tool much the same way). The joint and
+    /// its fitted offset, deg.
     fn isolate(&self, candidate: usize, run: usize) -> Option<(JointId, f64)> {
         let sum = self.history.last(run);
         let fit: [f64; 6] = std::array::from_fn(|k| fitted_nats(&sum, k));
+        let best = (0..6).fold(candidate, |b, k| if fit[k] > fit[b] { k } else { b });
         let rival = (0..6)
-            .filter(|&k| k != candidate)
+            .filter(|&k| k != best)
             .map(|k| fit[k])
             .fold(0.0, f64::max);
-        let isolated = fit[candidate] - rival > isolation_margin_nats(WRONG_ISOLATION);
-        let joint = JointId::from_index(candidate)?;
-        (isolated && sum.i[candidate] > 0.0).then(|| (joint, sum.s[candidate] / sum.i[candidate]))
+        let isolated = fit[best] - rival > isolation_margin_nats(WRONG_ISOLATION);
+        let joint = JointId::from_index(best)?;
+        (isolated && sum.i[best] > 0.0).then(|| (joint, sum.s[best] / sum.i[best]))
     }
 
     fn raise(&mut self, joint: JointId, deg: f64) -> Class {

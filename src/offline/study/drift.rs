@@ -119,6 +119,12 @@ pub fn drift_runs(
 ) -> Result<Vec<DriftRun>, crate::detect::baseline::BaselineError> {
     let mut setup = base.clone();
     setup.baseline = Some(commission(&setup, commission_s, seed)?);
+    Ok(drift_runs_on(&setup, runs, seed, d))
+}
+
+/// `runs` ramps of each size on each joint (signs alternating) on a cell already commissioned
+/// (`setup.baseline`), in parallel; results in a fixed order.
+pub fn drift_runs_on(setup: &Setup, runs: usize, seed: u64, d: Detector) -> Vec<DriftRun> {
     let mut jobs = Vec::new();
     for (ri, &(deg, ramp_s)) in RAMPS.iter().enumerate() {
         for joint in 1..=6u8 {
@@ -130,12 +136,8 @@ pub fn drift_runs(
             }
         }
     }
-    Ok(crate::util::parallel::run_indexed(
-        setup.threads,
-        jobs.len(),
-        |i| {
-            let (s, j, deg, ramp) = jobs[i];
-            drift_run(&setup, s, j, deg, ramp, d)
-        },
-    ))
+    crate::util::parallel::run_indexed(setup.threads, jobs.len(), |i| {
+        let (s, j, deg, ramp) = jobs[i];
+        drift_run(setup, s, j, deg, ramp, d)
+    })
 }

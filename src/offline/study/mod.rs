@@ -3,6 +3,7 @@
 //! the reference GLRT side by side (same samples, same baseline, same debounce).
 
 pub mod drift;
+pub mod limit;
 pub mod mismatch;
 pub mod report;
 pub mod shift;
@@ -21,7 +22,7 @@ use crate::rig::emulator::{
 use crate::rig::emulator::{row_from_frame, sample_from_frame};
 use crate::rig::sensors::imu::ImuNoise;
 use crate::rig::sensors::optitrack::OpticalNoise;
-use jointwatch_ipc::EventKind;
+use jointwatch_ipc::{EventKind, FaultEvent};
 
 /// Program seeds of study runs start here: far from any seed a training set uses.
 pub const STUDY_SEED_BASE: u64 = 7_000_000;
@@ -69,6 +70,39 @@ pub struct DetectorRun {
     /// the threshold before a joint is isolated), where there was one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub suspect_s: Option<f64>,
+}
+
+impl DetectorRun {
+    /// Takes an event of a run whose offset is on `joint`, `since_onset_s` after the onset;
+    /// `faulty`: whether the frame carries the offset by the emulator's truth, not by its
+    /// stamp (a stamp's jitter can put the first faulty frame a fraction of a millisecond
+    /// before the onset).
+    pub fn record(&mut self, ev: &FaultEvent, joint: u8, faulty: bool, since_onset_s: f64) {
+        let right = ev.joint == u32::from(joint);
+        match ev.kind() {
+            Some(EventKind::Raised | EventKind::Reassigned) if !faulty => self.early_raises += 1,
+            Some(EventKind::Raised | EventKind::Reassigned)
+                if right && self.latency_s.is_none() =>
+            {
+                self.latency_s = Some(since_onset_s.max(0.0));
+                self.raise_estimate_deg = ev.offset_deg.is_finite().then_some(ev.offset_deg);
+            }
+            // The right joint again (after a switch away and back) changes nothing.
+            Some(EventKind::Raised | EventKind::Reassigned) if right => {}
+            Some(EventKind::Raised | EventKind::Reassigned) => {
+                self.wrong_first |= self.wrong_raises == 0 && self.latency_s.is_none();
+                self.wrong_raises += 1;
+                self.first_wrong_joint.get_or_insert(ev.joint as u8);
+            }
+            Some(EventKind::Suspect) if faulty && self.suspect_s.is_none() => {
+                self.suspect_s = Some(since_onset_s.max(0.0));
+            }
+            Some(EventKind::Estimate) if right && self.refined_estimate_deg.is_none() => {
+                self.refined_estimate_deg = ev.offset_deg.is_finite().then_some(ev.offset_deg);
+            }
+            _ => {}
+        }
+    }
 }
 
 /// One run with a mid-run onset.
@@ -159,36 +193,8 @@ pub fn fault_run(
         let (s, t_ns) = sample(&f, seq);
         seq += 1;
         for (k, e) in eng.iter_mut().enumerate() {
-            let r = &mut out[k];
-            let _ = e.process(&s, t_ns, &mut |ev| match ev.kind() {
-                // Before the onset by the frame's truth, not its stamp (a stamp's jitter can
-                // put the first faulty frame a fraction of a millisecond before the onset).
-                Some(EventKind::Raised | EventKind::Reassigned) if f.label == 0 => {
-                    r.early_raises += 1
-                }
-                Some(EventKind::Raised | EventKind::Reassigned)
-                    if ev.joint == u32::from(joint) && r.latency_s.is_none() =>
-                {
-                    r.latency_s = Some((f.t_s - onset_s).max(0.0));
-                    r.raise_estimate_deg = ev.offset_deg.is_finite().then_some(ev.offset_deg);
-                }
-                // The right joint again (after a switch away and back).
-                Some(EventKind::Raised | EventKind::Reassigned) if ev.joint == u32::from(joint) => {
-                }
-                Some(EventKind::Raised | EventKind::Reassigned) => {
-                    r.wrong_first |= r.wrong_raises == 0 && r.latency_s.is_none();
-                    r.wrong_raises += 1;
-                    r.first_wrong_joint.get_or_insert(ev.joint as u8);
-                }
-                Some(EventKind::Suspect) if f.label != 0 && r.suspect_s.is_none() => {
-                    r.suspect_s = Some((f.t_s - onset_s).max(0.0));
-                }
-                Some(EventKind::Estimate)
-                    if ev.joint == u32::from(joint) && r.refined_estimate_deg.is_none() =>
-                {
-                    r.refined_estimate_deg = ev.offset_deg.is_finite().then_some(ev.offset_deg);
-                }
-                _ => {}
+            let _ = e.process(&s, t_ns, &mut |ev| {
+                out[k].record(&ev, joint, f.label != 0, f.t_s - onset_s)
             });
         }
     }

@@ -1,0 +1,414 @@
+//! `study limit`: how close each detector comes to what the samples allow. Each step run has,
+//! beside every detector's delay, the oracle's: Page's CUSUM of the one offset the run has (it
+//! knows the joint, the size and the sign) against none, on the engine's own projections of
+//! the same samples, from zero at the onset, its threshold set for one false alarm per eight
+//! hours among six such statistics. Offsets of 0.01-0.25 deg, two joints off at once, and the
+//! ramps of `study drift`, on any cell of `study mismatch` and `study shift`, each
+//! commissioned first.
+
+pub mod report;
+
+use serde::Serialize;
+
+use super::drift::{DriftRun, drift_runs_on};
+use super::mismatch::Condition;
+use super::{DetectorRun, HealthyResult, STUDY_SEED_BASE, Setup, commission, emulator, engine};
+use super::{healthy, sample};
+use crate::detect::baseline::BaselineError;
+use crate::detect::engine::Detector;
+use crate::detect::residual::Projection;
+use crate::rig::emulator::FaultSpec;
+use jointwatch_ipc::{EventKind, FaultEvent};
+
+/// The step sizes, deg.
+pub const SIZES_DEG: [f64; 5] = [0.01, 0.02, 0.05, 0.1, 0.25];
+
+/// Seconds a step run goes on after its onset (the 0.01 deg target is 10 s).
+pub const AFTER_S: f64 = 10.0;
+
+/// The size of each of two joints' offsets in a two-joint run, deg (a collision).
+pub const PAIR_DEG: f64 = 0.25;
+
+/// Seconds a two-joint run goes on after its onset.
+pub const PAIR_AFTER_S: f64 = 3.0;
+
+/// The detectors a run is seen by, in this order.
+pub const DETECTORS: [Detector; 3] = [Detector::Network, Detector::Glrt, Detector::Sequential];
+
+/// The oracle's threshold, nats: one false alarm per eight hours at `rate_hz` among six
+/// statistics (one per joint, each knowing its size), by Lorden's bound.
+pub fn oracle_threshold_nats(rate_hz: f64) -> f64 {
+    (8.0 * 3600.0 * rate_hz * 6.0).ln()
+}
+
+/// Page's CUSUM of an offset of `deg` on joint `joint` (0-based) against none.
+#[derive(Debug, Clone, Copy)]
+pub struct Oracle {
+    joint: usize,
+    deg: f64,
+    nats: f64,
+}
+
+impl Oracle {
+    /// An oracle for a signed offset of `deg` on `joint` (0-based), its evidence zero.
+    pub fn new(joint: usize, deg: f64) -> Self {
+        Oracle {
+            joint,
+            deg,
+            nats: 0.0,
+        }
+    }
+
+    /// Takes a sample's projections; the evidence after it, nats.
+    pub fn update(&mut self, p: &Projection) -> f64 {
+        let (s, i) = (p.s[self.joint], p.i[self.joint]);
+        self.nats = (self.nats + self.deg * s - 0.5 * self.deg * self.deg * i).max(0.0);
+        self.nats
+    }
+}
+
+/// One step run: an offset from `onset_s` on.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct StepRun {
+    /// Joint 1..6.
+    pub joint: u8,
+    /// Signed offset, deg.
+    pub deg: f64,
+    /// Onset, s.
+    pub onset_s: f64,
+    /// Seconds from the onset to the oracle's crossing (none within the run).
+    pub oracle_s: Option<f64>,
+    /// Each detector of [`DETECTORS`].
+    pub detectors: [DetectorRun; 3],
+}
+
+/// What one detector did in a two-joint run. A joint counts as named while it is the raised
+/// one or once a drift event has named it; a reassignment away un-names it.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct PairDetectorRun {
+    /// Seconds from the onset until both joints were named at once.
+    pub both_s: Option<f64>,
+    /// Seconds from the onset until each joint was first named.
+    pub named_s: [Option<f64>; 2],
+    /// Raises, reassignments and drift events naming a third joint after the onset.
+    pub third_joint: u32,
+    /// Raises, reassignments and drift events before the onset.
+    pub early: u32,
+    /// The joint raised now (1..6), and the joints a drift event has named.
+    #[serde(skip)]
+    raised: Option<u8>,
+    #[serde(skip)]
+    drifted: [bool; 6],
+}
+
+impl PairDetectorRun {
+    fn record(&mut self, ev: &FaultEvent, pair: [u8; 2], faulty: bool, since_onset_s: f64) {
+        let joint = ev.joint as u8;
+        let naming = matches!(
+            ev.kind(),
+            Some(EventKind::Raised | EventKind::Reassigned | EventKind::Drift)
+        );
+        match ev.kind() {
+            _ if naming && !faulty => self.early += 1,
+            Some(EventKind::Raised | EventKind::Reassigned) => self.raised = Some(joint),
+            Some(EventKind::Drift) if (1..=6).contains(&joint) => {
+                self.drifted[joint as usize - 1] = true
+            }
+            Some(EventKind::Cleared) => self.raised = None,
+            _ => return,
+        }
+        if !faulty {
+            return;
+        }
+        if naming && !pair.contains(&joint) {
+            self.third_joint += 1;
+        }
+        let named = |j: u8| self.raised == Some(j) || self.drifted[j as usize - 1];
+        for (k, &j) in pair.iter().enumerate() {
+            if named(j) && self.named_s[k].is_none() {
+                self.named_s[k] = Some(since_onset_s.max(0.0));
+            }
+        }
+        if self.both_s.is_none() && pair.iter().all(|&j| named(j)) {
+            self.both_s = Some(since_onset_s.max(0.0));
+        }
+    }
+}
+
+/// One two-joint run: both offsets from `onset_s` on.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct PairRun {
+    /// Joints 1..6.
+    pub joints: [u8; 2],
+    /// Signed offsets, deg.
+    pub deg: [f64; 2],
+    /// Onset, s.
+    pub onset_s: f64,
+    /// Each detector of [`DETECTORS`].
+    pub detectors: [PairDetectorRun; 3],
+}
+
+/// How a cell's runs are made.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct LimitSettings {
+    /// Step runs per joint and size (signs alternating).
+    pub runs: usize,
+    /// Two-joint runs (the 15 pairs in turn).
+    pub pair_runs: usize,
+    /// Ramps per joint and size (0: none).
+    pub ramp_runs: usize,
+    /// Hours of healthy running (0: none).
+    pub healthy_hours: f64,
+    /// Seconds of healthy running the cell is commissioned on.
+    pub commission_s: f64,
+    /// Seed of the runs and the commissioning.
+    pub seed: u64,
+}
+
+/// One cell's study.
+#[derive(Debug, Clone, Serialize)]
+pub struct CellLimit {
+    /// The cell.
+    pub cell: Condition,
+    /// The step runs.
+    pub steps: Vec<StepRun>,
+    /// The two-joint runs.
+    pub pairs: Vec<PairRun>,
+    /// The ramps (the sequential detector deciding faults).
+    pub ramps: Vec<DriftRun>,
+    /// Healthy running, where measured.
+    pub healthy: Option<HealthyResult>,
+    /// Projections the oracle did not see (a sample that released several waiting poses
+    /// gives the oracle only the last one).
+    pub oracle_missed: u64,
+    /// Wall time, s.
+    pub seconds: f64,
+}
+
+/// The runs' seeds start here (none of another study's).
+const SEED_BASE: u64 = STUDY_SEED_BASE + 60_000_000;
+
+/// Runs one step with every detector and the oracle: the oracle's delay, the detectors', and
+/// the projections the oracle missed.
+pub fn step_run(setup: &Setup, seed: u64, joint: u8, deg: f64, onset_s: f64) -> (StepRun, u64) {
+    let fault = FaultSpec {
+        joint,
+        deg,
+        at_s: onset_s,
+        until_s: None,
+        ramp_s: 0.0,
+    };
+    let mut emu = emulator(setup, seed, vec![fault]);
+    let mut eng = DETECTORS.map(|d| engine(setup, d));
+    let mut run = StepRun {
+        joint,
+        deg,
+        onset_s,
+        oracle_s: None,
+        detectors: [DetectorRun::default(); 3],
+    };
+    let threshold = oracle_threshold_nats(setup.rate_hz);
+    let mut oracle = Oracle::new(joint as usize - 1, deg);
+    let (mut seq, mut missed) = (0u64, 0u64);
+    loop {
+        let f = emu.next_frame();
+        if f.t_s >= onset_s + AFTER_S {
+            return (run, missed);
+        }
+        let (s, t_ns) = sample(&f, seq);
+        seq += 1;
+        let since = f.t_s - onset_s;
+        // The oracle reads the reference's engine (its projections are every detector's until
+        // one raises: the nuisance tracking then follows each engine's own decision).
+        let before = eng[1].inferences();
+        for (k, e) in eng.iter_mut().enumerate() {
+            let r = &mut run.detectors[k];
+            let _ = e.process(&s, t_ns, &mut |ev| {
+                r.record(&ev, joint, f.label != 0, since)
+            });
+        }
+        let stepped = eng[1].inferences() - before;
+        missed += stepped.saturating_sub(1);
+        if f.label != 0
+            && stepped > 0
+            && run.oracle_s.is_none()
+            && let Some(p) = eng[1].last_projection()
+            && oracle.update(&p) > threshold
+        {
+            run.oracle_s = Some(since.max(0.0));
+        }
+    }
+}
+
+/// The 15 pairs of joints.
+fn pairs() -> Vec<[u8; 2]> {
+    (1..=6u8)
+        .flat_map(|a| (a + 1..=6).map(move |b| [a, b]))
+        .collect()
+}
+
+/// Runs two joints' offsets of [`PAIR_DEG`] from the same instant.
+pub fn pair_run(setup: &Setup, seed: u64, joints: [u8; 2], deg: [f64; 2], onset_s: f64) -> PairRun {
+    let faults = (0..2)
+        .map(|k| FaultSpec {
+            joint: joints[k],
+            deg: deg[k],
+            at_s: onset_s,
+            until_s: None,
+            ramp_s: 0.0,
+        })
+        .collect();
+    let mut emu = emulator(setup, seed, faults);
+    let mut eng = DETECTORS.map(|d| engine(setup, d));
+    let mut run = PairRun {
+        joints,
+        deg,
+        onset_s,
+        detectors: [PairDetectorRun::default(); 3],
+    };
+    let mut seq = 0u64;
+    loop {
+        let f = emu.next_frame();
+        if f.t_s >= onset_s + PAIR_AFTER_S {
+            return run;
+        }
+        let (s, t_ns) = sample(&f, seq);
+        seq += 1;
+        for (k, e) in eng.iter_mut().enumerate() {
+            let r = &mut run.detectors[k];
+            let since = f.t_s - onset_s;
+            let _ = e.process(&s, t_ns, &mut |ev| {
+                r.record(&ev, joints, f.label != 0, since)
+            });
+        }
+    }
+}
+
+/// The onset of a run, s: between 1 and 2 s (the detectors' windows full), from its seed.
+fn onset(run_seed: u64) -> f64 {
+    1.0 + (run_seed % 1000) as f64 / 1000.0
+}
+
+/// Commissions `cell` and runs its steps, pairs, ramps and healthy running; `progress` hears
+/// what is starting.
+pub fn run_cell(
+    base: &Setup,
+    cell: &Condition,
+    s: &LimitSettings,
+    progress: &dyn Fn(&str),
+) -> Result<CellLimit, BaselineError> {
+    let started = std::time::Instant::now();
+    let mut setup = base.clone();
+    setup.optical = cell.optical;
+    setup.cell = cell.cell.clone();
+    setup.baseline = Some(commission(&setup, s.commission_s, s.seed)?);
+    let mut jobs = Vec::new();
+    for (si, &deg) in SIZES_DEG.iter().enumerate() {
+        for joint in 1..=6u8 {
+            for r in 0..s.runs {
+                let k = (si * 6 + joint as usize - 1) * s.runs + r;
+                let run_seed = SEED_BASE + s.seed * 100_000 + k as u64;
+                let signed = if r % 2 == 1 { -deg } else { deg };
+                jobs.push((run_seed, joint, signed));
+            }
+        }
+    }
+    progress(&format!("{} step runs", jobs.len()));
+    let done = crate::util::parallel::run_indexed(setup.threads, jobs.len(), |i| {
+        let (seed, joint, deg) = jobs[i];
+        step_run(&setup, seed, joint, deg, onset(seed))
+    });
+    let oracle_missed = done.iter().map(|d| d.1).sum();
+    let steps = done.into_iter().map(|d| d.0).collect();
+    progress(&format!("{} two-joint runs", s.pair_runs));
+    let all_pairs = pairs();
+    let pairs = crate::util::parallel::run_indexed(setup.threads, s.pair_runs, |i| {
+        let seed = SEED_BASE + 50_000 + s.seed * 100_000 + i as u64;
+        let sign = |k: u64| {
+            if (seed >> k) & 1 == 1 {
+                -PAIR_DEG
+            } else {
+                PAIR_DEG
+            }
+        };
+        pair_run(
+            &setup,
+            seed,
+            all_pairs[i % all_pairs.len()],
+            [sign(0), sign(1)],
+            onset(seed),
+        )
+    });
+    let ramps = if s.ramp_runs > 0 {
+        progress(&format!(
+            "{} ramps",
+            s.ramp_runs * 6 * super::drift::RAMPS.len()
+        ));
+        drift_runs_on(&setup, s.ramp_runs, s.seed, Detector::Sequential)
+    } else {
+        Vec::new()
+    };
+    let healthy = (s.healthy_hours > 0.0).then(|| {
+        progress(&format!("{} h of healthy running", s.healthy_hours));
+        healthy(&setup, s.healthy_hours, s.seed)
+    });
+    Ok(CellLimit {
+        cell: cell.clone(),
+        steps,
+        pairs,
+        ramps,
+        healthy,
+        oracle_missed,
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_oracle_crosses_after_about_its_threshold_over_the_information() {
+        // An offset of 0.1 deg with 2 deg^-2 of information a sample: 0.01 nats a sample.
+        let (deg, info) = (0.1, 2.0);
+        let mut o = Oracle::new(2, deg);
+        let mut p = Projection::default();
+        p.i[2] = info;
+        p.s[2] = info * deg;
+        let h = oracle_threshold_nats(250.0);
+        let n = (1..100_000).find(|_| o.update(&p) > h).unwrap();
+        let expected = h / (0.5 * deg * deg * info);
+        assert!((n as f64 - expected).abs() <= 1.0, "{n} vs {expected}");
+        // Another joint's evidence is not the oracle's.
+        let mut o = Oracle::new(1, deg);
+        assert_eq!(o.update(&p), 0.0);
+    }
+
+    #[test]
+    fn a_pair_is_named_only_while_both_joints_are() {
+        let ev = |kind: EventKind, joint: u32| FaultEvent {
+            robot_id: 1,
+            kind: kind as u32,
+            event_seq: 0,
+            joint,
+            second_opinion_joint: jointwatch_ipc::wire::NO_SECOND_OPINION,
+            offset_deg: 0.25,
+            scores: [0.0; 7],
+            trigger_seq: 0,
+            trigger_sensor_time_ns: 0,
+            trigger_publish_time_ns: 0,
+            decision_time_ns: 0,
+        };
+        let mut r = PairDetectorRun::default();
+        r.record(&ev(EventKind::Raised, 2), [2, 3], true, 0.01);
+        r.record(&ev(EventKind::Reassigned, 3), [2, 3], true, 0.02);
+        assert_eq!(r.both_s, None, "a reassignment away un-names joint 2");
+        assert_eq!(r.named_s, [Some(0.01), Some(0.02)]);
+        r.record(&ev(EventKind::Drift, 2), [2, 3], true, 0.5);
+        assert_eq!(r.both_s, Some(0.5));
+        r.record(&ev(EventKind::Drift, 5), [2, 3], true, 0.6);
+        assert_eq!(r.third_joint, 1);
+        r.record(&ev(EventKind::Raised, 4), [2, 3], false, -0.1);
+        assert_eq!(r.early, 1);
+    }
+}

@@ -1,0 +1,500 @@
+//! The limit study's figures and report: per cell and offset size, the oracle's delay beside
+//! each detector's; the smallest offset each raises on the right joint within 2 s in 99% of
+//! runs; two joints at once; the ramps; the issue's targets checked per cell.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::{AFTER_S, CellLimit, DETECTORS, LimitSettings, PAIR_DEG, SIZES_DEG, StepRun};
+use crate::offline::plot;
+use crate::offline::study::report::per_8h;
+use crate::offline::study::{DetectorRun, FaultRun, Stats, quantile, stats_by};
+
+/// The detectors' names in the report, in [`DETECTORS`] order.
+pub const NAMES: [&str; 3] = ["network", "GLRT", "sequential"];
+
+/// The share of runs a size must be raised in within [`DEADLINE_S`] to count as raised.
+pub const SHARE: f64 = 0.99;
+
+/// The deadline of the smallest-offset figure, s.
+pub const DEADLINE_S: f64 = 2.0;
+
+/// One offset size on one cell.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct SizeFigures {
+    /// Offset, deg.
+    pub deg: f64,
+    /// Runs.
+    pub runs: usize,
+    /// The oracle's median delay, s (over the runs it crossed in).
+    pub oracle_median_s: f64,
+    /// Share of runs the oracle crossed within [`DEADLINE_S`].
+    pub oracle_within_2s: f64,
+    /// Share of runs the oracle crossed within [`AFTER_S`].
+    pub oracle_within_10s: f64,
+    /// Each detector's figures, right joint within [`DEADLINE_S`].
+    pub within_2s: [Stats; 3],
+    /// Share of runs each detector raised the right joint within [`AFTER_S`].
+    pub within_10s: [f64; 3],
+    /// Raises before the onset (false alarms), per detector.
+    pub early_raises: [u32; 3],
+    /// Each detector's median latency over the oracle's on the same runs (runs in which both
+    /// crossed).
+    pub over_oracle: [f64; 3],
+}
+
+/// Two joints at once on one cell, per detector.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct PairFigures {
+    /// Runs.
+    pub runs: usize,
+    /// Share of runs with both joints named within 1 s and no third joint.
+    pub both_within_1s: [f64; 3],
+    /// Share of runs in which a third joint was named.
+    pub third_joint: [f64; 3],
+    /// Share of runs with at least one of the two named within 1 s.
+    pub one_within_1s: [f64; 3],
+}
+
+/// The ramps on one cell.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct RampFigures {
+    /// Ramps of 0.05 deg over 10 min.
+    pub runs: usize,
+    /// Share of those reported as a drift on the right joint before 0.03 deg.
+    pub drift_before_003: f64,
+    /// Share raised as a fault on the right joint before 0.03 deg.
+    pub fault_before_003: f64,
+    /// Events on another joint, all ramps.
+    pub wrong_events: u32,
+}
+
+/// One cell's figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct CellFigures {
+    /// Cell name.
+    pub cell: &'static str,
+    /// By offset size, [`SIZES_DEG`] order.
+    pub sizes: Vec<SizeFigures>,
+    /// The smallest size of [`SIZES_DEG`] raised on the right joint within [`DEADLINE_S`] in
+    /// [`SHARE`] of runs, it and every larger one: the oracle's, then each detector's.
+    pub smallest_deg: [Option<f64>; 4],
+    /// Share of step runs whose first raise named the right joint, per detector.
+    pub right_first: [f64; 3],
+    /// Two joints at once.
+    pub pairs: Option<PairFigures>,
+    /// The 0.05 deg / 10 min ramps.
+    pub ramps: Option<RampFigures>,
+    /// False events per 8 h of healthy running, per detector, where measured.
+    pub false_per_8h: Option<[f64; 3]>,
+}
+
+fn share(n: usize, of: usize) -> f64 {
+    n as f64 / of.max(1) as f64
+}
+
+fn as_fault_run(r: &StepRun, k: usize) -> FaultRun {
+    FaultRun {
+        joint: r.joint,
+        deg: r.deg,
+        onset_s: r.onset_s,
+        network: r.detectors[k],
+        glrt: DetectorRun::default(),
+        sequential: None,
+    }
+}
+
+fn size_figures(runs: &[&StepRun], deg: f64) -> SizeFigures {
+    let oracle: Vec<f64> = runs.iter().filter_map(|r| r.oracle_s).collect();
+    let per = |k: usize| -> Vec<FaultRun> { runs.iter().map(|r| as_fault_run(r, k)).collect() };
+    let within_2s = std::array::from_fn(|k| stats_by(&per(k), |r| r.network, DEADLINE_S));
+    let within_10s = std::array::from_fn(|k| {
+        let n = runs
+            .iter()
+            .filter(|r| r.detectors[k].latency_s.is_some_and(|l| l <= AFTER_S))
+            .count();
+        share(n, runs.len())
+    });
+    let over_oracle = std::array::from_fn(|k| {
+        let both: Vec<(f64, f64)> = runs
+            .iter()
+            .filter_map(|r| Some((r.detectors[k].latency_s?, r.oracle_s?)))
+            .collect();
+        let d: Vec<f64> = both.iter().map(|b| b.0).collect();
+        let o: Vec<f64> = both.iter().map(|b| b.1).collect();
+        quantile(&d, 0.5) / quantile(&o, 0.5)
+    });
+    SizeFigures {
+        deg,
+        runs: runs.len(),
+        oracle_median_s: quantile(&oracle, 0.5),
+        oracle_within_2s: share(
+            oracle.iter().filter(|o| **o <= DEADLINE_S).count(),
+            runs.len(),
+        ),
+        oracle_within_10s: share(oracle.len(), runs.len()),
+        early_raises: std::array::from_fn(|k| {
+            runs.iter().map(|r| r.detectors[k].early_raises).sum()
+        }),
+        within_2s,
+        within_10s,
+        over_oracle,
+    }
+}
+
+/// The smallest size from which on every size's share passes [`SHARE`].
+fn smallest(sizes: &[SizeFigures], share_of: impl Fn(&SizeFigures) -> f64) -> Option<f64> {
+    let mut best = None;
+    for s in sizes.iter().rev() {
+        if share_of(s) < SHARE {
+            break;
+        }
+        best = Some(s.deg);
+    }
+    best
+}
+
+/// A cell's figures from its runs.
+pub fn figures(c: &CellLimit) -> CellFigures {
+    let sizes: Vec<SizeFigures> = SIZES_DEG
+        .iter()
+        .map(|&deg| {
+            let runs: Vec<&StepRun> = c
+                .steps
+                .iter()
+                .filter(|r| (r.deg.abs() - deg).abs() < 1e-12)
+                .collect();
+            size_figures(&runs, deg)
+        })
+        .collect();
+    let smallest_deg = [
+        smallest(&sizes, |s| s.oracle_within_2s),
+        smallest(&sizes, |s| s.within_2s[0].right),
+        smallest(&sizes, |s| s.within_2s[1].right),
+        smallest(&sizes, |s| s.within_2s[2].right),
+    ];
+    let right_first = std::array::from_fn(|k| {
+        let raised = c
+            .steps
+            .iter()
+            .filter(|r| r.detectors[k].latency_s.is_some() || r.detectors[k].wrong_raises > 0);
+        let (n, right) = raised.fold((0, 0), |(n, right), r| {
+            (n + 1, right + usize::from(!r.detectors[k].wrong_first))
+        });
+        share(right, n)
+    });
+    let pairs = (!c.pairs.is_empty()).then(|| {
+        let n = c.pairs.len();
+        let count = |k: usize, f: &dyn Fn(&super::PairDetectorRun) -> bool| {
+            share(c.pairs.iter().filter(|p| f(&p.detectors[k])).count(), n)
+        };
+        PairFigures {
+            runs: n,
+            both_within_1s: std::array::from_fn(|k| {
+                count(k, &|d| {
+                    d.third_joint == 0 && d.both_s.is_some_and(|t| t <= 1.0)
+                })
+            }),
+            third_joint: std::array::from_fn(|k| count(k, &|d| d.third_joint > 0)),
+            one_within_1s: std::array::from_fn(|k| {
+                count(k, &|d| d.named_s.iter().flatten().any(|t| *t <= 1.0))
+            }),
+        }
+    });
+    let ramps = (!c.ramps.is_empty()).then(|| {
+        let these: Vec<_> = c
+            .ramps
+            .iter()
+            .filter(|r| r.deg.abs() == 0.05 && r.ramp_s == 600.0)
+            .collect();
+        let before = |t: Option<f64>| t.is_some_and(|t| t.abs() < 0.03);
+        RampFigures {
+            runs: these.len(),
+            drift_before_003: share(
+                these.iter().filter(|r| before(r.drift_true_deg)).count(),
+                these.len(),
+            ),
+            fault_before_003: share(
+                these.iter().filter(|r| before(r.raised_true_deg)).count(),
+                these.len(),
+            ),
+            wrong_events: c
+                .ramps
+                .iter()
+                .map(|r| r.wrong_drifts + r.wrong_raises)
+                .sum(),
+        }
+    });
+    let false_per_8h = c.healthy.map(|h| {
+        [
+            per_8h(h.network_false, h.hours),
+            per_8h(h.glrt_false, h.hours),
+            per_8h(h.sequential_false.unwrap_or(0), h.hours),
+        ]
+    });
+    CellFigures {
+        cell: c.cell.name,
+        sizes,
+        smallest_deg,
+        right_first,
+        pairs,
+        ramps,
+        false_per_8h,
+    }
+}
+
+fn pct(v: f64) -> String {
+    if v.is_finite() {
+        format!("{:.1}%", 100.0 * v)
+    } else {
+        "-".into()
+    }
+}
+
+fn ms(v: f64) -> String {
+    if v.is_finite() {
+        format!("{:.0} ms", 1e3 * v)
+    } else {
+        "-".into()
+    }
+}
+
+fn deg(v: Option<f64>) -> String {
+    v.map_or("none".into(), |d| format!("{d} deg"))
+}
+
+fn ratio(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v:.2}x")
+    } else {
+        "-".into()
+    }
+}
+
+/// The per-cell target table: the sequential detector against the issue's targets, with the
+/// network and the GLRT beside it.
+fn targets(cells: &[CellFigures]) -> String {
+    let mut s = String::from(
+        "## Targets, per cell\n\nEach cell: the sequential detector's figure, then the network's and the GLRT's in brackets.\n\n\
+         | cell | 0.1 deg median / oracle (<= 2x) | right joint first (100%) | 0.02 deg within 2 s (>= 99%) | 0.01 deg within 10 s (>= 99%) | two joints within 1 s (>= 99%) | 0.05 deg / 10 min as drift before 0.03 deg (100%) | false events per 8 h (<= 1) |\n\
+         |---|---|---|---|---|---|---|---|\n",
+    );
+    let three =
+        |v: [f64; 3], f: &dyn Fn(f64) -> String| format!("{} ({}, {})", f(v[2]), f(v[0]), f(v[1]));
+    for c in cells {
+        let by = |d: f64| c.sizes.iter().find(|s| (s.deg - d).abs() < 1e-12);
+        let tenth = by(0.1).map_or("-".into(), |s| three(s.over_oracle, &ratio));
+        let two = by(0.02).map_or("-".into(), |s| {
+            three(std::array::from_fn(|k| s.within_2s[k].right), &pct)
+        });
+        let one = by(0.01).map_or("-".into(), |s| three(s.within_10s, &pct));
+        let pairs = c
+            .pairs
+            .as_ref()
+            .map_or("-".into(), |p| three(p.both_within_1s, &pct));
+        let ramps = c.ramps.as_ref().map_or("-".into(), |r| {
+            format!("{} ({} runs)", pct(r.drift_before_003), r.runs)
+        });
+        let fa = c
+            .false_per_8h
+            .map_or("not measured".into(), |f| three(f, &|v| format!("{v:.2}")));
+        let _ = writeln!(
+            s,
+            "| {} | {tenth} | {} | {two} | {one} | {pairs} | {ramps} | {fa} |",
+            c.cell,
+            three(c.right_first, &pct)
+        );
+    }
+    s
+}
+
+fn by_size(cells: &[CellFigures]) -> String {
+    let mut s = String::from(
+        "## Each cell by offset size\n\n\
+         | cell | offset | runs | oracle median | oracle within 2 s | oracle within 10 s | detector | right joint within 2 s | within 10 s | median latency | over the oracle | wrong joint first | suspected before the raise | raised before the onset |\n\
+         |---|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    for c in cells {
+        for z in &c.sizes {
+            for k in 0..DETECTORS.len() {
+                let st = &z.within_2s[k];
+                let _ = writeln!(
+                    s,
+                    "| {} | {} deg | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                    c.cell,
+                    z.deg,
+                    z.runs,
+                    ms(z.oracle_median_s),
+                    pct(z.oracle_within_2s),
+                    pct(z.oracle_within_10s),
+                    NAMES[k],
+                    pct(st.right),
+                    pct(z.within_10s[k]),
+                    ms(st.median_latency_s),
+                    ratio(z.over_oracle[k]),
+                    pct(st.wrong_first_runs),
+                    pct(st.suspected_first_runs),
+                    z.early_raises[k]
+                );
+            }
+        }
+    }
+    s
+}
+
+fn smallest_section(cells: &[CellFigures]) -> String {
+    let mut s = format!(
+        "## The smallest offset raised on the right joint within {DEADLINE_S} s in {}% of runs\n\n\
+         (it and every larger size of {SIZES_DEG:?} deg)\n\n| cell | oracle | network | GLRT | sequential |\n|---|---|---|---|---|\n",
+        100.0 * SHARE
+    );
+    for c in cells {
+        let d = c.smallest_deg;
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} |",
+            c.cell,
+            deg(d[0]),
+            deg(d[1]),
+            deg(d[2]),
+            deg(d[3])
+        );
+    }
+    s
+}
+
+fn pairs_section(cells: &[CellFigures]) -> String {
+    let mut s = format!(
+        "## Two joints at once ({PAIR_DEG} deg each, from the same instant)\n\n\
+         A joint is named while it is the raised one or once a drift event has named it.\n\n\
+         | cell | runs | detector | both named within 1 s, no third | one named within 1 s | a third joint named |\n|---|---:|---|---:|---:|---:|\n"
+    );
+    for c in cells {
+        let Some(p) = &c.pairs else { continue };
+        for k in 0..DETECTORS.len() {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} | {} |",
+                c.cell,
+                p.runs,
+                NAMES[k],
+                pct(p.both_within_1s[k]),
+                pct(p.one_within_1s[k]),
+                pct(p.third_joint[k])
+            );
+        }
+    }
+    s
+}
+
+/// Writes `report.md`, `limit_latency.svg` (median delays on the first cell) and
+/// `limit_smallest.svg` into `dir`.
+pub fn write(
+    dir: &Path,
+    cells: &[CellFigures],
+    s: &LimitSettings,
+    model: &str,
+    seconds: f64,
+    command: &str,
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    if let Some(first) = cells.first() {
+        let groups: Vec<String> = first
+            .sizes
+            .iter()
+            .map(|z| format!("{} deg", z.deg))
+            .collect();
+        let mut series: Vec<(String, Vec<f64>)> = vec![(
+            "oracle".to_string(),
+            first
+                .sizes
+                .iter()
+                .map(|z| 1e3 * z.oracle_median_s)
+                .collect(),
+        )];
+        for (k, name) in NAMES.iter().enumerate() {
+            series.push((
+                name.to_string(),
+                first
+                    .sizes
+                    .iter()
+                    .map(|z| 1e3 * z.within_2s[k].median_latency_s)
+                    .collect(),
+            ));
+        }
+        let max = series
+            .iter()
+            .flat_map(|(_, v)| v.iter().copied())
+            .filter(|v| v.is_finite())
+            .fold(1.0, f64::max);
+        plot::grouped_bars(
+            &dir.join("limit_latency.svg"),
+            &format!(
+                "{}: median delay after onset (ms), right joint within 2 s",
+                first.cell
+            ),
+            &groups,
+            &series,
+            (0.0, max * 1.1),
+            "ms",
+        )?;
+    }
+    let groups: Vec<String> = cells.iter().map(|c| c.cell.to_string()).collect();
+    let series: Vec<(String, Vec<f64>)> = ["oracle", NAMES[0], NAMES[1], NAMES[2]]
+        .iter()
+        .enumerate()
+        .map(|(k, n)| {
+            (
+                n.to_string(),
+                cells
+                    .iter()
+                    .map(|c| c.smallest_deg[k].unwrap_or(f64::NAN))
+                    .collect(),
+            )
+        })
+        .collect();
+    plot::grouped_bars(
+        &dir.join("limit_smallest.svg"),
+        "smallest offset raised on the right joint within 2 s in 99% of runs (deg)",
+        &groups,
+        &series,
+        (0.0, 0.3),
+        "deg",
+    )?;
+    let mut md = String::from("# Study: limit\n\n");
+    let _ = writeln!(
+        md,
+        "Command: `{command}`  \nWall time: {seconds:.0} s; machine: {}.\n",
+        crate::offline::paper::machine_description()
+    );
+    let _ = writeln!(
+        md,
+        "Model `{model}`. Per cell: commissioned on {} s of healthy running, then {} step runs per joint and size \
+         (offsets {SIZES_DEG:?} deg, signs alternating, onset 1-2 s into a random program never used in training, {AFTER_S} s after it), \
+         {} two-joint runs and {} ramps per joint and size of `study drift`; seed {}. The oracle is Page's CUSUM that knows the joint, \
+         the size and the sign, on the engine's own projections of the same samples, from zero at the onset, its threshold \
+         ln(8 h x rate x 6) = {:.1} nats at 250 Hz. Its delay is the limit the samples allow a test set for one false alarm per 8 h.\n",
+        s.commission_s,
+        s.runs,
+        s.pair_runs,
+        s.ramp_runs,
+        s.seed,
+        super::oracle_threshold_nats(250.0)
+    );
+    for section in [
+        targets(cells),
+        smallest_section(cells),
+        by_size(cells),
+        pairs_section(cells),
+    ] {
+        let _ = writeln!(md, "{section}");
+    }
+    let _ = writeln!(
+        md,
+        "Figures: `limit_latency.svg` (the first cell), `limit_smallest.svg`. Every run: the `--json` output."
+    );
+    std::fs::write(dir.join("report.md"), md)?;
+    Ok(())
+}

@@ -118,7 +118,16 @@ pub fn line_panels(
     root.present().map_err(|e| err(path, e))
 }
 
-/// Grouped vertical bars: one group per label, one bar per series.
+/// Where a figure's legend goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Legend {
+    /// Top right (leave headroom above the bars).
+    UpperRight,
+    /// Bottom right.
+    LowerRight,
+}
+
+/// Grouped vertical bars: one group per label, one bar per series, the legend bottom right.
 pub fn grouped_bars(
     path: &Path,
     title: &str,
@@ -126,6 +135,27 @@ pub fn grouped_bars(
     series: &[(String, Vec<f64>)],
     y_range: (f64, f64),
     y_label: &str,
+) -> Result<(), PlotError> {
+    grouped_bars_at(
+        path,
+        title,
+        groups,
+        series,
+        y_range,
+        y_label,
+        Legend::LowerRight,
+    )
+}
+
+/// Grouped vertical bars with the legend at `legend`.
+pub fn grouped_bars_at(
+    path: &Path,
+    title: &str,
+    groups: &[String],
+    series: &[(String, Vec<f64>)],
+    y_range: (f64, f64),
+    y_label: &str,
+    legend: Legend,
 ) -> Result<(), PlotError> {
     register_font();
     let root = SVGBackend::new(path, (120 + 90 * groups.len() as u32, 420)).into_drawing_area();
@@ -180,7 +210,10 @@ pub fn grouped_bars(
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
         .label_font(("sans-serif", 11))
-        .position(SeriesLabelPosition::LowerRight)
+        .position(match legend {
+            Legend::UpperRight => SeriesLabelPosition::UpperRight,
+            Legend::LowerRight => SeriesLabelPosition::LowerRight,
+        })
         .draw()
         .map_err(|e| err(path, e))?;
     root.present().map_err(|e| err(path, e))

@@ -389,7 +389,18 @@ fn pairs_section(cells: &[CellFigures]) -> String {
     s
 }
 
-/// Writes `report.md`, `limit_latency.svg` (median delays on the first cell) and
+/// The top of a figure's axis: its largest finite value (at least `floor`) with room above
+/// for the legend.
+fn headroom(series: &[(String, Vec<f64>)], floor: f64) -> f64 {
+    let max = series
+        .iter()
+        .flat_map(|(_, v)| v.iter().copied())
+        .filter(|v| v.is_finite())
+        .fold(floor, f64::max);
+    1.5 * max
+}
+
+/// Writes `report.md`, `limit_latency.svg` (the first cell's median delays over the oracle's) and
 /// `limit_smallest.svg` into `dir`.
 pub fn write(
     dir: &Path,
@@ -406,39 +417,25 @@ pub fn write(
             .iter()
             .map(|z| format!("{} deg", z.deg))
             .collect();
-        let mut series: Vec<(String, Vec<f64>)> = vec![(
-            "oracle".to_string(),
-            first
-                .sizes
-                .iter()
-                .map(|z| 1e3 * z.oracle_median_s)
-                .collect(),
-        )];
-        for (k, name) in NAMES.iter().enumerate() {
-            series.push((
-                name.to_string(),
-                first
-                    .sizes
-                    .iter()
-                    .map(|z| 1e3 * z.within_2s[k].median_latency_s)
-                    .collect(),
-            ));
-        }
-        let max = series
+        let series: Vec<(String, Vec<f64>)> = NAMES
             .iter()
-            .flat_map(|(_, v)| v.iter().copied())
-            .filter(|v| v.is_finite())
-            .fold(1.0, f64::max);
-        plot::grouped_bars(
+            .enumerate()
+            .map(|(k, name)| {
+                let ratios = first.sizes.iter().map(|z| z.over_oracle[k]).collect();
+                (name.to_string(), ratios)
+            })
+            .collect();
+        plot::grouped_bars_at(
             &dir.join("limit_latency.svg"),
             &format!(
-                "{}: median delay after onset (ms), right joint within 2 s",
+                "{}: median delay over the oracle's on the same runs (1 = the limit)",
                 first.cell
             ),
             &groups,
             &series,
-            (0.0, max * 1.1),
-            "ms",
+            (0.0, headroom(&series, 1.0)),
+            "x the oracle's delay",
+            plot::Legend::UpperRight,
         )?;
     }
     let groups: Vec<String> = cells.iter().map(|c| c.cell.to_string()).collect();
@@ -446,22 +443,18 @@ pub fn write(
         .iter()
         .enumerate()
         .map(|(k, n)| {
-            (
-                n.to_string(),
-                cells
-                    .iter()
-                    .map(|c| c.smallest_deg[k].unwrap_or(f64::NAN))
-                    .collect(),
-            )
+            let smallest = cells.iter().map(|c| c.smallest_deg[k].unwrap_or(f64::NAN));
+            (n.to_string(), smallest.collect())
         })
         .collect();
-    plot::grouped_bars(
+    plot::grouped_bars_at(
         &dir.join("limit_smallest.svg"),
-        "smallest offset raised on the right joint within 2 s in 99% of runs (deg)",
+        "smallest offset raised on the right joint within 2 s in 99% of runs (deg; no bar: no size)",
         &groups,
         &series,
-        (0.0, 0.3),
+        (0.0, headroom(&series, 0.05)),
         "deg",
+        plot::Legend::UpperRight,
     )?;
     let mut md = String::from("# Study: limit\n\n");
     let _ = writeln!(
@@ -493,7 +486,7 @@ pub fn write(
     }
     let _ = writeln!(
         md,
-        "Figures: `limit_latency.svg` (the first cell), `limit_smallest.svg`. Every run: the `--json` output."
+        "Figures: `limit_latency.svg` (the first cell's median delays over the oracle's), `limit_smallest.svg`. Every run: the `--json` output."
     );
     std::fs::write(dir.join("report.md"), md)?;
     Ok(())

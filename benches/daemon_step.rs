@@ -70,6 +70,18 @@ fn step(c: &mut Criterion) {
             &healthy,
             Detector::Sequential,
         ),
+        (
+            "builtin:residual",
+            ", healthy arm, network on the sequential statistics (the default)",
+            &healthy,
+            Detector::NetworkSequential,
+        ),
+        (
+            "builtin:residual",
+            ", joint 2 faulty, network on the sequential statistics (the default)",
+            &faulty,
+            Detector::NetworkSequential,
+        ),
     ] {
         let model = Arc::new(load_model(spec).unwrap());
         let mut engine =

@@ -95,18 +95,33 @@ fn parts(c: &mut Criterion) {
     });
     let model = Arc::new(load_model("builtin:residual").unwrap());
     let mut engine = RobotEngine::new(1, model, DecisionConfig::default());
+    engine_steps(
+        c,
+        "whole engine step (builtin:residual, healthy arm)",
+        &mut engine,
+        &input,
+    );
+}
+
+/// Times `engine`'s step on `input` (its first 200 samples warm it up), samples renumbered
+/// and re-stamped as a stream going on.
+fn engine_steps(
+    c: &mut Criterion,
+    name: &str,
+    engine: &mut RobotEngine,
+    input: &[jointwatch_ipc::PoseSample],
+) {
     for s in &input[..200] {
         let _ = engine.process(s, s.sensor_time_ns, &mut |_| {});
     }
-    let mut i = 200usize;
-    let mut seq = 200u64;
-    c.bench_function("whole engine step (builtin:residual, healthy arm)", |b| {
+    let (mut i, mut seq) = (200usize, 200u64);
+    c.bench_function(name, |b| {
         b.iter(|| {
             let mut s = input[i];
             s.seq = seq;
             s.sensor_time_ns = 1_000_000_000 + seq * 4_000_000;
             seq += 1;
-            i = if i + 1 == N { 200 } else { i + 1 };
+            i = if i + 1 == input.len() { 200 } else { i + 1 };
             let mut events = 0u32;
             let _ = engine.process(black_box(&s), s.sensor_time_ns, &mut |_| events += 1);
             events
@@ -197,37 +212,29 @@ fn commissioned_step(
             sample_from_frame(f, 1, k as u64, Stamps::same(t), t, 0, &ToUr::IDENTITY)
         })
         .collect();
+    use jointwatch::detect::engine::Detector;
     let net = Arc::new(load_model("builtin:residual").unwrap());
-    let mut engine = RobotEngine::with_baseline(
-        1,
-        net,
-        DecisionConfig::default(),
-        Some(&b),
-        jointwatch::detect::engine::Detector::Network,
-    )
-    .unwrap();
-    for s in &input[..200] {
-        let _ = engine.process(s, s.sensor_time_ns, &mut |_| {});
+    // The daemon's default (the network on the sequential statistics) beside the window
+    // network, the default before it.
+    for (detector, which) in [
+        (Detector::NetworkSequential, ""),
+        (Detector::Network, ", window network"),
+    ] {
+        let mut engine = RobotEngine::with_baseline(
+            1,
+            net.clone(),
+            DecisionConfig::default(),
+            Some(&b),
+            detector,
+        )
+        .unwrap();
+        engine_steps(c, &format!("{name}{which}"), &mut engine, &input);
+        assert_eq!(
+            engine.raised_joint(),
+            None,
+            "{name}{which}: the commissioned cell stays healthy"
+        );
     }
-    let mut i = 200usize;
-    let mut seq = 200u64;
-    c.bench_function(name, |bch| {
-        bch.iter(|| {
-            let mut s = input[i];
-            s.seq = seq;
-            s.sensor_time_ns = 1_000_000_000 + seq * 4_000_000;
-            seq += 1;
-            i = if i + 1 == N { 200 } else { i + 1 };
-            let mut events = 0u32;
-            let _ = engine.process(black_box(&s), s.sensor_time_ns, &mut |_| events += 1);
-            events
-        })
-    });
-    assert_eq!(
-        engine.raised_joint(),
-        None,
-        "{name}: the commissioned cell stays healthy"
-    );
 }
 
 criterion_group!(benches, parts, commissioned);

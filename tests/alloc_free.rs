@@ -265,6 +265,13 @@ fn steady_state_allocates_nothing_per_sample_and_a_message_costs_one() {
             None,
             Detector::Sequential,
         ),
+        (
+            WaitMode::Event,
+            "network-sequential",
+            "builtin:residual",
+            Some(delayed.as_path()),
+            Detector::NetworkSequential,
+        ),
     ] {
         let a = run_mode(
             mode,

@@ -21,8 +21,9 @@ pub struct DaemonArgs {
     /// --robot.
     #[arg(long)]
     baseline: Option<String>,
-    /// Which detector decides: the network (default), the reference GLRT, or the sequential
-    /// test (docs/detection.md).
+    /// Which detector decides: the network on the sequential test's statistics (default), the
+    /// network on the residual window gated by the GLRT, the reference GLRT, or the sequential
+    /// test alone (docs/detection.md).
     #[arg(long, value_parser = super::named::<jointwatch::detect::engine::Detector>())]
     detector: Option<jointwatch::detect::engine::Detector>,
     /// Wait mode: event (sleep in epoll on the listeners) or spin (busy-poll a dedicated core).

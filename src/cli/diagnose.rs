@@ -28,9 +28,10 @@ pub struct DiagnoseArgs {
     /// Consecutive healthy decisions that clear it (as the daemon).
     #[arg(long, default_value_t = DecisionConfig::default().clear_after)]
     clear_after: u32,
-    /// Which detector decides: the model's network, the reference GLRT, or the sequential test
-    /// (residual models; docs/detection.md).
-    #[arg(long, value_parser = super::named::<Detector>(), default_value = "network")]
+    /// Which detector decides: the model's network on the sequential test's statistics (the
+    /// daemon's default), the network on the residual window gated by the GLRT, the reference
+    /// GLRT, or the sequential test alone (residual models; docs/detection.md).
+    #[arg(long, value_parser = super::named::<Detector>(), default_value = "network-sequential")]
     detector: Detector,
     /// A commissioned baseline (from `jointwatch commission`) for residual models.
     #[arg(long)]

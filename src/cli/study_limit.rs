@@ -79,7 +79,7 @@ fn print_cell(f: &CellFigures) {
         for (k, name) in NAMES.iter().enumerate() {
             let st = &z.within_2s[k];
             println!(
-                "{:<16} {:>6} {:<10} {:>5} {:>9.0} {:>9.1} {:>8.1} {:>9.1} {:>9.0} {:>7.2} {:>7.1} {:>6}",
+                "{:<16} {:>6} {:<18} {:>5} {:>9.0} {:>9.1} {:>8.1} {:>9.1} {:>9.0} {:>7.2} {:>7.1} {:>6}",
                 f.cell,
                 z.deg,
                 name,
@@ -95,23 +95,27 @@ fn print_cell(f: &CellFigures) {
             );
         }
     }
-    let d = |v: Option<f64>| v.map_or("none".into(), |d| format!("{d}"));
+    let d = |v: Option<f64>| v.map_or("none".into(), |d| format!("{d} deg"));
+    let each = |v: &dyn Fn(usize) -> String| {
+        let parts: Vec<String> = NAMES
+            .iter()
+            .enumerate()
+            .map(|(k, n)| format!("{n} {}", v(k)))
+            .collect();
+        parts.join(", ")
+    };
     println!(
-        "{:<16} smallest offset within 2 s in 99% of runs: oracle {}, network {}, glrt {}, sequential {} deg",
+        "{:<16} smallest offset within 2 s in 99% of runs: oracle {}, {}",
         f.cell,
         d(f.smallest_deg[0]),
-        d(f.smallest_deg[1]),
-        d(f.smallest_deg[2]),
-        d(f.smallest_deg[3])
+        each(&|k| d(f.smallest_deg[k + 1]))
     );
     if let Some(p) = &f.pairs {
         println!(
-            "{:<16} two joints at once ({} runs): both named within 1 s, no third: network {:.1}%, glrt {:.1}%, sequential {:.1}%",
+            "{:<16} two joints at once ({} runs): both named within 1 s, no third: {}",
             f.cell,
             p.runs,
-            100.0 * p.both_within_1s[0],
-            100.0 * p.both_within_1s[1],
-            100.0 * p.both_within_1s[2]
+            each(&|k| format!("{:.1}%", 100.0 * p.both_within_1s[k]))
         );
     }
     if let Some(r) = &f.ramps {
@@ -126,8 +130,9 @@ fn print_cell(f: &CellFigures) {
     }
     if let Some(fa) = f.false_per_8h {
         println!(
-            "{:<16} false events per 8 h: network {:.2}, glrt {:.2}, sequential {:.2}",
-            f.cell, fa[0], fa[1], fa[2]
+            "{:<16} false events per 8 h: {}",
+            f.cell,
+            each(&|k| format!("{:.2}", fa[k]))
         );
     }
 }
@@ -155,7 +160,7 @@ pub fn run(a: &LimitArgs) -> Result<ExitCode> {
         seed: a.seed,
     };
     println!(
-        "{:<16} {:>6} {:<10} {:>5} {:>9} {:>9} {:>8} {:>9} {:>9} {:>7} {:>7} {:>6}",
+        "{:<16} {:>6} {:<18} {:>5} {:>9} {:>9} {:>8} {:>9} {:>9} {:>7} {:>7} {:>6}",
         "cell",
         "deg",
         "detector",
@@ -213,11 +218,14 @@ pub fn run(a: &LimitArgs) -> Result<ExitCode> {
         #[derive(serde::Serialize)]
         struct Out<'a> {
             settings: &'a LimitSettings,
+            /// The detectors, in the order of every per-detector array.
+            detectors: [&'static str; NAMES.len()],
             figures: &'a [CellFigures],
             cells: &'a [jointwatch::offline::study::limit::CellLimit],
         }
         let out = Out {
             settings: &s,
+            detectors: NAMES,
             figures: &figures,
             cells: &results,
         };

@@ -70,8 +70,9 @@ pub struct DaemonConfig {
     /// Debounce and hysteresis.
     #[serde(default)]
     pub decision: DecisionConfig,
-    /// Which detector decides: `network` (the default), `glrt` or `sequential` (residual
-    /// models).
+    /// Which detector decides: `network-sequential` (the default: the network on the
+    /// sequential test's statistics; a pose model's network alone), `network` (on the
+    /// residual window, gated by the GLRT), `glrt` or `sequential` (residual models).
     #[serde(default)]
     pub detector: crate::detect::engine::Detector,
     /// Serve Prometheus metrics on this loopback `address:port` (off when absent).
@@ -203,7 +204,7 @@ impl Default for DaemonConfig {
             stale_after_ms: default_stale(),
             status_interval_ms: default_status(),
             decision: DecisionConfig::default(),
-            detector: crate::detect::engine::Detector::Network,
+            detector: crate::detect::engine::Detector::NetworkSequential,
             metrics_listen: None,
             verdict_every: 0,
             state_dir: None,
@@ -438,6 +439,17 @@ mod tests {
         c.validate("x").unwrap();
         assert_eq!(c.mode, WaitMode::Event);
         assert_eq!(c.robots[0].model, "builtin:residual");
+        use crate::detect::engine::Detector;
+        assert_eq!(c.detector, Detector::NetworkSequential);
+        for (text, d) in [
+            ("network-sequential", Detector::NetworkSequential),
+            ("network", Detector::Network),
+            ("sequential", Detector::Sequential),
+            ("glrt", Detector::Glrt),
+        ] {
+            let c: DaemonConfig = toml::from_str(&format!("detector = \"{text}\"\n")).unwrap();
+            assert_eq!(c.detector, d, "{text}");
+        }
         let e = toml::from_str::<DaemonConfig>("mode = \"event\"\nstale_ms = 3\n")
             .unwrap_err()
             .to_string();

@@ -331,9 +331,9 @@ fn the_factory_calibration_explains_its_own_arm() {
 
 /// `study limit` as a user runs it on the nominal cell: each step run's oracle (the CUSUM that
 /// knows the joint and the size) beside the detectors. The oracle crosses within 2 s for every
-/// offset of 0.05 deg and up; the sequential detector's median delay for 0.1 deg is within 2x
-/// of the oracle's on the same runs (the target), and its first raise never names the
-/// wrong joint from 0.02 deg up. The report, its figures and the JSON are written; an unknown
+/// offset of 0.05 deg and up; the decision-maker's (the network on the sequential statistics,
+/// first in the JSON) median delay for 0.1 deg is within 2x of the oracle's on the same runs
+/// (the target), and its first raise never names the wrong joint from 0.02 deg up. The report, its figures and the JSON are written; an unknown
 /// cell is a usage error naming the cells there are.
 #[test]
 fn the_limit_study_puts_each_detector_beside_the_oracle() {
@@ -374,18 +374,19 @@ fn the_limit_study_puts_each_detector_beside_the_oracle() {
     }
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(r["detectors"][0], "network-sequential");
     let steps = r["cells"][0]["steps"].as_array().unwrap();
     assert_eq!(steps.len(), 5 * 6 * 2);
     assert_eq!(r["cells"][0]["pairs"].as_array().unwrap().len(), 3);
     for s in steps {
         let deg = s["deg"].as_f64().unwrap().abs();
-        let sequential = &s["detectors"][2];
+        let decider = &s["detectors"][0];
         if deg >= 0.05 {
             assert!(s["oracle_s"].as_f64().is_some_and(|t| t <= 2.0), "{s}");
         }
         if deg >= 0.02 {
-            assert_eq!(sequential["wrong_first"], false, "{s}");
-            assert_eq!(sequential["early_raises"], 0, "{s}");
+            assert_eq!(decider["wrong_first"], false, "{s}");
+            assert_eq!(decider["early_raises"], 0, "{s}");
         }
     }
     let tenth = r["figures"][0]["sizes"]
@@ -394,7 +395,7 @@ fn the_limit_study_puts_each_detector_beside_the_oracle() {
         .iter()
         .find(|z| z["deg"] == 0.1)
         .unwrap();
-    let over = tenth["over_oracle"][2].as_f64().unwrap();
+    let over = tenth["over_oracle"][0].as_f64().unwrap();
     assert!((0.5..=2.0).contains(&over), "{tenth}");
 
     let bad = jw(&["study", "limit", "--cells", "nominal,wobbly"], "");

@@ -50,7 +50,6 @@ pub enum Detector {
     /// the GLRT's chi-square threshold: the network says which joint, the threshold (set for the
     /// false-alarm target) says whether; a classifier trained on finite data cannot promise a
     /// false-alarm rate of one per eight hours by itself.
-    #[default]
     Network,
     /// The network alone, ungated (for studies: what the network does without the threshold).
     NetworkUngated,
@@ -61,6 +60,15 @@ pub enum Detector {
     /// and its joint is isolated (a `Suspect` event until then), cleared and reassigned by
     /// sequential tests too, no debounce (residual models only; [`sequential`]).
     Sequential,
+    /// The network on the sequential test's statistics (the default): the test says whether
+    /// (its evidence past the threshold for the wanted false alarms per eight hours, a joint
+    /// isolated by the margin, a `Suspect` event until then), the network says which, from the
+    /// GLRT scores of the samples since the onset the test found; cleared and reassigned by
+    /// the sequential tests, no debounce. A pose model (the paper's network) has no residual
+    /// statistics: there the network decides alone, as [`Detector::Network`].
+    #[default]
+    #[serde(rename = "network-sequential")]
+    NetworkSequential,
 }
 
 impl Named for Detector {
@@ -69,6 +77,7 @@ impl Named for Detector {
         Detector::NetworkUngated,
         Detector::Glrt,
         Detector::Sequential,
+        Detector::NetworkSequential,
     ];
 
     fn name(self) -> &'static str {
@@ -77,6 +86,7 @@ impl Named for Detector {
             Detector::NetworkUngated => "network-ungated",
             Detector::Glrt => "glrt",
             Detector::Sequential => "sequential",
+            Detector::NetworkSequential => "network-sequential",
         }
     }
 }
@@ -148,7 +158,8 @@ pub struct RobotEngine {
     sequence: SequenceTracker,
     liveness: Liveness,
     decider: Decider,
-    /// The sequential detector's state (used by [`Detector::Sequential`] only).
+    /// The sequential test's state (used by [`Detector::Sequential`] and
+    /// [`Detector::NetworkSequential`]).
     sequential: sequential::SequentialDecision,
     /// The level past which a joint's estimated offset is a drift, deg.
     drift_warn_deg: f64,
@@ -184,7 +195,14 @@ impl RobotEngine {
         if let (Some(w), Some(_)) = (window.as_mut(), baseline) {
             w.track_nuisance(nuisance::WINDOWS);
         }
-        if matches!(detector, Detector::Glrt | Detector::Sequential) && window.is_none() {
+        // A pose model (the paper's network) has no residual statistics to be fed: by default
+        // its network decides alone.
+        let detector = match detector {
+            Detector::NetworkSequential if window.is_none() => Detector::Network,
+            d => d,
+        };
+        let sequential = matches!(detector, Detector::Sequential | Detector::NetworkSequential);
+        if (sequential || detector == Detector::Glrt) && window.is_none() {
             return Err(EngineSetupError::NoReference(model.name.clone()));
         }
         if baseline.is_some() && window.is_none() {
@@ -202,7 +220,7 @@ impl RobotEngine {
             sequence: SequenceTracker::new(),
             liveness: Liveness::new(),
             // The sequential test's statistic carries its own evidence: no debounce.
-            decider: Decider::new(if detector == Detector::Sequential {
+            decider: Decider::new(if sequential {
                 DecisionConfig {
                     raise_after: 1,
                     switch_after: 1,
@@ -433,6 +451,20 @@ impl RobotEngine {
             Detector::Sequential => {
                 self.sequential
                     .decide(&inf.sample, m.sensor_time_ns, self.decider.raised())
+            }
+            Detector::NetworkSequential => {
+                let (model, sample) = (&self.model, inf.sample);
+                let decided = &mut inf;
+                self.sequential.decide_naming(
+                    &sample,
+                    m.sensor_time_ns,
+                    self.decider.raised(),
+                    |run, _, h| {
+                        let (x, y) = model.on_sequential_run(run, h)?;
+                        (decided.input, decided.outputs) = (x, Some(y));
+                        crate::detect::score::decide(&y).joint()
+                    },
+                )
             }
         };
         let sample = inf.sample;
@@ -749,6 +781,59 @@ mod tests {
         };
         assert_eq!((js, jg), (2, 2), "{raised:?}");
         assert!(ks >= 300 && ks < kg, "sequential at {ks}, window at {kg}");
+    }
+
+    /// The network on the sequential statistics (the default) raises the offset's joint at the
+    /// sample the sequential test isolates it, and its event carries the network's own outputs
+    /// on the samples since the onset, naming that joint; a pose model under the default has
+    /// no residual statistics and its network decides alone.
+    #[test]
+    fn the_network_names_the_joint_on_the_sequential_statistics() {
+        let model = Arc::new(crate::detect::registry::load_model("builtin:residual").unwrap());
+        let make = |d| {
+            RobotEngine::with_baseline(1, model.clone(), DecisionConfig::default(), None, d)
+                .unwrap()
+        };
+        assert_eq!(Detector::default(), Detector::NetworkSequential);
+        let (mut net, mut seq) = (
+            make(Detector::NetworkSequential),
+            make(Detector::Sequential),
+        );
+        let mut raised: [Option<(usize, FaultEvent)>; 2] = [None, None];
+        for (k, mut s) in crate::rig::emulator::healthy_samples(600, 1)
+            .into_iter()
+            .enumerate()
+        {
+            if k >= 300 {
+                s.joints_deg[2] += 0.15;
+            }
+            for (n, e) in [&mut net, &mut seq].into_iter().enumerate() {
+                let _ = e.process(&s, s.sensor_time_ns, &mut |ev| {
+                    if ev.kind() == Some(EventKind::Raised) && raised[n].is_none() {
+                        raised[n] = Some((k, ev));
+                    }
+                });
+            }
+        }
+        let (Some((kn, en)), Some((ks, es))) = (raised[0], raised[1]) else {
+            panic!("both raise: {raised:?}");
+        };
+        assert_eq!((kn, en.joint), (ks, es.joint));
+        assert_eq!(en.joint, 3, "{en:?}");
+        assert!(kn >= 300, "raised at {kn}, before the onset");
+        // Healthy, then joints 1..6: the network's own output for joint 3 decided.
+        let best = (1..7).max_by(|&a, &b| en.scores[a].total_cmp(&en.scores[b]));
+        assert_eq!(best, Some(3), "{:?}", en.scores);
+        assert!(en.scores[3] >= 0.5, "{:?}", en.scores);
+        let paper = Arc::new(crate::detect::registry::load_model("builtin:paper").unwrap());
+        let e = RobotEngine::with_baseline(
+            1,
+            paper,
+            DecisionConfig::default(),
+            None,
+            Detector::default(),
+        );
+        assert!(e.is_ok(), "a pose model under the default detector");
     }
 
     /// One sample through an engine: its event, if any (these streams release one each), and

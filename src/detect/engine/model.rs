@@ -198,6 +198,27 @@ impl InferenceModel {
         }
     }
 
+    /// The network on the sequential test's statistics (residual models): the features of
+    /// [`residual_features_of_z`] from the GLRT scores `z_j = s_j / sqrt(i_j)` of the samples
+    /// since the onset the test found (`run`, their projections summed), in units of the
+    /// sequential threshold (`h` nats: `z^2 / 2 > h` is evidence past it), scaled as the
+    /// network was trained. Its scaled input and its six outputs; `None` for pose models.
+    #[inline]
+    pub fn on_sequential_run(
+        &self,
+        run: &crate::detect::residual::Projection,
+        h: f64,
+    ) -> Option<([f64; 7], [f64; 6])> {
+        let Network::Residual(net) = &self.net else {
+            return None;
+        };
+        let mut x = residual_features_of_z(&run.z(), 2.0 * h);
+        for i in 0..7 {
+            x[i] = x[i] * self.gain[i] + self.offset[i];
+        }
+        Some((x, net.forward(&x)))
+    }
+
     /// The network's outputs for an inference, run now unless they already were.
     #[inline]
     pub fn outputs(&self, inf: &mut Inference) -> [f64; 6] {

@@ -66,12 +66,31 @@ impl SequentialDecision {
     /// With one raised (`raised`): healthy once the evidence that its offset has gone passes
     /// the threshold, another joint when the samples since the raise make the case for it,
     /// else the raised joint.
-    #[inline]
+    // Always inlined, as is the test's update: the engine's AVX2 copy of its step then runs
+    // them in wide registers (out of line they ran in the baseline copy, 1.9x the window's
+    // step instead of 1.4x).
+    #[inline(always)]
     pub fn decide(
         &mut self,
         p: &Projection,
         sensor_time_ns: u64,
         raised: Option<JointId>,
+    ) -> Class {
+        self.decide_naming(p, sensor_time_ns, raised, |_, isolated, _| Some(isolated))
+    }
+
+    /// [`Self::decide`], with the joint to raise named by `name` once the evidence has passed
+    /// the threshold and isolated a joint: it is given the sum of the projections since the
+    /// onset, the isolated joint and the threshold, nats, and names the joint to raise (the
+    /// network the design names as the decision-maker: [`super::Detector::NetworkSequential`]) or none
+    /// (a suspicion, as when nothing is isolated).
+    #[inline(always)]
+    pub fn decide_naming<N: FnOnce(&Projection, JointId, f64) -> Option<JointId>>(
+        &mut self,
+        p: &Projection,
+        sensor_time_ns: u64,
+        raised: Option<JointId>,
+        name: N,
     ) -> Class {
         self.rate.observe(sensor_time_ns);
         self.history.push(p);
@@ -94,9 +113,14 @@ impl SequentialDecision {
             }
             return Class::Healthy;
         }
-        match self.isolate(joint, self.test.onset(joint).1 as usize) {
-            Some((joint, deg)) => self.raise(joint, deg),
-            None => {
+        let run = self.history.last(self.test.onset(joint).1 as usize);
+        match isolate(&run, joint).and_then(|j| name(&run, j, h)) {
+            // A joint the samples carry no information on has no offset to fit.
+            Some(named) if run.i[named.index()] > 0.0 => {
+                let k = named.index();
+                self.raise(named, run.s[k] / run.i[k])
+            }
+            _ => {
                 if !self.suspected {
                     self.suspected = true;
                     self.pending = Some(Suspicion {
@@ -107,26 +131,6 @@ impl SequentialDecision {
                 Class::Healthy
             }
         }
-    }
-
-    /// Isolation before raising: over the `run` samples since the candidate's statistic left
-    /// zero, each joint's offset with its size fitted (not the grid's: a joint whose offset is
-    /// smaller than the grid's smallest size would otherwise lose to a neighbour whose larger
-    /// size fits), the joint that explains them best must beat the runner-up by the margin:
-    /// it, not the candidate, is named (a joint-2 offset can pass the threshold first on
-    /// joint 3's statistic, whose larger size moves the tool much the same way). The joint and
-    /// its fitted offset, deg.
-    fn isolate(&self, candidate: usize, run: usize) -> Option<(JointId, f64)> {
-        let sum = self.history.last(run);
-        let fit: [f64; 6] = std::array::from_fn(|k| fitted_nats(&sum, k));
-        let best = (0..6).fold(candidate, |b, k| if fit[k] > fit[b] { k } else { b });
-        let rival = (0..6)
-            .filter(|&k| k != best)
-            .map(|k| fit[k])
-            .fold(0.0, f64::max);
-        let isolated = fit[best] - rival > isolation_margin_nats(WRONG_ISOLATION);
-        let joint = JointId::from_index(best)?;
-        (isolated && sum.i[best] > 0.0).then(|| (joint, sum.s[best] / sum.i[best]))
     }
 
     fn raise(&mut self, joint: JointId, deg: f64) -> Class {
@@ -183,6 +187,25 @@ impl SequentialDecision {
         self.gone_nats = 0.0;
         (self.suspected, self.pending) = (false, None);
     }
+}
+
+/// Isolation before raising: over the samples since the candidate's statistic left zero
+/// (their projections summed in `run`), each joint's offset with its size fitted (not the
+/// grid's: a joint whose offset is smaller than the grid's smallest size would otherwise lose
+/// to a neighbour whose larger size fits), the joint that explains them best must beat the
+/// runner-up by the margin: it, not the candidate, is isolated (a joint-2 offset can pass the
+/// threshold first on joint 3's statistic, whose larger size moves the tool much the same
+/// way).
+fn isolate(run: &Projection, candidate: usize) -> Option<JointId> {
+    let fit: [f64; 6] = std::array::from_fn(|k| fitted_nats(run, k));
+    let best = (0..6).fold(candidate, |b, k| if fit[k] > fit[b] { k } else { b });
+    let rival = (0..6)
+        .filter(|&k| k != best)
+        .map(|k| fit[k])
+        .fold(0.0, f64::max);
+    let isolated = fit[best] - rival > isolation_margin_nats(WRONG_ISOLATION);
+    let joint = JointId::from_index(best)?;
+    (isolated && run.i[best] > 0.0).then_some(joint)
 }
 
 #[cfg(test)]

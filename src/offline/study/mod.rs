@@ -250,6 +250,10 @@ pub struct HealthyResult {
     /// isolated a joint, or did so later.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sequential_suspects: Option<u64>,
+    /// Raises by the network on the sequential test's statistics, the daemon's default
+    /// (where measured).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub network_sequential_false: Option<u64>,
 }
 
 /// Runs healthy emulation for `hours`.
@@ -264,8 +268,14 @@ pub fn healthy(setup: &Setup, hours: f64, seed: u64) -> HealthyResult {
         );
         let [net, glrt] = engines(setup);
         let ungated = engine(setup, Detector::NetworkUngated);
-        let mut eng = [net, glrt, ungated, engine(setup, Detector::Sequential)];
-        let mut counts = [0u64; 6];
+        let mut eng = [
+            net,
+            glrt,
+            ungated,
+            engine(setup, Detector::Sequential),
+            engine(setup, Detector::NetworkSequential),
+        ];
+        let mut counts = [0u64; 7];
         let mut seq = 0;
         loop {
             let f = emu.next_frame();
@@ -281,11 +291,12 @@ pub fn healthy(setup: &Setup, hours: f64, seed: u64) -> HealthyResult {
                 let _ = e.process(&s, t_ns, &mut |ev| match ev.kind() {
                     // A drift warning on a healthy arm is a false event as much as a raise.
                     Some(EventKind::Raised | EventKind::Reassigned | EventKind::Drift) => *c += 1,
-                    Some(EventKind::Suspect) => suspects += 1,
+                    // The sequential test's own suspicions.
+                    Some(EventKind::Suspect) if k == 3 => suspects += 1,
                     _ => {}
                 });
             }
-            counts[5] += suspects;
+            counts[6] += suspects;
         }
         counts
     });
@@ -297,7 +308,8 @@ pub fn healthy(setup: &Setup, hours: f64, seed: u64) -> HealthyResult {
         glrt_false: sum(2),
         ungated_false: Some(sum(3)),
         sequential_false: Some(sum(4)),
-        sequential_suspects: Some(sum(5)),
+        sequential_suspects: Some(sum(6)),
+        network_sequential_false: Some(sum(5)),
     }
 }
 

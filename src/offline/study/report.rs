@@ -85,6 +85,16 @@ pub struct StudyResult {
     pub seconds: f64,
 }
 
+/// What a study's "network" is: in `study shift` the daemon's default, the network on the
+/// sequential test's statistics; elsewhere the network on the residual window.
+fn network_as_run(kind: &str) -> &'static str {
+    if kind == "shift" {
+        "on the sequential test's statistics, as the daemon runs it by default"
+    } else {
+        "on the residual window, `--detector network`: its fault decisions gated by the GLRT threshold"
+    }
+}
+
 fn pct(v: f64) -> String {
     format!("{:.2}%", 100.0 * v)
 }
@@ -241,10 +251,11 @@ pub fn write(dir: &Path, r: &StudyResult, command: &str) -> anyhow::Result<()> {
         let h = row.healthy.expect("filtered");
         let _ = writeln!(
             s,
-            "\nHealthy running at {}: {:.1} h, {} samples. The network (as the daemon runs it: its fault decisions gated by the GLRT threshold) raised {} false events, the GLRT {}{}.",
+            "\nHealthy running at {}: {:.1} h, {} samples. The network ({}) raised {} false events, the GLRT {}{}.",
             row.label,
             h.hours,
             h.samples,
+            network_as_run(&r.kind),
             h.network_false,
             h.glrt_false,
             h.ungated_false.map_or(String::new(), |u| format!(

@@ -33,7 +33,15 @@ pub const PAIR_DEG: f64 = 0.25;
 pub const PAIR_AFTER_S: f64 = 3.0;
 
 /// The detectors a run is seen by, in this order.
-pub const DETECTORS: [Detector; 3] = [Detector::Network, Detector::Glrt, Detector::Sequential];
+pub const DETECTORS: [Detector; DETECTOR_COUNT] = [
+    Detector::NetworkSequential,
+    Detector::Network,
+    Detector::Glrt,
+    Detector::Sequential,
+];
+
+/// How many detectors the study runs.
+pub const DETECTOR_COUNT: usize = 4;
 
 /// The oracle's threshold, nats: one false alarm per eight hours at `rate_hz` among six
 /// statistics (one per joint, each knowing its size), by Lorden's bound.
@@ -79,7 +87,7 @@ pub struct StepRun {
     /// Seconds from the onset to the oracle's crossing (none within the run).
     pub oracle_s: Option<f64>,
     /// Each detector of [`DETECTORS`].
-    pub detectors: [DetectorRun; 3],
+    pub detectors: [DetectorRun; DETECTOR_COUNT],
 }
 
 /// What one detector did in a two-joint run. A joint counts as named while it is the raised
@@ -145,7 +153,7 @@ pub struct PairRun {
     /// Onset, s.
     pub onset_s: f64,
     /// Each detector of [`DETECTORS`].
-    pub detectors: [PairDetectorRun; 3],
+    pub detectors: [PairDetectorRun; DETECTOR_COUNT],
 }
 
 /// How a cell's runs are made.
@@ -205,7 +213,7 @@ pub fn step_run(setup: &Setup, seed: u64, joint: u8, deg: f64, onset_s: f64) -> 
         deg,
         onset_s,
         oracle_s: None,
-        detectors: [DetectorRun::default(); 3],
+        detectors: [DetectorRun::default(); DETECTOR_COUNT],
     };
     let threshold = oracle_threshold_nats(setup.rate_hz);
     let mut oracle = Oracle::new(joint as usize - 1, deg);
@@ -264,7 +272,7 @@ pub fn pair_run(setup: &Setup, seed: u64, joints: [u8; 2], deg: [f64; 2], onset_
         joints,
         deg,
         onset_s,
-        detectors: [PairDetectorRun::default(); 3],
+        detectors: [PairDetectorRun::default(); DETECTOR_COUNT],
     };
     let mut seq = 0u64;
     loop {
@@ -344,7 +352,7 @@ pub fn run_cell(
             "{} ramps",
             s.ramp_runs * 6 * super::drift::RAMPS.len()
         ));
-        drift_runs_on(&setup, s.ramp_runs, s.seed, Detector::Sequential)
+        drift_runs_on(&setup, s.ramp_runs, s.seed, Detector::NetworkSequential)
     } else {
         Vec::new()
     };

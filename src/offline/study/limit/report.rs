@@ -7,13 +7,15 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::{AFTER_S, CellLimit, DETECTORS, LimitSettings, PAIR_DEG, SIZES_DEG, StepRun};
+use super::{
+    AFTER_S, CellLimit, DETECTOR_COUNT as D, DETECTORS, LimitSettings, PAIR_DEG, SIZES_DEG, StepRun,
+};
 use crate::offline::plot;
 use crate::offline::study::report::per_8h;
 use crate::offline::study::{DetectorRun, FaultRun, Stats, quantile, stats_by};
 
 /// The detectors' names in the report, in [`DETECTORS`] order.
-pub const NAMES: [&str; 3] = ["network", "GLRT", "sequential"];
+pub const NAMES: [&str; D] = ["network-sequential", "network", "GLRT", "sequential"];
 
 /// The share of runs a size must be raised in within [`DEADLINE_S`] to count as raised.
 pub const SHARE: f64 = 0.99;
@@ -35,14 +37,14 @@ pub struct SizeFigures {
     /// Share of runs the oracle crossed within [`AFTER_S`].
     pub oracle_within_10s: f64,
     /// Each detector's figures, right joint within [`DEADLINE_S`].
-    pub within_2s: [Stats; 3],
+    pub within_2s: [Stats; D],
     /// Share of runs each detector raised the right joint within [`AFTER_S`].
-    pub within_10s: [f64; 3],
+    pub within_10s: [f64; D],
     /// Raises before the onset (false alarms), per detector.
-    pub early_raises: [u32; 3],
+    pub early_raises: [u32; D],
     /// Each detector's median latency over the oracle's on the same runs (runs in which both
     /// crossed).
-    pub over_oracle: [f64; 3],
+    pub over_oracle: [f64; D],
 }
 
 /// Two joints at once on one cell, per detector.
@@ -51,11 +53,11 @@ pub struct PairFigures {
     /// Runs.
     pub runs: usize,
     /// Share of runs with both joints named within 1 s and no third joint.
-    pub both_within_1s: [f64; 3],
+    pub both_within_1s: [f64; D],
     /// Share of runs in which a third joint was named.
-    pub third_joint: [f64; 3],
+    pub third_joint: [f64; D],
     /// Share of runs with at least one of the two named within 1 s.
-    pub one_within_1s: [f64; 3],
+    pub one_within_1s: [f64; D],
 }
 
 /// The ramps on one cell.
@@ -80,15 +82,15 @@ pub struct CellFigures {
     pub sizes: Vec<SizeFigures>,
     /// The smallest size of [`SIZES_DEG`] raised on the right joint within [`DEADLINE_S`] in
     /// [`SHARE`] of runs, it and every larger one: the oracle's, then each detector's.
-    pub smallest_deg: [Option<f64>; 4],
+    pub smallest_deg: [Option<f64>; D + 1],
     /// Share of step runs whose first raise named the right joint, per detector.
-    pub right_first: [f64; 3],
+    pub right_first: [f64; D],
     /// Two joints at once.
     pub pairs: Option<PairFigures>,
     /// The 0.05 deg / 10 min ramps.
     pub ramps: Option<RampFigures>,
     /// False events per 8 h of healthy running, per detector, where measured.
-    pub false_per_8h: Option<[f64; 3]>,
+    pub false_per_8h: Option<[f64; D]>,
 }
 
 fn share(n: usize, of: usize) -> f64 {
@@ -169,12 +171,10 @@ pub fn figures(c: &CellLimit) -> CellFigures {
             size_figures(&runs, deg)
         })
         .collect();
-    let smallest_deg = [
-        smallest(&sizes, |s| s.oracle_within_2s),
-        smallest(&sizes, |s| s.within_2s[0].right),
-        smallest(&sizes, |s| s.within_2s[1].right),
-        smallest(&sizes, |s| s.within_2s[2].right),
-    ];
+    let smallest_deg = std::array::from_fn(|k| match k {
+        0 => smallest(&sizes, |s| s.oracle_within_2s),
+        k => smallest(&sizes, |s| s.within_2s[k - 1].right),
+    });
     let right_first = std::array::from_fn(|k| {
         let raised = c
             .steps
@@ -229,6 +229,7 @@ pub fn figures(c: &CellLimit) -> CellFigures {
     });
     let false_per_8h = c.healthy.map(|h| {
         [
+            per_8h(h.network_sequential_false.unwrap_or(0), h.hours),
             per_8h(h.network_false, h.hours),
             per_8h(h.glrt_false, h.hours),
             per_8h(h.sequential_false.unwrap_or(0), h.hours),
@@ -273,16 +274,18 @@ fn ratio(v: f64) -> String {
     }
 }
 
-/// The per-cell target table: the sequential detector against the issue's targets, with the
-/// network and the GLRT beside it.
+/// The per-cell target table: the decision-maker (the network on the sequential statistics)
+/// against the issue's targets, with the window network, the GLRT and the sequential test
+/// alone beside it.
 fn targets(cells: &[CellFigures]) -> String {
     let mut s = String::from(
-        "## Targets, per cell\n\nEach cell: the sequential detector's figure, then the network's and the GLRT's in brackets.\n\n\
+        "## Targets, per cell\n\nEach cell: the decision-maker's figure (network-sequential: the network on the sequential test's statistics, the daemon's default), then in brackets the network on the residual window's, the GLRT's and the sequential test's alone.\n\n\
          | cell | 0.1 deg median / oracle (<= 2x) | right joint first (100%) | 0.02 deg within 2 s (>= 99%) | 0.01 deg within 10 s (>= 99%) | two joints within 1 s (>= 99%) | 0.05 deg / 10 min as drift before 0.03 deg (100%) | false events per 8 h (<= 1) |\n\
          |---|---|---|---|---|---|---|---|\n",
     );
-    let three =
-        |v: [f64; 3], f: &dyn Fn(f64) -> String| format!("{} ({}, {})", f(v[2]), f(v[0]), f(v[1]));
+    let three = |v: [f64; D], f: &dyn Fn(f64) -> String| {
+        format!("{} ({}, {}, {})", f(v[0]), f(v[1]), f(v[2]), f(v[3]))
+    };
     for c in cells {
         let by = |d: f64| c.sizes.iter().find(|s| (s.deg - d).abs() < 1e-12);
         let tenth = by(0.1).map_or("-".into(), |s| three(s.over_oracle, &ratio));
@@ -347,19 +350,20 @@ fn by_size(cells: &[CellFigures]) -> String {
 fn smallest_section(cells: &[CellFigures]) -> String {
     let mut s = format!(
         "## The smallest offset raised on the right joint within {DEADLINE_S} s in {}% of runs\n\n\
-         (it and every larger size of {SIZES_DEG:?} deg)\n\n| cell | oracle | network | GLRT | sequential |\n|---|---|---|---|---|\n",
+         (it and every larger size of {SIZES_DEG:?} deg)\n\n| cell | oracle | network-sequential | network | GLRT | sequential |\n|---|---|---|---|---|---|\n",
         100.0 * SHARE
     );
     for c in cells {
         let d = c.smallest_deg;
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} |",
             c.cell,
             deg(d[0]),
             deg(d[1]),
             deg(d[2]),
-            deg(d[3])
+            deg(d[3]),
+            deg(d[4])
         );
     }
     s
@@ -439,8 +443,8 @@ pub fn write(
         )?;
     }
     let groups: Vec<String> = cells.iter().map(|c| c.cell.to_string()).collect();
-    let series: Vec<(String, Vec<f64>)> = ["oracle", NAMES[0], NAMES[1], NAMES[2]]
-        .iter()
+    let series: Vec<(String, Vec<f64>)> = std::iter::once(&"oracle")
+        .chain(&NAMES)
         .enumerate()
         .map(|(k, n)| {
             let smallest = cells.iter().map(|c| c.smallest_deg[k].unwrap_or(f64::NAN));

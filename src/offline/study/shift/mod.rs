@@ -3,7 +3,8 @@
 //! hours; it is commissioned cold on its first minutes first. The arm bends under its load,
 //! carries the payload and warms; fault episodes (an offset on one joint that appears and is
 //! later removed, as by a repair) come at seeded random times through the shift. The network
-//! and the GLRT see the same samples through the daemon's engine. What is measured: whether the
+//! (on the sequential test's statistics, as the daemon runs it by default) and the GLRT see
+//! the same samples through the daemon's engine. What is measured: whether the
 //! first event of each episode names the right joint within 1 s, the latency against the rigid
 //! cell's (same program, same episodes, same noise), and every event raised outside an episode.
 
@@ -12,9 +13,9 @@ use rand::seq::SliceRandom;
 use rand::{RngExt, SeedableRng};
 use serde::Serialize;
 
-use super::{DetectorRun, FaultRun, STUDY_SEED_BASE, Setup, Stats, engines, sample, stats};
+use super::{DetectorRun, FaultRun, STUDY_SEED_BASE, Setup, Stats, engine, sample, stats};
 use crate::detect::baseline::{Baseline, BaselineError};
-use crate::detect::engine::RobotEngine;
+use crate::detect::engine::{Detector, RobotEngine};
 use crate::kin::gravity::compliance_deg_per_knm;
 use crate::kin::{RobotModel, ToUr};
 use crate::rig::emulator::{
@@ -414,7 +415,9 @@ fn drive(
 ) -> u64 {
     let noise_seed = STUDY_SEED_BASE + 92_000_000 + s.seed;
     let mut emu = emulator(setup, s.seed, noise_seed, faults.to_vec());
-    let mut eng = engines(setup);
+    // The network as the daemon runs it by default (on the sequential test's statistics),
+    // and the reference.
+    let mut eng = [Detector::NetworkSequential, Detector::Glrt].map(|d| engine(setup, d));
     let (mut seq, mut next_minute_s) = (0u64, 0.0);
     loop {
         let f = emu.next_frame();

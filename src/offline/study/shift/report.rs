@@ -36,6 +36,7 @@ pub fn build(cells: &[ShiftResult], s: &ShiftSettings, model: &str) -> StudyResu
                 ungated_false: None,
                 sequential_false: None,
                 sequential_suspects: None,
+                network_sequential_false: None,
             }),
             runs: c.episodes.clone(),
         })
@@ -59,7 +60,7 @@ pub fn build(cells: &[ShiftResult], s: &ShiftSettings, model: &str) -> StudyResu
 
 fn description(s: &ShiftSettings, model: &str) -> String {
     format!(
-        "Each cell runs one production program (a cycle of {} random point-to-point moves, peak {} deg/s, a seed no training set or test uses; the same program, episodes and noise in every cell) from a cold start, continuously, for {} h at 250 Hz. It was commissioned first on the program's first {} s, cold, from its own recording (the arm's DH deltas, registration, stream delay, each joint's compliance from the torques its controller reports, and the noise). {} fault episodes come one in each {:.0}-minute slot at a random time: an offset of {:?} deg (sizes and joints in turn, signs alternating, order shuffled) that stays {} s and is then removed, as by a repair. Both detectors (the network, {model}, not retrained; the GLRT reference) see the same samples through the daemon's engine, which tracks the links' growth while healthy. An episode counts as right when the first event raised after its onset names its joint within 1 s; every event raised outside an episode is a false event (those in the {} s after a repair counted apart too).",
+        "Each cell runs one production program (a cycle of {} random point-to-point moves, peak {} deg/s, a seed no training set or test uses; the same program, episodes and noise in every cell) from a cold start, continuously, for {} h at 250 Hz. It was commissioned first on the program's first {} s, cold, from its own recording (the arm's DH deltas, registration, stream delay, each joint's compliance from the torques its controller reports, and the noise). {} fault episodes come one in each {:.0}-minute slot at a random time: an offset of {:?} deg (sizes and joints in turn, signs alternating, order shuffled) that stays {} s and is then removed, as by a repair. Both detectors (the network, {model}, not retrained, on the sequential test's statistics as the daemon runs it by default; the GLRT reference) see the same samples through the daemon's engine, which tracks the links' growth while healthy. An episode counts as right when the first event raised after its onset names its joint within 1 s; every event raised outside an episode is a false event (those in the {} s after a repair counted apart too).",
         super::CYCLE_MOVES,
         super::CYCLE_SPEED_DEG_S,
         s.hours,
@@ -104,19 +105,28 @@ fn cell_targets(c: &ShiftResult, rigid_median: Option<(f64, f64)>) -> Vec<Target
         met: n.right >= 0.99,
     }));
     if let Some((rn, rg)) = rigid_median.filter(|_| name != "rigid" && episodes) {
+        // A pose that reaches the daemon late shows the onset late to every detector: the
+        // ratio is taken from when the onset could first be seen.
+        let lag_s = 1e-3 * c.cell.cell.stream_delay_ms;
+        let lag = if lag_s > 0.0 {
+            format!(" less the pose stream's {:.0} ms lag", 1e3 * lag_s)
+        } else {
+            String::new()
+        };
+        let ratio = |m: f64, r: f64| (m - lag_s) / r;
         t.push(TargetCheck {
-            target: format!("{name}: median latency within 1.2x of the rigid cell's"),
+            target: format!("{name}: median latency{lag} within 1.2x of the rigid cell's"),
             network: format!(
                 "{:.0} ms, {:.2}x",
                 1e3 * n.median_latency_s,
-                n.median_latency_s / rn
+                ratio(n.median_latency_s, rn)
             ),
             glrt: format!(
                 "{:.0} ms, {:.2}x",
                 1e3 * g.median_latency_s,
-                g.median_latency_s / rg
+                ratio(g.median_latency_s, rg)
             ),
-            met: n.median_latency_s <= 1.2 * rn,
+            met: ratio(n.median_latency_s, rn) <= 1.2,
         });
     }
     if let Some(h) = &c.held {

@@ -22,6 +22,8 @@ pub struct SequentialDecision {
     /// The false alarms per eight hours the threshold is set for.
     false_alarms_per_8h: f64,
     test: SequentialTest,
+    /// Samples the test has taken since it was last reset (the newest of the history).
+    taken: usize,
     rate: StreamRate,
     history: History,
     /// While raised: the projections since the raise, the offset fitted at the raise (deg)
@@ -50,6 +52,7 @@ impl SequentialDecision {
         SequentialDecision {
             false_alarms_per_8h,
             test: SequentialTest::default(),
+            taken: 0,
             rate: StreamRate::default(),
             history: History::default(),
             since_raise: Projection::default(),
@@ -105,6 +108,7 @@ impl SequentialDecision {
             return Class::Healthy;
         }
         let evidence = self.test.update(p, f64::INFINITY);
+        self.taken += 1;
         let (joint, nats) = evidence.best();
         if nats <= h {
             if nats < 0.5 * h {
@@ -113,7 +117,10 @@ impl SequentialDecision {
             }
             return Class::Healthy;
         }
-        let run = self.history.last(self.test.onset(joint).1 as usize);
+        let onset = self
+            .history
+            .best_run(joint, self.test.largest(joint), self.taken);
+        let run = self.history.last(onset);
         match isolate(&run, joint).and_then(|j| name(&run, j, h)) {
             // A joint the samples carry no information on has no offset to fit.
             Some(named) if run.i[named.index()] > 0.0 => {
@@ -135,6 +142,7 @@ impl SequentialDecision {
 
     fn raise(&mut self, joint: JointId, deg: f64) -> Class {
         self.test.reset();
+        self.taken = 0;
         self.suspected = false;
         (self.since_raise, self.raised_deg, self.gone_nats) = (Projection::default(), deg, 0.0);
         Class::Joint(joint)
@@ -182,6 +190,7 @@ impl SequentialDecision {
     /// Forgets the evidence (not the rate).
     pub fn reset(&mut self) {
         self.test.reset();
+        self.taken = 0;
         self.history.clear();
         self.since_raise = Projection::default();
         self.gone_nats = 0.0;

@@ -142,6 +142,24 @@ impl History {
         self.totals[0] = Projection::default();
         (self.head, self.len) = (0, 1);
     }
+
+    /// The run of the last samples (at most `within`, at most those held) over which the
+    /// log-likelihood ratio of an offset `deg` on joint `j` against none sums to the most:
+    /// the samples since a CUSUM of that offset, started `within` samples ago, was last zero
+    /// (its statistic is that sum; of equal sums, the shortest run, as the CUSUM's last zero).
+    pub fn best_run(&self, j: usize, deg: f64, within: usize) -> usize {
+        let k = self.totals.len();
+        let newest = &self.totals[self.head];
+        let (mut best, mut best_nats) = (0, 0.0);
+        for n in 1..=within.min(self.len - 1) {
+            let old = &self.totals[(self.head + k - n) % k];
+            let nats = deg * (newest.s[j] - old.s[j]) - 0.5 * deg * deg * (newest.i[j] - old.i[j]);
+            if nats > best_nats {
+                (best, best_nats) = (n, nats);
+            }
+        }
+        best
+    }
 }
 
 /// The log-likelihood, nats, of an offset on joint `j` of the size that fits `p` best (the
@@ -176,18 +194,18 @@ impl Evidence {
     }
 }
 
-/// The CUSUMs of six joints over the size grid, with each one's run length.
+/// The CUSUMs of six joints over the size grid. Their run lengths (the onsets) are not
+/// kept per sample: the one that matters, past the threshold, is found in the history
+/// ([`History::best_run`]).
 #[derive(Debug, Clone, Copy)]
 pub struct SequentialTest {
     g: [[f64; PER_JOINT]; 6],
-    run: [[u32; PER_JOINT]; 6],
 }
 
 impl Default for SequentialTest {
     fn default() -> Self {
         SequentialTest {
             g: [[0.0; PER_JOINT]; 6],
-            run: [[0; PER_JOINT]; 6],
         }
     }
 }
@@ -227,16 +245,13 @@ impl SequentialTest {
         let mut e = Evidence::default();
         for j in 0..6 {
             let (s, i) = (p.s[j], p.i[j]);
-            // Two plain passes the compiler vectorises, then the largest.
-            let (g, run) = (&mut self.g[j], &mut self.run[j]);
+            // A plain pass the compiler vectorises, then the largest.
+            let g = &mut self.g[j];
             for k in 0..PER_JOINT {
                 g[k] = (g[k] + SIGNED[k] * s - HALF_SQUARED[k] * i).clamp(0.0, cap);
             }
-            for k in 0..PER_JOINT {
-                run[k] = (run[k] + 1).min(MAX_RUN) * u32::from(g[k] > 0.0);
-            }
             // The largest, four lanes at a time (which one it is only matters past the
-            // threshold: [`Self::onset`]).
+            // threshold: [`Self::largest`]).
             let mut lanes = [0.0f64; 4];
             for chunk in g.chunks_exact(4) {
                 for (l, v) in lanes.iter_mut().zip(chunk) {
@@ -248,12 +263,11 @@ impl SequentialTest {
         e
     }
 
-    /// Joint `j`'s (0-based) largest statistic: its signed size, deg, and the samples since it
-    /// was last zero (its onset, capped at [`MAX_RUN`]).
-    pub fn onset(&self, j: usize) -> (f64, u32) {
+    /// The signed size, deg, of joint `j`'s (0-based) largest statistic.
+    pub fn largest(&self, j: usize) -> f64 {
         let g = &self.g[j];
         let k = (0..PER_JOINT).fold(0, |b, k| if g[k] > g[b] { k } else { b });
-        (SIGNED[k], self.run[j][k])
+        SIGNED[k]
     }
 
     /// Forgets all evidence (a new producer, a restarted source, a fault cleared).
@@ -294,6 +308,36 @@ mod tests {
             }
         }
         limit
+    }
+
+    /// The onset found in the history is the CUSUM's own: the samples since its statistic was
+    /// last zero, for runs shorter than the history and for a test started part-way into it.
+    #[test]
+    fn the_onset_in_the_history_is_where_the_cusum_was_last_zero() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(31);
+        let info = [200.0, 150.0, 120.0, 40.0, 30.0, 20.0];
+        for (delta, start) in [(0.0, 0usize), (0.03, 0), (-0.05, 300), (0.1, 2000)] {
+            let mut d = [0.0; 6];
+            d[2] = delta;
+            let mut history = History::default();
+            let deg = 0.0488;
+            let (mut g, mut run, mut checked) = (0.0f64, 0usize, 0);
+            for n in 0..3000 {
+                let p = sample(&mut rng, &info, &d);
+                history.push(&p);
+                if n < start {
+                    continue;
+                }
+                g = (g + deg * p.s[2] - 0.5 * deg * deg * p.i[2]).max(0.0);
+                run = if g > 0.0 { run + 1 } else { 0 };
+                if run < MAX_RUN as usize {
+                    let got = history.best_run(2, deg, n + 1 - start);
+                    assert_eq!(got, run, "{delta} deg from {start}, sample {n}");
+                    checked += 1;
+                }
+            }
+            assert!(checked > 500, "{checked}");
+        }
     }
 
     /// On healthy white noise, false alarms come no more often than the threshold promises:

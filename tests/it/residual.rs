@@ -345,8 +345,9 @@ fn the_limit_study_puts_each_detector_beside_the_oracle() {
         "limit",
         "--cells",
         "nominal",
+        // 24 runs a size: a median of 12 is too coarse for the ratio to the oracle's.
         "--runs",
-        "2",
+        "4",
         "--pair-runs",
         "3",
         "--ramp-runs",
@@ -376,7 +377,7 @@ fn the_limit_study_puts_each_detector_beside_the_oracle() {
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(r["detectors"][0], "network-sequential");
     let steps = r["cells"][0]["steps"].as_array().unwrap();
-    assert_eq!(steps.len(), 5 * 6 * 2);
+    assert_eq!(steps.len(), 5 * 6 * 4);
     assert_eq!(r["cells"][0]["pairs"].as_array().unwrap().len(), 3);
     for s in steps {
         let deg = s["deg"].as_f64().unwrap().abs();

@@ -10,10 +10,12 @@
 //! terms of the eleven parameters from its residual against the chain as now tracked; the
 //! terms are averaged over exponential windows by their information, and the chain is moved
 //! to the estimate every 64 samples. The growth, which a warm-up drives in tens of minutes,
-//! has a window of a minute; the creep, which takes hours, one of five minutes, and it waits
-//! a fifth of that before it first moves the chain, so that its ten parameters chase neither
-//! what a warm-up's change leaves in a minute's residual nor the commissioned residual of the
-//! few poses of the first seconds (`docs/commissioning.md` has what each cost). Each of the
+//! has a window of a minute; the creep, which takes hours, one of five minutes. Each waits a
+//! fifth of its window before it first moves the chain, so that neither chases the
+//! commissioned residual of the few poses of the first seconds (the growth's did: a joint-3
+//! offset of 0.01 deg raised in a healthy stream's first two seconds), and the creep's ten
+//! parameters do not chase what a warm-up's change leaves in a minute's residual
+//! (`docs/commissioning.md` has what each cost). Each of the
 //! two is solved with the other held at its current value; the residual is always against
 //! both, so the pair settles on the joint solution. A small prior holds the estimate where it
 //! is along directions the recent motion does not excite (a tool that keeps its orientation
@@ -261,6 +263,10 @@ pub struct NuisanceTracker {
     /// its window: the creep's ten parameters are not fitted to the few poses of the first
     /// seconds, whose commissioned residual they would take for creep).
     creep_settle: u32,
+    /// The same for the growth: a fifth of its window (it too would take the commissioned
+    /// residual of the first seconds' few poses for a growth; a warm-up moves it by
+    /// micrometres in that time).
+    growth_settle: u32,
     taken: u32,
     since_update: u32,
     /// The growth against the joints' mean temperature, where the samples have them.
@@ -283,6 +289,7 @@ impl NuisanceTracker {
             creep_info: SMatrix::zeros(),
             keep: (keep(windows.growth), keep(windows.creep)),
             creep_settle: (windows.creep / 5.0 / every).clamp(1.0, f64::from(u32::MAX)) as u32,
+            growth_settle: (windows.growth / 5.0 / every).clamp(1.0, f64::from(u32::MAX)) as u32,
             taken: 0,
             since_update: 0,
             thermal: GrowthByTemperature::default(),
@@ -399,7 +406,11 @@ impl NuisanceTracker {
     /// the creep's system is not positive definite.
     fn solve(&mut self) -> Option<Nuisance> {
         let prior = SVector::<f64, PARAMETERS>::from_fn(|k, _| LIMITS[k].1.powi(-2));
-        let growth = (self.growth_eta + prior[0] * self.theta[0]) / (self.growth_info + prior[0]);
+        let growth = if self.taken < self.growth_settle {
+            self.theta[0]
+        } else {
+            (self.growth_eta + prior[0] * self.theta[0]) / (self.growth_info + prior[0])
+        };
         let held = self.theta.fixed_rows::<CREEP>(1).into_owned();
         let creep = if self.taken < self.creep_settle {
             held
@@ -475,6 +486,50 @@ mod tests {
             }
         }
         (t.nuisance(), s / i)
+    }
+
+    /// The growth is not moved before a fifth of its window has been taken: fitted on the
+    /// first few poses, it takes their commissioned residual for a growth.
+    #[test]
+    fn the_growth_waits_for_a_fifth_of_its_window() {
+        let m = RobotModel::ur10();
+        let mut real = m.clone();
+        for j in &mut real.joints {
+            (j.a_mm, j.d_mm) = (j.a_mm * (1.0 + 3e-4), j.d_mm * (1.0 + 3e-4));
+        }
+        let (real_chain, mut chain) = (Chain::new(&real), Chain::new(&m));
+        let u = Projector::new(&NoiseModel::isotropic(0.2, 0.05).information().unwrap()).unwrap();
+        let windows = Windows {
+            growth: 2000.0,
+            creep: 1e6,
+        };
+        let settle = (windows.growth / 5.0 / f64::from(TAKE_EVERY)) as usize;
+        let mut t = NuisanceTracker::new(windows);
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let mut first_moved = None;
+        for k in 0..400 {
+            let q: [f64; 6] = std::array::from_fn(|_| rng.random_range(-150.0..150.0));
+            let seen = real_chain.frames(&q).tool;
+            let frames = chain.frames(&q);
+            let (p, w) = u.project_whitened(&frames, &seen.translation.vector, &seen.rotation);
+            let sample = NuisanceSample::new(&frames, p, w, None);
+            if let Some(n) = t.take(&sample, NuisanceGate::Healthy, &u) {
+                chain.set_length_scale(1.0 + n.growth);
+                if n.growth != 0.0 {
+                    first_moved.get_or_insert(k + 1);
+                }
+            }
+        }
+        let moved = first_moved.expect("the growth is found once it may move");
+        assert!(
+            moved >= settle,
+            "moved after {moved} samples, before {settle}"
+        );
+        assert!(
+            (t.nuisance().growth - 3e-4).abs() < 2e-5,
+            "{:?}",
+            t.nuisance()
+        );
     }
 
     fn truth() -> Nuisance {

@@ -152,13 +152,7 @@ impl EmulatedDatasetSpec {
                     None => 0.0,
                 };
                 let faults = if class > 0 {
-                    vec![FaultSpec {
-                        joint: class,
-                        deg,
-                        at_s,
-                        until_s: None,
-                        ramp_s: 0.0,
-                    }]
+                    vec![FaultSpec::step(class, deg, at_s)]
                 } else {
                     Vec::new()
                 };

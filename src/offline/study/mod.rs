@@ -170,17 +170,7 @@ pub fn fault_run(
     onset_s: f64,
     after_s: f64,
 ) -> FaultRun {
-    let mut emu = emulator(
-        setup,
-        seed,
-        vec![FaultSpec {
-            joint,
-            deg,
-            at_s: onset_s,
-            until_s: None,
-            ramp_s: 0.0,
-        }],
-    );
+    let mut emu = emulator(setup, seed, vec![FaultSpec::step(joint, deg, onset_s)]);
     let [net, glrt] = engines(setup);
     let mut eng = [net, glrt, engine(setup, Detector::Sequential)];
     let mut out = [DetectorRun::default(); 3];

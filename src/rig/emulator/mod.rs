@@ -42,6 +42,19 @@ pub struct FaultSpec {
     pub ramp_s: f64,
 }
 
+impl FaultSpec {
+    /// A step of `deg` on `joint` from `at_s` on, never removed.
+    pub fn step(joint: u8, deg: f64, at_s: f64) -> Self {
+        FaultSpec {
+            joint,
+            deg,
+            at_s,
+            until_s: None,
+            ramp_s: 0.0,
+        }
+    }
+}
+
 impl std::str::FromStr for FaultSpec {
     type Err = String;
 

@@ -199,14 +199,7 @@ const SEED_BASE: u64 = STUDY_SEED_BASE + 60_000_000;
 /// Runs one step with every detector and the oracle: the oracle's delay, the detectors', and
 /// the projections the oracle missed.
 pub fn step_run(setup: &Setup, seed: u64, joint: u8, deg: f64, onset_s: f64) -> (StepRun, u64) {
-    let fault = FaultSpec {
-        joint,
-        deg,
-        at_s: onset_s,
-        until_s: None,
-        ramp_s: 0.0,
-    };
-    let mut emu = emulator(setup, seed, vec![fault]);
+    let mut emu = emulator(setup, seed, vec![FaultSpec::step(joint, deg, onset_s)]);
     let mut eng = DETECTORS.map(|d| engine(setup, d));
     let mut run = StepRun {
         joint,
@@ -258,13 +251,7 @@ fn pairs() -> Vec<[u8; 2]> {
 /// Runs two joints' offsets of [`PAIR_DEG`] from the same instant.
 pub fn pair_run(setup: &Setup, seed: u64, joints: [u8; 2], deg: [f64; 2], onset_s: f64) -> PairRun {
     let faults = (0..2)
-        .map(|k| FaultSpec {
-            joint: joints[k],
-            deg: deg[k],
-            at_s: onset_s,
-            until_s: None,
-            ramp_s: 0.0,
-        })
+        .map(|k| FaultSpec::step(joints[k], deg[k], onset_s))
         .collect();
     let mut emu = emulator(setup, seed, faults);
     let mut eng = DETECTORS.map(|d| engine(setup, d));

@@ -482,13 +482,7 @@ pub struct HeldStep {
 /// Runs [`HELD_STEP`] on the cell from a cold start.
 fn held_step(setup: &Setup, s: &ShiftSettings) -> HeldStep {
     let (deg, joint, onset_s, held_s) = HELD_STEP;
-    let fault = FaultSpec {
-        joint,
-        deg,
-        at_s: onset_s,
-        until_s: None,
-        ramp_s: 0.0,
-    };
+    let fault = FaultSpec::step(joint, deg, onset_s);
     let mut held = [Held::default(); 2];
     drive(
         setup,

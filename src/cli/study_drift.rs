@@ -22,7 +22,7 @@ pub struct DriftArgs {
     #[arg(long, default_value = "nominal")]
     cell: String,
     /// Which detector decides faults beside the drift warning.
-    #[arg(long, value_parser = super::named::<Detector>(), default_value = "network")]
+    #[arg(long, value_parser = super::named::<Detector>(), default_value = "network-sequential")]
     detector: Detector,
     /// Worker threads.
     #[arg(long, default_value_t = 2)]

@@ -16,6 +16,7 @@ pub mod liveness;
 pub mod messages;
 pub mod model;
 pub mod nuisance;
+pub mod raised_drift;
 pub mod refine;
 pub mod residual_state;
 pub mod sample;
@@ -164,6 +165,8 @@ pub struct RobotEngine {
     /// The level past which a joint's estimated offset is a drift, deg.
     drift_warn_deg: f64,
     refiner: OffsetRefiner,
+    /// The raised joint's offset followed for growth past the drift warning level.
+    raised_drift: raised_drift::RaisedDrift,
     messages: Messages,
     /// The newest accepted measurement (what a `SensorBack` event points at, and what the
     /// next sample's time is checked against).
@@ -233,6 +236,7 @@ impl RobotEngine {
             sequential: sequential::SequentialDecision::new(decision.false_alarm_per_8h),
             drift_warn_deg: decision.drift_warn_deg,
             refiner: OffsetRefiner::new(),
+            raised_drift: raised_drift::RaisedDrift::default(),
             messages: Messages::new(robot_id),
             latest: None,
             last_step: None,
@@ -476,6 +480,7 @@ impl RobotEngine {
         match self.decider.step(class) {
             Some(t @ (Transition::Raised(j) | Transition::Reassigned(j))) => {
                 self.refiner.stop();
+                self.raised_drift.start(j, m.sensor_time_ns);
                 let offset = self.window.as_ref().and_then(|w| {
                     let (s, i, _) = w.onset_estimate(j.index());
                     self.refiner.start(j, s, i, m.sensor_time_ns)
@@ -489,6 +494,7 @@ impl RobotEngine {
             }
             Some(Transition::Cleared(j)) => {
                 self.refiner.stop();
+                self.raised_drift.stop();
                 Some(self.event_on(EventKind::Cleared, Some(j), &m, now_ns, None))
             }
             None => {
@@ -497,11 +503,12 @@ impl RobotEngine {
                 }
                 let raised = self.decider.raised();
                 let warn = self.drift_warn_deg;
-                if let Some(d) = self
-                    .window
-                    .as_mut()
-                    .and_then(|w| w.take_drift(warn, raised))
-                {
+                self.raised_drift.take(&sample, m.sensor_time_ns, warn);
+                if let Some(d) = self.raised_drift.take_drift().or_else(|| {
+                    self.window
+                        .as_mut()
+                        .and_then(|w| w.take_drift(warn, raised))
+                }) {
                     let offset = Some(d.offset_deg);
                     return Some(self.event_on(
                         EventKind::Drift,
@@ -572,6 +579,7 @@ impl RobotEngine {
             a.clear();
         }
         self.sequential.reset();
+        self.raised_drift.stop();
     }
 
     /// Marks the producer silent; returns the `SensorStale` event the first time.

@@ -141,3 +141,42 @@ pub fn drift_runs_on(setup: &Setup, runs: usize, seed: u64, d: Detector) -> Vec<
         drift_run(setup, s, j, deg, ramp, d)
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::detect::engine::DecisionConfig;
+    use std::sync::Arc;
+
+    /// The nominal cell, commissioned.
+    fn nominal() -> Setup {
+        let mut setup = Setup {
+            model: Arc::new(crate::detect::registry::load_model("builtin:residual").unwrap()),
+            decision: DecisionConfig::default(),
+            optical: Default::default(),
+            rate_hz: 250.0,
+            baseline: None,
+            threads: 1,
+            cell: Default::default(),
+            commission: Default::default(),
+        };
+        setup.baseline = Some(commission(&setup, 120.0, 3).unwrap());
+        setup
+    }
+
+    /// Under the default detector a creeping joint zero is raised as a fault first (at about
+    /// 0.01 deg) and called a drift once it has grown past the warning level, before 0.03
+    /// deg; nothing is raised or drifts on another joint.
+    #[test]
+    fn a_creeping_zero_is_raised_then_called_a_drift_before_0_03_deg() {
+        let setup = nominal();
+        let r = drift_run(&setup, 77, 2, -0.05, 600.0, Detector::NetworkSequential);
+        let (raised, drift) = (r.raised_true_deg.unwrap(), r.drift_true_deg.unwrap());
+        assert!(raised.abs() < 0.02, "{r:?}");
+        assert!(
+            drift.abs() > 0.02 && drift.abs() < 0.03 && r.drift_s > r.raised_s,
+            "{r:?}"
+        );
+        assert_eq!(r.wrong_drifts + r.wrong_raises + r.early_events, 0, "{r:?}");
+    }
+}

@@ -127,10 +127,13 @@ pub enum EventKind {
     /// `scores[1..=6]` each joint's evidence, in nats. A line controller may stop on it; a
     /// `Raised` follows once one joint is isolated. Once per suspicion.
     Suspect = 11,
-    /// A joint's estimated offset from its commissioned zero (`offset_deg`, estimated with
-    /// the other five over the last minute or so) has moved past the warning level with
-    /// confidence, however slowly it got there: `joint` is drifting. Maintenance, not a
-    /// stop; a fault follows if it grows on. Once per joint until it falls back.
+    /// A joint's estimated offset from its commissioned zero (`offset_deg`) has moved past
+    /// the warning level with confidence, however slowly it got there: `joint` is drifting.
+    /// Maintenance, not a stop. Three cases: with no fault raised, the estimate of all six
+    /// joints over the last minute or so (once per joint until it falls back); the raised
+    /// joint itself, raised below the level and grown past it since (once per raise); a
+    /// second joint off beside the raised one, fitted with it on the samples since the raise
+    /// (once per raise; the raised fault stays the one fault).
     Drift = 12,
 }
 

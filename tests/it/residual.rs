@@ -389,6 +389,13 @@ fn the_limit_study_puts_each_detector_beside_the_oracle() {
             assert_eq!(decider["wrong_first"], false, "{s}");
             assert_eq!(decider["early_raises"], 0, "{s}");
         }
+        // One joint off: no second joint named beside it.
+        assert_eq!(decider["wrong_drifts"], 0, "{s}");
+    }
+    // Two joints off at once: the decision-maker names both within a second.
+    for p in r["cells"][0]["pairs"].as_array().unwrap() {
+        let both = p["detectors"][0]["both_s"].as_f64();
+        assert!(both.is_some_and(|t| t <= 1.0), "{p}");
     }
     let tenth = r["figures"][0]["sizes"]
         .as_array()

@@ -143,17 +143,20 @@ impl JointHealth {
     }
 
     /// A joint newly drifted past `warn_deg` with confidence ([`DRIFT_SIGMAS`]), once per
-    /// joint until its estimate falls back below half of it. The joint `raised` (a fault)
-    /// is not warned of: its offset is a fault's.
+    /// joint until its estimate falls back below half of it. Nothing is warned of while a
+    /// fault is `raised`: the window then mixes the samples before its onset with those
+    /// after, which constant offsets do not fit (a step on two joints put 0.05-0.1 deg on a
+    /// third in the first seconds); the raised joint's growth and a second joint beside it
+    /// are followed on the samples since the raise instead ([`super::raised_drift`],
+    /// [`super::second_joint`]).
     pub fn take_drift(&mut self, warn_deg: f64, raised: Option<JointId>) -> Option<Drift> {
-        if let Some(e) = self.estimate {
+        if let Some(e) = self.estimate.filter(|_| raised.is_none()) {
             for j in 0..6 {
                 let x = e.offset_deg[j].abs();
                 if x < 0.5 * warn_deg {
                     self.warned[j] = false;
                 } else if !self.warned[j]
                     && x - DRIFT_SIGMAS * e.se_deg[j] > warn_deg
-                    && raised.is_none_or(|r| r.index() != j)
                     && self.pending.is_none()
                 {
                     self.warned[j] = true;
@@ -174,7 +177,7 @@ impl JointHealth {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use nalgebra::{DMatrix, DVector};
     use rand::{Rng, RngExt, SeedableRng};
@@ -182,7 +185,7 @@ mod tests {
 
     /// A whitened sample: random well-conditioned columns, the residual their combination
     /// with `offsets` plus unit white noise.
-    fn sample(rng: &mut impl Rng, offsets: &[f64; 6]) -> Whitened {
+    pub(crate) fn sample(rng: &mut impl Rng, offsets: &[f64; 6]) -> Whitened {
         let mut w = Whitened::default();
         for j in 0..6 {
             for r in 0..6 {
@@ -250,7 +253,7 @@ mod tests {
     }
 
     /// A slow drift on one joint warns once, on that joint, past the level; an estimate
-    /// below it never warns; a raised joint is not warned of.
+    /// below it never warns; nothing is warned of while a fault is raised.
     #[test]
     fn a_drift_past_the_level_warns_once_on_its_joint() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(32);

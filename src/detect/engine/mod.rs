@@ -20,6 +20,7 @@ pub mod raised_drift;
 pub mod refine;
 pub mod residual_state;
 pub mod sample;
+pub mod second_joint;
 pub mod sequence;
 pub mod sequential;
 pub mod thermal;
@@ -444,6 +445,11 @@ impl RobotEngine {
             };
             w.settle_nuisance(gate);
         }
+        // Two joints off: once the second is named beside the raised one, neither replaces
+        // the other, and the fault clears when both have gone ([`second_joint`]).
+        if let Some(gone) = self.window.as_mut().and_then(|w| w.second_joint().named()) {
+            self.sequential.hold_raised_joint(gone);
+        }
         // The network runs only when the decision needs it (gated: only past the threshold).
         let class = match self.detector {
             Detector::Network => match inf.reference {
@@ -481,6 +487,7 @@ impl RobotEngine {
             Some(t @ (Transition::Raised(j) | Transition::Reassigned(j))) => {
                 self.refiner.stop();
                 self.raised_drift.start(j, m.sensor_time_ns);
+                self.follow_second_joint(t);
                 let offset = self.window.as_ref().and_then(|w| {
                     let (s, i, _) = w.onset_estimate(j.index());
                     self.refiner.start(j, s, i, m.sensor_time_ns)
@@ -495,6 +502,9 @@ impl RobotEngine {
             Some(Transition::Cleared(j)) => {
                 self.refiner.stop();
                 self.raised_drift.stop();
+                if let Some(w) = self.window.as_mut() {
+                    w.second_joint().stop();
+                }
                 Some(self.event_on(EventKind::Cleared, Some(j), &m, now_ns, None))
             }
             None => {
@@ -504,11 +514,18 @@ impl RobotEngine {
                 let raised = self.decider.raised();
                 let warn = self.drift_warn_deg;
                 self.raised_drift.take(&sample, m.sensor_time_ns, warn);
-                if let Some(d) = self.raised_drift.take_drift().or_else(|| {
-                    self.window
-                        .as_mut()
-                        .and_then(|w| w.take_drift(warn, raised))
-                }) {
+                let second = self
+                    .window
+                    .as_mut()
+                    .and_then(|w| w.second_joint().take_drift());
+                if let Some(d) = second
+                    .or_else(|| self.raised_drift.take_drift())
+                    .or_else(|| {
+                        self.window
+                            .as_mut()
+                            .and_then(|w| w.take_drift(warn, raised))
+                    })
+                {
                     let offset = Some(d.offset_deg);
                     return Some(self.event_on(
                         EventKind::Drift,
@@ -521,6 +538,31 @@ impl RobotEngine {
                 let (j, offset) = self.refiner.add(&sample, m.sensor_time_ns)?;
                 Some(self.event_on(EventKind::Estimate, Some(j), &m, now_ns, Some(offset)))
             }
+        }
+    }
+
+    /// A fault raised or reassigned: under the sequential detectors a second joint off beside
+    /// it is searched for ([`second_joint`]), at the sequential test's threshold and margin.
+    fn follow_second_joint(&mut self, t: Transition) {
+        let sequential = matches!(
+            self.detector,
+            Detector::Sequential | Detector::NetworkSequential
+        );
+        let (h, warn) = (self.sequential.threshold_nats(), self.drift_warn_deg);
+        let Some(s) = self.window.as_mut().map(|w| w.second_joint()) else {
+            return;
+        };
+        match t {
+            Transition::Raised(j) if sequential => s.start(
+                j,
+                h,
+                crate::detect::residual::sequential::isolation_margin_nats(
+                    crate::detect::residual::sequential::WRONG_ISOLATION,
+                ),
+                warn,
+            ),
+            Transition::Reassigned(j) => s.reassign(j),
+            _ => {}
         }
     }
 

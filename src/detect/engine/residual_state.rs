@@ -18,6 +18,7 @@ use super::nuisance::{
     Nuisance, NuisanceGate, NuisanceSample, NuisanceTracker, TAKE_EVERY, TrackedState, Windows,
 };
 use super::sample::Measurement;
+use super::second_joint::SecondJoint;
 
 /// The state.
 #[derive(Debug, Clone)]
@@ -38,6 +39,8 @@ pub struct ResidualState {
     until_nuisance: u32,
     /// Every joint's offset from its commissioned zero, from the same samples.
     health: JointHealth,
+    /// A second joint off beside a raised one.
+    second: SecondJoint,
     projector: Projector,
     window: usize,
     ring: [Projection; MAX_WINDOW],
@@ -92,6 +95,7 @@ impl ResidualState {
             pending: None,
             until_nuisance: 0,
             health: JointHealth::default(),
+            second: SecondJoint::default(),
             compliance: model
                 .compliance_deg_per_knm
                 .map(|c| (c, LinkMasses::ur10())),
@@ -170,12 +174,18 @@ impl ResidualState {
         self.health.take_drift(warn_deg, raised)
     }
 
+    /// The second joint's search beside a raised fault ([`SecondJoint`]).
+    pub fn second_joint(&mut self) -> &mut SecondJoint {
+        &mut self.second
+    }
+
     /// Forgets the window (a restarted producer).
     pub fn clear(&mut self) {
         self.len = 0;
         self.head = 0;
         self.sum = Projection::default();
         self.since_recompute = 0;
+        self.second.stop();
     }
 
     /// The window length.
@@ -240,6 +250,7 @@ impl ResidualState {
                 .projector
                 .project_whitened(&frames, &m.position, &m.rotation);
             self.health.take(&w, m.sensor_time_ns);
+            self.second.take(&w);
             if self.nuisance.is_some() {
                 let temperatures = m.temperatures_c.as_ref();
                 self.pending = Some(NuisanceSample::new(&frames, p, w, temperatures));

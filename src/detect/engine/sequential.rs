@@ -31,6 +31,10 @@ pub struct SequentialDecision {
     since_raise: Projection,
     raised_deg: f64,
     gone_nats: f64,
+    /// While raised: a second joint is named beside the raised one, so the raised fault is
+    /// no longer moved to another joint (both are off; one joint's fit cannot say which)
+    /// and clears when the two-joint test says both have gone: `Some(gone)`.
+    held: Option<bool>,
     /// Whether the current evidence was already reported as a suspicion.
     suspected: bool,
     /// A suspicion not yet taken by [`Self::take_suspicion`].
@@ -58,6 +62,7 @@ impl SequentialDecision {
             since_raise: Projection::default(),
             raised_deg: 0.0,
             gone_nats: 0.0,
+            held: None,
             suspected: false,
             pending: None,
         }
@@ -145,6 +150,7 @@ impl SequentialDecision {
         self.taken = 0;
         self.suspected = false;
         (self.since_raise, self.raised_deg, self.gone_nats) = (Projection::default(), deg, 0.0);
+        self.held = None;
         Class::Joint(joint)
     }
 
@@ -154,6 +160,11 @@ impl SequentialDecision {
     /// (tested every sample, so the margin of one raise is not enough).
     #[inline]
     fn follow(&mut self, p: &Projection, raised: JointId, h: f64) -> Class {
+        match self.held {
+            Some(true) => return Class::Healthy,
+            Some(false) => return Class::Joint(raised),
+            None => {}
+        }
         let j = raised.index();
         let d = self.raised_deg;
         self.gone_nats = (self.gone_nats - (d * p.s[j] - 0.5 * d * d * p.i[j])).max(0.0);
@@ -179,6 +190,17 @@ impl SequentialDecision {
             }
             _ => Class::Joint(raised),
         }
+    }
+
+    /// A second joint is named beside the raised one: the raised fault stays on its joint,
+    /// and clears once both offsets have `gone` (the two-joint test's word).
+    pub fn hold_raised_joint(&mut self, gone: bool) {
+        self.held = Some(gone);
+    }
+
+    /// The threshold, nats, at the stream's rate as measured so far.
+    pub fn threshold_nats(&self) -> f64 {
+        threshold_nats(self.false_alarms_per_8h, self.rate.hz())
     }
 
     /// The suspicion the last decision found, once: evidence past the threshold on joints

@@ -66,6 +66,9 @@ pub struct DetectorRun {
     pub wrong_first: bool,
     /// Raises before the onset (false alarms).
     pub early_raises: u32,
+    /// Drift events naming another joint after the onset (a second joint named beside the
+    /// raised one where only one is off).
+    pub wrong_drifts: u32,
     /// Seconds from onset to the first `Suspect` event (the sequential test's evidence past
     /// the threshold before a joint is isolated), where there was one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -94,6 +97,7 @@ impl DetectorRun {
                 self.wrong_raises += 1;
                 self.first_wrong_joint.get_or_insert(ev.joint as u8);
             }
+            Some(EventKind::Drift) if faulty && !right => self.wrong_drifts += 1,
             Some(EventKind::Suspect) if faulty && self.suspect_s.is_none() => {
                 self.suspect_s = Some(since_onset_s.max(0.0));
             }

@@ -42,6 +42,8 @@ pub struct SizeFigures {
     pub within_10s: [f64; D],
     /// Raises before the onset (false alarms), per detector.
     pub early_raises: [u32; D],
+    /// Drift events naming another joint after the onset, per detector.
+    pub wrong_drifts: [u32; D],
     /// Each detector's median latency over the oracle's on the same runs (runs in which both
     /// crossed).
     pub over_oracle: [f64; D],
@@ -137,6 +139,9 @@ fn size_figures(runs: &[&StepRun], deg: f64) -> SizeFigures {
             runs.len(),
         ),
         oracle_within_10s: share(oracle.len(), runs.len()),
+        wrong_drifts: std::array::from_fn(|k| {
+            runs.iter().map(|r| r.detectors[k].wrong_drifts).sum()
+        }),
         early_raises: std::array::from_fn(|k| {
             runs.iter().map(|r| r.detectors[k].early_raises).sum()
         }),
@@ -316,8 +321,8 @@ fn targets(cells: &[CellFigures]) -> String {
 fn by_size(cells: &[CellFigures]) -> String {
     let mut s = String::from(
         "## Each cell by offset size\n\n\
-         | cell | offset | runs | oracle median | oracle within 2 s | oracle within 10 s | detector | right joint within 2 s | within 10 s | median latency | over the oracle | wrong joint first | suspected before the raise | raised before the onset |\n\
-         |---|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|\n",
+         | cell | offset | runs | oracle median | oracle within 2 s | oracle within 10 s | detector | right joint within 2 s | within 10 s | median latency | over the oracle | wrong joint first | suspected before the raise | raised before the onset | drift events on another joint |\n\
+         |---|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
     for c in cells {
         for z in &c.sizes {
@@ -325,7 +330,7 @@ fn by_size(cells: &[CellFigures]) -> String {
                 let st = &z.within_2s[k];
                 let _ = writeln!(
                     s,
-                    "| {} | {} deg | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                    "| {} | {} deg | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                     c.cell,
                     z.deg,
                     z.runs,
@@ -339,7 +344,8 @@ fn by_size(cells: &[CellFigures]) -> String {
                     ratio(z.over_oracle[k]),
                     pct(st.wrong_first_runs),
                     pct(st.suspected_first_runs),
-                    z.early_raises[k]
+                    z.early_raises[k],
+                    z.wrong_drifts[k]
                 );
             }
         }

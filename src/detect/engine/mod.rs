@@ -446,7 +446,8 @@ impl RobotEngine {
             w.settle_nuisance(gate);
         }
         // Two joints off: once the second is named beside the raised one, neither replaces
-        // the other, and the fault clears when both have gone ([`second_joint`]).
+        // the other, and the fault clears once the two offsets no longer explain the samples
+        // ([`second_joint`]).
         if let Some(gone) = self.window.as_mut().and_then(|w| w.second_joint().named()) {
             self.sequential.hold_raised_joint(gone);
         }

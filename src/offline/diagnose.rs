@@ -141,14 +141,8 @@ pub fn diagnose<R: BufRead>(
         seq += 1;
         let before = engine.counters().inferences;
         let _ = engine.process(&sample, t_ns, &mut |e| {
-            let kind = match e.kind() {
-                Some(EventKind::Raised) => "raised",
-                Some(EventKind::Reassigned) => "reassigned",
-                Some(EventKind::Suspect) => "suspect",
-                Some(EventKind::Cleared) => "cleared",
-                Some(EventKind::Estimate) => "estimate",
-                _ => "other",
-            };
+            // The wire's names, as `watch` prints them (a drift was "other" here).
+            let kind = e.kind().map_or("unknown", EventKind::name);
             // The triggering sample's own time (a pose that waited for its joints is older
             // than the row that released it).
             let t_s = first + (e.trigger_sensor_time_ns.saturating_sub(T0_NS)) as f64 / 1e9;

@@ -608,6 +608,8 @@ fn unusable_feeds_fail_instead_of_reporting_nothing() {
     assert!(o.contains("1 bad rows skipped"), "{o}");
     assert!(o.contains("raised with the right joint: 6"), "{o}");
     assert!(!o.contains("+57"), "{o}");
+    // Every event under the wire's name for its kind (a drift was printed as "other").
+    assert!(!o.contains(" other ") && !o.contains(" unknown "), "{o}");
     // A larger allowance lets the run go on; --strict refuses the first bad row.
     let out = jw(&["diagnose", &many_huge, "--max-bad-share", "0.05"], "");
     assert!(out.status.success(), "{}", text(&out.stderr));

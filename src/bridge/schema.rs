@@ -94,7 +94,7 @@ pub struct EventMessage {
     /// The robot.
     pub robot: String,
     /// `raised`, `cleared`, `estimate`, `sensor_stale`, `sensor_back`, `daemon_started`,
-    /// `source_conflict`, `session_ended`, `reassigned`, `suspect`, or `unknown_<n>`.
+    /// `source_conflict`, `session_ended`, `reassigned`, `suspect`, `drift`, or `unknown_<n>`.
     pub kind: String,
     /// The daemon's event sequence number for this robot, from 0 at its start: a gap is an
     /// event lost (a [`DroppedMessage`] says which the bridge dropped); a repeat is a resend.

@@ -60,6 +60,19 @@ pub struct Drift {
     pub offset_deg: f64,
 }
 
+/// Adds one whitened sample to the six joints' normal equations: `A += (U J)^T (U J)` (its
+/// upper triangle) and `g += (U J)^T (U r)`.
+#[inline]
+pub(super) fn add_normal_equations(a: &mut [[f64; 6]; 6], g: &mut [f64; 6], w: &Whitened) {
+    for r in 0..6 {
+        let jr = &w.joints[r];
+        g[r] += dot(jr, &w.residual);
+        for c in r..6 {
+            a[r][c] += dot(jr, &w.joints[c]);
+        }
+    }
+}
+
 /// The estimator.
 #[derive(Debug, Clone, Copy)]
 pub struct JointHealth {
@@ -105,13 +118,7 @@ impl JointHealth {
             }
         }
         self.last_ns = sensor_time_ns;
-        for r in 0..6 {
-            let jr = &w.joints[r];
-            self.g[r] += dot(jr, &w.residual);
-            for c in r..6 {
-                self.a[r][c] += dot(jr, &w.joints[c]);
-            }
-        }
+        add_normal_equations(&mut self.a, &mut self.g, w);
         self.until_solve -= 1;
         if self.until_solve == 0 {
             self.until_solve = SOLVE_EVERY;

@@ -22,7 +22,7 @@ use crate::detect::residual::Projection;
 use crate::detect::residual::projector::{Whitened, dot};
 use crate::detect::residual::sequential::SequentialTest;
 
-use super::health::{DRIFT_SIGMAS, Drift};
+use super::health::{DRIFT_SIGMAS, Drift, add_normal_equations};
 
 /// The raised joint's samples since its raise, and what has been named beside it.
 #[derive(Debug, Clone, Copy, Default)]
@@ -49,7 +49,7 @@ struct Raised {
 struct Named {
     joint: usize,
     offsets: [f64; 2],
-    /// The sequential test on what the two frozen offsets leave of each sample.
+    /// The sequential test on what the two offsets leave of each sample.
     change: SequentialTest,
     changed: bool,
 }
@@ -100,13 +100,7 @@ impl SecondJoint {
         let Some(r) = self.raised else {
             return;
         };
-        for row in 0..6 {
-            let jr = &w.joints[row];
-            self.g[row] += dot(jr, &w.residual);
-            for c in row..6 {
-                self.a[row][c] += dot(jr, &w.joints[c]);
-            }
-        }
+        add_normal_equations(&mut self.a, &mut self.g, w);
         match r.named {
             Some(n) => self.follow(r, n, w),
             None => self.name(r),

@@ -190,7 +190,6 @@ fn commissioned_step(
     cell: jointwatch::rig::emulator::CellSpec,
     opts: jointwatch::detect::baseline::CommissionOptions,
 ) {
-    use jointwatch::detect::baseline::Baseline;
     use jointwatch::feed::wire::Stamps;
     use jointwatch::kin::ToUr;
     use jointwatch::rig::emulator::{Emulator, EmulatorConfig, Program};
@@ -203,7 +202,15 @@ fn commissioned_step(
     let mut e = Emulator::new(cfg, Program::random(&model, 2, 60.0)).unwrap();
     let frames: Vec<_> = (0..30_000 + N).map(|_| e.next_frame()).collect();
     let rows: Vec<_> = frames[..30_000].iter().map(row_from_frame).collect();
-    let b = Baseline::commission(&rows, &ToUr::IDENTITY, &model, opts, "bench", "-").unwrap();
+    let b = jointwatch::detect::commission::commission(
+        &rows,
+        &ToUr::IDENTITY,
+        &model,
+        opts,
+        "bench",
+        "-",
+    )
+    .unwrap();
     let input: Vec<_> = frames[30_000..]
         .iter()
         .enumerate()

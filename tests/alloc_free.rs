@@ -73,7 +73,8 @@ static GLOBAL: Counting = Counting;
 /// the daemon then pairs every pose with joints interpolated from its history, and bends them
 /// by the commissioned compliances.
 fn delayed_baseline(dir: &std::path::Path) -> std::path::PathBuf {
-    use jointwatch::detect::baseline::{Baseline, CommissionOptions};
+    use jointwatch::detect::baseline::CommissionOptions;
+    use jointwatch::detect::commission;
     use jointwatch::rig::emulator::CellSpec;
     let model = RobotModel::ur10();
     let cfg = EmulatorConfig {
@@ -87,7 +88,7 @@ fn delayed_baseline(dir: &std::path::Path) -> std::path::PathBuf {
     let rows: Vec<_> = (0..30_000)
         .map(|_| jointwatch::rig::emulator::row_from_frame(&e.next_frame()))
         .collect();
-    let b = Baseline::commission(
+    let b = commission::commission(
         &rows,
         &jointwatch::kin::ToUr::IDENTITY,
         &model,

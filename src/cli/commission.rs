@@ -10,6 +10,8 @@ use anyhow::{Context, Result};
 use clap::Args;
 use jointwatch::detect::baseline::{Baseline, CommissionOptions};
 use jointwatch::detect::calib::Scope;
+use jointwatch::detect::commission::{self, MIN_CROSS_S};
+use jointwatch::detect::residual::sequential::{ALWAYS_ON_DEG, smallest_tuned_deg};
 use jointwatch::kin::RobotModel;
 
 use super::load_feed;
@@ -78,7 +80,7 @@ pub fn run(a: CommissionArgs) -> Result<ExitCode> {
         delay: !a.no_delay,
         compliance: !a.rigid,
     };
-    let b = Baseline::commission(
+    let b = commission::commission(
         &loaded.feed.rows,
         &rows_to_ur,
         &start,
@@ -132,6 +134,16 @@ fn report(b: &Baseline, a: &CommissionArgs, name: &str, seconds: f64) {
     eprintln!("  residual RMS after:  {}", rms(&b.rms_after));
     let sd: [f64; 6] = std::array::from_fn(|i| b.noise.covariance[i][i].sqrt());
     eprintln!("  noise (1 sigma):     {}", rms(&sd));
+    match &b.wander {
+        Some(w) => eprintln!(
+            "  wander: a joint's 2-s offset fit, where the calibration was not fitted, is off by at most {} deg; the sequential test tunes statistics from {} deg",
+            w.largest_text(" "),
+            smallest_tuned_deg(w.smallest_size_deg())
+        ),
+        None => eprintln!(
+            "  wander: not measured (a recording of at least {MIN_CROSS_S} s whose halves each calibrate is needed); the sequential test tunes statistics from {ALWAYS_ON_DEG} deg"
+        ),
+    }
     eprintln!(
         "  identified {} of the {} parameter directions any recording can; the model's own error stays under {:.3} noise sigmas in the recorded joint ranges",
         c.rank, c.structural_rank, c.worst_prediction_sd

@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 use crate::detect::calib::fit::Unexcited;
 use crate::detect::calib::{Estimate, FitError, FitOptions, JointTrack, Observation, Scope, fit};
 use crate::detect::residual::NoiseModel;
+use crate::detect::residual::wander::WanderMeasure;
 use crate::feed::FeedRow;
 use crate::kin::gravity::gravity_torques;
 use crate::kin::{EulerPaper, JointConvention, LinkMasses, ModelError, Payload, RobotModel, ToUr};
@@ -91,6 +92,12 @@ pub struct Baseline {
     pub rms_after: [f64; 6],
     /// The calibration's parameters and conditioning.
     pub calibration: CalibrationReport,
+    /// How far a healthy joint's offset fitted over 2 s wanders where the calibration was not
+    /// fitted (the largest bias, deg): it sets the smallest offset the sequential test tunes
+    /// a statistic to ([`crate::detect::residual::wander`]). Absent in baselines made before it was
+    /// measured (the test then starts at 0.025 deg, as it did).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wander: Option<WanderMeasure>,
 }
 
 /// Why commissioning failed or a baseline cannot be used.
@@ -232,34 +239,25 @@ impl Baseline {
         )
     }
 
-    /// Commissions from the healthy rows of a recording whose joints are in `rows_to_ur`'s
-    /// source convention, starting from `start` (any convention; the baseline's model takes
-    /// the UR controller's).
-    pub fn commission(
-        rows: &[FeedRow],
+    /// Calibrates `start` (the UR controller's convention) on `with_q` (healthy rows with
+    /// joints in `rows_to_ur`'s source convention): the baseline, its wander not measured
+    /// (commissioning measures it: [`crate::detect::commission`]), and the joints' track it
+    /// read, in the UR controller's convention. The model's error where the arm works may
+    /// reach `max_prediction_sd` noise sigmas
+    /// ([`crate::detect::calib::fit::PREDICTION_SD_LIMIT`] to commission).
+    pub fn calibrate(
+        with_q: &[&FeedRow],
         rows_to_ur: &ToUr,
         start: &RobotModel,
         opts: CommissionOptions,
-        source: &str,
-        sha256: &str,
-    ) -> Result<Self, BaselineError> {
-        let faulty = rows
-            .iter()
-            .filter(|r| r.label.is_some_and(|l| l != 0))
-            .count();
-        if faulty > 0 {
-            return Err(BaselineError::Faulty(faulty));
-        }
-        let with_q: Vec<&FeedRow> = rows.iter().filter(|r| r.q.is_some()).collect();
-        if with_q.is_empty() {
-            return Err(BaselineError::NoJoints);
-        }
-        let start = start.in_ur_convention()?;
+        max_prediction_sd: f64,
+        (source, sha256): (&str, &str),
+    ) -> Result<(Self, JointTrack), BaselineError> {
         let obs: Vec<Observation> = with_q
             .iter()
             .map(|r| {
                 let q_ur = rows_to_ur.apply(&r.q.expect("filtered"));
-                observation(r, joint_load(r, &q_ur, &start))
+                observation(r, joint_load(r, &q_ur, start))
             })
             .collect();
         let heaviest_payload = with_q
@@ -281,7 +279,7 @@ impl Baseline {
         );
         let compliance = opts.compliance && opts.scope == Scope::Full;
         let f = fit(
-            &start,
+            start,
             &obs,
             &track,
             FitOptions {
@@ -289,12 +287,13 @@ impl Baseline {
                 delay: opts.delay,
                 compliance,
                 heaviest_payload,
+                max_prediction_sd,
             },
         )?;
         let mut model = f.model;
         model.name = format!("{} commissioned", start.name);
         model.description = format!("commissioned from {source} (sha256 {sha256})");
-        Ok(Baseline {
+        let baseline = Baseline {
             format: FORMAT.into(),
             version: VERSION,
             kin_model: start.name.clone(),
@@ -326,7 +325,9 @@ impl Baseline {
                 },
                 unexcited_compliance: f.unexcited_compliance,
             },
-        })
+            wander: None,
+        };
+        Ok((baseline, track))
     }
 }
 
@@ -354,7 +355,7 @@ mod tests {
         let rows: Vec<FeedRow> = (0..120 * 120)
             .map(|_| row_from_frame(&e.next_frame()))
             .collect();
-        let b = Baseline::commission(
+        let b = crate::detect::commission::commission(
             &rows,
             &ToUr::IDENTITY,
             &model,

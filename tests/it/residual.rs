@@ -6,6 +6,7 @@ use std::sync::Arc;
 
 use jointwatch::detect::baseline::{Baseline, CommissionOptions};
 use jointwatch::detect::calib::Scope;
+use jointwatch::detect::commission;
 use jointwatch::detect::engine::{DecisionConfig, Detector};
 use jointwatch::detect::model_file::{ModelFile, sha256_hex};
 use jointwatch::feed::{FeedColumns, FeedMeta, FeedReader, FeedRow, FeedWriter};
@@ -115,7 +116,7 @@ fn every_joint_is_raised_on_an_unseen_trajectory_by_network_glrt_and_sequential_
 #[test]
 fn commissioning_removes_a_camera_misregistration() {
     let healthy = record(5151, 120.0, vec![], 0.2);
-    let baseline = Baseline::commission(
+    let baseline = commission::commission(
         &healthy,
         &ToUr::IDENTITY,
         &RobotModel::ur10(),
@@ -198,7 +199,7 @@ fn commissioning_the_arm_and_the_delay_quiets_a_real_cell() {
     };
     let healthy = record_cell(6161, 120.0, vec![], cell.clone());
     let commission = |scope, delay| {
-        Baseline::commission(
+        commission::commission(
             &healthy,
             &ToUr::IDENTITY,
             &RobotModel::ur10(),
@@ -313,7 +314,7 @@ fn the_factory_calibration_explains_its_own_arm() {
             delay: false,
             compliance: true,
         };
-        Baseline::commission(&rows, &ToUr::IDENTITY, start, opts, "mem", "-").unwrap()
+        commission::commission(&rows, &ToUr::IDENTITY, start, opts, "mem", "-").unwrap()
     };
     let held_factory = fit(&factory, Scope::Registration);
     let held_nominal = fit(&RobotModel::ur10(), Scope::Registration);

@@ -60,6 +60,9 @@ pub struct FitOptions {
     /// The heaviest payload of the recording, for the commissioned model's uncertainty where
     /// the arm works.
     pub heaviest_payload: Payload,
+    /// The most the model's error may reach where the arm works, noise sigmas
+    /// ([`PREDICTION_SD_LIMIT`] to commission).
+    pub max_prediction_sd: f64,
 }
 
 /// A joint whose compliance the recording does not excite.
@@ -529,7 +532,7 @@ pub fn fit(
         track,
         &opts.heaviest_payload,
     );
-    if worst > PREDICTION_SD_LIMIT {
+    if worst > opts.max_prediction_sd {
         let weakest = (0..np)
             .filter(|&k| spectrum.identified(k))
             .min_by(|&a, &b| spectrum.eig.eigenvalues[a].total_cmp(&spectrum.eig.eigenvalues[b]))
@@ -669,6 +672,7 @@ mod tests {
             delay: true,
             compliance: false,
             heaviest_payload: Payload::NONE,
+            max_prediction_sd: PREDICTION_SD_LIMIT,
         }
     }
 

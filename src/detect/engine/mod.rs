@@ -234,7 +234,8 @@ impl RobotEngine {
             } else {
                 decision
             }),
-            sequential: sequential::SequentialDecision::new(decision.false_alarm_per_8h),
+            sequential: sequential::SequentialDecision::new(decision.false_alarm_per_8h)
+                .with_wander(baseline.and_then(|b| b.wander)),
             drift_warn_deg: decision.drift_warn_deg,
             refiner: OffsetRefiner::new(),
             raised_drift: raised_drift::RaisedDrift::default(),

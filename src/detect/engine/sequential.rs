@@ -14,6 +14,7 @@ use crate::detect::residual::sequential::{
     History, SequentialTest, StreamRate, WRONG_ISOLATION, fitted_nats, isolation_margin_nats,
     threshold_nats,
 };
+use crate::detect::residual::wander::{Wander, WanderMeasure};
 
 /// The test, the rate its threshold is set at, the recent projections it fits sizes on, and
 /// what it follows of a raised fault.
@@ -26,6 +27,8 @@ pub struct SequentialDecision {
     taken: usize,
     rate: StreamRate,
     history: History,
+    /// How far the healthy cell's joint fits wander: the smallest sizes the test may take.
+    wander: Wander,
     /// While raised: the projections since the raise, the offset fitted at the raise (deg)
     /// and the evidence that it has gone (nats).
     since_raise: Projection,
@@ -59,6 +62,7 @@ impl SequentialDecision {
             taken: 0,
             rate: StreamRate::default(),
             history: History::default(),
+            wander: Wander::new(None),
             since_raise: Projection::default(),
             raised_deg: 0.0,
             gone_nats: 0.0,
@@ -112,6 +116,9 @@ impl SequentialDecision {
         if !self.rate.is_known() {
             return Class::Healthy;
         }
+        if self.wander.take(p, sensor_time_ns) {
+            self.test.allow_sizes_from(self.wander.smallest_size_deg());
+        }
         let evidence = self.test.update(p, f64::INFINITY);
         self.taken += 1;
         let (joint, nats) = evidence.best();
@@ -145,7 +152,16 @@ impl SequentialDecision {
         }
     }
 
+    /// The cell's commissioned wander, deg per joint ([`crate::detect::residual::wander`]):
+    /// the statistics take the sizes it allows, and the healthy samples go on measuring it.
+    pub fn with_wander(mut self, commissioned: Option<WanderMeasure>) -> Self {
+        self.wander = Wander::new(commissioned);
+        self.test.allow_sizes_from(self.wander.smallest_size_deg());
+        self
+    }
+
     fn raise(&mut self, joint: JointId, deg: f64) -> Class {
+        self.wander.discard_waiting();
         self.test.reset();
         self.taken = 0;
         self.suspected = false;
@@ -211,6 +227,7 @@ impl SequentialDecision {
 
     /// Forgets the evidence (not the rate).
     pub fn reset(&mut self) {
+        self.wander.discard_waiting();
         self.test.reset();
         self.taken = 0;
         self.history.clear();
@@ -300,6 +317,45 @@ mod tests {
         let cleared = (1..=1000).find(|_| d.decide(&gone, 0, Some(two)) == Class::Healthy);
         let n = cleared.expect("never cleared");
         assert!(n > 20, "cleared after {n} samples");
+    }
+
+    /// Where commissioning measured a small wander, an offset of 0.012 deg (below the
+    /// grid's 0.025 deg, which gains nothing on it) is raised on its joint; where it was not
+    /// measured, or measured too large for the smaller sizes, it is not.
+    #[test]
+    fn a_small_measured_wander_lets_an_offset_below_0_025_deg_be_raised() {
+        let mut c = gram(0.0);
+        for (k, row) in c.iter_mut().enumerate() {
+            row[k] = 1000.0;
+        }
+        let fault = seen(&c, 4, 0.012);
+        let small = WanderMeasure {
+            largest_deg: [0.001; 6],
+        };
+        let large = WanderMeasure {
+            largest_deg: [0.004; 6],
+        };
+        let raised = |wander: Option<WanderMeasure>| {
+            let mut d = SequentialDecision::new(FALSE_ALARMS_PER_8H).with_wander(wander);
+            let mut t = 0;
+            for _ in 0..60 {
+                t += 4_000_000;
+                d.decide(&Projection::default(), t, None);
+            }
+            (0..2500).find_map(|_| {
+                t += 4_000_000;
+                match d.decide(&fault, t, None) {
+                    Class::Healthy => None,
+                    class => Some(class),
+                }
+            })
+        };
+        assert_eq!(
+            raised(Some(small)),
+            Some(Class::Joint(JointId::new(5).unwrap()))
+        );
+        assert_eq!(raised(None), None);
+        assert_eq!(raised(Some(large)), None);
     }
 
     /// Joints 2 and 3 nearly alike (0.99): the evidence passes the threshold on both before

@@ -8,6 +8,7 @@
 pub mod projector;
 pub mod sequential;
 pub mod threshold;
+pub mod wander;
 
 use nalgebra::{Matrix6, Rotation3, Vector3, Vector6};
 use serde::{Deserialize, Serialize};

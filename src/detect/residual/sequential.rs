@@ -5,18 +5,36 @@
 //! at the best onset since the last time it was zero; the largest over the grid stands for
 //! the unknown size. A CUSUM attains Lorden's bound on the detection delay, `ln(gamma) / I`,
 //! for the size it is tuned to, and a grid of sizes a factor of 1.25 apart loses at most 1% between
-//! them. O(1) per sample (6 x 2 x [`SIZES_DEG`] updates), no allocation.
+//! them. A joint's sizes below what its cell's wander allows ([`super::wander`]) are held at
+//! zero. O(1) per sample (6 x 2 x [`SIZES_DEG`] updates), no allocation.
 
 use super::Projection;
 
-/// The offset sizes tested, deg (each with both signs): 0.025 deg to 1.1 deg, each 1.25 times
+/// The offset sizes tested, deg (each with both signs): 0.016 deg to 1.1 deg, each 1.25 times
 /// the last. A CUSUM tuned to `b` gains `2ab - b^2` of the `a^2` an offset `a` offers; a
 /// factor of 1.25 between neighbours keeps that above 99%, so the joint whose offset it is
 /// keeps the lead a neighbouring joint's better-fitting size could otherwise take from it.
-pub const SIZES_DEG: [f64; 18] = [
-    0.025, 0.03125, 0.039, 0.0488, 0.061, 0.0763, 0.0954, 0.1192, 0.149, 0.1863, 0.2328, 0.291,
-    0.3638, 0.4547, 0.5684, 0.7105, 0.8882, 1.1102,
+/// The two below [`ALWAYS_ON_DEG`] are on only where the cell's measured wander allows.
+pub const SIZES_DEG: [f64; 20] = [
+    0.016, 0.02, 0.025, 0.03125, 0.039, 0.0488, 0.061, 0.0763, 0.0954, 0.1192, 0.149, 0.1863,
+    0.2328, 0.291, 0.3638, 0.4547, 0.5684, 0.7105, 0.8882, 1.1102,
 ];
+
+/// The smallest size every cell's statistics are tuned to, deg, whatever its wander: the
+/// grid's smallest before the wander was measured, free of false events on every emulated
+/// cell, the loaded arms' wrists (whose one-joint fits wander by up to 0.0093 deg) included.
+pub const ALWAYS_ON_DEG: f64 = 0.025;
+
+/// The smallest grid size tuned to where sizes from `smallest_deg` are allowed (and every
+/// size from [`ALWAYS_ON_DEG`]).
+pub fn smallest_tuned_deg(smallest_deg: f64) -> f64 {
+    let from = smallest_deg.min(ALWAYS_ON_DEG) * (1.0 - 1e-9);
+    SIZES_DEG
+        .iter()
+        .copied()
+        .find(|&d| d >= from)
+        .unwrap_or(ALWAYS_ON_DEG)
+}
 
 /// Statistics per joint: each size with either sign.
 const PER_JOINT: usize = 2 * SIZES_DEG.len();
@@ -200,13 +218,18 @@ impl Evidence {
 #[derive(Debug, Clone, Copy)]
 pub struct SequentialTest {
     g: [[f64; PER_JOINT]; 6],
+    /// Per joint and statistic, 1 where it is tuned to a size the cell allows, else 0.
+    on: [[f64; PER_JOINT]; 6],
 }
 
 impl Default for SequentialTest {
     fn default() -> Self {
-        SequentialTest {
+        let mut t = SequentialTest {
             g: [[0.0; PER_JOINT]; 6],
-        }
+            on: [[0.0; PER_JOINT]; 6],
+        };
+        t.allow_sizes_from(None);
+        t
     }
 }
 
@@ -246,9 +269,9 @@ impl SequentialTest {
         for j in 0..6 {
             let (s, i) = (p.s[j], p.i[j]);
             // A plain pass the compiler vectorises, then the largest.
-            let g = &mut self.g[j];
+            let (g, on) = (&mut self.g[j], &self.on[j]);
             for k in 0..PER_JOINT {
-                g[k] = (g[k] + SIGNED[k] * s - HALF_SQUARED[k] * i).clamp(0.0, cap);
+                g[k] = (g[k] + SIGNED[k] * s - HALF_SQUARED[k] * i).clamp(0.0, cap) * on[k];
             }
             // The largest, four lanes at a time (which one it is only matters past the
             // threshold: [`Self::largest`]).
@@ -272,7 +295,22 @@ impl SequentialTest {
 
     /// Forgets all evidence (a new producer, a restarted source, a fault cleared).
     pub fn reset(&mut self) {
-        *self = SequentialTest::default();
+        self.g = [[0.0; PER_JOINT]; 6];
+    }
+
+    /// Tunes each joint's statistics to the sizes from `smallest_deg` up (never below the
+    /// grid's, and [`ALWAYS_ON_DEG`] and up always); `None`: from [`ALWAYS_ON_DEG`]. A size
+    /// turned off loses its evidence.
+    pub fn allow_sizes_from(&mut self, smallest_deg: Option<[f64; 6]>) {
+        let smallest = smallest_deg.unwrap_or([ALWAYS_ON_DEG; 6]);
+        for j in 0..6 {
+            let from = smallest_tuned_deg(smallest[j]);
+            for k in 0..PER_JOINT {
+                let on = SIZES_DEG[k / 2] >= from;
+                self.on[j][k] = f64::from(u8::from(on));
+                self.g[j][k] *= self.on[j][k];
+            }
+        }
     }
 }
 

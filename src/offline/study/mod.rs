@@ -13,6 +13,7 @@ use std::sync::Arc;
 use serde::Serialize;
 
 use crate::detect::baseline::Baseline;
+use crate::detect::commission;
 use crate::detect::engine::{DecisionConfig, Detector, InferenceModel, RobotEngine};
 use crate::feed::wire::Stamps;
 use crate::kin::{RobotModel, ToUr};
@@ -322,7 +323,7 @@ pub fn commission(
         }
         rows.push(row_from_frame(&f));
     }
-    Baseline::commission(
+    commission::commission(
         &rows,
         &ToUr::IDENTITY,
         &RobotModel::ur10(),

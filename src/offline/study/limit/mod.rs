@@ -17,6 +17,7 @@ use super::{healthy, sample};
 use crate::detect::baseline::BaselineError;
 use crate::detect::engine::Detector;
 use crate::detect::residual::Projection;
+use crate::detect::residual::wander::WanderMeasure;
 use crate::rig::emulator::FaultSpec;
 use jointwatch_ipc::{EventKind, FaultEvent};
 
@@ -186,6 +187,9 @@ pub struct CellLimit {
     pub ramps: Vec<DriftRun>,
     /// Healthy running, where measured.
     pub healthy: Option<HealthyResult>,
+    /// The commissioned wander per joint: the bias of a joint's 2-s offset fit where the
+    /// calibration was not fitted, which sets the smallest size the sequential test takes.
+    pub wander: Option<WanderMeasure>,
     /// Projections the oracle did not see (a sample that released several waiting poses
     /// gives the oracle only the last one).
     pub oracle_missed: u64,
@@ -349,6 +353,7 @@ pub fn run_cell(
     });
     Ok(CellLimit {
         cell: cell.clone(),
+        wander: setup.baseline.as_ref().and_then(|b| b.wander),
         steps,
         pairs,
         ramps,

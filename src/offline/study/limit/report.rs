@@ -10,6 +10,8 @@ use serde::Serialize;
 use super::{
     AFTER_S, CellLimit, DETECTOR_COUNT as D, DETECTORS, LimitSettings, PAIR_DEG, SIZES_DEG, StepRun,
 };
+use crate::detect::residual::sequential::{ALWAYS_ON_DEG, smallest_tuned_deg};
+use crate::detect::residual::wander::WanderMeasure;
 use crate::offline::plot;
 use crate::offline::study::report::per_8h;
 use crate::offline::study::{DetectorRun, FaultRun, Stats, quantile, stats_by};
@@ -93,6 +95,8 @@ pub struct CellFigures {
     pub ramps: Option<RampFigures>,
     /// False events per 8 h of healthy running, per detector, where measured.
     pub false_per_8h: Option<[f64; D]>,
+    /// The commissioned wander, where measured.
+    pub wander: Option<WanderMeasure>,
 }
 
 fn share(n: usize, of: usize) -> f64 {
@@ -248,6 +252,7 @@ pub fn figures(c: &CellLimit) -> CellFigures {
         pairs,
         ramps,
         false_per_8h,
+        wander: c.wander,
     }
 }
 
@@ -375,6 +380,34 @@ fn smallest_section(cells: &[CellFigures]) -> String {
     s
 }
 
+fn wander_section(cells: &[CellFigures]) -> String {
+    let mut s = String::from(
+        "## The commissioned wander\n\n\
+         Per joint, the largest bias of its offset fitted over 2 s where the calibration was not fitted (each half of the \
+         commissioning recording calibrated alone, measured on the other), and the smallest size the sequential test's \
+         statistics take: 6 times the largest, from the grid's sizes (`docs/detection.md`).\n\n\
+         | cell | J1 | J2 | J3 | J4 | J5 | J6 | statistics from |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for c in cells {
+        let Some(w) = &c.wander else {
+            let _ = writeln!(
+                s,
+                "| {} | not measured |||||| {ALWAYS_ON_DEG} deg |",
+                c.cell
+            );
+            continue;
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} deg |",
+            c.cell,
+            w.largest_text(" | "),
+            smallest_tuned_deg(w.smallest_size_deg())
+        );
+    }
+    s
+}
+
 fn pairs_section(cells: &[CellFigures]) -> String {
     let mut s = format!(
         "## Two joints at once ({PAIR_DEG} deg each, from the same instant)\n\n\
@@ -489,6 +522,7 @@ pub fn write(
     for section in [
         targets(cells),
         smallest_section(cells),
+        wander_section(cells),
         by_size(cells),
         pairs_section(cells),
     ] {

@@ -15,6 +15,7 @@ use serde::Serialize;
 
 use super::{DetectorRun, FaultRun, STUDY_SEED_BASE, Setup, Stats, engine, sample, stats};
 use crate::detect::baseline::{Baseline, BaselineError};
+use crate::detect::commission;
 use crate::detect::engine::{Detector, RobotEngine};
 use crate::kin::gravity::compliance_deg_per_knm;
 use crate::kin::{RobotModel, ToUr};
@@ -237,7 +238,7 @@ fn commission(
         rows.push(row_from_frame(&f));
     }
     let started = std::time::Instant::now();
-    let b = Baseline::commission(
+    let b = commission::commission(
         &rows,
         &ToUr::IDENTITY,
         &RobotModel::ur10(),

@@ -5,8 +5,8 @@
 //! at the best onset since the last time it was zero; the largest over the grid stands for
 //! the unknown size. A CUSUM attains Lorden's bound on the detection delay, `ln(gamma) / I`,
 //! for the size it is tuned to, and a grid of sizes a factor of 1.25 apart loses at most 1% between
-//! them. A joint's sizes below what its cell's wander allows ([`super::wander`]) are held at
-//! zero. O(1) per sample (6 x 2 x [`SIZES_DEG`] updates), no allocation.
+//! them. Sizes below what the cell's wander allows ([`super::wander`]) are held at zero. O(1)
+//! per sample (6 x 2 x [`SIZES_DEG`] updates), no allocation.
 
 use super::Projection;
 
@@ -218,15 +218,15 @@ impl Evidence {
 #[derive(Debug, Clone, Copy)]
 pub struct SequentialTest {
     g: [[f64; PER_JOINT]; 6],
-    /// Per joint and statistic, 1 where it is tuned to a size the cell allows, else 0.
-    on: [[f64; PER_JOINT]; 6],
+    /// Per statistic, 1 where it is tuned to a size the cell allows, else 0.
+    on: [f64; PER_JOINT],
 }
 
 impl Default for SequentialTest {
     fn default() -> Self {
         let mut t = SequentialTest {
             g: [[0.0; PER_JOINT]; 6],
-            on: [[0.0; PER_JOINT]; 6],
+            on: [0.0; PER_JOINT],
         };
         t.allow_sizes_from(None);
         t
@@ -269,7 +269,7 @@ impl SequentialTest {
         for j in 0..6 {
             let (s, i) = (p.s[j], p.i[j]);
             // A plain pass the compiler vectorises, then the largest.
-            let (g, on) = (&mut self.g[j], &self.on[j]);
+            let (g, on) = (&mut self.g[j], &self.on);
             for k in 0..PER_JOINT {
                 g[k] = (g[k] + SIGNED[k] * s - HALF_SQUARED[k] * i).clamp(0.0, cap) * on[k];
             }
@@ -298,17 +298,15 @@ impl SequentialTest {
         self.g = [[0.0; PER_JOINT]; 6];
     }
 
-    /// Tunes each joint's statistics to the sizes from `smallest_deg` up (never below the
-    /// grid's, and [`ALWAYS_ON_DEG`] and up always); `None`: from [`ALWAYS_ON_DEG`]. A size
-    /// turned off loses its evidence.
-    pub fn allow_sizes_from(&mut self, smallest_deg: Option<[f64; 6]>) {
-        let smallest = smallest_deg.unwrap_or([ALWAYS_ON_DEG; 6]);
-        for j in 0..6 {
-            let from = smallest_tuned_deg(smallest[j]);
-            for k in 0..PER_JOINT {
-                let on = SIZES_DEG[k / 2] >= from;
-                self.on[j][k] = f64::from(u8::from(on));
-                self.g[j][k] *= self.on[j][k];
+    /// Tunes the statistics to the sizes from `smallest_deg` up (never below the grid's, and
+    /// [`ALWAYS_ON_DEG`] and up always); `None`: from [`ALWAYS_ON_DEG`]. A size turned off
+    /// loses its evidence.
+    pub fn allow_sizes_from(&mut self, smallest_deg: Option<f64>) {
+        let from = smallest_tuned_deg(smallest_deg.unwrap_or(ALWAYS_ON_DEG));
+        for k in 0..PER_JOINT {
+            self.on[k] = f64::from(u8::from(SIZES_DEG[k / 2] >= from));
+            for g in &mut self.g {
+                g[k] *= self.on[k];
             }
         }
     }

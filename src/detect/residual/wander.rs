@@ -162,12 +162,11 @@ impl Wander {
         }
     }
 
-    /// The smallest offset size, deg, each joint's statistics may be tuned to (the same on
-    /// every joint: [`WanderMeasure::smallest_size_deg`]); `None` while the wander is not
-    /// measured.
-    pub fn smallest_size_deg(&self) -> Option<[f64; 6]> {
+    /// The smallest offset size, deg, the statistics may be tuned to
+    /// ([`WanderMeasure::smallest_size_deg`]); `None` while the wander is not measured.
+    pub fn smallest_size_deg(&self) -> Option<f64> {
         self.commissioned
-            .map(|_| [self.measure().smallest_size_deg(); 6])
+            .map(|_| self.measure().smallest_size_deg())
     }
 }
 
@@ -216,10 +215,7 @@ mod tests {
         run(&mut w, 0.01, 20);
         let counted = w.measure().largest_deg[4];
         assert!(counted > 0.009, "{counted}");
-        assert_eq!(
-            w.smallest_size_deg().unwrap(),
-            [FLOOR_OVER_WANDER * counted; 6]
-        );
+        assert_eq!(w.smallest_size_deg().unwrap(), FLOOR_OVER_WANDER * counted);
         // Two hours healthy: back down towards the commissioned one, not below.
         run(&mut w, 0.0, 7200);
         let later = w.measure().largest_deg[4];

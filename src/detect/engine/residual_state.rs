@@ -43,7 +43,9 @@ pub struct ResidualState {
     second: SecondJoint,
     projector: Projector,
     window: usize,
-    ring: [Projection; MAX_WINDOW],
+    /// [`MAX_WINDOW`] projections, on the heap: several engines are built side by side on a
+    /// worker's stack.
+    ring: Box<[Projection]>,
     head: usize,
     len: usize,
     sum: Projection,
@@ -102,7 +104,7 @@ impl ResidualState {
             chain: Chain::new(&model),
             projector,
             window,
-            ring: [Projection::default(); MAX_WINDOW],
+            ring: vec![Projection::default(); MAX_WINDOW].into_boxed_slice(),
             head: 0,
             len: 0,
             sum: Projection::default(),

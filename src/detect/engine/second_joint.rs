@@ -122,6 +122,7 @@ impl SecondJoint {
             let p = Projection {
                 s: std::array::from_fn(|m| dot(&w.joints[m], &left)),
                 i: std::array::from_fn(|m| dot(&w.joints[m], &w.joints[m])),
+                ..Projection::default()
             };
             n.changed = n.change.update(&p, f64::INFINITY).best().1 > r.threshold_nats;
         }

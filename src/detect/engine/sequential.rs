@@ -3,18 +3,21 @@
 //! joint named the sample its evidence passes the threshold set for the wanted false-alarm
 //! rate at the stream's own rate, once its offset, its size fitted on the samples since the
 //! onset, explains them better than every other joint's by the isolation margin (until then
-//! a suspicion). A raised fault clears when the CUSUM of "no offset" against the offset
-//! fitted at the raise passes the threshold, and it is reassigned only when another joint's
-//! offset explains the samples since the raise better by the threshold (a generalised
-//! likelihood ratio with both sizes fitted). No debounce: the statistics carry the evidence.
+//! a suspicion). Where two joints' offsets together explain them better than any one joint's
+//! by the margin, the joint raised is the one whose best explanation with it beats the best
+//! without it by the margin (raised without the network, which was trained on one joint
+//! off). A raised fault clears when the CUSUM of "no offset" against the offset fitted at the
+//! raise passes the threshold, and it is reassigned only when another joint's offset
+//! explains the samples since the raise better by the threshold (a generalised likelihood
+//! ratio with both sizes fitted). No debounce: the statistics carry the evidence.
 
 use crate::detect::class::{Class, JointId};
-use crate::detect::residual::Projection;
 use crate::detect::residual::sequential::{
     History, SequentialTest, StreamRate, WRONG_ISOLATION, fitted_nats, isolation_margin_nats,
     threshold_nats,
 };
 use crate::detect::residual::wander::{Wander, WanderMeasure};
+use crate::detect::residual::{PAIRS, Projection};
 
 /// The test, the rate its threshold is set at, the recent projections it fits sizes on, and
 /// what it follows of a raised fault.
@@ -38,6 +41,8 @@ pub struct SequentialDecision {
     /// no longer moved to another joint (both are off; one joint's fit cannot say which)
     /// and clears when the two-joint test says both have gone: `Some(gone)`.
     held: Option<bool>,
+    /// While raised: the raise was of one of two joints off ([`isolate`]).
+    of_two: bool,
     /// Whether the current evidence was already reported as a suspicion.
     suspected: bool,
     /// A suspicion not yet taken by [`Self::take_suspicion`].
@@ -67,6 +72,7 @@ impl SequentialDecision {
             raised_deg: 0.0,
             gone_nats: 0.0,
             held: None,
+            of_two: false,
             suspected: false,
             pending: None,
         }
@@ -133,11 +139,17 @@ impl SequentialDecision {
             .history
             .best_run(joint, self.test.largest(joint), self.taken);
         let run = self.history.last(onset);
-        match isolate(&run, joint).and_then(|j| name(&run, j, h)) {
+        // Evidence of two joints off is outside what the network was trained on (one joint):
+        // the isolation names the first, and the second-joint search the other.
+        let named = isolate(&run, joint).and_then(|iso| match iso {
+            Isolated::One(j) => name(&run, j, h).map(|j| (j, false)),
+            Isolated::OfTwo(j) => Some((j, true)),
+        });
+        match named {
             // A joint the samples carry no information on has no offset to fit.
-            Some(named) if run.i[named.index()] > 0.0 => {
+            Some((named, of_two)) if run.i[named.index()] > 0.0 => {
                 let k = named.index();
-                self.raise(named, run.s[k] / run.i[k])
+                self.raise(named, run.s[k] / run.i[k], of_two)
             }
             _ => {
                 if !self.suspected {
@@ -160,7 +172,9 @@ impl SequentialDecision {
         self
     }
 
-    fn raise(&mut self, joint: JointId, deg: f64) -> Class {
+    /// Raises `joint` with its offset fitted at `deg`, `of_two` if as one of two joints off.
+    fn raise(&mut self, joint: JointId, deg: f64, of_two: bool) -> Class {
+        self.of_two = of_two;
         self.wander.discard_waiting();
         self.test.reset();
         self.taken = 0;
@@ -188,11 +202,24 @@ impl SequentialDecision {
             return Class::Healthy;
         }
         self.since_raise.add(p);
-        let held = fitted_nats(&self.since_raise, j);
-        let (best, lead) = (0..6)
-            .filter(|&k| k != j)
-            .map(|k| (k, fitted_nats(&self.since_raise, k) - held))
-            .fold((j, 0.0), |b, c| if c.1 > b.1 { c } else { b });
+        // Raised as one of two joints off: the raised joint's offset, alone or beside
+        // another's, against every explanation without it (the second joint is no case
+        // against the first); else each other joint's offset against the raised one's (a
+        // pair fits a growing offset, or a bending arm's misfit, better than one joint).
+        let (best, lead) = if self.of_two {
+            let fits = Explanations::of(&self.since_raise);
+            let (best, without) = fits.without(j);
+            (
+                best,
+                without - fits.with(j, isolation_margin_nats(WRONG_ISOLATION)),
+            )
+        } else {
+            let held = fitted_nats(&self.since_raise, j);
+            (0..6)
+                .filter(|&k| k != j)
+                .map(|k| (k, fitted_nats(&self.since_raise, k) - held))
+                .fold((j, 0.0), |b, c| if c.1 > b.1 { c } else { b })
+        };
         match JointId::from_index(best) {
             Some(other) if lead > h => {
                 let s = &self.since_raise;
@@ -240,20 +267,122 @@ impl SequentialDecision {
 /// Isolation before raising: over the samples since the candidate's statistic left zero
 /// (their projections summed in `run`), each joint's offset with its size fitted (not the
 /// grid's: a joint whose offset is smaller than the grid's smallest size would otherwise lose
-/// to a neighbour whose larger size fits), the joint that explains them best must beat the
-/// runner-up by the margin: it, not the candidate, is isolated (a joint-2 offset can pass the
-/// threshold first on joint 3's statistic, whose larger size moves the tool much the same
-/// way).
-fn isolate(run: &Projection, candidate: usize) -> Option<JointId> {
-    let fit: [f64; 6] = std::array::from_fn(|k| fitted_nats(run, k));
-    let best = (0..6).fold(candidate, |b, k| if fit[k] > fit[b] { k } else { b });
-    let rival = (0..6)
-        .filter(|&k| k != best)
-        .map(|k| fit[k])
-        .fold(0.0, f64::max);
-    let isolated = fit[best] - rival > isolation_margin_nats(WRONG_ISOLATION);
+/// to a neighbour whose larger size fits), and each pair's together. The joint that explains
+/// them best must beat the runner-up by the margin: it, not the candidate, is isolated (a
+/// joint-2 offset can pass the threshold first on joint 3's statistic, whose larger size
+/// moves the tool much the same way). Where a pair explains them better than any one joint by
+/// the margin, two joints are off: the joint isolated is then the one whose best explanation
+/// with it beats the best without it by the margin (two wrist joints off by opposite amounts,
+/// their axes nearly in line, move the tool as a small joint-2 offset would).
+fn isolate(run: &Projection, candidate: usize) -> Option<Isolated> {
+    let fits = Explanations::of(run);
+    let margin = isolation_margin_nats(WRONG_ISOLATION);
+    let two = fits.of_two(margin);
+    let lead: [f64; 6] = if two {
+        std::array::from_fn(|j| fits.with(j, margin) - fits.without(j).1)
+    } else {
+        std::array::from_fn(|j| fits.single[j] - fits.best_single_but(j))
+    };
+    let best = (0..6).fold(candidate, |b, k| if lead[k] > lead[b] { k } else { b });
+    if lead[best] <= margin || run.i[best] <= 0.0 {
+        return None;
+    }
     let joint = JointId::from_index(best)?;
-    (isolated && run.i[best] > 0.0).then_some(joint)
+    Some(if two {
+        Isolated::OfTwo(joint)
+    } else {
+        Isolated::One(joint)
+    })
+}
+
+/// How well each joint's offset alone, and each pair's together, explain a run of samples:
+/// their log-likelihoods against no offset, nats, the sizes fitted.
+struct Explanations {
+    single: [f64; 6],
+    /// In [`PAIRS`] order.
+    pair: [f64; 15],
+}
+
+impl Explanations {
+    fn of(run: &Projection) -> Self {
+        let single = std::array::from_fn(|k| fitted_nats(run, k));
+        let pair = std::array::from_fn(|k| fitted_pair_nats(run, k, &single));
+        Explanations { single, pair }
+    }
+
+    /// The most any one joint but `j` explains alone.
+    fn best_single_but(&self, j: usize) -> f64 {
+        (0..6)
+            .filter(|&k| k != j)
+            .map(|k| self.single[k])
+            .fold(0.0, f64::max)
+    }
+
+    /// Whether two joints are off: a pair explains more than any one joint by `margin`.
+    fn of_two(&self, margin: f64) -> bool {
+        let one = self.single.iter().fold(0.0, |m: f64, &n| m.max(n));
+        self.pair.iter().any(|&n| n - one > margin)
+    }
+
+    /// The best explanation with joint `j`'s offset in it: alone, or beside another joint's
+    /// where the pair explains more than the other alone by `margin` (a pair with the joint
+    /// that is off explains the samples whatever `j`'s own offset, fitted near zero).
+    fn with(&self, j: usize, margin: f64) -> f64 {
+        PAIRS
+            .iter()
+            .zip(self.pair)
+            .filter_map(|(&(a, b), n)| {
+                let other = if a == j { b } else { a };
+                ((a == j || b == j) && n - self.single[other] > margin).then_some(n)
+            })
+            .fold(self.single[j], f64::max)
+    }
+
+    /// The best explanation without joint `j`: the joint whose offset is in it (of a pair,
+    /// the one that explains more alone) and its nats.
+    fn without(&self, j: usize) -> (usize, f64) {
+        let singles = (0..6).filter(|&k| k != j).map(|k| (k, self.single[k]));
+        let pairs = PAIRS
+            .iter()
+            .zip(self.pair)
+            .filter(|((a, b), _)| *a != j && *b != j)
+            .map(|(&(a, b), n)| {
+                (
+                    if self.single[a] >= self.single[b] {
+                        a
+                    } else {
+                        b
+                    },
+                    n,
+                )
+            });
+        singles
+            .chain(pairs)
+            .fold((j, 0.0), |m, c| if c.1 > m.1 { c } else { m })
+    }
+}
+
+/// The log-likelihood, nats, of the offsets of pair `k` ([`PAIRS`]) fitted together on `run`
+/// against none: `s^T G^-1 s / 2` with `G` the pair's 2 x 2 information. Where the two
+/// columns are (nearly) in line the pair explains no more than its better joint alone.
+fn fitted_pair_nats(run: &Projection, k: usize, single: &[f64; 6]) -> f64 {
+    let (a, b) = PAIRS[k];
+    let (ia, ib, c) = (run.i[a], run.i[b], run.c[k]);
+    let det = ia * ib - c * c;
+    let alone = single[a].max(single[b]);
+    if det <= 1e-9 * ia * ib {
+        return alone;
+    }
+    let (sa, sb) = (run.s[a], run.s[b]);
+    ((ib * sa * sa - 2.0 * c * sa * sb + ia * sb * sb) / (2.0 * det)).max(alone)
+}
+
+/// What the isolation found: one joint's offset, or the first of two joints' offsets (a pair
+/// explains the samples better than any one joint by the margin).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Isolated {
+    One(JointId),
+    OfTwo(JointId),
 }
 
 #[cfg(test)]
@@ -279,6 +408,9 @@ mod tests {
             p.s[k] = c[k][joint] * delta;
             p.i[k] = c[k][k];
         }
+        for (k, &(a, b)) in PAIRS.iter().enumerate() {
+            p.c[k] = c[a][b];
+        }
         p
     }
 
@@ -293,11 +425,11 @@ mod tests {
         let three = JointId::new(3).unwrap();
         let fault = seen(&c, 1, 0.1);
         let mut d = SequentialDecision::new(FALSE_ALARMS_PER_8H);
-        d.raise(two, 0.1);
+        d.raise(two, 0.1, false);
         let stays = (0..2000).all(|_| d.decide(&fault, 0, Some(two)) == Class::Joint(two));
         assert!(stays, "the right joint was reassigned");
         let mut d = SequentialDecision::new(FALSE_ALARMS_PER_8H);
-        d.raise(three, 0.095);
+        d.raise(three, 0.095, false);
         let moved = (1..=2000).find(|_| d.decide(&fault, 0, Some(three)) != Class::Joint(three));
         let n = moved.expect("never reassigned");
         assert_eq!(
@@ -313,7 +445,7 @@ mod tests {
         // The offset gone: 0.5 nats a sample that the fitted 0.1 deg is not there.
         let gone = seen(&c, 1, 0.0);
         let mut d = SequentialDecision::new(FALSE_ALARMS_PER_8H);
-        d.raise(two, 0.1);
+        d.raise(two, 0.1, false);
         let cleared = (1..=1000).find(|_| d.decide(&gone, 0, Some(two)) == Class::Healthy);
         let n = cleared.expect("never cleared");
         assert!(n > 20, "cleared after {n} samples");
@@ -356,6 +488,58 @@ mod tests {
         );
         assert_eq!(raised(None), None);
         assert_eq!(raised(Some(large)), None);
+    }
+
+    /// The projections of `offsets` (deg per joint) seen through whitened columns `cols`
+    /// (`cols[j]` joint j's), no noise.
+    fn through(cols: &[[f64; 6]; 6], offsets: &[f64; 6]) -> Projection {
+        let dot = |a: &[f64; 6], b: &[f64; 6]| (0..6).map(|i| a[i] * b[i]).sum::<f64>();
+        let r: [f64; 6] =
+            std::array::from_fn(|row| (0..6).map(|j| cols[j][row] * offsets[j]).sum());
+        let mut p = Projection::default();
+        for j in 0..6 {
+            (p.s[j], p.i[j]) = (dot(&cols[j], &r), dot(&cols[j], &cols[j]));
+        }
+        for (k, &(a, b)) in PAIRS.iter().enumerate() {
+            p.c[k] = dot(&cols[a], &cols[b]);
+        }
+        p
+    }
+
+    /// Two joints off by opposite amounts, their columns nearly in line (the wrist's axes 4
+    /// and 6 near its singularity), move the tool by a translation, as a small offset of
+    /// joint 2 or 3 would (their columns mostly that translation): the first raise names one
+    /// of the two. The single-joint fits alone tell joint 2 from 3 after about 840 samples
+    /// and name joint 2; the pair explains the samples better than any one joint long before.
+    #[test]
+    fn two_joints_off_that_look_like_a_third_raise_one_of_them() {
+        let mut cols = [[0.0; 6]; 6];
+        (cols[0][3], cols[4][2]) = (10.0, 10.0);
+        cols[1] = [0.0, 9.0, 0.0, 0.0, 0.0, 4.5];
+        cols[2] = [0.0, 9.0, 0.0, 0.0, 5.0, 0.0];
+        cols[3] = [10.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        cols[5] = [10.0, 3.0, 0.0, 0.0, 0.0, 0.0];
+        let fault = through(&cols, &[0.0, 0.0, 0.0, -0.25, 0.0, 0.25]);
+        // Alone, joints 2 and 3 explain most of it, far more than either wrist joint.
+        let alone: [f64; 6] = std::array::from_fn(|k| fitted_nats(&fault, k));
+        assert!(alone[2] > 4.0 * alone[3].max(alone[5]), "{alone:?}");
+        assert!(alone[1] > alone[2], "{alone:?}");
+        let mut d = SequentialDecision::new(FALSE_ALARMS_PER_8H);
+        let mut t = 0;
+        for _ in 0..60 {
+            t += 4_000_000;
+            d.decide(&Projection::default(), t, None);
+        }
+        let raised = (0..5000).find_map(|n| {
+            t += 4_000_000;
+            match d.decide(&fault, t, None) {
+                Class::Healthy => None,
+                class => Some((n, class)),
+            }
+        });
+        let (n, class) = raised.expect("never raised");
+        let four_or_six = [4, 6].map(|j| Class::Joint(JointId::new(j).unwrap()));
+        assert!(four_or_six.contains(&class), "{class:?} after {n} samples");
     }
 
     /// Joints 2 and 3 nearly alike (0.99): the evidence passes the threshold on both before

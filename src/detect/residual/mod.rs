@@ -48,7 +48,26 @@ pub struct Projection {
     pub s: [f64; 6],
     /// `J_j^T W J_j` per joint (deg^-2).
     pub i: [f64; 6],
+    /// `J_a^T W J_b` per pair of joints, in [`PAIRS`] order (deg^-2): what two joints' offsets
+    /// fitted together need beside `s` and `i`.
+    pub c: [f64; 15],
 }
+
+/// The 15 pairs of joints (0-based, `a < b`), in the order of [`Projection::c`].
+pub const PAIRS: [(usize, usize); 15] = {
+    let mut out = [(0, 0); 15];
+    let (mut a, mut k) = (0, 0);
+    while a < 6 {
+        let mut b = a + 1;
+        while b < 6 {
+            out[k] = (a, b);
+            k += 1;
+            b += 1;
+        }
+        a += 1;
+    }
+    out
+};
 
 impl Projection {
     /// Adds another projection.
@@ -58,6 +77,9 @@ impl Projection {
             self.s[j] += o.s[j];
             self.i[j] += o.i[j];
         }
+        for k in 0..PAIRS.len() {
+            self.c[k] += o.c[k];
+        }
     }
 
     /// Subtracts another projection.
@@ -66,6 +88,9 @@ impl Projection {
         for j in 0..6 {
             self.s[j] -= o.s[j];
             self.i[j] -= o.i[j];
+        }
+        for k in 0..PAIRS.len() {
+            self.c[k] -= o.c[k];
         }
     }
 
@@ -176,6 +201,9 @@ pub fn project_frames(
         let col = jac.column(j);
         p.s[j] = col.dot(&wr);
         p.i[j] = col.dot(&wj.column(j));
+    }
+    for (k, &(a, b)) in PAIRS.iter().enumerate() {
+        p.c[k] = jac.column(a).dot(&wj.column(b));
     }
     p
 }

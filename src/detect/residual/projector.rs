@@ -7,7 +7,7 @@
 
 use nalgebra::{Matrix6, Rotation3, Vector3, Vector6};
 
-use super::{Projection, residual};
+use super::{PAIRS, Projection, residual};
 use crate::kin::fk::ChainFrames;
 
 /// One sample in the projector's whitened coordinates: `U D^-1 r` of its residual and
@@ -129,6 +129,9 @@ impl Projector {
                 p.s[j] += v[j] * ur[row];
                 p.i[j] += v[j] * v[j];
             }
+            for (k, &(a, b)) in PAIRS.iter().enumerate() {
+                p.c[k] += v[a] * v[b];
+            }
             if WHITENED {
                 for j in 0..6 {
                     whitened.joints[j][row] = v[j];
@@ -179,6 +182,10 @@ mod tests {
                     (got.i[j] - want.i[j]).abs() < tol(want.i[j]),
                     "{got:?} {want:?}"
                 );
+            }
+            for k in 0..PAIRS.len() {
+                let tol = 1e-9 * want.i.iter().fold(1.0f64, |m, x| m.max(*x));
+                assert!((got.c[k] - want.c[k]).abs() < tol, "{got:?} {want:?}");
             }
         }
         assert!(Projector::new(&Matrix6::zeros()).is_none());

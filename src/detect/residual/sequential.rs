@@ -116,10 +116,12 @@ pub struct Evidence {
 pub const MAX_RUN: u32 = 1024;
 
 /// The last [`MAX_RUN`] samples' projections as running totals, so that the sum over any
-/// recent run is one subtraction: what the isolation fits each joint's offset size on.
+/// recent run is one subtraction: what the isolation fits each joint's offset size on, and
+/// each pair's (the projections carry the pairs' cross terms).
 #[derive(Debug, Clone)]
 pub struct History {
-    totals: Box<[Projection; MAX_RUN as usize + 1]>,
+    /// [`MAX_RUN`] + 1 totals, on the heap (too large for a worker thread's stack).
+    totals: Box<[Projection]>,
     /// Slot of the newest total, and how many are valid.
     head: usize,
     len: usize,
@@ -128,7 +130,7 @@ pub struct History {
 impl Default for History {
     fn default() -> Self {
         History {
-            totals: Box::new([Projection::default(); MAX_RUN as usize + 1]),
+            totals: vec![Projection::default(); MAX_RUN as usize + 1].into_boxed_slice(),
             head: 0,
             len: 1,
         }

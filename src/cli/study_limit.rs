@@ -79,7 +79,7 @@ fn print_cell(f: &CellFigures) {
         for (k, name) in NAMES.iter().enumerate() {
             let st = &z.within_2s[k];
             println!(
-                "{:<16} {:>6} {:<18} {:>5} {:>9.0} {:>9.1} {:>8.1} {:>9.1} {:>9.0} {:>7.2} {:>7.1} {:>6}",
+                "{:<16} {:>6} {:<18} {:>5} {:>9.0} {:>9.1} {:>8.1} {:>9.1} {:>9.0} {:>7.2} {:>7.2} {:>7.1} {:>6}",
                 f.cell,
                 z.deg,
                 name,
@@ -90,6 +90,7 @@ fn print_cell(f: &CellFigures) {
                 100.0 * z.within_10s[k],
                 1e3 * st.median_latency_s,
                 z.over_oracle[k],
+                z.per_run_over_oracle[k],
                 100.0 * st.wrong_first_runs,
                 z.early_raises[k]
             );
@@ -160,7 +161,7 @@ pub fn run(a: &LimitArgs) -> Result<ExitCode> {
         seed: a.seed,
     };
     println!(
-        "{:<16} {:>6} {:<18} {:>5} {:>9} {:>9} {:>8} {:>9} {:>9} {:>7} {:>7} {:>6}",
+        "{:<16} {:>6} {:<18} {:>5} {:>9} {:>9} {:>8} {:>9} {:>9} {:>7} {:>7} {:>7} {:>6}",
         "cell",
         "deg",
         "detector",
@@ -171,6 +172,7 @@ pub fn run(a: &LimitArgs) -> Result<ExitCode> {
         "right10s%",
         "median_ms",
         "/oracle",
+        "per_run",
         "wrong1%",
         "early"
     );

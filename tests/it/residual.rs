@@ -406,6 +406,10 @@ fn the_limit_study_puts_each_detector_beside_the_oracle() {
         .unwrap();
     let over = tenth["over_oracle"][0].as_f64().unwrap();
     assert!((0.5..=2.0).contains(&over), "{tenth}");
+    // Run by run too (each delay at least one sample interval).
+    let per_run = tenth["per_run_over_oracle"][0].as_f64().unwrap();
+    assert!((0.5..=2.0).contains(&per_run), "{tenth}");
+    assert!(report.contains("0.1 deg per run / oracle (median)"));
 
     let bad = jw(&["study", "limit", "--cells", "nominal,wobbly"], "");
     assert_eq!(bad.status.code(), Some(2));

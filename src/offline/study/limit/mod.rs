@@ -193,6 +193,9 @@ pub struct CellLimit {
     /// Projections the oracle did not see (a sample that released several waiting poses
     /// gives the oracle only the last one).
     pub oracle_missed: u64,
+    /// The camera's sample rate, Hz: a delay within one interval of the onset is the first
+    /// sample's, whoever decides.
+    pub rate_hz: f64,
     /// Wall time, s.
     pub seconds: f64,
 }
@@ -359,6 +362,7 @@ pub fn run_cell(
         ramps,
         healthy,
         oracle_missed,
+        rate_hz: setup.rate_hz,
         seconds: started.elapsed().as_secs_f64(),
     })
 }

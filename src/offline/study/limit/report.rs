@@ -49,6 +49,12 @@ pub struct SizeFigures {
     /// Each detector's median latency over the oracle's on the same runs (runs in which both
     /// crossed).
     pub over_oracle: [f64; D],
+    /// Each detector's median, over the same runs, of its own delay over the oracle's, each
+    /// at least one sample interval (the first sample after the onset is as soon as anyone
+    /// can decide). Where the runs' delays fall in two groups (the oracle's for 0.1 deg: 0-9
+    /// ms on joints 1-3, 20-40 ms on the wrist), the ratio of the medians compares the edges
+    /// of the groups; this compares each run with itself.
+    pub per_run_over_oracle: [f64; D],
 }
 
 /// Two joints at once on one cell, per detector.
@@ -114,7 +120,7 @@ fn as_fault_run(r: &StepRun, k: usize) -> FaultRun {
     }
 }
 
-fn size_figures(runs: &[&StepRun], deg: f64) -> SizeFigures {
+fn size_figures(runs: &[&StepRun], deg: f64, interval_s: f64) -> SizeFigures {
     let oracle: Vec<f64> = runs.iter().filter_map(|r| r.oracle_s).collect();
     let per = |k: usize| -> Vec<FaultRun> { runs.iter().map(|r| as_fault_run(r, k)).collect() };
     let within_2s = std::array::from_fn(|k| stats_by(&per(k), |r| r.network, DEADLINE_S));
@@ -134,6 +140,14 @@ fn size_figures(runs: &[&StepRun], deg: f64) -> SizeFigures {
         let o: Vec<f64> = both.iter().map(|b| b.1).collect();
         quantile(&d, 0.5) / quantile(&o, 0.5)
     });
+    let per_run_over_oracle = std::array::from_fn(|k| {
+        let ratios: Vec<f64> = runs
+            .iter()
+            .filter_map(|r| Some((r.detectors[k].latency_s?, r.oracle_s?)))
+            .map(|(d, o)| d.max(interval_s) / o.max(interval_s))
+            .collect();
+        quantile(&ratios, 0.5)
+    });
     SizeFigures {
         deg,
         runs: runs.len(),
@@ -152,6 +166,7 @@ fn size_figures(runs: &[&StepRun], deg: f64) -> SizeFigures {
         within_2s,
         within_10s,
         over_oracle,
+        per_run_over_oracle,
     }
 }
 
@@ -177,7 +192,7 @@ pub fn figures(c: &CellLimit) -> CellFigures {
                 .iter()
                 .filter(|r| (r.deg.abs() - deg).abs() < 1e-12)
                 .collect();
-            size_figures(&runs, deg)
+            size_figures(&runs, deg, 1.0 / c.rate_hz)
         })
         .collect();
     let smallest_deg = std::array::from_fn(|k| match k {
@@ -290,8 +305,8 @@ fn ratio(v: f64) -> String {
 fn targets(cells: &[CellFigures]) -> String {
     let mut s = String::from(
         "## Targets, per cell\n\nEach cell: the decision-maker's figure (network-sequential: the network on the sequential test's statistics, the daemon's default), then in brackets the network on the residual window's, the GLRT's and the sequential test's alone.\n\n\
-         | cell | 0.1 deg median / oracle (<= 2x) | right joint first (100%) | 0.02 deg within 2 s (>= 99%) | 0.01 deg within 10 s (>= 99%) | two joints within 1 s (>= 99%) | 0.05 deg / 10 min as drift before 0.03 deg (100%) | false events per 8 h (<= 1) |\n\
-         |---|---|---|---|---|---|---|---|\n",
+         | cell | 0.1 deg median / oracle (<= 2x) | 0.1 deg per run / oracle (median) | right joint first (100%) | 0.02 deg within 2 s (>= 99%) | 0.01 deg within 10 s (>= 99%) | two joints within 1 s (>= 99%) | 0.05 deg / 10 min as drift before 0.03 deg (100%) | false events per 8 h (<= 1) |\n\
+         |---|---|---|---|---|---|---|---|---|\n",
     );
     let three = |v: [f64; D], f: &dyn Fn(f64) -> String| {
         format!("{} ({}, {}, {})", f(v[0]), f(v[1]), f(v[2]), f(v[3]))
@@ -299,6 +314,7 @@ fn targets(cells: &[CellFigures]) -> String {
     for c in cells {
         let by = |d: f64| c.sizes.iter().find(|s| (s.deg - d).abs() < 1e-12);
         let tenth = by(0.1).map_or("-".into(), |s| three(s.over_oracle, &ratio));
+        let per_run = by(0.1).map_or("-".into(), |s| three(s.per_run_over_oracle, &ratio));
         let two = by(0.02).map_or("-".into(), |s| {
             three(std::array::from_fn(|k| s.within_2s[k].right), &pct)
         });
@@ -315,7 +331,7 @@ fn targets(cells: &[CellFigures]) -> String {
             .map_or("not measured".into(), |f| three(f, &|v| format!("{v:.2}")));
         let _ = writeln!(
             s,
-            "| {} | {tenth} | {} | {two} | {one} | {pairs} | {ramps} | {fa} |",
+            "| {} | {tenth} | {per_run} | {} | {two} | {one} | {pairs} | {ramps} | {fa} |",
             c.cell,
             three(c.right_first, &pct)
         );
@@ -326,8 +342,8 @@ fn targets(cells: &[CellFigures]) -> String {
 fn by_size(cells: &[CellFigures]) -> String {
     let mut s = String::from(
         "## Each cell by offset size\n\n\
-         | cell | offset | runs | oracle median | oracle within 2 s | oracle within 10 s | detector | right joint within 2 s | within 10 s | median latency | over the oracle | wrong joint first | suspected before the raise | raised before the onset | drift events on another joint |\n\
-         |---|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+         | cell | offset | runs | oracle median | oracle within 2 s | oracle within 10 s | detector | right joint within 2 s | within 10 s | median latency | over the oracle | per run over the oracle | wrong joint first | suspected before the raise | raised before the onset | drift events on another joint |\n\
+         |---|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
     for c in cells {
         for z in &c.sizes {
@@ -335,7 +351,7 @@ fn by_size(cells: &[CellFigures]) -> String {
                 let st = &z.within_2s[k];
                 let _ = writeln!(
                     s,
-                    "| {} | {} deg | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                    "| {} | {} deg | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                     c.cell,
                     z.deg,
                     z.runs,
@@ -347,6 +363,7 @@ fn by_size(cells: &[CellFigures]) -> String {
                     pct(z.within_10s[k]),
                     ms(st.median_latency_s),
                     ratio(z.over_oracle[k]),
+                    ratio(z.per_run_over_oracle[k]),
                     pct(st.wrong_first_runs),
                     pct(st.suspected_first_runs),
                     z.early_raises[k],

@@ -227,20 +227,30 @@ fn commissioned_step(
         (Detector::NetworkSequential, ""),
         (Detector::Network, ", window network"),
     ] {
-        let mut engine = RobotEngine::with_baseline(
-            1,
-            net.clone(),
-            DecisionConfig::default(),
-            Some(&b),
-            detector,
-        )
-        .unwrap();
-        engine_steps(c, &format!("{name}{which}"), &mut engine, &input);
+        let engine = || {
+            RobotEngine::with_baseline(
+                1,
+                net.clone(),
+                DecisionConfig::default(),
+                Some(&b),
+                detector,
+            )
+            .unwrap()
+        };
+        // The cell stays healthy on its samples, checked once through them. (Not after the
+        // timing: criterion wraps the input as often as the machine's speed allows, and each
+        // wrap jumps the arm back, which no stream does; after millions of them the window
+        // network once raised joint 2.)
+        let mut check = engine();
+        for s in &input {
+            let _ = check.process(s, s.sensor_time_ns, &mut |_| {});
+        }
         assert_eq!(
-            engine.raised_joint(),
+            check.raised_joint(),
             None,
             "{name}{which}: the commissioned cell stays healthy"
         );
+        engine_steps(c, &format!("{name}{which}"), &mut engine(), &input);
     }
 }
 

@@ -108,8 +108,9 @@ pub enum EventKind {
     /// The daemon started serving this robot.
     DaemonStarted = 5,
     // 6 was a benchmark tick in earlier builds; benchmarks now read the verdict stream.
-    /// A refined offset estimate of the raised fault, from a full second of samples since its
-    /// onset (`offset_deg`).
+    /// A refined offset estimate (`offset_deg`) of the raised fault, from a full second of
+    /// samples since its onset, or of a joint a `Drift` event named beside it, a second after
+    /// that event (with several joints off, each offset fitted beside the others').
     Estimate = 7,
     /// Samples of two sources interleave on one robot (their sequence numbers keep going
     /// back): the diagnosis cannot be trusted until one stops.

@@ -24,6 +24,9 @@ pub struct LimitArgs {
     /// Two-joint runs per cell (the 15 pairs in turn).
     #[arg(long, default_value_t = 24)]
     pair_runs: usize,
+    /// Three-joint runs per cell (the 20 triples in turn).
+    #[arg(long, default_value_t = 20)]
+    triple_runs: usize,
     /// Ramps per joint and size per cell (0.02 deg over 1 min, 0.05 over 10, 0.1 over 30).
     #[arg(long, default_value_t = 1)]
     ramp_runs: usize,
@@ -111,12 +114,14 @@ fn print_cell(f: &CellFigures) {
         d(f.smallest_deg[0]),
         each(&|k| d(f.smallest_deg[k + 1]))
     );
-    if let Some(p) = &f.pairs {
+    for (what, sets) in [("two", &f.pairs), ("three", &f.triples)] {
+        let Some(p) = sets else { continue };
         println!(
-            "{:<16} two joints at once ({} runs): both named within 1 s, no third: {}",
+            "{:<16} {what} joints at once ({} runs): all named within 1 s, no other: {}; every offset within 0.02 deg: {}",
             f.cell,
             p.runs,
-            each(&|k| format!("{:.1}%", 100.0 * p.both_within_1s[k]))
+            each(&|k| format!("{:.1}%", 100.0 * p.all_within_1s[k])),
+            each(&|k| format!("{:.1}%", 100.0 * p.offsets_within_002[k]))
         );
     }
     if let Some(r) = &f.ramps {
@@ -155,6 +160,7 @@ pub fn run(a: &LimitArgs) -> Result<ExitCode> {
     let s = LimitSettings {
         runs: a.runs,
         pair_runs: a.pair_runs,
+        triple_runs: a.triple_runs,
         ramp_runs: a.ramp_runs,
         healthy_hours: a.healthy_hours,
         commission_s: 120.0,

@@ -351,6 +351,8 @@ fn the_limit_study_puts_each_detector_beside_the_oracle() {
         "4",
         "--pair-runs",
         "3",
+        "--triple-runs",
+        "2",
         "--ramp-runs",
         "0",
         "--seed",
@@ -393,10 +395,24 @@ fn the_limit_study_puts_each_detector_beside_the_oracle() {
         // One joint off: no second joint named beside it.
         assert_eq!(decider["wrong_drifts"], 0, "{s}");
     }
-    // Two joints off at once: the decision-maker names both within a second.
-    for p in r["cells"][0]["pairs"].as_array().unwrap() {
-        let both = p["detectors"][0]["both_s"].as_f64();
-        assert!(both.is_some_and(|t| t <= 1.0), "{p}");
+    // Two or three joints off at once: the decision-maker names each within a second, with
+    // its offset (each fitted beside the others', not alone).
+    assert_eq!(r["cells"][0]["triples"].as_array().unwrap().len(), 2);
+    let cell = &r["cells"][0];
+    let sets = cell["pairs"].as_array().unwrap().iter();
+    for p in sets.chain(cell["triples"].as_array().unwrap()) {
+        let all = p["detectors"][0]["all_s"].as_f64();
+        assert!(all.is_some_and(|t| t <= 1.0), "{p}");
+        assert_eq!(p["detectors"][0]["other_joint"], 0, "{p}");
+        for (x, want) in p["detectors"][0]["offsets_deg"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(p["deg"].as_array().unwrap())
+        {
+            let (x, want) = (x.as_f64().unwrap(), want.as_f64().unwrap());
+            assert!((x - want).abs() <= 0.02, "{p}");
+        }
     }
     let tenth = r["figures"][0]["sizes"]
         .as_array()

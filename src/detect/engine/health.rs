@@ -153,9 +153,9 @@ impl JointHealth {
     /// joint until its estimate falls back below half of it. Nothing is warned of while a
     /// fault is `raised`: the window then mixes the samples before its onset with those
     /// after, which constant offsets do not fit (a step on two joints put 0.05-0.1 deg on a
-    /// third in the first seconds); the raised joint's growth and a second joint beside it
+    /// third in the first seconds); the raised joint's growth and other joints off beside it
     /// are followed on the samples since the raise instead ([`super::raised_drift`],
-    /// [`super::second_joint`]).
+    /// [`super::other_joints`]).
     pub fn take_drift(&mut self, warn_deg: f64, raised: Option<JointId>) -> Option<Drift> {
         if let Some(e) = self.estimate.filter(|_| raised.is_none()) {
             for j in 0..6 {

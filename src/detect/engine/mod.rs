@@ -16,11 +16,11 @@ pub mod liveness;
 pub mod messages;
 pub mod model;
 pub mod nuisance;
+pub mod other_joints;
 pub mod raised_drift;
 pub mod refine;
 pub mod residual_state;
 pub mod sample;
-pub mod second_joint;
 pub mod sequence;
 pub mod sequential;
 pub mod thermal;
@@ -446,10 +446,10 @@ impl RobotEngine {
             };
             w.settle_nuisance(gate);
         }
-        // Two joints off: once the second is named beside the raised one, neither replaces
-        // the other, and the fault clears once the two offsets no longer explain the samples
-        // ([`second_joint`]).
-        if let Some(gone) = self.window.as_mut().and_then(|w| w.second_joint().named()) {
+        // Two or more joints off: once another is named beside the raised one, none replaces
+        // another, and the fault clears once the named offsets no longer explain the samples
+        // ([`other_joints`]).
+        if let Some(gone) = self.window.as_mut().and_then(|w| w.other_joints().named()) {
             self.sequential.hold_raised_joint(gone);
         }
         // The network runs only when the decision needs it (gated: only past the threshold).
@@ -489,7 +489,7 @@ impl RobotEngine {
             Some(t @ (Transition::Raised(j) | Transition::Reassigned(j))) => {
                 self.refiner.stop();
                 self.raised_drift.start(j, m.sensor_time_ns);
-                self.follow_second_joint(t);
+                self.follow_other_joints(t);
                 let offset = self.window.as_ref().and_then(|w| {
                     let (s, i, _) = w.onset_estimate(j.index());
                     self.refiner.start(j, s, i, m.sensor_time_ns)
@@ -505,7 +505,7 @@ impl RobotEngine {
                 self.refiner.stop();
                 self.raised_drift.stop();
                 if let Some(w) = self.window.as_mut() {
-                    w.second_joint().stop();
+                    w.other_joints().stop();
                 }
                 Some(self.event_on(EventKind::Cleared, Some(j), &m, now_ns, None))
             }
@@ -516,11 +516,12 @@ impl RobotEngine {
                 let raised = self.decider.raised();
                 let warn = self.drift_warn_deg;
                 self.raised_drift.take(&sample, m.sensor_time_ns, warn);
-                let second = self
+                let t_ns = m.sensor_time_ns;
+                let other = self
                     .window
                     .as_mut()
-                    .and_then(|w| w.second_joint().take_drift());
-                if let Some(d) = second
+                    .and_then(|w| w.other_joints().take_drift(t_ns));
+                if let Some(d) = other
                     .or_else(|| self.raised_drift.take_drift())
                     .or_else(|| {
                         self.window
@@ -537,21 +538,27 @@ impl RobotEngine {
                         offset,
                     ));
                 }
-                let (j, offset) = self.refiner.add(&sample, m.sensor_time_ns)?;
+                // With other joints named, each joint's refined offset is the one fitted
+                // beside theirs: one joint's own fit takes in the others'.
+                let others = self.window.as_mut().map(|w| w.other_joints());
+                let (j, offset) = match self.refiner.add(&sample, t_ns) {
+                    Some((j, own)) => (j, others.and_then(|o| o.offset_of(j)).unwrap_or(own)),
+                    None => others?.take_estimate(t_ns, ESTIMATE_AFTER_NS)?,
+                };
                 Some(self.event_on(EventKind::Estimate, Some(j), &m, now_ns, Some(offset)))
             }
         }
     }
 
-    /// A fault raised or reassigned: under the sequential detectors a second joint off beside
-    /// it is searched for ([`second_joint`]), at the sequential test's threshold and margin.
-    fn follow_second_joint(&mut self, t: Transition) {
+    /// A fault raised or reassigned: under the sequential detectors other joints off beside
+    /// it are searched for ([`other_joints`]), at the sequential test's threshold and margin.
+    fn follow_other_joints(&mut self, t: Transition) {
         let sequential = matches!(
             self.detector,
             Detector::Sequential | Detector::NetworkSequential
         );
         let (h, warn) = (self.sequential.threshold_nats(), self.drift_warn_deg);
-        let Some(s) = self.window.as_mut().map(|w| w.second_joint()) else {
+        let Some(s) = self.window.as_mut().map(|w| w.other_joints()) else {
             return;
         };
         match t {

@@ -17,8 +17,8 @@ use super::health::{Drift, HealthEstimate, JointHealth};
 use super::nuisance::{
     Nuisance, NuisanceGate, NuisanceSample, NuisanceTracker, TAKE_EVERY, TrackedState, Windows,
 };
+use super::other_joints::OtherJoints;
 use super::sample::Measurement;
-use super::second_joint::SecondJoint;
 
 /// The state.
 #[derive(Debug, Clone)]
@@ -39,8 +39,8 @@ pub struct ResidualState {
     until_nuisance: u32,
     /// Every joint's offset from its commissioned zero, from the same samples.
     health: JointHealth,
-    /// A second joint off beside a raised one.
-    second: SecondJoint,
+    /// Other joints off beside a raised one.
+    others: OtherJoints,
     projector: Projector,
     window: usize,
     /// [`MAX_WINDOW`] projections, on the heap: several engines are built side by side on a
@@ -97,7 +97,7 @@ impl ResidualState {
             pending: None,
             until_nuisance: 0,
             health: JointHealth::default(),
-            second: SecondJoint::default(),
+            others: OtherJoints::default(),
             compliance: model
                 .compliance_deg_per_knm
                 .map(|c| (c, LinkMasses::ur10())),
@@ -176,9 +176,9 @@ impl ResidualState {
         self.health.take_drift(warn_deg, raised)
     }
 
-    /// The second joint's search beside a raised fault ([`SecondJoint`]).
-    pub fn second_joint(&mut self) -> &mut SecondJoint {
-        &mut self.second
+    /// The search for other joints off beside a raised fault ([`OtherJoints`]).
+    pub fn other_joints(&mut self) -> &mut OtherJoints {
+        &mut self.others
     }
 
     /// Forgets the window (a restarted producer).
@@ -187,7 +187,7 @@ impl ResidualState {
         self.head = 0;
         self.sum = Projection::default();
         self.since_recompute = 0;
-        self.second.stop();
+        self.others.stop();
     }
 
     /// The window length.
@@ -252,7 +252,6 @@ impl ResidualState {
                 .projector
                 .project_whitened(&frames, &m.position, &m.rotation);
             self.health.take(&w, m.sensor_time_ns);
-            self.second.take(&w);
             if self.nuisance.is_some() {
                 let temperatures = m.temperatures_c.as_ref();
                 self.pending = Some(NuisanceSample::new(&frames, p, w, temperatures));
@@ -261,6 +260,7 @@ impl ResidualState {
         } else {
             self.projector.project(&frames, &m.position, &m.rotation)
         };
+        self.others.take(&p);
         if self.len == self.window {
             // Full: the slot about to be written holds the oldest.
             self.sum.sub(&self.ring[self.head]);

@@ -37,9 +37,10 @@ pub struct SequentialDecision {
     since_raise: Projection,
     raised_deg: f64,
     gone_nats: f64,
-    /// While raised: a second joint is named beside the raised one, so the raised fault is
+    /// While raised: another joint is named beside the raised one, so the raised fault is
     /// no longer moved to another joint (both are off; one joint's fit cannot say which)
-    /// and clears when the two-joint test says both have gone: `Some(gone)`.
+    /// and clears when the test on what the named offsets leave says the state has changed:
+    /// `Some(gone)`.
     held: Option<bool>,
     /// While raised: the raise was of one of two joints off ([`isolate`]).
     of_two: bool,
@@ -235,8 +236,9 @@ impl SequentialDecision {
         }
     }
 
-    /// A second joint is named beside the raised one: the raised fault stays on its joint,
-    /// and clears once both offsets have `gone` (the two-joint test's word).
+    /// Another joint is named beside the raised one: the raised fault stays on its joint,
+    /// and clears once the named offsets no longer explain the samples (`gone`,
+    /// [`super::other_joints`]'s word).
     pub fn hold_raised_joint(&mut self, gone: bool) {
         self.held = Some(gone);
     }

@@ -2,7 +2,7 @@
 //! beside every detector's delay, the oracle's: Page's CUSUM of the one offset the run has (it
 //! knows the joint, the size and the sign) against none, on the engine's own projections of
 //! the same samples, from zero at the onset, its threshold set for one false alarm per eight
-//! hours among six such statistics. Offsets of 0.01-0.25 deg, two joints off at once, and the
+//! hours among six such statistics. Offsets of 0.01-0.25 deg, two and three joints off at once, and the
 //! ramps of `study drift`, on any cell of `study mismatch` and `study shift`, each
 //! commissioned first.
 
@@ -27,10 +27,10 @@ pub const SIZES_DEG: [f64; 5] = [0.01, 0.02, 0.05, 0.1, 0.25];
 /// Seconds a step run goes on after its onset (the 0.01 deg target is 10 s).
 pub const AFTER_S: f64 = 10.0;
 
-/// The size of each of two joints' offsets in a two-joint run, deg (a collision).
+/// The size of each joint's offset in a run with two or three joints off, deg (a collision).
 pub const PAIR_DEG: f64 = 0.25;
 
-/// Seconds a two-joint run goes on after its onset.
+/// Seconds a run with two or three joints off goes on after its onset.
 pub const PAIR_AFTER_S: f64 = 3.0;
 
 /// The detectors a run is seen by, in this order.
@@ -91,16 +91,21 @@ pub struct StepRun {
     pub detectors: [DetectorRun; DETECTOR_COUNT],
 }
 
-/// What one detector did in a two-joint run. A joint counts as named while it is the raised
-/// one or once a drift event has named it; a reassignment away un-names it.
-#[derive(Debug, Clone, Copy, Default, Serialize)]
-pub struct PairDetectorRun {
-    /// Seconds from the onset until both joints were named at once.
-    pub both_s: Option<f64>,
+/// What one detector did in a run with several joints off at once. A joint counts as named
+/// while it is the raised one or once a drift event has named it; a reassignment away
+/// un-names it.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct SetDetectorRun {
+    /// Seconds from the onset until every joint of the run was named at once.
+    pub all_s: Option<f64>,
     /// Seconds from the onset until each joint was first named.
-    pub named_s: [Option<f64>; 2],
-    /// Raises, reassignments and drift events naming a third joint after the onset.
-    pub third_joint: u32,
+    pub named_s: Vec<Option<f64>>,
+    /// The offset each joint was last reported with (by its raise, its refined estimate or
+    /// the drift event naming it), deg.
+    pub offsets_deg: Vec<Option<f64>>,
+    /// Raises, reassignments and drift events naming a joint outside the run's after the
+    /// onset.
+    pub other_joint: u32,
     /// Raises, reassignments and drift events before the onset.
     pub early: u32,
     /// The joint raised now (1..6), and the joints a drift event has named.
@@ -110,8 +115,16 @@ pub struct PairDetectorRun {
     drifted: [bool; 6],
 }
 
-impl PairDetectorRun {
-    fn record(&mut self, ev: &FaultEvent, pair: [u8; 2], faulty: bool, since_onset_s: f64) {
+impl SetDetectorRun {
+    fn new(joints: usize) -> Self {
+        SetDetectorRun {
+            named_s: vec![None; joints],
+            offsets_deg: vec![None; joints],
+            ..SetDetectorRun::default()
+        }
+    }
+
+    fn record(&mut self, ev: &FaultEvent, joints: &[u8], faulty: bool, since_onset_s: f64) {
         let joint = ev.joint as u8;
         let naming = matches!(
             ev.kind(),
@@ -124,37 +137,54 @@ impl PairDetectorRun {
                 self.drifted[joint as usize - 1] = true
             }
             Some(EventKind::Cleared) => self.raised = None,
+            Some(EventKind::Estimate) => {}
             _ => return,
         }
         if !faulty {
             return;
         }
-        if naming && !pair.contains(&joint) {
-            self.third_joint += 1;
+        if naming && !joints.contains(&joint) {
+            self.other_joint += 1;
+        }
+        if let Some(k) = joints.iter().position(|&j| j == joint)
+            && ev.offset_deg.is_finite()
+            && ev.kind() != Some(EventKind::Cleared)
+        {
+            self.offsets_deg[k] = Some(ev.offset_deg);
         }
         let named = |j: u8| self.raised == Some(j) || self.drifted[j as usize - 1];
-        for (k, &j) in pair.iter().enumerate() {
+        for (k, &j) in joints.iter().enumerate() {
             if named(j) && self.named_s[k].is_none() {
                 self.named_s[k] = Some(since_onset_s.max(0.0));
             }
         }
-        if self.both_s.is_none() && pair.iter().all(|&j| named(j)) {
-            self.both_s = Some(since_onset_s.max(0.0));
+        if self.all_s.is_none() && joints.iter().all(|&j| named(j)) {
+            self.all_s = Some(since_onset_s.max(0.0));
         }
+    }
+
+    /// The largest error of the joints' last reported offsets against `deg`, deg (`None`
+    /// while a joint has none).
+    pub fn offset_error_deg(&self, deg: &[f64]) -> Option<f64> {
+        self.offsets_deg
+            .iter()
+            .zip(deg)
+            .map(|(x, d)| x.map(|x| (x - d).abs()))
+            .try_fold(0.0f64, |m, e| e.map(|e| m.max(e)))
     }
 }
 
-/// One two-joint run: both offsets from `onset_s` on.
-#[derive(Debug, Clone, Copy, Serialize)]
-pub struct PairRun {
+/// One run with several joints off: their offsets from `onset_s` on.
+#[derive(Debug, Clone, Serialize)]
+pub struct SetRun {
     /// Joints 1..6.
-    pub joints: [u8; 2],
+    pub joints: Vec<u8>,
     /// Signed offsets, deg.
-    pub deg: [f64; 2],
+    pub deg: Vec<f64>,
     /// Onset, s.
     pub onset_s: f64,
     /// Each detector of [`DETECTORS`].
-    pub detectors: [PairDetectorRun; DETECTOR_COUNT],
+    pub detectors: [SetDetectorRun; DETECTOR_COUNT],
 }
 
 /// How a cell's runs are made.
@@ -164,6 +194,8 @@ pub struct LimitSettings {
     pub runs: usize,
     /// Two-joint runs (the 15 pairs in turn).
     pub pair_runs: usize,
+    /// Three-joint runs (the 20 triples in turn).
+    pub triple_runs: usize,
     /// Ramps per joint and size (0: none).
     pub ramp_runs: usize,
     /// Hours of healthy running (0: none).
@@ -182,7 +214,9 @@ pub struct CellLimit {
     /// The step runs.
     pub steps: Vec<StepRun>,
     /// The two-joint runs.
-    pub pairs: Vec<PairRun>,
+    pub pairs: Vec<SetRun>,
+    /// The three-joint runs.
+    pub triples: Vec<SetRun>,
     /// The ramps (the sequential detector deciding faults).
     pub ramps: Vec<DriftRun>,
     /// Healthy running, where measured.
@@ -248,25 +282,35 @@ pub fn step_run(setup: &Setup, seed: u64, joint: u8, deg: f64, onset_s: f64) -> 
     }
 }
 
-/// The 15 pairs of joints.
-fn pairs() -> Vec<[u8; 2]> {
-    (1..=6u8)
-        .flat_map(|a| (a + 1..=6).map(move |b| [a, b]))
-        .collect()
+/// Every set of `n` joints (1..6), in order: the 15 pairs, the 20 triples.
+fn joint_sets(n: usize) -> Vec<Vec<u8>> {
+    let mut sets: Vec<Vec<u8>> = vec![Vec::new()];
+    for _ in 0..n {
+        sets = sets
+            .into_iter()
+            .flat_map(|s| {
+                let from = s.last().map_or(1, |l| l + 1);
+                (from..=6u8).map(move |j| [s.as_slice(), &[j]].concat())
+            })
+            .collect();
+    }
+    sets
 }
 
-/// Runs two joints' offsets of [`PAIR_DEG`] from the same instant.
-pub fn pair_run(setup: &Setup, seed: u64, joints: [u8; 2], deg: [f64; 2], onset_s: f64) -> PairRun {
-    let faults = (0..2)
-        .map(|k| FaultSpec::step(joints[k], deg[k], onset_s))
+/// Runs offsets of `deg` on `joints` from the same instant.
+pub fn set_run(setup: &Setup, seed: u64, joints: &[u8], deg: &[f64], onset_s: f64) -> SetRun {
+    let faults = joints
+        .iter()
+        .zip(deg)
+        .map(|(&j, &d)| FaultSpec::step(j, d, onset_s))
         .collect();
     let mut emu = emulator(setup, seed, faults);
     let mut eng = DETECTORS.map(|d| engine(setup, d));
-    let mut run = PairRun {
-        joints,
-        deg,
+    let mut run = SetRun {
+        joints: joints.to_vec(),
+        deg: deg.to_vec(),
         onset_s,
-        detectors: [PairDetectorRun::default(); DETECTOR_COUNT],
+        detectors: std::array::from_fn(|_| SetDetectorRun::new(joints.len())),
     };
     let mut seq = 0u64;
     loop {
@@ -284,6 +328,25 @@ pub fn pair_run(setup: &Setup, seed: u64, joints: [u8; 2], deg: [f64; 2], onset_
             });
         }
     }
+}
+
+/// `runs` runs of [`PAIR_DEG`] on each of `n` joints, the sets of [`joint_sets`] in turn,
+/// each offset's sign from the run's seed (`base` the first seed's offset).
+fn set_runs(setup: &Setup, s: &LimitSettings, n: usize, runs: usize, base: u64) -> Vec<SetRun> {
+    let sets = joint_sets(n);
+    crate::util::parallel::run_indexed(setup.threads, runs, |i| {
+        let seed = SEED_BASE + base + s.seed * 100_000 + i as u64;
+        let deg: Vec<f64> = (0..n)
+            .map(|k| {
+                if (seed >> k) & 1 == 1 {
+                    -PAIR_DEG
+                } else {
+                    PAIR_DEG
+                }
+            })
+            .collect();
+        set_run(setup, seed, &sets[i % sets.len()], &deg, onset(seed))
+    })
 }
 
 /// The onset of a run, s: between 1 and 2 s (the detectors' windows full), from its seed.
@@ -323,24 +386,9 @@ pub fn run_cell(
     let oracle_missed = done.iter().map(|d| d.1).sum();
     let steps = done.into_iter().map(|d| d.0).collect();
     progress(&format!("{} two-joint runs", s.pair_runs));
-    let all_pairs = pairs();
-    let pairs = crate::util::parallel::run_indexed(setup.threads, s.pair_runs, |i| {
-        let seed = SEED_BASE + 50_000 + s.seed * 100_000 + i as u64;
-        let sign = |k: u64| {
-            if (seed >> k) & 1 == 1 {
-                -PAIR_DEG
-            } else {
-                PAIR_DEG
-            }
-        };
-        pair_run(
-            &setup,
-            seed,
-            all_pairs[i % all_pairs.len()],
-            [sign(0), sign(1)],
-            onset(seed),
-        )
-    });
+    let pairs = set_runs(&setup, s, 2, s.pair_runs, 50_000);
+    progress(&format!("{} three-joint runs", s.triple_runs));
+    let triples = set_runs(&setup, s, 3, s.triple_runs, 70_000);
     let ramps = if s.ramp_runs > 0 {
         progress(&format!(
             "{} ramps",
@@ -359,6 +407,7 @@ pub fn run_cell(
         wander: setup.baseline.as_ref().and_then(|b| b.wander),
         steps,
         pairs,
+        triples,
         ramps,
         healthy,
         oracle_missed,
@@ -403,16 +452,26 @@ mod tests {
             trigger_publish_time_ns: 0,
             decision_time_ns: 0,
         };
-        let mut r = PairDetectorRun::default();
-        r.record(&ev(EventKind::Raised, 2), [2, 3], true, 0.01);
-        r.record(&ev(EventKind::Reassigned, 3), [2, 3], true, 0.02);
-        assert_eq!(r.both_s, None, "a reassignment away un-names joint 2");
+        let mut r = SetDetectorRun::new(2);
+        r.record(&ev(EventKind::Raised, 2), &[2, 3], true, 0.01);
+        r.record(&ev(EventKind::Reassigned, 3), &[2, 3], true, 0.02);
+        assert_eq!(r.all_s, None, "a reassignment away un-names joint 2");
         assert_eq!(r.named_s, [Some(0.01), Some(0.02)]);
-        r.record(&ev(EventKind::Drift, 2), [2, 3], true, 0.5);
-        assert_eq!(r.both_s, Some(0.5));
-        r.record(&ev(EventKind::Drift, 5), [2, 3], true, 0.6);
-        assert_eq!(r.third_joint, 1);
-        r.record(&ev(EventKind::Raised, 4), [2, 3], false, -0.1);
+        assert_eq!(r.offset_error_deg(&[0.25, -0.25]), Some(0.5));
+        r.record(&ev(EventKind::Drift, 2), &[2, 3], true, 0.5);
+        assert_eq!(r.all_s, Some(0.5));
+        r.record(&ev(EventKind::Drift, 5), &[2, 3], true, 0.6);
+        assert_eq!(r.other_joint, 1);
+        r.record(&ev(EventKind::Raised, 4), &[2, 3], false, -0.1);
         assert_eq!(r.early, 1);
+    }
+
+    #[test]
+    fn the_sets_of_joints_are_the_pairs_and_the_triples() {
+        let (pairs, triples) = (joint_sets(2), joint_sets(3));
+        assert_eq!((pairs.len(), triples.len()), (15, 20));
+        assert_eq!(pairs[0], [1, 2]);
+        assert_eq!(triples[19], [4, 5, 6]);
+        assert!(triples.iter().all(|t| t[0] < t[1] && t[1] < t[2]));
     }
 }

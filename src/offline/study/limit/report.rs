@@ -8,7 +8,8 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::{
-    AFTER_S, CellLimit, DETECTOR_COUNT as D, DETECTORS, LimitSettings, PAIR_DEG, SIZES_DEG, StepRun,
+    AFTER_S, CellLimit, DETECTOR_COUNT as D, DETECTORS, LimitSettings, PAIR_AFTER_S, PAIR_DEG,
+    SIZES_DEG, SetDetectorRun, SetRun, StepRun,
 };
 use crate::detect::residual::sequential::{ALWAYS_ON_DEG, smallest_tuned_deg};
 use crate::detect::residual::wander::WanderMeasure;
@@ -59,15 +60,20 @@ pub struct SizeFigures {
 
 /// Two joints at once on one cell, per detector.
 #[derive(Debug, Clone, Copy, Serialize)]
-pub struct PairFigures {
+pub struct SetFigures {
     /// Runs.
     pub runs: usize,
-    /// Share of runs with both joints named within 1 s and no third joint.
-    pub both_within_1s: [f64; D],
-    /// Share of runs in which a third joint was named.
-    pub third_joint: [f64; D],
-    /// Share of runs with at least one of the two named within 1 s.
+    /// Share of runs with every joint of the run named within 1 s and no other joint.
+    pub all_within_1s: [f64; D],
+    /// Share of runs in which another joint was named.
+    pub other_joint: [f64; D],
+    /// Share of runs with at least one of the joints named within 1 s.
     pub one_within_1s: [f64; D],
+    /// Share of runs whose every joint's last reported offset is within 0.02 deg of its own.
+    pub offsets_within_002: [f64; D],
+    /// The median over the runs of the largest error of a joint's last reported offset, deg
+    /// (a run with a joint never reported counts as infinite).
+    pub median_offset_error_deg: [f64; D],
 }
 
 /// The ramps on one cell.
@@ -96,7 +102,9 @@ pub struct CellFigures {
     /// Share of step runs whose first raise named the right joint, per detector.
     pub right_first: [f64; D],
     /// Two joints at once.
-    pub pairs: Option<PairFigures>,
+    pub pairs: Option<SetFigures>,
+    /// Three joints at once.
+    pub triples: Option<SetFigures>,
     /// The 0.05 deg / 10 min ramps.
     pub ramps: Option<RampFigures>,
     /// False events per 8 h of healthy running, per detector, where measured.
@@ -170,6 +178,37 @@ fn size_figures(runs: &[&StepRun], deg: f64, interval_s: f64) -> SizeFigures {
     }
 }
 
+/// The figures of runs with several joints off (`None` without runs).
+fn set_figures(runs: &[SetRun]) -> Option<SetFigures> {
+    let n = runs.len();
+    let count = |k: usize, f: &dyn Fn(&SetRun, &SetDetectorRun) -> bool| {
+        share(runs.iter().filter(|r| f(r, &r.detectors[k])).count(), n)
+    };
+    let error = |r: &SetRun, k: usize| r.detectors[k].offset_error_deg(&r.deg);
+    (n > 0).then(|| SetFigures {
+        runs: n,
+        all_within_1s: std::array::from_fn(|k| {
+            count(k, &|_, d| {
+                d.other_joint == 0 && d.all_s.is_some_and(|t| t <= 1.0)
+            })
+        }),
+        other_joint: std::array::from_fn(|k| count(k, &|_, d| d.other_joint > 0)),
+        one_within_1s: std::array::from_fn(|k| {
+            count(k, &|_, d| d.named_s.iter().flatten().any(|t| *t <= 1.0))
+        }),
+        offsets_within_002: std::array::from_fn(|k| {
+            count(k, &|r, _| error(r, k).is_some_and(|e| e <= 0.02))
+        }),
+        median_offset_error_deg: std::array::from_fn(|k| {
+            let e: Vec<f64> = runs
+                .iter()
+                .map(|r| error(r, k).unwrap_or(f64::INFINITY))
+                .collect();
+            quantile(&e, 0.5)
+        }),
+    })
+}
+
 /// The smallest size from which on every size's share passes [`SHARE`].
 fn smallest(sizes: &[SizeFigures], share_of: impl Fn(&SizeFigures) -> f64) -> Option<f64> {
     let mut best = None;
@@ -209,24 +248,7 @@ pub fn figures(c: &CellLimit) -> CellFigures {
         });
         share(right, n)
     });
-    let pairs = (!c.pairs.is_empty()).then(|| {
-        let n = c.pairs.len();
-        let count = |k: usize, f: &dyn Fn(&super::PairDetectorRun) -> bool| {
-            share(c.pairs.iter().filter(|p| f(&p.detectors[k])).count(), n)
-        };
-        PairFigures {
-            runs: n,
-            both_within_1s: std::array::from_fn(|k| {
-                count(k, &|d| {
-                    d.third_joint == 0 && d.both_s.is_some_and(|t| t <= 1.0)
-                })
-            }),
-            third_joint: std::array::from_fn(|k| count(k, &|d| d.third_joint > 0)),
-            one_within_1s: std::array::from_fn(|k| {
-                count(k, &|d| d.named_s.iter().flatten().any(|t| *t <= 1.0))
-            }),
-        }
-    });
+    let (pairs, triples) = (set_figures(&c.pairs), set_figures(&c.triples));
     let ramps = (!c.ramps.is_empty()).then(|| {
         let these: Vec<_> = c
             .ramps
@@ -265,6 +287,7 @@ pub fn figures(c: &CellLimit) -> CellFigures {
         smallest_deg,
         right_first,
         pairs,
+        triples,
         ramps,
         false_per_8h,
         wander: c.wander,
@@ -322,7 +345,7 @@ fn targets(cells: &[CellFigures]) -> String {
         let pairs = c
             .pairs
             .as_ref()
-            .map_or("-".into(), |p| three(p.both_within_1s, &pct));
+            .map_or("-".into(), |p| three(p.all_within_1s, &pct));
         let ramps = c.ramps.as_ref().map_or("-".into(), |r| {
             format!("{} ({} runs)", pct(r.drift_before_003), r.runs)
         });
@@ -425,28 +448,40 @@ fn wander_section(cells: &[CellFigures]) -> String {
     s
 }
 
-fn pairs_section(cells: &[CellFigures]) -> String {
+fn sets_section(cells: &[CellFigures]) -> String {
     let mut s = format!(
-        "## Two joints at once ({PAIR_DEG} deg each, from the same instant)\n\n\
-         A joint is named while it is the raised one or once a drift event has named it.\n\n\
-         | cell | runs | detector | both named within 1 s, no third | one named within 1 s | a third joint named |\n|---|---:|---|---:|---:|---:|\n"
+        "## Two and three joints at once ({PAIR_DEG} deg each, from the same instant)\n\n\
+         A joint is named while it is the raised one or once a drift event has named it. Its offset is the last one an event naming it reported: the raise's, the refined estimate a second after it, or the drift event's; the error is the largest of the run's joints, {PAIR_AFTER_S} s after the onset.\n\n\
+         | cell | joints | runs | detector | all named within 1 s, no other | one named within 1 s | another joint named | every offset within 0.02 deg | median largest offset error |\n|---|---:|---:|---|---:|---:|---:|---:|---:|\n"
     );
     for c in cells {
-        let Some(p) = &c.pairs else { continue };
-        for k in 0..DETECTORS.len() {
-            let _ = writeln!(
-                s,
-                "| {} | {} | {} | {} | {} | {} |",
-                c.cell,
-                p.runs,
-                NAMES[k],
-                pct(p.both_within_1s[k]),
-                pct(p.one_within_1s[k]),
-                pct(p.third_joint[k])
-            );
+        for (joints, f) in [(2, &c.pairs), (3, &c.triples)] {
+            let Some(p) = f else { continue };
+            for k in 0..DETECTORS.len() {
+                let _ = writeln!(
+                    s,
+                    "| {} | {joints} | {} | {} | {} | {} | {} | {} | {} |",
+                    c.cell,
+                    p.runs,
+                    NAMES[k],
+                    pct(p.all_within_1s[k]),
+                    pct(p.one_within_1s[k]),
+                    pct(p.other_joint[k]),
+                    pct(p.offsets_within_002[k]),
+                    deg_or_dash(p.median_offset_error_deg[k])
+                );
+            }
         }
     }
     s
+}
+
+fn deg_or_dash(v: f64) -> String {
+    if v.is_finite() {
+        format!("{v:.3} deg")
+    } else {
+        "-".into()
+    }
 }
 
 /// The top of a figure's axis: its largest finite value (at least `floor`) with room above
@@ -526,12 +561,13 @@ pub fn write(
         md,
         "Model `{model}`. Per cell: commissioned on {} s of healthy running, then {} step runs per joint and size \
          (offsets {SIZES_DEG:?} deg, signs alternating, onset 1-2 s into a random program never used in training, {AFTER_S} s after it), \
-         {} two-joint runs and {} ramps per joint and size of `study drift`; seed {}. The oracle is Page's CUSUM that knows the joint, \
+         {} two-joint runs, {} three-joint runs and {} ramps per joint and size of `study drift`; seed {}. The oracle is Page's CUSUM that knows the joint, \
          the size and the sign, on the engine's own projections of the same samples, from zero at the onset, its threshold \
          ln(8 h x rate x 6) = {:.1} nats at 250 Hz. Its delay is the limit the samples allow a test set for one false alarm per 8 h.\n",
         s.commission_s,
         s.runs,
         s.pair_runs,
+        s.triple_runs,
         s.ramp_runs,
         s.seed,
         super::oracle_threshold_nats(250.0)
@@ -541,7 +577,7 @@ pub fn write(
         smallest_section(cells),
         wander_section(cells),
         by_size(cells),
-        pairs_section(cells),
+        sets_section(cells),
     ] {
         let _ = writeln!(md, "{section}");
     }

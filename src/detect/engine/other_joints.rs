@@ -1,0 +1,448 @@
+//! Other joints off beside the raised one (after a collision, two or three joints at once):
+//! while a fault is raised, the samples since the raise are fitted with the offsets of the
+//! joints named so far (the raised one first) and with those and each other joint's together.
+//! A joint whose offset, fitted beside them, explains the samples better by the threshold,
+//! better than every other candidate by the isolation margin, and is past the drift warning
+//! level by [`DRIFT_SIGMAS`] standard errors, is named: one `Drift` event (the joint is off;
+//! the raised fault stays the raised one), and a second later one `Estimate` of its offset
+//! fitted beside the others'. From then on none of the named joints replaces another (one
+//! joint's own fit, into which the others' offsets leak, cannot say which), and the named
+//! offsets, fitted together on the samples since the raise, are taken from each sample: the
+//! sequential test on what is left passing the threshold, with no further joint explaining
+//! it, means the state has changed (an offset gone), and the fault clears; a joint still off
+//! is raised again by the sequential test. A further joint that explains what is left is
+//! named instead.
+//!
+//! Every sample's projections carry its normal equations (`J_a^T W J_b`, `J_j^T W r`), so the
+//! samples since the raise are summed undecayed: `A = sum J^T W J`, `g = sum J^T W r`. The
+//! log-likelihood of offsets `x` on a set `S` of joints against none is
+//! `g_S^T A_SS^-1 g_S / 2`; the gain of joint `k` beside `S` is that of `S + k` less that of
+//! `S`: one Cholesky solve of at most 6 x 6 per candidate, on every [`FIT_EVERY`]-th sample
+//! while a fault is raised. Fixed size, no allocation.
+
+use nalgebra::{Matrix6, Vector6};
+
+use crate::detect::class::JointId;
+use crate::detect::residual::sequential::SequentialTest;
+use crate::detect::residual::{PAIRS, Projection};
+
+use super::health::{DRIFT_SIGMAS, Drift};
+
+/// Samples between two fits of the named joints and the candidates beside them.
+pub const FIT_EVERY: u32 = 8;
+
+/// The raised joint's samples since its raise, and the joints named beside it.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct OtherJoints {
+    /// The raised joint and what has been named beside it; `None` while nothing is raised.
+    raised: Option<Raised>,
+    a: [[f64; 6]; 6],
+    g: [f64; 6],
+    until_fit: u32,
+    pending: Option<Drift>,
+    /// Per joint: the sensor time its naming was handed out, ns, until its refined offset
+    /// has been.
+    named_at_ns: [Option<u64>; 6],
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Raised {
+    /// The named joints (0-based), the raised one first; `len` of them.
+    joints: [usize; 6],
+    len: usize,
+    /// The named joints' offsets fitted together, deg, in the order of `joints` (once a
+    /// second is named).
+    offsets: [f64; 6],
+    /// The threshold and margin (nats) and the warning level (deg) the fault was raised
+    /// under.
+    threshold_nats: f64,
+    margin_nats: f64,
+    warn_deg: f64,
+    /// The sequential test on what the named offsets leave of each sample (once a second
+    /// joint is named; restarted when another is).
+    change: SequentialTest,
+    changed: bool,
+    /// Whether the last fit's best candidate gained the threshold (what is left may be
+    /// another joint's, not a change).
+    explained: bool,
+}
+
+impl Raised {
+    fn named(&self) -> &[usize] {
+        &self.joints[..self.len]
+    }
+}
+
+/// A fit of the offsets of a set of joints: the gain (nats) over no offsets, each offset and
+/// its standard error (deg), in the set's order.
+#[derive(Debug, Clone, Copy)]
+struct Fit {
+    gain: f64,
+    offset: [f64; 6],
+    se: [f64; 6],
+}
+
+impl OtherJoints {
+    /// Follows a fault raised on `joint`: another joint must gain `threshold_nats`, beat the
+    /// other candidates by `margin_nats` and be past `warn_deg`.
+    pub fn start(&mut self, joint: JointId, threshold_nats: f64, margin_nats: f64, warn_deg: f64) {
+        let mut joints = [0; 6];
+        joints[0] = joint.index();
+        *self = OtherJoints {
+            raised: Some(Raised {
+                joints,
+                len: 1,
+                offsets: [0.0; 6],
+                threshold_nats,
+                margin_nats,
+                warn_deg,
+                change: SequentialTest::default(),
+                changed: false,
+                explained: false,
+            }),
+            ..OtherJoints::default()
+        };
+    }
+
+    /// The raised fault moved to `joint`: the samples since the raise stay. (Once another
+    /// joint is named the raised one is held, so this comes before any is.)
+    pub fn reassign(&mut self, joint: JointId) {
+        if let Some(r) = self.raised.as_mut().filter(|r| r.len == 1) {
+            r.joints[0] = joint.index();
+        }
+    }
+
+    /// Stops (the fault cleared, or a new producer).
+    pub fn stop(&mut self) {
+        *self = OtherJoints::default();
+    }
+
+    /// Takes one sample's projections (nothing while no fault is raised).
+    #[inline]
+    pub fn take(&mut self, p: &Projection) {
+        let Some(mut r) = self.raised else {
+            return;
+        };
+        for j in 0..6 {
+            self.g[j] += p.s[j];
+            self.a[j][j] += p.i[j];
+        }
+        for (&(a, b), c) in PAIRS.iter().zip(&p.c) {
+            self.a[a][b] += c;
+        }
+        if !r.changed {
+            self.until_fit = self.until_fit.saturating_sub(1);
+            if self.until_fit == 0 {
+                self.until_fit = FIT_EVERY;
+                r.explained = self.name_next(&mut r);
+                if let Some(f) = self.fit(r.named(), &[]).filter(|_| r.len > 1) {
+                    r.offsets = f.offset;
+                }
+            }
+            if r.len > 1 {
+                self.follow(&mut r, p);
+            }
+        }
+        self.raised = Some(r);
+    }
+
+    /// Names the best candidate beside the named joints if the samples make its case;
+    /// whether any candidate alone gains the threshold (what is left may be another joint's).
+    /// A candidate's case is its best explanation with it (alone, or beside one more joint)
+    /// against the best without it (another alone, or a pair of others): two joints off
+    /// beside the named ones can mimic a third (wrist joints 4 and 6 a joint 2), as at the
+    /// raise.
+    fn name_next(&mut self, r: &mut Raised) -> bool {
+        let Some(base) = self.fit(r.named(), &[]) else {
+            return false;
+        };
+        let n = r.len;
+        let free = |k: &usize| !r.named().contains(k);
+        // Gain over the named joints alone, and the candidate's offset and standard error in
+        // that fit: each free joint alone (`[k][k]`), each pair (`[a][b]`, a < b, k = a).
+        let mut gain = [[f64::NEG_INFINITY; 6]; 6];
+        let mut single = [None::<(f64, f64)>; 6];
+        for a in (0..6).filter(free) {
+            for b in (a..6).filter(free) {
+                let extra = [a, b];
+                let extra = if a == b { &extra[..1] } else { &extra[..] };
+                let Some(f) = self.fit(r.named(), extra) else {
+                    continue;
+                };
+                gain[a][b] = f.gain - base.gain;
+                if a == b {
+                    single[a] = Some((f.offset[n], f.se[n]));
+                }
+            }
+        }
+        let pair = |a: usize, b: usize| gain[a.min(b)][a.max(b)];
+        let mut best = None::<(usize, f64)>;
+        for k in (0..6).filter(free) {
+            let others = || (0..6).filter(free).filter(move |&a| a != k);
+            let with = others().fold(pair(k, k), |m, a| m.max(pair(k, a)));
+            let without = others()
+                .flat_map(|a| others().filter(move |&b| b >= a).map(move |b| (a, b)))
+                .fold(f64::NEG_INFINITY, |m, (a, b)| m.max(pair(a, b)));
+            let lead = with - without;
+            if single[k].is_some() && best.is_none_or(|(_, l)| lead > l) {
+                best = Some((k, lead));
+            }
+        }
+        let alone = (0..6)
+            .filter(free)
+            .fold(f64::NEG_INFINITY, |m, k| m.max(pair(k, k)));
+        let Some((k, lead)) = best else { return false };
+        let (offset, se) = single[k].unwrap_or((0.0, f64::INFINITY));
+        if pair(k, k) > r.threshold_nats
+            && lead > r.margin_nats
+            && offset.abs() - DRIFT_SIGMAS * se > r.warn_deg
+        {
+            if let Some(f) = self.fit(r.named(), &[k]) {
+                r.offsets = f.offset;
+            }
+            r.joints[n] = k;
+            r.len += 1;
+            r.change = SequentialTest::default();
+            r.explained = true;
+            self.pending = JointId::from_index(k).map(|joint| Drift {
+                joint,
+                offset_deg: offset,
+            });
+        }
+        alone > r.threshold_nats
+    }
+
+    /// The named offsets, fitted on the samples since the raise, are taken from the sample;
+    /// the sequential test runs on what is left, and its passing the threshold while no other
+    /// joint explains it means the state has changed. (The fit follows a change only as one
+    /// sample among all those since the raise, so what it leaves of a changed state grows the
+    /// test's evidence.) What is left projects as `J_m^T W (r - sum x_n J_n)`.
+    fn follow(&mut self, r: &mut Raised, p: &Projection) {
+        let mut left = Projection {
+            s: p.s,
+            i: p.i,
+            ..Projection::default()
+        };
+        for (&n, &x) in r.named().iter().zip(&r.offsets) {
+            for (m, s) in left.s.iter_mut().enumerate() {
+                *s -= x * cross(p, m, n);
+            }
+        }
+        let crossed = r.change.update(&left, f64::INFINITY).best().1 > r.threshold_nats;
+        r.changed = crossed && !r.explained;
+    }
+
+    /// The offsets of `set` and `extra` (after it) fitted together on the samples since the
+    /// raise; `None` where the samples do not tell them apart.
+    fn fit(&self, set: &[usize], extra: &[usize]) -> Option<Fit> {
+        let n = set.len() + extra.len();
+        if n > 6 {
+            return None;
+        }
+        let mut idx = [0usize; 6];
+        idx[..set.len()].copy_from_slice(set);
+        idx[set.len()..n].copy_from_slice(extra);
+        let at = |p: usize, q: usize| {
+            let (a, b) = (idx[p], idx[q]);
+            self.a[a.min(b)][a.max(b)]
+        };
+        // A_SS in the top left, the identity below and right of it (a fixed-size solve).
+        let m = Matrix6::from_fn(|p, q| match (p < n && q < n, p == q) {
+            (true, _) => at(p, q),
+            (false, true) => 1.0,
+            (false, false) => 0.0,
+        });
+        let g = Vector6::from_fn(|p, _| if p < n { self.g[idx[p]] } else { 0.0 });
+        let diag = (0..n).map(|p| at(p, p)).fold(f64::INFINITY, f64::min);
+        let chol = m.cholesky().filter(|_| diag > 0.0)?;
+        let x = chol.solve(&g);
+        let inv = chol.inverse();
+        // Near-collinear columns: an offset's variance beyond 1e12 of its own-column value.
+        if (0..n).any(|p| inv[(p, p)] * at(p, p) > 1e12) {
+            return None;
+        }
+        Some(Fit {
+            gain: 0.5 * x.dot(&g),
+            offset: std::array::from_fn(|p| if p < n { x[p] } else { 0.0 }),
+            se: std::array::from_fn(|p| {
+                if p < n {
+                    inv[(p, p)].max(0.0).sqrt()
+                } else {
+                    0.0
+                }
+            }),
+        })
+    }
+
+    /// Whether another joint has been named beside the raised one, and if so whether the
+    /// state has since changed (an offset gone).
+    pub fn named(&self) -> Option<bool> {
+        self.raised.filter(|r| r.len > 1).map(|r| r.changed)
+    }
+
+    /// `joint`'s offset fitted beside the other named joints, deg, once another is named.
+    pub fn offset_of(&self, joint: JointId) -> Option<f64> {
+        let r = self.raised.filter(|r| r.len > 1)?;
+        let p = r.named().iter().position(|&j| j == joint.index())?;
+        Some(r.offsets[p])
+    }
+
+    /// A joint newly named, once (handed out at sensor time `t_ns`).
+    pub fn take_drift(&mut self, t_ns: u64) -> Option<Drift> {
+        let d = self.pending.take()?;
+        self.named_at_ns[d.joint.index()] = Some(t_ns);
+        Some(d)
+    }
+
+    /// A named joint's refined offset, fitted beside the others, once `after_ns` of sensor
+    /// time has passed since it was named (once per joint; the naming's own offset comes
+    /// from the first samples after the onset, into which a joint named later leaks).
+    pub fn take_estimate(&mut self, t_ns: u64, after_ns: u64) -> Option<(JointId, f64)> {
+        let j = (0..6)
+            .find(|&j| self.named_at_ns[j].is_some_and(|at| t_ns.saturating_sub(at) >= after_ns))?;
+        self.named_at_ns[j] = None;
+        let joint = JointId::from_index(j)?;
+        Some((joint, self.offset_of(joint)?))
+    }
+}
+
+/// `J_m^T W J_n` of one sample.
+fn cross(p: &Projection, m: usize, n: usize) -> f64 {
+    if m == n {
+        return p.i[m];
+    }
+    let (a, b) = (m.min(n), m.max(n));
+    // The pairs in order: those of every joint before `a`, then `a`'s up to `b`.
+    p.c[a * (11 - a) / 2 + b - a - 1]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::health::tests;
+    use super::*;
+    use crate::detect::residual::projector::{Whitened, dot};
+    use rand::SeedableRng;
+
+    /// A sample's projections (as the projector gives them) from its whitened columns.
+    fn projection(w: &Whitened) -> Projection {
+        Projection {
+            s: std::array::from_fn(|j| dot(&w.joints[j], &w.residual)),
+            i: std::array::from_fn(|j| dot(&w.joints[j], &w.joints[j])),
+            c: std::array::from_fn(|k| dot(&w.joints[PAIRS[k].0], &w.joints[PAIRS[k].1])),
+        }
+    }
+
+    fn sample(rng: &mut impl rand::Rng, offsets: &[f64; 6]) -> Projection {
+        projection(&tests::sample(rng, offsets))
+    }
+
+    #[test]
+    fn the_cross_term_of_two_joints_is_their_pair_s() {
+        let p = sample(&mut rand::rngs::StdRng::seed_from_u64(3), &[0.0; 6]);
+        for (k, &(a, b)) in PAIRS.iter().enumerate() {
+            assert_eq!((cross(&p, a, b), cross(&p, b, a)), (p.c[k], p.c[k]));
+        }
+        assert_eq!(cross(&p, 4, 4), p.i[4]);
+    }
+
+    fn run(truth: [f64; 6], raised: u8, samples: usize) -> (OtherJoints, Vec<(usize, Drift)>) {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(41);
+        let mut s = OtherJoints::default();
+        s.start(JointId::new(raised).unwrap(), 20.0, 8.5, 0.02);
+        let mut out = Vec::new();
+        for k in 0..samples {
+            s.take(&sample(&mut rng, &truth));
+            if let Some(d) = s.take_drift(k as u64) {
+                out.push((k, d));
+            }
+        }
+        (s, out)
+    }
+
+    /// With two joints off, the one beside the raised joint is named, once, with its offset,
+    /// and the raised joint's offset is fitted beside it; with one, nothing is; nor is a
+    /// second joint below the warning level.
+    #[test]
+    fn the_second_of_two_joints_off_is_named_and_a_single_offset_names_none() {
+        let (s, named) = run([0.0, 0.25, -0.25, 0.0, 0.0, 0.0], 2, 400);
+        assert_eq!(named.len(), 1, "{named:?}");
+        let (k, d) = named[0];
+        assert_eq!(d.joint, JointId::new(3).unwrap());
+        assert!((d.offset_deg + 0.25).abs() < 0.02, "{d:?}");
+        assert!(k < 50, "named after {k} samples");
+        let raised = s.offset_of(JointId::new(2).unwrap()).unwrap();
+        assert!(
+            (raised - 0.25).abs() < 0.01,
+            "raised joint's offset {raised}"
+        );
+        assert!(run([0.0, 0.25, 0.0, 0.0, 0.0, 0.0], 2, 4000).1.is_empty());
+        assert!(run([0.0, 0.25, 0.0, 0.0, 0.01, 0.0], 2, 4000).1.is_empty());
+        let mut s = OtherJoints::default();
+        s.take(&sample(
+            &mut rand::rngs::StdRng::seed_from_u64(1),
+            &[0.3; 6],
+        ));
+        assert_eq!(s.take_drift(0), None, "nothing raised");
+    }
+
+    /// Three joints off at once: the two beside the raised one are named, each once, with
+    /// their offsets, and the state holds (no change while all three are off).
+    #[test]
+    fn three_joints_off_are_each_named_with_their_offsets() {
+        let truth = [0.0, 0.25, -0.25, 0.0, 0.0, 0.25];
+        let (mut s, named) = run(truth, 2, 2000);
+        let mut joints: Vec<u8> = named.iter().map(|(_, d)| d.joint.number()).collect();
+        joints.sort_unstable();
+        assert_eq!(joints, [3, 6], "{named:?}");
+        for (k, d) in &named {
+            let want = truth[d.joint.index()];
+            assert!((d.offset_deg - want).abs() < 0.03, "{d:?}");
+            assert!(*k < 100, "named after {k} samples");
+        }
+        assert_eq!(s.named(), Some(false), "all three still off");
+        for j in [2, 3, 6] {
+            let x = s.offset_of(JointId::new(j).unwrap()).unwrap();
+            assert!((x - truth[j as usize - 1]).abs() < 0.01, "joint {j}: {x}");
+        }
+        // The two named beside the raised one are refined once each, after their time.
+        let first_named = named.iter().map(|(k, _)| *k as u64).min().unwrap();
+        assert_eq!(s.take_estimate(first_named + 9, 10), None, "too soon");
+        let mut refined: Vec<u8> = std::iter::from_fn(|| s.take_estimate(10_000, 10))
+            .map(|(j, x)| {
+                assert!((x - truth[j.index()]).abs() < 0.01, "{j:?}: {x}");
+                j.number()
+            })
+            .collect();
+        refined.sort_unstable();
+        assert_eq!(refined, [3, 6]);
+    }
+
+    /// Once named, the two offsets hold while both are off, and the state has changed soon
+    /// after one of them goes (the fault moved to one joint) or both do.
+    #[test]
+    fn two_offsets_hold_until_one_of_them_goes() {
+        for after in [
+            [0.0, 0.25, 0.0, 0.0, 0.0, 0.0],
+            [0.0; 6],
+            [0.0, 0.0, -0.25, 0.0, 0.0, 0.0],
+        ] {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(43);
+            let mut s = OtherJoints::default();
+            s.start(JointId::new(2).unwrap(), 20.0, 8.5, 0.02);
+            let both = [0.0, 0.25, -0.25, 0.0, 0.0, 0.0];
+            for _ in 0..100 {
+                s.take(&sample(&mut rng, &both));
+            }
+            assert_eq!(s.named(), Some(false));
+            for _ in 0..4000 {
+                s.take(&sample(&mut rng, &both));
+                assert_eq!(s.named(), Some(false), "both still off");
+            }
+            let gone = (0..2000).find(|_| {
+                s.take(&sample(&mut rng, &after));
+                s.named() == Some(true)
+            });
+            assert!(gone.is_some_and(|k| k < 10), "{after:?}: {gone:?}");
+        }
+    }
+}

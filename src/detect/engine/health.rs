@@ -73,6 +73,11 @@ pub(super) fn add_normal_equations(a: &mut [[f64; 6]; 6], g: &mut [f64; 6], w: &
     }
 }
 
+/// Seconds after a raised fault (cleared, or moved) during which nothing is warned of: the
+/// window still holds the samples of its onset, which constant offsets do not fit, until
+/// their weight has decayed to 5% (three time constants).
+pub const QUIET_AFTER_FAULT_S: f64 = 3.0 * TIME_CONSTANT_S;
+
 /// The estimator.
 #[derive(Debug, Clone, Copy)]
 pub struct JointHealth {
@@ -85,6 +90,9 @@ pub struct JointHealth {
     estimate: Option<HealthEstimate>,
     /// Per joint: warned of since its estimate last fell back.
     warned: [bool; 6],
+    /// Sensor time before which nothing is warned of: [`QUIET_AFTER_FAULT_S`] after the last
+    /// sample a fault was raised on, ns.
+    quiet_until_ns: u64,
     pending: Option<Drift>,
 }
 
@@ -98,6 +106,7 @@ impl Default for JointHealth {
             until_solve: SOLVE_EVERY,
             estimate: None,
             warned: [false; 6],
+            quiet_until_ns: 0,
             pending: None,
         }
     }
@@ -151,13 +160,17 @@ impl JointHealth {
 
     /// A joint newly drifted past `warn_deg` with confidence ([`DRIFT_SIGMAS`]), once per
     /// joint until its estimate falls back below half of it. Nothing is warned of while a
-    /// fault is `raised`: the window then mixes the samples before its onset with those
-    /// after, which constant offsets do not fit (a step on two joints put 0.05-0.1 deg on a
+    /// fault is `raised`, nor for [`QUIET_AFTER_FAULT_S`] after: the window then mixes the
+    /// samples before its onset with those after, which constant offsets do not fit (a step on two joints put 0.05-0.1 deg on a
     /// third in the first seconds); the raised joint's growth and other joints off beside it
     /// are followed on the samples since the raise instead ([`super::raised_drift`],
     /// [`super::other_joints`]).
     pub fn take_drift(&mut self, warn_deg: f64, raised: Option<JointId>) -> Option<Drift> {
-        if let Some(e) = self.estimate.filter(|_| raised.is_none()) {
+        if raised.is_some() {
+            self.quiet_until_ns = self.last_ns + (QUIET_AFTER_FAULT_S * 1e9) as u64;
+        }
+        let quiet = raised.is_some() || self.last_ns < self.quiet_until_ns;
+        if let Some(e) = self.estimate.filter(|_| !quiet) {
             for j in 0..6 {
                 let x = e.offset_deg[j].abs();
                 if x < 0.5 * warn_deg {
@@ -293,5 +306,21 @@ pub(crate) mod tests {
             assert_eq!(h.take_drift(0.06, None), None, "below the level");
             assert_eq!(h.take_drift(0.02, JointId::new(4)), None, "raised");
         }
+        // Cleared: the joint still off is warned of only once the samples of the raise's
+        // onset have decayed from the window.
+        let cleared_s = (100 * 31) as f64 * 0.032;
+        let warned = (100 * 31..1000 * 31).find_map(|k| {
+            let off = [0.0, 0.0, 0.0, 0.05, 0.0, 0.0];
+            h.take(&sample(&mut rng, &off), 1 + k as u64 * 32_000_000);
+            let t = k as f64 * 0.032;
+            h.take_drift(0.02, None).map(|d| (t, d))
+        });
+        let (t, d) = warned.expect("never warned after the quiet time");
+        assert_eq!(d.joint, JointId::new(4).unwrap());
+        let after = t - cleared_s;
+        assert!(
+            (QUIET_AFTER_FAULT_S - 0.1..QUIET_AFTER_FAULT_S + 1.0).contains(&after),
+            "warned {after:.1} s after the clear"
+        );
     }
 }

@@ -542,7 +542,12 @@ impl RobotEngine {
                 // beside theirs: one joint's own fit takes in the others'.
                 let others = self.window.as_mut().map(|w| w.other_joints());
                 let (j, offset) = match self.refiner.add(&sample, t_ns) {
-                    Some((j, own)) => (j, others.and_then(|o| o.offset_of(j)).unwrap_or(own)),
+                    Some((j, own)) => {
+                        // The test that the offset has gone now weighs it against the
+                        // refined offset, not the one at the raise.
+                        self.sequential.refine_raised(own);
+                        (j, others.and_then(|o| o.offset_of(j)).unwrap_or(own))
+                    }
                     None => others?.take_estimate(t_ns, ESTIMATE_AFTER_NS)?,
                 };
                 Some(self.event_on(EventKind::Estimate, Some(j), &m, now_ns, Some(offset)))

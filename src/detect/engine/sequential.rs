@@ -102,7 +102,8 @@ impl SequentialDecision {
     /// the threshold and isolated a joint: it is given the sum of the projections since the
     /// onset, the isolated joint and the threshold, nats, and names the joint to raise (the
     /// network the design names as the decision-maker: [`super::Detector::NetworkSequential`]) or none
-    /// (a suspicion, as when nothing is isolated).
+    /// (a suspicion, as when nothing is isolated). A joint named other than the isolated one
+    /// is not raised either.
     #[inline(always)]
     pub fn decide_naming<N: FnOnce(&Projection, JointId, f64) -> Option<JointId>>(
         &mut self,
@@ -142,8 +143,11 @@ impl SequentialDecision {
         let run = self.history.last(onset);
         // Evidence of two joints off is outside what the network was trained on (one joint):
         // the isolation names the first, and the second-joint search the other.
+        // The network names the joint; one other than the isolated joint is not raised (the
+        // margin bounds how often the isolation is wrong, not the network): the evidence
+        // stays a suspicion until the two agree.
         let named = isolate(&run, joint).and_then(|iso| match iso {
-            Isolated::One(j) => name(&run, j, h).map(|j| (j, false)),
+            Isolated::One(j) => name(&run, j, h).filter(|&n| n == j).map(|j| (j, false)),
             Isolated::OfTwo(j) => Some((j, true)),
         });
         match named {
@@ -233,6 +237,18 @@ impl SequentialDecision {
                 Class::Joint(other)
             }
             _ => Class::Joint(raised),
+        }
+    }
+
+    /// The raised joint's offset refined on a second of samples ([`super::refine`]): the
+    /// evidence that it has gone is weighed against it from now on. The offset fitted at the
+    /// raise is the largest the test's first samples allowed, and an offset smaller than half
+    /// of it looks, to "none against it", as much like none as like it (a -0.05 deg joint-1
+    /// offset raised at -0.085 cleared after 0.45 s on the unseen seed 7771 and was raised
+    /// again). Kept only where it has the raise's sign.
+    pub fn refine_raised(&mut self, deg: f64) {
+        if deg * self.raised_deg > 0.0 {
+            self.raised_deg = deg;
         }
     }
 
@@ -579,6 +595,71 @@ mod tests {
         assert!(
             s.nats[1] > s.threshold_nats && s.nats[1] - s.nats[2] < margin,
             "{s:?}"
+        );
+    }
+
+    /// The network names the joint among those the isolation allows: naming another than the
+    /// isolated joint raises nothing (a suspicion), naming it raises it.
+    #[test]
+    fn a_joint_the_network_names_against_the_isolation_is_not_raised() {
+        let c = gram(0.0);
+        let fault = seen(&c, 1, 0.1);
+        let two = JointId::new(2).unwrap();
+        let run = |network: Option<JointId>| {
+            let mut d = SequentialDecision::new(FALSE_ALARMS_PER_8H);
+            let mut t = 0;
+            for _ in 0..60 {
+                t += 4_000_000;
+                d.decide(&Projection::default(), t, None);
+            }
+            let (mut suspected, mut isolated) = (false, Vec::new());
+            for _ in 0..200 {
+                t += 4_000_000;
+                let class = d.decide_naming(&fault, t, None, |_, j, _| {
+                    isolated.push(j);
+                    network.or(Some(j))
+                });
+                suspected |= d.take_suspicion().is_some();
+                if class != Class::Healthy {
+                    return (Some(class), suspected, isolated);
+                }
+            }
+            (None, suspected, isolated)
+        };
+        let (raised, _, isolated) = run(None);
+        assert_eq!(raised, Some(Class::Joint(two)));
+        assert_eq!(isolated.last(), Some(&two));
+        let (raised, suspected, isolated) = run(JointId::new(4));
+        assert_eq!(
+            raised, None,
+            "raised the network's joint 4 against the isolation"
+        );
+        assert!(
+            suspected && isolated.iter().all(|&j| j == two),
+            "{isolated:?}"
+        );
+    }
+
+    /// An offset under half the one fitted at the raise looks gone to the test against it;
+    /// weighed against the refined offset it stays raised.
+    #[test]
+    fn a_raised_offset_refined_smaller_is_not_taken_for_gone() {
+        let c = gram(0.0);
+        let fault = seen(&c, 1, 0.045);
+        let two = JointId::new(2).unwrap();
+        let stays = |refined: Option<f64>| {
+            let mut d = SequentialDecision::new(FALSE_ALARMS_PER_8H);
+            d.raise(two, 0.1, false);
+            if let Some(r) = refined {
+                d.refine_raised(r);
+            }
+            (0..5000).all(|_| d.decide(&fault, 0, Some(two)) == Class::Joint(two))
+        };
+        assert!(!stays(None), "the test against 0.1 deg never cleared");
+        assert!(stays(Some(0.045)));
+        assert!(
+            !stays(Some(-0.045)),
+            "a refined offset of the other sign is not kept"
         );
     }
 }

@@ -20,8 +20,6 @@
 //! `S`: one Cholesky solve of at most 6 x 6 per candidate, on every [`FIT_EVERY`]-th sample
 //! while a fault is raised. Fixed size, no allocation.
 
-use nalgebra::{Matrix6, Vector6};
-
 use crate::detect::class::JointId;
 use crate::detect::residual::sequential::SequentialTest;
 use crate::detect::residual::{PAIRS, Projection};
@@ -36,8 +34,7 @@ pub const FIT_EVERY: u32 = 8;
 pub struct OtherJoints {
     /// The raised joint and what has been named beside it; `None` while nothing is raised.
     raised: Option<Raised>,
-    a: [[f64; 6]; 6],
-    g: [f64; 6],
+    sums: Sums,
     until_fit: u32,
     pending: Option<Drift>,
     /// Per joint: the sensor time its naming was handed out, ns, until its refined offset
@@ -71,15 +68,109 @@ impl Raised {
     fn named(&self) -> &[usize] {
         &self.joints[..self.len]
     }
+
+    /// Names the best candidate beside the named joints if the samples make its case (its
+    /// drift event); `explained` is whether any candidate alone gains the threshold (what is
+    /// left may be another joint's).
+    /// A candidate's case is its best explanation with it (alone, or beside one more joint)
+    /// against the best without it (another alone, or a pair of others): two joints off
+    /// beside the named ones can mimic a third (wrist joints 4 and 6 a joint 2), as at the
+    /// raise.
+    fn name_next(&mut self, sums: &Sums) -> Option<Drift> {
+        self.explained = false;
+        let base = sums.fit(self.named(), &[])?;
+        let (n, named) = (self.len, self.joints);
+        let free = move |k: &usize| !named[..n].contains(k);
+        // Gain over the named joints alone, and the candidate's offset and standard error in
+        // that fit: each free joint alone (`[k][k]`), each pair (`[a][b]`, a < b, k = a).
+        let mut gain = [[f64::NEG_INFINITY; 6]; 6];
+        let mut single = [None::<(f64, f64)>; 6];
+        for a in (0..6).filter(free) {
+            if let Some(f) = sums.fit(self.named(), &[a]) {
+                gain[a][a] = f.gain - base.gain;
+                single[a] = Some((f.offset[n], f.last_se));
+            }
+        }
+        let alone = (0..6)
+            .filter(free)
+            .fold(f64::NEG_INFINITY, |m, k| m.max(gain[k][k]));
+        self.explained = alone > self.threshold_nats;
+        if !self.explained {
+            // No joint alone makes the threshold: nothing to name.
+            return None;
+        }
+        for a in (0..6).filter(free) {
+            for b in (a + 1..6).filter(free) {
+                if let Some(f) = sums.fit(self.named(), &[a, b]) {
+                    gain[a][b] = f.gain - base.gain;
+                }
+            }
+        }
+        let pair = |a: usize, b: usize| gain[a.min(b)][a.max(b)];
+        let mut best = None::<(usize, f64)>;
+        for k in (0..6).filter(free) {
+            let others = || (0..6).filter(free).filter(move |&a| a != k);
+            let with = others().fold(pair(k, k), |m, a| m.max(pair(k, a)));
+            let without = others()
+                .flat_map(|a| others().filter(move |&b| b >= a).map(move |b| (a, b)))
+                .fold(f64::NEG_INFINITY, |m, (a, b)| m.max(pair(a, b)));
+            let lead = with - without;
+            if single[k].is_some() && best.is_none_or(|(_, l)| lead > l) {
+                best = Some((k, lead));
+            }
+        }
+        let (k, lead) = best?;
+        let (offset, se) = single[k].unwrap_or((0.0, f64::INFINITY));
+        if !(lead > self.margin_nats && offset.abs() - DRIFT_SIGMAS * se > self.warn_deg) {
+            return None;
+        }
+        if let Some(f) = sums.fit(self.named(), &[k]) {
+            self.offsets = f.offset;
+        }
+        self.joints[n] = k;
+        self.len += 1;
+        self.change = SequentialTest::default();
+        JointId::from_index(k).map(|joint| Drift {
+            joint,
+            offset_deg: offset,
+        })
+    }
+
+    /// The named offsets, fitted on the samples since the raise, are taken from the sample;
+    /// the sequential test runs on what is left, and its passing the threshold while no other
+    /// joint explains it means the state has changed. (The fit follows a change only as one
+    /// sample among all those since the raise, so what it leaves of a changed state grows the
+    /// test's evidence.) What is left projects as `J_m^T W (r - sum x_n J_n)`.
+    fn follow(&mut self, p: &Projection) {
+        let mut left = Projection {
+            s: p.s,
+            i: p.i,
+            ..Projection::default()
+        };
+        for (&n, &x) in self.named().iter().zip(&self.offsets) {
+            for (m, s) in left.s.iter_mut().enumerate() {
+                *s -= x * cross(p, m, n);
+            }
+        }
+        let crossed = self.change.update(&left, f64::INFINITY).best().1 > self.threshold_nats;
+        self.changed = crossed && !self.explained;
+    }
 }
 
-/// A fit of the offsets of a set of joints: the gain (nats) over no offsets, each offset and
-/// its standard error (deg), in the set's order.
+/// The samples' normal equations since the raise: `A` (its upper triangle) and `g`.
+#[derive(Debug, Clone, Copy, Default)]
+struct Sums {
+    a: [[f64; 6]; 6],
+    g: [f64; 6],
+}
+
+/// A fit of the offsets of a set of joints: the gain (nats) over no offsets, each offset in
+/// the set's order, and the last one's standard error (deg).
 #[derive(Debug, Clone, Copy)]
 struct Fit {
     gain: f64,
     offset: [f64; 6],
-    se: [f64; 6],
+    last_se: f64,
 }
 
 impl OtherJoints {
@@ -120,9 +211,31 @@ impl OtherJoints {
     /// Takes one sample's projections (nothing while no fault is raised).
     #[inline]
     pub fn take(&mut self, p: &Projection) {
-        let Some(mut r) = self.raised else {
+        let Some(r) = self.raised.as_mut() else {
             return;
         };
+        self.sums.add(p);
+        if r.changed {
+            return;
+        }
+        self.until_fit = self.until_fit.saturating_sub(1);
+        if self.until_fit == 0 {
+            self.until_fit = FIT_EVERY;
+            if let Some(d) = r.name_next(&self.sums) {
+                self.pending = Some(d);
+            }
+            if let Some(f) = self.sums.fit(r.named(), &[]).filter(|_| r.len > 1) {
+                r.offsets = f.offset;
+            }
+        }
+        if r.len > 1 {
+            r.follow(p);
+        }
+    }
+}
+
+impl Sums {
+    fn add(&mut self, p: &Projection) {
         for j in 0..6 {
             self.g[j] += p.s[j];
             self.a[j][j] += p.i[j];
@@ -130,159 +243,48 @@ impl OtherJoints {
         for (&(a, b), c) in PAIRS.iter().zip(&p.c) {
             self.a[a][b] += c;
         }
-        if !r.changed {
-            self.until_fit = self.until_fit.saturating_sub(1);
-            if self.until_fit == 0 {
-                self.until_fit = FIT_EVERY;
-                r.explained = self.name_next(&mut r);
-                if let Some(f) = self.fit(r.named(), &[]).filter(|_| r.len > 1) {
-                    r.offsets = f.offset;
-                }
-            }
-            if r.len > 1 {
-                self.follow(&mut r, p);
-            }
-        }
-        self.raised = Some(r);
-    }
-
-    /// Names the best candidate beside the named joints if the samples make its case;
-    /// whether any candidate alone gains the threshold (what is left may be another joint's).
-    /// A candidate's case is its best explanation with it (alone, or beside one more joint)
-    /// against the best without it (another alone, or a pair of others): two joints off
-    /// beside the named ones can mimic a third (wrist joints 4 and 6 a joint 2), as at the
-    /// raise.
-    fn name_next(&mut self, r: &mut Raised) -> bool {
-        let Some(base) = self.fit(r.named(), &[]) else {
-            return false;
-        };
-        let n = r.len;
-        let free = |k: &usize| !r.named().contains(k);
-        // Gain over the named joints alone, and the candidate's offset and standard error in
-        // that fit: each free joint alone (`[k][k]`), each pair (`[a][b]`, a < b, k = a).
-        let mut gain = [[f64::NEG_INFINITY; 6]; 6];
-        let mut single = [None::<(f64, f64)>; 6];
-        for a in (0..6).filter(free) {
-            for b in (a..6).filter(free) {
-                let extra = [a, b];
-                let extra = if a == b { &extra[..1] } else { &extra[..] };
-                let Some(f) = self.fit(r.named(), extra) else {
-                    continue;
-                };
-                gain[a][b] = f.gain - base.gain;
-                if a == b {
-                    single[a] = Some((f.offset[n], f.se[n]));
-                }
-            }
-        }
-        let pair = |a: usize, b: usize| gain[a.min(b)][a.max(b)];
-        let mut best = None::<(usize, f64)>;
-        for k in (0..6).filter(free) {
-            let others = || (0..6).filter(free).filter(move |&a| a != k);
-            let with = others().fold(pair(k, k), |m, a| m.max(pair(k, a)));
-            let without = others()
-                .flat_map(|a| others().filter(move |&b| b >= a).map(move |b| (a, b)))
-                .fold(f64::NEG_INFINITY, |m, (a, b)| m.max(pair(a, b)));
-            let lead = with - without;
-            if single[k].is_some() && best.is_none_or(|(_, l)| lead > l) {
-                best = Some((k, lead));
-            }
-        }
-        let alone = (0..6)
-            .filter(free)
-            .fold(f64::NEG_INFINITY, |m, k| m.max(pair(k, k)));
-        let Some((k, lead)) = best else { return false };
-        let (offset, se) = single[k].unwrap_or((0.0, f64::INFINITY));
-        if pair(k, k) > r.threshold_nats
-            && lead > r.margin_nats
-            && offset.abs() - DRIFT_SIGMAS * se > r.warn_deg
-        {
-            if let Some(f) = self.fit(r.named(), &[k]) {
-                r.offsets = f.offset;
-            }
-            r.joints[n] = k;
-            r.len += 1;
-            r.change = SequentialTest::default();
-            r.explained = true;
-            self.pending = JointId::from_index(k).map(|joint| Drift {
-                joint,
-                offset_deg: offset,
-            });
-        }
-        alone > r.threshold_nats
-    }
-
-    /// The named offsets, fitted on the samples since the raise, are taken from the sample;
-    /// the sequential test runs on what is left, and its passing the threshold while no other
-    /// joint explains it means the state has changed. (The fit follows a change only as one
-    /// sample among all those since the raise, so what it leaves of a changed state grows the
-    /// test's evidence.) What is left projects as `J_m^T W (r - sum x_n J_n)`.
-    fn follow(&mut self, r: &mut Raised, p: &Projection) {
-        let mut left = Projection {
-            s: p.s,
-            i: p.i,
-            ..Projection::default()
-        };
-        for (&n, &x) in r.named().iter().zip(&r.offsets) {
-            for (m, s) in left.s.iter_mut().enumerate() {
-                *s -= x * cross(p, m, n);
-            }
-        }
-        let crossed = r.change.update(&left, f64::INFINITY).best().1 > r.threshold_nats;
-        r.changed = crossed && !r.explained;
     }
 
     /// The offsets of `set` and `extra` (after it) fitted together on the samples since the
     /// raise; `None` where the samples do not tell them apart.
     fn fit(&self, set: &[usize], extra: &[usize]) -> Option<Fit> {
         let n = set.len() + extra.len();
-        if n > 6 {
+        if n == 0 || n > 6 {
             return None;
         }
         let mut idx = [0usize; 6];
         idx[..set.len()].copy_from_slice(set);
         idx[set.len()..n].copy_from_slice(extra);
-        let at = |p: usize, q: usize| {
-            let (a, b) = (idx[p], idx[q]);
-            self.a[a.min(b)][a.max(b)]
-        };
-        // A_SS in the top left, the identity below and right of it (a fixed-size solve).
-        let m = Matrix6::from_fn(|p, q| match (p < n && q < n, p == q) {
-            (true, _) => at(p, q),
-            (false, true) => 1.0,
-            (false, false) => 0.0,
-        });
-        let g = Vector6::from_fn(|p, _| if p < n { self.g[idx[p]] } else { 0.0 });
-        let diag = (0..n).map(|p| at(p, p)).fold(f64::INFINITY, f64::min);
-        let chol = m.cholesky().filter(|_| diag > 0.0)?;
-        let x = chol.solve(&g);
-        let inv = chol.inverse();
-        // Near-collinear columns: an offset's variance beyond 1e12 of its own-column value.
-        if (0..n).any(|p| inv[(p, p)] * at(p, p) > 1e12) {
-            return None;
+        let (mut m, mut g) = ([[0.0f64; 6]; 6], [0.0f64; 6]);
+        for p in 0..n {
+            g[p] = self.g[idx[p]];
+            for q in 0..=p {
+                let (a, b) = (idx[p], idx[q]);
+                m[p][q] = self.a[a.min(b)][a.max(b)];
+            }
         }
+        let (x, y, l_last) = solve_normal(&m, &g, n)?;
         Some(Fit {
-            gain: 0.5 * x.dot(&g),
+            gain: 0.5 * y[..n].iter().map(|v| v * v).sum::<f64>(),
             offset: std::array::from_fn(|p| if p < n { x[p] } else { 0.0 }),
-            se: std::array::from_fn(|p| {
-                if p < n {
-                    inv[(p, p)].max(0.0).sqrt()
-                } else {
-                    0.0
-                }
-            }),
+            last_se: 1.0 / l_last,
         })
     }
+}
 
+impl OtherJoints {
     /// Whether another joint has been named beside the raised one, and if so whether the
     /// state has since changed (an offset gone).
     pub fn named(&self) -> Option<bool> {
-        self.raised.filter(|r| r.len > 1).map(|r| r.changed)
+        self.raised
+            .as_ref()
+            .filter(|r| r.len > 1)
+            .map(|r| r.changed)
     }
 
     /// `joint`'s offset fitted beside the other named joints, deg, once another is named.
     pub fn offset_of(&self, joint: JointId) -> Option<f64> {
-        let r = self.raised.filter(|r| r.len > 1)?;
+        let r = self.raised.as_ref().filter(|r| r.len > 1)?;
         let p = r.named().iter().position(|&j| j == joint.index())?;
         Some(r.offsets[p])
     }
@@ -304,6 +306,38 @@ impl OtherJoints {
         let joint = JointId::from_index(j)?;
         Some((joint, self.offset_of(joint)?))
     }
+}
+
+/// Solves the `n x n` normal equations `m x = g` (the lower triangle of the top left of
+/// `m`) by Cholesky,
+/// `m = L L^T`: `x`, `y = L^-1 g` (so `g^T m^-1 g = |y|^2`) and `L_nn` (the last offset's
+/// variance is `1 / L_nn^2`). `None` for near-collinear columns: column `p` leaving under
+/// 1e-12 of its information once those before it are fitted (`L_pp^2`). Six at most, on the
+/// stack (a fixed 6 x 6 factorisation costs several times this one for two or three).
+fn solve_normal(m: &[[f64; 6]; 6], g: &[f64; 6], n: usize) -> Option<([f64; 6], [f64; 6], f64)> {
+    let mut l = [[0.0f64; 6]; 6];
+    for i in 0..n {
+        for j in 0..=i {
+            let sum = m[i][j] - (0..j).map(|k| l[i][k] * l[j][k]).sum::<f64>();
+            if i == j {
+                if sum.is_nan() || sum <= 1e-12 * m[i][i] {
+                    return None;
+                }
+                l[i][i] = sum.sqrt();
+            } else {
+                l[i][j] = sum / l[j][j];
+            }
+        }
+    }
+    let mut y = [0.0f64; 6];
+    for i in 0..n {
+        y[i] = (g[i] - (0..i).map(|k| l[i][k] * y[k]).sum::<f64>()) / l[i][i];
+    }
+    let mut x = [0.0f64; 6];
+    for i in (0..n).rev() {
+        x[i] = (y[i] - (i + 1..n).map(|k| l[k][i] * x[k]).sum::<f64>()) / l[i][i];
+    }
+    Some((x, y, l[n - 1][n - 1]))
 }
 
 /// `J_m^T W J_n` of one sample.
@@ -334,6 +368,45 @@ mod tests {
 
     fn sample(rng: &mut impl rand::Rng, offsets: &[f64; 6]) -> Projection {
         projection(&tests::sample(rng, offsets))
+    }
+
+    /// The small Cholesky solve agrees with nalgebra's on the same block, for every size.
+    #[test]
+    fn the_normal_equations_are_solved_as_nalgebra_solves_them() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let w = tests::sample(&mut rng, &[0.1, -0.2, 0.05, 0.0, 0.3, -0.1]);
+        let mut m = [[0.0; 6]; 6];
+        let mut g = [0.0; 6];
+        for r in 0..6 {
+            g[r] = dot(&w.joints[r], &w.residual);
+            for c in 0..6 {
+                m[r][c] = dot(&w.joints[r], &w.joints[c]) + if r == c { 1.0 } else { 0.0 };
+            }
+        }
+        for n in 1..=6 {
+            let (x, y, l) = solve_normal(&m, &g, n).unwrap();
+            let a = nalgebra::DMatrix::from_fn(n, n, |r, c| m[r][c]);
+            let b = nalgebra::DVector::from_fn(n, |r, _| g[r]);
+            let want = a.clone().cholesky().unwrap().solve(&b);
+            for p in 0..n {
+                assert!(
+                    (x[p] - want[p]).abs() < 1e-9 * (1.0 + want[p].abs()),
+                    "{n}: {x:?}"
+                );
+            }
+            let quad = b.dot(&want);
+            let got: f64 = y[..n].iter().map(|v| v * v).sum();
+            assert!((got - quad).abs() < 1e-9 * quad.abs().max(1.0));
+            let var = a.try_inverse().unwrap()[(n - 1, n - 1)];
+            assert!((1.0 / (l * l) - var).abs() < 1e-9 * var);
+        }
+        // Two equal columns: not told apart.
+        let mut same = m;
+        for r in 0..6 {
+            same[r][1] = same[r][0];
+            same[1][r] = same[0][r];
+        }
+        assert!(solve_normal(&same, &g, 2).is_none());
     }
 
     #[test]

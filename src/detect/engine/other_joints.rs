@@ -8,10 +8,10 @@
 //! fitted beside the others'. From then on none of the named joints replaces another (one
 //! joint's own fit, into which the others' offsets leak, cannot say which), and the named
 //! offsets, fitted together on the samples since the raise, are taken from each sample: the
-//! sequential test on what is left passing the threshold, with no further joint explaining
-//! it, means the state has changed (an offset gone), and the fault clears; a joint still off
-//! is raised again by the sequential test. A further joint that explains what is left is
-//! named instead.
+//! sequential test on what is left passing the threshold means the state has changed (an
+//! offset gone, or moved to another joint), and the fault clears; a joint still off is
+//! raised again by the sequential test. In the first second after the raise
+//! ([`NAME_AT_ONCE_FITS`]) a further joint that explains what is left is named instead.
 //!
 //! Every sample's projections carry its normal equations (`J_a^T W J_b`, `J_j^T W r`), so the
 //! samples since the raise are summed undecayed: `A = sum J^T W J`, `g = sum J^T W r`. The
@@ -28,6 +28,13 @@ use super::health::{DRIFT_SIGMAS, Drift};
 
 /// Samples between two fits of the named joints and the candidates beside them.
 pub const FIT_EVERY: u32 = 8;
+
+/// Fits after a raise during which a change that a further joint explains waits for that
+/// joint to be named (32 fits: about a second at 250 Hz). Joints off from the same instant (a
+/// collision) are named within it; later, the samples since the raise mix two states (an
+/// offset gone, another come), which constant offsets on more joints would only seem to fit,
+/// and the fault clears.
+pub const NAME_AT_ONCE_FITS: u32 = 32;
 
 /// The raised joint's samples since its raise, and the joints named beside it.
 #[derive(Debug, Clone, Copy, Default)]
@@ -62,6 +69,8 @@ struct Raised {
     /// Whether the last fit's best candidate gained the threshold (what is left may be
     /// another joint's, not a change).
     explained: bool,
+    /// Fits since the raise.
+    fits: u32,
 }
 
 impl Raised {
@@ -153,7 +162,7 @@ impl Raised {
             }
         }
         let crossed = self.change.update(&left, f64::INFINITY).best().1 > self.threshold_nats;
-        self.changed = crossed && !self.explained;
+        self.changed = crossed && !(self.explained && self.fits <= NAME_AT_ONCE_FITS);
     }
 }
 
@@ -190,6 +199,7 @@ impl OtherJoints {
                 change: SequentialTest::default(),
                 changed: false,
                 explained: false,
+                fits: 0,
             }),
             ..OtherJoints::default()
         };
@@ -221,6 +231,7 @@ impl OtherJoints {
         self.until_fit = self.until_fit.saturating_sub(1);
         if self.until_fit == 0 {
             self.until_fit = FIT_EVERY;
+            r.fits += 1;
             if let Some(d) = r.name_next(&self.sums) {
                 self.pending = Some(d);
             }

@@ -21,8 +21,8 @@
 //! while a fault is raised. Fixed size, no allocation.
 
 use crate::detect::class::JointId;
+use crate::detect::residual::Projection;
 use crate::detect::residual::sequential::SequentialTest;
-use crate::detect::residual::{PAIRS, Projection};
 
 use super::health::{DRIFT_SIGMAS, Drift};
 
@@ -41,7 +41,8 @@ pub const NAME_AT_ONCE_FITS: u32 = 32;
 pub struct OtherJoints {
     /// The raised joint and what has been named beside it; `None` while nothing is raised.
     raised: Option<Raised>,
-    sums: Sums,
+    /// The samples' projections summed since the raise: their normal equations.
+    sums: Projection,
     until_fit: u32,
     pending: Option<Drift>,
     /// Per joint: the sensor time its naming was handed out, ns, until its refined offset
@@ -85,9 +86,9 @@ impl Raised {
     /// against the best without it (another alone, or a pair of others): two joints off
     /// beside the named ones can mimic a third (wrist joints 4 and 6 a joint 2), as at the
     /// raise.
-    fn name_next(&mut self, sums: &Sums) -> Option<Drift> {
+    fn name_next(&mut self, sums: &Projection) -> Option<Drift> {
         self.explained = false;
-        let base = sums.fit(self.named(), &[])?;
+        let base = fit(sums, self.named(), &[])?;
         let (n, named) = (self.len, self.joints);
         let free = move |k: &usize| !named[..n].contains(k);
         // Gain over the named joints alone, and the candidate's offset and standard error in
@@ -95,7 +96,7 @@ impl Raised {
         let mut gain = [[f64::NEG_INFINITY; 6]; 6];
         let mut single = [None::<(f64, f64)>; 6];
         for a in (0..6).filter(free) {
-            if let Some(f) = sums.fit(self.named(), &[a]) {
+            if let Some(f) = fit(sums, self.named(), &[a]) {
                 gain[a][a] = f.gain - base.gain;
                 single[a] = Some((f.offset[n], f.last_se));
             }
@@ -110,7 +111,7 @@ impl Raised {
         }
         for a in (0..6).filter(free) {
             for b in (a + 1..6).filter(free) {
-                if let Some(f) = sums.fit(self.named(), &[a, b]) {
+                if let Some(f) = fit(sums, self.named(), &[a, b]) {
                     gain[a][b] = f.gain - base.gain;
                 }
             }
@@ -133,7 +134,7 @@ impl Raised {
         if !(lead > self.margin_nats && offset.abs() - DRIFT_SIGMAS * se > self.warn_deg) {
             return None;
         }
-        if let Some(f) = sums.fit(self.named(), &[k]) {
+        if let Some(f) = fit(sums, self.named(), &[k]) {
             self.offsets = f.offset;
         }
         self.joints[n] = k;
@@ -146,8 +147,9 @@ impl Raised {
     }
 
     /// The named offsets, fitted on the samples since the raise, are taken from the sample;
-    /// the sequential test runs on what is left, and its passing the threshold while no other
-    /// joint explains it means the state has changed. (The fit follows a change only as one
+    /// the sequential test runs on what is left, and its passing the threshold means the
+    /// state has changed (in the first [`NAME_AT_ONCE_FITS`] fits, unless a further joint
+    /// explains it). (The fit follows a change only as one
     /// sample among all those since the raise, so what it leaves of a changed state grows the
     /// test's evidence.) What is left projects as `J_m^T W (r - sum x_n J_n)`.
     fn follow(&mut self, p: &Projection) {
@@ -158,19 +160,12 @@ impl Raised {
         };
         for (&n, &x) in self.named().iter().zip(&self.offsets) {
             for (m, s) in left.s.iter_mut().enumerate() {
-                *s -= x * cross(p, m, n);
+                *s -= x * p.cross(m, n);
             }
         }
         let crossed = self.change.update(&left, f64::INFINITY).best().1 > self.threshold_nats;
         self.changed = crossed && !(self.explained && self.fits <= NAME_AT_ONCE_FITS);
     }
-}
-
-/// The samples' normal equations since the raise: `A` (its upper triangle) and `g`.
-#[derive(Debug, Clone, Copy, Default)]
-struct Sums {
-    a: [[f64; 6]; 6],
-    g: [f64; 6],
 }
 
 /// A fit of the offsets of a set of joints: the gain (nats) over no offsets, each offset in
@@ -235,7 +230,7 @@ impl OtherJoints {
             if let Some(d) = r.name_next(&self.sums) {
                 self.pending = Some(d);
             }
-            if let Some(f) = self.sums.fit(r.named(), &[]).filter(|_| r.len > 1) {
+            if let Some(f) = fit(&self.sums, r.named(), &[]).filter(|_| r.len > 1) {
                 r.offsets = f.offset;
             }
         }
@@ -243,47 +238,7 @@ impl OtherJoints {
             r.follow(p);
         }
     }
-}
 
-impl Sums {
-    fn add(&mut self, p: &Projection) {
-        for j in 0..6 {
-            self.g[j] += p.s[j];
-            self.a[j][j] += p.i[j];
-        }
-        for (&(a, b), c) in PAIRS.iter().zip(&p.c) {
-            self.a[a][b] += c;
-        }
-    }
-
-    /// The offsets of `set` and `extra` (after it) fitted together on the samples since the
-    /// raise; `None` where the samples do not tell them apart.
-    fn fit(&self, set: &[usize], extra: &[usize]) -> Option<Fit> {
-        let n = set.len() + extra.len();
-        if n == 0 || n > 6 {
-            return None;
-        }
-        let mut idx = [0usize; 6];
-        idx[..set.len()].copy_from_slice(set);
-        idx[set.len()..n].copy_from_slice(extra);
-        let (mut m, mut g) = ([[0.0f64; 6]; 6], [0.0f64; 6]);
-        for p in 0..n {
-            g[p] = self.g[idx[p]];
-            for q in 0..=p {
-                let (a, b) = (idx[p], idx[q]);
-                m[p][q] = self.a[a.min(b)][a.max(b)];
-            }
-        }
-        let (x, y, l_last) = solve_normal(&m, &g, n)?;
-        Some(Fit {
-            gain: 0.5 * y[..n].iter().map(|v| v * v).sum::<f64>(),
-            offset: std::array::from_fn(|p| if p < n { x[p] } else { 0.0 }),
-            last_se: 1.0 / l_last,
-        })
-    }
-}
-
-impl OtherJoints {
     /// Whether another joint has been named beside the raised one, and if so whether the
     /// state has since changed (an offset gone).
     pub fn named(&self) -> Option<bool> {
@@ -319,6 +274,31 @@ impl OtherJoints {
     }
 }
 
+/// The offsets of `set` and `extra` (after it) fitted together on the samples summed in
+/// `sums`; `None` where the samples do not tell them apart.
+fn fit(sums: &Projection, set: &[usize], extra: &[usize]) -> Option<Fit> {
+    let n = set.len() + extra.len();
+    if n == 0 || n > 6 {
+        return None;
+    }
+    let mut idx = [0usize; 6];
+    idx[..set.len()].copy_from_slice(set);
+    idx[set.len()..n].copy_from_slice(extra);
+    let (mut m, mut g) = ([[0.0f64; 6]; 6], [0.0f64; 6]);
+    for p in 0..n {
+        g[p] = sums.s[idx[p]];
+        for q in 0..=p {
+            m[p][q] = sums.cross(idx[p], idx[q]);
+        }
+    }
+    let (x, y, l_last) = solve_normal(&m, &g, n)?;
+    Some(Fit {
+        gain: 0.5 * y[..n].iter().map(|v| v * v).sum::<f64>(),
+        offset: std::array::from_fn(|p| if p < n { x[p] } else { 0.0 }),
+        last_se: 1.0 / l_last,
+    })
+}
+
 /// Solves the `n x n` normal equations `m x = g` (the lower triangle of the top left of
 /// `m`) by Cholesky,
 /// `m = L L^T`: `x`, `y = L^-1 g` (so `g^T m^-1 g = |y|^2`) and `L_nn` (the last offset's
@@ -351,20 +331,11 @@ fn solve_normal(m: &[[f64; 6]; 6], g: &[f64; 6], n: usize) -> Option<([f64; 6], 
     Some((x, y, l[n - 1][n - 1]))
 }
 
-/// `J_m^T W J_n` of one sample.
-fn cross(p: &Projection, m: usize, n: usize) -> f64 {
-    if m == n {
-        return p.i[m];
-    }
-    let (a, b) = (m.min(n), m.max(n));
-    // The pairs in order: those of every joint before `a`, then `a`'s up to `b`.
-    p.c[a * (11 - a) / 2 + b - a - 1]
-}
-
 #[cfg(test)]
 mod tests {
     use super::super::health::tests;
     use super::*;
+    use crate::detect::residual::PAIRS;
     use crate::detect::residual::projector::{Whitened, dot};
     use rand::SeedableRng;
 
@@ -424,9 +395,9 @@ mod tests {
     fn the_cross_term_of_two_joints_is_their_pair_s() {
         let p = sample(&mut rand::rngs::StdRng::seed_from_u64(3), &[0.0; 6]);
         for (k, &(a, b)) in PAIRS.iter().enumerate() {
-            assert_eq!((cross(&p, a, b), cross(&p, b, a)), (p.c[k], p.c[k]));
+            assert_eq!((p.cross(a, b), p.cross(b, a)), (p.c[k], p.c[k]));
         }
-        assert_eq!(cross(&p, 4, 4), p.i[4]);
+        assert_eq!(p.cross(4, 4), p.i[4]);
     }
 
     fn run(truth: [f64; 6], raised: u8, samples: usize) -> (OtherJoints, Vec<(usize, Drift)>) {

@@ -70,6 +70,17 @@ pub const PAIRS: [(usize, usize); 15] = {
 };
 
 impl Projection {
+    /// `J_m^T W J_n`: `i` on the diagonal, `c` (in [`PAIRS`] order) off it.
+    #[inline]
+    pub fn cross(&self, m: usize, n: usize) -> f64 {
+        if m == n {
+            return self.i[m];
+        }
+        let (a, b) = (m.min(n), m.max(n));
+        // The pairs of every joint before `a` (5, 4, ... of them), then `a`'s up to `b`.
+        self.c[a * (11 - a) / 2 + b - a - 1]
+    }
+
     /// Adds another projection.
     #[inline]
     pub fn add(&mut self, o: &Projection) {

@@ -449,8 +449,18 @@ impl RobotEngine {
         // Two or more joints off: once another is named beside the raised one, none replaces
         // another, and the fault clears once the named offsets no longer explain the samples
         // ([`other_joints`]).
-        if let Some(gone) = self.window.as_mut().and_then(|w| w.other_joints().named()) {
-            self.sequential.hold_raised_joint(gone);
+        // The raised joint itself is dropped once the joints named beside it explain the
+        // samples without it (a `Reassigned` event to the first of them, with its offset
+        // fitted beside theirs: its own window's estimate takes theirs in).
+        let mut moved = None;
+        if let Some(w) = self.window.as_mut() {
+            moved = w.other_joints().take_moved();
+            if let Some((joint, deg)) = moved {
+                self.sequential.move_raised(joint, deg);
+            }
+            if let Some(gone) = w.other_joints().named() {
+                self.sequential.hold_raised_joint(gone);
+            }
         }
         // The network runs only when the decision needs it (gated: only past the threshold).
         let class = match self.detector {
@@ -494,6 +504,10 @@ impl RobotEngine {
                     let (s, i, _) = w.onset_estimate(j.index());
                     self.refiner.start(j, s, i, m.sensor_time_ns)
                 });
+                let offset = moved
+                    .filter(|&(to, _)| to == j)
+                    .map(|(_, deg)| deg)
+                    .or(offset);
                 let kind = if matches!(t, Transition::Raised(_)) {
                     EventKind::Raised
                 } else {

@@ -48,6 +48,9 @@ pub struct OtherJoints {
     /// Per joint: the sensor time its naming was handed out, ns, until its refined offset
     /// has been.
     named_at_ns: [Option<u64>; 6],
+    /// The joint the raised fault moves to and its offset (deg, fitted beside the others
+    /// still named), once, after the raised joint was dropped.
+    moved_to: Option<(JointId, f64)>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -77,6 +80,29 @@ struct Raised {
 impl Raised {
     fn named(&self) -> &[usize] {
         &self.joints[..self.len]
+    }
+
+    /// Drops the raised joint when the joints named beside it explain the samples without it
+    /// as well, to within the margin (two joints off that moved the tool as a third's offset
+    /// would, raised as that third: joints 3 and 4 off by opposite amounts raised as joint 2,
+    /// whose offset fitted beside theirs came to 0.000 deg). The first joint named beside it
+    /// becomes the raised one; returns it.
+    fn drop_unexplaining_raised(&mut self, sums: &Projection) -> Option<JointId> {
+        if self.len < 2 {
+            return None;
+        }
+        let with = fit(sums, self.named(), &[])?.gain;
+        let without = fit(sums, &self.joints[1..self.len], &[])?.gain;
+        if with - without >= self.margin_nats {
+            return None;
+        }
+        self.joints.copy_within(1..self.len, 0);
+        self.len -= 1;
+        if let Some(f) = fit(sums, self.named(), &[]) {
+            self.offsets = f.offset;
+        }
+        self.change = SequentialTest::default();
+        JointId::from_index(self.joints[0])
     }
 
     /// Names the best candidate beside the named joints if the samples make its case (its
@@ -230,6 +256,9 @@ impl OtherJoints {
             if let Some(d) = r.name_next(&self.sums) {
                 self.pending = Some(d);
             }
+            if let Some(j) = r.drop_unexplaining_raised(&self.sums) {
+                self.moved_to = Some((j, r.offsets[0]));
+            }
             if let Some(f) = fit(&self.sums, r.named(), &[]).filter(|_| r.len > 1) {
                 r.offsets = f.offset;
             }
@@ -253,6 +282,13 @@ impl OtherJoints {
         let r = self.raised.as_ref().filter(|r| r.len > 1)?;
         let p = r.named().iter().position(|&j| j == joint.index())?;
         Some(r.offsets[p])
+    }
+
+    /// The joint the raised fault is to move to, once: the raised joint was dropped, the
+    /// joints named beside it explaining the samples without it
+    /// ([`Raised::drop_unexplaining_raised`]).
+    pub fn take_moved(&mut self) -> Option<(JointId, f64)> {
+        self.moved_to.take()
     }
 
     /// A joint newly named, once (handed out at sensor time `t_ns`).
@@ -419,8 +455,9 @@ mod tests {
     /// second joint below the warning level.
     #[test]
     fn the_second_of_two_joints_off_is_named_and_a_single_offset_names_none() {
-        let (s, named) = run([0.0, 0.25, -0.25, 0.0, 0.0, 0.0], 2, 400);
+        let (mut s, named) = run([0.0, 0.25, -0.25, 0.0, 0.0, 0.0], 2, 400);
         assert_eq!(named.len(), 1, "{named:?}");
+        assert_eq!(s.take_moved(), None, "the raised joint, off, is kept");
         let (k, d) = named[0];
         assert_eq!(d.joint, JointId::new(3).unwrap());
         assert!((d.offset_deg + 0.25).abs() < 0.02, "{d:?}");
@@ -438,6 +475,23 @@ mod tests {
             &[0.3; 6],
         ));
         assert_eq!(s.take_drift(0), None, "nothing raised");
+    }
+
+    /// Two joints off, raised as a third that is not: once both are named, the raised joint
+    /// adds nothing beside them and is dropped, the first named becoming the raised one with
+    /// its offset fitted beside the other's, once.
+    #[test]
+    fn a_raised_joint_the_named_ones_explain_without_is_dropped() {
+        let (mut s, named) = run([0.0, 0.0, -0.25, 0.25, 0.0, 0.0], 2, 400);
+        let joints: Vec<_> = named.iter().map(|(_, d)| d.joint.index()).collect();
+        assert_eq!(joints.len(), 2, "{named:?}");
+        assert!(joints.contains(&2) && joints.contains(&3), "{named:?}");
+        let (to, deg) = s.take_moved().expect("the raised joint is dropped");
+        let truth = if to.index() == 2 { -0.25 } else { 0.25 };
+        assert_eq!(to.index(), joints[0]);
+        assert!((deg - truth).abs() < 0.01, "{to:?} {deg}");
+        assert_eq!(s.take_moved(), None, "once");
+        assert_eq!(s.offset_of(JointId::new(2).unwrap()), None);
     }
 
     /// Three joints off at once: the two beside the raised one are named, each once, with

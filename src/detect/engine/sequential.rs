@@ -42,6 +42,9 @@ pub struct SequentialDecision {
     /// and clears when the test on what the named offsets leave says the state has changed:
     /// `Some(gone)`.
     held: Option<bool>,
+    /// The joint the raised fault is to move to, and its offset (deg): the joints named
+    /// beside the raised one explain the samples without it ([`Self::move_raised`]).
+    moved: Option<(JointId, f64)>,
     /// While raised: the raise was of one of two joints off ([`isolate`]).
     of_two: bool,
     /// Whether the current evidence was already reported as a suspicion.
@@ -73,6 +76,7 @@ impl SequentialDecision {
             raised_deg: 0.0,
             gone_nats: 0.0,
             held: None,
+            moved: None,
             of_two: false,
             suspected: false,
             pending: None,
@@ -185,7 +189,7 @@ impl SequentialDecision {
         self.taken = 0;
         self.suspected = false;
         (self.since_raise, self.raised_deg, self.gone_nats) = (Projection::default(), deg, 0.0);
-        self.held = None;
+        (self.held, self.moved) = (None, None);
         Class::Joint(joint)
     }
 
@@ -195,6 +199,10 @@ impl SequentialDecision {
     /// (tested every sample, so the margin of one raise is not enough).
     #[inline]
     fn follow(&mut self, p: &Projection, raised: JointId, h: f64) -> Class {
+        if let Some((to, deg)) = self.moved.take() {
+            (self.raised_deg, self.gone_nats, self.held) = (deg, 0.0, None);
+            return Class::Joint(to);
+        }
         match self.held {
             Some(true) => return Class::Healthy,
             Some(false) => return Class::Joint(raised),
@@ -259,6 +267,13 @@ impl SequentialDecision {
         self.held = Some(gone);
     }
 
+    /// The raised fault moves to `joint`, its offset `deg`, on the next sample: the joints
+    /// named beside the raised one explain the samples without it
+    /// ([`super::other_joints::OtherJoints::take_moved`]).
+    pub fn move_raised(&mut self, joint: JointId, deg: f64) {
+        self.moved = Some((joint, deg));
+    }
+
     /// The threshold, nats, at the stream's rate as measured so far.
     pub fn threshold_nats(&self) -> f64 {
         threshold_nats(self.false_alarms_per_8h, self.rate.hz())
@@ -278,7 +293,7 @@ impl SequentialDecision {
         self.history.clear();
         self.since_raise = Projection::default();
         self.gone_nats = 0.0;
-        (self.suspected, self.pending) = (false, None);
+        (self.suspected, self.pending, self.moved) = (false, None, None);
     }
 }
 

@@ -8,14 +8,14 @@ use std::hint::black_box;
 use std::sync::Arc;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use jointwatch::detect::engine::{DecisionConfig, Detector, RobotEngine};
-use jointwatch::detect::model_file::ModelFile;
-use jointwatch::detect::registry::load_model;
-use jointwatch::nn::fixed::FixedMlp;
+use jointwatch_detect::engine::{DecisionConfig, Detector, RobotEngine};
+use jointwatch_detect::model_file::ModelFile;
+use jointwatch_detect::registry::load_model;
+use jointwatch_nn::fixed::FixedMlp;
 
 fn mlp(c: &mut Criterion) {
     let paper =
-        ModelFile::from_json(jointwatch::detect::registry::BUILTIN_PAPER_MODEL, "paper").unwrap();
+        ModelFile::from_json(jointwatch_detect::registry::BUILTIN_PAPER_MODEL, "paper").unwrap();
     let net = FixedMlp::<6, 13, 6>::from_mlp(&paper.mlp()).unwrap();
     let x = [0.1, -0.2, 0.3, 0.4, -0.5, 0.6];
     c.bench_function("fixed mlp 6-13-6 forward (paper network)", |b| {
@@ -31,7 +31,7 @@ fn mlp(c: &mut Criterion) {
         })
     });
     let residual = ModelFile::from_json(
-        jointwatch::detect::registry::BUILTIN_RESIDUAL_MODEL,
+        jointwatch_detect::registry::BUILTIN_RESIDUAL_MODEL,
         "residual",
     )
     .unwrap();
@@ -43,7 +43,7 @@ fn mlp(c: &mut Criterion) {
 }
 
 fn step(c: &mut Criterion) {
-    let healthy = jointwatch::rig::emulator::healthy_samples(4096, 1);
+    let healthy = jointwatch_rig::emulator::healthy_samples(4096, 1);
     // Joint 2 reported 0.5 deg off: the residual model's GLRT fires on every window, so its
     // network runs on every step (the gate skips it on a healthy arm).
     let mut faulty = healthy.clone();

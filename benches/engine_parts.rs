@@ -10,14 +10,14 @@ use std::hint::black_box;
 use std::sync::Arc;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use jointwatch::detect::engine::model::residual_features_of_z;
-use jointwatch::detect::engine::sample::check;
-use jointwatch::detect::engine::{DecisionConfig, ResidualState, RobotEngine, nuisance};
-use jointwatch::detect::registry::load_model;
-use jointwatch::detect::residual::projector::Projector;
-use jointwatch::detect::residual::{NoiseModel, Projection, best_of, residual};
-use jointwatch::kin::RobotModel;
-use jointwatch::kin::fk::{Chain, ChainFrames};
+use jointwatch_detect::engine::model::residual_features_of_z;
+use jointwatch_detect::engine::sample::check;
+use jointwatch_detect::engine::{DecisionConfig, ResidualState, RobotEngine, nuisance};
+use jointwatch_detect::registry::load_model;
+use jointwatch_detect::residual::projector::Projector;
+use jointwatch_detect::residual::{NoiseModel, Projection, best_of, residual};
+use jointwatch_kin::RobotModel;
+use jointwatch_kin::fk::{Chain, ChainFrames};
 
 const N: usize = 4096;
 
@@ -28,7 +28,7 @@ fn frames_of(chain: &Chain, q: &[f64; 6]) -> ChainFrames {
 }
 
 fn parts(c: &mut Criterion) {
-    let input = jointwatch::rig::emulator::healthy_samples(N, 1);
+    let input = jointwatch_rig::emulator::healthy_samples(N, 1);
     let ms: Vec<_> = input.iter().map(|s| check(s, 1, None).unwrap()).collect();
     let mut k = 0usize;
     let mut next = || {
@@ -134,9 +134,9 @@ fn engine_steps(
 /// the samples: one more chain and the gravity torques per sample), and a soft, loaded arm
 /// whose samples carry the controller's torques.
 fn commissioned(c: &mut Criterion) {
-    use jointwatch::detect::baseline::CommissionOptions;
-    use jointwatch::kin::Payload;
-    use jointwatch::rig::emulator::{ArmSpec, CellSpec, MechanicsSpec};
+    use jointwatch_detect::baseline::CommissionOptions;
+    use jointwatch_kin::Payload;
+    use jointwatch_rig::emulator::{ArmSpec, CellSpec, MechanicsSpec};
     let geometric = CellSpec {
         arm: ArmSpec::DhError {
             mm: 2.0,
@@ -187,13 +187,13 @@ fn commissioned(c: &mut Criterion) {
 fn commissioned_step(
     c: &mut Criterion,
     name: &str,
-    cell: jointwatch::rig::emulator::CellSpec,
-    opts: jointwatch::detect::baseline::CommissionOptions,
+    cell: jointwatch_rig::emulator::CellSpec,
+    opts: jointwatch_detect::baseline::CommissionOptions,
 ) {
-    use jointwatch::feed::wire::Stamps;
-    use jointwatch::kin::ToUr;
-    use jointwatch::rig::emulator::{Emulator, EmulatorConfig, Program};
-    use jointwatch::rig::emulator::{row_from_frame, sample_from_frame};
+    use jointwatch_feed::wire::Stamps;
+    use jointwatch_kin::ToUr;
+    use jointwatch_rig::emulator::{Emulator, EmulatorConfig, Program};
+    use jointwatch_rig::emulator::{row_from_frame, sample_from_frame};
     let model = RobotModel::ur10();
     let cfg = EmulatorConfig {
         cell,
@@ -202,7 +202,7 @@ fn commissioned_step(
     let mut e = Emulator::new(cfg, Program::random(&model, 2, 60.0)).unwrap();
     let frames: Vec<_> = (0..30_000 + N).map(|_| e.next_frame()).collect();
     let rows: Vec<_> = frames[..30_000].iter().map(row_from_frame).collect();
-    let b = jointwatch::detect::commission::commission(
+    let b = jointwatch_detect::commission::commission(
         &rows,
         &ToUr::IDENTITY,
         &model,
@@ -219,7 +219,7 @@ fn commissioned_step(
             sample_from_frame(f, 1, k as u64, Stamps::same(t), t, 0, &ToUr::IDENTITY)
         })
         .collect();
-    use jointwatch::detect::engine::Detector;
+    use jointwatch_detect::engine::Detector;
     let net = Arc::new(load_model("builtin:residual").unwrap());
     // The daemon's default (the network on the sequential statistics) beside the window
     // network, the default before it.

@@ -2,8 +2,8 @@
 //! paper's 6-13-6 network. `cargo bench --bench kinematics`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use jointwatch::kin::RobotModel;
-use jointwatch::nn::{Dims, Mlp};
+use jointwatch_kin::RobotModel;
+use jointwatch_nn::{Dims, Mlp};
 use rand::SeedableRng;
 use std::hint::black_box;
 
@@ -12,7 +12,7 @@ fn kinematics(c: &mut Criterion) {
     let q = [20.0, -70.0, 80.0, -30.0, 50.0, 60.0];
     let pose = m.fk(&q);
     c.bench_function("fk ur10", |b| b.iter(|| m.fk(black_box(&q))));
-    let chain = jointwatch::kin::Chain::new(&m);
+    let chain = jointwatch_kin::Chain::new(&m);
     c.bench_function("fk ur10 (precomputed chain, the daemon's)", |b| {
         b.iter(|| chain.frames(black_box(&q)).tool)
     });
@@ -27,7 +27,7 @@ fn kinematics(c: &mut Criterion) {
     c.bench_function("sin_cos x6 (kin::trig, degrees; the chain's)", |b| {
         b.iter(|| {
             let q = black_box(&q);
-            jointwatch::kin::trig::sin_cos_deg_n(q)
+            jointwatch_kin::trig::sin_cos_deg_n(q)
         })
     });
     c.bench_function("jacobian ur10", |b| b.iter(|| m.jacobian(black_box(&q))));

@@ -22,13 +22,13 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use iceoryx2::prelude::*;
-use jointwatch::daemon::watchdog::Watchdog;
-use jointwatch::daemon::{Daemon, DaemonConfig, RobotConfig, RunLimits, WaitMode};
-use jointwatch::detect::engine::Detector;
-use jointwatch::kin::RobotModel;
-use jointwatch::rig::emulator::{Emulator, EmulatorConfig, Program};
-use jointwatch::rig::producer::PosePublisher;
+use jointwatch_daemon::watchdog::Watchdog;
+use jointwatch_daemon::{Daemon, DaemonConfig, RobotConfig, RunLimits, WaitMode};
+use jointwatch_detect::engine::Detector;
 use jointwatch_ipc::{DomainConfig, EventKind, RobotName, flags, services};
+use jointwatch_kin::RobotModel;
+use jointwatch_rig::emulator::{Emulator, EmulatorConfig, Program};
+use jointwatch_rig::producer::PosePublisher;
 
 struct Counting;
 
@@ -73,9 +73,9 @@ static GLOBAL: Counting = Counting;
 /// the daemon then pairs every pose with joints interpolated from its history, and bends them
 /// by the commissioned compliances.
 fn delayed_baseline(dir: &std::path::Path) -> std::path::PathBuf {
-    use jointwatch::detect::baseline::CommissionOptions;
-    use jointwatch::detect::commission;
-    use jointwatch::rig::emulator::CellSpec;
+    use jointwatch_detect::baseline::CommissionOptions;
+    use jointwatch_detect::commission;
+    use jointwatch_rig::emulator::CellSpec;
     let model = RobotModel::ur10();
     let cfg = EmulatorConfig {
         cell: CellSpec {
@@ -86,11 +86,11 @@ fn delayed_baseline(dir: &std::path::Path) -> std::path::PathBuf {
     };
     let mut e = Emulator::new(cfg, Program::random(&model, 8, 60.0)).unwrap();
     let rows: Vec<_> = (0..30_000)
-        .map(|_| jointwatch::rig::emulator::row_from_frame(&e.next_frame()))
+        .map(|_| jointwatch_rig::emulator::row_from_frame(&e.next_frame()))
         .collect();
     let b = commission::commission(
         &rows,
-        &jointwatch::kin::ToUr::IDENTITY,
+        &jointwatch_kin::ToUr::IDENTITY,
         &model,
         CommissionOptions::default(),
         "alloc test",
@@ -185,7 +185,7 @@ fn run_mode(
     let model = RobotModel::ur10();
     // A cell as the baseline knows it: the delayed one when there is a baseline.
     let emu_cfg = EmulatorConfig {
-        cell: jointwatch::rig::emulator::CellSpec {
+        cell: jointwatch_rig::emulator::CellSpec {
             stream_delay_ms: if baseline.is_some() { 6.0 } else { 0.0 },
             ..Default::default()
         },
@@ -200,14 +200,14 @@ fn run_mode(
     for _ in 0..samples {
         let f = emu.next_frame();
         out.send(|seq, now| {
-            jointwatch::rig::emulator::sample_from_frame(
+            jointwatch_rig::emulator::sample_from_frame(
                 &f,
                 id,
                 seq,
-                jointwatch::feed::wire::Stamps::of(t0, 1.0, f.t_s, f.joints_t_s, 0.0),
+                jointwatch_feed::wire::Stamps::of(t0, 1.0, f.t_s, f.joints_t_s, 0.0),
                 now,
                 flags::ORIENTATION_OPTICAL,
-                &jointwatch::kin::ToUr::IDENTITY,
+                &jointwatch_kin::ToUr::IDENTITY,
             )
         })
         .unwrap();
@@ -341,8 +341,8 @@ fn steady_state_allocates_nothing_per_sample_and_a_message_costs_one() {
 /// same lock, so that the global counter sees one at a time).
 #[test]
 fn the_serial_wt61cl_reader_allocates_nothing_per_read() {
-    use jointwatch::rig::sensors::wt61cl::Wt61Frame;
-    use jointwatch::rig::sensors::wt61cl_port::Wt61Port;
+    use jointwatch_rig::sensors::wt61cl::Wt61Frame;
+    use jointwatch_rig::sensors::wt61cl_port::Wt61Port;
     use std::io::Write;
     use std::os::fd::FromRawFd;
     let _one_at_a_time = COUNTED.lock().unwrap_or_else(|e| e.into_inner());
@@ -400,15 +400,15 @@ fn the_serial_wt61cl_reader_allocates_nothing_per_read() {
 /// One `produce live` run of `seconds` against an emulated Motive (fed at 500 Hz from an
 /// uncounted thread) and an emulated controller: the run's allocations and samples.
 fn live_run(tag: &str, seconds: f64) -> (u64, u64) {
-    use jointwatch::rig::live::{Controller, LiveOptions, run_live};
-    use jointwatch::rig::natnet::Version;
-    use jointwatch::rig::natnet::axes::MotiveAxes;
-    use jointwatch::rig::natnet::client::{BodySelector, NatNetClient, NatNetOptions};
-    use jointwatch::rig::natnet::encode::FrameOut;
-    use jointwatch::rig::natnet::server::{NatNetServe, NatNetServer, ticks_at};
-    use jointwatch::rig::rtde::{ControllerState, RtdeClient, RtdeServer};
-    use jointwatch::rig::sensors::optitrack::{OpticalNoise, OpticalTracker};
     use jointwatch_ipc::time::monotonic_ns;
+    use jointwatch_rig::live::{Controller, LiveOptions, run_live};
+    use jointwatch_rig::natnet::Version;
+    use jointwatch_rig::natnet::axes::MotiveAxes;
+    use jointwatch_rig::natnet::client::{BodySelector, NatNetClient, NatNetOptions};
+    use jointwatch_rig::natnet::encode::FrameOut;
+    use jointwatch_rig::natnet::server::{NatNetServe, NatNetServer, ticks_at};
+    use jointwatch_rig::rtde::{ControllerState, RtdeClient, RtdeServer};
+    use jointwatch_rig::sensors::optitrack::{OpticalNoise, OpticalTracker};
     use std::sync::Arc;
     use std::sync::atomic::AtomicBool;
 
@@ -442,7 +442,7 @@ fn live_run(tag: &str, seconds: f64) -> (u64, u64) {
         let tracker = OpticalTracker::paper_rig(OpticalNoise::default());
         let flange = RobotModel::ur10().fk(&[10.0, -80.0, 70.0, -60.0, 80.0, 20.0]);
         let body = tracker.camera_from_base
-            * jointwatch::rig::sensors::optitrack::to_glam(&flange)
+            * jointwatch_rig::sensors::optitrack::to_glam(&flange)
             * tracker.flange_to_body;
         let (position, orientation_xyzw) = axes.to_motive(&body);
         while !feeding.load(Ordering::Relaxed) {
@@ -490,7 +490,7 @@ fn live_run(tag: &str, seconds: f64) -> (u64, u64) {
             tracker: OpticalTracker::paper_rig(OpticalNoise::default()),
             stream_delay_ns: 0,
             duration: Some(Duration::from_secs_f64(seconds)),
-            orientation: jointwatch::rig::emulator::OrientationSource::Optical,
+            orientation: jointwatch_rig::emulator::OrientationSource::Optical,
         };
         COUNT_HERE.with(|c| c.set(true));
         let before = ALLOCATIONS.load(Ordering::Relaxed);

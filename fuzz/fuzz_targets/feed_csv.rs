@@ -3,7 +3,7 @@
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    let Ok(mut r) = jointwatch::feed::FeedReader::new(std::io::Cursor::new(data), "fuzz.csv")
+    let Ok(mut r) = jointwatch_feed::FeedReader::new(std::io::Cursor::new(data), "fuzz.csv")
     else {
         return;
     };
@@ -11,7 +11,7 @@ fuzz_target!(|data: &[u8]| {
     while let Some(row) = r.next_row() {
         match row {
             Ok(row) => assert!(row.t_s.is_finite()),
-            Err(jointwatch::util::table::TableError::Row(_)) => {}
+            Err(jointwatch_util::table::TableError::Row(_)) => {}
             Err(_) => break,
         }
     }

@@ -4,7 +4,7 @@ use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
     let text = String::from_utf8_lossy(data);
-    if let Ok(m) = jointwatch::detect::model_file::ModelFile::from_json(&text, "fuzz.json") {
-        let _ = jointwatch::detect::engine::InferenceModel::new(&m, [0; 32], "fuzz.json");
+    if let Ok(m) = jointwatch_detect::model_file::ModelFile::from_json(&text, "fuzz.json") {
+        let _ = jointwatch_detect::engine::InferenceModel::new(&m, [0; 32], "fuzz.json");
     }
 });

@@ -3,7 +3,7 @@
 //! found lies within the datagram's rigid-body section (its position is finite bits read from
 //! the bytes, so it is only checked to be what a re-encoding gives back).
 #![no_main]
-use jointwatch::rig::natnet::packet::{ServerInfo, Version, decode_frame, decode_rigid_bodies, split};
+use jointwatch_rig::natnet::packet::{ServerInfo, Version, decode_frame, decode_rigid_bodies, split};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

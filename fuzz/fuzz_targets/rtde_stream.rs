@@ -2,7 +2,7 @@
 //! within the bytes, a data package decodes only at the recipe's exact length and re-encodes to
 //! its own bytes, text messages decode or are refused, and nothing panics.
 #![no_main]
-use jointwatch::rig::rtde::packet::{ControllerState, Framed, Kind, RECIPE_PAYLOAD_LEN, Writer, decode_text, frame};
+use jointwatch_rig::rtde::packet::{ControllerState, Framed, Kind, RECIPE_PAYLOAD_LEN, Writer, decode_text, frame};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

@@ -1,7 +1,7 @@
 //! The WT61CL byte-stream decoder on arbitrary bytes: frames it returns re-encode to
 //! themselves (up to quantisation), and it never returns more frames than the bytes hold.
 #![no_main]
-use jointwatch::rig::sensors::wt61cl::{Decoder, FRAME_LEN};
+use jointwatch_rig::sensors::wt61cl::{Decoder, FRAME_LEN};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
@@ -9,7 +9,7 @@ fuzz_target!(|data: &[u8]| {
     let mut n = 0usize;
     d.feed(data, |f| {
         n += 1;
-        let again = jointwatch::rig::sensors::wt61cl::Wt61Frame::decode(&f.encode());
+        let again = jointwatch_rig::sensors::wt61cl::Wt61Frame::decode(&f.encode());
         assert_eq!(again, Some(f));
     });
     assert!(n * FRAME_LEN <= data.len());

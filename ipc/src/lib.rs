@@ -9,6 +9,7 @@
 #![deny(missing_docs)]
 
 pub mod domain;
+pub mod error;
 pub mod heartbeat;
 pub mod management;
 pub mod ownership;
@@ -18,7 +19,8 @@ pub mod signal;
 pub mod time;
 pub mod wire;
 
-pub use domain::{DomainConfig, IpcError, RobotName};
+pub use domain::{DomainConfig, RobotName};
+pub use error::IpcError;
 pub use wire::{EventKind, FaultEvent, PoseSample, Status, Verdict, flags};
 
 /// Number of joints of the arms jointwatch diagnoses.

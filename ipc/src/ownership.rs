@@ -6,9 +6,79 @@
 //! mode, and the remedy.
 
 use std::os::unix::fs::{MetadataExt, PermissionsExt};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use crate::domain::IpcError;
+use crate::error::IpcError;
+
+/// Where POSIX shared memory lives.
+pub(crate) const SHM_DIR: &str = "/dev/shm";
+/// The segment's size when iceoryx2 0.10 made it (header and counter).
+pub(crate) const SEGMENT_BYTES: u64 = 16;
+
+/// The management segment of `domain`, if it exists.
+pub fn segment_path(domain: &str) -> Option<PathBuf> {
+    let entries = std::fs::read_dir(SHM_DIR).ok()?;
+    entries.flatten().map(|e| e.path()).find(|p| {
+        p.file_name()
+            .and_then(|n| n.to_str())
+            .is_some_and(|n| is_segment_of(domain, n))
+    })
+}
+
+/// `<domain>_<40 hex digits>_node.<anything>.global_mgmt`: the exact domain, not one that only
+/// starts with its name.
+fn is_segment_of(domain: &str, name: &str) -> bool {
+    let Some(rest) = name.strip_prefix(domain).and_then(|r| r.strip_prefix('_')) else {
+        return false;
+    };
+    let (hash, tail) = rest.split_at(rest.len().min(40));
+    hash.len() == 40
+        && hash.bytes().all(|b| b.is_ascii_hexdigit())
+        && tail.starts_with("_node.")
+        && tail.ends_with(".global_mgmt")
+}
+
+/// What to do about a segment that keeps the cell out.
+pub(crate) fn remedy(path: &std::path::Path) -> String {
+    format!(
+        "remove it as root (`rm {p}`) and start again; an installed cell prepares it with \
+         `jointwatch ipc prepare --user jointwatch`, which the units run",
+        p = path.display()
+    )
+}
+
+/// What keeps this process from using the domain's management segment, if anything: owned by
+/// another user without access for this one, or not a segment iceoryx2 made (empty, truncated).
+pub fn explain(domain: &str) -> Option<String> {
+    let path = segment_path(domain)?;
+    let md = std::fs::metadata(&path).ok()?;
+    let mode = md.permissions().mode() & 0o777;
+    let me = euid();
+    let fix = remedy(&path);
+    if let Err(e) = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(&path)
+    {
+        return Some(format!(
+            "the domain's management segment {} belongs to uid {} (mode {mode:04o}) and this \
+             process (uid {me}) cannot open it ({e}): another local user created it before the \
+             cell did; {fix}",
+            path.display(),
+            md.uid()
+        ));
+    }
+    if md.len() != SEGMENT_BYTES {
+        return Some(format!(
+            "the domain's management segment {} holds {} bytes, not the {SEGMENT_BYTES} iceoryx2 \
+             writes: it was created or truncated by something else (owner uid {}); {fix}",
+            path.display(),
+            md.len(),
+            md.uid()
+        ));
+    }
+    None
+}
 
 /// Mode bits that let the group or others write.
 const GROUP_OR_OTHER_WRITE: u32 = 0o022;
@@ -106,7 +176,7 @@ pub fn check_root(root: &Path) -> Result<(), IpcError> {
 /// Refuses a management segment another user owns (whatever its mode: root could open it, and
 /// anyone may have written it), before this process joins the domain.
 pub fn check_segment(domain: &str) -> Result<(), IpcError> {
-    let Some(path) = crate::management::segment_path(domain) else {
+    let Some(path) = segment_path(domain) else {
         return Ok(());
     };
     let Ok(md) = std::fs::symlink_metadata(&path) else {
@@ -124,7 +194,7 @@ pub fn check_segment(domain: &str) -> Result<(), IpcError> {
             path.display(),
             md.uid(),
             md.mode() & 0o7777,
-            crate::management::remedy(&path)
+            remedy(&path)
         ),
     })
 }
@@ -132,7 +202,7 @@ pub fn check_segment(domain: &str) -> Result<(), IpcError> {
 /// Makes the domain's management segment owner-only if this process owns it (iceoryx2 makes it
 /// readable and writable by everyone).
 pub fn make_segment_private(domain: &str) -> Result<(), IpcError> {
-    let Some(path) = crate::management::segment_path(domain) else {
+    let Some(path) = segment_path(domain) else {
         return Ok(());
     };
     let Ok(md) = std::fs::symlink_metadata(&path) else {
@@ -197,5 +267,27 @@ mod tests {
         let e = check_root(&file).unwrap_err().to_string();
         assert!(e.contains("not a directory"), "{e}");
         std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn segment_names_match_their_domain_only() {
+        let h = "9204dd183d1c4d8e1ff592a30766ffa6765aa8b5";
+        assert!(is_segment_of(
+            "cell",
+            &format!("cell_{h}_node.0_10_0.global_mgmt")
+        ));
+        assert!(!is_segment_of(
+            "cel",
+            &format!("cell_{h}_node.0_10_0.global_mgmt")
+        ));
+        assert!(!is_segment_of(
+            "cell",
+            &format!("cell_x_{h}_node.0_10_0.global_mgmt")
+        ));
+        assert!(!is_segment_of(
+            "cell",
+            &format!("cell_{h}_node.0_10_0.other")
+        ));
+        assert!(!is_segment_of("cell", "cell_short"));
     }
 }

@@ -22,7 +22,8 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
-use crate::domain::{IpcError, RobotName};
+use crate::domain::RobotName;
+use crate::error::IpcError;
 use crate::wire::{FaultEvent, PoseSample, Status, Verdict};
 
 /// Buffer sizes and limits.

@@ -6,7 +6,8 @@
 //! `/tmp/iceoryx2`). A consumer started by hand on a cell PC so joins the domain the units use,
 //! instead of the default one where it would see nothing.
 
-use crate::domain::{DomainConfig, IpcError};
+use crate::domain::DomainConfig;
+use crate::error::IpcError;
 
 /// The installed settings file.
 pub const SETTINGS_FILE: &str = "/etc/jointwatch/ipc.env";

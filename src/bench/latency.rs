@@ -9,7 +9,7 @@
 //! virtual machine whose wake-up latency drifts by tens of microseconds from one second to the
 //! next, measuring them one after the other would compare the drift.
 
-use crate::util::named::Named;
+use jointwatch_util::named::Named;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -22,9 +22,9 @@ use jointwatch_ipc::{DomainConfig, EventKind, PoseSample, RobotName, services};
 use serde::Serialize;
 
 use super::{BenchChild, BenchDomain, BenchError, Percentiles, child_err, daemon_args, histogram};
-use crate::daemon::WaitMode;
-use crate::daemon::reactor::{Reactor, Woken};
-use crate::rig::producer::PosePublisher;
+use jointwatch_daemon::WaitMode;
+use jointwatch_daemon::reactor::{Reactor, Woken};
+use jointwatch_rig::producer::PosePublisher;
 
 /// What to measure.
 #[derive(Debug, Clone)]

@@ -21,7 +21,7 @@ use jointwatch_ipc::{DomainConfig, RobotName, Status, services};
 use serde::Serialize;
 
 use super::{BenchChild, BenchDomain, BenchError, Percentiles, child_err};
-use crate::util::child::ChildGuard;
+use jointwatch_util::child::ChildGuard;
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -297,12 +297,12 @@ fn mqtt_subscriber(
     out: Arc<Mutex<Arrivals>>,
     online: crossbeam::channel::Sender<()>,
 ) -> Result<rumqttc::Client, BenchError> {
-    let u = crate::bridge::broker::BrokerUrl::parse(url).map_err(|e| child_err("broker", e))?;
+    let u = jointwatch_bridge::broker::BrokerUrl::parse(url).map_err(|e| child_err("broker", e))?;
     let mut o =
         rumqttc::MqttOptions::new(format!("jwbench-{}", std::process::id()), u.host, u.port);
     o.set_clean_session(true);
     let (client, mut conn) = rumqttc::Client::new(o, 64);
-    let presence = crate::bridge::schema::presence_topic(cell);
+    let presence = jointwatch_bridge::schema::presence_topic(cell);
     client
         .subscribe(
             format!("jointwatch/{cell}/+/event"),
@@ -321,12 +321,13 @@ fn mqtt_subscriber(
                 }
             };
             if p.topic == presence {
-                if &p.payload[..] == crate::bridge::schema::ONLINE.as_bytes() {
+                if &p.payload[..] == jointwatch_bridge::schema::ONLINE.as_bytes() {
                     let _ = online.send(());
                 }
                 continue;
             }
-            let Ok(m) = serde_json::from_slice::<crate::bridge::schema::EventMessage>(&p.payload)
+            let Ok(m) =
+                serde_json::from_slice::<jointwatch_bridge::schema::EventMessage>(&p.payload)
             else {
                 continue;
             };

@@ -15,8 +15,8 @@ use jointwatch_ipc::{DomainConfig, EventKind, FaultEvent, PoseSample, RobotName,
 use serde::{Deserialize, Serialize};
 
 use super::BenchError;
-use crate::daemon::WaitMode;
-use crate::daemon::reactor::{Reactor, Woken};
+use jointwatch_daemon::WaitMode;
+use jointwatch_daemon::reactor::{Reactor, Woken};
 
 /// Samples taken on loan at once, as the daemon does.
 const BATCH: usize = jointwatch_ipc::services::qos::POSE_MAX_BORROWED;

@@ -73,7 +73,7 @@ pub struct SoakReport {
     /// Producer sessions whose final count the daemon did not confirm in time.
     pub unconfirmed: u64,
     /// What the daemon did about connections iceoryx2 left down, over all robots.
-    pub connection: crate::daemon::ConnectionRepairs,
+    pub connection: jointwatch_daemon::ConnectionRepairs,
     /// Once a minute.
     pub minutes: Vec<SoakMinute>,
 }
@@ -285,8 +285,8 @@ pub fn run(
         summary
             .robots
             .iter()
-            .fold(crate::daemon::ConnectionRepairs::default(), |a, r| {
-                crate::daemon::ConnectionRepairs {
+            .fold(jointwatch_daemon::ConnectionRepairs::default(), |a, r| {
+                jointwatch_daemon::ConnectionRepairs {
                     resubscribed: a.resubscribed + r.connection.resubscribed,
                     listener_renewed: a.listener_renewed + r.connection.listener_renewed,
                     unwoken_samples: a.unwoken_samples + r.connection.unwoken_samples,

@@ -7,7 +7,7 @@
 //! so that a change in the shared machine's state hits both. Then the CPU share of the daemon
 //! at a nominal load (10 robots at 250 Hz, each sample notified, as separate producers would).
 
-use crate::util::named::Named;
+use jointwatch_util::named::Named;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -19,8 +19,8 @@ use jointwatch_ipc::{DomainConfig, EventKind, FaultEvent, PoseSample, RobotName,
 use serde::Serialize;
 
 use super::{BenchChild, BenchDomain, BenchError, child_err, daemon_args, process_cpu_seconds};
-use crate::daemon::WaitMode;
-use crate::rig::producer::PosePublisher;
+use jointwatch_daemon::WaitMode;
+use jointwatch_rig::producer::PosePublisher;
 
 /// Samples in flight per robot: below the pose buffer (256), so nothing is ever overwritten.
 pub const CREDIT: u64 = 192;

@@ -112,7 +112,7 @@ pub struct BrokerSettings {
 }
 
 fn read_pem(path: &Path, broker: &BrokerUrl) -> Result<Vec<u8>, BridgeError> {
-    crate::util::files::read_bounded(path).map_err(|e| BridgeError::Tls {
+    jointwatch_util::files::read_bounded(path).map_err(|e| BridgeError::Tls {
         broker: broker.to_string(),
         why: format!("cannot read {}: {e}", path.display()),
     })

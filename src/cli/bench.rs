@@ -4,10 +4,10 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use jointwatch::bench::{latency, mqtt, record, relay, soak, throughput};
-use jointwatch::daemon::WaitMode;
-use jointwatch::util::named::Named;
+use jointwatch_bench::{latency, mqtt, record, relay, soak, throughput};
+use jointwatch_daemon::WaitMode;
 use jointwatch_ipc::RobotName;
+use jointwatch_util::named::Named;
 
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
@@ -87,7 +87,7 @@ pub struct SoakArgs {
     #[arg(long, default_value_t = 20.0)]
     restart_every_s: f64,
     /// The daemon's model.
-    #[arg(long, default_value = jointwatch::detect::registry::DEFAULT_MODEL)]
+    #[arg(long, default_value = jointwatch_detect::registry::DEFAULT_MODEL)]
     model: String,
     /// Print the report as JSON.
     #[arg(long)]
@@ -113,7 +113,7 @@ pub struct LatencyArgs {
     #[arg(long, default_value_t = 4)]
     rounds: u32,
     /// The daemon's model.
-    #[arg(long, default_value = jointwatch::detect::registry::DEFAULT_MODEL)]
+    #[arg(long, default_value = jointwatch_detect::registry::DEFAULT_MODEL)]
     model: String,
     /// Do not pin the processes (by default the bench process runs on CPU 0 and the daemon or
     /// relay on CPU 1).
@@ -144,7 +144,7 @@ pub struct ThroughputArgs {
     #[arg(long, default_value_t = 10.0)]
     nominal_seconds: f64,
     /// The daemon's model.
-    #[arg(long, default_value = jointwatch::detect::registry::DEFAULT_MODEL)]
+    #[arg(long, default_value = jointwatch_detect::registry::DEFAULT_MODEL)]
     model: String,
     /// Report joint 2 this many degrees off the angle that made each pose, so that the
     /// daemon holds a raised fault and runs its network on every sample (the worst case; 0, the
@@ -180,7 +180,7 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
     match c {
         BenchCommand::Live(a) => return super::bench_live::run(a),
         BenchCommand::Latency(a) => {
-            jointwatch::detect::registry::load_model(&a.model)
+            jointwatch_detect::registry::load_model(&a.model)
                 .with_context(|| format!("model {}", a.model))?;
             let cfg = latency::LatencyConfig {
                 mode: a.mode,
@@ -200,12 +200,12 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
                 a.mode.name(),
                 a.rounds
             );
-            let samples = jointwatch::rig::emulator::healthy_samples(4096, 0);
+            let samples = jointwatch_rig::emulator::healthy_samples(4096, 0);
             let r = latency::run(&exe, &cfg, &samples, |l| eprintln!("  {l}"))?;
             report(a.json, &r, print_latency)?;
         }
         BenchCommand::Throughput(a) => {
-            jointwatch::detect::registry::load_model(&a.model)
+            jointwatch_detect::registry::load_model(&a.model)
                 .with_context(|| format!("model {}", a.model))?;
             let cfg = throughput::ThroughputConfig {
                 robots: a.robots.max(1),
@@ -227,7 +227,7 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
                 a.mode.name(),
                 a.nominal_seconds
             );
-            let mut samples = jointwatch::rig::emulator::healthy_samples(4096, 0);
+            let mut samples = jointwatch_rig::emulator::healthy_samples(4096, 0);
             for s in &mut samples {
                 s.joints_deg[1] -= a.fault_deg;
             }
@@ -239,7 +239,7 @@ pub fn run(c: BenchCommand) -> Result<ExitCode> {
             if !(1..=64).contains(&a.robots) {
                 anyhow::bail!("--robots must be 1..=64");
             }
-            jointwatch::detect::registry::load_model(&a.model)
+            jointwatch_detect::registry::load_model(&a.model)
                 .with_context(|| format!("model {}", a.model))?;
             let cfg = soak::SoakConfig {
                 robots: a.robots,

@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use jointwatch::util::child::ChildGuard;
+use jointwatch_util::child::ChildGuard;
 use serde_json::{Value, json};
 
 #[derive(Debug, Args)]

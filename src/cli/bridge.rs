@@ -8,10 +8,10 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
-use jointwatch::bridge::broker::{BrokerSettings, BrokerUrl};
-use jointwatch::bridge::run::{BridgeConfig, run as run_bridge};
-use jointwatch::daemon::config::{default_keep_alive, default_mqtt_buffer, default_mqtt_status};
-use jointwatch::daemon::{DaemonConfig, MqttConfig};
+use jointwatch_bridge::broker::{BrokerSettings, BrokerUrl};
+use jointwatch_bridge::run::{BridgeConfig, run as run_bridge};
+use jointwatch_daemon::config::{default_keep_alive, default_mqtt_buffer, default_mqtt_status};
+use jointwatch_daemon::{DaemonConfig, MqttConfig};
 
 #[derive(Debug, Subcommand)]
 pub enum BridgeCommand {
@@ -85,7 +85,7 @@ pub fn run(c: BridgeCommand) -> Result<ExitCode> {
 }
 
 fn read_password(path: &std::path::Path) -> Result<String> {
-    let text = jointwatch::util::files::read_text_bounded(path)
+    let text = jointwatch_util::files::read_text_bounded(path)
         .with_context(|| format!("password file {}", path.display()))?;
     Ok(text.lines().next().unwrap_or("").to_string())
 }

@@ -48,9 +48,9 @@ pub fn run(_: ZenohArgs) -> Result<ExitCode> {
 
 #[cfg(feature = "zenoh")]
 pub fn run(a: ZenohArgs) -> Result<ExitCode> {
-    use jointwatch::daemon::DaemonConfig;
-    use jointwatch::tunnel::run::{TunnelConfig, TunnelEvent, run as run_tunnel};
-    use jointwatch::tunnel::session::ZenohSettings;
+    use jointwatch_daemon::DaemonConfig;
+    use jointwatch_tunnel::run::{TunnelConfig, TunnelEvent, run as run_tunnel};
+    use jointwatch_tunnel::session::ZenohSettings;
     use serde_json::json;
 
     let file = match &a.config {

@@ -5,8 +5,8 @@
 
 use anyhow::{Result, bail};
 use clap::Args;
-use jointwatch::kin::{FrameSpec, LinkMasses, Payload};
-use jointwatch::rig::emulator::{ArmSpec, CellSpec, MechanicsSpec, RegistrationCreep, Warmup};
+use jointwatch_kin::{FrameSpec, LinkMasses, Payload};
+use jointwatch_rig::emulator::{ArmSpec, CellSpec, MechanicsSpec, RegistrationCreep, Warmup};
 
 #[derive(Debug, Clone, Args)]
 #[command(next_help_heading = "The emulated cell")]
@@ -89,7 +89,7 @@ pub struct MechanicsArgs {
     #[arg(long, value_name = "K[,TAU_S]")]
     warmup: Option<String>,
     /// Growth of every link length per kelvin (aluminium: 23e-6).
-    #[arg(long, default_value_t = jointwatch::rig::emulator::mechanics::ALUMINIUM_GROWTH_PER_K)]
+    #[arg(long, default_value_t = jointwatch_rig::emulator::mechanics::ALUMINIUM_GROWTH_PER_K)]
     link_growth_per_k: f64,
     /// The emulated controller reports joint torques, temperatures and payload even on a
     /// rigid, cold, unloaded arm (any of the settings above implies it).

@@ -8,11 +8,11 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use jointwatch::detect::baseline::{Baseline, CommissionOptions};
-use jointwatch::detect::calib::Scope;
-use jointwatch::detect::commission::{self, MIN_CROSS_S};
-use jointwatch::detect::residual::sequential::{ALWAYS_ON_DEG, smallest_tuned_deg};
-use jointwatch::kin::RobotModel;
+use jointwatch_detect::baseline::{Baseline, CommissionOptions};
+use jointwatch_detect::calib::Scope;
+use jointwatch_detect::commission::{self, MIN_CROSS_S};
+use jointwatch_detect::residual::sequential::{ALWAYS_ON_DEG, smallest_tuned_deg};
+use jointwatch_kin::RobotModel;
 
 use super::load_feed;
 
@@ -59,7 +59,7 @@ pub fn run(a: CommissionArgs) -> Result<ExitCode> {
         .feed
         .meta
         .model()
-        .unwrap_or(jointwatch::feed::DEFAULT_MODEL)
+        .unwrap_or(jointwatch_feed::DEFAULT_MODEL)
         .to_string();
     let rows_to_ur = RobotModel::resolve(&feed_model)
         .and_then(|m| m.to_ur())
@@ -204,7 +204,7 @@ fn compliance_report(b: &Baseline) {
             "    joint{}: not excited (its load varied by {:.1} Nm, under {} Nm): held rigid",
             u.joint,
             u.load_range_nm,
-            jointwatch::detect::calib::fit::MIN_LOAD_RANGE_NM
+            jointwatch_detect::calib::fit::MIN_LOAD_RANGE_NM
         );
     }
 }

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Subcommand;
-use jointwatch::daemon::DaemonConfig;
+use jointwatch_daemon::DaemonConfig;
 
 #[derive(Debug, Subcommand)]
 pub enum ConfigCommand {
@@ -24,16 +24,16 @@ pub fn run(c: ConfigCommand) -> Result<ExitCode> {
         ConfigCommand::Check { file } => {
             let cfg = DaemonConfig::load(&file)?;
             for r in &cfg.robots {
-                jointwatch::detect::registry::load_model(&r.model).with_context(|| {
+                jointwatch_detect::registry::load_model(&r.model).with_context(|| {
                     format!("{}: robot {}: model {}", file.display(), r.name, r.model)
                 })?;
                 if let Some(b) = &r.baseline {
-                    jointwatch::detect::baseline::Baseline::load(std::path::Path::new(b))
+                    jointwatch_detect::baseline::Baseline::load(std::path::Path::new(b))
                         .with_context(|| format!("{}: robot {}", file.display(), r.name))?;
                 }
             }
             if let Some(m) = &cfg.mqtt {
-                jointwatch::bridge::broker::BrokerUrl::parse(&m.broker)
+                jointwatch_bridge::broker::BrokerUrl::parse(&m.broker)
                     .with_context(|| format!("{}: mqtt.broker", file.display()))?;
             }
             println!("# {}: valid; effective configuration:", file.display());
@@ -42,9 +42,9 @@ pub fn run(c: ConfigCommand) -> Result<ExitCode> {
         }
         ConfigCommand::Default => {
             let mut cfg = DaemonConfig::default();
-            cfg.robots.push(jointwatch::daemon::RobotConfig {
+            cfg.robots.push(jointwatch_daemon::RobotConfig {
                 name: "robot1".into(),
-                model: jointwatch::detect::registry::DEFAULT_MODEL.into(),
+                model: jointwatch_detect::registry::DEFAULT_MODEL.into(),
                 baseline: None,
             });
             print!("{}", toml::to_string_pretty(&cfg)?);

@@ -5,8 +5,8 @@ use std::process::ExitCode;
 
 use anyhow::{Result, bail};
 use clap::Args;
-use jointwatch::daemon::watchdog::Watchdog;
-use jointwatch::daemon::{Daemon, DaemonConfig, RobotConfig, RunLimits, WaitMode};
+use jointwatch_daemon::watchdog::Watchdog;
+use jointwatch_daemon::{Daemon, DaemonConfig, RobotConfig, RunLimits, WaitMode};
 
 #[derive(Debug, Args)]
 pub struct DaemonArgs {
@@ -24,8 +24,8 @@ pub struct DaemonArgs {
     /// Which detector decides: the network on the sequential test's statistics (default), the
     /// network on the residual window gated by the GLRT, the reference GLRT, or the sequential
     /// test alone (docs/detection.md).
-    #[arg(long, value_parser = super::named::<jointwatch::detect::engine::Detector>())]
-    detector: Option<jointwatch::detect::engine::Detector>,
+    #[arg(long, value_parser = super::named::<jointwatch_detect::engine::Detector>())]
+    detector: Option<jointwatch_detect::engine::Detector>,
     /// Wait mode: event (sleep in epoll on the listeners) or spin (busy-poll a dedicated core).
     #[arg(long, value_parser = super::named::<WaitMode>())]
     mode: Option<WaitMode>,
@@ -94,7 +94,7 @@ pub fn effective_config(a: &DaemonArgs) -> Result<DaemonConfig> {
                 },
                 None => RobotConfig {
                     name: r.clone(),
-                    model: jointwatch::detect::registry::DEFAULT_MODEL.into(),
+                    model: jointwatch_detect::registry::DEFAULT_MODEL.into(),
                     baseline: a.baseline.clone(),
                 },
             })
@@ -112,7 +112,7 @@ pub fn effective_config(a: &DaemonArgs) -> Result<DaemonConfig> {
     // The domain and root as every process finds them: flags (or their environment
     // variables), then the config file's own keys, then the cell's installed settings.
     let file_domain = match &a.config {
-        Some(p) => jointwatch::util::files::read_text_bounded(p)
+        Some(p) => jointwatch_util::files::read_text_bounded(p)
             .ok()
             .and_then(|t| t.parse::<toml::Table>().ok())
             .is_some_and(|t| t.contains_key("domain"))

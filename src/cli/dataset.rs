@@ -8,12 +8,12 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 
 use super::parse_pair;
-use jointwatch::kin::traj::Interp;
-use jointwatch::offline::dataset::{DatasetSpec, MeasurementErrors};
-use jointwatch::offline::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
-use jointwatch::rig::emulator::OrientationSource;
-use jointwatch::rig::sensors::imu::ImuNoise;
-use jointwatch::rig::sensors::optitrack::OpticalNoise;
+use jointwatch_kin::traj::Interp;
+use jointwatch_offline::dataset::{DatasetSpec, MeasurementErrors};
+use jointwatch_offline::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
+use jointwatch_rig::emulator::OrientationSource;
+use jointwatch_rig::sensors::imu::ImuNoise;
+use jointwatch_rig::sensors::optitrack::OpticalNoise;
 
 #[derive(Debug, Args)]
 pub struct DatasetArgs {
@@ -166,7 +166,7 @@ pub fn run(a: DatasetArgs) -> Result<ExitCode> {
         use std::io::Write;
         std::io::stdout().lock().write_all(&bytes)?;
     } else {
-        jointwatch::util::output::write(&a.output, &bytes)
+        jointwatch_util::output::write(&a.output, &bytes)
             .with_context(|| format!("cannot write {}", a.output.display()))?;
         eprintln!(
             "wrote {} (about {rows} rows, 7 classes, from {what}, {} Hz, fault {} deg, seed {})",

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use jointwatch::util::child::ChildGuard;
+use jointwatch_util::child::ChildGuard;
 
 #[derive(Debug, Args)]
 pub struct DemoArgs {
@@ -30,7 +30,7 @@ pub struct DemoArgs {
     program: String,
     /// The daemon's model: builtin:residual (any trajectory) or builtin:paper (the paper's
     /// network, paper trajectory only), or a model file.
-    #[arg(long, default_value = jointwatch::detect::registry::DEFAULT_MODEL)]
+    #[arg(long, default_value = jointwatch_detect::registry::DEFAULT_MODEL)]
     model: String,
     /// Run the chain a real cell runs: the emulator serves NatNet and RTDE on loopback (an
     /// emulated Motive and UR controller) and `produce live` reads them and publishes.

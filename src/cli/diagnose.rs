@@ -7,20 +7,20 @@ use std::sync::Arc;
 
 use anyhow::Result;
 use clap::Args;
-use jointwatch::detect::baseline::Baseline;
-use jointwatch::detect::engine::nuisance::TrackedState;
-use jointwatch::detect::engine::{DecisionConfig, Detector};
-use jointwatch::detect::registry::load_model;
-use jointwatch::detect::tracked_file::{self, Resume};
-use jointwatch::feed::FeedReader;
-use jointwatch::offline::diagnose::diagnose;
+use jointwatch_detect::baseline::Baseline;
+use jointwatch_detect::engine::nuisance::TrackedState;
+use jointwatch_detect::engine::{DecisionConfig, Detector};
+use jointwatch_detect::registry::load_model;
+use jointwatch_detect::tracked_file::{self, Resume};
+use jointwatch_feed::FeedReader;
+use jointwatch_offline::diagnose::diagnose;
 
 #[derive(Debug, Args)]
 pub struct DiagnoseArgs {
     /// The recorded feed.
     file: PathBuf,
     /// Model JSON, or builtin:residual / builtin:paper.
-    #[arg(long, default_value = jointwatch::detect::registry::DEFAULT_MODEL)]
+    #[arg(long, default_value = jointwatch_detect::registry::DEFAULT_MODEL)]
     model: String,
     /// Consecutive decisions for one joint that raise a fault (as the daemon).
     #[arg(long, default_value_t = DecisionConfig::default().raise_after)]

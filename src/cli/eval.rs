@@ -5,9 +5,9 @@ use std::process::ExitCode;
 
 use anyhow::{Result, bail};
 use clap::{Args, ValueEnum};
-use jointwatch::detect::model_file::ModelFile;
-use jointwatch::nn::Split;
-use jointwatch::offline::train::evaluate;
+use jointwatch_detect::model_file::ModelFile;
+use jointwatch_nn::Split;
+use jointwatch_offline::train::evaluate;
 
 use super::load_feed;
 

@@ -6,10 +6,10 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use jointwatch::kin::Pose;
-use jointwatch::kin::rotation::orthonormalize;
-use jointwatch::kin::{EulerPaper, RobotModel};
-use jointwatch::util::table::{TableError, TableReader};
+use jointwatch_kin::Pose;
+use jointwatch_kin::rotation::orthonormalize;
+use jointwatch_kin::{EulerPaper, RobotModel};
+use jointwatch_util::table::{TableError, TableReader};
 use nalgebra::{Matrix3, Translation3};
 
 #[derive(Debug, Subcommand)]
@@ -77,7 +77,7 @@ pub fn run(cmd: KinCommand) -> Result<ExitCode> {
 }
 
 fn import(a: &ImportArgs) -> Result<ExitCode> {
-    use jointwatch::detect::calib::ur_calibration::UrCalibration;
+    use jointwatch_detect::calib::ur_calibration::UrCalibration;
     let nominal = RobotModel::resolve(&a.nominal)?.in_ur_convention()?;
     let cal = UrCalibration::load(&a.file)?;
     let name = a.file.file_name().map_or_else(
@@ -113,7 +113,7 @@ fn columns<R: BufRead>(t: &TableReader<R>, names: &[&str]) -> Result<Vec<usize>,
 
 fn fk(model: &RobotModel, input: impl BufRead, mut out: impl Write) -> Result<ExitCode> {
     let mut t = TableReader::new(input, "stdin")?;
-    let qcols = columns(&t, &jointwatch::feed::JOINT_COLUMNS)?;
+    let qcols = columns(&t, &jointwatch_feed::JOINT_COLUMNS)?;
     writeln!(
         out,
         "x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg,r00,r01,r02,r10,r11,r12,r20,r21,r22"

@@ -8,17 +8,17 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use jointwatch::feed::{FeedColumns, FeedMeta};
-use jointwatch::rig::emulator::OrientationSource;
-use jointwatch::rig::live::{Controller, LiveOptions, LiveSummary, run_live};
-use jointwatch::rig::natnet::Version;
-use jointwatch::rig::natnet::axes::{MotiveAxes, UpAxis};
-use jointwatch::rig::natnet::client::{BodySelector, NatNetClient, NatNetOptions};
-use jointwatch::rig::producer::{Delivery, PosePublisher};
-use jointwatch::rig::rtde::{RtdeClient, SignalRequest};
-use jointwatch::rig::sensors::optitrack::{OpticalNoise, OpticalTracker};
-use jointwatch::rig::sensors::wt61cl_port::Wt61Port;
+use jointwatch_feed::{FeedColumns, FeedMeta};
 use jointwatch_ipc::RobotName;
+use jointwatch_rig::emulator::OrientationSource;
+use jointwatch_rig::live::{Controller, LiveOptions, LiveSummary, run_live};
+use jointwatch_rig::natnet::Version;
+use jointwatch_rig::natnet::axes::{MotiveAxes, UpAxis};
+use jointwatch_rig::natnet::client::{BodySelector, NatNetClient, NatNetOptions};
+use jointwatch_rig::producer::{Delivery, PosePublisher};
+use jointwatch_rig::rtde::{RtdeClient, SignalRequest};
+use jointwatch_rig::sensors::optitrack::{OpticalNoise, OpticalTracker};
+use jointwatch_rig::sensors::wt61cl_port::Wt61Port;
 
 use super::IpcArgs;
 
@@ -191,7 +191,7 @@ pub fn run(a: LiveArgs) -> Result<ExitCode> {
                 labels: false,
                 signals,
             };
-            let mut w = jointwatch::feed::create_recording(path, &meta, cols, robot.as_str())
+            let mut w = jointwatch_feed::create_recording(path, &meta, cols, robot.as_str())
                 .with_context(|| format!("--record {}", path.display()))?;
             let s = run_live(
                 &mut natnet,

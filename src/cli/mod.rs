@@ -21,8 +21,6 @@ mod record;
 mod sensor;
 mod serving;
 mod study;
-mod study_drift;
-mod study_limit;
 mod train;
 mod watch;
 
@@ -96,7 +94,7 @@ enum Command {
 
 /// The parser of a library enumeration's names: `--help` lists them, anything else is refused
 /// with the list.
-pub(crate) fn named<T: jointwatch::util::named::Named + Send + Sync>()
+pub(crate) fn named<T: jointwatch_util::named::Named + Send + Sync>()
 -> impl clap::builder::TypedValueParser<Value = T> {
     use clap::builder::TypedValueParser;
     clap::builder::PossibleValuesParser::new(T::ALL.iter().map(|v| v.name()))
@@ -194,7 +192,7 @@ impl Progress {
         }
     }
 
-    pub(crate) fn epoch(&mut self, e: &jointwatch::nn::train::EpochInfo) {
+    pub(crate) fn epoch(&mut self, e: &jointwatch_nn::train::EpochInfo) {
         if self.quiet || self.last.elapsed() < std::time::Duration::from_millis(250) {
             return;
         }
@@ -208,7 +206,7 @@ impl Progress {
 
 /// A labelled feed read from a file, with the SHA-256 of its bytes.
 pub(crate) struct LoadedFeed {
-    pub feed: jointwatch::feed::Feed,
+    pub feed: jointwatch_feed::Feed,
     pub sha256: String,
 }
 
@@ -220,7 +218,7 @@ pub(crate) struct RowArgs {
     pub strict: bool,
     /// Fail when more than this share of the rows is bad (0..1): a run on what is left would
     /// not stand for the recording.
-    #[arg(long, default_value_t = jointwatch::feed::MAX_BAD_SHARE, value_parser = parse_share)]
+    #[arg(long, default_value_t = jointwatch_feed::MAX_BAD_SHARE, value_parser = parse_share)]
     pub max_bad_share: f64,
     /// Of an MCAP recording (`.mcap`) with several robots, the robot whose feed to read.
     #[arg(long)]
@@ -245,12 +243,12 @@ fn parse_share(s: &str) -> Result<f64, String> {
 }
 
 impl RowArgs {
-    pub(crate) fn policy(&self) -> jointwatch::feed::RowPolicy {
-        jointwatch::feed::RowPolicy {
+    pub(crate) fn policy(&self) -> jointwatch_feed::RowPolicy {
+        jointwatch_feed::RowPolicy {
             bad: if self.strict {
-                jointwatch::feed::BadRows::Strict
+                jointwatch_feed::BadRows::Strict
             } else {
-                jointwatch::feed::BadRows::Skip
+                jointwatch_feed::BadRows::Skip
             },
             max_bad_share: self.max_bad_share,
         }
@@ -262,7 +260,7 @@ impl RowArgs {
 pub(crate) fn load_feed(path: &std::path::Path, rows: &RowArgs) -> anyhow::Result<LoadedFeed> {
     let strict = rows.strict;
     use anyhow::Context;
-    use jointwatch::feed::{BadRows, Feed, FeedReader};
+    use jointwatch_feed::{BadRows, Feed, FeedReader};
     // Streamed, line by line (an endless or binary file stops at its first over-long line),
     // then hashed in a second streamed pass.
     let reader = FeedReader::open_robot(path, rows.feed_robot.as_deref())?;
@@ -275,7 +273,7 @@ pub(crate) fn load_feed(path: &std::path::Path, rows: &RowArgs) -> anyhow::Resul
         },
     )?;
     feed.check_usable(&path.display().to_string(), rows.max_bad_share)?;
-    let sha256 = jointwatch::detect::model_file::sha256_file_hex(path)
+    let sha256 = jointwatch_detect::model_file::sha256_file_hex(path)
         .with_context(|| format!("cannot read {}", path.display()))?;
     if feed.bad_rows > 0 {
         tracing::warn!(
@@ -315,7 +313,7 @@ impl IpcArgs {
 /// flags (or their environment), the file's, the cell's installed settings.
 pub(crate) fn robots_and_domain(
     path: Option<&std::path::Path>,
-    file: Option<&jointwatch::daemon::DaemonConfig>,
+    file: Option<&jointwatch_daemon::DaemonConfig>,
     robots: &[String],
     ipc: &IpcArgs,
 ) -> anyhow::Result<(Vec<jointwatch_ipc::RobotName>, jointwatch_ipc::DomainConfig)> {
@@ -350,7 +348,7 @@ pub(crate) fn robots_and_domain(
 
 /// Whether the file sets `domain` itself (else the cell's installed settings decide).
 fn names_domain(p: &std::path::Path) -> bool {
-    jointwatch::util::files::read_text_bounded(p)
+    jointwatch_util::files::read_text_bounded(p)
         .ok()
         .and_then(|t| t.parse::<toml::Table>().ok())
         .is_some_and(|t| t.contains_key("domain"))
@@ -388,7 +386,7 @@ mod tests {
     #[test]
     fn a_cause_the_message_already_names_is_not_repeated() {
         let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
-        let e = anyhow::Error::new(jointwatch::feed::FeedError::Open {
+        let e = anyhow::Error::new(jointwatch_feed::FeedError::Open {
             path: "run.csv".into(),
             source: io,
         });

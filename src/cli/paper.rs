@@ -5,8 +5,8 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use jointwatch::nn::TrainerKind;
-use jointwatch::offline::paper::{
+use jointwatch_nn::TrainerKind;
+use jointwatch_offline::paper::{
     ik_compare, ik_compare_report, kpca_report, kpca_study, table4, table4_report,
 };
 
@@ -227,11 +227,11 @@ fn run_experiment(a: StudyArgs) -> Result<ExitCode> {
     eprintln!(
         "section 5: training the paper's network on the 250 Hz / 0.5 deg simulation, testing on the emulated rig"
     );
-    let residual = jointwatch::detect::model_file::ModelFile::from_json(
-        jointwatch::detect::registry::BUILTIN_RESIDUAL_MODEL,
+    let residual = jointwatch_detect::model_file::ModelFile::from_json(
+        jointwatch_detect::registry::BUILTIN_RESIDUAL_MODEL,
         "builtin:residual",
     )?;
-    let r = jointwatch::offline::paper::experiment::run(&o, &residual, "builtin:residual");
+    let r = jointwatch_offline::paper::experiment::run(&o, &residual, "builtin:residual");
     println!(
         "{:<48} {:<8} {:>8} {:>8}",
         "model", "attitude", "psi%", "top1%"
@@ -240,7 +240,7 @@ fn run_experiment(a: StudyArgs) -> Result<ExitCode> {
         "{:<48} {:<8} {:>8.2} {:>8}",
         "the paper (experiment)",
         "imu",
-        jointwatch::offline::paper::experiment::PAPER_EXPERIMENT_PSI,
+        jointwatch_offline::paper::experiment::PAPER_EXPERIMENT_PSI,
         "-"
     );
     for c in &r.cases {
@@ -253,6 +253,6 @@ fn run_experiment(a: StudyArgs) -> Result<ExitCode> {
         );
     }
     emit(&a.report, r.seconds, &r, |dir, cmd| {
-        jointwatch::offline::paper::experiment::write(dir, &r, cmd)
+        jointwatch_offline::paper::experiment::write(dir, &r, cmd)
     })
 }

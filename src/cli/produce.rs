@@ -7,20 +7,20 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
-use jointwatch::feed::{FeedColumns, FeedMeta, FeedReader};
-use jointwatch::kin::RobotModel;
-use jointwatch::offline::emulated_dataset::ProgramSpec;
-use jointwatch::rig::emulator::{Emulator, EmulatorConfig, FaultSpec, OrientationSource};
-use jointwatch::rig::natnet::axes::MotiveAxes;
-use jointwatch::rig::natnet::server::{NatNetServe, NatNetServer};
-use jointwatch::rig::producer::{
+use jointwatch_feed::{FeedColumns, FeedMeta, FeedReader};
+use jointwatch_ipc::RobotName;
+use jointwatch_kin::RobotModel;
+use jointwatch_offline::emulated_dataset::ProgramSpec;
+use jointwatch_rig::emulator::{Emulator, EmulatorConfig, FaultSpec, OrientationSource};
+use jointwatch_rig::natnet::axes::MotiveAxes;
+use jointwatch_rig::natnet::server::{NatNetServe, NatNetServer};
+use jointwatch_rig::producer::{
     Delivery, NoSink, Pacing, PosePublisher, ProducerSummary, SampleSink, run_emulation, run_replay,
 };
-use jointwatch::rig::rtde::RtdeServer;
-use jointwatch::rig::sensors::imu::ImuNoise;
-use jointwatch::rig::sensors::optitrack::OpticalNoise;
-use jointwatch::rig::served::Served;
-use jointwatch_ipc::RobotName;
+use jointwatch_rig::rtde::RtdeServer;
+use jointwatch_rig::sensors::imu::ImuNoise;
+use jointwatch_rig::sensors::optitrack::OpticalNoise;
+use jointwatch_rig::served::Served;
 
 use super::IpcArgs;
 
@@ -90,7 +90,7 @@ pub struct EmulateArgs {
     natnet_multicast: Option<std::net::SocketAddrV4>,
     /// The NatNet bitstream version served (3.0, 3.1, 4.0, 4.1).
     #[arg(long, default_value = "4.1")]
-    natnet_version: jointwatch::rig::natnet::Version,
+    natnet_version: jointwatch_rig::natnet::Version,
     /// The rigid body the emulated Motive streams: NAME:ID.
     #[arg(long, default_value = "tool:1", value_name = "NAME:ID")]
     natnet_body: String,
@@ -100,14 +100,14 @@ pub struct EmulateArgs {
     /// With --serve-natnet: the rigid body out of view (streamed untracked) at=S,until=S.
     /// Repeatable.
     #[arg(long, value_name = "at=S,until=S")]
-    occlude: Vec<jointwatch::rig::served::Window>,
+    occlude: Vec<jointwatch_rig::served::Window>,
     /// With --serve-natnet: Motive restarts S seconds in (its port bound again, its frame
     /// numbers from 1 again).
     #[arg(long, value_name = "S")]
     natnet_restart_at: Option<f64>,
     /// With --serve-rtde: a protective stop (safety mode 3) at=S,until=S. Repeatable.
     #[arg(long, value_name = "at=S,until=S")]
-    protective_stop: Vec<jointwatch::rig::served::Window>,
+    protective_stop: Vec<jointwatch_rig::served::Window>,
     /// With --serve-rtde: the controller restarts S seconds in (drops its clients, refuses
     /// connections for a second, its clock starts again).
     #[arg(long, value_name = "S")]
@@ -119,7 +119,7 @@ pub struct EmulateArgs {
     /// With --serve-rtde: the controller sends no data package at=S,until=S, its clients'
     /// connections left open (a stalled stream). Repeatable.
     #[arg(long, value_name = "at=S,until=S")]
-    controller_stall: Vec<jointwatch::rig::served::Window>,
+    controller_stall: Vec<jointwatch_rig::served::Window>,
     /// With --serve-natnet or --serve-rtde, publish on iceoryx2 as well (by default a serving
     /// emulator leaves the robot's pose service to the live producer that reads it).
     #[arg(long)]
@@ -242,9 +242,7 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
     let mut served = Served::new();
     served.occlusions = a.occlude.clone();
     if let Some(path) = &a.serve_wt61cl {
-        served.imu = Some(jointwatch::rig::sensors::wt61cl_serve::Wt61Line::open(
-            path,
-        )?);
+        served.imu = Some(jointwatch_rig::sensors::wt61cl_serve::Wt61Line::open(path)?);
         eprintln!("WT61CL served at {}", path.display());
     }
     if let Some(addr) = a.serve_natnet {
@@ -275,11 +273,11 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
     let _rtde = match &a.serve_rtde {
         Some(addr) => {
             let source =
-                jointwatch::rig::served::controller_source(&emulator, a.protective_stop.clone())?;
+                jointwatch_rig::served::controller_source(&emulator, a.protective_stop.clone())?;
             let server = RtdeServer::spawn(
                 addr,
                 served.epoch_ns,
-                jointwatch::rig::rtde::ControllerFaults {
+                jointwatch_rig::rtde::ControllerFaults {
                     restart_at_s: a.controller_restart_at,
                     lacks: a.controller_lacks.clone(),
                     stalls: a
@@ -324,7 +322,7 @@ fn emulate_into(
     a: &EmulateArgs,
     emulator: &mut Emulator,
     out: &mut impl SampleSink,
-    cell: &jointwatch::rig::emulator::CellSpec,
+    cell: &jointwatch_rig::emulator::CellSpec,
     served: &mut Served,
     robot: &str,
 ) -> Result<ExitCode> {
@@ -361,13 +359,13 @@ fn emulate_into(
         let cols = FeedColumns {
             joint_times: cell.stamp_apart,
             signals: if cell.mechanics.reports_signals() {
-                jointwatch::feed::SignalColumns::ALL
+                jointwatch_feed::SignalColumns::ALL
             } else {
-                jointwatch::feed::SignalColumns::NONE
+                jointwatch_feed::SignalColumns::NONE
             },
             ..FeedColumns::LABELLED
         };
-        let mut w = jointwatch::feed::create_recording(path, &meta, cols, robot)
+        let mut w = jointwatch_feed::create_recording(path, &meta, cols, robot)
             .with_context(|| format!("--record {}", path.display()))?;
         let s = run_emulation(
             emulator,
@@ -412,7 +410,7 @@ fn replay(a: ReplayArgs) -> Result<ExitCode> {
     while let Some(r) = check.next_row() {
         match r {
             Ok(_) => {}
-            Err(jointwatch::util::table::TableError::Row(e)) if !a.rows.strict => drop(e),
+            Err(jointwatch_util::table::TableError::Row(e)) if !a.rows.strict => drop(e),
             Err(e) => return Err(e.into()),
         }
     }

@@ -7,10 +7,10 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use jointwatch::feed::mcap::{McapFeedWriter, is_mcap, read_feed};
-use jointwatch::feed::{FeedColumns, FeedReader, feed_bytes};
-use jointwatch::record::{RecordConfig, run as run_record};
+use jointwatch_feed::mcap::{McapFeedWriter, is_mcap, read_feed};
+use jointwatch_feed::{FeedColumns, FeedReader, feed_bytes};
 use jointwatch_ipc::RobotName;
+use jointwatch_record::{RecordConfig, run as run_record};
 
 #[derive(Debug, Args)]
 pub struct RecordArgs {
@@ -112,12 +112,12 @@ pub fn convert(a: ConvertArgs) -> Result<ExitCode> {
             joints: feed.rows.iter().any(|r| r.q.is_some()),
             joint_times: feed.rows.iter().any(|r| r.joints_t_s.is_some()),
             labels: feed.rows.iter().any(|r| r.label.is_some()),
-            signals: jointwatch::feed::SignalColumns::of(feed.rows.iter().map(|r| &r.signals)),
+            signals: jointwatch_feed::SignalColumns::of(feed.rows.iter().map(|r| &r.signals)),
         };
         if is_mcap(&a.output) {
             bail!("{out}: MCAP to MCAP is a copy; give a .csv output");
         }
-        jointwatch::util::output::write(&a.output, &feed_bytes(&feed.meta, cols, &feed.rows))
+        jointwatch_util::output::write(&a.output, &feed_bytes(&feed.meta, cols, &feed.rows))
             .with_context(|| format!("cannot write {out}"))?;
         eprintln!(
             "{name}: {} rows of robot {} -> {out}",

@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::Result;
 use clap::{Args, Subcommand};
-use jointwatch::rig::sensors::wt61cl::Wt61Frame;
-use jointwatch::rig::sensors::wt61cl_port::Wt61Port;
+use jointwatch_rig::sensors::wt61cl::Wt61Frame;
+use jointwatch_rig::sensors::wt61cl_port::Wt61Port;
 use serde_json::json;
 
 #[derive(Debug, Subcommand)]
@@ -80,7 +80,7 @@ pub struct NatNetArgs {
     server: String,
     /// The rigid body: its streaming id or its name.
     #[arg(long, value_name = "ID|NAME")]
-    rigid_body: jointwatch::rig::natnet::client::BodySelector,
+    rigid_body: jointwatch_rig::natnet::client::BodySelector,
     /// Receive from this multicast group and data port instead of unicast.
     #[arg(long, value_name = "GROUP:PORT", num_args = 0..=1, default_missing_value = "239.255.42.99:1511")]
     multicast: Option<std::net::SocketAddrV4>,
@@ -123,7 +123,7 @@ pub fn torque_constants(s: &str) -> Result<[f64; 6]> {
 }
 
 /// Says once, at the set-up, which of the controller's signals it lacks and what that means.
-pub fn report_missing_signals(c: &jointwatch::rig::rtde::RtdeClient) {
+pub fn report_missing_signals(c: &jointwatch_rig::rtde::RtdeClient) {
     for m in c.missing_signals() {
         let what = match m.output {
             "actual_current_as_torque" => {
@@ -161,7 +161,7 @@ pub fn run(c: SensorCommand) -> Result<ExitCode> {
 }
 
 fn natnet(a: NatNetArgs) -> Result<ExitCode> {
-    use jointwatch::rig::natnet::client::{NatNetClient, NatNetOptions};
+    use jointwatch_rig::natnet::client::{NatNetClient, NatNetOptions};
     let mut c = NatNetClient::connect(&NatNetOptions {
         server: a.server.clone(),
         multicast: a.multicast.map(|g| (*g.ip(), g.port())),
@@ -221,7 +221,7 @@ fn natnet(a: NatNetArgs) -> Result<ExitCode> {
 }
 
 fn rtde(a: RtdeArgs) -> Result<ExitCode> {
-    use jointwatch::rig::rtde::{RtdeClient, SignalRequest};
+    use jointwatch_rig::rtde::{RtdeClient, SignalRequest};
     let request = SignalRequest {
         torque_constants_nm_per_a: a
             .torque_constants

@@ -7,7 +7,7 @@ use std::process::{Command, Stdio};
 use std::thread::JoinHandle;
 
 use anyhow::{Context, Result, bail};
-use jointwatch::util::child::ChildGuard;
+use jointwatch_util::child::ChildGuard;
 
 /// A loopback address whose UDP (NatNet) or TCP (RTDE) port is free now (the emulator binds it
 /// a moment later).

@@ -1,14 +1,14 @@
 //! `jointwatch train`: trains the paper's network on a labelled feed and writes a model file.
 
-use jointwatch::util::named::Named;
+use jointwatch_util::named::Named;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Result, bail};
 use clap::Args;
-use jointwatch::nn::{TrainOptions, TrainerKind};
-use jointwatch::offline::train::residual::{ResidualSettings, fit_residual_model};
-use jointwatch::offline::train::{FitConfig, fit_pose_model};
+use jointwatch_nn::{TrainOptions, TrainerKind};
+use jointwatch_offline::train::residual::{ResidualSettings, fit_residual_model};
+use jointwatch_offline::train::{FitConfig, fit_pose_model};
 
 use super::{Progress, load_feed};
 

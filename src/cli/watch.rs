@@ -69,7 +69,7 @@ fn event_line(robot: &str, e: &FaultEvent, json_out: bool) -> String {
             Some(EventKind::Reassigned) => format!("FAULT REASSIGNED to joint {}", e.joint),
             Some(EventKind::Suspect) => format!(
                 "FAULT SUSPECTED, joint not yet isolated (evidence, nats: {})",
-                jointwatch::detect::engine::messages::suspect_evidence(e)
+                jointwatch_detect::engine::messages::suspect_evidence(e)
             ),
             Some(EventKind::Cleared) => format!("fault on joint {} cleared", e.joint),
             Some(k) => k.name().replace('_', " "),

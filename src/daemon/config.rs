@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::detect::engine::DecisionConfig;
+use jointwatch_detect::engine::DecisionConfig;
 
 /// How the daemon waits for samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -18,7 +18,7 @@ pub enum WaitMode {
     Spin,
 }
 
-impl crate::util::named::Named for WaitMode {
+impl jointwatch_util::named::Named for WaitMode {
     const ALL: &'static [Self] = &[WaitMode::Event, WaitMode::Spin];
 
     fn name(self) -> &'static str {
@@ -45,7 +45,7 @@ pub struct RobotConfig {
 }
 
 fn default_model() -> String {
-    crate::detect::registry::DEFAULT_MODEL.into()
+    jointwatch_detect::registry::DEFAULT_MODEL.into()
 }
 
 /// The whole configuration.
@@ -74,7 +74,7 @@ pub struct DaemonConfig {
     /// sequential test's statistics; a pose model's network alone), `network` (on the
     /// residual window, gated by the GLRT), `glrt` or `sequential` (residual models).
     #[serde(default)]
-    pub detector: crate::detect::engine::Detector,
+    pub detector: jointwatch_detect::engine::Detector,
     /// Serve Prometheus metrics on this loopback `address:port` (off when absent).
     #[serde(default)]
     pub metrics_listen: Option<String>,
@@ -204,7 +204,7 @@ impl Default for DaemonConfig {
             stale_after_ms: default_stale(),
             status_interval_ms: default_status(),
             decision: DecisionConfig::default(),
-            detector: crate::detect::engine::Detector::NetworkSequential,
+            detector: jointwatch_detect::engine::Detector::NetworkSequential,
             metrics_listen: None,
             verdict_every: 0,
             state_dir: None,
@@ -295,7 +295,7 @@ impl DaemonConfig {
     /// Reads and checks a configuration file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text =
-            crate::util::files::read_text_bounded(path).map_err(|source| ConfigError::Io {
+            jointwatch_util::files::read_text_bounded(path).map_err(|source| ConfigError::Io {
                 path: path.into(),
                 source,
             })?;
@@ -439,7 +439,7 @@ mod tests {
         c.validate("x").unwrap();
         assert_eq!(c.mode, WaitMode::Event);
         assert_eq!(c.robots[0].model, "builtin:residual");
-        use crate::detect::engine::Detector;
+        use jointwatch_detect::engine::Detector;
         assert_eq!(c.detector, Detector::NetworkSequential);
         for (text, d) in [
             ("network-sequential", Detector::NetworkSequential),

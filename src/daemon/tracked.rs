@@ -9,10 +9,10 @@ use std::thread::JoinHandle;
 
 use crossbeam::channel::{Receiver, Sender, TrySendError, bounded};
 
-use crate::detect::baseline::Baseline;
-use crate::detect::engine::RobotEngine;
-use crate::detect::engine::nuisance::TrackedState;
-use crate::detect::tracked_file::{self, Resume};
+use jointwatch_detect::baseline::Baseline;
+use jointwatch_detect::engine::RobotEngine;
+use jointwatch_detect::engine::nuisance::TrackedState;
+use jointwatch_detect::tracked_file::{self, Resume};
 
 /// How often each robot's state is saved, ns.
 pub const SAVE_EVERY_NS: u64 = 60_000_000_000;

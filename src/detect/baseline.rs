@@ -1,6 +1,6 @@
 //! Commissioning: a cell's healthy baseline, learned once from a healthy recording. It holds
 //! the arm as this cell has it: the kinematic calibration (the arm's own DH deltas with the
-//! camera-to-base and tool registration folded in, [`crate::detect::calib`]), the delay between the
+//! camera-to-base and tool registration folded in, [`crate::calib`]), the delay between the
 //! pose and the joint streams, each joint's compliance under the load it carries (where the
 //! recording varies it), and the residual noise covariance left after them. Against it
 //! the detectors test for change: a joint offset is a change from the commissioned state (its
@@ -12,13 +12,15 @@ use std::path::Path;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use crate::detect::calib::fit::Unexcited;
-use crate::detect::calib::{Estimate, FitError, FitOptions, JointTrack, Observation, Scope, fit};
-use crate::detect::residual::NoiseModel;
-use crate::detect::residual::wander::WanderMeasure;
-use crate::feed::FeedRow;
-use crate::kin::gravity::gravity_torques;
-use crate::kin::{EulerPaper, JointConvention, LinkMasses, ModelError, Payload, RobotModel, ToUr};
+use crate::calib::fit::Unexcited;
+use crate::calib::{Estimate, FitError, FitOptions, JointTrack, Observation, Scope, fit};
+use crate::residual::NoiseModel;
+use crate::residual::wander::WanderMeasure;
+use jointwatch_feed::FeedRow;
+use jointwatch_kin::gravity::gravity_torques;
+use jointwatch_kin::{
+    EulerPaper, JointConvention, LinkMasses, ModelError, Payload, RobotModel, ToUr,
+};
 
 /// The `format` of baseline files.
 pub const FORMAT: &str = "jointwatch-baseline";
@@ -94,7 +96,7 @@ pub struct Baseline {
     pub calibration: CalibrationReport,
     /// How far a healthy joint's offset fitted over 2 s wanders where the calibration was not
     /// fitted (the largest bias, deg): it sets the smallest offset the sequential test tunes
-    /// a statistic to ([`crate::detect::residual::wander`]). Absent in baselines made before it was
+    /// a statistic to ([`crate::residual::wander`]). Absent in baselines made before it was
     /// measured (the test then starts at 0.025 deg, as it did).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub wander: Option<WanderMeasure>,
@@ -182,7 +184,7 @@ impl Baseline {
     /// Reads a baseline file.
     pub fn load(path: &Path) -> Result<Self, BaselineError> {
         let text =
-            crate::util::files::read_text_bounded(path).map_err(|e| BaselineError::File {
+            jointwatch_util::files::read_text_bounded(path).map_err(|e| BaselineError::File {
                 path: path.display().to_string(),
                 message: e.to_string(),
             })?;
@@ -221,7 +223,7 @@ impl Baseline {
             return Err(err("the noise covariance is singular".into()));
         }
         if !(b.stream_delay_ms.is_finite()
-            && b.stream_delay_ms.abs() <= crate::detect::calib::fit::MAX_DELAY_MS)
+            && b.stream_delay_ms.abs() <= crate::calib::fit::MAX_DELAY_MS)
         {
             return Err(err(format!(
                 "stream_delay_ms {} is out of range",
@@ -241,10 +243,10 @@ impl Baseline {
 
     /// Calibrates `start` (the UR controller's convention) on `with_q` (healthy rows with
     /// joints in `rows_to_ur`'s source convention): the baseline, its wander not measured
-    /// (commissioning measures it: [`crate::detect::commission`]), and the joints' track it
+    /// (commissioning measures it: [`crate::commission`]), and the joints' track it
     /// read, in the UR controller's convention. The model's error where the arm works may
     /// reach `max_prediction_sd` noise sigmas
-    /// ([`crate::detect::calib::fit::PREDICTION_SD_LIMIT`] to commission).
+    /// ([`crate::calib::fit::PREDICTION_SD_LIMIT`] to commission).
     pub fn calibrate(
         with_q: &[&FeedRow],
         rows_to_ur: &ToUr,
@@ -334,9 +336,9 @@ impl Baseline {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kin::FrameSpec;
-    use crate::rig::emulator::row_from_frame;
-    use crate::rig::emulator::{CellSpec, Emulator, EmulatorConfig, Program};
+    use jointwatch_kin::FrameSpec;
+    use jointwatch_rig::emulator::row_from_frame;
+    use jointwatch_rig::emulator::{CellSpec, Emulator, EmulatorConfig, Program};
 
     #[test]
     fn learns_a_base_yaw_misregistration_and_the_noise_and_round_trips() {
@@ -355,7 +357,7 @@ mod tests {
         let rows: Vec<FeedRow> = (0..120 * 120)
             .map(|_| row_from_frame(&e.next_frame()))
             .collect();
-        let b = crate::detect::commission::commission(
+        let b = crate::commission::commission(
             &rows,
             &ToUr::IDENTITY,
             &model,
@@ -368,7 +370,7 @@ mod tests {
         // turns by 0.2 deg about the base's z axis.
         let q = [10.0, -80.0, 70.0, -60.0, 80.0, 20.0];
         let (a, m) = (model.fk(&q), b.model.fk(&q));
-        let turn = crate::kin::rotation::rotation_log_deg(&m.rotation, &a.rotation);
+        let turn = jointwatch_kin::rotation::rotation_log_deg(&m.rotation, &a.rotation);
         assert!((turn.z - 0.2).abs() < 0.01, "{turn}");
         assert!(
             b.rms_after[5] < b.rms_before[5] / 2.0,

@@ -106,7 +106,7 @@ impl Class {
 
     /// Its name as reports print it (`healthy`, `joint1` .. `joint6`).
     pub fn name(self) -> &'static str {
-        crate::detect::features::CLASS_NAMES[usize::from(self.label())]
+        crate::features::CLASS_NAMES[usize::from(self.label())]
     }
 }
 

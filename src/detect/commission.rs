@@ -1,19 +1,19 @@
 //! Commissioning a cell from a healthy recording: the calibration ([`Baseline::calibrate`])
 //! and what it leaves of each joint's wander where it was not fitted
-//! ([`crate::detect::residual::wander`]): the recording's halves each calibrated on its own
+//! ([`crate::residual::wander`]): the recording's halves each calibrated on its own
 //! and run, as the engine would see it (the joints at each pose's instant, bent by the
 //! commissioned compliances), through the other half, each joint's offset fitted over 2-s
 //! blocks. On its own samples a calibration has absorbed part of the bias it would show
 //! elsewhere.
 
-use crate::detect::baseline::{Baseline, BaselineError, CommissionOptions, observation};
-use crate::detect::calib::JointTrack;
-use crate::detect::calib::fit::PREDICTION_SD_LIMIT;
-use crate::detect::engine::residual_state::ResidualState;
-use crate::detect::engine::sample::Measurement;
-use crate::detect::residual::wander::{Wander, WanderMeasure};
-use crate::feed::FeedRow;
-use crate::kin::{RobotModel, ToUr};
+use crate::baseline::{Baseline, BaselineError, CommissionOptions, observation};
+use crate::calib::JointTrack;
+use crate::calib::fit::PREDICTION_SD_LIMIT;
+use crate::engine::residual_state::ResidualState;
+use crate::engine::sample::Measurement;
+use crate::residual::wander::{Wander, WanderMeasure};
+use jointwatch_feed::FeedRow;
+use jointwatch_kin::{RobotModel, ToUr};
 
 /// The shortest recording whose wander is measured, s: each half must calibrate on its own.
 pub const MIN_CROSS_S: f64 = 60.0;
@@ -131,7 +131,7 @@ fn measure(baseline: &Baseline, rows: &[&FeedRow], track: &JointTrack) -> Option
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rig::emulator::{Emulator, EmulatorConfig, Program, row_from_frame};
+    use jointwatch_rig::emulator::{Emulator, EmulatorConfig, Program, row_from_frame};
 
     /// A rigid arm's calibration leaves each joint's 2-s fit within a few thousandths of a
     /// degree where it was not fitted; measured, and more than nothing (a calibration is

@@ -3,8 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::feed::FeedRow;
-use crate::kin::rotation::wrap_deg;
+use jointwatch_feed::FeedRow;
+use jointwatch_kin::rotation::wrap_deg;
 
 /// Largest residual window a model may ask for: the engine's ring holds this many samples.
 pub const MAX_WINDOW: usize = 256;
@@ -46,7 +46,7 @@ pub enum FeatureSpec {
         /// Kinematic model of the residuals.
         kin_model: String,
         /// Noise assumed when the cell has no commissioned baseline.
-        noise: crate::detect::residual::NoiseModel,
+        noise: crate::residual::NoiseModel,
         /// GLRT threshold (chi-square(1) quantile) the scores are scaled by.
         threshold: f64,
     },
@@ -155,7 +155,7 @@ mod tests {
             joints_t_s: None,
             label: None,
             fault_deg: None,
-            signals: crate::feed::ControllerSignals::NONE,
+            signals: jointwatch_feed::ControllerSignals::NONE,
         }
     }
 

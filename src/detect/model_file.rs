@@ -7,11 +7,11 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::detect::features::{CLASS_NAMES, FeatureSpec};
-use crate::detect::score::Evaluation;
-use crate::feed::FeedRow;
-use crate::nn::train::{TrainOptions, TrainOutcome};
-use crate::nn::{Dims, MinMax, Mlp};
+use crate::features::{CLASS_NAMES, FeatureSpec};
+use crate::score::Evaluation;
+use jointwatch_feed::FeedRow;
+use jointwatch_nn::train::{TrainOptions, TrainOutcome};
+use jointwatch_nn::{Dims, MinMax, Mlp};
 
 /// The `format` field of every model file.
 pub const FORMAT: &str = "jointwatch-model";
@@ -56,7 +56,7 @@ pub struct TrainOutcomeRecord {
     /// Epochs run.
     pub epochs: usize,
     /// Why training stopped.
-    pub stop: crate::nn::StopReason,
+    pub stop: jointwatch_nn::StopReason,
     /// Training MSE of the kept weights.
     pub train_mse: f64,
     /// Validation MSE of the kept weights.
@@ -284,9 +284,11 @@ impl ModelFile {
                 path: path.into(),
                 message,
             })?;
-        crate::kin::RobotModel::resolve(&self.kin_model).map_err(|e| ModelFileError::Invalid {
-            path: path.into(),
-            message: e.to_string(),
+        jointwatch_kin::RobotModel::resolve(&self.kin_model).map_err(|e| {
+            ModelFileError::Invalid {
+                path: path.into(),
+                message: e.to_string(),
+            }
         })?;
         Ok(())
     }
@@ -294,11 +296,12 @@ impl ModelFile {
     /// Reads and validates a model file.
     pub fn load(path: &Path) -> Result<Self, ModelFileError> {
         let p = path.display().to_string();
-        let text =
-            crate::util::files::read_text_bounded(path).map_err(|source| ModelFileError::Io {
+        let text = jointwatch_util::files::read_text_bounded(path).map_err(|source| {
+            ModelFileError::Io {
                 path: p.clone(),
                 source,
-            })?;
+            }
+        })?;
         Self::from_json(&text, &p)
     }
 
@@ -345,11 +348,7 @@ mod tests {
 
     /// A trained model: the paper network shipped in the binary.
     fn small_model() -> ModelFile {
-        ModelFile::from_json(
-            crate::detect::registry::BUILTIN_PAPER_MODEL,
-            "builtin:paper",
-        )
-        .unwrap()
+        ModelFile::from_json(crate::registry::BUILTIN_PAPER_MODEL, "builtin:paper").unwrap()
     }
 
     #[test]

@@ -4,9 +4,9 @@
 
 use std::path::Path;
 
-use crate::detect::engine::model::sha256;
-use crate::detect::engine::{InferenceModel, ModelLoadError};
-use crate::detect::model_file::ModelFile;
+use crate::engine::model::sha256;
+use crate::engine::{InferenceModel, ModelLoadError};
+use crate::model_file::ModelFile;
 
 /// The paper's pose network shipped inside the binary (`builtin:paper`), trained by
 /// `jointwatch train`; see `models/README.md` for the commands. It knows the paper's trajectory

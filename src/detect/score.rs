@@ -4,8 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::detect::class::{Class, JointId};
-use crate::detect::features::target;
+use crate::class::{Class, JointId};
+use crate::features::target;
 
 /// Decision rule: healthy when every output is below 0.5, else the joint of the largest output.
 pub fn decide(outputs: &[f64]) -> Class {
@@ -130,14 +130,14 @@ impl Evaluation {
             "{:>9} {}",
             "",
             (0..7)
-                .map(|c| format!("{:>7}", crate::detect::features::CLASS_NAMES[c]))
+                .map(|c| format!("{:>7}", crate::features::CLASS_NAMES[c]))
                 .collect::<String>()
         );
         for (c, row) in self.confusion.iter().enumerate() {
             let _ = writeln!(
                 s,
                 "{:>9} {}",
-                crate::detect::features::CLASS_NAMES[c],
+                crate::features::CLASS_NAMES[c],
                 row.iter().map(|v| format!("{v:>7}")).collect::<String>()
             );
         }

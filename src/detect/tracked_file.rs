@@ -10,8 +10,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::detect::baseline::Baseline;
-use crate::detect::engine::nuisance::TrackedState;
+use crate::baseline::Baseline;
+use crate::engine::nuisance::TrackedState;
 
 /// The format's name, in every file.
 pub const FORMAT: &str = "jointwatch-tracked-state";
@@ -217,7 +217,7 @@ pub fn save_for(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::detect::engine::nuisance::Nuisance;
+    use crate::engine::nuisance::Nuisance;
 
     fn state() -> TrackedState {
         TrackedState {

@@ -6,8 +6,8 @@
 
 use jointwatch_ipc::{PoseSample, flags};
 
-use crate::kin::Payload;
-use crate::util::table::{LineError, Record, TableReader};
+use jointwatch_kin::Payload;
+use jointwatch_util::table::{LineError, Record, TableReader};
 
 /// The joint torque columns (Nm).
 pub const TORQUE_COLUMNS: [&str; 6] = [
@@ -143,7 +143,7 @@ impl SignalIndex {
     /// column it lacks.
     pub fn find<R: std::io::BufRead>(
         table: &TableReader<R>,
-    ) -> Result<Self, crate::util::table::TableError> {
+    ) -> Result<Self, jointwatch_util::table::TableError> {
         Ok(SignalIndex {
             torques: group(table, &TORQUE_COLUMNS)?,
             temperatures: group(table, &TEMPERATURE_COLUMNS)?,
@@ -210,7 +210,7 @@ impl SignalIndex {
 fn group<R: std::io::BufRead, const N: usize>(
     table: &TableReader<R>,
     names: &[&str; N],
-) -> Result<Option<[usize; N]>, crate::util::table::TableError> {
+) -> Result<Option<[usize; N]>, jointwatch_util::table::TableError> {
     let found: [Option<usize>; N] = std::array::from_fn(|i| table.column(names[i]));
     if found.iter().all(Option::is_none) {
         return Ok(None);
@@ -302,7 +302,7 @@ mod tests {
         }
     }
 
-    fn read(text: &[u8], policy: BadRows) -> Result<Feed, crate::feed::FeedError> {
+    fn read(text: &[u8], policy: BadRows) -> Result<Feed, crate::FeedError> {
         Feed::from_reader(FeedReader::new(text, "mem")?, policy)
     }
 

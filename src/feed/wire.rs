@@ -5,12 +5,12 @@
 use jointwatch_ipc::{PoseSample, flags};
 use nalgebra::{Rotation3, UnitQuaternion};
 
-use crate::feed::{ControllerSignals, FeedRow};
-use crate::kin::{EulerPaper, ToUr};
+use crate::{ControllerSignals, FeedRow};
+use jointwatch_kin::{EulerPaper, ToUr};
 
 /// Unit quaternion (w, x, y, z) of a rotation, w >= 0.
 pub fn quaternion_wxyz(r: &Rotation3<f64>) -> [f64; 4] {
-    crate::kin::rotation::quaternion_wxyz(r)
+    jointwatch_kin::rotation::quaternion_wxyz(r)
 }
 
 /// Rotation of a unit quaternion (w, x, y, z).
@@ -125,7 +125,7 @@ mod tests {
             signals: ControllerSignals {
                 torques_nm: Some([0.0, -120.5, -40.25, 3.0, 0.5, 0.0]),
                 temperatures_c: None,
-                payload: Some(crate::kin::Payload {
+                payload: Some(jointwatch_kin::Payload {
                     mass_kg: 5.0,
                     cog_mm: [0.0, 0.0, 60.0],
                 }),
@@ -139,7 +139,7 @@ mod tests {
             flags::TORQUES_VALID | flags::PAYLOAD_VALID
         );
         assert_eq!(row_from_sample(&s, 0).signals, row.signals);
-        let paper = crate::kin::RobotModel::ur10_paper().to_ur().unwrap();
+        let paper = jointwatch_kin::RobotModel::ur10_paper().to_ur().unwrap();
         let s = sample_from_row(&row, 9, 4, Stamps::same(1_000), 1_100, &paper);
         assert_eq!(s.joints_deg, [30.0, -60.0, 30.0, -60.0, 30.0, 30.0]);
         let back = EulerPaper::from_rotation(&rotation_from_wxyz(&s.orientation_wxyz));

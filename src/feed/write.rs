@@ -160,7 +160,7 @@ mod tests {
             joints_t_s: None,
             label: Some(3),
             fault_deg: Some(0.5),
-            signals: crate::feed::ControllerSignals::NONE,
+            signals: crate::ControllerSignals::NONE,
         };
         let mut w = FeedWriter::new(Vec::new(), &meta, FeedColumns::LABELLED).unwrap();
         w.write_row(&row).unwrap();

@@ -242,12 +242,12 @@ impl RobotModel {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kin::rotation::EulerPaper;
+    use crate::rotation::EulerPaper;
 
     #[test]
     fn the_precomputed_chain_gives_the_same_frames_to_rounding() {
         let mut with_frames = RobotModel::ur10();
-        with_frames.base = Some(crate::kin::FrameSpec {
+        with_frames.base = Some(crate::FrameSpec {
             xyz_mm: [1.5, -2.0, 3.0],
             rotvec_deg: [0.2, -0.1, 0.3],
         });

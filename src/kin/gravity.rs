@@ -110,7 +110,7 @@ pub fn compliance_deg_per_knm(stiffness_nm_per_rad: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kin::{Joints, RobotModel};
+    use crate::{Joints, RobotModel};
 
     /// The potential energy of the arm and payload, J: an independent route to the torques.
     fn potential(m: &RobotModel, q: &Joints, links: &LinkMasses, p: &Payload) -> f64 {

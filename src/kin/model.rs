@@ -237,7 +237,7 @@ impl RobotModel {
     /// Loads and validates a model file; JSON when the name ends in `.json`, TOML otherwise.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
         let text =
-            crate::util::files::read_text_bounded(path).map_err(|source| ModelError::Io {
+            jointwatch_util::files::read_text_bounded(path).map_err(|source| ModelError::Io {
                 path: path.to_path_buf(),
                 source,
             })?;

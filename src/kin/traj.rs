@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::kin::Joints;
+use crate::Joints;
 
 /// Time scaling of a point-to-point move. The paper does not say which it used.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -35,7 +35,7 @@ impl Interp {
     }
 }
 
-impl crate::util::named::Named for Interp {
+impl jointwatch_util::named::Named for Interp {
     const ALL: &'static [Self] = &[Interp::Quintic, Interp::Linear];
 
     fn name(self) -> &'static str {

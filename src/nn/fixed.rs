@@ -142,7 +142,7 @@ impl<const I: usize, const H: usize, const O: usize> FixedMlp<I, H, O> {
             b1,
             w2t,
             b2,
-            avx2_fma: crate::util::cpu::has_avx2_fma(),
+            avx2_fma: jointwatch_util::cpu::has_avx2_fma(),
         })
     }
 

@@ -11,10 +11,10 @@ use rand::rngs::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use crate::feed::{FeedMeta, FeedRow};
-use crate::kin::rotation::wrap_deg;
-use crate::kin::traj::{Interp, JointMove, PAPER_DURATION_S};
-use crate::kin::{EulerPaper, RobotModel};
+use jointwatch_feed::{FeedMeta, FeedRow};
+use jointwatch_kin::rotation::wrap_deg;
+use jointwatch_kin::traj::{Interp, JointMove, PAPER_DURATION_S};
+use jointwatch_kin::{EulerPaper, RobotModel};
 
 /// Errors on the measured pose, as the paper's section 4.2.2 and a real sensor make them.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
@@ -39,7 +39,7 @@ impl MeasurementErrors {
     }
 
     /// The pose as the sensor reports it: `[x, y, z, roll, pitch, yaw]` (mm, deg).
-    pub fn measure(&self, truth: &crate::kin::Pose, rng: &mut ChaCha8Rng) -> [f64; 6] {
+    pub fn measure(&self, truth: &jointwatch_kin::Pose, rng: &mut ChaCha8Rng) -> [f64; 6] {
         let mut p = truth.translation.vector;
         let mut r = truth.rotation;
         if self.pos_noise_mm > 0.0 {
@@ -110,7 +110,7 @@ pub enum DatasetError {
     Invalid(&'static str, String),
     /// The kinematic model is unknown.
     #[error(transparent)]
-    Model(#[from] crate::kin::ModelError),
+    Model(#[from] jointwatch_kin::ModelError),
 }
 
 impl DatasetSpec {
@@ -211,7 +211,7 @@ impl DatasetSpec {
                     joints_t_s: None,
                     label: Some(class),
                     fault_deg: Some(if class > 0 { self.fault_deg } else { 0.0 }),
-                    signals: crate::feed::ControllerSignals::NONE,
+                    signals: jointwatch_feed::ControllerSignals::NONE,
                 });
             }
         }
@@ -245,9 +245,9 @@ impl DatasetSpec {
     /// The database as feed CSV bytes.
     pub fn to_feed_bytes(&self) -> Result<Vec<u8>, DatasetError> {
         let rows = self.generate()?;
-        Ok(crate::feed::feed_bytes(
+        Ok(jointwatch_feed::feed_bytes(
             &self.meta(),
-            crate::feed::FeedColumns::LABELLED,
+            jointwatch_feed::FeedColumns::LABELLED,
             &rows,
         ))
     }

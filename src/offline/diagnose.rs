@@ -8,13 +8,13 @@ use std::sync::Arc;
 use jointwatch_ipc::EventKind;
 use serde::Serialize;
 
-use crate::detect::engine::nuisance::TrackedState;
-use crate::detect::engine::{
+use jointwatch_detect::engine::nuisance::TrackedState;
+use jointwatch_detect::engine::{
     DecisionConfig, Detector, EngineSetupError, InferenceModel, RobotEngine,
 };
-use crate::feed::FeedReader;
-use crate::feed::wire::{Stamps, sample_from_row};
-use crate::util::table::TableError;
+use jointwatch_feed::FeedReader;
+use jointwatch_feed::wire::{Stamps, sample_from_row};
+use jointwatch_util::table::TableError;
 
 /// Why a diagnosis could not run.
 #[derive(Debug, thiserror::Error)]
@@ -27,10 +27,10 @@ pub enum DiagnoseError {
     Setup(#[from] EngineSetupError),
     /// The feed's joints cannot be converted to the UR controller's convention.
     #[error(transparent)]
-    Convention(#[from] crate::feed::FeedModelError),
+    Convention(#[from] jointwatch_feed::FeedModelError),
     /// Too few of the feed's rows are good.
     #[error(transparent)]
-    Unusable(#[from] crate::feed::FeedError),
+    Unusable(#[from] jointwatch_feed::FeedError),
 }
 
 /// One event the daemon would raise.
@@ -88,7 +88,7 @@ pub struct Diagnosis {
     /// Raised / cleared events.
     pub events: Vec<DiagnosedEvent>,
     /// Counters of the engine.
-    pub counters: crate::detect::engine::Counters,
+    pub counters: jointwatch_detect::engine::Counters,
     /// Bad feed rows skipped.
     pub bad_rows: usize,
     /// Scores, when the feed has labels.
@@ -107,9 +107,9 @@ pub fn diagnose<R: BufRead>(
     feed: &mut FeedReader<R>,
     model: Arc<InferenceModel>,
     decision: DecisionConfig,
-    baseline: Option<&crate::detect::baseline::Baseline>,
+    baseline: Option<&jointwatch_detect::baseline::Baseline>,
     detector: Detector,
-    rows_policy: crate::feed::RowPolicy,
+    rows_policy: jointwatch_feed::RowPolicy,
     resume: Option<&TrackedState>,
 ) -> Result<Diagnosis, DiagnoseError> {
     const T0_NS: u64 = 1_000_000_000;
@@ -128,7 +128,7 @@ pub fn diagnose<R: BufRead>(
     while let Some(next) = feed.next_row() {
         let row = match next {
             Ok(r) => r,
-            Err(TableError::Row(e)) if rows_policy.bad == crate::feed::BadRows::Strict => {
+            Err(TableError::Row(e)) if rows_policy.bad == jointwatch_feed::BadRows::Strict => {
                 return Err(TableError::Row(e).into());
             }
             Err(TableError::Row(_)) => continue,

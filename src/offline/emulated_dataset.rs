@@ -4,15 +4,15 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::feed::{FeedColumns, FeedMeta, FeedRow};
-use crate::kin::{ModelError, RobotModel};
-use crate::rig::emulator::row_from_frame;
-use crate::rig::emulator::{
+use jointwatch_feed::{FeedColumns, FeedMeta, FeedRow};
+use jointwatch_kin::{ModelError, RobotModel};
+use jointwatch_rig::emulator::row_from_frame;
+use jointwatch_rig::emulator::{
     CellError, CellSpec, Emulator, EmulatorConfig, FaultSpec, OrientationSource, Program,
     ProgramError,
 };
-use crate::rig::sensors::imu::ImuNoise;
-use crate::rig::sensors::optitrack::OpticalNoise;
+use jointwatch_rig::sensors::imu::ImuNoise;
+use jointwatch_rig::sensors::optitrack::OpticalNoise;
 
 /// Which motion program each class runs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -241,13 +241,13 @@ impl EmulatedDatasetSpec {
         let cols = FeedColumns {
             joint_times: self.cell.stamp_apart,
             signals: if self.cell.mechanics.reports_signals() {
-                crate::feed::SignalColumns::ALL
+                jointwatch_feed::SignalColumns::ALL
             } else {
-                crate::feed::SignalColumns::NONE
+                jointwatch_feed::SignalColumns::NONE
             },
             ..FeedColumns::LABELLED
         };
-        Ok(crate::feed::feed_bytes(&self.meta(), cols, &rows))
+        Ok(jointwatch_feed::feed_bytes(&self.meta(), cols, &rows))
     }
 }
 
@@ -297,9 +297,9 @@ mod tests {
             ..CellSpec::default()
         };
         let bytes = s.to_feed_bytes().unwrap();
-        let feed = crate::feed::Feed::from_reader(
-            crate::feed::FeedReader::new(bytes.as_slice(), "mem").unwrap(),
-            crate::feed::BadRows::Strict,
+        let feed = jointwatch_feed::Feed::from_reader(
+            jointwatch_feed::FeedReader::new(bytes.as_slice(), "mem").unwrap(),
+            jointwatch_feed::BadRows::Strict,
         )
         .unwrap();
         assert!(feed.rows.len() > 7 * 235, "{}", feed.rows.len());

@@ -312,7 +312,7 @@ mod tests {
         let c = dir.join("conf.svg");
         let mut m = [[0u64; 7]; 7];
         m[1][1] = 5;
-        confusion(&c, "c", &crate::detect::features::CLASS_NAMES, &m).unwrap();
+        confusion(&c, "c", &jointwatch_detect::features::CLASS_NAMES, &m).unwrap();
         assert!(
             std::fs::read_to_string(&c)
                 .unwrap()

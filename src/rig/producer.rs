@@ -15,12 +15,12 @@ use jointwatch_ipc::{
 };
 use serde::Serialize;
 
-use crate::feed::wire::{Stamps, sample_from_row};
-use crate::feed::{FeedReader, RowSink};
-use crate::rig::emulator::{Emulator, OrientationSource};
-use crate::rig::emulator::{row_from_frame, sample_from_frame};
-use crate::rig::served::{self, Served};
-use crate::util::table::TableError;
+use crate::emulator::{Emulator, OrientationSource};
+use crate::emulator::{row_from_frame, sample_from_frame};
+use crate::served::{self, Served};
+use jointwatch_feed::wire::{Stamps, sample_from_row};
+use jointwatch_feed::{FeedReader, RowSink};
+use jointwatch_util::table::TableError;
 
 /// How fast to publish.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -54,10 +54,10 @@ pub enum ProducerError {
     Record(#[from] std::io::Error),
     /// The source's joint convention cannot be converted to the wire's.
     #[error(transparent)]
-    Convention(#[from] crate::kin::ModelError),
+    Convention(#[from] jointwatch_kin::ModelError),
     /// The feed declares a model whose joints cannot be converted to the wire's convention.
     #[error(transparent)]
-    FeedModel(#[from] crate::feed::FeedModelError),
+    FeedModel(#[from] jointwatch_feed::FeedModelError),
 }
 
 /// Why a producer ended.

@@ -8,16 +8,16 @@
 use glam::DVec3;
 use jointwatch_ipc::time::monotonic_ns;
 
-use crate::rig::emulator::{EmulatedFrame, Emulator, Mechanics, MechanicsSpec};
-use crate::rig::natnet::axes::MotiveAxes;
-use crate::rig::natnet::encode::FrameOut;
-use crate::rig::natnet::server::{BODY_MARKERS_MM, NatNetServer, ticks_at};
-use crate::rig::rtde::ControllerState;
-use crate::rig::rtde::packet::{
+use crate::emulator::{EmulatedFrame, Emulator, Mechanics, MechanicsSpec};
+use crate::natnet::axes::MotiveAxes;
+use crate::natnet::encode::FrameOut;
+use crate::natnet::server::{BODY_MARKERS_MM, NatNetServer, ticks_at};
+use crate::rtde::ControllerState;
+use crate::rtde::packet::{
     ROBOT_MODE_RUNNING, RUNTIME_PLAYING, SAFETY_MODE_NORMAL, SAFETY_MODE_PROTECTIVE_STOP,
 };
-use crate::rig::rtde::server::StateSource;
-use crate::rig::sensors::wt61cl_serve::Wt61Line;
+use crate::rtde::server::StateSource;
+use crate::sensors::wt61cl_serve::Wt61Line;
 
 /// The emulated controller's torque constants, Nm/A (its `actual_current` is its torques over
 /// these). Made up for the emulation: UR publishes none.
@@ -182,7 +182,7 @@ impl Default for Served {
 pub fn controller_source(
     emulator: &Emulator,
     stops: Vec<Window>,
-) -> Result<impl Fn() -> StateSource + Send + 'static, crate::kin::ModelError> {
+) -> Result<impl Fn() -> StateSource + Send + 'static, jointwatch_kin::ModelError> {
     let to_ur = emulator.config().model.to_ur()?;
     let template = std::sync::Mutex::new(emulator.program_restarted());
     // A controller reports its signals whatever the arm: a rigid one's are its gravity torques.

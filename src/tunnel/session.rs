@@ -160,7 +160,7 @@ mod tests {
     fn the_shipped_example_is_a_zenoh_configuration() {
         let s = ZenohSettings {
             config_file: Some(
-                concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/etc/zenoh.json5").into(),
+                concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/etc/zenoh.json5").into(),
             ),
             ..ZenohSettings::default()
         };

@@ -1,7 +1,7 @@
 //! Reading a user's settings, model, baseline or calibration file without letting it take all
 //! memory: such files are kilobytes; one larger than [`MAX_FILE`] (or endless, as `/dev/zero`)
 //! is refused with an error that names it. Feeds are streamed line by line instead
-//! ([`crate::util::table`]).
+//! ([`crate::table`]).
 
 use std::io::Read;
 use std::path::Path;

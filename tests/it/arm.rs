@@ -7,9 +7,9 @@
 
 use std::process::Stdio;
 
-use jointwatch::feed::{Feed, FeedReader, FeedRow, SignalColumns};
-use jointwatch::kin::gravity::gravity_torques;
-use jointwatch::kin::{LinkMasses, RobotModel};
+use jointwatch_feed::{Feed, FeedReader, FeedRow, SignalColumns};
+use jointwatch_kin::gravity::gravity_torques;
+use jointwatch_kin::{LinkMasses, RobotModel};
 
 use crate::cli::{TempDir, jw};
 use crate::live::{free_tcp, free_udp, serving_emulator};
@@ -27,7 +27,7 @@ const SOFT: &[&str] = &[
 fn read_all(path: &str) -> Feed {
     Feed::from_reader(
         FeedReader::open(std::path::Path::new(path)).unwrap(),
-        jointwatch::feed::BadRows::Strict,
+        jointwatch_feed::BadRows::Strict,
     )
     .unwrap()
 }
@@ -288,7 +288,7 @@ fn produce_live_records_the_controllers_signals_and_names_what_it_lacks() {
         t.iter().all(|c| (20.0..45.0).contains(c)) && r.signals.payload.is_some()
     }));
     // With them: the currents times the constants (the emulated controller's own).
-    let k: Vec<String> = jointwatch::rig::served::EMULATED_TORQUE_CONSTANTS
+    let k: Vec<String> = jointwatch_rig::served::EMULATED_TORQUE_CONSTANTS
         .iter()
         .map(f64::to_string)
         .collect();
@@ -407,7 +407,7 @@ fn commissioning_a_loaded_soft_arm_fits_its_compliance_and_quiets_it() {
     let c = elastic["model"]["compliance_deg_per_knm"]
         .as_array()
         .unwrap();
-    let want = jointwatch::kin::gravity::compliance_deg_per_knm(2.5e5);
+    let want = jointwatch_kin::gravity::compliance_deg_per_knm(2.5e5);
     for j in [1, 2] {
         let got = c[j].as_f64().unwrap();
         assert!(
@@ -446,7 +446,7 @@ fn commissioning_a_loaded_soft_arm_fits_its_compliance_and_quiets_it() {
     // payload loads the joints, in commissioning and in the daemon alike.
     let strip = |from: &str, to: &str| {
         let f = read_all(from);
-        let cols = jointwatch::feed::FeedColumns {
+        let cols = jointwatch_feed::FeedColumns {
             joints: true,
             joint_times: false,
             labels: true,
@@ -455,7 +455,7 @@ fn commissioning_a_loaded_soft_arm_fits_its_compliance_and_quiets_it() {
                 ..SignalColumns::ALL
             },
         };
-        std::fs::write(to, jointwatch::feed::feed_bytes(&f.meta, cols, &f.rows)).unwrap();
+        std::fs::write(to, jointwatch_feed::feed_bytes(&f.meta, cols, &f.rows)).unwrap();
     };
     let (rec_nt, run_nt, nt_json) = (
         dir.file("comm_nt.csv"),

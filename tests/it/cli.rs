@@ -302,7 +302,7 @@ fn bad_feeds_are_reported_and_counted() {
     assert!(text(&out.stderr).contains("none.json"));
     // A feed whose joints are in a convention nothing can convert is refused, naming it.
     let alien = dir.file("alien.toml");
-    let mut model = jointwatch::kin::RobotModel::ur10();
+    let mut model = jointwatch_kin::RobotModel::ur10();
     model.convention = None;
     model.joints[1].offset_deg = 45.0;
     std::fs::write(&alien, model.to_toml()).unwrap();
@@ -346,10 +346,10 @@ fn bad_feeds_are_reported_and_counted() {
 /// on a real cell's recording it writes the baseline and the model, and `diagnose` uses them.
 #[test]
 fn commission_refuses_bad_recordings_and_learns_a_real_cell() {
-    use jointwatch::feed::{FeedColumns, FeedMeta, FeedWriter};
-    use jointwatch::kin::RobotModel;
-    use jointwatch::rig::emulator::row_from_frame;
-    use jointwatch::rig::emulator::{
+    use jointwatch_feed::{FeedColumns, FeedMeta, FeedWriter};
+    use jointwatch_kin::RobotModel;
+    use jointwatch_rig::emulator::row_from_frame;
+    use jointwatch_rig::emulator::{
         ArmSpec, CellSpec, Emulator, EmulatorConfig, FaultSpec, Program,
     };
     let dir = TempDir::new("commission");
@@ -508,8 +508,8 @@ fn a_controllers_calibration_file_becomes_a_model_file() {
     let q = "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n10,-80,70,-60,80,20\n";
     let fk = jw(&["kin", "fk", "--model", &arm], q);
     assert!(fk.status.success(), "{}", text(&fk.stderr));
-    let cal = jointwatch::detect::calib::ur_calibration::UrCalibration::load(&conf).unwrap();
-    let model = cal.apply(&jointwatch::kin::RobotModel::ur10(), "x");
+    let cal = jointwatch_detect::calib::ur_calibration::UrCalibration::load(&conf).unwrap();
+    let model = cal.apply(&jointwatch_kin::RobotModel::ur10(), "x");
     let want = model
         .fk(&[10.0, -80.0, 70.0, -60.0, 80.0, 20.0])
         .translation

@@ -5,11 +5,11 @@
 use std::io::Cursor;
 use std::path::Path;
 
-use jointwatch::daemon::DaemonConfig;
-use jointwatch::detect::baseline::Baseline;
-use jointwatch::detect::model_file::ModelFile;
-use jointwatch::feed::FeedReader;
-use jointwatch::rig::sensors::wt61cl::{Decoder, FRAME_LEN, Wt61Frame};
+use jointwatch_daemon::DaemonConfig;
+use jointwatch_detect::baseline::Baseline;
+use jointwatch_detect::model_file::ModelFile;
+use jointwatch_feed::FeedReader;
+use jointwatch_rig::sensors::wt61cl::{Decoder, FRAME_LEN, Wt61Frame};
 use proptest::prelude::*;
 
 use crate::support::repo_path;
@@ -65,7 +65,7 @@ fn read_feed(bytes: &[u8]) -> Option<(usize, usize)> {
                 assert!(row.t_s.is_finite() && row.pose.iter().all(|v| v.is_finite()));
                 good += 1;
             }
-            Err(jointwatch::util::table::TableError::Row(_)) => bad += 1,
+            Err(jointwatch_util::table::TableError::Row(_)) => bad += 1,
             Err(_) => break,
         }
     }
@@ -159,7 +159,7 @@ proptest! {
         match ModelFile::from_json(&text, "fuzz.json") {
             Ok(m) => {
                 // Whatever validates can be made ready for the hot path, or is refused.
-                let _ = jointwatch::detect::engine::InferenceModel::new(&m, [0; 32], "fuzz.json");
+                let _ = jointwatch_detect::engine::InferenceModel::new(&m, [0; 32], "fuzz.json");
             }
             Err(err) => prop_assert!(err.to_string().contains("fuzz.json"), "{err}"),
         }
@@ -235,7 +235,7 @@ pub(crate) fn pty() -> Pty {
 /// and skipped.
 #[test]
 fn the_wt61cl_reader_decodes_frames_arriving_on_a_serial_line() {
-    use jointwatch::rig::sensors::wt61cl_port::Wt61Port;
+    use jointwatch_rig::sensors::wt61cl_port::Wt61Port;
     use std::io::Write;
     let mut line = pty();
     let mut port = Wt61Port::open(&line.slave_path).unwrap();

@@ -8,7 +8,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use jointwatch::util::child::ChildGuard;
+use jointwatch_util::child::ChildGuard;
 
 use crate::cli::{TempDir, jw};
 use crate::support::repo_path;

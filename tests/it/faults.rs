@@ -7,7 +7,7 @@ use std::time::Duration;
 use serde_json::Value;
 
 use crate::pipeline::{Cell, wait_line};
-use jointwatch::util::child::ChildGuard;
+use jointwatch_util::child::ChildGuard;
 
 fn samples_in(v: &Value) -> u64 {
     v["samples_in"].as_u64().unwrap_or(0)
@@ -201,7 +201,7 @@ fn consumers_without_flags_join_the_domain_of_the_installed_settings() {
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::null());
-        jointwatch::util::child::ChildGuard::spawn(args[0], &mut c).unwrap()
+        jointwatch_util::child::ChildGuard::spawn(args[0], &mut c).unwrap()
     };
     let _daemon = run(&["daemon", "--robot", "rset", "--status-interval-ms", "100"]);
     let mut watch = run(&["watch", "--robot", "rset", "--json"]);
@@ -278,7 +278,7 @@ fn a_management_segment_taken_by_another_user_is_named_and_taken_back() {
             .node::<iceoryx2::service::ipc::Service>("probe")
             .unwrap(),
     );
-    let probe = jointwatch_ipc::management::segment_path(&scratch.domain).unwrap();
+    let probe = jointwatch_ipc::ownership::segment_path(&scratch.domain).unwrap();
     let tail = probe.file_name().unwrap().to_str().unwrap()[scratch.domain.len()..].to_string();
     scratch.remove_leftovers();
     let segment = format!("/dev/shm/{}{tail}", domain.domain);
@@ -391,7 +391,7 @@ fn an_iceoryx2_root_others_may_write_or_another_user_made_is_refused() {
             .env("JOINTWATCH_LOG", "error")
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::piped());
-        let mut g = jointwatch::util::child::ChildGuard::spawn("untrusted", &mut c).unwrap();
+        let mut g = jointwatch_util::child::ChildGuard::spawn("untrusted", &mut c).unwrap();
         g.wait_timeout(Duration::from_secs(60))
             .expect("the process ends by itself");
         g.into_child().wait_with_output().unwrap()
@@ -842,7 +842,7 @@ fn samples_that_come_without_wake_ups_are_still_received_and_counted() {
         ],
     );
     let robot = RobotName::new("rquiet").unwrap();
-    let mut out = jointwatch::rig::producer::PosePublisher::new(&cell.ipc(), &robot).unwrap();
+    let mut out = jointwatch_rig::producer::PosePublisher::new(&cell.ipc(), &robot).unwrap();
     let id = robot.id();
     const SENT: u64 = 3000;
     let mut t = 1_000_000_000u64;
@@ -854,7 +854,7 @@ fn samples_that_come_without_wake_ups_are_still_received_and_counted() {
     }
     assert_eq!(
         out.finish(Duration::from_secs(30)).unwrap(),
-        jointwatch::rig::producer::Delivery::Confirmed
+        jointwatch_rig::producer::Delivery::Confirmed
     );
     let summary = crate::pipeline::finish(daemon);
     let quiet = summary["robots"]

@@ -1,7 +1,7 @@
 //! Kinematics against the paper's Table II and against an independent implementation (the
 //! Robotics Toolbox for Python, vectors in tests/data), plus IK/Jacobian properties.
 
-use jointwatch::kin::{EulerPaper, Joints, RobotModel};
+use jointwatch_kin::{EulerPaper, Joints, RobotModel};
 use nalgebra::Vector3;
 use proptest::prelude::*;
 
@@ -33,7 +33,7 @@ fn table_ii_is_reproduced_to_a_micrometre() {
             ("pitch_deg", e.pitch_deg),
             ("yaw_deg", e.yaw_deg),
         ] {
-            let d = jointwatch::kin::rotation::wrap_deg(v - num(row, k));
+            let d = jointwatch_kin::rotation::wrap_deg(v - num(row, k));
             assert!(d.abs() < 1e-3, "{}: {k} {v} vs {}", row["point"], row[k]);
         }
     }
@@ -72,7 +72,7 @@ fn check_against_rtb(model: &RobotModel, file: &str) {
         let found = sols.as_slice().iter().any(|s| {
             s.iter()
                 .zip(&q)
-                .all(|(a, b)| jointwatch::kin::rotation::wrap_deg(a - b).abs() < 1e-6)
+                .all(|(a, b)| jointwatch_kin::rotation::wrap_deg(a - b).abs() < 1e-6)
         });
         assert!(
             found,
@@ -86,7 +86,7 @@ fn check_against_rtb(model: &RobotModel, file: &str) {
 /// kinematics the Robotics Toolbox gives the same nominal table plus the same deltas.
 #[test]
 fn the_factory_calibration_import_matches_the_robotics_toolbox() {
-    use jointwatch::detect::calib::ur_calibration::UrCalibration;
+    use jointwatch_detect::calib::ur_calibration::UrCalibration;
     let cal = UrCalibration::load(&crate::support::repo_path(
         "tests/data/ur10_calibration.conf",
     ))
@@ -124,7 +124,7 @@ proptest! {
             prop_assert!(s.iter().all(|a| *a > -180.0 && *a <= 180.0));
             let back = m.fk(s);
             let dp = (back.translation.vector - pose.translation.vector).norm();
-            let dr = jointwatch::kin::rotation::rotation_log(&(back.rotation * pose.rotation.inverse())).norm();
+            let dr = jointwatch_kin::rotation::rotation_log(&(back.rotation * pose.rotation.inverse())).norm();
             prop_assert!(dp < 1e-6, "position off by {} mm for {:?}", dp, s);
             prop_assert!(dr < 1e-8, "rotation off by {} rad for {:?}", dr, s);
         }
@@ -143,7 +143,7 @@ proptest! {
             let mut qm = q; qm[c] -= h;
             let (p1, p0) = (m.fk(&qp), m.fk(&qm));
             let dp: Vector3<f64> = (p1.translation.vector - p0.translation.vector) / (2.0 * h);
-            let dr = jointwatch::kin::rotation::rotation_log_deg(
+            let dr = jointwatch_kin::rotation::rotation_log_deg(
                 &p1.rotation, &p0.rotation) / (2.0 * h);
             for r in 0..3 {
                 prop_assert!((j[(r, c)] - dp[r]).abs() < 1e-5, "lin J{}{}: {} vs {}", r, c, j[(r, c)], dp[r]);
@@ -159,7 +159,7 @@ fn embedded_table_iv_matches_the_papers_table() {
     assert_eq!(rows.len(), 9);
     for (row, &(f, d, psi)) in rows
         .iter()
-        .zip(jointwatch::offline::paper::table4::PAPER_TABLE4.iter())
+        .zip(jointwatch_offline::paper::table4::PAPER_TABLE4.iter())
     {
         assert_eq!(
             (

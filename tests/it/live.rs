@@ -9,7 +9,7 @@ use std::time::Duration;
 use serde_json::Value;
 
 use crate::pipeline::{Cell, finish, json_lines, kinds};
-use jointwatch::util::child::ChildGuard;
+use jointwatch_util::child::ChildGuard;
 
 pub(crate) fn free_udp() -> u16 {
     std::net::UdpSocket::bind("127.0.0.1:0")
@@ -387,8 +387,8 @@ fn the_wt61cl_on_its_serial_line_orients_the_live_samples_when_asked() {
 
 /// Two NatNet 4.1 frames of body 1 as files: one numbered i32::MAX, one far off.
 fn spoofed_frames(dir: &crate::cli::TempDir) -> Vec<String> {
-    use jointwatch::rig::natnet::encode::{FrameOut, encode_frame};
-    let v = jointwatch::rig::natnet::Version { major: 4, minor: 1 };
+    use jointwatch_rig::natnet::encode::{FrameOut, encode_frame};
+    let v = jointwatch_rig::natnet::Version { major: 4, minor: 1 };
     [i32::MAX, 7]
         .iter()
         .enumerate()
@@ -552,7 +552,7 @@ fn produce_live_records_a_feed_of_its_measurable_samples() {
         "2",
         &["--record", feed.to_str().unwrap()],
     );
-    let mut reader = jointwatch::feed::FeedReader::open(&feed).unwrap();
+    let mut reader = jointwatch_feed::FeedReader::open(&feed).unwrap();
     let mut rows = Vec::new();
     while let Some(r) = reader.next_row() {
         rows.push(r.unwrap());

@@ -13,8 +13,8 @@ use std::time::{Duration, Instant};
 
 use crossbeam::channel::{Receiver, unbounded};
 use iceoryx2::prelude::*;
-use jointwatch::util::child::ChildGuard;
 use jointwatch_ipc::{EventKind, FaultEvent, RobotName, services};
+use jointwatch_util::child::ChildGuard;
 use serde_json::Value;
 
 use crate::cli::TempDir;

@@ -8,8 +8,8 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use crossbeam::channel::{Receiver, unbounded};
-use jointwatch::util::child::ChildGuard;
 use jointwatch_ipc::{DomainConfig, PoseSample, RobotName, flags};
+use jointwatch_util::child::ChildGuard;
 use serde_json::Value;
 
 use crate::cli::TempDir;
@@ -517,7 +517,7 @@ fn bad_samples_are_counted_and_do_not_stop_the_daemon() {
     let cell = Cell::new("bad");
     let daemon = cell.daemon("r5", &["--exit-after-samples", "107"]);
     let robot = RobotName::new("r5").unwrap();
-    let mut out = jointwatch::rig::producer::PosePublisher::new(&cell.ipc(), &robot).unwrap();
+    let mut out = jointwatch_rig::producer::PosePublisher::new(&cell.ipc(), &robot).unwrap();
     let id = robot.id();
     let good = |seq: u64, t: u64| still_pose(id, seq, t);
     let mut t = 1_000_000_000u64;

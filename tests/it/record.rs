@@ -239,8 +239,8 @@ fn a_recorded_cell_is_read_back_by_pypi_mcap_diagnose_and_replay() {
 
     // The controller's signals came over the wire into the recording.
     let back =
-        jointwatch::feed::FeedReader::open_robot(std::path::Path::new(&out), Some("rec1")).unwrap();
-    assert_eq!(back.signal_columns(), jointwatch::feed::SignalColumns::ALL);
+        jointwatch_feed::FeedReader::open_robot(std::path::Path::new(&out), Some("rec1")).unwrap();
+    assert_eq!(back.signal_columns(), jointwatch_feed::SignalColumns::ALL);
     // diagnose reads rec1's feed back and finds the fault.
     let d = jw(&["diagnose", &out, "--feed-robot", "rec1", "--json"], "");
     ok(&d);

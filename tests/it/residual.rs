@@ -4,21 +4,21 @@
 
 use std::sync::Arc;
 
-use jointwatch::detect::baseline::{Baseline, CommissionOptions};
-use jointwatch::detect::calib::Scope;
-use jointwatch::detect::commission;
-use jointwatch::detect::engine::{DecisionConfig, Detector};
-use jointwatch::detect::model_file::{ModelFile, sha256_hex};
-use jointwatch::feed::{FeedColumns, FeedMeta, FeedReader, FeedRow, FeedWriter};
-use jointwatch::kin::{FrameSpec, RobotModel, ToUr};
-use jointwatch::offline::diagnose::{Diagnosis, diagnose};
-use jointwatch::offline::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
-use jointwatch::rig::emulator::row_from_frame;
-use jointwatch::rig::emulator::{
+use jointwatch_detect::baseline::{Baseline, CommissionOptions};
+use jointwatch_detect::calib::Scope;
+use jointwatch_detect::commission;
+use jointwatch_detect::engine::{DecisionConfig, Detector};
+use jointwatch_detect::model_file::{ModelFile, sha256_hex};
+use jointwatch_feed::{FeedColumns, FeedMeta, FeedReader, FeedRow, FeedWriter};
+use jointwatch_kin::{FrameSpec, RobotModel, ToUr};
+use jointwatch_offline::diagnose::{Diagnosis, diagnose};
+use jointwatch_offline::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
+use jointwatch_rig::emulator::row_from_frame;
+use jointwatch_rig::emulator::{
     ArmSpec, CellSpec, Emulator, EmulatorConfig, FaultSpec, OrientationSource, Program,
 };
-use jointwatch::rig::sensors::imu::ImuNoise;
-use jointwatch::rig::sensors::optitrack::OpticalNoise;
+use jointwatch_rig::sensors::imu::ImuNoise;
+use jointwatch_rig::sensors::optitrack::OpticalNoise;
 
 fn record(seed: u64, seconds: f64, faults: Vec<FaultSpec>, yaw_error_deg: f64) -> Vec<FeedRow> {
     let cell = CellSpec {
@@ -58,14 +58,14 @@ fn run(rows: &[FeedRow], baseline: Option<&Baseline>, detector: Detector) -> Dia
     }
     let bytes = w.finish().unwrap();
     let mut feed = FeedReader::new(bytes.as_slice(), "mem").unwrap();
-    let model = Arc::new(jointwatch::detect::registry::load_model("builtin:residual").unwrap());
+    let model = Arc::new(jointwatch_detect::registry::load_model("builtin:residual").unwrap());
     diagnose(
         &mut feed,
         model,
         DecisionConfig::default(),
         baseline,
         detector,
-        jointwatch::feed::RowPolicy::default(),
+        jointwatch_feed::RowPolicy::default(),
         None,
     )
     .unwrap()
@@ -159,7 +159,7 @@ fn commissioning_removes_a_camera_misregistration() {
 #[test]
 fn the_builtin_residual_model_was_trained_on_the_documented_database() {
     let m = ModelFile::from_json(
-        jointwatch::detect::registry::BUILTIN_RESIDUAL_MODEL,
+        jointwatch_detect::registry::BUILTIN_RESIDUAL_MODEL,
         "builtin",
     )
     .unwrap();
@@ -249,10 +249,10 @@ fn commissioning_the_arm_and_the_delay_quiets_a_real_cell() {
 /// offsets raised right by both detectors, healthy running quiet.
 #[test]
 fn the_combined_mismatch_cell_meets_the_targets_in_a_short_study() {
-    use jointwatch::offline::study::Setup;
-    use jointwatch::offline::study::mismatch::{MismatchSettings, conditions, run_cell};
+    use jointwatch_offline::study::Setup;
+    use jointwatch_offline::study::mismatch::{MismatchSettings, conditions, run_cell};
     let setup = Setup {
-        model: Arc::new(jointwatch::detect::registry::load_model("builtin:residual").unwrap()),
+        model: Arc::new(jointwatch_detect::registry::load_model("builtin:residual").unwrap()),
         decision: DecisionConfig::default(),
         optical: OpticalNoise::default(),
         rate_hz: 250.0,
@@ -294,7 +294,7 @@ fn the_combined_mismatch_cell_meets_the_targets_in_a_short_study() {
 /// commissioning from the nominal table gets there by itself.
 #[test]
 fn the_factory_calibration_explains_its_own_arm() {
-    use jointwatch::detect::calib::ur_calibration::UrCalibration;
+    use jointwatch_detect::calib::ur_calibration::UrCalibration;
     let conf = crate::support::repo_path("tests/data/ur10_calibration.conf");
     let factory = UrCalibration::load(&conf)
         .unwrap()

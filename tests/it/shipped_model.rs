@@ -1,16 +1,16 @@
 //! The model embedded in the binary is what models/README.md says it is, and the engine
 //! survives any input.
 
-use jointwatch::detect::model_file::{ModelFile, sha256_hex};
-use jointwatch::offline::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
-use jointwatch::rig::emulator::OrientationSource;
-use jointwatch::rig::sensors::imu::ImuNoise;
-use jointwatch::rig::sensors::optitrack::OpticalNoise;
+use jointwatch_detect::model_file::{ModelFile, sha256_hex};
+use jointwatch_offline::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
+use jointwatch_rig::emulator::OrientationSource;
+use jointwatch_rig::sensors::imu::ImuNoise;
+use jointwatch_rig::sensors::optitrack::OpticalNoise;
 
 #[test]
 fn the_builtin_model_was_trained_on_the_documented_database() {
     let m =
-        ModelFile::from_json(jointwatch::detect::registry::BUILTIN_PAPER_MODEL, "builtin").unwrap();
+        ModelFile::from_json(jointwatch_detect::registry::BUILTIN_PAPER_MODEL, "builtin").unwrap();
     assert_eq!((m.dims.inputs, m.dims.hidden, m.dims.outputs), (6, 13, 6));
     let spec = EmulatedDatasetSpec {
         program: ProgramSpec::Paper,
@@ -38,7 +38,7 @@ fn the_builtin_model_was_trained_on_the_documented_database() {
 mod engine_fuzz {
     use std::sync::Arc;
 
-    use jointwatch::detect::engine::{DecisionConfig, RobotEngine};
+    use jointwatch_detect::engine::{DecisionConfig, RobotEngine};
     use jointwatch_ipc::PoseSample;
     use proptest::prelude::*;
 
@@ -66,7 +66,7 @@ mod engine_fuzz {
             residual in any::<bool>(),
         ) {
             let name = if residual { "builtin:residual" } else { "builtin:paper" };
-            let model = Arc::new(jointwatch::detect::registry::load_model(name).unwrap());
+            let model = Arc::new(jointwatch_detect::registry::load_model(name).unwrap());
             let mut e = RobotEngine::new(1, model, DecisionConfig::default());
             for (i, &seq) in seqs.iter().enumerate() {
                 let s = PoseSample { robot_id: if i % 7 == 6 { 2 } else { 1 }, flags, seq, sensor_time_ns: t.wrapping_add(i as u64), publish_time_ns: t, joints_time_ns: joint_times[i], position_mm: pos, orientation_wxyz: quat, joints_deg: joints, ..PoseSample::default() };

@@ -15,7 +15,7 @@ use serde_json::Value;
 
 use crate::decoders::pty;
 use crate::pipeline::Cell;
-use jointwatch::util::child::ChildGuard;
+use jointwatch_util::child::ChildGuard;
 
 /// The third-party environment's interpreter.
 fn python() -> Option<PathBuf> {
@@ -261,7 +261,7 @@ fn ur_rtde_reads_the_emulated_controller_as_ours_does() {
 
 #[test]
 fn witmotion_decodes_our_wt61cl_frames_as_our_decoder_does() {
-    use jointwatch::rig::sensors::wt61cl::Wt61Frame;
+    use jointwatch_rig::sensors::wt61cl::Wt61Frame;
     let Some(py) = python() else { return };
     let mut line = pty();
     let mut reader = ChildGuard::spawn(

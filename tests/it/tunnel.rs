@@ -24,7 +24,7 @@ mod zenoh_link {
     use std::time::Duration;
 
     use crossbeam::channel::Receiver;
-    use jointwatch::util::child::ChildGuard;
+    use jointwatch_util::child::ChildGuard;
     use serde_json::Value;
 
     use crate::live::free_tcp;

@@ -178,7 +178,7 @@ fn answer(c: &mut TcpStream, board: &Arc<MetricsBoard>, started: Instant, d: Dea
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::daemon::metrics::{RobotGauges, parse_loopback};
+    use crate::metrics::{RobotGauges, parse_loopback};
     use std::sync::atomic::Ordering;
 
     fn board() -> Arc<MetricsBoard> {

@@ -13,8 +13,8 @@ use jointwatch_ipc::wire::RobotState;
 use jointwatch_ipc::{FaultEvent, IpcError, PoseSample, RobotName};
 
 use super::RobotSummary;
-use crate::detect::class::JointId;
-use crate::detect::engine::{Reject, RobotEngine};
+use jointwatch_detect::class::JointId;
+use jointwatch_detect::engine::{Reject, RobotEngine};
 use outputs::{FaultOut, StatusOut, VerdictOut};
 use pose_in::PoseIn;
 
@@ -270,7 +270,7 @@ impl RobotPorts {
         let health = self
             .engine
             .joint_health()
-            .unwrap_or(crate::detect::engine::health::HealthEstimate::UNKNOWN);
+            .unwrap_or(jointwatch_detect::engine::health::HealthEstimate::UNKNOWN);
         for j in 0..6 {
             g.joint_offset_deg[j].store(health.offset_deg[j].to_bits(), Relaxed);
             g.joint_offset_se_deg[j].store(health.se_deg[j].to_bits(), Relaxed);

@@ -9,9 +9,9 @@ use iceoryx2::prelude::*;
 use jointwatch_ipc::wire::{Status, Verdict};
 use jointwatch_ipc::{FaultEvent, IpcError, RobotName, services};
 
-use crate::detect::class::JointId;
-use crate::detect::engine::RobotEngine;
-use crate::detect::engine::health::HealthEstimate;
+use jointwatch_detect::class::JointId;
+use jointwatch_detect::engine::RobotEngine;
+use jointwatch_detect::engine::health::HealthEstimate;
 
 /// A robot's fault-event publisher with its wake-up notifier.
 pub(super) struct FaultOut {

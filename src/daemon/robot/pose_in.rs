@@ -7,7 +7,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use jointwatch_ipc::{IpcError, PoseSample, RobotName, services};
 
-use crate::daemon::ConnectionRepairs;
+use crate::ConnectionRepairs;
 
 /// Sweeps in a row that find a robot's samples without a wake-up before its listener is made
 /// anew (doubling after each renewal that does not help, up to [`RENEW_AFTER_MAX`]).
@@ -16,12 +16,12 @@ const RENEW_AFTER_SWEEPS: u32 = 10;
 const RENEW_AFTER_MAX: u32 = 640;
 
 /// The pose service's ports of one robot.
-pub(in crate::daemon) struct PoseIn {
+pub(crate) struct PoseIn {
     name: RobotName,
     pose: services::Channel<ipc::Service, PoseSample>,
     pub(super) subscriber: Subscriber<ipc::Service, PoseSample, ()>,
     /// Woken when the producer notifies.
-    pub(in crate::daemon) listener: Listener<ipc::Service>,
+    pub(crate) listener: Listener<ipc::Service>,
     /// A wake-up came since the last sweep.
     woken: bool,
     /// Sweeps in a row that found samples no wake-up announced.

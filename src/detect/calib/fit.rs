@@ -14,9 +14,9 @@ use super::ident::jacobian;
 use super::params::{Param, Scope, apply, parameters, values};
 use super::spectrum::{Spectrum, groups, joints_of, structural_spectrum, worst_prediction};
 use super::track::JointTrack;
-use crate::detect::residual::{NoiseModel, residual};
-use crate::kin::gravity::deflected;
-use crate::kin::{Joints, Payload, RobotModel};
+use crate::residual::{NoiseModel, residual};
+use jointwatch_kin::gravity::deflected;
+use jointwatch_kin::{Joints, Payload, RobotModel};
 
 /// Largest standard deviation of the calibrated model's own error anywhere in the recording's
 /// joint ranges, in units of the per-sample noise: beyond it the recording does not pin the
@@ -604,8 +604,8 @@ fn coarse_delay(prob: &Problem, model: &RobotModel, u: &Matrix6<f64>) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kin::{FrameSpec, LinkMasses};
-    use crate::rig::emulator::{ArmSpec, CellSpec, Emulator, EmulatorConfig, Program};
+    use jointwatch_kin::{FrameSpec, LinkMasses};
+    use jointwatch_rig::emulator::{ArmSpec, CellSpec, Emulator, EmulatorConfig, Program};
     use rand::rngs::ChaCha8Rng;
     use rand::{RngExt, SeedableRng};
 
@@ -749,8 +749,8 @@ mod tests {
     /// from the controller's torques and from the gravity model both serve.
     #[test]
     fn a_loaded_soft_arm_is_commissioned_down_to_the_noise_with_its_compliance() {
-        use crate::kin::gravity::{compliance_deg_per_knm, gravity_torques};
-        use crate::rig::emulator::{MechanicsSpec, Warmup};
+        use jointwatch_kin::gravity::{compliance_deg_per_knm, gravity_torques};
+        use jointwatch_rig::emulator::{MechanicsSpec, Warmup};
         let stiffness = [0.0, 2.5e5, 2.5e5, 5e4, 5e4, 5e4];
         let cell = CellSpec {
             mechanics: MechanicsSpec {

@@ -10,7 +10,7 @@
 use nalgebra::{Matrix3, Rotation3, Translation3, Vector3};
 
 use super::params::Param;
-use crate::kin::{Joints, Pose, RobotModel};
+use jointwatch_kin::{Joints, Pose, RobotModel};
 
 const DEG: f64 = std::f64::consts::PI / 180.0;
 
@@ -126,19 +126,19 @@ pub fn jacobian(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::detect::calib::params::{Scope, apply, parameters};
-    use crate::kin::rotation::rotation_log_deg;
+    use crate::calib::params::{Scope, apply, parameters};
+    use jointwatch_kin::rotation::rotation_log_deg;
 
     /// Every column against a central difference of forward kinematics under the same step
     /// the fit takes, on a model with no zero term (every link tilted and offset).
     #[test]
     fn columns_match_finite_differences_of_forward_kinematics() {
         let mut m = RobotModel::ur10();
-        m.base = Some(crate::kin::FrameSpec {
+        m.base = Some(jointwatch_kin::FrameSpec {
             xyz_mm: [3.0, -2.0, 1.0],
             rotvec_deg: [0.4, -0.3, 0.2],
         });
-        m.tool = Some(crate::kin::FrameSpec {
+        m.tool = Some(jointwatch_kin::FrameSpec {
             xyz_mm: [1.0, 2.0, 60.0],
             rotvec_deg: [0.1, 0.2, -0.3],
         });
@@ -179,7 +179,7 @@ mod tests {
                 let dc = |m: &RobotModel| m.compliance_deg_per_knm.unwrap_or_default();
                 let (c1, c0) = (dc(&mm), dc(&m));
                 let change: [f64; 6] = std::array::from_fn(|i| c1[i] - c0[i]);
-                mm.fk(&crate::kin::gravity::deflected(&qq, &change, &load))
+                mm.fk(&jointwatch_kin::gravity::deflected(&qq, &change, &load))
             };
             let (a, b) = (pose_at(h), pose_at(-h));
             let dp = (a.translation.vector - b.translation.vector) / (2.0 * h);

@@ -9,7 +9,7 @@
 use nalgebra::{Rotation3, Translation3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::kin::{FrameSpec, Pose, RobotModel};
+use jointwatch_kin::{FrameSpec, Pose, RobotModel};
 
 /// One identifiable parameter.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -128,7 +128,7 @@ fn exp(t: Vector3<f64>, r_deg: Vector3<f64>) -> Pose {
 
 /// A pose as a frame spec (translation mm, rotation vector deg).
 pub fn frame_spec(p: &Pose) -> FrameSpec {
-    let v = crate::kin::rotation::rotation_log(&p.rotation) * (180.0 / std::f64::consts::PI);
+    let v = jointwatch_kin::rotation::rotation_log(&p.rotation) * (180.0 / std::f64::consts::PI);
     let t = p.translation.vector;
     FrameSpec {
         xyz_mm: [t.x, t.y, t.z],

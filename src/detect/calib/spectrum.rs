@@ -11,8 +11,8 @@ use rand::{RngExt, SeedableRng};
 use super::ident::jacobian;
 use super::params::Param;
 use super::track::JointTrack;
-use crate::kin::gravity::gravity_torques;
-use crate::kin::{Joints, LinkMasses, Payload, RobotModel};
+use jointwatch_kin::gravity::gravity_torques;
+use jointwatch_kin::{Joints, LinkMasses, Payload, RobotModel};
 
 /// Gravity's torque on each joint at `q` with the UR10's published masses carrying `payload`:
 /// the loads a compliance column is scaled by where only configurations are drawn.

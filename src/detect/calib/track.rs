@@ -2,7 +2,7 @@
 //! back at any instant between two of them by linear interpolation, with the velocity of that
 //! stretch. Calibration reads the joints at each pose's instant less the stream delay.
 
-use crate::kin::Joints;
+use jointwatch_kin::Joints;
 
 /// The longest stretch between two joint readings the track interpolates across, s (longer
 /// ones are gaps: a pose whose instant falls in one is left out).

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use crate::kin::{JointConvention, RobotModel};
+use jointwatch_kin::{JointConvention, RobotModel};
 
 /// The four delta rows of a calibration file, as the controller stores them (rad, m).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -62,7 +62,7 @@ const KEYS: [&str; 4] = ["delta_theta", "delta_a", "delta_d", "delta_alpha"];
 impl UrCalibration {
     /// Reads a file.
     pub fn load(path: &Path) -> Result<Self, UrCalibrationError> {
-        let text = crate::util::files::read_text_bounded(path).map_err(|source| {
+        let text = jointwatch_util::files::read_text_bounded(path).map_err(|source| {
             UrCalibrationError::Io {
                 path: path.display().to_string(),
                 source,

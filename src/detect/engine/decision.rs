@@ -5,7 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::detect::class::{Class, JointId};
+use crate::class::{Class, JointId};
 
 /// Debounce and hysteresis settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -31,7 +31,7 @@ impl Default for DecisionConfig {
             raise_after: 5,
             clear_after: 25,
             switch_after: 25,
-            false_alarm_per_8h: crate::detect::residual::sequential::FALSE_ALARMS_PER_8H,
+            false_alarm_per_8h: crate::residual::sequential::FALSE_ALARMS_PER_8H,
             drift_warn_deg: super::health::DRIFT_WARN_DEG,
         }
     }

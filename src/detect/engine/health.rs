@@ -17,8 +17,8 @@
 
 use nalgebra::{Matrix6, Vector6};
 
-use crate::detect::class::JointId;
-use crate::detect::residual::projector::{Whitened, dot};
+use crate::class::JointId;
+use crate::residual::projector::{Whitened, dot};
 
 /// The window's time constant, s: a minute (long against the noise, short against a drift of
 /// hundredths of a degree over minutes).

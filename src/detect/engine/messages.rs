@@ -5,7 +5,7 @@ use jointwatch_ipc::wire::{NO_SECOND_OPINION, Verdict};
 use jointwatch_ipc::{EventKind, FaultEvent};
 
 use super::sample::Measurement;
-use crate::detect::class::{Class, JointId};
+use crate::class::{Class, JointId};
 
 /// What the last inference thinks, as messages carry it.
 #[derive(Debug, Clone, Copy, PartialEq)]

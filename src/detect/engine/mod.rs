@@ -41,8 +41,8 @@ pub use residual_state::{ResidualSetupError, ResidualState};
 pub use sample::{Measurement, Reject};
 pub use sequence::{Continuity, SOURCE_CONFLICT_NS, SequenceTracker};
 
-use crate::detect::class::{Class, JointId};
-use crate::util::named::Named;
+use crate::class::{Class, JointId};
+use jointwatch_util::named::Named;
 
 /// Which detector decides.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -190,7 +190,7 @@ impl RobotEngine {
         robot_id: u32,
         model: Arc<InferenceModel>,
         decision: DecisionConfig,
-        baseline: Option<&crate::detect::baseline::Baseline>,
+        baseline: Option<&crate::baseline::Baseline>,
         detector: Detector,
     ) -> Result<Self, EngineSetupError> {
         let mut window = model.new_state(baseline)?;
@@ -216,7 +216,7 @@ impl RobotEngine {
             robot_id,
             model,
             detector,
-            avx2_fma: crate::util::cpu::has_avx2_fma(),
+            avx2_fma: jointwatch_util::cpu::has_avx2_fma(),
             align: window
                 .is_some()
                 .then(|| StreamAligner::new(baseline.map_or(0.0, |b| b.stream_delay_ms))),
@@ -295,7 +295,7 @@ impl RobotEngine {
 
     /// The last inference's own projections on the joints' Jacobian columns (residual
     /// models): what every residual test of this sample starts from.
-    pub fn last_projection(&self) -> Option<crate::detect::residual::Projection> {
+    pub fn last_projection(&self) -> Option<crate::residual::Projection> {
         self.window.as_ref()?;
         self.last_step.as_ref().map(|s| s.inference.sample)
     }
@@ -466,9 +466,9 @@ impl RobotEngine {
         let class = match self.detector {
             Detector::Network => match inf.reference {
                 Some(Class::Healthy) => Class::Healthy,
-                _ => crate::detect::score::decide(&self.model.outputs(&mut inf)),
+                _ => crate::score::decide(&self.model.outputs(&mut inf)),
             },
-            Detector::NetworkUngated => crate::detect::score::decide(&self.model.outputs(&mut inf)),
+            Detector::NetworkUngated => crate::score::decide(&self.model.outputs(&mut inf)),
             Detector::Glrt => inf.reference.unwrap_or(Class::Healthy),
             Detector::Sequential => {
                 self.sequential
@@ -484,7 +484,7 @@ impl RobotEngine {
                     |run, _, h| {
                         let (x, y) = model.on_sequential_run(run, h)?;
                         (decided.input, decided.outputs) = (x, Some(y));
-                        crate::detect::score::decide(&y).joint()
+                        crate::score::decide(&y).joint()
                     },
                 )
             }
@@ -584,8 +584,8 @@ impl RobotEngine {
             Transition::Raised(j) if sequential => s.start(
                 j,
                 h,
-                crate::detect::residual::sequential::isolation_margin_nats(
-                    crate::detect::residual::sequential::WRONG_ISOLATION,
+                crate::residual::sequential::isolation_margin_nats(
+                    crate::residual::sequential::WRONG_ISOLATION,
                 ),
                 warn,
             ),
@@ -735,9 +735,9 @@ mod tests {
     /// silent stream of restarts; a single restart after a quiet stretch raises none.
     #[test]
     fn interleaved_sources_raise_one_conflict_event() {
-        let model = Arc::new(crate::detect::registry::load_model("builtin:residual").unwrap());
+        let model = Arc::new(crate::registry::load_model("builtin:residual").unwrap());
         let mut e = RobotEngine::new(1, model, DecisionConfig::default());
-        let samples = crate::rig::emulator::healthy_samples(400, 1);
+        let samples = jointwatch_rig::emulator::healthy_samples(400, 1);
         let mut conflicts = 0;
         let count = |e: &mut RobotEngine, s: &PoseSample, now: u64| {
             let mut n = 0;
@@ -770,9 +770,9 @@ mod tests {
     /// next session's start; the session after a clean end is no restart.
     #[test]
     fn a_final_count_closes_the_session() {
-        let model = Arc::new(crate::detect::registry::load_model("builtin:residual").unwrap());
+        let model = Arc::new(crate::registry::load_model("builtin:residual").unwrap());
         let mut e = RobotEngine::new(1, model, DecisionConfig::default());
-        let samples = crate::rig::emulator::healthy_samples(300, 1);
+        let samples = jointwatch_rig::emulator::healthy_samples(300, 1);
         let mut ended = Vec::new();
         // Session 1: seq 0..99 of which 10..19 missing, then 50 more sent but never received.
         for s in samples[..100].iter().filter(|s| !(10..20).contains(&s.seq)) {
@@ -804,9 +804,9 @@ mod tests {
     /// what came before and report the break: stale at it, back with the next sample.
     #[test]
     fn a_restarted_source_is_reported_as_a_stale_period() {
-        let model = Arc::new(crate::detect::registry::load_model("builtin:residual").unwrap());
+        let model = Arc::new(crate::registry::load_model("builtin:residual").unwrap());
         let mut e = RobotEngine::new(1, model, DecisionConfig::default());
-        let samples = crate::rig::emulator::healthy_samples(200, 1);
+        let samples = jointwatch_rig::emulator::healthy_samples(200, 1);
         let mut kinds = Vec::new();
         for s in &samples[..100] {
             let _ = e.process(s, s.sensor_time_ns, &mut |ev| kinds.push(ev.kind()));
@@ -832,14 +832,14 @@ mod tests {
     /// reference on the same samples (it needs no window to fill and no debounce).
     #[test]
     fn the_sequential_detector_raises_the_joint_sooner_than_the_window() {
-        let model = Arc::new(crate::detect::registry::load_model("builtin:residual").unwrap());
+        let model = Arc::new(crate::registry::load_model("builtin:residual").unwrap());
         let make = |d| {
             RobotEngine::with_baseline(1, model.clone(), DecisionConfig::default(), None, d)
                 .unwrap()
         };
         let (mut seq, mut glrt) = (make(Detector::Sequential), make(Detector::Glrt));
         let mut raised = [None, None];
-        for (k, mut s) in crate::rig::emulator::healthy_samples(600, 1)
+        for (k, mut s) in jointwatch_rig::emulator::healthy_samples(600, 1)
             .into_iter()
             .enumerate()
         {
@@ -867,7 +867,7 @@ mod tests {
     /// no residual statistics and its network decides alone.
     #[test]
     fn the_network_names_the_joint_on_the_sequential_statistics() {
-        let model = Arc::new(crate::detect::registry::load_model("builtin:residual").unwrap());
+        let model = Arc::new(crate::registry::load_model("builtin:residual").unwrap());
         let make = |d| {
             RobotEngine::with_baseline(1, model.clone(), DecisionConfig::default(), None, d)
                 .unwrap()
@@ -878,7 +878,7 @@ mod tests {
             make(Detector::Sequential),
         );
         let mut raised: [Option<(usize, FaultEvent)>; 2] = [None, None];
-        for (k, mut s) in crate::rig::emulator::healthy_samples(600, 1)
+        for (k, mut s) in jointwatch_rig::emulator::healthy_samples(600, 1)
             .into_iter()
             .enumerate()
         {
@@ -903,7 +903,7 @@ mod tests {
         let best = (1..7).max_by(|&a, &b| en.scores[a].total_cmp(&en.scores[b]));
         assert_eq!(best, Some(3), "{:?}", en.scores);
         assert!(en.scores[3] >= 0.5, "{:?}", en.scores);
-        let paper = Arc::new(crate::detect::registry::load_model("builtin:paper").unwrap());
+        let paper = Arc::new(crate::registry::load_model("builtin:paper").unwrap());
         let e = RobotEngine::with_baseline(
             1,
             paper,
@@ -946,12 +946,12 @@ mod tests {
     /// steps, bit for bit (events, verdicts, scores and offsets), through a fault's raise.
     #[test]
     fn the_avx2_copy_and_the_baseline_copy_agree_exactly() {
-        let model = Arc::new(crate::detect::registry::load_model("builtin:residual").unwrap());
+        let model = Arc::new(crate::registry::load_model("builtin:residual").unwrap());
         let mut fast = RobotEngine::new(1, model.clone(), DecisionConfig::default());
         let mut base = RobotEngine::new(1, model, DecisionConfig::default());
         base.avx2_fma = false;
         let (mut events, mut verdicts) = (0, 0);
-        for (k, mut s) in crate::rig::emulator::healthy_samples(600, 1)
+        for (k, mut s) in jointwatch_rig::emulator::healthy_samples(600, 1)
             .into_iter()
             .enumerate()
         {
@@ -994,14 +994,14 @@ mod tests {
     /// the network on every sample, reports for the same sample.
     #[test]
     fn scores_computed_on_demand_equal_the_ones_computed_every_sample() {
-        let model = Arc::new(crate::detect::registry::load_model("builtin:residual").unwrap());
+        let model = Arc::new(crate::registry::load_model("builtin:residual").unwrap());
         let make = |detector| {
             RobotEngine::with_baseline(1, model.clone(), DecisionConfig::default(), None, detector)
                 .unwrap()
         };
         let (mut lazy, mut eager) = (make(Detector::Network), make(Detector::NetworkUngated));
         let mut compared = 0;
-        for (k, mut s) in crate::rig::emulator::healthy_samples(500, 1)
+        for (k, mut s) in jointwatch_rig::emulator::healthy_samples(500, 1)
             .into_iter()
             .enumerate()
         {

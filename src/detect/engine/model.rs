@@ -3,12 +3,12 @@
 
 use std::path::Path;
 
-use crate::detect::class::{Class, JointId};
-use crate::detect::features::FeatureSpec;
-use crate::detect::model_file::{ModelFile, ModelFileError};
-use crate::feed::FeedRow;
-use crate::nn::Dims;
-use crate::nn::fixed::FixedMlp;
+use crate::class::{Class, JointId};
+use crate::features::FeatureSpec;
+use crate::model_file::{ModelFile, ModelFileError};
+use jointwatch_feed::FeedRow;
+use jointwatch_nn::Dims;
+use jointwatch_nn::fixed::FixedMlp;
 
 use super::residual_state::{ResidualSetupError, ResidualState};
 use super::sample::Measurement;
@@ -58,7 +58,7 @@ pub struct Inference {
     /// The reference GLRT's decision, `None` for models without one.
     pub reference: Option<Class>,
     /// This sample's own projections (residual models; zero otherwise).
-    pub sample: crate::detect::residual::Projection,
+    pub sample: crate::residual::Projection,
 }
 
 /// A loaded model.
@@ -78,7 +78,7 @@ impl InferenceModel {
     pub fn load(path: &Path) -> Result<Self, ModelLoadError> {
         let p = path.display().to_string();
         let bytes =
-            crate::util::files::read_bounded(path).map_err(|source| ModelFileError::Io {
+            jointwatch_util::files::read_bounded(path).map_err(|source| ModelFileError::Io {
                 path: p.clone(),
                 source,
             })?;
@@ -131,7 +131,7 @@ impl InferenceModel {
     /// Per-robot state the features need (the residual window), built against a baseline.
     pub fn new_state(
         &self,
-        baseline: Option<&crate::detect::baseline::Baseline>,
+        baseline: Option<&crate::baseline::Baseline>,
     ) -> Result<Option<ResidualState>, ResidualSetupError> {
         match &self.features {
             FeatureSpec::ResidualWindow {
@@ -158,7 +158,7 @@ impl InferenceModel {
                 for i in 0..7 {
                     x[i] = x[i] * self.gain[i] + self.offset[i];
                 }
-                let (best, t) = crate::detect::residual::best_of(&scores.z);
+                let (best, t) = crate::residual::best_of(&scores.z);
                 let reference = match JointId::from_index(best) {
                     Some(j) if t > *threshold => Class::Joint(j),
                     _ => Class::Healthy,
@@ -179,7 +179,7 @@ impl InferenceModel {
                     joints_t_s: None,
                     label: None,
                     fault_deg: None,
-                    signals: crate::feed::ControllerSignals::NONE,
+                    signals: jointwatch_feed::ControllerSignals::NONE,
                 };
                 let mut x = [0.0; 7];
                 spec.compute(&row, &mut x[..6]);
@@ -191,7 +191,7 @@ impl InferenceModel {
                     outputs: None,
                     offsets_deg: [f64::NAN; 6],
                     reference: None,
-                    sample: crate::detect::residual::Projection::default(),
+                    sample: crate::residual::Projection::default(),
                 })
             }
             _ => None,
@@ -206,7 +206,7 @@ impl InferenceModel {
     #[inline]
     pub fn on_sequential_run(
         &self,
-        run: &crate::detect::residual::Projection,
+        run: &crate::residual::Projection,
         h: f64,
     ) -> Option<([f64; 7], [f64; 6])> {
         let Network::Residual(net) = &self.net else {
@@ -251,7 +251,7 @@ pub const SHARPNESS: i32 = 20;
 /// sqrt(threshold)`, `exp(SHARPNESS (a_j - m)) = ((1 + u_j) / (1 + u_max))^SHARPNESS`, and `m`
 /// is one `ln_1p(u_max)`.
 #[inline]
-pub fn residual_features(sum: &crate::detect::residual::Projection, threshold: f64) -> [f64; 7] {
+pub fn residual_features(sum: &crate::residual::Projection, threshold: f64) -> [f64; 7] {
     residual_features_of_z(&sum.z(), threshold)
 }
 
@@ -292,7 +292,7 @@ pub fn sha256(bytes: &[u8]) -> [u8; 32] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::detect::residual::Projection;
+    use crate::residual::Projection;
     use rand::{RngExt, SeedableRng};
 
     /// The definition: logarithms, then exponentials.

@@ -37,10 +37,10 @@ use serde::{Deserialize, Serialize};
 
 use super::thermal::GrowthByTemperature;
 
-use crate::detect::residual::Projection;
-use crate::detect::residual::projector::{Projector, Whitened, dot};
-use crate::kin::Pose;
-use crate::kin::fk::ChainFrames;
+use crate::residual::Projection;
+use crate::residual::projector::{Projector, Whitened, dot};
+use jointwatch_kin::Pose;
+use jointwatch_kin::fk::ChainFrames;
 
 /// The windows the tracker averages over, in samples of the stream (of which it takes every
 /// [`TAKE_EVERY`]-th).
@@ -433,9 +433,9 @@ impl NuisanceTracker {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::detect::residual::NoiseModel;
-    use crate::kin::RobotModel;
-    use crate::kin::fk::Chain;
+    use crate::residual::NoiseModel;
+    use jointwatch_kin::RobotModel;
+    use jointwatch_kin::fk::Chain;
     use rand::rngs::ChaCha8Rng;
     use rand::{RngExt, SeedableRng};
 

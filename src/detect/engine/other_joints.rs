@@ -20,9 +20,9 @@
 //! `S`: one Cholesky solve of at most 6 x 6 per candidate, on every [`FIT_EVERY`]-th sample
 //! while a fault is raised. Fixed size, no allocation.
 
-use crate::detect::class::JointId;
-use crate::detect::residual::Projection;
-use crate::detect::residual::sequential::SequentialTest;
+use crate::class::JointId;
+use crate::residual::Projection;
+use crate::residual::sequential::SequentialTest;
 
 use super::health::{DRIFT_SIGMAS, Drift};
 
@@ -371,8 +371,8 @@ fn solve_normal(m: &[[f64; 6]; 6], g: &[f64; 6], n: usize) -> Option<([f64; 6], 
 mod tests {
     use super::super::health::tests;
     use super::*;
-    use crate::detect::residual::PAIRS;
-    use crate::detect::residual::projector::{Whitened, dot};
+    use crate::residual::PAIRS;
+    use crate::residual::projector::{Whitened, dot};
     use rand::SeedableRng;
 
     /// A sample's projections (as the projector gives them) from its whitened columns.

@@ -13,8 +13,8 @@
 //! was. The fit is the one-joint fit the sequential test makes (`s_j / i_j` over the window,
 //! standard error `1 / sqrt(i_j)`), kept as one-second block sums: fixed size, no allocation.
 
-use crate::detect::class::JointId;
-use crate::detect::residual::Projection;
+use crate::class::JointId;
+use crate::residual::Projection;
 
 use super::health::{DRIFT_SIGMAS, Drift};
 

@@ -1,8 +1,8 @@
 //! The offset of a raised fault, refined: the evidence of the raised joint accumulated from its
 //! estimated onset on, published once a second of it is in ([`ESTIMATE_AFTER_NS`]).
 
-use crate::detect::class::JointId;
-use crate::detect::residual::Projection;
+use crate::class::JointId;
+use crate::residual::Projection;
 
 /// Sensor time after a raise when the refined offset estimate is published, ns.
 pub const ESTIMATE_AFTER_NS: u64 = 1_000_000_000;

@@ -5,13 +5,13 @@
 //! is not a fault, tracked. Fixed size; the sum is recomputed from the ring every window to
 //! keep rounding from drifting.
 
-use crate::detect::baseline::Baseline;
-use crate::detect::features::MAX_WINDOW;
-use crate::detect::residual::projector::Projector;
-use crate::detect::residual::{NoiseModel, Projection};
-use crate::kin::fk::Chain;
-use crate::kin::gravity::{deflected, gravity_torques};
-use crate::kin::{LinkMasses, ModelError, Payload, Pose, RobotModel};
+use crate::baseline::Baseline;
+use crate::features::MAX_WINDOW;
+use crate::residual::projector::Projector;
+use crate::residual::{NoiseModel, Projection};
+use jointwatch_kin::fk::Chain;
+use jointwatch_kin::gravity::{deflected, gravity_torques};
+use jointwatch_kin::{LinkMasses, ModelError, Payload, Pose, RobotModel};
 
 use super::health::{Drift, HealthEstimate, JointHealth};
 use super::nuisance::{
@@ -171,7 +171,7 @@ impl ResidualState {
     pub fn take_drift(
         &mut self,
         warn_deg: f64,
-        raised: Option<crate::detect::class::JointId>,
+        raised: Option<crate::class::JointId>,
     ) -> Option<Drift> {
         self.health.take_drift(warn_deg, raised)
     }
@@ -289,13 +289,13 @@ impl ResidualState {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::detect::engine::sample::check;
+    use crate::engine::sample::check;
 
     /// The ring against the plain definition: the window's sum is the sum of the last `window`
     /// projections, and the onset estimate the best suffix of them, through restarts and wraps.
     #[test]
     fn the_window_sum_and_onset_estimate_match_a_plain_window() {
-        let samples = crate::rig::emulator::healthy_samples(400, 1);
+        let samples = jointwatch_rig::emulator::healthy_samples(400, 1);
         let noise = NoiseModel::isotropic(0.2, 0.05);
         for window in [1, 5, 50, MAX_WINDOW] {
             let mut st = ResidualState::new("ur10", window, &noise, None).unwrap();

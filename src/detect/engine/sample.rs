@@ -4,8 +4,8 @@
 use jointwatch_ipc::{PoseSample, flags};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
-use crate::feed::signals::{MAX_COG_MM, MAX_PAYLOAD_KG, MAX_TORQUE_NM, TEMPERATURE_RANGE_C};
-use crate::kin::{EulerPaper, Payload};
+use jointwatch_feed::signals::{MAX_COG_MM, MAX_PAYLOAD_KG, MAX_TORQUE_NM, TEMPERATURE_RANGE_C};
+use jointwatch_kin::{EulerPaper, Payload};
 
 /// Why a sample was refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

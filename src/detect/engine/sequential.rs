@@ -1,5 +1,5 @@
 //! The sequential detector's decision ([`super::Detector::Sequential`]): the sample's
-//! projections into the per-joint CUSUMs ([`crate::detect::residual::sequential`]), and a
+//! projections into the per-joint CUSUMs ([`crate::residual::sequential`]), and a
 //! joint named the sample its evidence passes the threshold set for the wanted false-alarm
 //! rate at the stream's own rate, once its offset, its size fitted on the samples since the
 //! onset, explains them better than every other joint's by the isolation margin (until then
@@ -11,13 +11,13 @@
 //! explains the samples since the raise better by the threshold (a generalised likelihood
 //! ratio with both sizes fitted). No debounce: the statistics carry the evidence.
 
-use crate::detect::class::{Class, JointId};
-use crate::detect::residual::sequential::{
+use crate::class::{Class, JointId};
+use crate::residual::sequential::{
     History, SequentialTest, StreamRate, WRONG_ISOLATION, fitted_nats, isolation_margin_nats,
     threshold_nats,
 };
-use crate::detect::residual::wander::{Wander, WanderMeasure};
-use crate::detect::residual::{PAIRS, Projection};
+use crate::residual::wander::{Wander, WanderMeasure};
+use crate::residual::{PAIRS, Projection};
 
 /// The test, the rate its threshold is set at, the recent projections it fits sizes on, and
 /// what it follows of a raised fault.
@@ -173,7 +173,7 @@ impl SequentialDecision {
         }
     }
 
-    /// The cell's commissioned wander, deg per joint ([`crate::detect::residual::wander`]):
+    /// The cell's commissioned wander, deg per joint ([`crate::residual::wander`]):
     /// the statistics take the sizes it allows, and the healthy samples go on measuring it.
     pub fn with_wander(mut self, commissioned: Option<WanderMeasure>) -> Self {
         self.wander = Wander::new(commissioned);
@@ -421,7 +421,7 @@ enum Isolated {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::detect::residual::sequential::FALSE_ALARMS_PER_8H;
+    use crate::residual::sequential::FALSE_ALARMS_PER_8H;
 
     /// Six joints' columns, each of information 100, joints 2 and 3 overlapping by `overlap`.
     fn gram(overlap: f64) -> [[f64; 6]; 6] {

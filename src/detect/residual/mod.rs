@@ -13,8 +13,8 @@ pub mod wander;
 use nalgebra::{Matrix6, Rotation3, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
-use crate::kin::rotation::rotation_log_deg;
-use crate::kin::{Joints, RobotModel};
+use jointwatch_kin::rotation::rotation_log_deg;
+use jointwatch_kin::{Joints, RobotModel};
 
 /// The residual noise: a 6x6 covariance over (x, y, z mm; rx, ry, rz deg) in the base frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -169,7 +169,7 @@ pub fn best_of(z: &[f64; 6]) -> (usize, f64) {
 pub fn residual(
     position: &Vector3<f64>,
     rotation: &Rotation3<f64>,
-    predicted: &crate::kin::Pose,
+    predicted: &jointwatch_kin::Pose,
 ) -> Vector6<f64> {
     let dp = position - predicted.translation.vector;
     let dr = rotation_log_deg(rotation, &predicted.rotation);
@@ -192,13 +192,13 @@ pub fn project(
 /// the full `W J` product (the daemon uses the factored [`projector::Projector`]).
 #[inline]
 pub fn project_frames(
-    frames: &crate::kin::fk::ChainFrames,
+    frames: &jointwatch_kin::fk::ChainFrames,
     w: &Matrix6<f64>,
     position: &Vector3<f64>,
     rotation: &Rotation3<f64>,
 ) -> Projection {
     let r = residual(position, rotation, &frames.tool);
-    let mut jac = crate::kin::jacobian::jacobian_from_frames(frames);
+    let mut jac = jointwatch_kin::jacobian::jacobian_from_frames(frames);
     let k = std::f64::consts::PI / 180.0;
     for c in 0..6 {
         for row in 0..3 {
@@ -223,14 +223,14 @@ pub fn project_frames(
 /// `None` with fewer than 50 such rows.
 pub fn noise_from_rows<'a>(
     model: &RobotModel,
-    rows: impl IntoIterator<Item = &'a crate::feed::FeedRow>,
+    rows: impl IntoIterator<Item = &'a jointwatch_feed::FeedRow>,
 ) -> Option<NoiseModel> {
     let mut rs: Vec<Vector6<f64>> = Vec::new();
     for row in rows {
         let (Some(q), Some(0)) = (row.q, row.label.or(Some(0))) else {
             continue;
         };
-        let rot = crate::kin::EulerPaper {
+        let rot = jointwatch_kin::EulerPaper {
             roll_deg: row.pose[3],
             pitch_deg: row.pose[4],
             yaw_deg: row.pose[5],

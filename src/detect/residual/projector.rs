@@ -8,7 +8,7 @@
 use nalgebra::{Matrix6, Rotation3, Vector3, Vector6};
 
 use super::{PAIRS, Projection, residual};
-use crate::kin::fk::ChainFrames;
+use jointwatch_kin::fk::ChainFrames;
 
 /// One sample in the projector's whitened coordinates: `U D^-1 r` of its residual and
 /// `U J_j` of each joint's column, so that any other direction `c` (mm, deg) whitened by
@@ -148,8 +148,8 @@ impl Projector {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::detect::residual::{NoiseModel, project};
-    use crate::kin::RobotModel;
+    use crate::residual::{NoiseModel, project};
+    use jointwatch_kin::RobotModel;
 
     #[test]
     fn agrees_with_the_textbook_form_for_a_full_covariance() {

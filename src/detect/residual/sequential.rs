@@ -263,7 +263,7 @@ impl SequentialTest {
     /// at most at `cap` nats: evidence beyond what a decision needs would only delay seeing
     /// that an offset went away or moved to another joint (a statistic falls by about the
     /// information of a sample per sample once its offset is gone). Always inlined, so that
-    /// the engine's AVX2 copy of its step ([`crate::detect::engine::RobotEngine::process`])
+    /// the engine's AVX2 copy of its step ([`crate::engine::RobotEngine::process`])
     /// runs it in wide registers too.
     #[inline(always)]
     pub fn update(&mut self, p: &Projection, cap: f64) -> Evidence {

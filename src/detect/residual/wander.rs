@@ -4,7 +4,7 @@
 //! the residual carries a bias that each joint's fit reads as an offset of a few thousandths of
 //! a degree. A CUSUM tuned to `b` gains on a bias `mu` once `mu > b / 2`, so the sizes below
 //! [`FLOOR_OVER_WANDER`] times the largest bias measured are off.
-//! Commissioning measures it ([`crate::detect::commission`]); the running engine goes on
+//! Commissioning measures it ([`crate::commission`]); the running engine goes on
 //! measuring it while healthy and only ever raises it.
 
 use serde::{Deserialize, Serialize};

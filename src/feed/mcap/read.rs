@@ -11,7 +11,7 @@ use std::collections::HashMap;
 use serde::Deserialize;
 
 use super::{FEED_SCHEMA, META_NAME, McapFeedError};
-use crate::feed::{FeedMeta, FeedRow};
+use crate::{FeedMeta, FeedRow};
 
 /// Where and why a file stopped making sense.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -119,10 +119,10 @@ impl Walk {
                         joints_t_s: j.joints_t_s,
                         label: j.label,
                         fault_deg: j.fault_deg,
-                        signals: crate::feed::ControllerSignals {
+                        signals: crate::ControllerSignals {
                             torques_nm: j.tau_nm,
                             temperatures_c: j.temp_c,
-                            payload: j.payload_kg.map(|mass_kg| crate::kin::Payload {
+                            payload: j.payload_kg.map(|mass_kg| jointwatch_kin::Payload {
                                 mass_kg,
                                 cog_mm: j.payload_cog_mm.unwrap_or_default(),
                             }),
@@ -270,7 +270,7 @@ pub fn read_feed(bytes: &[u8], path: &str, robot: Option<&str>) -> Result<McapFe
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::feed::mcap::McapFeedWriter;
+    use crate::mcap::McapFeedWriter;
 
     fn rows(n: usize) -> Vec<FeedRow> {
         (0..n)
@@ -284,16 +284,16 @@ mod tests {
                 fault_deg: Some(0.0),
                 // The controller's signals on every third row, none on the others.
                 signals: if i % 3 == 0 {
-                    crate::feed::ControllerSignals {
+                    crate::ControllerSignals {
                         torques_nm: Some([0.5, -120.25, -40.0, 3.0, 0.125, i as f64 / 1000.0]),
                         temperatures_c: Some([31.5, 33.0, 32.25, 29.0, 29.5, 28.75]),
-                        payload: Some(crate::kin::Payload {
+                        payload: Some(jointwatch_kin::Payload {
                             mass_kg: 5.0,
                             cog_mm: [0.0, 12.5, 60.0],
                         }),
                     }
                 } else {
-                    crate::feed::ControllerSignals::NONE
+                    crate::ControllerSignals::NONE
                 },
             })
             .collect()

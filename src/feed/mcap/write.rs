@@ -9,8 +9,8 @@ use std::io::{Seek, Write};
 use serde::Serialize;
 
 use super::{FEED_SCHEMA, META_NAME, McapFeedError};
-use crate::feed::{FeedMeta, FeedRow};
-use crate::kin::{EulerPaper, Pose, RobotModel, ToUr};
+use crate::{FeedMeta, FeedRow};
+use jointwatch_kin::{EulerPaper, Pose, RobotModel, ToUr};
 
 /// foxglove.LogLevel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -133,7 +133,7 @@ fn round(v: f64, decimals: i32) -> f64 {
 const FEED_DECIMALS: i32 = 6;
 
 fn pose_msg(t_ns: u64, p: &Pose) -> PoseInFrame {
-    let [w, x, y, z] = crate::kin::rotation::quaternion_wxyz(&p.rotation).map(|c| round(c, 9));
+    let [w, x, y, z] = jointwatch_kin::rotation::quaternion_wxyz(&p.rotation).map(|c| round(c, 9));
     PoseInFrame {
         timestamp: stamp(t_ns),
         frame_id: "base",
@@ -212,7 +212,7 @@ impl McapFeedWriter<std::io::BufWriter<std::fs::File>> {
     /// Creates `path` for a recording whose feed rows carry `meta` (its `model` is the one the
     /// joints are in, and the one the modelled pose is computed with).
     pub fn create(path: &std::path::Path, meta: &FeedMeta) -> Result<Self, McapFeedError> {
-        let f = crate::util::output::create(path).map_err(|source| McapFeedError::Io {
+        let f = jointwatch_util::output::create(path).map_err(|source| McapFeedError::Io {
             path: path.display().to_string(),
             source,
         })?;
@@ -231,8 +231,8 @@ impl<W: Write + Seek> McapFeedWriter<W> {
             path: path.into(),
             why: mcap_why(&e),
         };
-        let model_name = meta.model().unwrap_or(crate::feed::DEFAULT_MODEL);
-        let bad_model = |e: crate::kin::ModelError| McapFeedError::Write {
+        let model_name = meta.model().unwrap_or(crate::DEFAULT_MODEL);
+        let bad_model = |e: jointwatch_kin::ModelError| McapFeedError::Write {
             path: path.into(),
             why: format!("model {model_name}: {e}"),
         };
@@ -418,7 +418,7 @@ impl<W: Write + Seek> McapFeedWriter<W> {
         let modelled = self.model.fk(&q);
         self.put(c.pose_model, t_ns, &pose_msg(t_ns, &modelled))?;
         let dp = measured.translation.vector - modelled.translation.vector;
-        let dr = crate::kin::rotation::rotation_log_deg(&measured.rotation, &modelled.rotation);
+        let dr = jointwatch_kin::rotation::rotation_log_deg(&measured.rotation, &modelled.rotation);
         self.put(
             c.residual,
             t_ns,
@@ -522,7 +522,7 @@ impl McapRowSink {
     }
 }
 
-impl crate::feed::RowSink for McapRowSink {
+impl crate::RowSink for McapRowSink {
     fn write_row(&mut self, r: &FeedRow) -> std::io::Result<()> {
         let t = self.t0_unix_ns.saturating_add_signed((r.t_s * 1e9) as i64);
         self.w

@@ -6,7 +6,7 @@ use rand::RngExt;
 use rand::rngs::ChaCha8Rng;
 
 use super::{Epoch, Samples, Step, TrainOptions};
-use crate::nn::mlp::{Dims, Scratch, backprop_into};
+use crate::mlp::{Dims, Scratch, backprop_into};
 
 pub(crate) struct Gd<'a> {
     d: Dims,

@@ -11,7 +11,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::{Epoch, Samples, Step, StopReason, TrainOptions};
-use crate::nn::mlp::{Dims, forward_with};
+use crate::mlp::{Dims, forward_with};
 
 pub(crate) struct Lm<'a> {
     d: Dims,
@@ -231,7 +231,7 @@ impl Epoch for Lm<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nn::mlp::{Mlp, Scratch, backprop_into};
+    use crate::mlp::{Mlp, Scratch, backprop_into};
     use rand::SeedableRng;
     use rand::rngs::ChaCha8Rng;
 

@@ -134,7 +134,7 @@ pub enum TrainerKind {
     Gd,
 }
 
-impl crate::util::named::Named for TrainerKind {
+impl jointwatch_util::named::Named for TrainerKind {
     const ALL: &'static [Self] = &[TrainerKind::Lm, TrainerKind::Scg, TrainerKind::Gd];
 
     fn name(self) -> &'static str {

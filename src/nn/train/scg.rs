@@ -3,7 +3,7 @@
 //! iteration, no Hessian.
 
 use super::{Epoch, Samples, Step, StopReason, TrainOptions};
-use crate::nn::mlp::{Dims, Scratch, backprop_into};
+use crate::mlp::{Dims, Scratch, backprop_into};
 
 /// Mean squared error over all rows and outputs, and its gradient (written to `grad`).
 pub(crate) fn mse_and_gradient(

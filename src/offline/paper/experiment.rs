@@ -6,15 +6,15 @@
 
 use serde::Serialize;
 
-use crate::detect::model_file::ModelFile;
-use crate::detect::score::Evaluation;
-use crate::nn::TrainerKind;
-use crate::offline::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
-use crate::offline::paper::table4::{Table4Options, fit_cell};
-use crate::offline::train::evaluate;
-use crate::rig::emulator::OrientationSource;
-use crate::rig::sensors::imu::ImuNoise;
-use crate::rig::sensors::optitrack::OpticalNoise;
+use crate::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
+use crate::paper::table4::{Table4Options, fit_cell};
+use crate::train::evaluate;
+use jointwatch_detect::model_file::ModelFile;
+use jointwatch_detect::score::Evaluation;
+use jointwatch_nn::TrainerKind;
+use jointwatch_rig::emulator::OrientationSource;
+use jointwatch_rig::sensors::imu::ImuNoise;
+use jointwatch_rig::sensors::optitrack::OpticalNoise;
 
 /// The paper's experimental psi (section 5).
 pub const PAPER_EXPERIMENT_PSI: f64 = 97.87;
@@ -102,7 +102,7 @@ pub fn write(dir: &std::path::Path, e: &Experiment, command: &str) -> anyhow::Re
         s,
         "Command: `{command}`  \nWall time: {:.0} s; machine: {}.\n",
         e.seconds,
-        crate::offline::paper::machine_description()
+        crate::paper::machine_description()
     );
     let _ = writeln!(
         s,

@@ -8,14 +8,14 @@
 
 use serde::Serialize;
 
-use crate::detect::score::Evaluation;
-use crate::feed::FeedRow;
-use crate::kin::rotation::wrap_deg;
-use crate::kin::{EulerPaper, RobotModel};
-use crate::nn::TrainerKind;
-use crate::offline::dataset::{DatasetSpec, MeasurementErrors};
-use crate::offline::paper::table4::{Table4Options, fit_cell};
-use crate::offline::train::evaluate;
+use crate::dataset::{DatasetSpec, MeasurementErrors};
+use crate::paper::table4::{Table4Options, fit_cell};
+use crate::train::evaluate;
+use jointwatch_detect::score::Evaluation;
+use jointwatch_feed::FeedRow;
+use jointwatch_kin::rotation::wrap_deg;
+use jointwatch_kin::{EulerPaper, RobotModel};
+use jointwatch_nn::TrainerKind;
 
 /// One measurement-error case.
 #[derive(Debug, Clone, Serialize)]
@@ -63,7 +63,7 @@ pub struct IkCompare {
     pub seconds: f64,
 }
 
-fn pose_of(row: &FeedRow) -> crate::kin::Pose {
+fn pose_of(row: &FeedRow) -> jointwatch_kin::Pose {
     let p = row.pose;
     let r = EulerPaper {
         roll_deg: p[3],
@@ -71,7 +71,7 @@ fn pose_of(row: &FeedRow) -> crate::kin::Pose {
         yaw_deg: p[5],
     }
     .to_rotation();
-    crate::kin::Pose::from_parts(nalgebra::Translation3::new(p[0], p[1], p[2]), r)
+    jointwatch_kin::Pose::from_parts(nalgebra::Translation3::new(p[0], p[1], p[2]), r)
 }
 
 fn run_case(
@@ -79,7 +79,7 @@ fn run_case(
     description: &str,
     errors: MeasurementErrors,
     seed: u64,
-    model: &crate::detect::model_file::ModelFile,
+    model: &jointwatch_detect::model_file::ModelFile,
 ) -> IkCase {
     let mut spec = DatasetSpec::paper(250.0, 0.5, seed);
     spec.errors = errors;

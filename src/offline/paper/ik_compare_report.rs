@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use super::ik_compare::{IkCase, IkCompare};
-use crate::offline::plot::{self, Panel};
+use crate::plot::{self, Panel};
 
 /// Writes `report.md` and the figures into `dir`.
 pub fn write(dir: &Path, r: &IkCompare, command: &str) -> anyhow::Result<()> {
@@ -82,7 +82,7 @@ fn markdown(r: &IkCompare, command: &str) -> String {
         s,
         "Command: `{command}`  \nWall time: {:.0} s; machine: {}.\n",
         r.seconds,
-        crate::offline::paper::machine_description()
+        crate::paper::machine_description()
     );
     let _ = writeln!(
         s,

@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use super::kpca_study::KpcaStudy;
-use crate::offline::plot;
+use crate::plot;
 
 /// Writes `report.md` and `kpca_contribution.svg` into `dir`.
 pub fn write(dir: &Path, r: &KpcaStudy, command: &str) -> anyhow::Result<()> {
@@ -36,7 +36,7 @@ pub fn write(dir: &Path, r: &KpcaStudy, command: &str) -> anyhow::Result<()> {
         s,
         "Command: `{command}`  \nWall time: {:.0} s; machine: {}.\n",
         r.seconds,
-        crate::offline::paper::machine_description()
+        crate::paper::machine_description()
     );
     let _ = writeln!(
         s,

@@ -10,14 +10,14 @@
 
 use serde::Serialize;
 
-use crate::detect::features::FeatureSpec;
-use crate::detect::score::Evaluation;
-use crate::feed::FeedRow;
-use crate::kin::{EulerPaper, RobotModel};
-use crate::nn::TrainerKind;
-use crate::offline::kpca::Kpca;
-use crate::offline::paper::table4::{Table4Options, fit_cell};
-use crate::offline::train::evaluate;
+use crate::kpca::Kpca;
+use crate::paper::table4::{Table4Options, fit_cell};
+use crate::train::evaluate;
+use jointwatch_detect::features::FeatureSpec;
+use jointwatch_detect::score::Evaluation;
+use jointwatch_feed::FeedRow;
+use jointwatch_kin::{EulerPaper, RobotModel};
+use jointwatch_nn::TrainerKind;
 
 /// The study's figures.
 #[derive(Debug, Clone, Serialize)]
@@ -50,7 +50,7 @@ pub struct KpcaStudy {
 
 fn features(
     spec: &FeatureSpec,
-    pose: &crate::kin::Pose,
+    pose: &jointwatch_kin::Pose,
     mean: &[f64; 6],
     sd: &[f64; 6],
 ) -> Vec<f64> {
@@ -63,7 +63,7 @@ fn features(
         joints_t_s: None,
         label: None,
         fault_deg: None,
-        signals: crate::feed::ControllerSignals::NONE,
+        signals: jointwatch_feed::ControllerSignals::NONE,
     };
     let mut f = vec![0.0; 6];
     spec.compute(&row, &mut f);

@@ -2,14 +2,14 @@
 //! (seeded) and scored on its 15% test split, with a second-order trainer and with the paper's
 //! plain gradient descent, psi beside top-1 and the all-zero baseline.
 
-use crate::util::named::Named;
+use jointwatch_util::named::Named;
 use serde::Serialize;
 
-use crate::detect::model_file::sha256_hex;
-use crate::detect::score::{Evaluation, Scorer};
-use crate::nn::{TrainOptions, TrainerKind};
-use crate::offline::dataset::DatasetSpec;
-use crate::offline::train::{FitConfig, Fitted, fit_pose_model};
+use crate::dataset::DatasetSpec;
+use crate::train::{FitConfig, Fitted, fit_pose_model};
+use jointwatch_detect::model_file::sha256_hex;
+use jointwatch_detect::score::{Evaluation, Scorer};
+use jointwatch_nn::{TrainOptions, TrainerKind};
 
 /// The paper's Table IV: (f in Hz, fault in deg, psi in %).
 pub const PAPER_TABLE4: [(f64, f64, f64); 9] = [
@@ -95,7 +95,7 @@ pub struct Table4Cell {
     /// Epoch of the kept (best-validation) weights.
     pub best_epoch: usize,
     /// Why training stopped.
-    pub stop: crate::nn::StopReason,
+    pub stop: jointwatch_nn::StopReason,
     /// Test rows.
     pub test_samples: usize,
     /// Full test-split scores.
@@ -122,7 +122,7 @@ pub struct Table4Run {
     pub seconds: f64,
 }
 
-fn outputs_of(f: &Fitted, rows: &[crate::feed::FeedRow]) -> TestOutputs {
+fn outputs_of(f: &Fitted, rows: &[jointwatch_feed::FeedRow]) -> TestOutputs {
     let net = f.model.mlp();
     let mut idx = f.split.test.clone();
     idx.sort_unstable();
@@ -141,7 +141,7 @@ pub fn fit_cell(
     fault: f64,
     trainer: TrainerKind,
     o: &Table4Options,
-) -> (Fitted, Vec<crate::feed::FeedRow>) {
+) -> (Fitted, Vec<jointwatch_feed::FeedRow>) {
     let spec = DatasetSpec::paper(freq, fault, o.seed);
     let bytes = spec.to_feed_bytes().expect("the paper's spec is valid");
     let rows = spec.generate().expect("the paper's spec is valid");
@@ -237,7 +237,7 @@ pub fn run(o: &Table4Options, progress: &(dyn Fn(&Table4Cell) + Sync)) -> Table4
         };
         cost(&jobs[b]).total_cmp(&cost(&jobs[a]))
     });
-    let done = crate::util::parallel::run_indexed(o.threads, jobs.len(), |k| {
+    let done = jointwatch_util::parallel::run_indexed(o.threads, jobs.len(), |k| {
         let (_, _, f, d, p, t) = jobs[order[k]];
         let r = run_cell(f, d, p, t, o);
         progress(&r.0);

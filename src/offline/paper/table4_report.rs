@@ -5,8 +5,8 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use super::table4::{Table4Cell, Table4Run};
-use crate::detect::features::CLASS_NAMES;
-use crate::offline::plot::{self, Panel};
+use crate::plot::{self, Panel};
+use jointwatch_detect::features::CLASS_NAMES;
 
 fn tag(c: &Table4Cell) -> String {
     format!("{}hz_{}deg_{}", c.freq_hz, c.fault_deg, c.trainer)
@@ -118,7 +118,7 @@ fn markdown(run: &Table4Run, command: &str, trainers: &[String]) -> String {
         s,
         "Command: `{command}`  \nWall time: {:.0} s; machine: {}.\n",
         run.seconds,
-        crate::offline::paper::machine_description()
+        crate::paper::machine_description()
     );
     let _ = writeln!(
         s,

@@ -7,9 +7,9 @@
 use serde::Serialize;
 
 use super::{Setup, commission, emulator, engine, sample};
-use crate::detect::engine::Detector;
-use crate::rig::emulator::FaultSpec;
+use jointwatch_detect::engine::Detector;
 use jointwatch_ipc::EventKind;
+use jointwatch_rig::emulator::FaultSpec;
 
 /// The ramps: offset, deg, and the seconds it takes to grow.
 pub const RAMPS: [(f64, f64); 3] = [(0.02, 60.0), (0.05, 600.0), (0.1, 1800.0)];
@@ -116,7 +116,7 @@ pub fn drift_runs(
     runs: usize,
     seed: u64,
     d: Detector,
-) -> Result<Vec<DriftRun>, crate::detect::baseline::BaselineError> {
+) -> Result<Vec<DriftRun>, jointwatch_detect::baseline::BaselineError> {
     let mut setup = base.clone();
     setup.baseline = Some(commission(&setup, commission_s, seed)?);
     Ok(drift_runs_on(&setup, runs, seed, d))
@@ -136,7 +136,7 @@ pub fn drift_runs_on(setup: &Setup, runs: usize, seed: u64, d: Detector) -> Vec<
             }
         }
     }
-    crate::util::parallel::run_indexed(setup.threads, jobs.len(), |i| {
+    jointwatch_util::parallel::run_indexed(setup.threads, jobs.len(), |i| {
         let (s, j, deg, ramp) = jobs[i];
         drift_run(setup, s, j, deg, ramp, d)
     })
@@ -145,13 +145,13 @@ pub fn drift_runs_on(setup: &Setup, runs: usize, seed: u64, d: Detector) -> Vec<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::detect::engine::DecisionConfig;
+    use jointwatch_detect::engine::DecisionConfig;
     use std::sync::Arc;
 
     /// The nominal cell, commissioned.
     fn nominal() -> Setup {
         let mut setup = Setup {
-            model: Arc::new(crate::detect::registry::load_model("builtin:residual").unwrap()),
+            model: Arc::new(jointwatch_detect::registry::load_model("builtin:residual").unwrap()),
             decision: DecisionConfig::default(),
             optical: Default::default(),
             rate_hz: 250.0,

@@ -7,9 +7,9 @@
 use serde::Serialize;
 
 use super::{HealthyResult, Setup, commission, fault_runs, healthy, stats};
-use crate::kin::FrameSpec;
-use crate::rig::emulator::{ArmSpec, CellSpec};
-use crate::rig::sensors::optitrack::OpticalNoise;
+use jointwatch_kin::FrameSpec;
+use jointwatch_rig::emulator::{ArmSpec, CellSpec};
+use jointwatch_rig::sensors::optitrack::OpticalNoise;
 
 /// One cell of a study.
 #[derive(Debug, Clone, Serialize)]
@@ -209,7 +209,7 @@ pub fn run_cell(
     condition: Condition,
     s: MismatchSettings,
     index: u64,
-) -> Result<CellResult, crate::detect::baseline::BaselineError> {
+) -> Result<CellResult, jointwatch_detect::baseline::BaselineError> {
     let mut setup = base.clone();
     setup.optical = condition.optical;
     setup.cell = condition.cell.clone();

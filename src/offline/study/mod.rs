@@ -12,18 +12,18 @@ use std::sync::Arc;
 
 use serde::Serialize;
 
-use crate::detect::baseline::Baseline;
-use crate::detect::commission;
-use crate::detect::engine::{DecisionConfig, Detector, InferenceModel, RobotEngine};
-use crate::feed::wire::Stamps;
-use crate::kin::{RobotModel, ToUr};
-use crate::rig::emulator::{
+use jointwatch_detect::baseline::Baseline;
+use jointwatch_detect::commission;
+use jointwatch_detect::engine::{DecisionConfig, Detector, InferenceModel, RobotEngine};
+use jointwatch_feed::wire::Stamps;
+use jointwatch_ipc::{EventKind, FaultEvent};
+use jointwatch_kin::{RobotModel, ToUr};
+use jointwatch_rig::emulator::{
     CellSpec, Emulator, EmulatorConfig, FaultSpec, OrientationSource, Program,
 };
-use crate::rig::emulator::{row_from_frame, sample_from_frame};
-use crate::rig::sensors::imu::ImuNoise;
-use crate::rig::sensors::optitrack::OpticalNoise;
-use jointwatch_ipc::{EventKind, FaultEvent};
+use jointwatch_rig::emulator::{row_from_frame, sample_from_frame};
+use jointwatch_rig::sensors::imu::ImuNoise;
+use jointwatch_rig::sensors::optitrack::OpticalNoise;
 
 /// Program seeds of study runs start here: far from any seed a training set uses.
 pub const STUDY_SEED_BASE: u64 = 7_000_000;
@@ -46,7 +46,7 @@ pub struct Setup {
     /// How the cell departs from the nominal one (the same cell in every run).
     pub cell: CellSpec,
     /// How the cell is commissioned (default: everything, the arm's kinematics included).
-    pub commission: crate::detect::baseline::CommissionOptions,
+    pub commission: jointwatch_detect::baseline::CommissionOptions,
 }
 
 /// What one detector did in one run.
@@ -145,7 +145,10 @@ fn emulator(setup: &Setup, seed: u64, faults: Vec<FaultSpec>) -> Emulator {
 }
 
 /// The wire sample of a study frame (the rig is a nominal UR10 convention arm).
-fn sample(f: &crate::rig::emulator::EmulatedFrame, seq: u64) -> (jointwatch_ipc::PoseSample, u64) {
+fn sample(
+    f: &jointwatch_rig::emulator::EmulatedFrame,
+    seq: u64,
+) -> (jointwatch_ipc::PoseSample, u64) {
     let stamps = Stamps::of(1_000_000_000, 1.0, f.t_s, f.joints_t_s, 0.0);
     let s = sample_from_frame(f, 1, seq, stamps, stamps.sensor_ns, 0, &ToUr::IDENTITY);
     (s, stamps.sensor_ns)
@@ -218,7 +221,7 @@ pub fn fault_runs(setup: &Setup, sizes: &[f64], runs: usize, seed: u64) -> Vec<F
             }
         }
     }
-    crate::util::parallel::run_indexed(setup.threads, jobs.len(), |i| {
+    jointwatch_util::parallel::run_indexed(setup.threads, jobs.len(), |i| {
         let (s, j, d, o) = jobs[i];
         fault_run(setup, s, j, d, o, 2.5)
     })
@@ -255,7 +258,7 @@ pub struct HealthyResult {
 pub fn healthy(setup: &Setup, hours: f64, seed: u64) -> HealthyResult {
     let run_s = 600.0;
     let n = ((hours * 3600.0) / run_s).ceil().max(1.0) as usize;
-    let results = crate::util::parallel::run_indexed(setup.threads, n, |i| {
+    let results = jointwatch_util::parallel::run_indexed(setup.threads, n, |i| {
         let mut emu = emulator(
             setup,
             STUDY_SEED_BASE + 50_000_000 + seed * 10_000 + i as u64,
@@ -313,7 +316,7 @@ pub fn commission(
     setup: &Setup,
     seconds: f64,
     seed: u64,
-) -> Result<Baseline, crate::detect::baseline::BaselineError> {
+) -> Result<Baseline, jointwatch_detect::baseline::BaselineError> {
     let mut emu = emulator(setup, STUDY_SEED_BASE + 90_000_000 + seed, vec![]);
     let mut rows = Vec::new();
     loop {

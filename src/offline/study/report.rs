@@ -6,7 +6,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::{HealthyResult, Stats};
-use crate::offline::plot::{self, Panel};
+use crate::plot::{self, Panel};
 
 /// One setting of a study (one offset size, noise level or window).
 #[derive(Debug, Clone, Serialize)]
@@ -178,7 +178,7 @@ pub fn write(dir: &Path, r: &StudyResult, command: &str) -> anyhow::Result<()> {
         s,
         "Command: `{command}`  \nWall time: {:.0} s; machine: {}.\n",
         r.seconds,
-        crate::offline::paper::machine_description()
+        crate::paper::machine_description()
     );
     let _ = writeln!(s, "{}\n", r.description);
     let _ = writeln!(

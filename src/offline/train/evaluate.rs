@@ -1,10 +1,10 @@
 //! Scoring a trained model on labelled rows, for either model kind.
 
 use super::residual::extract;
-use crate::detect::features::FeatureSpec;
-use crate::detect::model_file::ModelFile;
-use crate::detect::score::{Evaluation, Scorer};
-use crate::feed::FeedRow;
+use jointwatch_detect::features::FeatureSpec;
+use jointwatch_detect::model_file::ModelFile;
+use jointwatch_detect::score::{Evaluation, Scorer};
+use jointwatch_feed::FeedRow;
 
 /// Scores a model on rows (which must carry labels).
 ///

@@ -10,9 +10,9 @@ pub mod residual;
 pub use evaluate::evaluate;
 pub use pose::fit_pose_model;
 
-use crate::detect::model_file::{ModelFile, Training};
-use crate::nn::train::{EpochInfo, TrainOptions, TrainOutcome, train};
-use crate::nn::{Dims, MinMax, Samples, Split};
+use jointwatch_detect::model_file::{ModelFile, Training};
+use jointwatch_nn::train::{EpochInfo, TrainOptions, TrainOutcome, train};
+use jointwatch_nn::{Dims, MinMax, Samples, Split};
 
 /// What to train.
 #[derive(Debug, Clone)]
@@ -84,7 +84,7 @@ pub(crate) struct Trained {
     /// Input scaling, fitted on the training split.
     pub scaling: MinMax,
     /// The best initialisation's network.
-    pub net: crate::nn::Mlp,
+    pub net: jointwatch_nn::Mlp,
     /// Its training run.
     pub outcome: TrainOutcome,
     /// The record for the model file.
@@ -98,7 +98,7 @@ pub(crate) fn train_model(
     split: &Split,
     cfg: &FitConfig,
     provenance: Provenance<'_>,
-    features: crate::detect::features::FeatureSpec,
+    features: jointwatch_detect::features::FeatureSpec,
     kin_model: &str,
     progress: &mut dyn FnMut(&EpochInfo),
 ) -> Result<(ModelFile, TrainOutcome), FitError> {

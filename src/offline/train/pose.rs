@@ -1,11 +1,11 @@
 //! Training the paper's pose network: features of the pose, one example per row.
 
 use super::{FitConfig, FitError, Fitted, Provenance, evaluate, train_model};
-use crate::detect::features::{FeatureSpec, target};
-use crate::feed::FeedRow;
-use crate::nn::Samples;
-use crate::nn::Split;
-use crate::nn::train::EpochInfo;
+use jointwatch_detect::features::{FeatureSpec, target};
+use jointwatch_feed::FeedRow;
+use jointwatch_nn::Samples;
+use jointwatch_nn::Split;
+use jointwatch_nn::train::EpochInfo;
 
 /// Trains the paper's pose network on `rows`.
 pub fn fit_pose_model(

@@ -8,16 +8,16 @@
 //! soon as the evidence is there, and not before.
 
 use super::{FitConfig, FitError, Fitted, Provenance, train_model};
-use crate::detect::engine::model::residual_features;
-use crate::detect::engine::residual_state::ResidualState;
-use crate::detect::engine::sample::check;
-use crate::detect::features::{FeatureSpec, target};
-use crate::detect::residual::{NoiseModel, noise_from_rows, threshold::threshold_for};
-use crate::feed::FeedRow;
-use crate::feed::wire::{Stamps, sample_from_row};
-use crate::kin::RobotModel;
-use crate::nn::train::EpochInfo;
-use crate::nn::{Samples, Split};
+use jointwatch_detect::engine::model::residual_features;
+use jointwatch_detect::engine::residual_state::ResidualState;
+use jointwatch_detect::engine::sample::check;
+use jointwatch_detect::features::{FeatureSpec, target};
+use jointwatch_detect::residual::{NoiseModel, noise_from_rows, threshold::threshold_for};
+use jointwatch_feed::FeedRow;
+use jointwatch_feed::wire::{Stamps, sample_from_row};
+use jointwatch_kin::RobotModel;
+use jointwatch_nn::train::EpochInfo;
+use jointwatch_nn::{Samples, Split};
 
 /// Residual-specific training settings.
 #[derive(Debug, Clone)]
@@ -209,7 +209,7 @@ pub fn fit_residual_model(
     let (mut model, outcome) =
         train_model(&mut raw, &split, cfg, provenance, spec, kin_model, progress)?;
     let eval = |idx: &[usize]| {
-        let mut sc = crate::detect::score::Scorer::default();
+        let mut sc = jointwatch_detect::score::Scorer::default();
         let mlp = model.mlp();
         for &i in idx {
             sc.add(&mlp.forward(raw.x(i)), ex.labels[i]);

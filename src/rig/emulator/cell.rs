@@ -9,7 +9,7 @@ use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use crate::kin::{FrameSpec, ModelError, RobotModel};
+use jointwatch_kin::{FrameSpec, ModelError, RobotModel};
 
 /// The arm the emulator really moves.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]

@@ -5,9 +5,9 @@
 use jointwatch_ipc::{PoseSample, flags};
 
 use super::{EmulatedFrame, Emulator, EmulatorConfig, Program};
-use crate::feed::FeedRow;
-use crate::feed::wire::{Stamps, quaternion_wxyz};
-use crate::kin::{EulerPaper, RobotModel, ToUr};
+use jointwatch_feed::FeedRow;
+use jointwatch_feed::wire::{Stamps, quaternion_wxyz};
+use jointwatch_kin::{EulerPaper, RobotModel, ToUr};
 
 /// The wire sample of an emulated frame, its joints converted to the UR controller's
 /// convention.

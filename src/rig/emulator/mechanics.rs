@@ -14,9 +14,9 @@ use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::feed::ControllerSignals;
-use crate::kin::gravity::gravity_torques;
-use crate::kin::{Joints, LinkMasses, Payload, RobotModel};
+use jointwatch_feed::ControllerSignals;
+use jointwatch_kin::gravity::gravity_torques;
+use jointwatch_kin::{Joints, LinkMasses, Payload, RobotModel};
 
 /// The thermal growth of aluminium, per K.
 pub const ALUMINIUM_GROWTH_PER_K: f64 = 23e-6;
@@ -120,7 +120,7 @@ impl MechanicsSpec {
 
     /// Checks the ranges; the message names the setting.
     pub fn check(&self) -> Result<(), String> {
-        use crate::feed::signals::{MAX_COG_MM, MAX_PAYLOAD_KG};
+        use jointwatch_feed::signals::{MAX_COG_MM, MAX_PAYLOAD_KG};
         let within = |v: f64, lo: f64, hi: f64| v.is_finite() && (lo..=hi).contains(&v);
         for (i, &k) in self.stiffness_nm_per_rad.iter().enumerate() {
             if !(k == 0.0 || within(k, 1e3, 1e9)) {

@@ -19,11 +19,11 @@ pub use frame::{healthy_samples, row_from_frame, sample_from_frame};
 pub use mechanics::{Mechanics, MechanicsSpec, Warmup};
 pub use program::{Program, ProgramError};
 
-use crate::feed::ControllerSignals;
-use crate::kin::{Joints, RobotModel};
-use crate::rig::sensors::imu::{ImuAligner, ImuNoise, RATE_HZ as IMU_RATE_HZ, Wt61Emulator};
-use crate::rig::sensors::optitrack::{OpticalNoise, OpticalTracker};
-use crate::rig::sensors::wt61cl::{Decoder, FRAME_LEN, Wt61Frame};
+use crate::sensors::imu::{ImuAligner, ImuNoise, RATE_HZ as IMU_RATE_HZ, Wt61Emulator};
+use crate::sensors::optitrack::{OpticalNoise, OpticalTracker};
+use crate::sensors::wt61cl::{Decoder, FRAME_LEN, Wt61Frame};
+use jointwatch_feed::ControllerSignals;
+use jointwatch_kin::{Joints, RobotModel};
 
 /// A scheduled joint offset.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -122,7 +122,7 @@ pub enum OrientationSource {
     Imu,
 }
 
-impl crate::util::named::Named for OrientationSource {
+impl jointwatch_util::named::Named for OrientationSource {
     const ALL: &'static [Self] = &[OrientationSource::Optical, OrientationSource::Imu];
 
     fn name(self) -> &'static str {
@@ -568,7 +568,7 @@ mod tests {
         for _ in 0..1000 {
             let f = e.next_frame();
             let truth = m.fk(&f.q_reported).rotation;
-            let err = crate::kin::rotation::rotation_log(&(f.rotation * truth.inverse()))
+            let err = jointwatch_kin::rotation::rotation_log(&(f.rotation * truth.inverse()))
                 .norm()
                 .to_degrees();
             last = err;

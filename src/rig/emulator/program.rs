@@ -7,9 +7,9 @@ use std::path::Path;
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
 
-use crate::kin::traj::{Interp, JointMove, PAPER_DURATION_S, PAPER_END, PAPER_START};
-use crate::kin::{JointConvention, Joints, RobotModel, ToUr};
-use crate::util::table::{TableError, TableReader};
+use jointwatch_kin::traj::{Interp, JointMove, PAPER_DURATION_S, PAPER_END, PAPER_START};
+use jointwatch_kin::{JointConvention, Joints, RobotModel, ToUr};
+use jointwatch_util::table::{TableError, TableReader};
 
 /// Converts joint angles from the paper's convention (`ur10-paper`) to `model`'s: the same
 /// physical configuration. A model whose convention cannot be told is taken as the UR
@@ -59,7 +59,7 @@ pub enum ProgramError {
     File(#[from] TableError),
     /// A waypoint row is malformed.
     #[error(transparent)]
-    Row(#[from] crate::util::table::LineError),
+    Row(#[from] jointwatch_util::table::LineError),
     /// Too few waypoints.
     #[error("program {0} needs at least two waypoints")]
     TooShort(String),
@@ -204,7 +204,7 @@ impl Program {
             source,
         })?;
         let mut t = TableReader::new(std::io::BufReader::new(f), &name)?;
-        let qcols: Vec<usize> = crate::feed::JOINT_COLUMNS
+        let qcols: Vec<usize> = jointwatch_feed::JOINT_COLUMNS
             .iter()
             .map(|c| t.require(c))
             .collect::<Result<_, _>>()?;

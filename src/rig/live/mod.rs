@@ -23,19 +23,19 @@ use jointwatch_ipc::time::monotonic_ns;
 use jointwatch_ipc::{PoseSample, signal};
 use serde::Serialize;
 
-use crate::feed::wire::quaternion_wxyz;
-use crate::feed::{FeedRow, RowSink};
-use crate::rig::emulator::OrientationSource;
-use crate::rig::natnet::BodyFrame;
-use crate::rig::natnet::axes::MotiveAxes;
-use crate::rig::natnet::client::{NatNetClient, NatNetCounts};
-use crate::rig::producer::{DRAIN_DEADLINE, Delivery, PosePublisher, ProducerError};
-use crate::rig::rtde::{RtdeClient, RtdeCounts};
-use crate::rig::sensors::imu::ImuAligner;
-use crate::rig::sensors::optitrack::OpticalTracker;
-use crate::rig::sensors::wt61cl::Wt61Frame;
-use crate::rig::sensors::wt61cl_port::Wt61Port;
+use crate::emulator::OrientationSource;
+use crate::natnet::BodyFrame;
+use crate::natnet::axes::MotiveAxes;
+use crate::natnet::client::{NatNetClient, NatNetCounts};
+use crate::producer::{DRAIN_DEADLINE, Delivery, PosePublisher, ProducerError};
+use crate::rtde::{RtdeClient, RtdeCounts};
+use crate::sensors::imu::ImuAligner;
+use crate::sensors::optitrack::OpticalTracker;
+use crate::sensors::wt61cl::Wt61Frame;
+use crate::sensors::wt61cl_port::Wt61Port;
 use clock::ClockMap;
+use jointwatch_feed::wire::quaternion_wxyz;
+use jointwatch_feed::{FeedRow, RowSink};
 use pairing::{JointHistory, Paired};
 
 /// A WT61CL attitude older than this is not used, ns (the sensor sends at 100 Hz).
@@ -60,7 +60,7 @@ pub struct Controller {
     /// The connection, when up.
     pub client: Option<RtdeClient>,
     /// How to stand in for signals the controller lacks (kept for reconnections).
-    pub request: crate::rig::rtde::SignalRequest,
+    pub request: crate::rtde::SignalRequest,
     /// The stall limit, where not the client's default (kept for reconnections).
     pub stall_after: Option<Duration>,
 }
@@ -215,7 +215,7 @@ pub fn run_live(
     let mut backoff = BACKOFF_NS.0;
     let mut retry_at = 0u64;
     let mut connecting: Option<
-        crossbeam::channel::Receiver<Result<RtdeClient, crate::rig::rtde::RtdeError>>,
+        crossbeam::channel::Receiver<Result<RtdeClient, crate::rtde::RtdeError>>,
     > = None;
     let mut rtde_before = RtdeCounts::default();
     let mut first_sensor_ns: Option<u64> = None;
@@ -247,7 +247,7 @@ pub fn run_live(
                 }
             });
             if let Err(e) = polled {
-                if matches!(e, crate::rig::rtde::RtdeError::Stalled { .. }) {
+                if matches!(e, crate::rtde::RtdeError::Stalled { .. }) {
                     s.rtde_stalls += 1;
                 }
                 tracing::warn!("{e}; reconnecting");
@@ -402,7 +402,7 @@ pub fn run_live(
                 // The joints are paired at the pose's time: one stamp per row.
                 w.write_row(&FeedRow {
                     joints_t_s: None,
-                    ..crate::feed::wire::row_from_sample(&sample, first)
+                    ..jointwatch_feed::wire::row_from_sample(&sample, first)
                 })?;
                 // Handed to the OS (an MCAP chunk closed) once a second: a killed producer
                 // loses at most the last second of its recording.

@@ -5,7 +5,7 @@
 //! reading is [`Paired::NotYet`] (the pose waits for the next package), one before the
 //! oldest or across a gap longer than [`MAX_GAP_NS`] cannot be paired.
 
-use crate::feed::ControllerSignals;
+use jointwatch_feed::ControllerSignals;
 
 /// Readings kept.
 pub const JOINT_HISTORY: usize = 64;

@@ -16,7 +16,7 @@ pub enum UpAxis {
     Z,
 }
 
-impl crate::util::named::Named for UpAxis {
+impl jointwatch_util::named::Named for UpAxis {
     const ALL: &'static [Self] = &[UpAxis::Y, UpAxis::Z];
     fn name(self) -> &'static str {
         match self {

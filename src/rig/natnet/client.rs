@@ -558,7 +558,7 @@ impl Drop for NatNetClient {
 
 /// `host[:port]`, the protocol's port when not given.
 fn resolve(addr: &str) -> Option<SocketAddr> {
-    crate::util::net::resolve_with_default_port(addr, super::packet::COMMAND_PORT, |a| {
+    jointwatch_util::net::resolve_with_default_port(addr, super::packet::COMMAND_PORT, |a| {
         matches!(a.ip(), IpAddr::V4(_))
     })
 }

@@ -151,7 +151,7 @@ pub fn datagram(id: u16, payload: &[u8]) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rig::natnet::packet::{ServerInfo, decode_frame, decode_rigid_bodies, msg, split};
+    use crate::natnet::packet::{ServerInfo, decode_frame, decode_rigid_bodies, msg, split};
     use proptest::prelude::*;
 
     fn frame_out() -> FrameOut {

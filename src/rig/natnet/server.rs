@@ -224,7 +224,7 @@ impl NatNetServer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rig::natnet::client::{
+    use crate::natnet::client::{
         BodySelector, NatNetClient, NatNetError, NatNetOptions, RESTART_RUN,
     };
     use std::time::Duration;

@@ -25,8 +25,8 @@ use super::packet::{
     ControllerState, Framed, Kind, MAX_FREQUENCY_HZ, MAX_PACKET, PROTOCOL_VERSION, RECIPE,
     RECIPE_TYPES, Recipe, SIGNAL_OUTPUTS, Writer, decode_text, frame, signal,
 };
-use crate::feed::ControllerSignals;
-use crate::kin::Payload;
+use jointwatch_feed::ControllerSignals;
+use jointwatch_kin::Payload;
 
 /// Errors of an RTDE connection; each names the controller.
 #[derive(Debug, thiserror::Error)]
@@ -149,9 +149,9 @@ pub struct SignalDecoder {
 
 impl SignalDecoder {
     /// Which signal groups the packages carry.
-    pub fn columns(&self) -> crate::feed::SignalColumns {
+    pub fn columns(&self) -> jointwatch_feed::SignalColumns {
         let has = |i: usize| self.recipe.signals[i];
-        crate::feed::SignalColumns {
+        jointwatch_feed::SignalColumns {
             torques: has(signal::TORQUE) || has(signal::CURRENT),
             temperatures: has(signal::TEMPERATURES),
             payload: has(signal::PAYLOAD),
@@ -391,7 +391,7 @@ impl RtdeClient {
     }
 
     /// Which signal groups this connection's packages carry.
-    pub fn signal_columns(&self) -> crate::feed::SignalColumns {
+    pub fn signal_columns(&self) -> jointwatch_feed::SignalColumns {
         self.signal_decoder().columns()
     }
 
@@ -606,7 +606,7 @@ impl RtdeClient {
 
 /// `host[:port]`, the protocol's port when not given.
 fn resolve(addr: &str) -> Option<SocketAddr> {
-    crate::util::net::resolve_with_default_port(addr, super::packet::PORT, |_| true)
+    jointwatch_util::net::resolve_with_default_port(addr, super::packet::PORT, |_| true)
 }
 
 #[cold]

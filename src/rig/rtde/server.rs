@@ -493,7 +493,7 @@ impl Session {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rig::rtde::client::{RtdeClient, RtdeError};
+    use crate::rtde::client::{RtdeClient, RtdeError};
 
     fn source() -> StateSource {
         Box::new(|t| ControllerState {
@@ -514,7 +514,7 @@ mod tests {
         let mut c = RtdeClient::connect(&addr, 500.0, Duration::from_secs(5)).unwrap();
         assert_eq!(c.controller_version(), CONTROLLER_VERSION);
         assert!(c.missing_signals().is_empty());
-        assert_eq!(c.signal_columns(), crate::feed::SignalColumns::ALL);
+        assert_eq!(c.signal_columns(), jointwatch_feed::SignalColumns::ALL);
         let mut got: Vec<(ControllerState, u64)> = Vec::new();
         while got.len() < 50 {
             c.poll(|s, t| got.push((*s, t))).unwrap();
@@ -565,7 +565,7 @@ mod tests {
 
     #[test]
     fn signals_a_controller_lacks_are_named_and_left_out_or_stood_in_for() {
-        use crate::rig::rtde::client::SignalRequest;
+        use crate::rtde::client::SignalRequest;
         let epoch = monotonic_ns();
         let lacks = vec![
             "actual_current_as_torque".to_string(),

@@ -92,7 +92,7 @@ impl Wt61Emulator {
         let (omega_dps, dt) = match self.last {
             Some((t0, r0)) if t_s > t0 => {
                 let dt = t_s - t0;
-                let d = crate::kin::rotation::rotation_log(&(r0.inverse() * r_base_sensor));
+                let d = jointwatch_kin::rotation::rotation_log(&(r0.inverse() * r_base_sensor));
                 (d.map(|v| v.to_degrees() / dt), dt)
             }
             _ => (Vector3::zeros(), 0.0),
@@ -136,7 +136,7 @@ impl Wt61Emulator {
             }
             .encode(),
             Wt61Frame::Angle {
-                deg: angles.map(crate::kin::rotation::wrap_deg),
+                deg: angles.map(jointwatch_kin::rotation::wrap_deg),
                 temp_c: self.temp_c,
             }
             .encode(),
@@ -172,7 +172,7 @@ impl ImuAligner {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rig::sensors::wt61cl::Decoder;
+    use crate::sensors::wt61cl::Decoder;
     use rand::SeedableRng;
 
     #[test]
@@ -195,7 +195,7 @@ mod tests {
                 dec.feed(&f, |frame| {
                     if let Wt61Frame::Angle { deg, .. } = frame {
                         let est = aligner.orientation(&deg, &r);
-                        let e = crate::kin::rotation::rotation_log(&(est * r.inverse()));
+                        let e = jointwatch_kin::rotation::rotation_log(&(est * r.inverse()));
                         yaw_err.push(e.z.to_degrees());
                         assert!(e.x.abs() < 0.01 && e.y.abs() < 0.01);
                     }

@@ -10,7 +10,7 @@ use glam::{DAffine3, DMat3, DQuat, DVec3};
 use rand::rngs::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use crate::kin::Pose;
+use jointwatch_kin::Pose;
 
 /// Eq. 14 of the paper: the robot base frame in the camera frame (mm), as printed. Its rotation
 /// block is orthonormal only to about 1e-3; [`camera_from_base`] re-orthonormalises it.
@@ -120,14 +120,14 @@ impl OpticalTracker {
     /// The same rig whose real camera-to-base registration is off by `error`, a transform in
     /// the base frame: every measured base-frame pose comes out as `error` times the true one.
     /// A pure yaw error looks exactly like a joint-1 offset until the cell is commissioned.
-    pub fn with_misregistration(mut self, error: &crate::kin::FrameSpec) -> Self {
+    pub fn with_misregistration(mut self, error: &jointwatch_kin::FrameSpec) -> Self {
         self.true_camera_from_base = self.camera_from_base * to_glam(&error.isometry());
         self
     }
 
     /// The same rig whose marker body really sits at `error` (in the body frame) from where the
     /// producer believes it.
-    pub fn with_body_error(mut self, error: &crate::kin::FrameSpec) -> Self {
+    pub fn with_body_error(mut self, error: &jointwatch_kin::FrameSpec) -> Self {
         self.true_flange_to_body = self.flange_to_body * to_glam(&error.isometry());
         self
     }
@@ -174,7 +174,7 @@ impl OpticalTracker {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kin::RobotModel;
+    use jointwatch_kin::RobotModel;
     use rand::SeedableRng;
 
     #[test]

@@ -14,12 +14,12 @@ use super::drift::{DriftRun, drift_runs_on};
 use super::mismatch::Condition;
 use super::{DetectorRun, HealthyResult, STUDY_SEED_BASE, Setup, commission, emulator, engine};
 use super::{healthy, sample};
-use crate::detect::baseline::BaselineError;
-use crate::detect::engine::Detector;
-use crate::detect::residual::Projection;
-use crate::detect::residual::wander::WanderMeasure;
-use crate::rig::emulator::FaultSpec;
+use jointwatch_detect::baseline::BaselineError;
+use jointwatch_detect::engine::Detector;
+use jointwatch_detect::residual::Projection;
+use jointwatch_detect::residual::wander::WanderMeasure;
 use jointwatch_ipc::{EventKind, FaultEvent};
+use jointwatch_rig::emulator::FaultSpec;
 
 /// The step sizes, deg.
 pub const SIZES_DEG: [f64; 5] = [0.01, 0.02, 0.05, 0.1, 0.25];
@@ -334,7 +334,7 @@ pub fn set_run(setup: &Setup, seed: u64, joints: &[u8], deg: &[f64], onset_s: f6
 /// each offset's sign from the run's seed (`base` the first seed's offset).
 fn set_runs(setup: &Setup, s: &LimitSettings, n: usize, runs: usize, base: u64) -> Vec<SetRun> {
     let sets = joint_sets(n);
-    crate::util::parallel::run_indexed(setup.threads, runs, |i| {
+    jointwatch_util::parallel::run_indexed(setup.threads, runs, |i| {
         let seed = SEED_BASE + base + s.seed * 100_000 + i as u64;
         let deg: Vec<f64> = (0..n)
             .map(|k| {
@@ -379,7 +379,7 @@ pub fn run_cell(
         }
     }
     progress(&format!("{} step runs", jobs.len()));
-    let done = crate::util::parallel::run_indexed(setup.threads, jobs.len(), |i| {
+    let done = jointwatch_util::parallel::run_indexed(setup.threads, jobs.len(), |i| {
         let (seed, joint, deg) = jobs[i];
         step_run(&setup, seed, joint, deg, onset(seed))
     });

@@ -11,11 +11,11 @@ use super::{
     AFTER_S, CellLimit, DETECTOR_COUNT as D, DETECTORS, LimitSettings, PAIR_AFTER_S, PAIR_DEG,
     SIZES_DEG, SetDetectorRun, SetRun, StepRun,
 };
-use crate::detect::residual::sequential::{ALWAYS_ON_DEG, smallest_tuned_deg};
-use crate::detect::residual::wander::WanderMeasure;
-use crate::offline::plot;
-use crate::offline::study::report::per_8h;
-use crate::offline::study::{DetectorRun, FaultRun, Stats, quantile, stats_by};
+use crate::plot;
+use crate::study::report::per_8h;
+use crate::study::{DetectorRun, FaultRun, Stats, quantile, stats_by};
+use jointwatch_detect::residual::sequential::{ALWAYS_ON_DEG, smallest_tuned_deg};
+use jointwatch_detect::residual::wander::WanderMeasure;
 
 /// The detectors' names in the report, in [`DETECTORS`] order.
 pub const NAMES: [&str; D] = ["network-sequential", "network", "GLRT", "sequential"];
@@ -555,7 +555,7 @@ pub fn write(
     let _ = writeln!(
         md,
         "Command: `{command}`  \nWall time: {seconds:.0} s; machine: {}.\n",
-        crate::offline::paper::machine_description()
+        crate::paper::machine_description()
     );
     let _ = writeln!(
         md,

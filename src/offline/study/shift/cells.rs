@@ -3,13 +3,13 @@
 //! and softer joints, on a factory-calibrated arm, with the errors commissioning already
 //! handles, and with registrations that creep through the shift.
 
-use crate::detect::calib::ur_calibration::UrCalibration;
-use crate::kin::FrameSpec;
-use crate::kin::RobotModel;
-use crate::kin::gravity::Payload;
-use crate::offline::study::mismatch::{ANISOTROPIC, Condition, ISOTROPIC, misregistration};
-use crate::rig::emulator::mechanics::{MechanicsSpec, Warmup};
-use crate::rig::emulator::{ArmSpec, CellSpec, RegistrationCreep};
+use crate::study::mismatch::{ANISOTROPIC, Condition, ISOTROPIC, misregistration};
+use jointwatch_detect::calib::ur_calibration::UrCalibration;
+use jointwatch_kin::FrameSpec;
+use jointwatch_kin::RobotModel;
+use jointwatch_kin::gravity::Payload;
+use jointwatch_rig::emulator::mechanics::{MechanicsSpec, Warmup};
+use jointwatch_rig::emulator::{ArmSpec, CellSpec, RegistrationCreep};
 
 /// The factory calibration of the "factory" cells' arm (made-up deltas of a real arm's size).
 const FACTORY_CALIBRATION: &str = include_str!("ur10_factory_calibration.conf");

@@ -14,16 +14,16 @@ use rand::{RngExt, SeedableRng};
 use serde::Serialize;
 
 use super::{DetectorRun, FaultRun, STUDY_SEED_BASE, Setup, Stats, engine, sample, stats};
-use crate::detect::baseline::{Baseline, BaselineError};
-use crate::detect::commission;
-use crate::detect::engine::{Detector, RobotEngine};
-use crate::kin::gravity::compliance_deg_per_knm;
-use crate::kin::{RobotModel, ToUr};
-use crate::rig::emulator::{
+use jointwatch_detect::baseline::{Baseline, BaselineError};
+use jointwatch_detect::commission;
+use jointwatch_detect::engine::{Detector, RobotEngine};
+use jointwatch_ipc::{EventKind, FaultEvent};
+use jointwatch_kin::gravity::compliance_deg_per_knm;
+use jointwatch_kin::{RobotModel, ToUr};
+use jointwatch_rig::emulator::{
     Emulator, EmulatorConfig, FaultSpec, OrientationSource, Program, row_from_frame,
 };
-use crate::rig::sensors::imu::ImuNoise;
-use jointwatch_ipc::{EventKind, FaultEvent};
+use jointwatch_rig::sensors::imu::ImuNoise;
 
 pub mod cells;
 pub mod report;

@@ -5,8 +5,8 @@
 use std::fmt::Write as _;
 
 use super::{SIZES, ShiftResult, ShiftSettings};
-use crate::offline::study::HealthyResult;
-use crate::offline::study::report::{Figure, StudyResult, StudyRow, TargetCheck, per_8h};
+use crate::study::HealthyResult;
+use crate::study::report::{Figure, StudyResult, StudyRow, TargetCheck, per_8h};
 
 /// Builds the report of a run (the cell named `rigid`, if run, is the latency reference).
 pub fn build(cells: &[ShiftResult], s: &ShiftSettings, model: &str) -> StudyResult {

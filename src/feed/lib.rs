@@ -13,8 +13,8 @@ use std::path::Path;
 pub use signals::{ControllerSignals, SignalColumns};
 pub use write::{FeedColumns, FeedWriter, feed_bytes};
 
-use crate::kin::Joints;
-use crate::util::table::{LineError, TableError, TableReader};
+use jointwatch_kin::Joints;
+use jointwatch_util::table::{LineError, TableError, TableReader};
 
 /// First line of every feed.
 pub const MAGIC: &str = "jointwatch feed v1";
@@ -70,7 +70,7 @@ pub fn create_recording(
         let sink = mcap::McapRowSink::create(path, meta, robot).map_err(std::io::Error::other)?;
         return Ok(Box::new(sink));
     }
-    let file = crate::util::output::create(path).map_err(|e| {
+    let file = jointwatch_util::output::create(path).map_err(|e| {
         std::io::Error::new(e.kind(), format!("cannot create {}: {e}", path.display()))
     })?;
     Ok(Box::new(FeedWriter::new(
@@ -194,7 +194,7 @@ pub struct FeedModelError {
     pub model: String,
     /// Why it does not serve.
     #[source]
-    pub source: Box<crate::kin::ModelError>,
+    pub source: Box<jointwatch_kin::ModelError>,
 }
 
 struct Columns {
@@ -352,14 +352,14 @@ impl<R: BufRead> FeedReader<R> {
 
     /// The conversion of the feed's joint angles to the UR controller's convention (the
     /// wire's), from the model the feed declares.
-    pub fn to_ur(&self) -> Result<crate::kin::ToUr, FeedModelError> {
+    pub fn to_ur(&self) -> Result<jointwatch_kin::ToUr, FeedModelError> {
         let name = self.model_name();
         let err = |source| FeedModelError {
             source_name: self.source_name().to_string(),
             model: name.to_string(),
             source: Box::new(source),
         };
-        crate::kin::RobotModel::resolve(name)
+        jointwatch_kin::RobotModel::resolve(name)
             .and_then(|m| m.to_ur())
             .map_err(err)
     }
@@ -431,7 +431,7 @@ impl<R: BufRead> FeedReader<R> {
         )
     }
 
-    fn parse(&self, rec: &crate::util::table::Record) -> Result<FeedRow, LineError> {
+    fn parse(&self, rec: &jointwatch_util::table::Record) -> Result<FeedRow, LineError> {
         let t = &self.table;
         let in_range = |c: usize, max: f64| -> Result<f64, LineError> {
             let v = t.number(rec, c)?;

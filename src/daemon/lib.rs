@@ -28,8 +28,8 @@ use reactor::{Reactor, Woken};
 use robot::RobotPorts;
 use watchdog::Watchdog;
 
-use crate::detect::engine::ModelLoadError;
-use crate::detect::registry::load_model;
+use jointwatch_detect::engine::ModelLoadError;
+use jointwatch_detect::registry::load_model;
 
 /// Why the daemon cannot start or stopped with an error.
 #[derive(Debug, thiserror::Error)]
@@ -54,7 +54,7 @@ pub enum DaemonError {
         /// The robot.
         robot: String,
         /// The cause.
-        source: crate::detect::baseline::BaselineError,
+        source: jointwatch_detect::baseline::BaselineError,
     },
     /// A robot's baseline or detector does not fit its model.
     #[error("robot {robot}: {source}")]
@@ -62,7 +62,7 @@ pub enum DaemonError {
         /// The robot.
         robot: String,
         /// What does not fit.
-        source: crate::detect::engine::EngineSetupError,
+        source: jointwatch_detect::engine::EngineSetupError,
     },
     /// The metrics endpoint cannot be served.
     #[error(transparent)]
@@ -90,7 +90,7 @@ pub struct RobotSummary {
     /// Model name.
     pub model: String,
     /// Counters.
-    pub counters: crate::detect::engine::Counters,
+    pub counters: jointwatch_detect::engine::Counters,
     /// Rejections by kind.
     pub rejected_by: std::collections::BTreeMap<String, u64>,
     /// Raised joint at the end (0 none).
@@ -107,7 +107,7 @@ pub struct RobotSummary {
     pub connection: ConnectionRepairs,
     /// The slow change tracked at the end (with a commissioned baseline).
     #[serde(default)]
-    pub tracked: Option<crate::detect::engine::nuisance::Nuisance>,
+    pub tracked: Option<jointwatch_detect::engine::nuisance::Nuisance>,
     /// The links' growth per K of the joints' mean temperature fitted, once known.
     #[serde(default)]
     pub growth_per_k: Option<f64>,
@@ -255,7 +255,7 @@ impl Daemon {
             let baseline = rc
                 .baseline
                 .as_deref()
-                .map(|p| crate::detect::baseline::Baseline::load(Path::new(p)))
+                .map(|p| jointwatch_detect::baseline::Baseline::load(Path::new(p)))
                 .transpose()
                 .map_err(|source| DaemonError::Baseline {
                     robot: rc.name.clone(),
@@ -270,7 +270,7 @@ impl Daemon {
                     "commissioned baseline: the arm's own kinematics, the pose read at its instant"
                 );
             }
-            let mut engine = crate::detect::engine::RobotEngine::with_baseline(
+            let mut engine = jointwatch_detect::engine::RobotEngine::with_baseline(
                 name.id(),
                 Arc::new(model),
                 cfg.decision,

@@ -9,7 +9,7 @@ pub mod relay;
 pub mod soak;
 pub mod throughput;
 
-use crate::util::named::Named;
+use jointwatch_util::named::Named;
 use std::io::Read;
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -18,8 +18,8 @@ use hdrhistogram::Histogram;
 use jointwatch_ipc::DomainConfig;
 use serde::Serialize;
 
-use crate::daemon::{DaemonSummary, WaitMode};
-use crate::util::child::ChildGuard;
+use jointwatch_daemon::{DaemonSummary, WaitMode};
+use jointwatch_util::child::ChildGuard;
 
 /// Why a benchmark could not run.
 #[derive(Debug, thiserror::Error)]
@@ -37,7 +37,7 @@ pub enum BenchError {
     },
     /// Publishing failed.
     #[error(transparent)]
-    Producer(#[from] crate::rig::producer::ProducerError),
+    Producer(#[from] jointwatch_rig::producer::ProducerError),
 }
 
 fn child_err(what: &str, detail: impl ToString) -> BenchError {

@@ -1,18 +1,18 @@
 //! `jointwatch study drift`: slow ramps of a joint zero on a commissioned cell, and when each
-//! is reported as a drift (`jointwatch::offline::study::drift`).
+//! is reported as a drift (`jointwatch_offline::study::drift`).
 
 use std::process::ExitCode;
 
 use anyhow::{Result, bail};
 use clap::Args;
-use jointwatch::detect::engine::Detector;
-use jointwatch::offline::study::drift::{DriftRun, RAMPS, drift_runs};
-use jointwatch::offline::study::mismatch::conditions;
+use jointwatch_detect::engine::Detector;
+use jointwatch_offline::study::drift::{DriftRun, RAMPS, drift_runs};
+use jointwatch_offline::study::mismatch::conditions;
 
 #[derive(Debug, Args)]
 pub struct DriftArgs {
     /// Model (a residual-window model).
-    #[arg(long, default_value = jointwatch::detect::registry::DEFAULT_MODEL)]
+    #[arg(long, default_value = jointwatch_detect::registry::DEFAULT_MODEL)]
     model: String,
     /// Ramps per joint and size (signs alternating).
     #[arg(long, default_value_t = 2)]
@@ -22,7 +22,7 @@ pub struct DriftArgs {
     #[arg(long, default_value = "nominal")]
     cell: String,
     /// Which detector decides faults beside the drift warning.
-    #[arg(long, value_parser = super::named::<Detector>(), default_value = "network-sequential")]
+    #[arg(long, value_parser = crate::cli::named::<Detector>(), default_value = "network-sequential")]
     detector: Detector,
     /// Worker threads.
     #[arg(long, default_value_t = 2)]
@@ -50,7 +50,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 pub fn run(a: &DriftArgs) -> Result<ExitCode> {
     let started = std::time::Instant::now();
-    let model = super::study::residual_model(&a.model)?;
+    let model = super::inputs::residual_model(&a.model)?;
     let Some(condition) = conditions().into_iter().find(|c| c.name == a.cell) else {
         bail!(
             "--cell {}: no such cell (use one of {})",
@@ -62,7 +62,7 @@ pub fn run(a: &DriftArgs) -> Result<ExitCode> {
                 .join(", ")
         );
     };
-    let mut setup = super::study::plain_setup(model, a.threads);
+    let mut setup = super::inputs::plain_setup(model, a.threads);
     setup.optical = condition.optical;
     setup.cell = condition.cell.clone();
     eprintln!(
@@ -138,7 +138,7 @@ pub fn run(a: &DriftArgs) -> Result<ExitCode> {
     }
     eprintln!("done in {:.0} s", started.elapsed().as_secs_f64());
     if let Some(j) = &a.json {
-        super::study::write_json(j, &runs)?;
+        super::inputs::write_json(j, &runs)?;
     }
     Ok(ExitCode::SUCCESS)
 }

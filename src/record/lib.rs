@@ -22,9 +22,9 @@ use jointwatch_ipc::{
 };
 use serde::Serialize;
 
-use crate::feed::FeedMeta;
-use crate::feed::mcap::{LogLevel, McapFeedError, McapFeedWriter};
-use crate::feed::wire::row_from_sample;
+use jointwatch_feed::FeedMeta;
+use jointwatch_feed::mcap::{LogLevel, McapFeedError, McapFeedWriter};
+use jointwatch_feed::wire::row_from_sample;
 
 /// What to record.
 #[derive(Debug, Clone)]
@@ -113,7 +113,7 @@ fn event_log(e: &FaultEvent) -> (LogLevel, String) {
             LogLevel::Warning,
             format!(
                 "fault suspected, joint not yet isolated (evidence, nats: {})",
-                crate::detect::engine::messages::suspect_evidence(e)
+                jointwatch_detect::engine::messages::suspect_evidence(e)
             ),
         ),
         Some(EventKind::Reassigned) => (

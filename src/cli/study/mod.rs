@@ -1,6 +1,10 @@
 //! `jointwatch study magnitude|noise|window`: detection on trajectories never used in training,
 //! the network beside the reference GLRT, against offset size, noise level and window length.
 
+mod drift;
+mod inputs;
+mod limit;
+
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -8,19 +12,19 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
-use jointwatch::detect::baseline::CommissionOptions;
-use jointwatch::detect::calib::Scope;
-use jointwatch::detect::engine::{DecisionConfig, InferenceModel};
-use jointwatch::detect::registry::load_model;
-use jointwatch::nn::{TrainOptions, TrainerKind};
-use jointwatch::offline::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
-use jointwatch::offline::study::report::{StudyResult, StudyRow, TargetCheck, per_8h};
-use jointwatch::offline::study::{Setup, commission, fault_runs, healthy, stats};
-use jointwatch::offline::train::FitConfig;
-use jointwatch::offline::train::residual::{ResidualSettings, fit_residual_model};
-use jointwatch::rig::emulator::OrientationSource;
-use jointwatch::rig::sensors::imu::ImuNoise;
-use jointwatch::rig::sensors::optitrack::OpticalNoise;
+use inputs::{residual_model, write_json};
+use jointwatch_detect::baseline::CommissionOptions;
+use jointwatch_detect::calib::Scope;
+use jointwatch_detect::engine::{DecisionConfig, InferenceModel};
+use jointwatch_nn::{TrainOptions, TrainerKind};
+use jointwatch_offline::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
+use jointwatch_offline::study::report::{StudyResult, StudyRow, TargetCheck, per_8h};
+use jointwatch_offline::study::{Setup, commission, fault_runs, healthy, stats};
+use jointwatch_offline::train::FitConfig;
+use jointwatch_offline::train::residual::{ResidualSettings, fit_residual_model};
+use jointwatch_rig::emulator::OrientationSource;
+use jointwatch_rig::sensors::imu::ImuNoise;
+use jointwatch_rig::sensors::optitrack::OpticalNoise;
 
 /// Seconds of healthy running each study cell is commissioned from.
 const COMMISSION_S: f64 = 120.0;
@@ -46,12 +50,12 @@ pub enum StudyCommand {
     /// A joint zero that creeps (0.02 deg over a minute, 0.05 over 10, 0.1 over 30) on a
     /// commissioned cell: when each joint's health estimate reports the drift, at what true
     /// offset, and whether a fault is raised.
-    Drift(super::study_drift::DriftArgs),
+    Drift(drift::DriftArgs),
     /// How close each detector comes to what the samples allow: per run the oracle's delay
     /// (the CUSUM that knows the joint and the size) beside each detector's, offsets of
     /// 0.01-0.25 deg, two joints at once and slow ramps, on the nominal cell and the cells of
     /// `study mismatch` and `study shift`, each commissioned; the targets checked per cell.
-    Limit(super::study_limit::LimitArgs),
+    Limit(limit::LimitArgs),
 }
 
 #[derive(Debug, Args)]
@@ -67,7 +71,7 @@ pub struct ShiftArgs {
     #[arg(long, value_delimiter = ',')]
     cells: Vec<String>,
     /// Model (a residual-window model).
-    #[arg(long, default_value = jointwatch::detect::registry::DEFAULT_MODEL)]
+    #[arg(long, default_value = jointwatch_detect::registry::DEFAULT_MODEL)]
     model: String,
     /// Worker threads (one cell each).
     #[arg(long, default_value_t = 2)]
@@ -93,7 +97,7 @@ pub struct ReportArgs {
 #[derive(Debug, Args)]
 pub struct StudyArgs {
     /// Model for the magnitude and noise studies (a residual-window model).
-    #[arg(long, default_value = jointwatch::detect::registry::DEFAULT_MODEL)]
+    #[arg(long, default_value = jointwatch_detect::registry::DEFAULT_MODEL)]
     model: String,
     /// Runs per joint and setting (default: 100 for magnitude, 50 for mismatch, 20 otherwise).
     #[arg(long)]
@@ -119,8 +123,8 @@ pub struct StudyArgs {
 pub fn run(c: StudyCommand) -> Result<ExitCode> {
     let started = Instant::now();
     match &c {
-        StudyCommand::Drift(a) => return super::study_drift::run(a),
-        StudyCommand::Limit(a) => return super::study_limit::run(a),
+        StudyCommand::Drift(a) => return drift::run(a),
+        StudyCommand::Limit(a) => return limit::run(a),
         _ => {}
     }
     let (mut result, report) = match c {
@@ -208,38 +212,13 @@ pub fn run(c: StudyCommand) -> Result<ExitCode> {
     eprintln!("done in {:.0} s", result.seconds);
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     if let Some(dir) = &report.out {
-        jointwatch::offline::study::report::write(dir, &result, &command)?;
+        jointwatch_offline::study::report::write(dir, &result, &command)?;
         eprintln!("report: {}", dir.join("report.md").display());
     }
     if let Some(j) = &report.json {
         write_json(j, &result)?;
     }
     Ok(ExitCode::SUCCESS)
-}
-
-/// Writes a study's figures as JSON to `path` (`-` for stdout).
-pub fn write_json(path: &std::path::Path, figures: &impl serde::Serialize) -> Result<()> {
-    let text = serde_json::to_string_pretty(figures)? + "\n";
-    if path.as_os_str() == "-" {
-        print!("{text}");
-    } else {
-        std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
-    }
-    Ok(())
-}
-
-/// The nominal cell at the default noise, nothing commissioned yet.
-pub fn plain_setup(model: Arc<InferenceModel>, threads: usize) -> Setup {
-    Setup {
-        model,
-        decision: DecisionConfig::default(),
-        optical: OpticalNoise::default(),
-        rate_hz: 250.0,
-        baseline: None,
-        threads,
-        cell: Default::default(),
-        commission: CommissionOptions::default(),
-    }
 }
 
 fn setup(model: Arc<InferenceModel>, scale: f64, a: &StudyArgs) -> Setup {
@@ -268,16 +247,6 @@ fn setup(model: Arc<InferenceModel>, scale: f64, a: &StudyArgs) -> Setup {
     }
 }
 
-pub fn residual_model(spec: &str) -> Result<Arc<InferenceModel>> {
-    let m = load_model(spec)?;
-    if !m.features().needs_joints() {
-        bail!(
-            "studies compare the network with the GLRT on residuals: {spec} is not a residual-window model"
-        );
-    }
-    Ok(Arc::new(m))
-}
-
 fn row(
     label: String,
     x: f64,
@@ -298,14 +267,14 @@ fn row(
         x,
         network: stats(&r, true, 1.0),
         glrt: stats(&r, false, 1.0),
-        sequential: jointwatch::offline::study::sequential_stats(&r, 1.0),
+        sequential: jointwatch_offline::study::sequential_stats(&r, 1.0),
         healthy: h,
         runs: r,
     }
 }
 
 /// The healthy-running target: at most one false event per 8 h, over at least 2 h.
-fn healthy_target(healthy: &jointwatch::offline::study::HealthyResult) -> TargetCheck {
+fn healthy_target(healthy: &jointwatch_offline::study::HealthyResult) -> TargetCheck {
     TargetCheck {
         target: format!(
             "healthy: at most 1 false event per 8 h (measured over {:.1} h)",
@@ -532,7 +501,7 @@ fn window(a: &StudyArgs) -> Result<StudyResult> {
 }
 
 fn mismatch(a: &StudyArgs) -> Result<StudyResult> {
-    use jointwatch::offline::study::mismatch::{MismatchSettings, SIZES, conditions, run_cell};
+    use jointwatch_offline::study::mismatch::{MismatchSettings, SIZES, conditions, run_cell};
     let settings = MismatchSettings {
         runs: a.runs.unwrap_or(50),
         hours: a.healthy_hours.unwrap_or(8.0),
@@ -640,7 +609,7 @@ fn mismatch(a: &StudyArgs) -> Result<StudyResult> {
             glrt: "(the same baseline)".into(),
             met: k.seconds < 10.0,
         });
-        rows.push(jointwatch::offline::study::report::StudyRow {
+        rows.push(jointwatch_offline::study::report::StudyRow {
             label: name.into(),
             x: i as f64,
             network: r.network,
@@ -684,7 +653,7 @@ fn mismatch(a: &StudyArgs) -> Result<StudyResult> {
 }
 
 fn shift(a: &ShiftArgs) -> Result<StudyResult> {
-    use jointwatch::offline::study::shift::{ShiftSettings, cells, episodes, report, run_cell};
+    use jointwatch_offline::study::shift::{ShiftSettings, cells, episodes, report, run_cell};
     let settings = ShiftSettings {
         hours: a.hours,
         episodes: a.episodes,
@@ -718,7 +687,7 @@ fn shift(a: &ShiftArgs) -> Result<StudyResult> {
         a.episodes,
         a.threads
     );
-    let results = jointwatch::util::parallel::run_indexed(a.threads, chosen.len(), |i| {
+    let results = jointwatch_util::parallel::run_indexed(a.threads, chosen.len(), |i| {
         let c = chosen[i].clone();
         let name = c.name;
         let r = run_cell(&base, c, settings);

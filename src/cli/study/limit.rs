@@ -1,14 +1,14 @@
 //! `jointwatch study limit`: each detector's delay beside the oracle's, per cell and offset,
-//! with two joints at once and ramps (`jointwatch::offline::study::limit`).
+//! with two joints at once and ramps (`jointwatch_offline::study::limit`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Result, bail};
 use clap::Args;
-use jointwatch::offline::study::limit::report::{self, CellFigures, NAMES};
-use jointwatch::offline::study::limit::{LimitSettings, run_cell};
-use jointwatch::offline::study::mismatch::{Condition, conditions};
+use jointwatch_offline::study::limit::report::{self, CellFigures, NAMES};
+use jointwatch_offline::study::limit::{LimitSettings, run_cell};
+use jointwatch_offline::study::mismatch::{Condition, conditions};
 
 #[derive(Debug, Args)]
 pub struct LimitArgs {
@@ -34,7 +34,7 @@ pub struct LimitArgs {
     #[arg(long, default_value_t = 0.0)]
     healthy_hours: f64,
     /// Model (a residual-window model).
-    #[arg(long, default_value = jointwatch::detect::registry::DEFAULT_MODEL)]
+    #[arg(long, default_value = jointwatch_detect::registry::DEFAULT_MODEL)]
     model: String,
     /// Worker threads.
     #[arg(long, default_value_t = 2)]
@@ -52,7 +52,7 @@ pub struct LimitArgs {
 
 /// Every cell the study knows, the nominal one first.
 fn all_cells() -> Vec<Condition> {
-    let shift = jointwatch::offline::study::shift::cells::cells()
+    let shift = jointwatch_offline::study::shift::cells::cells()
         .into_iter()
         .filter(|c| c.name != "rigid");
     conditions().into_iter().chain(shift).collect()
@@ -155,8 +155,8 @@ pub fn run(a: &LimitArgs) -> Result<ExitCode> {
         );
     }
     let cells = chosen(&a.cells)?;
-    let model = super::study::residual_model(&a.model)?;
-    let setup = super::study::plain_setup(model.clone(), a.threads);
+    let model = super::inputs::residual_model(&a.model)?;
+    let setup = super::inputs::plain_setup(model.clone(), a.threads);
     let s = LimitSettings {
         runs: a.runs,
         pair_runs: a.pair_runs,
@@ -229,7 +229,7 @@ pub fn run(a: &LimitArgs) -> Result<ExitCode> {
             /// The detectors, in the order of every per-detector array.
             detectors: [&'static str; NAMES.len()],
             figures: &'a [CellFigures],
-            cells: &'a [jointwatch::offline::study::limit::CellLimit],
+            cells: &'a [jointwatch_offline::study::limit::CellLimit],
         }
         let out = Out {
             settings: &s,
@@ -237,7 +237,7 @@ pub fn run(a: &LimitArgs) -> Result<ExitCode> {
             figures: &figures,
             cells: &results,
         };
-        super::study::write_json(j, &out)?;
+        super::inputs::write_json(j, &out)?;
     }
     Ok(ExitCode::SUCCESS)
 }

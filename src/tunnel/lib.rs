@@ -13,6 +13,10 @@
 //! - [`run`]: the tunnel itself: the link, a WaitSet that wakes on the carried services'
 //!   publications and on what the carrier delivers, discovery every 100 ms, the report of what
 //!   is bridged and which peers are connected, a clean stop on SIGINT/SIGTERM.
+//!
+//! Without the crate's `zenoh` feature it is empty, so that a workspace build compiles no Zenoh.
+
+#![cfg(feature = "zenoh")]
 
 pub mod run;
 pub mod session;

@@ -13,6 +13,8 @@ pub mod error;
 pub mod heartbeat;
 pub mod management;
 pub mod ownership;
+#[cfg(feature = "serde")]
+pub mod record;
 pub mod services;
 pub mod settings;
 pub mod signal;

@@ -48,7 +48,7 @@ fn child_err(what: &str, detail: impl ToString) -> BenchError {
 }
 
 /// A private iceoryx2 domain for one benchmark run; its leftovers are removed when dropped.
-pub struct BenchDomain {
+pub(crate) struct BenchDomain {
     /// The domain.
     pub config: DomainConfig,
 }
@@ -71,7 +71,7 @@ impl Drop for BenchDomain {
 
 /// The process under test: a `jointwatch` child (daemon or relay) whose stdout is its JSON
 /// summary.
-pub struct BenchChild {
+pub(crate) struct BenchChild {
     guard: ChildGuard,
     what: String,
 }
@@ -103,7 +103,7 @@ impl BenchChild {
     }
 
     /// Fails when it has already exited.
-    pub fn check_alive(&mut self) -> Result<(), BenchError> {
+    pub(crate) fn check_alive(&mut self) -> Result<(), BenchError> {
         match self.guard.try_status() {
             Some(s) => Err(child_err(&self.what, format!("exited early ({s})"))),
             None => Ok(()),
@@ -112,7 +112,7 @@ impl BenchChild {
 
     /// Asks it to end (SIGTERM), waits up to `timeout`, and returns its stdout; an exit that
     /// is not a success is an error.
-    pub fn terminate(self, timeout: std::time::Duration) -> Result<String, BenchError> {
+    pub(crate) fn terminate(self, timeout: std::time::Duration) -> Result<String, BenchError> {
         self.guard.signal(libc::SIGTERM);
         self.finish_within(timeout)
     }
@@ -151,7 +151,7 @@ impl BenchChild {
 }
 
 /// CPUs online (not limited by this thread's affinity, unlike `available_parallelism`).
-pub fn online_cpus() -> usize {
+pub(crate) fn online_cpus() -> usize {
     // SAFETY: sysconf with a valid name has no preconditions.
     let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) };
     usize::try_from(n).unwrap_or(1).max(1)
@@ -159,13 +159,13 @@ pub fn online_cpus() -> usize {
 
 /// Pins the calling thread to CPU 0 (the bench side) when `want` and the machine has two CPUs
 /// or more; whether it did.
-pub fn pin_bench_side(want: bool) -> bool {
+pub(crate) fn pin_bench_side(want: bool) -> bool {
     want && online_cpus() >= 2 && pin_to_cpu(0, 0)
 }
 
 /// Pins process or thread `tid` (0: the calling thread) to CPU `cpu`; false when the system
 /// refused (fewer CPUs, or a restricted cpuset).
-pub fn pin_to_cpu(tid: u32, cpu: usize) -> bool {
+pub(crate) fn pin_to_cpu(tid: u32, cpu: usize) -> bool {
     // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET and sched_setaffinity get a
     // pointer to it and its size.
     unsafe {
@@ -180,7 +180,7 @@ pub fn pin_to_cpu(tid: u32, cpu: usize) -> bool {
 }
 
 /// The daemon arguments a benchmark uses.
-pub fn daemon_args(
+pub(crate) fn daemon_args(
     robots: &[String],
     model: &str,
     mode: WaitMode,
@@ -206,7 +206,7 @@ pub fn daemon_args(
 }
 
 /// Parses the daemon's JSON summary.
-pub fn parse_daemon_summary(out: &str) -> Result<DaemonSummary, BenchError> {
+pub(crate) fn parse_daemon_summary(out: &str) -> Result<DaemonSummary, BenchError> {
     let line = out.lines().rev().find(|l| l.starts_with('{')).unwrap_or("");
     serde_json::from_str(line)
         .map_err(|e| child_err("daemon", format!("unreadable summary ({e}): {out:?}")))
@@ -267,7 +267,7 @@ pub fn machine() -> String {
 }
 
 /// CPU time (user + system) a process has used, s; from /proc/PID/stat.
-pub fn process_cpu_seconds(pid: u32) -> Option<f64> {
+pub(crate) fn process_cpu_seconds(pid: u32) -> Option<f64> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     // Fields after the command name (which may hold spaces) start after the last ')'.
     let rest = &stat[stat.rfind(')')? + 2..];

@@ -333,8 +333,8 @@ fn mqtt_subscriber(
             };
             out.lock().unwrap_or_else(|e| e.into_inner()).record(
                 &m.robot,
-                m.event_seq,
-                m.decision_time_ns,
+                m.event.event_seq,
+                m.event.decision_time_ns,
             );
         }
     });

@@ -69,7 +69,7 @@ pub struct SoakReport {
     /// `sent - received - lost`: samples counted nowhere (0 is the target).
     pub unaccounted: i64,
     /// Per robot: sent, received, lost, sessions ended with their final count.
-    pub per_robot: Vec<[u64; 4]>,
+    pub(crate) per_robot: Vec<[u64; 4]>,
     /// Producer sessions whose final count the daemon did not confirm in time.
     pub unconfirmed: u64,
     /// What the daemon did about connections iceoryx2 left down, over all robots.

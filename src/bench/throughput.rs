@@ -23,9 +23,9 @@ use jointwatch_daemon::WaitMode;
 use jointwatch_rig::producer::PosePublisher;
 
 /// Samples in flight per robot: below the pose buffer (256), so nothing is ever overwritten.
-pub const CREDIT: u64 = 192;
+pub(crate) const CREDIT: u64 = 192;
 /// The daemon acknowledges every this many samples (a verdict each).
-pub const ACK_EVERY: u64 = 32;
+pub(crate) const ACK_EVERY: u64 = 32;
 /// Samples published per robot before notifying.
 const BATCH: u64 = 32;
 

@@ -20,7 +20,7 @@ pub struct BrokerUrl {
     /// TCP port.
     pub port: u16,
     /// Whether the link is TLS.
-    pub tls: bool,
+    pub(crate) tls: bool,
 }
 
 impl fmt::Display for BrokerUrl {
@@ -121,7 +121,7 @@ fn read_pem(path: &Path, broker: &BrokerUrl) -> Result<Vec<u8>, BridgeError> {
 impl BrokerSettings {
     /// rumqttc's options: clean session, keep-alive, credentials, TLS, and a retained last will
     /// `offline` on `will_topic`.
-    pub fn mqtt_options(&self, will_topic: &str) -> Result<MqttOptions, BridgeError> {
+    pub(crate) fn mqtt_options(&self, will_topic: &str) -> Result<MqttOptions, BridgeError> {
         let mut o = MqttOptions::new(&self.client_id, &self.url.host, self.url.port);
         o.set_clean_session(true);
         o.set_keep_alive(self.keep_alive.max(Duration::from_secs(1)));

@@ -22,9 +22,9 @@ use super::outbox::{Outbox, Outgoing};
 use super::schema::{self, DroppedMessage, StatusMessage, WallClock};
 
 /// The shortest and longest wait before a reconnection attempt.
-pub const BACKOFF_MIN: Duration = Duration::from_millis(100);
+pub(crate) const BACKOFF_MIN: Duration = Duration::from_millis(100);
 /// See [`BACKOFF_MIN`].
-pub const BACKOFF_MAX: Duration = Duration::from_secs(5);
+pub(crate) const BACKOFF_MAX: Duration = Duration::from_secs(5);
 
 #[derive(Debug, Clone, Copy, Default)]
 struct StatusSlot {
@@ -37,7 +37,7 @@ struct StatusSlot {
 /// The publishing side of the bridge.
 pub struct Link {
     /// The event buffer.
-    pub outbox: Outbox,
+    pub(crate) outbox: Outbox,
     client: Client,
     cell: String,
     robots: Vec<String>,
@@ -80,7 +80,7 @@ impl Link {
     }
 
     /// Hands the outbox's pending notes and events to the client, in order.
-    pub fn publish_pending(&mut self) {
+    pub(crate) fn publish_pending(&mut self) {
         let Link {
             outbox,
             client,
@@ -128,7 +128,7 @@ impl Link {
     }
 
     /// Takes robot `i`'s latest heartbeat (`silent`: the daemon's heartbeat has stopped).
-    pub fn take_status(&mut self, i: usize, s: Option<Status>, silent: bool) {
+    pub(crate) fn take_status(&mut self, i: usize, s: Option<Status>, silent: bool) {
         let slot = &mut self.statuses[i];
         if s.is_some() {
             slot.latest = s;
@@ -138,7 +138,7 @@ impl Link {
     }
 
     /// Publishes each robot's latest status if it changed and its interval has passed.
-    pub fn publish_statuses(&mut self, now: Instant) {
+    pub(crate) fn publish_statuses(&mut self, now: Instant) {
         if !self.outbox.is_connected() {
             return;
         }
@@ -181,7 +181,7 @@ impl Link {
 
     /// A clean stop: `offline` (retained) and a DISCONNECT, so the broker does not send the
     /// last will for a bridge that said goodbye.
-    pub fn say_goodbye(&mut self) {
+    pub(crate) fn say_goodbye(&mut self) {
         if self.outbox.is_connected() {
             self.publish_other(
                 self.presence_topic.clone(),
@@ -227,7 +227,7 @@ fn tls_words(t: &str) -> String {
 }
 
 /// Waits for the first connection's CONNACK; any failure is the start-up error.
-pub fn first_connect(conn: &mut Connection, broker: &str) -> Result<(), BridgeError> {
+pub(crate) fn first_connect(conn: &mut Connection, broker: &str) -> Result<(), BridgeError> {
     let fail = |why: String| BridgeError::Connect {
         broker: broker.into(),
         why,

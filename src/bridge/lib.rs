@@ -14,7 +14,7 @@
 
 pub mod broker;
 pub mod connection;
-pub mod outbox;
+pub(crate) mod outbox;
 pub mod run;
 pub mod schema;
 

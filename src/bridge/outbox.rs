@@ -17,7 +17,7 @@ use std::collections::{HashMap, VecDeque};
 
 /// Events of one robot the outbox dropped while full.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct DropNote {
+pub(crate) struct DropNote {
     /// The robot's index in the bridge's robot list.
     pub robot: usize,
     /// The first dropped event's sequence number.
@@ -38,7 +38,7 @@ impl DropNote {
 
 /// What the outbox asks to be published.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Outgoing<'a> {
+pub(crate) enum Outgoing<'a> {
     /// A buffered event: its robot and its encoded payload.
     Event {
         /// The robot's index.
@@ -74,7 +74,7 @@ enum Handed {
 
 /// Counts over the bridge's life.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct OutboxCounts {
+pub(crate) struct OutboxCounts {
     /// Events taken in.
     pub received: u64,
     /// Events the broker acknowledged.
@@ -87,7 +87,7 @@ pub struct OutboxCounts {
 
 /// The bounded, acknowledged, ordered event buffer.
 #[derive(Debug)]
-pub struct Outbox {
+pub(crate) struct Outbox {
     capacity: usize,
     entries: VecDeque<Entry>,
     notes: Vec<Option<DropNote>>,
@@ -144,7 +144,7 @@ impl Outbox {
 
     /// Notes events of `robot` that never reached the outbox (the bridge's queue from the daemon
     /// overflowed), so that the consumer is told of them like of dropped ones.
-    pub fn note_missed(
+    pub(crate) fn note_missed(
         &mut self,
         robot: usize,
         first_event_seq: u64,
@@ -167,7 +167,7 @@ impl Outbox {
     }
 
     /// Whether the link is up (between [`Outbox::connected`] and [`Outbox::disconnected`]).
-    pub fn is_connected(&self) -> bool {
+    pub(crate) fn is_connected(&self) -> bool {
         self.connected
     }
 
@@ -178,7 +178,7 @@ impl Outbox {
 
     /// The link dropped: whatever was handed out and not acknowledged is to be sent again, in
     /// order, on the next connection.
-    pub fn disconnected(&mut self) {
+    pub(crate) fn disconnected(&mut self) {
         self.connected = false;
         let lost: Vec<Handed> = self
             .handed
@@ -198,7 +198,7 @@ impl Outbox {
     /// Hands out, in order, every note and event not yet handed out while connected: `send`
     /// publishes one and says whether the client took it (a full request queue stops the pump
     /// until the next call).
-    pub fn pump(&mut self, mut send: impl FnMut(Outgoing<'_>) -> bool) {
+    pub(crate) fn pump(&mut self, mut send: impl FnMut(Outgoing<'_>) -> bool) {
         if !self.connected {
             return;
         }
@@ -231,7 +231,7 @@ impl Outbox {
 
     /// Records a publish made outside the outbox (status, presence), so that packet ids keep
     /// matching what was handed out.
-    pub fn handed_other(&mut self) {
+    pub(crate) fn handed_other(&mut self) {
         self.handed.push_back(Handed::Other);
     }
 
@@ -258,11 +258,6 @@ impl Outbox {
     /// Events buffered (not yet acknowledged).
     pub fn buffered(&self) -> usize {
         self.entries.len()
-    }
-
-    /// Dropped events of robots whose note has not been handed out yet.
-    pub fn pending_notes(&self) -> impl Iterator<Item = &DropNote> {
-        self.notes.iter().flatten()
     }
 
     /// The counts so far.

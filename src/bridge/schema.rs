@@ -8,25 +8,25 @@
 //! | `jointwatch/<cell>/<robot>/status` | [`StatusMessage`] | 1 | yes |
 //! | `jointwatch/<cell>/bridge` | `online` / `offline` (the last will) | 1 | yes |
 
-use jointwatch_ipc::wire::{NO_SECOND_OPINION, RobotState};
+use jointwatch_ipc::record::EventRecord;
 use jointwatch_ipc::{EventKind, FaultEvent, Status};
 use serde::{Deserialize, Serialize};
 
 /// The schema name every payload carries in its `schema` field.
-pub const SCHEMA: &str = "jointwatch.mqtt.v1";
+pub(crate) const SCHEMA: &str = "jointwatch.mqtt.v1";
 
 /// The bridge's presence payload while it runs.
 pub const ONLINE: &str = "online";
 /// Its presence payload after a clean stop, and its last will.
-pub const OFFLINE: &str = "offline";
+pub(crate) const OFFLINE: &str = "offline";
 
 /// `jointwatch/<cell>/<robot>/event`.
-pub fn event_topic(cell: &str, robot: &str) -> String {
+pub(crate) fn event_topic(cell: &str, robot: &str) -> String {
     format!("jointwatch/{cell}/{robot}/event")
 }
 
 /// `jointwatch/<cell>/<robot>/status`.
-pub fn status_topic(cell: &str, robot: &str) -> String {
+pub(crate) fn status_topic(cell: &str, robot: &str) -> String {
     format!("jointwatch/{cell}/{robot}/status")
 }
 
@@ -36,7 +36,7 @@ pub fn presence_topic(cell: &str) -> String {
 }
 
 /// Whether `name` can stand in a topic level: non-empty, no `/`, `+`, `#`, NUL or spaces.
-pub fn check_topic_level(name: &str) -> Result<(), String> {
+pub(crate) fn check_topic_level(name: &str) -> Result<(), String> {
     if name.is_empty() {
         return Err("is empty".into());
     }
@@ -72,7 +72,7 @@ impl WallClock {
     }
 
     /// Unix time in ms of a CLOCK_MONOTONIC instant (0 stays 0: "never").
-    pub fn unix_ms(&self, mono_ns: u64) -> u64 {
+    pub(crate) fn unix_ms(&self, mono_ns: u64) -> u64 {
         if mono_ns == 0 {
             return 0;
         }
@@ -80,11 +80,8 @@ impl WallClock {
     }
 }
 
-fn finite(v: f64) -> Option<f64> {
-    v.is_finite().then_some(v)
-}
-
-/// One fault event of one robot, as the daemon raised it.
+/// One fault event of one robot, as the daemon raised it: the event's one JSON form
+/// ([`EventRecord`], `docs/events.md`) with the cell, the robot and the wall-clock time.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EventMessage {
     /// [`SCHEMA`].
@@ -93,29 +90,12 @@ pub struct EventMessage {
     pub cell: String,
     /// The robot.
     pub robot: String,
-    /// `raised`, `cleared`, `estimate`, `sensor_stale`, `sensor_back`, `daemon_started`,
-    /// `source_conflict`, `session_ended`, `reassigned`, `suspect`, `drift`, or `unknown_<n>`.
-    pub kind: String,
-    /// The daemon's event sequence number for this robot, from 0 at its start: a gap is an
-    /// event lost (a [`DroppedMessage`] says which the bridge dropped); a repeat is a resend.
-    pub event_seq: u64,
-    /// The faulty joint 1..6 for `raised`, `cleared` and `estimate`, else 0.
-    pub joint: u32,
-    /// The estimated offset, degrees, where the model gives one.
-    pub offset_deg: Option<f64>,
-    /// What the model-based reference detector named: 0 healthy, 1..6 a joint; absent when the
-    /// model has none.
-    pub second_opinion_joint: Option<u32>,
-    /// The network's class scores: healthy, then joints 1..6.
-    pub scores: [Option<f64>; 7],
-    /// The sequence number of the pose sample that decided it.
-    pub trigger_seq: u64,
+    /// The event. A gap in its `event_seq` is an event lost (a [`DroppedMessage`] says which
+    /// the bridge dropped); a repeat is a resend.
+    #[serde(flatten)]
+    pub event: EventRecord,
     /// When the daemon decided, Unix ms (the cell PC's clock).
-    pub decision_time_unix_ms: u64,
-    /// When the daemon decided, the cell PC's CLOCK_MONOTONIC, ns.
-    pub decision_time_ns: u64,
-    /// The triggering sample's sensor time, CLOCK_MONOTONIC ns (0 when none).
-    pub trigger_sensor_time_ns: u64,
+    pub(crate) decision_time_unix_ms: u64,
 }
 
 impl EventMessage {
@@ -125,19 +105,8 @@ impl EventMessage {
             schema: SCHEMA.into(),
             cell: cell.into(),
             robot: robot.into(),
-            kind: e
-                .kind()
-                .map_or_else(|| format!("unknown_{}", e.kind), |k| k.name().into()),
-            event_seq: e.event_seq,
-            joint: e.joint,
-            offset_deg: finite(e.offset_deg),
-            second_opinion_joint: (e.second_opinion_joint != NO_SECOND_OPINION)
-                .then_some(e.second_opinion_joint),
-            scores: e.scores.map(finite),
-            trigger_seq: e.trigger_seq,
+            event: EventRecord::from(e),
             decision_time_unix_ms: clock.unix_ms(e.decision_time_ns),
-            decision_time_ns: e.decision_time_ns,
-            trigger_sensor_time_ns: e.trigger_sensor_time_ns,
         }
     }
 }
@@ -145,7 +114,7 @@ impl EventMessage {
 /// Events of a robot that the bridge dropped (its buffer was full while the broker was away),
 /// published on the event topic ahead of the robot's events that were kept.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DroppedMessage {
+pub(crate) struct DroppedMessage {
     /// [`SCHEMA`].
     pub schema: String,
     /// The cell.
@@ -163,11 +132,11 @@ pub struct DroppedMessage {
 }
 
 /// The `kind` of a [`DroppedMessage`].
-pub const DROPPED_KIND: &str = "bridge_dropped";
+pub(crate) const DROPPED_KIND: &str = "bridge_dropped";
 
 /// A robot's latest status heartbeat from the daemon, and whether the daemon still beats.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct StatusMessage {
+pub(crate) struct StatusMessage {
     /// [`SCHEMA`].
     pub schema: String,
     /// The cell.
@@ -184,7 +153,7 @@ pub struct StatusMessage {
     /// The heartbeat's sequence number.
     pub seq: u64,
     /// When the daemon made it, Unix ms.
-    pub time_unix_ms: u64,
+    pub(crate) time_unix_ms: u64,
     /// Samples received, rejected and lost, and events published, since the daemon started.
     pub samples_in: u64,
     /// See `samples_in`.
@@ -203,7 +172,7 @@ pub struct StatusMessage {
     /// See `joint_offset_deg`.
     pub joint_offset_se_deg: Option<[f64; 6]>,
     /// Events the bridge holds for the broker, and has dropped, over all robots.
-    pub bridge_buffered: u64,
+    pub(crate) bridge_buffered: u64,
     /// See `bridge_buffered`.
     pub bridge_dropped: u64,
 }
@@ -244,18 +213,14 @@ impl StatusMessage {
 }
 
 /// The kind name of a wire event kind, for logs.
-pub fn kind_name(e: &FaultEvent) -> &'static str {
+pub(crate) fn kind_name(e: &FaultEvent) -> &'static str {
     e.kind().map_or("unknown", EventKind::name)
-}
-
-/// The state name of a status, for logs.
-pub fn state_name(s: &Status) -> &'static str {
-    s.state().map_or("unknown", RobotState::name)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use jointwatch_ipc::wire::NO_SECOND_OPINION;
 
     #[test]
     fn topic_levels_refuse_what_mqtt_cannot_carry() {
@@ -288,7 +253,7 @@ mod tests {
         );
         let back: EventMessage = serde_json::from_str(&text).unwrap();
         assert_eq!(back, m);
-        assert_eq!(back.second_opinion_joint, None);
+        assert_eq!(back.event.second_opinion_joint, None);
         assert!(back.decision_time_unix_ms > 1_600_000_000_000);
     }
 }

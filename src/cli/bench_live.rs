@@ -10,6 +10,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use jointwatch_daemon::DaemonSummary;
 use jointwatch_util::child::ChildGuard;
 use serde_json::{Value, json};
 
@@ -101,24 +102,27 @@ pub fn run(a: LiveBenchArgs) -> Result<ExitCode> {
     let l: Value = serde_json::from_slice(&live.stdout).context("produce live's summary")?;
     daemon.stop(Duration::from_secs(3));
     em.stop(Duration::from_secs(3));
-    let d: Value =
-        serde_json::from_slice(&daemon.into_child().wait_with_output()?.stdout).unwrap_or_default();
+    let d: DaemonSummary = serde_json::from_slice(&daemon.into_child().wait_with_output()?.stdout)
+        .context("the daemon's summary")?;
     let frames_served = em_lines.join().unwrap_or_default().iter().find_map(|l| {
         l.strip_prefix("NatNet: ")
             .and_then(|r| r.split_whitespace().next()?.parse::<u64>().ok())
     });
     jointwatch_ipc::DomainConfig::new(&domain).remove_leftovers();
-    let r = &d["robots"][0];
+    let r = d
+        .robots
+        .first()
+        .context("the daemon's summary names no robot")?;
     let lat = |i: usize| l["latency_us"][i].as_f64().unwrap_or(f64::NAN);
-    let lost = r["counters"]["lost"].as_u64().unwrap_or(u64::MAX);
+    let lost = r.counters.lost;
     let met = lost == 0 && lat(1) < P99_TARGET_US && l["natnet"]["frames"] == l["samples"];
     let out = json!({
         "rate_hz": a.rate, "seconds": a.seconds,
         "natnet_frames_served": frames_served, "natnet_frames_received": l["natnet"]["frames"],
         "rtde_packages": l["rtde"]["data"], "samples_published": l["samples"],
         "flagged": {"joints_stale": l["joints_stale"], "untracked": l["untracked"], "not_running": l["not_running"]},
-        "daemon_samples_in": r["counters"]["samples_in"], "daemon_lost": lost,
-        "added_latency_us": l["latency_us"], "daemon_processing_ns": r["processing_ns"],
+        "daemon_samples_in": r.counters.samples_in, "daemon_lost": lost,
+        "added_latency_us": l["latency_us"], "daemon_processing_ns": r.processing_ns,
         "drift_ppm": {"natnet": l["natnet_drift_ppm"], "rtde": l["rtde_drift_ppm"]},
         "targets_met": met,
     });
@@ -133,7 +137,7 @@ pub fn run(a: LiveBenchArgs) -> Result<ExitCode> {
             l["rtde"]["data"],
             l["samples"],
             l["joints_stale"],
-            r["counters"]["samples_in"],
+            r.counters.samples_in,
             lost
         );
         println!(
@@ -141,8 +145,8 @@ pub fn run(a: LiveBenchArgs) -> Result<ExitCode> {
             lat(0),
             lat(1),
             lat(2),
-            r["processing_ns"][0],
-            r["processing_ns"][2]
+            r.processing_ns[0],
+            r.processing_ns[2]
         );
         println!("  targets {}", if met { "met" } else { "NOT met" });
     }

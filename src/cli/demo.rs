@@ -9,6 +9,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use jointwatch_daemon::DaemonSummary;
+use jointwatch_ipc::EventKind;
+use jointwatch_ipc::record::EventRecord;
 use jointwatch_util::child::ChildGuard;
 
 #[derive(Debug, Args)]
@@ -225,18 +228,22 @@ pub fn run(a: DemoArgs) -> Result<ExitCode> {
     let prod_out = producer.into_child().wait_with_output()?;
     let daemon_out = daemon.into_child().wait_with_output()?;
     let p: serde_json::Value = serde_json::from_slice(&prod_out.stdout).unwrap_or_default();
-    let d: serde_json::Value = serde_json::from_slice(&daemon_out.stdout).unwrap_or_default();
+    let d: DaemonSummary =
+        serde_json::from_slice(&daemon_out.stdout).context("the daemon's summary")?;
     jointwatch_ipc::DomainConfig::new(&domain).remove_leftovers();
-    let r = &d["robots"][0];
+    let r = d
+        .robots
+        .first()
+        .context("the daemon's summary names no robot")?;
     println!(
         "  [{:4.1} s] done: the producer sent {} samples; the daemon took in {}, lost {}, rejected {}; processing per sample p50 {} ns, p99 {} ns",
         started.elapsed().as_secs_f64(),
         p["samples"],
-        r["counters"]["samples_in"],
-        r["counters"]["lost"],
-        r["counters"]["rejected"],
-        r["processing_ns"][0],
-        r["processing_ns"][2]
+        r.counters.samples_in,
+        r.counters.lost,
+        r.counters.rejected,
+        r.processing_ns[0],
+        r.processing_ns[2]
     );
     if a.forever || (raised_ok && cleared) {
         println!("demo finished: the offset was raised on the right joint and cleared.");
@@ -262,23 +269,25 @@ fn show_event(
     cleared: &mut bool,
     forever: bool,
 ) {
-    let Ok(e) = serde_json::from_str::<serde_json::Value>(line) else {
+    let Ok(line) = serde_json::from_str::<WatchedEvent>(line) else {
         return;
     };
-    let kind = e["kind"].as_str().unwrap_or("?");
-    let seq = e["trigger_seq"].as_u64().unwrap_or(0);
-    let t = seq as f64 / rate;
-    let e2e = e["end_to_end_us"].as_f64().unwrap_or(f64::NAN);
-    let j = e["joint"].as_u64().unwrap_or(0);
+    let e = &line.event;
+    let t = e.trigger_seq as f64 / rate;
+    let e2e = line.end_to_end_us;
+    let j = u64::from(e.joint);
+    let Some(kind) = e.kind.known() else {
+        return;
+    };
     match kind {
-        "raised" => {
+        EventKind::Raised => {
             let onset = if forever {
                 (t / 20.0).floor() * 20.0 + ONSET_S
             } else {
                 ONSET_S
             };
-            let deg = e["deg"]
-                .as_f64()
+            let deg = e
+                .offset_deg
                 .map(|d| format!(", offset {d:+.3} deg"))
                 .unwrap_or_default();
             println!(
@@ -288,11 +297,11 @@ fn show_event(
             );
             *raised_ok |= j == u64::from(joint) || forever;
         }
-        "reassigned" => {
+        EventKind::Reassigned => {
             println!("  [{t:4.1} s] FAULT REASSIGNED to joint {j}");
             *raised_ok |= j == u64::from(joint) || forever;
         }
-        "cleared" => {
+        EventKind::Cleared => {
             let removed = if forever {
                 (t / 20.0).floor() * 20.0 + REMOVE_S
             } else {
@@ -304,13 +313,22 @@ fn show_event(
             );
             *cleared = true;
         }
-        "estimate" => {
-            let deg = e["deg"].as_f64().unwrap_or(f64::NAN);
+        EventKind::Estimate => {
+            let deg = e.offset_deg.unwrap_or(f64::NAN);
             println!(
                 "  [{t:4.1} s] refined estimate of the offset on joint {j}: {deg:+.3} deg (a second of samples since onset)"
             );
         }
-        "sensor_stale" => println!("  [  end ] the producer stopped: sensor stale"),
+        EventKind::SensorStale => println!("  [  end ] the producer stopped: sensor stale"),
         _ => {}
     }
+}
+
+/// An event line of `watch --json` (`docs/events.md`): the event and what the demo prints of
+/// the watcher's latency.
+#[derive(serde::Deserialize)]
+struct WatchedEvent {
+    #[serde(flatten)]
+    event: EventRecord,
+    end_to_end_us: f64,
 }

@@ -13,7 +13,7 @@ use jointwatch_detect::engine::{DecisionConfig, Detector};
 use jointwatch_detect::registry::load_model;
 use jointwatch_detect::tracked_file::{self, Resume};
 use jointwatch_feed::FeedReader;
-use jointwatch_offline::diagnose::diagnose;
+use jointwatch_offline::diagnose::{DiagnosedEvent, diagnose};
 
 #[derive(Debug, Args)]
 pub struct DiagnoseArgs {
@@ -117,7 +117,7 @@ pub fn run(a: DiagnoseArgs) -> Result<ExitCode> {
     }
     if a.json {
         for e in &d.events {
-            println!("{}", serde_json::to_string(e)?);
+            println!("{}", serde_json::to_string(&EventLine::new(e))?);
         }
         println!(
             "{}",
@@ -127,12 +127,16 @@ pub fn run(a: DiagnoseArgs) -> Result<ExitCode> {
     }
     for e in &d.events {
         let deg = e
-            .deg
+            .event
+            .offset_deg
             .map(|v| format!(", offset {v:+.3} deg"))
             .unwrap_or_default();
         println!(
             "t={:>10.3} s  {:<7} joint {}{deg}  (sample {})",
-            e.t_s, e.kind, e.joint, e.trigger_seq
+            e.t_s,
+            e.event.kind.to_string(),
+            e.event.joint,
+            e.event.trigger_seq
         );
     }
     let c = &d.counters;
@@ -180,4 +184,22 @@ pub fn run(a: DiagnoseArgs) -> Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// An event line of `--json`: `"type": "event"` and the event (`docs/events.md`).
+#[derive(serde::Serialize)]
+struct EventLine<'a> {
+    #[serde(rename = "type")]
+    line: &'static str,
+    #[serde(flatten)]
+    event: &'a DiagnosedEvent,
+}
+
+impl<'a> EventLine<'a> {
+    fn new(event: &'a DiagnosedEvent) -> Self {
+        EventLine {
+            line: "event",
+            event,
+        }
+    }
 }

@@ -9,6 +9,7 @@ use clap::Args;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use jointwatch_ipc::heartbeat::{HeartbeatMonitor, Liveness};
+use jointwatch_ipc::record::EventRecord;
 use jointwatch_ipc::time::monotonic_ns;
 use jointwatch_ipc::wire::{NO_SECOND_OPINION, RobotState, Verdict};
 use jointwatch_ipc::{EventKind, FaultEvent, RobotName, Status, services};
@@ -48,21 +49,34 @@ pub struct WatchArgs {
     ipc: IpcArgs,
 }
 
+/// An event line of `--json`: the event's one JSON form (`docs/events.md`) with the robot and
+/// the latencies this watcher saw.
+#[derive(serde::Serialize)]
+struct EventLine<'a> {
+    #[serde(rename = "type")]
+    line: &'static str,
+    robot: &'a str,
+    #[serde(flatten)]
+    event: EventRecord,
+    /// From the triggering sample's publication to the daemon's decision, us.
+    decision_latency_us: f64,
+    /// From the triggering sample's publication to this watcher's receipt, us.
+    end_to_end_us: f64,
+}
+
 fn event_line(robot: &str, e: &FaultEvent, json_out: bool) -> String {
     let now = monotonic_ns();
-    let kind = e.kind().map_or("unknown", EventKind::name);
     let e2e_us = now.saturating_sub(e.trigger_publish_time_ns) as f64 / 1e3;
     let decide_us = e.decision_time_ns.saturating_sub(e.trigger_publish_time_ns) as f64 / 1e3;
     if json_out {
-        json!({
-            "type": "event", "robot": robot, "kind": kind, "joint": e.joint,
-            "deg": if e.offset_deg.is_finite() { Some(e.offset_deg) } else { None },
-            "event_seq": e.event_seq, "trigger_seq": e.trigger_seq,
-            "trigger_sensor_time_ns": e.trigger_sensor_time_ns, "decision_time_ns": e.decision_time_ns,
-            "decision_latency_us": decide_us, "end_to_end_us": e2e_us,
-            "scores": e.scores.iter().map(|v| if v.is_finite() { Some(*v) } else { None }).collect::<Vec<_>>(),
+        serde_json::to_string(&EventLine {
+            line: "event",
+            robot,
+            event: EventRecord::from(e),
+            decision_latency_us: decide_us,
+            end_to_end_us: e2e_us,
         })
-        .to_string()
+        .unwrap_or_default()
     } else {
         let what = match e.kind() {
             Some(EventKind::Raised) => format!("FAULT RAISED on joint {}", e.joint),

@@ -375,7 +375,7 @@ impl DaemonConfig {
     }
 
     /// The domain to join.
-    pub fn domain_config(&self) -> jointwatch_ipc::DomainConfig {
+    pub(crate) fn domain_config(&self) -> jointwatch_ipc::DomainConfig {
         jointwatch_ipc::DomainConfig {
             domain: self.domain.clone(),
             root_path: self.iceoryx_root.clone(),

@@ -156,11 +156,16 @@ mod state_by_name {
         RobotState::Stale,
     ];
 
-    pub fn serialize<S: serde::Serializer>(s: &RobotState, ser: S) -> Result<S::Ok, S::Error> {
+    pub(crate) fn serialize<S: serde::Serializer>(
+        s: &RobotState,
+        ser: S,
+    ) -> Result<S::Ok, S::Error> {
         ser.serialize_str(s.name())
     }
 
-    pub fn deserialize<'de, D: serde::Deserializer<'de>>(de: D) -> Result<RobotState, D::Error> {
+    pub(crate) fn deserialize<'de, D: serde::Deserializer<'de>>(
+        de: D,
+    ) -> Result<RobotState, D::Error> {
         let name = <std::borrow::Cow<'de, str> as serde::Deserialize>::deserialize(de)?;
         ALL.into_iter().find(|s| s.name() == name).ok_or_else(|| {
             serde::de::Error::unknown_variant(&name, &["waiting", "healthy", "faulty", "stale"])

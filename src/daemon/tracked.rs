@@ -15,7 +15,7 @@ use jointwatch_detect::engine::nuisance::TrackedState;
 use jointwatch_detect::tracked_file::{self, Resume};
 
 /// How often each robot's state is saved, ns.
-pub const SAVE_EVERY_NS: u64 = 60_000_000_000;
+pub(crate) const SAVE_EVERY_NS: u64 = 60_000_000_000;
 
 /// Where one robot's state goes.
 #[derive(Debug, Clone)]
@@ -32,7 +32,7 @@ impl Slot {
 }
 
 /// The keeper: a slot per robot (none for one without a baseline, or without a directory).
-pub struct TrackedKeeper {
+pub(crate) struct TrackedKeeper {
     slots: Vec<Option<Slot>>,
     to_writer: Option<Sender<(usize, TrackedState)>>,
     writer: Option<JoinHandle<()>>,

@@ -23,11 +23,11 @@ use jointwatch_kin::{
 };
 
 /// The `format` of baseline files.
-pub const FORMAT: &str = "jointwatch-baseline";
+pub(crate) const FORMAT: &str = "jointwatch-baseline";
 /// The version this build writes; it reads this and [`VERSION_RIGID`].
-pub const VERSION: u32 = 3;
+pub(crate) const VERSION: u32 = 3;
 /// The version before the joints' compliances (a rigid model; still read).
-pub const VERSION_RIGID: u32 = 2;
+pub(crate) const VERSION_RIGID: u32 = 2;
 
 /// What the calibration found and how well the recording pinned it down.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -49,9 +49,9 @@ pub struct CalibrationReport {
     /// joint ranges, in noise sigmas.
     pub worst_prediction_sd: f64,
     /// Each joint's range of motion in the recording, deg.
-    pub joint_range_deg: [f64; 6],
+    pub(crate) joint_range_deg: [f64; 6],
     /// Levenberg-Marquardt iterations.
-    pub iterations: usize,
+    pub(crate) iterations: usize,
     /// Where the joints' loads came from: `torques` (the controller's), `gravity model`
     /// (UR's published link masses with the payload the controller is set to, where the
     /// recording has no torques), or `rigid` (no compliance fitted).
@@ -154,7 +154,7 @@ impl Default for CommissionOptions {
 /// the drives' torques where the controller reported them, else the gravity model of UR's
 /// published link masses carrying the payload the controller is set to (none where the row
 /// does not say).
-pub fn joint_load(row: &FeedRow, q_ur: &[f64; 6], model: &RobotModel) -> [f64; 6] {
+pub(crate) fn joint_load(row: &FeedRow, q_ur: &[f64; 6], model: &RobotModel) -> [f64; 6] {
     match row.signals.torques_nm {
         Some(t) => t.map(|v| -v),
         None => gravity_torques(
@@ -166,7 +166,7 @@ pub fn joint_load(row: &FeedRow, q_ur: &[f64; 6], model: &RobotModel) -> [f64; 6
 }
 
 /// A feed row's measured pose, its joints carrying `load_nm`.
-pub fn observation(row: &FeedRow, load_nm: [f64; 6]) -> Observation {
+pub(crate) fn observation(row: &FeedRow, load_nm: [f64; 6]) -> Observation {
     Observation {
         load_nm,
         t_s: row.t_s,

@@ -26,7 +26,7 @@ impl JointId {
 
     /// The joint at `index` (0..=5) of a six-vector.
     #[inline]
-    pub fn from_index(index: usize) -> Option<Self> {
+    pub(crate) fn from_index(index: usize) -> Option<Self> {
         (index < 6).then(|| JointId(index as u8 + 1))
     }
 
@@ -66,14 +66,6 @@ pub enum Class {
 }
 
 impl Class {
-    /// The class of a label (0 healthy, 1..6 a joint); `None` for any other value.
-    pub fn from_label(label: u8) -> Option<Self> {
-        match label {
-            0 => Some(Class::Healthy),
-            j => JointId::new(j).map(Class::Joint),
-        }
-    }
-
     /// Its label: 0 healthy, 1..6 the joint.
     #[inline]
     pub fn label(self) -> u8 {
@@ -100,7 +92,7 @@ impl Class {
 
     /// The joint's label or 0: the wire's reading of "which joint, if any".
     #[inline]
-    pub fn of_joint(joint: Option<JointId>) -> Self {
+    pub(crate) fn of_joint(joint: Option<JointId>) -> Self {
         joint.map_or(Class::Healthy, Class::Joint)
     }
 
@@ -122,13 +114,17 @@ mod tests {
 
     #[test]
     fn labels_round_trip_and_nothing_else_is_a_class() {
+        let from_label = |label: u8| match label {
+            0 => Some(Class::Healthy),
+            j => JointId::new(j).map(Class::Joint),
+        };
         for label in 0..=6u8 {
-            let c = Class::from_label(label).unwrap();
+            let c = from_label(label).unwrap();
             assert_eq!(c.label(), label);
             assert_eq!(c.wire(), u32::from(label));
             assert_eq!(c.joint().is_some(), label != 0);
         }
-        assert_eq!(Class::from_label(7), None);
+        assert_eq!(from_label(7), None);
         assert_eq!(JointId::new(0), None);
         assert_eq!(JointId::from_index(6), None);
         let j = JointId::new(4).unwrap();

@@ -7,7 +7,7 @@ use jointwatch_feed::FeedRow;
 use jointwatch_kin::rotation::wrap_deg;
 
 /// Largest residual window a model may ask for: the engine's ring holds this many samples.
-pub const MAX_WINDOW: usize = 256;
+pub(crate) const MAX_WINDOW: usize = 256;
 
 /// Names of the seven classes, in label order.
 pub const CLASS_NAMES: [&str; 7] = [

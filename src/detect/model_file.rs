@@ -14,9 +14,9 @@ use jointwatch_nn::train::{TrainOptions, TrainOutcome};
 use jointwatch_nn::{Dims, MinMax, Mlp};
 
 /// The `format` field of every model file.
-pub const FORMAT: &str = "jointwatch-model";
+pub(crate) const FORMAT: &str = "jointwatch-model";
 /// The format version this build reads and writes.
-pub const VERSION: u32 = 1;
+pub(crate) const VERSION: u32 = 1;
 
 /// Weights by layer; every row ends with the unit's bias.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -316,7 +316,7 @@ impl ModelFile {
     }
 
     /// The model as pretty JSON.
-    pub fn to_json(&self) -> String {
+    pub(crate) fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("a model always serialises")
     }
 

@@ -14,14 +14,14 @@ use crate::baseline::Baseline;
 use crate::engine::nuisance::TrackedState;
 
 /// The format's name, in every file.
-pub const FORMAT: &str = "jointwatch-tracked-state";
+pub(crate) const FORMAT: &str = "jointwatch-tracked-state";
 /// The format's version.
-pub const VERSION: u32 = 1;
+pub(crate) const VERSION: u32 = 1;
 
 /// The file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct TrackedFile {
+pub(crate) struct TrackedFile {
     /// Always [`FORMAT`].
     pub format: String,
     /// [`VERSION`].

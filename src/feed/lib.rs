@@ -17,23 +17,24 @@ use jointwatch_kin::Joints;
 use jointwatch_util::table::{LineError, TableError, TableReader};
 
 /// First line of every feed.
-pub const MAGIC: &str = "jointwatch feed v1";
+pub(crate) const MAGIC: &str = "jointwatch feed v1";
 /// The pose columns, in order: position mm, paper Euler angles deg.
-pub const POSE_COLUMNS: [&str; 6] = ["x_mm", "y_mm", "z_mm", "roll_deg", "pitch_deg", "yaw_deg"];
+pub(crate) const POSE_COLUMNS: [&str; 6] =
+    ["x_mm", "y_mm", "z_mm", "roll_deg", "pitch_deg", "yaw_deg"];
 /// The reported joint-angle columns.
 pub const JOINT_COLUMNS: [&str; 6] = ["q1_deg", "q2_deg", "q3_deg", "q4_deg", "q5_deg", "q6_deg"];
 /// The optional column of the joints' own time stamp (s, the `t_s` clock).
-pub const JOINT_TIME_COLUMN: &str = "joints_t_s";
+pub(crate) const JOINT_TIME_COLUMN: &str = "joints_t_s";
 /// The model a feed without a `# model:` line is taken to be in.
 pub const DEFAULT_MODEL: &str = "ur10";
 /// The share of bad rows above which a whole feed is refused by default.
 pub const MAX_BAD_SHARE: f64 = 0.01;
 /// Largest time stamp a feed row may have, s (about 30 years).
-pub const MAX_TIME_S: f64 = 1e9;
+pub(crate) const MAX_TIME_S: f64 = 1e9;
 /// Largest position coordinate, mm (a cell is metres across).
-pub const MAX_POSITION_MM: f64 = 1e5;
+pub(crate) const MAX_POSITION_MM: f64 = 1e5;
 /// Largest angle (attitude, joint, offset), deg.
-pub const MAX_ANGLE_DEG: f64 = 720.0;
+pub(crate) const MAX_ANGLE_DEG: f64 = 720.0;
 
 /// Where a producer records the rows it publishes: a feed CSV ([`FeedWriter`]) or an MCAP
 /// recording ([`mcap::McapRowSink`]); [`create_recording`] picks by the file's extension.
@@ -221,7 +222,7 @@ pub struct FeedReader<R> {
 }
 
 /// A feed source opened by path: a CSV file, or an MCAP recording's rows.
-pub type FeedSource = Box<dyn BufRead + Send>;
+pub(crate) type FeedSource = Box<dyn BufRead + Send>;
 
 impl FeedReader<FeedSource> {
     /// Opens a feed file: CSV, or an MCAP recording (`.mcap`) with one robot's feed.

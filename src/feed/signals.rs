@@ -10,15 +10,15 @@ use jointwatch_kin::Payload;
 use jointwatch_util::table::{LineError, Record, TableReader};
 
 /// The joint torque columns (Nm).
-pub const TORQUE_COLUMNS: [&str; 6] = [
+pub(crate) const TORQUE_COLUMNS: [&str; 6] = [
     "tau1_nm", "tau2_nm", "tau3_nm", "tau4_nm", "tau5_nm", "tau6_nm",
 ];
 /// The joint temperature columns (deg C).
-pub const TEMPERATURE_COLUMNS: [&str; 6] = [
+pub(crate) const TEMPERATURE_COLUMNS: [&str; 6] = [
     "temp1_c", "temp2_c", "temp3_c", "temp4_c", "temp5_c", "temp6_c",
 ];
 /// The payload columns: mass (kg), centre of gravity in the flange frame (mm).
-pub const PAYLOAD_COLUMNS: [&str; 4] = [
+pub(crate) const PAYLOAD_COLUMNS: [&str; 4] = [
     "payload_kg",
     "payload_cog_x_mm",
     "payload_cog_y_mm",
@@ -54,7 +54,7 @@ impl ControllerSignals {
     };
 
     /// The groups of a wire sample its flags say are valid.
-    pub fn of_sample(s: &PoseSample) -> Self {
+    pub(crate) fn of_sample(s: &PoseSample) -> Self {
         let has = |f: u32| s.flags & f != 0;
         ControllerSignals {
             torques_nm: has(flags::TORQUES_VALID).then_some(s.joint_torques_nm),
@@ -132,7 +132,7 @@ impl SignalColumns {
 
 /// Where a feed's signal columns are.
 #[derive(Debug, Clone, Copy, Default)]
-pub struct SignalIndex {
+pub(crate) struct SignalIndex {
     torques: Option<[usize; 6]>,
     temperatures: Option<[usize; 6]>,
     payload: Option<[usize; 4]>,

@@ -14,7 +14,7 @@ pub fn quaternion_wxyz(r: &Rotation3<f64>) -> [f64; 4] {
 }
 
 /// Rotation of a unit quaternion (w, x, y, z).
-pub fn rotation_from_wxyz(q: &[f64; 4]) -> Rotation3<f64> {
+pub(crate) fn rotation_from_wxyz(q: &[f64; 4]) -> Rotation3<f64> {
     UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]))
         .to_rotation_matrix()
 }

@@ -23,7 +23,7 @@ impl JointConvention {
     pub const ALL: [JointConvention; 2] = [JointConvention::Ur, JointConvention::Paper];
 
     /// Degrees to add to an angle in this convention to get the UR controller's.
-    pub fn to_ur_deg(self) -> Joints {
+    pub(crate) fn to_ur_deg(self) -> Joints {
         match self {
             JointConvention::Ur => [0.0; 6],
             JointConvention::Paper => [0.0, -90.0, 0.0, -90.0, 0.0, 0.0],
@@ -31,7 +31,7 @@ impl JointConvention {
     }
 
     /// The DH zero offsets a nominal model in this convention has (`theta = q + offset`).
-    pub fn nominal_offsets_deg(self) -> Joints {
+    pub(crate) fn nominal_offsets_deg(self) -> Joints {
         self.to_ur_deg()
     }
 
@@ -74,10 +74,5 @@ impl ToUr {
     #[inline]
     pub fn invert(&self, q_ur: &Joints) -> Joints {
         std::array::from_fn(|i| q_ur[i] - self.shift_deg[i])
-    }
-
-    /// Whether it changes nothing.
-    pub fn is_identity(&self) -> bool {
-        self.shift_deg == [0.0; 6]
     }
 }

@@ -8,7 +8,7 @@ use super::model::{DhJoint, RobotModel};
 
 /// The link transform `Rz(theta) Tz(d) Tx(a) Rx(alpha)` (eq. 1 of the paper), in mm, built
 /// directly as the matrix of eq. 1, then `Ry(beta)` when the row has a Hayati tilt.
-pub fn dh_transform(j: &DhJoint, theta_rad: f64) -> Pose {
+pub(crate) fn dh_transform(j: &DhJoint, theta_rad: f64) -> Pose {
     let (st, ct) = theta_rad.sin_cos();
     let (sa, ca) = j.alpha_deg.to_radians().sin_cos();
     let a = dh_matrix(st, ct, sa, ca, j.a_mm, j.d_mm);
@@ -51,7 +51,7 @@ impl ChainFrames {
     }
 
     /// A point on the axis of joint `i` (0-based): origin of the frame before it.
-    pub fn axis_origin(&self, i: usize) -> Point3<f64> {
+    pub(crate) fn axis_origin(&self, i: usize) -> Point3<f64> {
         Point3::from(self.joint[i].translation.vector)
     }
 }
@@ -216,7 +216,7 @@ fn apply_tilt(frame: &Pose, sb: f64, cb: f64) -> Pose {
 
 impl RobotModel {
     /// DH thetas in radians for joint angles `q` (degrees, model convention).
-    pub fn theta_rad(&self, q: &Joints) -> [f64; 6] {
+    pub(crate) fn theta_rad(&self, q: &Joints) -> [f64; 6] {
         std::array::from_fn(|i| (q[i] + self.joints[i].offset_deg).to_radians())
     }
 

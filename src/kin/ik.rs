@@ -20,7 +20,7 @@ use super::rotation::{rotation_log_deg, wrap_deg};
 
 /// Most solutions kept: an ideal UR table has at most 8; a calibrated one near a singularity
 /// can have a few more (a general 6R arm up to 16).
-pub const MAX_SOLUTIONS: usize = 16;
+pub(crate) const MAX_SOLUTIONS: usize = 16;
 
 /// The solutions of an IK problem (at most [`MAX_SOLUTIONS`]), each within the model's joint
 /// limits, angles in (-180, 180].

@@ -12,10 +12,10 @@ use super::{Joints, Pose};
 use serde::{Deserialize, Serialize};
 
 /// Largest joint compliance a model may hold, deg per kNm.
-pub const MAX_COMPLIANCE_DEG_PER_KNM: f64 = 10.0;
+pub(crate) const MAX_COMPLIANCE_DEG_PER_KNM: f64 = 10.0;
 
 /// Names of the built-in models.
-pub const BUILTIN_MODELS: [&str; 2] = ["ur10", "ur10-paper"];
+pub(crate) const BUILTIN_MODELS: [&str; 2] = ["ur10", "ur10-paper"];
 
 /// One row of a standard DH table: `A = Rz(theta) Tz(d) Tx(a) Rx(alpha) Ry(beta)`, with
 /// `theta = q + offset`. `beta` (Hayati's parameter, 0 in every nominal table) lets a
@@ -35,10 +35,10 @@ pub struct DhJoint {
     pub offset_deg: f64,
     /// Lower joint limit in degrees (the model's convention).
     #[serde(default = "default_min")]
-    pub min_deg: f64,
+    pub(crate) min_deg: f64,
     /// Upper joint limit in degrees.
     #[serde(default = "default_max")]
-    pub max_deg: f64,
+    pub(crate) max_deg: f64,
     /// Rotation about the link's y axis after the twist, in degrees (0 for a standard row).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub beta_deg: f64,
@@ -358,7 +358,7 @@ impl RobotModel {
     }
 
     /// Whether `q` lies within every joint's limits.
-    pub fn within_limits(&self, q: &Joints) -> bool {
+    pub(crate) fn within_limits(&self, q: &Joints) -> bool {
         self.joints
             .iter()
             .zip(q)

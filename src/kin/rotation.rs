@@ -18,11 +18,6 @@ pub fn wrap_deg(a: f64) -> f64 {
     w
 }
 
-/// Wraps an angle in radians into (-pi, pi].
-pub fn wrap_rad(a: f64) -> f64 {
-    wrap_deg(a.to_degrees()).to_radians()
-}
-
 /// Paper Euler angles in degrees, in the order the paper prints them.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EulerPaper {
@@ -74,16 +69,6 @@ impl EulerPaper {
 /// Turns -0.0 into 0.0 so that printed tables do not show "-0".
 fn clean_zero(v: f64) -> f64 {
     if v == 0.0 { 0.0 } else { v }
-}
-
-/// UR's rotation vector (axis times angle, radians) of a rotation.
-pub fn rotation_vector(r: &Rotation3<f64>) -> Vector3<f64> {
-    rotation_log(r)
-}
-
-/// Rotation from a UR rotation vector (radians).
-pub fn from_rotation_vector(v: &Vector3<f64>) -> Rotation3<f64> {
-    Rotation3::from_scaled_axis(*v)
 }
 
 /// Unit quaternion of a rotation, `[w, x, y, z]`, with w >= 0.

@@ -13,7 +13,7 @@ const FAST_LIMIT_DEG: f64 = 1.0e9;
 
 /// `(sin x, cos x)` for `x` in degrees.
 #[inline]
-pub fn sin_cos_deg(x: f64) -> (f64, f64) {
+pub(crate) fn sin_cos_deg(x: f64) -> (f64, f64) {
     let (s, c) = sin_cos_deg_n(&[x]);
     (s[0], c[0])
 }

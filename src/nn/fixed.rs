@@ -13,26 +13,26 @@
 use super::mlp::{Dims, Mlp};
 
 /// Hidden units the padded layout holds.
-pub const MAX_HIDDEN: usize = 16;
+pub(crate) const MAX_HIDDEN: usize = 16;
 /// Outputs the padded layout holds.
-pub const MAX_OUTPUTS: usize = 8;
+pub(crate) const MAX_OUTPUTS: usize = 8;
 
 /// Dimensions of a model file do not match the network it is loaded into.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 #[error("model is {got_i}-{got_h}-{got_o}, this network is {want_i}-{want_h}-{want_o}")]
 pub struct DimensionMismatch {
     /// The file's inputs.
-    pub got_i: usize,
+    pub(crate) got_i: usize,
     /// The file's hidden units.
-    pub got_h: usize,
+    pub(crate) got_h: usize,
     /// The file's outputs.
-    pub got_o: usize,
+    pub(crate) got_o: usize,
     /// The network's inputs.
-    pub want_i: usize,
+    pub(crate) want_i: usize,
     /// The network's hidden units.
-    pub want_h: usize,
+    pub(crate) want_h: usize,
     /// The network's outputs.
-    pub want_o: usize,
+    pub(crate) want_o: usize,
 }
 
 /// A fixed-size `I-H-O` sigmoid network (I <= 8, 4 <= H <= 16, O <= 8).
@@ -83,15 +83,9 @@ fn tanh_f32<const FUSED: bool>(x: f32) -> f32 {
     (x / q) * p
 }
 
-/// The logistic sigmoid through [`tanh_f32`], `0.5 + 0.5 tanh(x / 2)`.
-#[inline(always)]
-pub fn sigmoid_f32(x: f32) -> f32 {
-    0.5 + 0.5 * tanh_f32::<false>(0.5 * x)
-}
-
 impl<const I: usize, const H: usize, const O: usize> FixedMlp<I, H, O> {
     /// The dimensions this type holds.
-    pub const DIMS: Dims = Dims {
+    pub(crate) const DIMS: Dims = Dims {
         inputs: I,
         hidden: H,
         outputs: O,
@@ -271,7 +265,9 @@ mod tests {
         for k in -40_000..=40_000 {
             let x = k as f64 * 1e-3;
             let exact = 1.0 / (1.0 + (-x).exp());
-            worst = worst.max((f64::from(sigmoid_f32(x as f32)) - exact).abs());
+            // The sigmoid the layers compute: 0.5 + 0.5 tanh(x / 2).
+            let s = 0.5 + 0.5 * tanh_f32::<false>(0.5 * x as f32);
+            worst = worst.max((f64::from(s) - exact).abs());
         }
         assert!(worst < 3e-7, "{worst}");
         // The fused form (as the AVX2 + FMA copy computes it) is as accurate.

@@ -33,7 +33,7 @@ impl Dims {
     }
 
     /// Number of hidden-layer parameters.
-    pub fn hidden_params(&self) -> usize {
+    pub(crate) fn hidden_params(&self) -> usize {
         self.hidden * (self.inputs + 1)
     }
 }
@@ -93,7 +93,13 @@ impl Mlp {
 
 /// Forward pass with an explicit parameter vector (trainers evaluate trial points this way).
 #[inline]
-pub fn forward_with(params: &[f64], d: Dims, x: &[f64], hidden: &mut [f64], out: &mut [f64]) {
+pub(crate) fn forward_with(
+    params: &[f64],
+    d: Dims,
+    x: &[f64],
+    hidden: &mut [f64],
+    out: &mut [f64],
+) {
     let (ni, nh) = (d.inputs, d.hidden);
     let (w1, w2) = params.split_at(d.hidden_params());
     for (k, hk) in hidden.iter_mut().enumerate() {
@@ -116,7 +122,7 @@ pub fn forward_with(params: &[f64], d: Dims, x: &[f64], hidden: &mut [f64], out:
 
 /// Adds the gradient of `0.5 * sum (y - t)^2` for one sample to `grad` (same layout as the
 /// parameters); returns the sample's sum of squared errors. Eqs. 7-8 of the paper.
-pub fn backprop_into(
+pub(crate) fn backprop_into(
     params: &[f64],
     d: Dims,
     x: &[f64],
@@ -156,13 +162,13 @@ pub fn backprop_into(
 
 /// Per-sample working memory for forward and backward passes.
 #[derive(Debug, Clone)]
-pub struct Scratch {
+pub(crate) struct Scratch {
     /// Hidden activations.
     pub hidden: Vec<f64>,
     /// Outputs.
     pub out: Vec<f64>,
     /// Back-propagated error at the hidden layer.
-    pub delta_h: Vec<f64>,
+    pub(crate) delta_h: Vec<f64>,
 }
 
 impl Scratch {

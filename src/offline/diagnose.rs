@@ -6,6 +6,7 @@ use std::io::BufRead;
 use std::sync::Arc;
 
 use jointwatch_ipc::EventKind;
+use jointwatch_ipc::record::EventRecord;
 use serde::Serialize;
 
 use jointwatch_detect::engine::nuisance::TrackedState;
@@ -33,19 +34,15 @@ pub enum DiagnoseError {
     Unusable(#[from] jointwatch_feed::FeedError),
 }
 
-/// One event the daemon would raise.
+/// One event the daemon would raise: the event's one JSON form ([`EventRecord`],
+/// `docs/events.md`) and the feed time of the row that triggered it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct DiagnosedEvent {
     /// Time of the triggering row (its `t_s`).
     pub t_s: f64,
-    /// `raised` or `cleared`.
-    pub kind: String,
-    /// Joint 1..6.
-    pub joint: u32,
-    /// Estimated offset, where the model gives one.
-    pub deg: Option<f64>,
-    /// Sequence number the replay producer gives the triggering row.
-    pub trigger_seq: u64,
+    /// The event (its `trigger_seq` is the one the replay producer gives that row).
+    #[serde(flatten)]
+    pub event: EventRecord,
 }
 
 /// One labelled fault episode and what happened to it.
@@ -141,17 +138,12 @@ pub fn diagnose<R: BufRead>(
         seq += 1;
         let before = engine.counters().inferences;
         let _ = engine.process(&sample, t_ns, &mut |e| {
-            // The wire's names, as `watch` prints them (a drift was "other" here).
-            let kind = e.kind().map_or("unknown", EventKind::name);
             // The triggering sample's own time (a pose that waited for its joints is older
             // than the row that released it).
             let t_s = first + (e.trigger_sensor_time_ns.saturating_sub(T0_NS)) as f64 / 1e9;
             events.push(DiagnosedEvent {
                 t_s,
-                kind: kind.into(),
-                joint: e.joint,
-                deg: e.offset_deg.is_finite().then_some(e.offset_deg),
-                trigger_seq: e.trigger_seq,
+                event: EventRecord::from(&e),
             });
         });
         if let Some(label) = row.label {
@@ -201,7 +193,7 @@ fn score(rows: &[(f64, u8)], events: &[DiagnosedEvent], hits: usize) -> LabelSco
     let mut false_raises = 0;
     for e in events
         .iter()
-        .filter(|e| e.kind == "raised" || e.kind == "reassigned")
+        .filter(|e| e.event.kind == EventKind::Raised || e.event.kind == EventKind::Reassigned)
     {
         // A raise up to GRACE_S after an episode ended still belongs to it (debounce).
         match episodes
@@ -209,7 +201,7 @@ fn score(rows: &[(f64, u8)], events: &[DiagnosedEvent], hits: usize) -> LabelSco
             .rev()
             .find(|ep| e.t_s >= ep.onset_s && e.t_s <= ep.end_s + GRACE_S)
         {
-            Some(ep) if ep.joint as u32 == e.joint => {
+            Some(ep) if ep.joint as u32 == e.event.joint => {
                 if ep.latency_s.is_none() {
                     ep.latency_s = Some(e.t_s - ep.onset_s);
                 }

@@ -15,7 +15,7 @@ pub struct Kpca {
     col_mean: Vec<f64>,
     all_mean: f64,
     /// Components kept.
-    pub components: usize,
+    pub(crate) components: usize,
 }
 
 fn sq_dist(a: &[f64], b: &[f64]) -> f64 {
@@ -75,7 +75,7 @@ impl Kpca {
     }
 
     /// The median squared distance between samples: a usual scale for the kernel width.
-    pub fn median_sq_distance(x: &[Vec<f64>]) -> f64 {
+    pub(crate) fn median_sq_distance(x: &[Vec<f64>]) -> f64 {
         let mut d: Vec<f64> = Vec::new();
         for i in 0..x.len() {
             for j in (i + 1)..x.len() {
@@ -87,7 +87,7 @@ impl Kpca {
     }
 
     /// Squared prediction error of `x` in feature space.
-    pub fn spe(&self, x: &[f64]) -> f64 {
+    pub(crate) fn spe(&self, x: &[f64]) -> f64 {
         let n = self.train.len();
         let kt: Vec<f64> = self
             .train
@@ -109,7 +109,7 @@ impl Kpca {
 
     /// Reconstruction-based contribution of direction `xi`: `SPE(x) - min_f SPE(x - f xi)`,
     /// the minimum searched for f in [-f_max, f_max] (a grid, then golden-section refinement).
-    pub fn rbc(&self, x: &[f64], xi: &[f64], f_max: f64) -> f64 {
+    pub(crate) fn rbc(&self, x: &[f64], xi: &[f64], f_max: f64) -> f64 {
         let at = |f: f64| {
             let moved: Vec<f64> = x.iter().zip(xi).map(|(a, b)| a - f * b).collect();
             self.spe(&moved)

@@ -10,6 +10,6 @@ pub mod diagnose;
 pub mod emulated_dataset;
 pub mod kpca;
 pub mod paper;
-pub mod plot;
+pub(crate) mod plot;
 pub mod study;
 pub mod train;

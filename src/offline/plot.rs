@@ -9,7 +9,7 @@ use plotters::prelude::*;
 /// Why a figure could not be drawn.
 #[derive(Debug, thiserror::Error)]
 #[error("cannot draw {path}: {message}")]
-pub struct PlotError {
+pub(crate) struct PlotError {
     path: String,
     message: String,
 }
@@ -38,7 +38,7 @@ fn err(path: &Path, e: impl std::fmt::Display) -> PlotError {
 }
 
 /// Six distinguishable colours, one per joint.
-pub const JOINT_COLORS: [RGBColor; 6] = [
+pub(crate) const JOINT_COLORS: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
@@ -48,16 +48,16 @@ pub const JOINT_COLORS: [RGBColor; 6] = [
 ];
 
 /// One panel of line series.
-pub struct Panel {
+pub(crate) struct Panel {
     /// Panel title.
-    pub title: String,
+    pub(crate) title: String,
     /// Named series of (x, y) points.
     pub series: Vec<(String, Vec<(f64, f64)>)>,
 }
 
 /// A grid of line panels (as the paper's Fig. 6: the six outputs over the test samples of
 /// each faulty class). `y_range` is shared by all panels.
-pub fn line_panels(
+pub(crate) fn line_panels(
     path: &Path,
     title: &str,
     cols: usize,
@@ -120,7 +120,7 @@ pub fn line_panels(
 
 /// Where a figure's legend goes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Legend {
+pub(crate) enum Legend {
     /// Top right (leave headroom above the bars).
     UpperRight,
     /// Bottom right.
@@ -128,7 +128,7 @@ pub enum Legend {
 }
 
 /// Grouped vertical bars: one group per label, one bar per series, the legend bottom right.
-pub fn grouped_bars(
+pub(crate) fn grouped_bars(
     path: &Path,
     title: &str,
     groups: &[String],
@@ -148,7 +148,7 @@ pub fn grouped_bars(
 }
 
 /// Grouped vertical bars with the legend at `legend`.
-pub fn grouped_bars_at(
+pub(crate) fn grouped_bars_at(
     path: &Path,
     title: &str,
     groups: &[String],

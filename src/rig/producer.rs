@@ -112,7 +112,7 @@ pub struct ProducerSummary {
 const RECORD_FLUSH_NS: u64 = 1_000_000_000;
 
 /// How long a producer waits at its end for the daemon to confirm its final count.
-pub const DRAIN_DEADLINE: Duration = Duration::from_secs(2);
+pub(crate) const DRAIN_DEADLINE: Duration = Duration::from_secs(2);
 
 /// What became of a session's final count.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
@@ -271,7 +271,7 @@ impl PosePublisher {
     }
 
     /// Sleeps until `deadline_ns` (CLOCK_MONOTONIC); false when a termination signal arrived.
-    pub fn wait_until(&self, deadline_ns: u64) -> bool {
+    pub(crate) fn wait_until(&self, deadline_ns: u64) -> bool {
         sleep_until(&self.node, deadline_ns)
     }
 }
@@ -345,7 +345,7 @@ impl SampleSink for NoSink {
 }
 
 /// Sleeps until `deadline_ns` (CLOCK_MONOTONIC); false when a termination signal arrived.
-pub fn sleep_until(node: &Node<ipc::Service>, deadline_ns: u64) -> bool {
+pub(crate) fn sleep_until(node: &Node<ipc::Service>, deadline_ns: u64) -> bool {
     loop {
         let now = monotonic_ns();
         let d = Duration::from_nanos(deadline_ns.saturating_sub(now));

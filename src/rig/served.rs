@@ -24,9 +24,9 @@ use crate::sensors::wt61cl_serve::Wt61Line;
 pub const EMULATED_TORQUE_CONSTANTS: [f64; 6] = [13.0, 13.0, 13.0, 9.0, 9.0, 9.0];
 
 /// Camera data reaches Motive this long after mid-exposure, s.
-pub const NATNET_RECEIVED_S: f64 = 0.0019;
+pub(crate) const NATNET_RECEIVED_S: f64 = 0.0019;
 /// Motive sends a frame this long after mid-exposure, s (its software latency).
-pub const NATNET_TRANSMIT_S: f64 = 0.0028;
+pub(crate) const NATNET_TRANSMIT_S: f64 = 0.0028;
 /// The marker body's mean marker error, Motive units (m).
 const MEAN_ERROR_M: f32 = 0.000_15;
 

@@ -28,12 +28,12 @@ use super::TunnelError;
 use super::session::ZenohSettings;
 
 /// How often the link looks for services and offers that came or went.
-pub const DISCOVERY_INTERVAL: Duration = Duration::from_millis(100);
+pub(crate) const DISCOVERY_INTERVAL: Duration = Duration::from_millis(100);
 
 /// The iceoryx2 node names the tunnel runs as (visible in `iox2 node list`): this one holds the
 /// carried services and the WaitSet's listeners; `-link` is the link's, `-wake` the wake-up
 /// thread's.
-pub const NODE_NAME: &str = "jointwatch-bridge-zenoh";
+pub(crate) const NODE_NAME: &str = "jointwatch-bridge-zenoh";
 
 /// What the tunnel carries and how it reaches the others.
 #[derive(Debug, Clone)]
@@ -47,7 +47,7 @@ pub struct TunnelConfig {
 }
 
 /// The allow list of a tunnel for `robots`: each robot's services, nothing else.
-pub fn service_patterns(robots: &[RobotName]) -> Vec<String> {
+pub(crate) fn service_patterns(robots: &[RobotName]) -> Vec<String> {
     robots.iter().map(|r| format!("jointwatch/{r}/*")).collect()
 }
 
@@ -81,7 +81,7 @@ pub enum TunnelEvent<'a> {
 
 /// What the tunnel did, reported when it stops.
 #[derive(Debug, Default, Clone, serde::Serialize)]
-pub struct TunnelSummary {
+pub(crate) struct TunnelSummary {
     /// Discovery cycles run.
     pub discovery_cycles: u64,
     /// Wake-ups that propagated (local publications, carrier deliveries, ticks).

@@ -7,7 +7,7 @@ use std::io::Read;
 use std::path::Path;
 
 /// The largest settings, model, baseline or calibration file read, bytes.
-pub const MAX_FILE: u64 = 16 * 1024 * 1024;
+pub(crate) const MAX_FILE: u64 = 16 * 1024 * 1024;
 
 /// The bytes of `path`, at most [`MAX_FILE`] of them.
 pub fn read_bounded(path: &Path) -> std::io::Result<Vec<u8>> {

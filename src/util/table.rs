@@ -43,7 +43,7 @@ pub enum TableError {
 }
 
 /// The longest line a table may have, bytes (a feed row is about 200).
-pub const MAX_LINE: usize = 64 * 1024;
+pub(crate) const MAX_LINE: usize = 64 * 1024;
 
 /// Why a leading line could not be read.
 enum LineFault {

@@ -10,6 +10,7 @@ use jointwatch_detect::commission;
 use jointwatch_detect::engine::{DecisionConfig, Detector};
 use jointwatch_detect::model_file::{ModelFile, sha256_hex};
 use jointwatch_feed::{FeedColumns, FeedMeta, FeedReader, FeedRow, FeedWriter};
+use jointwatch_ipc::EventKind;
 use jointwatch_kin::{FrameSpec, RobotModel, ToUr};
 use jointwatch_offline::diagnose::{Diagnosis, diagnose};
 use jointwatch_offline::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
@@ -89,7 +90,9 @@ fn every_joint_is_raised_on_an_unseen_trajectory_by_network_glrt_and_sequential_
         let d = run(&rows, None, detector);
         let s = d.scores.expect("labelled");
         assert!(
-            d.events.iter().all(|e| e.kind != "reassigned"),
+            d.events
+                .iter()
+                .all(|e| e.event.kind != EventKind::Reassigned),
             "{detector:?}: {:?}",
             d.events
         );
@@ -101,9 +104,16 @@ fn every_joint_is_raised_on_an_unseen_trajectory_by_network_glrt_and_sequential_
             "{detector:?}: {:?}",
             s.max_latency_s
         );
-        for e in d.events.iter().filter(|e| e.kind == "estimate") {
-            let truth = if e.joint % 2 == 0 { -0.2 } else { 0.2 };
-            assert!((e.deg.unwrap() - truth).abs() < 0.02, "{detector:?}: {e:?}");
+        for e in d
+            .events
+            .iter()
+            .filter(|e| e.event.kind == EventKind::Estimate)
+        {
+            let truth = if e.event.joint % 2 == 0 { -0.2 } else { 0.2 };
+            assert!(
+                (e.event.offset_deg.unwrap() - truth).abs() < 0.02,
+                "{detector:?}: {e:?}"
+            );
         }
     }
     // The sequential test raises sooner than the window on the same samples.
@@ -140,12 +150,15 @@ fn commissioning_removes_a_camera_misregistration() {
     let before = run(&with_fault, None, Detector::Network);
     let first = &before.events[0];
     assert_eq!(
-        (first.kind.as_str(), first.joint),
+        (first.event.kind.to_string().as_str(), first.event.joint),
         ("raised", 1),
         "the misregistration looks like joint 1: {:?}",
         before.events
     );
-    assert!((first.deg.unwrap() - 0.2).abs() < 0.03, "{first:?}");
+    assert!(
+        (first.event.offset_deg.unwrap() - 0.2).abs() < 0.03,
+        "{first:?}"
+    );
     let after = run(&with_fault, Some(&baseline), Detector::Network);
     let s = after.scores.unwrap();
     assert_eq!(s.false_raises, 0, "{:?}", after.events);

@@ -34,10 +34,10 @@ impl Default for Deadlines {
 }
 
 /// Connections served at once, all peers together.
-pub const MAX_CONNECTIONS: usize = 32;
+pub(crate) const MAX_CONNECTIONS: usize = 32;
 
 /// Connections one peer may hold at once.
-pub const MAX_PER_PEER: usize = 4;
+pub(crate) const MAX_PER_PEER: usize = 4;
 
 /// A refused client is logged at most this often.
 const WARN_EVERY: Duration = Duration::from_secs(60);

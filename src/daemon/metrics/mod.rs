@@ -57,7 +57,7 @@ pub struct MetricsBoard {
 impl MetricsBoard {
     /// The OpenMetrics text exposition of the board (prometheus-client's encoder), ending in
     /// `# EOF`.
-    pub fn render(self: &Arc<Self>) -> String {
+    pub(crate) fn render(self: &Arc<Self>) -> String {
         let mut registry = Registry::default();
         registry.register_collector(Box::new(BoardCollector(self.clone())));
         let mut s = String::new();
@@ -197,7 +197,7 @@ pub enum MetricsError {
 }
 
 /// Parses and checks a metrics address: it must be a loopback address.
-pub fn parse_loopback(addr: &str) -> Result<SocketAddr, MetricsError> {
+pub(crate) fn parse_loopback(addr: &str) -> Result<SocketAddr, MetricsError> {
     let a: SocketAddr = addr.parse().map_err(|source| MetricsError::NotAnAddress {
         address: addr.into(),
         source,

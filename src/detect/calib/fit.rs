@@ -21,7 +21,7 @@ use jointwatch_kin::{Joints, Payload, RobotModel};
 /// Largest standard deviation of the calibrated model's own error anywhere in the recording's
 /// joint ranges, in units of the per-sample noise: beyond it the recording does not pin the
 /// model down well enough for a detector that averages 50 samples.
-pub const PREDICTION_SD_LIMIT: f64 = 0.1;
+pub(crate) const PREDICTION_SD_LIMIT: f64 = 0.1;
 /// The stream delay is searched within +-this, ms.
 pub const MAX_DELAY_MS: f64 = 100.0;
 /// A joint whose load varies by less than this over a recording (between its 5th and 95th
@@ -29,9 +29,9 @@ pub const MAX_DELAY_MS: f64 = 100.0;
 /// excitation), Nm, does not excite its compliance: it is held rigid and reported.
 pub const MIN_LOAD_RANGE_NM: f64 = 5.0;
 /// Fewest usable rows and seconds a commissioning recording must have.
-pub const MIN_ROWS: usize = 1000;
+pub(crate) const MIN_ROWS: usize = 1000;
 /// See [`MIN_ROWS`].
-pub const MIN_SECONDS: f64 = 20.0;
+pub(crate) const MIN_SECONDS: f64 = 20.0;
 
 /// One measured pose of a recording.
 #[derive(Debug, Clone, Copy)]
@@ -59,10 +59,10 @@ pub struct FitOptions {
     pub compliance: bool,
     /// The heaviest payload of the recording, for the commissioned model's uncertainty where
     /// the arm works.
-    pub heaviest_payload: Payload,
+    pub(crate) heaviest_payload: Payload,
     /// The most the model's error may reach where the arm works, noise sigmas
     /// ([`PREDICTION_SD_LIMIT`] to commission).
-    pub max_prediction_sd: f64,
+    pub(crate) max_prediction_sd: f64,
 }
 
 /// A joint whose compliance the recording does not excite.
@@ -97,7 +97,7 @@ pub struct Fitted {
     /// Every parameter.
     pub estimates: Vec<Estimate>,
     /// Groups of parameters no recording can tell apart (held at the starting model).
-    pub structural_groups: Vec<Vec<String>>,
+    pub(crate) structural_groups: Vec<Vec<String>>,
     /// Directions the recording identifies, and the model's structural rank.
     pub rank: usize,
     /// The most any recording can identify.
@@ -114,9 +114,9 @@ pub struct Fitted {
     /// Observations used.
     pub used: usize,
     /// Iterations over both passes.
-    pub iterations: usize,
+    pub(crate) iterations: usize,
     /// Each joint's range in the recording, deg.
-    pub joint_range_deg: Joints,
+    pub(crate) joint_range_deg: Joints,
     /// The joints whose compliance was not fitted for want of a varying load (with
     /// compliance asked for).
     pub unexcited_compliance: Vec<Unexcited>,

@@ -12,7 +12,7 @@
 pub mod fit;
 pub mod ident;
 pub mod params;
-pub mod spectrum;
+pub(crate) mod spectrum;
 pub mod track;
 pub mod ur_calibration;
 

@@ -71,14 +71,6 @@ impl Param {
             _ => None,
         }
     }
-
-    /// Whether it is a length (mm), else an angle (deg) or the delay (ms).
-    pub fn is_length(self) -> bool {
-        matches!(
-            self,
-            Param::D(_) | Param::A(_) | Param::BaseTranslation(_) | Param::ToolTranslation(_)
-        )
-    }
 }
 
 /// Which parameters a fit may move.
@@ -127,7 +119,7 @@ fn exp(t: Vector3<f64>, r_deg: Vector3<f64>) -> Pose {
 }
 
 /// A pose as a frame spec (translation mm, rotation vector deg).
-pub fn frame_spec(p: &Pose) -> FrameSpec {
+pub(crate) fn frame_spec(p: &Pose) -> FrameSpec {
     let v = jointwatch_kin::rotation::rotation_log(&p.rotation) * (180.0 / std::f64::consts::PI);
     let t = p.translation.vector;
     FrameSpec {

@@ -22,7 +22,7 @@ fn nominal_load(model: &RobotModel, q: &Joints, payload: &Payload) -> Joints {
 
 /// Eigenvalues of the scaled normal matrix below this share of the largest are dependent
 /// directions.
-pub const RANK_TOL: f64 = 1e-10;
+pub(crate) const RANK_TOL: f64 = 1e-10;
 /// Two parameters are reported as one dependent group when the projector onto the unidentified
 /// directions couples them by more than this.
 const COUPLING: f64 = 0.05;

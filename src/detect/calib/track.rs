@@ -6,7 +6,7 @@ use jointwatch_kin::Joints;
 
 /// The longest stretch between two joint readings the track interpolates across, s (longer
 /// ones are gaps: a pose whose instant falls in one is left out).
-pub const MAX_GAP_S: f64 = 0.05;
+pub(crate) const MAX_GAP_S: f64 = 0.05;
 
 /// Joint readings in time order.
 #[derive(Debug, Clone, Default)]

@@ -11,13 +11,13 @@ use jointwatch_kin::{JointConvention, RobotModel};
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct UrCalibration {
     /// Added to each joint's zero, rad.
-    pub delta_theta: [f64; 6],
+    pub(crate) delta_theta: [f64; 6],
     /// Added to each a, m.
     pub delta_a: [f64; 6],
     /// Added to each d, m.
-    pub delta_d: [f64; 6],
+    pub(crate) delta_d: [f64; 6],
     /// Added to each twist, rad.
-    pub delta_alpha: [f64; 6],
+    pub(crate) delta_alpha: [f64; 6],
     /// `calibration_status` when present (2: linearised).
     pub status: Option<i64>,
 }

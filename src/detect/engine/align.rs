@@ -15,11 +15,11 @@ use super::sample::Measurement;
 /// Joint readings kept: 64 cover 256 ms at 250 Hz and 64 ms at 1 kHz.
 pub const JOINT_HISTORY: usize = 64;
 /// Poses that can wait for their joints.
-pub const POSE_QUEUE: usize = 64;
+pub(crate) const POSE_QUEUE: usize = 64;
 /// The longest stretch between two joint readings interpolated across, ns.
-pub const MAX_JOINT_GAP_NS: u64 = 50_000_000;
+pub(crate) const MAX_JOINT_GAP_NS: u64 = 50_000_000;
 /// The furthest past the newest joint reading a pose's instant is extrapolated to, ns.
-pub const MAX_LEAD_NS: u64 = 500_000;
+pub(crate) const MAX_LEAD_NS: u64 = 500_000;
 
 /// One joint reading.
 #[derive(Debug, Clone, Copy, Default)]
@@ -73,7 +73,7 @@ impl StreamAligner {
     /// joints, nothing waiting before it), hands it straight back: the common case costs no
     /// trip through the queue and no history. Otherwise it queues it; [`Self::pop`] then hands out those ready.
     #[inline]
-    pub fn push_or_pass(&mut self, m: Measurement) -> Option<Measurement> {
+    pub(crate) fn push_or_pass(&mut self, m: Measurement) -> Option<Measurement> {
         if self.delay_ns == 0
             && self.q_len == 0
             && m.joints.is_some()

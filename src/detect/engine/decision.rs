@@ -39,7 +39,7 @@ impl Default for DecisionConfig {
 
 /// The most consecutive decisions a count may ask for: 100 s at 1 kHz. More would leave a
 /// fault unraised (or never cleared) for longer than any cell would wait.
-pub const MAX_DECISIONS: u32 = 100_000;
+pub(crate) const MAX_DECISIONS: u32 = 100_000;
 
 impl DecisionConfig {
     /// Each count in 1..=[`MAX_DECISIONS`]; the first that is not, by its key and why.
@@ -156,7 +156,7 @@ mod tests {
     use super::*;
 
     fn class(label: u8) -> Class {
-        Class::from_label(label).unwrap()
+        JointId::new(label).map_or(Class::Healthy, Class::Joint)
     }
 
     fn joint(n: u8) -> JointId {

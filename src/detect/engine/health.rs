@@ -22,17 +22,17 @@ use crate::residual::projector::{Whitened, dot};
 
 /// The window's time constant, s: a minute (long against the noise, short against a drift of
 /// hundredths of a degree over minutes).
-pub const TIME_CONSTANT_S: f64 = 60.0;
+pub(crate) const TIME_CONSTANT_S: f64 = 60.0;
 
 /// Samples taken between two solutions.
-pub const SOLVE_EVERY: u32 = 32;
+pub(crate) const SOLVE_EVERY: u32 = 32;
 
 /// How many standard errors past the warning level an estimate must be to warn: checked
 /// about once a second on six joints, 5 sigma keeps chance warnings below one in years.
-pub const DRIFT_SIGMAS: f64 = 5.0;
+pub(crate) const DRIFT_SIGMAS: f64 = 5.0;
 
 /// The default warning level, deg.
-pub const DRIFT_WARN_DEG: f64 = 0.02;
+pub(crate) const DRIFT_WARN_DEG: f64 = 0.02;
 
 /// The six offsets and their standard errors, deg.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -76,11 +76,11 @@ pub(super) fn add_normal_equations(a: &mut [[f64; 6]; 6], g: &mut [f64; 6], w: &
 /// Seconds after a raised fault (cleared, or moved) during which nothing is warned of: the
 /// window still holds the samples of its onset, which constant offsets do not fit, until
 /// their weight has decayed to 5% (three time constants).
-pub const QUIET_AFTER_FAULT_S: f64 = 3.0 * TIME_CONSTANT_S;
+pub(crate) const QUIET_AFTER_FAULT_S: f64 = 3.0 * TIME_CONSTANT_S;
 
 /// The estimator.
 #[derive(Debug, Clone, Copy)]
-pub struct JointHealth {
+pub(crate) struct JointHealth {
     a: [[f64; 6]; 6],
     g: [f64; 6],
     /// The decay of one sample's weight at the last sample (for the covariance).
@@ -165,7 +165,7 @@ impl JointHealth {
     /// third in the first seconds); the raised joint's growth and other joints off beside it
     /// are followed on the samples since the raise instead ([`super::raised_drift`],
     /// [`super::other_joints`]).
-    pub fn take_drift(&mut self, warn_deg: f64, raised: Option<JointId>) -> Option<Drift> {
+    pub(crate) fn take_drift(&mut self, warn_deg: f64, raised: Option<JointId>) -> Option<Drift> {
         if raised.is_some() {
             self.quiet_until_ns = self.last_ns + (QUIET_AFTER_FAULT_S * 1e9) as u64;
         }
@@ -188,11 +188,6 @@ impl JointHealth {
             }
         }
         self.pending.take()
-    }
-
-    /// Forgets everything (a new producer).
-    pub fn reset(&mut self) {
-        *self = JointHealth::default();
     }
 }
 

@@ -15,7 +15,7 @@ impl Liveness {
 
     /// The producer has gone silent; true the first time (a robot that has never sent
     /// anything does not turn stale).
-    pub fn go_stale(&mut self, has_sent: bool) -> bool {
+    pub(crate) fn go_stale(&mut self, has_sent: bool) -> bool {
         if self.stale || !has_sent {
             return false;
         }
@@ -30,7 +30,7 @@ impl Liveness {
     }
 
     /// Silent now.
-    pub fn is_stale(&self) -> bool {
+    pub(crate) fn is_stale(&self) -> bool {
         self.stale
     }
 }

@@ -60,12 +60,12 @@ impl Messages {
     }
 
     /// Fault events made so far.
-    pub fn events_made(&self) -> u64 {
+    pub(crate) fn events_made(&self) -> u64 {
         self.events_made
     }
 
     /// Verdicts made so far.
-    pub fn verdicts_made(&self) -> u64 {
+    pub(crate) fn verdicts_made(&self) -> u64 {
         self.verdicts_made
     }
 

@@ -14,7 +14,7 @@ use super::residual_state::{ResidualSetupError, ResidualState};
 use super::sample::Measurement;
 
 /// Most features any supported network takes.
-pub const MAX_FEATURES: usize = 64;
+pub(crate) const MAX_FEATURES: usize = 64;
 
 /// The network dimensions the daemon is built for.
 pub const SUPPORTED: &str =
@@ -129,7 +129,7 @@ impl InferenceModel {
     }
 
     /// Per-robot state the features need (the residual window), built against a baseline.
-    pub fn new_state(
+    pub(crate) fn new_state(
         &self,
         baseline: Option<&crate::baseline::Baseline>,
     ) -> Result<Option<ResidualState>, ResidualSetupError> {
@@ -149,7 +149,11 @@ impl InferenceModel {
     /// Runs the model on the newest measurement (after `state`, for residual models, has
     /// taken it in); `None` until the residual window is full.
     #[inline]
-    pub fn infer(&self, m: &Measurement, state: Option<&mut ResidualState>) -> Option<Inference> {
+    pub(crate) fn infer(
+        &self,
+        m: &Measurement,
+        state: Option<&mut ResidualState>,
+    ) -> Option<Inference> {
         match (&self.net, &self.features, state) {
             (Network::Residual(_), FeatureSpec::ResidualWindow { threshold, .. }, Some(st)) => {
                 let (sample, window) = st.push(m)?;
@@ -204,7 +208,7 @@ impl InferenceModel {
     /// sequential threshold (`h` nats: `z^2 / 2 > h` is evidence past it), scaled as the
     /// network was trained. Its scaled input and its six outputs; `None` for pose models.
     #[inline]
-    pub fn on_sequential_run(
+    pub(crate) fn on_sequential_run(
         &self,
         run: &crate::residual::Projection,
         h: f64,
@@ -237,7 +241,7 @@ impl InferenceModel {
 /// How sharply [`residual_features`] separates a joint from the strongest one: a joint whose
 /// score is 5% below the strongest gets `exp(-1)`. A whole number, so that the features are
 /// a ratio to a power (see there).
-pub const SHARPNESS: i32 = 20;
+pub(crate) const SHARPNESS: i32 = 20;
 
 /// The residual-window features of a window's summed projection. With `a_j = ln(1 + |z_j| /
 /// sqrt(threshold))` (the GLRT score of joint j, log-compressed so that large faults do not

@@ -63,11 +63,11 @@ pub const WINDOWS: Windows = Windows {
 /// The tracker sees every this many samples of the stream: its windows are minutes, so an
 /// eighth of their samples still determines it to a few micrometres at the tool (at a few
 /// tenths of a millimetre of noise), at an eighth of the cost per sample.
-pub const TAKE_EVERY: u32 = 8;
+pub(crate) const TAKE_EVERY: u32 = 8;
 /// Samples the tracker takes between two updates of the chain (every 64 of the stream).
-pub const UPDATE_EVERY: u32 = 8;
+pub(crate) const UPDATE_EVERY: u32 = 8;
 /// The number of parameters.
-pub const PARAMETERS: usize = 11;
+pub(crate) const PARAMETERS: usize = 11;
 
 /// Each parameter's largest value (the growth of a 40 K rise of aluminium is 9.2e-4; creep
 /// beyond a few millimetres or a quarter of a degree is a cell to commission again) and the
@@ -124,7 +124,7 @@ pub struct TrackedState {
 impl TrackedState {
     /// Whether every number is finite and within the tracker's limits (a saved state read
     /// back).
-    pub fn is_plausible(&self) -> bool {
+    pub(crate) fn is_plausible(&self) -> bool {
         let v = self.nuisance.to_vector();
         self.thermal.is_finite()
             && (0..PARAMETERS).all(|k| v[k].is_finite() && v[k].abs() <= LIMITS[k].0)
@@ -176,7 +176,7 @@ impl Nuisance {
 /// One sample's inputs, kept until the decision on it says what may be taken: its whitened
 /// residual and joint columns, and the frames its nuisance directions come from.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct NuisanceSample {
+pub(crate) struct NuisanceSample {
     whitened: Whitened,
     projection: Projection,
     /// Base origin, flange origin, tool point (world, mm).
@@ -248,7 +248,7 @@ const CREEP: usize = PARAMETERS - 1;
 
 /// The tracker.
 #[derive(Debug, Clone, PartialEq)]
-pub struct NuisanceTracker {
+pub(crate) struct NuisanceTracker {
     /// The estimate the chain is moved by.
     theta: SVector<f64, PARAMETERS>,
     /// Exponentially weighted sums of each sample's `c^T W (r + c theta)` and `c^T W c`

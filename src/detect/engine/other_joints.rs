@@ -27,18 +27,18 @@ use crate::residual::sequential::SequentialTest;
 use super::health::{DRIFT_SIGMAS, Drift};
 
 /// Samples between two fits of the named joints and the candidates beside them.
-pub const FIT_EVERY: u32 = 8;
+pub(crate) const FIT_EVERY: u32 = 8;
 
 /// Fits after a raise during which a change that a further joint explains waits for that
 /// joint to be named (32 fits: about a second at 250 Hz). Joints off from the same instant (a
 /// collision) are named within it; later, the samples since the raise mix two states (an
 /// offset gone, another come), which constant offsets on more joints would only seem to fit,
 /// and the fault clears.
-pub const NAME_AT_ONCE_FITS: u32 = 32;
+pub(crate) const NAME_AT_ONCE_FITS: u32 = 32;
 
 /// The raised joint's samples since its raise, and the joints named beside it.
 #[derive(Debug, Clone, Copy, Default)]
-pub struct OtherJoints {
+pub(crate) struct OtherJoints {
     /// The raised joint and what has been named beside it; `None` while nothing is raised.
     raised: Option<Raised>,
     /// The samples' projections summed since the raise: their normal equations.
@@ -228,7 +228,7 @@ impl OtherJoints {
 
     /// The raised fault moved to `joint`: the samples since the raise stay. (Once another
     /// joint is named the raised one is held, so this comes before any is.)
-    pub fn reassign(&mut self, joint: JointId) {
+    pub(crate) fn reassign(&mut self, joint: JointId) {
         if let Some(r) = self.raised.as_mut().filter(|r| r.len == 1) {
             r.joints[0] = joint.index();
         }
@@ -278,7 +278,7 @@ impl OtherJoints {
     }
 
     /// `joint`'s offset fitted beside the other named joints, deg, once another is named.
-    pub fn offset_of(&self, joint: JointId) -> Option<f64> {
+    pub(crate) fn offset_of(&self, joint: JointId) -> Option<f64> {
         let r = self.raised.as_ref().filter(|r| r.len > 1)?;
         let p = r.named().iter().position(|&j| j == joint.index())?;
         Some(r.offsets[p])
@@ -287,12 +287,12 @@ impl OtherJoints {
     /// The joint the raised fault is to move to, once: the raised joint was dropped, the
     /// joints named beside it explaining the samples without it
     /// ([`Raised::drop_unexplaining_raised`]).
-    pub fn take_moved(&mut self) -> Option<(JointId, f64)> {
+    pub(crate) fn take_moved(&mut self) -> Option<(JointId, f64)> {
         self.moved_to.take()
     }
 
     /// A joint newly named, once (handed out at sensor time `t_ns`).
-    pub fn take_drift(&mut self, t_ns: u64) -> Option<Drift> {
+    pub(crate) fn take_drift(&mut self, t_ns: u64) -> Option<Drift> {
         let d = self.pending.take()?;
         self.named_at_ns[d.joint.index()] = Some(t_ns);
         Some(d)
@@ -301,7 +301,7 @@ impl OtherJoints {
     /// A named joint's refined offset, fitted beside the others, once `after_ns` of sensor
     /// time has passed since it was named (once per joint; the naming's own offset comes
     /// from the first samples after the onset, into which a joint named later leaks).
-    pub fn take_estimate(&mut self, t_ns: u64, after_ns: u64) -> Option<(JointId, f64)> {
+    pub(crate) fn take_estimate(&mut self, t_ns: u64, after_ns: u64) -> Option<(JointId, f64)> {
         let j = (0..6)
             .find(|&j| self.named_at_ns[j].is_some_and(|at| t_ns.saturating_sub(at) >= after_ns))?;
         self.named_at_ns[j] = None;

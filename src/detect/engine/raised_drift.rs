@@ -18,15 +18,12 @@ use crate::residual::Projection;
 
 use super::health::{DRIFT_SIGMAS, Drift};
 
-/// The length of the window after the raise and of the recent one, s.
-pub const WINDOW_S: f64 = 10.0;
-
 /// Blocks of a window (each one second of sensor time).
 const BLOCKS: usize = 10;
 
 /// How far past its offset after the raise the recent one must have grown, as a share of the
 /// warning level (0.005 deg at the default 0.02): more than a healthy cell's estimate wanders.
-pub const MIN_GROWTH_OF_WARN: f64 = 0.25;
+pub(crate) const MIN_GROWTH_OF_WARN: f64 = 0.25;
 
 /// One joint's fit sums over a stretch of samples.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -49,7 +46,7 @@ impl Sums {
 
 /// The raised joint's offset followed since its raise.
 #[derive(Debug, Clone, Copy, Default)]
-pub struct RaisedDrift {
+pub(crate) struct RaisedDrift {
     joint: Option<JointId>,
     block: Sums,
     block_end_ns: u64,
@@ -128,7 +125,7 @@ impl RaisedDrift {
     }
 
     /// The drift found, once.
-    pub fn take_drift(&mut self) -> Option<Drift> {
+    pub(crate) fn take_drift(&mut self) -> Option<Drift> {
         self.pending.take()
     }
 }

@@ -135,7 +135,7 @@ impl ResidualState {
 
     /// Goes on from a saved state (see [`NuisanceTracker::resume`]); the chain is moved to it
     /// now. Nothing is done when the nuisance is not tracked.
-    pub fn resume_nuisance(&mut self, saved: &TrackedState) {
+    pub(crate) fn resume_nuisance(&mut self, saved: &TrackedState) {
         let Some(t) = self.nuisance.as_mut() else {
             return;
         };
@@ -168,7 +168,7 @@ impl ResidualState {
     }
 
     /// A joint newly drifted past `warn_deg` ([`JointHealth::take_drift`]).
-    pub fn take_drift(
+    pub(crate) fn take_drift(
         &mut self,
         warn_deg: f64,
         raised: Option<crate::class::JointId>,
@@ -177,7 +177,7 @@ impl ResidualState {
     }
 
     /// The search for other joints off beside a raised fault ([`OtherJoints`]).
-    pub fn other_joints(&mut self) -> &mut OtherJoints {
+    pub(crate) fn other_joints(&mut self) -> &mut OtherJoints {
         &mut self.others
     }
 
@@ -199,7 +199,7 @@ impl ResidualState {
     /// likely onset: over every suffix of the window, the one with the largest GLRT statistic
     /// `S^2 / I`. Returns `(S, I, samples)`; the estimate is `S / I`. Unlike the whole-window
     /// estimate it is not diluted by the healthy samples before a recent onset.
-    pub fn onset_estimate(&self, j: usize) -> (f64, f64, usize) {
+    pub(crate) fn onset_estimate(&self, j: usize) -> (f64, f64, usize) {
         let (mut s, mut i) = (0.0, 0.0);
         let mut best = (0.0, 0.0, 0usize, 0.0f64);
         for (k, p) in self.newest_first().enumerate() {

@@ -59,9 +59,9 @@ impl Reject {
 }
 
 /// Farthest plausible tool position from the base, mm (a UR10 reaches 1.3 m).
-pub const MAX_REACH_MM: f64 = 5000.0;
+pub(crate) const MAX_REACH_MM: f64 = 5000.0;
 /// Largest plausible joint angle magnitude, deg (UR joints turn +-360 deg).
-pub const MAX_JOINT_DEG: f64 = 720.0;
+pub(crate) const MAX_JOINT_DEG: f64 = 720.0;
 
 /// A checked sample: what the window holds and features read.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -111,7 +111,7 @@ impl Measurement {
 impl Measurement {
     /// The pose as the paper writes it: x, y, z mm, roll, pitch, yaw deg (computed on demand:
     /// only the pose network needs the Euler angles).
-    pub fn pose6(&self) -> [f64; 6] {
+    pub(crate) fn pose6(&self) -> [f64; 6] {
         let e = EulerPaper::from_rotation(&self.rotation);
         let p = self.position;
         [p.x, p.y, p.z, e.roll_deg, e.pitch_deg, e.yaw_deg]

@@ -50,7 +50,7 @@ impl SequenceTracker {
     /// A restart at `now_ns`: true when it begins an episode of two sources interleaving (a
     /// second restart within [`SOURCE_CONFLICT_NS`] of the one before; once per episode, and
     /// a restart after a quiet stretch starts afresh).
-    pub fn conflict_begins(&mut self, now_ns: u64) -> bool {
+    pub(crate) fn conflict_begins(&mut self, now_ns: u64) -> bool {
         let close = self
             .last_restart_ns
             .is_some_and(|t| now_ns.saturating_sub(t) < SOURCE_CONFLICT_NS);
@@ -64,7 +64,7 @@ impl SequenceTracker {
 
     /// A producer's final count: what it sent after the last sample received is lost, and the
     /// next session numbers from 0 (not a restart).
-    pub fn end_session(&mut self, sent: u64) {
+    pub(crate) fn end_session(&mut self, sent: u64) {
         self.lost += sent.saturating_sub(self.expected);
         self.sessions_ended += 1;
         self.expected = 0;

@@ -22,7 +22,7 @@ use crate::residual::{PAIRS, Projection};
 /// The test, the rate its threshold is set at, the recent projections it fits sizes on, and
 /// what it follows of a raised fault.
 #[derive(Debug, Clone)]
-pub struct SequentialDecision {
+pub(crate) struct SequentialDecision {
     /// The false alarms per eight hours the threshold is set for.
     false_alarms_per_8h: f64,
     test: SequentialTest,
@@ -55,9 +55,9 @@ pub struct SequentialDecision {
 
 /// Evidence past the threshold that does not yet isolate a joint.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Suspicion {
+pub(crate) struct Suspicion {
     /// The threshold, nats.
-    pub threshold_nats: f64,
+    pub(crate) threshold_nats: f64,
     /// Each joint's evidence, nats.
     pub nats: [f64; 6],
 }
@@ -109,7 +109,7 @@ impl SequentialDecision {
     /// (a suspicion, as when nothing is isolated). A joint named other than the isolated one
     /// is not raised either.
     #[inline(always)]
-    pub fn decide_naming<N: FnOnce(&Projection, JointId, f64) -> Option<JointId>>(
+    pub(crate) fn decide_naming<N: FnOnce(&Projection, JointId, f64) -> Option<JointId>>(
         &mut self,
         p: &Projection,
         sensor_time_ns: u64,
@@ -175,7 +175,7 @@ impl SequentialDecision {
 
     /// The cell's commissioned wander, deg per joint ([`crate::residual::wander`]):
     /// the statistics take the sizes it allows, and the healthy samples go on measuring it.
-    pub fn with_wander(mut self, commissioned: Option<WanderMeasure>) -> Self {
+    pub(crate) fn with_wander(mut self, commissioned: Option<WanderMeasure>) -> Self {
         self.wander = Wander::new(commissioned);
         self.test.allow_sizes_from(self.wander.smallest_size_deg());
         self
@@ -254,7 +254,7 @@ impl SequentialDecision {
     /// of it looks, to "none against it", as much like none as like it (a -0.05 deg joint-1
     /// offset raised at -0.085 cleared after 0.45 s on the unseen seed 7771 and was raised
     /// again). Kept only where it has the raise's sign.
-    pub fn refine_raised(&mut self, deg: f64) {
+    pub(crate) fn refine_raised(&mut self, deg: f64) {
         if deg * self.raised_deg > 0.0 {
             self.raised_deg = deg;
         }
@@ -263,25 +263,25 @@ impl SequentialDecision {
     /// Another joint is named beside the raised one: the raised fault stays on its joint,
     /// and clears once the named offsets no longer explain the samples (`gone`,
     /// [`super::other_joints`]'s word).
-    pub fn hold_raised_joint(&mut self, gone: bool) {
+    pub(crate) fn hold_raised_joint(&mut self, gone: bool) {
         self.held = Some(gone);
     }
 
     /// The raised fault moves to `joint`, its offset `deg`, on the next sample: the joints
     /// named beside the raised one explain the samples without it
     /// ([`super::other_joints::OtherJoints::take_moved`]).
-    pub fn move_raised(&mut self, joint: JointId, deg: f64) {
+    pub(crate) fn move_raised(&mut self, joint: JointId, deg: f64) {
         self.moved = Some((joint, deg));
     }
 
     /// The threshold, nats, at the stream's rate as measured so far.
-    pub fn threshold_nats(&self) -> f64 {
+    pub(crate) fn threshold_nats(&self) -> f64 {
         threshold_nats(self.false_alarms_per_8h, self.rate.hz())
     }
 
     /// The suspicion the last decision found, once: evidence past the threshold on joints
     /// the isolation margin does not yet tell apart.
-    pub fn take_suspicion(&mut self) -> Option<Suspicion> {
+    pub(crate) fn take_suspicion(&mut self) -> Option<Suspicion> {
         self.pending.take()
     }
 

@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 /// The spread of the mean temperature (standard deviation, K) the fit needs before it gives
 /// a slope: below it the growth's own noise (a few 1e-6) would dominate the slope.
-pub const MIN_SPREAD_K: f64 = 1.0;
+pub(crate) const MIN_SPREAD_K: f64 = 1.0;
 /// The fit's window, in updates of the tracker (64 samples each: about eight hours at
 /// 250 Hz): long against a warm-up, so that a warm-up's rise stays in it while the arm then
 /// runs warm for hours.
@@ -36,7 +36,7 @@ impl GrowthByTemperature {
     /// Takes one sample's mean joint temperature into the lagged mean; `keep` is the growth
     /// window's weight kept per sample.
     #[inline]
-    pub fn take_temperature(&mut self, mean_c: f64, keep: f64) {
+    pub(crate) fn take_temperature(&mut self, mean_c: f64, keep: f64) {
         if self.lagged.1 == 0.0 && self.sums[0] == 0.0 {
             self.origin_c = mean_c;
         }
@@ -44,13 +44,13 @@ impl GrowthByTemperature {
     }
 
     /// The mean temperature over the growth's window, once one was seen.
-    pub fn lagged_c(&self) -> Option<f64> {
+    pub(crate) fn lagged_c(&self) -> Option<f64> {
         (self.lagged.1 > 0.0).then(|| self.lagged.0 / self.lagged.1)
     }
 
     /// Pairs the growth estimate now with the lagged temperature (an update of the tracker).
     #[inline]
-    pub fn take_growth(&mut self, growth: f64) {
+    pub(crate) fn take_growth(&mut self, growth: f64) {
         let Some(t) = self.lagged_c() else {
             return;
         };
@@ -77,13 +77,13 @@ impl GrowthByTemperature {
     /// The growth the fitted line puts at `mean_c`, given the growth `now` at the lagged
     /// temperature: `now + slope (mean_c - lagged)`; `None` until there is a slope and a
     /// lagged temperature.
-    pub fn growth_at(&self, mean_c: f64, now: f64) -> Option<f64> {
+    pub(crate) fn growth_at(&self, mean_c: f64, now: f64) -> Option<f64> {
         Some(now + self.slope_per_k()? * (mean_c - self.lagged_c()?))
     }
 
     /// Starts the lagged mean again at `mean_c` (a resumed tracker's first temperature), the
     /// fit kept.
-    pub fn restart_lag_at(&mut self, mean_c: f64) {
+    pub(crate) fn restart_lag_at(&mut self, mean_c: f64) {
         self.lagged = (mean_c, 1.0);
     }
 

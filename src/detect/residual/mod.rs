@@ -54,7 +54,7 @@ pub struct Projection {
 }
 
 /// The 15 pairs of joints (0-based, `a < b`), in the order of [`Projection::c`].
-pub const PAIRS: [(usize, usize); 15] = {
+pub(crate) const PAIRS: [(usize, usize); 15] = {
     let mut out = [(0, 0); 15];
     let (mut a, mut k) = (0, 0);
     while a < 6 {
@@ -191,7 +191,7 @@ pub fn project(
 /// [`project`] from the frames at the reported joints: the textbook form, `(D J)^T W r` with
 /// the full `W J` product (the daemon uses the factored [`projector::Projector`]).
 #[inline]
-pub fn project_frames(
+pub(crate) fn project_frames(
     frames: &jointwatch_kin::fk::ChainFrames,
     w: &Matrix6<f64>,
     position: &Vector3<f64>,

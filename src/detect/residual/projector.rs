@@ -14,7 +14,7 @@ use jointwatch_kin::fk::ChainFrames;
 /// `U J_j` of each joint's column, so that any other direction `c` (mm, deg) whitened by
 /// [`Projector::whiten`] gives `c^T W r` and `c^T W J_j` as dot products.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Whitened {
+pub(crate) struct Whitened {
     /// `U D^-1 r`.
     pub residual: [f64; 6],
     /// `U J_j` per joint (`joints[j]`), per degree.
@@ -49,7 +49,7 @@ impl Projector {
     /// `U D^-1 c` of a direction `c` (linear rows mm, angular rows deg per unit of whatever
     /// moves along it): its dot product with [`Whitened::residual`] is `c^T W r`.
     #[inline]
-    pub fn whiten(&self, c: &[f64; 6]) -> [f64; 6] {
+    pub(crate) fn whiten(&self, c: &[f64; 6]) -> [f64; 6] {
         let k_inv = 180.0 / std::f64::consts::PI;
         self.mul(&[c[0] * k_inv, c[1] * k_inv, c[2] * k_inv, c[3], c[4], c[5]])
     }
@@ -82,7 +82,7 @@ impl Projector {
 
     /// [`Self::project`], and the sample whitened ([`Whitened`]).
     #[inline]
-    pub fn project_whitened(
+    pub(crate) fn project_whitened(
         &self,
         frames: &ChainFrames,
         position: &Vector3<f64>,

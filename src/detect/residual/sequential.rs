@@ -43,21 +43,21 @@ const PER_JOINT: usize = 2 * SIZES_DEG.len();
 /// samples a second across six joints and the grid's statistics: a CUSUM's mean time between
 /// false alarms is at least `e^h` samples (Lorden), shared out among the `6 x 2 x sizes`
 /// statistics by a union bound.
-pub fn threshold_nats(false_alarms_per_8h: f64, rate_hz: f64) -> f64 {
+pub(crate) fn threshold_nats(false_alarms_per_8h: f64, rate_hz: f64) -> f64 {
     let samples_per_8h = 8.0 * 3600.0 * rate_hz.max(1.0);
     (samples_per_8h * (6 * PER_JOINT) as f64 / false_alarms_per_8h.max(1e-9)).ln()
 }
 
 /// The false alarms the sequential test is set for, per eight hours (all joints together).
-pub const FALSE_ALARMS_PER_8H: f64 = 1.0;
+pub(crate) const FALSE_ALARMS_PER_8H: f64 = 1.0;
 
 /// The share of raises that may name the wrong joint.
-pub const WRONG_ISOLATION: f64 = 1e-3;
+pub(crate) const WRONG_ISOLATION: f64 = 1e-3;
 
 /// The margin, nats, by which the raised joint's evidence must beat every other joint's: the
 /// difference of two joints' statistics is the log-likelihood ratio of one offset against the
 /// other, which passes `m` under the other with probability at most `e^-m`; five rivals.
-pub fn isolation_margin_nats(wrong_isolation: f64) -> f64 {
+pub(crate) fn isolation_margin_nats(wrong_isolation: f64) -> f64 {
     (5.0 / wrong_isolation.clamp(1e-12, 1.0)).ln()
 }
 
@@ -65,19 +65,19 @@ pub fn isolation_margin_nats(wrong_isolation: f64) -> f64 {
 /// mean of the intervals, ignoring gaps. Until it has seen [`RATE_SAMPLES`] intervals it takes
 /// 1 kHz, the fastest stream a cell runs (a higher threshold: fewer false alarms, not more).
 #[derive(Debug, Clone, Copy, Default)]
-pub struct StreamRate {
+pub(crate) struct StreamRate {
     last_ns: u64,
     mean_interval_ns: f64,
     intervals: u32,
 }
 
 /// Intervals seen before the measured rate is trusted.
-pub const RATE_SAMPLES: u32 = 50;
+pub(crate) const RATE_SAMPLES: u32 = 50;
 
 impl StreamRate {
     /// Takes a sample time.
     #[inline]
-    pub fn observe(&mut self, t_ns: u64) {
+    pub(crate) fn observe(&mut self, t_ns: u64) {
         let dt = t_ns.saturating_sub(self.last_ns) as f64;
         // A gap (a pause, a restart) is no interval of the stream.
         let gap = self.intervals > 0 && dt > 10.0 * self.mean_interval_ns;
@@ -90,7 +90,7 @@ impl StreamRate {
     }
 
     /// Whether enough intervals were seen for [`Self::hz`] to be the stream's.
-    pub fn is_known(&self) -> bool {
+    pub(crate) fn is_known(&self) -> bool {
         self.intervals >= RATE_SAMPLES && self.mean_interval_ns > 0.0
     }
 
@@ -106,20 +106,20 @@ impl StreamRate {
 
 /// What the test says after a sample.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Evidence {
+pub(crate) struct Evidence {
     /// Per joint, the largest statistic over the grid, nats.
     pub nats: [f64; 6],
 }
 
 /// The longest run a statistic counts, samples (4 s at 250 Hz): the history the isolation
 /// looks back over ([`History`]).
-pub const MAX_RUN: u32 = 1024;
+pub(crate) const MAX_RUN: u32 = 1024;
 
 /// The last [`MAX_RUN`] samples' projections as running totals, so that the sum over any
 /// recent run is one subtraction: what the isolation fits each joint's offset size on, and
 /// each pair's (the projections carry the pairs' cross terms).
 #[derive(Debug, Clone)]
-pub struct History {
+pub(crate) struct History {
     /// [`MAX_RUN`] + 1 totals, on the heap (too large for a worker thread's stack).
     totals: Box<[Projection]>,
     /// Slot of the newest total, and how many are valid.
@@ -167,7 +167,7 @@ impl History {
     /// log-likelihood ratio of an offset `deg` on joint `j` against none sums to the most:
     /// the samples since a CUSUM of that offset, started `within` samples ago, was last zero
     /// (its statistic is that sum; of equal sums, the shortest run, as the CUSUM's last zero).
-    pub fn best_run(&self, j: usize, deg: f64, within: usize) -> usize {
+    pub(crate) fn best_run(&self, j: usize, deg: f64, within: usize) -> usize {
         let k = self.totals.len();
         let newest = &self.totals[self.head];
         let (mut best, mut best_nats) = (0, 0.0);
@@ -185,7 +185,7 @@ impl History {
 /// The log-likelihood, nats, of an offset on joint `j` of the size that fits `p` best (the
 /// sum of a run of samples' projections) against none: `s_j^2 / (2 i_j)`.
 #[inline]
-pub fn fitted_nats(p: &Projection, j: usize) -> f64 {
+pub(crate) fn fitted_nats(p: &Projection, j: usize) -> f64 {
     if p.i[j] > 0.0 {
         p.s[j] * p.s[j] / (2.0 * p.i[j])
     } else {
@@ -194,14 +194,6 @@ pub fn fitted_nats(p: &Projection, j: usize) -> f64 {
 }
 
 impl Evidence {
-    /// The evidence of the runner-up joint: the most among the joints other than `best`.
-    pub fn runner_up(&self, best: usize) -> f64 {
-        (0..6)
-            .filter(|&j| j != best)
-            .map(|j| self.nats[j])
-            .fold(0.0, f64::max)
-    }
-
     /// The joint (0-based) with the most evidence, and its evidence.
     pub fn best(&self) -> (usize, f64) {
         (0..6).fold((0, f64::NEG_INFINITY), |(bj, bn), j| {
@@ -218,7 +210,7 @@ impl Evidence {
 /// kept per sample: the one that matters, past the threshold, is found in the history
 /// ([`History::best_run`]).
 #[derive(Debug, Clone, Copy)]
-pub struct SequentialTest {
+pub(crate) struct SequentialTest {
     g: [[f64; PER_JOINT]; 6],
     /// Per statistic, 1 where it is tuned to a size the cell allows, else 0.
     on: [f64; PER_JOINT],
@@ -303,7 +295,7 @@ impl SequentialTest {
     /// Tunes the statistics to the sizes from `smallest_deg` up (never below the grid's, and
     /// [`ALWAYS_ON_DEG`] and up always); `None`: from [`ALWAYS_ON_DEG`]. A size turned off
     /// loses its evidence.
-    pub fn allow_sizes_from(&mut self, smallest_deg: Option<f64>) {
+    pub(crate) fn allow_sizes_from(&mut self, smallest_deg: Option<f64>) {
         let from = smallest_tuned_deg(smallest_deg.unwrap_or(ALWAYS_ON_DEG));
         for k in 0..PER_JOINT {
             self.on[k] = f64::from(u8::from(SIZES_DEG[k / 2] >= from));

@@ -3,7 +3,7 @@
 //! complementary error function (the musl routine, correct to the last bits).
 
 /// P(chi-square(1) > x).
-pub fn chi2_1_survival(x: f64) -> f64 {
+pub(crate) fn chi2_1_survival(x: f64) -> f64 {
     if x <= 0.0 {
         1.0
     } else {
@@ -12,7 +12,7 @@ pub fn chi2_1_survival(x: f64) -> f64 {
 }
 
 /// The x with P(chi-square(1) > x) = p (bisection on the survival function).
-pub fn chi2_1_quantile_upper(p: f64) -> f64 {
+pub(crate) fn chi2_1_quantile_upper(p: f64) -> f64 {
     let p = p.clamp(1e-300, 1.0);
     let (mut lo, mut hi) = (0.0f64, 1.0f64);
     while chi2_1_survival(hi) > p {

@@ -12,27 +12,27 @@ use serde::{Deserialize, Serialize};
 use super::Projection;
 
 /// A block a joint's offset is fitted on, ns of sensor time.
-pub const BLOCK_NS: u64 = 2_000_000_000;
+pub(crate) const BLOCK_NS: u64 = 2_000_000_000;
 
 /// Blocks that wait before they count (10 s of samples): an offset whose onset falls in them
 /// is raised before they count, and a raise discards them, so a fault is not measured as
 /// wander.
-pub const WAITING_BLOCKS: usize = 5;
+pub(crate) const WAITING_BLOCKS: usize = 5;
 
 /// The smallest size the statistics are tuned to, over the largest bias measured: 2 (a CUSUM
 /// tuned to `b` gains on a bias past `b / 2`) x 2 (commissioning sees about 60 blocks, eight
 /// hours 14,400: for a bias spread like a normal variable, the largest of those is about 4
 /// standard deviations, of 60 about 2.4; 1.7, rounded up) x 1.5 (a margin).
-pub const FLOOR_OVER_WANDER: f64 = 6.0;
+pub(crate) const FLOOR_OVER_WANDER: f64 = 6.0;
 
 /// The largest bias measured online decays by half in this many blocks (one hour), down to
 /// the commissioned one: a bias seen once, in a workspace the program has left, does not
 /// keep the smallest sizes off for good.
-pub const HALF_LIFE_BLOCKS: f64 = 1800.0;
+pub(crate) const HALF_LIFE_BLOCKS: f64 = 1800.0;
 
 /// A block's bias on one joint, deg: its fitted offset less twice its standard error (what
 /// the noise alone explains), or none.
-pub fn block_bias(block: &Projection, j: usize) -> f64 {
+pub(crate) fn block_bias(block: &Projection, j: usize) -> f64 {
     let i = block.i[j];
     if i <= 0.0 {
         return 0.0;
@@ -45,7 +45,7 @@ pub fn block_bias(block: &Projection, j: usize) -> f64 {
 #[serde(deny_unknown_fields)]
 pub struct WanderMeasure {
     /// The largest bias a 2-s block's fit showed, deg: it sets the smallest size tuned to.
-    pub largest_deg: [f64; 6],
+    pub(crate) largest_deg: [f64; 6],
 }
 
 impl WanderMeasure {
@@ -72,7 +72,7 @@ impl WanderMeasure {
 /// The wander of each joint, from the commissioned one up, and the blocks that are being
 /// summed or wait to count.
 #[derive(Debug, Clone, Copy)]
-pub struct Wander {
+pub(crate) struct Wander {
     /// The commissioned wander; `None`: not measured (the smallest sizes stay off).
     commissioned: Option<WanderMeasure>,
     largest: [f64; 6],
@@ -142,12 +142,12 @@ impl Wander {
     }
 
     /// A fault was raised: the blocks not yet counted may hold its onset.
-    pub fn discard_waiting(&mut self) {
+    pub(crate) fn discard_waiting(&mut self) {
         (self.block, self.block_start_ns, self.waiting_len) = (Projection::default(), 0, 0);
     }
 
     /// Every block taken counts now (a healthy recording's end, as commissioning measures it).
-    pub fn count_waiting(&mut self) {
+    pub(crate) fn count_waiting(&mut self) {
         let waiting = self.waiting;
         for bias in &waiting[..self.waiting_len] {
             self.count(bias);

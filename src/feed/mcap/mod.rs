@@ -24,9 +24,9 @@ pub use write::{LogLevel, McapFeedWriter, McapRowSink};
 
 /// The metadata record holding the feed's `# key: value` pairs (as a JSON array of pairs
 /// under `pairs`, in order).
-pub const META_NAME: &str = "jointwatch.feed";
+pub(crate) const META_NAME: &str = "jointwatch.feed";
 /// The schema of the lossless feed channel.
-pub const FEED_SCHEMA: &str = "jointwatch.FeedRow";
+pub(crate) const FEED_SCHEMA: &str = "jointwatch.FeedRow";
 
 /// Whether a path names an MCAP file (by its extension).
 pub fn is_mcap(path: &std::path::Path) -> bool {

@@ -25,7 +25,7 @@ pub enum LogLevel {
 }
 
 /// Chunk size before compression.
-pub const CHUNK_BYTES: u64 = 256 * 1024;
+pub(crate) const CHUNK_BYTES: u64 = 256 * 1024;
 
 #[derive(Debug, Clone, Copy)]
 struct Schemas {
@@ -65,7 +65,7 @@ pub struct McapFeedWriter<W: Write + Seek> {
 /// The views (poses, joints, residual) of a robot are written at most this often by default,
 /// ns (50 Hz): enough for Foxglove's plots and 3D panel (a fault's onset shows within 20 ms),
 /// and a twentieth of the writing at 1 kHz. The feed channel keeps every row.
-pub const VIEW_EVERY_NS: u64 = 20_000_000;
+pub(crate) const VIEW_EVERY_NS: u64 = 20_000_000;
 
 const UR_JOINTS: [&str; 6] = [
     "shoulder_pan_joint",

@@ -156,11 +156,11 @@ pub struct TrainOptions {
     /// Stop after this many validation rises in a row.
     pub max_fail: usize,
     /// Stop when the gradient norm falls below this.
-    pub min_grad: f64,
+    pub(crate) min_grad: f64,
     /// Stop when the training MSE reaches this.
-    pub goal: f64,
+    pub(crate) goal: f64,
     /// Levenberg-Marquardt initial damping, decrease and increase factors, and limit.
-    pub lm_mu: [f64; 4],
+    pub(crate) lm_mu: [f64; 4],
     /// Learning rate of plain gradient descent.
     pub gd_learning_rate: f64,
 }

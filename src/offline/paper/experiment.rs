@@ -36,7 +36,7 @@ pub struct Experiment {
     /// Cases.
     pub cases: Vec<ExperimentCase>,
     /// The paper's network on its own simulated test split, for reference.
-    pub simulated_test: Evaluation,
+    pub(crate) simulated_test: Evaluation,
     /// Samples per class in the emulated measurements.
     pub samples_per_class: usize,
     /// Wall time, s.

@@ -25,22 +25,22 @@ pub struct IkCase {
     /// What was added to the measured poses.
     pub description: String,
     /// `mean_deviation_deg[j][k]`: with joint j+1 faulty, mean of (IK - commanded) on joint k+1.
-    pub mean_deviation_deg: [[f64; 6]; 6],
+    pub(crate) mean_deviation_deg: [[f64; 6]; 6],
     /// Joint (1..6) the IK method names for each faulty joint (largest |mean deviation|).
-    pub ik_decision: [u8; 6],
+    pub(crate) ik_decision: [u8; 6],
     /// Faulty joints the IK method names correctly (of 6).
     pub ik_correct_joints: usize,
     /// Per-sample IK top-1 over the faulty samples (joint of the largest |deviation|).
     pub ik_sample_top1: f64,
     /// Mean deviation with the arm healthy (what measurement error alone does to IK).
-    pub healthy_mean_deviation_deg: [f64; 6],
+    pub(crate) healthy_mean_deviation_deg: [f64; 6],
     /// Poses IK could not solve.
-    pub ik_failures: usize,
+    pub(crate) ik_failures: usize,
     /// The network (trained on the clean database) on all rows of this case.
     pub network: Evaluation,
     /// Outputs for the joint 1 and joint 5 faults, in time order (Figs. 11, 12).
     #[serde(skip)]
-    pub outputs_j1_j5: [Vec<[f64; 6]>; 2],
+    pub(crate) outputs_j1_j5: [Vec<[f64; 6]>; 2],
 }
 
 /// The whole comparison.
@@ -56,7 +56,7 @@ pub struct IkCompare {
     pub cases: Vec<IkCase>,
     /// Mean |gamma (yaw column) deviation| caused by a joint 5 fault without measurement error,
     /// deg (the paper's Fig. 10 reports 1.95 deg).
-    pub joint5_gamma_deviation_deg: f64,
+    pub(crate) joint5_gamma_deviation_deg: f64,
     /// Seed of the noise and of the network.
     pub seed: u64,
     /// Wall time, s.

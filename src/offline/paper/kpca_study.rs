@@ -27,11 +27,11 @@ pub struct KpcaStudy {
     /// Fault size, deg.
     pub fault_deg: f64,
     /// Healthy rows the KPCA was fitted on.
-    pub fit_rows: usize,
+    pub(crate) fit_rows: usize,
     /// Principal components kept (99% of kernel variance).
-    pub components: usize,
+    pub(crate) components: usize,
     /// Kernel width relative to the median squared distance.
-    pub width_factor: f64,
+    pub(crate) width_factor: f64,
     /// `contribution[j][k]`: mean contribution rate of joint k+1 with joint j+1 faulty.
     pub contribution: [[f64; 6]; 6],
     /// Joint (1..6) of the largest mean contribution, per faulty joint.

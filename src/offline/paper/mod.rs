@@ -10,7 +10,7 @@ pub mod table4;
 pub mod table4_report;
 
 /// One line naming the machine a figure was measured on: CPU model and logical cores.
-pub fn machine_description() -> String {
+pub(crate) fn machine_description() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|t| {

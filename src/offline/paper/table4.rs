@@ -71,7 +71,7 @@ pub struct Table4Cell {
     /// Sampling frequency, Hz.
     pub freq_hz: f64,
     /// Rows in the database, 7 x T x f.
-    pub samples_total: usize,
+    pub(crate) samples_total: usize,
     /// Offset size, deg.
     pub fault_deg: f64,
     /// Trainer name.
@@ -85,11 +85,11 @@ pub struct Table4Cell {
     /// psi of a network that outputs all zeros, on the same test rows, %.
     pub zero_baseline_psi: f64,
     /// Share of healthy test rows decided faulty, %.
-    pub false_alarm_percent: f64,
+    pub(crate) false_alarm_percent: f64,
     /// Wall time of training, every initialisation included, s.
     pub train_seconds: f64,
     /// Epoch limit of this cell.
-    pub epoch_limit: usize,
+    pub(crate) epoch_limit: usize,
     /// Epochs run (kept initialisation).
     pub epochs: usize,
     /// Epoch of the kept (best-validation) weights.
@@ -97,7 +97,7 @@ pub struct Table4Cell {
     /// Why training stopped.
     pub stop: jointwatch_nn::StopReason,
     /// Test rows.
-    pub test_samples: usize,
+    pub(crate) test_samples: usize,
     /// Full test-split scores.
     pub test: Evaluation,
     /// Seed of the split, and of the weights of the first initialisation.
@@ -110,7 +110,7 @@ pub struct Table4Cell {
 #[derive(Debug, Clone, Default)]
 pub struct TestOutputs {
     /// `by_class[c]` = outputs of the test rows of class c.
-    pub by_class: Vec<Vec<[f64; 6]>>,
+    pub(crate) by_class: Vec<Vec<[f64; 6]>>,
 }
 
 /// Result of a whole run.
@@ -136,7 +136,7 @@ fn outputs_of(f: &Fitted, rows: &[jointwatch_feed::FeedRow]) -> TestOutputs {
 
 /// Generates the paper's database for one cell and trains the paper's network on it, as
 /// Table IV does (the other studies reuse it).
-pub fn fit_cell(
+pub(crate) fn fit_cell(
     freq: f64,
     fault: f64,
     trainer: TrainerKind,

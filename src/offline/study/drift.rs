@@ -16,10 +16,10 @@ pub const RAMPS: [(f64, f64); 3] = [(0.02, 60.0), (0.05, 600.0), (0.1, 1800.0)];
 
 /// Seconds of healthy running before a ramp starts (the health estimate and the tracked
 /// nuisance settled).
-pub const LEAD_S: f64 = 120.0;
+pub(crate) const LEAD_S: f64 = 120.0;
 
 /// Seconds of running after a ramp has reached its size.
-pub const AFTER_S: f64 = 60.0;
+pub(crate) const AFTER_S: f64 = 60.0;
 
 /// One ramp run.
 #[derive(Debug, Clone, Copy, Default, Serialize)]
@@ -35,7 +35,7 @@ pub struct DriftRun {
     /// The true offset then, deg.
     pub drift_true_deg: Option<f64>,
     /// The offset the event reported, deg.
-    pub drift_estimate_deg: Option<f64>,
+    pub(crate) drift_estimate_deg: Option<f64>,
     /// Seconds from the ramp's start to the first raise (or reassignment) of the joint.
     pub raised_s: Option<f64>,
     /// The true offset then, deg.
@@ -51,7 +51,7 @@ pub struct DriftRun {
 }
 
 /// Runs one ramp with the detector `d` deciding.
-pub fn drift_run(
+pub(crate) fn drift_run(
     setup: &Setup,
     seed: u64,
     joint: u8,
@@ -124,7 +124,7 @@ pub fn drift_runs(
 
 /// `runs` ramps of each size on each joint (signs alternating) on a cell already commissioned
 /// (`setup.baseline`), in parallel; results in a fixed order.
-pub fn drift_runs_on(setup: &Setup, runs: usize, seed: u64, d: Detector) -> Vec<DriftRun> {
+pub(crate) fn drift_runs_on(setup: &Setup, runs: usize, seed: u64, d: Detector) -> Vec<DriftRun> {
     let mut jobs = Vec::new();
     for (ri, &(deg, ramp_s)) in RAMPS.iter().enumerate() {
         for joint in 1..=6u8 {

@@ -40,14 +40,14 @@ pub fn misregistration() -> (FrameSpec, FrameSpec) {
 }
 
 /// The studies' isotropic optical noise: 0.2 mm, 0.05 deg.
-pub const ISOTROPIC: OpticalNoise = OpticalNoise {
+pub(crate) const ISOTROPIC: OpticalNoise = OpticalNoise {
     along_mm: 0.2,
     across_mm: 0.2,
     rot_deg: 0.05,
 };
 
 /// The studies' anisotropic optical noise: 0.6 mm along the line of sight, 0.12 mm across.
-pub const ANISOTROPIC: OpticalNoise = OpticalNoise {
+pub(crate) const ANISOTROPIC: OpticalNoise = OpticalNoise {
     along_mm: 0.6,
     across_mm: 0.12,
     rot_deg: 0.05,

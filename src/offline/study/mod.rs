@@ -26,7 +26,7 @@ use jointwatch_rig::sensors::imu::ImuNoise;
 use jointwatch_rig::sensors::optitrack::OpticalNoise;
 
 /// Program seeds of study runs start here: far from any seed a training set uses.
-pub const STUDY_SEED_BASE: u64 = 7_000_000;
+pub(crate) const STUDY_SEED_BASE: u64 = 7_000_000;
 
 /// How the rig and the detectors are set up for a study.
 #[derive(Clone)]
@@ -55,13 +55,13 @@ pub struct DetectorRun {
     /// Seconds from onset to the first raise of the right joint (within the run).
     pub latency_s: Option<f64>,
     /// Offset reported with that raise, deg.
-    pub raise_estimate_deg: Option<f64>,
+    pub(crate) raise_estimate_deg: Option<f64>,
     /// Refined estimate published a second after the raise, deg.
-    pub refined_estimate_deg: Option<f64>,
+    pub(crate) refined_estimate_deg: Option<f64>,
     /// Raises of another joint after the onset.
     pub wrong_raises: u32,
     /// The first such other joint.
-    pub first_wrong_joint: Option<u8>,
+    pub(crate) first_wrong_joint: Option<u8>,
     /// Whether the first raise after the onset named another joint (what a line controller
     /// acting on the first event would send maintenance to).
     pub wrong_first: bool,
@@ -73,7 +73,7 @@ pub struct DetectorRun {
     /// Seconds from onset to the first `Suspect` event (the sequential test's evidence past
     /// the threshold before a joint is isolated), where there was one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub suspect_s: Option<f64>,
+    pub(crate) suspect_s: Option<f64>,
 }
 
 impl DetectorRun {
@@ -170,7 +170,7 @@ fn engine(setup: &Setup, d: Detector) -> RobotEngine {
 }
 
 /// Runs one offset starting at `onset_s`, for `after_s` more seconds.
-pub fn fault_run(
+pub(crate) fn fault_run(
     setup: &Setup,
     seed: u64,
     joint: u8,
@@ -240,7 +240,7 @@ pub struct HealthyResult {
     /// Raises by the reference.
     pub glrt_false: u64,
     /// Raises the network would make without the threshold gate (where measured).
-    pub ungated_false: Option<u64>,
+    pub(crate) ungated_false: Option<u64>,
     /// Raises by the sequential test (where measured).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sequential_false: Option<u64>,
@@ -251,7 +251,7 @@ pub struct HealthyResult {
     /// Raises by the network on the sequential test's statistics, the daemon's default
     /// (where measured).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub network_sequential_false: Option<u64>,
+    pub(crate) network_sequential_false: Option<u64>,
 }
 
 /// Runs healthy emulation for `hours`.
@@ -362,7 +362,7 @@ pub struct Stats {
     #[serde(default)]
     pub median_first_event_s: f64,
     /// Median |estimate at raise - truth|, deg.
-    pub median_raise_error_deg: f64,
+    pub(crate) median_raise_error_deg: f64,
     /// Share of runs whose refined estimate is within 0.02 deg of the truth.
     pub refined_within_002: f64,
     /// Largest |refined estimate - truth|, deg.

@@ -47,20 +47,20 @@ pub struct Figure {
     /// File name in the report's directory (`shift_growth.svg`).
     pub file: String,
     /// Title.
-    pub title: String,
+    pub(crate) title: String,
     /// Axis labels.
-    pub x_label: String,
+    pub(crate) x_label: String,
     /// Of the values.
-    pub y_label: String,
+    pub(crate) y_label: String,
     /// One panel per entry.
-    pub panels: Vec<FigurePanel>,
+    pub(crate) panels: Vec<FigurePanel>,
 }
 
 /// A named series of (x, y) points.
 pub type Series = (String, Vec<(f64, f64)>);
 
 /// A panel's title and its series.
-pub type FigurePanel = (String, Vec<Series>);
+pub(crate) type FigurePanel = (String, Vec<Series>);
 
 /// A whole study.
 #[derive(Debug, Clone, Serialize)]

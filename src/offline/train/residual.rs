@@ -42,20 +42,24 @@ impl Default for ResidualSettings {
 
 /// Feature rows and labels extracted from a recording.
 #[derive(Debug, Clone, Default)]
-pub struct Examples {
+pub(crate) struct Examples {
     /// Features per window.
     pub x: Vec<[f64; 7]>,
     /// Label per window.
     pub labels: Vec<u8>,
     /// Windows left out because a fault had just ended inside them.
-    pub skipped_mixed: usize,
+    pub(crate) skipped_mixed: usize,
     /// Continuous segments found (a joint jump over 5 deg, a time gap over 1 s, or a fault label
     /// changing from one joint to another starts one).
     pub segments: usize,
 }
 
 /// Extracts window examples. `spec` must be a residual-window spec.
-pub fn extract(rows: &[FeedRow], spec: &FeatureSpec, stride: usize) -> Result<Examples, FitError> {
+pub(crate) fn extract(
+    rows: &[FeedRow],
+    spec: &FeatureSpec,
+    stride: usize,
+) -> Result<Examples, FitError> {
     let FeatureSpec::ResidualWindow {
         window,
         kin_model,
@@ -146,7 +150,7 @@ pub fn extract(rows: &[FeedRow], spec: &FeatureSpec, stride: usize) -> Result<Ex
 
 /// The residual-window feature spec for a recording: noise estimated from its healthy rows,
 /// the threshold from the false-alarm target at the recording's sample rate.
-pub fn spec_for(
+pub(crate) fn spec_for(
     rows: &[FeedRow],
     kin_model: &str,
     s: &ResidualSettings,

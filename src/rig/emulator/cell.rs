@@ -117,7 +117,7 @@ impl RegistrationCreep {
     }
 
     /// The share of the creep done at `t_s`.
-    pub fn done_at(&self, t_s: f64) -> f64 {
+    pub(crate) fn done_at(&self, t_s: f64) -> f64 {
         1.0 - (-t_s.max(0.0) / self.time_constant_s).exp()
     }
 

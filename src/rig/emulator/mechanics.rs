@@ -99,14 +99,14 @@ impl Default for MechanicsSpec {
 
 /// The joint temperatures follow the links' rise by a factor each, drawn in this range: the
 /// detector does not know it.
-pub const TEMPERATURE_FACTOR: (f64, f64) = (0.6, 1.6);
+pub(crate) const TEMPERATURE_FACTOR: (f64, f64) = (0.6, 1.6);
 /// Joint speed (deg/s) over which a drive's friction reaches its full value.
 const FRICTION_SPEED_DEG_S: f64 = 1.0;
 
 impl MechanicsSpec {
     /// Whether the arm is rigid, cold, unloaded and its controller unmodelled: the emulator of
     /// before.
-    pub fn is_rigid(&self) -> bool {
+    pub(crate) fn is_rigid(&self) -> bool {
         !self.reports_signals()
     }
 
@@ -248,7 +248,7 @@ impl Mechanics {
 
     /// Makes the next report's noise a function of `key` alone (an instant's bits): what a
     /// controller serving several clients sends each the same values.
-    pub fn reseed_noise(&mut self, key: u64) {
+    pub(crate) fn reseed_noise(&mut self, key: u64) {
         self.rng =
             ChaCha8Rng::seed_from_u64(self.noise_seed ^ key.wrapping_mul(0x9e37_79b9_7f4a_7c15));
     }
@@ -259,7 +259,7 @@ impl Mechanics {
     }
 
     /// Sets the time: the links grow by the warm-up's rise at `t_s`.
-    pub fn set_time(&mut self, t_s: f64) {
+    pub(crate) fn set_time(&mut self, t_s: f64) {
         let rise = self.spec.warmup.rise_at(t_s);
         if rise == self.rise_k {
             return;
@@ -273,7 +273,7 @@ impl Mechanics {
     }
 
     /// The true arm, cold.
-    pub fn cold_arm(&self) -> &RobotModel {
+    pub(crate) fn cold_arm(&self) -> &RobotModel {
         &self.cold
     }
 

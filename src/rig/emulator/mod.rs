@@ -229,7 +229,7 @@ const IMU_FRAMES_PER_STEP: usize = 12;
 impl Emulator {
     /// The WT61CL's frames that the last [`Self::next_frame`] produced, the 11 bytes each as
     /// the sensor sends them (what `--serve-wt61cl` writes to its serial line).
-    pub fn imu_bytes(&self) -> &[[u8; FRAME_LEN]] {
+    pub(crate) fn imu_bytes(&self) -> &[[u8; FRAME_LEN]] {
         &self.imu_bytes[..self.imu_frames]
     }
 
@@ -264,13 +264,13 @@ impl Emulator {
 
     /// The marker rigid body's pose as the tracker measured it in the last step, in the
     /// camera (cell) frame, mm: what an emulated Motive streams.
-    pub fn body_in_camera(&self) -> &glam::DAffine3 {
+    pub(crate) fn body_in_camera(&self) -> &glam::DAffine3 {
         &self.last_body
     }
 
     /// The motion program from its start (an emulated controller evaluates it at its own
     /// instants).
-    pub fn program_restarted(&self) -> Program {
+    pub(crate) fn program_restarted(&self) -> Program {
         self.program.restarted()
     }
 
@@ -292,11 +292,6 @@ impl Emulator {
     /// The program's name.
     pub fn program_name(&self) -> &str {
         self.program.name()
-    }
-
-    /// Yaw drift of the attitude sensor so far, deg.
-    pub fn imu_yaw_drift_deg(&self) -> f64 {
-        self.imu.yaw_drift_deg()
     }
 
     /// The active offset at `t_s`: (joint, deg); the last listed active fault wins the label.

@@ -14,7 +14,7 @@ use jointwatch_util::table::{TableError, TableReader};
 /// Converts joint angles from the paper's convention (`ur10-paper`) to `model`'s: the same
 /// physical configuration. A model whose convention cannot be told is taken as the UR
 /// controller's.
-pub fn from_paper_convention(q_paper: &Joints, model: &RobotModel) -> Joints {
+pub(crate) fn from_paper_convention(q_paper: &Joints, model: &RobotModel) -> Joints {
     let q_ur = ToUr::from_convention(JointConvention::Paper).apply(q_paper);
     model_to_ur(model).invert(&q_ur)
 }
@@ -265,7 +265,7 @@ impl Program {
 
     /// How many moves had ended by the last [`Self::at`]: a payload program changes what the
     /// arm carries at these boundaries.
-    pub fn moves_done(&self) -> u64 {
+    pub(crate) fn moves_done(&self) -> u64 {
         self.moves_done
     }
 

@@ -8,20 +8,20 @@
 //! controller) starts the map again.
 
 /// Source time per envelope segment, s.
-pub const SEGMENT_S: f64 = 1.0;
+pub(crate) const SEGMENT_S: f64 = 1.0;
 /// Segments kept: the fit spans the last 16 s.
-pub const SEGMENTS: usize = 16;
+pub(crate) const SEGMENTS: usize = 16;
 /// A jump of the offset beyond this restarts the map, ns.
-pub const STEP_NS: f64 = 1e9;
+pub(crate) const STEP_NS: f64 = 1e9;
 /// The largest drift believed, ns per s (200 ppm: crystal clocks are within 100).
-pub const MAX_DRIFT: f64 = 200_000.0;
+pub(crate) const MAX_DRIFT: f64 = 200_000.0;
 /// Segments needed before a drift is fitted: until then the map is an offset only (the least
 /// delay so far), since a slope over a second or two of jittery delays is mostly noise.
-pub const MIN_SEGMENTS_FOR_DRIFT: usize = 4;
+pub(crate) const MIN_SEGMENTS_FOR_DRIFT: usize = 4;
 
 /// One source clock's map.
 #[derive(Debug, Clone)]
-pub struct ClockMap {
+pub(crate) struct ClockMap {
     /// The first pair: source time (s), arrival (ns).
     origin: Option<(f64, u64)>,
     /// The least delay in the current segment: (x, y), and where the segment began.
@@ -134,7 +134,7 @@ impl ClockMap {
     }
 
     /// The CLOCK_MONOTONIC instant (ns) of source time `src_s`; `None` before any pair.
-    pub fn to_monotonic(&self, src_s: f64) -> Option<u64> {
+    pub(crate) fn to_monotonic(&self, src_s: f64) -> Option<u64> {
         let (src0, arr0) = self.origin?;
         let x = src_s - src0;
         let t = arr0 as f64 + x * 1e9 + self.c + self.e * x;
@@ -145,16 +145,6 @@ impl ClockMap {
     /// its seconds take longer on CLOCK_MONOTONIC).
     pub fn drift_ppm(&self) -> f64 {
         self.e / 1e3
-    }
-
-    /// Times the map started again.
-    pub fn restarts(&self) -> u64 {
-        self.restarts
-    }
-
-    /// Pairs taken.
-    pub fn pairs(&self) -> u64 {
-        self.pairs
     }
 }
 
@@ -184,7 +174,7 @@ mod tests {
         let t = t0 + 19_000_000_000;
         let err = m.to_monotonic(src(t)).unwrap() as f64 - t as f64;
         assert!((err - 50e3).abs() < 30e3, "{err} ns");
-        assert_eq!(m.restarts(), 0);
+        assert_eq!(m.restarts, 0);
     }
 
     #[test]
@@ -195,7 +185,7 @@ mod tests {
         }
         // The controller restarted: its clock begins again near zero.
         m.add(0.5, 3_000_000_000);
-        assert_eq!(m.restarts(), 1);
+        assert_eq!(m.restarts, 1);
         assert_eq!(m.to_monotonic(0.5), Some(3_000_000_000));
         assert!(ClockMap::default().to_monotonic(1.0).is_none());
     }

@@ -39,9 +39,9 @@ use jointwatch_feed::{FeedRow, RowSink};
 use pairing::{JointHistory, Paired};
 
 /// A WT61CL attitude older than this is not used, ns (the sensor sends at 100 Hz).
-pub const IMU_STALE_NS: u64 = 100_000_000;
+pub(crate) const IMU_STALE_NS: u64 = 100_000_000;
 /// How long a pose waits for the joints at its instant before it goes out flagged, ns.
-pub const JOINT_WAIT_NS: u64 = 20_000_000;
+pub(crate) const JOINT_WAIT_NS: u64 = 20_000_000;
 /// Poses that can wait at once (20 ms of a 1 kHz camera).
 const WAITING: usize = 32;
 /// The longest wait in one `poll(2)`, ms: the loop also looks for signals and deadlines.

@@ -11,7 +11,7 @@ use jointwatch_feed::ControllerSignals;
 pub const JOINT_HISTORY: usize = 64;
 /// The longest stretch between two readings interpolated across, ns (more than six missed
 /// packages at 125 Hz).
-pub const MAX_GAP_NS: u64 = 50_000_000;
+pub(crate) const MAX_GAP_NS: u64 = 50_000_000;
 
 /// One reading: instant, joints (deg, UR convention), whether the arm was running, the
 /// controller's signals.
@@ -27,7 +27,7 @@ struct Reading {
 /// large variant would allocate per pose.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[allow(clippy::large_enum_variant)]
-pub enum Paired {
+pub(crate) enum Paired {
     /// The joints there, whether the arm was running on both sides, and the controller's
     /// signals there (a group only where both readings have it).
     Joints([f64; 6], bool, ControllerSignals),
@@ -39,7 +39,7 @@ pub enum Paired {
 
 /// The ring of readings.
 #[derive(Debug, Clone)]
-pub struct JointHistory {
+pub(crate) struct JointHistory {
     ring: [Reading; JOINT_HISTORY],
     head: usize,
     len: usize,
@@ -85,13 +85,8 @@ impl JointHistory {
     }
 
     /// The newest reading's instant.
-    pub fn newest_ns(&self) -> Option<u64> {
+    pub(crate) fn newest_ns(&self) -> Option<u64> {
         (self.len > 0).then(|| self.get(self.len - 1).t_ns)
-    }
-
-    /// Readings that came out of order.
-    pub fn out_of_order(&self) -> u64 {
-        self.out_of_order
     }
 
     /// The joints at `t_ns`.
@@ -165,7 +160,7 @@ mod tests {
             Paired::Joints(_, false, _)
         ));
         h.push(5, [0.0; 6], true, ControllerSignals::NONE);
-        assert_eq!(h.out_of_order(), 1);
+        assert_eq!(h.out_of_order, 1);
         // A gap of 60 ms is not bridged.
         let mut g = JointHistory::default();
         g.push(0, [0.0; 6], true, ControllerSignals::NONE);

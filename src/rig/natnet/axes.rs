@@ -55,7 +55,7 @@ impl MotiveAxes {
 
     /// A rigid body's pose in Motive's frame (position, quaternion x y z w) in the cell frame
     /// (mm).
-    pub fn to_cell(&self, position: [f32; 3], xyzw: [f32; 4]) -> DAffine3 {
+    pub(crate) fn to_cell(self, position: [f32; 3], xyzw: [f32; 4]) -> DAffine3 {
         let r = self.cell_from_motive();
         let p = DVec3::new(position[0] as f64, position[1] as f64, position[2] as f64);
         let q = DQuat::from_xyzw(
@@ -80,7 +80,7 @@ impl MotiveAxes {
     }
 
     /// A point in the cell frame (mm) in Motive's.
-    pub fn point_to_motive(&self, p: DVec3) -> [f32; 3] {
+    pub(crate) fn point_to_motive(&self, p: DVec3) -> [f32; 3] {
         let p = self.cell_from_motive().transpose() * p / self.mm_per_unit;
         [p.x as f32, p.y as f32, p.z as f32]
     }

@@ -28,13 +28,13 @@ use super::packet::{
 };
 
 /// A unicast client's keep-alive period, ns.
-pub const KEEPALIVE_NS: u64 = 1_000_000_000;
+pub(crate) const KEEPALIVE_NS: u64 = 1_000_000_000;
 /// A frame this many numbers behind the last is the server's stream starting again (Motive
 /// restarted: its numbers start low), at once.
-pub const RESTART_JUMP: i64 = 10_000;
+pub(crate) const RESTART_JUMP: i64 = 10_000;
 /// Or this many frames in a row behind the last, each after the one before: a stream that
 /// started again not long before the last frame's number.
-pub const RESTART_RUN: u32 = 8;
+pub(crate) const RESTART_RUN: u32 = 8;
 
 /// Which rigid body to follow.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -159,7 +159,7 @@ pub struct NatNetCounts {
     /// Frames of data handed out (the body in them, tracked or not).
     pub frames: u64,
     /// Frames that did not hold the body.
-    pub without_body: u64,
+    pub(crate) without_body: u64,
     /// Frames in which the body was not tracked (handed out, flagged).
     pub untracked: u64,
     /// Frames numbered at or before the last one.
@@ -171,7 +171,7 @@ pub struct NatNetCounts {
     /// Datagrams that are not NatNet, or messages not expected while streaming.
     pub other: u64,
     /// Model definitions received.
-    pub model_defs: u64,
+    pub(crate) model_defs: u64,
     /// Datagrams from anyone but the server (its host, from its command or data port on
     /// unicast; its host on multicast), dropped unread.
     pub foreign: u64,
@@ -392,7 +392,7 @@ impl NatNetClient {
     }
 
     /// The sockets frames arrive on, for `poll(2)`.
-    pub fn raw_fds(&self) -> [Option<RawFd>; 2] {
+    pub(crate) fn raw_fds(&self) -> [Option<RawFd>; 2] {
         [
             Some(self.command.as_raw_fd()),
             self.data.as_ref().map(|d| d.as_raw_fd()),

@@ -111,7 +111,12 @@ pub fn encode_frame(f: &FrameOut, name: &str, v: Version, out: &mut Vec<u8>) {
 }
 
 /// A MODELDEF payload describing one rigid body `name` with id `id` and its three markers.
-pub fn encode_model_def(name: &str, id: i32, markers: &[[f32; 3]; 3], v: Version) -> Vec<u8> {
+pub(crate) fn encode_model_def(
+    name: &str,
+    id: i32,
+    markers: &[[f32; 3]; 3],
+    v: Version,
+) -> Vec<u8> {
     let mut d = Vec::new();
     d.extend_from_slice(name.as_bytes());
     d.push(0);

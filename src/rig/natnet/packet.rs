@@ -14,42 +14,40 @@
 //! time stamp), the decoder accepts both, told apart by the bytes left.
 
 /// Motive's command port.
-pub const COMMAND_PORT: u16 = 1510;
+pub(crate) const COMMAND_PORT: u16 = 1510;
 /// Motive's data port (multicast).
-pub const DATA_PORT: u16 = 1511;
-/// Motive's default multicast group.
-pub const MULTICAST_GROUP: std::net::Ipv4Addr = std::net::Ipv4Addr::new(239, 255, 42, 99);
+pub(crate) const DATA_PORT: u16 = 1511;
 /// The largest datagram (a UDP payload).
-pub const MAX_DATAGRAM: usize = 65_507;
+pub(crate) const MAX_DATAGRAM: usize = 65_507;
 
 /// Message ids.
 pub mod msg {
     /// Client hello; the server answers [`SERVERINFO`].
-    pub const CONNECT: u16 = 0;
+    pub(crate) const CONNECT: u16 = 0;
     /// The server's description.
-    pub const SERVERINFO: u16 = 1;
+    pub(crate) const SERVERINFO: u16 = 1;
     /// A text command.
-    pub const REQUEST: u16 = 2;
+    pub(crate) const REQUEST: u16 = 2;
     /// The reply to a text command.
-    pub const RESPONSE: u16 = 3;
+    pub(crate) const RESPONSE: u16 = 3;
     /// Asks for the model definitions.
-    pub const REQUEST_MODELDEF: u16 = 4;
+    pub(crate) const REQUEST_MODELDEF: u16 = 4;
     /// The model definitions.
-    pub const MODELDEF: u16 = 5;
+    pub(crate) const MODELDEF: u16 = 5;
     /// A frame of data.
-    pub const FRAMEOFDATA: u16 = 7;
+    pub(crate) const FRAMEOFDATA: u16 = 7;
     /// A text message from the server.
-    pub const MESSAGESTRING: u16 = 8;
+    pub(crate) const MESSAGESTRING: u16 = 8;
     /// Client goodbye.
     pub const DISCONNECT: u16 = 9;
     /// Keeps a unicast client's subscription alive.
-    pub const KEEPALIVE: u16 = 10;
+    pub(crate) const KEEPALIVE: u16 = 10;
     /// The server did not understand a request.
-    pub const UNRECOGNIZED_REQUEST: u16 = 100;
+    pub(crate) const UNRECOGNIZED_REQUEST: u16 = 100;
 }
 
 /// The frame param bit saying the model definitions changed (ask for them again).
-pub const PARAM_MODELS_CHANGED: u16 = 0x02;
+pub(crate) const PARAM_MODELS_CHANGED: u16 = 0x02;
 
 /// A bitstream version.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -70,7 +68,7 @@ impl Version {
     ];
 
     /// Whether this version is decoded here.
-    pub fn is_supported(self) -> bool {
+    pub(crate) fn is_supported(self) -> bool {
         Self::SUPPORTED.contains(&self)
     }
 
@@ -169,7 +167,7 @@ pub struct BodyFrame {
     /// Camera mid-exposure, high-resolution clock ticks.
     pub mid_exposure_ticks: u64,
     /// Camera data received by Motive, ticks.
-    pub data_received_ticks: u64,
+    pub(crate) data_received_ticks: u64,
     /// Motive sent the frame, ticks.
     pub transmit_ticks: u64,
     /// Frame params (bit 0 recording, bit 1 models changed).
@@ -369,7 +367,7 @@ pub struct ServerInfo {
     /// Whether it streams multicast.
     pub multicast: bool,
     /// The multicast group.
-    pub multicast_group: [u8; 4],
+    pub(crate) multicast_group: [u8; 4],
 }
 
 impl ServerInfo {

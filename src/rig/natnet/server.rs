@@ -15,15 +15,15 @@ use super::encode::{FrameOut, datagram, encode_frame, encode_model_def};
 use super::packet::{ServerInfo, Version, msg, split};
 
 /// Ticks per second of the emulated Motive's high-resolution clock.
-pub const CLOCK_HZ: u64 = 10_000_000;
+pub(crate) const CLOCK_HZ: u64 = 10_000_000;
 /// Seconds on that clock when the emulation started.
-pub const CLOCK_AT_START_S: f64 = 3_600.5;
+pub(crate) const CLOCK_AT_START_S: f64 = 3_600.5;
 /// How fast that clock runs against CLOCK_MONOTONIC, parts per million (slow).
-pub const CLOCK_DRIFT_PPM: f64 = -25.0;
+pub(crate) const CLOCK_DRIFT_PPM: f64 = -25.0;
 /// A unicast client that has not been heard from for this long is dropped, ns.
-pub const CLIENT_TIMEOUT_NS: u64 = 30_000_000_000;
+pub(crate) const CLIENT_TIMEOUT_NS: u64 = 30_000_000_000;
 /// The rigid body's three markers in its own frame, mm (what the model definition lists).
-pub const BODY_MARKERS_MM: [[f64; 3]; 3] =
+pub(crate) const BODY_MARKERS_MM: [[f64; 3]; 3] =
     [[35.0, 0.0, 0.0], [-20.0, 30.0, 0.0], [-15.0, -30.0, 10.0]];
 
 /// The emulated Motive's clock at `t_s` seconds after the emulation started, ticks.

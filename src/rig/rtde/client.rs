@@ -124,11 +124,11 @@ pub struct RtdeCounts {
     /// Text messages.
     pub texts: u64,
     /// Data packages of another recipe id.
-    pub other_recipe: u64,
+    pub(crate) other_recipe: u64,
     /// Data packages whose length is not the recipe's.
-    pub bad_length: u64,
+    pub(crate) bad_length: u64,
     /// Packets of a type not expected while streaming.
-    pub unexpected: u64,
+    pub(crate) unexpected: u64,
 }
 
 /// What to ask a controller for besides [`RECIPE`].
@@ -214,7 +214,7 @@ pub struct RtdeClient {
 
 /// The default stall limit at `frequency_hz`: twenty package periods, at least 100 ms (a UR
 /// controller's output thread is real-time: a late package is milliseconds late, not tens).
-pub fn default_stall_after(frequency_hz: f64) -> Duration {
+pub(crate) fn default_stall_after(frequency_hz: f64) -> Duration {
     Duration::from_secs_f64((20.0 / frequency_hz.max(1.0)).max(0.1))
 }
 
@@ -430,7 +430,7 @@ impl RtdeClient {
     }
 
     /// The socket, for `poll(2)`.
-    pub fn raw_fd(&self) -> RawFd {
+    pub(crate) fn raw_fd(&self) -> RawFd {
         self.stream.as_raw_fd()
     }
 

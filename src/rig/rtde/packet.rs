@@ -9,14 +9,14 @@
 /// The controller's RTDE port.
 pub const PORT: u16 = 30004;
 /// The protocol version jointwatch speaks.
-pub const PROTOCOL_VERSION: u16 = 2;
+pub(crate) const PROTOCOL_VERSION: u16 = 2;
 /// Size and type.
-pub const HEADER_LEN: usize = 3;
+pub(crate) const HEADER_LEN: usize = 3;
 /// The largest packet accepted. The controller's own are far smaller (a setup reply for a
 /// long recipe is a few hundred bytes); a size field above it means a corrupt stream.
-pub const MAX_PACKET: usize = 4096;
+pub(crate) const MAX_PACKET: usize = 4096;
 /// The highest output frequency an e-Series controller offers, Hz (CB3: 125).
-pub const MAX_FREQUENCY_HZ: f64 = 500.0;
+pub(crate) const MAX_FREQUENCY_HZ: f64 = 500.0;
 
 /// The packet types used here (the type byte is an ASCII letter).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -59,7 +59,7 @@ impl Kind {
 }
 
 /// The output recipe jointwatch asks for, in this order.
-pub const RECIPE: [&str; 6] = [
+pub(crate) const RECIPE: [&str; 6] = [
     "timestamp",
     "actual_q",
     "actual_qd",
@@ -68,13 +68,14 @@ pub const RECIPE: [&str; 6] = [
     "runtime_state",
 ];
 /// The types the controller gives those outputs.
-pub const RECIPE_TYPES: [&str; 6] = ["DOUBLE", "VECTOR6D", "VECTOR6D", "INT32", "INT32", "UINT32"];
+pub(crate) const RECIPE_TYPES: [&str; 6] =
+    ["DOUBLE", "VECTOR6D", "VECTOR6D", "INT32", "INT32", "UINT32"];
 /// A data package of [`RECIPE`]: recipe id, 1 + 6 + 6 doubles, three 32-bit integers.
 pub const RECIPE_PAYLOAD_LEN: usize = 1 + 8 * 13 + 4 * 3;
 
 /// The controller's signals jointwatch asks for after [`RECIPE`], each only where the
 /// controller has it (a name it does not know comes back `NOT_FOUND`): name, type, doubles.
-pub const SIGNAL_OUTPUTS: [(&str, &str, usize); 5] = [
+pub(crate) const SIGNAL_OUTPUTS: [(&str, &str, usize); 5] = [
     ("actual_current_as_torque", "VECTOR6D", 6),
     ("actual_current", "VECTOR6D", 6),
     ("joint_temperatures", "VECTOR6D", 6),
@@ -91,11 +92,11 @@ pub struct Recipe {
 
 impl Recipe {
     /// [`RECIPE`] alone.
-    pub const BASE: Recipe = Recipe {
+    pub(crate) const BASE: Recipe = Recipe {
         signals: [false; SIGNAL_OUTPUTS.len()],
     };
     /// Every signal but the raw currents (the torques stand for them).
-    pub const WITH_SIGNALS: Recipe = Recipe {
+    pub(crate) const WITH_SIGNALS: Recipe = Recipe {
         signals: [true, false, true, true, true],
     };
 
@@ -112,7 +113,7 @@ impl Recipe {
     }
 
     /// The length of its data package's payload.
-    pub fn payload_len(&self) -> usize {
+    pub(crate) fn payload_len(&self) -> usize {
         RECIPE_PAYLOAD_LEN
             + self
                 .present()
@@ -124,27 +125,27 @@ impl Recipe {
 /// Index of each signal in [`SIGNAL_OUTPUTS`].
 pub mod signal {
     /// `actual_current_as_torque`.
-    pub const TORQUE: usize = 0;
+    pub(crate) const TORQUE: usize = 0;
     /// `actual_current`.
-    pub const CURRENT: usize = 1;
+    pub(crate) const CURRENT: usize = 1;
     /// `joint_temperatures`.
-    pub const TEMPERATURES: usize = 2;
+    pub(crate) const TEMPERATURES: usize = 2;
     /// `payload`.
-    pub const PAYLOAD: usize = 3;
+    pub(crate) const PAYLOAD: usize = 3;
     /// `payload_cog`.
-    pub const PAYLOAD_COG: usize = 4;
+    pub(crate) const PAYLOAD_COG: usize = 4;
 }
 
 /// `robot_mode` of an arm that is powered, released and running.
-pub const ROBOT_MODE_RUNNING: i32 = 7;
+pub(crate) const ROBOT_MODE_RUNNING: i32 = 7;
 /// `safety_mode` NORMAL.
-pub const SAFETY_MODE_NORMAL: i32 = 1;
+pub(crate) const SAFETY_MODE_NORMAL: i32 = 1;
 /// `safety_mode` REDUCED (still moving as commanded).
-pub const SAFETY_MODE_REDUCED: i32 = 2;
+pub(crate) const SAFETY_MODE_REDUCED: i32 = 2;
 /// `safety_mode` PROTECTIVE_STOP.
-pub const SAFETY_MODE_PROTECTIVE_STOP: i32 = 3;
+pub(crate) const SAFETY_MODE_PROTECTIVE_STOP: i32 = 3;
 /// `runtime_state` PLAYING.
-pub const RUNTIME_PLAYING: u32 = 2;
+pub(crate) const RUNTIME_PLAYING: u32 = 2;
 
 /// One data package of [`RECIPE`].
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -175,7 +176,7 @@ pub struct ControllerState {
 
 impl ControllerState {
     /// Whether the arm moves as it reports: running, in normal or reduced safety mode.
-    pub fn is_running(&self) -> bool {
+    pub(crate) fn is_running(&self) -> bool {
         self.robot_mode == ROBOT_MODE_RUNNING
             && matches!(self.safety_mode, SAFETY_MODE_NORMAL | SAFETY_MODE_REDUCED)
     }
@@ -188,7 +189,7 @@ impl ControllerState {
 
     /// Decodes the payload of a data package of `recipe`; `None` when its length is not the
     /// recipe's. The signals the recipe lacks are left zero.
-    pub fn decode_recipe(payload: &[u8], recipe: &Recipe) -> Option<(u8, ControllerState)> {
+    pub(crate) fn decode_recipe(payload: &[u8], recipe: &Recipe) -> Option<(u8, ControllerState)> {
         if payload.len() != recipe.payload_len() {
             return None;
         }
@@ -224,7 +225,7 @@ impl ControllerState {
     }
 
     /// Appends the values of `recipe` (after the recipe id) to `w`.
-    pub fn encode_recipe(&self, recipe: &Recipe, w: &mut Writer) {
+    pub(crate) fn encode_recipe(&self, recipe: &Recipe, w: &mut Writer) {
         w.f64(self.timestamp_s);
         for v in self.q_rad.iter().chain(&self.qd_rad_s) {
             w.f64(*v);

@@ -25,19 +25,19 @@ use super::packet::{
 };
 
 /// The controller's version the emulated one reports (an e-Series, software 5.12).
-pub const CONTROLLER_VERSION: [u32; 4] = [5, 12, 0, 1_101_534];
+pub(crate) const CONTROLLER_VERSION: [u32; 4] = [5, 12, 0, 1_101_534];
 /// How long the emulated controller had been up when the emulation started, s.
-pub const UPTIME_AT_START_S: f64 = 8_143.25;
+pub(crate) const UPTIME_AT_START_S: f64 = 8_143.25;
 /// How fast the controller's clock runs against CLOCK_MONOTONIC, parts per million.
-pub const CLOCK_DRIFT_PPM: f64 = 40.0;
+pub(crate) const CLOCK_DRIFT_PPM: f64 = 40.0;
 /// A restarted controller refuses connections this long, s.
-pub const RESTART_DOWN_S: f64 = 1.0;
+pub(crate) const RESTART_DOWN_S: f64 = 1.0;
 /// Its clock when it takes connections again, s (it counts from its own start).
-pub const UPTIME_AFTER_RESTART_S: f64 = 0.75;
+pub(crate) const UPTIME_AFTER_RESTART_S: f64 = 0.75;
 
 /// What the emulated arm reports at an instant: joints (rad, rad/s) and modes; the server
 /// fills in the timestamp.
-pub type StateSource = Box<dyn FnMut(f64) -> ControllerState + Send>;
+pub(crate) type StateSource = Box<dyn FnMut(f64) -> ControllerState + Send>;
 
 /// The outputs the emulated controller offers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -151,7 +151,7 @@ impl Output {
 
 /// The controller's clock at CLOCK_MONOTONIC `t_ns`, for an emulation started at `epoch_ns`
 /// whose controller restarts `restart_at_s` into it (its clock then starts again).
-pub fn controller_time_s(epoch_ns: u64, t_ns: u64, restart_at_s: Option<f64>) -> f64 {
+pub(crate) fn controller_time_s(epoch_ns: u64, t_ns: u64, restart_at_s: Option<f64>) -> f64 {
     let t = (t_ns as f64 - epoch_ns as f64) * 1e-9;
     match restart_at_s {
         Some(r) if t >= r => {

@@ -23,7 +23,7 @@ pub struct ImuNoise {
     /// Constant yaw drift, deg per minute.
     pub yaw_drift_deg_per_min: f64,
     /// Yaw random walk, deg per sqrt(s).
-    pub yaw_walk_deg_per_sqrt_s: f64,
+    pub(crate) yaw_walk_deg_per_sqrt_s: f64,
 }
 
 impl Default for ImuNoise {
@@ -39,7 +39,7 @@ impl Default for ImuNoise {
 }
 
 /// Z-Y-X Euler angles (roll x, pitch y, yaw z, deg) of `R = Rz(yaw) Ry(pitch) Rx(roll)`.
-pub fn zyx_from_rotation(r: &Rotation3<f64>) -> [f64; 3] {
+pub(crate) fn zyx_from_rotation(r: &Rotation3<f64>) -> [f64; 3] {
     let m = r.matrix();
     let roll = m[(2, 1)].atan2(m[(2, 2)]);
     let pitch = (-m[(2, 0)]).clamp(-1.0, 1.0).asin();
@@ -48,7 +48,7 @@ pub fn zyx_from_rotation(r: &Rotation3<f64>) -> [f64; 3] {
 }
 
 /// The rotation of Z-Y-X Euler angles (deg).
-pub fn rotation_from_zyx(a: &[f64; 3]) -> Rotation3<f64> {
+pub(crate) fn rotation_from_zyx(a: &[f64; 3]) -> Rotation3<f64> {
     Rotation3::from_axis_angle(&Vector3::z_axis(), a[2].to_radians())
         * Rotation3::from_axis_angle(&Vector3::y_axis(), a[1].to_radians())
         * Rotation3::from_axis_angle(&Vector3::x_axis(), a[0].to_radians())
@@ -56,7 +56,7 @@ pub fn rotation_from_zyx(a: &[f64; 3]) -> Rotation3<f64> {
 
 /// An emulated WT61CL.
 #[derive(Debug, Clone)]
-pub struct Wt61Emulator {
+pub(crate) struct Wt61Emulator {
     noise: ImuNoise,
     yaw0_deg: f64,
     drift_deg: f64,
@@ -74,11 +74,6 @@ impl Wt61Emulator {
             last: None,
             temp_c: 31.0,
         }
-    }
-
-    /// The yaw error accumulated so far (drift and random walk), deg.
-    pub fn yaw_drift_deg(&self) -> f64 {
-        self.drift_deg
     }
 
     /// The three frames (acceleration, angular rate, angles) the sensor sends at `t_s` when its
@@ -147,7 +142,7 @@ impl Wt61Emulator {
 /// Turns decoded IMU angles into a base-frame orientation: the sensor's yaw zero is unknown, so
 /// it is aligned once against a reference orientation (the optical one at start-up).
 #[derive(Debug, Clone, Default)]
-pub struct ImuAligner {
+pub(crate) struct ImuAligner {
     yaw_offset: Option<Rotation3<f64>>,
 }
 

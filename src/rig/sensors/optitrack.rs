@@ -14,14 +14,11 @@ use jointwatch_kin::Pose;
 
 /// Eq. 14 of the paper: the robot base frame in the camera frame (mm), as printed. Its rotation
 /// block is orthonormal only to about 1e-3; [`camera_from_base`] re-orthonormalises it.
-pub const PAPER_T: [[f64; 4]; 3] = [
+pub(crate) const PAPER_T: [[f64; 4]; 3] = [
     [-0.7548, -0.6395, -0.1459, 287.0956],
     [0.5397, -0.7319, 0.4160, -529.8563],
     [-0.3729, 0.23353, 0.8976, 257.4139],
 ];
-
-/// The V120:Trio's native frame rate.
-pub const NATIVE_RATE_HZ: f64 = 120.0;
 
 /// Noise of the optical rigid body (1 sigma).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -61,7 +58,7 @@ pub fn to_glam(p: &Pose) -> DAffine3 {
 }
 
 /// Converts a glam transform (rotation part orthonormal) to a pose.
-pub fn from_glam(a: &DAffine3) -> Pose {
+pub(crate) fn from_glam(a: &DAffine3) -> Pose {
     let m = a.matrix3;
     let r = nalgebra::Matrix3::new(
         m.x_axis.x, m.y_axis.x, m.z_axis.x, m.x_axis.y, m.y_axis.y, m.z_axis.y, m.x_axis.z,
@@ -95,11 +92,11 @@ pub struct OpticalTracker {
     pub camera_from_base: DAffine3,
     /// Base to camera as it really is: the believed one after a misregistration (identity when
     /// the registration is exact).
-    pub true_camera_from_base: DAffine3,
+    pub(crate) true_camera_from_base: DAffine3,
     /// Flange to marker rigid body, as the producer believes it.
     pub flange_to_body: DAffine3,
     /// Flange to marker rigid body as it really is.
-    pub true_flange_to_body: DAffine3,
+    pub(crate) true_flange_to_body: DAffine3,
     /// Noise levels.
     pub noise: OpticalNoise,
 }
@@ -120,14 +117,14 @@ impl OpticalTracker {
     /// The same rig whose real camera-to-base registration is off by `error`, a transform in
     /// the base frame: every measured base-frame pose comes out as `error` times the true one.
     /// A pure yaw error looks exactly like a joint-1 offset until the cell is commissioned.
-    pub fn with_misregistration(mut self, error: &jointwatch_kin::FrameSpec) -> Self {
+    pub(crate) fn with_misregistration(mut self, error: &jointwatch_kin::FrameSpec) -> Self {
         self.true_camera_from_base = self.camera_from_base * to_glam(&error.isometry());
         self
     }
 
     /// The same rig whose marker body really sits at `error` (in the body frame) from where the
     /// producer believes it.
-    pub fn with_body_error(mut self, error: &jointwatch_kin::FrameSpec) -> Self {
+    pub(crate) fn with_body_error(mut self, error: &jointwatch_kin::FrameSpec) -> Self {
         self.true_flange_to_body = self.flange_to_body * to_glam(&error.isometry());
         self
     }
@@ -160,7 +157,7 @@ impl OpticalTracker {
     }
 
     /// Back to the flange pose in the base frame: `T^-1 * T_c * T_tool^-1`.
-    pub fn flange_in_base(&self, body_in_camera: &DAffine3) -> Pose {
+    pub(crate) fn flange_in_base(&self, body_in_camera: &DAffine3) -> Pose {
         let a = self.camera_from_base.inverse() * *body_in_camera * self.flange_to_body.inverse();
         // Re-orthonormalise the (numerically) rotation part.
         let q = DQuat::from_mat3(&a.matrix3).normalize();

@@ -7,7 +7,7 @@
 //! bad checksum and counts both, as a serial reader must.
 
 /// Header byte of every frame.
-pub const HEADER: u8 = 0x55;
+pub(crate) const HEADER: u8 = 0x55;
 /// Bytes per frame.
 pub const FRAME_LEN: usize = 11;
 

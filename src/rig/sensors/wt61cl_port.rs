@@ -13,10 +13,10 @@ use serialport::{DataBits, FlowControl, Parity, StopBits, TTYPort};
 use super::wt61cl::{Decoder, Wt61Frame};
 
 /// The sensor's factory line speed.
-pub const BAUD: u32 = 115_200;
+pub(crate) const BAUD: u32 = 115_200;
 
 /// How long one read waits for bytes before it reports none.
-pub const READ_TIMEOUT: Duration = Duration::from_millis(20);
+pub(crate) const READ_TIMEOUT: Duration = Duration::from_millis(20);
 
 /// Why the port cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -87,7 +87,7 @@ impl Wt61Port {
     }
 
     /// The port's descriptor, for `poll(2)` (a read after it says readable does not wait).
-    pub fn raw_fd(&self) -> std::os::fd::RawFd {
+    pub(crate) fn raw_fd(&self) -> std::os::fd::RawFd {
         std::os::fd::AsRawFd::as_raw_fd(&self.port)
     }
 

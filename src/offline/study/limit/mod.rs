@@ -25,16 +25,16 @@ use jointwatch_rig::emulator::FaultSpec;
 pub const SIZES_DEG: [f64; 5] = [0.01, 0.02, 0.05, 0.1, 0.25];
 
 /// Seconds a step run goes on after its onset (the 0.01 deg target is 10 s).
-pub const AFTER_S: f64 = 10.0;
+pub(crate) const AFTER_S: f64 = 10.0;
 
 /// The size of each joint's offset in a run with two or three joints off, deg (a collision).
-pub const PAIR_DEG: f64 = 0.25;
+pub(crate) const PAIR_DEG: f64 = 0.25;
 
 /// Seconds a run with two or three joints off goes on after its onset.
-pub const PAIR_AFTER_S: f64 = 3.0;
+pub(crate) const PAIR_AFTER_S: f64 = 3.0;
 
 /// The detectors a run is seen by, in this order.
-pub const DETECTORS: [Detector; DETECTOR_COUNT] = [
+pub(crate) const DETECTORS: [Detector; DETECTOR_COUNT] = [
     Detector::NetworkSequential,
     Detector::Network,
     Detector::Glrt,
@@ -42,17 +42,17 @@ pub const DETECTORS: [Detector; DETECTOR_COUNT] = [
 ];
 
 /// How many detectors the study runs.
-pub const DETECTOR_COUNT: usize = 4;
+pub(crate) const DETECTOR_COUNT: usize = 4;
 
 /// The oracle's threshold, nats: one false alarm per eight hours at `rate_hz` among six
 /// statistics (one per joint, each knowing its size), by Lorden's bound.
-pub fn oracle_threshold_nats(rate_hz: f64) -> f64 {
+pub(crate) fn oracle_threshold_nats(rate_hz: f64) -> f64 {
     (8.0 * 3600.0 * rate_hz * 6.0).ln()
 }
 
 /// Page's CUSUM of an offset of `deg` on joint `joint` (0-based) against none.
 #[derive(Debug, Clone, Copy)]
-pub struct Oracle {
+pub(crate) struct Oracle {
     joint: usize,
     deg: f64,
     nats: f64,
@@ -99,7 +99,7 @@ pub struct SetDetectorRun {
     /// Seconds from the onset until every joint of the run was named at once.
     pub all_s: Option<f64>,
     /// Seconds from the onset until each joint was first named.
-    pub named_s: Vec<Option<f64>>,
+    pub(crate) named_s: Vec<Option<f64>>,
     /// The offset each joint was last reported with (by its raise, its refined estimate or
     /// the drift event naming it), deg.
     pub offsets_deg: Vec<Option<f64>>,
@@ -165,7 +165,7 @@ impl SetDetectorRun {
 
     /// The largest error of the joints' last reported offsets against `deg`, deg (`None`
     /// while a joint has none).
-    pub fn offset_error_deg(&self, deg: &[f64]) -> Option<f64> {
+    pub(crate) fn offset_error_deg(&self, deg: &[f64]) -> Option<f64> {
         self.offsets_deg
             .iter()
             .zip(deg)
@@ -239,7 +239,13 @@ const SEED_BASE: u64 = STUDY_SEED_BASE + 60_000_000;
 
 /// Runs one step with every detector and the oracle: the oracle's delay, the detectors', and
 /// the projections the oracle missed.
-pub fn step_run(setup: &Setup, seed: u64, joint: u8, deg: f64, onset_s: f64) -> (StepRun, u64) {
+pub(crate) fn step_run(
+    setup: &Setup,
+    seed: u64,
+    joint: u8,
+    deg: f64,
+    onset_s: f64,
+) -> (StepRun, u64) {
     let mut emu = emulator(setup, seed, vec![FaultSpec::step(joint, deg, onset_s)]);
     let mut eng = DETECTORS.map(|d| engine(setup, d));
     let mut run = StepRun {
@@ -298,7 +304,13 @@ fn joint_sets(n: usize) -> Vec<Vec<u8>> {
 }
 
 /// Runs offsets of `deg` on `joints` from the same instant.
-pub fn set_run(setup: &Setup, seed: u64, joints: &[u8], deg: &[f64], onset_s: f64) -> SetRun {
+pub(crate) fn set_run(
+    setup: &Setup,
+    seed: u64,
+    joints: &[u8],
+    deg: &[f64],
+    onset_s: f64,
+) -> SetRun {
     let faults = joints
         .iter()
         .zip(deg)

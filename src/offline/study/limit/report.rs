@@ -21,10 +21,10 @@ use jointwatch_detect::residual::wander::WanderMeasure;
 pub const NAMES: [&str; D] = ["network-sequential", "network", "GLRT", "sequential"];
 
 /// The share of runs a size must be raised in within [`DEADLINE_S`] to count as raised.
-pub const SHARE: f64 = 0.99;
+pub(crate) const SHARE: f64 = 0.99;
 
 /// The deadline of the smallest-offset figure, s.
-pub const DEADLINE_S: f64 = 2.0;
+pub(crate) const DEADLINE_S: f64 = 2.0;
 
 /// One offset size on one cell.
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -38,7 +38,7 @@ pub struct SizeFigures {
     /// Share of runs the oracle crossed within [`DEADLINE_S`].
     pub oracle_within_2s: f64,
     /// Share of runs the oracle crossed within [`AFTER_S`].
-    pub oracle_within_10s: f64,
+    pub(crate) oracle_within_10s: f64,
     /// Each detector's figures, right joint within [`DEADLINE_S`].
     pub within_2s: [Stats; D],
     /// Share of runs each detector raised the right joint within [`AFTER_S`].
@@ -68,12 +68,12 @@ pub struct SetFigures {
     /// Share of runs in which another joint was named.
     pub other_joint: [f64; D],
     /// Share of runs with at least one of the joints named within 1 s.
-    pub one_within_1s: [f64; D],
+    pub(crate) one_within_1s: [f64; D],
     /// Share of runs whose every joint's last reported offset is within 0.02 deg of its own.
     pub offsets_within_002: [f64; D],
     /// The median over the runs of the largest error of a joint's last reported offset, deg
     /// (a run with a joint never reported counts as infinite).
-    pub median_offset_error_deg: [f64; D],
+    pub(crate) median_offset_error_deg: [f64; D],
 }
 
 /// The ramps on one cell.
@@ -100,7 +100,7 @@ pub struct CellFigures {
     /// [`SHARE`] of runs, it and every larger one: the oracle's, then each detector's.
     pub smallest_deg: [Option<f64>; D + 1],
     /// Share of step runs whose first raise named the right joint, per detector.
-    pub right_first: [f64; D],
+    pub(crate) right_first: [f64; D],
     /// Two joints at once.
     pub pairs: Option<SetFigures>,
     /// Three joints at once.

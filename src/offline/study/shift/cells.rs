@@ -18,9 +18,9 @@ const FACTORY_CALIBRATION: &str = include_str!("ur10_factory_calibration.conf");
 pub type ShiftCell = Condition;
 
 /// Stiffnesses (Nm/rad) of the stiffer arm: the stiff ends of a cobot's range.
-pub const STIFFER: [f64; 6] = [5e5, 5e5, 5e5, 1e5, 1e5, 1e5];
+pub(crate) const STIFFER: [f64; 6] = [5e5, 5e5, 5e5, 1e5, 1e5, 1e5];
 /// Of the softer arm.
-pub const SOFTER: [f64; 6] = [2.5e5, 2.5e5, 2.5e5, 5e4, 5e4, 5e4];
+pub(crate) const SOFTER: [f64; 6] = [2.5e5, 2.5e5, 2.5e5, 5e4, 5e4, 5e4];
 
 fn pick_and_place() -> Vec<Payload> {
     vec![

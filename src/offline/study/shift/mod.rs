@@ -33,15 +33,15 @@ pub use cells::{ShiftCell, cells};
 /// Offsets of the fault episodes, deg.
 pub const SIZES: [f64; 4] = [0.1, 0.25, 0.5, 1.0];
 /// How long an episode's offset stays before it is removed, s.
-pub const EPISODE_S: f64 = 20.0;
+pub(crate) const EPISODE_S: f64 = 20.0;
 /// After a repair, events in this many seconds are counted apart (still false events).
-pub const AFTER_REPAIR_S: f64 = 2.0;
+pub(crate) const AFTER_REPAIR_S: f64 = 2.0;
 /// Moves in the production cycle.
-pub const CYCLE_MOVES: usize = 12;
+pub(crate) const CYCLE_MOVES: usize = 12;
 /// The production program's peak joint speed, deg/s.
-pub const CYCLE_SPEED_DEG_S: f64 = 60.0;
+pub(crate) const CYCLE_SPEED_DEG_S: f64 = 60.0;
 /// The least time between two episodes' onsets, s.
-pub const MIN_SLOT_S: f64 = 45.0;
+pub(crate) const MIN_SLOT_S: f64 = 45.0;
 /// Minutes between two points of the growth figure.
 const GROWTH_EVERY_S: f64 = 60.0;
 
@@ -162,11 +162,11 @@ pub struct ShiftCommissioned {
     /// Each joint's compliance fitted, deg/kNm (absent: a rigid fit).
     pub compliance_deg_per_knm: Option<[f64; 6]>,
     /// The arm's true compliance, deg/kNm.
-    pub true_compliance_deg_per_knm: [f64; 6],
+    pub(crate) true_compliance_deg_per_knm: [f64; 6],
     /// What the fit took the loads from.
     pub compliance_load: String,
     /// Joints whose compliance the recording did not excite.
-    pub unexcited: Vec<usize>,
+    pub(crate) unexcited: Vec<usize>,
 }
 
 /// One detector over one shift.
@@ -175,13 +175,13 @@ pub struct ShiftDetector {
     /// Events raised outside every episode.
     pub false_events: u64,
     /// Of those, in the [`AFTER_REPAIR_S`] after a repair.
-    pub after_repair: u64,
+    pub(crate) after_repair: u64,
     /// When (s into the shift) and on which joint, the first [`FALSE_EVENTS_KEPT`] of them.
-    pub false_at: Vec<(f64, u8)>,
+    pub(crate) false_at: Vec<(f64, u8)>,
 }
 
 /// False events kept in a result with their time and joint.
-pub const FALSE_EVENTS_KEPT: usize = 20;
+pub(crate) const FALSE_EVENTS_KEPT: usize = 20;
 
 /// One cell's shift.
 #[derive(Debug, Clone, Serialize)]
@@ -438,7 +438,7 @@ fn drive(
 }
 
 /// The held step's offset, deg, joint, onset (s from the cold start) and length, s.
-pub const HELD_STEP: (f64, u8, f64, f64) = (0.1, 3, 120.0, 3600.0);
+pub(crate) const HELD_STEP: (f64, u8, f64, f64) = (0.1, 3, 120.0, 3600.0);
 
 /// What one detector did with a step held through the warm-up.
 #[derive(Debug, Clone, Copy, Default, Serialize)]
@@ -446,13 +446,13 @@ pub struct Held {
     /// When the step was first raised (s after its onset), and on which joint.
     pub first: Option<(f64, u8)>,
     /// When it was first raised on its own joint, s after its onset.
-    pub on_joint_s: Option<f64>,
+    pub(crate) on_joint_s: Option<f64>,
     /// Clears after that while the step was there.
     pub clears: u32,
     /// Raises of another joint after that.
-    pub other_raises: u32,
+    pub(crate) other_raises: u32,
     /// The last refined estimate of the step, deg.
-    pub last_estimate_deg: Option<f64>,
+    pub(crate) last_estimate_deg: Option<f64>,
 }
 
 impl Held {
@@ -473,7 +473,7 @@ pub struct HeldStep {
     /// Onset, s from the cold start.
     pub onset_s: f64,
     /// How long it was held, s.
-    pub held_s: f64,
+    pub(crate) held_s: f64,
     /// The network.
     pub network: Held,
     /// The reference.

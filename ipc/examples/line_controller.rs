@@ -14,7 +14,8 @@ use core::time::Duration;
 
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
-use jointwatch_ipc::heartbeat::{HeartbeatMonitor, Liveness};
+use jointwatch_ipc::heartbeat::Liveness;
+use jointwatch_ipc::outputs::{Output, RobotOutputs};
 use jointwatch_ipc::{DomainConfig, EventKind, RobotName, services, time::monotonic_ns};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -26,32 +27,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
 
     let node = domain.node::<ipc::Service>("line-controller")?;
-    let faults = services::fault(&node, &robot)?;
-    let (subscriber, listener) = (faults.subscriber()?, faults.listener()?);
-    let status = services::status(&node, &robot)?;
-    let (heartbeat_sub, heartbeat_listener) = (status.subscriber()?, status.listener()?);
-
+    // The robot's fault events and status heartbeats, with the daemon's silence followed.
+    let outputs = RobotOutputs::open(&node, &robot, false)?;
     let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
-    let fault_guard = waitset.attach_notification(&listener)?;
-    let status_guard = waitset.attach_notification(&heartbeat_listener)?;
+    let attached = outputs.attach(&waitset)?;
+    // Each tick looks at every queue too and checks the heartbeats.
     let tick = waitset.attach_interval(Duration::from_millis(100))?;
-    let mut heartbeats = HeartbeatMonitor::new(monotonic_ns());
     println!(
         "waiting for fault events of robot {robot} on {} (domain {})",
-        faults.name(),
+        services::fault_name(&robot),
         domain.domain
     );
 
     let mut on_wakeup = |id: WaitSetAttachmentId<ipc::Service>| {
-        // Each tick looks at both queues too: a wake-up iceoryx2 never connected (it gives up
-        // silently when its one attempt fails) then costs a tick, not an event.
         let ticked = id.has_event_from(&tick);
-        if id.has_event_from(&fault_guard) || ticked {
-            // Consume the wake-up, then drain every queued event: otherwise the WaitSet wakes
-            // at once again.
-            let _ = listener.try_wait(|_| {});
-            while let Ok(Some(sample)) = subscriber.receive() {
-                let e = *sample;
+        outputs.take(&id, &attached, ticked, monotonic_ns(), |o| match o {
+            Output::Event(e) => {
                 let kind = e.kind().map_or("unknown", EventKind::name);
                 let age_us = monotonic_ns().saturating_sub(e.trigger_publish_time_ns) as f64 / 1e3;
                 println!(
@@ -59,26 +50,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     e.event_seq, e.joint, e.offset_deg, e.trigger_seq
                 );
             }
-        }
-        if id.has_event_from(&status_guard) || ticked {
-            let _ = heartbeat_listener.try_wait(|_| {});
-            while let Ok(Some(s)) = heartbeat_sub.receive() {
-                if heartbeats.heartbeat(&s, monotonic_ns()) == Some(Liveness::Back) {
-                    println!("daemon_back: heartbeats again");
-                }
-            }
-        }
-        if ticked && let Some(Liveness::Silent { heard, .. }) = heartbeats.check(monotonic_ns()) {
+            Output::Liveness(Liveness::Back) => println!("daemon_back: heartbeats again"),
             // Nothing diagnoses the robot now: a controller would stop the line or alarm here.
-            println!(
+            Output::Liveness(Liveness::Silent { heard, .. }) => println!(
                 "daemon_silent: {}",
                 if heard {
                     "no heartbeat for three periods"
                 } else {
                     "no heartbeat since start"
                 }
-            );
-        }
+            ),
+            Output::Status(_) | Output::Verdict(_) => {}
+        });
         CallbackProgression::Continue
     };
     // `wait_and_process` also returns when any other signal interrupts the wait (SIGCONT after

@@ -12,6 +12,7 @@ pub mod domain;
 pub mod error;
 pub mod heartbeat;
 pub mod management;
+pub mod outputs;
 pub mod ownership;
 #[cfg(feature = "serde")]
 pub mod record;

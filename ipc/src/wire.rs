@@ -176,7 +176,7 @@ impl EventKind {
 }
 
 /// A change of a robot's diagnosis, raised by the daemon.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
 #[type_name("jointwatch::FaultEvent@v1")]
 pub struct FaultEvent {
@@ -287,7 +287,7 @@ impl RobotState {
 }
 
 /// The daemon's periodic heartbeat for one robot.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
 #[type_name("jointwatch::Status@v2")]
 pub struct Status {

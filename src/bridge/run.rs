@@ -8,9 +8,10 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
-use jointwatch_ipc::heartbeat::{HeartbeatMonitor, Liveness};
+use jointwatch_ipc::heartbeat::Liveness;
+use jointwatch_ipc::outputs::{Output, RobotOutputs};
 use jointwatch_ipc::time::monotonic_ns;
-use jointwatch_ipc::{DomainConfig, RobotName, services};
+use jointwatch_ipc::{DomainConfig, RobotName};
 use serde::Serialize;
 
 use super::BridgeError;
@@ -26,7 +27,6 @@ pub struct BridgeConfig {
     pub cell: String,
     /// The robots whose services are bridged.
     pub robots: Vec<RobotName>,
-    /// The broker.
     pub broker: BrokerSettings,
     /// Events held while the broker is away (the oldest go first when full).
     pub buffer: usize,
@@ -53,10 +53,9 @@ pub struct BridgeSummary {
     pub unsent_at_stop: u64,
 }
 
-/// Per robot: where its event sequence should be, and its heartbeat monitor.
+/// Per robot: where its event sequence should be, and the events it missed.
 struct RobotSide {
     next_event_seq: Option<u64>,
-    heartbeats: HeartbeatMonitor,
     missed: u64,
 }
 
@@ -92,28 +91,19 @@ pub fn run(cfg: &BridgeConfig, ready: impl FnOnce()) -> Result<BridgeSummary, Br
     let node = cfg
         .domain
         .node::<ipc::Service>(&format!("jointwatch-bridge-mqtt-{}", cfg.cell))?;
-    let mut ports = Vec::new();
-    for r in &cfg.robots {
-        let faults = services::fault(&node, r)?;
-        let status = services::status(&node, r)?;
-        ports.push((
-            faults.subscriber()?,
-            faults.listener()?,
-            status.subscriber()?,
-            status.listener()?,
-        ));
-    }
+    let outputs = cfg
+        .robots
+        .iter()
+        .map(|r| RobotOutputs::open(&node, r, false))
+        .collect::<Result<Vec<_>, _>>()?;
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
         .map_err(|e| BridgeError::WaitSet(format!("{e:?}")))?;
     let ws = |e: &dyn std::fmt::Debug| BridgeError::WaitSet(format!("{e:?}"));
-    let mut guards = Vec::new();
-    for (_, fl, _, sl) in &ports {
-        guards.push((
-            waitset.attach_notification(fl).map_err(|e| ws(&e))?,
-            waitset.attach_notification(sl).map_err(|e| ws(&e))?,
-        ));
-    }
+    let attached = outputs
+        .iter()
+        .map(|o| o.attach(&waitset))
+        .collect::<Result<Vec<_>, _>>()?;
     let tick = waitset
         .attach_interval(Duration::from_millis(100))
         .map_err(|e| ws(&e))?;
@@ -148,7 +138,6 @@ pub fn run(cfg: &BridgeConfig, ready: impl FnOnce()) -> Result<BridgeSummary, Br
     let mut sides: Vec<RobotSide> = (0..names.len())
         .map(|_| RobotSide {
             next_event_seq: None,
-            heartbeats: HeartbeatMonitor::new(monotonic_ns()),
             missed: 0,
         })
         .collect();
@@ -158,36 +147,21 @@ pub fn run(cfg: &BridgeConfig, ready: impl FnOnce()) -> Result<BridgeSummary, Br
                 let ticked = id.has_event_from(&tick);
                 let mut l = link.lock().unwrap_or_else(|p| p.into_inner());
                 let clock = WallClock::now();
-                for (i, ((fsub, flis, ssub, slis), (fg, sg))) in
-                    ports.iter().zip(&guards).enumerate()
-                {
-                    if ticked || id.has_event_from(fg) {
-                        let _ = flis.try_wait(|_| {});
-                        while let Ok(Some(s)) = fsub.receive() {
-                            let e = *s;
+                for (i, (o, at)) in outputs.iter().zip(&attached).enumerate() {
+                    o.take(&id, at, ticked, monotonic_ns(), |out| match out {
+                        Output::Event(e) => {
                             take_event(&mut l, &mut sides[i], i, &cfg.cell, &names, &e, &clock);
                         }
-                    }
-                    if ticked || id.has_event_from(sg) {
-                        let _ = slis.try_wait(|_| {});
-                        while let Ok(Some(s)) = ssub.receive() {
-                            let back = sides[i].heartbeats.heartbeat(&s, monotonic_ns());
-                            l.take_status(i, Some(*s), false);
-                            if back == Some(Liveness::Back) {
-                                tracing::info!(
-                                    "robot {}: the daemon's heartbeat is back",
-                                    names[i]
-                                );
-                            }
+                        Output::Status(s) => l.take_status(i, Some(s), false),
+                        Output::Liveness(Liveness::Back) => {
+                            tracing::info!("robot {}: the daemon's heartbeat is back", names[i]);
                         }
-                    }
-                    if ticked
-                        && let Some(Liveness::Silent { .. }) =
-                            sides[i].heartbeats.check(monotonic_ns())
-                    {
-                        tracing::warn!("robot {}: the daemon's heartbeat stopped", names[i]);
-                        l.take_status(i, None, true);
-                    }
+                        Output::Liveness(Liveness::Silent { .. }) => {
+                            tracing::warn!("robot {}: the daemon's heartbeat stopped", names[i]);
+                            l.take_status(i, None, true);
+                        }
+                        Output::Verdict(_) => {}
+                    });
                 }
                 l.publish_pending();
                 l.publish_statuses(Instant::now());

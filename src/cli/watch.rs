@@ -8,7 +8,8 @@ use anyhow::{Result, anyhow};
 use clap::Args;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
-use jointwatch_ipc::heartbeat::{HeartbeatMonitor, Liveness};
+use jointwatch_ipc::heartbeat::Liveness;
+use jointwatch_ipc::outputs::{Output, RobotOutputs};
 use jointwatch_ipc::record::EventRecord;
 use jointwatch_ipc::time::monotonic_ns;
 use jointwatch_ipc::wire::{NO_SECOND_OPINION, RobotState, Verdict};
@@ -200,34 +201,11 @@ pub fn run(a: WatchArgs) -> Result<ExitCode> {
         .ipc
         .domain()?
         .node::<ipc::Service>(&format!("jointwatch-watch-{robot}"))?;
-    let faults = services::fault(&node, &robot)?;
-    let status = services::status(&node, &robot)?;
-    let (fsub, flis) = (faults.subscriber()?, faults.listener()?);
-    let (ssub, slis) = (status.subscriber()?, status.listener()?);
-    let verdicts = match a.verdicts {
-        true => {
-            let ch = services::verdict(&node, &robot)?;
-            Some((ch.subscriber()?, ch.listener()?))
-        }
-        false => None,
-    };
+    let outputs = RobotOutputs::open(&node, &robot, a.verdicts)?;
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
         .map_err(|e| anyhow!("waitset: {e:?}"))?;
-    let fg = waitset
-        .attach_notification(&flis)
-        .map_err(|e| anyhow!("waitset: {e:?}"))?;
-    let sg = waitset
-        .attach_notification(&slis)
-        .map_err(|e| anyhow!("waitset: {e:?}"))?;
-    let vg = match &verdicts {
-        Some((_, l)) => Some(
-            waitset
-                .attach_notification(l)
-                .map_err(|e| anyhow!("waitset: {e:?}"))?,
-        ),
-        None => None,
-    };
+    let attached = outputs.attach(&waitset)?;
     let deadline = a
         .timeout
         .map(|t| monotonic_ns() + (t.max(0.0) * 1e9) as u64);
@@ -235,12 +213,11 @@ pub fn run(a: WatchArgs) -> Result<ExitCode> {
     let tick = waitset
         .attach_interval(Duration::from_millis(100))
         .map_err(|e| anyhow!("waitset: {e:?}"))?;
-    let mut heartbeats = HeartbeatMonitor::new(monotonic_ns());
     if !a.json {
         eprintln!(
             "watching robot {robot} ({}, {}); Ctrl-C to stop",
-            faults.name(),
-            status.name()
+            services::fault_name(&robot),
+            services::status_name(&robot)
         );
     }
     let mut exit: Option<u8> = None;
@@ -249,46 +226,34 @@ pub fn run(a: WatchArgs) -> Result<ExitCode> {
         let r = waitset
             .wait_and_process_once(|id| {
                 use std::io::Write;
-                // Each tick looks at both queues too: a wake-up iceoryx2 never connected (it
-                // gives up silently when the first attempt fails) costs a tick, not an event.
                 let ticked = id.has_event_from(&tick);
-                if id.has_event_from(&fg) || ticked {
-                    let _ = flis.try_wait(|_| {});
-                    while let Ok(Some(s)) = fsub.receive() {
-                        let e = *s;
-                        let _ = writeln!(out, "{}", event_line(robot.as_str(), &e, a.json));
-                        if a.exit_on_fault && e.kind() == Some(EventKind::Raised) && exit.is_none()
-                        {
-                            exit = Some(EXIT_FAULT_BASE + e.joint.min(6) as u8);
+                let robot = robot.as_str();
+                outputs.take(&id, &attached, ticked, monotonic_ns(), |o| {
+                    let line = match o {
+                        Output::Event(e) => {
+                            if a.exit_on_fault
+                                && e.kind() == Some(EventKind::Raised)
+                                && exit.is_none()
+                            {
+                                exit = Some(EXIT_FAULT_BASE + e.joint.min(6) as u8);
+                            }
+                            event_line(robot, &e, a.json)
                         }
-                    }
-                }
-                if id.has_event_from(&sg) || ticked {
-                    let _ = slis.try_wait(|_| {});
-                    while let Ok(Some(s)) = ssub.receive() {
-                        if let Some(change) = heartbeats.heartbeat(&s, monotonic_ns()) {
-                            let _ =
-                                writeln!(out, "{}", liveness_line(robot.as_str(), change, a.json));
+                        Output::Status(_) if a.no_status => return,
+                        Output::Status(s) => status_line(robot, &s, a.json),
+                        Output::Verdict(v) => verdict_line(robot, &v, a.json),
+                        Output::Liveness(change) => {
+                            if matches!(change, Liveness::Silent { .. })
+                                && a.exit_on_fault
+                                && exit.is_none()
+                            {
+                                exit = Some(EXIT_DAEMON_SILENT);
+                            }
+                            liveness_line(robot, change, a.json)
                         }
-                        if !a.no_status {
-                            let _ = writeln!(out, "{}", status_line(robot.as_str(), &s, a.json));
-                        }
-                    }
-                }
-                if let (Some((vsub, vlis)), Some(vg)) = (&verdicts, &vg)
-                    && (id.has_event_from(vg) || ticked)
-                {
-                    let _ = vlis.try_wait(|_| {});
-                    while let Ok(Some(v)) = vsub.receive() {
-                        let _ = writeln!(out, "{}", verdict_line(robot.as_str(), &v, a.json));
-                    }
-                }
-                if ticked && let Some(change) = heartbeats.check(monotonic_ns()) {
-                    let _ = writeln!(out, "{}", liveness_line(robot.as_str(), change, a.json));
-                    if a.exit_on_fault && exit.is_none() {
-                        exit = Some(EXIT_DAEMON_SILENT);
-                    }
-                }
+                    };
+                    let _ = writeln!(out, "{line}");
+                });
                 let _ = out.flush();
                 let timed_out = ticked && deadline.is_some_and(|d| monotonic_ns() >= d);
                 if exit.is_some() || timed_out {

@@ -16,10 +16,9 @@ use std::time::Duration;
 
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
+use jointwatch_ipc::outputs::{Output, RobotOutputs};
 use jointwatch_ipc::time::monotonic_ns;
-use jointwatch_ipc::{
-    DomainConfig, EventKind, FaultEvent, PoseSample, RobotName, Status, flags, services,
-};
+use jointwatch_ipc::{DomainConfig, EventKind, FaultEvent, PoseSample, RobotName, flags, services};
 use serde::Serialize;
 
 use jointwatch_feed::FeedMeta;
@@ -29,13 +28,11 @@ use jointwatch_feed::wire::row_from_sample;
 /// What to record.
 #[derive(Debug, Clone)]
 pub struct RecordConfig {
-    /// The robots.
     pub robots: Vec<RobotName>,
     /// The file.
     pub output: PathBuf,
     /// Stop after this long (else at SIGINT/SIGTERM).
     pub duration: Option<Duration>,
-    /// The domain.
     pub domain: DomainConfig,
     /// Each robot's views at most this often, ns (0: with every sample).
     pub view_every_ns: u64,
@@ -44,7 +41,6 @@ pub struct RecordConfig {
 /// One robot's counts.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct RobotCounts {
-    /// The robot.
     pub robot: String,
     /// Pose samples recorded.
     pub samples: u64,
@@ -87,14 +83,7 @@ pub enum RecordError {
 
 struct Ports {
     pose: iceoryx2::port::subscriber::Subscriber<ipc::Service, PoseSample, ()>,
-    fault: (
-        iceoryx2::port::subscriber::Subscriber<ipc::Service, FaultEvent, ()>,
-        iceoryx2::port::listener::Listener<ipc::Service>,
-    ),
-    status: (
-        iceoryx2::port::subscriber::Subscriber<ipc::Service, Status, ()>,
-        iceoryx2::port::listener::Listener<ipc::Service>,
-    ),
+    outputs: RobotOutputs,
 }
 
 /// The log line of a fault event and its level.
@@ -152,12 +141,9 @@ pub fn run(cfg: &RecordConfig, ready: impl FnOnce()) -> Result<RecordSummary, Re
     let mut ports = Vec::new();
     for r in &cfg.robots {
         let pose = services::pose(&node, r)?;
-        let fault = services::fault(&node, r)?;
-        let status = services::status(&node, r)?;
         ports.push(Ports {
             pose: pose.subscriber()?,
-            fault: (fault.subscriber()?, fault.listener()?),
-            status: (status.subscriber()?, status.listener()?),
+            outputs: RobotOutputs::open(&node, r, false)?,
         });
     }
     let mut meta = FeedMeta::default();
@@ -174,17 +160,10 @@ pub fn run(cfg: &RecordConfig, ready: impl FnOnce()) -> Result<RecordSummary, Re
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
         .map_err(|e| ws_err(&e))?;
-    let mut guards = Vec::new();
-    for p in &ports {
-        guards.push([
-            waitset
-                .attach_notification(&p.fault.1)
-                .map_err(|e| ws_err(&e))?,
-            waitset
-                .attach_notification(&p.status.1)
-                .map_err(|e| ws_err(&e))?,
-        ]);
-    }
+    let attached = ports
+        .iter()
+        .map(|p| p.outputs.attach(&waitset))
+        .collect::<Result<Vec<_>, _>>()?;
     // Samples are drained on this tick, not woken for one by one: a recorder has no latency
     // to keep, and 10 robots at 1 kHz would otherwise cost 10,000 wake-ups a second. The
     // subscriber's queue (256 samples) holds 256 ms at 1 kHz, five ticks.
@@ -230,9 +209,17 @@ pub fn run(cfg: &RecordConfig, ready: impl FnOnce()) -> Result<RecordSummary, Re
             .wait_and_process_once(|id| {
                 let ticked = id.has_event_from(&tick);
                 let mut step = || -> Result<(), McapFeedError> {
-                    for (i, (p, g)) in ports.iter().zip(&guards).enumerate() {
-                        let (events, status) = (id.has_event_from(&g[0]), id.has_event_from(&g[1]));
-                        rec.drain(i, p, &mut w, ticked, ticked || events, ticked || status)?;
+                    for (i, (p, at)) in ports.iter().zip(&attached).enumerate() {
+                        if ticked {
+                            rec.drain_poses(i, p, &mut w)?;
+                        }
+                        let mut written = Ok(());
+                        p.outputs.take(&id, at, ticked, monotonic_ns(), |o| {
+                            if written.is_ok() {
+                                written = rec.write_output(i, &mut w, o);
+                            }
+                        });
+                        written?;
                     }
                     let now = monotonic_ns();
                     if now.saturating_sub(last_flush) >= 1_000_000_000 {
@@ -261,7 +248,14 @@ pub fn run(cfg: &RecordConfig, ready: impl FnOnce()) -> Result<RecordSummary, Re
     }
     // What arrived since the last tick.
     for (i, p) in ports.iter().enumerate() {
-        rec.drain(i, p, &mut w, true, true, true)?;
+        rec.drain_poses(i, p, &mut w)?;
+        let mut written = Ok(());
+        p.outputs.take_all(monotonic_ns(), |o| {
+            if written.is_ok() {
+                written = rec.write_output(i, &mut w, o);
+            }
+        });
+        written?;
     }
     w.finish()?;
     Ok(RecordSummary {
@@ -286,18 +280,15 @@ struct Recorder {
 }
 
 impl Recorder {
-    /// Writes what robot `i`'s chosen queues hold.
-    fn drain<W: std::io::Write + std::io::Seek>(
+    /// Writes the poses robot `i`'s queue holds.
+    fn drain_poses<W: std::io::Write + std::io::Seek>(
         &mut self,
         i: usize,
         p: &Ports,
         w: &mut McapFeedWriter<W>,
-        poses: bool,
-        events: bool,
-        status: bool,
     ) -> Result<(), McapFeedError> {
         let id = self.ids[i];
-        while let Some(s) = poses.then(|| p.pose.receive().ok().flatten()).flatten() {
+        while let Ok(Some(s)) = p.pose.receive() {
             let s = *s;
             let c = &mut self.counts[i];
             if let Some(n) = self.next_seq[i]
@@ -326,17 +317,24 @@ impl Recorder {
             w.write_row(id, &row, unix_ns(self.offset, s.sensor_time_ns))?;
             c.samples += 1;
         }
-        if events {
-            let _ = p.fault.1.try_wait(|_| {});
-            while let Ok(Some(e)) = p.fault.0.receive() {
+        Ok(())
+    }
+
+    /// Writes one of robot `i`'s outputs: an event as a log message, a status heartbeat.
+    fn write_output<W: std::io::Write + std::io::Seek>(
+        &mut self,
+        i: usize,
+        w: &mut McapFeedWriter<W>,
+        o: Output,
+    ) -> Result<(), McapFeedError> {
+        let id = self.ids[i];
+        match o {
+            Output::Event(e) => {
                 let (level, msg) = event_log(&e);
                 w.write_log(id, unix_ns(self.offset, e.decision_time_ns), level, &msg)?;
                 self.counts[i].events += 1;
             }
-        }
-        if status {
-            let _ = p.status.1.try_wait(|_| {});
-            while let Ok(Some(s)) = p.status.0.receive() {
+            Output::Status(s) => {
                 let fields = serde_json::json!({
                     "state": s.state().map_or("unknown", |k| k.name()),
                     "joint": s.joint, "seq": s.seq, "samples_in": s.samples_in,
@@ -348,6 +346,7 @@ impl Recorder {
                 w.write_status(id, unix_ns(self.offset, s.time_ns), fields)?;
                 self.counts[i].statuses += 1;
             }
+            Output::Liveness(_) | Output::Verdict(_) => {}
         }
         Ok(())
     }

@@ -64,7 +64,6 @@ pub struct Ratios {
 /// The measured figures.
 #[derive(Debug, Clone, Serialize)]
 pub struct LatencyReport {
-    /// The machine.
     pub machine: String,
     /// Wait mode.
     pub mode: &'static str,
@@ -74,7 +73,6 @@ pub struct LatencyReport {
     pub rate_hz: f64,
     /// Every k-th sample made an event.
     pub every: u64,
-    /// Rounds.
     pub rounds: u32,
     /// Whether the processes were pinned (bench on CPU 0, daemon or relay on CPU 1).
     pub pinned: bool,

@@ -56,7 +56,6 @@ pub struct DaemonFigures {
 pub struct MqttBenchReport {
     /// CPU, cores, kernel.
     pub machine: String,
-    /// Robots.
     pub robots: usize,
     /// Rate per robot, Hz.
     pub rate_hz: f64,

@@ -25,7 +25,6 @@ pub struct RecordBenchConfig {
 pub struct RecordBenchReport {
     /// CPU, cores, kernel.
     pub machine: String,
-    /// Robots.
     pub robots: usize,
     /// Rate per robot, Hz.
     pub rate_hz: f64,

@@ -48,9 +48,7 @@ pub struct SoakMinute {
 /// What a soak found.
 #[derive(Debug, Clone, Serialize)]
 pub struct SoakReport {
-    /// The machine.
     pub machine: String,
-    /// Robots.
     pub robots: usize,
     /// Rate per robot, Hz.
     pub rate_hz: f64,

@@ -34,7 +34,6 @@ const BATCH: u64 = 32;
 pub struct ThroughputConfig {
     /// Robots publishing at once.
     pub robots: usize,
-    /// Samples per robot.
     pub samples_per_robot: u64,
     /// The daemon's model.
     pub model: String,
@@ -62,7 +61,6 @@ enum Consumer {
 /// counter or processing histogram: those fields are 0 for it).
 #[derive(Debug, Clone, Serialize)]
 pub struct Saturated {
-    /// Robots.
     pub robots: usize,
     /// Samples the daemon processed and acknowledged in the timed span.
     pub samples: u64,
@@ -84,7 +82,6 @@ pub struct Saturated {
 /// The nominal-load run.
 #[derive(Debug, Clone, Serialize)]
 pub struct Nominal {
-    /// Robots.
     pub robots: usize,
     /// Rate per robot, Hz.
     pub rate_hz: f64,
@@ -103,7 +100,6 @@ pub struct Nominal {
 /// The measured figures.
 #[derive(Debug, Clone, Serialize)]
 pub struct ThroughputReport {
-    /// The machine.
     pub machine: String,
     /// The daemon's model.
     pub model: String,

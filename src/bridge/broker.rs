@@ -101,7 +101,6 @@ pub struct BrokerSettings {
     pub client_id: String,
     /// User name, where the broker wants one.
     pub username: Option<String>,
-    /// Its password.
     pub password: Option<String>,
     /// PEM file of the CA(s) that signed the broker's certificate (else the system's roots).
     pub ca_file: Option<PathBuf>,

@@ -32,7 +32,6 @@ pub enum BridgeError {
     /// TLS set-up failed (a CA or certificate file).
     #[error("broker {broker}: TLS: {why}")]
     Tls {
-        /// The broker.
         broker: String,
         /// What failed.
         why: String,
@@ -40,7 +39,6 @@ pub enum BridgeError {
     /// The first connection failed (unreachable, refused, bad credentials).
     #[error("broker {broker}: {why}")]
     Connect {
-        /// The broker.
         broker: String,
         /// What failed.
         why: String,

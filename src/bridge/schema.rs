@@ -86,9 +86,7 @@ impl WallClock {
 pub struct EventMessage {
     /// [`SCHEMA`].
     pub schema: String,
-    /// The cell.
     pub cell: String,
-    /// The robot.
     pub robot: String,
     /// The event. A gap in its `event_seq` is an event lost (a [`DroppedMessage`] says which
     /// the bridge dropped); a repeat is a resend.
@@ -117,9 +115,7 @@ impl EventMessage {
 pub(crate) struct DroppedMessage {
     /// [`SCHEMA`].
     pub schema: String,
-    /// The cell.
     pub cell: String,
-    /// The robot.
     pub robot: String,
     /// Always `bridge_dropped`.
     pub kind: String,
@@ -139,9 +135,7 @@ pub(crate) const DROPPED_KIND: &str = "bridge_dropped";
 pub(crate) struct StatusMessage {
     /// [`SCHEMA`].
     pub schema: String,
-    /// The cell.
     pub cell: String,
-    /// The robot.
     pub robot: String,
     /// `alive`, or `silent` when the daemon's heartbeat stopped for three of its periods (the
     /// other fields are then the last heartbeat's).

@@ -88,7 +88,6 @@ pub struct DaemonConfig {
     /// missing. Absent: `$STATE_DIRECTORY` (systemd's `StateDirectory=`), else nothing kept.
     #[serde(default)]
     pub state_dir: Option<String>,
-    /// The robots.
     #[serde(default, rename = "robot")]
     pub robots: Vec<RobotConfig>,
     /// The MQTT bridge (`jointwatch bridge mqtt --config FILE`), a process of its own.
@@ -240,7 +239,6 @@ pub enum ConfigError {
         path: String,
         /// The line of the key in the file, where it is there.
         line: Option<usize>,
-        /// The key.
         key: String,
         /// What is wrong.
         why: String,

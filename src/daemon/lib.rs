@@ -40,7 +40,6 @@ pub enum DaemonError {
     /// A model could not be loaded.
     #[error("robot {robot}: {source}")]
     Model {
-        /// The robot.
         robot: String,
         /// The cause.
         source: ModelLoadError,
@@ -51,7 +50,6 @@ pub enum DaemonError {
     /// A robot's commissioned baseline cannot be read.
     #[error("robot {robot}: {source}")]
     Baseline {
-        /// The robot.
         robot: String,
         /// The cause.
         source: jointwatch_detect::baseline::BaselineError,
@@ -59,7 +57,6 @@ pub enum DaemonError {
     /// A robot's baseline or detector does not fit its model.
     #[error("robot {robot}: {source}")]
     Engine {
-        /// The robot.
         robot: String,
         /// What does not fit.
         source: jointwatch_detect::engine::EngineSetupError,
@@ -89,7 +86,6 @@ pub struct RobotSummary {
     pub robot: String,
     /// Model name.
     pub model: String,
-    /// Counters.
     pub counters: jointwatch_detect::engine::Counters,
     /// Rejections by kind.
     pub rejected_by: std::collections::BTreeMap<String, u64>,

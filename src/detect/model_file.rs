@@ -87,7 +87,6 @@ pub struct ModelFile {
     pub name: String,
     /// Network dimensions.
     pub dims: Dims,
-    /// The weights.
     pub weights: Weights,
     /// Input scaling fitted on the training rows.
     pub input_scaling: MinMax,
@@ -109,7 +108,6 @@ pub enum ModelFileError {
     /// Reading or writing failed.
     #[error("model file {path}: {source}")]
     Io {
-        /// The path.
         path: String,
         /// The cause.
         source: std::io::Error,
@@ -117,7 +115,6 @@ pub enum ModelFileError {
     /// Not valid JSON for a model.
     #[error("model file {path}: {message}")]
     Parse {
-        /// The path.
         path: String,
         /// Parser message with line and column.
         message: String,
@@ -125,7 +122,6 @@ pub enum ModelFileError {
     /// Valid JSON that contradicts itself or this build.
     #[error("model file {path}: {message}")]
     Invalid {
-        /// The path.
         path: String,
         /// What is wrong.
         message: String,

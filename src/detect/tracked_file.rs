@@ -32,7 +32,6 @@ pub(crate) struct TrackedFile {
     pub commissioned_from_sha256: String,
     /// When it was saved, s since the Unix epoch.
     pub saved_unix_s: u64,
-    /// The state.
     pub state: TrackedState,
 }
 
@@ -75,7 +74,6 @@ pub enum TrackedFileError {
         path: PathBuf,
         /// Its format name.
         found: String,
-        /// Its version.
         version: u32,
     },
     /// Numbers that are not finite or beyond what the tracker ever holds.

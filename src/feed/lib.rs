@@ -177,7 +177,6 @@ pub enum FeedError {
     /// The file could not be opened.
     #[error("cannot open feed {path}: {source}")]
     Open {
-        /// The path.
         path: String,
         /// The cause.
         source: std::io::Error,

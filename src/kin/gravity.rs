@@ -15,7 +15,6 @@ pub const G: f64 = 9.806_65;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct Payload {
-    /// Mass, kg.
     pub mass_kg: f64,
     /// Centre of gravity in the flange frame, mm.
     #[serde(default)]

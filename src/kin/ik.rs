@@ -70,7 +70,6 @@ pub enum IkError {
         model: String,
         /// The offending field.
         field: &'static str,
-        /// Its value.
         value: f64,
         /// What a UR arm has there.
         expected: f64,

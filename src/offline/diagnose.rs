@@ -50,7 +50,6 @@ pub struct DiagnosedEvent {
 pub struct Episode {
     /// Faulty joint.
     pub joint: u8,
-    /// Onset, s.
     pub onset_s: f64,
     /// End (first row after it), s.
     pub end_s: f64,

@@ -83,7 +83,6 @@ pub struct EmulatedDatasetSpec {
     pub orientation: OrientationSource,
     /// How the cell departs from the nominal one (the same arm and registration in every run).
     pub cell: CellSpec,
-    /// Seed.
     pub seed: u64,
 }
 

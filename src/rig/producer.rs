@@ -40,7 +40,6 @@ pub enum ProducerError {
     /// Publishing failed.
     #[error("publishing on {service}: {source:?}")]
     Send {
-        /// The service.
         service: String,
         /// iceoryx2's error (its variant name is what the message shows).
         #[source]

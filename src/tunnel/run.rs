@@ -63,7 +63,6 @@ pub enum TunnelEvent<'a> {
     },
     /// A Zenoh peer (another tunnel) connected or went away.
     Peer {
-        /// Its Zenoh id.
         zenoh_id: &'a str,
         /// Whether it is connected now.
         connected: bool,

@@ -7,7 +7,6 @@ pub trait Named: Copy + 'static {
     /// Every variant, in the order help texts list them.
     const ALL: &'static [Self];
 
-    /// Its name.
     fn name(self) -> &'static str;
 
     /// The variant of a name.

@@ -89,7 +89,6 @@ fn too_long(source_name: &str, line: usize) -> TableError {
 pub struct Record {
     /// 1-based line number.
     pub line: usize,
-    /// The fields.
     fields: csv::StringRecord,
 }
 

@@ -189,7 +189,6 @@ pub enum MetricsError {
     /// It cannot be bound or served.
     #[error("metrics on {address}: {source}")]
     Serve {
-        /// The address.
         address: SocketAddr,
         /// The system's reason.
         source: std::io::Error,

@@ -40,7 +40,6 @@ pub enum UrCalibrationError {
         path: String,
         /// 1-based line.
         line: usize,
-        /// The key.
         key: String,
         /// What is wrong.
         message: String,
@@ -52,7 +51,6 @@ pub enum UrCalibrationError {
     Missing {
         /// The file.
         path: String,
-        /// The key.
         key: &'static str,
     },
 }

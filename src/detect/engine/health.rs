@@ -54,7 +54,6 @@ impl HealthEstimate {
 /// A joint whose estimate has drifted past the warning level.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Drift {
-    /// The joint.
     pub joint: JointId,
     /// Its estimated offset, deg.
     pub offset_deg: f64,

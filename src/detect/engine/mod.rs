@@ -270,7 +270,6 @@ impl RobotEngine {
         self.counts.inferences
     }
 
-    /// The model.
     pub fn model(&self) -> &InferenceModel {
         &self.model
     }

@@ -115,7 +115,6 @@ pub struct Nuisance {
 /// tracker holds the nuisance where it was until its own samples move it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TrackedState {
-    /// The nuisance.
     pub nuisance: Nuisance,
     /// The growth against the joints' temperature.
     pub thermal: GrowthByTemperature,

@@ -70,7 +70,6 @@ pub struct Measurement {
     pub seq: u64,
     /// Sensor time, ns (CLOCK_MONOTONIC).
     pub sensor_time_ns: u64,
-    /// Publish time, ns.
     pub publish_time_ns: u64,
     /// Tool position, mm.
     pub position: Vector3<f64>,

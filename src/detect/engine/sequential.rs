@@ -56,7 +56,6 @@ pub(crate) struct SequentialDecision {
 /// Evidence past the threshold that does not yet isolate a joint.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Suspicion {
-    /// The threshold, nats.
     pub(crate) threshold_nats: f64,
     /// Each joint's evidence, nats.
     pub nats: [f64; 6],

@@ -30,10 +30,8 @@ pub struct ExperimentCase {
     pub eval: Evaluation,
 }
 
-/// The experiment.
 #[derive(Debug, Clone, Serialize)]
 pub struct Experiment {
-    /// Cases.
     pub cases: Vec<ExperimentCase>,
     /// The paper's network on its own simulated test split, for reference.
     pub(crate) simulated_test: Evaluation,

@@ -169,7 +169,6 @@ pub struct Commissioned {
 /// One cell's outcome.
 #[derive(Debug, Clone, Serialize)]
 pub struct CellResult {
-    /// The condition.
     pub condition: Condition,
     /// Its commissioning.
     pub commissioned: Commissioned,
@@ -196,7 +195,6 @@ pub struct MismatchSettings {
     pub hours: f64,
     /// Seconds of healthy recording each cell is commissioned from.
     pub commission_s: f64,
-    /// Seed.
     pub seed: u64,
 }
 

@@ -31,7 +31,6 @@ pub(crate) const STUDY_SEED_BASE: u64 = 7_000_000;
 /// How the rig and the detectors are set up for a study.
 #[derive(Clone)]
 pub struct Setup {
-    /// The model.
     pub model: Arc<InferenceModel>,
     /// Debounce and hysteresis.
     pub decision: DecisionConfig,
@@ -117,9 +116,7 @@ pub struct FaultRun {
     pub joint: u8,
     /// Offset, deg.
     pub deg: f64,
-    /// Onset, s.
     pub onset_s: f64,
-    /// The network.
     pub network: DetectorRun,
     /// The reference.
     pub glrt: DetectorRun,
@@ -339,7 +336,6 @@ pub fn commission(
 /// Figures of one detector over a set of runs.
 #[derive(Debug, Clone, Copy, Default, Serialize)]
 pub struct Stats {
-    /// Runs.
     pub runs: usize,
     /// Share of runs in which the right joint was raised within `deadline_s`.
     pub right: f64,

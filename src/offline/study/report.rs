@@ -46,7 +46,6 @@ pub struct TargetCheck {
 pub struct Figure {
     /// File name in the report's directory (`shift_growth.svg`).
     pub file: String,
-    /// Title.
     pub(crate) title: String,
     /// Axis labels.
     pub(crate) x_label: String,
@@ -71,7 +70,6 @@ pub struct StudyResult {
     pub description: String,
     /// Name of the swept quantity (with unit).
     pub x_name: String,
-    /// Rows.
     pub rows: Vec<StudyRow>,
     /// Target checks.
     pub targets: Vec<TargetCheck>,

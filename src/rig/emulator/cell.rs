@@ -96,7 +96,6 @@ pub struct RegistrationCreep {
     pub camera: FrameSpec,
     /// The marker body's creep, in the body frame as `tool_error`.
     pub tool: FrameSpec,
-    /// Time constant, s.
     pub time_constant_s: f64,
 }
 

@@ -94,7 +94,6 @@ pub enum NatNetError {
     /// A socket could not be set up.
     #[error("NatNet server {server}: {what}: {source}")]
     Socket {
-        /// The server.
         server: String,
         /// What failed.
         what: String,
@@ -107,7 +106,6 @@ pub enum NatNetError {
         "NatNet server {server}: no {what} within {timeout:?} (is Motive streaming, and to this address?)"
     )]
     Timeout {
-        /// The server.
         server: String,
         /// What it waited for.
         what: &'static str,
@@ -118,18 +116,12 @@ pub enum NatNetError {
     #[error(
         "NatNet server {server}: streams NatNet {version}, which is not supported (3.0, 3.1, 4.0, 4.1)"
     )]
-    Version {
-        /// The server.
-        server: String,
-        /// Its version.
-        version: Version,
-    },
+    Version { server: String, version: Version },
     /// The rigid body is not in the model definitions.
     #[error(
         "NatNet server {server}: rigid body {body} is not in the stream (Motive describes: {described})"
     )]
     NoBody {
-        /// The server.
         server: String,
         /// The body asked for.
         body: BodySelector,
@@ -139,7 +131,6 @@ pub enum NatNetError {
     /// A reply that could not be read.
     #[error("NatNet server {server}: {what}: {source}")]
     Decode {
-        /// The server.
         server: String,
         /// The message.
         what: &'static str,

@@ -9,7 +9,6 @@ use super::packet::{Version, msg};
 /// device sections, and the suffix, in bitstream `v`'s layout.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameOut {
-    /// Frame number.
     pub frame_number: i32,
     /// Rigid body id.
     pub body_id: i32,

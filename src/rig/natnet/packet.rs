@@ -52,9 +52,7 @@ pub(crate) const PARAM_MODELS_CHANGED: u16 = 0x02;
 /// A bitstream version.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub struct Version {
-    /// Major.
     pub major: u8,
-    /// Minor.
     pub minor: u8,
 }
 
@@ -362,11 +360,9 @@ pub struct ServerInfo {
     pub version: Version,
     /// Ticks per second of the high-resolution time stamps.
     pub clock_hz: u64,
-    /// The data port.
     pub data_port: u16,
     /// Whether it streams multicast.
     pub multicast: bool,
-    /// The multicast group.
     pub(crate) multicast_group: [u8; 4],
 }
 

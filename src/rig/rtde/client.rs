@@ -100,7 +100,6 @@ pub enum RtdeError {
         peer: String,
         /// How long nothing came, ms.
         silent_ms: u64,
-        /// The limit, ms.
         limit_ms: u64,
     },
     /// Reading or writing failed.

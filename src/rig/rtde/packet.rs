@@ -257,7 +257,6 @@ pub enum Framed<'a> {
     Packet {
         /// The type byte.
         kind: u8,
-        /// The payload.
         payload: &'a [u8],
         /// Bytes to consume.
         len: usize,

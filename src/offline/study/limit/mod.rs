@@ -83,7 +83,6 @@ pub struct StepRun {
     pub joint: u8,
     /// Signed offset, deg.
     pub deg: f64,
-    /// Onset, s.
     pub onset_s: f64,
     /// Seconds from the onset to the oracle's crossing (none within the run).
     pub oracle_s: Option<f64>,
@@ -181,7 +180,6 @@ pub struct SetRun {
     pub joints: Vec<u8>,
     /// Signed offsets, deg.
     pub deg: Vec<f64>,
-    /// Onset, s.
     pub onset_s: f64,
     /// Each detector of [`DETECTORS`].
     pub detectors: [SetDetectorRun; DETECTOR_COUNT],
@@ -209,7 +207,6 @@ pub struct LimitSettings {
 /// One cell's study.
 #[derive(Debug, Clone, Serialize)]
 pub struct CellLimit {
-    /// The cell.
     pub cell: Condition,
     /// The step runs.
     pub steps: Vec<StepRun>,

@@ -31,7 +31,6 @@ pub(crate) const DEADLINE_S: f64 = 2.0;
 pub struct SizeFigures {
     /// Offset, deg.
     pub deg: f64,
-    /// Runs.
     pub runs: usize,
     /// The oracle's median delay, s (over the runs it crossed in).
     pub oracle_median_s: f64,
@@ -61,7 +60,6 @@ pub struct SizeFigures {
 /// Two joints at once on one cell, per detector.
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct SetFigures {
-    /// Runs.
     pub runs: usize,
     /// Share of runs with every joint of the run named within 1 s and no other joint.
     pub all_within_1s: [f64; D],

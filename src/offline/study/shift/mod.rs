@@ -76,7 +76,6 @@ pub enum ShiftError {
     /// A cell could not be commissioned.
     #[error("commissioning cell '{cell}': {source}")]
     Commission {
-        /// The cell.
         cell: &'static str,
         /// Why.
         source: BaselineError,
@@ -186,7 +185,6 @@ pub(crate) const FALSE_EVENTS_KEPT: usize = 20;
 /// One cell's shift.
 #[derive(Debug, Clone, Serialize)]
 pub struct ShiftResult {
-    /// The cell.
     pub cell: ShiftCell,
     /// Its commissioning.
     pub commissioned: ShiftCommissioned,
@@ -468,13 +466,11 @@ impl Held {
 pub struct HeldStep {
     /// Offset, deg.
     pub deg: f64,
-    /// Joint.
     pub joint: u8,
     /// Onset, s from the cold start.
     pub onset_s: f64,
     /// How long it was held, s.
     pub(crate) held_s: f64,
-    /// The network.
     pub network: Held,
     /// The reference.
     pub glrt: Held,

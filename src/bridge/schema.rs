@@ -227,17 +227,12 @@ mod tests {
     #[test]
     fn an_event_round_trips_through_json_with_nan_as_null() {
         let e = FaultEvent {
-            robot_id: 1,
             kind: EventKind::Raised as u32,
-            event_seq: 4,
             joint: 3,
             second_opinion_joint: NO_SECOND_OPINION,
-            offset_deg: 0.5,
             scores: [0.1, 0.0, 0.0, 0.9, f64::NAN, 0.0, 0.0],
-            trigger_seq: 99,
-            trigger_sensor_time_ns: 5,
-            trigger_publish_time_ns: 6,
             decision_time_ns: 7_000_000,
+            ..FaultEvent::default()
         };
         let m = EventMessage::new("c", "r", &e, &WallClock::now());
         let text = serde_json::to_string(&m).unwrap();

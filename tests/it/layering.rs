@@ -437,14 +437,11 @@ fn cycles(edges: &BTreeMap<String, BTreeSet<String>>) -> Vec<Vec<String>> {
     found.into_iter().collect()
 }
 
-/// The root files of a package's library and binary.
+/// The root files of a package's library and binary (a layer crate's `lib.rs` sits beside
+/// its manifest, `jointwatch-ipc`'s under `src/`).
 fn root_files(p: &Package) -> Vec<PathBuf> {
-    let lib = if p.dir.join("Cargo.toml").exists() && p.dir.join("lib.rs").exists() {
-        p.dir.join("lib.rs")
-    } else {
-        p.dir.join("src/lib.rs")
-    };
-    [lib, p.dir.join("src/main.rs")]
+    ["lib.rs", "src/lib.rs", "src/main.rs"]
+        .map(|f| p.dir.join(f))
         .into_iter()
         .filter(|f| f.exists())
         .collect()

@@ -20,6 +20,8 @@ pub mod services;
 pub mod settings;
 pub mod signal;
 pub mod time;
+#[cfg(feature = "serde")]
+pub mod watch_line;
 pub mod wire;
 
 pub use domain::{DomainConfig, RobotName};

@@ -21,7 +21,8 @@ use jointwatch_ipc::time::monotonic_ns;
 use jointwatch_ipc::{DomainConfig, EventKind, PoseSample, RobotName, services};
 use serde::Serialize;
 
-use super::{BenchChild, BenchDomain, BenchError, Percentiles, child_err, daemon_args, histogram};
+use super::{BenchError, Percentiles, child_err, daemon_args, histogram};
+use jointwatch_cell::{Cell, CellChild};
 use jointwatch_daemon::WaitMode;
 use jointwatch_daemon::reactor::{Reactor, Woken};
 use jointwatch_rig::producer::PosePublisher;
@@ -238,13 +239,13 @@ fn round(
     active: [bool; 2],
     phase: u32,
 ) -> Result<RoundLegs, BenchError> {
-    let dom = BenchDomain::new(&format!("lat{tag}"));
+    let dom = Cell::new(exe, "jwbench", &format!("lat{tag}"));
     let robots = [RobotName::new(ROBOTS[0])?, RobotName::new(ROBOTS[1])?];
     let stop = Arc::new(AtomicBool::new(false));
     let (ready_tx, ready_rx) = crossbeam::channel::bounded::<Result<(), String>>(1);
     let (started_tx, started_rx) = crossbeam::channel::bounded::<usize>(4);
     let sub = {
-        let (dc, robots, stop) = (dom.config.clone(), robots.clone(), stop.clone());
+        let (dc, robots, stop) = (dom.domain().clone(), robots.clone(), stop.clone());
         let (mode, warmup, pin) = (cfg.mode, cfg.warmup, cfg.pin);
         std::thread::spawn(move || {
             if pin {
@@ -274,10 +275,10 @@ fn round(
         ],
         daemon_args(&[ROBOTS[1].to_string()], &cfg.model, cfg.mode, cfg.every, n),
     ];
-    let mut children: [Option<BenchChild>; 2] = [None, None];
+    let mut children: [Option<CellChild>; 2] = [None, None];
     for t in 0..2 {
         if active[t] {
-            let c = BenchChild::spawn(exe, ["relay", "daemon"][t], &args[t], &dom.config)?;
+            let c = dom.spawn(["relay", "daemon"][t], &args[t])?;
             if cfg.pin {
                 super::pin_to_cpu(c.pid(), 1);
             }
@@ -303,7 +304,7 @@ fn round(
     let mut publishers = Vec::new();
     for t in 0..2 {
         if active[t] {
-            publishers.push((t, PosePublisher::new(&dom.config, &robots[t])?));
+            publishers.push((t, PosePublisher::new(dom.domain(), &robots[t])?));
         }
     }
     let period_ns = (1e9 / cfg.rate_hz.max(1.0)) as u64;

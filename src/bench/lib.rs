@@ -1,25 +1,23 @@
 //! Cross-process benchmarks (`jointwatch bench`): end-to-end latency against a raw iceoryx2
-//! baseline, and daemon throughput. This module owns what they share: a private iceoryx2 domain per run, the daemon child they measure,
+//! baseline, daemon throughput, soak, the MQTT bridge and the recorder, each in a private cell
+//! (`jointwatch-cell`). This module owns what they share: the daemon arguments they measure,
 //! percentile summaries and the description of the machine the figures come from.
 
 pub mod latency;
+pub mod live;
 pub mod mqtt;
 pub mod record;
 pub mod relay;
 pub mod soak;
+pub mod text;
 pub mod throughput;
 
 use jointwatch_util::named::Named;
-use std::io::Read;
-use std::path::Path;
-use std::process::{Command, Stdio};
 
 use hdrhistogram::Histogram;
-use jointwatch_ipc::DomainConfig;
 use serde::Serialize;
 
 use jointwatch_daemon::{DaemonSummary, WaitMode};
-use jointwatch_util::child::ChildGuard;
 
 /// Why a benchmark could not run.
 #[derive(Debug, thiserror::Error)]
@@ -35,6 +33,9 @@ pub enum BenchError {
         /// What went wrong.
         detail: String,
     },
+    /// A process of the bench's cell failed.
+    #[error(transparent)]
+    Cell(#[from] jointwatch_cell::CellError),
     /// Publishing failed.
     #[error(transparent)]
     Producer(#[from] jointwatch_rig::producer::ProducerError),
@@ -44,109 +45,6 @@ fn child_err(what: &str, detail: impl ToString) -> BenchError {
     BenchError::Child {
         what: what.into(),
         detail: detail.to_string(),
-    }
-}
-
-/// A private iceoryx2 domain for one benchmark run; its leftovers are removed when dropped.
-pub(crate) struct BenchDomain {
-    /// The domain.
-    pub config: DomainConfig,
-}
-
-impl BenchDomain {
-    /// A fresh domain `jwbench_<pid>_<tag>` (and removes those of dead bench runs).
-    pub fn new(tag: &str) -> Self {
-        DomainConfig::remove_leftovers_of_dead("jwbench", None);
-        BenchDomain {
-            config: DomainConfig::new(&format!("jwbench_{}_{tag}", std::process::id())),
-        }
-    }
-}
-
-impl Drop for BenchDomain {
-    fn drop(&mut self) {
-        self.config.remove_leftovers();
-    }
-}
-
-/// The process under test: a `jointwatch` child (daemon or relay) whose stdout is its JSON
-/// summary.
-pub(crate) struct BenchChild {
-    guard: ChildGuard,
-    what: String,
-}
-
-impl BenchChild {
-    /// Starts `jointwatch ARGS... --domain D` with logging quiet.
-    pub fn spawn(
-        exe: &Path,
-        what: &str,
-        args: &[String],
-        domain: &DomainConfig,
-    ) -> Result<Self, BenchError> {
-        let mut cmd = Command::new(exe);
-        cmd.args(args)
-            .args(["--domain", &domain.domain])
-            .env("JOINTWATCH_LOG", "error")
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped());
-        let guard = ChildGuard::spawn(what, &mut cmd).map_err(|e| child_err(what, e))?;
-        Ok(BenchChild {
-            guard,
-            what: what.into(),
-        })
-    }
-
-    /// Its process id.
-    pub fn pid(&self) -> u32 {
-        self.guard.pid()
-    }
-
-    /// Fails when it has already exited.
-    pub(crate) fn check_alive(&mut self) -> Result<(), BenchError> {
-        match self.guard.try_status() {
-            Some(s) => Err(child_err(&self.what, format!("exited early ({s})"))),
-            None => Ok(()),
-        }
-    }
-
-    /// Asks it to end (SIGTERM), waits up to `timeout`, and returns its stdout; an exit that
-    /// is not a success is an error.
-    pub(crate) fn terminate(self, timeout: std::time::Duration) -> Result<String, BenchError> {
-        self.guard.signal(libc::SIGTERM);
-        self.finish_within(timeout)
-    }
-
-    /// Waits for it to end by itself (up to `timeout`) and returns its stdout.
-    pub fn finish(self, timeout: std::time::Duration) -> Result<String, BenchError> {
-        self.finish_within(timeout)
-    }
-
-    fn finish_within(mut self, timeout: std::time::Duration) -> Result<String, BenchError> {
-        let Some(status) = self.guard.wait_timeout(timeout) else {
-            // Asked to end, it prints what it counted: say that with the error.
-            self.guard.stop(std::time::Duration::from_secs(5));
-            let mut out = String::new();
-            if let Some(o) = self.guard.child_mut().stdout.as_mut() {
-                let _ = o.read_to_string(&mut out);
-            }
-            return Err(child_err(
-                &self.what,
-                format!(
-                    "did not end by itself; asked to, it reported: {}",
-                    out.trim()
-                ),
-            ));
-        };
-        let mut out = String::new();
-        if let Some(o) = self.guard.child_mut().stdout.as_mut() {
-            o.read_to_string(&mut out)
-                .map_err(|e| child_err(&self.what, e))?;
-        }
-        if !status.success() {
-            return Err(child_err(&self.what, format!("ended with {status}")));
-        }
-        Ok(out)
     }
 }
 
@@ -207,9 +105,7 @@ pub(crate) fn daemon_args(
 
 /// Parses the daemon's JSON summary.
 pub(crate) fn parse_daemon_summary(out: &str) -> Result<DaemonSummary, BenchError> {
-    let line = out.lines().rev().find(|l| l.starts_with('{')).unwrap_or("");
-    serde_json::from_str(line)
-        .map_err(|e| child_err("daemon", format!("unreadable summary ({e}): {out:?}")))
+    Ok(jointwatch_cell::parse_summary("daemon", out)?)
 }
 
 /// Percentiles of a latency or time histogram, ns.

@@ -20,7 +20,8 @@ use jointwatch_ipc::time::monotonic_ns;
 use jointwatch_ipc::{DomainConfig, RobotName, Status, services};
 use serde::Serialize;
 
-use super::{BenchChild, BenchDomain, BenchError, Percentiles, child_err};
+use super::{BenchError, Percentiles, child_err};
+use jointwatch_cell::{Cell, CellChild};
 use jointwatch_util::child::ChildGuard;
 
 /// What to run.
@@ -183,7 +184,7 @@ fn own_broker() -> Result<OwnBroker, BenchError> {
 fn wait_heartbeats(
     dom: &DomainConfig,
     names: &[String],
-    daemon: &mut BenchChild,
+    daemon: &mut CellChild,
 ) -> Result<(), BenchError> {
     let node = dom.node::<ipc::Service>("jointwatch-bench-mqtt-status")?;
     let subs: Vec<Subscriber<ipc::Service, Status, ()>> = names
@@ -350,9 +351,8 @@ struct BridgeSide<'a> {
 /// One phase in `dom`: daemon and producers, with or without the bridge. Returns the daemon's
 /// figures and, with the bridge, the bridge's CPU seconds.
 fn phase(
-    exe: &Path,
     cfg: &MqttBenchConfig,
-    dom: &BenchDomain,
+    dom: &Cell,
     bridge_to: Option<BridgeSide<'_>>,
     mut progress: impl FnMut(&str),
 ) -> Result<(DaemonFigures, f64), BenchError> {
@@ -369,7 +369,7 @@ fn phase(
             for r in &names {
                 a.extend(["--robot".into(), r.clone()]);
             }
-            let mut child = BenchChild::spawn(exe, "bridge", &a, &dom.config)?;
+            let mut child = dom.spawn("bridge", &a)?;
             // Its subscribers are up once it says online.
             let end = Instant::now() + Duration::from_secs(30);
             while b.online.recv_timeout(Duration::from_millis(100)).is_err() {
@@ -387,8 +387,8 @@ fn phase(
         args.extend(["--robot".into(), r.clone()]);
     }
     args.extend(["--stale-after-ms".into(), "5000".into()]);
-    let mut daemon = BenchChild::spawn(exe, "daemon", &args, &dom.config)?;
-    wait_heartbeats(&dom.config, &names, &mut daemon)?;
+    let mut daemon = dom.spawn("daemon", &args)?;
+    wait_heartbeats(dom.domain(), &names, &mut daemon)?;
     progress(&format!(
         "{} robots at {} Hz for {} s, {}",
         cfg.robots,
@@ -407,11 +407,9 @@ fn phase(
         .iter()
         .enumerate()
         .map(|(i, r)| {
-            BenchChild::spawn(
-                exe,
+            dom.spawn(
                 &format!("producer {r}"),
                 &producer_args(r, cfg.rate_hz, cfg.seconds, i),
-                &dom.config,
             )
         })
         .collect::<Result<Vec<_>, _>>()?;
@@ -441,13 +439,13 @@ fn observed_phase(
     side: Option<BridgeSide<'_>>,
     progress: impl FnMut(&str),
 ) -> Result<(DaemonFigures, f64, Arrivals), BenchError> {
-    let dom = BenchDomain::new(tag);
+    let dom = Cell::new(exe, "jwbench", tag);
     let names: Vec<String> = (0..cfg.robots).map(|i| format!("m{i}")).collect();
     let ipc = Arc::new(Mutex::new(Arrivals::default()));
     let stop = Arc::new(AtomicBool::new(false));
     let (ready_tx, ready_rx) = crossbeam::channel::bounded(1);
     let ipc_thread = {
-        let (ipc, stop, d) = (ipc.clone(), stop.clone(), dom.config.clone());
+        let (ipc, stop, d) = (ipc.clone(), stop.clone(), dom.domain().clone());
         std::thread::spawn(move || ipc_subscriber(d, names, ipc, stop, ready_tx))
     };
     if ready_rx.recv_timeout(Duration::from_secs(30)).is_err() {
@@ -457,7 +455,7 @@ fn observed_phase(
             _ => child_err("iceoryx2 subscriber", "not up within 30 s"),
         });
     }
-    let result = phase(exe, cfg, &dom, side, progress);
+    let result = phase(cfg, &dom, side, progress);
     stop.store(true, Ordering::Relaxed);
     let _ = ipc_thread.join();
     let seen = std::mem::take(&mut *ipc.lock().unwrap_or_else(|p| p.into_inner()));

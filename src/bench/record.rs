@@ -7,7 +7,8 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use super::{BenchChild, BenchDomain, BenchError, child_err};
+use super::{BenchError, child_err};
+use jointwatch_cell::Cell;
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -55,7 +56,7 @@ pub fn run(
     cfg: &RecordBenchConfig,
     mut progress: impl FnMut(&str),
 ) -> Result<RecordBenchReport, BenchError> {
-    let dom = BenchDomain::new("record");
+    let dom = Cell::new(exe, "jwbench", "record");
     let names: Vec<String> = (0..cfg.robots).map(|i| format!("rec{i}")).collect();
     let file = std::env::temp_dir().join(format!("jwbench-record-{}.mcap", std::process::id()));
     let mut args: Vec<String> = vec!["record".into(), "--json".into(), "-o".into()];
@@ -63,10 +64,10 @@ pub fn run(
     for r in &names {
         args.extend(["--robot".into(), r.clone()]);
     }
-    let mut recorder = BenchChild::spawn(exe, "recorder", &args, &dom.config)?;
+    let mut recorder = dom.spawn("recorder", &args)?;
     // Ready once its subscriber of every robot is up: samples keep no history.
     let node = dom
-        .config
+        .domain()
         .node::<iceoryx2::prelude::ipc::Service>("jointwatch-bench-record")?;
     let end = Instant::now() + Duration::from_secs(30);
     for r in &names {
@@ -106,7 +107,7 @@ pub fn run(
             .iter()
             .map(ToString::to_string)
             .collect();
-            BenchChild::spawn(exe, &format!("producer {r}"), &a, &dom.config)
+            dom.spawn(&format!("producer {r}"), &a)
         })
         .collect::<Result<Vec<_>, _>>()?;
     let cpu0 = super::process_cpu_seconds(recorder.pid()).unwrap_or(0.0);

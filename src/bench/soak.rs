@@ -13,7 +13,8 @@ use iceoryx2::prelude::*;
 use jointwatch_ipc::{RobotName, Status, services};
 use serde::Serialize;
 
-use super::{BenchChild, BenchDomain, BenchError, child_err};
+use super::{BenchError, child_err};
+use jointwatch_cell::{Cell, CellChild};
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -140,7 +141,7 @@ pub fn run(
     cfg: &SoakConfig,
     mut progress: impl FnMut(&str),
 ) -> Result<SoakReport, BenchError> {
-    let dom = BenchDomain::new("soak");
+    let dom = Cell::new(exe, "jwbench", "soak");
     let names: Vec<String> = (0..cfg.robots.max(1)).map(|i| format!("soak{i}")).collect();
     let mut args: Vec<String> = vec!["daemon".into()];
     for r in &names {
@@ -157,8 +158,8 @@ pub fn run(
         .iter()
         .map(ToString::to_string),
     );
-    let mut daemon = BenchChild::spawn(exe, "daemon", &args, &dom.config)?;
-    let node = dom.config.node::<ipc::Service>("jointwatch-bench-soak")?;
+    let mut daemon = dom.spawn("daemon", &args)?;
+    let node = dom.domain().node::<ipc::Service>("jointwatch-bench-soak")?;
     let status: Vec<Subscriber<ipc::Service, Status, ()>> = names
         .iter()
         .map(|r| {
@@ -185,14 +186,12 @@ pub fn run(
     let mut sessions = 0u64;
     let spawn = |i: usize, sessions: &mut u64| {
         *sessions += 1;
-        BenchChild::spawn(
-            exe,
+        dom.spawn(
             &format!("producer {}", names[i]),
             &producer_args(&names[i], cfg.rate_hz, *sessions),
-            &dom.config,
         )
     };
-    let mut producers: Vec<Option<BenchChild>> = (0..names.len())
+    let mut producers: Vec<Option<CellChild>> = (0..names.len())
         .map(|i| spawn(i, &mut sessions).map(Some))
         .collect::<Result<_, _>>()?;
     let end = start + Duration::from_secs_f64(cfg.minutes.max(0.0) * 60.0);

@@ -18,7 +18,8 @@ use jointwatch_ipc::wire::Verdict;
 use jointwatch_ipc::{DomainConfig, EventKind, FaultEvent, PoseSample, RobotName, services};
 use serde::Serialize;
 
-use super::{BenchChild, BenchDomain, BenchError, child_err, daemon_args, process_cpu_seconds};
+use super::{BenchError, child_err, daemon_args, process_cpu_seconds};
+use jointwatch_cell::{Cell, CellChild};
 use jointwatch_daemon::WaitMode;
 use jointwatch_rig::producer::PosePublisher;
 
@@ -150,7 +151,7 @@ fn ack_subscribers(
 
 /// Waits for every robot's start event.
 fn await_start(
-    child: &mut BenchChild,
+    child: &mut CellChild,
     subs: &[Subscriber<ipc::Service, FaultEvent, ()>],
 ) -> Result<(), BenchError> {
     let mut seen = vec![false; subs.len()];
@@ -258,9 +259,9 @@ fn saturated(
     samples: &[PoseSample],
     consumer: Consumer,
 ) -> Result<Saturated, BenchError> {
-    let dom = BenchDomain::new("tput");
+    let dom = Cell::new(exe, "jwbench", "tput");
     let robots = robot_names(cfg.robots.max(1))?;
-    let node = dom.config.node::<ipc::Service>("jointwatch-bench-acks")?;
+    let node = dom.domain().node::<ipc::Service>("jointwatch-bench-acks")?;
     let subs = subscribers(&node, &robots)?;
     let acks = ack_subscribers(&node, &robots)?;
     let n = cfg.samples_per_robot.max(4 * CREDIT);
@@ -269,7 +270,7 @@ fn saturated(
     let mut child = match consumer {
         Consumer::Daemon => {
             let args = daemon_args(&names, &cfg.model, cfg.mode, ACK_EVERY, total);
-            BenchChild::spawn(exe, "daemon", &args, &dom.config)?
+            dom.spawn("daemon", &args)?
         }
         Consumer::Relay => {
             let mut args: Vec<String> = vec!["bench".into(), "relay".into()];
@@ -284,14 +285,14 @@ fn saturated(
                 "--exit-after-samples".into(),
                 total.to_string(),
             ]);
-            BenchChild::spawn(exe, "relay", &args, &dom.config)?
+            dom.spawn("relay", &args)?
         }
     };
     if cfg.pin {
         super::pin_to_cpu(child.pid(), 1);
     }
     await_start(&mut child, &subs)?;
-    let mut pubs = publishers(&dom.config, &robots)?;
+    let mut pubs = publishers(dom.domain(), &robots)?;
     let mut acked = vec![0u64; robots.len()];
     // Done when every sample is out and acknowledged up to the last verdict (the daemon
     // acknowledges every ACK_EVERY-th): acknowledgements can catch up with a publisher that a
@@ -385,9 +386,9 @@ fn nominal(
 ) -> Result<Nominal, BenchError> {
     const ROBOTS: usize = 10;
     const RATE_HZ: f64 = 250.0;
-    let dom = BenchDomain::new("nominal");
+    let dom = Cell::new(exe, "jwbench", "nominal");
     let robots = robot_names(ROBOTS)?;
-    let node = dom.config.node::<ipc::Service>("jointwatch-bench-acks")?;
+    let node = dom.domain().node::<ipc::Service>("jointwatch-bench-acks")?;
     let subs = subscribers(&node, &robots)?;
     let per_robot = (cfg.nominal_seconds * RATE_HZ).round().max(1.0) as u64;
     let names: Vec<String> = robots.iter().map(ToString::to_string).collect();
@@ -398,12 +399,12 @@ fn nominal(
         0,
         per_robot * ROBOTS as u64,
     );
-    let mut child = BenchChild::spawn(exe, "daemon", &args, &dom.config)?;
+    let mut child = dom.spawn("daemon", &args)?;
     if cfg.pin {
         super::pin_to_cpu(child.pid(), 1);
     }
     await_start(&mut child, &subs)?;
-    let mut pubs = publishers(&dom.config, &robots)?;
+    let mut pubs = publishers(dom.domain(), &robots)?;
     // Robot r publishes at t0 + k / rate + r / (rate * robots): evenly spread, like separate
     // producers with their own clocks.
     let step_ns = (1e9 / (RATE_HZ * ROBOTS as f64)) as u64;

@@ -36,6 +36,61 @@ pub struct BridgeConfig {
     pub domain: DomainConfig,
 }
 
+impl BridgeConfig {
+    /// The bridge's settings from a merged `[mqtt]` section (`jointwatch_daemon::layered`): the
+    /// password is `password` when given, else the first line of the section's password file.
+    pub fn from_section(
+        m: &jointwatch_daemon::MqttConfig,
+        password: Option<String>,
+        robots: Vec<RobotName>,
+        domain: DomainConfig,
+    ) -> Result<Self, BridgeError> {
+        let url = crate::broker::BrokerUrl::parse(&m.broker)?;
+        let setting = |what: &str, why: String| BridgeError::Setting {
+            what: what.into(),
+            why,
+        };
+        let password = match (password, &m.password_file) {
+            (Some(p), _) => Some(p),
+            (None, Some(f)) => {
+                let text = jointwatch_util::files::read_text_bounded(std::path::Path::new(f))
+                    .map_err(|e| setting(&format!("password file {f}"), e.to_string()))?;
+                Some(text.lines().next().unwrap_or("").to_string())
+            }
+            (None, None) => None,
+        };
+        if password.is_some() && m.username.is_none() {
+            return Err(setting(
+                "password",
+                "a password needs a user name: give --username (or `username` in [mqtt])".into(),
+            ));
+        }
+        Ok(BridgeConfig {
+            broker: BrokerSettings {
+                client_id: m
+                    .client_id
+                    .clone()
+                    .unwrap_or(format!("jointwatch-{}", m.cell)),
+                url,
+                username: m.username.clone(),
+                password,
+                ca_file: m.ca_file.as_ref().map(std::path::PathBuf::from),
+                client_cert: m
+                    .client_cert
+                    .as_ref()
+                    .zip(m.client_key.as_ref())
+                    .map(|(c, k)| (c.into(), k.into())),
+                keep_alive: Duration::from_secs(m.keep_alive_s),
+            },
+            cell: m.cell.clone(),
+            robots,
+            buffer: m.buffer,
+            status_every: Duration::from_millis(m.status_interval_ms),
+            domain,
+        })
+    }
+}
+
 /// What the bridge did, reported when it stops.
 #[derive(Debug, Clone, Serialize)]
 pub struct BridgeSummary {

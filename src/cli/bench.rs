@@ -178,370 +178,171 @@ pub struct RelayArgs {
 pub fn run(c: BenchCommand) -> Result<ExitCode> {
     let exe = std::env::current_exe().context("cannot find the jointwatch executable")?;
     match c {
-        BenchCommand::Live(a) => return super::bench_live::run(a),
-        BenchCommand::Latency(a) => {
-            jointwatch_detect::registry::load_model(&a.model)
-                .with_context(|| format!("model {}", a.model))?;
-            let cfg = latency::LatencyConfig {
-                mode: a.mode,
-                samples: a.samples,
-                rate_hz: a.rate,
-                every: a.every.max(1),
-                model: a.model.clone(),
-                rounds: a.rounds,
-                warmup: 500,
-                pin: !a.no_pin,
-            };
-            eprintln!(
-                "bench latency: {} samples at {} Hz through daemon ({}) and raw relay, {} mode, {} rounds",
-                a.samples,
-                a.rate,
-                a.model,
-                a.mode.name(),
-                a.rounds
-            );
-            let samples = jointwatch_rig::emulator::healthy_samples(4096, 0);
-            let r = latency::run(&exe, &cfg, &samples, |l| eprintln!("  {l}"))?;
-            report(a.json, &r, print_latency)?;
-        }
-        BenchCommand::Throughput(a) => {
-            jointwatch_detect::registry::load_model(&a.model)
-                .with_context(|| format!("model {}", a.model))?;
-            let cfg = throughput::ThroughputConfig {
-                robots: a.robots.max(1),
-                samples_per_robot: a.samples,
-                model: a.model.clone(),
-                mode: a.mode,
-                nominal_seconds: a.nominal_seconds,
-                pin: !a.no_pin,
-                rounds: a.rounds,
-                fault_deg: a.fault_deg,
-            };
-            eprintln!(
-                "bench throughput: {} rounds of {} robots x {} samples ({}) through the raw relay, then the daemon ({}), in {} mode; then 10 robots at 250 Hz for {} s",
-                a.rounds,
-                cfg.robots,
-                a.samples,
-                arm_state(a.fault_deg),
-                a.model,
-                a.mode.name(),
-                a.nominal_seconds
-            );
-            let mut samples = jointwatch_rig::emulator::healthy_samples(4096, 0);
-            for s in &mut samples {
-                s.joints_deg[1] -= a.fault_deg;
-            }
-            let r = throughput::run(&exe, &cfg, &samples, |l| eprintln!("  {l}"))?;
-            report(a.json, &r, print_throughput)?;
-        }
-        BenchCommand::Soak(a) => {
-            super::check_rate(a.rate)?;
-            if !(1..=64).contains(&a.robots) {
-                anyhow::bail!("--robots must be 1..=64");
-            }
-            jointwatch_detect::registry::load_model(&a.model)
-                .with_context(|| format!("model {}", a.model))?;
-            let cfg = soak::SoakConfig {
-                robots: a.robots,
-                rate_hz: a.rate,
-                minutes: a.minutes,
-                restart_every_s: a.restart_every_s,
-                model: a.model.clone(),
-            };
-            eprintln!(
-                "bench soak: {} robots at {} Hz for {} min, a producer restarted every {} s",
-                a.robots, a.rate, a.minutes, a.restart_every_s
-            );
-            let r = soak::run(&exe, &cfg, |l| eprintln!("  {l}"))?;
-            report(a.json, &r, print_soak)?;
-            if r.unaccounted != 0 {
-                anyhow::bail!("{} samples counted nowhere", r.unaccounted);
-            }
-        }
-        BenchCommand::Mqtt(a) => {
-            super::check_rate(a.rate)?;
-            if !(1..=64).contains(&a.robots) {
-                anyhow::bail!("--robots must be 1..=64");
-            }
-            if !(4.0..=3600.0).contains(&a.seconds) {
-                anyhow::bail!("--seconds must be 4..=3600");
-            }
-            let cfg = mqtt::MqttBenchConfig {
-                robots: a.robots,
-                rate_hz: a.rate,
-                seconds: a.seconds,
-                broker: a.broker.clone(),
-            };
-            eprintln!(
-                "bench mqtt: {} robots at {} Hz, two phases of {} s (without, then with the bridge)",
-                a.robots, a.rate, a.seconds
-            );
-            let r = mqtt::run(&exe, &cfg, |l| eprintln!("  {l}"))?;
-            report(a.json, &r, print_mqtt)?;
-            if !r.target_met {
-                return Ok(ExitCode::from(1));
-            }
-        }
-        BenchCommand::Record(a) => {
-            super::check_rate(a.rate)?;
-            if !(1..=64).contains(&a.robots) {
-                anyhow::bail!("--robots must be 1..=64");
-            }
-            if !(1.0..=3600.0).contains(&a.seconds) {
-                anyhow::bail!("--seconds must be 1..=3600");
-            }
-            let cfg = record::RecordBenchConfig {
-                robots: a.robots,
-                rate_hz: a.rate,
-                seconds: a.seconds,
-            };
-            let r = record::run(&exe, &cfg, |l| eprintln!("  {l}"))?;
-            report(a.json, &r, |r: &record::RecordBenchReport| {
-                println!(
-                    "bench record: {} robots at {} Hz for {} s on {}",
-                    r.robots, r.rate_hz, r.seconds, r.machine
-                );
-                println!(
-                    "  samples: sent {}, recorded {}, lost {}; recorder CPU {:.2}% of one core (target: under {:.0}%){}",
-                    r.sent,
-                    r.recorded,
-                    r.lost,
-                    100.0 * r.recorder_cpu_share,
-                    100.0 * record::TARGET_CPU_SHARE,
-                    if r.target_met { "" } else { "  NOT MET" }
-                );
-                println!(
-                    "  file: {} bytes, {:.0} bytes per sample",
-                    r.bytes, r.bytes_per_sample
-                );
-            })?;
-            if !r.target_met {
-                return Ok(ExitCode::from(1));
-            }
-        }
-        BenchCommand::Relay(a) => {
-            let robots = a
-                .robot
-                .iter()
-                .map(|r| RobotName::new(r))
-                .collect::<Result<Vec<_>, _>>()?;
-            let s = relay::run(
-                &a.ipc.domain()?,
-                &robots,
-                a.mode,
-                a.every,
-                a.exit_after_samples,
-            )?;
-            println!("{}", serde_json::to_string(&s)?);
-        }
+        BenchCommand::Live(a) => super::bench_live::run(a),
+        BenchCommand::Latency(a) => latency_bench(&exe, a),
+        BenchCommand::Throughput(a) => throughput_bench(&exe, a),
+        BenchCommand::Soak(a) => soak_bench(&exe, a),
+        BenchCommand::Mqtt(a) => mqtt_bench(&exe, a),
+        BenchCommand::Record(a) => record_bench(&exe, a),
+        BenchCommand::Relay(a) => relay_bench(a),
+    }
+}
+
+fn latency_bench(exe: &std::path::Path, a: LatencyArgs) -> Result<ExitCode> {
+    jointwatch_detect::registry::load_model(&a.model)
+        .with_context(|| format!("model {}", a.model))?;
+    let cfg = latency::LatencyConfig {
+        mode: a.mode,
+        samples: a.samples,
+        rate_hz: a.rate,
+        every: a.every.max(1),
+        model: a.model.clone(),
+        rounds: a.rounds,
+        warmup: 500,
+        pin: !a.no_pin,
+    };
+    eprintln!(
+        "bench latency: {} samples at {} Hz through daemon ({}) and raw relay, {} mode, {} rounds",
+        a.samples,
+        a.rate,
+        a.model,
+        a.mode.name(),
+        a.rounds
+    );
+    let samples = jointwatch_rig::emulator::healthy_samples(4096, 0);
+    let r = latency::run(exe, &cfg, &samples, |l| eprintln!("  {l}"))?;
+    report(a.json, &r)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn throughput_bench(exe: &std::path::Path, a: ThroughputArgs) -> Result<ExitCode> {
+    jointwatch_detect::registry::load_model(&a.model)
+        .with_context(|| format!("model {}", a.model))?;
+    let cfg = throughput::ThroughputConfig {
+        robots: a.robots.max(1),
+        samples_per_robot: a.samples,
+        model: a.model.clone(),
+        mode: a.mode,
+        nominal_seconds: a.nominal_seconds,
+        pin: !a.no_pin,
+        rounds: a.rounds,
+        fault_deg: a.fault_deg,
+    };
+    eprintln!(
+        "bench throughput: {} rounds of {} robots x {} samples ({}) through the raw relay, then the daemon ({}), in {} mode; then 10 robots at 250 Hz for {} s",
+        a.rounds,
+        cfg.robots,
+        a.samples,
+        jointwatch_bench::text::arm_state(a.fault_deg),
+        a.model,
+        a.mode.name(),
+        a.nominal_seconds
+    );
+    let mut samples = jointwatch_rig::emulator::healthy_samples(4096, 0);
+    for s in &mut samples {
+        s.joints_deg[1] -= a.fault_deg;
+    }
+    let r = throughput::run(exe, &cfg, &samples, |l| eprintln!("  {l}"))?;
+    report(a.json, &r)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn soak_bench(exe: &std::path::Path, a: SoakArgs) -> Result<ExitCode> {
+    super::check_rate(a.rate)?;
+    if !(1..=64).contains(&a.robots) {
+        anyhow::bail!("--robots must be 1..=64");
+    }
+    jointwatch_detect::registry::load_model(&a.model)
+        .with_context(|| format!("model {}", a.model))?;
+    let cfg = soak::SoakConfig {
+        robots: a.robots,
+        rate_hz: a.rate,
+        minutes: a.minutes,
+        restart_every_s: a.restart_every_s,
+        model: a.model.clone(),
+    };
+    eprintln!(
+        "bench soak: {} robots at {} Hz for {} min, a producer restarted every {} s",
+        a.robots, a.rate, a.minutes, a.restart_every_s
+    );
+    let r = soak::run(exe, &cfg, |l| eprintln!("  {l}"))?;
+    report(a.json, &r)?;
+    if r.unaccounted != 0 {
+        anyhow::bail!("{} samples counted nowhere", r.unaccounted);
     }
     Ok(ExitCode::SUCCESS)
 }
 
+fn mqtt_bench(exe: &std::path::Path, a: MqttBenchArgs) -> Result<ExitCode> {
+    super::check_rate(a.rate)?;
+    if !(1..=64).contains(&a.robots) {
+        anyhow::bail!("--robots must be 1..=64");
+    }
+    if !(4.0..=3600.0).contains(&a.seconds) {
+        anyhow::bail!("--seconds must be 4..=3600");
+    }
+    let cfg = mqtt::MqttBenchConfig {
+        robots: a.robots,
+        rate_hz: a.rate,
+        seconds: a.seconds,
+        broker: a.broker.clone(),
+    };
+    eprintln!(
+        "bench mqtt: {} robots at {} Hz, two phases of {} s (without, then with the bridge)",
+        a.robots, a.rate, a.seconds
+    );
+    let r = mqtt::run(exe, &cfg, |l| eprintln!("  {l}"))?;
+    report(a.json, &r)?;
+    if !r.target_met {
+        return Ok(ExitCode::from(1));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn record_bench(exe: &std::path::Path, a: RecordBenchArgs) -> Result<ExitCode> {
+    super::check_rate(a.rate)?;
+    if !(1..=64).contains(&a.robots) {
+        anyhow::bail!("--robots must be 1..=64");
+    }
+    if !(1.0..=3600.0).contains(&a.seconds) {
+        anyhow::bail!("--seconds must be 1..=3600");
+    }
+    let cfg = record::RecordBenchConfig {
+        robots: a.robots,
+        rate_hz: a.rate,
+        seconds: a.seconds,
+    };
+    let r = record::run(exe, &cfg, |l| eprintln!("  {l}"))?;
+    report(a.json, &r)?;
+    if !r.target_met {
+        return Ok(ExitCode::from(1));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn relay_bench(a: RelayArgs) -> Result<ExitCode> {
+    let robots = a
+        .robot
+        .iter()
+        .map(|r| RobotName::new(r))
+        .collect::<Result<Vec<_>, _>>()?;
+    let s = relay::run(
+        &a.ipc.domain()?,
+        &robots,
+        a.mode,
+        a.every,
+        a.exit_after_samples,
+    )?;
+    println!("{}", serde_json::to_string(&s)?);
+    Ok(ExitCode::SUCCESS)
+}
+
 /// The report as JSON on stdout, or as text.
-fn report<T: serde::Serialize>(json: bool, r: &T, print: fn(&T)) -> Result<()> {
+fn report<T: serde::Serialize + std::fmt::Display>(json: bool, r: &T) -> Result<()> {
     if json {
         println!("{}", serde_json::to_string_pretty(r)?);
     } else {
-        print(r);
+        print!("{r}");
     }
     Ok(())
-}
-
-fn us(ns: u64) -> String {
-    format!("{:.1}", ns as f64 / 1e3)
-}
-
-fn print_latency(r: &latency::LatencyReport) {
-    println!(
-        "end-to-end latency, sample publish -> event receipt ({} mode, {} Hz per path, an event every {} sample(s), model {}; daemon and baseline side by side)",
-        r.mode, r.rate_hz, r.every, r.model
-    );
-    println!(
-        "machine: {}{}",
-        r.machine,
-        if r.pinned {
-            "; bench on CPU 0, daemon and relay on CPU 1"
-        } else {
-            ""
-        }
-    );
-    println!(
-        "{:<22} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8}",
-        "us", "p50", "p90", "p99", "p99.9", "max", "n"
-    );
-    for (name, p) in [
-        ("daemon (2 hops + work)", &r.daemon),
-        ("raw iceoryx2, 2 hops", &r.baseline),
-    ] {
-        println!(
-            "{:<22} {:>9} {:>9} {:>9} {:>9} {:>9} {:>8}",
-            name,
-            us(p.p50),
-            us(p.p90),
-            us(p.p99),
-            us(p.p999),
-            us(p.max),
-            p.count
-        );
-    }
-    println!(
-        "ratio daemon / baseline: p50 {:.2}x, p90 {:.2}x, p99 {:.2}x",
-        r.ratio.p50, r.ratio.p90, r.ratio.p99
-    );
-    println!(
-        "split at the decision time stamp, p50 (us): daemon {} + {}, baseline {} + {} (publish -> decision + decision -> receipt)",
-        us(r.daemon_hops[0].p50),
-        us(r.daemon_hops[1].p50),
-        us(r.baseline_hops[0].p50),
-        us(r.baseline_hops[1].p50)
-    );
-    let c = &r.daemon_compute;
-    println!(
-        "daemon compute per sample (ns): p50 {} p90 {} p99 {} p99.9 {} max {}",
-        c.p50, c.p90, c.p99, c.p999, c.max
-    );
-    println!(
-        "events published/received: daemon {}/{}, baseline {}/{}",
-        r.daemon_events[0], r.daemon_events[1], r.baseline_events[0], r.baseline_events[1]
-    );
-}
-
-fn arm_state(fault_deg: f64) -> String {
-    if fault_deg == 0.0 {
-        "healthy arm".into()
-    } else {
-        format!("joint 2 reported {fault_deg} deg off")
-    }
-}
-
-fn print_mqtt(r: &mqtt::MqttBenchReport) {
-    let us = |ns: u64| ns as f64 / 1e3;
-    println!(
-        "bench mqtt: {} robots at {} Hz, {} s per phase, on {}; broker {}",
-        r.robots, r.rate_hz, r.seconds, r.machine, r.broker
-    );
-    let l = &r.mqtt_latency_ns;
-    let b = &r.ipc_latency_ns;
-    println!(
-        "  decision -> broker subscriber: p50 {:.0} us, p99 {:.0} us, max {:.0} us over {} events (target: p99 under {} ms){}",
-        us(l.p50),
-        us(l.p99),
-        us(l.max),
-        l.count,
-        mqtt::TARGET_P99_NS / 1_000_000,
-        if r.target_met { "" } else { "  NOT MET" }
-    );
-    println!(
-        "  baseline, decision -> iceoryx2 subscriber (same events): p50 {:.0} us, p99 {:.0} us, max {:.0} us",
-        us(b.p50),
-        us(b.p99),
-        us(b.max)
-    );
-    println!(
-        "  events: {} on iceoryx2, {} from the broker, {} missing; the bridge used {:.2}% of a core",
-        r.events_ipc,
-        r.events_mqtt,
-        r.events_missing,
-        100.0 * r.bridge_cpu_share
-    );
-    let (a, w) = (&r.daemon_alone, &r.daemon_bridged);
-    println!(
-        "  daemon processing without / with the bridge: p50 {} / {} ns, p99 {} / {} ns (ratio {:.2}); samples {} / {}, lost {} / {}",
-        a.p50_ns,
-        w.p50_ns,
-        a.p99_ns,
-        w.p99_ns,
-        r.daemon_p99_ratio,
-        a.samples_in,
-        w.samples_in,
-        a.lost,
-        w.lost
-    );
-}
-
-fn print_soak(r: &soak::SoakReport) {
-    println!(
-        "soak: {} robots at {} Hz for {:.1} min on {}",
-        r.robots,
-        r.rate_hz,
-        r.seconds / 60.0,
-        r.machine
-    );
-    println!(
-        "  samples: sent {} = received {} + lost {} (+ {} counted nowhere); {} producer sessions, {} ended with their final count",
-        r.sent, r.received, r.lost, r.unaccounted, r.producer_sessions, r.sessions_ended
-    );
-    let c = &r.connection;
-    println!(
-        "  connections iceoryx2 left down and the daemon repaired: {} subscribers made anew, {} listeners made anew ({} samples found by a sweep, unannounced); {} final counts unconfirmed",
-        c.resubscribed, c.listener_renewed, c.unwoken_samples, r.unconfirmed
-    );
-    if let Some((a, b)) = r.first_last() {
-        println!(
-            "  daemon, minute {:.0} -> {:.0}: RSS {} -> {} KiB, fds {} -> {}, processing p99 since start {} -> {} ns",
-            a.minute, b.minute, a.rss_kib, b.rss_kib, a.fds, b.fds, a.p99_ns, b.p99_ns
-        );
-    }
-}
-
-fn print_throughput(r: &throughput::ThroughputReport) {
-    let s = &r.saturated;
-    println!(
-        "daemon throughput ({} mode, model {}, {})",
-        r.mode,
-        r.model,
-        arm_state(r.fault_deg)
-    );
-    println!(
-        "machine: {}{}",
-        r.machine,
-        if r.pinned {
-            "; publisher on CPU 0, daemon on CPU 1"
-        } else {
-            ""
-        }
-    );
-    println!(
-        "saturated (median of {} rounds): {} robots, {:.0} samples/s ({} samples in {:.2} s), {} sequence gaps, daemon CPU {:.0}% of a core, processing p50 {} ns p99 {} ns",
-        r.daemon_rounds.len(),
-        s.robots,
-        s.samples_per_s,
-        s.samples,
-        s.seconds,
-        s.lost,
-        100.0 * s.daemon_cpu_share,
-        s.processing_ns[0],
-        s.processing_ns[1]
-    );
-    let rates = |v: &[throughput::Saturated]| {
-        v.iter()
-            .map(|s| format!("{:.0}", s.samples_per_s))
-            .collect::<Vec<_>>()
-            .join(", ")
-    };
-    println!(
-        "baseline, raw iceoryx2 relay in the same rounds: {} samples/s; daemon: {}; ratio daemon / baseline (median): {:.2}",
-        rates(&r.baseline_rounds),
-        rates(&r.daemon_rounds),
-        r.ratio_to_baseline
-    );
-    println!(
-        "lost over all daemon rounds: {}; robots left with a raised fault: {} of {}",
-        r.daemon_rounds.iter().map(|s| s.lost).sum::<u64>(),
-        s.raised_robots,
-        s.robots
-    );
-    if let Some(n) = &r.nominal {
-        println!(
-            "nominal: {} robots at {} Hz for {:.1} s: daemon CPU {:.2}% of a core ({:.0} ns per sample), {} samples, {} gaps",
-            n.robots,
-            n.rate_hz,
-            n.seconds,
-            100.0 * n.daemon_cpu_share,
-            n.cpu_ns_per_sample,
-            n.samples,
-            n.lost
-        );
-    }
 }

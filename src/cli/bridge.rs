@@ -4,14 +4,11 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
+use anyhow::Result;
 use clap::{Args, Subcommand};
-use jointwatch_bridge::broker::{BrokerSettings, BrokerUrl};
 use jointwatch_bridge::run::{BridgeConfig, run as run_bridge};
-use jointwatch_daemon::config::{default_keep_alive, default_mqtt_buffer, default_mqtt_status};
-use jointwatch_daemon::{DaemonConfig, MqttConfig};
+use jointwatch_daemon::layered::{Layered, MqttOverrides, Overrides};
 
 #[derive(Debug, Subcommand)]
 pub enum BridgeCommand {
@@ -84,107 +81,41 @@ pub fn run(c: BridgeCommand) -> Result<ExitCode> {
     }
 }
 
-fn read_password(path: &std::path::Path) -> Result<String> {
-    let text = jointwatch_util::files::read_text_bounded(path)
-        .with_context(|| format!("password file {}", path.display()))?;
-    Ok(text.lines().next().unwrap_or("").to_string())
+impl MqttArgs {
+    fn overrides(&self) -> Overrides {
+        Overrides {
+            domain: self.ipc.domain.clone(),
+            iceoryx_root: self.ipc.iceoryx_root.clone(),
+            robots: self.robots.clone(),
+            mqtt: MqttOverrides {
+                broker: self.broker.clone(),
+                cell: self.cell.clone(),
+                client_id: self.client_id.clone(),
+                username: self.username.clone(),
+                password_file: self.password_file.clone(),
+                ca_file: self.ca_file.clone(),
+                client_cert: self.client_cert.clone().zip(self.client_key.clone()),
+                buffer: self.buffer,
+                status_interval_ms: self.status_interval_ms,
+                keep_alive_s: self.keep_alive_s,
+            },
+            ..Default::default()
+        }
+    }
 }
 
-/// The effective bridge settings: the file's `[mqtt]`, then flags.
+/// The effective bridge settings: the file's `[mqtt]`, robots and domain, then flags.
 fn bridge_config(a: &MqttArgs) -> Result<BridgeConfig> {
-    let file = match &a.config {
-        Some(p) => Some(DaemonConfig::load(p)?),
-        None => None,
-    };
-    let section = file.as_ref().and_then(|f| f.mqtt.clone());
-    let Some(broker) = a
-        .broker
-        .clone()
-        .or(section.as_ref().map(|s| s.broker.clone()))
-    else {
-        bail!("no broker: give --broker mqtt://HOST[:PORT] or an [mqtt] section in --config");
-    };
-    let Some(cell) = a.cell.clone().or(section.as_ref().map(|s| s.cell.clone())) else {
-        bail!("no cell name: give --cell NAME or `cell` in the [mqtt] section");
-    };
-    let mut m = section.unwrap_or(MqttConfig {
-        broker: broker.clone(),
-        cell: cell.clone(),
-        client_id: None,
-        username: None,
-        password_file: None,
-        ca_file: None,
-        client_cert: None,
-        client_key: None,
-        buffer: default_mqtt_buffer(),
-        status_interval_ms: default_mqtt_status(),
-        keep_alive_s: default_keep_alive(),
-    });
-    m.broker = broker;
-    m.cell = cell;
-    let path = |p: &PathBuf| p.display().to_string();
-    macro_rules! take {
-        ($field:ident, $value:expr) => {
-            if let Some(v) = $value {
-                m.$field = v;
-            }
-        };
-    }
-    take!(buffer, a.buffer);
-    take!(status_interval_ms, a.status_interval_ms);
-    take!(keep_alive_s, a.keep_alive_s);
-    if a.client_id.is_some() {
-        m.client_id = a.client_id.clone();
-    }
-    if a.username.is_some() {
-        m.username = a.username.clone();
-    }
-    if let Some(p) = &a.password_file {
-        m.password_file = Some(path(p));
-    }
-    if let Some(p) = &a.ca_file {
-        m.ca_file = Some(path(p));
-    }
-    if let (Some(c), Some(k)) = (&a.client_cert, &a.client_key) {
-        m.client_cert = Some(path(c));
-        m.client_key = Some(path(k));
-    }
-    m.check()
-        .map_err(|(key, why)| anyhow::anyhow!("{key}: {why}"))?;
-    let url = BrokerUrl::parse(&m.broker)?;
-    let password = match (&a.password, &m.password_file) {
-        (Some(p), _) => Some(p.clone()),
-        (None, Some(f)) => Some(read_password(std::path::Path::new(f))?),
-        (None, None) => None,
-    };
-    if password.is_some() && m.username.is_none() {
-        bail!("a password needs a user name: give --username (or `username` in [mqtt])");
-    }
-    let (robots, domain) =
-        super::robots_and_domain(a.config.as_deref(), file.as_ref(), &a.robots, &a.ipc)?;
-    Ok(BridgeConfig {
-        broker: BrokerSettings {
-            client_id: m
-                .client_id
-                .clone()
-                .unwrap_or(format!("jointwatch-{}", m.cell)),
-            url,
-            username: m.username.clone(),
-            password,
-            ca_file: m.ca_file.as_ref().map(PathBuf::from),
-            client_cert: m
-                .client_cert
-                .as_ref()
-                .zip(m.client_key.as_ref())
-                .map(|(c, k)| (PathBuf::from(c), PathBuf::from(k))),
-            keep_alive: Duration::from_secs(m.keep_alive_s),
-        },
-        cell: m.cell,
+    let o = a.overrides();
+    let layered = Layered::load(a.config.as_deref(), &o)?;
+    let m = layered.mqtt(&o.mqtt)?;
+    let robots = layered.robot_names("bridge")?;
+    Ok(BridgeConfig::from_section(
+        &m,
+        a.password.clone(),
         robots,
-        buffer: m.buffer,
-        status_every: Duration::from_millis(m.status_interval_ms),
-        domain,
-    })
+        layered.domain,
+    )?)
 }
 
 fn mqtt(a: MqttArgs) -> Result<ExitCode> {

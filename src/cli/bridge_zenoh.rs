@@ -48,17 +48,22 @@ pub fn run(_: ZenohArgs) -> Result<ExitCode> {
 
 #[cfg(feature = "zenoh")]
 pub fn run(a: ZenohArgs) -> Result<ExitCode> {
-    use jointwatch_daemon::DaemonConfig;
+    use jointwatch_daemon::layered::{Layered, Overrides};
     use jointwatch_tunnel::run::{TunnelConfig, TunnelEvent, run as run_tunnel};
     use jointwatch_tunnel::session::ZenohSettings;
     use serde_json::json;
 
-    let file = match &a.config {
-        Some(p) => Some(DaemonConfig::load(p)?),
-        None => None,
-    };
-    let (robots, domain) =
-        super::robots_and_domain(a.config.as_deref(), file.as_ref(), &a.robots, &a.ipc)?;
+    let layered = Layered::load(
+        a.config.as_deref(),
+        &Overrides {
+            domain: a.ipc.domain.clone(),
+            iceoryx_root: a.ipc.iceoryx_root.clone(),
+            robots: a.robots.clone(),
+            ..Default::default()
+        },
+    )?;
+    let robots = layered.robot_names("carry")?;
+    let domain = layered.domain;
     let cfg = TunnelConfig {
         domain,
         robots,

@@ -8,10 +8,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use jointwatch_detect::baseline::{Baseline, CommissionOptions};
+use jointwatch_detect::baseline::CommissionOptions;
 use jointwatch_detect::calib::Scope;
-use jointwatch_detect::commission::{self, MIN_CROSS_S};
-use jointwatch_detect::residual::sequential::{ALWAYS_ON_DEG, smallest_tuned_deg};
+use jointwatch_detect::{commission, commission_report};
 use jointwatch_kin::RobotModel;
 
 use super::load_feed;
@@ -99,112 +98,14 @@ pub fn run(a: CommissionArgs) -> Result<ExitCode> {
     if a.json {
         println!("{}", serde_json::to_string(&b)?);
     }
-    report(&b, &a, &name, seconds);
-    Ok(ExitCode::SUCCESS)
-}
-
-fn report(b: &Baseline, a: &CommissionArgs, name: &str, seconds: f64) {
-    let c = &b.calibration;
     eprintln!(
         "commissioned {} from {} healthy samples of {} (start {name}, {} fit, {:.1} s)",
         a.output.display(),
         b.samples,
         a.file.display(),
-        c.scope,
+        b.calibration.scope,
         seconds
     );
-    match b.stream_delay_se_ms {
-        Some(se) => eprintln!(
-            "  stream delay: the pose shows the arm {:+.3} ms (+-{se:.3}) before its joint stamp",
-            b.stream_delay_ms
-        ),
-        None if a.no_delay => eprintln!("  stream delay: not estimated (--no-delay)"),
-        None => eprintln!(
-            "  stream delay: {:+.3} ms, not identified",
-            b.stream_delay_ms
-        ),
-    }
-    let rms = |r: &[f64; 6]| {
-        format!(
-            "{:.3} {:.3} {:.3} mm, {:.4} {:.4} {:.4} deg",
-            r[0], r[1], r[2], r[3], r[4], r[5]
-        )
-    };
-    eprintln!("  residual RMS before: {}", rms(&b.rms_before));
-    eprintln!("  residual RMS after:  {}", rms(&b.rms_after));
-    let sd: [f64; 6] = std::array::from_fn(|i| b.noise.covariance[i][i].sqrt());
-    eprintln!("  noise (1 sigma):     {}", rms(&sd));
-    match &b.wander {
-        Some(w) => eprintln!(
-            "  wander: a joint's 2-s offset fit, where the calibration was not fitted, is off by at most {} deg; the sequential test tunes statistics from {} deg",
-            w.largest_text(" "),
-            smallest_tuned_deg(w.smallest_size_deg())
-        ),
-        None => eprintln!(
-            "  wander: not measured (a recording of at least {MIN_CROSS_S} s whose halves each calibrate is needed); the sequential test tunes statistics from {ALWAYS_ON_DEG} deg"
-        ),
-    }
-    eprintln!(
-        "  identified {} of the {} parameter directions any recording can; the model's own error stays under {:.3} noise sigmas in the recorded joint ranges",
-        c.rank, c.structural_rank, c.worst_prediction_sd
-    );
-    if !c.unidentifiable.is_empty() {
-        eprintln!("  held together (no recording tells them apart; each group acts as one):");
-        for g in &c.unidentifiable {
-            eprintln!("    {}", g.join(" ~ "));
-        }
-    }
-    compliance_report(b);
-    let mut strongest: Vec<_> = c
-        .estimates
-        .iter()
-        .filter_map(|e| e.standard_error.map(|se| (e, se)))
-        .filter(|(e, _)| e.name != "delay_ms" && !e.name.contains("compliance"))
-        .collect();
-    strongest.sort_by(|x, y| (y.0.value / y.1).abs().total_cmp(&(x.0.value / x.1).abs()));
-    eprintln!("  largest departures from the starting model (value +- standard error):");
-    for (e, se) in strongest.iter().take(8) {
-        eprintln!("    {:<18} {:+.4} +- {:.4}", e.name, e.value, se);
-    }
-}
-
-/// The joints' compliances: each as a stiffness with its standard error, and those the
-/// recording did not excite.
-fn compliance_report(b: &Baseline) {
-    let c = &b.calibration;
-    if c.compliance_load == "rigid" || c.compliance_load.is_empty() {
-        eprintln!("  joints taken as rigid");
-        return;
-    }
-    eprintln!(
-        "  joint compliance (loads from the {}; stiffness = 1 / compliance):",
-        if c.compliance_load == "torques" {
-            "controller's torques"
-        } else {
-            "gravity model: UR's published link masses and the controller's payload"
-        }
-    );
-    for e in c.estimates.iter().filter(|e| e.name.contains("compliance")) {
-        let rad_per_nm = e.value.to_radians() * 1e-3;
-        let stiffness = if rad_per_nm > 0.0 {
-            format!("{:.3e} Nm/rad", 1.0 / rad_per_nm)
-        } else {
-            "none (not above zero)".into()
-        };
-        match e.standard_error {
-            Some(se) => eprintln!(
-                "    {:<34} {:+.4} +- {:.4} deg/kNm, stiffness {stiffness}",
-                e.name, e.value, se
-            ),
-            None => eprintln!("    {:<34} {:+.4} deg/kNm, not identified", e.name, e.value),
-        }
-    }
-    for u in &c.unexcited_compliance {
-        eprintln!(
-            "    joint{}: not excited (its load varied by {:.1} Nm, under {} Nm): held rigid",
-            u.joint,
-            u.load_range_nm,
-            jointwatch_detect::calib::fit::MIN_LOAD_RANGE_NM
-        );
-    }
+    eprint!("{}", commission_report::report(&b, a.no_delay));
+    Ok(ExitCode::SUCCESS)
 }

@@ -3,10 +3,11 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{Result, bail};
+use anyhow::Result;
 use clap::Args;
+use jointwatch_daemon::layered::{Layered, Overrides};
 use jointwatch_daemon::watchdog::Watchdog;
-use jointwatch_daemon::{Daemon, DaemonConfig, RobotConfig, RunLimits, WaitMode};
+use jointwatch_daemon::{Daemon, RunLimits, WaitMode};
 
 #[derive(Debug, Args)]
 pub struct DaemonArgs {
@@ -76,93 +77,34 @@ pub struct DaemonArgs {
     json: bool,
 }
 
-/// The effective configuration: file, then flags.
-pub fn effective_config(a: &DaemonArgs) -> Result<DaemonConfig> {
-    let mut c = match &a.config {
-        Some(p) => DaemonConfig::load(p)?,
-        None => DaemonConfig::default(),
-    };
-    if !a.robots.is_empty() {
-        c.robots = a
-            .robots
-            .iter()
-            .map(|r| match r.split_once('=') {
-                Some((name, model)) => RobotConfig {
-                    name: name.into(),
-                    model: model.into(),
-                    baseline: a.baseline.clone(),
-                },
-                None => RobotConfig {
-                    name: r.clone(),
-                    model: jointwatch_detect::registry::DEFAULT_MODEL.into(),
-                    baseline: a.baseline.clone(),
-                },
-            })
-            .collect();
+impl DaemonArgs {
+    fn overrides(&self) -> Overrides {
+        Overrides {
+            domain: self.domain.clone(),
+            iceoryx_root: self.iceoryx_root.clone(),
+            robots: self.robots.clone(),
+            baseline: self.baseline.clone(),
+            mode: self.mode,
+            detector: self.detector,
+            stale_after_ms: self.stale_after_ms,
+            status_interval_ms: self.status_interval_ms,
+            raise_after: self.raise_after,
+            clear_after: self.clear_after,
+            switch_after: self.switch_after,
+            false_alarm_per_8h: self.false_alarm_per_8h,
+            drift_warn_deg: self.drift_warn_deg,
+            metrics_listen: self.metrics_listen.clone(),
+            state_dir: self.state_dir.clone(),
+            verdict_every: self.verdict_every,
+            mqtt: Default::default(),
+        }
     }
-    if let Some(m) = a.mode {
-        c.mode = m;
-    }
-    if let Some(d) = a.detector {
-        c.detector = d;
-    }
-    if let Some(m) = &a.metrics_listen {
-        c.metrics_listen = Some(m.clone());
-    }
-    // The domain and root as every process finds them: flags (or their environment
-    // variables), then the config file's own keys, then the cell's installed settings.
-    let file_domain = match &a.config {
-        Some(p) => jointwatch_util::files::read_text_bounded(p)
-            .ok()
-            .and_then(|t| t.parse::<toml::Table>().ok())
-            .is_some_and(|t| t.contains_key("domain"))
-            .then(|| c.domain.clone()),
-        None => None,
-    };
-    let domain = a.domain.clone().or(file_domain);
-    let root = a.iceoryx_root.clone().or(c.iceoryx_root.clone());
-    let resolved = jointwatch_ipc::DomainConfig::resolve(domain.as_deref(), root.as_deref())?;
-    c.domain = resolved.domain;
-    c.iceoryx_root = resolved.root_path;
-    if let Some(v) = a.stale_after_ms {
-        c.stale_after_ms = v;
-    }
-    if let Some(v) = a.status_interval_ms {
-        c.status_interval_ms = v;
-    }
-    if let Some(v) = a.raise_after {
-        c.decision.raise_after = v;
-    }
-    if let Some(v) = a.clear_after {
-        c.decision.clear_after = v;
-    }
-    if let Some(v) = a.switch_after {
-        c.decision.switch_after = v;
-    }
-    if let Some(v) = a.false_alarm_per_8h {
-        c.decision.false_alarm_per_8h = v;
-    }
-    if let Some(v) = a.drift_warn_deg {
-        c.decision.drift_warn_deg = v;
-    }
-    if let Some(v) = a.verdict_every {
-        c.verdict_every = v;
-    }
-    // systemd's StateDirectory= sets the variable (a list separated by colons: the first).
-    let from_systemd = std::env::var("STATE_DIRECTORY")
-        .ok()
-        .and_then(|v| v.split(':').next().map(str::to_owned))
-        .filter(|d| !d.is_empty());
-    c.state_dir = a.state_dir.clone().or(c.state_dir.take()).or(from_systemd);
-    if c.robots.is_empty() {
-        bail!("no robot to serve: give --robot NAME or a --config file with [[robot]] entries");
-    }
-    c.validate("command line")?;
-    Ok(c)
 }
 
 pub fn run(a: DaemonArgs) -> Result<ExitCode> {
-    let cfg = effective_config(&a)?;
+    let state_directory = std::env::var("STATE_DIRECTORY").ok();
+    let cfg =
+        Layered::load(a.config.as_deref(), &a.overrides())?.daemon(state_directory.as_deref())?;
     let limits = RunLimits {
         exit_after_samples: a.exit_after_samples,
     };
@@ -177,42 +119,7 @@ pub fn run(a: DaemonArgs) -> Result<ExitCode> {
     if a.json {
         println!("{}", serde_json::to_string(&summary)?);
     } else {
-        for r in &summary.robots {
-            let c = &r.counters;
-            eprintln!(
-                "{}: {} samples, {} rejected, {} lost, {} restarts, {} events; state {} (joint {}); processing p50 {} ns, p99 {} ns, max {} ns",
-                r.robot,
-                c.samples_in,
-                c.rejected,
-                c.lost,
-                c.restarts,
-                c.events_out,
-                r.state.name(),
-                r.raised_joint,
-                r.processing_ns[0],
-                r.processing_ns[2],
-                r.processing_ns[4]
-            );
-            eprintln!(
-                "{}: sent {} = received {} + lost {}; {} producer sessions ended with their final count, the others are counted to their last sequence number",
-                r.robot,
-                c.samples_in + c.lost,
-                c.samples_in,
-                c.lost,
-                c.sessions_ended
-            );
-        }
-        if let Some(m) = &summary.metrics {
-            match &m.error {
-                None => eprintln!("metrics: served on {}", m.listen),
-                Some(e) => eprintln!("metrics: not served ({e})"),
-            }
-        }
-        eprintln!(
-            "daemon ended by {} after {:.1} s",
-            summary.ended_by.name(),
-            summary.seconds
-        );
+        eprint!("{summary}");
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -13,7 +13,7 @@ use jointwatch_detect::engine::{DecisionConfig, Detector};
 use jointwatch_detect::registry::load_model;
 use jointwatch_detect::tracked_file::{self, Resume};
 use jointwatch_feed::FeedReader;
-use jointwatch_offline::diagnose::{DiagnosedEvent, diagnose};
+use jointwatch_offline::diagnose::diagnose;
 
 #[derive(Debug, Args)]
 pub struct DiagnoseArgs {
@@ -116,90 +116,11 @@ pub fn run(a: DiagnoseArgs) -> Result<ExitCode> {
         );
     }
     if a.json {
-        for e in &d.events {
-            println!("{}", serde_json::to_string(&EventLine::new(e))?);
+        for line in d.lines() {
+            println!("{}", serde_json::to_string(&line)?);
         }
-        println!(
-            "{}",
-            serde_json::json!({"type": "summary", "counters": d.counters, "bad_rows": d.bad_rows, "scores": d.scores})
-        );
-        return Ok(ExitCode::SUCCESS);
-    }
-    for e in &d.events {
-        let deg = e
-            .event
-            .offset_deg
-            .map(|v| format!(", offset {v:+.3} deg"))
-            .unwrap_or_default();
-        println!(
-            "t={:>10.3} s  {:<7} joint {}{deg}  (sample {})",
-            e.t_s,
-            e.event.kind.to_string(),
-            e.event.joint,
-            e.event.trigger_seq
-        );
-    }
-    let c = &d.counters;
-    println!(
-        "{} samples, {} rejected, {} bad rows skipped, {} events",
-        c.samples_in,
-        c.rejected,
-        d.bad_rows,
-        d.events.len()
-    );
-    if let Some(s) = &d.scores {
-        println!(
-            "fault episodes: {}; raised with the right joint: {}",
-            s.episodes.len(),
-            s.detected
-        );
-        for ep in &s.episodes {
-            let lat = ep.latency_s.map_or("not raised".to_string(), |l| {
-                format!("raised after {:.0} ms", 1e3 * l)
-            });
-            println!(
-                "  joint {} from t={:.3} s to {:.3} s: {lat}{}",
-                ep.joint,
-                ep.onset_s,
-                ep.end_s,
-                if ep.wrong_raises > 0 {
-                    format!(", {} wrong raises", ep.wrong_raises)
-                } else {
-                    String::new()
-                }
-            );
-        }
-        if let (Some(m), Some(x)) = (s.median_latency_s, s.max_latency_s) {
-            println!(
-                "detection latency: median {:.0} ms, max {:.0} ms",
-                1e3 * m,
-                1e3 * x
-            );
-        }
-        println!(
-            "false raises while healthy: {} in {:.1} s; per-sample decisions right: {:.2}%",
-            s.false_raises,
-            s.healthy_s,
-            100.0 * s.sample_top1
-        );
+    } else {
+        print!("{d}");
     }
     Ok(ExitCode::SUCCESS)
-}
-
-/// An event line of `--json`: `"type": "event"` and the event (`docs/events.md`).
-#[derive(serde::Serialize)]
-struct EventLine<'a> {
-    #[serde(rename = "type")]
-    line: &'static str,
-    #[serde(flatten)]
-    event: &'a DiagnosedEvent,
-}
-
-impl<'a> EventLine<'a> {
-    fn new(event: &'a DiagnosedEvent) -> Self {
-        EventLine {
-            line: "event",
-            event,
-        }
-    }
 }

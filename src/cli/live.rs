@@ -8,14 +8,14 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use jointwatch_feed::{FeedColumns, FeedMeta};
+use jointwatch_feed::{FeedColumns, FeedMeta, RowSink, SignalColumns};
 use jointwatch_ipc::RobotName;
 use jointwatch_rig::emulator::OrientationSource;
 use jointwatch_rig::live::{Controller, LiveOptions, LiveSummary, run_live};
 use jointwatch_rig::natnet::Version;
 use jointwatch_rig::natnet::axes::{MotiveAxes, UpAxis};
 use jointwatch_rig::natnet::client::{BodySelector, NatNetClient, NatNetOptions};
-use jointwatch_rig::producer::{Delivery, PosePublisher};
+use jointwatch_rig::producer::PosePublisher;
 use jointwatch_rig::rtde::{RtdeClient, SignalRequest};
 use jointwatch_rig::sensors::optitrack::{OpticalNoise, OpticalTracker};
 use jointwatch_rig::sensors::wt61cl_port::Wt61Port;
@@ -93,18 +93,7 @@ pub struct LiveArgs {
 
 pub fn run(a: LiveArgs) -> Result<ExitCode> {
     let robot = RobotName::new(&a.robot)?;
-    if !(a.rtde_hz > 0.0 && a.rtde_hz <= 500.0) {
-        bail!("--rtde-hz must be in (0, 500]");
-    }
-    if !(a.stream_delay_ms.is_finite() && a.stream_delay_ms.abs() <= 1000.0) {
-        bail!("--stream-delay-ms must be within +-1000");
-    }
-    if !(a.mm_per_unit.is_finite() && a.mm_per_unit > 0.0) {
-        bail!("--mm-per-unit must be positive");
-    }
-    if a.orientation == OrientationSource::Imu && a.imu.is_none() {
-        bail!("--orientation imu needs the WT61CL: --imu DEV");
-    }
+    a.check()?;
     let timeout = Duration::from_secs_f64(a.connect_timeout.clamp(0.1, 600.0));
     let mut natnet = NatNetClient::connect(&NatNetOptions {
         server: a.natnet.clone(),
@@ -114,54 +103,8 @@ pub fn run(a: LiveArgs) -> Result<ExitCode> {
         version: a.natnet_version,
         timeout,
     })?;
-    eprintln!(
-        "NatNet: {} {} at {}, bitstream {}, rigid body {}, clock {} Hz, {}",
-        natnet.info().application,
-        natnet
-            .info()
-            .application_version
-            .map(|v| v.to_string())
-            .join("."),
-        a.natnet,
-        natnet.version(),
-        match &a.rigid_body {
-            BodySelector::Id(id) => format!("id {id}"),
-            BodySelector::Name(n) => format!("'{n}' (id {})", natnet.body_id()),
-        },
-        natnet.info().clock_hz,
-        if a.multicast.is_some() {
-            "multicast"
-        } else {
-            "unicast"
-        }
-    );
-    let request = SignalRequest {
-        torque_constants_nm_per_a: match &a.torque_constants {
-            Some(s) => Some(super::sensor::torque_constants(s)?),
-            None => None,
-        },
-    };
-    let stall_after = a.rtde_stall_ms.map(Duration::from_millis);
-    let mut client = RtdeClient::connect_with(&a.rtde, a.rtde_hz, timeout, request)?;
-    if let Some(d) = stall_after {
-        client.set_stall_after(d);
-    }
-    eprintln!(
-        "RTDE: controller {} at {}, {} Hz, a stall after {} ms without data",
-        client.controller_version().map(|v| v.to_string()).join("."),
-        a.rtde,
-        client.frequency_hz(),
-        client.stall_after().as_millis()
-    );
-    super::sensor::report_missing_signals(&client);
-    let signals = client.signal_columns();
-    let mut controller = Controller {
-        addr: a.rtde.clone(),
-        frequency_hz: a.rtde_hz,
-        client: Some(client),
-        request,
-        stall_after,
-    };
+    eprintln!("{}", natnet.describe(a.multicast.is_some()));
+    let (mut controller, signals) = a.controller(timeout)?;
     let mut imu = match &a.imu {
         Some(dev) => Some(Wt61Port::open(dev)?),
         None => None,
@@ -177,6 +120,16 @@ pub fn run(a: LiveArgs) -> Result<ExitCode> {
         orientation: a.orientation,
     };
     let mut out = PosePublisher::new(&a.ipc.domain()?, &robot)?;
+    let mut run = |record: Option<&mut dyn RowSink>| {
+        run_live(
+            &mut natnet,
+            &mut controller,
+            imu.as_mut(),
+            &opts,
+            &mut out,
+            record,
+        )
+    };
     let mut s = match &a.record {
         Some(path) => {
             let mut meta = FeedMeta::default();
@@ -191,75 +144,69 @@ pub fn run(a: LiveArgs) -> Result<ExitCode> {
                 labels: false,
                 signals,
             };
+            let what = || format!("--record {}", path.display());
             let mut w = jointwatch_feed::create_recording(path, &meta, cols, robot.as_str())
-                .with_context(|| format!("--record {}", path.display()))?;
-            let s = run_live(
-                &mut natnet,
-                &mut controller,
-                imu.as_mut(),
-                &opts,
-                &mut out,
-                Some(w.as_mut()),
-            )
-            .with_context(|| format!("--record {}", path.display()))?;
-            w.finish()
-                .with_context(|| format!("--record {}", path.display()))?;
+                .with_context(what)?;
+            let s = run(Some(w.as_mut())).with_context(what)?;
+            w.finish().with_context(what)?;
             s
         }
-        None => run_live(
-            &mut natnet,
-            &mut controller,
-            imu.as_mut(),
-            &opts,
-            &mut out,
-            None,
-        )?,
+        None => run(None)?,
     };
     s.robot = robot.to_string();
     report(&s, a.json)
 }
 
+impl LiveArgs {
+    /// The values clap cannot check by itself.
+    fn check(&self) -> Result<()> {
+        if !(self.rtde_hz > 0.0 && self.rtde_hz <= 500.0) {
+            bail!("--rtde-hz must be in (0, 500]");
+        }
+        if !(self.stream_delay_ms.is_finite() && self.stream_delay_ms.abs() <= 1000.0) {
+            bail!("--stream-delay-ms must be within +-1000");
+        }
+        if !(self.mm_per_unit.is_finite() && self.mm_per_unit > 0.0) {
+            bail!("--mm-per-unit must be positive");
+        }
+        if self.orientation == OrientationSource::Imu && self.imu.is_none() {
+            bail!("--orientation imu needs the WT61CL: --imu DEV");
+        }
+        Ok(())
+    }
+
+    /// The controller connected (it says what it lacks), and the signal columns it gives.
+    fn controller(&self, timeout: Duration) -> Result<(Controller, SignalColumns)> {
+        let request = SignalRequest {
+            torque_constants_nm_per_a: match &self.torque_constants {
+                Some(s) => Some(super::sensor::torque_constants(s)?),
+                None => None,
+            },
+        };
+        let stall_after = self.rtde_stall_ms.map(Duration::from_millis);
+        let mut client = RtdeClient::connect_with(&self.rtde, self.rtde_hz, timeout, request)?;
+        if let Some(d) = stall_after {
+            client.set_stall_after(d);
+        }
+        eprintln!("{}", client.describe());
+        super::sensor::report_missing_signals(&client);
+        let signals = client.signal_columns();
+        let controller = Controller {
+            addr: self.rtde.clone(),
+            frequency_hz: self.rtde_hz,
+            client: Some(client),
+            request,
+            stall_after,
+        };
+        Ok((controller, signals))
+    }
+}
+
 fn report(s: &LiveSummary, json: bool) -> Result<ExitCode> {
     if json {
         println!("{}", serde_json::to_string(s)?);
-        return Ok(ExitCode::SUCCESS);
+    } else {
+        eprintln!("{s}");
     }
-    eprintln!(
-        "live: {} samples for {} in {:.2} s ({} untracked, {} without joints, {} arm not running); \
-         NatNet {} frames, {} out of order, {} restarts, {} foreign, {} truncated, {} bad counts, {} other; \
-         RTDE {} packages, {} stalls, {} reconnects; clocks: Motive {:+.1} ppm, controller {:+.1} ppm; \
-         added latency median {:.0} us, p99 {:.0} us, max {:.0} us; WT61CL {} frames ({} bad), \
-         {} samples oriented by it, {} with its attitude stale; final count {}",
-        s.samples,
-        s.robot,
-        s.seconds,
-        s.untracked,
-        s.joints_stale,
-        s.not_running,
-        s.natnet.frames,
-        s.natnet.out_of_order,
-        s.natnet.restarts,
-        s.natnet.foreign,
-        s.natnet.truncated,
-        s.natnet.bad_count,
-        s.natnet.other,
-        s.rtde.data,
-        s.rtde_stalls,
-        s.rtde_reconnects,
-        s.natnet_drift_ppm,
-        s.rtde_drift_ppm,
-        s.latency_us[0],
-        s.latency_us[1],
-        s.latency_us[2],
-        s.imu_frames,
-        s.imu_bad_frames,
-        s.imu_oriented,
-        s.imu_stale,
-        match s.delivery {
-            Delivery::Confirmed => "confirmed by the daemon",
-            Delivery::NoDaemon => "not sent (no daemon subscribed)",
-            Delivery::Unconfirmed => "not confirmed by the daemon in time",
-        }
-    );
     Ok(ExitCode::SUCCESS)
 }

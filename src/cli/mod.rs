@@ -19,7 +19,6 @@ mod paper;
 mod produce;
 mod record;
 mod sensor;
-mod serving;
 mod study;
 mod train;
 mod watch;
@@ -307,51 +306,6 @@ impl IpcArgs {
             self.iceoryx_root.as_deref(),
         )?)
     }
-}
-
-/// The robots (flags, else the configuration's) and the domain as every process finds it:
-/// flags (or their environment), the file's, the cell's installed settings.
-pub(crate) fn robots_and_domain(
-    path: Option<&std::path::Path>,
-    file: Option<&jointwatch_daemon::DaemonConfig>,
-    robots: &[String],
-    ipc: &IpcArgs,
-) -> anyhow::Result<(Vec<jointwatch_ipc::RobotName>, jointwatch_ipc::DomainConfig)> {
-    let robots: Vec<String> = if robots.is_empty() {
-        file.map(|f| f.robots.iter().map(|r| r.name.clone()).collect())
-            .unwrap_or_default()
-    } else {
-        robots.to_vec()
-    };
-    if robots.is_empty() {
-        anyhow::bail!(
-            "no robot to bridge: give --robot NAME or a --config file with [[robot]] entries"
-        );
-    }
-    let robots = robots
-        .iter()
-        .map(|r| {
-            use anyhow::Context;
-            jointwatch_ipc::RobotName::new(r).with_context(|| format!("robot '{r}'"))
-        })
-        .collect::<anyhow::Result<Vec<_>>>()?;
-    let domain = jointwatch_ipc::DomainConfig::resolve(
-        ipc.domain.as_deref().or(file
-            .filter(|_| path.is_some_and(names_domain))
-            .map(|f| f.domain.as_str())),
-        ipc.iceoryx_root
-            .as_deref()
-            .or(file.and_then(|f| f.iceoryx_root.as_deref())),
-    )?;
-    Ok((robots, domain))
-}
-
-/// Whether the file sets `domain` itself (else the cell's installed settings decide).
-fn names_domain(p: &std::path::Path) -> bool {
-    jointwatch_util::files::read_text_bounded(p)
-        .ok()
-        .and_then(|t| t.parse::<toml::Table>().ok())
-        .is_some_and(|t| t.contains_key("domain"))
 }
 
 /// Parses `A,B` into two numbers, naming the flag in errors.

@@ -3,11 +3,11 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::{Args, Subcommand};
 use jointwatch_nn::TrainerKind;
 use jointwatch_offline::paper::{
-    ik_compare, ik_compare_report, kpca_report, kpca_study, table4, table4_report,
+    ik_compare, ik_compare_report, kpca_report, kpca_study, table4, table4_report, tables,
 };
 
 #[derive(Debug, Subcommand)]
@@ -87,16 +87,6 @@ fn command_line() -> String {
     std::env::args().collect::<Vec<_>>().join(" ")
 }
 
-fn write_json<T: serde::Serialize + ?Sized>(path: &PathBuf, value: &T) -> Result<()> {
-    let text = serde_json::to_string_pretty(value)? + "\n";
-    if path.as_os_str() == "-" {
-        print!("{text}");
-    } else {
-        std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?;
-    }
-    Ok(())
-}
-
 /// Writes the Markdown report (if `--out`) and the JSON (if `--json`) of a finished study.
 fn emit<T: serde::Serialize + ?Sized>(
     report: &ReportArgs,
@@ -110,7 +100,7 @@ fn emit<T: serde::Serialize + ?Sized>(
         eprintln!("report: {}", dir.join("report.md").display());
     }
     if let Some(j) = &report.json {
-        write_json(j, json)?;
+        super::study::write_json(j, &json)?;
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -133,29 +123,8 @@ fn run_table4(a: Table4Args) -> Result<ExitCode> {
         o.trainers.len(),
         o.threads
     );
-    let run = table4::run(&o, &|c| {
-        eprintln!(
-            "  {:>6} Hz {:>4} deg {:>3}: psi {:6.2}% (paper {:6.2}%)  top-1 {:6.2}%  {} epochs, {:.1} s",
-            c.freq_hz,
-            c.fault_deg,
-            c.trainer,
-            c.psi,
-            c.paper_psi,
-            c.top1,
-            c.epochs,
-            c.train_seconds
-        );
-    });
-    println!(
-        "{:>6} {:>5} {:>4} {:>9} {:>8} {:>8} {:>9}",
-        "f_hz", "deg", "tr", "paper_psi", "psi", "top1", "zero_psi"
-    );
-    for (c, _) in &run.cells {
-        println!(
-            "{:>6} {:>5} {:>4} {:>9.2} {:>8.2} {:>8.2} {:>9.2}",
-            c.freq_hz, c.fault_deg, c.trainer, c.paper_psi, c.psi, c.top1, c.zero_baseline_psi
-        );
-    }
+    let run = table4::run(&o, &|c| eprintln!("{}", tables::table4_progress(c)));
+    print!("{}", tables::table4(&run));
     let cells: Vec<&table4::Table4Cell> = run.cells.iter().map(|(c, _)| c).collect();
     emit(&a.report, run.seconds, &cells, |dir, cmd| {
         table4_report::write(dir, &run, cmd)
@@ -171,20 +140,7 @@ fn run_ik_compare(a: StudyArgs) -> Result<ExitCode> {
         "section 4.2: training the 250 Hz / 0.5 deg network, then IK and network on three measurement-error cases"
     );
     let r = ik_compare::run(&o);
-    println!(
-        "{:<8} {:>10} {:>12} {:>10} {:>10}",
-        "case", "ik_right", "ik_sample%", "net_psi%", "net_top1%"
-    );
-    for c in &r.cases {
-        println!(
-            "{:<8} {:>8}/6 {:>12.1} {:>10.2} {:>10.2}",
-            c.name,
-            c.ik_correct_joints,
-            100.0 * c.ik_sample_top1,
-            100.0 * c.network.psi,
-            100.0 * c.network.top1
-        );
-    }
+    print!("{}", tables::ik_compare(&r));
     emit(&a.report, r.seconds, &r, |dir, cmd| {
         ik_compare_report::write(dir, &r, cmd)
     })
@@ -199,21 +155,7 @@ fn run_kpca(a: StudyArgs) -> Result<ExitCode> {
         "Fig. 7: training the 250 Hz / 1 deg network, fitting KPCA on its healthy training rows"
     );
     let r = kpca_study::run(&o);
-    println!("faulty_joint  kpca_names  own_contribution%  spe_detect%");
-    for j in 0..6 {
-        println!(
-            "{:>12}  {:>10}  {:>17.1}  {:>11.1}",
-            j + 1,
-            r.kpca_decision[j],
-            100.0 * r.contribution[j][j],
-            100.0 * r.spe_detection[j + 1]
-        );
-    }
-    println!(
-        "kpca per-sample top-1 (faulty rows) {:.1}%, network {:.1}%",
-        100.0 * r.kpca_top1_faulty,
-        100.0 * r.network_top1_faulty
-    );
+    print!("{}", tables::kpca(&r));
     emit(&a.report, r.seconds, &r, |dir, cmd| {
         kpca_report::write(dir, &r, cmd)
     })
@@ -232,26 +174,7 @@ fn run_experiment(a: StudyArgs) -> Result<ExitCode> {
         "builtin:residual",
     )?;
     let r = jointwatch_offline::paper::experiment::run(&o, &residual, "builtin:residual");
-    println!(
-        "{:<48} {:<8} {:>8} {:>8}",
-        "model", "attitude", "psi%", "top1%"
-    );
-    println!(
-        "{:<48} {:<8} {:>8.2} {:>8}",
-        "the paper (experiment)",
-        "imu",
-        jointwatch_offline::paper::experiment::PAPER_EXPERIMENT_PSI,
-        "-"
-    );
-    for c in &r.cases {
-        println!(
-            "{:<48} {:<8} {:>8.2} {:>8.2}",
-            c.model,
-            c.orientation,
-            100.0 * c.eval.psi,
-            100.0 * c.eval.top1
-        );
-    }
+    print!("{}", tables::experiment(&r));
     emit(&a.report, r.seconds, &r, |dir, cmd| {
         jointwatch_offline::paper::experiment::write(dir, &r, cmd)
     })

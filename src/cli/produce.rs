@@ -7,20 +7,18 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
-use jointwatch_feed::{FeedColumns, FeedMeta, FeedReader};
+use jointwatch_feed::FeedReader;
 use jointwatch_ipc::RobotName;
 use jointwatch_kin::RobotModel;
 use jointwatch_offline::emulated_dataset::ProgramSpec;
 use jointwatch_rig::emulator::{Emulator, EmulatorConfig, FaultSpec, OrientationSource};
-use jointwatch_rig::natnet::axes::MotiveAxes;
-use jointwatch_rig::natnet::server::{NatNetServe, NatNetServer};
 use jointwatch_rig::producer::{
-    Delivery, NoSink, Pacing, PosePublisher, ProducerSummary, SampleSink, run_emulation, run_replay,
+    NoSink, Pacing, PosePublisher, ProducerSummary, SampleSink, run_emulation, run_replay,
 };
-use jointwatch_rig::rtde::RtdeServer;
+use jointwatch_rig::rtde::ControllerFaults;
 use jointwatch_rig::sensors::imu::ImuNoise;
 use jointwatch_rig::sensors::optitrack::OpticalNoise;
-use jointwatch_rig::served::Served;
+use jointwatch_rig::serving::{ServeOptions, Serving};
 
 use super::IpcArgs;
 
@@ -171,6 +169,31 @@ pub struct ReplayArgs {
     ipc: IpcArgs,
 }
 
+impl EmulateArgs {
+    fn serve_options(&self) -> ServeOptions {
+        ServeOptions {
+            wt61cl: self.serve_wt61cl.clone(),
+            natnet: self.serve_natnet,
+            natnet_multicast: self.natnet_multicast,
+            natnet_version: self.natnet_version,
+            natnet_body: self.natnet_body.clone(),
+            occlusions: self.occlude.clone(),
+            natnet_restart_at: self.natnet_restart_at,
+            rtde: self.serve_rtde.clone(),
+            protective_stops: self.protective_stop.clone(),
+            controller: ControllerFaults {
+                restart_at_s: self.controller_restart_at,
+                lacks: self.controller_lacks.clone(),
+                stalls: self
+                    .controller_stall
+                    .iter()
+                    .map(|w| (w.at_s, w.until_s))
+                    .collect(),
+            },
+        }
+    }
+}
+
 pub fn run(c: ProduceCommand) -> Result<ExitCode> {
     match c {
         ProduceCommand::Emulate(a) => emulate(*a),
@@ -184,22 +207,7 @@ fn report(mut s: ProducerSummary, robot: &str, json: bool) -> Result<ExitCode> {
     if json {
         println!("{}", serde_json::to_string(&s)?);
     } else {
-        eprintln!(
-            "produced {} samples for {} in {:.2} s ({:.0} Hz), sensor time span {:.2} s, {} bad rows, ended by {}; final count {}",
-            s.samples,
-            s.robot,
-            s.seconds,
-            s.rate_hz,
-            s.sensor_span_s,
-            s.bad_rows,
-            s.ended_by.name(),
-            match s.delivery {
-                Delivery::Confirmed => "confirmed by the daemon",
-                Delivery::NoDaemon => "not sent (no daemon subscribed)",
-                Delivery::Unconfirmed =>
-                    "not confirmed by the daemon in time: samples still queued may be uncounted",
-            }
-        );
+        eprintln!("{s}");
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -231,90 +239,24 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
         seed: a.seed,
         cell: a.cell.spec()?,
     };
-    let cell = cfg.cell.clone();
     let mut emulator = Emulator::new(cfg, program)?;
-    let serving = a.serve_natnet.is_some() || a.serve_rtde.is_some();
-    if serving && a.pace.pacing()? != Pacing::Speed(1.0) {
+    let serve = a.serve_options();
+    if serve.serves_network() && a.pace.pacing()? != Pacing::Speed(1.0) {
         bail!(
             "--serve-natnet and --serve-rtde run in real time: --speed and --max-rate do not apply"
         );
     }
-    let mut served = Served::new();
-    served.occlusions = a.occlude.clone();
-    if let Some(path) = &a.serve_wt61cl {
-        served.imu = Some(jointwatch_rig::sensors::wt61cl_serve::Wt61Line::open(path)?);
-        eprintln!("WT61CL served at {}", path.display());
+    let mut serving = serve.open(&emulator)?;
+    for line in &serving.announced {
+        eprintln!("{line}");
     }
-    if let Some(addr) = a.serve_natnet {
-        let (name, id) = a
-            .natnet_body
-            .rsplit_once(':')
-            .and_then(|(n, i)| Some((n.to_string(), i.parse::<i32>().ok()?)))
-            .with_context(|| format!("--natnet-body '{}' is not NAME:ID", a.natnet_body))?;
-        let interface = match addr.ip() {
-            std::net::IpAddr::V4(ip) => ip,
-            std::net::IpAddr::V6(_) => bail!("--serve-natnet {addr}: NatNet is IPv4"),
-        };
-        let server = NatNetServer::bind(NatNetServe {
-            command: addr,
-            multicast: a.natnet_multicast.map(|g| (*g.ip(), g.port(), interface)),
-            version: a.natnet_version,
-            body: (name, id),
-        })
-        .with_context(|| format!("--serve-natnet {addr}"))?;
-        eprintln!(
-            "NatNet {} served at {}",
-            a.natnet_version,
-            server.local_addr()?
-        );
-        served.natnet = Some((server, MotiveAxes::default()));
-        served.natnet_restart_at = a.natnet_restart_at;
-    }
-    let _rtde = match &a.serve_rtde {
-        Some(addr) => {
-            let source =
-                jointwatch_rig::served::controller_source(&emulator, a.protective_stop.clone())?;
-            let server = RtdeServer::spawn(
-                addr,
-                served.epoch_ns,
-                jointwatch_rig::rtde::ControllerFaults {
-                    restart_at_s: a.controller_restart_at,
-                    lacks: a.controller_lacks.clone(),
-                    stalls: a
-                        .controller_stall
-                        .iter()
-                        .map(|w| (w.at_s, w.until_s))
-                        .collect(),
-                },
-                source,
-            )
-            .with_context(|| format!("--serve-rtde {addr}"))?;
-            eprintln!("RTDE served at {}", server.local_addr());
-            Some(server)
-        }
-        None => None,
-    };
-    let publish = !serving || a.also_publish;
+    let publish = !serve.serves_network() || a.also_publish;
     if publish {
         let mut out = PosePublisher::new(&a.ipc.domain()?, &robot)?;
-        emulate_into(
-            &a,
-            &mut emulator,
-            &mut out,
-            &cell,
-            &mut served,
-            robot.as_str(),
-        )
+        emulate_into(&a, &mut emulator, &mut out, &mut serving, robot.as_str())
     } else {
         let mut out = NoSink::new(&a.ipc.domain()?, &robot)?;
-        emulate_into(
-            &a,
-            &mut emulator,
-            &mut out,
-            &cell,
-            &mut served,
-            robot.as_str(),
-        )
+        emulate_into(&a, &mut emulator, &mut out, &mut serving, robot.as_str())
     }
 }
 
@@ -322,8 +264,7 @@ fn emulate_into(
     a: &EmulateArgs,
     emulator: &mut Emulator,
     out: &mut impl SampleSink,
-    cell: &jointwatch_rig::emulator::CellSpec,
-    served: &mut Served,
+    serving: &mut Serving,
     robot: &str,
 ) -> Result<ExitCode> {
     tracing::info!(
@@ -334,37 +275,8 @@ fn emulate_into(
         "emulating"
     );
     let summary = if let Some(path) = &a.record {
-        let mut meta = FeedMeta::default();
-        meta.push("model", &a.model);
-        meta.push("generator", "jointwatch produce emulate");
-        meta.push("program", &a.program);
-        meta.push("rate_hz", a.rate);
-        if !cell.is_nominal() {
-            meta.push("cell", cell.describe());
-        }
-        meta.push("seed", a.seed);
-        for f in &a.faults {
-            meta.push(
-                "fault",
-                format!(
-                    "joint={},deg={},at={},until={},ramp={}",
-                    f.joint,
-                    f.deg,
-                    f.at_s,
-                    f.until_s.map_or("never".into(), |u| u.to_string()),
-                    f.ramp_s
-                ),
-            );
-        }
-        let cols = FeedColumns {
-            joint_times: cell.stamp_apart,
-            signals: if cell.mechanics.reports_signals() {
-                jointwatch_feed::SignalColumns::ALL
-            } else {
-                jointwatch_feed::SignalColumns::NONE
-            },
-            ..FeedColumns::LABELLED
-        };
+        let meta = emulator.recording_meta(&a.model, &a.program);
+        let cols = emulator.recording_columns();
         let mut w = jointwatch_feed::create_recording(path, &meta, cols, robot)
             .with_context(|| format!("--record {}", path.display()))?;
         let s = run_emulation(
@@ -373,29 +285,24 @@ fn emulate_into(
             a.pace.pacing()?,
             a.duration,
             Some(w.as_mut()),
-            served,
+            &mut serving.served,
         )
         .with_context(|| format!("--record {}", path.display()))?;
         w.finish()
             .with_context(|| format!("--record {}: recording", path.display()))?;
         s
     } else {
-        run_emulation(emulator, out, a.pace.pacing()?, a.duration, None, served)?
+        run_emulation(
+            emulator,
+            out,
+            a.pace.pacing()?,
+            a.duration,
+            None,
+            &mut serving.served,
+        )?
     };
-    if let Some((server, _)) = &served.natnet {
-        let n = server.served();
-        eprintln!(
-            "NatNet: {} frames served, {} connects, {} send errors, {} requests not understood",
-            n.frames, n.connects, n.send_errors, n.unrecognized
-        );
-    }
-    if let Some(line) = &served.imu {
-        eprintln!(
-            "WT61CL line {}: {} frames sent, {} dropped (the line was full: nobody reading)",
-            line.path().display(),
-            line.sent(),
-            line.dropped()
-        );
+    for line in serving.report() {
+        eprintln!("{line}");
     }
     report(summary, robot, a.json)
 }

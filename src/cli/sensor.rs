@@ -2,15 +2,15 @@
 //! settings before a producer uses them: the WT61CL on its serial port, a rigid body from
 //! Motive over NatNet, the joints from a UR controller over RTDE, one line per frame.
 
-use std::io::Write;
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::Result;
 use clap::{Args, Subcommand};
-use jointwatch_rig::sensors::wt61cl::Wt61Frame;
+use jointwatch_rig::natnet::client::{NatNetClient, NatNetOptions};
+use jointwatch_rig::rtde::{RtdeClient, SignalRequest};
 use jointwatch_rig::sensors::wt61cl_port::Wt61Port;
-use serde_json::json;
+use jointwatch_rig::source::{self, Budget, Source};
 
 #[derive(Debug, Subcommand)]
 pub enum SensorCommand {
@@ -40,36 +40,17 @@ pub struct ReadArgs {
 }
 
 impl ReadArgs {
-    fn budget(&self) -> Budget {
-        Budget {
-            until: Instant::now() + Duration::from_secs_f64(self.seconds.max(0.0)),
-            left: self.count,
+    /// Reads `source` for this long, and says so when nothing came (exit 2).
+    fn check<S: Source>(&self, source: &mut S) -> Result<ExitCode> {
+        let budget = Budget {
+            seconds: self.seconds,
+            count: self.count,
+        };
+        if source::check(source, budget, self.json, &mut std::io::stdout().lock())? {
+            return Ok(ExitCode::SUCCESS);
         }
-    }
-}
-
-/// What is left of a read: time, and frames to show.
-struct Budget {
-    until: Instant,
-    left: Option<u64>,
-}
-
-impl Budget {
-    /// Whether to read on.
-    fn more(&self) -> bool {
-        Instant::now() < self.until && self.left != Some(0)
-    }
-
-    /// Whether one more frame may be shown (and counts it).
-    fn take(&mut self) -> bool {
-        match &mut self.left {
-            Some(0) => false,
-            Some(n) => {
-                *n -= 1;
-                true
-            }
-            None => true,
-        }
+        eprintln!("jointwatch: {}", source.silence(self.seconds));
+        Ok(ExitCode::from(2))
     }
 }
 
@@ -161,7 +142,6 @@ pub fn run(c: SensorCommand) -> Result<ExitCode> {
 }
 
 fn natnet(a: NatNetArgs) -> Result<ExitCode> {
-    use jointwatch_rig::natnet::client::{NatNetClient, NatNetOptions};
     let mut c = NatNetClient::connect(&NatNetOptions {
         server: a.server.clone(),
         multicast: a.multicast.map(|g| (*g.ip(), g.port())),
@@ -170,58 +150,10 @@ fn natnet(a: NatNetArgs) -> Result<ExitCode> {
         version: None,
         timeout: Duration::from_secs(5),
     })?;
-    let mut out = std::io::stdout().lock();
-    let mut budget = a.read.budget();
-    while budget.more() {
-        c.poll(|f, t_ns| {
-            if !budget.take() {
-                return;
-            }
-            let line = if a.read.json {
-                json!({"frame": f.frame_number, "position": f.position, "orientation_xyzw": f.orientation_xyzw,
-                       "tracking_valid": f.tracking_valid, "mean_error": f.mean_error, "timestamp_s": f.timestamp_s,
-                       "mid_exposure_ticks": f.mid_exposure_ticks, "transmit_ticks": f.transmit_ticks, "t_ns": t_ns})
-                .to_string()
-            } else {
-                format!(
-                    "frame {:8} pos {:+9.5} {:+9.5} {:+9.5} quat {:+8.5} {:+8.5} {:+8.5} {:+8.5} {}",
-                    f.frame_number, f.position[0], f.position[1], f.position[2], f.orientation_xyzw[0],
-                    f.orientation_xyzw[1], f.orientation_xyzw[2], f.orientation_xyzw[3],
-                    if f.tracking_valid { "tracked" } else { "NOT TRACKED" }
-                )
-            };
-            let _ = writeln!(out, "{line}");
-        });
-        std::thread::sleep(Duration::from_micros(500));
-    }
-    let n = c.counts();
-    if a.read.json {
-        let _ = writeln!(
-            out,
-            "{}",
-            json!({"type": "counts", "server": a.server, "body_id": c.body_id(), "version": c.version().to_string(), "counts": n})
-        );
-    } else {
-        eprintln!(
-            "{}: NatNet {}, body id {}: {:?}",
-            a.server,
-            c.version(),
-            c.body_id(),
-            n
-        );
-    }
-    if n.frames == 0 {
-        eprintln!(
-            "jointwatch: no frame of rigid body {} from {} in {} s",
-            a.rigid_body, a.server, a.read.seconds
-        );
-        return Ok(ExitCode::from(2));
-    }
-    Ok(ExitCode::SUCCESS)
+    a.read.check(&mut c)
 }
 
 fn rtde(a: RtdeArgs) -> Result<ExitCode> {
-    use jointwatch_rig::rtde::{RtdeClient, SignalRequest};
     let request = SignalRequest {
         torque_constants_nm_per_a: a
             .torque_constants
@@ -235,129 +167,11 @@ fn rtde(a: RtdeArgs) -> Result<ExitCode> {
         c.set_stall_after(Duration::from_millis(ms));
     }
     report_missing_signals(&c);
-    let decoder = c.signal_decoder();
-    let mut out = std::io::stdout().lock();
-    let mut budget = a.read.budget();
-    while budget.more() {
-        c.poll(|s, t_ns| {
-            if !budget.take() {
-                return;
-            }
-            let sig = decoder.signals(s);
-            let line = if a.read.json {
-                let mut v = json!({"timestamp": s.timestamp_s, "actual_q": s.q_rad, "actual_qd": s.qd_rad_s, "robot_mode": s.robot_mode,
-                       "safety_mode": s.safety_mode, "runtime_state": s.runtime_state, "t_ns": t_ns});
-                if let Some(t) = sig.torques_nm {
-                    v["torques_nm"] = json!(t);
-                }
-                if let Some(t) = sig.temperatures_c {
-                    v["joint_temperatures"] = json!(t);
-                }
-                if let Some(p) = sig.payload {
-                    v["payload"] = json!(p.mass_kg);
-                    v["payload_cog"] = json!(s.payload_cog_m);
-                }
-                v.to_string()
-            } else {
-                let mut l = format!(
-                    "t {:12.3} q {:+8.4} {:+8.4} {:+8.4} {:+8.4} {:+8.4} {:+8.4} rad, mode {} safety {}",
-                    s.timestamp_s, s.q_rad[0], s.q_rad[1], s.q_rad[2], s.q_rad[3], s.q_rad[4], s.q_rad[5],
-                    s.robot_mode, s.safety_mode
-                );
-                if let Some(t) = sig.torques_nm {
-                    l += &format!(", torques {:+.1} {:+.1} {:+.1} {:+.1} {:+.1} {:+.1} Nm", t[0], t[1], t[2], t[3], t[4], t[5]);
-                }
-                if let Some(t) = sig.temperatures_c {
-                    l += &format!(", {:.1}..{:.1} C", t.iter().cloned().fold(f64::INFINITY, f64::min), t.iter().cloned().fold(f64::NEG_INFINITY, f64::max));
-                }
-                if let Some(p) = sig.payload {
-                    l += &format!(", payload {:.2} kg", p.mass_kg);
-                }
-                l
-            };
-            let _ = writeln!(out, "{line}");
-        })?;
-        std::thread::sleep(Duration::from_micros(500));
-    }
-    let n = c.counts();
-    if a.read.json {
-        let _ = writeln!(
-            out,
-            "{}",
-            json!({"type": "counts", "controller": a.controller, "version": c.controller_version(), "counts": n})
-        );
-    } else {
-        eprintln!(
-            "{}: controller {:?}: {:?}",
-            a.controller,
-            c.controller_version(),
-            n
-        );
-    }
+    let code = a.read.check(&mut c);
     c.pause();
-    if n.data == 0 {
-        eprintln!(
-            "jointwatch: no data package from {} in {} s",
-            a.controller, a.read.seconds
-        );
-        return Ok(ExitCode::from(2));
-    }
-    Ok(ExitCode::SUCCESS)
+    code
 }
 
 fn wt61cl(a: Wt61Args) -> Result<ExitCode> {
-    let mut port = Wt61Port::open(&a.device)?;
-    let mut out = std::io::stdout().lock();
-    let mut budget = a.read.budget();
-    while budget.more() {
-        port.poll(|f, t_ns| {
-            if !budget.take() {
-                return;
-            }
-            let _ = writeln!(out, "{}", frame_line(&f, t_ns, a.read.json));
-        })?;
-    }
-    let c = port.counts();
-    if a.read.json {
-        let _ = writeln!(
-            out,
-            "{}",
-            json!({"type": "counts", "device": port.device(), "bytes": c.bytes, "frames": c.frames,
-                   "bad_frames": c.bad_frames, "skipped_bytes": c.skipped_bytes})
-        );
-    } else {
-        eprintln!(
-            "{}: {} bytes, {} frames, {} bad frames, {} bytes skipped",
-            port.device(),
-            c.bytes,
-            c.frames,
-            c.bad_frames,
-            c.skipped_bytes
-        );
-    }
-    if c.frames == 0 {
-        eprintln!(
-            "jointwatch: no WT61CL frame from {} in {} s: check the wiring and that the sensor sends at 115200 baud",
-            port.device(),
-            a.read.seconds
-        );
-        return Ok(ExitCode::from(2));
-    }
-    Ok(ExitCode::SUCCESS)
-}
-
-fn frame_line(f: &Wt61Frame, t_ns: u64, json_out: bool) -> String {
-    let (kind, v, unit, temp) = match *f {
-        Wt61Frame::Accel { g, temp_c } => ("accel", g, "g", temp_c),
-        Wt61Frame::Gyro { dps, temp_c } => ("gyro", dps, "deg/s", temp_c),
-        Wt61Frame::Angle { deg, temp_c } => ("angle", deg, "deg", temp_c),
-    };
-    if json_out {
-        json!({"type": kind, "values": v, "unit": unit, "temp_c": temp, "t_ns": t_ns}).to_string()
-    } else {
-        format!(
-            "{kind:5} {:+10.4} {:+10.4} {:+10.4} {unit} ({temp:.2} C)",
-            v[0], v[1], v[2]
-        )
-    }
+    a.read.check(&mut Wt61Port::open(&a.device)?)
 }

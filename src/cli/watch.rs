@@ -10,11 +10,9 @@ use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use jointwatch_ipc::heartbeat::Liveness;
 use jointwatch_ipc::outputs::{Output, RobotOutputs};
-use jointwatch_ipc::record::EventRecord;
 use jointwatch_ipc::time::monotonic_ns;
-use jointwatch_ipc::wire::{NO_SECOND_OPINION, RobotState, Verdict};
-use jointwatch_ipc::{EventKind, FaultEvent, RobotName, Status, services};
-use serde_json::json;
+use jointwatch_ipc::watch_line::{self, StatusRecord, VerdictRecord, WatchLine};
+use jointwatch_ipc::{EventKind, RobotName, services};
 
 use super::IpcArgs;
 
@@ -50,148 +48,22 @@ pub struct WatchArgs {
     ipc: IpcArgs,
 }
 
-/// An event line of `--json`: the event's one JSON form (`docs/events.md`) with the robot and
-/// the latencies this watcher saw.
-#[derive(serde::Serialize)]
-struct EventLine<'a> {
-    #[serde(rename = "type")]
-    line: &'static str,
-    robot: &'a str,
-    #[serde(flatten)]
-    event: EventRecord,
-    /// From the triggering sample's publication to the daemon's decision, us.
-    decision_latency_us: f64,
-    /// From the triggering sample's publication to this watcher's receipt, us.
-    end_to_end_us: f64,
-}
-
-fn event_line(robot: &str, e: &FaultEvent, json_out: bool) -> String {
-    let now = monotonic_ns();
-    let e2e_us = now.saturating_sub(e.trigger_publish_time_ns) as f64 / 1e3;
-    let decide_us = e.decision_time_ns.saturating_sub(e.trigger_publish_time_ns) as f64 / 1e3;
+/// A line of the watch, as JSON (`docs/events.md`) or text.
+fn line(robot: &str, o: &Output, json_out: bool, now: u64) -> String {
     if json_out {
-        serde_json::to_string(&EventLine {
-            line: "event",
-            robot,
-            event: EventRecord::from(e),
-            decision_latency_us: decide_us,
-            end_to_end_us: e2e_us,
-        })
-        .unwrap_or_default()
-    } else {
-        let what = match e.kind() {
-            Some(EventKind::Raised) => format!("FAULT RAISED on joint {}", e.joint),
-            Some(EventKind::Reassigned) => format!("FAULT REASSIGNED to joint {}", e.joint),
-            Some(EventKind::Suspect) => format!(
-                "FAULT SUSPECTED, joint not yet isolated (evidence, nats: {})",
-                jointwatch_detect::engine::messages::suspect_evidence(e)
-            ),
-            Some(EventKind::Cleared) => format!("fault on joint {} cleared", e.joint),
-            Some(k) => k.name().replace('_', " "),
-            None => format!("unknown event kind {}", e.kind),
+        let l = match o {
+            Output::Event(e) => WatchLine::event(robot, e, now),
+            Output::Status(s) => WatchLine::Status(StatusRecord::new(robot, s)),
+            Output::Verdict(v) => WatchLine::Verdict(VerdictRecord::new(robot, v)),
+            Output::Liveness(change) => WatchLine::liveness(robot, *change, now),
         };
-        let deg = if e.offset_deg.is_finite() {
-            format!(", offset {:+.3} deg", e.offset_deg)
-        } else {
-            String::new()
-        };
-        let lat = if e.trigger_publish_time_ns > 0 {
-            format!(
-                " (sample {}; decided {decide_us:.0} us after it was published, received {e2e_us:.0} us after)",
-                e.trigger_seq
-            )
-        } else {
-            String::new()
-        };
-        format!("{robot}: #{} {what}{deg}{lat}", e.event_seq)
+        return serde_json::to_string(&l).unwrap_or_default();
     }
-}
-
-fn finite(v: f64) -> Option<f64> {
-    v.is_finite().then_some(v)
-}
-
-fn verdict_line(robot: &str, v: &Verdict, json_out: bool) -> String {
-    if json_out {
-        json!({
-            "type": "verdict", "robot": robot, "class": v.class, "raised_joint": v.raised_joint,
-            "second_opinion": (v.second_opinion_joint != NO_SECOND_OPINION).then_some(v.second_opinion_joint),
-            "deg": finite(v.offset_deg), "verdict_seq": v.verdict_seq, "sample_seq": v.sample_seq,
-            "sample_sensor_time_ns": v.sample_sensor_time_ns, "decision_time_ns": v.decision_time_ns,
-            "scores": v.scores.map(finite),
-        })
-        .to_string()
-    } else {
-        let class = match v.class {
-            0 => "healthy".to_string(),
-            j => format!("joint {j}"),
-        };
-        let deg = finite(v.offset_deg).map_or(String::new(), |d| format!(" {d:+.3} deg"));
-        format!(
-            "{robot}: verdict #{} on sample {}: {class}{deg} (scores {})",
-            v.verdict_seq,
-            v.sample_seq,
-            v.scores.map(|s| format!("{s:.2}")).join(" ")
-        )
-    }
-}
-
-fn liveness_line(robot: &str, change: Liveness, json_out: bool) -> String {
-    let now = monotonic_ns();
-    match (change, json_out) {
-        (Liveness::Silent { heard, since_ns }, true) => json!({
-            "type": "daemon_silent", "robot": robot, "heard": heard,
-            "silent_for_ms": now.saturating_sub(since_ns) / 1_000_000,
-        })
-        .to_string(),
-        (Liveness::Silent { heard, since_ns }, false) => format!(
-            "{robot}: DAEMON SILENT: {} for {} ms; the robot is not being diagnosed",
-            if heard {
-                "no heartbeat"
-            } else {
-                "no heartbeat ever"
-            },
-            now.saturating_sub(since_ns) / 1_000_000
-        ),
-        (Liveness::Back, true) => json!({"type": "daemon_back", "robot": robot}).to_string(),
-        (Liveness::Back, false) => format!("{robot}: daemon back: heartbeats again"),
-    }
-}
-
-fn status_line(robot: &str, s: &Status, json_out: bool) -> String {
-    let state = s.state().map_or("unknown", RobotState::name);
-    if json_out {
-        json!({
-            "type": "status", "robot": robot, "state": state, "joint": s.joint, "seq": s.seq,
-            "samples_in": s.samples_in, "rejected": s.rejected, "lost": s.lost, "events_out": s.events_out,
-            "processing_ns": {"p50": s.processing_ns[0], "p90": s.processing_ns[1], "p99": s.processing_ns[2], "max": s.processing_ns[3]},
-            "model": s.model_name(),
-            "joint_offset_deg": s.joint_health().map(|h| h.0),
-            "joint_offset_se_deg": s.joint_health().map(|h| h.1),
-        })
-        .to_string()
-    } else {
-        let health = s.joint_health().map_or(String::new(), |(x, se)| {
-            let joints: Vec<String> = (0..6)
-                .map(|j| format!("{}: {:+.4}+-{:.4}", j + 1, x[j], se[j]))
-                .collect();
-            format!("; joint offsets deg {}", joints.join(", "))
-        });
-        format!(
-            "{robot}: status {state}{}; {} samples, {} rejected, {} lost, {} events; processing p50 {} ns p99 {} ns; model {}{health}",
-            if s.joint > 0 {
-                format!(" (joint {})", s.joint)
-            } else {
-                String::new()
-            },
-            s.samples_in,
-            s.rejected,
-            s.lost,
-            s.events_out,
-            s.processing_ns[0],
-            s.processing_ns[2],
-            s.model_name()
-        )
+    match o {
+        Output::Event(e) => watch_line::event_text(robot, e, now),
+        Output::Status(s) => watch_line::status_text(robot, s),
+        Output::Verdict(v) => watch_line::verdict_text(robot, v),
+        Output::Liveness(change) => watch_line::liveness_text(robot, *change, now),
     }
 }
 
@@ -229,29 +101,23 @@ pub fn run(a: WatchArgs) -> Result<ExitCode> {
                 let ticked = id.has_event_from(&tick);
                 let robot = robot.as_str();
                 outputs.take(&id, &attached, ticked, monotonic_ns(), |o| {
-                    let line = match o {
-                        Output::Event(e) => {
+                    match &o {
+                        Output::Status(_) if a.no_status => return,
+                        Output::Event(e)
                             if a.exit_on_fault
                                 && e.kind() == Some(EventKind::Raised)
-                                && exit.is_none()
-                            {
-                                exit = Some(EXIT_FAULT_BASE + e.joint.min(6) as u8);
-                            }
-                            event_line(robot, &e, a.json)
+                                && exit.is_none() =>
+                        {
+                            exit = Some(EXIT_FAULT_BASE + e.joint.min(6) as u8);
                         }
-                        Output::Status(_) if a.no_status => return,
-                        Output::Status(s) => status_line(robot, &s, a.json),
-                        Output::Verdict(v) => verdict_line(robot, &v, a.json),
-                        Output::Liveness(change) => {
-                            if matches!(change, Liveness::Silent { .. })
-                                && a.exit_on_fault
-                                && exit.is_none()
-                            {
-                                exit = Some(EXIT_DAEMON_SILENT);
-                            }
-                            liveness_line(robot, change, a.json)
+                        Output::Liveness(Liveness::Silent { .. })
+                            if a.exit_on_fault && exit.is_none() =>
+                        {
+                            exit = Some(EXIT_DAEMON_SILENT);
                         }
-                    };
+                        _ => {}
+                    }
+                    let line = line(robot, &o, a.json, monotonic_ns());
                     let _ = writeln!(out, "{line}");
                 });
                 let _ = out.flush();

@@ -8,9 +8,11 @@
 //! connected is heard late rather than not at all (and is given a new listener).
 
 pub mod config;
+pub mod layered;
 pub mod metrics;
 pub mod reactor;
 mod robot;
+mod summary_text;
 pub mod tracked;
 pub mod watchdog;
 
@@ -169,9 +171,15 @@ mod state_by_name {
     }
 }
 
-/// What a run did.
+/// The version of [`DaemonSummary`]'s fields (`docs/events.md`): within one, fields may be
+/// added, never removed or retyped.
+pub const SUMMARY_SCHEMA: &str = "jointwatch.daemon-summary.v1";
+
+/// What a run did: the daemon's `--json` summary.
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct DaemonSummary {
+    /// [`SUMMARY_SCHEMA`].
+    pub schema: String,
     /// Wait mode.
     pub mode: WaitMode,
     /// Wall time, s.
@@ -364,6 +372,7 @@ impl Daemon {
         self.tracked.finish(self.robots.iter().map(|r| &r.engine));
         let ended_by = ended_by?;
         Ok(DaemonSummary {
+            schema: SUMMARY_SCHEMA.into(),
             mode: self.cfg.mode,
             seconds: (monotonic_ns() - started) as f64 / 1e9,
             ended_by,

@@ -12,6 +12,7 @@ pub mod baseline;
 pub mod calib;
 pub mod class;
 pub mod commission;
+pub mod commission_report;
 pub mod engine;
 pub mod features;
 pub mod model_file;

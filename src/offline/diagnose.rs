@@ -221,3 +221,99 @@ fn score(rows: &[(f64, u8)], events: &[DiagnosedEvent], hits: usize) -> LabelSco
         sample_top1: hits as f64 / rows.len().max(1) as f64,
     }
 }
+
+impl std::fmt::Display for Diagnosis {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        for e in &self.events {
+            let deg = e
+                .event
+                .offset_deg
+                .map(|v| format!(", offset {v:+.3} deg"))
+                .unwrap_or_default();
+            writeln!(
+                f,
+                "t={:>10.3} s  {:<7} joint {}{deg}  (sample {})",
+                e.t_s,
+                e.event.kind.to_string(),
+                e.event.joint,
+                e.event.trigger_seq
+            )?;
+        }
+        let c = &self.counters;
+        writeln!(
+            f,
+            "{} samples, {} rejected, {} bad rows skipped, {} events",
+            c.samples_in,
+            c.rejected,
+            self.bad_rows,
+            self.events.len()
+        )?;
+        if let Some(s) = &self.scores {
+            writeln!(
+                f,
+                "fault episodes: {}; raised with the right joint: {}",
+                s.episodes.len(),
+                s.detected
+            )?;
+            for ep in &s.episodes {
+                let lat = ep.latency_s.map_or("not raised".to_string(), |l| {
+                    format!("raised after {:.0} ms", 1e3 * l)
+                });
+                writeln!(
+                    f,
+                    "  joint {} from t={:.3} s to {:.3} s: {lat}{}",
+                    ep.joint,
+                    ep.onset_s,
+                    ep.end_s,
+                    if ep.wrong_raises > 0 {
+                        format!(", {} wrong raises", ep.wrong_raises)
+                    } else {
+                        String::new()
+                    }
+                )?;
+            }
+            if let (Some(m), Some(x)) = (s.median_latency_s, s.max_latency_s) {
+                writeln!(
+                    f,
+                    "detection latency: median {:.0} ms, max {:.0} ms",
+                    1e3 * m,
+                    1e3 * x
+                )?;
+            }
+            writeln!(
+                f,
+                "false raises while healthy: {} in {:.1} s; per-sample decisions right: {:.2}%",
+                s.false_raises,
+                s.healthy_s,
+                100.0 * s.sample_top1
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// A line of `jointwatch diagnose --json` (`docs/events.md`): each event, then the summary.
+#[derive(Debug, Serialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum DiagnoseLine<'a> {
+    Event(&'a DiagnosedEvent),
+    Summary {
+        counters: &'a jointwatch_detect::engine::Counters,
+        bad_rows: usize,
+        scores: &'a Option<LabelScores>,
+    },
+}
+
+impl Diagnosis {
+    /// Its `--json` lines: the events in order, then the summary.
+    pub fn lines(&self) -> impl Iterator<Item = DiagnoseLine<'_>> {
+        self.events
+            .iter()
+            .map(DiagnoseLine::Event)
+            .chain(std::iter::once(DiagnoseLine::Summary {
+                counters: &self.counters,
+                bad_rows: self.bad_rows,
+                scores: &self.scores,
+            }))
+    }
+}

@@ -8,6 +8,7 @@
 pub mod dataset;
 pub mod diagnose;
 pub mod emulated_dataset;
+pub mod kin_csv;
 pub mod kpca;
 pub mod paper;
 pub(crate) mod plot;

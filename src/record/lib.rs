@@ -17,6 +17,7 @@ use std::time::Duration;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use jointwatch_ipc::outputs::{Output, RobotOutputs};
+use jointwatch_ipc::record::EventRecord;
 use jointwatch_ipc::time::monotonic_ns;
 use jointwatch_ipc::{DomainConfig, EventKind, FaultEvent, PoseSample, RobotName, flags, services};
 use serde::Serialize;
@@ -39,7 +40,7 @@ pub struct RecordConfig {
 }
 
 /// One robot's counts.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, serde::Deserialize)]
 pub struct RobotCounts {
     pub robot: String,
     /// Pose samples recorded.
@@ -55,7 +56,7 @@ pub struct RobotCounts {
 }
 
 /// What the recorder did.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct RecordSummary {
     /// The file.
     pub output: String,
@@ -102,7 +103,7 @@ fn event_log(e: &FaultEvent) -> (LogLevel, String) {
             LogLevel::Warning,
             format!(
                 "fault suspected, joint not yet isolated (evidence, nats: {})",
-                jointwatch_detect::engine::messages::suspect_evidence(e)
+                jointwatch_ipc::watch_line::suspect_evidence(e)
             ),
         ),
         Some(EventKind::Reassigned) => (
@@ -331,7 +332,10 @@ impl Recorder {
         match o {
             Output::Event(e) => {
                 let (level, msg) = event_log(&e);
-                w.write_log(id, unix_ns(self.offset, e.decision_time_ns), level, &msg)?;
+                let t = unix_ns(self.offset, e.decision_time_ns);
+                w.write_log(id, t, level, &msg)?;
+                let record = serde_json::to_value(EventRecord::from(&e)).unwrap_or_default();
+                w.write_event(id, t, record)?;
                 self.counts[i].events += 1;
             }
             Output::Status(s) => {

@@ -11,3 +11,6 @@ pub mod producer;
 pub mod rtde;
 pub mod sensors;
 pub mod served;
+pub mod serving;
+pub mod source;
+mod summary_text;

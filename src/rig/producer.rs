@@ -60,7 +60,7 @@ pub enum ProducerError {
 }
 
 /// Why a producer ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ProducerEnd {
     /// The feed was replayed to its end.
@@ -84,7 +84,7 @@ impl ProducerEnd {
 }
 
 /// What a run sent, printed when it ends.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, serde::Deserialize)]
 pub struct ProducerSummary {
     /// Robot name.
     pub robot: String,
@@ -114,7 +114,7 @@ const RECORD_FLUSH_NS: u64 = 1_000_000_000;
 pub(crate) const DRAIN_DEADLINE: Duration = Duration::from_secs(2);
 
 /// What became of a session's final count.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Delivery {
     /// The daemon confirmed it.

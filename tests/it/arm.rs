@@ -769,12 +769,15 @@ fn the_daemon_keeps_the_tracked_state_across_restarts() {
             .is_some_and(|s| s.success())
     );
     let ended = crate::pipeline::finish(first);
-    let tracked = &ended["robots"][0]["tracked"];
-    assert!(tracked["base"][0].as_f64().unwrap() > 0.3, "{ended}");
+    let tracked = ended.robots[0]
+        .tracked
+        .expect("a commissioned robot tracks its arm");
+    assert!(tracked.base[0] > 0.3, "{ended:?}");
+    let tracked = serde_json::to_value(tracked).unwrap();
     let file = format!("{states}/k1.tracked.json");
     let saved: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
-    assert_eq!(&saved["state"]["nuisance"], tracked, "{saved}");
+    assert_eq!(saved["state"]["nuisance"], tracked, "{saved}");
     assert_eq!(saved["robot"], "k1");
 
     // The next daemon, a few samples in: the saved state, not the commissioned arm.
@@ -786,9 +789,12 @@ fn the_daemon_keeps_the_tracked_state_across_restarts() {
         next.wait_timeout(std::time::Duration::from_secs(60))
             .is_some()
     );
-    let out = next.into_child().wait_with_output().unwrap();
-    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(&s["robots"][0]["tracked"], tracked, "{s}");
+    let s = crate::pipeline::summary_of(next);
+    assert_eq!(
+        serde_json::to_value(s.robots[0].tracked).unwrap(),
+        tracked,
+        "{s:?}"
+    );
     drop(_r);
 
     // Another commissioning: its own arm, the file replaced at the end.
@@ -800,13 +806,8 @@ fn the_daemon_keeps_the_tracked_state_across_restarts() {
             .wait_timeout(std::time::Duration::from_secs(60))
             .is_some()
     );
-    let out = other_daemon.into_child().wait_with_output().unwrap();
-    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(
-        s["robots"][0]["tracked"]["base"][0].as_f64(),
-        Some(0.0),
-        "{s}"
-    );
+    let s = crate::pipeline::summary_of(other_daemon);
+    assert_eq!(s.robots[0].tracked.map(|t| t.base[0]), Some(0.0), "{s:?}");
     let replaced: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
     assert_ne!(

@@ -470,8 +470,9 @@ fn metrics_survive_a_taken_port_and_another_users_slow_connections() {
     let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let at = taken.local_addr().unwrap().to_string();
     let d = crate::pipeline::finish(cell.daemon("rmt", &["--metrics-listen", &at]));
-    assert_eq!(d["metrics"]["served"], false, "{d}");
-    let why = d["metrics"]["error"].as_str().unwrap();
+    let metrics = d.metrics.expect("the endpoint asked for");
+    assert!(!metrics.served, "{metrics:?}");
+    let why = metrics.error.as_deref().unwrap();
     assert!(why.contains(&at) && why.contains("in use"), "{why}");
     drop(taken);
     // SAFETY: geteuid has no preconditions.
@@ -515,7 +516,7 @@ fn metrics_survive_a_taken_port_and_another_users_slow_connections() {
         .count();
     assert_eq!(ok, 32, "{answered:?}");
     let d = crate::pipeline::finish(daemon);
-    assert_eq!(d["metrics"]["served"], true, "{d}");
+    assert!(d.metrics.as_ref().is_some_and(|m| m.served), "{d:?}");
 }
 
 /// An output path where another user planted a symbolic link (in /tmp, say) is refused, for
@@ -603,16 +604,13 @@ fn every_sample_sent_is_counted_as_received_or_lost() {
     }
     assert_eq!(sent, 45_000);
     let summary = crate::pipeline::finish(daemon);
-    let c = &summary["robots"][0]["counters"];
-    let (received, lost) = (
-        c["samples_in"].as_u64().unwrap(),
-        c["lost"].as_u64().unwrap(),
-    );
-    assert_eq!(received + lost, sent, "{c}");
-    assert_eq!(c["sessions_ended"], 2, "{c}");
+    let c = &summary.robots[0].counters;
+    let (received, lost) = (c.samples_in, c.lost);
+    assert_eq!(received + lost, sent, "{c:?}");
+    assert_eq!(c.sessions_ended, 2, "{c:?}");
     assert_eq!(
-        c["restarts"], 0,
-        "a session after a clean end is no restart: {c}"
+        c.restarts, 0,
+        "a session after a clean end is no restart: {c:?}"
     );
 }
 
@@ -674,10 +672,7 @@ fn recordings_survive_a_kill_and_a_full_disk_fails_the_run_cleanly() {
         "{e}"
     );
     let summary = crate::pipeline::finish(daemon);
-    assert_eq!(
-        summary["robots"][0]["counters"]["sessions_ended"], 1,
-        "{summary}"
-    );
+    assert_eq!(summary.robots[0].counters.sessions_ended, 1, "{summary:?}");
 }
 
 /// Entries a domain holds in /dev/shm and under the default iceoryx2 root.
@@ -857,25 +852,17 @@ fn samples_that_come_without_wake_ups_are_still_received_and_counted() {
         jointwatch_rig::producer::Delivery::Confirmed
     );
     let summary = crate::pipeline::finish(daemon);
-    let quiet = summary["robots"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|r| r["robot"] == "rquiet")
-        .unwrap();
-    let c = &quiet["counters"];
-    let received = c["samples_in"].as_u64().unwrap();
-    assert_eq!(received + c["lost"].as_u64().unwrap(), SENT, "{c}");
+    let quiet = summary.robots.iter().find(|r| r.robot == "rquiet").unwrap();
+    let c = &quiet.counters;
+    let received = c.samples_in;
+    assert_eq!(received + c.lost, SENT, "{c:?}");
     assert!(
         received > jointwatch_ipc::services::qos::POSE_BUFFER as u64,
-        "more than the one bufferful the final wake-up finds: {quiet}"
+        "more than the one bufferful the final wake-up finds: {quiet:?}"
     );
-    let repairs = &quiet["connection"];
-    assert!(repairs["unwoken_samples"].as_u64().unwrap() > 0, "{quiet}");
-    assert!(
-        repairs["listener_renewed"].as_u64().unwrap() >= 1,
-        "{quiet}"
-    );
+    let repairs = &quiet.connection;
+    assert!(repairs.unwoken_samples > 0, "{quiet:?}");
+    assert!(repairs.listener_renewed >= 1, "{quiet:?}");
 }
 
 /// A daemon asked to end the moment its ports are up (before its loop first looked for a

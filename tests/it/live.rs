@@ -2,7 +2,6 @@
 //! `produce live` reading them into the daemon, a scheduled offset raised on its joint; and
 //! the errors a user meets when a source is not there.
 
-use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
@@ -11,37 +10,25 @@ use serde_json::Value;
 use crate::pipeline::{Cell, finish, json_lines, kinds};
 use jointwatch_util::child::ChildGuard;
 
+fn port_of(addr: String) -> u16 {
+    addr.rsplit(':').next().unwrap().parse().unwrap()
+}
+
 pub(crate) fn free_udp() -> u16 {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+    port_of(jointwatch_cell::free_loopback(true).unwrap())
 }
 
 pub(crate) fn free_tcp() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+    port_of(jointwatch_cell::free_loopback(false).unwrap())
 }
 
 /// Starts `produce emulate ARGS` and waits until it says it serves `n` protocols.
 pub(crate) fn serving_emulator(cell: &Cell, args: &[&str], n: usize) -> ChildGuard {
     let mut full = vec!["produce", "emulate"];
     full.extend_from_slice(args);
-    let mut c = cell.cmd(&full);
-    c.stderr(Stdio::piped()).stdout(Stdio::null());
-    let mut g = ChildGuard::spawn("emulator", &mut c).unwrap();
-    let mut lines = BufReader::new(g.child_mut().stderr.take().unwrap()).lines();
-    let mut served = 0;
-    while served < n {
-        let l = lines.next().expect("the emulator serves").unwrap();
-        served += l.contains(" served at ") as usize;
-    }
-    std::thread::spawn(move || lines.for_each(drop));
-    g
+    let (em, rest) = cell.inner().spawn_serving(&full, n).unwrap();
+    drop(rest);
+    em.into_guard()
 }
 
 /// Ports for a Motive and a controller, and the emulator serving both for `robot` for
@@ -149,7 +136,7 @@ fn an_offset_served_over_natnet_and_rtde_is_raised_on_its_joint_by_produce_live(
     );
     assert_eq!(s["delivery"], "confirmed");
     let d = finish(daemon);
-    assert_eq!(d["robots"][0]["counters"]["lost"], 0);
+    assert_eq!(d.robots[0].counters.lost, 0);
 }
 
 #[test]
@@ -253,11 +240,11 @@ fn lost_tracking_a_protective_stop_and_a_restarted_controller_go_stale_never_fau
     let back = events.iter().filter(|e| e["kind"] == "sensor_back").count();
     assert!(stale >= 3 && back >= 3, "{events:?}");
     let d = finish(daemon);
-    let r = &d["robots"][0];
-    assert_eq!(r["counters"]["lost"], 0, "{d}");
+    let r = &d.robots[0];
+    assert_eq!(r.counters.lost, 0, "{d:?}");
     assert!(
-        r["rejected_by"]["not_measurable"].as_u64().unwrap() >= n("untracked") + n("not_running"),
-        "{d}"
+        r.rejected_by["not_measurable"] >= n("untracked") + n("not_running"),
+        "{d:?}"
     );
 }
 
@@ -519,7 +506,7 @@ fn a_motive_restart_is_followed_and_reaches_the_daemon_as_stale_and_back() {
     // (Then stale once more, when produce live has ended.)
     assert_eq!(seen[..2], ["sensor_stale", "sensor_back"], "{events:?}");
     let d = finish(daemon);
-    assert_eq!(d["robots"][0]["counters"]["lost"], 0, "{d}");
+    assert_eq!(d.robots[0].counters.lost, 0, "{d:?}");
 }
 
 #[test]

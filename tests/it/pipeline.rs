@@ -8,34 +8,42 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use crossbeam::channel::{Receiver, unbounded};
+use jointwatch_cell::ready;
+use jointwatch_daemon::DaemonSummary;
 use jointwatch_ipc::{DomainConfig, PoseSample, RobotName, flags};
 use jointwatch_util::child::ChildGuard;
 use serde_json::Value;
 
 use crate::cli::TempDir;
 
-/// One test's private domain; removes its leftovers when dropped (after its processes).
+/// One test's private cell (`jointwatch-cell`); removes its domain's leftovers when dropped
+/// (after its processes).
 pub(crate) struct Cell {
-    domain: String,
+    inner: jointwatch_cell::Cell,
 }
+
+/// How long a test waits for a process to come up.
+const READY: Duration = Duration::from_secs(30);
 
 impl Cell {
     pub(crate) fn new(test: &str) -> Self {
-        // What a crashed earlier run of this test left behind.
-        DomainConfig::remove_leftovers_of_dead(&format!("jwt_{test}"), None);
         Cell {
-            domain: format!("jwt_{test}_{}", std::process::id()),
+            inner: jointwatch_cell::Cell::new(
+                env!("CARGO_BIN_EXE_jointwatch"),
+                &format!("jwt_{test}"),
+                "",
+            )
+            .log("warn"),
         }
     }
 
+    pub(crate) fn inner(&self) -> &jointwatch_cell::Cell {
+        &self.inner
+    }
+
     pub(crate) fn cmd(&self, args: &[&str]) -> Command {
-        let mut c = Command::new(env!("CARGO_BIN_EXE_jointwatch"));
-        c.args(args)
-            .env("JOINTWATCH_DOMAIN", &self.domain)
-            .env("JOINTWATCH_LOG", "warn")
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null());
+        let mut c = self.inner.command(args);
+        c.stderr(Stdio::null());
         c
     }
 
@@ -77,27 +85,21 @@ impl Cell {
     /// Starts `jointwatch watch ARGS...` and waits until it subscribes to the robot's fault
     /// events (they keep no history: a watcher still starting would miss the first).
     pub(crate) fn watch(&self, args: &[&str]) -> (ChildGuard, Receiver<String>) {
-        use iceoryx2::prelude::*;
         let robot = args
             .iter()
             .position(|a| *a == "--robot")
             .map(|i| args[i + 1])
             .expect("a watch of one robot");
-        let before = fault_subscribers(&self.ipc(), robot);
+        let before = ready::fault_subscribers(&self.ipc(), robot).unwrap();
         let mut full = vec!["watch"];
         full.extend_from_slice(args);
         let (g, rx) = self.spawn_lines("watch", &full);
-        wait_for_ports(
-            &self.ipc(),
-            robot,
-            "the watcher's subscriber",
-            |_, fault| fault.data.dynamic_config().number_of_subscribers() > before,
-        );
+        ready::fault_subscribed(&self.ipc(), robot, before, READY).unwrap();
         (g, rx)
     }
 
     pub(crate) fn ipc(&self) -> DomainConfig {
-        DomainConfig::new(&self.domain)
+        self.inner.domain().clone()
     }
 
     pub(crate) fn daemon(&self, robot: &str, extra: &[&str]) -> ChildGuard {
@@ -109,48 +111,13 @@ impl Cell {
     }
 }
 
-impl Drop for Cell {
-    fn drop(&mut self) {
-        self.ipc().remove_leftovers();
-    }
-}
-
 /// Waits until the daemon serves `robot`: its pose service has a subscriber and a listener
 /// (the daemon's), so that a producer started now is heard from its first sample.
 pub(crate) fn wait_for_service(domain: &DomainConfig, robot: &str) {
-    use iceoryx2::prelude::*;
-    wait_for_ports(domain, robot, "the daemon's pose subscriber", |pose, _| {
-        pose.data.dynamic_config().number_of_subscribers() >= 1
-            && pose.wakeup.dynamic_config().number_of_listeners() >= 1
-    });
+    ready::daemon_serves(domain, robot, READY).unwrap();
 }
 
-/// Waits until `robot`'s verdicts have `n` subscribers.
-fn wait_for_verdict_subscribers(domain: &DomainConfig, robot: &str, n: usize) {
-    use iceoryx2::prelude::*;
-    let node = domain.node::<ipc::Service>("test-readiness").unwrap();
-    let channel =
-        jointwatch_ipc::services::verdict(&node, &RobotName::new(robot).unwrap()).unwrap();
-    let waited = std::time::Instant::now();
-    while channel.data.dynamic_config().number_of_subscribers() < n {
-        assert!(
-            waited.elapsed() < Duration::from_secs(60),
-            "{robot}'s verdicts never had {n} subscribers"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
-}
-
-/// Processes subscribed to `robot`'s fault events now (0 when nobody has opened them).
-fn fault_subscribers(domain: &DomainConfig, robot: &str) -> usize {
-    use iceoryx2::prelude::*;
-    let node = domain.node::<ipc::Service>("test-readiness").unwrap();
-    jointwatch_ipc::services::fault(&node, &RobotName::new(robot).unwrap())
-        .map(|f| f.data.dynamic_config().number_of_subscribers())
-        .unwrap_or(0)
-}
-
-/// Polls the robot's pose and fault services (opened as a test node) until `ready`.
+/// Polls the robot's pose and fault services until `ready`.
 pub(crate) fn wait_for_ports(
     domain: &DomainConfig,
     robot: &str,
@@ -163,21 +130,7 @@ pub(crate) fn wait_for_ports(
         >,
     ) -> bool,
 ) {
-    use iceoryx2::prelude::*;
-    let end = Instant::now() + Duration::from_secs(30);
-    let name = RobotName::new(robot).unwrap();
-    let node = domain.node::<ipc::Service>("test-readiness").unwrap();
-    while Instant::now() < end {
-        if let (Ok(pose), Ok(fault)) = (
-            jointwatch_ipc::services::pose(&node, &name),
-            jointwatch_ipc::services::fault(&node, &name),
-        ) && ready(&pose, &fault)
-        {
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    panic!("{what} of robot {robot} did not come up within 30 s");
+    ready::wait_for_ports(domain, robot, what, READY, ready).unwrap();
 }
 
 pub(crate) fn json_lines(rx: &Receiver<String>, until: Duration) -> Vec<Value> {
@@ -249,15 +202,16 @@ pub(crate) fn kinds(events: &[Value], kind: &str) -> Vec<u64> {
         .collect()
 }
 
-pub(crate) fn finish(mut daemon: ChildGuard) -> Value {
+/// Stops the daemon and reads its summary.
+pub(crate) fn finish(mut daemon: ChildGuard) -> DaemonSummary {
     daemon.stop(Duration::from_secs(5));
+    summary_of(daemon)
+}
+
+/// The summary of a daemon that has ended.
+pub(crate) fn summary_of(daemon: ChildGuard) -> DaemonSummary {
     let out = daemon.into_child().wait_with_output().unwrap();
-    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
-        panic!(
-            "daemon summary: {e}: {}",
-            String::from_utf8_lossy(&out.stdout)
-        )
-    })
+    jointwatch_cell::parse_summary("daemon", &String::from_utf8_lossy(&out.stdout)).unwrap()
 }
 
 #[test]
@@ -306,7 +260,7 @@ fn a_fault_on_each_joint_is_raised_on_that_joint() {
     );
     assert_eq!(kinds(&events, "cleared"), vec![1, 2, 3, 4, 5, 6]);
     let s = finish(daemon);
-    assert_eq!(s["robots"][0]["counters"]["lost"], 0);
+    assert_eq!(s.robots[0].counters.lost, 0);
 }
 
 /// Every heartbeat carries each joint's estimated offset: after half a minute of a 0.5 deg
@@ -386,12 +340,8 @@ fn healthy_running_raises_nothing() {
     let s = finish(daemon);
     // Every sample received or counted lost: a daemon starved past its queue (256 samples,
     // 100 ms at this rate) on a loaded machine loses some, and says so.
-    let c = &s["robots"][0]["counters"];
-    assert_eq!(
-        c["samples_in"].as_u64().unwrap() + c["lost"].as_u64().unwrap(),
-        15000,
-        "{s}"
-    );
+    let c = &s.robots[0].counters;
+    assert_eq!(c.samples_in + c.lost, 15000, "{s:?}");
 }
 
 #[test]
@@ -438,10 +388,7 @@ fn a_killed_producer_is_reported_stale_and_a_new_one_resumes() {
     second.stop(Duration::from_secs(2));
     watch.stop(Duration::from_secs(1));
     let s = finish(daemon);
-    assert!(
-        s["robots"][0]["counters"]["restarts"].as_u64().unwrap() >= 1,
-        "{s}"
-    );
+    assert!(s.robots[0].counters.restarts >= 1, "{s:?}");
 }
 
 #[test]
@@ -467,7 +414,7 @@ fn slow_and_dead_subscribers_do_not_slow_the_daemon() {
         &["watch", "--robot", "r4", "--json", "--verdicts"],
     );
     // The dead one subscribed to the verdicts too (its last port) before it is killed.
-    wait_for_verdict_subscribers(&cell.ipc(), "r4", 2);
+    ready::verdict_subscribers(&cell.ipc(), "r4", 2, Duration::from_secs(60)).unwrap();
     dead.signal(libc::SIGKILL);
     dead.wait_timeout(Duration::from_secs(2));
     let (mut live, rx) =
@@ -492,14 +439,13 @@ fn slow_and_dead_subscribers_do_not_slow_the_daemon() {
     let ended = daemon.wait_timeout(Duration::from_secs(60));
     producer.stop(Duration::from_secs(2));
     assert!(ended.is_some(), "the daemon finished its {n} samples");
-    let out = daemon.into_child().wait_with_output().unwrap();
-    let s: Value = serde_json::from_slice(&out.stdout).unwrap();
-    let c = &s["robots"][0]["counters"];
-    assert_eq!(c["samples_in"], n);
-    assert_eq!(c["lost"], 0, "{s}");
+    let s = summary_of(daemon);
+    let c = &s.robots[0].counters;
+    assert_eq!(c.samples_in, n);
+    assert_eq!(c.lost, 0, "{s:?}");
     // Every inference (all but the residual window's first 49 samples) sent a verdict.
-    let inferences = c["inferences"].as_u64().unwrap();
-    assert!(inferences > n - 64, "{s}");
+    let inferences = c.inferences;
+    assert!(inferences > n - 64, "{s:?}");
     let lines = json_lines(&rx, Duration::from_millis(500));
     live.stop(Duration::from_secs(1));
     let heard = lines.iter().filter(|v| v["type"] == "verdict").count();
@@ -552,11 +498,10 @@ fn bad_samples_are_counted_and_do_not_stop_the_daemon() {
         d.wait_timeout(Duration::from_secs(10)).is_some(),
         "the daemon went on and finished"
     );
-    let o = d.into_child().wait_with_output().unwrap();
-    let s: Value = serde_json::from_slice(&o.stdout).unwrap();
-    let r = &s["robots"][0];
-    assert_eq!(r["counters"]["samples_in"], 107);
-    assert_eq!(r["counters"]["rejected"], 7, "{s}");
+    let s = summary_of(d);
+    let r = &s.robots[0];
+    assert_eq!(r.counters.samples_in, 107);
+    assert_eq!(r.counters.rejected, 7, "{s:?}");
     for kind in [
         "no_joints",
         "non_finite",
@@ -566,12 +511,12 @@ fn bad_samples_are_counted_and_do_not_stop_the_daemon() {
         "wrong_robot",
     ] {
         assert!(
-            r["rejected_by"][kind].as_u64().is_some_and(|n| n >= 1),
-            "{kind}: {s}"
+            r.rejected_by.get(kind).is_some_and(|&n| n >= 1),
+            "{kind}: {s:?}"
         );
     }
     // The residual window needs 50 samples before its first inference.
-    assert_eq!(r["counters"]["inferences"], 100 - 49);
+    assert_eq!(r.counters.inferences, 100 - 49);
     drop(out);
 }
 

@@ -10,7 +10,7 @@ use iceoryx2::prelude::*;
 use serde_json::Value;
 
 use crate::cli::{TempDir, jw};
-use crate::pipeline::{Cell, finish, json_lines};
+use crate::pipeline::{Cell, finish};
 
 fn emulate_args(out: &str) -> Vec<String> {
     emulate_for(out, "3")
@@ -228,14 +228,17 @@ fn a_recorded_cell_is_read_back_by_pypi_mcap_diagnose_and_replay() {
     ok(&produced);
     let events = finish(daemon);
     rec.signal(libc::SIGINT);
-    let summary = json_lines(&rec_out, std::time::Duration::from_secs(30));
-    let s = summary.first().unwrap_or_else(|| panic!("no summary"));
-    let r1 = &s["robots"][0];
-    assert_eq!(r1["robot"], "rec1");
-    assert_eq!(r1["samples"], 1000, "{s}");
-    assert_eq!(r1["lost"], 0, "{s}");
-    assert_eq!(s["robots"][1]["samples"], 0, "{s}");
-    assert!(r1["events"].as_u64().unwrap() >= 3, "{s}: {events}");
+    // Its summary: the line that reads as one (the channel ends when the recorder does).
+    let s: jointwatch_record::RecordSummary = rec_out
+        .iter()
+        .find_map(|l| serde_json::from_str(&l).ok())
+        .expect("the recorder's summary");
+    let r1 = &s.robots[0];
+    assert_eq!(r1.robot, "rec1");
+    assert_eq!(r1.samples, 1000, "{s:?}");
+    assert_eq!(r1.lost, 0, "{s:?}");
+    assert_eq!(s.robots[1].samples, 0, "{s:?}");
+    assert!(r1.events >= 3, "{s:?}: {events:?}");
 
     // The controller's signals came over the wire into the recording.
     let back =
@@ -286,16 +289,9 @@ fn a_recorded_cell_is_read_back_by_pypi_mcap_diagnose_and_replay() {
         ("/rec1/pose_model", "foxglove.PoseInFrame", 1000),
         ("/rec1/joints", "jointwatch.JointState", 1000),
         ("/rec1/residual", "jointwatch.Residual", 1000),
-        (
-            "/rec1/events",
-            "foxglove.Log",
-            r1["events"].as_u64().unwrap(),
-        ),
-        (
-            "/rec1/status",
-            "jointwatch.Status",
-            r1["statuses"].as_u64().unwrap(),
-        ),
+        ("/rec1/events", "foxglove.Log", r1.events),
+        ("/rec1/event", "jointwatch.Event", r1.events),
+        ("/rec1/status", "jointwatch.Status", r1.statuses),
         ("/rec2/feed", "jointwatch.FeedRow", 0),
     ] {
         let c = &ch[topic];
@@ -349,6 +345,17 @@ fn a_recorded_cell_is_read_back_by_pypi_mcap_diagnose_and_replay() {
         "{first_event}"
     );
     assert_eq!(ch["/rec1/events"]["first"]["level"], 4);
+    // The same event in its one JSON form, as PyPI's reader decodes it, read as the type.
+    let event: jointwatch_ipc::record::EventRecord =
+        serde_json::from_value(ch["/rec1/event"]["first"].clone()).unwrap();
+    assert_eq!(
+        (event.kind, event.joint),
+        (
+            jointwatch_ipc::record::KindName::Known(jointwatch_ipc::EventKind::Raised),
+            3
+        ),
+        "{event:?}"
+    );
     assert!(
         py["metadata"][0]["metadata"]["pairs"]
             .as_str()

@@ -136,10 +136,10 @@ mod zenoh_link {
         assert_consecutive_event_seqs(&events);
 
         let s = finish(daemon);
-        let c = &s["robots"][0]["counters"];
+        let c = &s.robots[0].counters;
         // 10 s of emulated motion at 250 Hz.
-        assert_eq!(c["samples_in"], 2500, "{c}");
-        assert_eq!(c["lost"], 0, "{c}");
+        assert_eq!(c.samples_in, 2500, "{c:?}");
+        assert_eq!(c.lost, 0, "{c:?}");
 
         for (g, rx) in [(tunnel_a, rx_a), (tunnel_b, rx_b)] {
             let name = g.name().to_string();

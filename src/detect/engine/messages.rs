@@ -126,14 +126,6 @@ impl Messages {
     }
 }
 
-/// A `Suspect` event's evidence per joint, against its threshold.
-pub fn suspect_evidence(e: &FaultEvent) -> String {
-    let joints: Vec<String> = (1..=6)
-        .map(|j| format!("{j}: {:.1}", e.scores[j]))
-        .collect();
-    format!("{}; threshold {:.1}", joints.join(", "), e.scores[0])
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

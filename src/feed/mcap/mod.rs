@@ -9,7 +9,8 @@
 //! | `/<robot>/pose_model` | `foxglove.PoseInFrame` | the tool pose the feed's model gives for the reported joints |
 //! | `/<robot>/joints` | `jointwatch.JointState` | the reported joints (UR convention, rad and deg) |
 //! | `/<robot>/residual` | `jointwatch.Residual` | measured minus modelled: position (mm), rotation (deg), their norms |
-//! | `/<robot>/events` | `foxglove.Log` | the daemon's fault events, on the timeline |
+//! | `/<robot>/events` | `foxglove.Log` | the daemon's fault events as text, on the timeline |
+//! | `/<robot>/event` | `jointwatch.Event` | each fault event in its one JSON form (`docs/events.md`) |
 //! | `/<robot>/status` | `jointwatch.Status` | the daemon's heartbeats |
 //!
 //! The feed's `# key: value` lines are the metadata record `jointwatch.feed`. [`write`] makes

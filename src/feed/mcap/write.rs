@@ -35,6 +35,7 @@ struct Schemas {
     residual: u16,
     feed: u16,
     status: u16,
+    event: u16,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -45,6 +46,7 @@ struct Channels {
     joints: u16,
     residual: u16,
     events: u16,
+    event: u16,
     status: u16,
 }
 
@@ -271,6 +273,7 @@ impl<W: Write + Seek> McapFeedWriter<W> {
             feed: schema(FEED_SCHEMA, include_str!("schemas/FeedRow.json")).map_err(err)?,
             status: schema("jointwatch.Status", include_str!("schemas/Status.json"))
                 .map_err(err)?,
+            event: schema("jointwatch.Event", include_str!("schemas/Event.json")).map_err(err)?,
         };
         let pairs: Vec<[&str; 2]> = meta
             .pairs
@@ -326,6 +329,7 @@ impl<W: Write + Seek> McapFeedWriter<W> {
                 joints: ch(s.joints, "joints")?,
                 residual: ch(s.residual, "residual")?,
                 events: ch(s.log, "events")?,
+                event: ch(s.event, "event")?,
                 status: ch(s.status, "status")?,
             })
         })()
@@ -469,17 +473,22 @@ impl<W: Write + Seek> McapFeedWriter<W> {
         &mut self,
         robot: usize,
         t_ns: u64,
-        mut fields: serde_json::Value,
+        fields: serde_json::Value,
     ) -> Result<(), McapFeedError> {
         let c = self.robots[robot].1;
-        if let Some(m) = fields.as_object_mut() {
-            let t = stamp(t_ns);
-            m.insert(
-                "timestamp".into(),
-                serde_json::json!({"sec": t.sec, "nsec": t.nsec}),
-            );
-        }
-        self.put(c.status, t_ns, &fields)
+        self.put(c.status, t_ns, &stamped(fields, t_ns))
+    }
+
+    /// Writes a fault event of `robot` in its one JSON form (`docs/events.md`; the timestamp
+    /// is added) on its `event` channel, beside the `events` log line Foxglove shows.
+    pub fn write_event(
+        &mut self,
+        robot: usize,
+        t_ns: u64,
+        record: serde_json::Value,
+    ) -> Result<(), McapFeedError> {
+        let c = self.robots[robot].1;
+        self.put(c.event, t_ns, &stamped(record, t_ns))
     }
 
     /// Closes the current chunk and writes it out.
@@ -492,6 +501,18 @@ impl<W: Write + Seek> McapFeedWriter<W> {
         self.w.finish().map_err(|e| self.err(e))?;
         Ok(())
     }
+}
+
+/// `fields` with the MCAP message's `timestamp` added.
+fn stamped(mut fields: serde_json::Value, t_ns: u64) -> serde_json::Value {
+    if let Some(m) = fields.as_object_mut() {
+        let t = stamp(t_ns);
+        m.insert(
+            "timestamp".into(),
+            serde_json::json!({"sec": t.sec, "nsec": t.nsec}),
+        );
+    }
+    fields
 }
 
 /// One robot's rows into an MCAP recording, as a producer's `--record F.mcap` writes them: a

@@ -8,6 +8,7 @@ pub mod kpca_report;
 pub mod kpca_study;
 pub mod table4;
 pub mod table4_report;
+pub mod tables;
 
 /// One line naming the machine a figure was measured on: CPU model and logical cores.
 pub(crate) fn machine_description() -> String {

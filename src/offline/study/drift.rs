@@ -142,6 +142,95 @@ pub(crate) fn drift_runs_on(setup: &Setup, runs: usize, seed: u64, d: Detector) 
     })
 }
 
+/// The drift study's table: per ramp the share reported as a drift and raised as a fault, at
+/// which true offset, the events on another joint or before the ramp; then its target.
+pub fn table(runs: &[DriftRun]) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "{:<16} {:>5} {:>7} {:>12} {:>12} {:>8} {:>12} {:>12} {:>6} {:>6}",
+        "ramp",
+        "runs",
+        "drift%",
+        "drift_at_med",
+        "drift_at_max",
+        "raised%",
+        "raise_at_med",
+        "raise_at_max",
+        "wrong",
+        "early"
+    );
+    let mut target = None;
+    for &(deg, ramp_s) in &RAMPS {
+        let these: Vec<&DriftRun> = runs
+            .iter()
+            .filter(|r| r.deg.abs() == deg && r.ramp_s == ramp_s)
+            .collect();
+        let at: Vec<f64> = these
+            .iter()
+            .filter_map(|r| r.drift_true_deg.map(f64::abs))
+            .collect();
+        let max_at = at.iter().copied().fold(f64::NAN, f64::max);
+        let raised_at: Vec<f64> = these
+            .iter()
+            .filter_map(|r| r.raised_true_deg.map(f64::abs))
+            .collect();
+        let max_raised = raised_at.iter().copied().fold(f64::NAN, f64::max);
+        let wrong: u32 = these.iter().map(|r| r.wrong_drifts + r.wrong_raises).sum();
+        let early: u32 = these.iter().map(|r| r.early_events + r.early_drifts).sum();
+        let _ = writeln!(
+            out,
+            "{:<16} {:>5} {:>7.1} {:>8.4} deg {:>8.4} deg {:>8.1} {:>8.4} deg {:>8.4} deg {:>6} {:>6}",
+            format!("{deg} deg/{:.0} min", ramp_s / 60.0),
+            these.len(),
+            pct(&these, |r| r.drift_s.is_some()),
+            median(at),
+            max_at,
+            pct(&these, |r| r.raised_s.is_some()),
+            median(raised_at),
+            max_raised,
+            wrong,
+            early
+        );
+        if deg == 0.05 && ramp_s == 600.0 {
+            let before = |t: Option<f64>| t.is_some_and(|t| t.abs() < 0.03);
+            let as_drift = pct(&these, |r| before(r.drift_true_deg));
+            let either = pct(&these, |r| {
+                before(r.drift_true_deg) || before(r.raised_true_deg)
+            });
+            target = Some((as_drift, either, wrong));
+        }
+    }
+    if let Some((as_drift, either, wrong)) = target {
+        let verdict = |ok: bool| if ok { "met" } else { "NOT MET" };
+        let _ = writeln!(
+            out,
+            "target: 0.05 deg over 10 min reported as drift on the right joint before 0.03 deg: {as_drift:.1}% of runs -> {}",
+            verdict(as_drift >= 100.0 && wrong == 0)
+        );
+        let _ = writeln!(
+            out,
+            "        as a drift or a fault on the right joint before 0.03 deg: {either:.1}% of runs, {wrong} events on another joint -> {}",
+            verdict(either >= 100.0 && wrong == 0)
+        );
+    }
+    out
+}
+
+/// The share of `runs` for which `f` holds, in percent.
+fn pct(runs: &[&DriftRun], f: impl Fn(&DriftRun) -> bool) -> f64 {
+    100.0 * runs.iter().filter(|r| f(r)).count() as f64 / runs.len().max(1) as f64
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -7,6 +7,8 @@ pub mod limit;
 pub mod mismatch;
 pub mod report;
 pub mod shift;
+pub mod suite;
+pub mod table;
 
 use std::sync::Arc;
 

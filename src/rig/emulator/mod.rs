@@ -8,6 +8,7 @@ pub mod cell;
 mod frame;
 pub mod mechanics;
 pub mod program;
+mod recording;
 
 use nalgebra::Rotation3;
 use rand::rngs::ChaCha8Rng;

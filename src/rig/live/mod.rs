@@ -81,7 +81,7 @@ pub struct LiveOptions {
 }
 
 /// What a live run did.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, serde::Deserialize)]
 pub struct LiveSummary {
     /// Robot name.
     pub robot: String,

@@ -141,7 +141,7 @@ pub enum NatNetError {
 }
 
 /// What a client has received.
-#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, Serialize, serde::Deserialize, PartialEq, Eq)]
 pub struct NatNetCounts {
     /// Datagrams received.
     pub datagrams: u64,
@@ -370,6 +370,11 @@ impl NatNetClient {
     /// The rigid body's streaming id.
     pub fn body_id(&self) -> i32 {
         self.body_id
+    }
+
+    /// The rigid body as it was asked for.
+    pub fn body(&self) -> &BodySelector {
+        &self.body
     }
 
     /// The server as given.

@@ -114,7 +114,7 @@ pub enum RtdeError {
 }
 
 /// What a connection has received.
-#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, Serialize, serde::Deserialize, PartialEq, Eq)]
 pub struct RtdeCounts {
     /// Bytes read.
     pub bytes: u64,

@@ -7,6 +7,8 @@
 //! commissioned first.
 
 pub mod report;
+pub mod study;
+pub mod table;
 
 use serde::Serialize;
 

@@ -10,6 +10,8 @@
 //! allocation; a pose that cannot be paired (the start of a stream, a gap in the joints
 //! longer than [`MAX_JOINT_GAP_NS`], a full queue) is counted, never used.
 
+use jointwatch_util::ring::Ring;
+
 use super::sample::Measurement;
 
 /// Joint readings kept: 64 cover 256 ms at 250 Hz and 64 ms at 1 kHz.
@@ -32,13 +34,8 @@ struct Reading {
 #[derive(Debug, Clone)]
 pub struct StreamAligner {
     delay_ns: i64,
-    history: [Reading; JOINT_HISTORY],
-    /// Next slot to write, and readings held.
-    head: usize,
-    len: usize,
-    queue: [Measurement; POSE_QUEUE],
-    q_head: usize,
-    q_len: usize,
+    history: Ring<Reading, JOINT_HISTORY>,
+    queue: Ring<Measurement, POSE_QUEUE>,
     unpaired: u64,
 }
 
@@ -48,12 +45,8 @@ impl StreamAligner {
     pub fn new(delay_ms: f64) -> Self {
         StreamAligner {
             delay_ns: (delay_ms * 1e6).round() as i64,
-            history: [Reading::default(); JOINT_HISTORY],
-            head: 0,
-            len: 0,
-            queue: [Measurement::ZERO; POSE_QUEUE],
-            q_head: 0,
-            q_len: 0,
+            history: Ring::default(),
+            queue: Ring::filled(Measurement::ZERO),
             unpaired: 0,
         }
     }
@@ -65,8 +58,8 @@ impl StreamAligner {
 
     /// Forgets everything held (a restarted producer).
     pub fn clear(&mut self) {
-        self.len = 0;
-        self.q_len = 0;
+        self.history.clear();
+        self.queue.clear();
     }
 
     /// Takes a measurement in and, when it needs no pairing (no delay, one stamp for pose and
@@ -75,13 +68,13 @@ impl StreamAligner {
     #[inline]
     pub(crate) fn push_or_pass(&mut self, m: Measurement) -> Option<Measurement> {
         if self.delay_ns == 0
-            && self.q_len == 0
+            && self.queue.is_empty()
             && m.joints.is_some()
             && m.joints_time_ns == m.sensor_time_ns
         {
             // Nothing will be interpolated from it: the history starts afresh if stamps ever
             // come apart (the first such pose then counts as unpaired).
-            self.len = 0;
+            self.history.clear();
             return Some(m);
         }
         self.push(m);
@@ -94,12 +87,10 @@ impl StreamAligner {
         if let Some(q) = m.joints {
             let newest = self.newest_time();
             if newest.is_none_or(|t| m.joints_time_ns > t) {
-                self.history[self.head] = Reading {
+                self.history.push(Reading {
                     t_ns: m.joints_time_ns,
                     q,
-                };
-                self.head = (self.head + 1) % JOINT_HISTORY;
-                self.len = (self.len + 1).min(JOINT_HISTORY);
+                });
             }
         }
     }
@@ -108,25 +99,21 @@ impl StreamAligner {
     #[inline]
     pub fn push(&mut self, m: Measurement) {
         self.remember(&m);
-        if self.q_len == POSE_QUEUE {
-            self.q_head = (self.q_head + 1) % POSE_QUEUE;
-            self.q_len -= 1;
+        if self.queue.push(m).is_some() {
+            // The oldest waiting pose made room: it is never paired.
             self.unpaired += 1;
         }
-        self.queue[(self.q_head + self.q_len) % POSE_QUEUE] = m;
-        self.q_len += 1;
     }
 
     /// The next waiting pose whose joints are known, with the joints at its instant; poses
     /// that can never be paired are dropped (and counted) on the way.
     #[inline]
     pub fn pop(&mut self) -> Option<Measurement> {
-        while self.q_len > 0 {
-            let m = self.queue[self.q_head];
+        while let Some(&m) = self.queue.oldest() {
             let instant = m.sensor_time_ns.saturating_add_signed(-self.delay_ns);
             if self.delay_ns == 0 && instant == m.joints_time_ns && m.joints.is_some() {
                 // Stamped together, no delay: the sample's own joints.
-                self.advance();
+                self.queue.pop_oldest();
                 return Some(m);
             }
             let newest = self.newest_time()?;
@@ -134,7 +121,7 @@ impl StreamAligner {
                 // The joints have not got there yet.
                 return None;
             }
-            self.advance();
+            self.queue.pop_oldest();
             match self.joints_at(instant) {
                 Some(q) => {
                     return Some(Measurement {
@@ -149,27 +136,19 @@ impl StreamAligner {
         None
     }
 
-    fn advance(&mut self) {
-        self.q_head = (self.q_head + 1) % POSE_QUEUE;
-        self.q_len -= 1;
-    }
-
     fn newest_time(&self) -> Option<u64> {
-        (self.len > 0).then(|| self.history[(self.head + JOINT_HISTORY - 1) % JOINT_HISTORY].t_ns)
+        self.history.newest().map(|r| r.t_ns)
     }
 
     /// The joints at `t`, interpolated between the readings around it (or, up to
     /// [`MAX_LEAD_NS`] past the newest, extrapolated from the last two).
     fn joints_at(&self, t: u64) -> Option<[f64; 6]> {
-        let mut later = self.history[(self.head + JOINT_HISTORY - 1) % JOINT_HISTORY];
+        let mut later = *self.history.newest()?;
         if later.t_ns == t {
             return Some(later.q);
         }
         if t > later.t_ns {
-            if self.len < 2 {
-                return None;
-            }
-            let r = self.history[(self.head + JOINT_HISTORY - 2) % JOINT_HISTORY];
+            let r = *self.history.back(1)?;
             let span = later.t_ns - r.t_ns;
             if span > MAX_JOINT_GAP_NS {
                 return None;
@@ -177,8 +156,10 @@ impl StreamAligner {
             let w = (t - r.t_ns) as f64 / span as f64;
             return Some(std::array::from_fn(|i| r.q[i] + w * (later.q[i] - r.q[i])));
         }
-        for k in 2..=self.len {
-            let r = self.history[(self.head + JOINT_HISTORY - k) % JOINT_HISTORY];
+        for k in 1..self.history.len() {
+            let Some(&r) = self.history.back(k) else {
+                break;
+            };
             if r.t_ns <= t {
                 let span = later.t_ns - r.t_ns;
                 if span > MAX_JOINT_GAP_NS {

@@ -36,6 +36,7 @@ use crate::sensors::wt61cl_port::Wt61Port;
 use clock::ClockMap;
 use jointwatch_feed::wire::quaternion_wxyz;
 use jointwatch_feed::{FeedRow, RowSink};
+use jointwatch_util::ring::Ring;
 use pairing::{JointHistory, Paired};
 
 /// A WT61CL attitude older than this is not used, ns (the sensor sends at 100 Hz).
@@ -194,6 +195,8 @@ struct Waiting {
 }
 
 /// Runs until a signal or the duration: reads, pairs, publishes (and records).
+// Long (247 lines): one loop owns the clocks, the pairing ring, the RTDE reconnection and the
+// silences that every step reads and writes; the summary is read off that state
 pub fn run_live(
     natnet: &mut NatNetClient,
     controller: &mut Controller,
@@ -207,10 +210,9 @@ pub fn run_live(
     let mut lat = Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3).expect("valid bounds");
     let (mut motive, mut ctrl) = (ClockMap::default(), ClockMap::default());
     let mut joints = JointHistory::default();
-    let mut waiting = [Waiting::default(); WAITING];
+    let mut waiting: Ring<Waiting, WAITING> = Ring::default();
     // The number of the last frame the client handed out.
     let mut last_handed: Option<i32> = None;
-    let (mut w_head, mut w_len) = (0usize, 0usize);
     let clock_hz = natnet.info().clock_hz.max(1) as f64;
     let mut backoff = BACKOFF_NS.0;
     let mut retry_at = 0u64;
@@ -323,24 +325,21 @@ pub fn run_live(
             // restart of Motive.
             let restarted = last_handed.is_some_and(|l| f.frame_number <= l);
             last_handed = Some(f.frame_number);
-            if w_len == WAITING {
+            if waiting.is_full() {
                 // No room: the oldest waiter is dropped, and counted (a restart it marked
                 // passes to the next).
-                let dropped = waiting[w_head].restarted;
-                w_head = (w_head + 1) % WAITING;
-                w_len -= 1;
+                let dropped = waiting.pop_oldest().is_some_and(|w| w.restarted);
                 overflowed += 1;
-                if w_len > 0 {
-                    waiting[w_head].restarted |= dropped;
+                if let Some(next) = waiting.oldest_mut() {
+                    next.restarted |= dropped;
                 }
             }
-            waiting[(w_head + w_len) % WAITING] = Waiting {
+            waiting.push(Waiting {
                 frame: *f,
                 arrival_ns: t,
                 instant_ns: instant,
                 restarted,
-            };
-            w_len += 1;
+            });
         });
         if natnet.counts().frames > frames_before {
             natnet_quiet.heard(monotonic_ns());
@@ -348,15 +347,13 @@ pub fn run_live(
             natnet_quiet.check(monotonic_ns());
         }
         // Publish, oldest first, what is ready: paired, or waited long enough.
-        while w_len > 0 {
-            let w = waiting[w_head];
+        while let Some(&w) = waiting.oldest() {
             let now = monotonic_ns();
             let paired = joints.at(w.instant_ns);
             if paired == Paired::NotYet && now.saturating_sub(w.arrival_ns) < JOINT_WAIT_NS {
                 break;
             }
-            w_head = (w_head + 1) % WAITING;
-            w_len -= 1;
+            waiting.pop_oldest();
             let mut sample = sample_of(&w, paired, robot_id, opts);
             if opts.orientation == OrientationSource::Imu
                 && sample.flags & flags::POSE_UNTRACKED == 0

@@ -6,6 +6,7 @@
 //! oldest or across a gap longer than [`MAX_GAP_NS`] cannot be paired.
 
 use jointwatch_feed::ControllerSignals;
+use jointwatch_util::ring::Ring;
 
 /// Readings kept.
 pub const JOINT_HISTORY: usize = 64;
@@ -38,23 +39,10 @@ pub(crate) enum Paired {
 }
 
 /// The ring of readings.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub(crate) struct JointHistory {
-    ring: [Reading; JOINT_HISTORY],
-    head: usize,
-    len: usize,
+    ring: Ring<Reading, JOINT_HISTORY>,
     out_of_order: u64,
-}
-
-impl Default for JointHistory {
-    fn default() -> Self {
-        JointHistory {
-            ring: [Reading::default(); JOINT_HISTORY],
-            head: 0,
-            len: 0,
-            out_of_order: 0,
-        }
-    }
 }
 
 impl JointHistory {
@@ -64,29 +52,22 @@ impl JointHistory {
             self.out_of_order += 1;
             return;
         }
-        self.ring[self.head] = Reading {
+        self.ring.push(Reading {
             t_ns,
             q_deg,
             running,
             signals,
-        };
-        self.head = (self.head + 1) % JOINT_HISTORY;
-        self.len = (self.len + 1).min(JOINT_HISTORY);
+        });
     }
 
     /// Forgets every reading (the controller reconnected: its clock may have restarted).
     pub fn clear(&mut self) {
-        self.len = 0;
-    }
-
-    fn get(&self, i: usize) -> &Reading {
-        // i = 0 is the oldest held.
-        &self.ring[(self.head + JOINT_HISTORY - self.len + i) % JOINT_HISTORY]
+        self.ring.clear();
     }
 
     /// The newest reading's instant.
     pub(crate) fn newest_ns(&self) -> Option<u64> {
-        (self.len > 0).then(|| self.get(self.len - 1).t_ns)
+        self.ring.newest().map(|r| r.t_ns)
     }
 
     /// The joints at `t_ns`.
@@ -98,13 +79,16 @@ impl JointHistory {
             return Paired::NotYet;
         }
         // Newest first: the instant asked for is nearly always among the last few.
-        for i in (0..self.len).rev() {
-            let a = self.get(i);
+        for k in 0..self.ring.len() {
+            let Some(a) = self.ring.back(k) else { break };
             if a.t_ns == t_ns {
                 return Paired::Joints(a.q_deg, a.running, a.signals);
             }
             if a.t_ns < t_ns {
-                let b = self.get(i + 1);
+                // k > 0 here: the newest is at or after t_ns.
+                let Some(b) = k.checked_sub(1).and_then(|n| self.ring.back(n)) else {
+                    break;
+                };
                 if b.t_ns - a.t_ns > MAX_GAP_NS {
                     return Paired::Unpairable;
                 }

@@ -140,6 +140,8 @@ impl Merged {
 }
 
 /// Runs the benchmark; `progress` gets a line per round.
+// Long (80 lines): one loop of rounds owns the merged histograms and the compute time it
+// reports; the report's fields are most of the rest
 pub fn run(
     exe: &Path,
     cfg: &LatencyConfig,
@@ -230,6 +232,8 @@ const ROBOTS: [&str; 2] = ["bench-relay", "bench-daemon"];
 
 /// One round with the active paths (relay, daemon) side by side; returns what each active
 /// path gave (the daemon's with its own compute time).
+// Long (163 lines): one round's subscriber thread, children and publishers in order: started,
+// paced publishing, stopped, then each path's summary paired with what was timed
 fn round(
     exe: &Path,
     cfg: &LatencyConfig,
@@ -404,6 +408,8 @@ struct Timed {
 
 /// The subscriber: times every verdict from its sample's publish to now, per robot; the
 /// fault events tell it when each path has started.
+// Long (102 lines): sets up the ports and reactor, then one loop owns them and the histograms:
+// start events, wake-ups, the drain and the timing of each verdict
 fn subscriber(
     dc: &DomainConfig,
     robots: &[RobotName; 2],

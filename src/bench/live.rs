@@ -66,6 +66,8 @@ pub struct LiveBenchReport {
 }
 
 /// Runs the live chain for `cfg.seconds` and reads every process's summary.
+// Long (92 lines): one live chain in order: daemon, emulator, produce live, then the report
+// read from all three summaries; mostly argument lists and the report's fields
 pub fn run(exe: &Path, cfg: &LiveBenchConfig) -> Result<LiveBenchReport, BenchError> {
     let cell = Cell::new(exe, "jwbenchlive", "");
     let io = |e: std::io::Error| child_err("loopback", e);

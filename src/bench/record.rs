@@ -51,6 +51,8 @@ pub struct RecordBenchReport {
 pub const TARGET_CPU_SHARE: f64 = 0.05;
 
 /// Runs it; the recording goes to a temporary file, removed afterwards.
+// Long (100 lines): one benchmark in order: spawn the recorder, await its subscribers, run the
+// producers inside its CPU clock readings, then read its summary; each a few lines
 pub fn run(
     exe: &Path,
     cfg: &RecordBenchConfig,

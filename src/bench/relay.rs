@@ -138,6 +138,8 @@ fn epoll_err(e: std::io::Error) -> BenchError {
 }
 
 /// Relays the robots' samples until `samples` have arrived over all of them (or a signal).
+// Long (84 lines): opens the ports and the reactor, then one loop owns them and the summary,
+// in spin or event mode, waiting as the daemon does
 pub fn run(
     domain: &DomainConfig,
     robots: &[RobotName],

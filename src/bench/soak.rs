@@ -136,6 +136,8 @@ fn open_fds(pid: u32) -> u64 {
 }
 
 /// Runs the soak; `progress` gets a line a minute.
+// Long (170 lines): one soak owns the daemon, the producers, their seeds and sent counts and the
+// minute readings: readiness, the restart loop, then the teardown that tallies them
 pub fn run(
     exe: &Path,
     cfg: &SoakConfig,

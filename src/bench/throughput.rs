@@ -253,6 +253,8 @@ pub fn run(
     })
 }
 
+// Long (125 lines): one saturated run: spawn the consumer, the credit loop over publishers and
+// acks inside the CPU clock readings, then the summary read against the same counts
 fn saturated(
     exe: &Path,
     cfg: &ThroughputConfig,

@@ -116,6 +116,8 @@ struct RobotSide {
 
 /// Runs the bridge until SIGINT/SIGTERM. `ready` is called once the broker has accepted the
 /// first connection and every subscriber is up.
+// Long (135 lines): the MQTT connection, ports, waitset and link thread it sets up must outlive
+// the one wait loop that feeds the link; the teardown reads the same link and sides
 pub fn run(cfg: &BridgeConfig, ready: impl FnOnce()) -> Result<BridgeSummary, BridgeError> {
     schema::check_topic_level(&cfg.cell).map_err(|why| BridgeError::Setting {
         what: "cell".into(),

@@ -76,91 +76,8 @@ pub struct DatasetArgs {
 
 pub fn run(a: DatasetArgs) -> Result<ExitCode> {
     let (bytes, rows, what) = match &a.program {
-        None => {
-            if a.fault_deg.len() != 1 || a.onset.is_some() {
-                bail!(
-                    "the paper's simulation takes one --fault-deg and no --onset; lists and onsets are for --program"
-                );
-            }
-            if !a.cell.spec()?.is_nominal() {
-                bail!(
-                    "the cell flags (--dh-error, --camera-error, --stream-delay-ms, ...) describe the emulated rig: use them with --program"
-                );
-            }
-            if a.optical_noise_mm.is_some() || a.optical_rot_deg.is_some() {
-                bail!(
-                    "--optical-noise-mm and --optical-rot-deg describe the emulated rig: use them with --program"
-                );
-            }
-            let spec = DatasetSpec {
-                freq_hz: a.freq,
-                fault_deg: a.fault_deg[0],
-                duration_s: a.duration.unwrap_or(4.0),
-                interp: a.interp,
-                model: a.model.clone().unwrap_or_else(|| "ur10-paper".into()),
-                errors: MeasurementErrors {
-                    pos_noise_mm: a.pos_noise_mm,
-                    rot_noise_deg: a.rot_noise_deg,
-                    gamma_error_deg: a.gamma_error_deg,
-                    random_error: a
-                        .random_error
-                        .as_deref()
-                        .map(|s| parse_pair(s, "--random-error"))
-                        .transpose()?,
-                },
-                seed: a.seed,
-            };
-            let n = 7 * spec.samples_per_class();
-            (
-                spec.to_feed_bytes()?,
-                n,
-                "the paper's simulation".to_string(),
-            )
-        }
-        Some(p) => {
-            if a.pos_noise_mm != 0.0
-                || a.rot_noise_deg != 0.0
-                || a.gamma_error_deg != 0.0
-                || a.random_error.is_some()
-            {
-                bail!(
-                    "--pos-noise-mm, --rot-noise-deg, --gamma-error-deg and --random-error belong to the paper's simulation; the emulated rig has --optical-noise-mm and --optical-rot-deg"
-                );
-            }
-            let mut optical = OpticalNoise::default();
-            if let Some(s) = &a.optical_noise_mm {
-                (optical.along_mm, optical.across_mm) = parse_pair(s, "--optical-noise-mm")?;
-            }
-            if let Some(r) = a.optical_rot_deg {
-                optical.rot_deg = r;
-            }
-            if [optical.along_mm, optical.across_mm, optical.rot_deg]
-                .iter()
-                .any(|v| !(v.is_finite() && *v >= 0.0))
-            {
-                bail!("optical noise must be finite and >= 0");
-            }
-            let spec = EmulatedDatasetSpec {
-                program: ProgramSpec::parse(p),
-                model: a.model.clone().unwrap_or_else(|| "ur10".into()),
-                rate_hz: a.freq,
-                duration_s: a.duration.unwrap_or(8.0),
-                fault_deg: a.fault_deg.clone(),
-                onset_s: a
-                    .onset
-                    .as_deref()
-                    .map(|s| parse_pair(s, "--onset"))
-                    .transpose()?,
-                optical,
-                imu: ImuNoise::default(),
-                orientation: a.orientation,
-                cell: a.cell.spec()?,
-                seed: a.seed,
-            };
-            let bytes = spec.to_feed_bytes()?;
-            let n = bytes.iter().filter(|&&b| b == b'\n').count();
-            (bytes, n, format!("the emulated rig running program '{p}'"))
-        }
+        None => paper_simulation(&a)?,
+        Some(p) => emulated(&a, p)?,
     };
     if a.output.as_os_str() == "-" {
         use std::io::Write;
@@ -181,4 +98,93 @@ pub fn run(a: DatasetArgs) -> Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The paper's simulation (Table III): its bytes, rows and what made them.
+fn paper_simulation(a: &DatasetArgs) -> Result<(Vec<u8>, usize, String)> {
+    if a.fault_deg.len() != 1 || a.onset.is_some() {
+        bail!(
+            "the paper's simulation takes one --fault-deg and no --onset; lists and onsets are for --program"
+        );
+    }
+    if !a.cell.spec()?.is_nominal() {
+        bail!(
+            "the cell flags (--dh-error, --camera-error, --stream-delay-ms, ...) describe the emulated rig: use them with --program"
+        );
+    }
+    if a.optical_noise_mm.is_some() || a.optical_rot_deg.is_some() {
+        bail!(
+            "--optical-noise-mm and --optical-rot-deg describe the emulated rig: use them with --program"
+        );
+    }
+    let spec = DatasetSpec {
+        freq_hz: a.freq,
+        fault_deg: a.fault_deg[0],
+        duration_s: a.duration.unwrap_or(4.0),
+        interp: a.interp,
+        model: a.model.clone().unwrap_or_else(|| "ur10-paper".into()),
+        errors: MeasurementErrors {
+            pos_noise_mm: a.pos_noise_mm,
+            rot_noise_deg: a.rot_noise_deg,
+            gamma_error_deg: a.gamma_error_deg,
+            random_error: a
+                .random_error
+                .as_deref()
+                .map(|s| parse_pair(s, "--random-error"))
+                .transpose()?,
+        },
+        seed: a.seed,
+    };
+    let n = 7 * spec.samples_per_class();
+    Ok((
+        spec.to_feed_bytes()?,
+        n,
+        "the paper's simulation".to_string(),
+    ))
+}
+
+/// The emulated rig running program `p`: its bytes, rows and what made them.
+fn emulated(a: &DatasetArgs, p: &str) -> Result<(Vec<u8>, usize, String)> {
+    if a.pos_noise_mm != 0.0
+        || a.rot_noise_deg != 0.0
+        || a.gamma_error_deg != 0.0
+        || a.random_error.is_some()
+    {
+        bail!(
+            "--pos-noise-mm, --rot-noise-deg, --gamma-error-deg and --random-error belong to the paper's simulation; the emulated rig has --optical-noise-mm and --optical-rot-deg"
+        );
+    }
+    let mut optical = OpticalNoise::default();
+    if let Some(s) = &a.optical_noise_mm {
+        (optical.along_mm, optical.across_mm) = parse_pair(s, "--optical-noise-mm")?;
+    }
+    if let Some(r) = a.optical_rot_deg {
+        optical.rot_deg = r;
+    }
+    if [optical.along_mm, optical.across_mm, optical.rot_deg]
+        .iter()
+        .any(|v| !(v.is_finite() && *v >= 0.0))
+    {
+        bail!("optical noise must be finite and >= 0");
+    }
+    let spec = EmulatedDatasetSpec {
+        program: ProgramSpec::parse(p),
+        model: a.model.clone().unwrap_or_else(|| "ur10".into()),
+        rate_hz: a.freq,
+        duration_s: a.duration.unwrap_or(8.0),
+        fault_deg: a.fault_deg.clone(),
+        onset_s: a
+            .onset
+            .as_deref()
+            .map(|s| parse_pair(s, "--onset"))
+            .transpose()?,
+        optical,
+        imu: ImuNoise::default(),
+        orientation: a.orientation,
+        cell: a.cell.spec()?,
+        seed: a.seed,
+    };
+    let bytes = spec.to_feed_bytes()?;
+    let n = bytes.iter().filter(|&&b| b == b'\n').count();
+    Ok((bytes, n, format!("the emulated rig running program '{p}'")))
 }

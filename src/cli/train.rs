@@ -120,14 +120,35 @@ pub fn run(a: TrainArgs) -> Result<ExitCode> {
         cfg.seed,
         cfg.split_seed
     );
+    let fitted = fit(&a, &loaded, &cfg, &kin_model)?;
+    fitted.model.save(&a.output)?;
+    let o = &fitted.outcome;
+    eprintln!(
+        "stopped after {} epochs ({:?}); kept epoch {}; {:.1} s; train mse {:.3e}, val mse {:.3e}",
+        o.epochs, o.stop, o.best_epoch, o.seconds, o.train_mse, o.val_mse
+    );
+    let test = &fitted.model.metrics["test"];
+    eprintln!("test split ({} rows):", test.samples);
+    eprint!("{}", test.to_text());
+    eprintln!("wrote {}", a.output.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Fits the network the flags name on the loaded feed.
+fn fit(
+    a: &TrainArgs,
+    loaded: &super::LoadedFeed,
+    cfg: &FitConfig,
+    kin_model: &str,
+) -> Result<jointwatch_offline::train::Fitted> {
     let mut progress = Progress::new(a.trainer.name(), a.quiet);
-    let fitted = match a.features {
+    Ok(match a.features {
         FeatureKind::Pose => fit_pose_model(
             &loaded.feed.rows,
             &a.data.display().to_string(),
             &loaded.sha256,
-            &kin_model,
-            &cfg,
+            kin_model,
+            cfg,
             &mut |e| progress.epoch(e),
         )?,
         FeatureKind::Residual => {
@@ -143,22 +164,11 @@ pub fn run(a: TrainArgs) -> Result<ExitCode> {
                 &loaded.feed.rows,
                 &a.data.display().to_string(),
                 &loaded.sha256,
-                &kin_model,
-                &cfg,
+                kin_model,
+                cfg,
                 &s,
                 &mut |e| progress.epoch(e),
             )?
         }
-    };
-    fitted.model.save(&a.output)?;
-    let o = &fitted.outcome;
-    eprintln!(
-        "stopped after {} epochs ({:?}); kept epoch {}; {:.1} s; train mse {:.3e}, val mse {:.3e}",
-        o.epochs, o.stop, o.best_epoch, o.seconds, o.train_mse, o.val_mse
-    );
-    let test = &fitted.model.metrics["test"];
-    eprintln!("test split ({} rows):", test.samples);
-    eprint!("{}", test.to_text());
-    eprintln!("wrote {}", a.output.display());
-    Ok(ExitCode::SUCCESS)
+    })
 }

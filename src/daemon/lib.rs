@@ -248,6 +248,8 @@ pub struct Daemon {
 
 impl Daemon {
     /// Loads the models and opens every port. Nothing is received yet.
+    // Long (106 lines): the ordered start: every model and baseline loaded before the domain is
+    // joined, then each robot's ports, then the optional metrics endpoint or its absence
     pub fn new(cfg: DaemonConfig, limits: RunLimits) -> Result<Self, DaemonError> {
         cfg.validate("configuration")?;
         // Every model and baseline is loaded before the domain is joined: a configuration

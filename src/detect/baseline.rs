@@ -247,6 +247,8 @@ impl Baseline {
     /// read, in the UR controller's convention. The model's error where the arm works may
     /// reach `max_prediction_sd` noise sigmas
     /// ([`crate::calib::fit::PREDICTION_SD_LIMIT`] to commission).
+    // Long (84 lines): builds the fit's observations and joint track, runs the fit, then fills
+    // the baseline's fields from it; that struct literal is about half the lines
     pub fn calibrate(
         with_q: &[&FeedRow],
         rows_to_ur: &ToUr,

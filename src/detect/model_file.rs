@@ -201,6 +201,8 @@ impl ModelFile {
     }
 
     /// Checks that the parts agree with each other and with this build.
+    // Long (87 lines): the file's checks in order, each a few lines with its own message: format,
+    // version, weight shapes, features, classes, finite values, scaling, kinematics
     pub fn validate(&self, path: &str) -> Result<(), ModelFileError> {
         let bad = |message: String| {
             Err(ModelFileError::Invalid {

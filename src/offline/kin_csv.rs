@@ -56,6 +56,8 @@ const R_COLUMNS: [&str; 9] = [
 /// Inverse kinematics of each row's pose (position and a rotation matrix or paper Euler
 /// angles): every solution, numbered by its input row. Poses out of reach are an error unless
 /// `allow_unreachable`.
+// Long (80 lines): one pass over the records owns the case count and the unreachable tally;
+// the column choice (matrix or Euler) made once is read in every row
 pub fn ik(
     model: &RobotModel,
     input: impl BufRead,

@@ -137,6 +137,8 @@ fn unix_ns(offset: i128, mono: u64) -> u64 {
 
 /// Records until SIGINT/SIGTERM or the duration; `ready` is called once every subscriber is
 /// up.
+// Long (129 lines): the ports, MCAP writer, waitset and Recorder it opens serve the one wait loop
+// and the final drain after it; splitting would pass all of them around
 pub fn run(cfg: &RecordConfig, ready: impl FnOnce()) -> Result<RecordSummary, RecordError> {
     let node = cfg.domain.node::<ipc::Service>("jointwatch-record")?;
     let mut ports = Vec::new();

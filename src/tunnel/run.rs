@@ -140,6 +140,8 @@ fn pattern_name(p: &MessagingPattern) -> Option<&'static str> {
 
 /// Runs the tunnel until SIGINT or SIGTERM. `report` hears of the start, of peers and of
 /// bridged services as they change.
+// Long (145 lines): the session, held services, listeners, wake thread and waitset guards it opens
+// must all outlive the one wait loop at its end; the cycle closure shares their state
 pub fn run(
     cfg: &TunnelConfig,
     mut report: impl FnMut(TunnelEvent<'_>),

@@ -180,6 +180,8 @@ pub struct TableReader<R> {
 
 impl<R: BufRead> TableReader<R> {
     /// Reads the leading comment lines and the header.
+    // Long (80 lines): one read over the comment lines, then the header with the same line count
+    // and buffer; each error case is a few lines of its own message
     pub fn new(mut input: R, source_name: &str) -> Result<Self, TableError> {
         let mut line = 0;
         let mut comments = Vec::new();

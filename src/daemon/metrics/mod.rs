@@ -72,6 +72,8 @@ impl MetricsBoard {
 struct BoardCollector(Arc<MetricsBoard>);
 
 impl Collector for BoardCollector {
+    // Long (95 lines): the metric families as data tables (counters, gauges, processing, offsets),
+    // each encoded by a short loop over the robots, in exposition order
     fn encode(&self, mut encoder: DescriptorEncoder) -> std::fmt::Result {
         let load = |a: &AtomicU64| a.load(Ordering::Relaxed);
         type Pick = fn(&RobotGauges) -> &AtomicU64;

@@ -398,6 +398,8 @@ fn stats(rs: &[Vector6<f64>]) -> (NoiseModel, [f64; 6]) {
 
 /// Fits `start` (in the UR joint convention) to a healthy recording: observations and the
 /// joints' track, both on one clock.
+// Long (181 lines): one sequence over the shared problem, whitener and spectrum: usable rows,
+// two minimisation passes, the excitation and conditioning checks, then the estimates
 pub fn fit(
     start: &RobotModel,
     obs: &[Observation],

@@ -70,6 +70,8 @@ impl UrCalibration {
     }
 
     /// Parses the text of a file; `name` names it in errors.
+    // Long (83 lines): one line loop owns the section, the continued list, the rows and the status
+    // it fills; each key's parsing reports against the same line number
     pub fn parse(text: &str, name: &str) -> Result<Self, UrCalibrationError> {
         let err = |line: usize, key: &str, message: String| UrCalibrationError::Value {
             path: name.to_string(),

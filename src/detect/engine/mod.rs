@@ -431,6 +431,8 @@ impl RobotEngine {
     /// One measurement (paired with its joints) through the model and the decision; the
     /// event it leads to, if any.
     #[inline(always)]
+    // Long (136 lines): the inlined per-sample path: one inference through the nuisance gate,
+    // other-joint moves, the detector's decision and the decider's transition, in order
     fn step(&mut self, m: &Measurement, now_ns: u64) -> Option<FaultEvent> {
         let m = *m;
         let mut inf = self.model.infer(&m, self.window.as_mut())?;

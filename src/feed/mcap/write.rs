@@ -359,6 +359,8 @@ impl<W: Write + Seek> McapFeedWriter<W> {
     /// Writes one feed row of `robot` at `t_ns` (the recording's clock: Unix ns for a live
     /// recording), and, at most once per view interval, the measured pose and, with joints,
     /// the joints, the modelled pose and the residual.
+    // Long (84 lines): one row's messages in order: the feed row, then once per view interval the
+    // measured pose, joints, modelled pose and residual, sharing the poses computed
     pub fn write_row(
         &mut self,
         robot: usize,

@@ -45,6 +45,8 @@ impl<'a> Lm<'a> {
     /// Fills (at least) the upper triangle of `J^T J` and `J^T e`; returns the sum of squared
     /// errors. Samples are taken in chunks; each block of `J^T J` is then one matrix product
     /// over the chunk (fast GEMM) instead of per-sample loops.
+    // Long (133 lines): one chunked pass over the samples fills the GEMM block buffers and J^T e,
+    // then scatters the blocks into J^T J; buffers and index layout are shared
     fn accumulate(&mut self, params: &[f64]) -> f64 {
         const CHUNK: usize = 256;
         let d = self.d;

@@ -88,6 +88,8 @@ pub fn run(o: &Table4Options, residual: &ModelFile, residual_name: &str) -> Expe
 }
 
 /// Writes `report.md` into `dir`.
+// Long (88 lines): the report's Markdown sections in the order they appear (method, results,
+// confusion per case, the paper's claim, the residual model); each a few lines
 pub fn write(dir: &std::path::Path, e: &Experiment, command: &str) -> anyhow::Result<()> {
     use std::fmt::Write as _;
     std::fs::create_dir_all(dir)?;

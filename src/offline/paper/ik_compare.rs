@@ -74,6 +74,8 @@ fn pose_of(row: &FeedRow) -> jointwatch_kin::Pose {
     jointwatch_kin::Pose::from_parts(nalgebra::Translation3::new(p[0], p[1], p[2]), r)
 }
 
+// Long (83 lines): one pass over the classes accumulates the IK deviations and per-sample hits
+// that the decision and the case's fields then read
 fn run_case(
     name: &str,
     description: &str,

@@ -72,6 +72,8 @@ fn case<'a>(r: &'a IkCompare, name: &str) -> Option<&'a IkCase> {
     r.cases.iter().find(|c| c.name == name)
 }
 
+// Long (135 lines): the report's Markdown sections in the order they appear (summary table,
+// per-case deviation tables, the paper's claims checked); each a few lines of text
 fn markdown(r: &IkCompare, command: &str) -> String {
     let mut s = String::new();
     let _ = writeln!(

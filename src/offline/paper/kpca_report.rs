@@ -8,6 +8,8 @@ use super::kpca_study::KpcaStudy;
 use crate::plot;
 
 /// Writes `report.md` and `kpca_contribution.svg` into `dir`.
+// Long (109 lines): the Fig. 7 bars, then the report's Markdown sections in the order they appear
+// (method, contribution table, comparison); each a few lines of text
 pub fn write(dir: &Path, r: &KpcaStudy, command: &str) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir)?;
     let groups: Vec<String> = (1..=6).map(|j| format!("joint {j} faulty")).collect();

@@ -77,6 +77,8 @@ fn row_features(spec: &FeatureSpec, row: &FeedRow, mean: &[f64; 6], sd: &[f64; 6
 }
 
 /// Runs the study at 250 Hz with 1 deg offsets (the paper's Fig. 7 uses 1 deg).
+// Long (103 lines): one pipeline over the shared split, scaling and fitted KPCA: fit, SPE limit,
+// the test loop accumulating contributions and hits, then the network on the same rows
 pub fn run(o: &Table4Options) -> KpcaStudy {
     let started = std::time::Instant::now();
     let (freq, fault) = (250.0, 1.0);

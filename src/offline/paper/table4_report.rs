@@ -13,6 +13,8 @@ fn tag(c: &Table4Cell) -> String {
 }
 
 /// Writes `report.md` and the SVG figures into `dir`.
+// Long (97 lines): the report's figures in order: per cell the Fig. 6 panels and confusion,
+// then the psi and top-1 bars over the Table IV cells; each a plot call
 pub fn write(dir: &Path, run: &Table4Run, command: &str) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir)?;
     for (cell, outs) in &run.cells {
@@ -111,6 +113,8 @@ pub fn write(dir: &Path, run: &Table4Run, command: &str) -> anyhow::Result<()> {
     Ok(())
 }
 
+// Long (100 lines): the report's Markdown sections in the order they appear (method, the Table IV
+// rows, where we agree per trainer, trends); each a few lines
 fn markdown(run: &Table4Run, command: &str, trainers: &[String]) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# Table IV reproduced\n");

@@ -54,6 +54,7 @@ pub(crate) const ANISOTROPIC: OpticalNoise = OpticalNoise {
 };
 
 /// The study's cells, nominal first.
+// Long (92 lines): a table of the nine study cells written as data
 pub fn conditions() -> Vec<Condition> {
     let (iso, aniso) = (ISOTROPIC, ANISOTROPIC);
     let (camera, tool) = misregistration();

@@ -111,6 +111,8 @@ pub fn per_8h(count: u64, hours: f64) -> f64 {
 }
 
 /// Writes `report.md` and figures into `dir`.
+// Long (188 lines): the four figure panels, then the report's Markdown sections in the order
+// they appear (table, targets, healthy running, against the reference); each a few lines
 pub fn write(dir: &Path, r: &StudyResult, command: &str) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir)?;
     let series = |pick: fn(&Stats) -> f64, scale: f64| -> Vec<(String, Vec<(f64, f64)>)> {

@@ -6,6 +6,8 @@ use std::fmt::Write;
 use super::report::{StudyResult, per_8h};
 
 /// The study's table, a line a row and detector, then its targets met or not.
+// Long (81 lines): the printed table's parts in order (header, a line per row and detector,
+// the sequential suspects, the targets); each a few lines of formatting
 pub fn table(result: &StudyResult) -> String {
     let mut out = String::new();
     let _ = writeln!(

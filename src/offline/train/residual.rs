@@ -55,6 +55,8 @@ pub(crate) struct Examples {
 }
 
 /// Extracts window examples. `spec` must be a residual-window spec.
+// Long (92 lines): one pass over the rows owns the residual state, the label ring, the segment
+// boundary and the stride count that every step reads and writes
 pub(crate) fn extract(
     rows: &[FeedRow],
     spec: &FeatureSpec,

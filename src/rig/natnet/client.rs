@@ -192,6 +192,8 @@ pub struct NatNetClient {
 
 impl NatNetClient {
     /// Connects: description, model definitions, the body's id; then the stream flows.
+    // Long (86 lines): the handshake in order: sockets, the client, hello and server description,
+    // version check, model definitions; each step uses the client the one before built
     pub fn connect(o: &NatNetOptions) -> Result<Self, NatNetError> {
         let server = o.server.clone();
         let server_addr = resolve(&o.server).ok_or_else(|| NatNetError::Resolve {

@@ -250,6 +250,8 @@ const RIGID_BODY_LEN: usize = 4 + 12 + 16 + 4 + 2;
 const LABELED_MARKER_LEN: usize = 4 + 12 + 4 + 2 + 4;
 
 /// Reads a frame-of-data payload of bitstream `v`, picking out rigid body `body_id`.
+// Long (98 lines): one cursor walks the frame's sections in wire order (marker sets, bodies,
+// skeletons, assets, markers, plates, devices, suffix); each section a few lines
 pub fn decode_frame(payload: &[u8], v: Version, body_id: i32) -> Result<BodyFrame, FrameError> {
     let mut c = Cursor { b: payload, at: 0 };
     let mut f = BodyFrame {

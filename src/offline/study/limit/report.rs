@@ -495,6 +495,8 @@ fn headroom(series: &[(String, Vec<f64>)], floor: f64) -> f64 {
 
 /// Writes `report.md`, `limit_latency.svg` (the first cell's median delays over the oracle's) and
 /// `limit_smallest.svg` into `dir`.
+// Long (91 lines): the two figures, then the report's Markdown sections in the order they
+// appear (method, targets, smallest, wander, by size, sets); each a few lines
 pub fn write(
     dir: &Path,
     cells: &[CellFigures],

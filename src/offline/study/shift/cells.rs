@@ -60,6 +60,7 @@ fn mechanics(stiffness: Option<[f64; 6]>, payload: bool, warm: bool) -> Mechanic
 }
 
 /// The study's cells, the rigid reference first.
+// Long (81 lines): a table of the nine shift cells written as data
 pub fn cells() -> Vec<ShiftCell> {
     let (iso, aniso) = (ISOTROPIC, ANISOTROPIC);
     let cell = |m: MechanicsSpec| CellSpec {

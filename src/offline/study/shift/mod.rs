@@ -307,6 +307,8 @@ impl Tally {
 }
 
 /// Runs one cell's shift.
+// Long (92 lines): commission, then one drive whose callbacks write the tallies and growth
+// series it then assembles into the result; mostly the result's fields
 pub fn run_cell(
     base: &Setup,
     cell: ShiftCell,

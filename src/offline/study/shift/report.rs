@@ -73,6 +73,8 @@ fn description(s: &ShiftSettings, model: &str) -> String {
     )
 }
 
+// Long (104 lines): the cell's target checks in order, written as data (false events, right
+// joint, latency against rigid, held step, residual RMS, commissioning time)
 fn cell_targets(c: &ShiftResult, rigid_median: Option<(f64, f64)>) -> Vec<TargetCheck> {
     let name = c.cell.name;
     let (n, g) = (c.stats(true, None), c.stats(false, None));

@@ -7,6 +7,8 @@ use super::{COMMISSION_S, ShiftOptions, SuiteSettings, setup};
 use crate::study::report::{StudyResult, StudyRow, TargetCheck, per_8h};
 
 /// On cells that depart from the nominal model, each commissioned first, the targets checked.
+// Long (83 lines): runs the nine cells in order, then builds the study's rows, targets, cells
+// section and description from their results; each part a few lines
 pub fn mismatch(a: &SuiteSettings) -> Result<StudyResult> {
     use crate::study::mismatch::{MismatchSettings, SIZES, conditions, run_cell};
     let settings = MismatchSettings {

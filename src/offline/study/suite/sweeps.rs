@@ -18,6 +18,8 @@ use crate::train::FitConfig;
 use crate::train::residual::{ResidualSettings, fit_residual_model};
 
 /// Against the offset size (0.1, 0.2, 0.5, 1 deg) at the default noise, the targets checked.
+// Long (98 lines): the sweep's rows, then its target checks written as data, then the result
+// with its description text; each target is a few lines
 pub fn magnitude(a: &SuiteSettings) -> Result<StudyResult> {
     let runs = a.runs.unwrap_or(100);
     let hours = a.healthy_hours.unwrap_or(8.0);

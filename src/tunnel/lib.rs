@@ -23,7 +23,7 @@ pub mod session;
 
 /// Why the tunnel cannot start or run.
 #[derive(Debug, thiserror::Error)]
-pub(crate) enum TunnelError {
+pub enum TunnelError {
     /// The Zenoh configuration or session cannot be used.
     #[error("zenoh: {what}: {why}")]
     Zenoh {

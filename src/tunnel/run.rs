@@ -80,7 +80,7 @@ pub enum TunnelEvent<'a> {
 
 /// What the tunnel did, reported when it stops.
 #[derive(Debug, Default, Clone, serde::Serialize)]
-pub(crate) struct TunnelSummary {
+pub struct TunnelSummary {
     /// Discovery cycles run.
     pub discovery_cycles: u64,
     /// Wake-ups that propagated (local publications, carrier deliveries, ticks).

@@ -1,8 +1,8 @@
 //! `jointwatch bench throughput`: how many samples per second one daemon thread sustains. K
 //! robots' samples are published as fast as the daemon takes them, without a single sequence
-//! gap: the publisher keeps at most [`CREDIT`] samples in flight per robot (fewer than the pose
+//! gap: the publisher keeps at most `CREDIT` samples in flight per robot (fewer than the pose
 //! buffer holds) and learns what the daemon has done from the verdicts it publishes every
-//! [`ACK_EVERY`] samples. The baseline, in the same run and the same way: the raw iceoryx2
+//! `ACK_EVERY` samples. The baseline, in the same run and the same way: the raw iceoryx2
 //! relay ([`super::relay`]) consuming the same K robots; the two alternate over several rounds
 //! so that a change in the shared machine's state hits both. Then the CPU share of the daemon
 //! at a nominal load (10 robots at 250 Hz, each sample notified, as separate producers would).

@@ -1,4 +1,4 @@
-//! The MQTT link: what is published (events from the [`Outbox`], status at most once per
+//! The MQTT link: what is published (events from the `Outbox`, status at most once per
 //! interval per robot, the bridge's presence) and the thread that drives rumqttc's connection.
 //!
 //! [`Link`] sits behind a mutex shared by the bridge's two threads, never with another process:

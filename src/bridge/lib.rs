@@ -6,7 +6,7 @@
 //!
 //! - [`schema`]: the topics and JSON payloads (versioned), for consumers.
 //! - [`broker`]: the broker URL, credentials and TLS, as rumqttc options.
-//! - [`outbox`]: the bounded, acknowledged, ordered event buffer that rides out broker outages.
+//! - `outbox`: the bounded, acknowledged, ordered event buffer that rides out broker outages.
 //! - [`connection`]: the thread that drives the MQTT link, reconnects with back-off, and tells
 //!   the outbox what the broker acknowledged.
 //! - [`run`]: the bridge itself: one subscriber per robot's fault and status service, a WaitSet,

@@ -1,11 +1,11 @@
-//! The bridge's MQTT topics and JSON payloads, version [`SCHEMA`]; `docs/mqtt.md` is their
+//! The bridge's MQTT topics and JSON payloads, version `SCHEMA`; `docs/mqtt.md` is their
 //! documentation for consumers. A change that removes or retypes a field is a new version; new
 //! fields may appear within one.
 //!
 //! | topic | payload | QoS | retained |
 //! |---|---|---|---|
-//! | `jointwatch/<cell>/<robot>/event` | [`EventMessage`] or [`DroppedMessage`] | 1 | no |
-//! | `jointwatch/<cell>/<robot>/status` | [`StatusMessage`] | 1 | yes |
+//! | `jointwatch/<cell>/<robot>/event` | [`EventMessage`] or `DroppedMessage` | 1 | no |
+//! | `jointwatch/<cell>/<robot>/status` | `StatusMessage` | 1 | yes |
 //! | `jointwatch/<cell>/bridge` | `online` / `offline` (the last will) | 1 | yes |
 
 use jointwatch_ipc::record::EventRecord;
@@ -84,11 +84,11 @@ impl WallClock {
 /// ([`EventRecord`], `docs/events.md`) with the cell, the robot and the wall-clock time.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EventMessage {
-    /// [`SCHEMA`].
+    /// `SCHEMA`.
     pub schema: String,
     pub cell: String,
     pub robot: String,
-    /// The event. A gap in its `event_seq` is an event lost (a [`DroppedMessage`] says which
+    /// The event. A gap in its `event_seq` is an event lost (a `DroppedMessage` says which
     /// the bridge dropped); a repeat is a resend.
     #[serde(flatten)]
     pub event: EventRecord,

@@ -66,9 +66,9 @@ pub struct CalibrationReport {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Baseline {
-    /// Always [`FORMAT`].
+    /// Always `FORMAT`.
     pub format: String,
-    /// Format version ([`VERSION`]).
+    /// Format version (`VERSION`).
     pub version: u32,
     /// The model commissioning started from.
     pub kin_model: String,
@@ -246,7 +246,7 @@ impl Baseline {
     /// (commissioning measures it: [`crate::commission`]), and the joints' track it
     /// read, in the UR controller's convention. The model's error where the arm works may
     /// reach `max_prediction_sd` noise sigmas
-    /// ([`crate::calib::fit::PREDICTION_SD_LIMIT`] to commission).
+    /// (`crate::calib::fit::PREDICTION_SD_LIMIT` to commission).
     // Long (84 lines): builds the fit's observations and joint track, runs the fit, then fills
     // the baseline's fields from it; that struct literal is about half the lines
     pub fn calibrate(

@@ -79,9 +79,9 @@ impl From<&TrainOutcome> for TrainOutcomeRecord {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ModelFile {
-    /// Always [`FORMAT`].
+    /// Always `FORMAT`.
     pub format: String,
-    /// Format version, [`VERSION`].
+    /// Format version, `VERSION`.
     pub version: u32,
     /// A name for logs and status messages.
     pub name: String,

@@ -22,7 +22,7 @@ use super::rotation::{rotation_log_deg, wrap_deg};
 /// can have a few more (a general 6R arm up to 16).
 pub(crate) const MAX_SOLUTIONS: usize = 16;
 
-/// The solutions of an IK problem (at most [`MAX_SOLUTIONS`]), each within the model's joint
+/// The solutions of an IK problem (at most `MAX_SOLUTIONS`), each within the model's joint
 /// limits, angles in (-180, 180].
 #[derive(Debug, Clone, Copy, Default)]
 pub struct IkSolutions {

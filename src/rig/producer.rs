@@ -102,7 +102,7 @@ pub struct ProducerSummary {
     pub ended_by: ProducerEnd,
     /// Whether the daemon confirmed the final count (every sample counted as received or lost
     /// on its side): `confirmed`, `no_daemon` (nobody subscribed), or `unconfirmed` (no
-    /// confirmation within [`DRAIN_DEADLINE`]; samples still queued may be uncounted).
+    /// confirmation within `DRAIN_DEADLINE`; samples still queued may be uncounted).
     pub delivery: Delivery,
 }
 

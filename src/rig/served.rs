@@ -1,7 +1,7 @@
 //! What an emulation sends besides, or instead of, its iceoryx2 samples: the emulated rig's
 //! own protocols. Each camera frame goes to the emulated Motive as a NatNet frame of data (the
 //! marker body in Motive's axes and units, stamped on Motive's clock: mid-exposure at the
-//! frame's instant, received [`NATNET_RECEIVED_S`] and sent [`NATNET_TRANSMIT_S`] after it),
+//! frame's instant, received `NATNET_RECEIVED_S` and sent `NATNET_TRANSMIT_S` after it),
 //! and the WT61CL's frames of that step to its serial line. The emulated controller's RTDE
 //! server runs in its own threads on the same epoch ([`controller_source`] is its joints).
 

@@ -55,7 +55,7 @@ pub struct ServeOptions {
 pub struct Serving {
     pub served: Served,
     pub rtde: Option<RtdeServer>,
-    /// One line per protocol: "<protocol> served at <where>", as `produce emulate` says it
+    /// One line per protocol: "`<protocol> served at <where>`", as `produce emulate` says it
     /// (a harness waits for these lines).
     pub announced: Vec<String>,
 }

@@ -9,8 +9,8 @@
 //! sample by sample over Zenoh's reliable channel; a service's types and QoS travel with it, so a
 //! mirror is created exactly as its original. What this module owns is the process around it:
 //!
-//! - [`session`]: the Zenoh configuration, from a file and the flags (listen, connect, scouting).
-//! - [`run`]: the tunnel itself: the link, a WaitSet that wakes on the carried services'
+//! - `session`: the Zenoh configuration, from a file and the flags (listen, connect, scouting).
+//! - `run`: the tunnel itself: the link, a WaitSet that wakes on the carried services'
 //!   publications and on what the carrier delivers, discovery every 100 ms, the report of what
 //!   is bridged and which peers are connected, a clean stop on SIGINT/SIGTERM.
 //!

@@ -1,5 +1,5 @@
 //! Reading a user's settings, model, baseline or calibration file without letting it take all
-//! memory: such files are kilobytes; one larger than [`MAX_FILE`] (or endless, as `/dev/zero`)
+//! memory: such files are kilobytes; one larger than `MAX_FILE` (or endless, as `/dev/zero`)
 //! is refused with an error that names it. Feeds are streamed line by line instead
 //! ([`crate::table`]).
 
@@ -9,7 +9,7 @@ use std::path::Path;
 /// The largest settings, model, baseline or calibration file read, bytes.
 pub(crate) const MAX_FILE: u64 = 16 * 1024 * 1024;
 
-/// The bytes of `path`, at most [`MAX_FILE`] of them.
+/// The bytes of `path`, at most `MAX_FILE` of them.
 pub fn read_bounded(path: &Path) -> std::io::Result<Vec<u8>> {
     let f = std::fs::File::open(path)?;
     let mut out = Vec::new();
@@ -23,7 +23,7 @@ pub fn read_bounded(path: &Path) -> std::io::Result<Vec<u8>> {
     Ok(out)
 }
 
-/// The text of `path` (UTF-8), at most [`MAX_FILE`] bytes.
+/// The text of `path` (UTF-8), at most `MAX_FILE` bytes.
 pub fn read_text_bounded(path: &Path) -> std::io::Result<String> {
     String::from_utf8(read_bounded(path)?)
         .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))

@@ -37,7 +37,7 @@ pub enum TableError {
     /// A data line is malformed (the rest of the table may still be readable).
     #[error(transparent)]
     Row(LineError),
-    /// A line is longer than [`MAX_LINE`]: not a table (reading stops there).
+    /// A line is longer than `MAX_LINE`: not a table (reading stops there).
     #[error(transparent)]
     TooLong(LineError),
 }

@@ -2,7 +2,7 @@
 //! served on its own thread, so that one client cannot hold up another's scrape; a client must
 //! send its request head within [`Deadlines::head`] and take the answer within
 //! [`Deadlines::whole`]; one peer (the local user owning the client's socket, see [`peer`])
-//! holds at most [`MAX_PER_PEER`] connections and all together [`MAX_CONNECTIONS`]: beyond
+//! holds at most `MAX_PER_PEER` connections and all together `MAX_CONNECTIONS`: beyond
 //! either a client is answered 503 at once and closed. So slow or idle connections from one
 //! user cannot starve another's scrapes.
 

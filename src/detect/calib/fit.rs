@@ -1,9 +1,9 @@
 //! The commissioning fit: Levenberg-Marquardt on the whitened pose residuals of a healthy
 //! recording, over the parameters of [`super::params`], each step taken only in the directions
-//! the recording identifies ([`super::spectrum`]); the dependent combinations stay at the
+//! the recording identifies (`super::spectrum`); the dependent combinations stay at the
 //! starting model. A recording that leaves more unidentified than the model's structural
 //! dependencies, or whose calibrated model would be uncertain by more than
-//! [`PREDICTION_SD_LIMIT`] of the noise somewhere in its working range, is refused with what
+//! `PREDICTION_SD_LIMIT` of the noise somewhere in its working range, is refused with what
 //! motion to add. With compliance, each joint's turn under gravity's torque is fitted with the
 //! geometry (an elasto-geometric calibration): a joint whose load the recording hardly varies
 //! is reported as not excited and held rigid.

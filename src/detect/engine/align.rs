@@ -3,12 +3,12 @@
 //! are read there, interpolated linearly between the two readings around it from a fixed ring
 //! of recent readings. When the pose's instant is newer than the newest joints (a negative
 //! delay: the joints lag), the pose waits in a fixed queue until the joints catch up, so that
-//! the decision is delayed instead of extrapolated; only a lead of at most [`MAX_LEAD_NS`] (a
+//! the decision is delayed instead of extrapolated; only a lead of at most `MAX_LEAD_NS` (a
 //! delay estimated a few microseconds negative on a cell that has none) is extrapolated from
 //! the last two readings, rather than holding every decision back by a whole sample. With no delay and one stamp for both, a
 //! measurement passes unchanged (the same bits as without alignment). Fixed size, no
 //! allocation; a pose that cannot be paired (the start of a stream, a gap in the joints
-//! longer than [`MAX_JOINT_GAP_NS`], a full queue) is counted, never used.
+//! longer than `MAX_JOINT_GAP_NS`, a full queue) is counted, never used.
 
 use jointwatch_util::ring::Ring;
 

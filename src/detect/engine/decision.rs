@@ -42,7 +42,7 @@ impl Default for DecisionConfig {
 pub(crate) const MAX_DECISIONS: u32 = 100_000;
 
 impl DecisionConfig {
-    /// Each count in 1..=[`MAX_DECISIONS`]; the first that is not, by its key and why.
+    /// Each count in 1..=`MAX_DECISIONS`; the first that is not, by its key and why.
     pub fn check(&self) -> Result<(), (&'static str, String)> {
         for (key, v) in [
             ("raise_after", self.raise_after),

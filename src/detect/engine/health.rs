@@ -1,16 +1,16 @@
 //! Every joint's health: the six joint zeros' offsets from the commissioned ones, estimated
 //! together (one least-squares problem over the six Jacobian columns, so that two joints off
 //! at once are each named with their own offset) over an exponential window of
-//! [`TIME_CONSTANT_S`], with their standard errors; and the drift warning, raised once per
+//! `TIME_CONSTANT_S`, with their standard errors; and the drift warning, raised once per
 //! joint when its estimate has moved past the warning level with confidence, however slowly
 //! it got there.
 //!
-//! It takes the samples the nuisance tracker sees ([`super::nuisance::TAKE_EVERY`]), in the
+//! It takes the samples the nuisance tracker sees (`super::nuisance::TAKE_EVERY`), in the
 //! projector's whitened coordinates: `A = sum w (U J)^T (U J)`, `g = sum w (U J)^T (U r)`,
 //! each older sample's weight decayed by `exp(-dt / tau)` on its sensor time. The estimate is
 //! `A^-1 g`; with weights `lambda^k` its covariance is `A^-1 / (1 + lambda)` for white
 //! residuals (the weights count each sample in `A` once and in the noise twice). It is
-//! solved every [`SOLVE_EVERY`] samples taken (a 6 x 6 Cholesky on the stack). What the
+//! solved every `SOLVE_EVERY` samples taken (a 6 x 6 Cholesky on the stack). What the
 //! standard error does not hold is what the commissioning could not calibrate away: a healthy
 //! cell's estimate wanders by its calibration's accuracy as the program moves through the
 //! workspace, which is why the warning level is well above it. Fixed size, no allocation.

@@ -318,7 +318,7 @@ impl RobotEngine {
     }
 
     /// Goes on tracking from a state an earlier engine on the same commissioning saved
-    /// ([`nuisance::TrackedState::is_plausible`] checked by the caller), before the first
+    /// (`nuisance::TrackedState::is_plausible` checked by the caller), before the first
     /// sample.
     pub fn resume_tracking(&mut self, saved: &nuisance::TrackedState) {
         if let Some(w) = self.window.as_mut() {

@@ -6,7 +6,7 @@
 //! out: the base's is exactly joint 1's zero, the body's about the flange axis exactly
 //! joint 6's, so no motion tells them apart and neither may be taken as creep.
 //!
-//! Each sample the tracker sees (one in [`TAKE_EVERY`]) gives the whitened least-squares
+//! Each sample the tracker sees (one in `TAKE_EVERY`) gives the whitened least-squares
 //! terms of the eleven parameters from its residual against the chain as now tracked; the
 //! terms are averaged over exponential windows by their information, and the chain is moved
 //! to the estimate every 64 samples. The growth, which a warm-up drives in tens of minutes,
@@ -43,7 +43,7 @@ use jointwatch_kin::Pose;
 use jointwatch_kin::fk::ChainFrames;
 
 /// The windows the tracker averages over, in samples of the stream (of which it takes every
-/// [`TAKE_EVERY`]-th).
+/// `TAKE_EVERY`-th).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Windows {
     /// The growth's.

@@ -62,7 +62,7 @@ impl GrowthByTemperature {
         }
     }
 
-    /// The fitted growth per K, once the temperatures seen spread by [`MIN_SPREAD_K`].
+    /// The fitted growth per K, once the temperatures seen spread by `MIN_SPREAD_K`.
     pub fn slope_per_k(&self) -> Option<f64> {
         let [w, t, g, tt, tg] = self.sums;
         if w < 2.0 {

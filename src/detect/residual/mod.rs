@@ -48,7 +48,7 @@ pub struct Projection {
     pub s: [f64; 6],
     /// `J_j^T W J_j` per joint (deg^-2).
     pub i: [f64; 6],
-    /// `J_a^T W J_b` per pair of joints, in [`PAIRS`] order (deg^-2): what two joints' offsets
+    /// `J_a^T W J_b` per pair of joints, in `PAIRS` order (deg^-2): what two joints' offsets
     /// fitted together need beside `s` and `i`.
     pub c: [f64; 15],
 }
@@ -70,7 +70,7 @@ pub(crate) const PAIRS: [(usize, usize); 15] = {
 };
 
 impl Projection {
-    /// `J_m^T W J_n`: `i` on the diagonal, `c` (in [`PAIRS`] order) off it.
+    /// `J_m^T W J_n`: `i` on the diagonal, `c` (in `PAIRS` order) off it.
     #[inline]
     pub fn cross(&self, m: usize, n: usize) -> f64 {
         if m == n {

@@ -3,7 +3,7 @@
 //! are known only to its calibration's accuracy: as the program moves through the workspace,
 //! the residual carries a bias that each joint's fit reads as an offset of a few thousandths of
 //! a degree. A CUSUM tuned to `b` gains on a bias `mu` once `mu > b / 2`, so the sizes below
-//! [`FLOOR_OVER_WANDER`] times the largest bias measured are off.
+//! `FLOOR_OVER_WANDER` times the largest bias measured are off.
 //! Commissioning measures it ([`crate::commission`]); the running engine goes on
 //! measuring it while healthy and only ever raises it.
 
@@ -60,7 +60,7 @@ impl WanderMeasure {
         each.join(sep)
     }
 
-    /// The smallest offset size, deg, the statistics may be tuned to: [`FLOOR_OVER_WANDER`]
+    /// The smallest offset size, deg, the statistics may be tuned to: `FLOOR_OVER_WANDER`
     /// times the largest bias of any joint (a bias on one joint's column leaks into its
     /// neighbours' fits where their columns overlap, as joints 4 and 6 do when the wrist is
     /// near straight).

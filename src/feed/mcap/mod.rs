@@ -1,4 +1,4 @@
-//! Recordings as MCAP (https://mcap.dev), which Foxglove and the robotics tools open: one
+//! Recordings as MCAP (<https://mcap.dev>), which Foxglove and the robotics tools open: one
 //! file for a cell, each robot's channels under `/<robot>/...`, JSON messages with JSON-schema
 //! channels, zstd chunks.
 //!
@@ -13,7 +13,7 @@
 //! | `/<robot>/event` | `jointwatch.Event` | each fault event in its one JSON form (`docs/events.md`) |
 //! | `/<robot>/status` | `jointwatch.Status` | the daemon's heartbeats |
 //!
-//! The feed's `# key: value` lines are the metadata record `jointwatch.feed`. [`write`] makes
+//! The feed's `# key: value` lines are the metadata record `jointwatch.feed`. [`write`](mod@write) makes
 //! files; [`read`] reads a robot's feed back, naming the byte offset where a damaged file
 //! stops making sense and keeping what came before it.
 

@@ -1,6 +1,6 @@
 //! From labelled feed rows to a trained model file: fit the features and scaling on the
 //! training part of a seeded 70/15/15 split, train, score every part. The paper's pose network
-//! ([`pose`]) and the residual-window network ([`residual`]) share the split, the scaling and
+//! (`pose`) and the residual-window network ([`residual`]) share the split, the scaling and
 //! the restarts kept here; [`evaluate`] scores either kind.
 
 mod evaluate;

@@ -2,9 +2,9 @@
 //! CLOCK_MONOTONIC, as NTP's filters do: each message gives a pair (source time, arrival
 //! time) whose difference is the clocks' offset plus a transport delay that is never
 //! negative and usually near its minimum. The map follows the lower envelope of those
-//! differences: the least delay within each [`SEGMENT_S`] of source time, over the last
-//! [`SEGMENTS`] segments, fitted by a line whose slope is the drift. Fixed size, no
-//! allocation; a source clock that jumps back or by more than [`STEP_NS`] (a restarted
+//! differences: the least delay within each `SEGMENT_S` of source time, over the last
+//! `SEGMENTS` segments, fitted by a line whose slope is the drift. Fixed size, no
+//! allocation; a source clock that jumps back or by more than `STEP_NS` (a restarted
 //! controller) starts the map again.
 
 /// Source time per envelope segment, s.

@@ -6,7 +6,7 @@
 //!
 //! What cannot be measured is published flagged, never dropped and never as a pose: a rigid
 //! body out of tracking ([`flags::POSE_UNTRACKED`]), joints that cannot be paired within
-//! [`JOINT_WAIT_NS`] ([`flags::JOINTS_STALE`]), an arm that is not running
+//! `JOINT_WAIT_NS` ([`flags::JOINTS_STALE`]), an arm that is not running
 //! ([`flags::ARM_NOT_RUNNING`]); the daemon counts those and goes stale if they last. A
 //! controller that drops the connection is reconnected with a doubling back-off, logged. In
 //! steady state nothing is allocated per packet: fixed buffers, a fixed queue of poses

@@ -2,8 +2,8 @@
 //! CLOCK_MONOTONIC, read at any instant they bracket: linear interpolation between the two
 //! readings around it (the payload is the earlier reading's). A fixed ring of
 //! [`JOINT_HISTORY`] readings (128 ms at 500 Hz), no allocation. An instant past the newest
-//! reading is [`Paired::NotYet`] (the pose waits for the next package), one before the
-//! oldest or across a gap longer than [`MAX_GAP_NS`] cannot be paired.
+//! reading is `Paired::NotYet` (the pose waits for the next package), one before the
+//! oldest or across a gap longer than `MAX_GAP_NS` cannot be paired.
 
 use jointwatch_feed::ControllerSignals;
 use jointwatch_util::ring::Ring;

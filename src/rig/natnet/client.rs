@@ -1,7 +1,7 @@
 //! The NatNet client: says hello on Motive's command port, reads its description (bitstream
 //! version, clock frequency), asks for the model definitions to find the rigid body by id or
 //! name, then takes frames of data as they come: over unicast on the command socket (kept
-//! alive every [`KEEPALIVE_NS`]) or from the multicast group on the data port, on an interface
+//! alive every `KEEPALIVE_NS`) or from the multicast group on the data port, on an interface
 //! of choice. Each frame is stamped with the CLOCK_MONOTONIC time of its arrival.
 //!
 //! Only the server is listened to: a datagram from another source is counted foreign and
@@ -166,8 +166,8 @@ pub struct NatNetCounts {
     /// Datagrams from anyone but the server (its host, from its command or data port on
     /// unicast; its host on multicast), dropped unread.
     pub foreign: u64,
-    /// Times the frame numbers started again (the server restarted; [`RESTART_JUMP`],
-    /// [`RESTART_RUN`]). Not a bucket of datagrams: the frame that shows it is counted as any
+    /// Times the frame numbers started again (the server restarted; `RESTART_JUMP`,
+    /// `RESTART_RUN`). Not a bucket of datagrams: the frame that shows it is counted as any
     /// other, and the run before it as out of order.
     pub restarts: u64,
 }

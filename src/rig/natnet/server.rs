@@ -1,9 +1,9 @@
 //! The emulated Motive's NatNet server: answers connects with its description, model-definition
 //! requests with the one rigid body it streams, text commands with a response, keeps a list of
-//! unicast clients (those that connected or sent a keep-alive within [`CLIENT_TIMEOUT_NS`]),
+//! unicast clients (those that connected or sent a keep-alive within `CLIENT_TIMEOUT_NS`),
 //! and sends each frame of data to all of them from its command port, as Motive does in
-//! unicast mode, or, set to multicast, to the group only. Its high-resolution clock runs at [`CLOCK_HZ`] from its own
-//! origin and [`CLOCK_DRIFT_PPM`] slow against CLOCK_MONOTONIC, so that a client must map it.
+//! unicast mode, or, set to multicast, to the group only. Its high-resolution clock runs at `CLOCK_HZ` from its own
+//! origin and `CLOCK_DRIFT_PPM` slow against CLOCK_MONOTONIC, so that a client must map it.
 //!
 //! Never blocks: the emulation loop calls [`NatNetServer::poll_commands`] and
 //! [`NatNetServer::send`] between its frames; a send that fails is counted, not retried.

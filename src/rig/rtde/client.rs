@@ -1,6 +1,6 @@
 //! The RTDE client: connects to a UR controller (or anything that speaks RTDE on its port),
 //! negotiates protocol version 2, reads the controller's version, sets up the output recipe
-//! [`RECIPE`] at the asked frequency, with the controller's signals (torques, temperatures,
+//! `RECIPE` at the asked frequency, with the controller's signals (torques, temperatures,
 //! payload) that it has (a signal it answers `NOT_FOUND` is left out, never fatal), starts
 //! it, then decodes the data packages as they come, each stamped with the CLOCK_MONOTONIC
 //! time of the read that completed it.
@@ -130,7 +130,7 @@ pub struct RtdeCounts {
     pub(crate) unexpected: u64,
 }
 
-/// What to ask a controller for besides [`RECIPE`].
+/// What to ask a controller for besides `RECIPE`.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct SignalRequest {
     /// Each joint's torque constant, Nm/A: where the controller lacks

@@ -70,7 +70,7 @@ pub(crate) const RECIPE: [&str; 6] = [
 /// The types the controller gives those outputs.
 pub(crate) const RECIPE_TYPES: [&str; 6] =
     ["DOUBLE", "VECTOR6D", "VECTOR6D", "INT32", "INT32", "UINT32"];
-/// A data package of [`RECIPE`]: recipe id, 1 + 6 + 6 doubles, three 32-bit integers.
+/// A data package of `RECIPE`: recipe id, 1 + 6 + 6 doubles, three 32-bit integers.
 pub const RECIPE_PAYLOAD_LEN: usize = 1 + 8 * 13 + 4 * 3;
 
 /// The controller's signals jointwatch asks for after [`RECIPE`], each only where the
@@ -83,10 +83,10 @@ pub(crate) const SIGNAL_OUTPUTS: [(&str, &str, usize); 5] = [
     ("payload_cog", "VECTOR3D", 3),
 ];
 
-/// Which of [`SIGNAL_OUTPUTS`] a recipe holds (after the six of [`RECIPE`], in that order).
+/// Which of `SIGNAL_OUTPUTS` a recipe holds (after the six of `RECIPE`, in that order).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Recipe {
-    /// Per entry of [`SIGNAL_OUTPUTS`].
+    /// Per entry of `SIGNAL_OUTPUTS`.
     pub signals: [bool; SIGNAL_OUTPUTS.len()],
 }
 
@@ -107,7 +107,7 @@ impl Recipe {
         names.join(",")
     }
 
-    /// The indices into [`SIGNAL_OUTPUTS`] it holds, in order.
+    /// The indices into `SIGNAL_OUTPUTS` it holds, in order.
     pub fn present(&self) -> impl Iterator<Item = usize> + '_ {
         (0..SIGNAL_OUTPUTS.len()).filter(|&i| self.signals[i])
     }
@@ -122,7 +122,7 @@ impl Recipe {
     }
 }
 
-/// Index of each signal in [`SIGNAL_OUTPUTS`].
+/// Index of each signal in `SIGNAL_OUTPUTS`.
 pub mod signal {
     /// `actual_current_as_torque`.
     pub(crate) const TORQUE: usize = 0;
@@ -147,7 +147,7 @@ pub(crate) const SAFETY_MODE_PROTECTIVE_STOP: i32 = 3;
 /// `runtime_state` PLAYING.
 pub(crate) const RUNTIME_PLAYING: u32 = 2;
 
-/// One data package of [`RECIPE`].
+/// One data package of `RECIPE`.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ControllerState {
     /// Seconds since the controller started.
@@ -181,7 +181,7 @@ impl ControllerState {
             && matches!(self.safety_mode, SAFETY_MODE_NORMAL | SAFETY_MODE_REDUCED)
     }
 
-    /// Decodes the payload of a data package of [`RECIPE`] (recipe id first); `None` when its
+    /// Decodes the payload of a data package of `RECIPE` (recipe id first); `None` when its
     /// length is not the recipe's.
     pub fn decode(payload: &[u8]) -> Option<(u8, ControllerState)> {
         Self::decode_recipe(payload, &Recipe::BASE)
@@ -219,7 +219,7 @@ impl ControllerState {
         Some((id, s))
     }
 
-    /// Appends the values of [`RECIPE`] (after the recipe id) to `w`.
+    /// Appends the values of `RECIPE` (after the recipe id) to `w`.
     pub fn encode(&self, w: &mut Writer) {
         self.encode_recipe(&Recipe::BASE, w);
     }
@@ -261,7 +261,7 @@ pub enum Framed<'a> {
         /// Bytes to consume.
         len: usize,
     },
-    /// A size field below the header's or above [`MAX_PACKET`]: the stream cannot be
+    /// A size field below the header's or above `MAX_PACKET`: the stream cannot be
     /// re-synchronised (RTDE has no frame marker).
     Corrupt(u16),
 }

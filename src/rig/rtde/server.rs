@@ -2,7 +2,7 @@
 //! protocol-version, controller-version, output set-up, start and pause requests as a UR
 //! e-Series controller does (unknown outputs come back `NOT_FOUND`, input set-ups are
 //! refused), and streams each started client's recipe at its frequency on the controller's
-//! clock: seconds since the controller started, which runs [`CLOCK_DRIFT_PPM`] fast against
+//! clock: seconds since the controller started, which runs `CLOCK_DRIFT_PPM` fast against
 //! CLOCK_MONOTONIC so that a client must track drift as it would on a real cell.
 //!
 //! The joints come from a source the caller gives (the emulator's motion program), evaluated
@@ -165,7 +165,7 @@ pub(crate) fn controller_time_s(epoch_ns: u64, t_ns: u64, restart_at_s: Option<f
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ControllerFaults {
     /// It restarts this far into the emulation, s: drops every client, refuses new ones for
-    /// [`RESTART_DOWN_S`], and its clock starts again.
+    /// `RESTART_DOWN_S`, and its clock starts again.
     pub restart_at_s: Option<f64>,
     /// The outputs it does not know (an older controller): it answers them `NOT_FOUND`.
     pub lacks: Vec<String>,

@@ -96,7 +96,7 @@ impl Wt61Port {
         &self.device
     }
 
-    /// One read (waiting up to [`READ_TIMEOUT`] for bytes): every frame it completes goes to
+    /// One read (waiting up to `READ_TIMEOUT` for bytes): every frame it completes goes to
     /// `on_frame` with the time the read returned. Returns the bytes read (0 when none came).
     pub fn poll(
         &mut self,

@@ -88,7 +88,7 @@ pub struct StepRun {
     pub onset_s: f64,
     /// Seconds from the onset to the oracle's crossing (none within the run).
     pub oracle_s: Option<f64>,
-    /// Each detector of [`DETECTORS`].
+    /// Each detector of `DETECTORS`.
     pub detectors: [DetectorRun; DETECTOR_COUNT],
 }
 
@@ -183,7 +183,7 @@ pub struct SetRun {
     /// Signed offsets, deg.
     pub deg: Vec<f64>,
     pub onset_s: f64,
-    /// Each detector of [`DETECTORS`].
+    /// Each detector of `DETECTORS`.
     pub detectors: [SetDetectorRun; DETECTOR_COUNT],
 }
 

@@ -17,7 +17,7 @@ use crate::study::{DetectorRun, FaultRun, Stats, quantile, stats_by};
 use jointwatch_detect::residual::sequential::{ALWAYS_ON_DEG, smallest_tuned_deg};
 use jointwatch_detect::residual::wander::WanderMeasure;
 
-/// The detectors' names in the report, in [`DETECTORS`] order.
+/// The detectors' names in the report, in `DETECTORS` order.
 pub const NAMES: [&str; D] = ["network-sequential", "network", "GLRT", "sequential"];
 
 /// The share of runs a size must be raised in within [`DEADLINE_S`] to count as raised.
@@ -34,13 +34,13 @@ pub struct SizeFigures {
     pub runs: usize,
     /// The oracle's median delay, s (over the runs it crossed in).
     pub oracle_median_s: f64,
-    /// Share of runs the oracle crossed within [`DEADLINE_S`].
+    /// Share of runs the oracle crossed within `DEADLINE_S`.
     pub oracle_within_2s: f64,
     /// Share of runs the oracle crossed within [`AFTER_S`].
     pub(crate) oracle_within_10s: f64,
-    /// Each detector's figures, right joint within [`DEADLINE_S`].
+    /// Each detector's figures, right joint within `DEADLINE_S`.
     pub within_2s: [Stats; D],
-    /// Share of runs each detector raised the right joint within [`AFTER_S`].
+    /// Share of runs each detector raised the right joint within `AFTER_S`.
     pub within_10s: [f64; D],
     /// Raises before the onset (false alarms), per detector.
     pub early_raises: [u32; D],
@@ -94,8 +94,8 @@ pub struct CellFigures {
     pub cell: &'static str,
     /// By offset size, [`SIZES_DEG`] order.
     pub sizes: Vec<SizeFigures>,
-    /// The smallest size of [`SIZES_DEG`] raised on the right joint within [`DEADLINE_S`] in
-    /// [`SHARE`] of runs, it and every larger one: the oracle's, then each detector's.
+    /// The smallest size of [`SIZES_DEG`] raised on the right joint within `DEADLINE_S` in
+    /// `SHARE` of runs, it and every larger one: the oracle's, then each detector's.
     pub smallest_deg: [Option<f64>; D + 1],
     /// Share of step runs whose first raise named the right joint, per detector.
     pub(crate) right_first: [f64; D],

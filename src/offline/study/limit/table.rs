@@ -25,7 +25,7 @@ pub fn header() -> String {
     )
 }
 
-/// A cell's lines of the table under [`HEADER`]: per offset and detector, then its smallest
+/// A cell's lines of the table under [`header`]: per offset and detector, then its smallest
 /// offsets, its sets of joints, its ramps and its false events.
 pub fn cell_lines(f: &CellFigures) -> String {
     use std::fmt::Write;

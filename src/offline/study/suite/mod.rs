@@ -1,6 +1,6 @@
 //! The online-detection studies that sweep one setting (`jointwatch study magnitude`, `noise`,
 //! `window`), the cells that depart from the nominal model (`mismatch`) and a production shift
-//! (`shift`): each builds its rows and checks its targets into a [`StudyResult`].
+//! (`shift`): each builds its rows and checks its targets into a [`StudyResult`](crate::study::report::StudyResult).
 
 mod cells;
 mod sweeps;

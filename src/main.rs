@@ -2,7 +2,11 @@
 
 // The flags' doc comments are their `--help` text, written for a terminal: `HOST[:PORT]` and
 // `<robot>` there are usage, not links or HTML, so rustdoc is not to read them as such.
-#![allow(rustdoc::broken_intra_doc_links, rustdoc::invalid_html_tags, rustdoc::bare_urls)]
+#![allow(
+    rustdoc::broken_intra_doc_links,
+    rustdoc::invalid_html_tags,
+    rustdoc::bare_urls
+)]
 
 mod cli;
 

@@ -7,6 +7,7 @@ use anyhow::{Result, bail};
 use clap::Args;
 use jointwatch_kin::{FrameSpec, LinkMasses, Payload};
 use jointwatch_rig::emulator::{ArmSpec, CellSpec, MechanicsSpec, RegistrationCreep, Warmup};
+use jointwatch_util::numbers::Numbers;
 
 #[derive(Debug, Clone, Args)]
 #[command(next_help_heading = "The emulated cell")]
@@ -14,7 +15,7 @@ pub struct CellArgs {
     /// The arm's DH table is off the nominal one: every a and d by up to MM, every twist and
     /// zero offset by up to DEG (uniform, seeded by --arm-seed).
     #[arg(long, value_name = "MM,DEG", conflicts_with = "true_arm")]
-    dh_error: Option<String>,
+    dh_error: Option<Numbers<2>>,
     /// Seed of the --dh-error draws.
     #[arg(long, default_value_t = 1)]
     arm_seed: u64,
@@ -28,7 +29,7 @@ pub struct CellArgs {
         allow_hyphen_values = true,
         conflicts_with = "camera_yaw_error_deg"
     )]
-    camera_error: Option<String>,
+    camera_error: Option<FrameSpec>,
     /// The camera is turned by this much about the base's vertical axis against eq. 14 (deg).
     /// Looks exactly like a joint-1 offset until the cell is commissioned with it.
     #[arg(long)]
@@ -36,7 +37,7 @@ pub struct CellArgs {
     /// The marker body sits this far from where the producer believes it (body frame):
     /// translation mm, rotation vector deg.
     #[arg(long, value_name = "X,Y,Z,RX,RY,RZ", allow_hyphen_values = true)]
-    tool_error: Option<String>,
+    tool_error: Option<FrameSpec>,
     /// The pose shows the arm this long before the joints' instant, ms (negative: the joints
     /// lag the pose).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
@@ -54,10 +55,10 @@ pub struct CellArgs {
     /// The camera's registration creeps from --camera-error by this much over the run (base
     /// frame: translation mm, rotation vector deg), along --creep-time-constant-s.
     #[arg(long, value_name = "X,Y,Z,RX,RY,RZ", allow_hyphen_values = true)]
-    camera_creep: Option<String>,
+    camera_creep: Option<FrameSpec>,
     /// The marker body's registration creeps from --tool-error by this much (body frame).
     #[arg(long, value_name = "X,Y,Z,RX,RY,RZ", allow_hyphen_values = true)]
-    tool_creep: Option<String>,
+    tool_creep: Option<FrameSpec>,
     /// Time constant of the creep, s.
     #[arg(long, default_value_t = 7200.0)]
     creep_time_constant_s: f64,
@@ -73,7 +74,7 @@ pub struct MechanicsArgs {
     /// Each joint's stiffness, Nm/rad (0: rigid): it yields by its gravity torque over this
     /// (e.g. 0,3e5,3e5,7e4,7e4,7e4).
     #[arg(long, value_name = "K1,..,K6")]
-    joint_stiffness: Option<String>,
+    joint_stiffness: Option<Numbers<6>>,
     /// The links' masses and centres of mass as a TOML file (`mass_kg = [6 numbers]`,
     /// `com_mm = [[x, y, z], ...]`, link i in the frame after joint i); default the UR10's
     /// published figures.
@@ -82,8 +83,8 @@ pub struct MechanicsArgs {
     /// Payloads the arm carries in turn, one per move of the program: KG[@X,Y,Z] (centre of
     /// gravity in the flange frame, mm) separated by '/', e.g. 0/5@0,0,60 for a
     /// pick-and-place that alternates empty and 5 kg.
-    #[arg(long, value_name = "KG[@X,Y,Z]/...")]
-    payload_cycle: Option<String>,
+    #[arg(long, value_name = "KG[@X,Y,Z]/...", value_delimiter = '/')]
+    payload_cycle: Vec<Payload>,
     /// The links warm by K kelvin from a cold start, along 1 - exp(-t / TAU) (TAU in s,
     /// default 1200: 95% within the first hour).
     #[arg(long, value_name = "K[,TAU_S]")]
@@ -108,15 +109,8 @@ impl MechanicsArgs {
             torque_noise_nm: self.torque_noise_nm,
             ..MechanicsSpec::default()
         };
-        if let Some(s) = &self.joint_stiffness {
-            let k = super::parse_list(s, "--joint-stiffness")?;
-            if k.len() != 6 {
-                bail!(
-                    "--joint-stiffness takes six numbers K1,..,K6 (Nm/rad, 0 rigid), got {}",
-                    k.len()
-                );
-            }
-            m.stiffness_nm_per_rad = std::array::from_fn(|i| k[i]);
+        if let Some(Numbers(k)) = self.joint_stiffness {
+            m.stiffness_nm_per_rad = k;
         }
         if let Some(path) = &self.link_masses {
             let text = std::fs::read_to_string(path)
@@ -124,11 +118,8 @@ impl MechanicsArgs {
             m.links = toml::from_str::<LinkMasses>(&text)
                 .map_err(|e| anyhow::anyhow!("--link-masses {}: {e}", path.display()))?;
         }
-        if let Some(s) = &self.payload_cycle {
-            m.payload_cycle = s
-                .split('/')
-                .map(|p| payload(p.trim()))
-                .collect::<Result<_>>()?;
+        if !self.payload_cycle.is_empty() {
+            m.payload_cycle = self.payload_cycle.clone();
         }
         if let Some(s) = &self.warmup {
             let v = super::parse_list(s, "--warmup")?;
@@ -150,55 +141,27 @@ impl MechanicsArgs {
     }
 }
 
-/// Parses `KG[@X,Y,Z]`.
-fn payload(s: &str) -> Result<Payload> {
-    let (kg, cog) = match s.split_once('@') {
-        Some((kg, cog)) => (kg, Some(cog)),
-        None => (s, None),
-    };
-    let mass_kg: f64 = kg
-        .trim()
-        .parse()
-        .map_err(|_| anyhow::anyhow!("--payload-cycle: '{kg}' is not a mass in kg (KG[@X,Y,Z])"))?;
-    let cog_mm = match cog {
-        Some(c) => {
-            let v = super::parse_list(c, "--payload-cycle")?;
-            if v.len() != 3 {
-                bail!(
-                    "--payload-cycle: the centre of gravity '{c}' takes three numbers X,Y,Z (mm)"
-                );
-            }
-            [v[0], v[1], v[2]]
-        }
-        None => [0.0; 3],
-    };
-    Ok(Payload { mass_kg, cog_mm })
-}
-
 impl CellArgs {
     /// The cell these flags describe (checked).
     pub fn spec(&self) -> Result<CellSpec> {
-        let arm = match (&self.dh_error, &self.true_arm) {
-            (Some(s), _) => {
-                let (mm, deg) = super::parse_pair(s, "--dh-error")?;
-                ArmSpec::DhError {
-                    mm,
-                    deg,
-                    seed: self.arm_seed,
-                }
-            }
+        let arm = match (self.dh_error, &self.true_arm) {
+            (Some(Numbers([mm, deg])), _) => ArmSpec::DhError {
+                mm,
+                deg,
+                seed: self.arm_seed,
+            },
             (None, Some(p)) => ArmSpec::Model(p.clone()),
             (None, None) => ArmSpec::Nominal,
         };
-        let camera_error = match (&self.camera_error, self.camera_yaw_error_deg) {
-            (Some(s), _) => frame(s, "--camera-error")?,
+        let camera_error = match (self.camera_error, self.camera_yaw_error_deg) {
+            (Some(f), _) => f,
             (None, Some(yaw)) => FrameSpec {
                 xyz_mm: [0.0; 3],
                 rotvec_deg: [0.0, 0.0, yaw],
             },
             (None, None) => FrameSpec::default(),
         };
-        let tool_error = optional_frame(&self.tool_error, "--tool-error")?;
+        let tool_error = self.tool_error.unwrap_or_default();
         let spec = CellSpec {
             arm,
             camera_error,
@@ -209,33 +172,12 @@ impl CellArgs {
             stamp_apart: self.stamp_apart,
             mechanics: self.mechanics.spec()?,
             creep: RegistrationCreep {
-                camera: optional_frame(&self.camera_creep, "--camera-creep")?,
-                tool: optional_frame(&self.tool_creep, "--tool-creep")?,
+                camera: self.camera_creep.unwrap_or_default(),
+                tool: self.tool_creep.unwrap_or_default(),
                 time_constant_s: self.creep_time_constant_s,
             },
         };
         spec.check()?;
         Ok(spec)
     }
-}
-
-/// [`frame`] where the flag is given, else no error.
-fn optional_frame(s: &Option<String>, flag: &str) -> Result<FrameSpec> {
-    s.as_deref()
-        .map_or(Ok(FrameSpec::default()), |s| frame(s, flag))
-}
-
-/// Parses `X,Y,Z,RX,RY,RZ` (mm, deg).
-fn frame(s: &str, flag: &str) -> Result<FrameSpec> {
-    let v = super::parse_list(s, flag)?;
-    if v.len() != 6 {
-        bail!(
-            "{flag} takes six numbers X,Y,Z,RX,RY,RZ (mm, deg), got {}",
-            v.len()
-        );
-    }
-    Ok(FrameSpec {
-        xyz_mm: [v[0], v[1], v[2]],
-        rotvec_deg: [v[3], v[4], v[5]],
-    })
 }

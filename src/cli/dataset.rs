@@ -7,13 +7,13 @@ use std::process::ExitCode;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 
-use super::parse_pair;
 use jointwatch_kin::traj::Interp;
 use jointwatch_offline::dataset::{DatasetSpec, MeasurementErrors};
 use jointwatch_offline::emulated_dataset::{EmulatedDatasetSpec, ProgramSpec};
 use jointwatch_rig::emulator::OrientationSource;
 use jointwatch_rig::sensors::imu::ImuNoise;
 use jointwatch_rig::sensors::optitrack::OpticalNoise;
+use jointwatch_util::numbers::Numbers;
 
 #[derive(Debug, Args)]
 pub struct DatasetArgs {
@@ -27,7 +27,7 @@ pub struct DatasetArgs {
     /// With --program: the offset appears at a random time in MIN,MAX s of each faulty run
     /// (default: from the start).
     #[arg(long, value_name = "MIN,MAX")]
-    onset: Option<String>,
+    onset: Option<Numbers<2>>,
     /// Length of each class in seconds (default: 4, the paper's T; 8 with --program).
     #[arg(long)]
     duration: Option<f64>,
@@ -54,10 +54,10 @@ pub struct DatasetArgs {
     gamma_error_deg: f64,
     /// Random error N(MEAN, SD) on all six pose numbers (mm, deg), e.g. 0.5,0.1.
     #[arg(long, value_name = "MEAN,SD")]
-    random_error: Option<String>,
+    random_error: Option<Numbers<2>>,
     /// Optical position noise along,across the line of sight, mm (emulated rig; default 0.5,0.12).
     #[arg(long, value_name = "ALONG,ACROSS")]
-    optical_noise_mm: Option<String>,
+    optical_noise_mm: Option<Numbers<2>>,
     /// Optical orientation noise, deg (emulated rig; default 0.05).
     #[arg(long)]
     optical_rot_deg: Option<f64>,
@@ -127,11 +127,7 @@ fn paper_simulation(a: &DatasetArgs) -> Result<(Vec<u8>, usize, String)> {
             pos_noise_mm: a.pos_noise_mm,
             rot_noise_deg: a.rot_noise_deg,
             gamma_error_deg: a.gamma_error_deg,
-            random_error: a
-                .random_error
-                .as_deref()
-                .map(|s| parse_pair(s, "--random-error"))
-                .transpose()?,
+            random_error: a.random_error.map(|Numbers([m, sd])| (m, sd)),
         },
         seed: a.seed,
     };
@@ -155,8 +151,8 @@ fn emulated(a: &DatasetArgs, p: &str) -> Result<(Vec<u8>, usize, String)> {
         );
     }
     let mut optical = OpticalNoise::default();
-    if let Some(s) = &a.optical_noise_mm {
-        (optical.along_mm, optical.across_mm) = parse_pair(s, "--optical-noise-mm")?;
+    if let Some(Numbers([along, across])) = a.optical_noise_mm {
+        (optical.along_mm, optical.across_mm) = (along, across);
     }
     if let Some(r) = a.optical_rot_deg {
         optical.rot_deg = r;
@@ -173,11 +169,7 @@ fn emulated(a: &DatasetArgs, p: &str) -> Result<(Vec<u8>, usize, String)> {
         rate_hz: a.freq,
         duration_s: a.duration.unwrap_or(8.0),
         fault_deg: a.fault_deg.clone(),
-        onset_s: a
-            .onset
-            .as_deref()
-            .map(|s| parse_pair(s, "--onset"))
-            .transpose()?,
+        onset_s: a.onset.map(|Numbers([lo, hi])| (lo, hi)),
         optical,
         imu: ImuNoise::default(),
         orientation: a.orientation,

@@ -308,20 +308,6 @@ impl IpcArgs {
     }
 }
 
-/// Parses `A,B` into two numbers, naming the flag in errors.
-pub(crate) fn parse_pair(s: &str, flag: &str) -> anyhow::Result<(f64, f64)> {
-    use anyhow::Context;
-    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
-    if parts.len() != 2 {
-        anyhow::bail!("{flag} takes two numbers A,B, got '{s}'");
-    }
-    let num = |p: &str| {
-        p.parse::<f64>()
-            .with_context(|| format!("{flag}: '{p}' is not a number"))
-    };
-    Ok((num(parts[0])?, num(parts[1])?))
-}
-
 /// Parses a comma-separated list of finite numbers, naming the flag in errors.
 pub(crate) fn parse_list(s: &str, flag: &str) -> anyhow::Result<Vec<f64>> {
     s.split(',')

@@ -19,6 +19,7 @@ use jointwatch_rig::rtde::ControllerFaults;
 use jointwatch_rig::sensors::imu::ImuNoise;
 use jointwatch_rig::sensors::optitrack::OpticalNoise;
 use jointwatch_rig::serving::{ServeOptions, Serving};
+use jointwatch_util::numbers::Numbers;
 
 use super::IpcArgs;
 
@@ -130,7 +131,7 @@ pub struct EmulateArgs {
     orientation: OrientationSource,
     /// Optical position noise along,across the line of sight, mm.
     #[arg(long, value_name = "ALONG,ACROSS", default_value = "0.5,0.12")]
-    optical_noise_mm: String,
+    optical_noise_mm: Numbers<2>,
     /// Optical orientation noise, deg.
     #[arg(long, default_value_t = 0.05)]
     optical_rot_deg: f64,
@@ -216,7 +217,7 @@ fn emulate(a: EmulateArgs) -> Result<ExitCode> {
     let robot = RobotName::new(&a.robot)?;
     let model = RobotModel::resolve(&a.model)?;
     super::check_rate(a.rate)?;
-    let (along, across) = super::parse_pair(&a.optical_noise_mm, "--optical-noise-mm")?;
+    let Numbers([along, across]) = a.optical_noise_mm;
     let optical = OpticalNoise {
         along_mm: along,
         across_mm: across,

@@ -21,6 +21,34 @@ pub struct Payload {
     pub cog_mm: [f64; 3],
 }
 
+impl std::str::FromStr for Payload {
+    type Err = String;
+
+    /// `KG[@X,Y,Z]`: the mass, and the centre of gravity in the flange frame (mm; the
+    /// flange's origin when not given).
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (kg, cog) = match s.split_once('@') {
+            Some((kg, cog)) => (kg, Some(cog)),
+            None => (s, None),
+        };
+        let mass_kg = kg
+            .trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|m| m.is_finite())
+            .ok_or_else(|| format!("'{kg}' is not a mass in kg (KG[@X,Y,Z])"))?;
+        let cog_mm = match cog {
+            Some(c) => {
+                c.parse::<jointwatch_util::numbers::Numbers<3>>()
+                    .map_err(|e| format!("the centre of gravity X,Y,Z (mm): {e}"))?
+                    .0
+            }
+            None => [0.0; 3],
+        };
+        Ok(Payload { mass_kg, cog_mm })
+    }
+}
+
 impl Payload {
     /// Nothing on the flange.
     pub const NONE: Payload = Payload {

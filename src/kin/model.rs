@@ -66,6 +66,21 @@ pub struct FrameSpec {
     pub rotvec_deg: [f64; 3],
 }
 
+impl std::str::FromStr for FrameSpec {
+    type Err = String;
+
+    /// `X,Y,Z,RX,RY,RZ`: translation mm, rotation vector deg.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let jointwatch_util::numbers::Numbers([x, y, z, rx, ry, rz]) = s
+            .parse()
+            .map_err(|e| format!("X,Y,Z,RX,RY,RZ (mm, deg): {e}"))?;
+        Ok(FrameSpec {
+            xyz_mm: [x, y, z],
+            rotvec_deg: [rx, ry, rz],
+        })
+    }
+}
+
 impl FrameSpec {
     /// The frame as an isometry (mm).
     pub fn isometry(&self) -> Pose {

@@ -3,7 +3,7 @@
 //! private cell, for a given time. It reports every count (frames served, received, published,
 //! taken in, lost), the added latency from a frame's arrival to its sample's publication beside
 //! the daemon's own per-sample processing in the same run, and whether the targets hold: no
-//! sample lost, added latency p99 under [`P99_TARGET_US`].
+//! sample lost, added latency p99 under `P99_TARGET_US` (50 us).
 
 use std::fmt;
 use std::path::Path;
@@ -17,7 +17,7 @@ use serde::Serialize;
 use crate::{BenchError, child_err};
 
 /// The added latency's p99 target, us.
-pub const P99_TARGET_US: f64 = 50.0;
+pub(crate) const P99_TARGET_US: f64 = 50.0;
 
 const ROBOT: &str = "bench-live";
 

@@ -203,12 +203,6 @@ impl Progress {
     }
 }
 
-/// A labelled feed read from a file, with the SHA-256 of its bytes.
-pub(crate) struct LoadedFeed {
-    pub feed: jointwatch_feed::Feed,
-    pub sha256: String,
-}
-
 /// What to do with a feed's bad rows.
 #[derive(Debug, Clone, clap::Args)]
 pub(crate) struct RowArgs {
@@ -254,35 +248,12 @@ impl RowArgs {
     }
 }
 
-/// Reads a whole feed; bad rows are skipped and reported unless `strict`, and the feed is
-/// refused when none is good or too many are bad.
-pub(crate) fn load_feed(path: &std::path::Path, rows: &RowArgs) -> anyhow::Result<LoadedFeed> {
-    let strict = rows.strict;
-    use anyhow::Context;
-    use jointwatch_feed::{BadRows, Feed, FeedReader};
-    // Streamed, line by line (an endless or binary file stops at its first over-long line),
-    // then hashed in a second streamed pass.
-    let reader = FeedReader::open_robot(path, rows.feed_robot.as_deref())?;
-    let feed = Feed::from_reader(
-        reader,
-        if strict {
-            BadRows::Strict
-        } else {
-            BadRows::Skip
-        },
-    )?;
-    feed.check_usable(&path.display().to_string(), rows.max_bad_share)?;
-    let sha256 = jointwatch_detect::model_file::sha256_file_hex(path)
-        .with_context(|| format!("cannot read {}", path.display()))?;
-    if feed.bad_rows > 0 {
-        tracing::warn!(
-            "{}: skipped {} bad rows; first: {}",
-            path.display(),
-            feed.bad_rows,
-            feed.bad_row_examples.join("; ")
-        );
-    }
-    Ok(LoadedFeed { feed, sha256 })
+/// Reads a whole feed under these flags (`jointwatch_offline::loaded_feed`).
+pub(crate) fn load_feed(
+    path: &std::path::Path,
+    rows: &RowArgs,
+) -> anyhow::Result<jointwatch_offline::loaded_feed::LoadedFeed> {
+    jointwatch_offline::loaded_feed::load_feed(path, rows.feed_robot.as_deref(), rows.policy())
 }
 
 /// Which iceoryx2 domain to join: these flags (or `JOINTWATCH_DOMAIN` /

@@ -104,23 +104,9 @@ pub fn torque_constants(s: &str) -> Result<[f64; 6]> {
 }
 
 /// Says once, at the set-up, which of the controller's signals it lacks and what that means.
-pub fn report_missing_signals(c: &jointwatch_rig::rtde::RtdeClient) {
-    for m in c.missing_signals() {
-        let what = match m.output {
-            "actual_current_as_torque" => {
-                "the joint torques are left out (give --torque-constants to take them from actual_current)"
-            }
-            "actual_current" => "no torques from the currents either",
-            "joint_temperatures" => "the joint temperatures are left out",
-            "payload" => "the payload is left out",
-            _ => "the payload's centre of gravity is taken as the flange's origin",
-        };
-        eprintln!(
-            "RTDE: controller {} answers {} for {}: {what}",
-            c.peer(),
-            m.answered,
-            m.output
-        );
+pub fn report_missing_signals(c: &RtdeClient) {
+    for note in c.missing_signal_notes() {
+        eprintln!("{note}");
     }
 }
 

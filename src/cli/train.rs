@@ -137,7 +137,7 @@ pub fn run(a: TrainArgs) -> Result<ExitCode> {
 /// Fits the network the flags name on the loaded feed.
 fn fit(
     a: &TrainArgs,
-    loaded: &super::LoadedFeed,
+    loaded: &jointwatch_offline::loaded_feed::LoadedFeed,
     cfg: &FitConfig,
     kin_model: &str,
 ) -> Result<jointwatch_offline::train::Fitted> {

@@ -10,6 +10,7 @@ pub mod diagnose;
 pub mod emulated_dataset;
 pub mod kin_csv;
 pub mod kpca;
+pub mod loaded_feed;
 pub mod paper;
 pub(crate) mod plot;
 pub mod study;

@@ -95,6 +95,30 @@ impl NatNetClient {
 }
 
 impl RtdeClient {
+    /// A line for each signal the controller lacks, saying what that leaves out.
+    pub fn missing_signal_notes(&self) -> Vec<String> {
+        self.missing_signals()
+            .iter()
+            .map(|m| {
+                let what = match m.output {
+                    "actual_current_as_torque" => {
+                        "the joint torques are left out (give --torque-constants to take them from actual_current)"
+                    }
+                    "actual_current" => "no torques from the currents either",
+                    "joint_temperatures" => "the joint temperatures are left out",
+                    "payload" => "the payload is left out",
+                    _ => "the payload's centre of gravity is taken as the flange's origin",
+                };
+                format!(
+                    "RTDE: controller {} answers {} for {}: {what}",
+                    self.peer(),
+                    m.answered,
+                    m.output
+                )
+            })
+            .collect()
+    }
+
     /// The controller it found, its rate and when its stream counts as stalled.
     pub fn describe(&self) -> String {
         format!(

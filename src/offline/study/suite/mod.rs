@@ -21,7 +21,7 @@ pub use cells::{mismatch, shift};
 pub use sweeps::{magnitude, noise, window};
 
 /// Seconds of healthy running each study cell is commissioned from.
-pub const COMMISSION_S: f64 = 120.0;
+pub(crate) const COMMISSION_S: f64 = 120.0;
 
 /// What a sweep or the mismatch study is asked for; `None` takes the study's own default.
 #[derive(Clone)]

@@ -55,9 +55,16 @@ pub struct RobotCounts {
     pub statuses: u64,
 }
 
+/// The version of [`RecordSummary`]'s fields (`docs/events.md`): within one, fields may be
+/// added, never removed or retyped.
+pub const RECORD_SUMMARY_SCHEMA: &str = "jointwatch.record-summary.v1";
+
 /// What the recorder did.
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct RecordSummary {
+    /// [`RECORD_SUMMARY_SCHEMA`].
+    #[serde(default)]
+    pub schema: String,
     /// The file.
     pub output: String,
     /// Per robot.
@@ -262,6 +269,7 @@ pub fn run(cfg: &RecordConfig, ready: impl FnOnce()) -> Result<RecordSummary, Re
     }
     w.finish()?;
     Ok(RecordSummary {
+        schema: RECORD_SUMMARY_SCHEMA.into(),
         output: cfg.output.display().to_string(),
         bytes: file_size(&cfg.output),
         robots: rec.counts,

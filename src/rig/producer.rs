@@ -83,9 +83,16 @@ impl ProducerEnd {
     }
 }
 
+/// The version of [`ProducerSummary`]'s fields (`docs/events.md`): within one, fields may be
+/// added, never removed or retyped.
+pub const PRODUCER_SUMMARY_SCHEMA: &str = "jointwatch.producer-summary.v1";
+
 /// What a run sent, printed when it ends.
 #[derive(Debug, Clone, Default, Serialize, serde::Deserialize)]
 pub struct ProducerSummary {
+    /// [`PRODUCER_SUMMARY_SCHEMA`].
+    #[serde(default)]
+    pub schema: String,
     /// Robot name.
     pub robot: String,
     /// Samples published.
@@ -495,6 +502,7 @@ fn summary(
 ) -> ProducerSummary {
     let seconds = (monotonic_ns() - start) as f64 / 1e9;
     ProducerSummary {
+        schema: PRODUCER_SUMMARY_SCHEMA.into(),
         robot: String::new(),
         samples: sent,
         bad_rows,

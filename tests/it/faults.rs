@@ -593,10 +593,16 @@ fn every_sample_sent_is_counted_as_received_or_lost() {
             .output()
             .unwrap();
         assert!(out.status.success());
-        let s: Value = serde_json::from_slice(&out.stdout).unwrap();
-        assert_eq!(s["delivery"], "confirmed", "{s}");
-        sent += s["samples"].as_u64().unwrap();
-        let n = s["samples"].as_u64().unwrap();
+        let s: jointwatch_rig::producer::ProducerSummary =
+            serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(s.schema, jointwatch_rig::producer::PRODUCER_SUMMARY_SCHEMA);
+        assert_eq!(
+            s.delivery,
+            jointwatch_rig::producer::Delivery::Confirmed,
+            "{s:?}"
+        );
+        sent += s.samples;
+        let n = s.samples;
         wait_line(&rx, Duration::from_secs(30), |v| {
             v["kind"] == "session_ended" && v["trigger_seq"] == n
         })

@@ -88,7 +88,14 @@ pub(crate) fn produce_live(
         .wait_timeout(Duration::from_secs(60))
         .expect("produce live ends");
     assert!(status.success(), "{status:?}");
-    serde_json::from_slice(&live.into_child().wait_with_output().unwrap().stdout).unwrap()
+    let s: Value =
+        serde_json::from_slice(&live.into_child().wait_with_output().unwrap().stdout).unwrap();
+    assert_eq!(
+        s["schema"],
+        jointwatch_rig::live::LIVE_SUMMARY_SCHEMA,
+        "{s}"
+    );
+    s
 }
 
 #[test]

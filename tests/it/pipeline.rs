@@ -211,7 +211,10 @@ pub(crate) fn finish(mut daemon: ChildGuard) -> DaemonSummary {
 /// The summary of a daemon that has ended.
 pub(crate) fn summary_of(daemon: ChildGuard) -> DaemonSummary {
     let out = daemon.into_child().wait_with_output().unwrap();
-    jointwatch_cell::parse_summary("daemon", &String::from_utf8_lossy(&out.stdout)).unwrap()
+    let s: DaemonSummary =
+        jointwatch_cell::parse_summary("daemon", &String::from_utf8_lossy(&out.stdout)).unwrap();
+    assert_eq!(s.schema, jointwatch_daemon::SUMMARY_SCHEMA);
+    s
 }
 
 #[test]

@@ -233,6 +233,7 @@ fn a_recorded_cell_is_read_back_by_pypi_mcap_diagnose_and_replay() {
         .iter()
         .find_map(|l| serde_json::from_str(&l).ok())
         .expect("the recorder's summary");
+    assert_eq!(s.schema, jointwatch_record::RECORD_SUMMARY_SCHEMA);
     let r1 = &s.robots[0];
     assert_eq!(r1.robot, "rec1");
     assert_eq!(r1.samples, 1000, "{s:?}");

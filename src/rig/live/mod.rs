@@ -81,9 +81,16 @@ pub struct LiveOptions {
     pub orientation: OrientationSource,
 }
 
+/// The version of [`LiveSummary`]'s fields (`docs/events.md`): within one, fields may be
+/// added, never removed or retyped.
+pub const LIVE_SUMMARY_SCHEMA: &str = "jointwatch.live-summary.v1";
+
 /// What a live run did.
 #[derive(Debug, Clone, Default, Serialize, serde::Deserialize)]
 pub struct LiveSummary {
+    /// [`LIVE_SUMMARY_SCHEMA`].
+    #[serde(default)]
+    pub schema: String,
     /// Robot name.
     pub robot: String,
     /// Samples published, flagged ones included.
@@ -206,7 +213,10 @@ pub fn run_live(
     mut record: Option<&mut dyn RowSink>,
 ) -> Result<LiveSummary, LiveError> {
     let start = monotonic_ns();
-    let mut s = LiveSummary::default();
+    let mut s = LiveSummary {
+        schema: LIVE_SUMMARY_SCHEMA.into(),
+        ..LiveSummary::default()
+    };
     let mut lat = Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3).expect("valid bounds");
     let (mut motive, mut ctrl) = (ClockMap::default(), ClockMap::default());
     let mut joints = JointHistory::default();

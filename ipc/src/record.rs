@@ -103,7 +103,7 @@ pub struct EventRecord {
     pub decision_time_ns: u64,
 }
 
-fn finite(v: f64) -> Option<f64> {
+pub(crate) fn finite(v: f64) -> Option<f64> {
     v.is_finite().then_some(v)
 }
 

@@ -6,7 +6,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::heartbeat::Liveness;
-use crate::record::EventRecord;
+use crate::record::{EventRecord, finite};
 use crate::wire::{EventKind, FaultEvent, NO_SECOND_OPINION, RobotState, Status, Verdict};
 
 /// One line of `jointwatch watch --json`.
@@ -136,10 +136,6 @@ pub struct VerdictRecord {
     pub decision_time_ns: u64,
     /// The class scores: healthy, then joints 1..6.
     pub scores: [Option<f64>; 7],
-}
-
-fn finite(v: f64) -> Option<f64> {
-    v.is_finite().then_some(v)
 }
 
 impl VerdictRecord {

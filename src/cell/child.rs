@@ -32,7 +32,7 @@ impl CellChild {
     }
 
     /// The guard, for its pipes and signals.
-    pub fn guard(&mut self) -> &mut ChildGuard {
+    pub(crate) fn guard(&mut self) -> &mut ChildGuard {
         &mut self.guard
     }
 
@@ -113,11 +113,6 @@ impl CellChild {
                 .map_err(|e| CellError::child(&self.what, e))?;
         }
         Ok(out)
-    }
-
-    /// The summary `out` (what it printed) ends with: its last line that is a JSON object.
-    pub fn summary<T: DeserializeOwned>(&self, out: &str) -> Result<T, CellError> {
-        parse_summary(&self.what, out)
     }
 }
 

@@ -2,7 +2,7 @@
 //! removed first, its own leftovers when it is dropped) and the commands that run in it.
 
 use std::ffi::OsStr;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Command, Stdio};
 
 use jointwatch_ipc::DomainConfig;
@@ -42,10 +42,6 @@ impl Cell {
 
     pub fn domain(&self) -> &DomainConfig {
         &self.domain
-    }
-
-    pub fn exe(&self) -> &Path {
-        &self.exe
     }
 
     /// `jointwatch ARGS...` in the cell's domain: standard input closed, standard output

@@ -29,7 +29,7 @@ pub trait Source {
     type Reading;
 
     /// Hands each reading that has arrived to `f` with its arrival time (CLOCK_MONOTONIC ns),
-    /// waiting at most briefly; the number handed out.
+    /// waiting at most briefly (the WT61CL's read timeout); the number handed out.
     fn poll_readings(
         &mut self,
         f: &mut dyn FnMut(&Self::Reading, u64),
@@ -61,12 +61,7 @@ impl Source for NatNetClient {
     fn context(&self) {}
 
     fn poll_readings(&mut self, f: &mut dyn FnMut(&BodyFrame, u64)) -> Result<usize, SourceError> {
-        let n = self.poll(|frame, t| f(frame, t));
-        if n == 0 {
-            // NatNet's socket does not block: a short sleep keeps the loop off the CPU.
-            std::thread::sleep(Duration::from_micros(500));
-        }
-        Ok(n)
+        Ok(self.poll(|frame, t| f(frame, t)))
     }
 
     fn received(&self) -> u64 {
@@ -133,11 +128,7 @@ impl Source for RtdeClient {
         &mut self,
         f: &mut dyn FnMut(&ControllerState, u64),
     ) -> Result<usize, SourceError> {
-        let n = self.poll(|s, t| f(s, t))?;
-        if n == 0 {
-            std::thread::sleep(Duration::from_micros(500));
-        }
-        Ok(n)
+        Ok(self.poll(|s, t| f(s, t))?)
     }
 
     fn received(&self) -> u64 {
@@ -282,7 +273,7 @@ pub fn check<S: Source>(
     let mut left = budget.count;
     while Instant::now() < until && left != Some(0) {
         let ctx = source.context();
-        source.poll_readings(&mut |r, t| {
+        let n = source.poll_readings(&mut |r, t| {
             if let Some(n) = &mut left {
                 if *n == 0 {
                     return;
@@ -291,6 +282,10 @@ pub fn check<S: Source>(
             }
             let _ = writeln!(out, "{}", S::line(ctx, r, t, json));
         })?;
+        if n == 0 {
+            // NatNet's and RTDE's sockets do not block: a short sleep keeps the loop off the CPU.
+            std::thread::sleep(Duration::from_micros(500));
+        }
     }
     let (counts, text) = source.counts();
     if json {

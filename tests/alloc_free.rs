@@ -488,7 +488,6 @@ fn live_run(tag: &str, seconds: f64) -> (u64, u64) {
         let opts = LiveOptions {
             axes: MotiveAxes::default(),
             tracker: OpticalTracker::paper_rig(OpticalNoise::default()),
-            stream_delay_ns: 0,
             duration: Some(Duration::from_secs_f64(seconds)),
             orientation: jointwatch_rig::emulator::OrientationSource::Optical,
         };

@@ -71,10 +71,6 @@ pub struct LiveArgs {
     /// yaw aligned once to the optical orientation; needs --imu).
     #[arg(long, value_parser = super::named::<OrientationSource>(), default_value = "optical")]
     orientation: OrientationSource,
-    /// The commissioned stream delay: the pose shows the arm this long before its stamp, ms.
-    /// Give it here or in the daemon's commissioning, not both.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-    stream_delay_ms: f64,
     /// Stop after this many seconds (default: run until Ctrl-C).
     #[arg(long)]
     duration: Option<f64>,
@@ -115,7 +111,6 @@ pub fn run(a: LiveArgs) -> Result<ExitCode> {
             mm_per_unit: a.mm_per_unit,
         },
         tracker: OpticalTracker::paper_rig(OpticalNoise::default()),
-        stream_delay_ns: (a.stream_delay_ms * 1e6).round() as i64,
         duration: a.duration.map(Duration::from_secs_f64),
         orientation: a.orientation,
     };
@@ -137,7 +132,6 @@ pub fn run(a: LiveArgs) -> Result<ExitCode> {
             meta.push("generator", "jointwatch produce live");
             meta.push("natnet", &a.natnet);
             meta.push("rtde", &a.rtde);
-            meta.push("stream_delay_ms", a.stream_delay_ms);
             let cols = FeedColumns {
                 joints: true,
                 joint_times: false,
@@ -162,9 +156,6 @@ impl LiveArgs {
     fn check(&self) -> Result<()> {
         if !(self.rtde_hz > 0.0 && self.rtde_hz <= 500.0) {
             bail!("--rtde-hz must be in (0, 500]");
-        }
-        if !(self.stream_delay_ms.is_finite() && self.stream_delay_ms.abs() <= 1000.0) {
-            bail!("--stream-delay-ms must be within +-1000");
         }
         if !(self.mm_per_unit.is_finite() && self.mm_per_unit > 0.0) {
             bail!("--mm-per-unit must be positive");

@@ -1,7 +1,9 @@
 //! The recorded pose feed, CSV format v1 (docs/feed-format.md): its rows, its reader (bad rows
 //! skipped and counted, or a strict stop), its writer, and the conversion of a row to the wire
-//! sample the daemon reads ([`wire`]).
+//! sample the daemon reads ([`wire`]), and the pairing of a pose with the joints at its
+//! instant that the live producer and the daemon share ([`joint_track`]).
 
+pub mod joint_track;
 pub mod mcap;
 pub mod signals;
 pub mod wire;

@@ -52,10 +52,6 @@ pub(super) struct RobotPorts {
     verdicts: Option<VerdictOut>,
     status: StatusOut,
     hist: Histogram<u64>,
-    /// When the last sample arrived (the daemon's clock), 0 before the first.
-    last_sample_ns: u64,
-    /// Whether any sample (flagged or not) arrived since the last heartbeat.
-    heard_since_beat: bool,
     rejects: RejectLog,
 }
 
@@ -83,8 +79,6 @@ impl RobotPorts {
             status,
             engine,
             hist: Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid histogram bounds"),
-            last_sample_ns: 0,
-            heard_since_beat: false,
             rejects: RejectLog::default(),
             name: name.clone(),
         })
@@ -120,9 +114,9 @@ impl RobotPorts {
     /// A robot stale only because its producer flags the cell as not measurable still hears
     /// it: that is no deafness, and a new subscriber would only risk a sample in the swap.
     pub(super) fn reconnect_if_deaf(&mut self) {
-        let silent = matches!(self.engine.state(), RobotState::Stale | RobotState::Waiting)
-            && !self.heard_since_beat;
-        self.heard_since_beat = false;
+        let heard = self.engine.heard_since_beat();
+        let silent =
+            matches!(self.engine.state(), RobotState::Stale | RobotState::Waiting) && !heard;
         self.input.reconnect_if_deaf(silent);
     }
 
@@ -178,22 +172,16 @@ impl RobotPorts {
             }
             total += n;
             *budget -= n as u64;
-            self.heard_since_beat = true;
             // One clock read per sample, plus one per batch: each read ends one sample's
             // processing (engine and any event out, not the receive) and starts the next's.
             let mut t0 = clock();
             for sample in &batch[..n] {
                 // A sample that says the cell cannot be measured is no sign of life: a cell
                 // that stays so goes stale.
-                if sample.flags & jointwatch_ipc::flags::NOT_MEASURABLE == 0 {
-                    if let Some(back) = self.engine.mark_alive(t0) {
-                        tracing::info!(robot = %self.name, "samples are back");
-                        self.publish(&back);
-                    }
-                    self.last_sample_ns = t0;
-                } else if self.last_sample_ns == 0 {
-                    // The deadline runs from the first sample, measurable or not.
-                    self.last_sample_ns = t0;
+                let measurable = sample.flags & jointwatch_ipc::flags::NOT_MEASURABLE == 0;
+                if let Some(back) = self.engine.mark_alive(t0, measurable) {
+                    tracing::info!(robot = %self.name, "samples are back");
+                    self.publish(&back);
                 }
                 let (faults, name) = (&mut self.faults, &self.name);
                 let done = self.engine.process(sample, t0, &mut |event| {
@@ -222,9 +210,7 @@ impl RobotPorts {
     /// Marks the robot stale when its producer has been silent for `stale_ns`; true when it
     /// just became stale.
     pub(super) fn check_stale(&mut self, now: u64, stale_ns: u64) -> bool {
-        if now.saturating_sub(self.last_sample_ns) >= stale_ns
-            && let Some(e) = self.engine.mark_stale(now)
-        {
+        if let Some(e) = self.engine.check_stale(now, stale_ns) {
             tracing::warn!(robot = %self.name, "no sample for {} ms: sensor stale", stale_ns / 1_000_000);
             self.publish(&e);
             return true;
@@ -235,8 +221,7 @@ impl RobotPorts {
     /// When the robot would turn stale if nothing arrives (None when it already is, or has
     /// never sent anything).
     pub(super) fn stale_deadline(&self, stale_ns: u64) -> Option<u64> {
-        (self.engine.state() != jointwatch_ipc::wire::RobotState::Stale && self.last_sample_ns > 0)
-            .then_some(self.last_sample_ns + stale_ns)
+        self.engine.stale_deadline(stale_ns)
     }
 
     fn publish(&mut self, e: &FaultEvent) {

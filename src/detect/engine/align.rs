@@ -1,40 +1,33 @@
-//! Pairs each pose with the joints at the pose's own instant. The commissioned stream delay
-//! says the pose shows the arm `delay` before its time stamp (on the joints' clock); the joints
-//! are read there, interpolated linearly between the two readings around it from a fixed ring
-//! of recent readings. When the pose's instant is newer than the newest joints (a negative
-//! delay: the joints lag), the pose waits in a fixed queue until the joints catch up, so that
-//! the decision is delayed instead of extrapolated; only a lead of at most `MAX_LEAD_NS` (a
-//! delay estimated a few microseconds negative on a cell that has none) is extrapolated from
-//! the last two readings, rather than holding every decision back by a whole sample. With no delay and one stamp for both, a
-//! measurement passes unchanged (the same bits as without alignment). Fixed size, no
-//! allocation; a pose that cannot be paired (the start of a stream, a gap in the joints
-//! longer than `MAX_JOINT_GAP_NS`, a full queue) is counted, never used.
+//! Applies the commissioned stream delay, the one place it is applied: the delay says the pose
+//! shows the arm `delay` before its time stamp (on the joints' clock), so each pose is paired
+//! with the joints at its stamp less the delay, read from a [`JointTrack`] of the joints the
+//! samples carried (the same pairing the live producer does at the camera's mid-exposure).
+//!
+//! When the pose's instant is newer than the newest joints (a negative delay: the joints lag),
+//! the pose waits in a fixed queue until the joints catch up, so that the decision is delayed
+//! instead of extrapolated; only a lead of at most `MAX_LEAD_NS` (a delay estimated a few
+//! microseconds negative on a cell that has none) is extrapolated from the last two readings,
+//! rather than holding every decision back by a whole sample. With no delay and one stamp for
+//! both, a measurement passes unchanged (the same bits as without alignment). Fixed size, no
+//! allocation; a pose that cannot be paired (the start of a stream, a gap in the joints longer
+//! than the track's `MAX_GAP_NS`, a full queue) is counted, never used.
 
+use jointwatch_feed::ControllerSignals;
+use jointwatch_feed::joint_track::{JointReading, JointTrack, JointsAt};
 use jointwatch_util::ring::Ring;
 
 use super::sample::Measurement;
 
-/// Joint readings kept: 64 cover 256 ms at 250 Hz and 64 ms at 1 kHz.
-pub const JOINT_HISTORY: usize = 64;
 /// Poses that can wait for their joints.
 pub(crate) const POSE_QUEUE: usize = 64;
-/// The longest stretch between two joint readings interpolated across, ns.
-pub(crate) const MAX_JOINT_GAP_NS: u64 = 50_000_000;
 /// The furthest past the newest joint reading a pose's instant is extrapolated to, ns.
 pub(crate) const MAX_LEAD_NS: u64 = 500_000;
-
-/// One joint reading.
-#[derive(Debug, Clone, Copy, Default)]
-struct Reading {
-    t_ns: u64,
-    q: [f64; 6],
-}
 
 /// The aligner of one robot.
 #[derive(Debug, Clone)]
 pub struct StreamAligner {
     delay_ns: i64,
-    history: Ring<Reading, JOINT_HISTORY>,
+    history: JointTrack,
     queue: Ring<Measurement, POSE_QUEUE>,
     unpaired: u64,
 }
@@ -45,7 +38,7 @@ impl StreamAligner {
     pub fn new(delay_ms: f64) -> Self {
         StreamAligner {
             delay_ns: (delay_ms * 1e6).round() as i64,
-            history: Ring::default(),
+            history: JointTrack::default(),
             queue: Ring::filled(Measurement::ZERO),
             unpaired: 0,
         }
@@ -81,24 +74,19 @@ impl StreamAligner {
         None
     }
 
-    /// Keeps a measurement's joints in the history.
-    #[inline]
-    fn remember(&mut self, m: &Measurement) {
-        if let Some(q) = m.joints {
-            let newest = self.newest_time();
-            if newest.is_none_or(|t| m.joints_time_ns > t) {
-                self.history.push(Reading {
-                    t_ns: m.joints_time_ns,
-                    q,
-                });
-            }
-        }
-    }
-
     /// Takes a measurement (with joints) in; then [`Self::pop`] hands out those ready.
     #[inline]
     pub fn push(&mut self, m: Measurement) {
-        self.remember(&m);
+        if let Some(q_deg) = m.joints {
+            // Only the angles are paired: the torques and temperatures, which change slowly
+            // against a delay of milliseconds, stay the pose's own sample's.
+            self.history.push(JointReading {
+                t_ns: m.joints_time_ns,
+                q_deg,
+                running: true,
+                signals: ControllerSignals::NONE,
+            });
+        }
         if self.queue.push(m).is_some() {
             // The oldest waiting pose made room: it is never paired.
             self.unpaired += 1;
@@ -116,59 +104,22 @@ impl StreamAligner {
                 self.queue.pop_oldest();
                 return Some(m);
             }
-            let newest = self.newest_time()?;
-            if instant > newest.saturating_add(MAX_LEAD_NS) {
+            match self.history.at(instant, MAX_LEAD_NS) {
                 // The joints have not got there yet.
-                return None;
-            }
-            self.queue.pop_oldest();
-            match self.joints_at(instant) {
-                Some(q) => {
+                JointsAt::NotYet => return None,
+                JointsAt::Joints(r) => {
+                    self.queue.pop_oldest();
                     return Some(Measurement {
-                        joints: Some(q),
+                        joints: Some(r.q_deg),
                         joints_time_ns: instant,
                         ..m
                     });
                 }
-                None => self.unpaired += 1,
-            }
-        }
-        None
-    }
-
-    fn newest_time(&self) -> Option<u64> {
-        self.history.newest().map(|r| r.t_ns)
-    }
-
-    /// The joints at `t`, interpolated between the readings around it (or, up to
-    /// [`MAX_LEAD_NS`] past the newest, extrapolated from the last two).
-    fn joints_at(&self, t: u64) -> Option<[f64; 6]> {
-        let mut later = *self.history.newest()?;
-        if later.t_ns == t {
-            return Some(later.q);
-        }
-        if t > later.t_ns {
-            let r = *self.history.back(1)?;
-            let span = later.t_ns - r.t_ns;
-            if span > MAX_JOINT_GAP_NS {
-                return None;
-            }
-            let w = (t - r.t_ns) as f64 / span as f64;
-            return Some(std::array::from_fn(|i| r.q[i] + w * (later.q[i] - r.q[i])));
-        }
-        for k in 1..self.history.len() {
-            let Some(&r) = self.history.back(k) else {
-                break;
-            };
-            if r.t_ns <= t {
-                let span = later.t_ns - r.t_ns;
-                if span > MAX_JOINT_GAP_NS {
-                    return None;
+                JointsAt::Unpairable => {
+                    self.queue.pop_oldest();
+                    self.unpaired += 1;
                 }
-                let w = (t - r.t_ns) as f64 / span as f64;
-                return Some(std::array::from_fn(|i| r.q[i] + w * (later.q[i] - r.q[i])));
             }
-            later = r;
         }
         None
     }

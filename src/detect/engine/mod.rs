@@ -660,11 +660,39 @@ impl RobotEngine {
             .then(|| self.event(EventKind::SensorStale, self.decider.raised(), now_ns))
     }
 
-    /// Marks samples as flowing again; returns the `SensorBack` event after a stale period.
-    pub fn mark_alive(&mut self, now_ns: u64) -> Option<FaultEvent> {
-        if !self.liveness.heard() {
+    /// Marks the producer stale when nothing has shown it alive for `stale_ns`; returns the
+    /// `SensorStale` event the first time.
+    pub fn check_stale(&mut self, now_ns: u64, stale_ns: u64) -> Option<FaultEvent> {
+        if self.liveness.is_due(now_ns, stale_ns) {
+            self.mark_stale(now_ns)
+        } else {
+            None
+        }
+    }
+
+    /// When the producer turns stale if nothing comes (None when it is, or never sent).
+    pub fn stale_deadline(&self, stale_ns: u64) -> Option<u64> {
+        self.liveness.deadline(stale_ns)
+    }
+
+    /// Whether any sample (flagged or not) arrived since the last call: a robot that is stale
+    /// or waiting and hears nothing at all may have a subscriber iceoryx2 left unconnected.
+    pub fn heard_since_beat(&mut self) -> bool {
+        self.liveness.take_heard_since_beat()
+    }
+
+    /// A sample arrived (before it is processed): a measurable one is a sign of life. Returns
+    /// the `SensorBack` event after a stale period.
+    #[inline]
+    pub fn mark_alive(&mut self, now_ns: u64, measurable: bool) -> Option<FaultEvent> {
+        if !self.liveness.heard(now_ns, measurable) {
             return None;
         }
+        self.back_event(now_ns)
+    }
+
+    #[cold]
+    fn back_event(&mut self, now_ns: u64) -> Option<FaultEvent> {
         let opinion = self.opinion();
         let (raised, latest) = (self.decider.raised(), self.latest);
         Some(self.messages.event(
@@ -821,7 +849,7 @@ mod tests {
         assert_eq!(kinds, [Some(EventKind::SensorStale)]);
         assert_eq!(e.state(), RobotState::Stale);
         let back = e
-            .mark_alive(samples[101].sensor_time_ns)
+            .mark_alive(samples[101].sensor_time_ns, true)
             .map(|ev| ev.kind());
         assert_eq!(back, Some(Some(EventKind::SensorBack)));
         // It was a break in the pose stream, not a lost sample or a new producer.

@@ -26,7 +26,9 @@ pub mod wire;
 
 pub use domain::{DomainConfig, RobotName};
 pub use error::IpcError;
-pub use wire::{EventKind, FaultEvent, PoseSample, Status, Verdict, flags};
+pub use wire::{
+    EventKind, FaultEvent, PoseSample, SessionControl, SessionKind, Status, Verdict, flags,
+};
 
 /// Number of joints of the arms jointwatch diagnoses.
 pub const JOINTS: usize = 6;

@@ -7,7 +7,10 @@
 //! - `jointwatch/R/fault`: [`FaultEvent`]s, daemon to controllers, plus its event service;
 //! - `jointwatch/R/status`: [`Status`] heartbeats, daemon to controllers, plus its event service;
 //! - `jointwatch/R/verdict`: [`Verdict`]s, the daemon's decision on every k-th sample when it is
-//!   configured to publish them (`verdict_every`), plus its event service.
+//!   configured to publish them (`verdict_every`), plus its event service;
+//! - `jointwatch/R/session`: [`SessionControl`]s both ways, a producer's end of session and the
+//!   daemon's answer, plus its event service (which wakes the producer waiting for the answer;
+//!   the producer wakes the daemon through the pose service's, behind its last sample).
 //!
 //! Publishers never block: safe overflow is on (a full subscriber buffer loses its oldest
 //! sample), so sequence numbers are how a consumer counts losses.
@@ -24,7 +27,7 @@ use iceoryx2::service::port_factory::{event, publish_subscribe};
 
 use crate::domain::RobotName;
 use crate::error::IpcError;
-use crate::wire::{FaultEvent, PoseSample, Status, Verdict};
+use crate::wire::{FaultEvent, PoseSample, SessionControl, Status, Verdict};
 
 /// Buffer sizes and limits.
 pub mod qos {
@@ -55,6 +58,12 @@ pub mod qos {
     pub const VERDICT_BUFFER: usize = 256;
     /// Verdict subscribers (plotters, recorders, benches).
     pub const VERDICT_MAX_SUBSCRIBERS: usize = 8;
+    /// Session messages a subscriber can hold.
+    pub const SESSION_BUFFER: usize = 8;
+    /// Session subscribers (the producer, the daemon, a recorder, links).
+    pub const SESSION_MAX_SUBSCRIBERS: usize = 8;
+    /// Publishers of the session service: a producer, the daemon and the links.
+    pub const SESSION_MAX_PUBLISHERS: usize = 2 + LINK_PUBLISHERS;
     /// Listeners per event service.
     pub const EVENT_MAX_LISTENERS: usize = 16;
     /// Notifiers per event service.
@@ -84,6 +93,11 @@ pub fn status_name(robot: &RobotName) -> String {
 /// Name of the verdict service (and of its event service).
 pub fn verdict_name(robot: &RobotName) -> String {
     format!("jointwatch/{robot}/verdict")
+}
+
+/// Name of the session service (and of its event service).
+pub fn session_name(robot: &RobotName) -> String {
+    format!("jointwatch/{robot}/session")
 }
 
 fn service_name(name: &str) -> Result<ServiceName, IpcError> {
@@ -170,6 +184,18 @@ impl<S: iceoryx2::service::Service, T: core::fmt::Debug + ZeroCopySend + 'static
         found
     }
 
+    /// A publisher that is no owner (the session service takes one from the producer and one
+    /// from the daemon); like the owner's, it never blocks on a full subscriber.
+    pub fn shared_publisher(&self) -> Result<Publisher<S, T, ()>, IpcError> {
+        self.data
+            .publisher_builder()
+            .backpressure_strategy(
+                iceoryx2::port::backpressure_strategy::BackpressureStrategy::DiscardData,
+            )
+            .create()
+            .map_err(|e| IpcError::iceoryx("create publisher on", &self.name, e))
+    }
+
     /// A subscriber.
     pub fn subscriber(&self) -> Result<iceoryx2::port::subscriber::Subscriber<S, T, ()>, IpcError> {
         self.data
@@ -236,14 +262,30 @@ pub fn pose<S: iceoryx2::service::Service>(
     })
 }
 
-/// A daemon output channel: one publisher, safe overflow, `buffer` samples per subscriber,
-/// the newest `history` kept for late joiners.
-fn daemon_output<S: iceoryx2::service::Service, T: core::fmt::Debug + ZeroCopySend + 'static>(
+/// Opens (or creates) the session channel of a robot.
+pub fn session<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    robot: &RobotName,
+) -> Result<Channel<S, SessionControl>, IpcError> {
+    channel(
+        node,
+        session_name(robot),
+        qos::SESSION_BUFFER,
+        0,
+        qos::SESSION_MAX_SUBSCRIBERS,
+        qos::SESSION_MAX_PUBLISHERS,
+    )
+}
+
+/// A channel with safe overflow, `buffer` samples per subscriber, the newest `history` kept
+/// for late joiners.
+fn channel<S: iceoryx2::service::Service, T: core::fmt::Debug + ZeroCopySend + 'static>(
     node: &Node<S>,
     name: String,
     buffer: usize,
     history: usize,
     subscribers: usize,
+    publishers: usize,
 ) -> Result<Channel<S, T>, IpcError> {
     let data = node
         .service_builder(&service_name(&name)?)
@@ -252,7 +294,7 @@ fn daemon_output<S: iceoryx2::service::Service, T: core::fmt::Debug + ZeroCopySe
         .subscriber_max_buffer_size(buffer)
         .history_size(history)
         .max_subscribers(subscribers)
-        .max_publishers(qos::MAX_PUBLISHERS)
+        .max_publishers(publishers)
         .max_nodes(qos::MAX_NODES)
         .open_or_create()
         .map_err(|e| IpcError::iceoryx("open service", &name, e))?;
@@ -268,12 +310,13 @@ pub fn fault<S: iceoryx2::service::Service>(
     node: &Node<S>,
     robot: &RobotName,
 ) -> Result<Channel<S, FaultEvent>, IpcError> {
-    daemon_output(
+    channel(
         node,
         fault_name(robot),
         qos::FAULT_BUFFER,
         0,
         qos::FAULT_MAX_SUBSCRIBERS,
+        qos::MAX_PUBLISHERS,
     )
 }
 
@@ -282,12 +325,13 @@ pub fn status<S: iceoryx2::service::Service>(
     node: &Node<S>,
     robot: &RobotName,
 ) -> Result<Channel<S, Status>, IpcError> {
-    daemon_output(
+    channel(
         node,
         status_name(robot),
         qos::STATUS_BUFFER,
         1,
         qos::STATUS_MAX_SUBSCRIBERS,
+        qos::MAX_PUBLISHERS,
     )
 }
 
@@ -296,12 +340,13 @@ pub fn verdict<S: iceoryx2::service::Service>(
     node: &Node<S>,
     robot: &RobotName,
 ) -> Result<Channel<S, Verdict>, IpcError> {
-    daemon_output(
+    channel(
         node,
         verdict_name(robot),
         qos::VERDICT_BUFFER,
         0,
         qos::VERDICT_MAX_SUBSCRIBERS,
+        qos::MAX_PUBLISHERS,
     )
 }
 

@@ -13,10 +13,8 @@ pub mod flags {
     pub const ORIENTATION_IMU: u32 = 1 << 2;
     /// The sample was replayed from a recorded feed.
     pub const REPLAYED: u32 = 1 << 3;
-    /// Not a pose: the producer's last word. Its `seq` is the number of samples it sent in this
-    /// session (one past the last one's), so that the daemon counts those it never received
-    /// as lost; the daemon confirms it with a [`crate::EventKind::SessionEnded`] event.
-    pub const SESSION_END: u32 = 1 << 4;
+    // Bit 4 marked a producer's end-of-session sample in earlier builds: the end of a session
+    // is now a [`crate::SessionControl`] on the robot's session service.
     /// The pose was not measured: the rigid body lost tracking. The pose fields hold nothing.
     pub const POSE_UNTRACKED: u32 = 1 << 5;
     /// No joints could be paired with the pose: the controller is silent, or its stream has a
@@ -171,6 +169,52 @@ impl EventKind {
             EventKind::Reassigned => "reassigned",
             EventKind::Suspect => "suspect",
             EventKind::Drift => "drift",
+        }
+    }
+}
+
+/// What a [`SessionControl`] says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum SessionKind {
+    /// The producer's last word: `count` samples were sent in this session.
+    End = 1,
+    /// The daemon's answer: it has taken every sample of the session it will ever get.
+    Ended = 2,
+}
+
+/// Session control between a robot's producer and its daemon, on the robot's session service
+/// ([`crate::services::session`]), beside (never in) the pose stream.
+///
+/// A producer ends its session with [`SessionKind::End`] and its `count` (one past its last
+/// sequence number), so that the daemon counts the samples it never received as lost instead
+/// of nowhere, and starts the next session at sequence number 0; the daemon answers with
+/// [`SessionKind::Ended`], the same `count` and how many of them it lost, once it has drained
+/// every sample queued before the end. Line controllers see the end as a
+/// [`EventKind::SessionEnded`] fault event.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("jointwatch::SessionControl@v1")]
+pub struct SessionControl {
+    /// [`crate::RobotName::id`] of the robot.
+    pub robot_id: u32,
+    /// [`SessionKind`] as an integer; see [`Self::kind`].
+    pub kind: u32,
+    /// The samples the producer sent in the session.
+    pub count: u64,
+    /// Of those, the ones the daemon never received ([`SessionKind::Ended`] only).
+    pub lost: u64,
+    /// When it was sent (CLOCK_MONOTONIC ns).
+    pub time_ns: u64,
+}
+
+impl SessionControl {
+    /// The kind, when it is one this build knows.
+    pub fn kind(&self) -> Option<SessionKind> {
+        match self.kind {
+            1 => Some(SessionKind::End),
+            2 => Some(SessionKind::Ended),
+            _ => None,
         }
     }
 }

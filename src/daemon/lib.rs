@@ -505,6 +505,9 @@ impl Daemon {
             }
             spins = spins.wrapping_add(1);
             if spins % 1024 == 0 {
+                for r in &mut self.robots {
+                    r.end_session(monotonic_ns, &mut self.budget);
+                }
                 self.housekeeping(
                     monotonic_ns(),
                     stale_ns,

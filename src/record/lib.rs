@@ -19,7 +19,10 @@ use iceoryx2::waitset::WaitSetRunResult;
 use jointwatch_ipc::outputs::{Output, RobotOutputs};
 use jointwatch_ipc::record::EventRecord;
 use jointwatch_ipc::time::monotonic_ns;
-use jointwatch_ipc::{DomainConfig, EventKind, FaultEvent, PoseSample, RobotName, flags, services};
+use jointwatch_ipc::{
+    DomainConfig, EventKind, FaultEvent, PoseSample, RobotName, SessionControl, SessionKind, flags,
+    services,
+};
 use serde::Serialize;
 
 use jointwatch_feed::FeedMeta;
@@ -91,7 +94,23 @@ pub enum RecordError {
 
 struct Ports {
     pose: iceoryx2::port::subscriber::Subscriber<ipc::Service, PoseSample, ()>,
+    /// The producer's end of session (its count: what never came is lost).
+    session: iceoryx2::port::subscriber::Subscriber<ipc::Service, SessionControl, ()>,
+    robot_id: u32,
     outputs: RobotOutputs,
+}
+
+impl Ports {
+    /// The count of a producer's end of session waiting, if one is.
+    fn session_end(&self) -> Option<u64> {
+        let mut end = None;
+        while let Ok(Some(m)) = self.session.receive() {
+            if m.kind() == Some(SessionKind::End) && m.robot_id == self.robot_id {
+                end = Some(m.count);
+            }
+        }
+        end
+    }
 }
 
 /// The log line of a fault event and its level.
@@ -153,6 +172,8 @@ pub fn run(cfg: &RecordConfig, ready: impl FnOnce()) -> Result<RecordSummary, Re
         let pose = services::pose(&node, r)?;
         ports.push(Ports {
             pose: pose.subscriber()?,
+            session: services::session(&node, r)?.subscriber()?,
+            robot_id: r.id(),
             outputs: RobotOutputs::open(&node, r, false)?,
         });
     }
@@ -196,6 +217,7 @@ pub fn run(cfg: &RecordConfig, ready: impl FnOnce()) -> Result<RecordSummary, Re
             })
             .collect(),
         next_seq: vec![None; ports.len()],
+        ended: vec![None; ports.len()],
         last_t_s: vec![f64::NEG_INFINITY; ports.len()],
         t0: None,
         offset,
@@ -281,6 +303,8 @@ pub fn run(cfg: &RecordConfig, ready: impl FnOnce()) -> Result<RecordSummary, Re
 struct Recorder {
     counts: Vec<RobotCounts>,
     next_seq: Vec<Option<u64>>,
+    /// The count of the session that ended last, until the next sample.
+    ended: Vec<Option<u64>>,
     last_t_s: Vec<f64>,
     /// The first sample's sensor time: the recording's t = 0.
     t0: Option<u64>,
@@ -299,6 +323,8 @@ impl Recorder {
         w: &mut McapFeedWriter<W>,
     ) -> Result<(), McapFeedError> {
         let id = self.ids[i];
+        // An end is taken before the samples queued ahead of it, and counted after them.
+        let end = p.session_end();
         while let Ok(Some(s)) = p.pose.receive() {
             let s = *s;
             let c = &mut self.counts[i];
@@ -308,10 +334,7 @@ impl Recorder {
                 c.lost += s.seq - n;
             }
             self.next_seq[i] = Some(s.seq + 1);
-            // A producer's end-of-session marker carries its count, no pose.
-            if s.flags & flags::SESSION_END != 0 {
-                continue;
-            }
+            self.ended[i] = None;
             if s.flags & flags::NOT_MEASURABLE != 0 {
                 c.not_measurable += 1;
                 continue;
@@ -327,6 +350,17 @@ impl Recorder {
             self.last_t_s[i] = row.t_s;
             w.write_row(id, &row, unix_ns(self.offset, s.sensor_time_ns))?;
             c.samples += 1;
+        }
+        if let Some(count) = end
+            && self.ended[i] != Some(count)
+        {
+            // What the session sent after the last sample received never came; the next
+            // session numbers from 0. (A producer that hears no answer sends its end again:
+            // a repeat with no sample since is no new session.)
+            let c = &mut self.counts[i];
+            c.lost += count.saturating_sub(self.next_seq[i].unwrap_or(0));
+            self.next_seq[i] = Some(0);
+            self.ended[i] = Some(count);
         }
         Ok(())
     }

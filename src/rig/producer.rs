@@ -11,7 +11,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use jointwatch_ipc::time::monotonic_ns;
 use jointwatch_ipc::{
-    DomainConfig, EventKind, FaultEvent, IpcError, PoseSample, RobotName, flags, services,
+    DomainConfig, IpcError, PoseSample, RobotName, SessionControl, SessionKind, flags, services,
 };
 use serde::Serialize;
 
@@ -119,6 +119,8 @@ const RECORD_FLUSH_NS: u64 = 1_000_000_000;
 
 /// How long a producer waits at its end for the daemon to confirm its final count.
 pub(crate) const DRAIN_DEADLINE: Duration = Duration::from_secs(2);
+/// How often the final count goes again while the daemon has not answered.
+const END_RESEND: Duration = Duration::from_millis(200);
 
 /// What became of a session's final count.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
@@ -138,9 +140,10 @@ pub struct PosePublisher {
     node: Node<ipc::Service>,
     publisher: Publisher<ipc::Service, PoseSample, ()>,
     pose: services::Channel<ipc::Service, PoseSample>,
-    /// The daemon's events, for its confirmation of the final count.
-    confirmations: Subscriber<ipc::Service, FaultEvent, ()>,
-    confirmation_wakeup: Listener<ipc::Service>,
+    /// The session service: the final count out, the daemon's answer in.
+    session: Publisher<ipc::Service, SessionControl, ()>,
+    answers: Subscriber<ipc::Service, SessionControl, ()>,
+    answer_wakeup: Listener<ipc::Service>,
     notifier: Notifier<ipc::Service>,
     service: String,
     robot_id: u32,
@@ -158,15 +161,17 @@ impl PosePublisher {
             )
         })?;
         let notifier = ch.notifier()?;
-        let faults = services::fault(&node, robot)?;
-        let (confirmations, confirmation_wakeup) = (faults.subscriber()?, faults.listener()?);
+        let session = services::session(&node, robot)?;
+        let (answers, answer_wakeup) = (session.subscriber()?, session.listener()?);
+        let session = session.shared_publisher()?;
         Ok(PosePublisher {
             service: ch.name().to_string(),
             node,
             publisher,
             pose: ch,
-            confirmations,
-            confirmation_wakeup,
+            session,
+            answers,
+            answer_wakeup,
             notifier,
             robot_id: robot.id(),
             seq: 0,
@@ -238,42 +243,65 @@ impl PosePublisher {
         self.seq
     }
 
-    /// Ends the session: publishes the final count (a [`flags::SESSION_END`] marker) and waits
-    /// up to `deadline` for the daemon to confirm it, so that samples still queued when this
-    /// process exits (iceoryx2 discards them) are counted as lost, not nowhere. Returns at once
-    /// when nobody subscribes.
+    /// Ends the session: sends the final count on the session service (behind the last
+    /// sample, then wakes the daemon through the pose service) and waits up to `deadline` for
+    /// the daemon's answer, so that samples still queued when this process exits (iceoryx2
+    /// discards them) are counted as lost, not nowhere. The count goes again every
+    /// [`END_RESEND`] while no answer came. Returns at once when nobody subscribes.
     pub fn finish(&mut self, deadline: Duration) -> Result<Delivery, ProducerError> {
         if self.pose.data.dynamic_config().number_of_subscribers() == 0 {
             return Ok(Delivery::NoDaemon);
         }
-        let count = self.seq;
-        let marker = PoseSample {
-            robot_id: self.robot_id,
-            flags: flags::SESSION_END,
-            seq: count,
-            publish_time_ns: monotonic_ns(),
-            ..PoseSample::default()
-        };
-        self.publish(marker)?;
-        self.notify()?;
         let until = std::time::Instant::now() + deadline;
         loop {
-            while let Ok(Some(e)) = self.confirmations.receive() {
-                if e.kind() == Some(EventKind::SessionEnded)
-                    && e.robot_id == self.robot_id
-                    && e.trigger_seq == count
-                {
+            self.send_end()?;
+            let resend = std::time::Instant::now() + END_RESEND;
+            while std::time::Instant::now() < resend.min(until) {
+                if self.answered() {
                     return Ok(Delivery::Confirmed);
                 }
+                let left = resend
+                    .min(until)
+                    .saturating_duration_since(std::time::Instant::now());
+                let _ = self
+                    .answer_wakeup
+                    .timed_wait(|_| {}, left.min(Duration::from_millis(20)));
             }
-            let left = until.saturating_duration_since(std::time::Instant::now());
-            if left.is_zero() {
+            if self.answered() {
+                return Ok(Delivery::Confirmed);
+            }
+            if std::time::Instant::now() >= until {
                 return Ok(Delivery::Unconfirmed);
             }
-            let _ = self
-                .confirmation_wakeup
-                .timed_wait(|_| {}, left.min(Duration::from_millis(20)));
         }
+    }
+
+    /// Sends the session's end with its count, and wakes the daemon.
+    fn send_end(&self) -> Result<(), ProducerError> {
+        let end = SessionControl {
+            robot_id: self.robot_id,
+            kind: SessionKind::End as u32,
+            count: self.seq,
+            lost: 0,
+            time_ns: monotonic_ns(),
+        };
+        let loaned = self.session.loan_uninit().map_err(|e| self.send_error(e))?;
+        loaned
+            .write_payload(end)
+            .send()
+            .map_err(|e| self.send_error(e))?;
+        self.notify()
+    }
+
+    /// Whether the daemon's answer to this session's end has come.
+    fn answered(&self) -> bool {
+        let mut answered = false;
+        while let Ok(Some(m)) = self.answers.receive() {
+            answered |= m.kind() == Some(SessionKind::Ended)
+                && m.robot_id == self.robot_id
+                && m.count == self.seq;
+        }
+        answered
     }
 
     /// Sleeps until `deadline_ns` (CLOCK_MONOTONIC); false when a termination signal arrived.

@@ -180,13 +180,15 @@ pub fn run(
         let node = &holder;
         let (pose, fault) = (services::pose(node, r)?, services::fault(node, r)?);
         let (status, verdict) = (services::status(node, r)?, services::verdict(node, r)?);
+        let session = services::session(node, r)?;
         local_wakeups.extend([
             pose.listener()?,
             fault.listener()?,
             status.listener()?,
             verdict.listener()?,
+            session.listener()?,
         ]);
-        carried.push((pose, fault, status, verdict));
+        carried.push((pose, fault, status, verdict, session));
     }
 
     // The carrier's deliveries, forwarded by a thread to an event service of this process.

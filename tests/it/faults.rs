@@ -891,3 +891,65 @@ fn a_daemon_stopped_as_soon_as_it_is_up_ends_cleanly_with_its_summary() {
         assert_eq!(s["ended_by"], "signal", "round {round}: {s}");
     }
 }
+
+/// A producer that hears no answer to its end of session sends it again: the daemon answers
+/// every copy on the session service (with the count and what of it never came) and counts
+/// the session, and its losses, once.
+#[test]
+fn a_repeated_end_of_session_is_answered_each_time_and_counted_once() {
+    use iceoryx2::prelude::*;
+    use jointwatch_ipc::{RobotName, SessionControl, SessionKind, services};
+    let cell = Cell::new("session-repeat");
+    let daemon = cell.daemon("rsend", &[]);
+    let robot = RobotName::new("rsend").unwrap();
+    let id = robot.id();
+    let mut out = jointwatch_rig::producer::PosePublisher::new(&cell.ipc(), &robot).unwrap();
+    for k in 0..10u64 {
+        out.send(|seq, _| crate::pipeline::still_pose(id, seq, 1_000_000_000 + k * 4_000_000))
+            .unwrap();
+    }
+    let node = cell.ipc().node::<ipc::Service>("session-probe").unwrap();
+    let session = services::session(&node, &robot).unwrap();
+    let (tx, rx) = (
+        session.shared_publisher().unwrap(),
+        session.subscriber().unwrap(),
+    );
+    let wake_daemon = services::pose(&node, &robot).unwrap().notifier().unwrap();
+    // The session says it sent 15: five never came.
+    let end = SessionControl {
+        robot_id: id,
+        kind: SessionKind::End as u32,
+        count: 15,
+        ..SessionControl::default()
+    };
+    let mut answers = Vec::new();
+    for _ in 0..3 {
+        tx.send_copy(end).unwrap();
+        wake_daemon.notify().unwrap();
+        let until = std::time::Instant::now() + Duration::from_secs(30);
+        let answer = loop {
+            match rx.receive().unwrap() {
+                Some(m) if m.kind() == Some(SessionKind::Ended) => break *m,
+                Some(_) => continue,
+                None => {}
+            }
+            assert!(std::time::Instant::now() < until, "no answer");
+            std::thread::sleep(Duration::from_millis(2));
+        };
+        answers.push(answer);
+    }
+    assert!(
+        answers
+            .iter()
+            .all(|a| (a.robot_id, a.count, a.lost) == (id, 15, 5)),
+        "{answers:?}"
+    );
+    drop(out);
+    let summary = crate::pipeline::finish(daemon);
+    let c = &summary.robots[0].counters;
+    assert_eq!(
+        (c.samples_in, c.lost, c.sessions_ended),
+        (10, 5, 1),
+        "{c:?}"
+    );
+}

@@ -73,14 +73,10 @@ mod engine_fuzz {
                 let _ = e.process(&s, t, &mut |_| {});
             }
             let c = e.counters();
-            // A session-end marker is the producer's count, not a sample.
-            let markers = if flags & jointwatch_ipc::flags::SESSION_END != 0 {
-                seqs.iter().enumerate().filter(|(i, _)| i % 7 != 6).count() as u64
-            } else {
-                0
-            };
-            prop_assert_eq!(c.sessions_ended, markers);
-            prop_assert_eq!(c.samples_in + c.sessions_ended, seqs.len() as u64);
+            // Every sample is a sample, whatever its flags say (a session ends on the session
+            // service, not in the pose stream).
+            prop_assert_eq!(c.sessions_ended, 0);
+            prop_assert_eq!(c.samples_in, seqs.len() as u64);
             prop_assert!(c.rejected + c.inferences + c.unpaired <= c.samples_in);
         }
     }

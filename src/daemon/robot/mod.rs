@@ -1,9 +1,10 @@
 //! One robot inside the daemon: its input ([`pose_in`]), its engine, its outputs
-//! ([`outputs`]), its processing-time histogram, and the hot path (drain the subscriber,
-//! process, publish events).
+//! ([`outputs`]), its producer's session ([`session`]), its processing-time histogram, and the
+//! hot path (drain the subscriber, process, publish events).
 
 mod outputs;
 mod pose_in;
+mod session;
 
 use hdrhistogram::Histogram;
 use iceoryx2::port::listener::Listener;
@@ -17,6 +18,7 @@ use jointwatch_detect::class::JointId;
 use jointwatch_detect::engine::{Reject, RobotEngine};
 use outputs::{FaultOut, StatusOut, VerdictOut};
 use pose_in::PoseIn;
+use session::{End, SessionPorts};
 
 /// Most samples taken off the subscriber before they are processed (all of them on loan at
 /// once: the pose service allows as many).
@@ -51,6 +53,7 @@ pub(super) struct RobotPorts {
     faults: FaultOut,
     verdicts: Option<VerdictOut>,
     status: StatusOut,
+    session: SessionPorts,
     hist: Histogram<u64>,
     rejects: RejectLog,
 }
@@ -72,7 +75,9 @@ impl RobotPorts {
             every => Some(VerdictOut::open(node, name, every, taken)?),
         };
         let status = StatusOut::open(node, name, &engine, status_interval_ms, taken)?;
+        let session = SessionPorts::open(node, name)?;
         Ok(RobotPorts {
+            session,
             input: PoseIn::open(node, name)?,
             faults,
             verdicts,
@@ -92,6 +97,7 @@ impl RobotPorts {
         self.drain(clock, budget);
         self.input.woke();
         self.drain(clock, budget);
+        self.end_session(clock, budget);
     }
 
     /// A sweep: drains whether or not a wake-up came. A producer's notifier can stay
@@ -105,7 +111,26 @@ impl RobotPorts {
         budget: &mut u64,
     ) -> Option<Listener<ipc::Service>> {
         let found = self.drain(clock, budget);
+        self.end_session(clock, budget);
         self.input.after_sweep(found)
+    }
+
+    /// Takes a producer's end of session, the samples queued before it first, and answers it.
+    /// Off the latency path: after the samples of a wake-up, and each sweep.
+    pub(super) fn end_session(&mut self, clock: fn() -> u64, budget: &mut u64) {
+        let Some(end) = self.session.take_end() else {
+            return;
+        };
+        self.drain(clock, budget);
+        match end {
+            End::New(count) => {
+                let (event, lost) = self.engine.end_session(count, clock());
+                self.publish(&event);
+                log_event(&self.name, &event);
+                self.session.answer(count, lost);
+            }
+            End::Repeated => self.session.answer_again(),
+        }
     }
 
     /// iceoryx2 sometimes leaves a running subscriber unconnected to a publisher that started
@@ -172,6 +197,7 @@ impl RobotPorts {
             }
             total += n;
             *budget -= n as u64;
+            self.session.sample_arrived();
             // One clock read per sample, plus one per batch: each read ends one sample's
             // processing (engine and any event out, not the receive) and starts the next's.
             let mut t0 = clock();

@@ -108,7 +108,7 @@ pub struct Counters {
     pub lost: u64,
     /// Times the producer restarted (sequence numbers went back).
     pub restarts: u64,
-    /// Producer sessions that ended with their final count (a `SESSION_END` marker): the
+    /// Producer sessions that ended with their final count (a session `End`): the
     /// samples of theirs never received are in `lost`.
     #[serde(default)]
     pub sessions_ended: u64,
@@ -371,10 +371,6 @@ impl RobotEngine {
         now_ns: u64,
         emit: &mut F,
     ) -> Result<(), Reject> {
-        if s.flags & flags::SESSION_END != 0 && s.robot_id == self.robot_id {
-            self.end_session(s, now_ns, emit);
-            return Ok(());
-        }
         self.counts.samples_in += 1;
         // Every sample on this robot's service takes a sequence number, even one that is
         // rejected (a foreign robot id included): otherwise it would count as lost.
@@ -619,15 +615,18 @@ impl RobotEngine {
         ))
     }
 
-    /// A producer's final count: the samples it sent after the last one received are lost,
-    /// and the next session starts from sequence number 0 (not a restart).
+    /// A producer's final count (its [`jointwatch_ipc::SessionKind::End`], taken once every
+    /// sample queued before it is processed): the samples it sent after the last one received
+    /// are lost, and the next session starts from sequence number 0 (not a restart). Returns
+    /// the `SessionEnded` event (its `trigger_seq` the count) and the samples lost since the
+    /// last session ended.
     #[cold]
-    fn end_session<F: FnMut(FaultEvent)>(&mut self, s: &PoseSample, now_ns: u64, emit: &mut F) {
-        self.sequence.end_session(s.seq);
+    pub fn end_session(&mut self, count: u64, now_ns: u64) -> (FaultEvent, u64) {
+        let lost = self.sequence.end_session(count);
         self.forget_producer();
         let mut ev = self.event(EventKind::SessionEnded, self.decider.raised(), now_ns);
-        ev.trigger_seq = s.seq;
-        emit(ev);
+        ev.trigger_seq = count;
+        (ev, lost)
     }
 
     /// The pose source restarted ([`flags::SOURCE_RESTARTED`]): what came before is forgotten,
@@ -807,14 +806,9 @@ mod tests {
         for s in samples[..100].iter().filter(|s| !(10..20).contains(&s.seq)) {
             let _ = e.process(s, s.sensor_time_ns, &mut |_| {});
         }
-        let end = PoseSample {
-            robot_id: 1,
-            flags: flags::SESSION_END,
-            seq: 150,
-            ..PoseSample::default()
-        };
-        let _ = e.process(&end, 1, &mut |ev| ended.push((ev.kind(), ev.trigger_seq)));
-        assert_eq!(ended, [(Some(EventKind::SessionEnded), 150)]);
+        let (ev, lost) = e.end_session(150, 1);
+        ended.push((ev.kind(), ev.trigger_seq));
+        assert_eq!((ended[0], lost), ((Some(EventKind::SessionEnded), 150), 60));
         assert_eq!((e.counters().samples_in, e.counters().lost), (90, 60));
         // Session 2: its first 5 samples overwritten before the daemon read them.
         for (k, s) in samples[100..200].iter().enumerate().skip(5) {

@@ -23,6 +23,8 @@ pub struct SequenceTracker {
     last_restart_ns: Option<u64>,
     in_conflict: bool,
     lost: u64,
+    /// `lost` when the last session ended.
+    lost_before_session: u64,
     restarts: u64,
     sessions_ended: u64,
 }
@@ -63,11 +65,13 @@ impl SequenceTracker {
     }
 
     /// A producer's final count: what it sent after the last sample received is lost, and the
-    /// next session numbers from 0 (not a restart).
-    pub(crate) fn end_session(&mut self, sent: u64) {
+    /// next session numbers from 0 (not a restart). Returns the samples lost since the last
+    /// session ended.
+    pub(crate) fn end_session(&mut self, sent: u64) -> u64 {
         self.lost += sent.saturating_sub(self.expected);
         self.sessions_ended += 1;
         self.expected = 0;
+        self.lost - std::mem::replace(&mut self.lost_before_session, self.lost)
     }
 
     /// Samples lost so far.
@@ -104,7 +108,7 @@ mod tests {
         for seq in 1..8 {
             t.take(seq);
         }
-        t.end_session(10);
+        assert_eq!(t.end_session(10), 7, "lost since the start");
         assert_eq!((t.lost(), t.sessions_ended()), (7, 1));
         // After a clean end, a session from 0 is no restart.
         assert_eq!(t.take(0), Continuity::Same);

@@ -3,7 +3,7 @@
 //! counts from the oldest held (0) or, with [`Ring::back`], from the newest (0).
 
 /// The newest `N` values pushed.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Copy)]
 pub struct Ring<T, const N: usize> {
     slots: [T; N],
     /// The slot the next push writes.

@@ -14,6 +14,7 @@
 //! standard error `1 / sqrt(i_j)`), kept as one-second block sums: fixed size, no allocation.
 
 use crate::class::JointId;
+use jointwatch_util::ring::Ring;
 use crate::residual::Projection;
 
 use super::health::{DRIFT_SIGMAS, Drift};
@@ -50,10 +51,8 @@ pub(crate) struct RaisedDrift {
     joint: Option<JointId>,
     block: Sums,
     block_end_ns: u64,
-    /// The last [`BLOCKS`] blocks, a ring; `head` the next to write, `filled` how many hold one.
-    blocks: [Sums; BLOCKS],
-    head: usize,
-    filled: usize,
+    /// The last [`BLOCKS`] blocks.
+    blocks: Ring<Sums, BLOCKS>,
     /// The first window after the raise, once complete.
     after_raise: Option<Sums>,
     reported: bool,
@@ -92,10 +91,8 @@ impl RaisedDrift {
 
     #[cold]
     fn close_block(&mut self, joint: JointId, warn_deg: f64) {
-        self.blocks[self.head] = std::mem::take(&mut self.block);
-        self.head = (self.head + 1) % BLOCKS;
-        self.filled += 1;
-        if self.filled < BLOCKS {
+        self.blocks.push(std::mem::take(&mut self.block));
+        if !self.blocks.is_full() {
             return;
         }
         let mut recent = Sums::default();

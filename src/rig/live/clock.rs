@@ -7,6 +7,8 @@
 //! allocation; a source clock that jumps back or by more than `STEP_NS` (a restarted
 //! controller) starts the map again.
 
+use jointwatch_util::ring::Ring;
+
 /// Source time per envelope segment, s.
 pub(crate) const SEGMENT_S: f64 = 1.0;
 /// Segments kept: the fit spans the last 16 s.
@@ -27,10 +29,8 @@ pub(crate) struct ClockMap {
     /// The least delay in the current segment: (x, y), and where the segment began.
     current: (f64, f64),
     current_start: f64,
-    /// Earlier segments' least delays.
-    minima: [(f64, f64); SEGMENTS],
-    head: usize,
-    len: usize,
+    /// Earlier segments' least delays, oldest first.
+    minima: Ring<(f64, f64), SEGMENTS>,
     /// The fit: delay `y = c + e x` (ns, x in s since the origin).
     c: f64,
     e: f64,
@@ -45,9 +45,7 @@ impl Default for ClockMap {
             origin: None,
             current: (0.0, 0.0),
             current_start: 0.0,
-            minima: [(0.0, 0.0); SEGMENTS],
-            head: 0,
-            len: 0,
+            minima: Ring::default(),
             c: 0.0,
             e: 0.0,
             last_src: f64::NEG_INFINITY,
@@ -77,15 +75,13 @@ impl ClockMap {
         self.last_src = src_s;
         self.pairs += 1;
         if x - self.current_start >= SEGMENT_S {
-            self.minima[self.head] = self.current;
-            self.head = (self.head + 1) % SEGMENTS;
-            self.len = (self.len + 1).min(SEGMENTS);
+            self.minima.push(self.current);
             self.current = (x, y);
             self.current_start = x;
             self.fit();
         } else if y < self.current.1 {
             self.current = (x, y);
-            if self.len < MIN_SEGMENTS_FOR_DRIFT {
+            if self.minima.len() < MIN_SEGMENTS_FOR_DRIFT {
                 self.fit();
             }
         }
@@ -104,19 +100,16 @@ impl ClockMap {
     /// Least squares through the minima of the finished segments (the current one's least
     /// delay is not known until it ends).
     fn fit(&mut self) {
-        if self.len < MIN_SEGMENTS_FOR_DRIFT {
+        if self.minima.len() < MIN_SEGMENTS_FOR_DRIFT {
             // Offset only: the least delay seen.
-            let least = self.minima[..self.len]
-                .iter()
-                .chain(std::iter::once(&self.current));
+            let least = self.minima.iter().chain(std::iter::once(&self.current));
             self.c = least.map(|p| p.1).fold(f64::INFINITY, f64::min);
             self.e = 0.0;
             return;
         }
-        let n = self.len;
-        let pts = self.minima[..self.len].iter();
+        let n = self.minima.len();
         let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
-        for &(x, y) in pts {
+        for &(x, y) in self.minima.iter() {
             sx += x;
             sy += y;
             sxx += x * x;

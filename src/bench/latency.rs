@@ -62,9 +62,15 @@ pub struct Ratios {
     pub p99: f64,
 }
 
+/// The version of [`LatencyReport`]'s fields (`docs/events.md`): within one, fields may be
+/// added, never removed or retyped.
+pub const LATENCY_REPORT_SCHEMA: &str = "jointwatch.bench-latency.v1";
+
 /// The measured figures.
 #[derive(Debug, Clone, Serialize)]
 pub struct LatencyReport {
+    /// [`LATENCY_REPORT_SCHEMA`].
+    pub schema: &'static str,
     pub machine: String,
     /// Wait mode.
     pub mode: &'static str,
@@ -201,6 +207,7 @@ pub fn run(
     let (dp, bp) = (Percentiles::of(&d.e2e), Percentiles::of(&b.e2e));
     let ratio = |a: u64, b: u64| a as f64 / (b.max(1)) as f64;
     Ok(LatencyReport {
+        schema: LATENCY_REPORT_SCHEMA,
         machine: super::machine(),
         mode: cfg.mode.name(),
         model: cfg.model.clone(),

@@ -44,9 +44,15 @@ pub struct DriftPpm {
     pub rtde: f64,
 }
 
+/// The version of [`LiveBenchReport`]'s fields (`docs/events.md`): within one, fields may be
+/// added, never removed or retyped.
+pub const LIVE_BENCH_REPORT_SCHEMA: &str = "jointwatch.bench-live.v1";
+
 /// What a run measured.
 #[derive(Debug, Clone, Serialize)]
 pub struct LiveBenchReport {
+    /// [`LIVE_BENCH_REPORT_SCHEMA`].
+    pub schema: &'static str,
     pub rate_hz: f64,
     pub seconds: f64,
     /// As the emulator counted them (none when it did not say).
@@ -138,6 +144,7 @@ pub fn run(exe: &Path, cfg: &LiveBenchConfig) -> Result<LiveBenchReport, BenchEr
         .ok_or_else(|| child_err("daemon", "its summary names no robot"))?;
     let lost = r.counters.lost;
     Ok(LiveBenchReport {
+        schema: LIVE_BENCH_REPORT_SCHEMA,
         rate_hz: cfg.rate_hz,
         seconds: cfg.seconds,
         natnet_frames_served,

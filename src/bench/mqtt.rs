@@ -52,9 +52,15 @@ pub struct DaemonFigures {
     pub events_out: u64,
 }
 
+/// The version of [`MqttBenchReport`]'s fields (`docs/events.md`): within one, fields may be
+/// added, never removed or retyped.
+pub const MQTT_BENCH_REPORT_SCHEMA: &str = "jointwatch.bench-mqtt.v1";
+
 /// What the bench found.
 #[derive(Debug, Clone, Serialize)]
 pub struct MqttBenchReport {
+    /// [`MQTT_BENCH_REPORT_SCHEMA`].
+    pub schema: &'static str,
     /// CPU, cores, kernel.
     pub machine: String,
     pub robots: usize,
@@ -497,6 +503,7 @@ pub fn run(
     let missing = ipc.seen.difference(&mqtt.seen).count() as u64;
     let mqtt_latency_ns = pct(&mqtt);
     Ok(MqttBenchReport {
+        schema: MQTT_BENCH_REPORT_SCHEMA,
         machine: super::machine(),
         robots: cfg.robots,
         rate_hz: cfg.rate_hz,

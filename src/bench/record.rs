@@ -21,9 +21,15 @@ pub struct RecordBenchConfig {
     pub seconds: f64,
 }
 
+/// The version of [`RecordBenchReport`]'s fields (`docs/events.md`): within one, fields may be
+/// added, never removed or retyped.
+pub const RECORD_BENCH_REPORT_SCHEMA: &str = "jointwatch.bench-record.v1";
+
 /// What the bench found.
 #[derive(Debug, Clone, Serialize)]
 pub struct RecordBenchReport {
+    /// [`RECORD_BENCH_REPORT_SCHEMA`].
+    pub schema: &'static str,
     /// CPU, cores, kernel.
     pub machine: String,
     pub robots: usize,
@@ -140,6 +146,7 @@ pub fn run(
     let bytes = s["bytes"].as_u64().unwrap_or(0);
     let share = cpu / wall.max(1e-9);
     Ok(RecordBenchReport {
+        schema: RECORD_BENCH_REPORT_SCHEMA,
         machine: super::machine(),
         robots: cfg.robots,
         rate_hz: cfg.rate_hz,

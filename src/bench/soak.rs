@@ -46,9 +46,15 @@ pub struct SoakMinute {
     pub samples_in: u64,
 }
 
+/// The version of [`SoakReport`]'s fields (`docs/events.md`): within one, fields may be
+/// added, never removed or retyped.
+pub const SOAK_REPORT_SCHEMA: &str = "jointwatch.bench-soak.v1";
+
 /// What a soak found.
 #[derive(Debug, Clone, Serialize)]
 pub struct SoakReport {
+    /// [`SOAK_REPORT_SCHEMA`].
+    pub schema: &'static str,
     pub machine: String,
     pub robots: usize,
     /// Rate per robot, Hz.
@@ -292,6 +298,7 @@ pub fn run(
                 }
             });
     Ok(SoakReport {
+        schema: SOAK_REPORT_SCHEMA,
         connection,
         machine: super::machine(),
         robots: names.len(),

@@ -98,9 +98,15 @@ pub struct Nominal {
     pub cpu_ns_per_sample: f64,
 }
 
+/// The version of [`ThroughputReport`]'s fields (`docs/events.md`): within one, fields may be
+/// added, never removed or retyped.
+pub const THROUGHPUT_REPORT_SCHEMA: &str = "jointwatch.bench-throughput.v1";
+
 /// The measured figures.
 #[derive(Debug, Clone, Serialize)]
 pub struct ThroughputReport {
+    /// [`THROUGHPUT_REPORT_SCHEMA`].
+    pub schema: &'static str,
     pub machine: String,
     /// The daemon's model.
     pub model: String,
@@ -240,6 +246,7 @@ pub fn run(
         None
     };
     Ok(ThroughputReport {
+        schema: THROUGHPUT_REPORT_SCHEMA,
         machine: super::machine(),
         model: cfg.model.clone(),
         fault_deg: cfg.fault_deg,

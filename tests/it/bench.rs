@@ -24,7 +24,13 @@ pub(crate) fn report_allowing_a_missed_target(args: &[&str]) -> Value {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    serde_json::from_slice(&out.stdout).expect("a JSON report")
+    let report: Value = serde_json::from_slice(&out.stdout).expect("a JSON report");
+    let schema = report["schema"].as_str().unwrap_or_default();
+    assert!(
+        schema.starts_with("jointwatch.bench-") && schema.ends_with(".v1"),
+        "a versioned report: {report}"
+    );
+    report
 }
 
 #[test]

@@ -14,8 +14,8 @@
 //! standard error `1 / sqrt(i_j)`), kept as one-second block sums: fixed size, no allocation.
 
 use crate::class::JointId;
-use jointwatch_util::ring::Ring;
 use crate::residual::Projection;
+use jointwatch_util::ring::Ring;
 
 use super::health::{DRIFT_SIGMAS, Drift};
 

@@ -10,12 +10,9 @@
 //! `JOINTWATCH_DOMAIN` / `JOINTWATCH_ICEORYX_ROOT`, else the installed
 //! `/etc/jointwatch/ipc.env`, else the default domain.
 
-use core::time::Duration;
-
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use jointwatch_ipc::heartbeat::Liveness;
-use jointwatch_ipc::outputs::{Output, RobotOutputs};
+use jointwatch_ipc::outputs::{Flow, Output, RobotOutputs};
 use jointwatch_ipc::{DomainConfig, EventKind, RobotName, services, time::monotonic_ns};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -29,19 +26,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let node = domain.node::<ipc::Service>("line-controller")?;
     // The robot's fault events and status heartbeats, with the daemon's silence followed.
     let outputs = RobotOutputs::open(&node, &robot, false)?;
-    let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
-    let attached = outputs.attach(&waitset)?;
-    // Each tick looks at every queue too and checks the heartbeats.
-    let tick = waitset.attach_interval(Duration::from_millis(100))?;
     println!(
         "waiting for fault events of robot {robot} on {} (domain {})",
         services::fault_name(&robot),
         domain.domain
     );
-
-    let mut on_wakeup = |id: WaitSetAttachmentId<ipc::Service>| {
-        let ticked = id.has_event_from(&tick);
-        outputs.take(&id, &attached, ticked, monotonic_ns(), |o| match o {
+    // Until SIGINT or SIGTERM (any other signal that interrupts the wait is waited through).
+    outputs.follow(None, |o| {
+        match o {
             Output::Event(e) => {
                 let kind = e.kind().map_or("unknown", EventKind::name);
                 let age_us = monotonic_ns().saturating_sub(e.trigger_publish_time_ns) as f64 / 1e3;
@@ -61,11 +53,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
             ),
             Output::Status(_) | Output::Verdict(_) => {}
-        });
-        CallbackProgression::Continue
-    };
-    // `wait_and_process` also returns when any other signal interrupts the wait (SIGCONT after
-    // a stop, a debugger): only SIGINT / SIGTERM (a termination request) ends the client.
-    while waitset.wait_and_process(&mut on_wakeup)? != WaitSetRunResult::TerminationRequest {}
+        }
+        Flow::Continue
+    })?;
     Ok(())
 }

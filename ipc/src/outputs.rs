@@ -14,7 +14,7 @@ use core::cell::Cell;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::{WaitSet, WaitSetAttachmentId, WaitSetGuard};
+use iceoryx2::waitset::{WaitSet, WaitSetAttachmentId, WaitSetGuard, WaitSetRunResult};
 
 use crate::domain::RobotName;
 use crate::error::IpcError;
@@ -53,9 +53,36 @@ pub struct Attached<'w> {
     verdicts: Option<WaitSetGuard<'w, 'w, ipc::Service>>,
 }
 
+/// How often [`RobotOutputs::follow`] looks at every queue and at the heartbeats.
+pub const FOLLOW_TICK: core::time::Duration = core::time::Duration::from_millis(100);
+
+/// What a [`RobotOutputs::follow`] callback wants next.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    /// Hand on the next output.
+    Continue,
+    /// Return [`Followed::Stopped`] (outputs still queued stay queued).
+    Stop,
+}
+
+/// Why [`RobotOutputs::follow`] returned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Followed {
+    /// The callback said stop.
+    Stopped,
+    /// The deadline passed.
+    Deadline,
+    /// SIGINT or SIGTERM.
+    Terminated,
+}
+
 fn waitset_error(e: impl core::fmt::Debug) -> IpcError {
+    waitset_failed("attach to the waitset", e)
+}
+
+fn waitset_failed(action: &'static str, e: impl core::fmt::Debug) -> IpcError {
     IpcError::Iceoryx {
-        action: "attach to the waitset",
+        action,
         name: "a robot's outputs".into(),
         source: format!("{e:?}").into(),
     }
@@ -134,6 +161,53 @@ impl RobotOutputs {
             check: ticked,
         };
         self.drain(woke, now_ns, f);
+    }
+
+    /// The consumer's whole loop, for one that waits on nothing else: a WaitSet of its own,
+    /// each output handed to `f` as it comes, every queue and the heartbeats looked at each
+    /// [`FOLLOW_TICK`], until `f` says [`Flow::Stop`], `deadline_ns` (CLOCK_MONOTONIC) passes
+    /// or SIGINT or SIGTERM arrives. Any other signal that interrupts the wait (SIGCONT after
+    /// a stop, a debugger's attach) is waited through. `jointwatch watch` and
+    /// `examples/line_controller.rs` are this loop.
+    pub fn follow(
+        &self,
+        deadline_ns: Option<u64>,
+        mut f: impl FnMut(Output) -> Flow,
+    ) -> Result<Followed, IpcError> {
+        let waitset = WaitSetBuilder::new()
+            .create::<ipc::Service>()
+            .map_err(|e| waitset_failed("create a waitset for", e))?;
+        let attached = self.attach(&waitset)?;
+        let tick = waitset
+            .attach_interval(FOLLOW_TICK)
+            .map_err(waitset_error)?;
+        let mut ended = None;
+        loop {
+            let run = waitset
+                .wait_and_process_once(|id| {
+                    let ticked = id.has_event_from(&tick);
+                    let now = crate::time::monotonic_ns();
+                    self.take(&id, &attached, ticked, now, |o| {
+                        if ended.is_none() && f(o) == Flow::Stop {
+                            ended = Some(Followed::Stopped);
+                        }
+                    });
+                    if ended.is_none() && ticked && deadline_ns.is_some_and(|d| now >= d) {
+                        ended = Some(Followed::Deadline);
+                    }
+                    match ended {
+                        Some(_) => CallbackProgression::Stop,
+                        None => CallbackProgression::Continue,
+                    }
+                })
+                .map_err(|e| waitset_failed("wait on", e))?;
+            if let Some(e) = ended {
+                return Ok(e);
+            }
+            if run == WaitSetRunResult::TerminationRequest {
+                return Ok(Followed::Terminated);
+            }
+        }
     }
 
     /// Drains every queue and checks the heartbeats at `now_ns`, as on a tick (a consumer's

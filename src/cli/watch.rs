@@ -1,15 +1,14 @@
 //! `jointwatch watch`: prints a robot's fault events and status heartbeats as they arrive, and
 //! with `--verdicts` its per-sample verdicts, sleeping on a WaitSet.
 
+use std::io::Write;
 use std::process::ExitCode;
-use std::time::Duration;
 
-use anyhow::{Result, anyhow};
+use anyhow::Result;
 use clap::Args;
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use jointwatch_ipc::heartbeat::Liveness;
-use jointwatch_ipc::outputs::{Output, RobotOutputs};
+use jointwatch_ipc::outputs::{Flow, Followed, Output, RobotOutputs};
 use jointwatch_ipc::time::monotonic_ns;
 use jointwatch_ipc::watch_line::{self, StatusRecord, VerdictRecord, WatchLine};
 use jointwatch_ipc::{EventKind, RobotName, services};
@@ -74,17 +73,9 @@ pub fn run(a: WatchArgs) -> Result<ExitCode> {
         .domain()?
         .node::<ipc::Service>(&format!("jointwatch-watch-{robot}"))?;
     let outputs = RobotOutputs::open(&node, &robot, a.verdicts)?;
-    let waitset = WaitSetBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow!("waitset: {e:?}"))?;
-    let attached = outputs.attach(&waitset)?;
     let deadline = a
         .timeout
         .map(|t| monotonic_ns() + (t.max(0.0) * 1e9) as u64);
-    // Ticks for the timeout and for noticing a daemon that falls silent.
-    let tick = waitset
-        .attach_interval(Duration::from_millis(100))
-        .map_err(|e| anyhow!("waitset: {e:?}"))?;
     if !a.json {
         eprintln!(
             "watching robot {robot} ({}, {}); Ctrl-C to stop",
@@ -94,51 +85,30 @@ pub fn run(a: WatchArgs) -> Result<ExitCode> {
     }
     let mut exit: Option<u8> = None;
     let mut out = std::io::stdout().lock();
-    loop {
-        let r = waitset
-            .wait_and_process_once(|id| {
-                use std::io::Write;
-                let ticked = id.has_event_from(&tick);
-                let robot = robot.as_str();
-                outputs.take(&id, &attached, ticked, monotonic_ns(), |o| {
-                    match &o {
-                        Output::Status(_) if a.no_status => return,
-                        Output::Event(e)
-                            if a.exit_on_fault
-                                && e.kind() == Some(EventKind::Raised)
-                                && exit.is_none() =>
-                        {
-                            exit = Some(EXIT_FAULT_BASE + e.joint.min(6) as u8);
-                        }
-                        Output::Liveness(Liveness::Silent { .. })
-                            if a.exit_on_fault && exit.is_none() =>
-                        {
-                            exit = Some(EXIT_DAEMON_SILENT);
-                        }
-                        _ => {}
-                    }
-                    let line = line(robot, &o, a.json, monotonic_ns());
-                    let _ = writeln!(out, "{line}");
-                });
-                let _ = out.flush();
-                let timed_out = ticked && deadline.is_some_and(|d| monotonic_ns() >= d);
-                if exit.is_some() || timed_out {
-                    if timed_out && exit.is_none() {
-                        exit = Some(if a.exit_on_fault { 3 } else { 0 });
-                    }
-                    return CallbackProgression::Stop;
-                }
-                CallbackProgression::Continue
-            })
-            .map_err(|e| anyhow!("waitset: {e:?}"))?;
-        if let Some(code) = exit {
-            return Ok(ExitCode::from(code));
+    let followed = outputs.follow(deadline, |o| {
+        match &o {
+            Output::Status(_) if a.no_status => return Flow::Continue,
+            Output::Event(e) if a.exit_on_fault && e.kind() == Some(EventKind::Raised) => {
+                exit = Some(EXIT_FAULT_BASE + e.joint.min(6) as u8);
+            }
+            Output::Liveness(Liveness::Silent { .. }) if a.exit_on_fault => {
+                exit = Some(EXIT_DAEMON_SILENT);
+            }
+            _ => {}
         }
-        // Only SIGINT or SIGTERM ends the watch (the next wait reports it as a termination
-        // request); any other signal that interrupted the wait (SIGCONT after a stop, a
-        // debugger) goes on watching.
-        if r == WaitSetRunResult::TerminationRequest {
-            return Ok(ExitCode::SUCCESS);
+        let line = line(robot.as_str(), &o, a.json, monotonic_ns());
+        let _ = writeln!(out, "{line}").and_then(|()| out.flush());
+        if exit.is_some() {
+            Flow::Stop
+        } else {
+            Flow::Continue
         }
-    }
+    })?;
+    // Only SIGINT or SIGTERM ends the watch early; a timeout exits 3 when a fault was waited
+    // for.
+    Ok(ExitCode::from(match followed {
+        Followed::Stopped => exit.unwrap_or(0),
+        Followed::Deadline if a.exit_on_fault => 3,
+        Followed::Deadline | Followed::Terminated => 0,
+    }))
 }

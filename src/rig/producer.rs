@@ -247,7 +247,7 @@ impl PosePublisher {
     /// sample, then wakes the daemon through the pose service) and waits up to `deadline` for
     /// the daemon's answer, so that samples still queued when this process exits (iceoryx2
     /// discards them) are counted as lost, not nowhere. The count goes again every
-    /// [`END_RESEND`] while no answer came. Returns at once when nobody subscribes.
+    /// `END_RESEND` (200 ms) while no answer came. Returns at once when nobody subscribes.
     pub fn finish(&mut self, deadline: Duration) -> Result<Delivery, ProducerError> {
         if self.pose.data.dynamic_config().number_of_subscribers() == 0 {
             return Ok(Delivery::NoDaemon);

@@ -5,8 +5,8 @@
 //! [`JointTrack`]), and publishes the sample. The commissioned stream delay is not applied
 //! here: the daemon applies it, from the robot's baseline.
 //!
-//! One loop over the sources: the controller ([`controller`], reconnected with a doubling
-//! back-off, logged), the WT61CL ([`attitude`]), the camera ([`poses`]), then the poses whose
+//! One loop over the sources: the controller (`controller`, reconnected with a doubling
+//! back-off, logged), the WT61CL (`attitude`), the camera (`poses`), then the poses whose
 //! joints are known go out. What cannot be measured is published flagged, never dropped and
 //! never as a pose: a rigid body out of tracking ([`flags::POSE_UNTRACKED`]), joints that
 //! cannot be paired within `JOINT_WAIT_NS` ([`flags::JOINTS_STALE`]), an arm that is not

@@ -25,12 +25,12 @@ while [ $# -gt 0 ]; do
   esac
 done
 
-units=(jointwatch-daemon.service jointwatch-producer@.service jointwatch-producer.target jointwatch-bridge-mqtt.service jointwatch-bridge-zenoh.service)
+units=(jointwatch-daemon.service jointwatch-producer@.service jointwatch-producer.target jointwatch-bridge-mqtt.service jointwatch-bridge-zenoh.service jointwatch-history.service)
 live_system() { [ -z "$root" ] && [ -d /run/systemd/system ]; }
 
 if [ "$action" = uninstall ]; then
   if live_system; then
-    systemctl disable --now jointwatch-daemon.service jointwatch-producer.target jointwatch-bridge-mqtt.service jointwatch-bridge-zenoh.service 2>/dev/null || true
+    systemctl disable --now jointwatch-daemon.service jointwatch-producer.target jointwatch-bridge-mqtt.service jointwatch-bridge-zenoh.service jointwatch-history.service 2>/dev/null || true
   fi
   for u in "${units[@]}"; do rm -f "$root/usr/lib/systemd/system/$u"; done
   rm -f "$root/usr/bin/jointwatch" "$root/usr/lib/sysusers.d/jointwatch.conf" "$root/usr/lib/tmpfiles.d/jointwatch.conf"

@@ -12,6 +12,7 @@ mod dataset;
 mod demo;
 mod diagnose;
 mod eval;
+mod history;
 mod ipc;
 mod kin;
 mod live;
@@ -83,6 +84,9 @@ enum Command {
     /// Record a cell's pose samples, fault events and status as MCAP (Foxglove opens it;
     /// replay, diagnose and commission read it back).
     Record(record::RecordArgs),
+    /// Keep every robot's joint health (each joint's offset estimate a minute) and events in
+    /// SQLite, over weeks.
+    History(history::HistoryArgs),
     /// Convert a feed between CSV and MCAP (by the output's extension).
     Convert(record::ConvertArgs),
     /// Bridges beyond the cell PC: fault events and status to the plant's MQTT broker; the
@@ -124,6 +128,7 @@ pub fn run() -> ExitCode {
         Command::Sensor(c) => sensor::run(c),
         Command::Bridge(c) => bridge::run(c),
         Command::Record(a) => record::record(a),
+        Command::History(a) => history::run(a),
         Command::Convert(a) => record::convert(a),
     };
     match result {

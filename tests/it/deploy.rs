@@ -39,6 +39,7 @@ fn the_installer_stages_everything_idempotently_and_uninstalls() {
         "usr/lib/systemd/system/jointwatch-producer.target",
         "usr/lib/systemd/system/jointwatch-bridge-mqtt.service",
         "usr/lib/systemd/system/jointwatch-bridge-zenoh.service",
+        "usr/lib/systemd/system/jointwatch-history.service",
         "etc/jointwatch/zenoh.json5",
         "usr/lib/sysusers.d/jointwatch.conf",
         "usr/lib/tmpfiles.d/jointwatch.conf",
@@ -113,6 +114,7 @@ fn every_unit_passes_systemd_analyze_verify_and_the_daemon_is_hardened() {
             "/usr/lib/systemd/system/jointwatch-producer.target",
             "/usr/lib/systemd/system/jointwatch-bridge-mqtt.service",
             "/usr/lib/systemd/system/jointwatch-bridge-zenoh.service",
+            "/usr/lib/systemd/system/jointwatch-history.service",
         ])
         .output()
         .expect("systemd-analyze is installed (.ci/run installs systemd)");
@@ -129,6 +131,7 @@ fn every_unit_passes_systemd_analyze_verify_and_the_daemon_is_hardened() {
         "jointwatch-producer@.service",
         "jointwatch-bridge-mqtt.service",
         "jointwatch-bridge-zenoh.service",
+        "jointwatch-history.service",
     ] {
         let text = std::fs::read_to_string(repo_path(&format!("deploy/systemd/{unit}"))).unwrap();
         let unit_section = &text[..text.find("[Service]").unwrap()];
@@ -150,6 +153,7 @@ fn every_unit_passes_systemd_analyze_verify_and_the_daemon_is_hardened() {
         ("jointwatch-producer@.service", 30),
         ("jointwatch-bridge-mqtt.service", 30),
         ("jointwatch-bridge-zenoh.service", 30),
+        ("jointwatch-history.service", 30),
     ] {
         let out = Command::new("systemd-analyze")
             .args(["security", "--offline=yes", &format!("--threshold={limit}")])

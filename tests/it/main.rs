@@ -6,6 +6,7 @@ mod cli;
 mod decoders;
 mod deploy;
 mod faults;
+mod history;
 mod kin_reference;
 mod layering;
 mod live;

@@ -18,7 +18,7 @@ use crate::pipeline::Cell;
 use jointwatch_util::child::ChildGuard;
 
 /// The third-party environment's interpreter.
-fn python() -> Option<PathBuf> {
+pub(crate) fn python() -> Option<PathBuf> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv-third-party/bin/python");
     if p.exists() {
         return Some(p);

@@ -123,3 +123,70 @@ fn a_cells_joint_health_and_fault_are_kept_and_read_back_by_pythons_sqlite3() {
         + second["store"]["event_rows"].as_u64().unwrap();
     assert_eq!(v["events"].as_u64(), Some(events), "{v}");
 }
+
+/// A history killed with SIGKILL leaves a sound file holding whole batches (every interval's
+/// six joint rows, none torn), which Python's `sqlite3` reads.
+#[test]
+fn a_history_killed_with_sigkill_leaves_whole_batches() {
+    let Some(py) = crate::third_party::python() else {
+        return;
+    };
+    let cell = Cell::new("history-kill");
+    let _daemon = cell.daemon("rhist", &["--status-interval-ms", "100"]);
+    let dir = TempDir::new("history-kill");
+    let db = dir.file("history.db");
+    let before = ready::fault_subscribers(&cell.ipc(), "rhist").unwrap();
+    let mut history = cell.spawn(
+        "history",
+        &[
+            "history",
+            "--db",
+            &db,
+            "--robot",
+            "rhist",
+            "--every-s",
+            "0.2",
+        ],
+    );
+    ready::fault_subscribed(&cell.ipc(), "rhist", before, Duration::from_secs(60)).unwrap();
+    let out = cell
+        .cmd(&[
+            "produce",
+            "emulate",
+            "--robot",
+            "rhist",
+            "--program",
+            "random",
+            "--duration",
+            "4",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    history.signal(libc::SIGKILL);
+    let _ = history.wait_timeout(Duration::from_secs(10));
+    let read = Command::new(py)
+        .args([
+            "-c",
+            "import json, sqlite3, sys\n\
+             c = sqlite3.connect(sys.argv[1])\n\
+             q = lambda s: c.execute(s).fetchall()\n\
+             print(json.dumps({\n\
+               'ok': q('PRAGMA integrity_check')[0][0],\n\
+               'per_interval': q('SELECT COUNT(*) FROM joint_health GROUP BY t_unix_ms'),\n\
+             }))",
+            &db,
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        read.status.success(),
+        "{}",
+        String::from_utf8_lossy(&read.stderr)
+    );
+    let v: Value = serde_json::from_slice(&read.stdout).unwrap();
+    assert_eq!(v["ok"], "ok", "{v}");
+    let intervals = v["per_interval"].as_array().unwrap();
+    assert!(!intervals.is_empty(), "rows written before the kill: {v}");
+    assert!(intervals.iter().all(|n| n[0] == 6), "{v}");
+}

@@ -57,8 +57,15 @@ pub fn run(a: HistoryArgs) -> Result<ExitCode> {
         ..Overrides::default()
     };
     let layered = Layered::load(a.config.as_deref(), &o)?;
+    let baselines = layered
+        .config
+        .robots
+        .iter()
+        .map(|r| r.baseline.as_ref().map(PathBuf::from))
+        .collect();
     let cfg = HistoryConfig {
         robots: layered.robot_names("keep the history of")?,
+        baselines,
         db: a.db.clone(),
         domain: layered.domain,
         interval: Duration::from_secs_f64(a.every_s),

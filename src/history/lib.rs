@@ -3,10 +3,11 @@
 //! [`jointwatch_ipc::outputs::RobotOutputs`]) and keeps, in SQLite ([`schema`], WAL mode), per
 //! robot and joint one row each interval (a minute by default) with the joint's offset
 //! estimate against its commissioned zero, its standard error, the samples the daemon took
-//! in the interval and the robot's state; and every event, the daemon's falling silent and
-//! coming back among them. The writes are batched a second at a time ([`store`]), off any
+//! in the interval and the robot's state; every event, the daemon's falling silent and
+//! coming back among them; and every commissioning (the robot's baseline, by its hash). The writes are batched a second at a time ([`store`]), off any
 //! daemon's path: this is its own process, and a consumer never slows the daemon down.
 
+mod commission;
 pub mod schema;
 pub mod store;
 
@@ -51,6 +52,8 @@ pub enum HistoryError {
 #[derive(Debug, Clone)]
 pub struct HistoryConfig {
     pub robots: Vec<RobotName>,
+    /// Each robot's commissioned baseline, where its daemon is configured with one.
+    pub baselines: Vec<Option<PathBuf>>,
     pub db: PathBuf,
     pub domain: DomainConfig,
     /// One joint row per robot and joint this often.
@@ -80,6 +83,19 @@ pub struct HistorySummary {
     pub seconds: f64,
 }
 
+impl HistorySummary {
+    /// Nothing kept yet.
+    fn of(cfg: &HistoryConfig) -> Self {
+        HistorySummary {
+            schema: HISTORY_SUMMARY_SCHEMA.into(),
+            db: cfg.db.display().to_string(),
+            db_schema: schema::SCHEMA_VERSION,
+            robots: cfg.robots.iter().map(|r| r.to_string()).collect(),
+            ..HistorySummary::default()
+        }
+    }
+}
+
 /// One robot's interval in progress.
 #[derive(Debug, Default)]
 struct Interval {
@@ -102,6 +118,7 @@ fn unix_offset_ms() -> i64 {
 pub fn run(cfg: &HistoryConfig, ready: impl FnOnce()) -> Result<HistorySummary, HistoryError> {
     let db = schema::open(&cfg.db)?;
     let mut store = Store::new(db, cfg.keep_days);
+    let mut baselines = commission::Baselines::new(&cfg.robots, &cfg.baselines, &store);
     let node = cfg.domain.node::<ipc::Service>("jointwatch-history")?;
     let outputs = cfg
         .robots
@@ -126,14 +143,10 @@ pub fn run(cfg: &HistoryConfig, ready: impl FnOnce()) -> Result<HistorySummary, 
     let interval_ns = cfg.interval.as_nanos().max(1) as u64;
     let mut next_row = start + interval_ns;
     let mut next_flush = start + 1_000_000_000;
+    baselines.check(&mut store, unix_ms(start));
+    let mut next_baselines = start + commission::CHECK_EVERY_NS;
     let mut intervals: Vec<Interval> = outputs.iter().map(|_| Interval::default()).collect();
-    let mut summary = HistorySummary {
-        schema: HISTORY_SUMMARY_SCHEMA.into(),
-        db: cfg.db.display().to_string(),
-        db_schema: schema::SCHEMA_VERSION,
-        robots: cfg.robots.iter().map(|r| r.to_string()).collect(),
-        ..HistorySummary::default()
-    };
+    let mut summary = HistorySummary::of(cfg);
     ready();
     loop {
         let mut stop = false;
@@ -153,6 +166,10 @@ pub fn run(cfg: &HistoryConfig, ready: impl FnOnce()) -> Result<HistorySummary, 
                     for (o, iv) in outputs.iter().zip(&mut intervals) {
                         close_interval(o.robot().as_str(), iv, unix_ms(now), &mut store);
                     }
+                }
+                if now >= next_baselines {
+                    next_baselines = now + commission::CHECK_EVERY_NS;
+                    baselines.check(&mut store, unix_ms(now));
                 }
                 if now >= next_flush {
                     next_flush = now + 1_000_000_000;

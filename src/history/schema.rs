@@ -8,7 +8,7 @@ use rusqlite::Connection;
 use crate::HistoryError;
 
 /// The schema this build writes.
-pub const SCHEMA_VERSION: i64 = 1;
+pub const SCHEMA_VERSION: i64 = 2;
 
 /// The migrations: entry `k` takes a file from version `k` to `k + 1`.
 const MIGRATIONS: [&str; SCHEMA_VERSION as usize] = [
@@ -33,10 +33,24 @@ const MIGRATIONS: [&str; SCHEMA_VERSION as usize] = [
          trigger_seq INTEGER
      );
      CREATE INDEX events_by_time ON events (robot, t_unix_ms);",
+    // 2: every commissioning a robot's daemon is configured with, by the baseline's hash.
+    "CREATE TABLE commissionings (
+         robot TEXT NOT NULL,
+         t_unix_ms INTEGER NOT NULL,
+         sha256 TEXT NOT NULL,
+         path TEXT NOT NULL,
+         baseline TEXT NOT NULL
+     );
+     CREATE INDEX commissionings_by_time ON commissionings (robot, t_unix_ms);",
 ];
 
 /// Opens (or creates) the database at `path` in WAL mode and brings its schema up to date.
 pub fn open(path: &std::path::Path) -> Result<Connection, HistoryError> {
+    open_at(path, SCHEMA_VERSION)
+}
+
+/// [`open`], bringing the schema up to `target` only (a test makes an older file with it).
+pub(crate) fn open_at(path: &std::path::Path, target: i64) -> Result<Connection, HistoryError> {
     let db = |e: rusqlite::Error| HistoryError::Db {
         path: path.display().to_string(),
         source: e,
@@ -56,7 +70,8 @@ pub fn open(path: &std::path::Path) -> Result<Connection, HistoryError> {
             version,
         });
     }
-    for (k, sql) in MIGRATIONS.iter().enumerate().skip(version.max(0) as usize) {
+    let upto = MIGRATIONS.iter().enumerate().take(target as usize);
+    for (k, sql) in upto.skip(version.max(0) as usize) {
         let tx = c.transaction().map_err(db)?;
         tx.execute_batch(sql).map_err(db)?;
         tx.pragma_update(None, "user_version", k as i64 + 1)

@@ -36,6 +36,14 @@ pub enum Row {
         event_seq: Option<u64>,
         trigger_seq: Option<u64>,
     },
+    /// A robot's baseline, first seen or changed.
+    Commissioning {
+        robot: String,
+        t_unix_ms: i64,
+        sha256: String,
+        path: String,
+        baseline: String,
+    },
 }
 
 /// What the store did.
@@ -45,6 +53,8 @@ pub struct StoreCounts {
     pub joint_rows: u64,
     /// Event rows written.
     pub event_rows: u64,
+    /// Commissionings written.
+    pub commissionings: u64,
     /// Batches that could not be written (and were tried again).
     pub failed_writes: u64,
     /// Rows dropped because too many waited.
@@ -102,13 +112,14 @@ impl Store {
             return;
         }
         match write(&mut self.db, &self.pending) {
-            Ok((joints, events)) => {
+            Ok([joints, events, commissionings]) => {
                 if self.failing {
                     tracing::info!("the history database is written again");
                 }
                 self.failing = false;
                 self.counts.joint_rows += joints;
                 self.counts.event_rows += events;
+                self.counts.commissionings += commissionings;
                 self.pending.clear();
             }
             Err(e) => {
@@ -122,6 +133,17 @@ impl Store {
                 self.failing = true;
             }
         }
+    }
+
+    /// The hash of the last baseline kept for `robot`.
+    pub fn last_commissioning(&self, robot: &str) -> Option<String> {
+        self.db
+            .query_row(
+                "SELECT sha256 FROM commissionings WHERE robot = ?1 ORDER BY t_unix_ms DESC LIMIT 1",
+                params![robot],
+                |r| r.get(0),
+            )
+            .ok()
     }
 
     fn prune(&mut self, now_ms: i64) {
@@ -141,10 +163,10 @@ impl Store {
     }
 }
 
-/// Writes `rows` in one transaction; how many joint and event rows.
-fn write(db: &mut Connection, rows: &VecDeque<Row>) -> rusqlite::Result<(u64, u64)> {
+/// Writes `rows` in one transaction; how many joint, event and commissioning rows.
+fn write(db: &mut Connection, rows: &VecDeque<Row>) -> rusqlite::Result<[u64; 3]> {
     let tx = db.transaction()?;
-    let (mut joints, mut events) = (0, 0);
+    let (mut joints, mut events, mut commissionings) = (0, 0, 0);
     {
         let mut joint = tx.prepare_cached(
             "INSERT INTO joint_health (robot, t_unix_ms, joint, offset_deg, se_deg, samples, state)
@@ -153,6 +175,10 @@ fn write(db: &mut Connection, rows: &VecDeque<Row>) -> rusqlite::Result<(u64, u6
         let mut event = tx.prepare_cached(
             "INSERT INTO events (robot, t_unix_ms, kind, joint, offset_deg, event_seq, trigger_seq)
              VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+        )?;
+        let mut commissioning = tx.prepare_cached(
+            "INSERT INTO commissionings (robot, t_unix_ms, sha256, path, baseline)
+             VALUES (?1, ?2, ?3, ?4, ?5)",
         )?;
         for r in rows {
             match r {
@@ -196,11 +222,21 @@ fn write(db: &mut Connection, rows: &VecDeque<Row>) -> rusqlite::Result<(u64, u6
                     ])?;
                     events += 1;
                 }
+                Row::Commissioning {
+                    robot,
+                    t_unix_ms,
+                    sha256,
+                    path,
+                    baseline,
+                } => {
+                    commissioning.execute(params![robot, t_unix_ms, sha256, path, baseline])?;
+                    commissionings += 1;
+                }
             }
         }
     }
     tx.commit()?;
-    Ok((joints, events))
+    Ok([joints, events, commissionings])
 }
 
 #[cfg(test)]
@@ -255,6 +291,40 @@ mod tests {
         drop(db);
         let e = crate::schema::open(&path).unwrap_err().to_string();
         assert!(e.contains("version 7 is newer"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A file of schema 1 is migrated to the current one, its rows kept.
+    #[test]
+    fn an_older_file_is_migrated_with_its_rows() {
+        let dir = std::env::temp_dir().join(format!("jw-history-migrate-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("h.db");
+        // A file as schema 1 left it, with one event.
+        let v1 = crate::schema::open_at(&path, 1).unwrap();
+        v1.execute(
+            "INSERT INTO events (robot, t_unix_ms, kind, joint) VALUES ('r1', 1, 'raised', 3)",
+            [],
+        )
+        .unwrap();
+        drop(v1);
+        let db = crate::schema::open(&path).unwrap();
+        let version: i64 = db
+            .query_row("PRAGMA user_version", [], |r| r.get(0))
+            .unwrap();
+        assert_eq!((version, rows(&db)), (crate::schema::SCHEMA_VERSION, 1));
+        let mut s = Store::new(db, 400.0);
+        assert_eq!(s.last_commissioning("r1"), None);
+        s.push(Row::Commissioning {
+            robot: "r1".into(),
+            t_unix_ms: 1_800_000_000_001,
+            sha256: "ab".into(),
+            path: "b.json".into(),
+            baseline: "{}".into(),
+        });
+        s.flush(1_800_000_000_001);
+        assert_eq!(s.last_commissioning("r1").as_deref(), Some("ab"));
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

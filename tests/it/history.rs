@@ -11,9 +11,9 @@ use crate::cli::TempDir;
 use crate::pipeline::Cell;
 use jointwatch_cell::ready;
 
-/// Runs `history` on robot `rhist` beside an emulated cell with a 0.5 deg fault on joint 3;
-/// its summary.
-fn keep_a_cell(cell: &Cell, db: &str, seed: &str) -> Value {
+/// Runs `history` with configuration `config` (robot `rhist`) beside an emulated cell with a
+/// 0.5 deg fault on joint 3; its summary.
+fn keep_a_cell(cell: &Cell, db: &str, config: &str, seed: &str) -> Value {
     let before = ready::fault_subscribers(&cell.ipc(), "rhist").unwrap();
     let (mut history, rx) = cell.spawn_lines(
         "history",
@@ -21,8 +21,8 @@ fn keep_a_cell(cell: &Cell, db: &str, seed: &str) -> Value {
             "history",
             "--db",
             db,
-            "--robot",
-            "rhist",
+            "--config",
+            config,
             "--every-s",
             "0.5",
             "--json",
@@ -65,13 +65,30 @@ fn a_cells_joint_health_and_fault_are_kept_and_read_back_by_pythons_sqlite3() {
     let daemon = cell.daemon("rhist", &["--status-interval-ms", "100"]);
     let dir = TempDir::new("history");
     let db = dir.file("history.db");
-    let first = keep_a_cell(&cell, &db, "21");
+    // The daemon's configuration names the robot's commissioned baseline.
+    let baseline = dir.file("baseline.json");
+    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/baseline.json");
+    std::fs::copy(shipped, &baseline).unwrap();
+    let config = dir.file("jointwatch.toml");
+    std::fs::write(
+        &config,
+        format!("[[robot]]\nname = \"rhist\"\nbaseline = \"{baseline}\"\n"),
+    )
+    .unwrap();
+    let first = keep_a_cell(&cell, &db, &config, "21");
     assert_eq!(first["schema"], "jointwatch.history-summary.v1", "{first}");
     assert!(
         first["store"]["joint_rows"].as_u64().unwrap() >= 6,
         "{first}"
     );
-    let second = keep_a_cell(&cell, &db, "22");
+    // Recommissioned between the runs: the new baseline is kept beside the old.
+    let text = std::fs::read_to_string(&baseline).unwrap();
+    std::fs::write(
+        &baseline,
+        text.replacen('{', "{\"note\": \"recommissioned\",", 1),
+    )
+    .unwrap();
+    let second = keep_a_cell(&cell, &db, &config, "22");
     drop(daemon);
     let read = Command::new(py)
         .args([
@@ -86,6 +103,7 @@ fn a_cells_joint_health_and_fault_are_kept_and_read_back_by_pythons_sqlite3() {
                'raised': q('SELECT joint, offset_deg FROM events WHERE kind = \"raised\"'),\n\
                'events': q('SELECT COUNT(*) FROM events')[0][0],\n\
                'measured': q('SELECT COUNT(*) FROM joint_health WHERE samples > 0')[0][0],\n\
+               'commissionings': q('SELECT robot, sha256, length(baseline) FROM commissionings ORDER BY t_unix_ms'),\n\
              }))",
             &db,
         ])
@@ -99,8 +117,25 @@ fn a_cells_joint_health_and_fault_are_kept_and_read_back_by_pythons_sqlite3() {
     let v: Value = serde_json::from_slice(&read.stdout).unwrap();
     assert_eq!(
         (v["version"].as_i64(), v["journal"].as_str()),
-        (Some(1), Some("wal")),
+        (Some(2), Some("wal")),
         "{v}"
+    );
+    // Each commissioning once: the first run's, then the changed one (the second run saw the
+    // first's hash in the file and kept only the new one).
+    let commissionings = v["commissionings"].as_array().unwrap();
+    assert_eq!(commissionings.len(), 2, "{v}");
+    assert!(
+        commissionings
+            .iter()
+            .all(|c| c[0] == "rhist" && c[1].as_str().unwrap().len() == 64),
+        "{v}"
+    );
+    assert_ne!(commissionings[0][1], commissionings[1][1], "{v}");
+    let once = |s: &Value| s["store"]["commissionings"].as_u64();
+    assert_eq!(
+        (once(&first), once(&second)),
+        (Some(1), Some(1)),
+        "{first} {second}"
     );
     // Every joint has its rows, as many as each other; both runs' rows are there (appended).
     let rows = v["rows"].as_array().unwrap();
